@@ -1,0 +1,310 @@
+"""Configuration: frozen dataclasses, validated on construction.
+
+Every invalid value raises :class:`ValueError` whose message names the field and the value, so that
+``dataclasses.replace`` validates again and a bad TOML file fails with a message a user can act on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal, TypeVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "DEFAULT_Q_DIAG",
+    "DEFAULT_R_DIAG",
+    "FieldOfView",
+    "MPCConfig",
+    "config_from_mapping",
+]
+
+#: Default state weight per axis ``[e, v, I]`` (paper: "small compared to μ"; see README).
+DEFAULT_Q_DIAG: tuple[float, float, float] = (1.0, 1.0, 0.1)
+#: Default input weight per axis.
+DEFAULT_R_DIAG: float = 1.0
+
+
+def _finite_scalar(name: str, value: Any) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def _positive(name: str, value: Any) -> float:
+    out = _finite_scalar(name, value)
+    if out <= 0.0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+    return out
+
+
+def _vector(name: str, value: Any, length: int) -> NDArray[np.float64]:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a sequence of {length} numbers, got {value!r}") from None
+    if arr.shape != (length,):
+        raise ValueError(f"{name} must have shape ({length},), got shape {arr.shape}: {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _spd(name: str, value: Any, n: int) -> NDArray[np.float64]:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a {n}×{n} matrix, got {value!r}") from None
+    if arr.shape == (n,):
+        arr = np.diag(arr)
+    if arr.shape != (n, n):
+        raise ValueError(f"{name} must have shape ({n}, {n}) (or ({n},) for a diagonal), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
+    if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
+        raise ValueError(f"{name} must be symmetric, got {arr.tolist()!r}")
+    try:
+        np.linalg.cholesky(arr)
+    except np.linalg.LinAlgError:
+        eig = np.linalg.eigvalsh(arr).min()
+        raise ValueError(
+            f"{name} must be positive definite (smallest eigenvalue {eig:.3g}), got {arr.tolist()!r}"
+        ) from None
+    arr = 0.5 * (arr + arr.T)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class FieldOfView:
+    """The camera's effective sensing area, Eq. (3): an inverted pyramid cut at two heights.
+
+    ``|x| ≤ z·tan_half_x``, ``|y| ≤ z·tan_half_y``, ``z_min ≤ z ≤ z_max`` in the camera frame
+    (origin on the ground robot's camera, z up, metres).
+
+    Parameters
+    ----------
+    tan_half_x, tan_half_y : float
+        ``tan(φ_camera/2)``, ``tan(ψ_camera/2)``; positive.
+    z_min, z_max : float
+        Height band in m, ``0 ≤ z_min < z_max``.
+    """
+
+    tan_half_x: float = 0.2
+    tan_half_y: float = 0.2
+    z_min: float = 16.0
+    z_max: float = 19.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tan_half_x", _positive("FieldOfView.tan_half_x", self.tan_half_x))
+        object.__setattr__(self, "tan_half_y", _positive("FieldOfView.tan_half_y", self.tan_half_y))
+        object.__setattr__(self, "z_min", _finite_scalar("FieldOfView.z_min", self.z_min))
+        object.__setattr__(self, "z_max", _finite_scalar("FieldOfView.z_max", self.z_max))
+        if self.z_min < 0.0:
+            raise ValueError(f"FieldOfView.z_min must be ≥ 0 m, got {self.z_min!r}")
+        if self.z_min >= self.z_max:
+            raise ValueError(
+                f"FieldOfView.z_min must be below z_max, got z_min={self.z_min!r}, z_max={self.z_max!r}"
+            )
+
+    def halfspaces(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Rows ``a_j·p ≤ c_j`` in position coordinates: ``(a, c)`` of shapes (6, 3) and (6,).
+
+        Row order as Eq. (3): ``x``, ``−x``, ``y``, ``−y``, ``z ≤ z_max``, ``−z ≤ −z_min``.
+        """
+        tx, ty = self.tan_half_x, self.tan_half_y
+        a = np.array(
+            [
+                [1.0, 0.0, -tx],
+                [-1.0, 0.0, -tx],
+                [0.0, 1.0, -ty],
+                [0.0, -1.0, -ty],
+                [0.0, 0.0, 1.0],
+                [0.0, 0.0, -1.0],
+            ]
+        )
+        c = np.array([0.0, 0.0, 0.0, 0.0, self.z_max, -self.z_min])
+        return a, c
+
+    def margin(self, position: ArrayLike) -> NDArray[np.float64] | float:
+        """Signed distance in m from ``position`` (…, 3) to the boundary: positive inside.
+
+        Inside, this is the exact Euclidean distance to the nearest face; outside, it is minus the
+        largest distance to a violated face's plane (a lower bound on the true distance's size).
+        """
+        p = np.asarray(position, dtype=float)
+        a, c = self.halfspaces()
+        dist = (c - p @ a.T) / np.linalg.norm(a, axis=1)
+        out = dist.min(axis=-1)
+        return float(out) if np.ndim(out) == 0 else out
+
+    def contains(self, position: ArrayLike) -> bool | NDArray[np.bool_]:
+        """Whether ``position`` (…, 3) is strictly inside."""
+        m = self.margin(position)
+        return bool(m > 0.0) if np.ndim(m) == 0 else m > 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class MPCConfig:
+    """Settings of the barrier MPC (defaults: Table I of the paper, plus the conventions of the README).
+
+    Parameters
+    ----------
+    dt : float
+        Model step ``dT`` in s.
+    horizon : int
+        Prediction horizon ``N`` (steps).
+    Q : array_like, shape (9, 9) or (9,)
+        State weight, symmetric positive definite (a vector means a diagonal). Default
+        ``diag(1, 1, 0.1)`` per axis ``[e, v, I]``.
+    R : array_like, shape (3, 3) or (3,)
+        Input weight, symmetric positive definite. Default ``I``.
+    mu_x, mu_u : float
+        Barrier weights of Eq. (7a) and (7b).
+    fov : FieldOfView
+        Field of view of Eq. (3).
+    reference : array_like, shape (3,)
+        Hover reference in m, strictly inside ``fov``.
+    u_min, u_max : array_like, shape (3,)
+        Input bounds in m/s², ``u_min < u_max`` elementwise.
+    tol : float
+        Stop when ``‖ρ‖₂ ≤ tol``; ``0`` gives the fixed-iteration mode (exactly ``max_iter`` Newton steps).
+    max_iter : int
+        Newton iteration cap per solve.
+    line_search : {"feasible", "paper"}
+        ``"feasible"``: backtrack into the strict interior first, then on the residual (Wang & Boyd);
+        ``"paper"``: Algorithm 1 to the letter (residual only, NaN outside the barrier's domain).
+    restart : bool
+        The paper's restart mechanism in :meth:`BarrierMPC.control`.
+    alpha, beta : float
+        Backtracking parameters, ``0 < alpha < 0.5``, ``0 < beta < 1``.
+    max_backtrack : int
+        Cap on backtracking halvings per Newton step.
+    """
+
+    dt: float = 0.1
+    horizon: int = 10
+    Q: Any = field(default_factory=lambda: np.diag(np.tile(DEFAULT_Q_DIAG, 3)))
+    R: Any = field(default_factory=lambda: DEFAULT_R_DIAG * np.eye(3))
+    mu_x: float = 10.0
+    mu_u: float = 0.6
+    fov: FieldOfView = field(default_factory=FieldOfView)
+    reference: Any = (0.0, 0.0, 17.0)
+    u_min: Any = (-5.0, -5.0, -5.0)
+    u_max: Any = (5.0, 5.0, 7.0)
+    tol: float = 1e-8
+    max_iter: int = 50
+    line_search: Literal["feasible", "paper"] = "feasible"
+    restart: bool = True
+    alpha: float = 0.01
+    beta: float = 0.5
+    max_backtrack: int = 60
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "dt", _positive("MPCConfig.dt", self.dt))
+        s(self, "horizon", _positive_int("MPCConfig.horizon", self.horizon))
+        s(self, "Q", _spd("MPCConfig.Q", self.Q, 9))
+        s(self, "R", _spd("MPCConfig.R", self.R, 3))
+        s(self, "mu_x", _positive("MPCConfig.mu_x", self.mu_x))
+        s(self, "mu_u", _positive("MPCConfig.mu_u", self.mu_u))
+        if isinstance(self.fov, Mapping):
+            s(self, "fov", config_from_mapping(FieldOfView, self.fov, "MPCConfig.fov"))
+        if not isinstance(self.fov, FieldOfView):
+            raise ValueError(f"MPCConfig.fov must be a FieldOfView, got {self.fov!r}")
+        s(self, "reference", _vector("MPCConfig.reference", self.reference, 3))
+        s(self, "u_min", _vector("MPCConfig.u_min", self.u_min, 3))
+        s(self, "u_max", _vector("MPCConfig.u_max", self.u_max, 3))
+        if np.any(self.u_min >= self.u_max):
+            raise ValueError(
+                f"MPCConfig.u_min must be below u_max elementwise, got u_min={self.u_min.tolist()!r}, "
+                f"u_max={self.u_max.tolist()!r}"
+            )
+        if not self.fov.contains(self.reference):
+            raise ValueError(
+                f"MPCConfig.reference must be strictly inside the field of view, got {self.reference.tolist()!r} "
+                f"(margin {self.fov.margin(self.reference):.3g} m)"
+            )
+        tol = _finite_scalar("MPCConfig.tol", self.tol)
+        if tol < 0.0:
+            raise ValueError(f"MPCConfig.tol must be ≥ 0, got {self.tol!r}")
+        s(self, "tol", tol)
+        s(self, "max_iter", _positive_int("MPCConfig.max_iter", self.max_iter))
+        if self.line_search not in ("feasible", "paper"):
+            raise ValueError(f"MPCConfig.line_search must be 'feasible' or 'paper', got {self.line_search!r}")
+        if not isinstance(self.restart, (bool, np.bool_)):
+            raise ValueError(f"MPCConfig.restart must be true or false, got {self.restart!r}")
+        s(self, "restart", bool(self.restart))
+        alpha = _finite_scalar("MPCConfig.alpha", self.alpha)
+        if not 0.0 < alpha < 0.5:
+            raise ValueError(f"MPCConfig.alpha must be in (0, 0.5), got {self.alpha!r}")
+        beta = _finite_scalar("MPCConfig.beta", self.beta)
+        if not 0.0 < beta < 1.0:
+            raise ValueError(f"MPCConfig.beta must be in (0, 1), got {self.beta!r}")
+        s(self, "alpha", alpha)
+        s(self, "beta", beta)
+        s(self, "max_backtrack", _positive_int("MPCConfig.max_backtrack", self.max_backtrack))
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> MPCConfig:
+        """Table I of the paper (with this project's Q, R, z-band and solver defaults)."""
+        base: dict[str, Any] = dict(
+            dt=0.1,
+            horizon=10,
+            mu_x=10.0,
+            mu_u=0.6,
+            fov=FieldOfView(tan_half_x=0.2, tan_half_y=0.2, z_min=16.0, z_max=19.0),
+            reference=(0.0, 0.0, 17.0),
+            u_min=(-5.0, -5.0, -5.0),
+            u_max=(5.0, 5.0, 7.0),
+        )
+        base.update(overrides)
+        return cls(**base)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python form (lists and floats), suitable for JSON or TOML."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, FieldOfView):
+                v = dataclasses.asdict(v)
+            elif isinstance(v, np.ndarray):
+                v = v.tolist()
+            out[f.name] = v
+        return out
+
+
+def _positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if value <= 0:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+T = TypeVar("T")
+
+
+def config_from_mapping(cls: type[T], data: Mapping[str, Any], where: str) -> T:
+    """Build dataclass ``cls`` from ``data``; unknown keys raise ``ValueError`` naming ``where``."""
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where} must be a table, got {data!r}")
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; known: {', '.join(sorted(names))}")
+    kwargs = dict(data)
+    if cls is MPCConfig and "fov" in kwargs and isinstance(kwargs["fov"], Mapping):
+        kwargs["fov"] = config_from_mapping(FieldOfView, kwargs["fov"], f"{where}.fov")
+    return cls(**kwargs)

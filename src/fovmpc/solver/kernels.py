@@ -1,0 +1,417 @@
+"""Numba kernels of Algorithm 1 (infeasible start Newton on the barrier MPC problem).
+
+Arrays in, arrays out; no allocation, logging or dict look-ups inside. Each kernel has a plain NumPy
+twin in :mod:`fovmpc.solver.reference`, and the tests check that they agree.
+
+Notation (design.md §1, §2). Stage ``i = 0 … N−1`` holds the input ``u_i`` (row ``i`` of ``U``), the
+state ``x_{i+1}`` (row ``i`` of ``X``) and the multiplier ``ν_i`` of the dynamics row
+``x_{i+1} − A x_i − B u_i − ω = 0`` (``x_0`` given). Residuals::
+
+    r_u[i] = 2R u_i + μ_u (1/(u_hi − u_i) − 1/(u_i − u_lo)) − Bᵀ ν_i
+    r_x[i] = 2Q x_{i+1} + μ_x Gᵢᵀ (1/s_i) + ν_i − Aᵀ ν_{i+1}          (ν_N = 0)
+    r_p[i] = x_{i+1} − A x_i − B u_i − ω
+    s_i    = b_i − G_i p_{i+1}                                      (p = position error e_x, e_y, e_z)
+
+The barrier is undefined outside its domain: wherever a slack is ≤ 0, the gradient evaluates to NaN,
+so the residual norm is NaN (never the silent extension 1/s for s ≤ 0).
+
+Structure used: ``A_d = blkdiag(a, a, a)``, ``B_d = blkdiag(b, b, b)`` (``dyn`` holds ``a`` in rows 0–2
+and ``b`` in row 3); the state barrier touches only the three position errors (``G`` is m×3 per stage),
+the input barrier is a box (its Hessian is diagonal). The Newton step comes from a Riccati recursion
+(equivalent to the block-tridiagonal Schur complement), O(N) per iteration.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Layout of the integer and float parameter vectors.
+P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA = 0, 1, 2, 3, 4
+I_MAX_ITER, I_MAX_BACKTRACK, I_MODE = 0, 1, 2
+MODE_FEASIBLE, MODE_PAPER = 0, 1
+# Layout of the integer output vector.
+O_STATUS, O_ITER, O_BACKTRACK = 0, 1, 2
+# Status codes (mirror SolveStatus; kept as ints for numba).
+S_SOLVED, S_MAX_ITER, S_NON_FINITE, S_INFEASIBLE, S_STALLED = 0, 1, 2, 3, 4
+
+_NAN = np.nan
+_PAPER_BACKTRACK_CAP = 4000  # β^k underflows to 0 long before this; the paper's loop then ends by itself.
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+
+
+@njit(**_JIT)
+def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, ru, rx, rp, slo, shi, sx):
+    """Slacks and residuals at ``(U, X, V)``; returns ``‖ρ‖₂`` (NaN outside the barrier's domain).
+
+    Shapes: x0, w (9,); U (N, 3); X, V (N, 9); dyn (4, 3); Q2 (9, 9) = 2Q; R2 (3, 3) = 2R;
+    G (N, m, 3); bx (N, m); ubox (2, 3) rows u_lo, u_hi. Outputs ru (N, 3), rx, rp (N, 9),
+    slo, shi (N, 3), sx (N, m).
+    """
+    n = U.shape[0]
+    m = G.shape[1]
+    b0 = dyn[3, 0]
+    b1 = dyn[3, 1]
+    b2 = dyn[3, 2]
+    acc = 0.0
+    for i in range(n):
+        # --- input stage: gradient of u'Ru − μ_u Σ ln(slack), minus Bᵀν
+        for k in range(3):
+            lo = U[i, k] - ubox[0, k]
+            hi = ubox[1, k] - U[i, k]
+            slo[i, k] = lo
+            shi[i, k] = hi
+            if lo > 0.0 and hi > 0.0:
+                g = mu_u * (1.0 / hi - 1.0 / lo)
+            else:
+                g = _NAN
+            for l in range(3):
+                g += R2[k, l] * U[i, l]
+            g -= b0 * V[i, 3 * k] + b1 * V[i, 3 * k + 1] + b2 * V[i, 3 * k + 2]
+            ru[i, k] = g
+            acc += g * g
+        # --- state stage: 2Qx + ν_i − Aᵀν_{i+1} + μ_x Gᵀ(1/s)
+        for r in range(9):
+            g = V[i, r]
+            for c in range(9):
+                g += Q2[r, c] * X[i, c]
+            if i + 1 < n:
+                blk = 3 * (r // 3)
+                rr = r - blk
+                g -= dyn[0, rr] * V[i + 1, blk] + dyn[1, rr] * V[i + 1, blk + 1] + dyn[2, rr] * V[i + 1, blk + 2]
+            rx[i, r] = g
+        for j in range(m):
+            s = bx[i, j] - (G[i, j, 0] * X[i, 0] + G[i, j, 1] * X[i, 3] + G[i, j, 2] * X[i, 6])
+            sx[i, j] = s
+            if s > 0.0:
+                inv = mu_x / s
+            else:
+                inv = _NAN
+            rx[i, 0] += G[i, j, 0] * inv
+            rx[i, 3] += G[i, j, 1] * inv
+            rx[i, 6] += G[i, j, 2] * inv
+        for r in range(9):
+            acc += rx[i, r] * rx[i, r]
+        # --- dynamics: x_{i+1} − A x_i − B u_i − ω
+        for blk in range(0, 9, 3):
+            for rr in range(3):
+                if i == 0:
+                    ax = dyn[rr, 0] * x0[blk] + dyn[rr, 1] * x0[blk + 1] + dyn[rr, 2] * x0[blk + 2]
+                else:
+                    ax = dyn[rr, 0] * X[i - 1, blk] + dyn[rr, 1] * X[i - 1, blk + 1] + dyn[rr, 2] * X[i - 1, blk + 2]
+                e = X[i, blk + rr] - ax - dyn[3, rr] * U[i, blk // 3] - w[blk + rr]
+                rp[i, blk + rr] = e
+                acc += e * e
+    return math.sqrt(acc)
+
+
+@njit(**_JIT)
+def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, K, kk, Hp, P, Pn, tmp):
+    """Newton step of Eq. (11) by a Riccati recursion over the stages.
+
+    Solves ``[Φ Mᵀ; M 0][Δz; Δν] = −[r_d; r_p]`` with Φ the block-diagonal Hessian at the slacks
+    ``slo, shi, sx`` (all positive). Outputs dU (N, 3), dX, dV (N, 9). Work arrays: K (N, 3, 9),
+    kk (N, 3), Hp (N, 3, 3), P, Pn (9, 9), tmp (≥ 64,).
+    """
+    n = dU.shape[0]
+    m = G.shape[1]
+    # barrier Hessian of the positions per stage: μ_x Gᵀ diag(1/s²) G
+    for i in range(n):
+        for a in range(3):
+            for b in range(3):
+                Hp[i, a, b] = 0.0
+        for j in range(m):
+            q = mu_x / (sx[i, j] * sx[i, j])
+            for a in range(3):
+                ga = q * G[i, j, a]
+                for b in range(3):
+                    Hp[i, a, b] += ga * G[i, j, b]
+    # terminal cost-to-go: P = 2Q + Hp, p = r_x
+    for r in range(9):
+        for c in range(9):
+            P[r, c] = Q2[r, c]
+    for a in range(3):
+        for b in range(3):
+            P[3 * a, 3 * b] += Hp[n - 1, a, b]
+    pc = tmp[0:9]  # P c + p
+    bp = tmp[9:36].reshape((3, 9))  # Bᵀ P
+    hux = tmp[36:63].reshape((3, 9))
+    for r in range(9):
+        tmp[63 + r] = rx[n - 1, r]  # p
+    p = tmp[63:72]
+    huu = tmp[72:81].reshape((3, 3))
+    hu = tmp[81:84]
+    lch = tmp[84:93].reshape((3, 3))
+    for i in range(n - 1, -1, -1):
+        # pc = P c + p with c = −r_p[i]
+        for r in range(9):
+            acc = p[r]
+            for c in range(9):
+                acc -= P[r, c] * rp[i, c]
+            pc[r] = acc
+        # Bᵀ P (3×9): row k = bᵀ P[3k:3k+3, :]
+        for k in range(3):
+            for c in range(9):
+                bp[k, c] = dyn[3, 0] * P[3 * k, c] + dyn[3, 1] * P[3 * k + 1, c] + dyn[3, 2] * P[3 * k + 2, c]
+        # H_uu = R̃ + Bᵀ P B,  h_u = r_u + Bᵀ(P c + p),  H_ux = Bᵀ P A
+        for k in range(3):
+            for l in range(3):
+                huu[k, l] = R2[k, l] + bp[k, 3 * l] * dyn[3, 0] + bp[k, 3 * l + 1] * dyn[3, 1] + bp[k, 3 * l + 2] * dyn[3, 2]
+            huu[k, k] += mu_u * (1.0 / (slo[i, k] * slo[i, k]) + 1.0 / (shi[i, k] * shi[i, k]))
+            hu[k] = ru[i, k] + dyn[3, 0] * pc[3 * k] + dyn[3, 1] * pc[3 * k + 1] + dyn[3, 2] * pc[3 * k + 2]
+            for blk in range(0, 9, 3):
+                for cc in range(3):
+                    hux[k, blk + cc] = bp[k, blk] * dyn[0, cc] + bp[k, blk + 1] * dyn[1, cc] + bp[k, blk + 2] * dyn[2, cc]
+        # Cholesky of H_uu (3×3), then K = −H_uu⁻¹ H_ux, k = −H_uu⁻¹ h_u
+        l00 = math.sqrt(huu[0, 0])
+        l10 = huu[1, 0] / l00
+        l20 = huu[2, 0] / l00
+        l11 = math.sqrt(huu[1, 1] - l10 * l10)
+        l21 = (huu[2, 1] - l20 * l10) / l11
+        l22 = math.sqrt(huu[2, 2] - l20 * l20 - l21 * l21)
+        lch[0, 0] = l00
+        lch[1, 0] = l10
+        lch[2, 0] = l20
+        lch[1, 1] = l11
+        lch[2, 1] = l21
+        lch[2, 2] = l22
+        for c in range(10):
+            if c < 9:
+                y0 = hux[0, c]
+                y1 = hux[1, c]
+                y2 = hux[2, c]
+            else:
+                y0 = hu[0]
+                y1 = hu[1]
+                y2 = hu[2]
+            y0 = y0 / l00
+            y1 = (y1 - l10 * y0) / l11
+            y2 = (y2 - l20 * y0 - l21 * y1) / l22
+            z2 = y2 / l22
+            z1 = (y1 - l21 * z2) / l11
+            z0 = (y0 - l10 * z1 - l20 * z2) / l00
+            if c < 9:
+                K[i, 0, c] = -z0
+                K[i, 1, c] = -z1
+                K[i, 2, c] = -z2
+            else:
+                kk[i, 0] = -z0
+                kk[i, 1] = -z1
+                kk[i, 2] = -z2
+        if i == 0:
+            break
+        # P' = 2Q + Hp[i−1] + AᵀPA + H_uxᵀ K ;  p' = r_x[i−1] + Aᵀ(Pc + p) + H_uxᵀ k
+        # Pn ← P A (block-diagonal A: columns of each axis block mix only inside it)
+        for r in range(9):
+            for blk in range(0, 9, 3):
+                for cc in range(3):
+                    Pn[r, blk + cc] = P[r, blk] * dyn[0, cc] + P[r, blk + 1] * dyn[1, cc] + P[r, blk + 2] * dyn[2, cc]
+        # P ← Aᵀ Pn + 2Q + H_uxᵀ K
+        for blk in range(0, 9, 3):
+            for rr in range(3):
+                for c in range(9):
+                    acc = dyn[0, rr] * Pn[blk, c] + dyn[1, rr] * Pn[blk + 1, c] + dyn[2, rr] * Pn[blk + 2, c]
+                    acc += Q2[blk + rr, c]
+                    acc += hux[0, blk + rr] * K[i, 0, c] + hux[1, blk + rr] * K[i, 1, c] + hux[2, blk + rr] * K[i, 2, c]
+                    P[blk + rr, c] = acc
+        for a in range(3):
+            for b in range(3):
+                P[3 * a, 3 * b] += Hp[i - 1, a, b]
+        for r in range(9):
+            for c in range(r + 1, 9):
+                s = 0.5 * (P[r, c] + P[c, r])
+                P[r, c] = s
+                P[c, r] = s
+        for blk in range(0, 9, 3):
+            for rr in range(3):
+                r = blk + rr
+                acc = rx[i - 1, r] + dyn[0, rr] * pc[blk] + dyn[1, rr] * pc[blk + 1] + dyn[2, rr] * pc[blk + 2]
+                acc += hux[0, r] * kk[i, 0] + hux[1, r] * kk[i, 1] + hux[2, r] * kk[i, 2]
+                p[r] = acc
+    # forward pass: δu_i = K_i δx_i + k_i, δx_{i+1} = A δx_i + B δu_i − r_p[i]
+    for i in range(n):
+        for k in range(3):
+            acc = kk[i, k]
+            if i > 0:
+                for c in range(9):
+                    acc += K[i, k, c] * dX[i - 1, c]
+            dU[i, k] = acc
+        for blk in range(0, 9, 3):
+            for rr in range(3):
+                acc = dyn[3, rr] * dU[i, blk // 3] - rp[i, blk + rr]
+                if i > 0:
+                    acc += dyn[rr, 0] * dX[i - 1, blk] + dyn[rr, 1] * dX[i - 1, blk + 1] + dyn[rr, 2] * dX[i - 1, blk + 2]
+                dX[i, blk + rr] = acc
+    # multipliers: Δν_i = −(Φ_x δx_{i+1} + r_x[i]) + Aᵀ Δν_{i+1}
+    for i in range(n - 1, -1, -1):
+        for r in range(9):
+            acc = -rx[i, r]
+            for c in range(9):
+                acc -= Q2[r, c] * dX[i, c]
+            if i + 1 < n:
+                blk = 3 * (r // 3)
+                rr = r - blk
+                acc += dyn[0, rr] * dV[i + 1, blk] + dyn[1, rr] * dV[i + 1, blk + 1] + dyn[2, rr] * dV[i + 1, blk + 2]
+            dV[i, r] = acc
+        for a in range(3):
+            acc = 0.0
+            for b in range(3):
+                acc += Hp[i, a, b] * dX[i, 3 * b]
+            dV[i, 3 * a] -= acc
+
+
+@njit(**_JIT)
+def strictly_inside(U, X, G, bx, ubox):
+    """Whether every input is strictly inside its box and every position strictly inside the FOV."""
+    n = U.shape[0]
+    m = G.shape[1]
+    for i in range(n):
+        for k in range(3):
+            if not (U[i, k] - ubox[0, k] > 0.0 and ubox[1, k] - U[i, k] > 0.0):
+                return False
+        for j in range(m):
+            s = bx[i, j] - (G[i, j, 0] * X[i, 0] + G[i, j, 1] * X[i, 3] + G[i, j, 2] * X[i, 6])
+            if not s > 0.0:
+                return False
+    return True
+
+
+@njit(**_JIT)
+def simulate(x0, w, U, dyn, X):
+    """Forward simulation ``X[i] = A X[i−1] + B U[i] + ω`` from ``x0`` (dynamically consistent states)."""
+    n = U.shape[0]
+    for i in range(n):
+        for blk in range(0, 9, 3):
+            for rr in range(3):
+                if i == 0:
+                    ax = dyn[rr, 0] * x0[blk] + dyn[rr, 1] * x0[blk + 1] + dyn[rr, 2] * x0[blk + 2]
+                else:
+                    ax = dyn[rr, 0] * X[i - 1, blk] + dyn[rr, 1] * X[i - 1, blk + 1] + dyn[rr, 2] * X[i - 1, blk + 2]
+                X[i, blk + rr] = ax + dyn[3, rr] * U[i, blk // 3] + w[blk + rr]
+
+
+@njit(**_JIT)
+def _trial(U, X, V, dU, dX, dV, d, tU, tX, tV):
+    n = U.shape[0]
+    for i in range(n):
+        for k in range(3):
+            tU[i, k] = U[i, k] + d * dU[i, k]
+        for r in range(9):
+            tX[i, r] = X[i, r] + d * dX[i, r]
+            tV[i, r] = V[i, r] + d * dV[i, r]
+
+
+@njit(**_JIT)
+def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, out_f):
+    """Algorithm 1 in place on ``(U, X, V)``; writes status, iterations, backtracks and ``‖ρ‖``.
+
+    ``fw`` is the float workspace of :func:`workspace_size`; ``iw`` is unused but reserved. With
+    ``ipar[I_MODE] == MODE_PAPER`` the line search is the paper's
+    ``while ‖ρ(z + dΔz, η + dΔη)‖ > (1 − αd)‖ρ(z, η)‖: d ← βd`` (an undefined, NaN, trial ends the loop
+    and is taken); with ``MODE_FEASIBLE`` the step is first cut until the trial is strictly inside.
+    """
+    n = U.shape[0]
+    m = G.shape[1]
+    mu_x = par[P_MU_X]
+    mu_u = par[P_MU_U]
+    tol = par[P_TOL]
+    alpha = par[P_ALPHA]
+    beta = par[P_BETA]
+    max_iter = ipar[I_MAX_ITER]
+    max_bt = ipar[I_MAX_BACKTRACK]
+    paper = ipar[I_MODE] == MODE_PAPER
+
+    o = 0
+    ru = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
+    rx = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
+    rp = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
+    slo = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
+    shi = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
+    sx = fw[o : o + m * n].reshape((n, m)); o += m * n
+    tru = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
+    trx = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
+    trp = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
+    tslo = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
+    tshi = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
+    tsx = fw[o : o + m * n].reshape((n, m)); o += m * n
+    tU = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
+    tX = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
+    tV = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
+    dU = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
+    dX = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
+    dV = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
+    K = fw[o : o + 27 * n].reshape((n, 3, 9)); o += 27 * n
+    kk = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
+    Hp = fw[o : o + 9 * n].reshape((n, 3, 3)); o += 9 * n
+    P = fw[o : o + 81].reshape((9, 9)); o += 81
+    Pn = fw[o : o + 81].reshape((9, 9)); o += 81
+    tmp = fw[o : o + 96]; o += 96
+
+    res = evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, ru, rx, rp, slo, shi, sx)
+    it = 0
+    backtracks = 0
+    status = S_MAX_ITER
+    while res > tol:  # NaN > tol is False: an undefined point ends the loop, as in the paper
+        if it >= max_iter:
+            break
+        direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, K, kk, Hp, P, Pn, tmp)
+        d = 1.0
+        nb = 0
+        _trial(U, X, V, dU, dX, dV, d, tU, tX, tV)
+        if not paper:  # first cut the step until the trial is strictly inside (Wang & Boyd)
+            while not strictly_inside(tU, tX, G, bx, ubox):
+                d *= beta
+                nb += 1
+                if nb > max_bt:
+                    break
+                _trial(U, X, V, dU, dX, dV, d, tU, tX, tV)
+            if nb > max_bt:
+                status = S_STALLED
+                break
+        tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx)
+        cap = _PAPER_BACKTRACK_CAP if paper else max_bt
+        while tres > (1.0 - alpha * d) * res:
+            d *= beta
+            nb += 1
+            if nb > cap:
+                break
+            _trial(U, X, V, dU, dX, dV, d, tU, tX, tV)
+            tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx)
+        backtracks += nb
+        if nb > cap:
+            status = S_STALLED
+            break
+        # accept the trial
+        U[:, :] = tU
+        X[:, :] = tX
+        V[:, :] = tV
+        ru[:, :] = tru
+        rx[:, :] = trx
+        rp[:, :] = trp
+        slo[:, :] = tslo
+        shi[:, :] = tshi
+        sx[:, :] = tsx
+        res = tres
+        it += 1
+    if res <= tol:
+        status = S_SOLVED
+    elif not math.isfinite(res):
+        status = S_NON_FINITE
+    out_i[O_STATUS] = status
+    out_i[O_ITER] = it
+    out_i[O_BACKTRACK] = backtracks
+    out_f[0] = res
+
+
+def workspace_size(horizon: int, n_fov_rows: int) -> int:
+    """Length of the float workspace ``fw`` that :func:`newton` needs."""
+    n, m = horizon, n_fov_rows
+    per_stage = 3 + 9 + 9 + 3 + 3 + m  # residuals and slacks
+    per_stage *= 2  # current and trial
+    per_stage += 3 + 9 + 9  # trial iterate
+    per_stage += 3 + 9 + 9  # step
+    per_stage += 27 + 3 + 9  # K, k, Hp
+    return n * per_stage + 81 + 81 + 96

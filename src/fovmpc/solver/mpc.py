@@ -1,0 +1,359 @@
+"""The barrier MPC controller: one solve (Algorithm 1), and the closed-loop step with warm start and the
+paper's restart mechanism."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..config import MPCConfig
+from ..constraints import fov_constraints, input_constraints
+from ..model import NU, NX, POS, DiscreteModel, discrete_model
+from . import kernels as kn
+from . import reference as ref
+from .status import FallbackReason, SolveStatus
+
+__all__ = ["BarrierMPC", "SolveResult", "ControlResult", "Guess"]
+
+F = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Guess:
+    """A starting point for Algorithm 1: inputs (N, 3) and states (N, 9). The multipliers always start
+    at zero (Algorithm 1, line 5)."""
+
+    inputs: F
+    states: F
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """Outcome of one call of Algorithm 1.
+
+    Attributes
+    ----------
+    inputs : ndarray, shape (N, 3)
+        ``u_0 … u_{N−1}`` in m/s².
+    states : ndarray, shape (N, 9)
+        ``x_1 … x_N`` (error state).
+    duals : ndarray, shape (N, 9)
+        Multipliers ``η`` of the dynamics rows.
+    status : SolveStatus
+    iterations : int
+        Newton steps taken.
+    residual : float
+        ``‖ρ‖₂`` at the returned point (NaN outside the barrier's domain).
+    backtracks : int
+        Total line-search halvings.
+    solve_time_s : float
+        Wall time of the call in s.
+    phase1 : bool
+        Whether a phase-I problem supplied the starting point.
+    """
+
+    inputs: F
+    states: F
+    duals: F
+    status: SolveStatus
+    iterations: int
+    residual: float
+    backtracks: int
+    solve_time_s: float
+    phase1: bool = False
+
+    @property
+    def success(self) -> bool:
+        """``status == SOLVED``."""
+        return self.status == SolveStatus.SOLVED
+
+
+@dataclass(frozen=True)
+class ControlResult:
+    """Outcome of one closed-loop step :meth:`BarrierMPC.control`.
+
+    Attributes
+    ----------
+    u : ndarray, shape (3,)
+        Input to apply now, m/s² (always finite).
+    solve : SolveResult
+        This step's solve.
+    fallback : bool
+        Whether ``u`` is not the fresh plan's first input.
+    reason : FallbackReason
+    plan_age : int
+        Steps since the plan that supplied ``u`` was computed (0 for a fresh plan).
+    """
+
+    u: F
+    solve: SolveResult
+    fallback: bool
+    reason: FallbackReason
+    plan_age: int
+
+
+class BarrierMPC:
+    """Barrier MPC of the paper, Eq. (5)–(11), solved by Algorithm 1.
+
+    Build once (allocates every buffer), then call :meth:`solve` or :meth:`control` each step.
+
+    Parameters
+    ----------
+    config : MPCConfig
+    backend : {"numba", "numpy"}
+        ``"numba"``: the compiled kernels; ``"numpy"``: their plain NumPy twins (the reference solver).
+    """
+
+    def __init__(self, config: MPCConfig | None = None, backend: Literal["numba", "numpy"] = "numba") -> None:
+        self.config = cfg = config if config is not None else MPCConfig()
+        if backend not in ("numba", "numpy"):
+            raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
+        self.backend = backend
+        self._k = kn if backend == "numba" else ref
+        self.model: DiscreteModel = discrete_model(cfg.dt)
+        n = cfg.horizon
+        self.N = n
+        self.f_x, self.b_x = fov_constraints(cfg.fov, cfg.reference)
+        self.f_u, self.b_u = input_constraints(cfg.u_min, cfg.u_max)
+        m = self.f_x.shape[0]
+        self._dyn = np.vstack([self.model.A[:3, :3], self.model.B[:3, 0]])
+        self._Q2 = np.ascontiguousarray(2.0 * cfg.Q)
+        self._R2 = np.ascontiguousarray(2.0 * cfg.R)
+        self._G = np.ascontiguousarray(np.repeat(self.f_x[None, :, POS], n, axis=0))
+        self._bx = np.ascontiguousarray(np.repeat(self.b_x[None, :], n, axis=0))
+        self._ubox = np.vstack([cfg.u_min, cfg.u_max])
+        self._par = np.zeros(5)
+        self._par[kn.P_MU_X] = cfg.mu_x
+        self._par[kn.P_MU_U] = cfg.mu_u
+        self._par[kn.P_TOL] = cfg.tol
+        self._par[kn.P_ALPHA] = cfg.alpha
+        self._par[kn.P_BETA] = cfg.beta
+        self._ipar = np.zeros(3, dtype=np.int64)
+        self._ipar[kn.I_MAX_ITER] = cfg.max_iter
+        self._ipar[kn.I_MAX_BACKTRACK] = cfg.max_backtrack
+        self._ipar[kn.I_MODE] = kn.MODE_PAPER if cfg.line_search == "paper" else kn.MODE_FEASIBLE
+        self._paper = cfg.line_search == "paper"
+        self._fw = np.zeros(kn.workspace_size(n, m))
+        self._iw = np.zeros(1, dtype=np.int64)
+        self._out_i = np.zeros(3, dtype=np.int64)
+        self._out_f = np.zeros(1)
+        self._U = np.zeros((n, NU))
+        self._X = np.zeros((n, NX))
+        self._V = np.zeros((n, NX))
+        self._Xsim = np.zeros((n, NX))
+        self._zero_w = np.zeros(NX)
+        # The hover input: zero if strictly inside the box, else the box's middle.
+        mid = 0.5 * (cfg.u_min + cfg.u_max)
+        self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
+        self._phase1 = _PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max)
+        self.reset()
+
+    # ------------------------------------------------------------------ closed loop
+    def reset(self) -> None:
+        """Forget the warm start and the stored plan (next :meth:`control` starts cold)."""
+        self._guess: Guess | None = None
+        self._plan: F | None = None
+        self._plan_age = 0
+
+    def cold_guess(self) -> Guess:
+        """The zero guess: hover inputs and the reference state (strictly inside by construction)."""
+        n = self.N
+        return Guess(np.tile(self.u_hover, (n, 1)), np.zeros((n, NX)))
+
+    @property
+    def warm_guess(self) -> Guess | None:
+        """The stored guess the next :meth:`control` call starts from (None before the first success)."""
+        return self._guess
+
+    def control(self, x0: ArrayLike, w: ArrayLike | None = None) -> ControlResult:
+        """One closed-loop step: warm-started solve, restart mechanism, input to apply now.
+
+        Parameters
+        ----------
+        x0 : array_like, shape (9,)
+            Current error state.
+        w : array_like, shape (9,), optional
+            Disturbance ``ω`` held over the horizon (default zeros).
+        """
+        res = self.solve(x0, w, self._guess)
+        ok = self._acceptable(res)
+        if self.config.restart:
+            if ok:
+                self._guess = _shift(res)
+                self._plan = res.inputs
+                self._plan_age = 0
+                return ControlResult(res.inputs[0].copy(), res, False, FallbackReason.NONE, 0)
+            # failure: keep the stored guess; apply what the last good plan scheduled for now
+            if self._plan is None:
+                return ControlResult(self.u_hover.copy(), res, True, FallbackReason.NO_PLAN, 0)
+            self._plan_age += 1
+            age = self._plan_age
+            u = self._plan[min(age, self.N - 1)].copy()
+            return ControlResult(u, res, True, FallbackReason.SOLVER_FAILED, age)
+        # no restart: the shifted result, good or bad, is the next guess (no hidden repair)
+        self._guess = _shift(res)
+        u0 = res.inputs[0]
+        if not np.all(np.isfinite(u0)):
+            return ControlResult(self.u_hover.copy(), res, True, FallbackReason.NON_FINITE_INPUT, 0)
+        return ControlResult(u0.copy(), res, False, FallbackReason.NONE, 0)
+
+    def _acceptable(self, res: SolveResult) -> bool:
+        """The restart mechanism's check: converged, finite, every input and state strictly inside."""
+        if res.status != SolveStatus.SOLVED:
+            fixed_iter = self.config.tol == 0.0 and res.status in (SolveStatus.MAX_ITER, SolveStatus.STALLED)
+            if not fixed_iter:
+                return False
+        if not (np.all(np.isfinite(res.inputs)) and np.all(np.isfinite(res.states))):
+            return False
+        return bool(kn.strictly_inside(res.inputs, res.states, self._G, self._bx, self._ubox))
+
+    # ------------------------------------------------------------------ one solve
+    def solve(self, x0: ArrayLike, w: ArrayLike | None = None, guess: Guess | None = None) -> SolveResult:
+        """One call of Algorithm 1 from ``guess`` (default: the cold guess).
+
+        With ``line_search="paper"`` the guess is used exactly as given. With ``"feasible"``, the
+        guess's inputs are forward-simulated from ``x0`` (a dynamically consistent start, so the
+        iteration cannot stall on the dynamics residual); if that trajectory is not strictly inside,
+        a phase-I linear program finds the most interior trajectory, or proves that none exists
+        (status ``INFEASIBLE``).
+
+        Parameters
+        ----------
+        x0 : array_like, shape (9,)
+            Current error state.
+        w : array_like, shape (9,), optional
+            Disturbance ``ω`` held over the horizon.
+        guess : Guess, optional
+        """
+        t0 = time.perf_counter()
+        x0a = _checked(x0, "x0")
+        wa = self._zero_w if w is None else _checked(w, "w")
+        g = self.cold_guess() if guess is None else guess
+        U, X, V = self._U, self._X, self._V
+        if np.shape(g.inputs) != U.shape or np.shape(g.states) != X.shape:
+            raise ValueError(
+                f"guess must hold inputs of shape {U.shape} and states of shape {X.shape}, got "
+                f"{np.shape(g.inputs)} and {np.shape(g.states)}"
+            )
+        U[:] = g.inputs
+        X[:] = g.states
+        V[:] = 0.0  # Algorithm 1, line 5: η = 0
+        phase1 = False
+        k = self._k
+        if not self._paper:
+            if not np.all(np.isfinite(U)):
+                U[:] = self.u_hover
+            np.clip(U, self._phase1.u_lo_inner, self._phase1.u_hi_inner, out=U)
+            k.simulate(x0a, wa, U, self._dyn, self._Xsim)
+            if k.strictly_inside(U, self._Xsim, self._G, self._bx, self._ubox):
+                X[:] = self._Xsim
+            else:
+                phase1 = True
+                if not self._phase1.solve(x0a, wa, U):
+                    return SolveResult(
+                        U.copy(), self._Xsim.copy(), V.copy(), SolveStatus.INFEASIBLE, 0, float("nan"), 0,
+                        time.perf_counter() - t0, True,
+                    )
+                k.simulate(x0a, wa, U, self._dyn, X)
+        k.newton(
+            x0a, wa, U, X, V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox,
+            self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
+        )
+        status = SolveStatus(int(self._out_i[kn.O_STATUS]))
+        return SolveResult(
+            U.copy(), X.copy(), V.copy(), status, int(self._out_i[kn.O_ITER]), float(self._out_f[0]),
+            int(self._out_i[kn.O_BACKTRACK]), time.perf_counter() - t0, phase1,
+        )
+
+    # ------------------------------------------------------------------ diagnostics
+    def objective(self, x0: ArrayLike, res: SolveResult | Guess) -> float:
+        """Barrier objective of Eq. (5) at a plan (NaN outside the domain)."""
+        U, X = res.inputs, res.states
+        cfg = self.config
+        sx = self.b_x - X @ self.f_x.T
+        su = self.b_u - U @ self.f_u.T
+        if np.any(sx <= 0) or np.any(su <= 0):
+            return float("nan")
+        quad = np.einsum("ij,jk,ik->", X, cfg.Q, X) + np.einsum("ij,jk,ik->", U, cfg.R, U)
+        return float(quad - cfg.mu_x * np.log(sx).sum() - cfg.mu_u * np.log(su).sum())
+
+
+def _checked(v: ArrayLike, name: str) -> F:
+    a = np.asarray(v, dtype=np.float64)
+    if a.shape != (NX,):
+        raise ValueError(f"{name} must have shape (9,), got shape {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name} must be finite, got {a.tolist()!r}")
+    return a
+
+
+def _shift(res: SolveResult) -> Guess:
+    """Warm start: drop stage 0, repeat the last stage."""
+    U = np.vstack([res.inputs[1:], res.inputs[-1:]])
+    X = np.vstack([res.states[1:], res.states[-1:]])
+    return Guess(U, X)
+
+
+class _PhaseOne:
+    """Phase I: the most interior trajectory, by a linear program over the inputs.
+
+    maximise t  s.t.  a_jᵀ p_{i+1}(U) + ‖a_j‖ t ≤ c_j,  u_lo + t ≤ u_i ≤ u_hi − t,  t ≤ t_max,
+    with the states eliminated through the dynamics. A strictly feasible trajectory exists iff t* > 0.
+    """
+
+    def __init__(self, model: DiscreteModel, n: int, g: F, b: F, u_lo: F, u_hi: F) -> None:
+        A, B = model.A, model.B
+        self.n = n
+        width = u_hi - u_lo
+        self.u_lo_inner = u_lo + 1e-6 * width
+        self.u_hi_inner = u_hi - 1e-6 * width
+        self.u_lo, self.u_hi = u_lo, u_hi
+        # p_{i+1} = Sx_i x0 + Sw_i w + Σ_k Su_{i,k} u_k   (positions only)
+        Apow = [np.eye(NX)]
+        for _ in range(n):
+            Apow.append(A @ Apow[-1])
+        self.Sx = np.stack([Apow[i + 1][POS] for i in range(n)])  # (n, 3, 9)
+        acc = np.zeros((NX, NX))
+        Sw = []
+        for i in range(n):
+            acc = acc + Apow[i]
+            Sw.append(acc[POS].copy())
+        self.Sw = np.stack(Sw)  # (n, 3, 9)
+        Su = np.zeros((n, 3, n * NU))
+        for i in range(n):
+            for k in range(i + 1):
+                Su[i, :, NU * k : NU * (k + 1)] = (Apow[i - k] @ B)[POS]
+        m = g.shape[0]
+        norms = np.linalg.norm(g, axis=1)
+        rows_x = np.einsum("jp,ipv->ijv", g, Su).reshape(n * m, n * NU)
+        a_x = np.hstack([rows_x, np.tile(norms, n)[:, None]])
+        eye = np.eye(n * NU)
+        ones = np.ones((n * NU, 1))
+        a_u = np.vstack([np.hstack([eye, ones]), np.hstack([-eye, ones])])
+        self.A_ub = np.vstack([a_x, a_u])
+        self._g, self._b, self._m = g, b, m
+        self._bu = np.concatenate([np.tile(u_hi, n), -np.tile(u_lo, n)])
+        self._t_max = 0.25 * float(width.min())
+        self._c = np.zeros(n * NU + 1)
+        self._c[-1] = -1.0
+
+    def solve(self, x0: F, w: F, U: F) -> bool:
+        """Write the most interior inputs into ``U`` (N, 3); return whether they are strictly feasible."""
+        from scipy.optimize import linprog
+
+        n, m = self.n, self._m
+        p_free = self.Sx @ x0 + self.Sw @ w  # (n, 3)
+        b_x = (self._b[None, :] - p_free @ self._g.T).reshape(n * m)
+        b_ub = np.concatenate([b_x, self._bu])
+        bounds = [(None, None)] * (n * NU) + [(None, self._t_max)]
+        sol = linprog(self._c, A_ub=self.A_ub, b_ub=b_ub, bounds=bounds, method="highs")
+        if sol.status != 0 or sol.x is None or not sol.x[-1] > 0.0:
+            return False
+        t = sol.x[-1]
+        # keep a safety factor from the LP's vertex: use the point at the certified margin
+        U[:] = sol.x[:-1].reshape(n, NU)
+        return bool(t > 1e-9)

@@ -1,0 +1,163 @@
+"""Plain NumPy twins of the numba kernels in :mod:`fovmpc.solver.kernels`.
+
+Same algorithm, written with dense matrices (``A_d`` 9×9, ``B_d`` 9×3, ``np.linalg.solve``) instead of
+the kernels' unrolled block structure. They are slow and allocate freely; the tests compare them with
+the kernels, and :class:`fovmpc.BarrierMPC` can run on them (``backend="numpy"``) as the reference
+solver of the benchmark.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import kernels as kn
+
+F = NDArray[np.float64]
+
+
+def _dense(dyn: F) -> tuple[F, F]:
+    a, b = dyn[:3], dyn[3]
+    A = np.kron(np.eye(3), a)
+    B = np.kron(np.eye(3), b.reshape(3, 1))
+    return A, B
+
+
+def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, ru, rx, rp, slo, shi, sx) -> float:
+    """Twin of :func:`fovmpc.solver.kernels.evaluate` (same outputs, written in place)."""
+    A, B = _dense(dyn)
+    n = U.shape[0]
+    slo[:] = U - ubox[0]
+    shi[:] = ubox[1] - U
+    pos = X[:, [0, 3, 6]]
+    sx[:] = bx - np.einsum("ijk,ik->ij", G, pos)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inside_u = (slo > 0) & (shi > 0)
+        gu = np.where(inside_u, mu_u * (1.0 / shi - 1.0 / slo), np.nan)
+        gx = np.where(sx > 0, mu_x / sx, np.nan)
+    ru[:] = U @ R2.T + gu - V @ B
+    v_next = np.vstack([V[1:], np.zeros((1, 9))])
+    rx[:] = X @ Q2.T + V - v_next @ A
+    rx[:, [0, 3, 6]] += np.einsum("ijk,ij->ik", G, gx)
+    x_prev = np.vstack([x0[None, :], X[:-1]])
+    rp[:] = X - x_prev @ A.T - U @ B.T - w
+    return float(np.sqrt(np.sum(ru**2) + np.sum(rx**2) + np.sum(rp**2))) if n else 0.0
+
+
+def hessian_blocks(dyn: F, Q2: F, R2: F, G: F, mu_x: float, mu_u: float, slo: F, shi: F, sx: F) -> tuple[F, F]:
+    """Per-stage Hessian blocks ``R̃_i`` (N, 3, 3) and ``Q̃_i`` (N, 9, 9) of the barrier objective."""
+    n = slo.shape[0]
+    Rt = np.repeat(R2[None], n, axis=0).copy()
+    Rt[:, range(3), range(3)] += mu_u * (1.0 / slo**2 + 1.0 / shi**2)
+    Qt = np.repeat(Q2[None], n, axis=0).copy()
+    Hp = np.einsum("ijk,ij,ijl->ikl", G, mu_x / sx**2, G)
+    Qt[np.ix_(range(n), [0, 3, 6], [0, 3, 6])] += Hp
+    return Rt, Qt
+
+
+def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, *work) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.direction`: the same Riccati recursion, dense."""
+    A, B = _dense(dyn)
+    n = dU.shape[0]
+    Rt, Qt = hessian_blocks(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx)
+    Ks = np.zeros((n, 3, 9))
+    ks = np.zeros((n, 3))
+    P = Qt[n - 1].copy()
+    p = rx[n - 1].copy()
+    for i in range(n - 1, -1, -1):
+        c = -rp[i]
+        huu = Rt[i] + B.T @ P @ B
+        hux = B.T @ P @ A
+        hu = ru[i] + B.T @ (P @ c + p)
+        Ks[i] = -np.linalg.solve(huu, hux)
+        ks[i] = -np.linalg.solve(huu, hu)
+        if i > 0:
+            p = rx[i - 1] + A.T @ (P @ c + p) + hux.T @ ks[i]
+            P = Qt[i - 1] + A.T @ P @ A + hux.T @ Ks[i]
+            P = 0.5 * (P + P.T)
+    dx = np.zeros(9)
+    for i in range(n):
+        du = Ks[i] @ dx + ks[i]
+        dx = A @ dx + B @ du - rp[i]
+        dU[i] = du
+        dX[i] = dx
+    dv = np.zeros(9)
+    for i in range(n - 1, -1, -1):
+        dv = -(Qt[i] @ dX[i] + rx[i]) + A.T @ dv
+        dV[i] = dv
+
+
+def strictly_inside(U: F, X: F, G: F, bx: F, ubox: F) -> bool:
+    """Twin of :func:`fovmpc.solver.kernels.strictly_inside`."""
+    s = bx - np.einsum("ijk,ik->ij", G, X[:, [0, 3, 6]])
+    return bool(np.all(U - ubox[0] > 0) and np.all(ubox[1] - U > 0) and np.all(s > 0))
+
+
+def simulate(x0: F, w: F, U: F, dyn: F, X: F) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.simulate`."""
+    A, B = _dense(dyn)
+    x = x0
+    for i in range(U.shape[0]):
+        x = A @ x + B @ U[i] + w
+        X[i] = x
+
+
+def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, out_f) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.newton` (Algorithm 1 with both line searches)."""
+    mu_x, mu_u, tol, alpha, beta = (float(par[j]) for j in (kn.P_MU_X, kn.P_MU_U, kn.P_TOL, kn.P_ALPHA, kn.P_BETA))
+    max_iter, max_bt = int(ipar[kn.I_MAX_ITER]), int(ipar[kn.I_MAX_BACKTRACK])
+    paper = int(ipar[kn.I_MODE]) == kn.MODE_PAPER
+    n, m = U.shape[0], G.shape[1]
+
+    def buffers():
+        return [np.empty((n, 3)), np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, m))]
+
+    def ev(u, x, v, buf):
+        return evaluate(x0, w, u, x, v, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, *buf)
+
+    cur = buffers()
+    res = ev(U, X, V, cur)
+    dU, dX, dV = np.empty((n, 3)), np.empty((n, 9)), np.empty((n, 9))
+    it = backtracks = 0
+    status = kn.S_MAX_ITER
+    while res > tol:
+        if it >= max_iter:
+            break
+        ru, rx, rp, slo, shi, sx = cur
+        direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV)
+        d, nb = 1.0, 0
+        if not paper:
+            while not strictly_inside(U + d * dU, X + d * dX, G, bx, ubox):
+                d *= beta
+                nb += 1
+                if nb > max_bt:
+                    break
+            if nb > max_bt:
+                status = kn.S_STALLED
+                break
+        trial = buffers()
+        tres = ev(U + d * dU, X + d * dX, V + d * dV, trial)
+        cap = kn._PAPER_BACKTRACK_CAP if paper else max_bt
+        while tres > (1.0 - alpha * d) * res:
+            d *= beta
+            nb += 1
+            if nb > cap:
+                break
+            tres = ev(U + d * dU, X + d * dX, V + d * dV, trial)
+        backtracks += nb
+        if nb > cap:
+            status = kn.S_STALLED
+            break
+        U += d * dU
+        X += d * dX
+        V += d * dV
+        cur, res = trial, tres
+        it += 1
+    if res <= tol:
+        status = kn.S_SOLVED
+    elif not np.isfinite(res):
+        status = kn.S_NON_FINITE
+    out_i[kn.O_STATUS] = status
+    out_i[kn.O_ITER] = it
+    out_i[kn.O_BACKTRACK] = backtracks
+    out_f[0] = res
