@@ -1,0 +1,65 @@
+"""The ``fovmpc`` command. The only module (with :mod:`fovmpc.plots`) that parses arguments.
+
+Each sub-command lives in the module that owns its part of the data flow; this file only declares the
+table. A module listed here provides ``add_arguments(parser)`` and ``run(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+#: sub-command → (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("fovmpc.sim.commands_simulate", "the Sec. IV simulation on the linear model (Fig. 3)"),
+    "run": ("fovmpc.sim.commands_run", "run one scenario file"),
+    "repro": ("fovmpc.sim.repro", "reproduce the paper: every run, figures, summary.json, report.md"),
+    "bench": ("fovmpc.bench", "benchmark the solver against OSQP, DAQP and cvxpy + Clarabel"),
+    "node": ("fovmpc.middleware.nodes", "run a controller or simulator node over LCM"),
+    "hil": ("fovmpc.middleware.hil", "controller and RotorPy simulator as separate processes over LCM"),
+    "replay": ("fovmpc.middleware.replay", "re-run the controller on a recorded LCM log"),
+}
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="fovmpc", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        try:
+            mod = importlib.import_module(module)
+        except ImportError as exc:  # an optional part that is not installed: the command says so
+            p.set_defaults(_missing=str(exc))
+            continue
+        mod.add_arguments(p)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    missing = getattr(args, "_missing", None)
+    if missing is not None:
+        print(f"fovmpc {args.command}: unavailable ({missing})", file=sys.stderr)
+        return 2
+    mod = importlib.import_module(args._module)
+    try:
+        return int(mod.run(args) or 0)
+    except (CliError, ValueError, FileNotFoundError) as exc:
+        print(f"fovmpc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fovmpc {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""State estimation: Kalman filter and disturbance estimate (Eq. 8)."""

@@ -1,0 +1,1 @@
+"""The vehicle side: inner-loop commands (Eq. 1) and plants."""
