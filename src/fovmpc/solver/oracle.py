@@ -1,0 +1,73 @@
+"""The correctness oracle: the same barrier problem through cvxpy + Clarabel (``log`` expressed exactly).
+
+Needs the ``oracle`` extra (``pip install fovmpc[oracle]``). Slow (tens of ms a solve); for tests and
+benchmarks, never for control.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..config import MPCConfig
+from ..constraints import fov_constraints, input_constraints
+from ..model import discrete_model
+
+F = NDArray[np.float64]
+
+#: Clarabel settings tight enough to check our solver to 1e-6 and better.
+CLARABEL_TIGHT = dict(
+    tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, tol_ktratio=1e-10, max_iter=500
+)
+
+
+def solve_barrier_cvxpy(
+    config: MPCConfig, x0: ArrayLike, w: ArrayLike | None = None, **clarabel: float
+) -> tuple[F, F, str]:
+    """Minimise the barrier objective of Eq. (5) with cvxpy + Clarabel.
+
+    Parameters
+    ----------
+    config : MPCConfig
+    x0 : array_like, shape (9,)
+        Initial error state.
+    w : array_like, shape (9,), optional
+        Disturbance held over the horizon.
+    **clarabel
+        Overrides of :data:`CLARABEL_TIGHT`.
+
+    Returns
+    -------
+    inputs : ndarray, shape (N, 3)
+    states : ndarray, shape (N, 9)
+    status : str
+        cvxpy's status string (``"optimal"`` when solved).
+    """
+    import cvxpy as cp
+
+    model = discrete_model(config.dt)
+    f_x, b_x = fov_constraints(config.fov, config.reference)
+    f_u, b_u = input_constraints(config.u_min, config.u_max)
+    n = config.horizon
+    x0a = np.asarray(x0, dtype=float)
+    wa = np.zeros(9) if w is None else np.asarray(w, dtype=float)
+    U = cp.Variable((n, 3))
+    X = cp.Variable((n, 9))
+    cons = []
+    obj = 0
+    for i in range(n):
+        xp = x0a if i == 0 else X[i - 1]
+        cons.append(X[i] == model.A @ xp + model.B @ U[i] + wa)
+        obj += cp.quad_form(X[i], config.Q) + cp.quad_form(U[i], config.R)
+        obj += -config.mu_x * cp.sum(cp.log(b_x - f_x @ X[i]))
+        obj += -config.mu_u * cp.sum(cp.log(b_u - f_u @ U[i]))
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    opts = dict(CLARABEL_TIGHT)
+    opts.update(clarabel)
+    try:
+        prob.solve(solver="CLARABEL", **opts)
+    except cp.error.SolverError:
+        return np.full((n, 3), np.nan), np.full((n, 9), np.nan), "solver_error"
+    if U.value is None:
+        return np.full((n, 3), np.nan), np.full((n, 9), np.nan), str(prob.status)
+    return np.asarray(U.value), np.asarray(X.value), str(prob.status)
