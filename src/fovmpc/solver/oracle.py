@@ -17,7 +17,15 @@ F = NDArray[np.float64]
 
 #: Clarabel settings tight enough to check our solver to 1e-6 and better.
 CLARABEL_TIGHT = dict(
-    tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, tol_ktratio=1e-10, max_iter=500
+    tol_gap_abs=1e-12,
+    tol_gap_rel=1e-12,
+    tol_feas=1e-12,
+    tol_ktratio=1e-10,
+    max_iter=500,
+    static_regularization_constant=1e-12,
+    iterative_refinement_reltol=1e-14,
+    iterative_refinement_abstol=1e-14,
+    iterative_refinement_max_iter=50,
 )
 
 
@@ -62,12 +70,20 @@ def solve_barrier_cvxpy(
         obj += -config.mu_x * cp.sum(cp.log(b_x - f_x @ X[i]))
         obj += -config.mu_u * cp.sum(cp.log(b_u - f_u @ U[i]))
     prob = cp.Problem(cp.Minimize(obj), cons)
-    opts = dict(CLARABEL_TIGHT)
-    opts.update(clarabel)
-    try:
-        prob.solve(solver="CLARABEL", **opts)
-    except cp.error.SolverError:
-        return np.full((n, 3), np.nan), np.full((n, 9), np.nan), "solver_error"
-    if U.value is None:
-        return np.full((n, 3), np.nan), np.full((n, 9), np.nan), str(prob.status)
-    return np.asarray(U.value), np.asarray(X.value), str(prob.status)
+    status = "not_solved"
+    # Clarabel may stop "inaccurate" at the tightest gap; relax the gap step by step, keeping the
+    # iterative refinement that makes the answer accurate, and return the first "optimal".
+    for gap in (1e-12, 1e-11, 1e-10, 1e-9):
+        opts = dict(CLARABEL_TIGHT, tol_gap_abs=gap, tol_gap_rel=gap, tol_feas=gap)
+        opts.update(clarabel)
+        try:
+            prob.solve(solver="CLARABEL", **opts)
+        except cp.error.SolverError:
+            status = "solver_error"
+            continue
+        status = str(prob.status)
+        if status == "optimal" or clarabel:
+            break
+    if U.value is None or status != "optimal":
+        return np.full((n, 3), np.nan), np.full((n, 9), np.nan), status
+    return np.asarray(U.value), np.asarray(X.value), status

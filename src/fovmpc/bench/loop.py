@@ -1,0 +1,187 @@
+"""Closed loops for the benchmark: the Sec. IV simulation on the linear model, timed per call, and the
+replay of its fed-back states through a peer solver.
+
+Sec. IV (design.md §1): ``x⁺ = A x + B u + B w`` with ``w ~ U[−1, 1]³`` m/s², measurement noise
+``U[−0.5, 0.5]`` on each of the nine fed-back state components, start at the reference (``x = 0``).
+The controller does not know the disturbance (no estimator in Sec. IV): it is called with ``ω = 0``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..config import MPCConfig
+from ..model import NU, NX, discrete_model
+from ..solver import BarrierMPC
+from .qp import QPSolution
+
+__all__ = ["LoopRecord", "ReplayRecord", "closed_loop", "initial_state", "replay"]
+
+F = NDArray[np.float64]
+
+#: Bounds of the Sec. IV measurement noise (m, m/s, m·s) and disturbance (m/s²).
+NOISE = 0.5
+DISTURBANCE = 1.0
+
+
+@dataclass(frozen=True)
+class LoopRecord:
+    """One timed closed loop of :class:`fovmpc.BarrierMPC`.
+
+    Attributes
+    ----------
+    measured : ndarray, shape (T, 9)
+        The states fed back to the controller (true state + noise).
+    w_model : ndarray, shape (T, 9)
+        Disturbance ``ω`` handed to the controller (zeros: Sec. IV has no estimator).
+    applied : ndarray, shape (T, 3)
+        Inputs applied (after the restart mechanism).
+    planned : ndarray, shape (T, 3)
+        First input of each step's solve.
+    latency_ns : ndarray of int64, shape (T,)
+        ``perf_counter_ns`` around each :meth:`BarrierMPC.control` call.
+    iterations, backtracks, status : ndarray of int, shape (T,)
+    fallback : ndarray of bool, shape (T,)
+    true_states : ndarray, shape (T + 1, 9)
+    """
+
+    measured: F
+    w_model: F
+    applied: F
+    planned: F
+    latency_ns: NDArray[np.int64]
+    iterations: NDArray[np.int64]
+    backtracks: NDArray[np.int64]
+    status: NDArray[np.int64]
+    fallback: NDArray[np.bool_]
+    true_states: F
+
+
+@dataclass(frozen=True)
+class ReplayRecord:
+    """A peer solver called on the recorded fed-back states.
+
+    Attributes
+    ----------
+    latency_ns : ndarray of int64, shape (T,)
+    u0 : ndarray, shape (T, 3)
+        First input (NaN where the peer returned no solution).
+    ok : ndarray of bool, shape (T,)
+    iterations : ndarray of int64, shape (T,)
+    statuses : dict
+        Count of each status string.
+    """
+
+    latency_ns: NDArray[np.int64]
+    u0: F
+    ok: NDArray[np.bool_]
+    iterations: NDArray[np.int64]
+    statuses: dict[str, int]
+
+
+def initial_state(config: MPCConfig, rng: np.random.Generator) -> F:
+    """A Monte Carlo initial error state (design.md §1): x, y ~ U[−3, 3] m, z ~ U[17, 19] m, velocities
+    ~ U[−1, 1] m/s, zero integral, redrawn until strictly inside the field of view.
+
+    Parameters
+    ----------
+    config : MPCConfig
+    rng : numpy.random.Generator
+    """
+    while True:
+        p = np.array([rng.uniform(-3.0, 3.0), rng.uniform(-3.0, 3.0), rng.uniform(17.0, 19.0)])
+        v = rng.uniform(-1.0, 1.0, 3)
+        if config.fov.contains(p):
+            x = np.zeros(NX)
+            x[[0, 3, 6]] = p - config.reference
+            x[[1, 4, 7]] = v
+            return x
+
+
+def closed_loop(
+    mpc: BarrierMPC, steps: int, seed: int, x_init: F | None = None
+) -> LoopRecord:
+    """Run the Sec. IV closed loop for ``steps`` steps, timing each :meth:`BarrierMPC.control` call.
+
+    The random draws (per step: noise (9,), then disturbance (3,)) depend only on ``seed``, so two
+    controllers run with the same seed see the same noise and disturbance sequence.
+
+    Parameters
+    ----------
+    mpc : BarrierMPC
+        Used as given (call :meth:`BarrierMPC.reset` first for a fresh start).
+    steps : int
+    seed : int
+    x_init : ndarray, shape (9,), optional
+        Initial true error state (default: the reference, zeros).
+    """
+    model = discrete_model(mpc.config.dt)
+    A, B = np.array(model.A), np.array(model.B)
+    rng = np.random.default_rng(seed)
+    T = int(steps)
+    measured = np.empty((T, NX))
+    applied = np.empty((T, NU))
+    planned = np.empty((T, NU))
+    lat = np.empty(T, dtype=np.int64)
+    its = np.empty(T, dtype=np.int64)
+    bts = np.empty(T, dtype=np.int64)
+    st = np.empty(T, dtype=np.int64)
+    fb = np.empty(T, dtype=bool)
+    xs = np.empty((T + 1, NX))
+    x = np.zeros(NX) if x_init is None else np.array(x_init, dtype=float)
+    xs[0] = x
+    clock = time.perf_counter_ns
+    control = mpc.control
+    for k in range(T):
+        noise = rng.uniform(-NOISE, NOISE, NX)
+        w = rng.uniform(-DISTURBANCE, DISTURBANCE, NU)
+        xm = x + noise
+        t0 = clock()
+        r = control(xm)
+        t1 = clock()
+        lat[k] = t1 - t0
+        measured[k] = xm
+        applied[k] = r.u
+        planned[k] = r.solve.inputs[0]
+        its[k] = r.solve.iterations
+        bts[k] = r.solve.backtracks
+        st[k] = int(r.solve.status)
+        fb[k] = r.fallback
+        x = A @ x + B @ (r.u + w)
+        xs[k + 1] = x
+    return LoopRecord(measured, np.zeros((T, NX)), applied, planned, lat, its, bts, st, fb, xs)
+
+
+def replay(solve: Callable[[F, F], QPSolution], measured: F, w_model: F) -> ReplayRecord:
+    """Call a peer's ``solve(x0, w)`` on each recorded state, timing each call.
+
+    Parameters
+    ----------
+    solve : callable
+        ``solve(x0, w) -> QPSolution``.
+    measured, w_model : ndarray, shape (T, 9)
+    """
+    T = measured.shape[0]
+    lat = np.empty(T, dtype=np.int64)
+    u0 = np.empty((T, NU))
+    ok = np.empty(T, dtype=bool)
+    its = np.empty(T, dtype=np.int64)
+    statuses: dict[str, int] = {}
+    clock = time.perf_counter_ns
+    for k in range(T):
+        x0 = measured[k]
+        w = w_model[k]
+        t0 = clock()
+        s = solve(x0, w)
+        t1 = clock()
+        lat[k] = t1 - t0
+        u0[k] = s.u0
+        ok[k] = s.ok
+        its[k] = s.iterations
+        statuses[s.status] = statuses.get(s.status, 0) + 1
+    return ReplayRecord(lat, u0, ok, its, statuses)

@@ -1,0 +1,361 @@
+"""The hard-constrained MPC QP: the barrier problem's natural peer, for OSQP (sparse) and DAQP (dense).
+
+Same horizon, weights (paper convention, no ½), dynamics, input box and field of view as
+:class:`fovmpc.BarrierMPC`, with the barrier terms replaced by hard constraints::
+
+    minimise   Σ_{i=0}^{N-1} x_{i+1}ᵀ Q x_{i+1} + u_iᵀ R u_i
+    subject to x_{i+1} = A x_i + B u_i + ω,  u_min ≤ u_i ≤ u_max,  F_x x_{i+1} ≤ b_x,  x_0 given.
+
+Sparse form (OSQP, ``½ zᵀ P z``): ``z = [u_0, x_1, u_1, x_2, …, u_{N-1}, x_N]`` and
+``P = 2·blkdiag(R, Q, …, R, Q)``; only ``l`` and ``u`` depend on ``(x_0, ω)``.
+
+Condensed form (DAQP): the states are eliminated, ``X = Φ x_0 + Γ U + Ψ ω``, giving
+``H = 2(Γᵀ Q̄ Γ + R̄)``, ``f = 2 Γᵀ Q̄ (Φ x_0 + Ψ ω)``, the input box as simple bounds and
+``F̄ Γ U ≤ b̄ − F̄ (Φ x_0 + Ψ ω)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+
+from ..config import MPCConfig
+from ..constraints import fov_constraints
+from ..model import NU, NX, discrete_model
+
+__all__ = [
+    "OSQP_SETTINGS",
+    "CondensedQP",
+    "DaqpMPC",
+    "OsqpMPC",
+    "QPSolution",
+    "SparseQP",
+    "condensed_qp",
+    "solve_qp_cvxpy",
+    "sparse_qp",
+]
+
+F = NDArray[np.float64]
+
+#: OSQP settings for MPC (its documented MPC example: warm start on; polishing is off by default in 1.x).
+#: ``eps_abs = eps_rel = 1e-4`` is ten times tighter than OSQP 1.x's default 1e-3 (our barrier solve goes to
+#: ``‖ρ‖ ≤ 1e-8``); the benchmark also records OSQP at its library defaults.
+OSQP_SETTINGS: dict[str, float | bool | int] = dict(
+    eps_abs=1e-4, eps_rel=1e-4, polishing=False, warm_starting=True, verbose=False
+)
+
+
+@dataclass(frozen=True)
+class SparseQP:
+    """The sparse QP ``min ½ zᵀ P z  s.t.  l ≤ A z ≤ u`` for one horizon.
+
+    Attributes
+    ----------
+    P : scipy.sparse.csc_matrix, shape (12N, 12N)
+        Upper triangle of ``2·blkdiag(R, Q, …)``.
+    A : scipy.sparse.csc_matrix, shape (9N + 3N + 6N, 12N)
+        Rows: dynamics (equalities), input box, field of view.
+    l, u : ndarray
+        Bounds at ``x_0 = 0, ω = 0`` (use :meth:`bounds` for other data).
+    n_dyn, n_box, n_fov : int
+        Row counts of the three blocks.
+    A_d : ndarray, shape (9, 9)
+        Dynamics matrix (for the right-hand side ``A_d x_0 + ω``).
+    """
+
+    P: sp.csc_matrix
+    A: sp.csc_matrix
+    l: F
+    u: F
+    n_dyn: int
+    n_box: int
+    n_fov: int
+    A_d: F
+
+    def bounds(self, x0: F, w: F, l: F | None = None, u: F | None = None) -> tuple[F, F]:
+        """Bounds for ``(x_0, ω)``, written into ``l``, ``u`` when given (only the dynamics rows change)."""
+        l = self.l.copy() if l is None else l
+        u = self.u.copy() if u is None else u
+        nd = self.n_dyn
+        rhs = l[:nd].reshape(-1, NX)
+        rhs[:] = w
+        rhs[0] += self.A_d @ x0
+        u[:nd] = l[:nd]
+        return l, u
+
+    @staticmethod
+    def split(z: F, horizon: int) -> tuple[F, F]:
+        """``z`` → inputs (N, 3) and states (N, 9)."""
+        stages = np.asarray(z).reshape(horizon, NU + NX)
+        return stages[:, :NU], stages[:, NU:]
+
+
+def sparse_qp(config: MPCConfig) -> SparseQP:
+    """Build the sparse hard-constrained QP of ``config`` (see the module docstring).
+
+    Parameters
+    ----------
+    config : MPCConfig
+    """
+    n = config.horizon
+    model = discrete_model(config.dt)
+    f_x, b_x = fov_constraints(config.fov, config.reference)
+    ns = NU + NX
+    nz = n * ns
+    P = sp.block_diag([sp.block_diag([2.0 * config.R, 2.0 * config.Q])] * n, format="csc")
+    # dynamics rows of stage i:  x_{i+1} − A x_i − B u_i = ω (+ A x_0 for i = 0)
+    dyn = sp.lil_matrix((n * NX, nz))
+    for i in range(n):
+        r = slice(i * NX, (i + 1) * NX)
+        dyn[r, i * ns : i * ns + NU] = -model.B
+        dyn[r, i * ns + NU : (i + 1) * ns] = np.eye(NX)
+        if i > 0:
+            dyn[r, (i - 1) * ns + NU : i * ns] = -model.A
+    sel_u = sp.lil_matrix((n * NU, nz))
+    sel_x = sp.lil_matrix((n * f_x.shape[0], nz))
+    m = f_x.shape[0]
+    for i in range(n):
+        sel_u[i * NU : (i + 1) * NU, i * ns : i * ns + NU] = np.eye(NU)
+        sel_x[i * m : (i + 1) * m, i * ns + NU : (i + 1) * ns] = f_x
+    A = sp.vstack([dyn.tocsr(), sel_u.tocsr(), sel_x.tocsr()], format="csc")
+    A.eliminate_zeros()
+    l = np.concatenate([np.zeros(n * NX), np.tile(config.u_min, n), np.full(n * m, -np.inf)])
+    u = np.concatenate([np.zeros(n * NX), np.tile(config.u_max, n), np.tile(b_x, n)])
+    return SparseQP(sp.triu(P, format="csc"), A, l, u, n * NX, n * NU, n * m, np.array(model.A))
+
+
+@dataclass(frozen=True)
+class CondensedQP:
+    """The condensed (dense) QP in the inputs ``U = [u_0; …; u_{N-1}]`` (3N,).
+
+    ``X = Φ x_0 + Γ U + Ψ ω``; ``½ Uᵀ H U + fᵀ U`` with ``f = Fx x_0 + Fw ω``; simple bounds
+    ``lb ≤ U ≤ ub``; general rows ``C U ≤ d − Dx x_0 − Dw ω``.
+    """
+
+    H: F
+    Fx: F
+    Fw: F
+    lb: F
+    ub: F
+    C: F
+    d: F
+    Dx: F
+    Dw: F
+    Phi: F
+    Gamma: F
+    Psi: F
+
+    def linear(self, x0: F, w: F) -> tuple[F, F]:
+        """Cost vector ``f`` and general-row upper bound for ``(x_0, ω)``."""
+        return self.Fx @ x0 + self.Fw @ w, self.d - self.Dx @ x0 - self.Dw @ w
+
+    def states(self, U: F, x0: F, w: F) -> F:
+        """Predicted states (N, 9) of inputs ``U`` (3N,)."""
+        return (self.Phi @ x0 + self.Gamma @ U + self.Psi @ w).reshape(-1, NX)
+
+
+def condensed_qp(config: MPCConfig) -> CondensedQP:
+    """Build the condensed QP of ``config`` (see the module docstring).
+
+    Parameters
+    ----------
+    config : MPCConfig
+    """
+    n = config.horizon
+    model = discrete_model(config.dt)
+    A, B = np.array(model.A), np.array(model.B)
+    f_x, b_x = fov_constraints(config.fov, config.reference)
+    apow = [np.eye(NX)]
+    for _ in range(n):
+        apow.append(A @ apow[-1])
+    Phi = np.vstack([apow[i + 1] for i in range(n)])
+    Gamma = np.zeros((n * NX, n * NU))
+    Psi = np.zeros((n * NX, NX))
+    acc = np.zeros((NX, NX))
+    for i in range(n):
+        acc = acc + apow[i]
+        Psi[i * NX : (i + 1) * NX] = acc
+        for k in range(i + 1):
+            Gamma[i * NX : (i + 1) * NX, k * NU : (k + 1) * NU] = apow[i - k] @ B
+    Qbar = np.kron(np.eye(n), config.Q)
+    Rbar = np.kron(np.eye(n), config.R)
+    H = 2.0 * (Gamma.T @ Qbar @ Gamma + Rbar)
+    H = 0.5 * (H + H.T)
+    GQ = 2.0 * Gamma.T @ Qbar
+    Fbar = np.kron(np.eye(n), f_x)
+    return CondensedQP(
+        H=H,
+        Fx=GQ @ Phi,
+        Fw=GQ @ Psi,
+        lb=np.tile(config.u_min, n),
+        ub=np.tile(config.u_max, n),
+        C=Fbar @ Gamma,
+        d=np.tile(b_x, n),
+        Dx=Fbar @ Phi,
+        Dw=Fbar @ Psi,
+        Phi=Phi,
+        Gamma=Gamma,
+        Psi=Psi,
+    )
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    """One QP solve of a peer.
+
+    Attributes
+    ----------
+    u0 : ndarray, shape (3,)
+        First input (NaN when the solver did not return a solution).
+    ok : bool
+        Whether the solver reports success.
+    status : str
+        The solver's own status.
+    iterations : int
+    """
+
+    u0: F
+    ok: bool
+    status: str
+    iterations: int
+
+
+class OsqpMPC:
+    """The sparse QP through OSQP: set up once, then per step update ``l``, ``u`` and solve.
+
+    Parameters
+    ----------
+    config : MPCConfig
+    **settings
+        Overrides of :data:`OSQP_SETTINGS` (e.g. ``warm_starting=False`` for cold solves).
+    """
+
+    def __init__(self, config: MPCConfig, **settings: float | bool | int) -> None:
+        import osqp
+
+        self.qp = qp = sparse_qp(config)
+        self.settings = dict(OSQP_SETTINGS)
+        self.settings.update(settings)
+        self._solver = osqp.OSQP()
+        self._solver.setup(qp.P, np.zeros(qp.P.shape[0]), qp.A, qp.l.copy(), qp.u.copy(), **self.settings)
+        self._l = qp.l.copy()
+        self._u = qp.u.copy()
+        self._nan = np.full(NU, np.nan)
+        self.last_x: F | None = None
+
+    def solve(self, x0: F, w: F) -> QPSolution:
+        """Update the bounds for ``(x_0, ω)`` and solve; the first input and the status.
+
+        Parameters
+        ----------
+        x0, w : ndarray, shape (9,)
+        """
+        self.qp.bounds(x0, w, self._l, self._u)
+        s = self._solver
+        s.update(l=self._l, u=self._u)
+        r = s.solve()
+        info = r.info
+        ok = info.status_val == 1  # OSQP_SOLVED
+        x = r.x
+        self.last_x = x
+        u0 = x[:NU].copy() if (x is not None and np.all(np.isfinite(x[:NU]))) else self._nan.copy()
+        return QPSolution(u0, bool(ok), str(info.status), int(info.iter))
+
+
+class DaqpMPC:
+    """The condensed QP through DAQP's reusable :class:`daqp.Model`: set up once, per step update ``f``
+    and the bounds. DAQP warm-starts from the previous active set unless ``warm=False``.
+
+    Parameters
+    ----------
+    config : MPCConfig
+    warm : bool
+        Reuse the previous active set (DAQP's default on ``update``); ``False`` resets it every step.
+    **settings
+        DAQP settings (``primal_tol``, ``dual_tol``, …); defaults are DAQP's own.
+    """
+
+    def __init__(self, config: MPCConfig, warm: bool = True, **settings: float | int) -> None:
+        import daqp
+
+        self.qp = qp = condensed_qp(config)
+        self.warm = warm
+        self._model = daqp.Model()
+        self._nu = qp.H.shape[0]
+        bu = np.concatenate([qp.ub, qp.d])
+        bl = np.concatenate([qp.lb, np.full(qp.C.shape[0], -np.inf)])
+        self._bu = np.ascontiguousarray(bu)
+        self._bl = np.ascontiguousarray(bl)
+        self._sense = np.zeros(bu.shape[0], dtype=np.int32)
+        flag = self._model.setup(
+            np.ascontiguousarray(qp.H), np.zeros(self._nu), np.ascontiguousarray(qp.C), self._bu, self._bl,
+            self._sense,
+        )
+        exitflag = flag[0] if isinstance(flag, tuple) else flag
+        if exitflag < 0:
+            raise RuntimeError(f"DAQP setup failed with exit flag {exitflag}")
+        if settings:
+            self._model.settings = dict(settings)
+        self._nan = np.full(NU, np.nan)
+        self.last_U: F | None = None
+
+    def solve(self, x0: F, w: F) -> QPSolution:
+        """Update ``f`` and the general rows' upper bounds for ``(x_0, ω)`` and solve.
+
+        Parameters
+        ----------
+        x0, w : ndarray, shape (9,)
+        """
+        qp = self.qp
+        f, d = qp.linear(x0, w)
+        self._bu[self._nu :] = d
+        if self.warm:
+            self._model.update(f=f, bupper=self._bu)
+        else:
+            self._model.update(f=f, bupper=self._bu, blower=self._bl, sense=self._sense)
+        U, _, exitflag, info = self._model.solve()
+        self.last_U = U
+        ok = exitflag == 1
+        u0 = np.array(U[:NU], dtype=float) if ok else self._nan.copy()
+        return QPSolution(u0, bool(ok), str(int(exitflag)), int(info.get("iterations", -1)))
+
+
+def solve_qp_cvxpy(config: MPCConfig, x0: ArrayLike, w: ArrayLike | None = None) -> tuple[F, F, str]:
+    """The same hard-constrained QP through cvxpy + Clarabel (tight tolerances): the formulation check.
+
+    Parameters
+    ----------
+    config : MPCConfig
+    x0 : array_like, shape (9,)
+    w : array_like, shape (9,), optional
+
+    Returns
+    -------
+    inputs : ndarray, shape (N, 3)
+    states : ndarray, shape (N, 9)
+    status : str
+    """
+    import cvxpy as cp
+
+    model = discrete_model(config.dt)
+    f_x, b_x = fov_constraints(config.fov, config.reference)
+    n = config.horizon
+    x0a = np.asarray(x0, dtype=float)
+    wa = np.zeros(NX) if w is None else np.asarray(w, dtype=float)
+    U = cp.Variable((n, NU))
+    X = cp.Variable((n, NX))
+    cons = []
+    obj = 0
+    for i in range(n):
+        xp = x0a if i == 0 else X[i - 1]
+        cons += [X[i] == model.A @ xp + model.B @ U[i] + wa, f_x @ X[i] <= b_x]
+        cons += [U[i] >= config.u_min, U[i] <= config.u_max]
+        obj += cp.quad_form(X[i], config.Q) + cp.quad_form(U[i], config.R)
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    prob.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    if U.value is None:
+        return np.full((n, NU), np.nan), np.full((n, NX), np.nan), str(prob.status)
+    return np.asarray(U.value), np.asarray(X.value), str(prob.status)

@@ -1,0 +1,269 @@
+"""Kalman filter for position and velocity, with the measured inertial acceleration as its input.
+
+State ``x = [p, v]`` (6: position in m, velocity in m/s, camera frame). Over a step ``dt`` the
+acceleration input ``a`` (m/s², measured: IMU specific force rotated to the inertial frame, gravity
+removed; see :func:`fovmpc.estimation.disturbance.world_acceleration`) is held constant::
+
+    x⁺ = F x + G a,   F = [[I, dt·I], [0, I]],   G = [[dt²/2·I], [dt·I]].
+
+The input is measured, not known: ``a = a_true + n`` with ``n ~ N(0, σ_a² I)`` for the whole step, so the
+process noise is ``Q = σ_a² G Gᵀ`` (the "piecewise constant white acceleration" model). A position fix
+``z = H x + r``, ``H = [I, 0]``, ``r ~ N(0, R)`` is fused with the Joseph-form update, which keeps ``P``
+symmetric positive semi-definite in floating point for any gain.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..config import _positive
+
+__all__ = ["KalmanConfig", "KalmanFilter"]
+
+F64 = NDArray[np.float64]
+
+_I6 = np.eye(6)
+_H = np.hstack([np.eye(3), np.zeros((3, 3))])  # z = H x: the fix measures the position
+_H.setflags(write=False)
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """Noise model and initialisation of :class:`KalmanFilter`.
+
+    Parameters
+    ----------
+    position_std : float
+        Standard deviation of a position fix per axis in m, used when a fix carries no covariance.
+        Default 0.25 m: the noise the paper adds to the motion-capture fixes to emulate vision (Sec. V).
+    accel_std : float
+        Standard deviation per axis, in m/s², of the error of the acceleration input over one step (the
+        process noise). Default 0.5 m/s²: accelerometer noise on a vibrating multirotor (0.1–0.3 m/s²)
+        plus the gravity that leaks in through an attitude error of about 1.5° (g·sin 1.5° ≈ 0.26 m/s²).
+    initial_position_std : float
+        Standard deviation per axis of the position after :meth:`KalmanFilter.reset`, m.
+    initial_velocity_std : float
+        Standard deviation per axis of the velocity after :meth:`KalmanFilter.reset`, m/s (default 1 m/s,
+        the range of Table I's random initial velocities).
+    skip_invalid : bool
+        A fix with a non-finite value: ``False`` raises ``ValueError``; ``True`` skips it and counts it in
+        :attr:`KalmanFilter.rejected`.
+    """
+
+    position_std: float = 0.25
+    accel_std: float = 0.5
+    initial_position_std: float = 0.5
+    initial_velocity_std: float = 1.0
+    skip_invalid: bool = False
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "position_std", _positive("KalmanConfig.position_std", self.position_std))
+        s(self, "accel_std", _positive("KalmanConfig.accel_std", self.accel_std))
+        s(self, "initial_position_std", _positive("KalmanConfig.initial_position_std", self.initial_position_std))
+        s(self, "initial_velocity_std", _positive("KalmanConfig.initial_velocity_std", self.initial_velocity_std))
+        if not isinstance(self.skip_invalid, (bool, np.bool_)):
+            raise ValueError(f"KalmanConfig.skip_invalid must be true or false, got {self.skip_invalid!r}")
+        s(self, "skip_invalid", bool(self.skip_invalid))
+
+
+def _vec3(name: str, value: Any) -> F64:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a sequence of 3 numbers, got {value!r}") from None
+    if a.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got shape {a.shape}")
+    return a
+
+
+class KalmanFilter:
+    """Position/velocity Kalman filter driven by the measured inertial acceleration.
+
+    Parameters
+    ----------
+    config : KalmanConfig, optional
+    position : array_like, shape (3,), optional
+        Initial position in m (default zeros); see :meth:`reset`.
+    velocity : array_like, shape (3,), optional
+        Initial velocity in m/s (default zeros).
+
+    Attributes
+    ----------
+    innovation : ndarray, shape (3,)
+        ``y = z − H x⁻`` of the last accepted fix, m (NaN before the first).
+    innovation_cov : ndarray, shape (3, 3)
+        ``S = H P⁻ Hᵀ + R`` of the last accepted fix, m² (NaN before the first).
+    nis : float
+        Normalised innovation squared ``yᵀ S⁻¹ y`` of the last accepted fix (χ² with 3 degrees of
+        freedom when the filter is consistent; NaN before the first).
+    updates : int
+        Fixes fused since :meth:`reset`.
+    rejected : int
+        Non-finite fixes skipped since :meth:`reset` (``skip_invalid=True``).
+    """
+
+    def __init__(
+        self,
+        config: KalmanConfig | None = None,
+        position: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
+    ) -> None:
+        self.config = cfg = config if config is not None else KalmanConfig()
+        self._R_default = cfg.position_std**2 * np.eye(3)
+        self._var_a = cfg.accel_std**2
+        self._x = np.zeros(6)
+        self._P = np.zeros((6, 6))
+        self._F = np.eye(6)
+        self._G = np.zeros((6, 3))
+        self._Q = np.zeros((6, 6))
+        self._dt = math.nan  # the step F, G, Q were built for
+        self.reset(np.zeros(3) if position is None else position, velocity)
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self, position: ArrayLike, velocity: ArrayLike | None = None) -> None:
+        """Restart from ``position`` (3,) m and ``velocity`` (3,) m/s (default zeros), with the configured
+        initial standard deviations, and clear the diagnostics."""
+        p = _vec3("position", position)
+        v = np.zeros(3) if velocity is None else _vec3("velocity", velocity)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+            raise ValueError(f"position and velocity must be finite, got {p.tolist()!r}, {v.tolist()!r}")
+        cfg = self.config
+        self._x[:3] = p
+        self._x[3:] = v
+        self._P[:] = 0.0
+        self._P[:3, :3] = cfg.initial_position_std**2 * np.eye(3)
+        self._P[3:, 3:] = cfg.initial_velocity_std**2 * np.eye(3)
+        self.innovation: F64 = np.full(3, np.nan)
+        self.innovation_cov: F64 = np.full((3, 3), np.nan)
+        self.nis: float = math.nan
+        self.updates = 0
+        self.rejected = 0
+
+    # ------------------------------------------------------------------ time update
+    def _build(self, dt: float) -> None:
+        I3 = np.eye(3)
+        self._F[:3, 3:] = dt * I3  # F = [[I, dt I], [0, I]]
+        self._G[:3] = 0.5 * dt * dt * I3  # G = [[dt²/2 I], [dt I]]
+        self._G[3:] = dt * I3
+        np.multiply(self._var_a, self._G @ self._G.T, out=self._Q)  # Q = σ_a² G Gᵀ
+        self._dt = dt
+
+    def predict(self, a_world: ArrayLike, dt: float) -> None:
+        """Advance by ``dt`` with the measured inertial acceleration held over the step.
+
+        Parameters
+        ----------
+        a_world : array_like, shape (3,)
+            Net inertial acceleration in m/s² (gravity removed).
+        dt : float
+            Step in s, positive.
+        """
+        a = _vec3("a_world", a_world)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"a_world must be finite, got {a.tolist()!r}")
+        step = _positive("dt", dt)
+        if step != self._dt:
+            self._build(step)
+        F, G = self._F, self._G
+        # x⁻ = F x + G a
+        self._x = F @ self._x + G @ a
+        # P⁻ = F P Fᵀ + Q
+        P = F @ self._P @ F.T + self._Q
+        self._P = 0.5 * (P + P.T)
+
+    # ------------------------------------------------------------------ measurement update
+    def update(self, p_meas: ArrayLike | None, covariance: ArrayLike | None = None) -> bool:
+        """Fuse a position fix.
+
+        Parameters
+        ----------
+        p_meas : array_like, shape (3,), or None
+            Measured position in m; ``None`` means no fix this step (nothing happens).
+        covariance : array_like, shape (3, 3), optional
+            Fix covariance ``R`` in m², symmetric positive definite; default ``position_std² I``.
+
+        Returns
+        -------
+        bool
+            Whether the fix was fused (False for ``None`` and for a skipped non-finite fix).
+
+        Raises
+        ------
+        ValueError
+            Wrong shapes, a covariance that is not symmetric positive definite, or non-finite values
+            (unless ``skip_invalid``).
+        """
+        if p_meas is None:
+            return False
+        z = _vec3("p_meas", p_meas)
+        if covariance is None:
+            R = self._R_default
+        else:
+            try:
+                R = np.asarray(covariance, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"covariance must be a 3×3 matrix, got {covariance!r}") from None
+            if R.shape != (3, 3):
+                raise ValueError(f"covariance must have shape (3, 3), got shape {R.shape}")
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
+            if self.config.skip_invalid:
+                self.rejected += 1
+                return False
+            name = "p_meas" if not np.all(np.isfinite(z)) else "covariance"
+            value = z if name == "p_meas" else R
+            raise ValueError(f"{name} must be finite, got {value.tolist()!r}")
+        if R is not self._R_default:
+            if not np.allclose(R, R.T, rtol=1e-9, atol=1e-12):
+                raise ValueError(f"covariance must be symmetric, got {R.tolist()!r}")
+            try:
+                np.linalg.cholesky(R)
+            except np.linalg.LinAlgError:
+                raise ValueError(f"covariance must be positive definite, got {R.tolist()!r}") from None
+        H, P, x = _H, self._P, self._x
+        # y = z − H x                      (innovation)
+        y = z - H @ x
+        # S = H P Hᵀ + R                   (innovation covariance)
+        PHt = P @ H.T
+        S = H @ PHt + R
+        S = 0.5 * (S + S.T)
+        # K = P Hᵀ S⁻¹                     (gain; S symmetric, so K = (S⁻¹ H P)ᵀ)
+        K = np.linalg.solve(S, PHt.T).T
+        # x = x + K y
+        self._x = x + K @ y
+        # P = (I−KH) P (I−KH)ᵀ + K R Kᵀ    (Joseph form)
+        IKH = _I6 - K @ H
+        P = IKH @ P @ IKH.T + K @ R @ K.T
+        self._P = 0.5 * (P + P.T)
+        # NIS = yᵀ S⁻¹ y
+        self.innovation = y
+        self.innovation_cov = S
+        self.nis = float(y @ np.linalg.solve(S, y))
+        self.updates += 1
+        return True
+
+    # ------------------------------------------------------------------ read-out
+    @property
+    def position(self) -> F64:
+        """Estimated position (3,) in m (a copy)."""
+        return self._x[:3].copy()
+
+    @property
+    def velocity(self) -> F64:
+        """Estimated velocity (3,) in m/s (a copy)."""
+        return self._x[3:].copy()
+
+    @property
+    def state(self) -> F64:
+        """Estimated ``[p, v]`` (6,) (a copy)."""
+        return self._x.copy()
+
+    @property
+    def P(self) -> F64:
+        """Estimate covariance (6, 6), order ``[p, v]``, m² / m²/s² (a copy)."""
+        return self._P.copy()

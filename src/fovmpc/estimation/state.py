@@ -1,0 +1,114 @@
+"""The MPC's 9-state from a position/velocity estimate: error, rate and the error integral.
+
+Per axis the model's third row (Eq. 2) is ``I_{k+1} = I_k + dT·e_k + dT²/2·v_k + dT³/6·u_k``: the exact
+integral of the error over a step with constant acceleration. :class:`MPCStateBuilder` accumulates the
+same quantity over the *actual* interval between two estimates (the control period, not the model step)::
+
+    I⁺ = I + dt·e + dt²/2·v        (e, v: the previous estimate)
+
+The ``dt³/6·u`` term is left out (at 100 Hz it is below 2·10⁻⁷ m·s per m/s² of acceleration), so the
+builder does not depend on the input.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..config import _finite_scalar, _positive, _vector
+from ..model import INT, NX, POS, VEL
+
+__all__ = ["MPCStateBuilder"]
+
+F = NDArray[np.float64]
+
+
+class MPCStateBuilder:
+    """Builds ``x = [e_x v_x I_x  e_y v_y I_y  e_z v_z I_z]`` from successive estimates.
+
+    Parameters
+    ----------
+    reference : array_like, shape (3,)
+        Hover reference ``p_ref`` in m (``e = p − p_ref``).
+    integral_limit : float or array_like of shape (3,), optional
+        Anti-windup clamp in m·s: after each step ``I`` is clipped into ``[−limit, limit]`` per axis.
+        ``None`` (default): no clamp. The MPC already weighs ``I`` in ``Q`` and the barrier bounds ``e``,
+        so the integral only winds up under a persistent unmodelled force; the clamp bounds how far
+        the MPC then leans against it (and how long it overshoots once the force is gone).
+
+    Attributes
+    ----------
+    integral : ndarray, shape (3,)
+        Current ``I`` in m·s (read-only view).
+    """
+
+    def __init__(self, reference: ArrayLike, integral_limit: float | ArrayLike | None = None) -> None:
+        self.reference = _vector("reference", reference, 3)
+        if integral_limit is None:
+            self.integral_limit: F | None = None
+        else:
+            lim = (
+                np.full(3, _positive("integral_limit", integral_limit))
+                if np.ndim(integral_limit) == 0
+                else _vector("integral_limit", integral_limit, 3)
+            )
+            if np.any(lim <= 0.0):
+                raise ValueError(f"integral_limit must be positive, got {lim.tolist()!r}")
+            self.integral_limit = lim
+        self._I = np.zeros(3)
+        self._e = np.zeros(3)
+        self._v = np.zeros(3)
+        self._has_prev = False
+
+    def reset(self, integral: ArrayLike | None = None) -> None:
+        """Forget the previous estimate; set ``I`` to ``integral`` (3,) m·s (default zeros)."""
+        self._I[:] = 0.0 if integral is None else _vector("integral", integral, 3)
+        self._has_prev = False
+
+    @property
+    def integral(self) -> F:
+        """Current error integral (3,) in m·s (a copy)."""
+        return self._I.copy()
+
+    def update(self, position: ArrayLike, velocity: ArrayLike, dt: float) -> F:
+        """Advance the integral over ``dt`` and return the 9-state at the new estimate.
+
+        Parameters
+        ----------
+        position : array_like, shape (3,)
+            Estimated position in m.
+        velocity : array_like, shape (3,)
+            Estimated velocity in m/s.
+        dt : float
+            Time since the previous call in s, ``≥ 0`` (ignored on the first call after :meth:`reset`).
+
+        Returns
+        -------
+        ndarray, shape (9,)
+            The error state (a new array).
+        """
+        p = _vector("position", position, 3)
+        v = _vector("velocity", velocity, 3)
+        step = _finite_scalar("dt", dt)
+        if step < 0.0:
+            raise ValueError(f"dt must be ≥ 0 s, got {dt!r}")
+        if self._has_prev:
+            # I⁺ = I + dt·e + dt²/2·v   (A's third row, previous e and v)
+            self._I += step * self._e + (0.5 * step * step) * self._v
+            if self.integral_limit is not None:
+                np.clip(self._I, -self.integral_limit, self.integral_limit, out=self._I)
+        np.subtract(p, self.reference, out=self._e)
+        self._v[:] = v
+        self._has_prev = True
+        x = np.empty(NX)
+        x[POS] = self._e
+        x[VEL] = self._v
+        x[INT] = self._I
+        return x
+
+    def hold(self, position: ArrayLike, velocity: ArrayLike) -> F:
+        """The 9-state at this estimate without advancing the integral (used while it is frozen).
+
+        The estimate becomes the previous one for the next :meth:`update`.
+        """
+        return self.update(position, velocity, 0.0)

@@ -1,0 +1,140 @@
+"""The numba kernels against their NumPy twins, and the Newton step against a dense KKT solve."""
+
+import numpy as np
+import pytest
+
+from fovmpc import BarrierMPC, MPCConfig
+from fovmpc.solver import kernels as kn
+from fovmpc.solver import reference as ref
+
+from tests.solver._problems import random_state, workspace_args
+
+
+def _point(mpc: BarrierMPC, rng: np.random.Generator):
+    """A strictly feasible, dynamically inconsistent point with random multipliers."""
+    n = mpc.N
+    cfg = mpc.config
+    U = rng.uniform(0.6 * cfg.u_min, 0.6 * cfg.u_max, (n, 3))
+    X = np.stack([random_state(cfg, rng) for _ in range(n)])
+    V = rng.normal(0, 1, (n, 9))
+    x0 = random_state(cfg, rng)
+    w = rng.normal(0, 0.01, 9)
+    return x0, w, U, X, V
+
+
+def _buffers(n, m):
+    return [np.empty((n, 3)), np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, m))]
+
+
+CONFIGS = [MPCConfig(), MPCConfig(horizon=4, mu_x=1.0, mu_u=0.1), MPCConfig(horizon=17, Q=np.eye(9) + 0.1, dt=0.05)]
+
+
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["table1", "N4", "denseQ"])
+def test_evaluate_twin(cfg, rng):
+    mpc = BarrierMPC(cfg)
+    dyn, Q2, R2, G, bx, ubox = workspace_args(mpc)
+    for _ in range(5):
+        x0, w, U, X, V = _point(mpc, rng)
+        a, b = _buffers(mpc.N, 6), _buffers(mpc.N, 6)
+        ra = kn.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, cfg.mu_x, cfg.mu_u, *a)
+        rb = ref.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, cfg.mu_x, cfg.mu_u, *b)
+        assert ra == pytest.approx(rb, rel=1e-13)
+        for p, q in zip(a, b):
+            np.testing.assert_allclose(p, q, rtol=1e-12, atol=1e-12)
+
+
+def test_evaluate_is_nan_outside_domain(rng):
+    mpc = BarrierMPC()
+    cfg = mpc.config
+    dyn, Q2, R2, G, bx, ubox = workspace_args(mpc)
+    x0, w, U, X, V = _point(mpc, rng)
+    for which in ("state", "input"):
+        Xb, Ub = X.copy(), U.copy()
+        if which == "state":
+            Xb[3, 0] = 5.0  # beyond the x face
+        else:
+            Ub[2, 1] = cfg.u_max[1] + 1e-9
+        for k in (kn, ref):
+            buf = _buffers(mpc.N, 6)
+            res = k.evaluate(x0, w, Ub, Xb, V, dyn, Q2, R2, G, bx, ubox, cfg.mu_x, cfg.mu_u, *buf)
+            assert np.isnan(res)
+            assert not kn.strictly_inside(Ub, Xb, G, bx, ubox)
+            assert not ref.strictly_inside(Ub, Xb, G, bx, ubox)
+
+
+def _dense_kkt(mpc: BarrierMPC, slo, shi, sx):
+    """Φ and M of Eq. (11), assembled densely in the decision order z = [u_0, x_1, …, u_{N−1}, x_N]."""
+    n = mpc.N
+    cfg = mpc.config
+    A, B = mpc.model.A, mpc.model.B
+    nz = 12 * n
+    phi = np.zeros((nz, nz))
+    M = np.zeros((9 * n, nz))
+    f_x = mpc.f_x
+    for i in range(n):
+        iu, ix = 12 * i, 12 * i + 3
+        phi[iu : iu + 3, iu : iu + 3] = 2 * cfg.R + cfg.mu_u * np.diag(1 / slo[i] ** 2 + 1 / shi[i] ** 2)
+        phi[ix : ix + 9, ix : ix + 9] = 2 * cfg.Q + cfg.mu_x * f_x.T @ np.diag(1 / sx[i] ** 2) @ f_x
+        M[9 * i : 9 * i + 9, iu : iu + 3] = -B
+        M[9 * i : 9 * i + 9, ix : ix + 9] = np.eye(9)
+        if i > 0:
+            M[9 * i : 9 * i + 9, ix - 12 : ix - 3] = -A
+    return phi, M
+
+
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["table1", "N4", "denseQ"])
+def test_direction_solves_the_kkt_system(cfg, rng):
+    mpc = BarrierMPC(cfg)
+    n = mpc.N
+    dyn, Q2, R2, G, bx, ubox = workspace_args(mpc)
+    x0, w, U, X, V = _point(mpc, rng)
+    ru, rx, rp, slo, shi, sx = buf = _buffers(n, 6)
+    kn.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, cfg.mu_x, cfg.mu_u, *buf)
+    out_nb = [np.zeros((n, 3)), np.zeros((n, 9)), np.zeros((n, 9))]
+    out_np = [np.zeros((n, 3)), np.zeros((n, 9)), np.zeros((n, 9))]
+    work = [np.zeros((n, 3, 9)), np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((9, 9)), np.zeros((9, 9)), np.zeros(96)]
+    kn.direction(dyn, Q2, R2, G, cfg.mu_x, cfg.mu_u, slo, shi, sx, ru, rx, rp, *out_nb, *work)
+    ref.direction(dyn, Q2, R2, G, cfg.mu_x, cfg.mu_u, slo, shi, sx, ru, rx, rp, *out_np)
+    for p, q in zip(out_nb, out_np):
+        np.testing.assert_allclose(p, q, rtol=1e-10, atol=1e-11)
+    # independent check: the dense KKT system of Eq. (11)
+    phi, M = _dense_kkt(mpc, slo, shi, sx)
+    kkt = np.block([[phi, M.T], [M, np.zeros((9 * n, 9 * n))]])
+    rd = np.concatenate([np.concatenate([ru[i], rx[i]]) for i in range(n)])
+    rhs = -np.concatenate([rd, rp.reshape(-1)])
+    sol = np.linalg.solve(kkt, rhs)
+    dz = np.concatenate([np.concatenate([out_nb[0][i], out_nb[1][i]]) for i in range(n)])
+    scale = np.abs(sol).max()
+    np.testing.assert_allclose(dz, sol[: 12 * n], atol=1e-9 * scale)
+    np.testing.assert_allclose(out_nb[2].reshape(-1), sol[12 * n :], atol=1e-9 * scale)
+
+
+def test_simulate_twin(rng):
+    mpc = BarrierMPC(MPCConfig(horizon=12))
+    U = rng.normal(0, 1, (12, 3))
+    x0 = rng.normal(0, 1, 9)
+    w = rng.normal(0, 0.1, 9)
+    a, b = np.empty((12, 9)), np.empty((12, 9))
+    kn.simulate(x0, w, U, mpc._dyn, a)
+    ref.simulate(x0, w, U, mpc._dyn, b)
+    np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14)
+    x = x0
+    for i in range(12):
+        x = mpc.model.step(x, U[i], w)
+        np.testing.assert_allclose(a[i], x, atol=1e-13)
+
+
+@pytest.mark.parametrize("line_search", ["feasible", "paper"])
+@pytest.mark.parametrize("near", [None, 0.02])
+def test_newton_twin(line_search, near, rng):
+    cfg = MPCConfig(line_search=line_search)
+    nb, npy = BarrierMPC(cfg), BarrierMPC(cfg, backend="numpy")
+    for _ in range(4):
+        x0 = random_state(cfg, rng, near_edge=near)
+        w = np.zeros(9)
+        w[[1, 4, 7]] = rng.uniform(-0.05, 0.05, 3)
+        a, b = nb.solve(x0, w), npy.solve(x0, w)
+        assert a.status == b.status and a.iterations == b.iterations and a.backtracks == b.backtracks
+        np.testing.assert_allclose(a.inputs, b.inputs, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(a.states, b.states, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(a.duals, b.duals, rtol=1e-10, atol=1e-10)

@@ -1,0 +1,206 @@
+"""BarrierMPC behaviour: input checks, statuses, the paper's line search, warm start and restart."""
+
+import numpy as np
+import pytest
+
+from fovmpc import BarrierMPC, FallbackReason, Guess, MPCConfig, SolveStatus
+from fovmpc.solver import kernels as kn
+from tests.solver._problems import random_state
+
+
+@pytest.mark.parametrize(
+    "x0, match",
+    [
+        (np.zeros(8), r"x0 must have shape \(9,\)"),
+        (np.full(9, np.nan), "x0 must be finite"),
+        (np.r_[np.zeros(8), np.inf], "x0 must be finite"),
+        ([[0.0] * 9], r"x0 must have shape \(9,\)"),
+    ],
+)
+def test_bad_state_is_rejected(x0, match):
+    mpc = BarrierMPC()
+    with pytest.raises(ValueError, match=match):
+        mpc.solve(x0)
+    with pytest.raises(ValueError, match=match):
+        mpc.control(x0)
+
+
+def test_bad_disturbance_and_guess_are_rejected():
+    mpc = BarrierMPC()
+    with pytest.raises(ValueError, match="w must be finite"):
+        mpc.control(np.zeros(9), np.r_[np.nan, np.zeros(8)])
+    with pytest.raises(ValueError, match="w must have shape"):
+        mpc.solve(np.zeros(9), np.zeros(3))
+    with pytest.raises(ValueError, match="guess must hold"):
+        mpc.solve(np.zeros(9), guess=Guess(np.zeros((3, 3)), np.zeros((3, 9))))
+    with pytest.raises(ValueError, match="backend"):
+        BarrierMPC(backend="cuda")  # type: ignore[arg-type]
+
+
+def test_result_shapes_and_status():
+    cfg = MPCConfig(horizon=7)
+    res = BarrierMPC(cfg).solve(np.r_[1.0, 0.2, 0, -0.5, 0, 0, 0.3, 0, 0])
+    assert res.inputs.shape == (7, 3) and res.states.shape == (7, 9) and res.duals.shape == (7, 9)
+    assert res.status is SolveStatus.SOLVED and res.success
+    assert 0 < res.iterations <= cfg.max_iter and res.residual <= cfg.tol
+    assert isinstance(res.status.message, str)
+
+
+def test_solution_satisfies_dynamics_and_constraints(rng):
+    mpc = BarrierMPC()
+    for _ in range(10):
+        x0 = random_state(mpc.config, rng)
+        w = np.zeros(9)
+        w[[1, 4, 7]] = rng.uniform(-0.1, 0.1, 3)
+        res = mpc.solve(x0, w)
+        x = x0
+        for i in range(mpc.N):
+            x = mpc.model.step(x, res.inputs[i], w)
+            np.testing.assert_allclose(res.states[i], x, atol=1e-9)
+        assert kn.strictly_inside(res.inputs, res.states, mpc._G, mpc._bx, mpc._ubox)
+
+
+def test_no_strictly_feasible_point_is_reported_quickly():
+    mpc = BarrierMPC()
+    x0 = np.zeros(9)
+    x0[0] = 0.995 * 17 * 0.2
+    x0[1] = 1.5  # 1.5 m/s outward at 0.5 % from the face: x_1 is outside whatever u_0 is
+    res = mpc.solve(x0)
+    assert res.status is SolveStatus.INFEASIBLE
+    assert res.iterations == 0 and res.phase1
+
+
+def test_paper_line_search_takes_undefined_step_and_reports_non_finite():
+    """Algorithm 1 to the letter: an out-of-domain trial makes ‖ρ‖ NaN, the comparison is false, the
+    step is taken, and the outer loop ends with a NaN residual."""
+    cfg = MPCConfig(line_search="paper")
+    x0 = np.zeros(9)
+    x0[0] = 0.995 * 17 * 0.2
+    x0[1] = 0.3
+    mpc = BarrierMPC(cfg)
+    res = mpc.solve(x0)
+    assert res.status is SolveStatus.NON_FINITE and np.isnan(res.residual)
+    assert np.isfinite(res.states).all()  # the iterate is finite, only outside the domain
+    assert not kn.strictly_inside(res.inputs, res.states, mpc._G, mpc._bx, mpc._ubox)
+    # the feasible line search solves the very same problem
+    ok = BarrierMPC(MPCConfig()).solve(x0)
+    assert ok.status is SolveStatus.SOLVED
+
+
+def test_paper_mode_uses_the_guess_as_given():
+    cfg = MPCConfig(line_search="paper")
+    mpc = BarrierMPC(cfg)
+    g = mpc.cold_guess()
+    bad = Guess(g.inputs, g.states.copy())
+    bad.states[4, 0] = 10.0  # outside: no hidden repair, so the very first residual is NaN
+    res = mpc.solve(np.zeros(9), guess=bad)
+    assert res.status is SolveStatus.NON_FINITE and res.iterations == 0
+    np.testing.assert_array_equal(res.states, bad.states)
+    # the feasible variant repairs it by forward simulation
+    assert BarrierMPC().solve(np.zeros(9), guess=bad).status is SolveStatus.SOLVED
+
+
+def _push_loop(cfg: MPCConfig, steps: int = 30, push_at: int = 5, x_start: float = 3.0, v_push: float = 2.6):
+    """Hover 3 m from the centre, then a push to v_push m/s toward the x face (no noise)."""
+    mpc = BarrierMPC(cfg)
+    x = np.zeros(9)
+    x[0] = x_start
+    statuses, kept_guess, results = [], [], []
+    for k in range(steps):
+        if k == push_at:
+            x[1] = v_push
+        before = mpc.warm_guess
+        res = mpc.control(x)
+        statuses.append(res.solve.status)
+        kept_guess.append(mpc.warm_guess is before)
+        results.append(res)
+        x = mpc.model.step(x, res.u)
+    return np.array(statuses), np.array(kept_guess), results
+
+
+def test_fig2_chain_of_failures_without_restart():
+    statuses, _, results = _push_loop(MPCConfig(line_search="paper", restart=False))
+    failed = np.nonzero(statuses != SolveStatus.SOLVED)[0]
+    assert failed.size and failed[0] == 5
+    assert np.all(statuses[5:] != SolveStatus.SOLVED), "every call after the first failure fails"
+    assert np.all(statuses[:5] == SolveStatus.SOLVED)
+    assert all(np.isfinite(r.u).all() for r in results)
+
+
+def test_fig2_restart_does_not_inherit_the_failed_guess():
+    statuses, kept, results = _push_loop(MPCConfig(line_search="paper", restart=True))
+    failed = statuses != SolveStatus.SOLVED
+    assert failed[5]
+    # on every failure the stored guess is the one from the last success, not the failed iterate
+    assert np.all(kept[failed]) and not np.any(kept[~failed][1:])
+    r5 = results[5]
+    assert r5.fallback and r5.reason is FallbackReason.SOLVER_FAILED and r5.plan_age == 1
+    np.testing.assert_array_equal(r5.u, results[4].solve.inputs[1])
+    if failed[6]:
+        np.testing.assert_array_equal(results[6].u, results[4].solve.inputs[2])
+
+
+def test_feasible_line_search_survives_the_same_push():
+    statuses, _, results = _push_loop(MPCConfig())
+    assert np.all(statuses == SolveStatus.SOLVED)
+    assert not any(r.fallback for r in results)
+
+
+def test_restart_plan_runs_out_and_holds_last_stage():
+    mpc = BarrierMPC(MPCConfig(horizon=3))
+    mpc.control(np.zeros(9))
+    plan = mpc._plan.copy()
+    far = np.zeros(9)
+    far[0] = 50.0  # far outside: infeasible
+    ages = []
+    for k in range(5):
+        res = mpc.control(far)
+        assert res.fallback and res.solve.status is SolveStatus.INFEASIBLE
+        ages.append(res.plan_age)
+        np.testing.assert_array_equal(res.u, plan[min(k + 1, 2)])
+    assert ages == [1, 2, 3, 4, 5]
+
+
+def test_no_plan_yet_applies_hover():
+    mpc = BarrierMPC()
+    far = np.zeros(9)
+    far[0] = 50.0
+    res = mpc.control(far)
+    assert res.fallback and res.reason is FallbackReason.NO_PLAN
+    np.testing.assert_array_equal(res.u, [0, 0, 0])
+
+
+def test_warm_start_is_the_shift():
+    mpc = BarrierMPC()
+    x0 = np.r_[1.0, 0.3, 0, 0.5, -0.2, 0, 0.2, 0, 0]
+    res = mpc.control(x0)
+    g = mpc.warm_guess
+    np.testing.assert_array_equal(g.inputs[:-1], res.solve.inputs[1:])
+    np.testing.assert_array_equal(g.inputs[-1], res.solve.inputs[-1])
+    np.testing.assert_array_equal(g.states[:-1], res.solve.states[1:])
+    # warm start pays: fewer iterations than the cold solve at the next state
+    x1 = mpc.model.step(x0, res.u)
+    warm = mpc.control(x1).solve.iterations
+    cold = BarrierMPC().solve(x1).iterations
+    assert warm < cold
+    mpc.reset()
+    assert mpc.warm_guess is None
+
+
+def test_fixed_iteration_mode():
+    cfg = MPCConfig(tol=0.0, max_iter=4)
+    mpc = BarrierMPC(cfg)
+    res = mpc.solve(np.r_[2.0, 0.5, 0, 1.0, 0, 0, 0.5, 0, 0])
+    assert res.status in (SolveStatus.MAX_ITER, SolveStatus.STALLED)
+    assert res.iterations == 4 or res.status is SolveStatus.STALLED
+    ctl = mpc.control(np.zeros(9))
+    assert not ctl.fallback  # a strictly feasible fixed-iteration plan is accepted
+
+
+def test_numpy_backend_matches_numba_in_closed_loop(rng):
+    a, b = BarrierMPC(), BarrierMPC(backend="numpy")
+    x = random_state(a.config, rng)
+    for _ in range(15):
+        ra, rb = a.control(x), b.control(x)
+        np.testing.assert_allclose(ra.u, rb.u, atol=1e-10)
+        x = a.model.step(x, ra.u) + rng.uniform(-0.02, 0.02, 9)

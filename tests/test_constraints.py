@@ -1,0 +1,41 @@
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from fovmpc import FieldOfView
+from fovmpc.constraints import barrier_value, fov_constraints, input_constraints
+from fovmpc.model import POS
+
+coords = st.floats(-6, 6, allow_nan=False)
+
+
+@given(coords, coords, st.floats(14, 21), st.floats(0.1, 0.5), st.floats(0.1, 0.5))
+def test_fov_rows_match_the_pyramid(px, py, pz, tx, ty):
+    fov = FieldOfView(tan_half_x=tx, tan_half_y=ty, z_min=15.0, z_max=20.0)
+    ref = np.array([0.3, -0.2, 17.0])
+    f_x, b_x = fov_constraints(fov, ref)
+    x = np.zeros(9)
+    x[POS] = np.array([px, py, pz]) - ref
+    inside_rows = bool(np.all(f_x @ x < b_x))
+    inside_def = abs(px) < pz * tx and abs(py) < pz * ty and 15.0 < pz < 20.0
+    assert inside_rows == inside_def
+    assert f_x.shape == (6, 9) and b_x.shape == (6,)
+    assert not f_x[:, [1, 2, 4, 5, 7, 8]].any()
+
+
+def test_input_rows():
+    f_u, b_u = input_constraints([-5, -5, -5], [5, 5, 7])
+    assert f_u.shape == (6, 3)
+    assert np.all(f_u @ np.array([4.9, -4.9, 6.9]) < b_u)
+    assert not np.all(f_u @ np.array([0, 0, 7.1]) < b_u)
+
+
+def test_barrier_value_nan_outside():
+    f_x, b_x = fov_constraints(FieldOfView(), [0, 0, 17])
+    f_u, b_u = input_constraints([-5, -5, -5], [5, 5, 7])
+    inside = barrier_value(np.zeros(9), np.zeros(3), f_x, b_x, f_u, b_u, 10.0, 0.6)
+    expected = -10 * np.log(b_x).sum() - 0.6 * np.log(b_u).sum()
+    assert inside == expected
+    x = np.zeros(9)
+    x[0] = 4.0
+    assert np.isnan(barrier_value(x, np.zeros(3), f_x, b_x, f_u, b_u, 10.0, 0.6))
