@@ -27,24 +27,35 @@ class CliError(Exception):
     """A user error: printed as one line, exit status 2."""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fovmpc", description=__doc__.splitlines()[0])
+def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser; only ``selected``'s module is imported (keeps start-up fast and lets an
+    optional part that is not installed fail only its own command)."""
+    parser = argparse.ArgumentParser(
+        prog="fovmpc", description="Barrier MPC that keeps a quadrotor inside a ground robot's camera field of view."
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, (module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
         p.set_defaults(_module=module)
+        if name != selected:
+            continue
         try:
             mod = importlib.import_module(module)
-        except ImportError as exc:  # an optional part that is not installed: the command says so
-            p.set_defaults(_missing=str(exc))
+            add = mod.add_arguments
+        except (ImportError, AttributeError) as exc:
+            p.set_defaults(_missing=f"{type(exc).__name__}: {exc}")
+            p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
             continue
-        mod.add_arguments(p)
+        add(p)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    """Entry point of the ``fovmpc`` command; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    selected = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(selected if selected in COMMANDS else None)
     args = parser.parse_args(argv)
     missing = getattr(args, "_missing", None)
     if missing is not None:
