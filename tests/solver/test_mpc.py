@@ -111,8 +111,11 @@ def _push_loop(cfg: MPCConfig, steps: int = 30, push_at: int = 5, x_start: float
             x[1] = v_push
         before = mpc.warm_guess
         res = mpc.control(x)
+        after = mpc.warm_guess
         statuses.append(res.solve.status)
-        kept_guess.append(mpc.warm_guess is before)
+        kept_guess.append(
+            before is not None and np.array_equal(before.inputs, after.inputs) and np.array_equal(before.states, after.states)
+        )
         results.append(res)
         x = mpc.model.step(x, res.u)
     return np.array(statuses), np.array(kept_guess), results
@@ -149,7 +152,7 @@ def test_feasible_line_search_survives_the_same_push():
 def test_restart_plan_runs_out_and_holds_last_stage():
     mpc = BarrierMPC(MPCConfig(horizon=3))
     mpc.control(np.zeros(9))
-    plan = mpc._plan.copy()
+    plan = mpc.control(np.zeros(9)).solve.inputs.copy()
     far = np.zeros(9)
     far[0] = 50.0  # far outside: infeasible
     ages = []
@@ -204,3 +207,20 @@ def test_numpy_backend_matches_numba_in_closed_loop(rng):
         ra, rb = a.control(x), b.control(x)
         np.testing.assert_allclose(ra.u, rb.u, atol=1e-10)
         x = a.model.step(x, ra.u) + rng.uniform(-0.02, 0.02, 9)
+
+
+@pytest.mark.parametrize("line_search, restart", [("paper", False), ("paper", True), ("feasible", True), ("feasible", False)])
+def test_control_kernel_twin_through_failures(line_search, restart):
+    """The numba control step (prepare → Newton → restart) against its NumPy twin, failures included."""
+    cfg = MPCConfig(line_search=line_search, restart=restart)
+    sa, _, ra = _push_loop(cfg, steps=20)
+    mpc_np = BarrierMPC(cfg, backend="numpy")
+    x = np.zeros(9)
+    x[0] = 3.0
+    for k in range(20):
+        if k == 5:
+            x[1] = 2.6
+        rb = mpc_np.control(x)
+        assert rb.solve.status == sa[k] and rb.reason == ra[k].reason and rb.plan_age == ra[k].plan_age
+        np.testing.assert_allclose(rb.u, ra[k].u, rtol=1e-12, atol=1e-12)
+        x = mpc_np.model.step(x, rb.u)

@@ -1,5 +1,7 @@
 """BarrierMPC.solve against cvxpy + Clarabel on the same barrier problem (log expressed exactly)."""
 
+import zlib
+
 import numpy as np
 import pytest
 
@@ -31,7 +33,7 @@ def _agree(cfg: MPCConfig, x0: np.ndarray, w: np.ndarray, tol: float = 1e-6) -> 
 @pytest.mark.parametrize("name", list(CASES))
 def test_interior_states_agree_with_clarabel(name):
     cfg = CASES[name]
-    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
     for _ in range(4):
         x0 = random_state(cfg, rng)
         w = np.zeros(9)

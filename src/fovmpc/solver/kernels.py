@@ -30,7 +30,7 @@ from numba import njit
 
 # Layout of the integer and float parameter vectors.
 P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA = 0, 1, 2, 3, 4
-I_MAX_ITER, I_MAX_BACKTRACK, I_MODE = 0, 1, 2
+I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART = 0, 1, 2, 3
 MODE_FEASIBLE, MODE_PAPER = 0, 1
 # Layout of the integer output vector.
 O_STATUS, O_ITER, O_BACKTRACK = 0, 1, 2
@@ -415,3 +415,113 @@ def workspace_size(horizon: int, n_fov_rows: int) -> int:
     per_stage += 3 + 9 + 9  # step
     per_stage += 27 + 3 + 9  # K, k, Hp
     return n * per_stage + 81 + 81 + 96
+
+
+# ---------------------------------------------------------------------------------------------
+# The closed-loop step: guess → (forward simulation) → Algorithm 1 → restart mechanism, in one call.
+
+S_NEED_PHASE1 = -1  # prepare(): the simulated guess is not strictly inside; the caller runs phase I
+S_INVALID_INPUT = -2  # prepare(): x0 or w is not finite
+M_HAS_GUESS, M_HAS_PLAN, M_PLAN_AGE = 0, 1, 2  # layout of the controller's memory vector
+R_NONE, R_SOLVER_FAILED, R_NO_PLAN, R_NON_FINITE_INPUT = 0, 1, 2, 3  # FallbackReason codes
+
+
+@njit(**_JIT)
+def prepare(x0, w, U, X, V, src_U, src_X, use_src, hover, uin, dyn, G, bx, ubox, paper, Xsim):
+    """Load the starting point into ``(U, X, V)``; returns 0, ``S_NEED_PHASE1`` or ``S_INVALID_INPUT``.
+
+    ``use_src``: start from ``(src_U, src_X)``, else from the cold guess (hover inputs, reference
+    states). ``paper``: use the guess exactly as given. Otherwise the inputs are made finite and
+    clipped into ``uin`` (2, 3), forward-simulated into ``Xsim`` and, when strictly inside, used as a
+    dynamically consistent start.
+    """
+    n = U.shape[0]
+    for r in range(9):
+        if not (math.isfinite(x0[r]) and math.isfinite(w[r])):
+            return S_INVALID_INPUT
+    for i in range(n):
+        for k in range(3):
+            U[i, k] = src_U[i, k] if use_src else hover[k]
+        for r in range(9):
+            X[i, r] = src_X[i, r] if use_src else 0.0
+            V[i, r] = 0.0  # Algorithm 1, line 5: η = 0
+    if paper:
+        return 0
+    for i in range(n):
+        for k in range(3):
+            u = U[i, k]
+            if not math.isfinite(u):
+                u = hover[k]
+            U[i, k] = min(max(u, uin[0, k]), uin[1, k])
+    simulate(x0, w, U, dyn, Xsim)
+    if not strictly_inside(U, Xsim, G, bx, ubox):
+        return S_NEED_PHASE1
+    X[:, :] = Xsim
+    return 0
+
+
+@njit(**_JIT)
+def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX, PLAN, mem, u_out):
+    """The restart mechanism (Sec. III, design.md §2) after a solve ending with ``status``.
+
+    Updates the stored guess ``GU, GX`` (N, 3), (N, 9), the stored plan ``PLAN`` (N, 3) and ``mem``
+    (has_guess, has_plan, plan_age); writes the input to apply into ``u_out`` and returns the
+    fallback reason code.
+    """
+    n = U.shape[0]
+    ok = status == S_SOLVED or (fixed_iter and (status == S_MAX_ITER or status == S_STALLED))
+    if ok:
+        for i in range(n):
+            for k in range(3):
+                if not math.isfinite(U[i, k]):
+                    ok = False
+            for r in range(9):
+                if not math.isfinite(X[i, r]):
+                    ok = False
+    if ok:
+        ok = strictly_inside(U, X, G, bx, ubox)
+    if restart and not ok:
+        if mem[M_HAS_PLAN] == 0:
+            mem[M_PLAN_AGE] = 0
+            for k in range(3):
+                u_out[k] = hover[k]
+            return R_NO_PLAN
+        mem[M_PLAN_AGE] += 1
+        stage = min(mem[M_PLAN_AGE], n - 1)
+        for k in range(3):
+            u_out[k] = PLAN[stage, k]
+        return R_SOLVER_FAILED
+    # store the shifted solution as the next guess (with restart off: whatever it is, no repair)
+    for i in range(n):
+        src = min(i + 1, n - 1)
+        for k in range(3):
+            GU[i, k] = U[src, k]
+        for r in range(9):
+            GX[i, r] = X[src, r]
+    mem[M_HAS_GUESS] = 1
+    mem[M_PLAN_AGE] = 0
+    if restart:
+        PLAN[:, :] = U
+        mem[M_HAS_PLAN] = 1
+    finite = True
+    for k in range(3):
+        if not math.isfinite(U[0, k]):
+            finite = False
+    for k in range(3):
+        u_out[k] = U[0, k] if finite else hover[k]
+    return R_NONE if finite else R_NON_FINITE_INPUT
+
+
+@njit(**_JIT)
+def control_step(x0, w, U, X, V, GU, GX, PLAN, mem, hover, uin, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw,
+                 out_i, out_f, u_out, Xsim):
+    """One closed-loop step; ``out_i[3]`` is the fallback reason, or ``S_NEED_PHASE1`` /
+    ``S_INVALID_INPUT`` in ``out_i[0]`` when the caller must act (nothing else is changed then)."""
+    paper = ipar[I_MODE] == MODE_PAPER
+    code = prepare(x0, w, U, X, V, GU, GX, mem[M_HAS_GUESS] == 1, hover, uin, dyn, G, bx, ubox, paper, Xsim)
+    if code != 0:
+        out_i[O_STATUS] = code
+        return
+    newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, out_f)
+    out_i[3] = restart_update(out_i[O_STATUS], U, X, par[P_TOL] == 0.0, ipar[I_RESTART] == 1, G, bx, ubox, hover,
+                              GU, GX, PLAN, mem, u_out)

@@ -132,32 +132,41 @@ class BarrierMPC:
         self._par[kn.P_TOL] = cfg.tol
         self._par[kn.P_ALPHA] = cfg.alpha
         self._par[kn.P_BETA] = cfg.beta
-        self._ipar = np.zeros(3, dtype=np.int64)
+        self._ipar = np.zeros(4, dtype=np.int64)
         self._ipar[kn.I_MAX_ITER] = cfg.max_iter
         self._ipar[kn.I_MAX_BACKTRACK] = cfg.max_backtrack
         self._ipar[kn.I_MODE] = kn.MODE_PAPER if cfg.line_search == "paper" else kn.MODE_FEASIBLE
+        self._ipar[kn.I_RESTART] = int(cfg.restart)
         self._paper = cfg.line_search == "paper"
+        self._fixed_iter = cfg.tol == 0.0
         self._fw = np.zeros(kn.workspace_size(n, m))
         self._iw = np.zeros(1, dtype=np.int64)
-        self._out_i = np.zeros(3, dtype=np.int64)
+        self._out_i = np.zeros(4, dtype=np.int64)
         self._out_f = np.zeros(1)
         self._U = np.zeros((n, NU))
         self._X = np.zeros((n, NX))
         self._V = np.zeros((n, NX))
         self._Xsim = np.zeros((n, NX))
         self._zero_w = np.zeros(NX)
+        self._u_out = np.zeros(NU)
+        # controller memory: stored guess, stored plan, (has_guess, has_plan, plan_age)
+        self._GU = np.zeros((n, NU))
+        self._GX = np.zeros((n, NX))
+        self._PLAN = np.zeros((n, NU))
+        self._mem = np.zeros(3, dtype=np.int64)
         # The hover input: zero if strictly inside the box, else the box's middle.
         mid = 0.5 * (cfg.u_min + cfg.u_max)
         self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
         self._phase1 = _PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max)
+        self._uin = np.vstack([self._phase1.u_lo_inner, self._phase1.u_hi_inner])
+        self._statuses = tuple(SolveStatus)
+        self._reasons = tuple(FallbackReason)
         self.reset()
 
     # ------------------------------------------------------------------ closed loop
     def reset(self) -> None:
         """Forget the warm start and the stored plan (next :meth:`control` starts cold)."""
-        self._guess: Guess | None = None
-        self._plan: F | None = None
-        self._plan_age = 0
+        self._mem[:] = 0
 
     def cold_guess(self) -> Guess:
         """The zero guess: hover inputs and the reference state (strictly inside by construction)."""
@@ -167,10 +176,18 @@ class BarrierMPC:
     @property
     def warm_guess(self) -> Guess | None:
         """The stored guess the next :meth:`control` call starts from (None before the first success)."""
-        return self._guess
+        if not self._mem[kn.M_HAS_GUESS]:
+            return None
+        return Guess(self._GU.copy(), self._GX.copy())
 
     def control(self, x0: ArrayLike, w: ArrayLike | None = None) -> ControlResult:
         """One closed-loop step: warm-started solve, restart mechanism, input to apply now.
+
+        The warm start is the shifted previous solution. With ``config.restart``, a solve that is not
+        converged, finite and strictly feasible leaves the stored guess as it was, and the input is
+        the one the last good plan scheduled for now (advancing one stage per failed step, holding
+        the last stage when the plan runs out). Without it, the shifted result of every call, good or
+        bad, is the next guess.
 
         Parameters
         ----------
@@ -179,37 +196,30 @@ class BarrierMPC:
         w : array_like, shape (9,), optional
             Disturbance ``ω`` held over the horizon (default zeros).
         """
-        res = self.solve(x0, w, self._guess)
-        ok = self._acceptable(res)
-        if self.config.restart:
-            if ok:
-                self._guess = _shift(res)
-                self._plan = res.inputs
-                self._plan_age = 0
-                return ControlResult(res.inputs[0].copy(), res, False, FallbackReason.NONE, 0)
-            # failure: keep the stored guess; apply what the last good plan scheduled for now
-            if self._plan is None:
-                return ControlResult(self.u_hover.copy(), res, True, FallbackReason.NO_PLAN, 0)
-            self._plan_age += 1
-            age = self._plan_age
-            u = self._plan[min(age, self.N - 1)].copy()
-            return ControlResult(u, res, True, FallbackReason.SOLVER_FAILED, age)
-        # no restart: the shifted result, good or bad, is the next guess (no hidden repair)
-        self._guess = _shift(res)
-        u0 = res.inputs[0]
-        if not np.all(np.isfinite(u0)):
-            return ControlResult(self.u_hover.copy(), res, True, FallbackReason.NON_FINITE_INPUT, 0)
-        return ControlResult(u0.copy(), res, False, FallbackReason.NONE, 0)
-
-    def _acceptable(self, res: SolveResult) -> bool:
-        """The restart mechanism's check: converged, finite, every input and state strictly inside."""
-        if res.status != SolveStatus.SOLVED:
-            fixed_iter = self.config.tol == 0.0 and res.status in (SolveStatus.MAX_ITER, SolveStatus.STALLED)
-            if not fixed_iter:
-                return False
-        if not (np.all(np.isfinite(res.inputs)) and np.all(np.isfinite(res.states))):
-            return False
-        return bool(kn.strictly_inside(res.inputs, res.states, self._G, self._bx, self._ubox))
+        t0 = time.perf_counter()
+        x0a, wa = self._inputs(x0, w)
+        k = self._k
+        out_i = self._out_i
+        k.control_step(
+            x0a, wa, self._U, self._X, self._V, self._GU, self._GX, self._PLAN, self._mem, self.u_hover,
+            self._uin, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox, self._par, self._ipar,
+            self._fw, self._iw, out_i, self._out_f, self._u_out, self._Xsim,
+        )
+        code = out_i[kn.O_STATUS]
+        phase1 = False
+        if code < 0:
+            if code == kn.S_INVALID_INPUT:
+                self._raise_invalid(x0a, wa)
+            phase1 = True
+            self._phase_one_and_newton(x0a, wa)
+            out_i[3] = k.restart_update(
+                out_i[kn.O_STATUS], self._U, self._X, self._fixed_iter, self.config.restart, self._G, self._bx,
+                self._ubox, self.u_hover, self._GU, self._GX, self._PLAN, self._mem, self._u_out,
+            )
+        res = self._result(t0, phase1)
+        reason = self._reasons[out_i[3]]
+        age = int(self._mem[kn.M_PLAN_AGE]) if reason is FallbackReason.SOLVER_FAILED else 0
+        return ControlResult(self._u_out.copy(), res, reason is not FallbackReason.NONE, reason, age)
 
     # ------------------------------------------------------------------ one solve
     def solve(self, x0: ArrayLike, w: ArrayLike | None = None, guess: Guess | None = None) -> SolveResult:
@@ -230,43 +240,69 @@ class BarrierMPC:
         guess : Guess, optional
         """
         t0 = time.perf_counter()
-        x0a = _checked(x0, "x0")
-        wa = self._zero_w if w is None else _checked(w, "w")
-        g = self.cold_guess() if guess is None else guess
+        x0a, wa = self._inputs(x0, w)
         U, X, V = self._U, self._X, self._V
-        if np.shape(g.inputs) != U.shape or np.shape(g.states) != X.shape:
+        if guess is not None and (np.shape(guess.inputs) != U.shape or np.shape(guess.states) != X.shape):
             raise ValueError(
                 f"guess must hold inputs of shape {U.shape} and states of shape {X.shape}, got "
-                f"{np.shape(g.inputs)} and {np.shape(g.states)}"
+                f"{np.shape(guess.inputs)} and {np.shape(guess.states)}"
             )
-        U[:] = g.inputs
-        X[:] = g.states
-        V[:] = 0.0  # Algorithm 1, line 5: η = 0
-        phase1 = False
+        src_u = self._U if guess is None else np.ascontiguousarray(guess.inputs, dtype=np.float64)
+        src_x = self._X if guess is None else np.ascontiguousarray(guess.states, dtype=np.float64)
         k = self._k
-        if not self._paper:
-            if not np.all(np.isfinite(U)):
-                U[:] = self.u_hover
-            np.clip(U, self._phase1.u_lo_inner, self._phase1.u_hi_inner, out=U)
-            k.simulate(x0a, wa, U, self._dyn, self._Xsim)
-            if k.strictly_inside(U, self._Xsim, self._G, self._bx, self._ubox):
-                X[:] = self._Xsim
-            else:
-                phase1 = True
-                if not self._phase1.solve(x0a, wa, U):
-                    return SolveResult(
-                        U.copy(), self._Xsim.copy(), V.copy(), SolveStatus.INFEASIBLE, 0, float("nan"), 0,
-                        time.perf_counter() - t0, True,
-                    )
-                k.simulate(x0a, wa, U, self._dyn, X)
-        k.newton(
-            x0a, wa, U, X, V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox,
+        code = k.prepare(
+            x0a, wa, U, X, V, src_u, src_x, guess is not None, self.u_hover, self._uin, self._dyn, self._G,
+            self._bx, self._ubox, self._paper, self._Xsim,
+        )
+        if code == kn.S_INVALID_INPUT:
+            self._raise_invalid(x0a, wa)
+        if code == kn.S_NEED_PHASE1:
+            self._phase_one_and_newton(x0a, wa)
+        else:
+            self._newton(x0a, wa)
+        return self._result(t0, code == kn.S_NEED_PHASE1)
+
+    # ------------------------------------------------------------------ internals
+    def _inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
+        """Shape checks only; finiteness is checked inside the kernel (no extra pass)."""
+        x0a = x0 if type(x0) is np.ndarray and x0.dtype == np.float64 else np.asarray(x0, dtype=np.float64)
+        if x0a.shape != (NX,):
+            raise ValueError(f"x0 must have shape (9,), got shape {x0a.shape}")
+        if w is None:
+            return x0a, self._zero_w
+        wa = w if type(w) is np.ndarray and w.dtype == np.float64 else np.asarray(w, dtype=np.float64)
+        if wa.shape != (NX,):
+            raise ValueError(f"w must have shape (9,), got shape {wa.shape}")
+        return x0a, wa
+
+    @staticmethod
+    def _raise_invalid(x0: F, w: F) -> None:
+        name, v = ("x0", x0) if not np.isfinite(x0).all() else ("w", w)
+        raise ValueError(f"{name} must be finite, got {v.tolist()!r}")
+
+    def _newton(self, x0: F, w: F) -> None:
+        self._k.newton(
+            x0, w, self._U, self._X, self._V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox,
             self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
         )
-        status = SolveStatus(int(self._out_i[kn.O_STATUS]))
+
+    def _phase_one_and_newton(self, x0: F, w: F) -> None:
+        """Phase I (rare: the simulated guess left the interior), then Algorithm 1 from its point."""
+        if self._phase1.solve(x0, w, self._U):
+            self._k.simulate(x0, w, self._U, self._dyn, self._X)
+            self._newton(x0, w)
+        else:
+            self._X[:] = self._Xsim
+            self._out_i[kn.O_STATUS] = kn.S_INFEASIBLE
+            self._out_i[kn.O_ITER] = 0
+            self._out_i[kn.O_BACKTRACK] = 0
+            self._out_f[0] = np.nan
+
+    def _result(self, t0: float, phase1: bool) -> SolveResult:
+        o = self._out_i
         return SolveResult(
-            U.copy(), X.copy(), V.copy(), status, int(self._out_i[kn.O_ITER]), float(self._out_f[0]),
-            int(self._out_i[kn.O_BACKTRACK]), time.perf_counter() - t0, phase1,
+            self._U.copy(), self._X.copy(), self._V.copy(), self._statuses[o[kn.O_STATUS]], int(o[kn.O_ITER]),
+            float(self._out_f[0]), int(o[kn.O_BACKTRACK]), time.perf_counter() - t0, phase1,
         )
 
     # ------------------------------------------------------------------ diagnostics
@@ -280,22 +316,6 @@ class BarrierMPC:
             return float("nan")
         quad = np.einsum("ij,jk,ik->", X, cfg.Q, X) + np.einsum("ij,jk,ik->", U, cfg.R, U)
         return float(quad - cfg.mu_x * np.log(sx).sum() - cfg.mu_u * np.log(su).sum())
-
-
-def _checked(v: ArrayLike, name: str) -> F:
-    a = np.asarray(v, dtype=np.float64)
-    if a.shape != (NX,):
-        raise ValueError(f"{name} must have shape (9,), got shape {a.shape}")
-    if not np.isfinite(a).all():
-        raise ValueError(f"{name} must be finite, got {a.tolist()!r}")
-    return a
-
-
-def _shift(res: SolveResult) -> Guess:
-    """Warm start: drop stage 0, repeat the last stage."""
-    U = np.vstack([res.inputs[1:], res.inputs[-1:]])
-    X = np.vstack([res.states[1:], res.states[-1:]])
-    return Guess(U, X)
 
 
 class _PhaseOne:

@@ -161,3 +161,57 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, o
     out_i[kn.O_ITER] = it
     out_i[kn.O_BACKTRACK] = backtracks
     out_f[0] = res
+
+
+def prepare(x0, w, U, X, V, src_U, src_X, use_src, hover, uin, dyn, G, bx, ubox, paper, Xsim) -> int:
+    """Twin of :func:`fovmpc.solver.kernels.prepare`."""
+    if not (np.isfinite(x0).all() and np.isfinite(w).all()):
+        return kn.S_INVALID_INPUT
+    U[:] = src_U if use_src else hover
+    X[:] = src_X if use_src else 0.0
+    V[:] = 0.0
+    if paper:
+        return 0
+    U[:] = np.clip(np.where(np.isfinite(U), U, hover), uin[0], uin[1])
+    simulate(x0, w, U, dyn, Xsim)
+    if not strictly_inside(U, Xsim, G, bx, ubox):
+        return kn.S_NEED_PHASE1
+    X[:] = Xsim
+    return 0
+
+
+def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX, PLAN, mem, u_out) -> int:
+    """Twin of :func:`fovmpc.solver.kernels.restart_update`."""
+    ok = status == kn.S_SOLVED or (fixed_iter and status in (kn.S_MAX_ITER, kn.S_STALLED))
+    ok = ok and bool(np.isfinite(U).all() and np.isfinite(X).all()) and strictly_inside(U, X, G, bx, ubox)
+    if restart and not ok:
+        if not mem[kn.M_HAS_PLAN]:
+            mem[kn.M_PLAN_AGE] = 0
+            u_out[:] = hover
+            return kn.R_NO_PLAN
+        mem[kn.M_PLAN_AGE] += 1
+        u_out[:] = PLAN[min(mem[kn.M_PLAN_AGE], U.shape[0] - 1)]
+        return kn.R_SOLVER_FAILED
+    GU[:] = np.vstack([U[1:], U[-1:]])
+    GX[:] = np.vstack([X[1:], X[-1:]])
+    mem[kn.M_HAS_GUESS] = 1
+    mem[kn.M_PLAN_AGE] = 0
+    if restart:
+        PLAN[:] = U
+        mem[kn.M_HAS_PLAN] = 1
+    finite = bool(np.isfinite(U[0]).all())
+    u_out[:] = U[0] if finite else hover
+    return kn.R_NONE if finite else kn.R_NON_FINITE_INPUT
+
+
+def control_step(x0, w, U, X, V, GU, GX, PLAN, mem, hover, uin, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw,
+                 out_i, out_f, u_out, Xsim) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.control_step`."""
+    paper = int(ipar[kn.I_MODE]) == kn.MODE_PAPER
+    code = prepare(x0, w, U, X, V, GU, GX, mem[kn.M_HAS_GUESS] == 1, hover, uin, dyn, G, bx, ubox, paper, Xsim)
+    if code != 0:
+        out_i[kn.O_STATUS] = code
+        return
+    newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, out_f)
+    out_i[3] = restart_update(int(out_i[kn.O_STATUS]), U, X, par[kn.P_TOL] == 0.0, ipar[kn.I_RESTART] == 1, G, bx,
+                              ubox, hover, GU, GX, PLAN, mem, u_out)
