@@ -1,0 +1,422 @@
+"""The control pipeline shared by the offline simulator and the real-time node.
+
+One :meth:`Controller.step` runs the whole data flow once::
+
+    fix, IMU ──► Kalman filter (predict with the IMU's inertial acceleration, update with the fix)
+             ──► 9-state (error, rate, integral)          ──► BarrierMPC.control(x, ω)
+             ──► Eq. (8) disturbance ω (previous applied u) ─┘        │
+                                                                      ▼
+                                             acceleration_to_attitude(u) ──► AttitudeCommand
+
+The control rate (default 100 Hz) differs from the MPC's model step (``dT = 0.1`` s, ``N = 10``): the MPC
+is called every control step with the current state, and ω is built with ``B_d`` for ``dT``.
+
+Safe mode: when no position fix has been fused for longer than ``fix_timeout_s``, the MPC is not called
+and the command is level attitude with hover thrust (``roll = pitch = 0``, ``yaw_rate = 0``,
+``thrust_acc = g``): the vehicle keeps its velocity while the estimate can no longer be trusted to hold it
+in the field of view. The Kalman filter keeps predicting with the IMU (its covariance grows), the error
+integral is frozen, and the MPC's warm start is discarded; normal control resumes at the first fused fix.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .config import MPCConfig, _finite_scalar, _positive, _vector, config_from_mapping
+from .estimation.disturbance import DisturbanceEstimator
+from .estimation.kalman import KalmanConfig, KalmanFilter
+from .estimation.state import MPCStateBuilder
+from .sensors.base import ImuReading, PositionFix
+from .solver import BarrierMPC, ControlResult
+from .vehicle.attitude import AttitudeLimits, acceleration_to_attitude, attitude_to_acceleration, rotation_zyx
+from .vehicle.base import AttitudeCommand
+
+__all__ = ["Controller", "ControllerConfig", "ControllerOutput"]
+
+F = NDArray[np.float64]
+
+
+def _bool(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be true or false, got {value!r}")
+    return bool(value)
+
+
+@dataclass(frozen=True, eq=False)
+class ControllerConfig:
+    """Settings of :class:`Controller`.
+
+    Nested settings may be given as mappings (e.g. from TOML); unknown keys raise ``ValueError``.
+
+    Parameters
+    ----------
+    mpc : MPCConfig
+        The barrier MPC (model step, horizon, weights, field of view, input bounds).
+    rate_hz : float
+        Nominal control rate in Hz (the loop that calls :meth:`Controller.step`); the step itself uses
+        the actual time between calls.
+    use_estimator : bool
+        ``True``: Kalman filter on fix + IMU. ``False``: the paper's "perfect measurement" test — the
+        position is the fix itself and the velocity the difference quotient of successive fixes (over
+        their time stamps); between fixes the position is extrapolated with that velocity. Only sensible
+        with precise fixes: with 0.25 m noise at 100 Hz the difference quotient is useless.
+    kalman : KalmanConfig
+    disturbance_compensation : bool
+        Pass the Eq. (8) estimate ω to the MPC (it is computed and reported either way).
+    disturbance_time_constant : float or None
+        Low-pass time constant of the disturbance estimate in s (``None``: raw Eq. (8)). Default 0.2 s:
+        two model steps, enough to average the IMU noise of 100 Hz samples by ~6×.
+    attitude : AttitudeLimits, optional
+        Default: :meth:`AttitudeLimits.from_input_bounds` of ``mpc.u_min``, ``mpc.u_max`` (every MPC input
+        realisable). A mapping overrides fields of that default. Its ``g`` is used throughout.
+    yaw_des : float
+        Desired yaw in rad.
+    fix_timeout_s : float
+        Safe mode after this long without a fused fix, s.
+    integral_limit : float, optional
+        Anti-windup clamp of the error integral in m·s (see :class:`MPCStateBuilder`); default none.
+    """
+
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    rate_hz: float = 100.0
+    use_estimator: bool = True
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+    disturbance_compensation: bool = False
+    disturbance_time_constant: float | None = 0.2
+    attitude: AttitudeLimits | None = None
+    yaw_des: float = 0.0
+    fix_timeout_s: float = 0.2
+    integral_limit: float | None = None
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        if isinstance(self.mpc, Mapping):
+            s(self, "mpc", config_from_mapping(MPCConfig, self.mpc, "ControllerConfig.mpc"))
+        if not isinstance(self.mpc, MPCConfig):
+            raise ValueError(f"ControllerConfig.mpc must be an MPCConfig, got {self.mpc!r}")
+        s(self, "rate_hz", _positive("ControllerConfig.rate_hz", self.rate_hz))
+        s(self, "use_estimator", _bool("ControllerConfig.use_estimator", self.use_estimator))
+        if isinstance(self.kalman, Mapping):
+            s(self, "kalman", config_from_mapping(KalmanConfig, self.kalman, "ControllerConfig.kalman"))
+        if not isinstance(self.kalman, KalmanConfig):
+            raise ValueError(f"ControllerConfig.kalman must be a KalmanConfig, got {self.kalman!r}")
+        s(
+            self,
+            "disturbance_compensation",
+            _bool("ControllerConfig.disturbance_compensation", self.disturbance_compensation),
+        )
+        if self.disturbance_time_constant is not None:
+            s(
+                self,
+                "disturbance_time_constant",
+                _positive("ControllerConfig.disturbance_time_constant", self.disturbance_time_constant),
+            )
+        if self.attitude is None or isinstance(self.attitude, Mapping):
+            base = AttitudeLimits.from_input_bounds(self.mpc.u_min, self.mpc.u_max)
+            if isinstance(self.attitude, Mapping):
+                names = {f.name for f in dataclasses.fields(AttitudeLimits)}
+                unknown = sorted(set(self.attitude) - names)
+                if unknown:
+                    raise ValueError(
+                        f"ControllerConfig.attitude: unknown key(s) {', '.join(map(repr, unknown))}; "
+                        f"known: {', '.join(sorted(names))}"
+                    )
+                if "g" in self.attitude:
+                    base = AttitudeLimits.from_input_bounds(self.mpc.u_min, self.mpc.u_max, self.attitude["g"])
+                base = dataclasses.replace(base, **dict(self.attitude))
+            s(self, "attitude", base)
+        if not isinstance(self.attitude, AttitudeLimits):
+            raise ValueError(f"ControllerConfig.attitude must be an AttitudeLimits, got {self.attitude!r}")
+        s(self, "yaw_des", _finite_scalar("ControllerConfig.yaw_des", self.yaw_des))
+        s(self, "fix_timeout_s", _positive("ControllerConfig.fix_timeout_s", self.fix_timeout_s))
+        if self.integral_limit is not None:
+            s(self, "integral_limit", _positive("ControllerConfig.integral_limit", self.integral_limit))
+
+    @property
+    def period_s(self) -> float:
+        """Nominal control period ``1 / rate_hz`` in s."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def limits(self) -> AttitudeLimits:
+        """The attitude limits (never None after construction)."""
+        return cast(AttitudeLimits, self.attitude)  # always set by __post_init__
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any], where: str = "controller") -> ControllerConfig:
+        """Build from a (TOML) table; unknown keys at any level raise ``ValueError`` naming the table.
+
+        ``config_from_mapping(ControllerConfig, data, where)`` works too (nested errors then name
+        ``ControllerConfig.<field>`` instead of ``<where>.<field>``).
+        """
+        if not isinstance(data, Mapping):
+            raise ValueError(f"{where} must be a table, got {data!r}")
+        kwargs = dict(data)
+        for name, sub in (("mpc", MPCConfig), ("kalman", KalmanConfig)):
+            if name in kwargs:
+                value = kwargs[name]
+                if not isinstance(value, (Mapping, sub)):
+                    raise ValueError(f"{where}.{name} must be a table, got {value!r}")
+                if isinstance(value, Mapping):
+                    kwargs[name] = config_from_mapping(sub, value, f"{where}.{name}")
+        return config_from_mapping(cls, kwargs, where)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python form (lists, floats, nested tables), suitable for JSON or TOML."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, MPCConfig):
+                v = v.to_dict()
+            elif isinstance(v, (KalmanConfig, AttitudeLimits)):
+                v = dataclasses.asdict(v)
+            out[f.name] = v
+        return out
+
+
+@dataclass(frozen=True)
+class ControllerOutput:
+    """What one :meth:`Controller.step` produced.
+
+    Attributes
+    ----------
+    time : float
+        s (the step's ``t``).
+    command : AttitudeCommand
+        For the inner loop.
+    u : ndarray, shape (3,)
+        Net inertial acceleration asked for, m/s² (the MPC's input; zeros in safe mode).
+    control : ControlResult or None
+        The MPC step (solve status, iterations, fallback); ``None`` in safe mode (the MPC is not called).
+    position_estimate : ndarray, shape (3,)
+        m.
+    velocity_estimate : ndarray, shape (3,)
+        m/s.
+    state : ndarray, shape (9,)
+        The error state given to the MPC (in safe mode: built, with the integral frozen, but not used).
+    disturbance : ndarray, shape (9,)
+        The Eq. (8) estimate ω for the model step; given to the MPC only with
+        ``disturbance_compensation``.
+    fix_age_s : float
+        Time since the last fused fix on the controller's clock (``t`` of the step that fused it), s.
+    safe_mode : bool
+        Whether the safe command was output.
+    """
+
+    time: float
+    command: AttitudeCommand
+    u: F
+    control: ControlResult | None
+    position_estimate: F
+    velocity_estimate: F
+    state: F
+    disturbance: F
+    fix_age_s: float
+    safe_mode: bool
+
+
+class Controller:
+    """Sensors → estimation → MPC → attitude mapping, one call per control step.
+
+    Parameters
+    ----------
+    config : ControllerConfig, optional
+
+    Attributes
+    ----------
+    mpc : BarrierMPC
+    kf : KalmanFilter
+    builder : MPCStateBuilder
+    disturbance : DisturbanceEstimator
+    imu_rejected : int
+        Non-finite IMU samples skipped since :meth:`reset` (``kalman.skip_invalid``).
+    fix_rejected : int
+        Non-finite fixes skipped since :meth:`reset` (``kalman.skip_invalid``).
+    """
+
+    def __init__(self, config: ControllerConfig | None = None) -> None:
+        self.config = cfg = config if config is not None else ControllerConfig()
+        self._g = cfg.limits.g
+        self.mpc = BarrierMPC(cfg.mpc)
+        self.kf = KalmanFilter(cfg.kalman)
+        self.builder = MPCStateBuilder(cfg.mpc.reference, cfg.integral_limit)
+        self.disturbance = DisturbanceEstimator(cfg.mpc.dt, self._g, cfg.disturbance_time_constant)
+        self._safe_command = AttitudeCommand(roll=0.0, pitch=0.0, yaw_rate=0.0, thrust_acc=self._g, saturated=False)
+        self.reset(cfg.mpc.reference)
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(
+        self,
+        position: ArrayLike,
+        velocity: ArrayLike | None = None,
+        time: float | None = None,
+        yaw: float = 0.0,
+    ) -> None:
+        """Start over from ``position`` (3,) m and ``velocity`` (3,) m/s (default zeros).
+
+        Parameters
+        ----------
+        position, velocity : array_like, shape (3,)
+        time : float, optional
+            Time in s the initial position counts as fixed (default: the first step's ``t``).
+        yaw : float
+            Yaw in rad assumed until the first IMU sample.
+        """
+        p = _vector("position", position, 3)
+        v = np.zeros(3) if velocity is None else _vector("velocity", velocity, 3)
+        self.kf.reset(p, v)
+        self.builder.reset()
+        self.disturbance.reset()
+        self.mpc.reset()
+        self._t: float | None = None
+        self._t_fix: float | None = None if time is None else _finite_scalar("time", time)
+        self._yaw = _finite_scalar("yaw", yaw)
+        self._u_applied = np.zeros(3)
+        self._was_safe = False
+        # direct mode (use_estimator=False)
+        self._v_direct = v.copy()
+        self._fix_stamp: float | None = None
+        self._p_fix = p.copy()
+        self.imu_rejected = 0
+        self.fix_rejected = 0
+
+    # ------------------------------------------------------------------ one step
+    def step(self, t: float, fix: PositionFix | None, imu: ImuReading | None) -> ControllerOutput:
+        """Run the pipeline once.
+
+        Parameters
+        ----------
+        t : float
+            Controller time in s, non-decreasing.
+        fix : PositionFix or None
+            A position fix that arrived since the last step (None: none).
+        imu : ImuReading or None
+            The latest IMU sample (None: none; the previous applied acceleration stands in for the
+            Kalman filter's input and the disturbance estimate is held).
+
+        Returns
+        -------
+        ControllerOutput
+        """
+        cfg = self.config
+        now = _finite_scalar("t", t)
+        if self._t is None:
+            dt = 0.0
+        else:
+            dt = now - self._t
+            if dt < 0.0:
+                raise ValueError(f"t must not decrease, got t={t!r} after {self._t!r}")
+        # --- IMU: inertial acceleration C_gb f − g e_z and yaw (checked before any state changes)
+        imu_parts = self._imu(imu)
+        self._t = now
+        if self._t_fix is None:
+            self._t_fix = now
+        if imu_parts is not None:
+            f, R, yaw = imu_parts
+            self._yaw = yaw
+            a_world = R @ f
+            a_world[2] -= self._g
+        else:
+            a_world = self._u_applied
+
+        # --- estimation
+        if cfg.use_estimator:
+            if dt > 0.0:
+                self.kf.predict(a_world, dt)
+            fused = False
+            if fix is not None:
+                before = self.kf.rejected
+                fused = self.kf.update(fix.position, fix.covariance)
+                self.fix_rejected += self.kf.rejected - before
+            p, v = self.kf.position, self.kf.velocity
+        else:
+            fused, p, v = self._direct(fix, now)
+        if fused:
+            self._t_fix = now
+        fix_age = now - self._t_fix
+        safe = fix_age > cfg.fix_timeout_s
+
+        # --- Eq. (8) with the input applied over the interval the IMU sample measures
+        if imu_parts is not None and dt > 0.0:
+            omega = self.disturbance.update((imu_parts[0], imu_parts[1]), self._u_applied, dt)
+        else:
+            omega = self.disturbance.omega
+
+        # --- MPC and attitude mapping
+        control: ControlResult | None
+        if safe:
+            x = self.builder.hold(p, v)  # integral frozen while the estimate is not trusted
+            control = None
+            u = np.zeros(3)
+            command = self._safe_command
+            self._was_safe = True
+        else:
+            if self._was_safe:  # the stored plan and warm start are stale
+                self.mpc.reset()
+                self._was_safe = False
+            x = self.builder.update(p, v, dt)
+            control = self.mpc.control(x, omega if cfg.disturbance_compensation else None)
+            u = control.u
+            command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)
+        # the net acceleration the command realises (= u unless saturated): u_{k−1} of the next Eq. (8)
+        self._u_applied = attitude_to_acceleration(command.roll, command.pitch, self._yaw, command.thrust_acc, self._g)
+        return ControllerOutput(
+            time=now,
+            command=command,
+            u=u,
+            control=control,
+            position_estimate=p,
+            velocity_estimate=v,
+            state=x,
+            disturbance=omega,
+            fix_age_s=fix_age,
+            safe_mode=safe,
+        )
+
+    # ------------------------------------------------------------------ helpers
+    def _imu(self, imu: ImuReading | None) -> tuple[F, F, float] | None:
+        """``(specific_force, C_gb, yaw)`` of a usable IMU sample, else None."""
+        if imu is None:
+            return None
+        f = np.asarray(imu.specific_force, dtype=float)
+        att = np.asarray(imu.attitude, dtype=float)
+        if f.shape != (3,):
+            raise ValueError(f"imu.specific_force must have shape (3,), got shape {f.shape}")
+        if att.shape != (3,):
+            raise ValueError(f"imu.attitude must have shape (3,), got shape {att.shape}")
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(att))):
+            if self.config.kalman.skip_invalid:
+                self.imu_rejected += 1
+                return None
+            raise ValueError(
+                f"imu must be finite, got specific_force={f.tolist()!r}, attitude={att.tolist()!r}"
+            )
+        return f, rotation_zyx(att[0], att[1], att[2]), float(att[2])
+
+    def _direct(self, fix: PositionFix | None, now: float) -> tuple[bool, F, F]:
+        """``use_estimator=False``: position = fix, velocity = difference quotient of the fixes."""
+        if fix is not None:
+            z = np.asarray(fix.position, dtype=float)
+            if z.shape != (3,):
+                raise ValueError(f"fix.position must have shape (3,), got shape {z.shape}")
+            stamp = _finite_scalar("fix.time", fix.time)
+            if np.all(np.isfinite(z)):
+                if self._fix_stamp is not None and stamp > self._fix_stamp:
+                    self._v_direct = (z - self._p_fix) / (stamp - self._fix_stamp)
+                self._fix_stamp = stamp
+                self._p_fix = z.copy()
+                return True, z.copy(), self._v_direct.copy()
+            if not self.config.kalman.skip_invalid:
+                raise ValueError(f"fix.position must be finite, got {z.tolist()!r}")
+            self.fix_rejected += 1
+        # no fix: extrapolate the last fix with the last velocity
+        assert self._t_fix is not None
+        p = self._p_fix + (now - self._t_fix) * self._v_direct
+        return False, p, self._v_direct.copy()
+
