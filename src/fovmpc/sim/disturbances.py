@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -58,7 +58,14 @@ TIME_EPS: float = 1e-9
 #: depend on the query pattern).
 _CHUNK: int = 4096
 
+#: Largest burn-in (samples) of :class:`DrydenGust`, 20 correlation times.
+_MAX_BURN_IN: int = 10_000_000
+
 _FT: float = 0.3048  # m per ft
+
+
+def _burn_in_samples(tau: float, dt: float) -> int:
+    return int(math.ceil(20.0 * tau / dt))
 
 
 def _time(name: str, t: Any) -> float:
@@ -211,9 +218,10 @@ class DrydenGust:
     seed: int = 0
     mean: Any = (0.0, 0.0, 0.0)
     sample_dt: float = 0.01
-    _b: tuple[F, ...] = field(init=False, repr=False)
-    _a: tuple[F, ...] = field(init=False, repr=False)
-    _cache: dict[str, Any] = field(init=False, repr=False)
+    if TYPE_CHECKING:  # runtime state, not configuration (kept out of dataclasses.fields)
+        _b: tuple[F, ...]
+        _a: tuple[F, ...]
+        _cache: dict[str, Any]
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -232,6 +240,12 @@ class DrydenGust:
             raise ValueError(
                 f"DrydenGust.sample_dt must be ≤ min(length_scale)/airspeed/5 = {tmin / 5.0:.4g} s, "
                 f"got {self.sample_dt!r}"
+            )
+        tmax = float(self.time_constants.max())
+        if _burn_in_samples(tmax, self.sample_dt) > _MAX_BURN_IN:
+            raise ValueError(
+                f"DrydenGust.sample_dt must be ≥ {20.0 * tmax / _MAX_BURN_IN:.3g} s for the longest correlation "
+                f"time {tmax:.4g} s (burn-in of at most {_MAX_BURN_IN} samples), got {self.sample_dt!r}"
             )
         bs, as_ = [], []
         for i, form in enumerate(("longitudinal", "lateral", "vertical")):
@@ -252,14 +266,15 @@ class DrydenGust:
         c = self._cache
         c["rng"] = np.random.default_rng(self.seed)
         c["zi"] = [np.zeros((b.shape[0], a.size - 1)) for b, a in zip(self._b, self._a)]
-        c["samples"] = np.zeros((0, 3))
-        burn = int(math.ceil(20.0 * float(self.time_constants.max()) / self.sample_dt))
+        # Burn-in: filter (and drop) 20 of the longest correlation times so the output starts stationary.
+        burn = _burn_in_samples(float(self.time_constants.max()), self.sample_dt)
         nchunks = -(-burn // _CHUNK)
+        chunk = np.zeros((0, 3))
         for _ in range(nchunks):
-            self._next_chunk()
-        c["samples"] = c["samples"][burn:]
+            chunk = self._filter_chunk()
+        c["samples"] = chunk[burn - (nchunks - 1) * _CHUNK :].copy() if nchunks else np.zeros((0, 3))
 
-    def _next_chunk(self) -> None:
+    def _filter_chunk(self) -> F:
         c = self._cache
         eps = c["rng"].standard_normal((3, 2, _CHUNK))
         out = np.zeros((_CHUNK, 3))
@@ -268,7 +283,11 @@ class DrydenGust:
             for j in range(b.shape[0]):
                 y, zi[j] = scipy.signal.lfilter(b[j], a, eps[i, j], zi=zi[j])
                 out[:, i] += y
-        c["samples"] = np.concatenate([c["samples"], out])
+        return out
+
+    def _next_chunk(self) -> None:
+        c = self._cache
+        c["samples"] = np.concatenate([c["samples"], self._filter_chunk()])
 
     def gust(self, t: float) -> F:
         """Gust component (without ``mean``) at time ``t`` (s): shape (3,), m/s."""
@@ -374,7 +393,8 @@ class UniformAcceleration:
     high: Any = (1.0, 1.0, 1.0)
     period: float = 0.1
     seed: int = 0
-    _cache: dict[str, Any] = field(init=False, repr=False)
+    if TYPE_CHECKING:  # runtime state, not configuration (kept out of dataclasses.fields)
+        _cache: dict[str, Any]
 
     def __post_init__(self) -> None:
         s = object.__setattr__

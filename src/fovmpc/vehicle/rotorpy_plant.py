@@ -1,0 +1,264 @@
+"""RotorPy's AscTec Hummingbird as a :class:`~fovmpc.vehicle.base.Plant` (optional: ``pip install fovmpc[rotorpy]``).
+
+RotorPy (3.0.0) simulates the rigid body, the four motors (first-order lag, speed limits) and the
+aerodynamics (parasitic drag, rotor H-force, translational lift) of a multirotor. This adapter drives its
+``Multirotor`` model with a hand-written loop over ``Multirotor.step(state, control, h)`` at an internal
+physics step ``h`` (default 2 ms, i.e. a 500 Hz inner loop; the paper's ran at 1 kHz), through the
+``cmd_ctatt`` control abstraction: collective thrust in N and attitude quaternion ``[i, j, k, w]``, tracked by
+RotorPy's attitude PD loop (``kp_att``, ``kd_att`` of the parameter set) and motor allocation.
+
+Frames
+------
+RotorPy's world frame is z up with gravity ``[0, 0, −m g]`` and its quaternion maps body → world, like
+``C_gb`` here; its body z axis is the thrust axis. Both horizontal frames are arbitrary, so the camera
+frame (origin on the ground robot's camera, z up, hover at (0, 0, 17) m) is used as RotorPy's world frame
+unchanged. Ground contact is off (``enable_ground=False``): the camera plane ``z = 0`` is not a floor.
+
+Inner loop
+----------
+Per physics step ``h`` the command is turned into ``cmd_thrust = m · thrust_acc`` and
+``cmd_q = quat(C_gb(φ_des, θ_des, ψ_cmd))`` where the commanded yaw ``ψ_cmd`` integrates the yaw-rate
+command (``ψ_cmd ← ψ_cmd + ψ̇_des h``), as the Hummingbird's own inner loop turns a yaw-rate set-point into
+a heading. The wind of the wind model and the acceleration disturbance are sampled at each physics step's
+midpoint; the wind enters RotorPy's state (``state['wind']``, used for the airspeed ``v − wind``), the
+acceleration disturbance is added to the velocity after each physics step (operator splitting, first order
+in ``h``).
+
+Nothing here depends on the field of view: the vehicle may fly anywhere (no termination, no world bounds).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..config import _finite_scalar, _positive, _vector
+from .attitude import rotation_zyx, wrap_angle
+from .base import AttitudeCommand, F, VehicleState
+from .linear_plant import command_array
+
+if TYPE_CHECKING:
+    from ..sim.disturbances import AccelerationModel, WindModel
+
+__all__ = ["RotorPyPlant", "hummingbird_params"]
+
+_INSTALL_HINT = "RotorPyPlant needs RotorPy 3.0.0: pip install fovmpc[rotorpy]"
+
+
+def _import_rotorpy() -> tuple[Any, dict[str, Any]]:
+    """``(Multirotor, hummingbird quad_params)``, imported on first use (RotorPy is optional)."""
+    try:
+        from rotorpy.vehicles.hummingbird_params import quad_params
+        from rotorpy.vehicles.multirotor import Multirotor
+    except ImportError as exc:  # pragma: no cover - exercised only without the extra
+        raise ImportError(_INSTALL_HINT) from exc
+    return Multirotor, quad_params
+
+
+def hummingbird_params() -> dict[str, Any]:
+    """A deep copy of RotorPy's AscTec Hummingbird parameter set (``rotorpy.vehicles.hummingbird_params``).
+
+    Returns
+    -------
+    dict
+        Mass 0.5 kg, inertia, rotor geometry, drag coefficients, motor and attitude-loop gains (units in
+        RotorPy's parameter file).
+    """
+    return copy.deepcopy(_import_rotorpy()[1])
+
+
+class RotorPyPlant:
+    """RotorPy ``Multirotor`` (Hummingbird, aerodynamics on) driven through ``cmd_ctatt``.
+
+    Parameters
+    ----------
+    wind : WindModel, optional
+        ``wind(t) -> (3,)`` m/s in the camera frame, fed into RotorPy's state. None: still air.
+    disturbance : AccelerationModel, optional
+        ``acceleration(t) -> (3,)`` m/s², an external force per unit mass (e.g. a
+        :class:`~fovmpc.sim.disturbances.ForcePulse`). None: none.
+    physics_dt : float
+        Internal physics (inner-loop) step in s, positive; each :meth:`step` of length ``dt`` is split into
+        ``max(1, round(dt / physics_dt))`` equal sub-steps.
+    aero : bool
+        RotorPy's aerodynamic wrenches (parasitic drag, rotor drag, translational lift).
+    params : mapping, optional
+        Overrides of the Hummingbird parameters (RotorPy's keys and units, e.g. ``{"mass": 0.55}``).
+    integrator_kwargs : mapping, optional
+        Passed to ``scipy.integrate.solve_ivp`` by RotorPy (default ``{"method": "RK45"}``).
+
+    Notes
+    -----
+    ``state().acceleration`` is the mean net inertial acceleration over the last :meth:`step`,
+    ``(v(t + dt) − v(t)) / dt`` (pushes are applied between steps and do not enter it), so an IMU model reads
+    the specific force the vehicle really felt, drag and motor lag included.
+    """
+
+    def __init__(
+        self,
+        wind: WindModel | None = None,
+        disturbance: AccelerationModel | None = None,
+        physics_dt: float = 0.002,
+        aero: bool = True,
+        params: Mapping[str, Any] | None = None,
+        integrator_kwargs: Mapping[str, Any] | None = None,
+    ) -> None:
+        Multirotor, base_params = _import_rotorpy()
+        if wind is not None and not callable(getattr(wind, "wind", None)):
+            raise ValueError(f"RotorPyPlant.wind must have a wind(t) method, got {wind!r}")
+        if disturbance is not None and not callable(getattr(disturbance, "acceleration", None)):
+            raise ValueError(f"RotorPyPlant.disturbance must have an acceleration(t) method, got {disturbance!r}")
+        if not isinstance(aero, (bool, np.bool_)):
+            raise ValueError(f"RotorPyPlant.aero must be true or false, got {aero!r}")
+        qp = copy.deepcopy(base_params)
+        if params is not None:
+            if not isinstance(params, Mapping):
+                raise ValueError(f"RotorPyPlant.params must be a mapping, got {params!r}")
+            unknown = sorted(set(params) - set(qp))
+            if unknown:
+                raise ValueError(f"RotorPyPlant.params: unknown key(s) {', '.join(map(repr, unknown))}")
+            qp.update(copy.deepcopy(dict(params)))
+        self._wind_model = wind
+        self._disturbance = disturbance
+        self._physics_dt = _positive("RotorPyPlant.physics_dt", physics_dt)
+        self._params = qp
+        self._mass = _positive("RotorPyPlant.params['mass']", qp["mass"])
+        kwargs = None if integrator_kwargs is None else dict(integrator_kwargs)
+        self._vehicle = Multirotor(
+            qp,
+            control_abstraction="cmd_ctatt",
+            aero=bool(aero),
+            enable_ground=False,
+            integrator_kwargs=kwargs,
+        )
+        self._g = float(self._vehicle.g)
+        # rotor speed that carries the weight: 4 k_η ω² = m g
+        self._hover_speed = math.sqrt(self._mass * self._g / (qp["num_rotors"] * qp["k_eta"]))
+        self.reset(np.zeros(3), np.zeros(3), 0.0)
+
+    # ------------------------------------------------------------------ properties
+
+    @property
+    def mass(self) -> float:
+        """Vehicle mass in kg."""
+        return self._mass
+
+    @property
+    def physics_dt(self) -> float:
+        """Nominal internal physics step in s."""
+        return self._physics_dt
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """A copy of the RotorPy parameter set in use."""
+        return copy.deepcopy(self._params)
+
+    @property
+    def rotor_speeds(self) -> F:
+        """Current rotor speeds, shape (4,), rad/s."""
+        return np.array(self._s["rotor_speeds"], dtype=float)
+
+    @property
+    def wind_velocity(self) -> F:
+        """Wind velocity used in the last physics step, shape (3,), m/s."""
+        return np.array(self._s["wind"], dtype=float)
+
+    @property
+    def commanded_yaw(self) -> float:
+        """The integrated yaw set-point ``ψ_cmd`` in rad."""
+        return self._yaw_cmd
+
+    # ------------------------------------------------------------------ Plant
+
+    def reset(self, position: F, velocity: F, yaw: float = 0.0) -> None:
+        """Place the vehicle level at time 0, rotors at hover speed, body rates zero.
+
+        Parameters
+        ----------
+        position : array_like, shape (3,)
+            m, camera frame.
+        velocity : array_like, shape (3,)
+            m/s.
+        yaw : float
+            rad.
+        """
+        p = np.array(_vector("RotorPyPlant.reset: position", position, 3))
+        v = np.array(_vector("RotorPyPlant.reset: velocity", velocity, 3))
+        psi = wrap_angle(_finite_scalar("RotorPyPlant.reset: yaw", yaw))
+        self._t = 0.0
+        self._yaw_cmd = psi
+        wind0 = self._wind(0.0)
+        self._s: dict[str, F] = {
+            "x": p,
+            "v": v,
+            "q": Rotation.from_euler("z", psi).as_quat(),
+            "w": np.zeros(3),
+            "wind": wind0,
+            "rotor_speeds": np.full(int(self._params["num_rotors"]), self._hover_speed),
+        }
+        self._a = np.zeros(3)
+
+    def step(self, command: AttitudeCommand, dt: float) -> None:
+        """Hold ``command`` for ``dt`` s: ``round(dt / physics_dt)`` RotorPy steps.
+
+        Parameters
+        ----------
+        command : AttitudeCommand
+            Roll, pitch (rad), yaw rate (rad/s), thrust acceleration (m/s²); must be finite.
+        dt : float
+            s, positive.
+        """
+        roll, pitch, yaw_rate, thrust = command_array(command)
+        dt = _positive("RotorPyPlant.step: dt", dt)
+        n = max(1, int(round(dt / self._physics_dt)))
+        h = dt / n
+        v0 = np.array(self._s["v"], dtype=float)
+        cmd_thrust = self._mass * thrust
+        s = self._s
+        for i in range(n):
+            t_mid = self._t + (i + 0.5) * h
+            self._yaw_cmd = wrap_angle(self._yaw_cmd + yaw_rate * h)
+            q_des = Rotation.from_matrix(rotation_zyx(roll, pitch, self._yaw_cmd)).as_quat()
+            s["wind"] = self._wind(t_mid)
+            s = self._vehicle.step(s, {"cmd_thrust": cmd_thrust, "cmd_q": q_des}, h)
+            if self._disturbance is not None:
+                w = np.asarray(self._disturbance.acceleration(t_mid), dtype=float)
+                if w.shape != (3,) or not np.all(np.isfinite(w)):
+                    raise ValueError(
+                        f"RotorPyPlant.disturbance.acceleration must return a finite (3,), got {w!r}"
+                    )
+                s["x"] = s["x"] + 0.5 * h * h * w
+                s["v"] = s["v"] + h * w
+        self._s = {k: np.array(val, dtype=float) for k, val in s.items()}
+        self._t += dt
+        self._a = (self._s["v"] - v0) / dt
+
+    def push(self, delta_v: F) -> None:
+        """Add ``delta_v`` (3,) m/s to the velocity, instantly."""
+        self._s["v"] = self._s["v"] + _vector("RotorPyPlant.push: delta_v", delta_v, 3)
+
+    def state(self) -> VehicleState:
+        """The true state now (copies); ``rotation`` from RotorPy's quaternion, ``angular_rate`` its body rates."""
+        return VehicleState(
+            time=self._t,
+            position=self._s["x"].copy(),
+            velocity=self._s["v"].copy(),
+            acceleration=self._a.copy(),
+            rotation=Rotation.from_quat(self._s["q"]).as_matrix(),
+            angular_rate=self._s["w"].copy(),
+        )
+
+    # ------------------------------------------------------------------ helpers
+
+    def _wind(self, t: float) -> F:
+        if self._wind_model is None:
+            return np.zeros(3)
+        w = np.asarray(self._wind_model.wind(t), dtype=float)
+        if w.shape != (3,) or not np.all(np.isfinite(w)):
+            raise ValueError(f"RotorPyPlant.wind.wind must return a finite (3,), got {w!r}")
+        return w.copy()
