@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -46,6 +47,8 @@ class ModelRun:
     fallback : ndarray (K,) bool
     inside : ndarray (K,) bool
         Whether the true position ``x_{k+1}`` is strictly inside the field of view.
+    disturbance_told : ndarray (K, 3)
+        The acceleration disturbance the controller was told (zeros with ``feedback="none"``).
     """
 
     time: F
@@ -59,6 +62,7 @@ class ModelRun:
     barrier: F
     fallback: NDArray[np.bool_]
     inside: NDArray[np.bool_]
+    disturbance_told: F | None = None
 
     @property
     def violation_steps(self) -> int:
@@ -94,6 +98,7 @@ def run_model(
     disturbance: float = 1.0,
     disturbance_feedback: Literal["none", "previous"] = "none",
     backend: Literal["numba", "numpy"] = "numba",
+    pushes: Callable[[int, F], F] | None = None,
 ) -> ModelRun:
     """Run the Sec. IV closed loop for ``steps`` steps of ``config.dt``.
 
@@ -113,6 +118,8 @@ def run_model(
         What the controller is told of ``ω``: nothing, or last step's ``B_d w_{k−1}`` (what Eq. (8)
         would measure), held over the horizon.
     backend : {"numba", "numpy"}
+    pushes : callable, optional
+        ``pushes(k, x) -> x``: applied to the true state at the start of step ``k`` (before sensing).
     """
     if steps <= 0:
         raise ValueError(f"steps must be positive, got {steps!r}")
@@ -132,10 +139,17 @@ def run_model(
     tsolve = np.empty(steps)
     barrier = np.empty(steps)
     fb = np.empty(steps, dtype=bool)
+    told = np.zeros((steps, 3))
     w_prev = np.zeros(3)
     for k in range(steps):
+        if pushes is not None:
+            x = pushes(k, x)
+            xs[k] = x
         y = x + rng.uniform(-noise, noise, NX)
-        w_model = B @ w_prev if disturbance_feedback == "previous" else None
+        w_model = None
+        if disturbance_feedback == "previous":
+            w_model = B @ w_prev
+            told[k] = w_prev
         t0 = time.perf_counter()
         res = mpc.control(y, w_model)
         tsolve[k] = time.perf_counter() - t0
@@ -163,4 +177,5 @@ def run_model(
         barrier=barrier,
         fallback=fb,
         inside=np.asarray(inside, dtype=bool),
+        disturbance_told=told,
     )

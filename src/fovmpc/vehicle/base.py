@@ -93,5 +93,9 @@ class Plant(Protocol):
     def push(self, delta_v: F) -> None:
         """An instantaneous push: add ``delta_v`` (3,) m/s to the velocity."""
 
+    def place(self, position: F, velocity: F) -> None:
+        """A hand push that moves the vehicle: set position (3,) m and velocity (3,) m/s now, keeping
+        time, attitude and everything else."""
+
     def state(self) -> VehicleState:
         """The true state now."""

@@ -134,6 +134,11 @@ class LinearPlant:
         """Add ``delta_v`` (3,) m/s to the velocity, instantly."""
         self._v = self._v + _vector("LinearPlant.push: delta_v", delta_v, 3)
 
+    def place(self, position: F, velocity: F) -> None:
+        """Set position (3,) m and velocity (3,) m/s now (a hand push); time and attitude are kept."""
+        self._p = np.array(_vector("LinearPlant.place: position", position, 3))
+        self._v = np.array(_vector("LinearPlant.place: velocity", velocity, 3))
+
     def state(self) -> VehicleState:
         """The true state now (copies)."""
         sf, cf = math.sin(self._roll), math.cos(self._roll)

@@ -242,6 +242,12 @@ class RotorPyPlant:
         """Add ``delta_v`` (3,) m/s to the velocity, instantly."""
         self._s["v"] = self._s["v"] + _vector("RotorPyPlant.push: delta_v", delta_v, 3)
 
+    def place(self, position: F, velocity: F) -> None:
+        """Set position (3,) m and velocity (3,) m/s now (a hand push); time, attitude, body rates and
+        rotor speeds are kept."""
+        self._s["x"] = np.array(_vector("RotorPyPlant.place: position", position, 3))
+        self._s["v"] = np.array(_vector("RotorPyPlant.place: velocity", velocity, 3))
+
     def state(self) -> VehicleState:
         """The true state now (copies); ``rotation`` from RotorPy's quaternion, ``angular_rate`` its body rates."""
         return VehicleState(

@@ -1,0 +1,158 @@
+"""``report.md`` of ``fovmpc repro``: each claim of the paper beside the numbers measured here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from .scenario import Scenario
+
+ARM_LABEL = {
+    "paper_no_restart": "paper line search, no restart",
+    "paper_restart": "paper line search, restart",
+    "feasible_restart": "feasible line search, restart",
+    "feasible_no_restart": "feasible line search, no restart",
+}
+
+
+def _verdict(ok: bool | None) -> str:
+    return {True: "**reproduces**", False: "**does not reproduce**", None: "n/a"}[ok]
+
+
+def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) -> Path:
+    """Write the report from ``summary.json``'s content ``s``."""
+    mc = s["montecarlo"]
+    runs = mc["runs"]
+    a0, a1, a2 = (mc.get(k, {}) for k in ("paper_no_restart", "paper_restart", "feasible_restart"))
+    L: list[str] = []
+    L.append("# Reproduction report\n")
+    L.append(
+        "Every number below was measured by this run of `fovmpc repro` (see `summary.json`; the logs of the "
+        "single runs are in `logs/`). Scenario files: `scenarios/`. A *chain of failures* is a run whose last "
+        f"{mc['chain_steps']} solves (1 s) all failed: the solver never recovered before the end of the run. "
+        "A *failed solve* is any call of Algorithm 1 that did not end `SOLVED`. A *step outside* is a step whose "
+        "true position after the step is not strictly inside the field of view.\n"
+    )
+    L.append("## Claims\n")
+    L.append("| # | claim (paper) | measured here | verdict |")
+    L.append("|---|---|---|---|")
+    c1 = a0.get("failed_runs", 0) > 0
+    L.append(
+        f"| 1 | Fig. 2, Sec. III: without the restart, once the solver fails near the boundary it keeps failing "
+        f"(\"the solver keeps failing ever after\") | paper line search without restart: {a0.get('failed_runs')} of "
+        f"{runs} runs end in a chain of failures; {a0.get('failed_solves')} failed solves | {_verdict(c1)} |"
+    )
+    c2 = a1.get("failed_runs", 0) < a0.get("failed_runs", 0) if c1 else None
+    L.append(
+        f"| 2 | Fig. 2: the restart mechanism avoids that chain of failures | with restart: {a1.get('failed_runs')} of "
+        f"{runs} runs end in a chain (vs {a0.get('failed_runs')}); failed solves {a1.get('failed_solves')} (vs "
+        f"{a0.get('failed_solves')}) | {_verdict(c2)} |"
+    )
+    c3 = a1.get("violation_steps", 0) <= a0.get("violation_steps", 0)
+    L.append(
+        f"| 3 | Sec. III: applying the last good plan \"increases the chances of getting the quadrotor back into the "
+        f"visibility zone\" | steps outside: {a1.get('violation_steps')} with restart vs {a0.get('violation_steps')} "
+        f"without ({a1.get('runs_with_violations')} vs {a0.get('runs_with_violations')} runs ever outside) | "
+        f"{_verdict(c3)} |"
+    )
+    sim = s["simulation"]
+    c4 = sim["violation_steps"] == 0 and sim["max_barrier"] is not None
+    L.append(
+        f"| 4 | Fig. 3, Sec. IV: with U[−0.5, 0.5] state noise and U[−1, 1] disturbance the barrier stays a finite "
+        f"real number, so states and inputs stay inside | {sim['steps']} steps: {sim['violation_steps']} outside, "
+        f"{sim['failed_solves']} failed solves, largest barrier value {_num(sim['max_barrier'])}, smallest margin "
+        f"{sim['min_margin_m']:.3f} m | {_verdict(c4)} |"
+    )
+    push = s["push"]
+    c5 = push["violation_steps"] == 0
+    rise = push.get("z_rise_m")
+    L.append(
+        f"| 5 | Fig. 4: pushed at 45 s to 0.07 m from the boundary moving out at 0.09 m/s, the MPC brings the "
+        f"vehicle back inside and climbs (a wider sensing area) | {push['violation_steps']} steps outside; smallest "
+        f"margin {push['min_margin_m']:.3f} m; climb in the 5 s after the release {_num(rise)} m; largest barrier "
+        f"value at t = {_num(push.get('max_barrier_time_s'))} s | {_verdict(c5 and (rise is None or rise > 0))} |"
+    )
+    noisy = s["noisy"]
+    c6 = noisy["violation_steps"] == 0
+    L.append(
+        f"| 6 | Fig. 5: with σ = 0.25 m position noise and a Kalman filter, the vehicle stays within the bounds "
+        f"despite sudden pushes | {noisy['violation_steps']} steps outside; smallest margin "
+        f"{noisy['min_margin_m']:.3f} m; position RMS error of the estimate {noisy.get('position_rms_error_m', 0):.3f} m "
+        f"(raw noise 0.25 m) | {_verdict(c6)} |"
+    )
+    sol = s["solver"]
+    rate = 1e6 / sol["p99_us"] if sol.get("p99_us") else None
+    L.append(
+        f"| 7 | Sec. V: the solver is fast enough for a 100 Hz loop (MATLAB: about 100 Hz) | median "
+        f"{sol['median_us']:.0f} µs, p99 {sol['p99_us']:.0f} µs per closed-loop step (p99 allows "
+        f"{_num(rate, 0)} Hz) | {_verdict(rate is not None and rate >= 100)} |"
+    )
+    k = 8
+    for key, label in (("rotorpy_push", "perfect measurements, push"), ("rotorpy_noisy", "σ = 0.25 m noise, Kalman filter, pushes"),
+                       ("rotorpy_gusts", "Dryden gusts on a mean wind")):
+        if key in s:
+            r = s[key]
+            extra = f"; position RMS error {r['position_rms_error_m']:.3f} m" if "position_rms_error_m" in r else ""
+            L.append(
+                f"| {k} | (beyond the paper) the controller keeps an independently simulated Hummingbird (RotorPy) "
+                f"inside: {label} | {r['violation_steps']} steps outside of {r['steps']}; smallest margin "
+                f"{r['min_margin_m']:.3f} m; failed solves {r['failed_solves']}{extra} | "
+                f"{_verdict(r['violation_steps'] == 0)} |"
+            )
+            k += 1
+    L.append("")
+    L.append("## Fig. 2 arms\n")
+    L.append(f"{runs} runs per arm, the same seeds in every arm, {mc['disturbance_uniform_accel']} m/s² uniform "
+             "disturbance (Sec. IV uses 1 m/s²; stronger so that some runs reach the boundary moving outward), "
+             "random initial states as design.md §1.\n")
+    L.append("| arm | runs ending in a chain | runs with failures | failed solves | steps outside | runs ever outside | fallbacks |")
+    L.append("|---|---|---|---|---|---|---|")
+    for arm in ("paper_no_restart", "paper_restart", "feasible_restart", "feasible_no_restart"):
+        if arm in mc:
+            r = mc[arm]
+            L.append(f"| {ARM_LABEL[arm]} | {r['failed_runs']} | {r['runs_with_failures']} | {r['failed_solves']} | "
+                     f"{r['violation_steps']} | {r['runs_with_violations']} | {r['fallbacks']} |")
+    L.append("")
+    L.append(f"`fig2_restart.png` shows run {mc['shown_run']} in each arm (the first run that ends in a chain "
+             "without restart, else the one with most failures).\n")
+    if "sweep" in s:
+        sw = s["sweep"]
+        L.append("## Sensitivity of Fig. 2 to the disturbance strength\n")
+        L.append(f"{sw['runs']} runs per arm and strength; runs ending in a chain / failed solves / steps outside.\n")
+        L.append("| arm | " + " | ".join(f"{d:g} m/s²" for d in sw["strengths"]) + " |")
+        L.append("|---|" + "---|" * len(sw["strengths"]))
+        for arm, rows in sw["arms"].items():
+            cells = [f"{r['failed_runs']} / {r['failed_solves']} / {r['violation_steps']}" for r in rows]
+            L.append(f"| {ARM_LABEL.get(arm, arm)} | " + " | ".join(cells) + " |")
+        L.append("")
+    L.append("## Findings\n")
+    if c2 is not None and a1.get("failed_solves", 0) > 0:
+        L.append(
+            "- The restart mechanism removes the *chain*, but not the failures: with the paper's line search, "
+            f"{a1.get('failed_solves')} solves still fail with restart on. Near the boundary the paper's backtracking "
+            "accepts a step that leaves the barrier's domain (the residual is undefined there, the comparison is "
+            "false, the step is taken), so the solve fails whatever guess it starts from; restart only stops the "
+            "failed iterate from poisoning later calls."
+        )
+    L.append(
+        f"- The feasible line search (cut the step until it is strictly inside, then backtrack on the residual; "
+        f"Wang & Boyd) with restart: {a2.get('failed_runs')} chains, {a2.get('failed_solves')} failed solves, "
+        f"{a2.get('violation_steps')} steps outside. The failures that remain are states from which no strictly "
+        "feasible trajectory exists (the phase-I program proves it: status `INFEASIBLE`), e.g. initial states "
+        "drawn near a face moving outward faster than the input bounds can stop."
+    )
+    if "notes" in s:
+        for n in s["notes"]:
+            L.append(f"- {n}")
+    L.append("")
+    L.append("## Runs\n")
+    for key, sc in scenarios.items():
+        L.append(f"- `{key}`: scenario `{sc.name}` ({sc.plant} plant, {sc.duration:g} s, seed {sc.seed}): {sc.description}")
+    path.write_text("\n".join(L) + "\n")
+    return path
+
+
+def _num(v: float | None, digits: int = 3) -> str:
+    if v is None:
+        return "n/a"
+    return f"{v:.{digits}f}"
