@@ -166,6 +166,8 @@ class CommandInfo:
         µs, the newest fix the command is based on (0: none).
     tick : int
         Controller tick index, ≥ 0.
+    session : int
+        µs, start time of the controller node that sent the command (0: unknown).
     status : int
         Solver status (:class:`~fovmpc.solver.status.SolveStatus`), or :data:`NO_SOLVE`.
     safe_mode : bool
@@ -174,17 +176,21 @@ class CommandInfo:
     utime: int
     fix_utime: int
     tick: int
+    session: int = 0
     status: int = NO_SOLVE
     safe_mode: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("utime", "fix_utime", "tick", "status"):
+        for name in ("utime", "fix_utime", "tick", "session", "status"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
                 raise ValueError(f"CommandInfo.{name} must be an integer, got {v!r}")
             object.__setattr__(self, name, int(v))
-        if self.utime < 0 or self.fix_utime < 0:
-            raise ValueError(f"CommandInfo utimes must be ≥ 0 µs, got utime={self.utime}, fix_utime={self.fix_utime}")
+        if self.utime < 0 or self.fix_utime < 0 or self.session < 0:
+            raise ValueError(
+                f"CommandInfo utimes must be ≥ 0 µs, got utime={self.utime}, fix_utime={self.fix_utime}, "
+                f"session={self.session}"
+            )
         if self.tick < 0:
             raise ValueError(f"CommandInfo.tick must be ≥ 0, got {self.tick!r}")
         if not -128 <= self.status <= 127:
@@ -205,6 +211,7 @@ def command_to_lcm(command: AttitudeCommand, info: CommandInfo) -> attitude_comm
     msg = attitude_command_t()
     msg.utime = info.utime
     msg.fix_utime = info.fix_utime
+    msg.session = info.session
     msg.tick = info.tick
     msg.roll = float(command.roll)
     msg.pitch = float(command.pitch)
@@ -230,7 +237,12 @@ def command_from_lcm(msg: attitude_command_t) -> AttitudeCommand:
 def command_info(msg: attitude_command_t) -> CommandInfo:
     """The :class:`CommandInfo` part of an :class:`attitude_command_t`."""
     return CommandInfo(
-        utime=msg.utime, fix_utime=msg.fix_utime, tick=msg.tick, status=msg.status, safe_mode=msg.safe_mode
+        utime=msg.utime,
+        fix_utime=msg.fix_utime,
+        tick=msg.tick,
+        session=msg.session,
+        status=msg.status,
+        safe_mode=msg.safe_mode,
     )
 
 

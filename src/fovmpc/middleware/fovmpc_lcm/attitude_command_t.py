@@ -10,11 +10,11 @@ import struct
 class attitude_command_t(object):
     """ The inner (attitude) loop's set-points, Eq. (1), channel FOVMPC_COMMAND, one per controller tick. """
 
-    __slots__ = ["utime", "fix_utime", "tick", "roll", "pitch", "yaw_rate", "thrust", "saturated", "status", "safe_mode"]
+    __slots__ = ["utime", "fix_utime", "session", "tick", "roll", "pitch", "yaw_rate", "thrust", "saturated", "status", "safe_mode"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "double", "double", "double", "double", "boolean", "int8_t", "boolean"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "double", "double", "double", "double", "boolean", "int8_t", "boolean"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -27,6 +27,12 @@ class attitude_command_t(object):
         """
         us, utime of the newest position fix the command is based on (0: none yet);
         utime - fix_utime is the fix-to-command latency
+        LCM Type: int64_t
+        """
+
+        self.session = 0
+        """
+        us, start time of the controller node (its session), as in controller_telemetry_t
         LCM Type: int64_t
         """
 
@@ -86,7 +92,7 @@ class attitude_command_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qqqddddbbb", self.utime, self.fix_utime, self.tick, self.roll, self.pitch, self.yaw_rate, self.thrust, self.saturated, self.status, self.safe_mode))
+        buf.write(struct.pack(">qqqqddddbbb", self.utime, self.fix_utime, self.session, self.tick, self.roll, self.pitch, self.yaw_rate, self.thrust, self.saturated, self.status, self.safe_mode))
 
     @staticmethod
     def decode(data: bytes):
@@ -101,7 +107,7 @@ class attitude_command_t(object):
     @staticmethod
     def _decode_one(buf):
         self = attitude_command_t()
-        self.utime, self.fix_utime, self.tick, self.roll, self.pitch, self.yaw_rate, self.thrust = struct.unpack(">qqqdddd", buf.read(56))
+        self.utime, self.fix_utime, self.session, self.tick, self.roll, self.pitch, self.yaw_rate, self.thrust = struct.unpack(">qqqqdddd", buf.read(64))
         self.saturated = bool(struct.unpack('b', buf.read(1))[0])
         self.status = struct.unpack(">b", buf.read(1))[0]
         self.safe_mode = bool(struct.unpack('b', buf.read(1))[0])
@@ -110,7 +116,7 @@ class attitude_command_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if attitude_command_t in parents: return 0
-        tmphash = (0x586a80eae3f1842f) & 0xffffffffffffffff
+        tmphash = (0x95aa40df01c1ebef) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

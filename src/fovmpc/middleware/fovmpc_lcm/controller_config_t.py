@@ -13,16 +13,22 @@ class controller_config_t(object):
     so that a log holds what a replay needs.
     """
 
-    __slots__ = ["utime", "rate_hz", "toml"]
+    __slots__ = ["utime", "session", "rate_hz", "toml"]
 
-    __typenames__ = ["int64_t", "double", "string"]
+    __typenames__ = ["int64_t", "int64_t", "double", "string"]
 
-    __dimensions__ = [None, None, None]
+    __dimensions__ = [None, None, None, None]
 
     def __init__(self):
         self.utime = 0
         """
         us, host monotonic clock
+        LCM Type: int64_t
+        """
+
+        self.session = 0
+        """
+        us, start time of the controller node (its session)
         LCM Type: int64_t
         """
 
@@ -34,7 +40,7 @@ class controller_config_t(object):
 
         self.toml = ""
         """
-        the --config file's text ("" : defaults)
+        the --config file's text ("": defaults); its [controller] table is the ControllerConfig
         LCM Type: string
         """
 
@@ -46,7 +52,7 @@ class controller_config_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qd", self.utime, self.rate_hz))
+        buf.write(struct.pack(">qqd", self.utime, self.session, self.rate_hz))
         __toml_encoded = self.toml.encode('utf-8')
         buf.write(struct.pack('>I', len(__toml_encoded)+1))
         buf.write(__toml_encoded)
@@ -65,7 +71,7 @@ class controller_config_t(object):
     @staticmethod
     def _decode_one(buf):
         self = controller_config_t()
-        self.utime, self.rate_hz = struct.unpack(">qd", buf.read(16))
+        self.utime, self.session, self.rate_hz = struct.unpack(">qqd", buf.read(24))
         __toml_len = struct.unpack('>I', buf.read(4))[0]
         self.toml = buf.read(__toml_len)[:-1].decode('utf-8', 'replace')
         return self
@@ -73,7 +79,7 @@ class controller_config_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_config_t in parents: return 0
-        tmphash = (0x44cc495a3cd8a9c0) & 0xffffffffffffffff
+        tmphash = (0xbf697e49ed8bc8fc) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

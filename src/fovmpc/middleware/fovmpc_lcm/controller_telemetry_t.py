@@ -17,16 +17,22 @@ class controller_telemetry_t(object):
     if reset is true, Controller.reset(reset_position, reset_velocity) came first.
     """
 
-    __slots__ = ["utime", "tick", "tick_utime", "fix_utime", "imu_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses"]
+    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "double", "double", "double", "double", "double", "int64_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "double", "double", "double", "double", "double", "int64_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, [3], [3], [3], [3], None]
+    __dimensions__ = [None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None]
 
     def __init__(self):
         self.utime = 0
         """
         us, when this message was published (host monotonic clock)
+        LCM Type: int64_t
+        """
+
+        self.session = 0
+        """
+        us, start time of the controller node that sent this (identifies one controller session in a log)
         LCM Type: int64_t
         """
 
@@ -104,8 +110,8 @@ class controller_telemetry_t(object):
 
         self.barrier = 0.0
         """
-        field-of-view barrier -sum(ln(b_x - F_x x)) at the position estimate
-        (NaN outside the field of view)
+        barrier value phi_x(x) + phi_u(u) of Eq. (7) at this tick's state and input
+        (NaN outside the barrier's domain)
         LCM Type: double
         """
 
@@ -145,10 +151,10 @@ class controller_telemetry_t(object):
         LCM Type: double[3]
         """
 
-        self.disturbance = [ 0.0 for dim0 in range(3) ]
+        self.disturbance = [ 0.0 for dim0 in range(9) ]
         """
-        m/s^2, disturbance estimate
-        LCM Type: double[3]
+        Eq. (8) disturbance estimate omega for one model step (error-state units, 9 components)
+        LCM Type: double[9]
         """
 
         self.deadline_misses = 0
@@ -166,14 +172,14 @@ class controller_telemetry_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qqqqqb", self.utime, self.tick, self.tick_utime, self.fix_utime, self.imu_utime, self.reset))
+        buf.write(struct.pack(">qqqqqqb", self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime, self.reset))
         buf.write(struct.pack('>3d', *self.reset_position[:3]))
         buf.write(struct.pack('>3d', *self.reset_velocity[:3]))
         buf.write(struct.pack(">biiiidbbd", self.solver_status, self.iterations, self.solve_time_us, self.step_time_us, self.release_delay_us, self.barrier, self.fallback, self.safe_mode, self.fix_age))
         buf.write(struct.pack('>3d', *self.u[:3]))
         buf.write(struct.pack('>3d', *self.position_estimate[:3]))
         buf.write(struct.pack('>3d', *self.velocity_estimate[:3]))
-        buf.write(struct.pack('>3d', *self.disturbance[:3]))
+        buf.write(struct.pack('>9d', *self.disturbance[:9]))
         buf.write(struct.pack(">q", self.deadline_misses))
 
     @staticmethod
@@ -189,7 +195,7 @@ class controller_telemetry_t(object):
     @staticmethod
     def _decode_one(buf):
         self = controller_telemetry_t()
-        self.utime, self.tick, self.tick_utime, self.fix_utime, self.imu_utime = struct.unpack(">qqqqq", buf.read(40))
+        self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime = struct.unpack(">qqqqqq", buf.read(48))
         self.reset = bool(struct.unpack('b', buf.read(1))[0])
         self.reset_position = struct.unpack('>3d', buf.read(24))
         self.reset_velocity = struct.unpack('>3d', buf.read(24))
@@ -200,14 +206,14 @@ class controller_telemetry_t(object):
         self.u = struct.unpack('>3d', buf.read(24))
         self.position_estimate = struct.unpack('>3d', buf.read(24))
         self.velocity_estimate = struct.unpack('>3d', buf.read(24))
-        self.disturbance = struct.unpack('>3d', buf.read(24))
+        self.disturbance = struct.unpack('>9d', buf.read(72))
         self.deadline_misses = struct.unpack(">q", buf.read(8))[0]
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_telemetry_t in parents: return 0
-        tmphash = (0x936c4299b03efe70) & 0xffffffffffffffff
+        tmphash = (0xcba6f52f9142f7bb) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -13,11 +13,11 @@ class sim_truth_t(object):
     channel FOVMPC_TRUTH, one per simulator step.
     """
 
-    __slots__ = ["utime", "sim_time", "step", "position", "velocity", "attitude", "command_utime", "inside_fov"]
+    __slots__ = ["utime", "sim_time", "step", "position", "velocity", "attitude", "command_utime", "inside_fov", "deadline_misses", "release_delay_us", "plant_step_us"]
 
-    __typenames__ = ["int64_t", "double", "int64_t", "double", "double", "double", "int64_t", "boolean"]
+    __typenames__ = ["int64_t", "double", "int64_t", "double", "double", "double", "int64_t", "boolean", "int64_t", "int32_t", "int32_t"]
 
-    __dimensions__ = [None, None, None, [3], [3], [3], None, None]
+    __dimensions__ = [None, None, None, [3], [3], [3], None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -64,8 +64,26 @@ class sim_truth_t(object):
 
         self.inside_fov = False
         """
-        position strictly inside the field of view
+        position strictly inside the simulator's field of view
         LCM Type: boolean
+        """
+
+        self.deadline_misses = 0
+        """
+        simulator steps so far that ended after the next release, plus skipped releases
+        LCM Type: int64_t
+        """
+
+        self.release_delay_us = 0
+        """
+        us, how late this step started after its nominal release time
+        LCM Type: int32_t
+        """
+
+        self.plant_step_us = 0
+        """
+        us, wall time of the previous plant step (RotorPy, one period of flight)
+        LCM Type: int32_t
         """
 
 
@@ -80,7 +98,7 @@ class sim_truth_t(object):
         buf.write(struct.pack('>3d', *self.position[:3]))
         buf.write(struct.pack('>3d', *self.velocity[:3]))
         buf.write(struct.pack('>3d', *self.attitude[:3]))
-        buf.write(struct.pack(">qb", self.command_utime, self.inside_fov))
+        buf.write(struct.pack(">qbqii", self.command_utime, self.inside_fov, self.deadline_misses, self.release_delay_us, self.plant_step_us))
 
     @staticmethod
     def decode(data: bytes):
@@ -101,12 +119,13 @@ class sim_truth_t(object):
         self.attitude = struct.unpack('>3d', buf.read(24))
         self.command_utime = struct.unpack(">q", buf.read(8))[0]
         self.inside_fov = bool(struct.unpack('b', buf.read(1))[0])
+        self.deadline_misses, self.release_delay_us, self.plant_step_us = struct.unpack(">qii", buf.read(16))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if sim_truth_t in parents: return 0
-        tmphash = (0x4224b3d316761d67) & 0xffffffffffffffff
+        tmphash = (0x2cbb61d2ecff0b83) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

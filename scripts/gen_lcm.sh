@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Regenerate the Python classes of the LCM message types (lcmtypes/*.lcm, package fovmpc_lcm) into
+# src/fovmpc/middleware/fovmpc_lcm/ with the lcm-gen that ships in the lcm wheel. The output is committed.
+#
+# Usage: scripts/gen_lcm.sh            (uses $PYTHON, else the repo's .venv, else python3)
+set -euo pipefail
+
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+if [[ -n "${PYTHON:-}" ]]; then
+    py="$PYTHON"
+elif [[ -x "$root/.venv/bin/python" ]]; then
+    py="$root/.venv/bin/python"
+else
+    py="python3"
+fi
+
+# lcm-gen lives in the wheel's bin directory next to the package (lcm.LCM_BIN_DIR).
+gen="$("$py" - <<'PY'
+import os
+import lcm
+print(os.path.realpath(os.path.join(lcm.LCM_BIN_DIR, "lcm-gen")))
+PY
+)"
+if [[ ! -x "$gen" ]]; then
+    gen="$(command -v lcm-gen || true)"
+fi
+if [[ -z "$gen" ]]; then
+    echo "gen_lcm.sh: lcm-gen not found (pip install 'lcm>=1.5,<2')" >&2
+    exit 1
+fi
+
+out="$root/src/fovmpc/middleware"
+rm -rf "$out/fovmpc_lcm"
+"$gen" --python --ppath "$out" "$root"/lcmtypes/*.lcm
+echo "gen_lcm.sh: $("$gen" --version 2>&1 | head -n1) -> src/fovmpc/middleware/fovmpc_lcm/"
+ls "$out/fovmpc_lcm"
