@@ -171,3 +171,56 @@ def test_hil_says_in_one_line_that_java_is_missing(tmp_path: Path) -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "java" in lines[0], proc.stderr
+
+
+def _start_hil(out: Path, port: int) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "fovmpc", "hil", "--duration", "60", "--out", str(out), "--port", str(port)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+
+
+def _wait_for_nodes(port: int, proc: subprocess.Popen[str], timeout: float = 180.0) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if len(_processes_mentioning(f"127.0.0.1:{port}")) >= 2 and _processes_mentioning(f"TCPService {port}"):
+            return
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.2)
+    raise AssertionError("the nodes did not start")
+
+
+def _wait_gone(port: int, timeout: float = 15.0) -> list[int]:
+    end = time.monotonic() + timeout
+    while True:
+        left = _processes_mentioning(f"127.0.0.1:{port}") + _processes_mentioning(f"TCPService {port}")
+        if not left or time.monotonic() > end:
+            return left
+        time.sleep(0.1)
+
+
+@pytest.mark.slow
+@needs_java
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
+def test_stopping_hil_leaves_no_process(tmp_path: Path, how: str) -> None:
+    """SIGTERM unwinds through the clean-up; even SIGKILL of hil takes its children down (PDEATHSIG)."""
+    import signal
+
+    from fovmpc.middleware.transport import free_port
+
+    port = free_port()
+    proc = _start_hil(tmp_path, port)
+    try:
+        _wait_for_nodes(port, proc)
+        time.sleep(1.0)
+        proc.send_signal(getattr(signal, how))
+        proc.communicate(timeout=60)
+        if how == "SIGTERM":
+            assert proc.returncode == 130
+        assert _wait_gone(port) == []
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        for pid in _processes_mentioning(f"127.0.0.1:{port}") + _processes_mentioning(f"TCPService {port}"):
+            os.kill(pid, 9)

@@ -58,12 +58,13 @@ def _child_env() -> dict[str, str]:
     return env
 
 
-def _tail(path: Path, n: int = 12) -> str:
+def _last_line(path: Path) -> str:
+    """The last non-empty line of a node's output (its one-line error, or a traceback's last line)."""
     try:
-        lines = path.read_text(errors="replace").splitlines()
+        lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
     except OSError:
         return ""
-    return "\n".join(lines[-n:])
+    return lines[-1] if lines else ""
 
 
 class HilSession:
@@ -76,10 +77,12 @@ class HilSession:
     port : int, optional
         TCP service port (default: a free one).
     scenario : path, optional
-        Scenario file for the simulator (its ``[hil]`` table); default: ``SimConfig()`` written to
+        Simulator settings: a scenario file (:mod:`fovmpc.sim.scenario`) or a file with a ``[hil]`` table
+        (:func:`~fovmpc.middleware.settings.sim_config_from_text`); default: ``SimConfig()``, written to
         ``DIR/scenario.toml``.
     config : path, optional
-        Controller settings file (its ``[controller]`` table); default: the defaults.
+        Controller settings file (its ``[controller]`` table); default: ``scenario`` (a scenario's
+        ``[controller]`` table), else the defaults.
     python : str
         Interpreter for the nodes (default: this one).
     """
@@ -90,9 +93,13 @@ class HilSession:
         self.out = Path(out_dir)
         self.port = port
         self.python = python
+        if config is None:
+            config = scenario
         self.config_path = None if config is None else Path(config)
-        if self.config_path is not None and not self.config_path.is_file():
-            raise FileNotFoundError(f"no such config file: {self.config_path}")
+        if self.config_path is not None:
+            from .settings import controller_config_from_text
+
+            controller_config_from_text(read_text(self.config_path), str(self.config_path))  # fail early
         self.scenario_path = None if scenario is None else Path(scenario)
         if self.scenario_path is not None:
             self.sim_config = sim_config_from_text(read_text(self.scenario_path), str(self.scenario_path))
@@ -221,7 +228,7 @@ class HilSession:
     def _check_children(self) -> None:
         for child, log in ((self.controller, "controller.log"), (self.sim, "sim.log")):
             if child is not None and child.poll() is not None:
-                raise HilError(f"the {child.name} node exited with status {child.poll()}: {_tail(self.out / log, 6)}")
+                raise HilError(f"the {child.name} node exited with status {child.poll()}: {_last_line(self.out / log)}")
         if self.service is not None and self.service.child is not None and self.service.child.poll() is not None:
             raise HilError(f"the TCP service exited with status {self.service.child.poll()}")
 
@@ -296,7 +303,7 @@ def run_hil(duration_s: float, out_dir: str | os.PathLike[str], port: int | None
             "port": port_used,
             "controller_exit_status": ctl_status,
             "sim_exit_status": sim_status,
-            "sim_config": {k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in vars(s.sim_config).items()},
+            "sim_config": s.sim_config.to_dict(),
         }
     )
     (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
@@ -311,7 +318,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=20.0, metavar="S", help="seconds of control (default 20)")
     parser.add_argument("--out", required=True, metavar="DIR", help="output directory (log, summary.json)")
     parser.add_argument("--port", type=int, metavar="P", help="TCP service port on 127.0.0.1 (default: a free one)")
-    parser.add_argument("--scenario", metavar="FILE", help="simulator settings (TOML, [hil] table)")
+    parser.add_argument("--scenario", metavar="FILE",
+                        help="scenario file (or a TOML file with a [hil] table) for the simulator; "
+                             "its [controller] table configures the controller unless --config is given")
     parser.add_argument("--config", metavar="FILE", help="controller settings (TOML, [controller] table)")
 
 

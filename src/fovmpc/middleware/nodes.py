@@ -34,7 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        description="the RotorPy simulator, paced in real time")
     s.add_argument("--lcm", required=True, metavar="URL",
                    help="LCM URL: tcpq://127.0.0.1:PORT (between processes), memq:// or file://")
-    s.add_argument("--scenario", required=True, metavar="FILE", help="TOML file; its [hil] table is the SimConfig")
+    s.add_argument("--scenario", required=True, metavar="FILE",
+                   help="scenario file (fovmpc.sim.scenario), or a TOML file whose [hil] table is the SimConfig")
     s.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
 
 

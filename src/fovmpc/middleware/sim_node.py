@@ -20,11 +20,13 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..config import FieldOfView, MPCConfig
 from ..sensors.models import ImuSensor, PositionSensor
+from ..sim.disturbances import PushSchedule
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
 from . import messages as msgs
@@ -66,17 +68,36 @@ class SimNodeStats:
                 raise ValueError(f"SimNodeStats.{name} must be ≥ 0, got {getattr(self, name)!r}")
 
 
+def _seeds(cfg: SimConfig) -> tuple[int, int, int]:
+    """Plant, fix and IMU seeds: the child seeds ``fovmpc run`` uses for the same master seed."""
+    from ..sim.runner import seeds_for
+
+    _, s_plant, s_pos, s_imu = seeds_for(cfg.seed, 4)
+    return s_plant, s_pos, s_imu
+
+
 def build_plant(cfg: SimConfig):  # type: ignore[no-untyped-def]  # -> RotorPyPlant
-    """The RotorPy plant of ``cfg``, reset to its initial state."""
-    from ..sim.disturbances import ConstantWind, UniformAcceleration
+    """The RotorPy plant of ``cfg`` with its disturbances (as ``fovmpc run`` builds them), reset to the
+    initial state."""
+    from ..sim import disturbances as dist
     from ..vehicle.rotorpy_plant import RotorPyPlant
 
-    wind = ConstantWind(cfg.wind) if np.any(cfg.wind != 0.0) else None
-    dist = None
+    s_plant = _seeds(cfg)[0]
+    terms: list[Any] = []
+    if np.any(cfg.constant_accel != 0.0):
+        terms.append(dist.ConstantAcceleration(cfg.constant_accel))
     if cfg.disturbance > 0.0:
         d = cfg.disturbance
-        dist = UniformAcceleration(low=(-d, -d, -d), high=(d, d, d), period=cfg.disturbance_period, seed=cfg.seed + 2)
-    plant = RotorPyPlant(wind=wind, disturbance=dist, physics_dt=cfg.physics_dt, aero=cfg.aero)
+        terms.append(dist.UniformAcceleration((-d, -d, -d), (d, d, d), cfg.disturbance_period, s_plant))
+    accel = dist.AccelerationSum(tuple(terms)) if terms else None
+    wind: Any = None
+    if np.any(cfg.gust_sigma > 0.0):
+        airspeed = max(float(np.linalg.norm(cfg.wind)), 1.0)
+        wind = dist.DrydenGust(sigma=cfg.gust_sigma, length_scale=cfg.gust_length_scale, airspeed=airspeed,
+                               seed=s_plant + 1, mean=cfg.wind)
+    elif np.any(cfg.wind != 0.0):
+        wind = dist.ConstantWind(cfg.wind)
+    plant = RotorPyPlant(wind=wind, disturbance=accel, physics_dt=cfg.physics_dt, aero=cfg.aero)
     plant.reset(cfg.initial_position, cfg.initial_velocity, cfg.initial_yaw)
     return plant
 
@@ -115,11 +136,12 @@ class SimNode:
         plant = build_plant(cfg)
         plant.step(AttitudeCommand(0.0, 0.0, 0.0, GRAVITY), self.period_ns * 1e-9)  # warm-up (imports, caches)
         plant = build_plant(cfg)
-        cov_std = cfg.position_std
-        fixes = PositionSensor(std=cov_std, rate_hz=cfg.rate_hz, seed=cfg.seed,
-                               fov=self.fov if cfg.camera_fov else None)
-        imu = ImuSensor(accel_std=cfg.accel_std, gyro_std=cfg.gyro_std, attitude_std=cfg.attitude_std,
-                        seed=cfg.seed + 1)
+        _, s_pos, s_imu = _seeds(cfg)
+        fixes = PositionSensor(std=cfg.position_std, rate_hz=cfg.position_rate_hz, dropouts=cfg.dropouts,
+                               seed=s_pos, fov=self.fov if cfg.camera_fov else None)
+        imu = ImuSensor(accel_std=cfg.accel_std, gyro_std=cfg.gyro_std, attitude_std=cfg.attitude_std, seed=s_imu)
+        pushes = PushSchedule.from_pairs((p[0], p[1:]) for p in cfg.pushes)
+        with_cov = cfg.fix_covariance and cfg.position_std > 0.0
         gc.collect()
         gc.freeze()
 
@@ -139,6 +161,7 @@ class SimNode:
             t_sim = rel.tick * dt
             lag = t_sim - plant.state().time
             if lag > 1e-9:  # releases were skipped: catch up with the held command
+                pushes.apply(plant, t_sim - lag, t_sim)
                 plant.step(held, lag)
             state = plant.state()
             utime = t0_us + rel.tick * (period // 1000)
@@ -147,7 +170,7 @@ class SimNode:
             if fix is not None:
                 m = msgs.fix_to_lcm(fix)
                 m.utime = t0_us + msgs.s_to_utime(fix.time)
-                if not cfg.fix_covariance:
+                if not with_cov:
                     m.has_covariance = False
                     m.covariance = [0.0] * 9
                 lc.publish(msgs.CHANNEL_POSITION, m.encode())
@@ -179,8 +202,9 @@ class SimNode:
             tr.release_delay_us = rel.delay_ns // 1000
             tr.plant_step_us = plant_us
             lc.publish(msgs.CHANNEL_TRUTH, tr.encode())
-            # 3. advance to the next release
+            # 3. advance to the next release (pushes of [k·T, (k+1)·T) first)
             t_plant = time.perf_counter_ns()
+            pushes.apply(plant, t_sim, t_sim + dt)
             plant.step(held, dt)
             plant_us = (time.perf_counter_ns() - t_plant) // 1000
             steps += 1
