@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True)
-settings.register_profile("dev", max_examples=40, deadline=None, derandomize=True)
+settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True, database=None)
+settings.register_profile("dev", max_examples=200, deadline=None)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 os.environ.setdefault("MPLBACKEND", "Agg")

@@ -230,7 +230,7 @@ def test_nan_fix_is_skipped_and_counted_when_asked() -> None:
         (lambda kf: kf.update([0.0, 0.0]), "p_meas must have shape"),
         (lambda kf: kf.update([0.0, 0.0, 0.0], np.eye(2)), "covariance must have shape"),
         (lambda kf: kf.update([0.0, 0.0, 0.0], [[1, 2, 0], [0, 1, 0], [0, 0, 1]]), "covariance must be symmetric"),
-        (lambda kf: kf.update([0.0, 0.0, 0.0], -np.eye(3)), "covariance must be positive definite"),
+        (lambda kf: kf.update([0.0, 0.0, 0.0], -np.eye(3)), "covariance must be positive semi-definite"),
         (lambda kf: kf.predict([0.0, np.nan, 0.0], 0.01), "a_world must be finite"),
         (lambda kf: kf.predict([0.0, 0.0], 0.01), "a_world must have shape"),
         (lambda kf: kf.predict([0.0, 0.0, 0.0], 0.0), "dt must be positive"),
@@ -241,3 +241,12 @@ def test_bad_input_names_the_argument(call, message: str) -> None:
     kf = KalmanFilter(KalmanConfig(skip_invalid=True))  # shape errors raise even when skipping
     with pytest.raises(ValueError, match=message):
         call(kf)
+
+
+def test_perfect_fix_with_zero_covariance_is_fused_exactly():
+    kf = KalmanFilter(KalmanConfig())
+    kf.reset([1.0, 2.0, 17.0], [0.0, 0.0, 0.0])
+    kf.predict(np.zeros(3), 0.01)
+    assert kf.update([1.1, 2.0, 17.0], np.zeros((3, 3)))
+    np.testing.assert_allclose(kf.position, [1.1, 2.0, 17.0], atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(kf.P) > -1e-12)

@@ -186,7 +186,7 @@ class KalmanFilter:
         p_meas : array_like, shape (3,), or None
             Measured position in m; ``None`` means no fix this step (nothing happens).
         covariance : array_like, shape (3, 3), optional
-            Fix covariance ``R`` in m², symmetric positive definite; default ``position_std² I``.
+            Fix covariance ``R`` in m², symmetric positive semi-definite; default ``position_std² I``.
 
         Returns
         -------
@@ -196,7 +196,7 @@ class KalmanFilter:
         Raises
         ------
         ValueError
-            Wrong shapes, a covariance that is not symmetric positive definite, or non-finite values
+            Wrong shapes, a covariance that is not symmetric positive semi-definite, or non-finite values
             (unless ``skip_invalid``).
         """
         if p_meas is None:
@@ -221,10 +221,10 @@ class KalmanFilter:
         if R is not self._R_default:
             if not np.allclose(R, R.T, rtol=1e-9, atol=1e-12):
                 raise ValueError(f"covariance must be symmetric, got {R.tolist()!r}")
-            try:
-                np.linalg.cholesky(R)
-            except np.linalg.LinAlgError:
-                raise ValueError(f"covariance must be positive definite, got {R.tolist()!r}") from None
+            # a perfect fix (R = 0) is legitimate: R must be positive semi-definite, S = HPHᵀ + R is then
+            # positive definite because P is
+            if np.linalg.eigvalsh(0.5 * (R + R.T)).min() < -1e-12 * max(1.0, float(np.abs(R).max())):
+                raise ValueError(f"covariance must be positive semi-definite, got {R.tolist()!r}")
         H, P, x = _H, self._P, self._x
         # y = z − H x                      (innovation)
         y = z - H @ x

@@ -1,0 +1,60 @@
+"""``fovmpc repro`` and ``fovmpc run`` end to end (small Monte Carlo)."""
+
+import json
+
+from tests.cli.test_simulate import _fovmpc
+
+FIGS = ("fig2_restart.png", "fig3_path.png", "fig3_barrier.png", "fig4_push.png", "fig5_noisy.png")
+
+
+def _drop_timing(s: dict) -> dict:
+    s = dict(s)
+    s.pop("solver")
+    return s
+
+
+def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
+    outs = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"j{jobs}"
+        proc = _fovmpc("repro", "--out", str(out), "--runs", "6", "--jobs", jobs, "--no-rotorpy", "--no-sweep")
+        assert proc.returncode == 0, proc.stderr
+        outs.append(out)
+    for out in outs:
+        for f in FIGS + ("summary.json", "report.md"):
+            assert (out / f).stat().st_size > 0, f
+    s1, s2 = (json.loads((o / "summary.json").read_text()) for o in outs)
+    assert s1["montecarlo"]["runs"] == 6
+    for arm in ("paper_no_restart", "paper_restart", "feasible_restart"):
+        for k in ("failed_runs", "failed_solves", "violation_steps"):
+            assert isinstance(s1["montecarlo"][arm][k], int)
+    for k in ("steps", "violation_steps", "max_barrier"):
+        assert k in s1["simulation"]
+    assert "min_margin_m" in s1["push"] and "position_rms_error_m" in s1["noisy"]
+    assert s1["solver"]["median_us"] > 0 and s1["solver"]["p99_us"] >= s1["solver"]["median_us"]
+    # the default solver keeps the simulation and the push run inside
+    assert s1["simulation"]["violation_steps"] == 0 and s1["push"]["violation_steps"] == 0
+    # same seed, any job count: identical numbers (only the wall-clock solver block may differ)
+    t1, t2 = ((o / "summary.json").read_text() for o in outs)
+    assert json.dumps(_drop_timing(s1), sort_keys=True) == json.dumps(_drop_timing(s2), sort_keys=True)
+    report = (outs[0] / "report.md").read_text()
+    assert report.count("reproduce") >= 7
+
+
+def test_run_one_scenario(tmp_path):
+    scen = tmp_path / "s.toml"
+    scen.write_text('name = "mini"\nplant = "linear"\nduration = 3.0\n[[pushes]]\ntime = 1.0\ndelta_v = [0.5, 0.0, 0.0]\n')
+    proc = _fovmpc("run", str(scen), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["steps"] == 300 and s["violation_steps"] == 0
+    assert (tmp_path / "o" / "history.png").stat().st_size > 0
+
+
+def test_bad_scenario_is_one_line(tmp_path):
+    scen = tmp_path / "bad.toml"
+    scen.write_text('name = "x"\nduration = -1.0\n')
+    proc = _fovmpc("run", str(scen))
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0
+    assert f"{scen}:2: duration must be positive, got -1.0" in proc.stderr
