@@ -274,3 +274,12 @@ def test_wrap_angle() -> None:
 def test_bad_input_names_the_argument(call, name: str) -> None:
     with pytest.raises(ValueError, match=rf"^{name} must"):
         call()
+
+
+def test_thrust_on_the_range_edge_is_not_saturated() -> None:
+    # found by hypothesis: a command built at exactly thrust_min comes back a few ulps below it
+    u = attitude_to_acceleration(0.0, 0.59375, 0.0, LIM.thrust_min)
+    cmd = acceleration_to_attitude(u, 0.0, 0.0)
+    assert not cmd.saturated and abs(cmd.pitch - 0.59375) < 1e-12
+    low = acceleration_to_attitude(attitude_to_acceleration(0.0, 0.2, 0.0, 0.9 * LIM.thrust_min), 0.0, 0.0)
+    assert low.saturated and low.thrust_acc == LIM.thrust_min

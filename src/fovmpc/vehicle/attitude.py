@@ -289,10 +289,13 @@ def acceleration_to_attitude(
         px, py, pz = px / norm, py / norm, pz / norm
     else:
         px, py, pz = 0.0, 0.0, 1.0
+    # a thrust on the range's edge up to round-off (relative 1e-12) is met, not saturated
     if norm < lim.thrust_min:
-        norm, saturated = lim.thrust_min, True
+        saturated = saturated or norm < lim.thrust_min * (1.0 - 1e-12)
+        norm = lim.thrust_min
     elif norm > lim.thrust_max:
-        norm, saturated = lim.thrust_max, True
+        saturated = saturated or norm > lim.thrust_max * (1.0 + 1e-12)
+        norm = lim.thrust_max
     if norm == 0.0:  # thrust_min == 0 and nothing asked: level
         px, py, pz = 0.0, 0.0, 1.0
     # (px, py, pz) is now the unit thrust direction in the yaw frame: [sθcφ, −sφ, cθcφ]
