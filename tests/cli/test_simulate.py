@@ -26,13 +26,13 @@ def test_simulate_writes_figures_and_summary(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["steps"] == 200 and summary["violation_steps"] == 0
     run = np.load(out / "run.npz")
-    assert run["inputs"].shape == (200, 3) and run["true_state"].shape == (201, 9)
+    assert run["input"].shape == (200, 3) and run["mpc_state"].shape == (200, 9)
 
 
 @pytest.mark.parametrize(
     "args, needle",
     [
-        (("simulate", "--duration", "-5"), "--duration must be positive"),
+        (("simulate", "--duration", "-5"), "duration must be positive"),
         (("simulate", "--line-search", "magic"), "invalid choice"),
         (("simulate", "--seed", "x"), "invalid int value"),
         (("frobnicate",), "invalid choice"),

@@ -1,17 +1,15 @@
-"""``fovmpc simulate``: the Sec. IV simulation on the linear model (Fig. 3)."""
+"""``fovmpc simulate``: the Sec. IV simulation on the linear model (Fig. 3), i.e. ``scenarios/fig3_simulation.toml``
+with its noise, disturbance, duration and solver settings as options."""
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
+from typing import Any
 
-import numpy as np
-
-from ..config import MPCConfig
-from ..model import POS
-from .linear import ModelRun, run_model
+from .runner import run_scenario
+from .scenario import SCENARIO_DIR, load_scenario
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,43 +23,31 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-restart", action="store_true", help="switch the restart mechanism off")
 
 
-def summarize(run: ModelRun, config: MPCConfig) -> dict:
-    """The one-screen numbers of a run."""
-    t = run.solve_time_s * 1e6
-    pos = run.true_state[1:, POS] + config.reference
-    return {
-        "steps": int(run.inputs.shape[0]),
-        "violation_steps": run.violation_steps,
-        "failed_solves": run.failed_solves,
-        "fallbacks": int(run.fallback.sum()),
-        "max_barrier": float(np.nanmax(run.barrier)) if np.isfinite(run.barrier).any() else None,
-        "min_margin_m": float(np.min(config.fov.margin(pos))),
-        "iterations_median": float(np.median(run.iterations)),
-        "solver": {"median_us": float(np.median(t)), "p99_us": float(np.percentile(t, 99))},
-    }
-
-
 def run(args: argparse.Namespace) -> int:
     from .. import plots
 
-    if not args.duration > 0:
-        raise ValueError(f"--duration must be positive, got {args.duration!r}")
-    config = dataclasses.replace(MPCConfig.paper(), line_search=args.line_search, restart=not args.no_restart)
-    steps = int(round(args.duration / config.dt))
-    result = run_model(config, steps, seed=args.seed, noise=args.noise, disturbance=args.disturbance)
+    over: dict[str, Any] = {
+        "duration": args.duration,
+        "seed": args.seed,
+        "noise": {"state_uniform": args.noise},
+        "disturbance": {"uniform_accel": args.disturbance},
+        "controller": {"mpc": {"line_search": args.line_search, "restart": not args.no_restart}},
+    }
+    sc = load_scenario(SCENARIO_DIR / "fig3_simulation.toml", over)
+    log = run_scenario(sc)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out / "run.npz", **{f.name: getattr(result, f.name) for f in dataclasses.fields(result)})
-    pos = result.true_state[:, POS] + config.reference
-    plots.path_3d(pos, config.fov, out / "path.png", "Sec. IV simulation: path inside the field of view")
-    plots.barrier_history(result.time, result.barrier, out / "barrier.png")
-    summary = summarize(result, config)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print(f"fovmpc simulate: {summary['steps']} steps of {config.dt} s, seed {args.seed}")
-    print(f"  steps outside the field of view: {summary['violation_steps']}")
-    print(f"  solver failures: {summary['failed_solves']}    fallbacks: {summary['fallbacks']}")
-    print(f"  smallest margin to the boundary: {summary['min_margin_m']:.3f} m    max barrier: {summary['max_barrier']:.2f}")
-    print(f"  solve time: median {summary['solver']['median_us']:.0f} µs, p99 {summary['solver']['p99_us']:.0f} µs"
-          f"    iterations (median): {summary['iterations_median']:.0f}")
+    log.save(out / "run.npz")
+    plots.path_3d(log.true_position, sc.mpc.fov, out / "path.png", "Sec. IV simulation: path inside the field of view")
+    plots.barrier_history(log.time, log.barrier, out / "barrier.png")
+    s = log.summary(sc.mpc.fov, sc.control_period, estimator=False)
+    (out / "summary.json").write_text(json.dumps(s, indent=2, sort_keys=True) + "\n")
+    barrier = "undefined (left the field of view)" if s["max_barrier"] is None else f"{s['max_barrier']:.2f}"
+    print(f"fovmpc simulate: {s['steps']} steps of {sc.control_period} s, seed {sc.seed}")
+    print(f"  steps outside the field of view: {s['violation_steps']}")
+    print(f"  solver failures: {s['failed_solves']}    fallbacks: {s['fallbacks']}")
+    print(f"  smallest margin to the boundary: {s['min_margin_m']:.3f} m    max barrier: {barrier}")
+    print(f"  solve time: median {s['solver']['median_us']:.0f} µs, p99 {s['solver']['p99_us']:.0f} µs"
+          f"    iterations (median): {s['iterations_median']:.0f}")
     print(f"  wrote {out / 'path.png'}, {out / 'barrier.png'}, {out / 'run.npz'}, {out / 'summary.json'}")
     return 0
