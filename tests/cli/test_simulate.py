@@ -32,7 +32,7 @@ def test_simulate_writes_figures_and_summary(tmp_path):
 @pytest.mark.parametrize(
     "args, needle",
     [
-        (("simulate", "--duration", "-5"), "duration must be positive"),
+        (("simulate", "--duration", "-5"), "--duration must be positive"),
         (("simulate", "--line-search", "magic"), "invalid choice"),
         (("simulate", "--seed", "x"), "invalid int value"),
         (("frobnicate",), "invalid choice"),

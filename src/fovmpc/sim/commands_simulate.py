@@ -26,6 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from .. import plots
 
+    if not args.duration > 0:
+        raise ValueError(f"--duration must be positive, got {args.duration!r}")
     over: dict[str, Any] = {
         "duration": args.duration,
         "seed": args.seed,

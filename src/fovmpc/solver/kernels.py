@@ -204,27 +204,39 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
         if i == 0:
             break
         # P' = 2Q + Hp[i−1] + AᵀPA + H_uxᵀ K ;  p' = r_x[i−1] + Aᵀ(Pc + p) + H_uxᵀ k
-        # Pn ← P A (block-diagonal A: columns of each axis block mix only inside it)
-        for r in range(9):
+        # A's axis block is [[1, a01, 0], [0, 1, 0], [a20, a21, 1]] (Eq. 2; checked by BarrierMPC), so
+        # (M A)[:, 0] = M[:, 0] + a20 M[:, 2], (M A)[:, 1] = a01 M[:, 0] + M[:, 1] + a21 M[:, 2], (M A)[:, 2] = M[:, 2]
+        a01 = dyn[0, 1]
+        a20 = dyn[2, 0]
+        a21 = dyn[2, 1]
+        for r in range(9):  # Pn ← P A
             for blk in range(0, 9, 3):
-                for cc in range(3):
-                    Pn[r, blk + cc] = P[r, blk] * dyn[0, cc] + P[r, blk + 1] * dyn[1, cc] + P[r, blk + 2] * dyn[2, cc]
-        # P ← Aᵀ Pn + 2Q + H_uxᵀ K
+                p0 = P[r, blk]
+                p1 = P[r, blk + 1]
+                p2 = P[r, blk + 2]
+                Pn[r, blk] = p0 + a20 * p2
+                Pn[r, blk + 1] = a01 * p0 + p1 + a21 * p2
+                Pn[r, blk + 2] = p2
+        # P ← Aᵀ Pn + 2Q + H_uxᵀ K, upper triangle (P is symmetric), then mirrored
         for blk in range(0, 9, 3):
             for rr in range(3):
-                for c in range(9):
-                    acc = dyn[0, rr] * Pn[blk, c] + dyn[1, rr] * Pn[blk + 1, c] + dyn[2, rr] * Pn[blk + 2, c]
-                    acc += Q2[blk + rr, c]
-                    acc += hux[0, blk + rr] * K[i, 0, c] + hux[1, blk + rr] * K[i, 1, c] + hux[2, blk + rr] * K[i, 2, c]
-                    P[blk + rr, c] = acc
+                r = blk + rr
+                for c in range(r, 9):
+                    if rr == 0:
+                        acc = Pn[blk, c] + a20 * Pn[blk + 2, c]
+                    elif rr == 1:
+                        acc = a01 * Pn[blk, c] + Pn[blk + 1, c] + a21 * Pn[blk + 2, c]
+                    else:
+                        acc = Pn[blk + 2, c]
+                    acc += Q2[r, c]
+                    acc += hux[0, r] * K[i, 0, c] + hux[1, r] * K[i, 1, c] + hux[2, r] * K[i, 2, c]
+                    P[r, c] = acc
         for a in range(3):
-            for b in range(3):
+            for b in range(a, 3):
                 P[3 * a, 3 * b] += Hp[i - 1, a, b]
         for r in range(9):
             for c in range(r + 1, 9):
-                s = 0.5 * (P[r, c] + P[c, r])
-                P[r, c] = s
-                P[c, r] = s
+                P[c, r] = P[r, c]
         for blk in range(0, 9, 3):
             for rr in range(3):
                 r = blk + rr

@@ -121,6 +121,9 @@ class BarrierMPC:
         self.f_u, self.b_u = input_constraints(cfg.u_min, cfg.u_max)
         m = self.f_x.shape[0]
         self._dyn = np.vstack([self.model.A[:3, :3], self.model.B[:3, 0]])
+        a = self._dyn[:3]
+        if not (a[0, 0] == a[1, 1] == a[2, 2] == 1.0 and a[0, 2] == a[1, 0] == a[1, 2] == 0.0):
+            raise ValueError(f"the numba kernels assume the axis block of Eq. (2), got {a.tolist()!r}")
         self._Q2 = np.ascontiguousarray(2.0 * cfg.Q)
         self._R2 = np.ascontiguousarray(2.0 * cfg.R)
         self._G = np.ascontiguousarray(np.repeat(self.f_x[None, :, POS], n, axis=0))
