@@ -47,6 +47,8 @@ class LoopRecord:
         ``perf_counter_ns`` around each :meth:`BarrierMPC.control` call.
     iterations, backtracks, status : ndarray of int, shape (T,)
     fallback : ndarray of bool, shape (T,)
+    phase1 : ndarray of bool, shape (T,)
+        Whether the solve needed the phase-I linear program (warm start not strictly feasible).
     true_states : ndarray, shape (T + 1, 9)
     """
 
@@ -59,6 +61,7 @@ class LoopRecord:
     backtracks: NDArray[np.int64]
     status: NDArray[np.int64]
     fallback: NDArray[np.bool_]
+    phase1: NDArray[np.bool_]
     true_states: F
 
 
@@ -75,6 +78,8 @@ class ReplayRecord:
     iterations : ndarray of int64, shape (T,)
     statuses : dict
         Count of each status string.
+    internal_s : ndarray, shape (T,)
+        Solve time reported by the solver itself (NaN when it reports none).
     """
 
     latency_ns: NDArray[np.int64]
@@ -82,6 +87,7 @@ class ReplayRecord:
     ok: NDArray[np.bool_]
     iterations: NDArray[np.int64]
     statuses: dict[str, int]
+    internal_s: F
 
 
 def initial_state(config: MPCConfig, rng: np.random.Generator) -> F:
@@ -132,6 +138,7 @@ def closed_loop(
     bts = np.empty(T, dtype=np.int64)
     st = np.empty(T, dtype=np.int64)
     fb = np.empty(T, dtype=bool)
+    ph = np.empty(T, dtype=bool)
     xs = np.empty((T + 1, NX))
     x = np.zeros(NX) if x_init is None else np.array(x_init, dtype=float)
     xs[0] = x
@@ -152,9 +159,10 @@ def closed_loop(
         bts[k] = r.solve.backtracks
         st[k] = int(r.solve.status)
         fb[k] = r.fallback
+        ph[k] = r.solve.phase1
         x = A @ x + B @ (r.u + w)
         xs[k + 1] = x
-    return LoopRecord(measured, np.zeros((T, NX)), applied, planned, lat, its, bts, st, fb, xs)
+    return LoopRecord(measured, np.zeros((T, NX)), applied, planned, lat, its, bts, st, fb, ph, xs)
 
 
 def replay(solve: Callable[[F, F], QPSolution], measured: F, w_model: F) -> ReplayRecord:
@@ -172,6 +180,7 @@ def replay(solve: Callable[[F, F], QPSolution], measured: F, w_model: F) -> Repl
     ok = np.empty(T, dtype=bool)
     its = np.empty(T, dtype=np.int64)
     statuses: dict[str, int] = {}
+    internal = np.empty(T)
     clock = time.perf_counter_ns
     for k in range(T):
         x0 = measured[k]
@@ -183,5 +192,6 @@ def replay(solve: Callable[[F, F], QPSolution], measured: F, w_model: F) -> Repl
         u0[k] = s.u0
         ok[k] = s.ok
         its[k] = s.iterations
+        internal[k] = s.internal_s
         statuses[s.status] = statuses.get(s.status, 0) + 1
-    return ReplayRecord(lat, u0, ok, its, statuses)
+    return ReplayRecord(lat, u0, ok, its, statuses, internal)

@@ -215,12 +215,15 @@ class QPSolution:
     status : str
         The solver's own status.
     iterations : int
+    internal_s : float
+        The solve time the solver itself reports (its C code, without the Python wrapper), in s.
     """
 
     u0: F
     ok: bool
     status: str
     iterations: int
+    internal_s: float = float("nan")
 
 
 class OsqpMPC:
@@ -256,13 +259,13 @@ class OsqpMPC:
         self.qp.bounds(x0, w, self._l, self._u)
         s = self._solver
         s.update(l=self._l, u=self._u)
-        r = s.solve()
+        r = s.solve(raise_error=False)
         info = r.info
         ok = info.status_val == 1  # OSQP_SOLVED
         x = r.x
         self.last_x = x
         u0 = x[:NU].copy() if (x is not None and np.all(np.isfinite(x[:NU]))) else self._nan.copy()
-        return QPSolution(u0, bool(ok), str(info.status), int(info.iter))
+        return QPSolution(u0, bool(ok), str(info.status), int(info.iter), float(info.solve_time))
 
 
 class DaqpMPC:
@@ -320,7 +323,9 @@ class DaqpMPC:
         self.last_U = U
         ok = exitflag == 1
         u0 = np.array(U[:NU], dtype=float) if ok else self._nan.copy()
-        return QPSolution(u0, bool(ok), str(int(exitflag)), int(info.get("iterations", -1)))
+        return QPSolution(
+            u0, bool(ok), str(int(exitflag)), int(info.get("iterations", -1)), float(info.get("solve_time", np.nan))
+        )
 
 
 def solve_qp_cvxpy(config: MPCConfig, x0: ArrayLike, w: ArrayLike | None = None) -> tuple[F, F, str]:

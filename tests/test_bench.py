@@ -1,0 +1,157 @@
+"""Smoke test of ``fovmpc bench`` (tiny sizes, no timing assertions) and of the peers' QP formulation."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("osqp")
+pytest.importorskip("daqp")
+pytest.importorskip("cvxpy")
+
+from fovmpc import MPCConfig  # noqa: E402
+from fovmpc.bench import add_arguments, format_table, write_outputs  # noqa: E402
+from fovmpc.bench.qp import OSQP_SETTINGS, DaqpMPC, OsqpMPC, solve_qp_cvxpy, sparse_qp  # noqa: E402
+from fovmpc.bench.runner import BenchSizes, run_bench  # noqa: E402
+from fovmpc.model import discrete_model  # noqa: E402
+
+TINY = BenchSizes(
+    steps=50,
+    horizons=(10, 20),
+    scaling_steps=30,
+    fixed_iterations=(1, 3),
+    fixed_steps=30,
+    clarabel_calls=2,
+    mc_workers=1,
+    mc_steps=100,
+    mc_episode=50,
+    profile_steps=30,
+    warmup=3,
+)
+
+
+@pytest.fixture(scope="module")
+def bench_result() -> dict:
+    return run_bench(TINY, seed=3)
+
+
+def test_json_structure(bench_result: dict, tmp_path) -> None:
+    paths = write_outputs(bench_result, tmp_path, plot=True)
+    assert paths["png"].stat().st_size > 10_000
+    data = json.loads(paths["json"].read_text(encoding="utf-8"))
+    for key in ("machine", "settings", "closed_loop", "ratios", "scaling", "fixed_iteration", "monte_carlo",
+                "accuracy", "profile", "targets", "samples_us"):
+        assert key in data, key
+    for name in ("ours", "osqp", "daqp", "clarabel", "ours_cold", "osqp_cold"):
+        stats = data["closed_loop"][name]
+        assert stats["median_us"] > 0.0
+        assert stats["min_us"] <= stats["median_us"] <= stats["p90_us"] <= stats["p99_us"] <= stats["max_us"]
+    assert data["closed_loop"]["ours"]["n"] == TINY.steps
+    assert data["closed_loop"]["clarabel"]["n"] == TINY.clarabel_calls
+    assert data["scaling"]["N"] == list(TINY.horizons)
+    assert len(data["scaling"]["ours_median_us"]) == len(TINY.horizons)
+    assert [r["max_iter"] for r in data["fixed_iteration"]["rows"]] == list(TINY.fixed_iterations)
+    assert data["monte_carlo"]["steps_per_s"] > 0.0
+    assert data["monte_carlo"]["all_cores"]["steps"] == TINY.mc_steps
+    assert "error" not in data["profile"], data["profile"].get("error")
+    for key in ("numpy", "numba", "osqp", "daqp"):
+        assert data["machine"]["versions"][key]
+    assert set(data["ratios"]) >= {"median_ours_over_osqp", "p99_ours_over_osqp"}
+    assert len(data["samples_us"]["ours"]) == TINY.steps
+    assert "OSQP" in format_table(bench_result)
+
+
+def test_answers_agree(bench_result: dict) -> None:
+    acc = bench_result["accuracy"]
+    assert acc["ok"]
+    assert acc["max_abs_u_ours_minus_reference"] <= 1e-8
+    # the same barrier problem through cvxpy + Clarabel (tight tolerances)
+    assert acc["clarabel_tight_vs_ours_u0"]["max"] <= 1e-6
+    # the same QP through OSQP (eps 1e-4) and DAQP
+    assert acc["osqp_vs_daqp_u0"]["max"] <= 1e-2
+    # ours in the limit mu -> 0 is the QP (where no constraint is active)
+    if acc["ours_small_mu_vs_qp_u0"]["n"]:
+        assert acc["ours_small_mu_vs_qp_u0"]["max"] <= 1e-4
+    assert bench_result["profile"]["kernel_same_answer_fraction"] == 1.0
+
+
+def _states(config: MPCConfig, rng: np.random.Generator, k: int) -> list[np.ndarray]:
+    """Initial states, half of them heading fast for a face of the field of view (active constraints)."""
+    out = []
+    for j in range(k):
+        x = np.zeros(9)
+        x[[0, 3, 6]] = rng.uniform(-1.0, 1.0, 3) * np.array([2.5, 2.5, 0.8])
+        x[[1, 4, 7]] = rng.uniform(-1.0, 1.0, 3) * (4.0 if j % 2 else 0.5)
+        x[[2, 5, 8]] = rng.uniform(-0.5, 0.5, 3)
+        out.append(x)
+    return out
+
+
+def test_qp_formulation_matches_cvxpy() -> None:
+    cfg = MPCConfig.paper()
+    n = cfg.horizon
+    model = discrete_model(cfg.dt)
+    qp = sparse_qp(cfg)
+    from fovmpc.constraints import fov_constraints
+
+    f_x, b_x = fov_constraints(cfg.fov, cfg.reference)
+    osqp_tight = OsqpMPC(cfg, eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=200_000)
+    daqp = DaqpMPC(cfg)
+    rng = np.random.default_rng(11)
+    active_seen = False
+    checked = 0
+    for x0 in _states(cfg, rng, 8):
+        w = np.zeros(9)
+        w[[0, 3, 6]] = rng.uniform(-0.01, 0.01, 3)
+        Uc, Xc, status = solve_qp_cvxpy(cfg, x0, w)
+        s = osqp_tight.solve(x0, w)
+        if status != "optimal":
+            assert not s.ok  # both see an infeasible QP
+            continue
+        assert s.ok, s.status
+        U, X = qp.split(osqp_tight.last_x, n)
+        # dynamics, input box, field of view
+        prev = np.vstack([x0, X[:-1]])
+        dyn = X - prev @ model.A.T - U @ model.B.T - w
+        assert np.max(np.abs(dyn)) <= 1e-6
+        assert np.all(U >= cfg.u_min - 1e-6) and np.all(U <= cfg.u_max + 1e-6)
+        slack = b_x - X @ f_x.T
+        assert np.all(slack >= -1e-6)
+        active_seen |= bool(np.any(slack < 1e-4) or np.any(U <= cfg.u_min + 1e-4) or np.any(U >= cfg.u_max - 1e-4))
+        assert np.max(np.abs(U - Uc)) <= 1e-4
+        assert np.max(np.abs(X - Xc)) <= 1e-4
+        d = daqp.solve(x0, w)
+        assert d.ok, d.status
+        assert np.max(np.abs(daqp.last_U.reshape(n, 3) - Uc)) <= 1e-4
+        assert np.max(np.abs(daqp.qp.states(daqp.last_U, x0, w) - Xc)) <= 1e-4
+        checked += 1
+    assert checked >= 4
+    assert active_seen  # the check exercised the inequality constraints, not just the unconstrained case
+
+
+def test_osqp_peer_settings_are_its_mpc_defaults() -> None:
+    assert OSQP_SETTINGS["polishing"] is False
+    assert OSQP_SETTINGS["warm_starting"] is True
+    peer = OsqpMPC(MPCConfig.paper())
+    assert peer.settings["eps_abs"] == 1e-4 and peer.settings["eps_rel"] == 1e-4
+    cold = OsqpMPC(MPCConfig.paper(), warm_starting=False)
+    assert cold.settings["warm_starting"] is False
+
+
+def test_cli_arguments() -> None:
+    from fovmpc.bench import _sizes_from_args
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--quick", "--steps", "40", "--horizons", "10,30", "--out", "x"])
+    sizes = _sizes_from_args(args)
+    assert sizes.steps == 40 and sizes.horizons == (10, 30)
+    assert sizes == dataclasses.replace(BenchSizes.quick(), steps=40, horizons=(10, 30), mc_workers=0)
+    with pytest.raises(ValueError, match="--horizons"):
+        _sizes_from_args(parser.parse_args(["--horizons", "10,x"]))
+    with pytest.raises(ValueError, match="--steps"):
+        _sizes_from_args(parser.parse_args(["--steps", "1"]))
