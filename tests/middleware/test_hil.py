@@ -156,6 +156,10 @@ def test_sim_crash_gives_safe_mode_and_restart_resumes_control(tmp_path: Path) -
     (session,) = rec.sessions()
     safe = [t for t in rec.telemetry if t.safe_mode]
     assert safe, "no safe-mode ticks recorded"
+    # on the controller's own clock: safe mode at the first tick more than fix_timeout_s after the last fix
+    before = [t for t in rec.telemetry if t.tick < safe[0].tick and t.fix_utime]
+    gap_us = safe[0].tick_utime - before[-1].tick_utime
+    assert timeout * 1e6 <= gap_us <= timeout * 1e6 + 10_000, gap_us  # within one tick of the timeout
     after = [t for t in rec.telemetry if t.tick > safe[-1].tick]
     assert len(after) > 250 and not any(t.safe_mode for t in after)  # > 2.5 s of control after the restart
     assert resumed < 30.0

@@ -90,6 +90,19 @@ def test_tcp_service_relays_between_two_clients() -> None:
     assert not pid_alive(pid) and group_members(pid) == []
 
 
+def test_tcp_service_on_a_taken_port_fails(monkeypatch: pytest.MonkeyPatch) -> None:
+    if tr.find_java() is None:
+        pytest.skip("no java")
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(tr.TcpServiceError, match="in use"):
+            tr.TcpService(port).start()
+
+
 def test_tcp_service_without_java_says_so(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(tr, "find_java", lambda: None)
     with pytest.raises(tr.JavaMissing, match="java"):

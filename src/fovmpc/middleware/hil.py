@@ -33,7 +33,7 @@ from .fovmpc_lcm import attitude_command_t, controller_telemetry_t
 from .logs import LogRecorder, read_log, summarize
 from .procs import Child, spawn
 from .settings import SimConfig, read_text, sim_config_from_text
-from .transport import Bus, JavaMissing, LcmError, TcpService, find_java
+from .transport import Bus, JavaMissing, LcmError, TcpService, TcpServiceError, find_java
 
 __all__ = ["HilError", "HilSession", "add_arguments", "run", "run_hil"]
 
@@ -339,7 +339,7 @@ def run(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM unwinds through the finally blocks
     try:
         summary = run_hil(args.duration, args.out, port=args.port, scenario=args.scenario, config=args.config)
-    except (HilError, JavaMissing, LcmError) as exc:
+    except (HilError, JavaMissing, LcmError, TcpServiceError) as exc:
         raise CliError(str(exc)) from None
     finally:
         signal.signal(signal.SIGTERM, previous)

@@ -8,6 +8,7 @@ of every ``utime`` in the messages). :func:`read_log` decodes such a log; :func:
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,7 +60,7 @@ class LogRecorder:
             self._log = None
 
 
-@dataclass
+@dataclass(frozen=True)
 class Recording:
     """The decoded messages of one log, in log order.
 
@@ -86,6 +87,10 @@ class Recording:
     counts: dict[str, int] = field(default_factory=dict)
     duplicate_stamps: int = 0
 
+    def __post_init__(self) -> None:
+        if self.duplicate_stamps < 0:
+            raise ValueError(f"Recording.duplicate_stamps must be ≥ 0, got {self.duplicate_stamps!r}")
+
     def sessions(self) -> list[int]:
         """Controller sessions (start ``utime``) in order of their first telemetry."""
         out: list[int] = []
@@ -111,6 +116,7 @@ def read_log(path: str | os.PathLike[str]) -> Recording:
     if not p.is_file():
         raise FileNotFoundError(f"no such log: {p}")
     rec = Recording()
+    duplicates = 0
     log = lcm.EventLog(str(p), "r")
     try:
         for ev in log:
@@ -123,10 +129,10 @@ def read_log(path: str | os.PathLike[str]) -> Recording:
             except ValueError:
                 raise ValueError(f"{p}: event {ev.eventnum} on {ch} is not a {msgs.CHANNEL_TYPES[ch].__name__}") from None
             if ch == msgs.CHANNEL_POSITION:
-                rec.duplicate_stamps += int(m.utime in rec.fixes)
+                duplicates += int(m.utime in rec.fixes)
                 rec.fixes[m.utime] = m
             elif ch == msgs.CHANNEL_IMU:
-                rec.duplicate_stamps += int(m.utime in rec.imus)
+                duplicates += int(m.utime in rec.imus)
                 rec.imus[m.utime] = m
             elif ch == msgs.CHANNEL_COMMAND:
                 rec.commands.append(m)
@@ -138,7 +144,7 @@ def read_log(path: str | os.PathLike[str]) -> Recording:
                 rec.configs.append(m)
     finally:
         log.close()
-    return rec
+    return dataclasses.replace(rec, duplicate_stamps=duplicates)
 
 
 def _pct(values: list[float] | np.ndarray, q: float) -> float | None:

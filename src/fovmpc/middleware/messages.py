@@ -47,6 +47,7 @@ __all__ = [
     "command_info",
     "command_to_lcm",
     "decode",
+    "decoder",
     "fix_from_lcm",
     "fix_to_lcm",
     "imu_from_lcm",

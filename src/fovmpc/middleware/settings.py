@@ -14,7 +14,6 @@ Unknown keys raise ``ValueError`` naming the file and the key.
 from __future__ import annotations
 
 import tomllib
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +22,13 @@ import numpy as np
 
 from ..config import _finite_scalar, _positive, _vector, config_from_mapping
 
-__all__ = ["SimConfig", "controller_config_from_text", "read_text", "sim_config_from_text"]
+__all__ = [
+    "SimConfig",
+    "controller_config_from_text",
+    "read_text",
+    "sim_config_from_scenario",
+    "sim_config_from_text",
+]
 
 
 def read_text(path: str | Path) -> str:

@@ -12,7 +12,6 @@ import os
 import select
 import shutil
 import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -29,6 +28,7 @@ __all__ = [
     "JavaMissing",
     "LcmError",
     "TcpService",
+    "TcpServiceError",
     "check_url",
     "find_java",
     "find_lcm_jar",
@@ -49,6 +49,10 @@ class JavaMissing(RuntimeError):
 
 class LcmError(RuntimeError):
     """An LCM instance could not be created, or its connection was lost."""
+
+
+class TcpServiceError(RuntimeError):
+    """LCM's TCP service did not come up."""
 
 
 def check_url(url: str | None) -> str:
@@ -318,7 +322,7 @@ class TcpService:
         ------
         JavaMissing
             No ``java`` executable.
-        RuntimeError
+        TcpServiceError
             The service did not come up (e.g. the requested port is taken).
         """
         java = find_java()
@@ -333,7 +337,8 @@ class TcpService:
                 last = f"port {port} is already in use"
                 continue
             child = spawn(
-                [java, "-Xss512k", "-Xmx64m", "-cp", str(jar), "lcm.lcm.TCPService", str(port)],
+                [java, "-Xmx64m", "-XX:+UseSerialGC", "-XX:TieredStopAtLevel=1", "-cp", str(jar),
+                 "lcm.lcm.TCPService", str(port)],
                 log_path=self._log_path,
                 name="lcm-tcpservice",
             )
@@ -349,7 +354,7 @@ class TcpService:
             else:
                 last = f"TCP service did not accept connections on port {port} within {self._start_timeout_s:g} s"
             child.stop()
-        raise RuntimeError(last)
+        raise TcpServiceError(last)
 
     def stop(self) -> None:
         """Stop the service (SIGTERM, then SIGKILL to its process group) and reap it."""
@@ -363,9 +368,3 @@ class TcpService:
 
     def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
         self.stop()
-
-
-def run_java_version(java: str) -> str:
-    """First line of ``java -version`` (for diagnostics)."""
-    out = subprocess.run([java, "-version"], capture_output=True, text=True, timeout=30)
-    return (out.stderr or out.stdout).splitlines()[0] if (out.stderr or out.stdout) else ""
