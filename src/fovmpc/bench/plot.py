@@ -82,6 +82,9 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
         N = np.asarray(sc["N"], dtype=float)
         ax.loglog(N, sc["ours_median_us"], "o-", label="ours, median")
         ax.loglog(N, sc["osqp_median_us"], "s-", label="OSQP, median")
+        wo = sc.get("ours_median_us_without_phase1")
+        if wo and all(v is not None for v in wo):
+            ax.loglog(N, wo, "o--", label="ours, median of calls without phase I")
         ax.loglog(N, sc["ours_p99_us"], "o:", alpha=0.6, label="ours, p99")
         ax.loglog(N, sc["osqp_p99_us"], "s:", alpha=0.6, label="OSQP, p99")
         ref = sc["ours_median_us"][0] * N / N[0]

@@ -152,6 +152,25 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+def source_revision() -> dict[str, Any] | None:
+    """Git commit of the measured ``fovmpc`` source and whether its solver has uncommitted changes."""
+    import subprocess
+
+    from .. import __file__ as pkg_file
+
+    where = os.path.dirname(os.path.abspath(pkg_file))
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=10)
+        if head.returncode != 0:
+            return None
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "solver"], cwd=where, capture_output=True, text=True, timeout=10
+        )
+        return {"commit": head.stdout.strip(), "solver_dirty": bool(dirty.stdout.strip())}
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
 def machine_info() -> dict[str, Any]:
     """CPU model, core counts, Python and library versions."""
     try:
@@ -169,6 +188,7 @@ def machine_info() -> dict[str, Any]:
             d: _version(d) for d in ("fovmpc", "numpy", "scipy", "numba", "osqp", "daqp", "cvxpy", "clarabel")
         },
         "loadavg_start": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "source": source_revision(),
     }
 
 
@@ -327,21 +347,23 @@ def _closed_loop_section(
     u_cold = np.empty((sizes.steps, NU))
     clock = time.perf_counter_ns
     _timed_gc()
-    for k in range(sizes.steps):
-        t0 = clock()
-        s = cold.solve(meas[k])
-        t1 = clock()
-        lat[k] = t1 - t0
-        its[k] = s.iterations
-        st[k] = int(s.status)
-        ph1 += s.phase1
-        u_cold[k] = s.inputs[0]
+    with _CpuWall() as cw:
+        for k in range(sizes.steps):
+            t0 = clock()
+            s = cold.solve(meas[k])
+            t1 = clock()
+            lat[k] = t1 - t0
+            its[k] = s.iterations
+            st[k] = int(s.status)
+            ph1 += s.phase1
+            u_cold[k] = s.inputs[0]
     samples["ours_cold"] = lat
     out["ours_cold"] = {
         **latency_stats(lat),
         "iterations": _int_stats(its),
         "status": _status_counts(st),
         "phase1_calls": int(ph1),
+        "cpu_over_wall": cw.ratio,
         "call": "BarrierMPC.solve(x) (no guess: hover inputs, reference states)",
     }
 
