@@ -105,6 +105,7 @@ def telemetry_message(
     tick_utime: int,
     fix_utime: int,
     imu_utime: int,
+    fix_receive_utime: int,
     reset: tuple[np.ndarray, np.ndarray] | None,
     step_time_us: int,
     release_delay_us: int,
@@ -119,6 +120,7 @@ def telemetry_message(
     m.tick_utime = int(tick_utime)
     m.fix_utime = int(fix_utime)
     m.imu_utime = int(imu_utime)
+    m.fix_receive_utime = int(fix_receive_utime)
     m.reset = reset is not None
     if reset is not None:
         m.reset_position = [float(v) for v in reset[0]]
@@ -161,9 +163,11 @@ class ControllerNode:
         The settings file's text, published on ``FOVMPC_CONFIG`` for replays (``""``: defaults).
     phase_s : float
         s between a fix's time stamp and the tick that consumes it (sets ``t0``), ``0 ≤ phase_s < T``.
+        Default half a period at 100 Hz: a fix may take up to 5 ms from the sensor to this node and still
+        be used by the next tick.
     """
 
-    def __init__(self, url: str, config: ControllerConfig, config_text: str = "", phase_s: float = 0.003) -> None:
+    def __init__(self, url: str, config: ControllerConfig, config_text: str = "", phase_s: float = 0.005) -> None:
         self.url = url
         self.config = config
         self.config_text = config_text
@@ -172,6 +176,7 @@ class ControllerNode:
             raise ValueError(f"phase_s must be in [0, {self.period_ns * 1e-9:g}) s, got {phase_s!r}")
         self.phase_ns = int(round(phase_s * 1e6)) * 1000
         self._fix: position_fix_t | None = None
+        self._fix_received = 0
         self._imu: imu_t | None = None
         self._fixes = 0
         self._superseded = 0
@@ -183,6 +188,7 @@ class ControllerNode:
         if self._fix is not None:
             self._superseded += 1
         self._fix = msg
+        self._fix_received = msgs.monotonic_utime()
 
     def _on_imu(self, channel: str, data: bytes) -> None:
         self._imu = imu_t.decode(data)
@@ -252,7 +258,7 @@ class ControllerNode:
             rel = ticker.wait(pump)
             if stop() or (end_ns is not None and rel.release_ns >= end_ns):
                 break
-            fix_msg, imu_msg = self._fix, self._imu
+            fix_msg, imu_msg, fix_rx = self._fix, self._imu, self._fix_received
             self._fix = self._imu = None
             tick_utime = rel.release_ns // 1000
             fix = msgs.fix_from_lcm(fix_msg) if fix_msg is not None else None
@@ -286,6 +292,7 @@ class ControllerNode:
                 tick_utime=tick_utime,
                 fix_utime=0 if fix_msg is None else fix_msg.utime,
                 imu_utime=0 if imu_msg is None else imu_msg.utime,
+                fix_receive_utime=0 if fix_msg is None else fix_rx,
                 reset=reset,
                 step_time_us=step_us,
                 release_delay_us=rel.delay_ns // 1000,

@@ -208,6 +208,9 @@ def summarize(rec: Recording, fov: FieldOfView | None = None) -> dict[str, Any]:
         "latency_ms_p50": _pct(latency, 50),
         "latency_ms_p99": _pct(latency, 99),
         "latency_ms_max": max(latency) if latency else None,
+        "fix_transport_ms_p99": _pct(
+            [(t.fix_receive_utime - t.fix_utime) * 1e-3 for t in rec.telemetry if t.fix_utime and t.fix_receive_utime], 99
+        ),
         "release_delay_ms_p99": _pct([t.release_delay_us * 1e-3 for t in rec.telemetry], 99),
         "step_time_ms_p99": _pct([t.step_time_us * 1e-3 for t in rec.telemetry], 99),
         "solve_time_ms_p50": _pct([t.solve_time_us * 1e-3 for t in rec.telemetry if t.solver_status >= 0], 50),

@@ -27,8 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--lcm", required=True, metavar="URL",
                    help="LCM URL: tcpq://127.0.0.1:PORT (between processes), memq:// or file://")
     c.add_argument("--config", metavar="FILE", help="TOML file; its [controller] table is the ControllerConfig")
-    c.add_argument("--phase-ms", type=float, default=3.0, metavar="MS",
-                   help="ms between a fix's time stamp and the tick that consumes it (default 3)")
+    c.add_argument("--phase-ms", type=float, default=5.0, metavar="MS",
+                   help="ms between a fix's time stamp and the tick that consumes it (default 5)")
     c.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of ticks")
     s = sub.add_parser("sim", help="the RotorPy simulator, paced in real time",
                        description="the RotorPy simulator, paced in real time")

@@ -17,11 +17,11 @@ class controller_telemetry_t(object):
     if reset is true, Controller.reset(reset_position, reset_velocity) came first.
     """
 
-    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses"]
+    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "double", "double", "double", "double", "double", "int64_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "double", "double", "double", "double", "double", "int64_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None]
 
     def __init__(self):
         self.utime = 0
@@ -57,6 +57,12 @@ class controller_telemetry_t(object):
         self.imu_utime = 0
         """
         us, the IMU sample handed to step() this tick, 0: none
+        LCM Type: int64_t
+        """
+
+        self.fix_receive_utime = 0
+        """
+        us, when the controller received that fix (0: none); minus fix_utime: sensor-to-controller transport
         LCM Type: int64_t
         """
 
@@ -172,7 +178,7 @@ class controller_telemetry_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qqqqqqb", self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime, self.reset))
+        buf.write(struct.pack(">qqqqqqqb", self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime, self.fix_receive_utime, self.reset))
         buf.write(struct.pack('>3d', *self.reset_position[:3]))
         buf.write(struct.pack('>3d', *self.reset_velocity[:3]))
         buf.write(struct.pack(">biiiidbbd", self.solver_status, self.iterations, self.solve_time_us, self.step_time_us, self.release_delay_us, self.barrier, self.fallback, self.safe_mode, self.fix_age))
@@ -195,7 +201,7 @@ class controller_telemetry_t(object):
     @staticmethod
     def _decode_one(buf):
         self = controller_telemetry_t()
-        self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime = struct.unpack(">qqqqqq", buf.read(48))
+        self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime, self.fix_receive_utime = struct.unpack(">qqqqqqq", buf.read(56))
         self.reset = bool(struct.unpack('b', buf.read(1))[0])
         self.reset_position = struct.unpack('>3d', buf.read(24))
         self.reset_velocity = struct.unpack('>3d', buf.read(24))
@@ -213,7 +219,7 @@ class controller_telemetry_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_telemetry_t in parents: return 0
-        tmphash = (0xcba6f52f9142f7bb) & 0xffffffffffffffff
+        tmphash = (0xc246f994591ba008) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
