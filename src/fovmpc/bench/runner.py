@@ -523,7 +523,12 @@ def _scaling_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) 
             ln = np.log([r["N"] for r in rows])
             lt = np.log([r[who]["median_us"] for r in rows])
             out[f"{who}_loglog_slope"] = float(np.polyfit(ln, lt, 1)[0])
-        per_stage = [r[who]["median_us"] / max(r[who]["iterations_mean"], 1e-12) / r["N"] for r in rows]
+        # ours: from the calls without phase I (the LP is not a Newton iteration)
+        key = "median_us_without_phase1" if who == "ours" else "median_us"
+        per_stage = [
+            None if r[who][key] is None else r[who][key] / max(r[who]["iterations_mean"], 1e-12) / r["N"]
+            for r in rows
+        ]
         out[f"{who}_us_per_iteration_per_stage"] = per_stage
     return out
 
