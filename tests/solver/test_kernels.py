@@ -138,3 +138,40 @@ def test_newton_twin(line_search, near, rng):
         np.testing.assert_allclose(a.inputs, b.inputs, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(a.states, b.states, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(a.duals, b.duals, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("cold", [False, True])
+def test_track_twin_and_convergence(cold, rng):
+    mpc = BarrierMPC(MPCConfig(horizon=30))
+    n = 30
+    Ug = rng.uniform(-1, 1, (n, 3))
+    Xg = np.stack([random_state(mpc.config, rng) for _ in range(n)]) * 0.1
+    x0 = random_state(mpc.config, rng)
+    xg0 = x0 + rng.normal(0, 0.3, 9)
+    outs = []
+    for k in (kn, ref):
+        Uo, Xo = np.zeros((n, 3)), np.zeros((n, 9))
+        k.track(x0, np.zeros(9), Ug, Xg, xg0, cold, mpc.u_hover, mpc._uin, mpc._dyn, mpc._Kfb, Uo, Xo)
+        outs.append((Uo, Xo))
+    np.testing.assert_allclose(outs[0][0], outs[1][0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(outs[0][1], outs[1][1], rtol=1e-12, atol=1e-12)
+    Uo, Xo = outs[0]
+    # dynamically consistent, inputs inside the box
+    x = x0
+    for i in range(n):
+        x = mpc.model.step(x, Uo[i])
+        np.testing.assert_allclose(Xo[i], x, atol=1e-12)
+    assert np.all(Uo >= mpc._uin[0]) and np.all(Uo <= mpc._uin[1])
+    if cold:  # the LQR law brings position and velocity toward the reference (3 s here)
+        pv = [0, 1, 3, 4, 6, 7]
+        assert np.linalg.norm(Xo[-1, pv]) < 0.5 * np.linalg.norm(x0[pv])
+
+
+def test_long_horizon_closed_loop_rarely_needs_phase_one():
+    """Tracking the shifted guess keeps the start inside where plain forward simulation drifts out."""
+    from fovmpc.sim.linear import run_model
+
+    meas = run_model(MPCConfig(), 200, seed=0).measured_state
+    mpc = BarrierMPC(MPCConfig(horizon=100))
+    phase1 = sum(mpc.control(y).solve.phase1 for y in meas)
+    assert phase1 == 0

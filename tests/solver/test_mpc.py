@@ -191,12 +191,18 @@ def test_warm_start_is_the_shift():
 
 
 def test_fixed_iteration_mode():
-    cfg = MPCConfig(tol=0.0, max_iter=4)
-    mpc = BarrierMPC(cfg)
-    res = mpc.solve(np.r_[2.0, 0.5, 0, 1.0, 0, 0, 0.5, 0, 0])
-    assert res.status in (SolveStatus.MAX_ITER, SolveStatus.STALLED)
-    assert res.iterations == 4 or res.status is SolveStatus.STALLED
-    ctl = mpc.control(np.zeros(9))
+    x0 = np.r_[2.0, 0.5, 0, 1.0, 0, 0, 0.5, 0, 0]
+    res = BarrierMPC(MPCConfig(tol=0.0, max_iter=2)).solve(x0)
+    assert res.status is SolveStatus.MAX_ITER and res.iterations == 2 and res.residual > 1e-12
+    # past convergence it stops at the floating-point floor instead of backtracking for nothing
+    mpc = BarrierMPC(MPCConfig(tol=0.0, max_iter=12))
+    res = mpc.solve(x0)
+    assert res.status is SolveStatus.SOLVED and res.residual <= kn.RESIDUAL_FLOOR
+    assert res.iterations < 12 and res.backtracks <= 2
+    two = BarrierMPC(MPCConfig(tol=0.0, max_iter=2))
+    two.control(np.zeros(9))
+    ctl = two.control(x0)
+    assert ctl.solve.status is SolveStatus.MAX_ITER
     assert not ctl.fallback  # a strictly feasible fixed-iteration plan is accepted
 
 

@@ -723,6 +723,7 @@ def _profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, l
     n = config.horizon
     U, X, V = np.zeros((n, NU)), np.zeros((n, NX)), np.zeros((n, NX))
     Xs = np.zeros((n, NX))
+    Us = np.zeros((n, NU))
     w0 = B._zero_w
     fw, iw = np.zeros_like(B._fw), np.zeros_like(B._iw)
     oi, of = np.zeros_like(B._out_i), np.zeros_like(B._out_f)
@@ -743,11 +744,10 @@ def _profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, l
     noop17(*args17)
     noop25(*args17, w0, w0, w0, w0, w0, w0, w0, w0)
 
+    step_args = B._step_args
+
     def step_b(x0: F) -> int:
-        kn.control_step(
-            x0, w0, B._U, B._X, B._V, B._GU, B._GX, B._PLAN, B._mem, B.u_hover, B._uin, B._dyn, B._Q2, B._R2,
-            B._G, B._bx, B._ubox, B._par, B._ipar, B._fw, B._iw, B._out_i, B._out_f, B._u_out, B._Xsim,
-        )
+        kn.control_step(x0, w0, *step_args)
         return int(B._out_i[kn.O_STATUS])
 
     for j in range(min(sizes.warmup, steps)):
@@ -773,8 +773,8 @@ def _profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, l
         if has_step:
             use = bool(B._mem[kn.M_HAS_GUESS] == 1)
             t0 = clock()
-            code = kn.prepare(x0, w0, U, X, V, B._GU, B._GX, use, B.u_hover, B._uin, B._dyn, B._G, B._bx,
-                              B._ubox, B._paper, Xs)
+            code = kn.prepare(x0, w0, U, X, V, B._GU, B._GX, B._GX0, use, B.u_hover, B._uin, B._dyn, B._Kfb,
+                              B._G, B._bx, B._ubox, B._paper, Us, Xs)
             t1 = clock()
             t_prep[j] = t1 - t0
             if code == 0:

@@ -38,6 +38,7 @@ O_STATUS, O_ITER, O_BACKTRACK = 0, 1, 2
 S_SOLVED, S_MAX_ITER, S_NON_FINITE, S_INFEASIBLE, S_STALLED = 0, 1, 2, 3, 4
 
 _NAN = np.nan
+RESIDUAL_FLOOR = 1e-12  # ‖ρ‖ below which the fixed-iteration mode (tol = 0) stops: nothing left to gain
 _PAPER_BACKTRACK_CAP = 4000  # β^k underflows to 0 long before this; the paper's loop then ends by itself.
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
@@ -363,6 +364,8 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, o
     tmp = fw[o : o + 96]; o += 96
 
     res = evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, ru, rx, rp, slo, shi, sx)
+    if tol <= 0.0:  # fixed-iteration mode: stop early only at the floating-point floor
+        tol = RESIDUAL_FLOOR
     it = 0
     backtracks = 0
     status = S_MAX_ITER
@@ -439,44 +442,82 @@ R_NONE, R_SOLVER_FAILED, R_NO_PLAN, R_NON_FINITE_INPUT = 0, 1, 2, 3  # FallbackR
 
 
 @njit(**_JIT)
-def prepare(x0, w, U, X, V, src_U, src_X, use_src, hover, uin, dyn, G, bx, ubox, paper, Xsim):
+def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo):
+    """Forward simulation that tracks a guess: ``u_i = clip(U_g[i] − K (x_i − x^g_i))``,
+    ``x_{i+1} = A x_i + B u_i + ω`` from ``x0``, into ``Uo`` (N, 3), ``Xo`` (N, 9).
+
+    ``x^g_0 = xg0``, ``x^g_i = X_g[i−1]``; ``cold``: track the reference (hover inputs, zero states),
+    i.e. the LQR law ``u = −K x``. ``Kfb`` (3, 9) is the infinite-horizon LQR gain of the MPC's own
+    weights, so the simulated states converge to the guess's (strictly inside) states and the start is
+    dynamically consistent. Non-finite guess inputs count as hover.
+    """
+    n = Uo.shape[0]
+    for i in range(n):
+        for k in range(3):
+            u = hover[k] if cold else Ug[i, k]
+            if not math.isfinite(u):
+                u = hover[k]
+            for r in range(9):
+                xr = x0[r] if i == 0 else Xo[i - 1, r]
+                if cold:
+                    ref = 0.0
+                elif i == 0:
+                    ref = xg0[r]
+                else:
+                    ref = Xg[i - 1, r]
+                d = xr - ref
+                if math.isfinite(d):
+                    u -= Kfb[k, r] * d
+            Uo[i, k] = min(max(u, uin[0, k]), uin[1, k])
+        for blk in range(0, 9, 3):
+            for rr in range(3):
+                if i == 0:
+                    ax = dyn[rr, 0] * x0[blk] + dyn[rr, 1] * x0[blk + 1] + dyn[rr, 2] * x0[blk + 2]
+                else:
+                    ax = dyn[rr, 0] * Xo[i - 1, blk] + dyn[rr, 1] * Xo[i - 1, blk + 1] + dyn[rr, 2] * Xo[i - 1, blk + 2]
+                Xo[i, blk + rr] = ax + dyn[3, rr] * Uo[i, blk // 3] + w[blk + rr]
+
+
+@njit(**_JIT)
+def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb, G, bx, ubox, paper, Usim, Xsim):
     """Load the starting point into ``(U, X, V)``; returns 0, ``S_NEED_PHASE1`` or ``S_INVALID_INPUT``.
 
-    ``use_src``: start from ``(src_U, src_X)``, else from the cold guess (hover inputs, reference
-    states). ``paper``: use the guess exactly as given. Otherwise the inputs are made finite and
-    clipped into ``uin`` (2, 3), forward-simulated into ``Xsim`` and, when strictly inside, used as a
-    dynamically consistent start.
+    ``use_src``: start from the guess ``(src_U, src_X)`` (whose plan began at ``src_x0``), else from the
+    cold guess (hover inputs, reference states). ``paper``: use the guess exactly as given.
+    Otherwise the start is a dynamically consistent trajectory: the guess tracked from ``x0`` with the
+    LQR feedback (:func:`track`), or else the reference tracked the same way; when neither is strictly
+    inside, the caller runs phase I (``S_NEED_PHASE1``, with the tracked guess in ``U, X``).
     """
     n = U.shape[0]
     for r in range(9):
         if not (math.isfinite(x0[r]) and math.isfinite(w[r])):
             return S_INVALID_INPUT
     for i in range(n):
-        for k in range(3):
-            U[i, k] = src_U[i, k] if use_src else hover[k]
         for r in range(9):
-            X[i, r] = src_X[i, r] if use_src else 0.0
             V[i, r] = 0.0  # Algorithm 1, line 5: η = 0
     if paper:
+        for i in range(n):
+            for k in range(3):
+                U[i, k] = src_U[i, k] if use_src else hover[k]
+            for r in range(9):
+                X[i, r] = src_X[i, r] if use_src else 0.0
         return 0
-    for i in range(n):
-        for k in range(3):
-            u = U[i, k]
-            if not math.isfinite(u):
-                u = hover[k]
-            U[i, k] = min(max(u, uin[0, k]), uin[1, k])
-    simulate(x0, w, U, dyn, Xsim)
-    if not strictly_inside(U, Xsim, G, bx, ubox):
-        return S_NEED_PHASE1
+    track(x0, w, src_U, src_X, src_x0, not use_src, hover, uin, dyn, Kfb, Usim, Xsim)
+    ok = strictly_inside(Usim, Xsim, G, bx, ubox)
+    if not ok and use_src:
+        track(x0, w, src_U, src_X, src_x0, True, hover, uin, dyn, Kfb, Usim, Xsim)
+        ok = strictly_inside(Usim, Xsim, G, bx, ubox)
+    U[:, :] = Usim
     X[:, :] = Xsim
-    return 0
+    return 0 if ok else S_NEED_PHASE1
 
 
 @njit(**_JIT)
-def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX, PLAN, mem, u_out):
+def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX, GX0, PLAN, mem, u_out):
     """The restart mechanism (Sec. III, design.md §2) after a solve ending with ``status``.
 
-    Updates the stored guess ``GU, GX`` (N, 3), (N, 9), the stored plan ``PLAN`` (N, 3) and ``mem``
+    Updates the stored guess ``GU, GX`` (N, 3), (N, 9) and the state it starts from ``GX0`` (9,)
+    (this plan's predicted ``x_1``), the stored plan ``PLAN`` (N, 3) and ``mem``
     (has_guess, has_plan, plan_age); writes the input to apply into ``u_out`` and returns the
     fallback reason code.
     """
@@ -510,6 +551,8 @@ def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX
             GU[i, k] = U[src, k]
         for r in range(9):
             GX[i, r] = X[src, r]
+    for r in range(9):
+        GX0[r] = X[0, r]
     mem[M_HAS_GUESS] = 1
     mem[M_PLAN_AGE] = 0
     if restart:
@@ -525,15 +568,16 @@ def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX
 
 
 @njit(**_JIT)
-def control_step(x0, w, U, X, V, GU, GX, PLAN, mem, hover, uin, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw,
-                 out_i, out_f, u_out, Xsim):
+def control_step(x0, w, U, X, V, GU, GX, GX0, PLAN, mem, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, par, ipar,
+                 fw, iw, out_i, out_f, u_out, Usim, Xsim):
     """One closed-loop step; ``out_i[3]`` is the fallback reason, or ``S_NEED_PHASE1`` /
     ``S_INVALID_INPUT`` in ``out_i[0]`` when the caller must act (nothing else is changed then)."""
     paper = ipar[I_MODE] == MODE_PAPER
-    code = prepare(x0, w, U, X, V, GU, GX, mem[M_HAS_GUESS] == 1, hover, uin, dyn, G, bx, ubox, paper, Xsim)
+    code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, G, bx, ubox, paper,
+                   Usim, Xsim)
     if code != 0:
         out_i[O_STATUS] = code
         return
     newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, out_f)
     out_i[3] = restart_update(out_i[O_STATUS], U, X, par[P_TOL] == 0.0, ipar[I_RESTART] == 1, G, bx, ubox, hover,
-                              GU, GX, PLAN, mem, u_out)
+                              GU, GX, GX0, PLAN, mem, u_out)

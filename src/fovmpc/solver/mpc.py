@@ -155,6 +155,7 @@ class BarrierMPC:
         # controller memory: stored guess, stored plan, (has_guess, has_plan, plan_age)
         self._GU = np.zeros((n, NU))
         self._GX = np.zeros((n, NX))
+        self._GX0 = np.zeros(NX)
         self._PLAN = np.zeros((n, NU))
         self._mem = np.zeros(3, dtype=np.int64)
         # The hover input: zero if strictly inside the box, else the box's middle.
@@ -162,8 +163,21 @@ class BarrierMPC:
         self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
         self._phase1 = _PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max)
         self._uin = np.vstack([self._phase1.u_lo_inner, self._phase1.u_hi_inner])
+        self._Usim = np.zeros((n, NU))
+        self._Kfb = _lqr_gain(self.model, self._Q2, self._R2)
         self._statuses = tuple(SolveStatus)
         self._reasons = tuple(FallbackReason)
+        # The kernels' argument lists after (x0, w): the buffers are allocated once, so the tuples hold
+        # for the object's life (the per-step call does no attribute look-ups; benchmarks reuse them).
+        self._step_args = (
+            self._U, self._X, self._V, self._GU, self._GX, self._GX0, self._PLAN, self._mem, self.u_hover,
+            self._uin, self._dyn, self._Kfb, self._Q2, self._R2, self._G, self._bx, self._ubox, self._par,
+            self._ipar, self._fw, self._iw, self._out_i, self._out_f, self._u_out, self._Usim, self._Xsim,
+        )
+        self._newton_args = (
+            self._U, self._X, self._V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox,
+            self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
+        )
         self.reset()
 
     # ------------------------------------------------------------------ closed loop
@@ -203,11 +217,7 @@ class BarrierMPC:
         x0a, wa = self._inputs(x0, w)
         k = self._k
         out_i = self._out_i
-        k.control_step(
-            x0a, wa, self._U, self._X, self._V, self._GU, self._GX, self._PLAN, self._mem, self.u_hover,
-            self._uin, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox, self._par, self._ipar,
-            self._fw, self._iw, out_i, self._out_f, self._u_out, self._Xsim,
-        )
+        k.control_step(x0a, wa, *self._step_args)
         code = out_i[kn.O_STATUS]
         phase1 = False
         if code < 0:
@@ -217,7 +227,7 @@ class BarrierMPC:
             self._phase_one_and_newton(x0a, wa)
             out_i[3] = k.restart_update(
                 out_i[kn.O_STATUS], self._U, self._X, self._fixed_iter, self.config.restart, self._G, self._bx,
-                self._ubox, self.u_hover, self._GU, self._GX, self._PLAN, self._mem, self._u_out,
+                self._ubox, self.u_hover, self._GU, self._GX, self._GX0, self._PLAN, self._mem, self._u_out,
             )
         res = self._result(t0, phase1)
         reason = self._reasons[out_i[3]]
@@ -253,9 +263,10 @@ class BarrierMPC:
         src_u = self._U if guess is None else np.ascontiguousarray(guess.inputs, dtype=np.float64)
         src_x = self._X if guess is None else np.ascontiguousarray(guess.states, dtype=np.float64)
         k = self._k
+        # a user's guess carries no start state: its stage 0 is tracked without correction
         code = k.prepare(
-            x0a, wa, U, X, V, src_u, src_x, guess is not None, self.u_hover, self._uin, self._dyn, self._G,
-            self._bx, self._ubox, self._paper, self._Xsim,
+            x0a, wa, U, X, V, src_u, src_x, x0a, guess is not None, self.u_hover, self._uin, self._dyn, self._Kfb,
+            self._G, self._bx, self._ubox, self._paper, self._Usim, self._Xsim,
         )
         if code == kn.S_INVALID_INPUT:
             self._raise_invalid(x0a, wa)
@@ -284,18 +295,14 @@ class BarrierMPC:
         raise ValueError(f"{name} must be finite, got {v.tolist()!r}")
 
     def _newton(self, x0: F, w: F) -> None:
-        self._k.newton(
-            x0, w, self._U, self._X, self._V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox,
-            self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
-        )
+        self._k.newton(x0, w, *self._newton_args)
 
     def _phase_one_and_newton(self, x0: F, w: F) -> None:
         """Phase I (rare: the simulated guess left the interior), then Algorithm 1 from its point."""
         if self._phase1.solve(x0, w, self._U):
             self._k.simulate(x0, w, self._U, self._dyn, self._X)
             self._newton(x0, w)
-        else:
-            self._X[:] = self._Xsim
+        else:  # U, X hold the tracked guess
             self._out_i[kn.O_STATUS] = kn.S_INFEASIBLE
             self._out_i[kn.O_ITER] = 0
             self._out_i[kn.O_BACKTRACK] = 0
@@ -319,6 +326,31 @@ class BarrierMPC:
             return float("nan")
         quad = np.einsum("ij,jk,ik->", X, cfg.Q, X) + np.einsum("ij,jk,ik->", U, cfg.R, U)
         return float(quad - cfg.mu_x * np.log(sx).sum() - cfg.mu_u * np.log(su).sum())
+
+
+_LINPROG_READY = False
+
+
+def _warm_up_linprog() -> None:
+    """The first HiGHS call in a process costs 0.15–0.5 s of one-time set-up; pay it at construction,
+    not in the first control step that needs phase I."""
+    global _LINPROG_READY
+    if _LINPROG_READY:
+        return
+    from scipy.optimize import linprog
+
+    linprog(np.array([1.0]), A_ub=np.array([[-1.0]]), b_ub=np.array([0.0]), bounds=[(None, 1.0)], method="highs")
+    _LINPROG_READY = True
+
+
+def _lqr_gain(model: DiscreteModel, Q2: F, R2: F) -> F:
+    """Infinite-horizon LQR gain K (3×9) for ``x⁺ = A x + B u`` with stage cost ``xᵀQ2x + uᵀR2u``
+    (the integral states make (A, B) stabilisable; used only to track a guess in :func:`track`)."""
+    from scipy.linalg import solve_discrete_are
+
+    A, B = model.A, model.B
+    P = solve_discrete_are(A, B, Q2, R2)
+    return np.ascontiguousarray(np.linalg.solve(R2 + B.T @ P @ B, B.T @ P @ A))
 
 
 class _PhaseOne:
@@ -363,6 +395,7 @@ class _PhaseOne:
         self._t_max = 0.25 * float(width.min())
         self._c = np.zeros(n * NU + 1)
         self._c[-1] = -1.0
+        _warm_up_linprog()
 
     def solve(self, x0: F, w: F, U: F) -> bool:
         """Write the most interior inputs into ``U`` (N, 3); return whether they are strictly feasible."""

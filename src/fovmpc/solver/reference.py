@@ -117,6 +117,8 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, o
 
     cur = buffers()
     res = ev(U, X, V, cur)
+    if tol <= 0.0:
+        tol = kn.RESIDUAL_FLOOR
     dU, dX, dV = np.empty((n, 3)), np.empty((n, 9)), np.empty((n, 9))
     it = backtracks = 0
     status = kn.S_MAX_ITER
@@ -163,24 +165,41 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, o
     out_f[0] = res
 
 
-def prepare(x0, w, U, X, V, src_U, src_X, use_src, hover, uin, dyn, G, bx, ubox, paper, Xsim) -> int:
+def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.track`."""
+    A, B = _dense(dyn)
+    n = Uo.shape[0]
+    x = x0
+    for i in range(n):
+        u = hover.copy() if cold else np.where(np.isfinite(Ug[i]), Ug[i], hover)
+        ref = np.zeros(9) if cold else (xg0 if i == 0 else Xg[i - 1])
+        d = x - ref
+        u = u - Kfb @ np.where(np.isfinite(d), d, 0.0)
+        Uo[i] = np.clip(u, uin[0], uin[1])
+        x = A @ x + B @ Uo[i] + w
+        Xo[i] = x
+
+
+def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb, G, bx, ubox, paper, Usim, Xsim) -> int:
     """Twin of :func:`fovmpc.solver.kernels.prepare`."""
     if not (np.isfinite(x0).all() and np.isfinite(w).all()):
         return kn.S_INVALID_INPUT
-    U[:] = src_U if use_src else hover
-    X[:] = src_X if use_src else 0.0
     V[:] = 0.0
     if paper:
+        U[:] = src_U if use_src else hover
+        X[:] = src_X if use_src else 0.0
         return 0
-    U[:] = np.clip(np.where(np.isfinite(U), U, hover), uin[0], uin[1])
-    simulate(x0, w, U, dyn, Xsim)
-    if not strictly_inside(U, Xsim, G, bx, ubox):
-        return kn.S_NEED_PHASE1
+    track(x0, w, src_U, src_X, src_x0, not use_src, hover, uin, dyn, Kfb, Usim, Xsim)
+    ok = strictly_inside(Usim, Xsim, G, bx, ubox)
+    if not ok and use_src:
+        track(x0, w, src_U, src_X, src_x0, True, hover, uin, dyn, Kfb, Usim, Xsim)
+        ok = strictly_inside(Usim, Xsim, G, bx, ubox)
+    U[:] = Usim
     X[:] = Xsim
-    return 0
+    return 0 if ok else kn.S_NEED_PHASE1
 
 
-def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX, PLAN, mem, u_out) -> int:
+def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX, GX0, PLAN, mem, u_out) -> int:
     """Twin of :func:`fovmpc.solver.kernels.restart_update`."""
     ok = status == kn.S_SOLVED or (fixed_iter and status in (kn.S_MAX_ITER, kn.S_STALLED))
     ok = ok and bool(np.isfinite(U).all() and np.isfinite(X).all()) and strictly_inside(U, X, G, bx, ubox)
@@ -194,6 +213,7 @@ def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX
         return kn.R_SOLVER_FAILED
     GU[:] = np.vstack([U[1:], U[-1:]])
     GX[:] = np.vstack([X[1:], X[-1:]])
+    GX0[:] = X[0]
     mem[kn.M_HAS_GUESS] = 1
     mem[kn.M_PLAN_AGE] = 0
     if restart:
@@ -204,14 +224,15 @@ def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX
     return kn.R_NONE if finite else kn.R_NON_FINITE_INPUT
 
 
-def control_step(x0, w, U, X, V, GU, GX, PLAN, mem, hover, uin, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw,
-                 out_i, out_f, u_out, Xsim) -> None:
+def control_step(x0, w, U, X, V, GU, GX, GX0, PLAN, mem, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, par, ipar,
+                 fw, iw, out_i, out_f, u_out, Usim, Xsim) -> None:
     """Twin of :func:`fovmpc.solver.kernels.control_step`."""
     paper = int(ipar[kn.I_MODE]) == kn.MODE_PAPER
-    code = prepare(x0, w, U, X, V, GU, GX, mem[kn.M_HAS_GUESS] == 1, hover, uin, dyn, G, bx, ubox, paper, Xsim)
+    code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[kn.M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, G, bx, ubox, paper,
+                   Usim, Xsim)
     if code != 0:
         out_i[kn.O_STATUS] = code
         return
     newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, out_f)
     out_i[3] = restart_update(int(out_i[kn.O_STATUS]), U, X, par[kn.P_TOL] == 0.0, ipar[kn.I_RESTART] == 1, G, bx,
-                              ubox, hover, GU, GX, PLAN, mem, u_out)
+                              ubox, hover, GU, GX, GX0, PLAN, mem, u_out)
