@@ -344,13 +344,22 @@ def _warm_up_linprog() -> None:
 
 
 def _lqr_gain(model: DiscreteModel, Q2: F, R2: F) -> F:
-    """Infinite-horizon LQR gain K (3×9) for ``x⁺ = A x + B u`` with stage cost ``xᵀQ2x + uᵀR2u``
-    (the integral states make (A, B) stabilisable; used only to track a guess in :func:`track`)."""
+    """LQR gain K (3×9) used only to track a guess (:func:`~fovmpc.solver.kernels.track`).
+
+    The infinite-horizon LQR of the double integrator without the integral states (the position and
+    velocity block of ``Q2``, and ``R2``); K's integral columns are zero. Leaving the integrals out
+    keeps the tracking law from saturating when a long flight has wound them up (the start must stay
+    inside, not be optimal).
+    """
     from scipy.linalg import solve_discrete_are
 
-    A, B = model.A, model.B
-    P = solve_discrete_are(A, B, Q2, R2)
-    return np.ascontiguousarray(np.linalg.solve(R2 + B.T @ P @ B, B.T @ P @ A))
+    pv = np.array([0, 1, 3, 4, 6, 7])
+    A, B = model.A[np.ix_(pv, pv)], model.B[pv]
+    Q = Q2[np.ix_(pv, pv)]
+    P = solve_discrete_are(A, B, Q, R2)
+    K = np.zeros((NU, NX))
+    K[:, pv] = np.linalg.solve(R2 + B.T @ P @ B, B.T @ P @ A)
+    return np.ascontiguousarray(K)
 
 
 class _PhaseOne:
