@@ -175,12 +175,13 @@ def run(args: argparse.Namespace) -> int:
         summary[key] = {"scenario": sc.name, "plant": sc.plant, **row, **_push_metrics(log, sc)}
     _figures(plots, out, scen, logs)
 
-    sim = logs["simulation"]
-    t_us = sim.solve_time_s * 1e6
+    # Solver timing: the Fig. 3 run again, alone in this process (the parallel runs share the cores).
+    timed = run_scenario(scen["simulation"])
+    t_us = timed.solve_time_s * 1e6
     summary["solver"] = {
         "median_us": round(float(np.median(t_us)), 1),
         "p99_us": round(float(np.percentile(t_us, 99)), 1),
-        "source": "BarrierMPC.control over the Fig. 3 simulation (wall clock; varies between runs)",
+        "source": "BarrierMPC.control over the Fig. 3 simulation, run alone (wall clock; varies between runs)",
     }
     if rotorpy_note:
         summary["notes"] = [rotorpy_note]
