@@ -15,12 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import MPCConfig
 from ..model import NU, NX, discrete_model
 from ..solver import BarrierMPC
 from .qp import QPSolution
 
-__all__ = ["LoopRecord", "ReplayRecord", "closed_loop", "initial_state", "replay"]
+__all__ = ["LoopRecord", "ReplayRecord", "closed_loop", "replay"]
 
 F = NDArray[np.float64]
 
@@ -88,25 +87,6 @@ class ReplayRecord:
     iterations: NDArray[np.int64]
     statuses: dict[str, int]
     internal_s: F
-
-
-def initial_state(config: MPCConfig, rng: np.random.Generator) -> F:
-    """A Monte Carlo initial error state (design.md §1): x, y ~ U[−3, 3] m, z ~ U[17, 19] m, velocities
-    ~ U[−1, 1] m/s, zero integral, redrawn until strictly inside the field of view.
-
-    Parameters
-    ----------
-    config : MPCConfig
-    rng : numpy.random.Generator
-    """
-    while True:
-        p = np.array([rng.uniform(-3.0, 3.0), rng.uniform(-3.0, 3.0), rng.uniform(17.0, 19.0)])
-        v = rng.uniform(-1.0, 1.0, 3)
-        if config.fov.contains(p):
-            x = np.zeros(NX)
-            x[[0, 3, 6]] = p - config.reference
-            x[[1, 4, 7]] = v
-            return x
 
 
 def closed_loop(

@@ -35,9 +35,10 @@ from numpy.typing import NDArray
 
 from ..config import MPCConfig
 from ..model import NU, NX
+from ..sim.linear import random_initial_state
 from ..solver import BarrierMPC, SolveStatus
 from . import loop as lp
-from .qp import OSQP_SETTINGS, DaqpMPC, OsqpMPC, QPSolution
+from .qp import OSQP_SETTINGS, DaqpMPC, OsqpMPC
 
 __all__ = ["BLAS_ENV", "BenchSizes", "run_bench", "latency_stats"]
 
@@ -614,7 +615,7 @@ def _mc_worker(
     while done < steps:
         n = min(episode, steps - done)
         mpc.reset()
-        rec = lp.closed_loop(mpc, n, int(rng.integers(2**31)), x_init=lp.initial_state(cfg, rng))
+        rec = lp.closed_loop(mpc, n, int(rng.integers(2**31)), x_init=random_initial_state(cfg, rng))
         fallbacks += int(rec.fallback.sum())
         phase1 += int(rec.phase1.sum())
         done += n
