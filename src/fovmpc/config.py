@@ -188,6 +188,12 @@ class MPCConfig:
         Backtracking parameters, ``0 < alpha < 0.5``, ``0 < beta < 1``.
     max_backtrack : int
         Cap on backtracking halvings per Newton step.
+    recovery : {"phase1", "plan"}
+        What :meth:`BarrierMPC.control` applies when phase I proves that no strictly feasible
+        trajectory exists (e.g. the vehicle is outside the field of view or about to leave it):
+        ``"phase1"`` the first input of the trajectory whose worst violation is smallest (it steers
+        back); ``"plan"`` the paper's restart fallback (the last good plan, or hover). Only the
+        ``"feasible"`` line search runs phase I.
     """
 
     dt: float = 0.1
@@ -207,6 +213,7 @@ class MPCConfig:
     alpha: float = 0.01
     beta: float = 0.5
     max_backtrack: int = 60
+    recovery: Literal["phase1", "plan"] = "phase1"
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -252,6 +259,8 @@ class MPCConfig:
         s(self, "alpha", alpha)
         s(self, "beta", beta)
         s(self, "max_backtrack", _positive_int("MPCConfig.max_backtrack", self.max_backtrack))
+        if self.recovery not in ("phase1", "plan"):
+            raise ValueError(f"MPCConfig.recovery must be 'phase1' or 'plan', got {self.recovery!r}")
 
     @classmethod
     def paper(cls, **overrides: Any) -> MPCConfig:

@@ -25,7 +25,7 @@ def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
             assert (out / f).stat().st_size > 0, f
     s1, s2 = (json.loads((o / "summary.json").read_text()) for o in outs)
     assert s1["montecarlo"]["runs"] == 6
-    for arm in ("paper_no_restart", "paper_restart", "feasible_restart"):
+    for arm in ("paper_no_restart", "paper_restart", "feasible_restart", "feasible_restart_recovery"):
         for k in ("failed_runs", "failed_solves", "violation_steps"):
             assert isinstance(s1["montecarlo"][arm][k], int)
     for k in ("steps", "violation_steps", "max_barrier"):

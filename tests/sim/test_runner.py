@@ -65,3 +65,26 @@ def test_estimator_run_reports_rms():
     assert s["violation_steps"] == 0
     assert s["position_rms_error_m"] < 0.125  # at least 2x below the 0.25 m measurement noise
     assert np.isnan(log.measured).sum() == 0  # a fix every step at 100 Hz
+
+
+@pytest.mark.parametrize("recovery", ["phase1", "plan"])
+def test_a_push_out_of_the_field_of_view_is_reported_and_survived(recovery):
+    """A 4 m/s shove toward the +x face at 0.5 s from 3 m: the vehicle leaves the field of view; the run
+    must not crash, and the summary says when it left, for how long, how deep, and how it came back.
+    With the phase-I recovery it comes back within a fraction of a second; with the paper's fallback
+    (stale plan) it does not come back at all."""
+    sc = load_scenario(SCENARIO_DIR / "fig4_push.toml", {
+        "duration": 10.0, "initial": {"position": [3.0, 0.0, 17.0]},
+        "pushes": [{"time": 0.5, "delta_v": [4.0, 0.0, 0.0]}], "controller": {"mpc": {"recovery": recovery}}})
+    log = run_scenario(sc)
+    s = log.summary(sc.mpc.fov, sc.control_period, estimator=False)
+    assert s["violation_steps"] > 0 and s["excursions"]
+    e = s["excursions"][0]
+    assert 0.5 < e["exit_s"] < 1.5 and e["duration_s"] > 0 and e["max_depth_m"] > 0
+    assert np.isfinite(log.input).all()
+    if recovery == "phase1":
+        assert e["returned"] and e["return_s"] == pytest.approx(e["exit_s"] + e["duration_s"])
+        assert e["duration_s"] < 1.0 and e["max_depth_m"] < 0.1
+        assert log.margin_m[-1] > 0.5  # back inside at the end
+    else:
+        assert not e["returned"] and e["return_s"] is None and log.margin_m[-1] < -5.0

@@ -78,4 +78,6 @@ def test_arms_switch_line_search_and_restart():
     a = sc.with_arm("paper_no_restart")
     assert a.mpc.line_search == "paper" and not a.mpc.restart
     b = sc.with_arm("feasible_restart")
-    assert b.mpc.line_search == "feasible" and b.mpc.restart
+    assert b.mpc.line_search == "feasible" and b.mpc.restart and b.mpc.recovery == "plan"
+    c = sc.with_arm("feasible_restart_recovery")
+    assert c.mpc.line_search == "feasible" and c.mpc.restart and c.mpc.recovery == "phase1"

@@ -150,7 +150,7 @@ def test_feasible_line_search_survives_the_same_push():
 
 
 def test_restart_plan_runs_out_and_holds_last_stage():
-    mpc = BarrierMPC(MPCConfig(horizon=3))
+    mpc = BarrierMPC(MPCConfig(horizon=3, recovery="plan"))
     mpc.control(np.zeros(9))
     plan = mpc.control(np.zeros(9)).solve.inputs.copy()
     far = np.zeros(9)
@@ -165,7 +165,7 @@ def test_restart_plan_runs_out_and_holds_last_stage():
 
 
 def test_no_plan_yet_applies_hover():
-    mpc = BarrierMPC()
+    mpc = BarrierMPC(MPCConfig(recovery="plan"))
     far = np.zeros(9)
     far[0] = 50.0
     res = mpc.control(far)
@@ -230,3 +230,44 @@ def test_control_kernel_twin_through_failures(line_search, restart):
         assert rb.solve.status == sa[k] and rb.reason == ra[k].reason and rb.plan_age == ra[k].plan_age
         np.testing.assert_allclose(rb.u, ra[k].u, rtol=1e-12, atol=1e-12)
         x = mpc_np.model.step(x, rb.u)
+
+
+def test_recovery_steers_back_with_inputs_in_bounds():
+    """Outside the field of view no strictly feasible trajectory exists; the recovery input is the first
+    of the least violating trajectory: inside the input box and pushing back toward the inside."""
+    cfg = MPCConfig()
+    mpc = BarrierMPC(cfg)
+    mpc.control(np.zeros(9))
+    for x_out, axis, sign in ((4.0, 0, -1), (-4.0, 0, 1)):
+        x = np.zeros(9)
+        x[3 * axis] = x_out
+        x[3 * axis + 1] = 0.5 * np.sign(x_out)  # and still moving outward
+        res = mpc.control(x)
+        assert res.solve.status is SolveStatus.INFEASIBLE and res.solve.phase1
+        assert res.fallback and res.reason is FallbackReason.RECOVERY
+        assert np.all(res.u >= cfg.u_min - 1e-9) and np.all(res.u <= cfg.u_max + 1e-9)
+        assert sign * res.u[axis] > 0.9 * 5.0  # full inward acceleration on the violated axis
+    # the paper's fallback instead replays the stale plan
+    plan = BarrierMPC(MPCConfig(recovery="plan"))
+    first = plan.control(np.zeros(9))
+    res = plan.control(x)
+    assert res.reason is FallbackReason.SOLVER_FAILED
+    np.testing.assert_array_equal(res.u, first.solve.inputs[1])
+
+
+def test_recovery_brings_a_vehicle_back_from_outside():
+    """A closed loop started 0.5 m outside the x face returns inside within a second with recovery on,
+    and stays out with the paper's fallback (which replays the hover input: no plan yet)."""
+    def fly(recovery):
+        mpc = BarrierMPC(MPCConfig(recovery=recovery))
+        x = np.zeros(9)
+        x[0] = 17 * 0.2 + 0.5
+        inside = []
+        for _ in range(20):
+            x = mpc.model.step(x, mpc.control(x).u)
+            inside.append(mpc.config.fov.contains(x[[0, 3, 6]] + mpc.config.reference))
+        return np.array(inside)
+
+    back = fly("phase1")
+    assert back[10:].all()
+    assert not fly("plan").any()

@@ -50,9 +50,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"  failed solves: {summary['failed_solves']}    fallbacks: {summary['fallbacks']}    safe-mode steps: "
           f"{summary['safe_mode_steps']}")
     for e in summary["excursions"]:
-        back = "came back" if e["returned"] else "still outside at the end"
+        back = f"came back at {e['return_s']:.2f} s" if e["returned"] else "still outside at the end"
         print(f"  left the field of view at {e['exit_s']:.2f} s for {e['duration_s']:.2f} s "
-              f"(up to {e['max_depth_m']:.3f} m out), {back}")
+              f"(up to {e['max_depth_m']:.3f} m out), {back}; outside: {e['fresh_plans_outside']} fresh plans, "
+              f"{e['failed_solves_outside']} failed solves, {e['fallback_steps_outside']} fallback steps, "
+              f"{e['safe_mode_steps_outside']} safe-mode steps")
     if "position_rms_error_m" in summary:
         print(f"  position RMS error of the estimate: {summary['position_rms_error_m']:.3f} m")
     print(f"  solve time: median {summary['solver']['median_us']} µs, p99 {summary['solver']['p99_us']} µs")

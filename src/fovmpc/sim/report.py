@@ -11,6 +11,7 @@ ARM_LABEL = {
     "paper_no_restart": "paper line search, no restart",
     "paper_restart": "paper line search, restart",
     "feasible_restart": "feasible line search, restart",
+    "feasible_restart_recovery": "feasible line search, restart, phase-I recovery",
     "feasible_no_restart": "feasible line search, no restart",
 }
 
@@ -107,7 +108,7 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
              "random initial states as design.md §1.\n")
     L.append("| arm | runs ending in a chain | runs with failures | failed solves | steps outside | runs ever outside | fallbacks |")
     L.append("|---|---|---|---|---|---|---|")
-    for arm in ("paper_no_restart", "paper_restart", "feasible_restart", "feasible_no_restart"):
+    for arm in ("paper_no_restart", "paper_restart", "feasible_restart", "feasible_restart_recovery", "feasible_no_restart"):
         if arm in mc:
             r = mc[arm]
             L.append(f"| {ARM_LABEL[arm]} | {r['failed_runs']} | {r['runs_with_failures']} | {r['failed_solves']} | "
@@ -136,11 +137,20 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
         )
     L.append(
         f"- The feasible line search (cut the step until it is strictly inside, then backtrack on the residual; "
-        f"Wang & Boyd) with restart: {a2.get('failed_runs')} chains, {a2.get('failed_solves')} failed solves, "
-        f"{a2.get('violation_steps')} steps outside. The failures that remain are states from which no strictly "
-        "feasible trajectory exists (the phase-I program proves it: status `INFEASIBLE`), e.g. initial states "
-        "drawn near a face moving outward faster than the input bounds can stop."
+        f"Wang & Boyd) with the paper's restart: {a2.get('failed_runs')} chains, {a2.get('failed_solves')} failed "
+        f"solves, {a2.get('violation_steps')} steps outside. The failures that remain are states from which no "
+        "strictly feasible trajectory exists (phase I proves it: status `INFEASIBLE`), e.g. initial states drawn "
+        "near a face moving outward faster than the input bounds can stop; there the paper's fallback replays a "
+        "stale plan (or hovers), which does not steer back."
     )
+    a3 = mc.get("feasible_restart_recovery")
+    if a3:
+        L.append(
+            f"- With the phase-I recovery (fly the first input of the least violating trajectory when none is "
+            f"feasible; `MPCConfig.recovery = \"phase1\"`, this project's default): {a3['failed_runs']} chains, "
+            f"{a3['failed_solves']} failed solves, {a3['violation_steps']} steps outside in "
+            f"{a3['runs_with_violations']} runs."
+        )
     if "notes" in s:
         for n in s["notes"]:
             L.append(f"- {n}")

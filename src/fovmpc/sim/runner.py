@@ -133,13 +133,19 @@ class RunLog:
             j = k
             while j < n and outside[j]:
                 j += 1
+            st = self.status[k:j]
             spans.append(
                 {
                     "exit_s": _round(float(self.time[k] + dt)),
                     "duration_s": _round(float((j - k) * dt)),
                     "max_depth_m": _round(float(-self.margin_m[k:j].min())),
                     "returned": bool(j < n),
-                    "failed_solves_outside": int(((self.status[k:j] != 0) & (self.status[k:j] >= 0)).sum()),
+                    "return_s": _round(float(self.time[j - 1] + 2 * dt)) if j < n else None,
+                    # how it came back: who flew the steps outside
+                    "fresh_plans_outside": int((st == 0).sum() - self.fallback[k:j][st == 0].sum()),
+                    "failed_solves_outside": int(((st != 0) & (st >= 0)).sum()),
+                    "fallback_steps_outside": int(self.fallback[k:j].sum()),
+                    "safe_mode_steps_outside": int(self.safe_mode[k:j].sum()),
                 }
             )
             k = j

@@ -59,11 +59,14 @@ SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
 PLANTS = ("model", "linear", "rotorpy")
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
+#: Monte Carlo arms: (line search, restart, what to fly when no strictly feasible trajectory exists).
+#: The paper's line search never runs phase I, so its recovery setting has no effect.
 ARMS = {
-    "paper_no_restart": ("paper", False),
-    "paper_restart": ("paper", True),
-    "feasible_restart": ("feasible", True),
-    "feasible_no_restart": ("feasible", False),
+    "paper_no_restart": ("paper", False, "plan"),
+    "paper_restart": ("paper", True, "plan"),
+    "feasible_restart": ("feasible", True, "plan"),
+    "feasible_restart_recovery": ("feasible", True, "phase1"),
+    "feasible_no_restart": ("feasible", False, "plan"),
 }
 
 
@@ -295,9 +298,9 @@ class Scenario:
         return np.array(self.mpc.reference if self.initial.position is None else self.initial.position, dtype=float)
 
     def with_arm(self, arm: str) -> Scenario:
-        """This scenario with the line search and restart of a Monte Carlo arm."""
-        ls, restart = ARMS[arm]
-        mpc = dataclasses.replace(self.mpc, line_search=ls, restart=restart)
+        """This scenario with the line search, restart and recovery of a Monte Carlo arm."""
+        ls, restart, recovery = ARMS[arm]
+        mpc = dataclasses.replace(self.mpc, line_search=ls, restart=restart, recovery=recovery)
         return dataclasses.replace(self, name=f"{self.name}:{arm}", controller=dataclasses.replace(self.controller, mpc=mpc))
 
 

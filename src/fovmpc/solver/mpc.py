@@ -165,6 +165,7 @@ class BarrierMPC:
         self._uin = np.vstack([self._phase1.u_lo_inner, self._phase1.u_hi_inner])
         self._Usim = np.zeros((n, NU))
         self._Kfb = _lqr_gain(self.model, self._Q2, self._R2)
+        self._recovery_ok = False
         self._statuses = tuple(SolveStatus)
         self._reasons = tuple(FallbackReason)
         # The kernels' argument lists after (x0, w): the buffers are allocated once, so the tuples hold
@@ -229,9 +230,13 @@ class BarrierMPC:
                 out_i[kn.O_STATUS], self._U, self._X, self._fixed_iter, self.config.restart, self._G, self._bx,
                 self._ubox, self.u_hover, self._GU, self._GX, self._GX0, self._PLAN, self._mem, self._u_out,
             )
+            if self._recovery_ok and self.config.recovery == "phase1":
+                # no strictly feasible trajectory: fly the least violating one (its inputs are in bounds)
+                self._u_out[:] = self._U[0]
+                out_i[3] = int(FallbackReason.RECOVERY)
         res = self._result(t0, phase1)
         reason = self._reasons[out_i[3]]
-        age = int(self._mem[kn.M_PLAN_AGE]) if reason is FallbackReason.SOLVER_FAILED else 0
+        age = int(self._mem[kn.M_PLAN_AGE]) if reason in (FallbackReason.SOLVER_FAILED, FallbackReason.RECOVERY) else 0
         return ControlResult(self._u_out.copy(), res, reason is not FallbackReason.NONE, reason, age)
 
     # ------------------------------------------------------------------ one solve
@@ -298,11 +303,19 @@ class BarrierMPC:
         self._k.newton(x0, w, *self._newton_args)
 
     def _phase_one_and_newton(self, x0: F, w: F) -> None:
-        """Phase I (rare: the simulated guess left the interior), then Algorithm 1 from its point."""
-        if self._phase1.solve(x0, w, self._U):
+        """Phase I (rare: no tracked guess is strictly inside), then Algorithm 1 from its point.
+
+        When phase I proves that no strictly feasible trajectory exists, the status is ``INFEASIBLE``
+        and ``U, X`` hold the least violating trajectory (the recovery plan) if the LP was solved,
+        else the tracked guess; ``self._recovery_ok`` says which.
+        """
+        feasible, solved = self._phase1.solve(x0, w, self._U)
+        self._recovery_ok = solved and not feasible
+        if solved:
             self._k.simulate(x0, w, self._U, self._dyn, self._X)
+        if feasible:
             self._newton(x0, w)
-        else:  # U, X hold the tracked guess
+        else:
             self._out_i[kn.O_STATUS] = kn.S_INFEASIBLE
             self._out_i[kn.O_ITER] = 0
             self._out_i[kn.O_BACKTRACK] = 0
@@ -365,8 +378,9 @@ def _lqr_gain(model: DiscreteModel, Q2: F, R2: F) -> F:
 class _PhaseOne:
     """Phase I: the most interior trajectory, by a linear program over the inputs.
 
-    maximise t  s.t.  a_jᵀ p_{i+1}(U) + ‖a_j‖ t ≤ c_j,  u_lo + t ≤ u_i ≤ u_hi − t,  t ≤ t_max,
-    with the states eliminated through the dynamics. A strictly feasible trajectory exists iff t* > 0.
+    maximise t  s.t.  a_jᵀ p_{i+1}(U) + ‖a_j‖ t ≤ c_j,  u_lo + t ≤ u_i ≤ u_hi − t,  u_lo ≤ u_i ≤ u_hi,
+    t ≤ t_max, with the states eliminated through the dynamics. A strictly feasible trajectory exists
+    iff t* > 0; when t* ≤ 0 the solution is the trajectory whose worst violation is smallest.
     """
 
     def __init__(self, model: DiscreteModel, n: int, g: F, b: F, u_lo: F, u_hi: F) -> None:
@@ -402,23 +416,29 @@ class _PhaseOne:
         self._g, self._b, self._m = g, b, m
         self._bu = np.concatenate([np.tile(u_hi, n), -np.tile(u_lo, n)])
         self._t_max = 0.25 * float(width.min())
+        # inputs stay inside their bounds even when t < 0 (then only the field of view is violated)
+        self._bounds = [(float(lo), float(hi)) for lo, hi in zip(np.tile(u_lo, n), np.tile(u_hi, n))]
+        self._bounds.append((None, self._t_max))
         self._c = np.zeros(n * NU + 1)
         self._c[-1] = -1.0
         _warm_up_linprog()
 
-    def solve(self, x0: F, w: F, U: F) -> bool:
-        """Write the most interior inputs into ``U`` (N, 3); return whether they are strictly feasible."""
+    def solve(self, x0: F, w: F, U: F) -> tuple[bool, bool]:
+        """The most interior inputs, or, when there are none, the least violating.
+
+        Writes the LP's inputs into ``U`` (N, 3) whenever the LP is solved, and returns
+        ``(strictly_feasible, solved)``. The inputs always respect their bounds; when no strictly
+        feasible trajectory exists, they minimise the largest violation of the field of view over
+        the horizon (the recovery plan).
+        """
         from scipy.optimize import linprog
 
         n, m = self.n, self._m
         p_free = self.Sx @ x0 + self.Sw @ w  # (n, 3)
         b_x = (self._b[None, :] - p_free @ self._g.T).reshape(n * m)
         b_ub = np.concatenate([b_x, self._bu])
-        bounds = [(None, None)] * (n * NU) + [(None, self._t_max)]
-        sol = linprog(self._c, A_ub=self.A_ub, b_ub=b_ub, bounds=bounds, method="highs")
-        if sol.status != 0 or sol.x is None or not sol.x[-1] > 0.0:
-            return False
-        t = sol.x[-1]
-        # keep a safety factor from the LP's vertex: use the point at the certified margin
+        sol = linprog(self._c, A_ub=self.A_ub, b_ub=b_ub, bounds=self._bounds, method="highs")
+        if sol.status != 0 or sol.x is None:
+            return False, False
         U[:] = sol.x[:-1].reshape(n, NU)
-        return bool(t > 1e-9)
+        return bool(sol.x[-1] > 1e-9), True

@@ -50,3 +50,6 @@ class FallbackReason(IntEnum):
     input box) was applied."""
     NON_FINITE_INPUT = 3
     """Restart is off and the failed plan's first input is not finite; the hover input was applied."""
+    RECOVERY = 4
+    """No strictly feasible trajectory exists (phase I proved it, e.g. outside the field of view): the
+    first input of the least violating trajectory was applied (``MPCConfig.recovery = "phase1"``)."""
