@@ -88,3 +88,14 @@ def test_a_push_out_of_the_field_of_view_is_reported_and_survived(recovery):
         assert log.margin_m[-1] > 0.5  # back inside at the end
     else:
         assert not e["returned"] and e["return_s"] is None and log.margin_m[-1] < -5.0
+
+
+def test_imu_bias_and_attitude_noise_reach_the_estimator():
+    """An accelerometer bias shifts the Kalman estimate (a real sensor effect), yet the loop stays inside."""
+    over = {"duration": 10.0, "pushes": []}
+    clean = run_scenario(load_scenario(SCENARIO_DIR / "fig5_noisy.toml", over))
+    biased = run_scenario(load_scenario(SCENARIO_DIR / "fig5_noisy.toml", {
+        **over, "noise": {"accel_bias": [0.3, 0.0, 0.0], "attitude_std": 0.01}}))
+    err = lambda lg: (lg.estimate_position - lg.true_position)[300:].mean(axis=0)  # noqa: E731
+    assert abs(err(biased)[0] - err(clean)[0]) > 0.01
+    assert (biased.margin_m > 0).all()

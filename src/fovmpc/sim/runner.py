@@ -337,7 +337,8 @@ def _run_vehicle(sc: Scenario, seed: int, progress: Callable[[int], None] | None
     plant.reset(p0, v0, 0.0)
     pos_sensor = PositionSensor(std=sc.noise.position_std, rate_hz=sc.noise.position_rate_hz,
                                 dropouts=sc.noise.dropouts, seed=s_pos)
-    imu_sensor = ImuSensor(accel_std=sc.noise.accel_std, gyro_std=sc.noise.gyro_std, seed=s_imu)
+    imu_sensor = ImuSensor(accel_std=sc.noise.accel_std, gyro_std=sc.noise.gyro_std, accel_bias=sc.noise.accel_bias,
+                           attitude_std=sc.noise.attitude_std, seed=s_imu)
     ctrl = Controller(sc.controller)
     ctrl.reset(p0, v0, time=0.0)
     dt = sc.control_period

@@ -115,6 +115,10 @@ class NoiseSpec:
         Position fix rate, Hz.
     accel_std, gyro_std : float
         IMU noise per axis, m/s² and rad/s.
+    accel_bias : (3,)
+        Constant accelerometer bias in the body frame, m/s².
+    attitude_std : float
+        White noise on the attitude the autopilot reports (roll, pitch, yaw), rad.
     dropouts : list of [t0, t1]
         Intervals in s with no position fixes.
     """
@@ -124,6 +128,8 @@ class NoiseSpec:
     position_rate_hz: float = 100.0
     accel_std: float = 0.0
     gyro_std: float = 0.0
+    accel_bias: Any = (0.0, 0.0, 0.0)
+    attitude_std: float = 0.0
     dropouts: Any = ()
 
     def __post_init__(self) -> None:
@@ -133,6 +139,8 @@ class NoiseSpec:
         s(self, "position_rate_hz", _positive("noise.position_rate_hz", self.position_rate_hz))
         s(self, "accel_std", _nonneg("noise.accel_std", self.accel_std))
         s(self, "gyro_std", _nonneg("noise.gyro_std", self.gyro_std))
+        s(self, "accel_bias", _three("noise.accel_bias", self.accel_bias))
+        s(self, "attitude_std", _nonneg("noise.attitude_std", self.attitude_std))
         drops = []
         for k, d in enumerate(self.dropouts):
             t0, t1 = (_finite_scalar(f"noise.dropouts[{k}]", v) for v in d) if len(d) == 2 else (None, None)

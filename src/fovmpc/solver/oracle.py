@@ -6,6 +6,8 @@ benchmarks, never for control.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -77,7 +79,9 @@ def solve_barrier_cvxpy(
         opts = dict(CLARABEL_TIGHT, tol_gap_abs=gap, tol_gap_rel=gap, tol_feas=gap)
         opts.update(clarabel)
         try:
-            prob.solve(solver="CLARABEL", **opts)
+            with warnings.catch_warnings():  # "inaccurate" is handled here: the gap is relaxed and retried
+                warnings.simplefilter("ignore", UserWarning)
+                prob.solve(solver="CLARABEL", **opts)
         except cp.error.SolverError:
             status = "solver_error"
             continue
