@@ -96,7 +96,7 @@ def test_direction_solves_the_kkt_system(cfg, rng):
     kn.direction(dyn, Q2, R2, G, cfg.mu_x, cfg.mu_u, slo, shi, sx, ru, rx, rp, *out_nb, *work)
     ref.direction(dyn, Q2, R2, G, cfg.mu_x, cfg.mu_u, slo, shi, sx, ru, rx, rp, *out_np)
     for p, q in zip(out_nb, out_np):
-        np.testing.assert_allclose(p, q, rtol=1e-10, atol=1e-11)
+        np.testing.assert_allclose(p, q, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(q).max()))
     # independent check: the dense KKT system of Eq. (11)
     phi, M = _dense_kkt(mpc, slo, shi, sx)
     kkt = np.block([[phi, M.T], [M, np.zeros((9 * n, 9 * n))]])
@@ -137,7 +137,7 @@ def test_newton_twin(line_search, near, rng):
         assert a.status == b.status and a.iterations == b.iterations and a.backtracks == b.backtracks
         np.testing.assert_allclose(a.inputs, b.inputs, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(a.states, b.states, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(a.duals, b.duals, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(a.duals, b.duals, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(b.duals).max()))
 
 
 @pytest.mark.parametrize("cold", [False, True])

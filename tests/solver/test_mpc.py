@@ -211,7 +211,7 @@ def test_numpy_backend_matches_numba_in_closed_loop(rng):
     x = random_state(a.config, rng)
     for _ in range(15):
         ra, rb = a.control(x), b.control(x)
-        np.testing.assert_allclose(ra.u, rb.u, atol=1e-10)
+        np.testing.assert_allclose(ra.u, rb.u, rtol=1e-12, atol=1e-12)
         x = a.model.step(x, ra.u) + rng.uniform(-0.02, 0.02, 9)
 
 
