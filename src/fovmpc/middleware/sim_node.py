@@ -79,24 +79,13 @@ def _seeds(cfg: SimConfig) -> tuple[int, int, int]:
 def build_plant(cfg: SimConfig):  # type: ignore[no-untyped-def]  # -> RotorPyPlant
     """The RotorPy plant of ``cfg`` with its disturbances (as ``fovmpc run`` builds them), reset to the
     initial state."""
-    from ..sim import disturbances as dist
+    from ..sim.runner import disturbance_models
     from ..vehicle.rotorpy_plant import RotorPyPlant
 
-    s_plant = _seeds(cfg)[0]
-    terms: list[Any] = []
-    if np.any(cfg.constant_accel != 0.0):
-        terms.append(dist.ConstantAcceleration(cfg.constant_accel))
-    if cfg.disturbance > 0.0:
-        d = cfg.disturbance
-        terms.append(dist.UniformAcceleration((-d, -d, -d), (d, d, d), cfg.disturbance_period, s_plant))
-    accel = dist.AccelerationSum(tuple(terms)) if terms else None
-    wind: Any = None
-    if np.any(cfg.gust_sigma > 0.0):
-        airspeed = max(float(np.linalg.norm(cfg.wind)), 1.0)
-        wind = dist.DrydenGust(sigma=cfg.gust_sigma, length_scale=cfg.gust_length_scale, airspeed=airspeed,
-                               seed=s_plant + 1, mean=cfg.wind)
-    elif np.any(cfg.wind != 0.0):
-        wind = dist.ConstantWind(cfg.wind)
+    accel, wind = disturbance_models(
+        _seeds(cfg)[0], cfg.constant_accel, cfg.disturbance, cfg.disturbance_period, cfg.wind, cfg.gust_sigma,
+        cfg.gust_length_scale,
+    )
     plant = RotorPyPlant(wind=wind, disturbance=accel, physics_dt=cfg.physics_dt, aero=cfg.aero)
     plant.reset(cfg.initial_position, cfg.initial_velocity, cfg.initial_yaw)
     return plant

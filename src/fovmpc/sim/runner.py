@@ -294,31 +294,68 @@ def _run_model_plant(sc: Scenario, seed: int) -> RunLog:
     )
 
 
-def make_plant(sc: Scenario, seed: int) -> Any:
-    """The plant of ``sc`` with its disturbances."""
+def disturbance_models(
+    seed: int,
+    constant_accel: Any = (0.0, 0.0, 0.0),
+    uniform_accel: float = 0.0,
+    uniform_period: float = 0.1,
+    wind: Any = (0.0, 0.0, 0.0),
+    gust_sigma: Any = (0.0, 0.0, 0.0),
+    gust_length_scale: Any = (200.0, 200.0, 50.0),
+) -> tuple[Any, Any]:
+    """The acceleration and wind models of a run (``None`` where there is none).
+
+    Parameters
+    ----------
+    seed : int
+        Seeds the uniform draws (``seed``) and the Dryden gusts (``seed + 1``).
+    constant_accel : (3,)
+        m/s².
+    uniform_accel : float
+        Half-width (m/s²) of a uniform acceleration redrawn every ``uniform_period`` s.
+    wind : (3,)
+        Mean wind, m/s.
+    gust_sigma, gust_length_scale : (3,)
+        Dryden turbulence σ (m/s; zeros: none) and length scales (m); swept at the mean wind speed
+        (at least 1 m/s).
+
+    Returns
+    -------
+    accel : AccelerationModel or None
+    wind : WindModel or None
+    """
     from . import disturbances as dist
 
-    d = sc.disturbance
     terms: list[Any] = []
-    if any(d.constant_accel):
-        terms.append(dist.ConstantAcceleration(d.constant_accel))
-    if d.uniform_accel > 0:
-        period = d.uniform_period if d.uniform_period is not None else sc.mpc.dt
-        terms.append(dist.UniformAcceleration((-d.uniform_accel,) * 3, (d.uniform_accel,) * 3, period, seed))
+    if np.any(np.asarray(constant_accel) != 0.0):
+        terms.append(dist.ConstantAcceleration(constant_accel))
+    if uniform_accel > 0:
+        d = float(uniform_accel)
+        terms.append(dist.UniformAcceleration((-d,) * 3, (d,) * 3, uniform_period, seed))
     accel = dist.AccelerationSum(tuple(terms)) if terms else None
+    wind_model: Any = None
+    if np.any(np.asarray(gust_sigma) > 0.0):
+        airspeed = max(float(np.linalg.norm(wind)), 1.0)
+        wind_model = dist.DrydenGust(sigma=gust_sigma, length_scale=gust_length_scale, airspeed=airspeed,
+                                     seed=seed + 1, mean=wind)
+    elif np.any(np.asarray(wind) != 0.0):
+        wind_model = dist.ConstantWind(wind)
+    return accel, wind_model
+
+
+def make_plant(sc: Scenario, seed: int) -> Any:
+    """The plant of ``sc`` with its disturbances."""
+    d = sc.disturbance
+    accel, wind = disturbance_models(
+        seed, d.constant_accel, d.uniform_accel, d.uniform_period if d.uniform_period is not None else sc.mpc.dt,
+        d.wind, d.gust_sigma, d.gust_length_scale,
+    )
     if sc.plant == "linear":
         from ..vehicle.linear_plant import LinearPlant
 
         return LinearPlant(disturbance=accel, g=sc.controller.limits.g)
     from ..vehicle.rotorpy_plant import RotorPyPlant
 
-    wind: Any = None
-    if any(d.gust_sigma):
-        airspeed = max(float(np.linalg.norm(d.wind)), 1.0)
-        wind = dist.DrydenGust(sigma=d.gust_sigma, length_scale=d.gust_length_scale, airspeed=airspeed,
-                               seed=seed + 1, mean=d.wind)
-    elif any(d.wind):
-        wind = dist.ConstantWind(d.wind)
     return RotorPyPlant(wind=wind, disturbance=accel)
 
 
