@@ -127,6 +127,8 @@ class SimConfig:
         rad/s, gyro noise std.
     attitude_std : float
         rad, noise std of the reported roll, pitch, yaw.
+    accel_bias : array_like, shape (3,)
+        m/s², constant accelerometer bias (body frame).
     wind : array_like, shape (3,)
         m/s, mean wind (camera frame).
     gust_sigma : array_like, shape (3,)
@@ -160,6 +162,7 @@ class SimConfig:
     accel_std: float = 0.05
     gyro_std: float = 0.005
     attitude_std: float = 0.002
+    accel_bias: Any = (0.0, 0.0, 0.0)
     wind: Any = (0.0, 0.0, 0.0)
     gust_sigma: Any = (0.0, 0.0, 0.0)
     gust_length_scale: Any = (200.0, 200.0, 50.0)
@@ -195,6 +198,7 @@ class SimConfig:
         s(self, "accel_std", _nonneg("SimConfig.accel_std", self.accel_std))
         s(self, "gyro_std", _nonneg("SimConfig.gyro_std", self.gyro_std))
         s(self, "attitude_std", _nonneg("SimConfig.attitude_std", self.attitude_std))
+        s(self, "accel_bias", _vector("SimConfig.accel_bias", self.accel_bias, 3))
         s(self, "wind", _vector("SimConfig.wind", self.wind, 3))
         s(self, "gust_sigma", _vector("SimConfig.gust_sigma", self.gust_sigma, 3))
         if np.any(self.gust_sigma < 0.0):
@@ -289,7 +293,8 @@ def sim_config_from_scenario(scenario: Any, **overrides: Any) -> SimConfig:
         constant_accel=d.constant_accel,
         pushes=tuple(pushes),
         seed=sc.seed,
-        attitude_std=0.0,
+        attitude_std=n.attitude_std,
+        accel_bias=n.accel_bias,
     )
     kwargs.update(overrides)
     return SimConfig(**kwargs)

@@ -128,7 +128,8 @@ class SimNode:
         _, s_pos, s_imu = _seeds(cfg)
         fixes = PositionSensor(std=cfg.position_std, rate_hz=cfg.position_rate_hz, dropouts=cfg.dropouts,
                                seed=s_pos, fov=self.fov if cfg.camera_fov else None)
-        imu = ImuSensor(accel_std=cfg.accel_std, gyro_std=cfg.gyro_std, attitude_std=cfg.attitude_std, seed=s_imu)
+        imu = ImuSensor(accel_std=cfg.accel_std, gyro_std=cfg.gyro_std, attitude_std=cfg.attitude_std,
+                        accel_bias=cfg.accel_bias, seed=s_imu)
         pushes = PushSchedule.from_pairs((p[0], p[1:]) for p in cfg.pushes)
         with_cov = cfg.fix_covariance and cfg.position_std > 0.0
         gc.collect()
