@@ -50,18 +50,26 @@ def barrier_value(
     b_u: NDArray[np.float64],
     mu_x: float,
     mu_u: float,
-) -> float:
+) -> float | NDArray[np.float64]:
     """``φ_x(x) + φ_u(u)`` of Eq. (7); ``nan`` when any slack is ≤ 0 (outside the barrier's domain).
 
     Parameters
     ----------
-    x : array_like, shape (9,)
-        Error state.
-    u : array_like, shape (3,)
-        Input in m/s².
+    x : array_like, shape (9,) or (K, 9)
+        Error state(s).
+    u : array_like, shape (3,) or (K, 3)
+        Input(s) in m/s².
+
+    Returns
+    -------
+    float or ndarray (K,)
     """
-    sx = b_x - f_x @ np.asarray(x, dtype=float)
-    su = b_u - f_u @ np.asarray(u, dtype=float)
-    if np.any(sx <= 0.0) or np.any(su <= 0.0):
-        return float("nan")
-    return float(-mu_x * np.log(sx).sum() - mu_u * np.log(su).sum())
+    xa = np.asarray(x, dtype=float)
+    ua = np.asarray(u, dtype=float)
+    sx = b_x - xa @ f_x.T
+    su = b_u - ua @ f_u.T
+    inside = np.all(sx > 0.0, axis=-1) & np.all(su > 0.0, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        val = -mu_x * np.log(sx).sum(axis=-1) - mu_u * np.log(su).sum(axis=-1)
+    out = np.where(inside, val, np.nan)
+    return float(out) if out.ndim == 0 else out

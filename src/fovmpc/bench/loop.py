@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..model import NU, NX, discrete_model
+from ..model import NU, NX
+from ..sim.linear import run_model
 from ..solver import BarrierMPC
 from .qp import QPSolution
 
@@ -92,7 +93,8 @@ class ReplayRecord:
 def closed_loop(
     mpc: BarrierMPC, steps: int, seed: int, x_init: F | None = None
 ) -> LoopRecord:
-    """Run the Sec. IV closed loop for ``steps`` steps, timing each :meth:`BarrierMPC.control` call.
+    """Run the Sec. IV closed loop (:func:`fovmpc.sim.linear.run_model`) for ``steps`` steps, timing
+    each :meth:`BarrierMPC.control` call.
 
     The random draws (per step: noise (9,), then disturbance (3,)) depend only on ``seed``, so two
     controllers run with the same seed see the same noise and disturbance sequence.
@@ -106,43 +108,13 @@ def closed_loop(
     x_init : ndarray, shape (9,), optional
         Initial true error state (default: the reference, zeros).
     """
-    model = discrete_model(mpc.config.dt)
-    A, B = np.array(model.A), np.array(model.B)
-    rng = np.random.default_rng(seed)
-    T = int(steps)
-    measured = np.empty((T, NX))
-    applied = np.empty((T, NU))
-    planned = np.empty((T, NU))
-    lat = np.empty(T, dtype=np.int64)
-    its = np.empty(T, dtype=np.int64)
-    bts = np.empty(T, dtype=np.int64)
-    st = np.empty(T, dtype=np.int64)
-    fb = np.empty(T, dtype=bool)
-    ph = np.empty(T, dtype=bool)
-    xs = np.empty((T + 1, NX))
-    x = np.zeros(NX) if x_init is None else np.array(x_init, dtype=float)
-    xs[0] = x
-    clock = time.perf_counter_ns
-    control = mpc.control
-    for k in range(T):
-        noise = rng.uniform(-NOISE, NOISE, NX)
-        w = rng.uniform(-DISTURBANCE, DISTURBANCE, NU)
-        xm = x + noise
-        t0 = clock()
-        r = control(xm)
-        t1 = clock()
-        lat[k] = t1 - t0
-        measured[k] = xm
-        applied[k] = r.u
-        planned[k] = r.solve.inputs[0]
-        its[k] = r.solve.iterations
-        bts[k] = r.solve.backtracks
-        st[k] = int(r.solve.status)
-        fb[k] = r.fallback
-        ph[k] = r.solve.phase1
-        x = A @ x + B @ (r.u + w)
-        xs[k + 1] = x
-    return LoopRecord(measured, np.zeros((T, NX)), applied, planned, lat, its, bts, st, fb, ph, xs)
+    run = run_model(mpc.config, int(steps), seed, x0=x_init, noise=NOISE, disturbance=DISTURBANCE, mpc=mpc)
+    assert run.planned is not None and run.backtracks is not None and run.phase1 is not None
+    return LoopRecord(
+        run.measured_state, np.zeros((int(steps), NX)), run.inputs, run.planned,
+        np.rint(run.solve_time_s * 1e9).astype(np.int64), run.iterations, run.backtracks, run.status,
+        run.fallback, run.phase1, run.true_state,
+    )
 
 
 def replay(solve: Callable[[F, F], QPSolution], measured: F, w_model: F) -> ReplayRecord:

@@ -20,9 +20,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
-import numpy as np
 
 from ..config import FieldOfView, MPCConfig
 from ..sensors.models import ImuSensor, PositionSensor

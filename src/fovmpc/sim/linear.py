@@ -49,6 +49,12 @@ class ModelRun:
         Whether the true position ``x_{k+1}`` is strictly inside the field of view.
     disturbance_told : ndarray (K, 3)
         The acceleration disturbance the controller was told (zeros with ``feedback="none"``).
+    planned : ndarray (K, 3)
+        First input of each step's solve (differs from ``inputs`` on fallback steps).
+    backtracks : ndarray (K,) int
+        Line-search halvings of each solve.
+    phase1 : ndarray (K,) bool
+        Whether the solve needed the phase-I linear program.
     """
 
     time: F
@@ -63,6 +69,9 @@ class ModelRun:
     fallback: NDArray[np.bool_]
     inside: NDArray[np.bool_]
     disturbance_told: F | None = None
+    planned: F | None = None
+    backtracks: NDArray[np.int64] | None = None
+    phase1: NDArray[np.bool_] | None = None
 
     @property
     def violation_steps(self) -> int:
@@ -99,6 +108,7 @@ def run_model(
     disturbance_feedback: Literal["none", "previous"] = "none",
     backend: Literal["numba", "numpy"] = "numba",
     pushes: Callable[[int, F], F] | None = None,
+    mpc: BarrierMPC | None = None,
 ) -> ModelRun:
     """Run the Sec. IV closed loop for ``steps`` steps of ``config.dt``.
 
@@ -120,13 +130,17 @@ def run_model(
     backend : {"numba", "numpy"}
     pushes : callable, optional
         ``pushes(k, x) -> x``: applied to the true state at the start of step ``k`` (before sensing).
+    mpc : BarrierMPC, optional
+        The controller, used as given (its warm start included); default a new one of ``config`` and
+        ``backend``.
     """
     if steps <= 0:
         raise ValueError(f"steps must be positive, got {steps!r}")
     if noise < 0 or disturbance < 0:
         raise ValueError(f"noise and disturbance must be ≥ 0, got noise={noise!r}, disturbance={disturbance!r}")
     rng = np.random.default_rng(seed)
-    mpc = BarrierMPC(config, backend=backend)
+    if mpc is None:
+        mpc = BarrierMPC(config, backend=backend)
     A, B = mpc.model.A, mpc.model.B
     x = np.zeros(NX) if x0 is None else np.array(x0, dtype=float)
     xs = np.empty((steps + 1, NX))
@@ -137,8 +151,10 @@ def run_model(
     status = np.empty(steps, dtype=np.int64)
     iters = np.empty(steps, dtype=np.int64)
     tsolve = np.empty(steps)
-    barrier = np.empty(steps)
     fb = np.empty(steps, dtype=bool)
+    planned = np.empty((steps, 3))
+    backtracks = np.empty(steps, dtype=np.int64)
+    phase1 = np.empty(steps, dtype=bool)
     told = np.zeros((steps, 3))
     w_prev = np.zeros(3)
     for k in range(steps):
@@ -150,9 +166,9 @@ def run_model(
         if disturbance_feedback == "previous":
             w_model = B @ w_prev
             told[k] = w_prev
-        t0 = time.perf_counter()
+        t0 = time.perf_counter_ns()
         res = mpc.control(y, w_model)
-        tsolve[k] = time.perf_counter() - t0
+        tsolve[k] = (time.perf_counter_ns() - t0) * 1e-9
         w = rng.uniform(-disturbance, disturbance, 3)
         x = A @ x + B @ res.u + B @ w
         xs[k + 1] = x
@@ -162,9 +178,12 @@ def run_model(
         status[k] = res.solve.status
         iters[k] = res.solve.iterations
         fb[k] = res.fallback
-        barrier[k] = barrier_value(x, res.u, mpc.f_x, mpc.b_x, mpc.f_u, mpc.b_u, config.mu_x, config.mu_u)
+        planned[k] = res.solve.inputs[0]
+        backtracks[k] = res.solve.backtracks
+        phase1[k] = res.solve.phase1
         w_prev = w
     inside = config.fov.contains(xs[1:, POS] + config.reference)
+    barrier = barrier_value(xs[1:], us, mpc.f_x, mpc.b_x, mpc.f_u, mpc.b_u, config.mu_x, config.mu_u)
     return ModelRun(
         time=np.arange(steps) * config.dt,
         true_state=xs,
@@ -178,4 +197,7 @@ def run_model(
         fallback=fb,
         inside=np.asarray(inside, dtype=bool),
         disturbance_told=told,
+        planned=planned,
+        backtracks=backtracks,
+        phase1=phase1,
     )

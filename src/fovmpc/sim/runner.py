@@ -387,12 +387,10 @@ def _run_vehicle(sc: Scenario, seed: int, progress: Callable[[int], None] | None
     status = np.zeros(n, dtype=np.int64)
     iters = np.zeros(n, dtype=np.int64)
     tsolve = np.zeros(n)
-    barrier = np.full(n, np.nan)
     fallback = np.zeros(n, dtype=bool)
     safe = np.zeros(n, dtype=bool)
-    margin = np.zeros(n)
     schedule = _Pushes(sc.pushes, fov)
-    x_true = np.zeros(NX)
+    p_after = np.zeros((n, 3))
     for k in range(n):
         t = k * dt
         st = plant.state()
@@ -431,11 +429,13 @@ def _run_vehicle(sc: Scenario, seed: int, progress: Callable[[int], None] | None
             tsolve[k] = out.control.solve.solve_time_s
             fallback[k] = out.control.fallback
         safe[k] = out.safe_mode
-        x_true[POS] = after.position - cfg.reference
-        barrier[k] = barrier_value(x_true, out.u, f_x, b_x, f_u, b_u, cfg.mu_x, cfg.mu_u)
-        margin[k] = fov.margin(after.position)
+        p_after[k] = after.position
         if progress is not None:
             progress(k)
+    x_after = np.zeros((n, NX))
+    x_after[:, POS] = p_after - cfg.reference
+    barrier = barrier_value(x_after, log["u"], f_x, b_x, f_u, b_u, cfg.mu_x, cfg.mu_u)
+    margin = np.asarray(fov.margin(p_after), dtype=float)
     return RunLog(
         time=np.arange(n) * dt,
         true_position=log["tp"],
