@@ -39,3 +39,15 @@ def test_barrier_value_nan_outside():
     x = np.zeros(9)
     x[0] = 4.0
     assert np.isnan(barrier_value(x, np.zeros(3), f_x, b_x, f_u, b_u, 10.0, 0.6))
+
+
+def test_barrier_value_vectorised_matches_per_row(rng):
+    f_x, b_x = fov_constraints(FieldOfView(), [0, 0, 17])
+    f_u, b_u = input_constraints([-5, -5, -5], [5, 5, 7])
+    X = rng.normal(0, 1.5, (50, 9))
+    U = rng.normal(0, 3, (50, 3))
+    vec = barrier_value(X, U, f_x, b_x, f_u, b_u, 10.0, 0.6)
+    rows = np.array([barrier_value(x, u, f_x, b_x, f_u, b_u, 10.0, 0.6) for x, u in zip(X, U)])
+    np.testing.assert_array_equal(np.isnan(vec), np.isnan(rows))
+    assert np.isnan(vec).any() and (~np.isnan(vec)).any()
+    np.testing.assert_allclose(vec[~np.isnan(vec)], rows[~np.isnan(rows)], rtol=1e-14)
