@@ -33,6 +33,9 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fovmpc", description="Barrier MPC that keeps a quadrotor inside a ground robot's camera field of view."
     )
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"fovmpc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, (module, help_text) in COMMANDS.items():

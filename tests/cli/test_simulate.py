@@ -43,3 +43,12 @@ def test_bad_options_give_one_line_not_a_traceback(args, needle):
     assert proc.returncode == 2
     assert needle in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_version_and_help():
+    proc = _fovmpc("--version")
+    assert proc.returncode == 0 and proc.stdout.startswith("fovmpc ")
+    proc = _fovmpc("--help")
+    assert proc.returncode == 0
+    for cmd in ("simulate", "run", "repro", "bench", "node", "hil", "replay"):
+        assert cmd in proc.stdout
