@@ -201,11 +201,14 @@ class BarrierMPC:
     def control(self, x0: ArrayLike, w: ArrayLike | None = None) -> ControlResult:
         """One closed-loop step: warm-started solve, restart mechanism, input to apply now.
 
-        The warm start is the shifted previous solution. With ``config.restart``, a solve that is not
-        converged, finite and strictly feasible leaves the stored guess as it was, and the input is
-        the one the last good plan scheduled for now (advancing one stage per failed step, holding
-        the last stage when the plan runs out). Without it, the shifted result of every call, good or
-        bad, is the next guess.
+        The warm start is the shifted previous solution (with the feasible line search, tracked from
+        ``x0`` by an LQR feedback). With ``config.restart``, a solve that is not converged, finite and
+        strictly feasible leaves the stored guess as it was, and the input is the one the last good
+        plan scheduled for now (advancing one stage per failed step, holding the last stage when the
+        plan runs out). Without it, the shifted result of every call, good or bad, is the next guess.
+        When phase I proves that no strictly feasible trajectory exists and ``config.recovery`` is
+        ``"phase1"``, the input is the first of the least violating trajectory instead
+        (``FallbackReason.RECOVERY``).
 
         Parameters
         ----------
@@ -244,10 +247,11 @@ class BarrierMPC:
         """One call of Algorithm 1 from ``guess`` (default: the cold guess).
 
         With ``line_search="paper"`` the guess is used exactly as given. With ``"feasible"``, the
-        guess's inputs are forward-simulated from ``x0`` (a dynamically consistent start, so the
-        iteration cannot stall on the dynamics residual); if that trajectory is not strictly inside,
-        a phase-I linear program finds the most interior trajectory, or proves that none exists
-        (status ``INFEASIBLE``).
+        start is the guess tracked from ``x0`` by an LQR feedback (a dynamically consistent start, so
+        the iteration cannot stall on the dynamics residual), else the reference tracked the same way;
+        if neither is strictly inside, a phase-I linear program finds the most interior trajectory, or
+        proves that none exists (status ``INFEASIBLE``; the result then holds the least violating
+        trajectory).
 
         Parameters
         ----------
