@@ -70,7 +70,8 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
     L.append(
         f"| 5 | Fig. 4: pushed at 45 s to 0.07 m from the boundary moving out at 0.09 m/s, the MPC brings the "
         f"vehicle back inside and climbs (a wider sensing area) | {push['violation_steps']} steps outside; smallest "
-        f"margin {push['min_margin_m']:.3f} m; climb in the 5 s after the release {_num(rise)} m; largest barrier "
+        f"margin {push['min_margin_m']:.3f} m; climb in the 5 s after the release {_num(rise)} m (any climb counts); "
+        f"largest barrier "
         f"value at t = {_num(push.get('max_barrier_time_s'))} s | {_verdict(c5 and (rise is None or rise > 0))} |"
     )
     noisy = s["noisy"]
