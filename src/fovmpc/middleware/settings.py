@@ -261,16 +261,10 @@ def sim_config_from_scenario(scenario: Any, **overrides: Any) -> SimConfig:
     ValueError
         For a "hand push" (``face = …``) push, which the real-time simulator does not perform.
     """
-    from ..model import POS, VEL
-    from ..sim.linear import random_initial_state
-    from ..sim.runner import seeds_for
+    from ..sim.runner import initial_state
 
     sc = scenario
-    if sc.initial.random:
-        x0 = random_initial_state(sc.mpc, np.random.default_rng(seeds_for(sc.seed, 4)[0]))
-        p0, v0 = x0[POS] + sc.mpc.reference, x0[VEL]
-    else:
-        p0, v0 = sc.initial_position(), np.array(sc.initial.velocity)
+    p0, v0 = initial_state(sc, sc.seed)
     pushes = []
     for k, p in enumerate(sc.pushes):
         if p.delta_v is None:

@@ -49,7 +49,7 @@ from .scenario import PushSpec, Scenario
 
 F = NDArray[np.float64]
 
-__all__ = ["RunLog", "run_scenario", "place_near_face", "seeds_for"]
+__all__ = ["RunLog", "initial_state", "run_scenario", "place_near_face", "seeds_for"]
 
 STATUS_SAFE_MODE = -1
 
@@ -162,6 +162,16 @@ def seeds_for(seed: int, n: int = 4) -> list[int]:
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(n)]
 
 
+def initial_state(sc: Scenario, seed: int) -> tuple[F, F]:
+    """The initial position (m) and velocity (m/s) of a run of ``sc`` with ``seed``: as given, or drawn
+    (design.md §1) from the run's first child seed when ``initial.random``."""
+    cfg = sc.mpc
+    if sc.initial.random:
+        x0 = random_initial_state(cfg, np.random.default_rng(seeds_for(seed, 1)[0]))
+        return x0[POS] + cfg.reference, x0[VEL]
+    return sc.initial_position(), np.array(sc.initial.velocity, dtype=float)
+
+
 def place_near_face(position: F, velocity: F, fov: FieldOfView, push: PushSpec) -> tuple[F, F]:
     """Where the hand push leaves the vehicle: moved along the face's axis (x for ``±x``, …) until it is
     ``push.margin`` m from ``push.face``, with the velocity along that axis set so that the outward normal
@@ -237,13 +247,11 @@ def run_scenario(
 
 def _run_model_plant(sc: Scenario, seed: int) -> RunLog:
     cfg = sc.mpc
-    s_init, s_loop = seeds_for(seed, 2)
-    if sc.initial.random:
-        x0 = random_initial_state(cfg, np.random.default_rng(s_init))
-    else:
-        x0 = np.zeros(NX)
-        x0[POS] = sc.initial_position() - cfg.reference
-        x0[VEL] = sc.initial.velocity
+    _, s_loop = seeds_for(seed, 2)
+    p0, v0 = initial_state(sc, seed)
+    x0 = np.zeros(NX)
+    x0[POS] = p0 - cfg.reference
+    x0[VEL] = v0
     schedule = _Pushes(sc.pushes, cfg.fov)
 
     def push_fn(k: int, x: F) -> F:
@@ -364,12 +372,8 @@ def _run_vehicle(sc: Scenario, seed: int, progress: Callable[[int], None] | None
 
     cfg = sc.mpc
     fov = cfg.fov
-    s_init, s_plant, s_pos, s_imu = seeds_for(seed, 4)
-    if sc.initial.random:
-        x0 = random_initial_state(cfg, np.random.default_rng(s_init))
-        p0, v0 = x0[POS] + cfg.reference, x0[VEL]
-    else:
-        p0, v0 = sc.initial_position(), np.array(sc.initial.velocity)
+    _, s_plant, s_pos, s_imu = seeds_for(seed, 4)
+    p0, v0 = initial_state(sc, seed)
     plant = make_plant(sc, s_plant)
     plant.reset(p0, v0, 0.0)
     pos_sensor = PositionSensor(std=sc.noise.position_std, rate_hz=sc.noise.position_rate_hz,

@@ -295,15 +295,20 @@ def strictly_inside(U, X, G, bx, ubox):
 @njit(**_JIT)
 def simulate(x0, w, U, dyn, X):
     """Forward simulation ``X[i] = A X[i−1] + B U[i] + ω`` from ``x0`` (dynamically consistent states)."""
-    n = U.shape[0]
-    for i in range(n):
-        for blk in range(0, 9, 3):
-            for rr in range(3):
-                if i == 0:
-                    ax = dyn[rr, 0] * x0[blk] + dyn[rr, 1] * x0[blk + 1] + dyn[rr, 2] * x0[blk + 2]
-                else:
-                    ax = dyn[rr, 0] * X[i - 1, blk] + dyn[rr, 1] * X[i - 1, blk + 1] + dyn[rr, 2] * X[i - 1, blk + 2]
-                X[i, blk + rr] = ax + dyn[3, rr] * U[i, blk // 3] + w[blk + rr]
+    for i in range(U.shape[0]):
+        _advance(x0, w, U, dyn, X, i)
+
+
+@njit(**_JIT)
+def _advance(x0, w, U, dyn, X, i):
+    """``X[i] = A x_i + B U[i] + ω`` with ``x_0 = x0`` and ``x_i = X[i−1]`` (one stage of :func:`simulate`)."""
+    for blk in range(0, 9, 3):
+        for rr in range(3):
+            if i == 0:
+                ax = dyn[rr, 0] * x0[blk] + dyn[rr, 1] * x0[blk + 1] + dyn[rr, 2] * x0[blk + 2]
+            else:
+                ax = dyn[rr, 0] * X[i - 1, blk] + dyn[rr, 1] * X[i - 1, blk + 1] + dyn[rr, 2] * X[i - 1, blk + 2]
+            X[i, blk + rr] = ax + dyn[3, rr] * U[i, blk // 3] + w[blk + rr]
 
 
 @njit(**_JIT)
@@ -469,13 +474,7 @@ def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo):
                 if math.isfinite(d):
                     u -= Kfb[k, r] * d
             Uo[i, k] = min(max(u, uin[0, k]), uin[1, k])
-        for blk in range(0, 9, 3):
-            for rr in range(3):
-                if i == 0:
-                    ax = dyn[rr, 0] * x0[blk] + dyn[rr, 1] * x0[blk + 1] + dyn[rr, 2] * x0[blk + 2]
-                else:
-                    ax = dyn[rr, 0] * Xo[i - 1, blk] + dyn[rr, 1] * Xo[i - 1, blk + 1] + dyn[rr, 2] * Xo[i - 1, blk + 2]
-                Xo[i, blk + rr] = ax + dyn[3, rr] * Uo[i, blk // 3] + w[blk + rr]
+        _advance(x0, w, Uo, dyn, Xo, i)
 
 
 @njit(**_JIT)
