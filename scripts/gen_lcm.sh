@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Regenerate the Python classes of the LCM message types (lcmtypes/*.lcm, package fovmpc_lcm) into
-# src/fovmpc/middleware/fovmpc_lcm/ with the lcm-gen that ships in the lcm wheel. The output is committed.
+# src/fovmpc/realtime/fovmpc_lcm/ with the lcm-gen that ships in the lcm wheel. The output is committed.
 #
 # Usage: scripts/gen_lcm.sh            (uses $PYTHON, else the repo's .venv, else python3)
 set -euo pipefail
@@ -29,8 +29,8 @@ if [[ -z "$gen" ]]; then
     exit 1
 fi
 
-out="$root/src/fovmpc/middleware"
+out="$root/src/fovmpc/realtime"
 rm -rf "$out/fovmpc_lcm"
 "$gen" --python --ppath "$out" "$root"/lcmtypes/*.lcm
-echo "gen_lcm.sh: $("$gen" --version 2>&1 | head -n1) -> src/fovmpc/middleware/fovmpc_lcm/"
+echo "gen_lcm.sh: $("$gen" --version 2>&1 | head -n1) -> src/fovmpc/realtime/fovmpc_lcm/"
 ls "$out/fovmpc_lcm"

@@ -169,7 +169,7 @@ def test_track_twin_and_convergence(cold, rng):
 
 def test_long_horizon_closed_loop_rarely_needs_phase_one():
     """Tracking the shifted guess keeps the start inside where plain forward simulation drifts out."""
-    from fovmpc.sim.linear import run_model
+    from fovmpc.runs.model_plant import run_model
 
     meas = run_model(MPCConfig(), 200, seed=0).measured_state
     mpc = BarrierMPC(MPCConfig(horizon=100))

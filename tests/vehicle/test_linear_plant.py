@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from fovmpc.sim.disturbances import ConstantAcceleration, ForcePulse, UniformAcceleration
+from fovmpc.vehicle.disturbances import ConstantAcceleration, ForcePulse, UniformAcceleration
 from fovmpc.vehicle.attitude import AttitudeLimits, acceleration_to_attitude, euler_zyx
 from fovmpc.vehicle.base import GRAVITY, AttitudeCommand, Plant
 from fovmpc.vehicle.linear_plant import LinearPlant

@@ -11,7 +11,7 @@ import pytest
 
 from fovmpc.config import FieldOfView
 from fovmpc.sensors.models import ImuSensor
-from fovmpc.sim.disturbances import ConstantWind, ForcePulse
+from fovmpc.vehicle.disturbances import ConstantWind, ForcePulse
 from fovmpc.vehicle.attitude import acceleration_to_attitude
 from fovmpc.vehicle.base import GRAVITY, AttitudeCommand, Plant
 from fovmpc.vehicle.rotorpy_plant import RotorPyPlant

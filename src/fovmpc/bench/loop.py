@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model import NU, NX
-from ..sim.linear import run_model
+from ..runs.model_plant import run_model
 from ..solver import BarrierMPC
 from .qp import QPSolution
 
@@ -93,7 +93,7 @@ class ReplayRecord:
 def closed_loop(
     mpc: BarrierMPC, steps: int, seed: int, x_init: F | None = None
 ) -> LoopRecord:
-    """Run the Sec. IV closed loop (:func:`fovmpc.sim.linear.run_model`) for ``steps`` steps, timing
+    """Run the Sec. IV closed loop (:func:`fovmpc.runs.model_plant.run_model`) for ``steps`` steps, timing
     each :meth:`BarrierMPC.control` call.
 
     The random draws (per step: noise (9,), then disturbance (3,)) depend only on ``seed``, so two

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from ..config import MPCConfig
 from ..model import NU, NX
-from ..sim.linear import random_initial_state
+from ..runs.model_plant import random_initial_state
 from ..solver import BarrierMPC, SolveStatus
 from . import loop as lp
 from .qp import OSQP_SETTINGS, DaqpMPC, OsqpMPC

@@ -24,7 +24,7 @@ from .attitude import attitude_to_acceleration, rotation_zyx, wrap_angle
 from .base import GRAVITY, AttitudeCommand, F, VehicleState
 
 if TYPE_CHECKING:
-    from ..sim.disturbances import AccelerationModel
+    from .disturbances import AccelerationModel
 
 __all__ = ["LinearPlant", "command_array"]
 

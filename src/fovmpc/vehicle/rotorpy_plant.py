@@ -43,7 +43,7 @@ from .base import AttitudeCommand, F, VehicleState
 from .linear_plant import command_array
 
 if TYPE_CHECKING:
-    from ..sim.disturbances import AccelerationModel, WindModel
+    from .disturbances import AccelerationModel, WindModel
 
 __all__ = ["RotorPyPlant", "hummingbird_params"]
 
@@ -81,7 +81,7 @@ class RotorPyPlant:
         ``wind(t) -> (3,)`` m/s in the camera frame, fed into RotorPy's state. None: still air.
     disturbance : AccelerationModel, optional
         ``acceleration(t) -> (3,)`` m/s², an external force per unit mass (e.g. a
-        :class:`~fovmpc.sim.disturbances.ForcePulse`). None: none.
+        :class:`~fovmpc.vehicle.disturbances.ForcePulse`). None: none.
     physics_dt : float
         Internal physics (inner-loop) step in s, positive; each :meth:`step` of length ``dt`` is split into
         ``max(1, round(dt / physics_dt))`` equal sub-steps.

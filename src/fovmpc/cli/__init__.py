@@ -1,0 +1,79 @@
+"""The ``fovmpc`` command. The only module (with :mod:`fovmpc.plots`) that parses arguments.
+
+Each sub-command lives in the module that owns its part of the data flow; this file only declares the
+table. A module listed here provides ``add_arguments(parser)`` and ``run(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+#: sub-command → (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("fovmpc.cli.simulate", "the Sec. IV simulation on the linear model (Fig. 3)"),
+    "run": ("fovmpc.cli.run", "run one scenario file"),
+    "repro": ("fovmpc.runs.repro", "reproduce the paper: every run, figures, summary.json, report.md"),
+    "bench": ("fovmpc.bench", "benchmark the solver against OSQP, DAQP and cvxpy + Clarabel"),
+    "node": ("fovmpc.realtime.nodes", "run a controller or simulator node over LCM"),
+    "hil": ("fovmpc.realtime.hil", "controller and RotorPy simulator as separate processes over LCM"),
+    "replay": ("fovmpc.realtime.replay", "re-run the controller on a recorded LCM log"),
+}
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser; only ``selected``'s module is imported (keeps start-up fast and lets an
+    optional part that is not installed fail only its own command)."""
+    parser = argparse.ArgumentParser(
+        prog="fovmpc", description="Barrier MPC that keeps a quadrotor inside a ground robot's camera field of view."
+    )
+    from .. import __version__
+
+    parser.add_argument("--version", action="version", version=f"fovmpc {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        if name != selected:
+            continue
+        try:
+            mod = importlib.import_module(module)
+            add = mod.add_arguments
+        except (ImportError, AttributeError) as exc:
+            p.set_defaults(_missing=f"{type(exc).__name__}: {exc}")
+            p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+            continue
+        add(p)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``fovmpc`` command; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    selected = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(selected if selected in COMMANDS else None)
+    args = parser.parse_args(argv)
+    missing = getattr(args, "_missing", None)
+    if missing is not None:
+        print(f"fovmpc {args.command}: unavailable ({missing})", file=sys.stderr)
+        return 2
+    mod = importlib.import_module(args._module)
+    try:
+        return int(mod.run(args) or 0)
+    except (CliError, ValueError, FileNotFoundError) as exc:
+        print(f"fovmpc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"fovmpc {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""``fovmpc run FILE --out DIR``: run one scenario file, write its log, figure and summary."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..runs.loop import run_scenario
+from ..runs.scenario import load_scenario
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", type=Path, help="scenario file (TOML); see scenarios/")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: out/<scenario name>)")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    p.add_argument("--plant", choices=("model", "linear", "rotorpy"), default=None, help="override the plant")
+
+
+def run(args: argparse.Namespace) -> int:
+    from .. import plots
+
+    over = {}
+    if args.seed is not None:
+        over["seed"] = args.seed
+    if args.plant is not None:
+        over["plant"] = args.plant
+    sc = load_scenario(args.file, over or None)
+    if sc.montecarlo is not None:
+        raise ValueError(f"{args.file} is a Monte Carlo study; run it with `fovmpc repro`")
+    out: Path = args.out if args.out is not None else Path("out") / sc.name
+    out.mkdir(parents=True, exist_ok=True)
+    log = run_scenario(sc)
+    log.save(out / "run.npz")
+    estimator = sc.plant != "model" and sc.controller.use_estimator
+    summary = {"scenario": sc.name, "plant": sc.plant, **log.summary(sc.mpc.fov, sc.control_period, estimator)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    if sc.plant == "model":
+        plots.path_3d(np.vstack([log.true_position]), sc.mpc.fov, out / "path.png", f"{sc.name}: path")
+        plots.barrier_history(log.time, log.barrier, out / "barrier.png")
+    else:
+        est = log.estimate_position if sc.controller.use_estimator else None
+        plots.position_history(log.time, log.true_position, sc.mpc.fov, log.barrier, out / "history.png",
+                               f"{sc.name}: positions and barrier", estimates=est, events=log.events)
+    print(f"fovmpc run: {sc.name} ({sc.plant} plant), {summary['steps']} steps")
+    print(f"  steps outside the field of view: {summary['violation_steps']}    smallest margin: "
+          f"{summary['min_margin_m']:.3f} m")
+    print(f"  failed solves: {summary['failed_solves']}    fallbacks: {summary['fallbacks']}    safe-mode steps: "
+          f"{summary['safe_mode_steps']}")
+    for e in summary["excursions"]:
+        back = f"came back at {e['return_s']:.2f} s" if e["returned"] else "still outside at the end"
+        print(f"  left the field of view at {e['exit_s']:.2f} s for {e['duration_s']:.2f} s "
+              f"(up to {e['max_depth_m']:.3f} m out), {back}; outside: {e['fresh_plans_outside']} fresh plans, "
+              f"{e['failed_solves_outside']} failed solves, {e['fallback_steps_outside']} fallback steps, "
+              f"{e['safe_mode_steps_outside']} safe-mode steps")
+    if "position_rms_error_m" in summary:
+        print(f"  position RMS error of the estimate: {summary['position_rms_error_m']:.3f} m")
+    print(f"  solve time: median {summary['solver']['median_us']} µs, p99 {summary['solver']['p99_us']} µs")
+    print(f"  wrote {out}/")
+    return 0

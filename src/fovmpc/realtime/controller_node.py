@@ -1,0 +1,316 @@
+"""The controller as an LCM node: fixed-rate :meth:`Controller.step` on the monotonic clock.
+
+Per tick ``k`` (released at ``t0 + k·T``, absolute deadlines, :class:`~fovmpc.realtime.clock.Ticker`):
+
+1. the newest position fix and the newest IMU sample that arrived since tick ``k − 1`` (each or both may
+   be missing) are taken;
+2. ``Controller.step(tick_utime · 1e-6, fix, imu)`` runs (at tick 0, ``Controller.reset(first fix, 0)``
+   first);
+3. the command is published on ``FOVMPC_COMMAND``, then the tick's telemetry on ``FOVMPC_TELEMETRY``.
+   The telemetry names the inputs of the tick (the fix's and the IMU sample's ``utime``), so a log is enough
+   to re-run the controller exactly (:mod:`fovmpc.realtime.replay`).
+
+A tick whose command is published after the next release is a deadline miss; after an overrun of more
+than one period the past releases are skipped and counted as misses. The clock starts at the first fix:
+``t0 = first fix's utime + phase`` (rounded up by whole periods to the future), so with a sensor at the
+same rate each fix is consumed ``phase`` after it was taken. Safe mode on a fix timeout is the
+:class:`~fovmpc.controller.Controller`'s own. The configuration is published on ``FOVMPC_CONFIG`` at
+start-up and once a second.
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..constraints import barrier_value, fov_constraints, input_constraints
+from ..controller import Controller, ControllerConfig, ControllerOutput
+from ..sensors.base import ImuReading, PositionFix
+from . import messages as msgs
+from .clock import Ticker
+from .fovmpc_lcm import controller_config_t, controller_telemetry_t, imu_t, position_fix_t
+from .transport import Bus
+
+__all__ = ["ControllerNode", "ControllerNodeStats", "telemetry_message", "warm_up"]
+
+
+@dataclass(frozen=True)
+class ControllerNodeStats:
+    """What a controller node did.
+
+    Attributes
+    ----------
+    ticks : int
+        Ticks run (commands published).
+    deadline_misses : int
+        Ticks that ended after their deadline, plus skipped ticks.
+    skipped : int
+        Releases skipped after overruns.
+    fixes : int
+        Fixes received.
+    fixes_superseded : int
+        Fixes never handed to the controller because a newer one arrived before the tick.
+    safe_mode_ticks : int
+        Ticks in safe mode.
+    """
+
+    ticks: int
+    deadline_misses: int
+    skipped: int
+    fixes: int
+    fixes_superseded: int
+    safe_mode_ticks: int
+
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            if getattr(self, name) < 0:
+                raise ValueError(f"ControllerNodeStats.{name} must be ≥ 0, got {getattr(self, name)!r}")
+
+
+def warm_up(config: ControllerConfig, steps: int = 5) -> None:
+    """Run a throw-away :class:`Controller` for ``steps`` steps so that the compiled kernels are loaded
+    before the first real tick (the first call of a numba kernel costs 0.1–1 s, or a compile)."""
+    ctl = Controller(config)
+    ref = np.asarray(config.mpc.reference, dtype=float)
+    ctl.reset(ref)
+    g = config.limits.g
+    for k in range(steps):
+        t = k * config.period_s
+        ctl.step(t, PositionFix(t, ref + 0.01), ImuReading(t, np.array([0.0, 0.0, g]), np.zeros(3), np.zeros(3)))
+
+
+class _Barrier:
+    """``φ_x(x) + φ_u(u)`` of Eq. (7) for the telemetry."""
+
+    def __init__(self, config: ControllerConfig) -> None:
+        m = config.mpc
+        self.f_x, self.b_x = fov_constraints(m.fov, m.reference)
+        self.f_u, self.b_u = input_constraints(m.u_min, m.u_max)
+        self.mu_x, self.mu_u = m.mu_x, m.mu_u
+
+    def __call__(self, out: ControllerOutput) -> float:
+        return barrier_value(out.state, out.u, self.f_x, self.b_x, self.f_u, self.b_u, self.mu_x, self.mu_u)
+
+
+def telemetry_message(
+    out: ControllerOutput,
+    *,
+    utime: int,
+    session: int,
+    tick: int,
+    tick_utime: int,
+    fix_utime: int,
+    imu_utime: int,
+    fix_receive_utime: int,
+    reset: tuple[np.ndarray, np.ndarray] | None,
+    step_time_us: int,
+    release_delay_us: int,
+    barrier: float,
+    deadline_misses: int,
+) -> controller_telemetry_t:
+    """Fill a :class:`controller_telemetry_t` from one :class:`ControllerOutput` (times in µs)."""
+    m = controller_telemetry_t()
+    m.utime = int(utime)
+    m.session = int(session)
+    m.tick = int(tick)
+    m.tick_utime = int(tick_utime)
+    m.fix_utime = int(fix_utime)
+    m.imu_utime = int(imu_utime)
+    m.fix_receive_utime = int(fix_receive_utime)
+    m.reset = reset is not None
+    if reset is not None:
+        m.reset_position = [float(v) for v in reset[0]]
+        m.reset_velocity = [float(v) for v in reset[1]]
+    ctl = out.control
+    if ctl is None:
+        m.solver_status = msgs.NO_SOLVE
+        m.iterations = 0
+        m.solve_time_us = 0
+        m.fallback = False
+    else:
+        m.solver_status = int(ctl.solve.status)
+        m.iterations = int(ctl.solve.iterations)
+        m.solve_time_us = int(round(ctl.solve.solve_time_s * 1e6))
+        m.fallback = bool(ctl.fallback)
+    m.step_time_us = int(step_time_us)
+    m.release_delay_us = int(release_delay_us)
+    m.barrier = float(barrier)
+    m.safe_mode = bool(out.safe_mode)
+    m.fix_age = float(out.fix_age_s)
+    m.u = [float(v) for v in out.u]
+    m.position_estimate = [float(v) for v in out.position_estimate]
+    m.velocity_estimate = [float(v) for v in out.velocity_estimate]
+    d = np.zeros(9)
+    d[: np.size(out.disturbance)] = np.ravel(out.disturbance)[:9]
+    m.disturbance = [float(v) for v in d]
+    m.deadline_misses = int(deadline_misses)
+    return m
+
+
+class ControllerNode:
+    """The controller node.
+
+    Parameters
+    ----------
+    url : str
+        LCM URL (:func:`~fovmpc.realtime.transport.check_url`).
+    config : ControllerConfig
+    config_text : str
+        The settings file's text, published on ``FOVMPC_CONFIG`` for replays (``""``: defaults).
+    phase_s : float
+        s between a fix's time stamp and the tick that consumes it (sets ``t0``), ``0 ≤ phase_s < T``.
+        Default half a period at 100 Hz: a fix may take up to 5 ms from the sensor to this node and still
+        be used by the next tick.
+    """
+
+    def __init__(self, url: str, config: ControllerConfig, config_text: str = "", phase_s: float = 0.005) -> None:
+        self.url = url
+        self.config = config
+        self.config_text = config_text
+        self.period_ns = int(round(1e9 / config.rate_hz / 1000.0)) * 1000  # whole µs
+        if not 0.0 <= phase_s < self.period_ns * 1e-9:
+            raise ValueError(f"phase_s must be in [0, {self.period_ns * 1e-9:g}) s, got {phase_s!r}")
+        self.phase_ns = int(round(phase_s * 1e6)) * 1000
+        self._fix: position_fix_t | None = None
+        self._fix_received = 0
+        self._imu: imu_t | None = None
+        self._fixes = 0
+        self._superseded = 0
+
+    # ------------------------------------------------------------------ LCM callbacks
+    def _on_fix(self, channel: str, data: bytes) -> None:
+        msg = position_fix_t.decode(data)
+        self._fixes += 1
+        if self._fix is not None:
+            self._superseded += 1
+        self._fix = msg
+        self._fix_received = msgs.monotonic_utime()
+
+    def _on_imu(self, channel: str, data: bytes) -> None:
+        self._imu = imu_t.decode(data)
+
+    def _config_message(self, session: int) -> bytes:
+        m = controller_config_t()
+        m.utime = msgs.monotonic_utime()
+        m.session = session
+        m.rate_hz = float(self.config.rate_hz)
+        m.toml = self.config_text
+        return m.encode()
+
+    # ------------------------------------------------------------------ main loop
+    def run(self, stop: Callable[[], bool], duration_s: float | None = None,
+            on_ready: Callable[[], None] | None = None) -> ControllerNodeStats:
+        """Run until ``stop()`` is true (checked at least once a period) or for ``duration_s`` s of ticks.
+
+        Parameters
+        ----------
+        stop : callable
+            Returns True to end the loop (e.g. set by a SIGINT/SIGTERM handler).
+        duration_s : float, optional
+            s after the first tick to stop by itself.
+        on_ready : callable, optional
+            Called once the node is warmed up and subscribed.
+        """
+        lc = Bus(self.url)
+        session = msgs.monotonic_utime()
+        lc.subscribe(msgs.CHANNEL_POSITION, self._on_fix)
+        lc.subscribe(msgs.CHANNEL_IMU, self._on_imu)
+        pump = lc.pump
+
+        warm_up(self.config)
+        controller = Controller(self.config)
+        barrier = _Barrier(self.config)
+        gc.collect()
+        gc.freeze()  # what exists now is never scanned again: shorter collections in the loop
+
+        config_bytes = self._config_message(session)
+        lc.publish(msgs.CHANNEL_CONFIG, config_bytes)
+        next_config_ns = time.monotonic_ns() + 1_000_000_000
+        if on_ready is not None:
+            on_ready()
+
+        # ---- wait for the first fix
+        while self._fix is None:
+            if stop():
+                return self._stats(None, 0, 0)
+            pump(0.05)
+            if time.monotonic_ns() >= next_config_ns:
+                lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
+                next_config_ns += 1_000_000_000
+        period = self.period_ns
+        t0 = self._fix.utime * 1000 + self.phase_ns
+        now = time.monotonic_ns()
+        if t0 <= now:
+            t0 += ((now - t0) // period + 1) * period
+        ticker = Ticker(period, start_ns=t0)
+        end_ns = None if duration_s is None else t0 + int(duration_s * 1e9)
+        ticks = 0
+        safe_ticks = 0
+        last_fix_utime = 0
+        zero3 = np.zeros(3)
+        first = True
+
+        while not stop():
+            rel = ticker.wait(pump)
+            if stop() or (end_ns is not None and rel.release_ns >= end_ns):
+                break
+            fix_msg, imu_msg, fix_rx = self._fix, self._imu, self._fix_received
+            self._fix = self._imu = None
+            tick_utime = rel.release_ns // 1000
+            fix = msgs.fix_from_lcm(fix_msg) if fix_msg is not None else None
+            imu = msgs.imu_from_lcm(imu_msg) if imu_msg is not None else None
+            reset = None
+            if first:
+                assert fix is not None
+                reset = (np.array(fix.position, dtype=float), zero3.copy())
+                controller.reset(reset[0], reset[1])
+                first = False
+            t_step = time.perf_counter_ns()
+            out = controller.step(msgs.utime_to_s(tick_utime), fix, imu)
+            step_us = (time.perf_counter_ns() - t_step) // 1000
+            if fix_msg is not None:
+                last_fix_utime = fix_msg.utime
+            status = msgs.NO_SOLVE if out.control is None else int(out.control.solve.status)
+            cmd_utime = msgs.monotonic_utime()
+            info = msgs.CommandInfo(
+                utime=cmd_utime, fix_utime=last_fix_utime, tick=rel.tick, session=session,
+                status=status, safe_mode=out.safe_mode,
+            )
+            lc.publish(msgs.CHANNEL_COMMAND, msgs.command_to_lcm(out.command, info).encode())
+            ticker.complete(cmd_utime * 1000)
+            ticks += 1
+            safe_ticks += int(out.safe_mode)
+            tele = telemetry_message(
+                out,
+                utime=msgs.monotonic_utime(),
+                session=session,
+                tick=rel.tick,
+                tick_utime=tick_utime,
+                fix_utime=0 if fix_msg is None else fix_msg.utime,
+                imu_utime=0 if imu_msg is None else imu_msg.utime,
+                fix_receive_utime=0 if fix_msg is None else fix_rx,
+                reset=reset,
+                step_time_us=step_us,
+                release_delay_us=rel.delay_ns // 1000,
+                barrier=barrier(out),
+                deadline_misses=ticker.misses,
+            )
+            lc.publish(msgs.CHANNEL_TELEMETRY, tele.encode())
+            if time.monotonic_ns() >= next_config_ns:
+                lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
+                next_config_ns += 1_000_000_000
+        return self._stats(ticker, ticks, safe_ticks)
+
+    def _stats(self, ticker: Ticker | None, ticks: int, safe_ticks: int) -> ControllerNodeStats:
+        return ControllerNodeStats(
+            ticks=ticks,
+            deadline_misses=0 if ticker is None else ticker.misses,
+            skipped=0 if ticker is None else ticker.skipped,
+            fixes=self._fixes,
+            fixes_superseded=self._superseded,
+            safe_mode_ticks=safe_ticks,
+        )

@@ -1,0 +1,99 @@
+"""``fovmpc node controller|sim``: one LCM node per process.
+
+``fovmpc node controller --lcm URL [--config FILE]`` runs :class:`ControllerNode`;
+``fovmpc node sim --lcm URL --scenario FILE`` runs :class:`SimNode`. Both stop cleanly on SIGINT or
+SIGTERM (within one period) and print one line of statistics to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from types import FrameType
+from typing import Any
+
+from .transport import LcmError, check_url
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``node`` sub-command's arguments."""
+    sub = parser.add_subparsers(dest="node", metavar="NODE")
+    sub.required = True
+    c = sub.add_parser("controller", help="the MPC controller at a fixed rate (default 100 Hz)",
+                       description="the MPC controller at a fixed rate (default 100 Hz)")
+    c.add_argument("--lcm", required=True, metavar="URL",
+                   help="LCM URL: tcpq://127.0.0.1:PORT (between processes), memq:// or file://")
+    c.add_argument("--config", metavar="FILE", help="TOML file; its [controller] table is the ControllerConfig")
+    c.add_argument("--phase-ms", type=float, default=5.0, metavar="MS",
+                   help="ms between a fix's time stamp and the tick that consumes it (default 5)")
+    c.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of ticks")
+    s = sub.add_parser("sim", help="the RotorPy simulator, paced in real time",
+                       description="the RotorPy simulator, paced in real time")
+    s.add_argument("--lcm", required=True, metavar="URL",
+                   help="LCM URL: tcpq://127.0.0.1:PORT (between processes), memq:// or file://")
+    s.add_argument("--scenario", required=True, metavar="FILE",
+                   help="scenario file (fovmpc.runs.scenario), or a TOML file whose [hil] table is the SimConfig")
+    s.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+
+
+class _StopFlag:
+    """Set by SIGINT / SIGTERM; the node loops poll it at least once a period."""
+
+    def __init__(self) -> None:
+        self.stopped = False
+        self.signal: int | None = None
+
+    def __call__(self) -> bool:
+        return self.stopped
+
+    def handler(self, signum: int, frame: FrameType | None) -> None:
+        self.stopped = True
+        self.signal = signum
+
+    def install(self) -> None:
+        signal.signal(signal.SIGINT, self.handler)
+        signal.signal(signal.SIGTERM, self.handler)
+
+
+def _duration(value: float | None) -> float | None:
+    if value is not None and not value > 0:
+        raise ValueError(f"--duration must be positive, got {value!r}")
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the chosen node until SIGINT/SIGTERM (or ``--duration``); 0 on a clean stop."""
+    url = check_url(args.lcm)
+    duration = _duration(args.duration)
+    stop = _StopFlag()
+    stop.install()
+    stats: Any
+    try:
+        stats = _run_node(args, url, duration, stop)
+    except LcmError as exc:  # no service, or a lost connection: one line, not a traceback
+        from ..cli import CliError
+
+        raise CliError(str(exc)) from None
+    fields = ", ".join(f"{k}={v}" for k, v in vars(stats).items())
+    print(f"fovmpc node {args.node}: stopped ({fields})", file=sys.stderr)
+    return 0
+
+
+def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: _StopFlag) -> Any:
+    if args.node == "controller":
+        from .controller_node import ControllerNode
+        from .settings import controller_config_from_text, read_text
+
+        text = read_text(args.config) if args.config else ""
+        config = controller_config_from_text(text, args.config or "config")
+        node = ControllerNode(url, config, text, phase_s=args.phase_ms * 1e-3)
+        return node.run(stop, duration_s=duration)
+    else:
+        from .settings import read_text, sim_config_from_text
+        from .sim_node import SimNode
+
+        sim = sim_config_from_text(read_text(args.scenario), args.scenario)
+        return SimNode(url, sim).run(stop, duration_s=duration)

@@ -1,0 +1,201 @@
+"""``fovmpc replay LOG --out DIR``: re-run the controller on a recorded log, off-line, as fast as possible.
+
+The controller node's telemetry names each tick's inputs (:mod:`fovmpc.realtime.controller_node`): the
+tick time, the ``utime`` of the fix and of the IMU sample it handed to ``Controller.step`` (0: none), and
+the arguments of a ``Controller.reset``. The replay rebuilds the controller from the logged
+``FOVMPC_CONFIG`` (or ``--config``), feeds it exactly those inputs — the same messages, decoded the same way,
+at the same ticks — and compares its commands with the recorded ones. With the same code and configuration
+the commands agree to the last bit; ``replay.json`` reports the largest absolute difference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import messages as msgs
+from .logs import Recording, read_log
+from .settings import controller_config_from_text, read_text
+
+__all__ = ["ReplayResult", "add_arguments", "replay", "run"]
+
+REPLAY_NAME = "replay.json"
+_FIELDS = ("roll", "pitch", "yaw_rate", "thrust")
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """Comparison of replayed and recorded commands for one controller session.
+
+    Attributes
+    ----------
+    session : int
+        µs, the controller session's start.
+    ticks : int
+        Ticks replayed (telemetry messages of the session).
+    compared : int
+        Ticks with a recorded command to compare with.
+    max_abs_diff : dict
+        Largest ``|replayed − recorded|`` per command field (rad, rad, rad/s, m/s²) and of the MPC input
+        ``u`` (m/s², against the telemetry).
+    max_abs_diff_command : float
+        Largest of the four command fields (0 when nothing was compared).
+    safe_mode_mismatches : int
+        Ticks whose safe-mode flag differs.
+    missing_fixes, missing_imu : int
+        Inputs named by the telemetry but absent from the log (replayed as None).
+    missing_commands : int
+        Ticks without a recorded command.
+    replay_time_s : float
+        Wall time of the replay, s.
+    """
+
+    session: int
+    ticks: int
+    compared: int
+    max_abs_diff: dict[str, float]
+    max_abs_diff_command: float
+    safe_mode_mismatches: int
+    missing_fixes: int
+    missing_imu: int
+    missing_commands: int
+    replay_time_s: float
+
+    def __post_init__(self) -> None:
+        for name in ("ticks", "compared", "safe_mode_mismatches", "missing_fixes", "missing_imu", "missing_commands"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"ReplayResult.{name} must be ≥ 0, got {getattr(self, name)!r}")
+        if self.compared > self.ticks:
+            raise ValueError(f"ReplayResult.compared ({self.compared}) exceeds ticks ({self.ticks})")
+
+
+def _diff(a: float, b: float) -> float:
+    if math.isnan(a) and math.isnan(b):
+        return 0.0
+    d = abs(a - b)
+    return math.inf if math.isnan(d) else d
+
+
+def replay(rec: Recording, session: int | None = None, config_text: str | None = None) -> ReplayResult:
+    """Replay one controller session of ``rec``.
+
+    Parameters
+    ----------
+    rec : Recording
+    session : int, optional
+        Default: the first session in the log.
+    config_text : str, optional
+        Controller settings (TOML text); default: the session's logged ``FOVMPC_CONFIG``.
+
+    Raises
+    ------
+    ValueError
+        No telemetry, an unknown session, or no configuration for it.
+    """
+    from ..controller import Controller
+
+    sessions = rec.sessions()
+    if not sessions:
+        raise ValueError("the log has no controller telemetry (FOVMPC_TELEMETRY) to replay")
+    if session is None:
+        session = sessions[0]
+    if session not in sessions:
+        raise ValueError(f"no controller session {session} in the log; sessions: {sessions}")
+    if config_text is None:
+        cfgs = [c for c in rec.configs if c.session == session]
+        if not cfgs:
+            raise ValueError(f"the log has no FOVMPC_CONFIG of session {session}; pass --config")
+        config_text = cfgs[0].toml
+    config = controller_config_from_text(config_text, "logged config")
+    ticks = sorted((t for t in rec.telemetry if t.session == session), key=lambda t: t.tick)
+    commands = {c.tick: c for c in rec.commands if c.session == session}
+
+    ctl = Controller(config)
+    worst = dict.fromkeys((*_FIELDS, "u"), 0.0)
+    compared = safe_mismatch = miss_fix = miss_imu = miss_cmd = 0
+    start = time.perf_counter()
+    for t in ticks:
+        if t.reset:
+            ctl.reset(np.array(t.reset_position, dtype=float), np.array(t.reset_velocity, dtype=float))
+        fix = imu = None
+        if t.fix_utime:
+            m = rec.fixes.get(t.fix_utime)
+            miss_fix += int(m is None)
+            fix = None if m is None else msgs.fix_from_lcm(m)
+        if t.imu_utime:
+            m2 = rec.imus.get(t.imu_utime)
+            miss_imu += int(m2 is None)
+            imu = None if m2 is None else msgs.imu_from_lcm(m2)
+        out = ctl.step(msgs.utime_to_s(t.tick_utime), fix, imu)
+        for i in range(3):
+            worst["u"] = max(worst["u"], _diff(float(out.u[i]), float(t.u[i])))
+        cmd = commands.get(t.tick)
+        if cmd is None:
+            miss_cmd += 1
+            continue
+        compared += 1
+        got = msgs.command_to_lcm(out.command, msgs.CommandInfo(utime=0, fix_utime=0, tick=0))
+        for name in _FIELDS:
+            worst[name] = max(worst[name], _diff(float(getattr(got, name)), float(getattr(cmd, name))))
+        safe_mismatch += int(bool(out.safe_mode) != bool(cmd.safe_mode))
+    elapsed = time.perf_counter() - start
+    return ReplayResult(
+        session=int(session),
+        ticks=len(ticks),
+        compared=compared,
+        max_abs_diff=worst,
+        max_abs_diff_command=max(worst[n] for n in _FIELDS),
+        safe_mode_mismatches=safe_mismatch,
+        missing_fixes=miss_fix,
+        missing_imu=miss_imu,
+        missing_commands=miss_cmd,
+        replay_time_s=elapsed,
+    )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The ``replay`` sub-command's arguments."""
+    parser.add_argument("log", metavar="LOG", help="LCM log written by fovmpc hil (or any logger of these channels)")
+    parser.add_argument("--out", required=True, metavar="DIR", help=f"output directory ({REPLAY_NAME})")
+    parser.add_argument("--config", metavar="FILE", help="controller settings instead of the logged ones")
+    parser.add_argument("--session", type=int, metavar="UTIME", help="controller session to replay (default: all)")
+    parser.add_argument("--tol", type=float, metavar="X",
+                        help="exit with status 1 if a command differs by more than X")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``fovmpc replay``: write ``DIR/replay.json``; 0, or 1 if ``--tol`` is exceeded."""
+    if args.tol is not None and not args.tol >= 0:
+        raise ValueError(f"--tol must be ≥ 0, got {args.tol!r}")
+    rec = read_log(args.log)
+    text = read_text(args.config) if args.config else None
+    sessions = [args.session] if args.session is not None else rec.sessions()
+    if not sessions:
+        raise ValueError(f"{args.log}: no controller telemetry (FOVMPC_TELEMETRY) to replay")
+    results = [replay(rec, s, text) for s in sessions]
+    worst = max(r.max_abs_diff_command for r in results)
+    report: dict[str, Any] = {
+        "log": str(Path(args.log).resolve()),
+        "max_abs_diff_command": worst,
+        "ticks": sum(r.ticks for r in results),
+        "compared": sum(r.compared for r in results),
+        "sessions": [asdict(r) for r in results],
+    }
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / REPLAY_NAME).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    print(
+        f"replayed {report['ticks']} ticks ({report['compared']} compared) in "
+        f"{sum(r.replay_time_s for r in results):.2f} s: max |Δcommand| = {worst:.3g}"
+    )
+    print(f"report: {out / REPLAY_NAME}")
+    if args.tol is not None and worst > args.tol:
+        return 1
+    return 0

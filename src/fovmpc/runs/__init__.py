@@ -1,0 +1,1 @@
+"""Runs: scenario files, the closed loop, the run record, Monte Carlo studies, the paper's reproduction."""

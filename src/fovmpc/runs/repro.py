@@ -1,0 +1,245 @@
+"""``fovmpc repro``: the paper's runs as scenarios, their figures, ``summary.json`` and ``report.md``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .montecarlo import RunStats, parallel_map, run_montecarlo, run_seed
+from .loop import RunLog, run_scenario
+from .scenario import SCENARIO_DIR, Scenario, load_scenario
+
+#: The runs of the reproduction: (key in summary.json, scenario file, figure builder name).
+SINGLE_RUNS: tuple[tuple[str, str], ...] = (
+    ("simulation", "fig3_simulation.toml"),
+    ("push", "fig4_push.toml"),
+    ("noisy", "fig5_noisy.toml"),
+)
+#: Vehicle-simulator runs (RotorPy), included when ``rotorpy`` is installed.
+ROTORPY_RUNS: tuple[tuple[str, str], ...] = (
+    ("rotorpy_push", "rotorpy_push.toml"),
+    ("rotorpy_noisy", "rotorpy_noisy.toml"),
+    ("rotorpy_gusts", "rotorpy_gusts.toml"),
+)
+SWEEP_STRENGTHS = (1.0, 2.0, 3.0, 4.0, 5.0)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=Path("out/repro"), help="output folder (default: %(default)s)")
+    p.add_argument("--runs", type=int, default=None, help="Monte Carlo runs per arm (default: the scenario's, 100)")
+    p.add_argument("--seed", type=int, default=None, help="base seed of every run (default: each scenario's own)")
+    p.add_argument("--jobs", type=int, default=None, help="processes for the Monte Carlo (default: all cores)")
+    p.add_argument("--scenarios", type=Path, default=SCENARIO_DIR, help="folder of the scenario files")
+    p.add_argument("--no-rotorpy", action="store_true", help="skip the RotorPy runs")
+    p.add_argument("--no-sweep", action="store_true", help="skip the disturbance-strength sweep")
+
+
+class _Progress:
+    """A tqdm bar per phase with rate and ETA, quiet when stderr is not a terminal."""
+
+    def __init__(self) -> None:
+        self.enabled = sys.stderr.isatty()
+
+    def bar(self, total: int, desc: str) -> Any:
+        from tqdm import tqdm
+
+        return tqdm(total=total, desc=desc, unit="run", disable=not self.enabled, leave=True, dynamic_ncols=True)
+
+
+def _load(folder: Path, name: str, seed: int | None, overrides: dict[str, Any] | None = None) -> Scenario:
+    over = dict(overrides or {})
+    if seed is not None:
+        over["seed"] = seed
+    return load_scenario(folder / name, over or None)
+
+
+def _arm_table(results: dict[str, list[tuple[RunStats, RunLog | None]]]) -> dict[str, dict[str, Any]]:
+    table = {}
+    for arm, lst in results.items():
+        st = [s for s, _ in lst]
+        table[arm] = {
+            "runs": len(st),
+            "failed_runs": sum(s.chain for s in st),
+            "runs_with_failures": sum(s.failed_solves > 0 for s in st),
+            "failed_solves": sum(s.failed_solves for s in st),
+            "violation_steps": sum(s.violation_steps for s in st),
+            "runs_with_violations": sum(s.violation_steps > 0 for s in st),
+            "fallbacks": sum(s.fallbacks for s in st),
+        }
+    return table
+
+
+def _pick_run(results: dict[str, list[tuple[RunStats, RunLog | None]]]) -> int:
+    """The run shown in Fig. 2: the first that ends in a chain without restart, else the one with most failures."""
+    base = results.get("paper_no_restart") or next(iter(results.values()))
+    for s, _ in base:
+        if s.chain:
+            return s.run
+    return max(base, key=lambda r: (r[0].failed_solves, -r[0].run))[0].run
+
+
+def _single(args: tuple[Scenario, str]) -> tuple[str, RunLog]:
+    sc, key = args
+    return key, run_scenario(sc)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .. import plots
+
+    t_start = time.perf_counter()
+    out: Path = args.out
+    folder: Path = args.scenarios
+    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+    if jobs <= 0:
+        raise ValueError(f"--jobs must be positive, got {jobs!r}")
+    if args.runs is not None and args.runs <= 0:
+        raise ValueError(f"--runs must be positive, got {args.runs!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "logs").mkdir(exist_ok=True)
+    progress = _Progress()
+    summary: dict[str, Any] = {}
+
+    # ---- Fig. 2: Monte Carlo with and without restart
+    mc = _load(folder, "fig2_montecarlo.toml", args.seed)
+    assert mc.montecarlo is not None
+    runs = args.runs if args.runs is not None else mc.montecarlo.runs
+    total = runs * len(mc.montecarlo.arms)
+    with progress.bar(total, "Monte Carlo (Fig. 2)") as bar:
+        results = run_montecarlo(mc, runs, jobs=jobs, tick=bar.update)
+    summary["montecarlo"] = {
+        "runs": runs,
+        "scenario": mc.name,
+        "chain_steps": mc.montecarlo.chain_steps,
+        "disturbance_uniform_accel": mc.disturbance.uniform_accel,
+        **_arm_table(results),
+    }
+    shown = _pick_run(results)
+    arm_logs = {arm: run_scenario(mc.with_arm(arm), seed=run_seed(mc.seed, shown)) for arm in mc.montecarlo.arms}
+    plots.restart_comparison(
+        {
+            f"{arm}: {int((lg.status != 0).sum())} failed solves, {int((lg.margin_m <= 0).sum())} steps outside": (
+                lg.time, lg.input, lg.status != 0)
+            for arm, lg in arm_logs.items()
+        },
+        out / "fig2_restart.png",
+        f"Fig. 2: Monte Carlo run {shown} (same seed in every arm)",
+    )
+    summary["montecarlo"]["shown_run"] = shown
+
+    # ---- sensitivity of Fig. 2 to the disturbance strength
+    if not args.no_sweep:
+        sweep_runs = max(1, runs // 2)
+        strengths = SWEEP_STRENGTHS
+        sweep: dict[str, Any] = {"runs": sweep_runs, "strengths": list(strengths), "arms": {}}
+        with progress.bar(sweep_runs * len(strengths) * len(mc.montecarlo.arms), "Disturbance sweep") as bar:
+            for d in strengths:
+                sc = dataclasses.replace(mc, disturbance=dataclasses.replace(mc.disturbance, uniform_accel=d))
+                res = run_montecarlo(sc, sweep_runs, jobs=jobs, tick=bar.update)
+                for arm, row in _arm_table(res).items():
+                    sweep["arms"].setdefault(arm, []).append(
+                        {k: row[k] for k in ("failed_runs", "runs_with_failures", "failed_solves", "violation_steps")}
+                    )
+        summary["sweep"] = sweep
+
+    # ---- single runs (Figs. 3–5, and RotorPy)
+    singles = [(key, _load(folder, name, args.seed)) for key, name in SINGLE_RUNS]
+    rotorpy_note = None
+    if not args.no_rotorpy:
+        try:
+            import rotorpy  # noqa: F401
+        except ImportError:
+            rotorpy_note = "rotorpy is not installed (pip install fovmpc[rotorpy]); RotorPy runs skipped"
+        else:
+            for key, name in ROTORPY_RUNS:
+                if (folder / name).exists():
+                    singles.append((key, _load(folder, name, args.seed)))
+    with progress.bar(len(singles), "Scenario runs") as bar:
+        logs = dict(parallel_map(_single, [(sc, key) for key, sc in singles], jobs, bar.update))
+    scen = dict(singles)
+    timing: dict[str, Any] = {}
+    for key, sc in singles:
+        log = logs[key]
+        log.save(out / "logs" / f"{key}.npz")
+        estimator = sc.plant != "model" and sc.controller.use_estimator
+        row = log.summary(sc.mpc.fov, sc.control_period, estimator)
+        timing[key] = row.pop("solver")  # wall clock: kept out of summary.json's per-run rows
+        summary[key] = {"scenario": sc.name, "plant": sc.plant, **row, **_push_metrics(log, sc)}
+    _figures(plots, out, scen, logs)
+
+    # Solver timing: the Fig. 3 run again, alone in this process (the parallel runs share the cores).
+    timed = run_scenario(scen["simulation"])
+    t_us = timed.solve_time_s * 1e6
+    summary["solver"] = {
+        "median_us": round(float(np.median(t_us)), 1),
+        "p99_us": round(float(np.percentile(t_us, 99)), 1),
+        "source": "BarrierMPC.control over the Fig. 3 simulation, run alone (wall clock; varies between runs)",
+    }
+    if rotorpy_note:
+        summary["notes"] = [rotorpy_note]
+    # Everything in summary.json depends on the seed only, except the wall-clock "solver" block.
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    (out / "timing.json").write_text(json.dumps(timing, indent=2, sort_keys=True) + "\n")
+    from .report import write_report
+
+    write_report(out / "report.md", summary, scen)
+    elapsed = time.perf_counter() - t_start
+    print(f"fovmpc repro: wrote {out}/ (summary.json, report.md, figures, logs) in {elapsed:.0f} s")
+    for arm in mc.montecarlo.arms:
+        row = summary["montecarlo"][arm]
+        print(f"  {arm:18s} runs ending in a chain of failures {row['failed_runs']:3d}/{runs}, failed solves "
+              f"{row['failed_solves']:5d}, steps outside {row['violation_steps']:5d}")
+    for key, _ in singles:
+        s = summary[key]
+        extra = f", position RMS error {s['position_rms_error_m']:.3f} m" if "position_rms_error_m" in s else ""
+        print(f"  {key:18s} steps outside {s['violation_steps']}, failed solves {s['failed_solves']}, "
+              f"smallest margin {s['min_margin_m']:.3f} m{extra}")
+    print(f"  solver: median {summary['solver']['median_us']:.0f} µs, p99 {summary['solver']['p99_us']:.0f} µs per step")
+    return 0
+
+
+def _push_metrics(log: RunLog, sc: Scenario) -> dict[str, float]:
+    """For a scenario with a hand push (Fig. 4): when the barrier peaked, and how much the vehicle
+    climbed in the 5 s after the release."""
+    hand = [p for p in sc.pushes if p.face is not None]
+    if not hand:
+        return {}
+    p = hand[0]
+    release = p.time + p.duration
+    k0 = int(np.searchsorted(log.time, release))
+    k1 = int(np.searchsorted(log.time, release + 5.0))
+    z = log.true_position[:, 2]
+    finite = np.where(np.isfinite(log.barrier), log.barrier, -np.inf)
+    return {
+        "release_s": round(release, 6),
+        "z_rise_m": round(float(z[k0:k1].max() - z[k0]), 6) if k1 > k0 else 0.0,
+        "max_barrier_time_s": round(float(log.time[int(np.argmax(finite))]), 6),
+    }
+
+
+def _figures(plots: Any, out: Path, scen: dict[str, Scenario], logs: dict[str, RunLog]) -> None:
+    sim, sc = logs["simulation"], scen["simulation"]
+    path = np.vstack([sim.true_position, sim.true_position[-1:]])
+    plots.path_3d(path, sc.mpc.fov, out / "fig3_path.png", "Fig. 3(a): Sec. IV simulation, path inside the field of view")
+    plots.barrier_history(sim.time, sim.barrier, out / "fig3_barrier.png", "Fig. 3(b): barrier value φ_x + φ_u")
+    titles = {
+        "push": ("fig4_push.png", "Fig. 4 analogue: perfect measurements, push at 45 s"),
+        "noisy": ("fig5_noisy.png", "Fig. 5 analogue: σ = 0.25 m position noise, Kalman filter, pushes"),
+        "rotorpy_push": ("rotorpy_push.png", "RotorPy Hummingbird: perfect measurements, push"),
+        "rotorpy_noisy": ("rotorpy_noisy.png", "RotorPy Hummingbird: σ = 0.25 m noise, Kalman filter, pushes"),
+        "rotorpy_gusts": ("rotorpy_gusts.png", "RotorPy Hummingbird: Dryden gusts on a 2 m/s mean wind"),
+    }
+    for key, (fname, title) in titles.items():
+        if key not in logs:
+            continue
+        lg = logs[key]
+        est = lg.estimate_position if scen[key].controller.use_estimator else None
+        plots.position_history(lg.time, lg.true_position, scen[key].mpc.fov, lg.barrier, out / fname, title,
+                               estimates=est, events=lg.events)

@@ -1,1 +1,0 @@
-"""Closed-loop simulation: scenarios, runs, Monte Carlo."""

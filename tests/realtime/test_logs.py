@@ -1,0 +1,77 @@
+"""The log reader and the hil summary, on a synthetic log (no real time involved)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("lcm")
+
+from fovmpc.realtime import messages as m  # noqa: E402
+from fovmpc.realtime.fovmpc_lcm import (  # noqa: E402
+    attitude_command_t,
+    controller_config_t,
+    controller_telemetry_t,
+    position_fix_t,
+    sim_truth_t,
+)
+from fovmpc.realtime.logs import LogRecorder, read_log, summarize  # noqa: E402
+
+
+def _write(path: Path) -> None:
+    rec = LogRecorder(path)
+    cfg = controller_config_t()
+    cfg.session, cfg.rate_hz = 7, 100.0
+    rec(m.CHANNEL_CONFIG, cfg.encode())
+    t0 = 1_000_000
+    for k in range(100):
+        fix = position_fix_t()
+        fix.utime = t0 + 10_000 * k
+        fix.position = [0.0, 0.0, 17.0]
+        rec(m.CHANNEL_POSITION, fix.encode())
+        tr = sim_truth_t()
+        tr.utime = fix.utime
+        tr.position = [0.0, 0.0, 17.0] if k != 50 else [0.0, 0.0, 25.0]  # one step above z_max
+        rec(m.CHANNEL_TRUTH, tr.encode())
+        cmd = attitude_command_t()
+        cmd.session, cmd.tick = 7, k
+        cmd.fix_utime = fix.utime
+        cmd.utime = fix.utime + (3000 if k % 10 else 13_000)  # 10 % of the commands 13 ms late
+        rec(m.CHANNEL_COMMAND, cmd.encode())
+        tel = controller_telemetry_t()
+        tel.session, tel.tick, tel.fix_utime = 7, k, fix.utime
+        tel.deadline_misses = 1 if k >= 90 else 0
+        rec(m.CHANNEL_TELEMETRY, tel.encode())
+    rec("SOMETHING_ELSE", b"xyz")
+    rec.close()
+
+
+def test_summary_of_a_synthetic_log(tmp_path: Path) -> None:
+    path = tmp_path / "x.lcmlog"
+    _write(path)
+    rec = read_log(path)
+    assert rec.counts["SOMETHING_ELSE"] == 1
+    assert rec.sessions() == [7]
+    s = summarize(rec)
+    assert s["commands"] == 100 and s["ticks"] == 100
+    assert s["deadline_misses"] == 1
+    assert s["violation_steps"] == 1
+    assert s["latency_ms_p50"] == pytest.approx(3.0)
+    assert s["latency_ms_p99"] == pytest.approx(13.0)
+    # a 13 ms late command after an on-time one and before one: |Δt − T| = 10 ms around it
+    lateness = np.array([10.0 if (k % 10 == 0) else 0.0 for k in range(100)])
+    diffs = np.abs(np.diff(lateness))
+    assert s["period_jitter_ms_p99"] == pytest.approx(float(np.percentile(diffs, 99)))
+    assert s["fixes"] == s["fixes_used"] == 100
+
+
+def test_read_log_errors(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError):
+        read_log(tmp_path / "missing.lcmlog")
+    rec = LogRecorder(tmp_path / "bad.lcmlog")
+    rec(m.CHANNEL_POSITION, b"not a fix")
+    rec.close()
+    with pytest.raises(ValueError, match="FOVMPC_POSITION"):
+        read_log(tmp_path / "bad.lcmlog")

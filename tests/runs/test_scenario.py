@@ -1,0 +1,83 @@
+"""Scenario files: Table I base, field-by-field overrides, clear one-line errors with file and line."""
+
+import textwrap
+
+import numpy as np
+import pytest
+
+from fovmpc.runs.scenario import SCENARIO_DIR, ScenarioError, load_scenario
+
+
+def _write(tmp_path, text: str):
+    p = tmp_path / "s.toml"
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def test_shipped_scenarios_load():
+    names = sorted(p.name for p in SCENARIO_DIR.glob("*.toml"))
+    assert {"fig2_montecarlo.toml", "fig3_simulation.toml", "fig4_push.toml", "fig5_noisy.toml"} <= set(names)
+    for name in names:
+        sc = load_scenario(SCENARIO_DIR / name)
+        assert sc.steps > 0
+
+
+def test_defaults_are_table_one(tmp_path):
+    sc = load_scenario(_write(tmp_path, 'name = "x"\n'))
+    assert sc.mpc.horizon == 10 and sc.mpc.dt == 0.1 and sc.mpc.mu_x == 10.0
+    np.testing.assert_array_equal(sc.initial_position(), [0, 0, 17])
+    assert sc.plant == "linear" and sc.control_period == pytest.approx(0.01)
+
+
+def test_overrides_field_by_field(tmp_path):
+    p = _write(tmp_path, """
+        plant = "model"
+        [controller.mpc]
+        horizon = 15
+        [controller.mpc.fov]
+        z_max = 20.0
+        """)
+    sc = load_scenario(p, {"controller": {"mpc": {"mu_u": 1.5}}, "seed": 9})
+    assert sc.mpc.horizon == 15 and sc.mpc.fov.z_max == 20.0 and sc.mpc.mu_u == 1.5 and sc.seed == 9
+    assert sc.mpc.fov.z_min == 16.0  # untouched fields keep Table I
+    assert sc.control_period == sc.mpc.dt
+
+
+@pytest.mark.parametrize(
+    "text, line, needle",
+    [
+        ('name = "x"\nduraton = 5\n', 2, "unknown key(s) 'duraton'"),
+        ('name = "x"\n[noise]\nposition_sd = 0.2\n', 3, "noise: unknown key(s) 'position_sd'"),
+        ('[controller]\n[controller.mpc]\nhorizn = 3\n', 3, "unknown key(s) 'horizn'"),
+        ('duration = -5.0\n', 1, "duration must be positive, got -5.0"),
+        ('[controller.mpc]\nhorizon = 0\n', 2, "horizon must be a positive integer, got 0"),
+        ('[[pushes]]\ntime = 5.0\nface = "+x"\nmargin = -0.1\n', 4, "margin must be positive"),
+        ('[[pushes]]\ntime = 5.0\nface = "+w"\nmargin = 0.1\n', 3, "face must be one of"),
+        ('plant = "gazebo"\n', 1, "plant must be one of model, linear, rotorpy, got 'gazebo'"),
+        ('[initial]\nposition = [0.0, 0.0, 30.0]\n', 2, "initial.position must be inside the field of view"),
+        ('duration = 10.0\n[[pushes]]\ntime = 20.0\ndelta_v = [1.0, 0.0, 0.0]\n', 3, "within the duration"),
+    ],
+)
+def test_bad_files_give_one_line_with_file_line_field_value(tmp_path, text, line, needle):
+    p = _write(tmp_path, text)
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(p)
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"{p}:{line}: "), msg
+    assert needle in msg
+
+
+def test_not_toml(tmp_path):
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load_scenario(_write(tmp_path, "name = \n"))
+
+
+def test_arms_switch_line_search_and_restart():
+    sc = load_scenario(SCENARIO_DIR / "fig2_montecarlo.toml")
+    a = sc.with_arm("paper_no_restart")
+    assert a.mpc.line_search == "paper" and not a.mpc.restart
+    b = sc.with_arm("feasible_restart")
+    assert b.mpc.line_search == "feasible" and b.mpc.restart and b.mpc.recovery == "plan"
+    c = sc.with_arm("feasible_restart_recovery")
+    assert c.mpc.line_search == "feasible" and c.mpc.restart and c.mpc.recovery == "phase1"
