@@ -122,8 +122,10 @@ def test_config_errors_name_the_field(data: dict, message: str) -> None:
 
 
 def test_config_from_mapping_via_the_generic_helper() -> None:
-    with pytest.raises(ValueError, match="ControllerConfig.mpc: unknown key"):
+    with pytest.raises(ValueError, match=r"controller.mpc: unknown key\(s\) 'horizn'"):
         config_from_mapping(ControllerConfig, {"mpc": {"horizn": 3}}, "controller")
+    with pytest.raises(ValueError, match=r"controller.mpc.fov: unknown key\(s\) 'zmax'"):
+        config_from_mapping(ControllerConfig, {"mpc": {"fov": {"zmax": 3}}}, "controller")
     with pytest.raises(ValueError, match="ControllerConfig.mpc must be an MPCConfig"):
         ControllerConfig(mpc=3)
 

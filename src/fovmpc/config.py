@@ -9,10 +9,12 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from .checks import boolean, finite_scalar, from_mapping, nonneg, positive, positive_int, spd, vector
 
 __all__ = [
     "DEFAULT_Q_DIAG",
@@ -26,61 +28,6 @@ __all__ = [
 DEFAULT_Q_DIAG: tuple[float, float, float] = (1.0, 1.0, 0.1)
 #: Default input weight per axis.
 DEFAULT_R_DIAG: float = 1.0
-
-
-def _finite_scalar(name: str, value: Any) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not np.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return out
-
-
-def _positive(name: str, value: Any) -> float:
-    out = _finite_scalar(name, value)
-    if out <= 0.0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
-    return out
-
-
-def _vector(name: str, value: Any, length: int) -> NDArray[np.float64]:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a sequence of {length} numbers, got {value!r}") from None
-    if arr.shape != (length,):
-        raise ValueError(f"{name} must have shape ({length},), got shape {arr.shape}: {value!r}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
-    arr.setflags(write=False)
-    return arr
-
-
-def _spd(name: str, value: Any, n: int) -> NDArray[np.float64]:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a {n}×{n} matrix, got {value!r}") from None
-    if arr.shape == (n,):
-        arr = np.diag(arr)
-    if arr.shape != (n, n):
-        raise ValueError(f"{name} must have shape ({n}, {n}) (or ({n},) for a diagonal), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
-    if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
-        raise ValueError(f"{name} must be symmetric, got {arr.tolist()!r}")
-    try:
-        np.linalg.cholesky(arr)
-    except np.linalg.LinAlgError:
-        eig = np.linalg.eigvalsh(arr).min()
-        raise ValueError(
-            f"{name} must be positive definite (smallest eigenvalue {eig:.3g}), got {arr.tolist()!r}"
-        ) from None
-    arr = 0.5 * (arr + arr.T)
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True)
@@ -104,12 +51,10 @@ class FieldOfView:
     z_max: float = 19.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "tan_half_x", _positive("FieldOfView.tan_half_x", self.tan_half_x))
-        object.__setattr__(self, "tan_half_y", _positive("FieldOfView.tan_half_y", self.tan_half_y))
-        object.__setattr__(self, "z_min", _finite_scalar("FieldOfView.z_min", self.z_min))
-        object.__setattr__(self, "z_max", _finite_scalar("FieldOfView.z_max", self.z_max))
-        if self.z_min < 0.0:
-            raise ValueError(f"FieldOfView.z_min must be ≥ 0 m, got {self.z_min!r}")
+        object.__setattr__(self, "tan_half_x", positive("FieldOfView.tan_half_x", self.tan_half_x))
+        object.__setattr__(self, "tan_half_y", positive("FieldOfView.tan_half_y", self.tan_half_y))
+        object.__setattr__(self, "z_min", nonneg("FieldOfView.z_min", self.z_min, unit="m"))
+        object.__setattr__(self, "z_max", finite_scalar("FieldOfView.z_max", self.z_max))
         if self.z_min >= self.z_max:
             raise ValueError(
                 f"FieldOfView.z_min must be below z_max, got z_min={self.z_min!r}, z_max={self.z_max!r}"
@@ -217,19 +162,19 @@ class MPCConfig:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "dt", _positive("MPCConfig.dt", self.dt))
-        s(self, "horizon", _positive_int("MPCConfig.horizon", self.horizon))
-        s(self, "Q", _spd("MPCConfig.Q", self.Q, 9))
-        s(self, "R", _spd("MPCConfig.R", self.R, 3))
-        s(self, "mu_x", _positive("MPCConfig.mu_x", self.mu_x))
-        s(self, "mu_u", _positive("MPCConfig.mu_u", self.mu_u))
+        s(self, "dt", positive("MPCConfig.dt", self.dt))
+        s(self, "horizon", positive_int("MPCConfig.horizon", self.horizon))
+        s(self, "Q", spd("MPCConfig.Q", self.Q, 9))
+        s(self, "R", spd("MPCConfig.R", self.R, 3))
+        s(self, "mu_x", positive("MPCConfig.mu_x", self.mu_x))
+        s(self, "mu_u", positive("MPCConfig.mu_u", self.mu_u))
         if isinstance(self.fov, Mapping):
-            s(self, "fov", config_from_mapping(FieldOfView, self.fov, "MPCConfig.fov"))
+            s(self, "fov", from_mapping(FieldOfView, self.fov, "MPCConfig.fov"))
         if not isinstance(self.fov, FieldOfView):
             raise ValueError(f"MPCConfig.fov must be a FieldOfView, got {self.fov!r}")
-        s(self, "reference", _vector("MPCConfig.reference", self.reference, 3))
-        s(self, "u_min", _vector("MPCConfig.u_min", self.u_min, 3))
-        s(self, "u_max", _vector("MPCConfig.u_max", self.u_max, 3))
+        s(self, "reference", vector("MPCConfig.reference", self.reference, 3))
+        s(self, "u_min", vector("MPCConfig.u_min", self.u_min, 3))
+        s(self, "u_max", vector("MPCConfig.u_max", self.u_max, 3))
         if np.any(self.u_min >= self.u_max):
             raise ValueError(
                 f"MPCConfig.u_min must be below u_max elementwise, got u_min={self.u_min.tolist()!r}, "
@@ -240,25 +185,20 @@ class MPCConfig:
                 f"MPCConfig.reference must be strictly inside the field of view, got {self.reference.tolist()!r} "
                 f"(margin {self.fov.margin(self.reference):.3g} m)"
             )
-        tol = _finite_scalar("MPCConfig.tol", self.tol)
-        if tol < 0.0:
-            raise ValueError(f"MPCConfig.tol must be ≥ 0, got {self.tol!r}")
-        s(self, "tol", tol)
-        s(self, "max_iter", _positive_int("MPCConfig.max_iter", self.max_iter))
+        s(self, "tol", nonneg("MPCConfig.tol", self.tol))
+        s(self, "max_iter", positive_int("MPCConfig.max_iter", self.max_iter))
         if self.line_search not in ("feasible", "paper"):
             raise ValueError(f"MPCConfig.line_search must be 'feasible' or 'paper', got {self.line_search!r}")
-        if not isinstance(self.restart, (bool, np.bool_)):
-            raise ValueError(f"MPCConfig.restart must be true or false, got {self.restart!r}")
-        s(self, "restart", bool(self.restart))
-        alpha = _finite_scalar("MPCConfig.alpha", self.alpha)
+        s(self, "restart", boolean("MPCConfig.restart", self.restart))
+        alpha = finite_scalar("MPCConfig.alpha", self.alpha)
         if not 0.0 < alpha < 0.5:
             raise ValueError(f"MPCConfig.alpha must be in (0, 0.5), got {self.alpha!r}")
-        beta = _finite_scalar("MPCConfig.beta", self.beta)
+        beta = finite_scalar("MPCConfig.beta", self.beta)
         if not 0.0 < beta < 1.0:
             raise ValueError(f"MPCConfig.beta must be in (0, 1), got {self.beta!r}")
         s(self, "alpha", alpha)
         s(self, "beta", beta)
-        s(self, "max_backtrack", _positive_int("MPCConfig.max_backtrack", self.max_backtrack))
+        s(self, "max_backtrack", positive_int("MPCConfig.max_backtrack", self.max_backtrack))
         if self.recovery not in ("phase1", "plan"):
             raise ValueError(f"MPCConfig.recovery must be 'phase1' or 'plan', got {self.recovery!r}")
 
@@ -291,29 +231,12 @@ class MPCConfig:
         return out
 
 
-def _positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        else:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    if value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
+#: The same function as :func:`fovmpc.checks.from_mapping` (the name this module has always exported).
+config_from_mapping = from_mapping
 
-
-T = TypeVar("T")
-
-
-def config_from_mapping(cls: type[T], data: Mapping[str, Any], where: str) -> T:
-    """Build dataclass ``cls`` from ``data``; unknown keys raise ``ValueError`` naming ``where``."""
-    if not isinstance(data, Mapping):
-        raise ValueError(f"{where} must be a table, got {data!r}")
-    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; known: {', '.join(sorted(names))}")
-    kwargs = dict(data)
-    if cls is MPCConfig and "fov" in kwargs and isinstance(kwargs["fov"], Mapping):
-        kwargs["fov"] = config_from_mapping(FieldOfView, kwargs["fov"], f"{where}.fov")
-    return cls(**kwargs)
+# Old private names, kept until the last importer outside this module has moved to fovmpc.checks.
+_finite_scalar = finite_scalar
+_positive = positive
+_vector = vector
+_spd = spd
+_positive_int = positive_int

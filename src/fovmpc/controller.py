@@ -28,7 +28,9 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .config import MPCConfig, _finite_scalar, _positive, _vector, config_from_mapping
+from . import checks
+from .checks import boolean, finite_scalar, known_keys, positive, vector
+from .config import MPCConfig
 from .estimation.disturbance import DisturbanceEstimator
 from .estimation.kalman import KalmanConfig, KalmanFilter
 from .estimation.state import MPCStateBuilder
@@ -40,12 +42,6 @@ from .vehicle.base import AttitudeCommand
 __all__ = ["Controller", "ControllerConfig", "ControllerOutput"]
 
 F = NDArray[np.float64]
-
-
-def _bool(name: str, value: Any) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be true or false, got {value!r}")
-    return bool(value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,46 +93,40 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         s = object.__setattr__
         if isinstance(self.mpc, Mapping):
-            s(self, "mpc", config_from_mapping(MPCConfig, self.mpc, "ControllerConfig.mpc"))
+            s(self, "mpc", checks.from_mapping(MPCConfig, self.mpc, "ControllerConfig.mpc"))
         if not isinstance(self.mpc, MPCConfig):
             raise ValueError(f"ControllerConfig.mpc must be an MPCConfig, got {self.mpc!r}")
-        s(self, "rate_hz", _positive("ControllerConfig.rate_hz", self.rate_hz))
-        s(self, "use_estimator", _bool("ControllerConfig.use_estimator", self.use_estimator))
+        s(self, "rate_hz", positive("ControllerConfig.rate_hz", self.rate_hz))
+        s(self, "use_estimator", boolean("ControllerConfig.use_estimator", self.use_estimator))
         if isinstance(self.kalman, Mapping):
-            s(self, "kalman", config_from_mapping(KalmanConfig, self.kalman, "ControllerConfig.kalman"))
+            s(self, "kalman", checks.from_mapping(KalmanConfig, self.kalman, "ControllerConfig.kalman"))
         if not isinstance(self.kalman, KalmanConfig):
             raise ValueError(f"ControllerConfig.kalman must be a KalmanConfig, got {self.kalman!r}")
         s(
             self,
             "disturbance_compensation",
-            _bool("ControllerConfig.disturbance_compensation", self.disturbance_compensation),
+            boolean("ControllerConfig.disturbance_compensation", self.disturbance_compensation),
         )
         if self.disturbance_time_constant is not None:
             s(
                 self,
                 "disturbance_time_constant",
-                _positive("ControllerConfig.disturbance_time_constant", self.disturbance_time_constant),
+                positive("ControllerConfig.disturbance_time_constant", self.disturbance_time_constant),
             )
         if self.attitude is None or isinstance(self.attitude, Mapping):
             base = AttitudeLimits.from_input_bounds(self.mpc.u_min, self.mpc.u_max)
             if isinstance(self.attitude, Mapping):
-                names = {f.name for f in dataclasses.fields(AttitudeLimits)}
-                unknown = sorted(set(self.attitude) - names)
-                if unknown:
-                    raise ValueError(
-                        f"ControllerConfig.attitude: unknown key(s) {', '.join(map(repr, unknown))}; "
-                        f"known: {', '.join(sorted(names))}"
-                    )
+                known_keys(AttitudeLimits, self.attitude, "ControllerConfig.attitude")
                 if "g" in self.attitude:
                     base = AttitudeLimits.from_input_bounds(self.mpc.u_min, self.mpc.u_max, self.attitude["g"])
                 base = dataclasses.replace(base, **dict(self.attitude))
             s(self, "attitude", base)
         if not isinstance(self.attitude, AttitudeLimits):
             raise ValueError(f"ControllerConfig.attitude must be an AttitudeLimits, got {self.attitude!r}")
-        s(self, "yaw_des", _finite_scalar("ControllerConfig.yaw_des", self.yaw_des))
-        s(self, "fix_timeout_s", _positive("ControllerConfig.fix_timeout_s", self.fix_timeout_s))
+        s(self, "yaw_des", finite_scalar("ControllerConfig.yaw_des", self.yaw_des))
+        s(self, "fix_timeout_s", positive("ControllerConfig.fix_timeout_s", self.fix_timeout_s))
         if self.integral_limit is not None:
-            s(self, "integral_limit", _positive("ControllerConfig.integral_limit", self.integral_limit))
+            s(self, "integral_limit", positive("ControllerConfig.integral_limit", self.integral_limit))
 
     @property
     def period_s(self) -> float:
@@ -152,20 +142,17 @@ class ControllerConfig:
     def from_mapping(cls, data: Mapping[str, Any], where: str = "controller") -> ControllerConfig:
         """Build from a (TOML) table; unknown keys at any level raise ``ValueError`` naming the table.
 
-        ``config_from_mapping(ControllerConfig, data, where)`` works too (nested errors then name
-        ``ControllerConfig.<field>`` instead of ``<where>.<field>``).
+        The same as :func:`fovmpc.checks.from_mapping` (nested tables ``mpc``, ``mpc.fov`` and ``kalman``
+        are built with their own ``where``, e.g. ``controller.mpc``), plus a clear error for a nested
+        setting that is neither a table nor the config object.
         """
         if not isinstance(data, Mapping):
             raise ValueError(f"{where} must be a table, got {data!r}")
-        kwargs = dict(data)
         for name, sub in (("mpc", MPCConfig), ("kalman", KalmanConfig)):
-            if name in kwargs:
-                value = kwargs[name]
-                if not isinstance(value, (Mapping, sub)):
-                    raise ValueError(f"{where}.{name} must be a table, got {value!r}")
-                if isinstance(value, Mapping):
-                    kwargs[name] = config_from_mapping(sub, value, f"{where}.{name}")
-        return config_from_mapping(cls, kwargs, where)
+            value = data.get(name)
+            if value is not None and not isinstance(value, (Mapping, sub)):
+                raise ValueError(f"{where}.{name} must be a table, got {value!r}")
+        return checks.from_mapping(cls, data, where)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python form (lists, floats, nested tables), suitable for JSON or TOML."""
@@ -268,15 +255,15 @@ class Controller:
         yaw : float
             Yaw in rad assumed until the first IMU sample.
         """
-        p = _vector("position", position, 3)
-        v = np.zeros(3) if velocity is None else _vector("velocity", velocity, 3)
+        p = vector("position", position, 3)
+        v = np.zeros(3) if velocity is None else vector("velocity", velocity, 3)
         self.kf.reset(p, v)
         self.builder.reset()
         self.disturbance.reset()
         self.mpc.reset()
         self._t: float | None = None
-        self._t_fix: float | None = None if time is None else _finite_scalar("time", time)
-        self._yaw = _finite_scalar("yaw", yaw)
+        self._t_fix: float | None = None if time is None else finite_scalar("time", time)
+        self._yaw = finite_scalar("yaw", yaw)
         self._u_applied = np.zeros(3)
         self._was_safe = False
         # direct mode (use_estimator=False)
@@ -305,7 +292,7 @@ class Controller:
         ControllerOutput
         """
         cfg = self.config
-        now = _finite_scalar("t", t)
+        now = finite_scalar("t", t)
         if self._t is None:
             dt = 0.0
         else:
@@ -405,7 +392,7 @@ class Controller:
             z = np.asarray(fix.position, dtype=float)
             if z.shape != (3,):
                 raise ValueError(f"fix.position must have shape (3,), got shape {z.shape}")
-            stamp = _finite_scalar("fix.time", fix.time)
+            stamp = finite_scalar("fix.time", fix.time)
             if np.all(np.isfinite(z)):
                 if self._fix_stamp is not None and stamp > self._fix_stamp:
                     self._v_direct = (z - self._p_fix) / (stamp - self._fix_stamp)

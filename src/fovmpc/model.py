@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .checks import positive
+
 NX: int = 9
 """Length of the MPC state."""
 NU: int = 3
@@ -35,8 +37,7 @@ INT = np.array([2, 5, 8])
 
 def axis_matrices(dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Per-axis blocks ``A`` (3×3) and ``B`` (3,) of Eq. (2) for step ``dt`` in s."""
-    if not np.isfinite(dt) or dt <= 0.0:
-        raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+    dt = positive("dt", dt)
     a = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [dt, dt * dt / 2.0, 1.0]])
     b = np.array([dt * dt / 2.0, dt, dt**3 / 6.0])
     return a, b

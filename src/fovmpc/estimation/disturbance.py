@@ -20,7 +20,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..config import _positive
+from ..checks import matrix, positive, vector
 from ..model import discrete_model
 from ..sensors.base import ImuReading
 from ..vehicle.attitude import rotation_zyx
@@ -31,33 +31,9 @@ __all__ = ["DisturbanceEstimator", "world_acceleration"]
 F = NDArray[np.float64]
 
 
-def _finite3(name: str, value: ArrayLike) -> F:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a sequence of 3 numbers, got {value!r}") from None
-    if a.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be finite, got {a.tolist()!r}")
-    return a
-
-
-def _rotation(name: str, value: ArrayLike) -> F:
-    try:
-        R = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a 3×3 matrix, got {value!r}") from None
-    if R.shape != (3, 3):
-        raise ValueError(f"{name} must have shape (3, 3), got shape {R.shape}")
-    if not np.all(np.isfinite(R)):
-        raise ValueError(f"{name} must be finite, got {R.tolist()!r}")
-    return R
-
-
 def _imu_rotation(imu: ImuReading) -> tuple[F, F]:
-    f = _finite3("imu.specific_force", imu.specific_force)
-    att = _finite3("imu.attitude", imu.attitude)
+    f = vector("imu.specific_force", imu.specific_force, 3)
+    att = vector("imu.attitude", imu.attitude, 3)
     return f, rotation_zyx(att[0], att[1], att[2])
 
 
@@ -98,9 +74,9 @@ class DisturbanceEstimator:
     """
 
     def __init__(self, dt_model: float, g: float = GRAVITY, time_constant: float | None = None) -> None:
-        self.dt_model = _positive("dt_model", dt_model)
-        self.g = _positive("g", g)
-        self.time_constant = None if time_constant is None else _positive("time_constant", time_constant)
+        self.dt_model = positive("dt_model", dt_model)
+        self.g = positive("g", g)
+        self.time_constant = None if time_constant is None else positive("time_constant", time_constant)
         self.B_d: F = discrete_model(self.dt_model).B
         self._d = np.zeros(3)
         self._w = np.zeros(9)
@@ -140,10 +116,10 @@ class DisturbanceEstimator:
                 raise ValueError(
                     f"measurement must be an ImuReading or a (specific_force, rotation) pair, got {measurement!r}"
                 ) from None
-            f = _finite3("specific_force", f_raw)
-            R = _rotation("rotation", R_raw)
-        u = _finite3("u_prev", u_prev)
-        step = _positive("dt", dt)
+            f = vector("specific_force", f_raw, 3)
+            R = matrix("rotation", R_raw, (3, 3))
+        u = vector("u_prev", u_prev, 3)
+        step = positive("dt", dt)
         # d = C_gb f − g e_z − u_{k−1}
         d = R @ f
         d[2] -= self.g

@@ -16,12 +16,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..config import _positive
+from ..checks import boolean, matrix, positive, vector
 
 __all__ = ["KalmanConfig", "KalmanFilter"]
 
@@ -63,23 +62,11 @@ class KalmanConfig:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "position_std", _positive("KalmanConfig.position_std", self.position_std))
-        s(self, "accel_std", _positive("KalmanConfig.accel_std", self.accel_std))
-        s(self, "initial_position_std", _positive("KalmanConfig.initial_position_std", self.initial_position_std))
-        s(self, "initial_velocity_std", _positive("KalmanConfig.initial_velocity_std", self.initial_velocity_std))
-        if not isinstance(self.skip_invalid, (bool, np.bool_)):
-            raise ValueError(f"KalmanConfig.skip_invalid must be true or false, got {self.skip_invalid!r}")
-        s(self, "skip_invalid", bool(self.skip_invalid))
-
-
-def _vec3(name: str, value: Any) -> F64:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a sequence of 3 numbers, got {value!r}") from None
-    if a.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got shape {a.shape}")
-    return a
+        s(self, "position_std", positive("KalmanConfig.position_std", self.position_std))
+        s(self, "accel_std", positive("KalmanConfig.accel_std", self.accel_std))
+        s(self, "initial_position_std", positive("KalmanConfig.initial_position_std", self.initial_position_std))
+        s(self, "initial_velocity_std", positive("KalmanConfig.initial_velocity_std", self.initial_velocity_std))
+        s(self, "skip_invalid", boolean("KalmanConfig.skip_invalid", self.skip_invalid))
 
 
 class KalmanFilter:
@@ -129,8 +116,8 @@ class KalmanFilter:
     def reset(self, position: ArrayLike, velocity: ArrayLike | None = None) -> None:
         """Restart from ``position`` (3,) m and ``velocity`` (3,) m/s (default zeros), with the configured
         initial standard deviations, and clear the diagnostics."""
-        p = _vec3("position", position)
-        v = np.zeros(3) if velocity is None else _vec3("velocity", velocity)
+        p = vector("position", position, 3, finite=False)
+        v = np.zeros(3) if velocity is None else vector("velocity", velocity, 3, finite=False)
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
             raise ValueError(f"position and velocity must be finite, got {p.tolist()!r}, {v.tolist()!r}")
         cfg = self.config
@@ -164,10 +151,8 @@ class KalmanFilter:
         dt : float
             Step in s, positive.
         """
-        a = _vec3("a_world", a_world)
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"a_world must be finite, got {a.tolist()!r}")
-        step = _positive("dt", dt)
+        a = vector("a_world", a_world, 3)
+        step = positive("dt", dt)
         if step != self._dt:
             self._build(step)
         F, G = self._F, self._G
@@ -201,16 +186,11 @@ class KalmanFilter:
         """
         if p_meas is None:
             return False
-        z = _vec3("p_meas", p_meas)
+        z = vector("p_meas", p_meas, 3, finite=False)
         if covariance is None:
             R = self._R_default
         else:
-            try:
-                R = np.asarray(covariance, dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(f"covariance must be a 3×3 matrix, got {covariance!r}") from None
-            if R.shape != (3, 3):
-                raise ValueError(f"covariance must have shape (3, 3), got shape {R.shape}")
+            R = matrix("covariance", covariance, (3, 3), finite=False)
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
             if self.config.skip_invalid:
                 self.rejected += 1

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..config import _finite_scalar, _positive, _vector
+from ..checks import nonneg, positive, vector
 from ..model import INT, NX, POS, VEL
 
 __all__ = ["MPCStateBuilder"]
@@ -43,14 +43,14 @@ class MPCStateBuilder:
     """
 
     def __init__(self, reference: ArrayLike, integral_limit: float | ArrayLike | None = None) -> None:
-        self.reference = _vector("reference", reference, 3)
+        self.reference = vector("reference", reference, 3)
         if integral_limit is None:
             self.integral_limit: F | None = None
         else:
             lim = (
-                np.full(3, _positive("integral_limit", integral_limit))
+                np.full(3, positive("integral_limit", integral_limit))
                 if np.ndim(integral_limit) == 0
-                else _vector("integral_limit", integral_limit, 3)
+                else vector("integral_limit", integral_limit, 3)
             )
             if np.any(lim <= 0.0):
                 raise ValueError(f"integral_limit must be positive, got {lim.tolist()!r}")
@@ -62,7 +62,7 @@ class MPCStateBuilder:
 
     def reset(self, integral: ArrayLike | None = None) -> None:
         """Forget the previous estimate; set ``I`` to ``integral`` (3,) m·s (default zeros)."""
-        self._I[:] = 0.0 if integral is None else _vector("integral", integral, 3)
+        self._I[:] = 0.0 if integral is None else vector("integral", integral, 3)
         self._has_prev = False
 
     @property
@@ -87,11 +87,9 @@ class MPCStateBuilder:
         ndarray, shape (9,)
             The error state (a new array).
         """
-        p = _vector("position", position, 3)
-        v = _vector("velocity", velocity, 3)
-        step = _finite_scalar("dt", dt)
-        if step < 0.0:
-            raise ValueError(f"dt must be ≥ 0 s, got {dt!r}")
+        p = vector("position", position, 3)
+        v = vector("velocity", velocity, 3)
+        step = nonneg("dt", dt, unit="s")
         if self._has_prev:
             # I⁺ = I + dt·e + dt²/2·v   (A's third row, previous e and v)
             self._I += step * self._e + (0.5 * step * step) * self._v

@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import FieldOfView, _finite_scalar, _positive, _vector, config_from_mapping
+from ..checks import finite_scalar, from_mapping, positive, seed, vector
+from ..config import FieldOfView
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, VehicleState
 from .base import ImuReading, PositionFix
@@ -48,25 +49,19 @@ def noise_std_from_density(density: Any, rate_hz: float) -> F:
         Per-axis standard deviation in the density's units.
     """
     d = _std3("density", density)
-    return d * math.sqrt(_positive("rate_hz", rate_hz) / 2.0)
+    return d * math.sqrt(positive("rate_hz", rate_hz) / 2.0)
 
 
 def _std3(name: str, value: Any) -> F:
     if np.ndim(value) == 0:
-        s = _finite_scalar(name, value)
+        s = finite_scalar(name, value)
         arr = np.full(3, s)
     else:
-        arr = np.array(_vector(name, value, 3))
+        arr = np.array(vector(name, value, 3))
     if np.any(arr < 0.0):
         raise ValueError(f"{name} must be ≥ 0, got {value!r}")
     arr.setflags(write=False)
     return arr
-
-
-def _seed(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
-    return int(value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,7 +101,7 @@ class PositionSensor:
     def __post_init__(self) -> None:
         s = object.__setattr__
         s(self, "std", _std3("PositionSensor.std", self.std))
-        s(self, "rate_hz", _positive("PositionSensor.rate_hz", self.rate_hz))
+        s(self, "rate_hz", positive("PositionSensor.rate_hz", self.rate_hz))
         windows = []
         try:
             items = list(self.dropouts)
@@ -115,15 +110,15 @@ class PositionSensor:
         for i, w in enumerate(items):
             if np.ndim(w) != 1 or len(w) != 2:
                 raise ValueError(f"PositionSensor.dropouts[{i}] must be a pair (t0, t1), got {w!r}")
-            t0 = _finite_scalar(f"PositionSensor.dropouts[{i}][0]", w[0])
-            t1 = _finite_scalar(f"PositionSensor.dropouts[{i}][1]", w[1])
+            t0 = finite_scalar(f"PositionSensor.dropouts[{i}][0]", w[0])
+            t1 = finite_scalar(f"PositionSensor.dropouts[{i}][1]", w[1])
             if not 0.0 <= t0 < t1:
                 raise ValueError(f"PositionSensor.dropouts[{i}] must satisfy 0 ≤ t0 < t1 (s), got {w!r}")
             windows.append((t0, t1))
         s(self, "dropouts", tuple(windows))
-        s(self, "seed", _seed("PositionSensor.seed", self.seed))
+        s(self, "seed", seed("PositionSensor.seed", self.seed))
         if isinstance(self.fov, Mapping):
-            s(self, "fov", config_from_mapping(FieldOfView, self.fov, "PositionSensor.fov"))
+            s(self, "fov", from_mapping(FieldOfView, self.fov, "PositionSensor.fov"))
         if self.fov is not None and not isinstance(self.fov, FieldOfView):
             raise ValueError(f"PositionSensor.fov must be a FieldOfView or None, got {self.fov!r}")
         s(self, "_clock", {})
@@ -230,11 +225,11 @@ class ImuSensor:
         s = object.__setattr__
         s(self, "accel_std", _std3("ImuSensor.accel_std", self.accel_std))
         s(self, "gyro_std", _std3("ImuSensor.gyro_std", self.gyro_std))
-        s(self, "accel_bias", _vector("ImuSensor.accel_bias", self.accel_bias, 3))
-        s(self, "gyro_bias", _vector("ImuSensor.gyro_bias", self.gyro_bias, 3))
+        s(self, "accel_bias", vector("ImuSensor.accel_bias", self.accel_bias, 3))
+        s(self, "gyro_bias", vector("ImuSensor.gyro_bias", self.gyro_bias, 3))
         s(self, "attitude_std", _std3("ImuSensor.attitude_std", self.attitude_std))
-        s(self, "seed", _seed("ImuSensor.seed", self.seed))
-        s(self, "g", _positive("ImuSensor.g", self.g))
+        s(self, "seed", seed("ImuSensor.seed", self.seed))
+        s(self, "g", positive("ImuSensor.g", self.g))
         s(self, "_clock", {})
         self.reset()
 

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..config import _finite_scalar, _positive, _vector
+from ..checks import finite_scalar, matrix, nonneg, positive, vector
 from .base import GRAVITY, AttitudeCommand
 
 __all__ = [
@@ -45,9 +45,9 @@ _TABLE_I_U_MAX: tuple[float, float, float] = (5.0, 5.0, 7.0)
 
 def _limits_from_box(u_min: ArrayLike, u_max: ArrayLike, g: float) -> tuple[float, float, float]:
     """``(max_tilt, thrust_min, thrust_max)`` that make every ``u`` in the box exactly achievable."""
-    lo = _vector("u_min", u_min, 3)
-    hi = _vector("u_max", u_max, 3)
-    g = _positive("g", g)
+    lo = vector("u_min", u_min, 3)
+    hi = vector("u_max", u_max, 3)
+    g = positive("g", g)
     if np.any(lo >= hi):
         raise ValueError(f"u_min must be below u_max elementwise, got u_min={lo.tolist()!r}, u_max={hi.tolist()!r}")
     t_lo = lo + np.array([0.0, 0.0, g])
@@ -106,24 +106,22 @@ class AttitudeLimits:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        tilt = _positive("AttitudeLimits.max_tilt", self.max_tilt)
+        tilt = positive("AttitudeLimits.max_tilt", self.max_tilt)
         if tilt >= 0.5 * math.pi:
             raise ValueError(f"AttitudeLimits.max_tilt must be below π/2 rad, got {self.max_tilt!r}")
         s(self, "max_tilt", tilt)
-        t_min = _finite_scalar("AttitudeLimits.thrust_min", self.thrust_min)
-        if t_min < 0.0:
-            raise ValueError(f"AttitudeLimits.thrust_min must be ≥ 0 m/s², got {self.thrust_min!r}")
+        t_min = nonneg("AttitudeLimits.thrust_min", self.thrust_min, unit="m/s²")
         s(self, "thrust_min", t_min)
-        t_max = _positive("AttitudeLimits.thrust_max", self.thrust_max)
+        t_max = positive("AttitudeLimits.thrust_max", self.thrust_max)
         if t_max <= t_min:
             raise ValueError(
                 f"AttitudeLimits.thrust_max must be above thrust_min, got thrust_max={self.thrust_max!r}, "
                 f"thrust_min={self.thrust_min!r}"
             )
         s(self, "thrust_max", t_max)
-        s(self, "yaw_gain", _positive("AttitudeLimits.yaw_gain", self.yaw_gain))
-        s(self, "max_yaw_rate", _positive("AttitudeLimits.max_yaw_rate", self.max_yaw_rate))
-        s(self, "g", _positive("AttitudeLimits.g", self.g))
+        s(self, "yaw_gain", positive("AttitudeLimits.yaw_gain", self.yaw_gain))
+        s(self, "max_yaw_rate", positive("AttitudeLimits.max_yaw_rate", self.max_yaw_rate))
+        s(self, "g", positive("AttitudeLimits.g", self.g))
 
     @classmethod
     def from_input_bounds(
@@ -152,10 +150,6 @@ def wrap_angle(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def _angle(name: str, value: Any) -> float:
-    return _finite_scalar(name, value)
-
-
 def rotation_zyx(roll: float, pitch: float, yaw: float) -> F:
     """``C_gb = R_z(ψ) R_y(θ) R_x(φ)``: body → inertial rotation from Z-Y-X Euler angles.
 
@@ -168,9 +162,9 @@ def rotation_zyx(roll: float, pitch: float, yaw: float) -> F:
     -------
     ndarray, shape (3, 3)
     """
-    phi = _angle("roll", roll)
-    theta = _angle("pitch", pitch)
-    psi = _angle("yaw", yaw)
+    phi = finite_scalar("roll", roll)
+    theta = finite_scalar("pitch", pitch)
+    psi = finite_scalar("yaw", yaw)
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
@@ -197,11 +191,7 @@ def euler_zyx(R: ArrayLike) -> tuple[float, float, float]:
         rad; ``roll, yaw ∈ (−π, π]``, ``pitch ∈ [−π/2, π/2]``. At gimbal lock (``|pitch| = π/2``) yaw is
         set to 0 and the whole rotation about z is put into roll.
     """
-    m = np.asarray(R, dtype=float)
-    if m.shape != (3, 3):
-        raise ValueError(f"R must have shape (3, 3), got shape {m.shape}")
-    if not np.all(np.isfinite(m)):
-        raise ValueError(f"R must be finite, got {m.tolist()!r}")
+    m = matrix("R", R, (3, 3))
     if np.abs(m.T @ m - np.eye(3)).max() > 1e-6 or np.linalg.det(m) < 0.0:
         raise ValueError(f"R must be a rotation matrix (orthonormal, det +1), got {m.tolist()!r}")
     cos_pitch = math.hypot(m[0, 0], m[1, 0])
@@ -213,19 +203,6 @@ def euler_zyx(R: ArrayLike) -> tuple[float, float, float]:
         roll = math.atan2(-m[2, 0] * m[0, 1], m[1, 1])
         yaw = 0.0
     return roll, pitch, yaw
-
-
-def _acc3(name: str, value: ArrayLike) -> tuple[float, float, float]:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a sequence of 3 numbers, got {value!r}") from None
-    if a.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got shape {np.shape(a)}")
-    x, y, z = float(a[0]), float(a[1]), float(a[2])
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-        raise ValueError(f"{name} must be finite, got {[x, y, z]!r}")
-    return x, y, z
 
 
 def acceleration_to_attitude(
@@ -263,9 +240,9 @@ def acceleration_to_attitude(
         not set ``saturated``); thrust_acc ``a_b`` in m/s².
     """
     lim = _DEFAULT_LIMITS if limits is None else limits
-    ux, uy, uz = _acc3("u", u)
-    psi_des = _angle("yaw_des", yaw_des)
-    psi = _angle("yaw", yaw)
+    ux, uy, uz = vector("u", u, 3).tolist()
+    psi_des = finite_scalar("yaw_des", yaw_des)
+    psi = finite_scalar("yaw", yaw)
     tx, ty, tz = ux, uy, uz + lim.g
     # t' = R_z(ψ)ᵀ t  (thrust in the yaw-aligned frame)
     cp, sp = math.cos(psi), math.sin(psi)
@@ -325,11 +302,11 @@ def attitude_to_acceleration(
     ndarray, shape (3,)
         m/s².
     """
-    phi = _angle("roll", roll)
-    theta = _angle("pitch", pitch)
-    psi = _angle("yaw", yaw)
-    a_b = _finite_scalar("thrust_acc", thrust_acc)
-    g = _finite_scalar("g", g)
+    phi = finite_scalar("roll", roll)
+    theta = finite_scalar("pitch", pitch)
+    psi = finite_scalar("yaw", yaw)
+    a_b = finite_scalar("thrust_acc", thrust_acc)
+    g = finite_scalar("g", g)
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)

@@ -28,7 +28,7 @@ import scipy.linalg
 import scipy.signal
 from numpy.typing import NDArray
 
-from ..config import _finite_scalar, _positive, _vector
+from ..checks import finite_scalar, nonneg, positive, seed, vector
 
 if TYPE_CHECKING:
     from .base import Plant
@@ -66,13 +66,6 @@ _FT: float = 0.3048  # m per ft
 
 def _burn_in_samples(tau: float, dt: float) -> int:
     return int(math.ceil(20.0 * tau / dt))
-
-
-def _time(name: str, t: Any) -> float:
-    out = _finite_scalar(name, t)
-    if out < 0.0:
-        raise ValueError(f"{name} must be ≥ 0 s, got {t!r}")
-    return out
 
 
 @runtime_checkable
@@ -116,7 +109,7 @@ class ConstantWind:
     velocity: Any = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "velocity", _vector("ConstantWind.velocity", self.velocity, 3))
+        object.__setattr__(self, "velocity", vector("ConstantWind.velocity", self.velocity, 3))
 
     def wind(self, t: float) -> F:
         """``velocity``, shape (3,), m/s."""
@@ -225,16 +218,16 @@ class DrydenGust:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "sigma", _vector("DrydenGust.sigma", self.sigma, 3))
+        s(self, "sigma", vector("DrydenGust.sigma", self.sigma, 3))
         if np.any(self.sigma < 0.0):
             raise ValueError(f"DrydenGust.sigma must be ≥ 0 m/s, got {self.sigma.tolist()!r}")
-        s(self, "length_scale", _vector("DrydenGust.length_scale", self.length_scale, 3))
+        s(self, "length_scale", vector("DrydenGust.length_scale", self.length_scale, 3))
         if np.any(self.length_scale <= 0.0):
             raise ValueError(f"DrydenGust.length_scale must be positive (m), got {self.length_scale.tolist()!r}")
-        s(self, "airspeed", _positive("DrydenGust.airspeed", self.airspeed))
-        s(self, "seed", _seed("DrydenGust.seed", self.seed))
-        s(self, "mean", _vector("DrydenGust.mean", self.mean, 3))
-        s(self, "sample_dt", _positive("DrydenGust.sample_dt", self.sample_dt))
+        s(self, "airspeed", positive("DrydenGust.airspeed", self.airspeed))
+        s(self, "seed", seed("DrydenGust.seed", self.seed))
+        s(self, "mean", vector("DrydenGust.mean", self.mean, 3))
+        s(self, "sample_dt", positive("DrydenGust.sample_dt", self.sample_dt))
         tmin = float(self.time_constants.min())
         if self.sample_dt > tmin / 5.0:
             raise ValueError(
@@ -291,7 +284,7 @@ class DrydenGust:
 
     def gust(self, t: float) -> F:
         """Gust component (without ``mean``) at time ``t`` (s): shape (3,), m/s."""
-        t = _time("DrydenGust.gust: t", t)
+        t = nonneg("DrydenGust.gust: t", t, unit="s")
         x = t / self.sample_dt
         k = int(math.floor(x))
         while self._cache["samples"].shape[0] < k + 2:
@@ -325,10 +318,10 @@ def dryden_low_altitude(height: float, wind_speed_20ft: float) -> tuple[F, F]:
     length_scale : ndarray, shape (3,)
         ``(L_u, L_v, L_w)`` in m.
     """
-    h = _positive("dryden_low_altitude: height", height)
+    h = positive("dryden_low_altitude: height", height)
     if h > 1000.0 * _FT:
         raise ValueError(f"dryden_low_altitude: height must be ≤ 304.8 m (1000 ft), got {height!r}")
-    w20 = _finite_scalar("dryden_low_altitude: wind_speed_20ft", wind_speed_20ft)
+    w20 = finite_scalar("dryden_low_altitude: wind_speed_20ft", wind_speed_20ft)
     if w20 < 0.0:
         raise ValueError(f"dryden_low_altitude: wind_speed_20ft must be ≥ 0 m/s, got {wind_speed_20ft!r}")
     h_ft = max(h / _FT, 10.0)
@@ -364,7 +357,7 @@ class ConstantAcceleration:
     accel: Any = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "accel", _vector("ConstantAcceleration.accel", self.accel, 3))
+        object.__setattr__(self, "accel", vector("ConstantAcceleration.accel", self.accel, 3))
 
     def acceleration(self, t: float) -> F:
         """``accel``, shape (3,), m/s²."""
@@ -398,20 +391,20 @@ class UniformAcceleration:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "low", _vector("UniformAcceleration.low", self.low, 3))
-        s(self, "high", _vector("UniformAcceleration.high", self.high, 3))
+        s(self, "low", vector("UniformAcceleration.low", self.low, 3))
+        s(self, "high", vector("UniformAcceleration.high", self.high, 3))
         if np.any(self.low > self.high):
             raise ValueError(
                 f"UniformAcceleration.low must be ≤ high elementwise, got low={self.low.tolist()!r}, "
                 f"high={self.high.tolist()!r}"
             )
-        s(self, "period", _positive("UniformAcceleration.period", self.period))
-        s(self, "seed", _seed("UniformAcceleration.seed", self.seed))
+        s(self, "period", positive("UniformAcceleration.period", self.period))
+        s(self, "seed", seed("UniformAcceleration.seed", self.seed))
         s(self, "_cache", {"rng": np.random.default_rng(self.seed), "draws": np.zeros((0, 3))})
 
     def acceleration(self, t: float) -> F:
         """The draw holding at time ``t`` (s): shape (3,), m/s²."""
-        t = _time("UniformAcceleration.acceleration: t", t)
+        t = nonneg("UniformAcceleration.acceleration: t", t, unit="s")
         k = int(math.floor(t / self.period))
         c = self._cache
         while c["draws"].shape[0] <= k:
@@ -438,9 +431,9 @@ class ForcePulse:
     accel: Any
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "time", _time("ForcePulse.time", self.time))
-        object.__setattr__(self, "duration", _positive("ForcePulse.duration", self.duration))
-        object.__setattr__(self, "accel", _vector("ForcePulse.accel", self.accel, 3))
+        object.__setattr__(self, "time", nonneg("ForcePulse.time", self.time, unit="s"))
+        object.__setattr__(self, "duration", positive("ForcePulse.duration", self.duration))
+        object.__setattr__(self, "accel", vector("ForcePulse.accel", self.accel, 3))
 
     def acceleration(self, t: float) -> F:
         """``accel`` during the pulse, else zeros; shape (3,), m/s²."""
@@ -495,8 +488,8 @@ class Push:
     delta_v: Any
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "time", _time("Push.time", self.time))
-        object.__setattr__(self, "delta_v", _vector("Push.delta_v", self.delta_v, 3))
+        object.__setattr__(self, "time", nonneg("Push.time", self.time, unit="s"))
+        object.__setattr__(self, "delta_v", vector("Push.delta_v", self.delta_v, 3))
 
 
 @dataclass(frozen=True)
@@ -537,9 +530,3 @@ class PushSchedule:
         for p in due:
             plant.push(p.delta_v)
         return due
-
-
-def _seed(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
-    return int(value)

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..config import _finite_scalar, _positive, _vector
+from ..checks import finite_scalar, positive, vector
 from .attitude import attitude_to_acceleration, rotation_zyx, wrap_angle
 from .base import GRAVITY, AttitudeCommand, F, VehicleState
 
@@ -39,7 +39,7 @@ def command_array(command: AttitudeCommand) -> tuple[float, float, float, float]
     """
     out = []
     for name in ("roll", "pitch", "yaw_rate", "thrust_acc"):
-        out.append(_finite_scalar(f"AttitudeCommand.{name}", getattr(command, name)))
+        out.append(finite_scalar(f"AttitudeCommand.{name}", getattr(command, name)))
     return out[0], out[1], out[2], out[3]
 
 
@@ -67,7 +67,7 @@ class LinearPlant:
         if disturbance is not None and not callable(getattr(disturbance, "acceleration", None)):
             raise ValueError(f"LinearPlant.disturbance must have an acceleration(t) method, got {disturbance!r}")
         self._disturbance = disturbance
-        self._g = _positive("LinearPlant.g", g)
+        self._g = positive("LinearPlant.g", g)
         self.reset(np.zeros(3), np.zeros(3), 0.0)
 
     @property
@@ -92,9 +92,9 @@ class LinearPlant:
         yaw : float
             rad.
         """
-        self._p = np.array(_vector("LinearPlant.reset: position", position, 3))
-        self._v = np.array(_vector("LinearPlant.reset: velocity", velocity, 3))
-        self._yaw = wrap_angle(_finite_scalar("LinearPlant.reset: yaw", yaw))
+        self._p = np.array(vector("LinearPlant.reset: position", position, 3))
+        self._v = np.array(vector("LinearPlant.reset: velocity", velocity, 3))
+        self._yaw = wrap_angle(finite_scalar("LinearPlant.reset: yaw", yaw))
         self._roll = 0.0
         self._pitch = 0.0
         self._yaw_rate = 0.0
@@ -113,7 +113,7 @@ class LinearPlant:
             s, positive.
         """
         roll, pitch, yaw_rate, thrust = command_array(command)
-        dt = _positive("LinearPlant.step: dt", dt)
+        dt = positive("LinearPlant.step: dt", dt)
         a = attitude_to_acceleration(roll, pitch, self._yaw, thrust, self._g)
         if self._disturbance is not None:
             w = np.asarray(self._disturbance.acceleration(self._t + 0.5 * dt), dtype=float)
@@ -132,12 +132,12 @@ class LinearPlant:
 
     def push(self, delta_v: F) -> None:
         """Add ``delta_v`` (3,) m/s to the velocity, instantly."""
-        self._v = self._v + _vector("LinearPlant.push: delta_v", delta_v, 3)
+        self._v = self._v + vector("LinearPlant.push: delta_v", delta_v, 3)
 
     def place(self, position: F, velocity: F) -> None:
         """Set position (3,) m and velocity (3,) m/s now (a hand push); time and attitude are kept."""
-        self._p = np.array(_vector("LinearPlant.place: position", position, 3))
-        self._v = np.array(_vector("LinearPlant.place: velocity", velocity, 3))
+        self._p = np.array(vector("LinearPlant.place: position", position, 3))
+        self._v = np.array(vector("LinearPlant.place: velocity", velocity, 3))
 
     def state(self) -> VehicleState:
         """The true state now (copies)."""

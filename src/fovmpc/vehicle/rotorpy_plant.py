@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..config import _finite_scalar, _positive, _vector
+from ..checks import boolean, finite_scalar, positive, vector
 from .attitude import rotation_zyx, wrap_angle
 from .base import AttitudeCommand, F, VehicleState
 from .linear_plant import command_array
@@ -113,8 +113,6 @@ class RotorPyPlant:
             raise ValueError(f"RotorPyPlant.wind must have a wind(t) method, got {wind!r}")
         if disturbance is not None and not callable(getattr(disturbance, "acceleration", None)):
             raise ValueError(f"RotorPyPlant.disturbance must have an acceleration(t) method, got {disturbance!r}")
-        if not isinstance(aero, (bool, np.bool_)):
-            raise ValueError(f"RotorPyPlant.aero must be true or false, got {aero!r}")
         qp = copy.deepcopy(base_params)
         if params is not None:
             if not isinstance(params, Mapping):
@@ -125,14 +123,14 @@ class RotorPyPlant:
             qp.update(copy.deepcopy(dict(params)))
         self._wind_model = wind
         self._disturbance = disturbance
-        self._physics_dt = _positive("RotorPyPlant.physics_dt", physics_dt)
+        self._physics_dt = positive("RotorPyPlant.physics_dt", physics_dt)
         self._params = qp
-        self._mass = _positive("RotorPyPlant.params['mass']", qp["mass"])
+        self._mass = positive("RotorPyPlant.params['mass']", qp["mass"])
         kwargs = None if integrator_kwargs is None else dict(integrator_kwargs)
         self._vehicle = Multirotor(
             qp,
             control_abstraction="cmd_ctatt",
-            aero=bool(aero),
+            aero=boolean("RotorPyPlant.aero", aero),
             enable_ground=False,
             integrator_kwargs=kwargs,
         )
@@ -187,9 +185,9 @@ class RotorPyPlant:
         yaw : float
             rad.
         """
-        p = np.array(_vector("RotorPyPlant.reset: position", position, 3))
-        v = np.array(_vector("RotorPyPlant.reset: velocity", velocity, 3))
-        psi = wrap_angle(_finite_scalar("RotorPyPlant.reset: yaw", yaw))
+        p = np.array(vector("RotorPyPlant.reset: position", position, 3))
+        v = np.array(vector("RotorPyPlant.reset: velocity", velocity, 3))
+        psi = wrap_angle(finite_scalar("RotorPyPlant.reset: yaw", yaw))
         self._t = 0.0
         self._yaw_cmd = psi
         wind0 = self._wind(0.0)
@@ -214,7 +212,7 @@ class RotorPyPlant:
             s, positive.
         """
         roll, pitch, yaw_rate, thrust = command_array(command)
-        dt = _positive("RotorPyPlant.step: dt", dt)
+        dt = positive("RotorPyPlant.step: dt", dt)
         n = max(1, int(round(dt / self._physics_dt)))
         h = dt / n
         v0 = np.array(self._s["v"], dtype=float)
@@ -240,13 +238,13 @@ class RotorPyPlant:
 
     def push(self, delta_v: F) -> None:
         """Add ``delta_v`` (3,) m/s to the velocity, instantly."""
-        self._s["v"] = self._s["v"] + _vector("RotorPyPlant.push: delta_v", delta_v, 3)
+        self._s["v"] = self._s["v"] + vector("RotorPyPlant.push: delta_v", delta_v, 3)
 
     def place(self, position: F, velocity: F) -> None:
         """Set position (3,) m and velocity (3,) m/s now (a hand push); time, attitude, body rates and
         rotor speeds are kept."""
-        self._s["x"] = np.array(_vector("RotorPyPlant.place: position", position, 3))
-        self._s["v"] = np.array(_vector("RotorPyPlant.place: velocity", velocity, 3))
+        self._s["x"] = np.array(vector("RotorPyPlant.place: position", position, 3))
+        self._s["v"] = np.array(vector("RotorPyPlant.place: velocity", velocity, 3))
 
     def state(self) -> VehicleState:
         """The true state now (copies); ``rotation`` from RotorPy's quaternion, ``angular_rate`` its body rates."""

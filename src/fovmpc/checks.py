@@ -1,0 +1,305 @@
+"""Validators for user input: the only copy, used by every config class and public entry point.
+
+Each function takes the name a user would recognise (``"MPCConfig.dt"``, ``"noise.position_std"``,
+``"LinearPlant.reset: position"``) and the value, returns the value converted (``float``, ``int``, a
+read-only ``float64`` array, ...) and raises :class:`ValueError` whose one-line message names the field and
+the value. None of them logs, warns or returns NaN.
+
+This module is the bottom layer of the package: it imports nothing from :mod:`fovmpc`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "boolean",
+    "finite_scalar",
+    "from_mapping",
+    "known_keys",
+    "matrix",
+    "nonneg",
+    "positive",
+    "positive_int",
+    "seed",
+    "spd",
+    "vector",
+]
+
+T = TypeVar("T")
+
+
+def finite_scalar(name: str, value: Any) -> float:
+    """``value`` as a finite ``float``.
+
+    Parameters
+    ----------
+    name : str
+        Field name used in the error message.
+    value : Any
+        Anything ``float()`` accepts.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ValueError
+        Not a number, or NaN / ±inf.
+    """
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def positive(name: str, value: Any) -> float:
+    """``value`` as a finite ``float > 0``; :class:`ValueError` otherwise (see :func:`finite_scalar`)."""
+    out = finite_scalar(name, value)
+    if out <= 0.0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+    return out
+
+
+def nonneg(name: str, value: Any, unit: str = "") -> float:
+    """``value`` as a finite ``float ≥ 0``.
+
+    Parameters
+    ----------
+    name : str
+        Field name used in the error message.
+    value : Any
+        Anything ``float()`` accepts.
+    unit : str, optional
+        Unit shown after the bound in the message (``"s"`` gives "must be ≥ 0 s").
+
+    Raises
+    ------
+    ValueError
+        Not a finite number, or negative.
+    """
+    out = finite_scalar(name, value)
+    if out < 0.0:
+        bound = f"0 {unit}" if unit else "0"
+        raise ValueError(f"{name} must be ≥ {bound}, got {value!r}")
+    return out
+
+
+def boolean(name: str, value: Any) -> bool:
+    """``value`` as a ``bool``; only ``bool`` and ``numpy.bool_`` are accepted (not 0/1, not strings).
+
+    Raises
+    ------
+    ValueError
+        Anything else.
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be true or false, got {value!r}")
+    return bool(value)
+
+
+def positive_int(name: str, value: Any) -> int:
+    """``value`` as an ``int ≥ 1``; an integral ``float`` (``10.0``, e.g. from JSON) is accepted.
+
+    Raises
+    ------
+    ValueError
+        Not an integer (``bool`` counts as not an integer), or ``≤ 0``.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if value <= 0:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def seed(name: str, value: Any) -> int:
+    """A random seed: an ``int ≥ 0`` (``bool`` and floats are refused).
+
+    Raises
+    ------
+    ValueError
+        Anything else.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+    return int(value)
+
+
+def vector(name: str, value: Any, length: int, *, finite: bool = True) -> NDArray[np.float64]:
+    """``value`` as a read-only ``float64`` array of shape ``(length,)`` (a copy).
+
+    Parameters
+    ----------
+    name : str
+        Field name used in the error message.
+    value : array_like, shape (length,)
+    length : int
+        Required number of elements.
+    finite : bool, optional
+        Refuse NaN and ±inf (default). ``False`` leaves that check to the caller (e.g. a filter that
+        counts and skips non-finite fixes).
+
+    Returns
+    -------
+    ndarray, shape (length,)
+        Read-only.
+
+    Raises
+    ------
+    ValueError
+        Not numeric, wrong shape, or (with ``finite``) not finite.
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a sequence of {length} numbers, got {value!r}") from None
+    if arr.shape != (length,):
+        raise ValueError(f"{name} must have shape ({length},), got shape {arr.shape}: {value!r}")
+    if finite and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
+    arr.setflags(write=False)
+    return arr
+
+
+def matrix(name: str, value: Any, shape: tuple[int, int], *, finite: bool = True) -> NDArray[np.float64]:
+    """``value`` as a read-only ``float64`` array of the given 2-D ``shape`` (a copy).
+
+    Parameters
+    ----------
+    name : str
+        Field name used in the error message.
+    value : array_like, shape ``shape``
+    shape : (int, int)
+        Required shape.
+    finite : bool, optional
+        Refuse NaN and ±inf (default).
+
+    Raises
+    ------
+    ValueError
+        Not numeric, wrong shape, or (with ``finite``) not finite.
+    """
+    rows, cols = shape
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a {rows}×{cols} matrix, got {value!r}") from None
+    if arr.shape != (rows, cols):
+        raise ValueError(f"{name} must have shape ({rows}, {cols}), got shape {arr.shape}")
+    if finite and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
+    arr.setflags(write=False)
+    return arr
+
+
+def spd(name: str, value: Any, n: int) -> NDArray[np.float64]:
+    """A symmetric positive definite ``n×n`` matrix (a length-``n`` vector means its diagonal).
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        Read-only, exactly symmetric (``(A + Aᵀ)/2`` of the input, which is symmetric to 1e-12).
+
+    Raises
+    ------
+    ValueError
+        Wrong shape, not finite, not symmetric, or not positive definite (the message gives the smallest
+        eigenvalue).
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a {n}×{n} matrix, got {value!r}") from None
+    if arr.shape == (n,):
+        arr = np.diag(arr)
+    if arr.shape != (n, n):
+        raise ValueError(f"{name} must have shape ({n}, {n}) (or ({n},) for a diagonal), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
+    if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
+        raise ValueError(f"{name} must be symmetric, got {arr.tolist()!r}")
+    try:
+        np.linalg.cholesky(arr)
+    except np.linalg.LinAlgError:
+        eig = np.linalg.eigvalsh(arr).min()
+        raise ValueError(
+            f"{name} must be positive definite (smallest eigenvalue {eig:.3g}), got {arr.tolist()!r}"
+        ) from None
+    arr = 0.5 * (arr + arr.T)
+    arr.setflags(write=False)
+    return arr
+
+
+def _nested_type(f: dataclasses.Field[Any]) -> type | None:
+    """The dataclass type of a field whose default is a dataclass instance (None otherwise)."""
+    if f.default is not dataclasses.MISSING:
+        default = f.default
+    elif f.default_factory is not dataclasses.MISSING:
+        default = f.default_factory()
+    else:
+        return None
+    if dataclasses.is_dataclass(default) and not isinstance(default, type):
+        return type(default)
+    return None
+
+
+def known_keys(cls: type, data: Mapping[str, Any], where: str) -> None:
+    """Check that ``data`` is a mapping whose keys are all fields of the dataclass ``cls``.
+
+    Raises
+    ------
+    ValueError
+        ``data`` is not a mapping (``"<where> must be a table"``), or it has unknown keys (the message
+        names them and lists the known ones).
+    """
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{where} must be a table, got {data!r}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; known: {', '.join(sorted(names))}")
+
+
+def from_mapping(cls: type[T], data: Mapping[str, Any], where: str) -> T:
+    """Build the dataclass ``cls`` from the table ``data`` (e.g. parsed TOML).
+
+    A field whose default is itself a dataclass and whose value in ``data`` is a mapping is built the same
+    way (so ``[controller.mpc.fov]`` tables nest), with ``where`` extended by the field name.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass; it validates its own values on construction.
+    data : Mapping
+        Field name → value.
+    where : str
+        Where the table came from (``"controller"``, ``"x.toml: [noise]"``), used in error messages.
+
+    Raises
+    ------
+    ValueError
+        ``data`` is not a mapping, or it has keys that are not fields of ``cls`` (the message lists the
+        known ones); or whatever ``cls`` raises for a bad value.
+    """
+    known_keys(cls, data, where)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    kwargs = dict(data)
+    for key, value in kwargs.items():
+        if isinstance(value, Mapping):
+            sub = _nested_type(fields[key])
+            if sub is not None:
+                kwargs[key] = from_mapping(sub, value, f"{where}.{key}")
+    return cls(**kwargs)
