@@ -22,6 +22,8 @@ from numpy.typing import NDArray
 
 from .checks import positive
 
+__all__ = ["INT", "NU", "NX", "POS", "VEL", "DiscreteModel", "axis_matrices", "discrete_model", "error_state"]
+
 NX: int = 9
 """Length of the MPC state."""
 NU: int = 3

@@ -10,6 +10,8 @@ from numpy.typing import NDArray
 
 from .config import FieldOfView
 
+__all__ = ["barrier_history", "path_3d", "position_history", "restart_comparison"]
+
 F = NDArray[np.float64]
 
 

@@ -1,1 +1,10 @@
-"""Sensor models and readings."""
+"""Sensor readings and the models that produce them from a plant's true state.
+
+The readings (:class:`PositionFix`, :class:`ImuReading`) are what the controller consumes; the models
+(:class:`PositionSensor`, :class:`ImuSensor`) are what a simulation uses to make them.
+"""
+
+from .base import ImuReading, PositionFix
+from .models import ImuSensor, PositionSensor, noise_std_from_density
+
+__all__ = ["ImuReading", "ImuSensor", "PositionFix", "PositionSensor", "noise_std_from_density"]

@@ -13,6 +13,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = ["GRAVITY", "AttitudeCommand", "Plant", "VehicleState"]
+
 F = NDArray[np.float64]
 
 GRAVITY: float = 9.81
