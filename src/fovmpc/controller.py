@@ -371,12 +371,8 @@ class Controller:
         """``(specific_force, C_gb, yaw)`` of a usable IMU sample, else None."""
         if imu is None:
             return None
-        f = np.asarray(imu.specific_force, dtype=float)
-        att = np.asarray(imu.attitude, dtype=float)
-        if f.shape != (3,):
-            raise ValueError(f"imu.specific_force must have shape (3,), got shape {f.shape}")
-        if att.shape != (3,):
-            raise ValueError(f"imu.attitude must have shape (3,), got shape {att.shape}")
+        f = vector("imu.specific_force", imu.specific_force, 3, finite=False)
+        att = vector("imu.attitude", imu.attitude, 3, finite=False)
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(att))):
             if self.config.kalman.skip_invalid:
                 self.imu_rejected += 1
@@ -389,9 +385,7 @@ class Controller:
     def _direct(self, fix: PositionFix | None, now: float) -> tuple[bool, F, F]:
         """``use_estimator=False``: position = fix, velocity = difference quotient of the fixes."""
         if fix is not None:
-            z = np.asarray(fix.position, dtype=float)
-            if z.shape != (3,):
-                raise ValueError(f"fix.position must have shape (3,), got shape {z.shape}")
+            z = vector("fix.position", fix.position, 3, finite=False)
             stamp = finite_scalar("fix.time", fix.time)
             if np.all(np.isfinite(z)):
                 if self._fix_stamp is not None and stamp > self._fix_stamp:
@@ -403,7 +397,7 @@ class Controller:
                 raise ValueError(f"fix.position must be finite, got {z.tolist()!r}")
             self.fix_rejected += 1
         # no fix: extrapolate the last fix with the last velocity
-        assert self._t_fix is not None
-        p = self._p_fix + (now - self._t_fix) * self._v_direct
+        t_fix = now if self._t_fix is None else self._t_fix  # step() sets it before calling this
+        p = self._p_fix + (now - t_fix) * self._v_direct
         return False, p, self._v_direct.copy()
 
