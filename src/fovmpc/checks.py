@@ -71,21 +71,9 @@ def positive(name: str, value: Any) -> float:
 
 
 def nonneg(name: str, value: Any, unit: str = "") -> float:
-    """``value`` as a finite ``float ≥ 0``.
+    """``value`` as a finite ``float ≥ 0``; :class:`ValueError` otherwise.
 
-    Parameters
-    ----------
-    name : str
-        Field name used in the error message.
-    value : Any
-        Anything ``float()`` accepts.
-    unit : str, optional
-        Unit shown after the bound in the message (``"s"`` gives "must be ≥ 0 s").
-
-    Raises
-    ------
-    ValueError
-        Not a finite number, or negative.
+    ``unit`` (e.g. ``"s"``) is shown after the bound in the message: "t must be ≥ 0 s, got -1".
     """
     out = finite_scalar(name, value)
     if out < 0.0:
@@ -107,6 +95,14 @@ def boolean(name: str, value: Any) -> bool:
     return bool(value)
 
 
+def _integer(name: str, value: Any, lowest: int, what: str, integral_float: bool) -> int:
+    if integral_float and isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lowest:
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    return int(value)
+
+
 def positive_int(name: str, value: Any) -> int:
     """``value`` as an ``int ≥ 1``; an integral ``float`` (``10.0``, e.g. from JSON) is accepted.
 
@@ -115,14 +111,7 @@ def positive_int(name: str, value: Any) -> int:
     ValueError
         Not an integer (``bool`` counts as not an integer), or ``≤ 0``.
     """
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        else:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    if value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
+    return _integer(name, value, 1, "a positive integer", integral_float=True)
 
 
 def seed(name: str, value: Any) -> int:
@@ -133,9 +122,7 @@ def seed(name: str, value: Any) -> int:
     ValueError
         Anything else.
     """
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
-    return int(value)
+    return _integer(name, value, 0, "a non-negative integer", integral_float=False)
 
 
 def vector(name: str, value: Any, length: int, *, finite: bool = True) -> NDArray[np.float64]:
