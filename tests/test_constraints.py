@@ -51,3 +51,23 @@ def test_barrier_value_vectorised_matches_per_row(rng):
     np.testing.assert_array_equal(np.isnan(vec), np.isnan(rows))
     assert np.isnan(vec).any() and (~np.isnan(vec)).any()
     np.testing.assert_allclose(vec[~np.isnan(vec)], rows[~np.isnan(rows)], rtol=1e-14)
+
+
+def test_moving_fov_rows_are_the_camera_polytope_rotated() -> None:
+    """A point inside the rotated camera's view satisfies the stage rows exactly when its camera-frame image
+    satisfies Eq. (3)."""
+    from fovmpc.constraints import moving_fov_rows
+    from fovmpc.sensors.camera import camera_frame
+
+    fov = FieldOfView()
+    c_ref = np.array([0.0, 0.0, 17.0])
+    rng = np.random.default_rng(7)
+    headings = rng.uniform(-np.pi, np.pi, 12)
+    G, b = moving_fov_rows(fov, c_ref, headings)
+    a, c = fov.halfspaces()
+    for i, th in enumerate(headings):
+        R = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
+        for _ in range(20):
+            e = rng.uniform(-4, 4, 3)
+            p = R @ c_ref + e  # camera at the origin
+            np.testing.assert_allclose(G[i] @ e - b[i], a @ camera_frame(p, np.zeros(3), th) - c, atol=1e-12)

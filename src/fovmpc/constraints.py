@@ -8,7 +8,7 @@ from numpy.typing import ArrayLike, NDArray
 from .config import FieldOfView
 from .model import NX, NU, POS
 
-__all__ = ["fov_constraints", "input_constraints", "barrier_value"]
+__all__ = ["fov_constraints", "input_constraints", "barrier_value", "moving_fov_rows"]
 
 
 def fov_constraints(
@@ -73,3 +73,41 @@ def barrier_value(
         val = -mu_x * np.log(sx).sum(axis=-1) - mu_u * np.log(su).sum(axis=-1)
     out = np.where(inside, val, np.nan)
     return float(out) if out.ndim == 0 else out
+
+
+def moving_fov_rows(
+    fov: FieldOfView, c_ref: ArrayLike, headings: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-stage field-of-view rows of a camera that turns (design.md §6), in the world-frame position error.
+
+    The polytope ``a c ≤ c_b`` of Eq. (3) holds in the camera frame, ``c = R_z(θ)ᵀ (p − p_c)``; with the
+    reference fixed in that frame (``p_ref = p_c + R_z(θ) c_ref``) the error ``e = p − p_ref`` must satisfy
+    ``a R_z(θ_i)ᵀ e ≤ c_b − a c_ref`` at stage ``i``.
+
+    Parameters
+    ----------
+    fov : FieldOfView
+    c_ref : array_like, shape (3,)
+        m, the reference in the camera frame.
+    headings : array_like, shape (N,)
+        rad, ``θ_i``.
+
+    Returns
+    -------
+    G : ndarray, shape (N, 6, 3)
+        ``a R_z(θ_i)ᵀ``.
+    b : ndarray, shape (N, 6)
+        ``c_b − a c_ref`` (the same for every stage).
+    """
+    th = np.asarray(headings, dtype=float)
+    if th.ndim != 1 or not np.all(np.isfinite(th)):
+        raise ValueError(f"headings must be a finite array of shape (N,), got shape {th.shape}")
+    a, c = fov.halfspaces()
+    cos, sin = np.cos(th), np.sin(th)
+    # a R_z(θ)ᵀ: row (a_x, a_y, a_z) → (a_x cos θ − a_y sin θ, a_x sin θ + a_y cos θ, a_z)
+    G = np.empty((th.shape[0], a.shape[0], 3))
+    G[:, :, 0] = a[None, :, 0] * cos[:, None] - a[None, :, 1] * sin[:, None]
+    G[:, :, 1] = a[None, :, 0] * sin[:, None] + a[None, :, 1] * cos[:, None]
+    G[:, :, 2] = a[None, :, 2]
+    b = np.broadcast_to(c - a @ np.asarray(c_ref, dtype=float), (th.shape[0], a.shape[0])).copy()
+    return G, b

@@ -1,0 +1,397 @@
+"""The ground robot that carries the camera (design.md §6): a unicycle with speed, acceleration and
+turn-rate limits, driven along a path given as a sequence of segments.
+
+Frames: world W (inertial, z up). The robot's pose is ``(x, y, θ)`` on the ground, ``θ`` its heading about
+z. The camera sits at ``camera_offset`` (m, robot frame: forward, left, up), so its origin in W is::
+
+    p_c = (x, y, 0) + R_z(θ) · camera_offset
+
+and the camera frame C is W rotated by ``θ`` about z, looking up. The quadrotor's reference is a point fixed
+in C (``c_ref``), so in W it moves: ``p_ref = p_c + R_z(θ) c_ref``.
+
+Kinematics (per integration step ``h``)::
+
+    v̇ = a_max toward v_cmd (−a_brake when slowing), 0 once reached   (0 ≤ v ≤ v_max: forward only)
+    ω  = clip(ω_cmd, −ω_max, ω_max)
+    θ̇ = ω,   ẋ = v cos θ,   ẏ = v sin θ
+
+integrated exactly over the step for constant ``(v̇, ω)`` (arcs, not Euler steps), so the path does not
+depend on the step size beyond the hold of the commands.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..config import _finite_scalar, _positive, _vector
+
+__all__ = [
+    "GroundRobot",
+    "RobotLimits",
+    "RobotPath",
+    "RobotState",
+    "Segment",
+    "figure_eight",
+    "random_drive",
+    "rectangle_with_stops",
+    "rotation_z",
+    "sharp_turns",
+    "straight_with_braking",
+]
+
+F = NDArray[np.float64]
+
+
+def rotation_z(theta: float) -> F:
+    """``R_z(θ)``, shape (3, 3): rotates a vector by ``θ`` (rad) about z."""
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _nonneg(name: str, value: Any) -> float:
+    v = _finite_scalar(name, value)
+    if v < 0.0:
+        raise ValueError(f"{name} must be ≥ 0, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class RobotLimits:
+    """Limits of a Jackal/Husky-class robot (design.md §6).
+
+    Parameters
+    ----------
+    v_max : float
+        m/s, top speed (forward only).
+    a_max : float
+        m/s², largest speed-up.
+    a_brake : float
+        m/s², largest braking deceleration (default ``a_max``).
+    omega_max : float
+        rad/s, largest turn rate.
+    """
+
+    v_max: float = 2.0
+    a_max: float = 2.0
+    a_brake: float | None = None
+    omega_max: float = 2.0
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "v_max", _positive("robot.v_max", self.v_max))
+        s(self, "a_max", _positive("robot.a_max", self.a_max))
+        s(self, "a_brake", self.a_max if self.a_brake is None else _positive("robot.a_brake", self.a_brake))
+        s(self, "omega_max", _positive("robot.omega_max", self.omega_max))
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Hold the commands ``(speed, turn_rate)`` for ``duration`` s.
+
+    Parameters
+    ----------
+    duration : float
+        s, positive.
+    speed : float
+        m/s, commanded forward speed (``≥ 0``); reached within the acceleration limits.
+    turn_rate : float
+        rad/s, commanded turn rate (positive: counter-clockwise seen from above).
+    """
+
+    duration: float
+    speed: float = 0.0
+    turn_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "duration", _positive("segment.duration", self.duration))
+        s(self, "speed", _nonneg("segment.speed", self.speed))
+        s(self, "turn_rate", _finite_scalar("segment.turn_rate", self.turn_rate))
+
+
+@dataclass(frozen=True)
+class RobotPath:
+    """Commands over time: the segments in order, then ``(0, 0)`` (stop) after the last one; with
+    ``repeat`` the sequence starts over instead.
+
+    Parameters
+    ----------
+    segments : sequence of Segment
+    repeat : bool
+    """
+
+    segments: tuple[Segment, ...]
+    repeat: bool = False
+    _ends: F = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        segs = tuple(self.segments)
+        if not segs:
+            raise ValueError("robot path: segments must not be empty")
+        for i, sg in enumerate(segs):
+            if not isinstance(sg, Segment):
+                raise ValueError(f"robot path: segments[{i}] must be a Segment, got {sg!r}")
+        object.__setattr__(self, "segments", segs)
+        ends = np.cumsum([sg.duration for sg in segs])
+        ends.setflags(write=False)
+        object.__setattr__(self, "_ends", ends)
+
+    @property
+    def period(self) -> float:
+        """s, the duration of one pass over the segments."""
+        return float(self._ends[-1])
+
+    def command(self, t: float) -> tuple[float, float]:
+        """The commanded ``(speed m/s, turn rate rad/s)`` at time ``t`` (s, ``≥ 0``)."""
+        if t < 0.0:
+            return 0.0, 0.0
+        if self.repeat:
+            t = math.fmod(t, self.period)
+        elif t >= self.period:
+            return 0.0, 0.0
+        k = int(np.searchsorted(self._ends, t, side="right"))
+        sg = self.segments[min(k, len(self.segments) - 1)]
+        return sg.speed, sg.turn_rate
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """The robot at one instant.
+
+    Attributes
+    ----------
+    time : float
+        s.
+    position : ndarray, shape (3,)
+        m, ground point ``(x, y, 0)`` in W.
+    heading : float
+        rad, ``θ``.
+    speed : float
+        m/s, forward speed ``v``.
+    turn_rate : float
+        rad/s, ``ω``.
+    accel : float
+        m/s², tangential acceleration ``v̇`` over the last step.
+    """
+
+    time: float
+    position: F
+    heading: float
+    speed: float
+    turn_rate: float
+    accel: float
+
+    def velocity(self) -> F:
+        """m/s, ground velocity in W, shape (3,)."""
+        return np.array([self.speed * math.cos(self.heading), self.speed * math.sin(self.heading), 0.0])
+
+    def acceleration(self) -> F:
+        """m/s², ground acceleration in W (tangential ``v̇`` plus centripetal ``v·ω``), shape (3,)."""
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        an = self.speed * self.turn_rate
+        return np.array([self.accel * c - an * s, self.accel * s + an * c, 0.0])
+
+
+class GroundRobot:
+    """The unicycle of the module docstring, following a :class:`RobotPath`.
+
+    Parameters
+    ----------
+    path : RobotPath
+    limits : RobotLimits
+    camera_offset : array_like, shape (3,)
+        m, the camera's origin in the robot frame (forward, left, up).
+    start : array_like, shape (3,)
+        ``(x m, y m, θ rad)`` at ``t = 0``; the robot starts at rest.
+    """
+
+    def __init__(
+        self,
+        path: RobotPath,
+        limits: RobotLimits | None = None,
+        camera_offset: Any = (0.0, 0.0, 0.0),
+        start: Any = (0.0, 0.0, 0.0),
+    ) -> None:
+        if not isinstance(path, RobotPath):
+            raise ValueError(f"GroundRobot.path must be a RobotPath, got {path!r}")
+        self.path = path
+        self.limits = limits if limits is not None else RobotLimits()
+        self.camera_offset = _vector("robot.camera_offset", camera_offset, 3)
+        self._start = _vector("robot.start", start, 3)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the start pose, at rest, ``t = 0``."""
+        x, y, th = self._start
+        self._t = 0.0
+        self._p = np.array([x, y, 0.0])
+        self._th = float(th)
+        self._v = 0.0
+        self._w = 0.0
+        self._a = 0.0
+
+    def state(self) -> RobotState:
+        """The robot now."""
+        return RobotState(self._t, self._p.copy(), self._th, self._v, self._w, self._a)
+
+    def step(self, dt: float) -> RobotState:
+        """Advance by ``dt`` s with the path's command at the start of the step held; returns the new state.
+
+        The speed moves toward the command at the largest allowed rate and holds once it gets there, within
+        the step (two exact pieces), so the path does not depend on ``dt`` when the commands change on the
+        step grid.
+        """
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"GroundRobot.step: dt must be a positive finite number of s, got {dt!r}")
+        lim = self.limits
+        v_cmd, w_cmd = self.path.command(self._t + 1e-9)
+        v_cmd = min(v_cmd, lim.v_max)
+        w = min(max(w_cmd, -lim.omega_max), lim.omega_max)
+        dv = v_cmd - self._v
+        a = lim.a_max if dv > 0.0 else -lim.a_brake
+        t_reach = dv / a if dv != 0.0 else 0.0
+        if t_reach >= dt:
+            self._advance(a, w, dt)
+            self._a = a
+        else:
+            if t_reach > 0.0:
+                self._advance(a, w, t_reach)
+            self._v = v_cmd  # exactly, not up to round-off
+            self._advance(0.0, w, dt - t_reach)
+            self._a = 0.0
+        self._th = math.atan2(math.sin(self._th), math.cos(self._th))
+        self._w = w
+        return self.state()
+
+    def _advance(self, a: float, w: float, dt: float) -> None:
+        """Exact integration over ``dt`` of ``v̇ = a``, ``θ̇ = w`` (speed kept ≥ 0)."""
+        v0, th0 = self._v, self._th
+        self._advance_exact(v0, a, w, th0, dt)
+        self._th = th0 + w * dt
+        self._v = max(v0 + a * dt, 0.0)
+        self._t += dt
+
+    def _advance_exact(self, v0: float, a: float, w: float, th0: float, T: float) -> None:
+        # ∫_0^T (v0 + a s)(cos, sin)(th0 + w s) ds, closed form (Simpson with 16 panels when w·T is tiny
+        # would be needless: the closed form is exact and stable for |w| > 1e-9).
+        if abs(w) < 1e-9:
+            d = v0 * T + 0.5 * a * T * T
+            self._p[0] += d * math.cos(th0)
+            self._p[1] += d * math.sin(th0)
+            return
+        th1 = th0 + w * T
+        s0, c0, s1, c1 = math.sin(th0), math.cos(th0), math.sin(th1), math.cos(th1)
+        v1 = v0 + a * T
+        # ∫ v cos θ ds = [v sinθ / w + a cosθ / w²],  ∫ v sin θ ds = [−v cosθ / w + a sinθ / w²]
+        self._p[0] += (v1 * s1 - v0 * s0) / w + a * (c1 - c0) / (w * w)
+        self._p[1] += (-v1 * c1 + v0 * c0) / w + a * (s1 - s0) / (w * w)
+
+    # --------------------------------------------------------------------------------- camera
+    def camera_position(self, state: RobotState | None = None) -> F:
+        """m, the camera's origin ``p_c`` in W, shape (3,)."""
+        st = self.state() if state is None else state
+        return st.position + rotation_z(st.heading) @ self.camera_offset
+
+    def camera_velocity(self, state: RobotState | None = None) -> F:
+        """m/s, ``ṗ_c`` in W, shape (3,): the ground velocity plus the offset's rotation ``ω ẑ × R_z(θ) d``."""
+        st = self.state() if state is None else state
+        d = rotation_z(st.heading) @ self.camera_offset
+        return st.velocity() + st.turn_rate * np.array([-d[1], d[0], 0.0])
+
+    def plan(self, horizon: int, dt: float) -> tuple[F, F, F]:
+        """What a robot with a planner would publish: its own poses over the next ``horizon`` stages of ``dt``
+        s, from a copy of itself driven by its path.
+
+        Returns
+        -------
+        times : ndarray, shape (horizon,)
+            s, ``t_i = t + (i + 1)·dt``.
+        headings : ndarray, shape (horizon,)
+            rad, ``θ(t_i)``.
+        accelerations : ndarray, shape (horizon, 3)
+            m/s², the camera's mean acceleration over stage ``i``, ``(ṗ_c(t_i) − ṗ_c(t_{i−1})) / dt``: held over
+            the stage it gives the camera's velocity at every stage end exactly.
+        """
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon <= 0:
+            raise ValueError(f"GroundRobot.plan: horizon must be a positive integer, got {horizon!r}")
+        ghost = GroundRobot(self.path, self.limits, self.camera_offset, self._start)
+        ghost._t, ghost._p, ghost._th = self._t, self._p.copy(), self._th
+        ghost._v, ghost._w, ghost._a = self._v, self._w, self._a
+        times = np.empty(horizon)
+        heads = np.empty(horizon)
+        accs = np.empty((horizon, 3))
+        v_prev = ghost.camera_velocity()
+        for i in range(horizon):
+            st = ghost.step(dt)
+            times[i] = st.time
+            heads[i] = st.heading
+            v_now = ghost.camera_velocity(st)
+            accs[i] = (v_now - v_prev) / dt
+            v_prev = v_now
+        return times, heads, accs
+
+
+# --------------------------------------------------------------------------------------- paths
+def figure_eight(speed: float = 1.0, radius: float = 3.0) -> RobotPath:
+    """Two tangent circles of ``radius`` m at ``speed`` m/s: counter-clockwise once, then clockwise."""
+    v = _positive("figure_eight.speed", speed)
+    r = _positive("figure_eight.radius", radius)
+    T = 2.0 * math.pi * r / v
+    return RobotPath((Segment(T, v, v / r), Segment(T, v, -v / r)), repeat=True)
+
+
+def rectangle_with_stops(speed: float = 1.0, side: float = 6.0, stop: float = 1.0, turn_rate: float = 1.0) -> RobotPath:
+    """A rectangle (square of ``side`` m) driven at ``speed`` m/s, stopping ``stop`` s at each corner and
+    turning 90° on the spot at ``turn_rate`` rad/s."""
+    v = _positive("rectangle.speed", speed)
+    L = _positive("rectangle.side", side)
+    hold = _positive("rectangle.stop", stop)
+    w = _positive("rectangle.turn_rate", turn_rate)
+    segs = [Segment(L / v, v, 0.0), Segment(hold, 0.0, 0.0), Segment(0.5 * math.pi / w, 0.0, w)]
+    return RobotPath(tuple(segs), repeat=True)
+
+
+def straight_with_braking(speed: float = 2.0, cruise: float = 5.0, hold: float = 5.0) -> RobotPath:
+    """Drive straight at ``speed`` m/s for ``cruise`` s, brake (as hard as the limits allow) and stand
+    ``hold`` s; then again."""
+    v = _positive("straight.speed", speed)
+    return RobotPath((Segment(_positive("straight.cruise", cruise), v, 0.0), Segment(_positive("straight.hold", hold))),
+                     repeat=True)
+
+
+def sharp_turns(speed: float = 1.0, leg: float = 4.0, turn_rate: float = 2.0) -> RobotPath:
+    """Straight legs of ``leg`` s at ``speed`` m/s joined by 90° turns at ``turn_rate`` rad/s taken while
+    driving, alternating left and right."""
+    v = _positive("turns.speed", speed)
+    w = _positive("turns.turn_rate", turn_rate)
+    T = 0.5 * math.pi / w
+    legs = _positive("turns.leg", leg)
+    return RobotPath((Segment(legs, v), Segment(T, v, w), Segment(legs, v), Segment(T, v, -w)), repeat=True)
+
+
+def random_drive(seed: int, duration: float = 60.0, speed: float = 1.5, turn_rate: float = 1.0,
+                 hold: Sequence[float] = (1.0, 4.0)) -> RobotPath:
+    """Random commands: speed ~ U[0, ``speed``], turn rate ~ U[−``turn_rate``, ``turn_rate``], each held
+    U[``hold``] s, for ``duration`` s (``numpy.random.default_rng(seed)``)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"random_drive.seed must be a non-negative integer, got {seed!r}")
+    T = _positive("random_drive.duration", duration)
+    v = _positive("random_drive.speed", speed)
+    w = _nonneg("random_drive.turn_rate", turn_rate)
+    h0, h1 = (_positive("random_drive.hold", h) for h in hold)
+    if h1 < h0:
+        raise ValueError(f"random_drive.hold must be [min, max] with min ≤ max, got {list(hold)!r}")
+    rng = np.random.default_rng(int(seed))
+    segs: list[Segment] = []
+    t = 0.0
+    while t < T:
+        d = float(rng.uniform(h0, h1))
+        segs.append(Segment(d, float(rng.uniform(0.0, v)), float(rng.uniform(-w, w))))
+        t += d
+    return RobotPath(tuple(segs))
