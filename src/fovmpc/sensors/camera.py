@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import FieldOfView, _finite_scalar, _positive
+from ..checks import finite_scalar, nonneg, positive, seed
+from ..config import FieldOfView
 from ..vehicle.base import VehicleState
 from ..vehicle.ground_robot import RobotState, rotation_z
 from .base import PositionFix
@@ -34,12 +35,6 @@ def camera_frame(position: Any, camera_position: Any, heading: float) -> F:
     p = np.asarray(position, dtype=float) - np.asarray(camera_position, dtype=float)
     return p @ rotation_z(heading)  # row vectors: (Rᵀ p)ᵀ = pᵀ R
 
-
-def _nonneg(name: str, value: Any) -> float:
-    v = _finite_scalar(name, value)
-    if v < 0.0:
-        raise ValueError(f"{name} must be ≥ 0, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,16 +71,15 @@ class CameraSensor:
         s = object.__setattr__
         if not isinstance(self.fov, FieldOfView):
             raise ValueError(f"CameraSensor.fov must be a FieldOfView, got {self.fov!r}")
-        s(self, "std", _nonneg("camera.std", self.std))
-        s(self, "std_per_m", _nonneg("camera.std_per_m", self.std_per_m))
-        s(self, "rate_hz", _positive("camera.rate_hz", self.rate_hz))
-        s(self, "latency", _nonneg("camera.latency", self.latency))
-        p = _nonneg("camera.dropout_probability", self.dropout_probability)
+        s(self, "std", nonneg("camera.std", self.std))
+        s(self, "std_per_m", nonneg("camera.std_per_m", self.std_per_m))
+        s(self, "rate_hz", positive("camera.rate_hz", self.rate_hz))
+        s(self, "latency", nonneg("camera.latency", self.latency))
+        p = nonneg("camera.dropout_probability", self.dropout_probability)
         if p >= 1.0:
             raise ValueError(f"camera.dropout_probability must be < 1, got {self.dropout_probability!r}")
         s(self, "dropout_probability", p)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"camera.seed must be a non-negative integer, got {self.seed!r}")
+        s(self, "seed", seed("camera.seed", self.seed))
         s(self, "_state", {})
         self.reset()
 

@@ -29,7 +29,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import _finite_scalar, _positive, _vector
+from ..checks import finite_scalar, nonneg, positive, vector
+from ..checks import seed as valid_seed
 
 __all__ = [
     "GroundRobot",
@@ -53,12 +54,6 @@ def rotation_z(theta: float) -> F:
     c, s = math.cos(theta), math.sin(theta)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
-
-def _nonneg(name: str, value: Any) -> float:
-    v = _finite_scalar(name, value)
-    if v < 0.0:
-        raise ValueError(f"{name} must be ≥ 0, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -84,10 +79,10 @@ class RobotLimits:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "v_max", _positive("robot.v_max", self.v_max))
-        s(self, "a_max", _positive("robot.a_max", self.a_max))
-        s(self, "a_brake", self.a_max if self.a_brake is None else _positive("robot.a_brake", self.a_brake))
-        s(self, "omega_max", _positive("robot.omega_max", self.omega_max))
+        s(self, "v_max", positive("robot.v_max", self.v_max))
+        s(self, "a_max", positive("robot.a_max", self.a_max))
+        s(self, "a_brake", self.a_max if self.a_brake is None else positive("robot.a_brake", self.a_brake))
+        s(self, "omega_max", positive("robot.omega_max", self.omega_max))
 
 
 @dataclass(frozen=True)
@@ -110,9 +105,9 @@ class Segment:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "duration", _positive("segment.duration", self.duration))
-        s(self, "speed", _nonneg("segment.speed", self.speed))
-        s(self, "turn_rate", _finite_scalar("segment.turn_rate", self.turn_rate))
+        s(self, "duration", positive("segment.duration", self.duration))
+        s(self, "speed", nonneg("segment.speed", self.speed))
+        s(self, "turn_rate", finite_scalar("segment.turn_rate", self.turn_rate))
 
 
 @dataclass(frozen=True)
@@ -222,8 +217,8 @@ class GroundRobot:
             raise ValueError(f"GroundRobot.path must be a RobotPath, got {path!r}")
         self.path = path
         self.limits = limits if limits is not None else RobotLimits()
-        self.camera_offset = _vector("robot.camera_offset", camera_offset, 3)
-        self._start = _vector("robot.start", start, 3)
+        self.camera_offset = vector("robot.camera_offset", camera_offset, 3)
+        self._start = vector("robot.start", start, 3)
         self.reset()
 
     def reset(self) -> None:
@@ -340,8 +335,8 @@ class GroundRobot:
 # --------------------------------------------------------------------------------------- paths
 def figure_eight(speed: float = 1.0, radius: float = 3.0) -> RobotPath:
     """Two tangent circles of ``radius`` m at ``speed`` m/s: counter-clockwise once, then clockwise."""
-    v = _positive("figure_eight.speed", speed)
-    r = _positive("figure_eight.radius", radius)
+    v = positive("figure_eight.speed", speed)
+    r = positive("figure_eight.radius", radius)
     T = 2.0 * math.pi * r / v
     return RobotPath((Segment(T, v, v / r), Segment(T, v, -v / r)), repeat=True)
 
@@ -349,10 +344,10 @@ def figure_eight(speed: float = 1.0, radius: float = 3.0) -> RobotPath:
 def rectangle_with_stops(speed: float = 1.0, side: float = 6.0, stop: float = 1.0, turn_rate: float = 1.0) -> RobotPath:
     """A rectangle (square of ``side`` m) driven at ``speed`` m/s, stopping ``stop`` s at each corner and
     turning 90° on the spot at ``turn_rate`` rad/s."""
-    v = _positive("rectangle.speed", speed)
-    L = _positive("rectangle.side", side)
-    hold = _positive("rectangle.stop", stop)
-    w = _positive("rectangle.turn_rate", turn_rate)
+    v = positive("rectangle.speed", speed)
+    L = positive("rectangle.side", side)
+    hold = positive("rectangle.stop", stop)
+    w = positive("rectangle.turn_rate", turn_rate)
     segs = [Segment(L / v, v, 0.0), Segment(hold, 0.0, 0.0), Segment(0.5 * math.pi / w, 0.0, w)]
     return RobotPath(tuple(segs), repeat=True)
 
@@ -360,18 +355,18 @@ def rectangle_with_stops(speed: float = 1.0, side: float = 6.0, stop: float = 1.
 def straight_with_braking(speed: float = 2.0, cruise: float = 5.0, hold: float = 5.0) -> RobotPath:
     """Drive straight at ``speed`` m/s for ``cruise`` s, brake (as hard as the limits allow) and stand
     ``hold`` s; then again."""
-    v = _positive("straight.speed", speed)
-    return RobotPath((Segment(_positive("straight.cruise", cruise), v, 0.0), Segment(_positive("straight.hold", hold))),
+    v = positive("straight.speed", speed)
+    return RobotPath((Segment(positive("straight.cruise", cruise), v, 0.0), Segment(positive("straight.hold", hold))),
                      repeat=True)
 
 
 def sharp_turns(speed: float = 1.0, leg: float = 4.0, turn_rate: float = 2.0) -> RobotPath:
     """Straight legs of ``leg`` s at ``speed`` m/s joined by 90° turns at ``turn_rate`` rad/s taken while
     driving, alternating left and right."""
-    v = _positive("turns.speed", speed)
-    w = _positive("turns.turn_rate", turn_rate)
+    v = positive("turns.speed", speed)
+    w = positive("turns.turn_rate", turn_rate)
     T = 0.5 * math.pi / w
-    legs = _positive("turns.leg", leg)
+    legs = positive("turns.leg", leg)
     return RobotPath((Segment(legs, v), Segment(T, v, w), Segment(legs, v), Segment(T, v, -w)), repeat=True)
 
 
@@ -379,12 +374,11 @@ def random_drive(seed: int, duration: float = 60.0, speed: float = 1.5, turn_rat
                  hold: Sequence[float] = (1.0, 4.0)) -> RobotPath:
     """Random commands: speed ~ U[0, ``speed``], turn rate ~ U[−``turn_rate``, ``turn_rate``], each held
     U[``hold``] s, for ``duration`` s (``numpy.random.default_rng(seed)``)."""
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"random_drive.seed must be a non-negative integer, got {seed!r}")
-    T = _positive("random_drive.duration", duration)
-    v = _positive("random_drive.speed", speed)
-    w = _nonneg("random_drive.turn_rate", turn_rate)
-    h0, h1 = (_positive("random_drive.hold", h) for h in hold)
+    seed = valid_seed("random_drive.seed", seed)
+    T = positive("random_drive.duration", duration)
+    v = positive("random_drive.speed", speed)
+    w = nonneg("random_drive.turn_rate", turn_rate)
+    h0, h1 = (positive("random_drive.hold", h) for h in hold)
     if h1 < h0:
         raise ValueError(f"random_drive.hold must be [min, max] with min ≤ max, got {list(hold)!r}")
     rng = np.random.default_rng(int(seed))
