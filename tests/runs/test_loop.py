@@ -3,31 +3,9 @@
 import numpy as np
 import pytest
 
-from fovmpc import FieldOfView
-from fovmpc.runs.loop import RunLog, place_near_face, run_scenario
-from fovmpc.runs.scenario import SCENARIO_DIR, PushSpec, load_scenario
-
-
-@pytest.mark.parametrize("face, axis", [("+x", 0), ("-x", 0), ("+y", 1), ("-y", 1), ("+z", 2), ("-z", 2)])
-def test_hand_push_lands_at_margin_moving_out(face, axis):
-    fov = FieldOfView()
-    p0, v0 = np.array([0.3, -0.2, 17.2]), np.array([0.1, 0.05, -0.02])
-    push = PushSpec(time=1.0, face=face, margin=0.07, speed=0.09)
-    p, v = place_near_face(p0, v0, fov, push)
-    assert fov.margin(p) == pytest.approx(0.07, abs=1e-12)
-    others = [k for k in range(3) if k != axis]
-    np.testing.assert_array_equal(p[others], p0[others])  # moved along the face's axis only
-    a, c = fov.halfspaces()
-    row = ["+x", "-x", "+y", "-y", "+z", "-z"].index(face)
-    n = a[row] / np.linalg.norm(a[row])
-    assert n @ v == pytest.approx(0.09)
-
-
-def test_hand_push_that_would_land_outside_is_an_error():
-    fov = FieldOfView()
-    with pytest.raises(ValueError, match="does not land inside"):
-        # the +x face at 0.07 m would put the vehicle closer than that to the z_min face
-        place_near_face(np.array([0.0, 0.0, 16.03]), np.zeros(3), fov, PushSpec(time=0.0, face="+x", margin=0.07))
+from fovmpc.runs.log import RunLog
+from fovmpc.runs.loop import run_scenario
+from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
 
 
 def test_fig4_short_stays_inside_and_logs_everything(tmp_path):
@@ -37,7 +15,7 @@ def test_fig4_short_stays_inside_and_logs_everything(tmp_path):
     n = sc.steps
     assert log.steps == n == 1200
     assert log.true_position.shape == (n, 3) and log.mpc_state.shape == (n, 9) and log.command.shape == (n, 4)
-    s = log.summary(sc.mpc.fov, sc.control_period, estimator=False)
+    s = log.summary()
     assert s["violation_steps"] == 0 and s["failed_solves"] == 0
     # the push took it to 0.07 m from the face; the controller kept it inside and brought it back
     assert 0.0 < s["min_margin_m"] < 0.08
@@ -61,7 +39,7 @@ def test_model_plant_runs_match_run_model():
 def test_estimator_run_reports_rms():
     sc = load_scenario(SCENARIO_DIR / "fig5_noisy.toml", {"duration": 10.0, "pushes": [{"time": 5.0, "delta_v": [0.8, 0, 0]}]})
     log = run_scenario(sc)
-    s = log.summary(sc.mpc.fov, sc.control_period, estimator=True)
+    s = log.summary()
     assert s["violation_steps"] == 0
     assert s["position_rms_error_m"] < 0.125  # at least 2x below the 0.25 m measurement noise
     assert np.isnan(log.measured).sum() == 0  # a fix every step at 100 Hz
@@ -77,7 +55,7 @@ def test_a_push_out_of_the_field_of_view_is_reported_and_survived(recovery):
         "duration": 10.0, "initial": {"position": [3.0, 0.0, 17.0]},
         "pushes": [{"time": 0.5, "delta_v": [4.0, 0.0, 0.0]}], "controller": {"mpc": {"recovery": recovery}}})
     log = run_scenario(sc)
-    s = log.summary(sc.mpc.fov, sc.control_period, estimator=False)
+    s = log.summary()
     assert s["violation_steps"] > 0 and s["excursions"]
     e = s["excursions"][0]
     assert 0.5 < e["exit_s"] < 1.5 and e["duration_s"] > 0 and e["max_depth_m"] > 0

@@ -11,8 +11,9 @@ from fovmpc.runs.model_plant import random_initial_state, run_model
 def test_600_steps_stay_inside_with_restart():
     cfg = MPCConfig(restart=True)
     run = run_model(cfg, 600, seed=3)
-    assert run.violation_steps == 0
-    assert run.failed_solves == 0 and not run.fallback.any()
+    s = run.summary()
+    assert s["violation_steps"] == 0 and (run.margin_m > 0).all()
+    assert s["failed_solves"] == 0 and not run.fallback.any()
     assert np.isfinite(run.barrier).all()
     # it regulates x and y about the reference; in z the barrier pulls toward the middle of the
     # [16, 19] m band (above the 17 m reference) and the integral action slowly pulls it back

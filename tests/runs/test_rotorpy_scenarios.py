@@ -19,7 +19,8 @@ import pytest
 
 pytest.importorskip("rotorpy")
 
-from fovmpc.runs.loop import RunLog, run_scenario  # noqa: E402
+from fovmpc.runs.log import RunLog
+from fovmpc.runs.loop import run_scenario  # noqa: E402
 from fovmpc.runs.scenario import SCENARIO_DIR, Scenario, load_scenario  # noqa: E402
 
 #: s kept after the end of the last push in a short version.
@@ -41,7 +42,7 @@ def _short(name: str, duration: float, **overrides: Any) -> Scenario:
 
 
 def _summary(sc: Scenario, log: RunLog) -> dict[str, Any]:
-    return log.summary(sc.mpc.fov, sc.control_period, sc.controller.use_estimator)
+    return log.summary()
 
 
 def _assert_inside(sc: Scenario, log: RunLog) -> dict[str, Any]:
@@ -66,7 +67,7 @@ def push_short() -> Scenario:
 
 @pytest.fixture(scope="module")
 def push_runs(push_short: Scenario) -> dict[str, RunLog]:
-    return {plant: run_scenario(dataclasses.replace(push_short, plant=plant)) for plant in ("rotorpy", "linear")}
+    return {plant: run_scenario(push_short.with_world(plant=plant)) for plant in ("rotorpy", "linear")}
 
 
 def test_scenario_files_state_what_the_issue_asks() -> None:

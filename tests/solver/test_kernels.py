@@ -171,7 +171,7 @@ def test_long_horizon_closed_loop_rarely_needs_phase_one():
     """Tracking the shifted guess keeps the start inside where plain forward simulation drifts out."""
     from fovmpc.runs.model_plant import run_model
 
-    meas = run_model(MPCConfig(), 200, seed=0).measured_state
+    meas = run_model(MPCConfig(), 200, seed=0).mpc_state
     mpc = BarrierMPC(MPCConfig(horizon=100))
     phase1 = sum(mpc.control(y).solve.phase1 for y in meas)
     assert phase1 == 0

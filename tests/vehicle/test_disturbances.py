@@ -1,4 +1,4 @@
-"""Disturbance models: Dryden gusts, acceleration disturbances, pushes."""
+"""Disturbance models: Dryden gusts, acceleration disturbances."""
 
 from __future__ import annotations
 
@@ -17,16 +17,11 @@ from fovmpc.vehicle.disturbances import (
     ForcePulse,
     NoAcceleration,
     NoWind,
-    Push,
-    PushSchedule,
     UniformAcceleration,
     WindModel,
     dryden_low_altitude,
 )
-from fovmpc.vehicle.base import GRAVITY, AttitudeCommand
-from fovmpc.vehicle.linear_plant import LinearPlant
 
-HOVER = AttitudeCommand(roll=0.0, pitch=0.0, yaw_rate=0.0, thrust_acc=GRAVITY)
 
 
 def _series(g: DrydenGust, duration: float) -> np.ndarray:
@@ -186,37 +181,3 @@ def test_force_pulse_is_active_on_its_window() -> None:
         ForcePulse(time=1.0, duration=0.0, accel=(1.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="ForcePulse.time"):
         ForcePulse(time=-1.0, duration=1.0, accel=(1.0, 0.0, 0.0))
-
-
-def test_pushes_fall_in_the_right_steps_despite_round_off() -> None:
-    schedule = PushSchedule.from_pairs([(1.0, (0.0, 1.0, 0.0)), (0.3, (1.0, 0.0, 0.0)), (0.7, (0.0, 0.0, -1.0))])
-    assert [p.time for p in schedule.pushes] == [0.3, 0.7, 1.0]
-    plant = LinearPlant()
-    plant.reset(np.array([0.0, 0.0, 17.0]), np.zeros(3))
-    dt = 0.1
-    t = 0.0  # accumulated, as a loop would: 0.30000000000000004, 0.7999999999999999, …
-    applied: dict[int, tuple[Push, ...]] = {}
-    velocity = []
-    for k in range(15):
-        due = schedule.apply(plant, t, t + dt)
-        if due:
-            applied[k] = due
-        plant.step(HOVER, dt)
-        t += dt
-        velocity.append(plant.state().velocity)
-    assert sorted(applied) == [3, 7, 10]
-    assert all(len(v) == 1 for v in applied.values())
-    v = np.array(velocity)
-    np.testing.assert_allclose(v[2], 0.0)
-    np.testing.assert_allclose(v[3], [1.0, 0.0, 0.0])
-    np.testing.assert_allclose(v[7], [1.0, 0.0, -1.0])
-    np.testing.assert_allclose(v[14], [1.0, 1.0, -1.0])
-
-
-def test_push_validation() -> None:
-    with pytest.raises(ValueError, match="Push.time"):
-        Push(time=-0.5, delta_v=(1.0, 0.0, 0.0))
-    with pytest.raises(ValueError, match="Push.delta_v"):
-        Push(time=0.5, delta_v=(1.0, 0.0))
-    with pytest.raises(ValueError, match=r"PushSchedule.pushes\[0\]"):
-        PushSchedule(((0.5, (1.0, 0.0, 0.0)),))  # type: ignore[arg-type]

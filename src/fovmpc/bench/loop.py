@@ -111,7 +111,7 @@ def closed_loop(
     run = run_model(mpc.config, int(steps), seed, x0=x_init, noise=NOISE, disturbance=DISTURBANCE, mpc=mpc)
     assert run.planned is not None and run.backtracks is not None and run.phase1 is not None
     return LoopRecord(
-        run.measured_state, np.zeros((int(steps), NX)), run.inputs, run.planned,
+        run.mpc_state, np.zeros((int(steps), NX)), run.input, run.planned,
         np.rint(run.solve_time_s * 1e9).astype(np.int64), run.iterations, run.backtracks, run.status,
         run.fallback, run.phase1, run.true_state,
     )

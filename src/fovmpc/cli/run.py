@@ -34,8 +34,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     log = run_scenario(sc)
     log.save(out / "run.npz")
-    estimator = sc.plant != "model" and sc.controller.use_estimator
-    summary = {"scenario": sc.name, "plant": sc.plant, **log.summary(sc.mpc.fov, sc.control_period, estimator)}
+    summary = log.summary()
     (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     if sc.plant == "model":
         plots.path_3d(np.vstack([log.true_position]), sc.mpc.fov, out / "path.png", f"{sc.name}: path")

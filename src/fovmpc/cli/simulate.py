@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     log.save(out / "run.npz")
     plots.path_3d(log.true_position, sc.mpc.fov, out / "path.png", "Sec. IV simulation: path inside the field of view")
     plots.barrier_history(log.time, log.barrier, out / "barrier.png")
-    s = log.summary(sc.mpc.fov, sc.control_period, estimator=False)
+    s = log.summary()
     (out / "summary.json").write_text(json.dumps(s, indent=2, sort_keys=True) + "\n")
     barrier = "undefined (left the field of view)" if s["max_barrier"] is None else f"{s['max_barrier']:.2f}"
     print(f"fovmpc simulate: {s['steps']} steps of {sc.control_period} s, seed {sc.seed}")

@@ -1,14 +1,13 @@
-"""The Sec. IV simulation: the augmented model (2) itself as the plant, noisy state feedback.
+"""The Sec. IV loop: the augmented model (2) as the plant (:class:`~fovmpc.world.model_plant.ModelPlant`),
+its noisy state fed straight to :meth:`BarrierMPC.control`, the result written as a :class:`RunLog`.
 
-Each step: the controller sees ``x_k + n_k`` (``n_k ~ U[−noise, noise]⁹``), computes ``u_k``, and the
-plant moves as ``x_{k+1} = A_d x_k + B_d u_k + B_d w_k`` with ``w_k ~ U[−d, d]³`` m/s² (design.md §1).
+Each step ``k``: the step's pushes act on the plant, the controller is given ``y_k = x_k + n_k``, computes
+``u_k``, and the plant moves as ``x_{k+1} = A_d x_k + B_d u_k + B_d w_k`` (design.md §1).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -16,86 +15,121 @@ from numpy.typing import NDArray
 
 from ..config import MPCConfig
 from ..constraints import barrier_value
-from ..model import NX, POS
+from ..model import NX, POS, VEL
 from ..solver import BarrierMPC
+from ..world.model_plant import ModelPlant, random_initial_state
+from ..world.pushes import PushSchedule
+from .log import RunInfo, RunLog
 
 F = NDArray[np.float64]
 
-__all__ = ["ModelRun", "run_model", "random_initial_state"]
+__all__ = ["random_initial_state", "run_model", "run_model_plant"]
 
 
-@dataclass(frozen=True)
-class ModelRun:
-    """Log of one run on the augmented model. ``K`` steps.
+def run_model_plant(
+    plant: ModelPlant,
+    mpc: BarrierMPC,
+    steps: int,
+    info: RunInfo,
+    pushes: PushSchedule | None = None,
+    disturbance_feedback: Literal["none", "previous"] = "none",
+) -> RunLog:
+    """Run the Sec. IV closed loop on ``plant`` for ``steps`` steps of ``mpc.config.dt``.
 
-    Attributes
+    Parameters
     ----------
-    time : ndarray (K,)
-        s, at each control step.
-    true_state : ndarray (K + 1, 9)
-        Plant state, error coordinates (position = ``true_state[:, POS] + reference``).
-    measured_state : ndarray (K, 9)
-        What the controller was given.
-    disturbance : ndarray (K, 3)
-        ``w_k`` in m/s².
-    inputs : ndarray (K, 3)
-        Applied ``u_k`` in m/s².
-    status, iterations : ndarray (K,) int
-    solve_time_s : ndarray (K,)
-    barrier : ndarray (K,)
-        ``φ_x(x_{k+1}) + φ_u(u_k)`` of the true trajectory (NaN when outside).
-    fallback : ndarray (K,) bool
-    inside : ndarray (K,) bool
-        Whether the true position ``x_{k+1}`` is strictly inside the field of view.
-    disturbance_told : ndarray (K, 3)
-        The acceleration disturbance the controller was told (zeros with ``feedback="none"``).
-    planned : ndarray (K, 3)
-        First input of each step's solve (differs from ``inputs`` on fallback steps).
-    backtracks : ndarray (K,) int
-        Line-search halvings of each solve.
-    phase1 : ndarray (K,) bool
-        Whether the solve needed the phase-I linear program.
+    plant : ModelPlant
+        Advanced in place.
+    mpc : BarrierMPC
+        Used as given (its warm start included).
+    steps : int
+    info : RunInfo
+        The log's metadata.
+    pushes : PushSchedule, optional
+        Applied to the true state at the start of each step (before sensing).
+    disturbance_feedback : {"none", "previous"}
+        What the controller is told of ``ω``: nothing, or last step's ``B_d w_{k−1}`` (what Eq. (8)
+        would measure), held over the horizon.
+
+    Returns
+    -------
+    RunLog
+        With the optional ``planned``, ``backtracks``, ``phase1``, ``disturbance`` and ``true_state``.
     """
-
-    time: F
-    true_state: F
-    measured_state: F
-    disturbance: F
-    inputs: F
-    status: NDArray[np.int64]
-    iterations: NDArray[np.int64]
-    solve_time_s: F
-    barrier: F
-    fallback: NDArray[np.bool_]
-    inside: NDArray[np.bool_]
-    disturbance_told: F | None = None
-    planned: F | None = None
-    backtracks: NDArray[np.int64] | None = None
-    phase1: NDArray[np.bool_] | None = None
-
-    @property
-    def violation_steps(self) -> int:
-        """Steps whose true state is outside the field of view."""
-        return int((~self.inside).sum())
-
-    @property
-    def failed_solves(self) -> int:
-        """Steps whose solve did not end ``SOLVED``."""
-        return int((self.status != 0).sum())
-
-
-def random_initial_state(config: MPCConfig, rng: np.random.Generator) -> F:
-    """Monte Carlo initial state (design.md §1): x, y ~ U[−3, 3] m, z ~ U[17, 19] m, velocities
-    ~ U[−1, 1] m/s, integrals zero; redrawn until strictly inside the field of view."""
-    for _ in range(10_000):
-        p = np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(17, 19)])
-        v = rng.uniform(-1, 1, 3)
-        if config.fov.contains(p):
-            x = np.zeros(NX)
-            x[POS] = p - config.reference
-            x[POS + 1] = v
-            return x
-    raise RuntimeError("could not draw an initial state inside the field of view")  # pragma: no cover
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps <= 0:
+        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    if disturbance_feedback not in ("none", "previous"):
+        raise ValueError(f"disturbance_feedback must be 'none' or 'previous', got {disturbance_feedback!r}")
+    config = mpc.config
+    dt = config.dt
+    B = plant.B
+    xs = np.empty((steps + 1, NX))
+    xs[0] = plant.x
+    meas = np.empty((steps, NX))
+    ws = np.empty((steps, 3))
+    us = np.empty((steps, 3))
+    status = np.empty(steps, dtype=np.int64)
+    iters = np.empty(steps, dtype=np.int64)
+    tsolve = np.empty(steps)
+    fb = np.empty(steps, dtype=bool)
+    planned = np.empty((steps, 3))
+    backtracks = np.empty(steps, dtype=np.int64)
+    phase1 = np.empty(steps, dtype=bool)
+    told = np.zeros((steps, 3))
+    w_prev = np.zeros(3)
+    feedback = disturbance_feedback == "previous"
+    for k in range(steps):
+        if pushes is not None and pushes.apply(plant, k * dt, dt):
+            xs[k] = plant.x
+        y = plant.sense()
+        w_model = None
+        if feedback:
+            w_model = B @ w_prev
+            told[k] = w_prev
+        t0 = time.perf_counter_ns()
+        res = mpc.control(y, w_model)
+        tsolve[k] = (time.perf_counter_ns() - t0) * 1e-9
+        plant.step(res.u)
+        w = plant.last_disturbance
+        xs[k + 1] = plant.x
+        meas[k] = y
+        ws[k] = w
+        us[k] = res.u
+        status[k] = res.solve.status
+        iters[k] = res.solve.iterations
+        fb[k] = res.fallback
+        planned[k] = res.solve.inputs[0]
+        backtracks[k] = res.solve.backtracks
+        phase1[k] = res.solve.phase1
+        w_prev = w
+    ref = np.asarray(config.reference, dtype=float)
+    barrier = barrier_value(xs[1:], us, mpc.f_x, mpc.b_x, mpc.f_u, mpc.b_u, config.mu_x, config.mu_u)
+    return RunLog(
+        time=np.arange(steps) * dt,
+        true_position=xs[:-1, POS] + ref,
+        true_velocity=xs[:-1][:, VEL],
+        measured=meas[:, POS] + ref,
+        estimate_position=meas[:, POS] + ref,
+        estimate_velocity=meas[:, VEL],
+        mpc_state=meas,
+        input=us,
+        command=np.full((steps, 4), np.nan),
+        disturbance_estimate=told,
+        status=status,
+        iterations=iters,
+        solve_time_s=tsolve,
+        barrier=np.asarray(barrier, dtype=float),
+        fallback=fb,
+        safe_mode=np.zeros(steps, dtype=bool),
+        margin_m=np.asarray(config.fov.margin(xs[1:, POS] + ref), dtype=float),
+        info=info,
+        events=() if pushes is None else pushes.times,
+        planned=planned,
+        backtracks=backtracks,
+        phase1=phase1,
+        disturbance=ws,
+        true_state=xs,
+    )
 
 
 def run_model(
@@ -107,10 +141,10 @@ def run_model(
     disturbance: float = 1.0,
     disturbance_feedback: Literal["none", "previous"] = "none",
     backend: Literal["numba", "numpy"] = "numba",
-    pushes: Callable[[int, F], F] | None = None,
+    pushes: PushSchedule | None = None,
     mpc: BarrierMPC | None = None,
-) -> ModelRun:
-    """Run the Sec. IV closed loop for ``steps`` steps of ``config.dt``.
+) -> RunLog:
+    """The Sec. IV closed loop from its parameters (a :class:`ModelPlant` seeded with ``seed``).
 
     Parameters
     ----------
@@ -125,79 +159,15 @@ def run_model(
     disturbance : float
         Half-width (m/s²) of the uniform acceleration disturbance.
     disturbance_feedback : {"none", "previous"}
-        What the controller is told of ``ω``: nothing, or last step's ``B_d w_{k−1}`` (what Eq. (8)
-        would measure), held over the horizon.
     backend : {"numba", "numpy"}
-    pushes : callable, optional
-        ``pushes(k, x) -> x``: applied to the true state at the start of step ``k`` (before sensing).
+    pushes : PushSchedule, optional
     mpc : BarrierMPC, optional
         The controller, used as given (its warm start included); default a new one of ``config`` and
         ``backend``.
     """
-    if steps <= 0:
-        raise ValueError(f"steps must be positive, got {steps!r}")
-    if noise < 0 or disturbance < 0:
-        raise ValueError(f"noise and disturbance must be ≥ 0, got noise={noise!r}, disturbance={disturbance!r}")
-    rng = np.random.default_rng(seed)
+    plant = ModelPlant(config, seed, noise=noise, disturbance=disturbance, x0=x0)
     if mpc is None:
         mpc = BarrierMPC(config, backend=backend)
-    A, B = mpc.model.A, mpc.model.B
-    x = np.zeros(NX) if x0 is None else np.array(x0, dtype=float)
-    xs = np.empty((steps + 1, NX))
-    xs[0] = x
-    meas = np.empty((steps, NX))
-    ws = np.empty((steps, 3))
-    us = np.empty((steps, 3))
-    status = np.empty(steps, dtype=np.int64)
-    iters = np.empty(steps, dtype=np.int64)
-    tsolve = np.empty(steps)
-    fb = np.empty(steps, dtype=bool)
-    planned = np.empty((steps, 3))
-    backtracks = np.empty(steps, dtype=np.int64)
-    phase1 = np.empty(steps, dtype=bool)
-    told = np.zeros((steps, 3))
-    w_prev = np.zeros(3)
-    for k in range(steps):
-        if pushes is not None:
-            x = pushes(k, x)
-            xs[k] = x
-        y = x + rng.uniform(-noise, noise, NX)
-        w_model = None
-        if disturbance_feedback == "previous":
-            w_model = B @ w_prev
-            told[k] = w_prev
-        t0 = time.perf_counter_ns()
-        res = mpc.control(y, w_model)
-        tsolve[k] = (time.perf_counter_ns() - t0) * 1e-9
-        w = rng.uniform(-disturbance, disturbance, 3)
-        x = A @ x + B @ res.u + B @ w
-        xs[k + 1] = x
-        meas[k] = y
-        ws[k] = w
-        us[k] = res.u
-        status[k] = res.solve.status
-        iters[k] = res.solve.iterations
-        fb[k] = res.fallback
-        planned[k] = res.solve.inputs[0]
-        backtracks[k] = res.solve.backtracks
-        phase1[k] = res.solve.phase1
-        w_prev = w
-    inside = config.fov.contains(xs[1:, POS] + config.reference)
-    barrier = barrier_value(xs[1:], us, mpc.f_x, mpc.b_x, mpc.f_u, mpc.b_u, config.mu_x, config.mu_u)
-    return ModelRun(
-        time=np.arange(steps) * config.dt,
-        true_state=xs,
-        measured_state=meas,
-        disturbance=ws,
-        inputs=us,
-        status=status,
-        iterations=iters,
-        solve_time_s=tsolve,
-        barrier=barrier,
-        fallback=fb,
-        inside=np.asarray(inside, dtype=bool),
-        disturbance_told=told,
-        planned=planned,
-        backtracks=backtracks,
-        phase1=phase1,
-    )
+    info = RunInfo(fov=config.fov, control_dt=config.dt, model_dt=config.dt, estimator=False, plant="model",
+                   scenario="sec4", seed=int(seed))
+    return run_model_plant(plant, mpc, steps, info, pushes, disturbance_feedback)

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .loop import RunLog, run_scenario
+from .log import RunLog
+from .loop import run_scenario
 from .scenario import Scenario
 
 __all__ = ["RunStats", "run_seed", "run_montecarlo", "ends_in_chain", "parallel_map"]

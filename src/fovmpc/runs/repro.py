@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from .montecarlo import RunStats, parallel_map, run_montecarlo, run_seed
-from .loop import RunLog, run_scenario
+from .log import RunLog
+from .loop import run_scenario
 from .scenario import SCENARIO_DIR, Scenario, load_scenario
 
 #: The runs of the reproduction: (key in summary.json, scenario file, figure builder name).
@@ -141,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
         sweep: dict[str, Any] = {"runs": sweep_runs, "strengths": list(strengths), "arms": {}}
         with progress.bar(sweep_runs * len(strengths) * len(mc.montecarlo.arms), "Disturbance sweep") as bar:
             for d in strengths:
-                sc = dataclasses.replace(mc, disturbance=dataclasses.replace(mc.disturbance, uniform_accel=d))
+                sc = mc.with_world(disturbance=dataclasses.replace(mc.disturbance, uniform_accel=d))
                 res = run_montecarlo(sc, sweep_runs, jobs=jobs, tick=bar.update)
                 for arm, row in _arm_table(res).items():
                     sweep["arms"].setdefault(arm, []).append(
@@ -168,10 +169,9 @@ def run(args: argparse.Namespace) -> int:
     for key, sc in singles:
         log = logs[key]
         log.save(out / "logs" / f"{key}.npz")
-        estimator = sc.plant != "model" and sc.controller.use_estimator
-        row = log.summary(sc.mpc.fov, sc.control_period, estimator)
+        row = log.summary()
         timing[key] = row.pop("solver")  # wall clock: kept out of summary.json's per-run rows
-        summary[key] = {"scenario": sc.name, "plant": sc.plant, **row, **_push_metrics(log, sc)}
+        summary[key] = {**row, **_push_metrics(log, sc)}
     _figures(plots, out, scen, logs)
 
     # Solver timing: the Fig. 3 run again, alone in this process (the parallel runs share the cores).

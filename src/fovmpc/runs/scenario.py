@@ -23,6 +23,13 @@ A scenario file looks like this (every table and key optional; see ``scenarios/*
     margin = 0.07
     speed = 0.09
 
+    [realtime]                  # only for the real-time simulator node (fovmpc hil): rate_hz, physics_dt,
+                                # aero, initial_yaw, fix_covariance, camera_fov
+
+``plant`` and the ``[initial]``, ``[noise]``, ``[disturbance]``, ``[[pushes]]`` and ``[realtime]`` tables are the
+run's world (:class:`fovmpc.world.spec.WorldSpec`); the builder (:func:`fovmpc.world.build.build_world`) turns
+it into plant, sensors and pushes for ``fovmpc run`` and ``fovmpc hil`` alike.
+
 Unknown keys are errors that name the file, the line and the key.
 """
 
@@ -38,15 +45,19 @@ from typing import Any
 
 import numpy as np
 
-from ..config import FieldOfView, _finite_scalar, _positive, _vector
+from ..config import FieldOfView, _finite_scalar
 from ..controller import ControllerConfig
+from ..world.spec import (
+    DisturbanceSpec,
+    InitialSpec,
+    NoiseSpec,
+    PushSpec,
+    RealtimeSpec,
+    WorldSpec,
+)
 
 __all__ = [
-    "DisturbanceSpec",
-    "InitialSpec",
     "MonteCarloSpec",
-    "NoiseSpec",
-    "PushSpec",
     "Scenario",
     "ScenarioError",
     "load_scenario",
@@ -57,8 +68,6 @@ __all__ = [
 #: Folder of the scenario files shipped with the package (``scenarios/`` in the repository).
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
-PLANTS = ("model", "linear", "rotorpy")
-FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 #: Monte Carlo arms: (line search, restart, what to fly when no strictly feasible trajectory exists).
 #: The paper's line search never runs phase I, so its recovery setting has no effect.
 ARMS = {
@@ -72,165 +81,6 @@ ARMS = {
 
 class ScenarioError(ValueError):
     """A bad scenario file: the message names the file, the line (when known), the field and the value."""
-
-
-def _three(name: str, value: Any) -> tuple[float, float, float]:
-    return tuple(float(v) for v in _vector(name, value, 3))  # type: ignore[return-value]
-
-
-def _nonneg(name: str, value: Any) -> float:
-    v = _finite_scalar(name, value)
-    if v < 0.0:
-        raise ValueError(f"{name} must be ≥ 0, got {value!r}")
-    return v
-
-
-@dataclass(frozen=True)
-class InitialSpec:
-    """Initial position (m) and velocity (m/s); ``random`` draws them as design.md §1 (per run seed)."""
-
-    position: Any = None
-    velocity: Any = (0.0, 0.0, 0.0)
-    random: bool = False
-
-    def __post_init__(self) -> None:
-        if self.position is not None:
-            object.__setattr__(self, "position", _three("initial.position", self.position))
-        object.__setattr__(self, "velocity", _three("initial.velocity", self.velocity))
-        if not isinstance(self.random, bool):
-            raise ValueError(f"initial.random must be true or false, got {self.random!r}")
-
-
-@dataclass(frozen=True)
-class NoiseSpec:
-    """Measurement noise.
-
-    Parameters
-    ----------
-    state_uniform : float
-        Model plant only: half-width of the uniform noise on each fed-back state component (Sec. IV: 0.5).
-    position_std : float
-        Gaussian position-fix noise per axis, m (the paper's vision emulation: 0.25).
-    position_rate_hz : float
-        Position fix rate, Hz.
-    accel_std, gyro_std : float
-        IMU noise per axis, m/s² and rad/s.
-    accel_bias : (3,)
-        Constant accelerometer bias in the body frame, m/s².
-    attitude_std : float
-        White noise on the attitude the autopilot reports (roll, pitch, yaw), rad.
-    dropouts : list of [t0, t1]
-        Intervals in s with no position fixes.
-    """
-
-    state_uniform: float = 0.0
-    position_std: float = 0.0
-    position_rate_hz: float = 100.0
-    accel_std: float = 0.0
-    gyro_std: float = 0.0
-    accel_bias: Any = (0.0, 0.0, 0.0)
-    attitude_std: float = 0.0
-    dropouts: Any = ()
-
-    def __post_init__(self) -> None:
-        s = object.__setattr__
-        s(self, "state_uniform", _nonneg("noise.state_uniform", self.state_uniform))
-        s(self, "position_std", _nonneg("noise.position_std", self.position_std))
-        s(self, "position_rate_hz", _positive("noise.position_rate_hz", self.position_rate_hz))
-        s(self, "accel_std", _nonneg("noise.accel_std", self.accel_std))
-        s(self, "gyro_std", _nonneg("noise.gyro_std", self.gyro_std))
-        s(self, "accel_bias", _three("noise.accel_bias", self.accel_bias))
-        s(self, "attitude_std", _nonneg("noise.attitude_std", self.attitude_std))
-        drops = []
-        for k, d in enumerate(self.dropouts):
-            t0, t1 = (_finite_scalar(f"noise.dropouts[{k}]", v) for v in d) if len(d) == 2 else (None, None)
-            if t0 is None or not 0.0 <= t0 < t1:
-                raise ValueError(f"noise.dropouts[{k}] must be [t0, t1] with 0 ≤ t0 < t1, got {d!r}")
-            drops.append((t0, t1))
-        s(self, "dropouts", tuple(drops))
-
-
-@dataclass(frozen=True)
-class DisturbanceSpec:
-    """External disturbances.
-
-    Parameters
-    ----------
-    uniform_accel : float
-        Half-width (m/s²) of a uniform acceleration disturbance redrawn every ``uniform_period`` s
-        (Sec. IV: 1.0, redrawn every model step).
-    uniform_period : float
-        s; default: the MPC model step.
-    constant_accel : (3,)
-        Constant acceleration disturbance, m/s².
-    feedback : {"none", "previous"}
-        Model plant only: what the MPC is told of ω (nothing, or last step's ``B_d w``).
-    wind : (3,)
-        Mean wind, m/s (RotorPy plant).
-    gust_sigma : (3,)
-        Dryden turbulence σ per axis, m/s (RotorPy plant); zeros: no gusts.
-    gust_length_scale : (3,)
-        Dryden length scales, m.
-    """
-
-    uniform_accel: float = 0.0
-    uniform_period: float | None = None
-    constant_accel: Any = (0.0, 0.0, 0.0)
-    feedback: str = "none"
-    wind: Any = (0.0, 0.0, 0.0)
-    gust_sigma: Any = (0.0, 0.0, 0.0)
-    gust_length_scale: Any = (200.0, 200.0, 50.0)
-
-    def __post_init__(self) -> None:
-        s = object.__setattr__
-        s(self, "uniform_accel", _nonneg("disturbance.uniform_accel", self.uniform_accel))
-        if self.uniform_period is not None:
-            s(self, "uniform_period", _positive("disturbance.uniform_period", self.uniform_period))
-        s(self, "constant_accel", _three("disturbance.constant_accel", self.constant_accel))
-        if self.feedback not in ("none", "previous"):
-            raise ValueError(f"disturbance.feedback must be 'none' or 'previous', got {self.feedback!r}")
-        s(self, "wind", _three("disturbance.wind", self.wind))
-        sig = _three("disturbance.gust_sigma", self.gust_sigma)
-        if min(sig) < 0:
-            raise ValueError(f"disturbance.gust_sigma must be ≥ 0, got {list(sig)!r}")
-        s(self, "gust_sigma", sig)
-        ls = _three("disturbance.gust_length_scale", self.gust_length_scale)
-        if min(ls) <= 0:
-            raise ValueError(f"disturbance.gust_length_scale must be positive, got {list(ls)!r}")
-        s(self, "gust_length_scale", ls)
-
-
-@dataclass(frozen=True)
-class PushSpec:
-    """A push at ``time`` s: a velocity impulse ``delta_v`` (m/s), or the paper's hand push of Fig. 4:
-    the vehicle is carried over ``duration`` s (a smooth cubic path) to ``margin`` m from ``face`` and
-    released there moving outward at ``speed`` m/s."""
-
-    time: float
-    delta_v: Any = None
-    face: str | None = None
-    margin: float | None = None
-    speed: float = 0.0
-    duration: float = 1.0
-
-    def __post_init__(self) -> None:
-        s = object.__setattr__
-        s(self, "time", _nonneg("time", self.time))
-        if (self.delta_v is None) == (self.face is None):
-            raise ValueError(f"a push needs either delta_v or face (with margin and speed), got delta_v={self.delta_v!r}, face={self.face!r}")
-        if self.delta_v is not None:
-            s(self, "delta_v", _three("delta_v", self.delta_v))
-        else:
-            if self.face not in FACES:
-                raise ValueError(f"face must be one of {', '.join(FACES)}, got {self.face!r}")
-            if self.margin is None:
-                raise ValueError("margin is required with face (distance in m from that face)")
-            m = _finite_scalar("margin", self.margin)
-            if m <= 0.0:
-                raise ValueError(f"margin must be positive: the push would land outside the field of view, got {self.margin!r}")
-            s(self, "margin", m)
-            s(self, "speed", _nonneg("speed", self.speed))
-            s(self, "duration", _positive("duration", self.duration))
 
 
 @dataclass(frozen=True)
@@ -255,23 +105,33 @@ class MonteCarloSpec:
 
 @dataclass(frozen=True, eq=False)
 class Scenario:
-    """One run (or one Monte Carlo study) as data. See the module docstring for the file format."""
+    """One run (or one Monte Carlo study) as data. See the module docstring for the file format.
+
+    Parameters
+    ----------
+    name, description : str
+    duration : float
+        s, positive.
+    seed : int
+        The run's seed (split into child seeds by :func:`fovmpc.world.build.seeds_for`).
+    controller : ControllerConfig
+    world : WorldSpec
+        Plant, initial state, noise, disturbances, pushes and the ``[realtime]`` settings; read through the
+        properties ``plant``, ``initial``, ``noise``, ``disturbance``, ``pushes``, ``realtime``.
+    montecarlo : MonteCarloSpec, optional
+    """
 
     name: str = "scenario"
     description: str = ""
-    plant: str = "linear"
     duration: float = 60.0
     seed: int = 0
     controller: ControllerConfig = field(default_factory=ControllerConfig)
-    initial: InitialSpec = field(default_factory=InitialSpec)
-    noise: NoiseSpec = field(default_factory=NoiseSpec)
-    disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
-    pushes: tuple[PushSpec, ...] = ()
+    world: WorldSpec = field(default_factory=WorldSpec)
     montecarlo: MonteCarloSpec | None = None
 
     def __post_init__(self) -> None:
-        if self.plant not in PLANTS:
-            raise ValueError(f"plant must be one of {', '.join(PLANTS)}, got {self.plant!r}")
+        if not isinstance(self.world, WorldSpec):
+            raise ValueError(f"world must be a WorldSpec, got {self.world!r}")
         d = _finite_scalar("duration", self.duration)
         if d <= 0.0:
             raise ValueError(f"duration must be positive, got {self.duration!r}")
@@ -285,6 +145,40 @@ class Scenario:
             end = p.time + (p.duration if p.face is not None else 0.0)
             if end > d:
                 raise ValueError(f"pushes[{k}].time must end within the duration ({d} s), got {p.time!r}")
+
+    @property
+    def plant(self) -> str:
+        """``world.plant``."""
+        return self.world.plant
+
+    @property
+    def initial(self) -> InitialSpec:
+        """``world.initial``."""
+        return self.world.initial
+
+    @property
+    def noise(self) -> NoiseSpec:
+        """``world.noise``."""
+        return self.world.noise
+
+    @property
+    def disturbance(self) -> DisturbanceSpec:
+        """``world.disturbance``."""
+        return self.world.disturbance
+
+    @property
+    def pushes(self) -> tuple[PushSpec, ...]:
+        """``world.pushes``."""
+        return self.world.pushes
+
+    @property
+    def realtime(self) -> RealtimeSpec:
+        """``world.realtime``."""
+        return self.world.realtime
+
+    def with_world(self, **changes: Any) -> Scenario:
+        """This scenario with fields of its world replaced (``plant=``, ``disturbance=``, …)."""
+        return dataclasses.replace(self, world=dataclasses.replace(self.world, **changes))
 
     @property
     def mpc(self):  # noqa: ANN201 - MPCConfig
@@ -316,9 +210,12 @@ _TABLES: dict[str, type] = {
     "initial": InitialSpec,
     "noise": NoiseSpec,
     "disturbance": DisturbanceSpec,
+    "realtime": RealtimeSpec,
     "montecarlo": MonteCarloSpec,
 }
-_TOP = {f.name for f in dataclasses.fields(Scenario)}
+#: Keys of a scenario file that describe the world (the rest are the scenario's own).
+_WORLD = ("plant", "initial", "noise", "disturbance", "pushes", "realtime")
+_TOP = ({f.name for f in dataclasses.fields(Scenario)} - {"world"}) | set(_WORLD)
 
 
 def _line_of(text: str, key: str) -> int | None:
@@ -362,7 +259,8 @@ def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
             kwargs[key] = tuple(sorted(pushes, key=lambda q: q.time))
         else:
             kwargs[key] = value
-    return Scenario(**kwargs)
+    world = WorldSpec(**{k: kwargs.pop(k) for k in _WORLD if k in kwargs})
+    return Scenario(world=world, **kwargs)
 
 
 def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:

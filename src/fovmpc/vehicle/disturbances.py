@@ -1,4 +1,4 @@
-"""Disturbances: wind (for RotorPy), acceleration disturbances (for every plant) and pushes.
+"""Disturbances that act on a plant: wind (for RotorPy) and acceleration disturbances (for every plant).
 
 Two small duck-typed interfaces, evaluated at absolute simulation time ``t`` (s, ``t ≥ 0``):
 
@@ -9,8 +9,8 @@ Two small duck-typed interfaces, evaluated at absolute simulation time ``t`` (s,
 
 Every model is a pure function of ``t`` and its seed: querying out of order or twice gives the same value
 (the random ones generate their realisation lazily, in fixed-size chunks, from
-``numpy.random.default_rng(seed)``). Pushes (:class:`Push`) are velocity impulses that the simulation loop
-applies through :meth:`fovmpc.vehicle.base.Plant.push`; :class:`PushSchedule` says which fall in a step.
+``numpy.random.default_rng(seed)``). Pushes are part of the world a run happens in
+(:mod:`fovmpc.world.pushes`); they act through :meth:`fovmpc.vehicle.base.Plant.push` and ``place``.
 
 All configuration objects are frozen dataclasses, validated on construction (``ValueError`` naming the field
 and the value).
@@ -19,7 +19,6 @@ and the value).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -30,9 +29,6 @@ from numpy.typing import NDArray
 
 from ..checks import finite_scalar, nonneg, positive, seed, vector
 
-if TYPE_CHECKING:
-    from .base import Plant
-
 __all__ = [
     "AccelerationModel",
     "AccelerationSum",
@@ -42,17 +38,12 @@ __all__ = [
     "ForcePulse",
     "NoAcceleration",
     "NoWind",
-    "Push",
-    "PushSchedule",
     "UniformAcceleration",
     "WindModel",
     "dryden_low_altitude",
 ]
 
 F = NDArray[np.float64]
-
-#: Time tolerance in s when deciding in which step a push falls (absorbs ``k·dt`` round-off).
-TIME_EPS: float = 1e-9
 
 #: Samples generated at a time by the lazily realised random models (fixed, so the realisation does not
 #: depend on the query pattern).
@@ -467,66 +458,3 @@ class AccelerationSum:
         for term in self.terms:
             out += np.asarray(term.acceleration(t), dtype=float)
         return out
-
-
-# ------------------------------------------------------------------------------------------------ pushes
-
-
-@dataclass(frozen=True, eq=False)
-class Push:
-    """An instantaneous push: ``delta_v`` added to the velocity at ``time``.
-
-    Parameters
-    ----------
-    time : float
-        s, ``≥ 0``.
-    delta_v : array_like, shape (3,)
-        Velocity change in m/s, camera frame.
-    """
-
-    time: float
-    delta_v: Any
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "time", nonneg("Push.time", self.time, unit="s"))
-        object.__setattr__(self, "delta_v", vector("Push.delta_v", self.delta_v, 3))
-
-
-@dataclass(frozen=True)
-class PushSchedule:
-    """Pushes in time order; tells the simulation loop which ones fall in a step.
-
-    A step ``[t0, t1)`` owns the pushes with ``t0 − ε ≤ time < t1 − ε`` (``ε`` = :data:`TIME_EPS`, which
-    absorbs the round-off of ``k·dt``); the loop applies them at the start of the step, before
-    :meth:`~fovmpc.vehicle.base.Plant.step`. Every push is therefore applied exactly once over a sequence of
-    contiguous steps.
-
-    Parameters
-    ----------
-    pushes : sequence of Push
-    """
-
-    pushes: tuple[Push, ...] = ()
-
-    def __post_init__(self) -> None:
-        pushes = tuple(self.pushes)
-        for i, p in enumerate(pushes):
-            if not isinstance(p, Push):
-                raise ValueError(f"PushSchedule.pushes[{i}] must be a Push, got {p!r}")
-        object.__setattr__(self, "pushes", tuple(sorted(pushes, key=lambda p: p.time)))
-
-    @classmethod
-    def from_pairs(cls, pairs: Iterable[tuple[float, Sequence[float]]]) -> PushSchedule:
-        """Build from ``(time s, delta_v (3,) m/s)`` pairs."""
-        return cls(tuple(Push(t, dv) for t, dv in pairs))
-
-    def due(self, t0: float, t1: float) -> tuple[Push, ...]:
-        """Pushes owned by the step ``[t0, t1)`` (s), in time order."""
-        return tuple(p for p in self.pushes if t0 - TIME_EPS <= p.time < t1 - TIME_EPS)
-
-    def apply(self, plant: Plant, t0: float, t1: float) -> tuple[Push, ...]:
-        """Apply the pushes of step ``[t0, t1)`` to ``plant`` (via ``plant.push``) and return them."""
-        due = self.due(t0, t1)
-        for p in due:
-            plant.push(p.delta_v)
-        return due

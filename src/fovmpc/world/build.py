@@ -1,0 +1,199 @@
+"""The one builder: a :class:`~fovmpc.world.spec.WorldSpec` and a seed → the objects of a run.
+
+:func:`build_world` returns a :class:`World`: the plant (model, linear or RotorPy, with its disturbances
+attached), the position and IMU sensors, the push schedule, the initial state and the child seeds. Every way
+of running (``fovmpc run``, ``repro``, the Monte Carlo, the real-time simulator node) builds its world here,
+so the same scenario and seed give the same plant, noise, disturbances and pushes everywhere.
+
+Seeds: the run's seed ``s`` is split into four children (:func:`seeds_for`): the initial-state draw, the plant
+(its disturbances; on the model plant its noise and disturbance stream), the position fixes, the IMU.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..config import FieldOfView
+from ..controller import ControllerConfig
+from ..model import POS, VEL
+from ..sensors.models import ImuSensor, PositionSensor
+from .model_plant import ModelPlant, random_initial_state
+from .pushes import PushSchedule
+from .spec import DisturbanceSpec, WorldSpec
+
+F = NDArray[np.float64]
+
+__all__ = ["World", "WorldSeeds", "build_world", "disturbance_models", "initial_state", "seeds_for"]
+
+
+def seeds_for(seed: int, n: int = 4) -> list[int]:
+    """``n`` independent child seeds of ``seed`` (``numpy.random.SeedSequence``; a prefix of ``n + 1``'s)."""
+    return [int(s) for s in np.random.SeedSequence(seed).generate_state(n)]
+
+
+@dataclass(frozen=True)
+class WorldSeeds:
+    """The child seeds of one run (:func:`seeds_for`): initial-state draw, plant, position fixes, IMU."""
+
+    initial: int
+    plant: int
+    position: int
+    imu: int
+
+    @classmethod
+    def of(cls, seed: int) -> WorldSeeds:
+        """The children of the run seed ``seed``."""
+        return cls(*seeds_for(seed, 4))
+
+
+def initial_state(spec: WorldSpec, controller: ControllerConfig, seed: int) -> tuple[F, F]:
+    """The initial position (m) and velocity (m/s) of a run with ``seed``: as given (the reference when no
+    position is given), or drawn (design.md §1) from the run's first child seed when ``initial.random``."""
+    cfg = controller.mpc
+    if spec.initial.random:
+        x0 = random_initial_state(cfg, np.random.default_rng(WorldSeeds.of(seed).initial))
+        return x0[POS] + cfg.reference, x0[VEL]
+    p0 = cfg.reference if spec.initial.position is None else spec.initial.position
+    return np.array(p0, dtype=float), np.array(spec.initial.velocity, dtype=float)
+
+
+def disturbance_models(d: DisturbanceSpec, seed: int, default_period: float) -> tuple[Any, Any]:
+    """The acceleration and wind models of ``d`` (``None`` where there is none).
+
+    Parameters
+    ----------
+    d : DisturbanceSpec
+    seed : int
+        Seeds the uniform draws (``seed``) and the Dryden gusts (``seed + 1``).
+    default_period : float
+        s, the uniform draws' hold time when ``d.uniform_period`` is not given (the MPC model step).
+
+    Returns
+    -------
+    accel : AccelerationModel or None
+    wind : WindModel or None
+        Dryden gusts are swept at the mean wind speed (at least 1 m/s).
+    """
+    from ..vehicle import disturbances as dist
+
+    terms: list[Any] = []
+    if np.any(np.asarray(d.constant_accel) != 0.0):
+        terms.append(dist.ConstantAcceleration(d.constant_accel))
+    if d.uniform_accel > 0:
+        u = float(d.uniform_accel)
+        period = d.uniform_period if d.uniform_period is not None else default_period
+        terms.append(dist.UniformAcceleration((-u,) * 3, (u,) * 3, period, seed))
+    accel = dist.AccelerationSum(tuple(terms)) if terms else None
+    wind_model: Any = None
+    if np.any(np.asarray(d.gust_sigma) > 0.0):
+        airspeed = max(float(np.linalg.norm(d.wind)), 1.0)
+        wind_model = dist.DrydenGust(sigma=d.gust_sigma, length_scale=d.gust_length_scale, airspeed=airspeed,
+                                     seed=seed + 1, mean=d.wind)
+    elif np.any(np.asarray(d.wind) != 0.0):
+        wind_model = dist.ConstantWind(d.wind)
+    return accel, wind_model
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """The objects of one run, built by :func:`build_world`.
+
+    Attributes
+    ----------
+    spec : WorldSpec
+    fov : FieldOfView
+        The controller's field of view (hand pushes aim at it; camera fixes need it).
+    plant : ModelPlant, LinearPlant or RotorPyPlant
+        Reset to the initial state, disturbances attached.
+    position_sensor : PositionSensor or None
+        None on the model plant (it feeds back its noisy state).
+    imu_sensor : ImuSensor or None
+    pushes : PushSchedule
+    initial_position, initial_velocity : ndarray, shape (3,)
+        m and m/s.
+    seeds : WorldSeeds
+    """
+
+    spec: WorldSpec
+    fov: FieldOfView
+    plant: Any
+    position_sensor: PositionSensor | None
+    imu_sensor: ImuSensor | None
+    pushes: PushSchedule
+    initial_position: F
+    initial_velocity: F
+    seeds: WorldSeeds
+
+    def begin_step(self, t: float, dt: float) -> Any:
+        """Apply the pushes of the step ``[t, t + dt)`` and return the plant's state after them."""
+        self.pushes.apply(self.plant, t, dt)
+        return self.plant.state()
+
+    def sense(self, state: Any) -> tuple[Any, Any]:
+        """The position fix (or None) and the IMU reading of ``state`` (vehicle plants)."""
+        if self.position_sensor is None or self.imu_sensor is None:
+            raise ValueError("World.sense: the model plant has no sensors (use plant.sense())")
+        return self.position_sensor.measure(state), self.imu_sensor.measure(state)
+
+
+def build_world(spec: WorldSpec, controller: ControllerConfig, seed: int, realtime: bool = False) -> World:
+    """Build the world of a run.
+
+    Parameters
+    ----------
+    spec : WorldSpec
+    controller : ControllerConfig
+        Its field of view, reference, model step and gravity.
+    seed : int
+        The run's seed (split by :func:`seeds_for`).
+    realtime : bool
+        Build for the real-time simulator node: RotorPy whatever ``spec.plant`` says (the node flies
+        RotorPy), with ``[realtime]``'s physics step, aerodynamics, initial yaw and camera-FOV fixes.
+
+    Raises
+    ------
+    ValueError
+        A bad seed, or ``realtime`` with the model plant's state noise (``noise.state_uniform``).
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    seeds = WorldSeeds.of(int(seed))
+    cfg = controller.mpc
+    p0, v0 = initial_state(spec, controller, int(seed))
+    pushes = PushSchedule(spec.pushes, cfg.fov)
+    n, rt = spec.noise, spec.realtime
+    if realtime and n.state_uniform > 0:
+        raise ValueError(f"noise.state_uniform acts on the model plant only; the simulator node flies RotorPy, "
+                         f"got {n.state_uniform!r}")
+    if spec.plant == "model" and not realtime:
+        x0 = np.zeros(9)
+        x0[POS] = p0 - cfg.reference
+        x0[VEL] = v0
+        plant: Any = ModelPlant(cfg, seeds.plant, noise=n.state_uniform, disturbance=spec.disturbance.uniform_accel,
+                                x0=x0)
+        return World(spec, cfg.fov, plant, None, None, pushes, p0, v0, seeds)
+    accel, wind = disturbance_models(spec.disturbance, seeds.plant, cfg.dt)
+    if spec.plant == "linear" and not realtime:
+        from ..vehicle.linear_plant import LinearPlant
+
+        plant = LinearPlant(disturbance=accel, g=controller.limits.g)
+        plant.reset(p0, v0, 0.0)
+    else:
+        from ..vehicle.rotorpy_plant import RotorPyPlant
+
+        if realtime:
+            plant = RotorPyPlant(wind=wind, disturbance=accel, physics_dt=rt.physics_dt, aero=rt.aero)
+            plant.reset(p0, v0, rt.initial_yaw)
+        else:
+            plant = RotorPyPlant(wind=wind, disturbance=accel)
+            plant.reset(p0, v0, 0.0)
+    fov = cfg.fov if (realtime and rt.camera_fov) else None
+    pos = PositionSensor(std=n.position_std, rate_hz=n.position_rate_hz, dropouts=n.dropouts, seed=seeds.position,
+                         fov=fov)
+    imu = ImuSensor(accel_std=n.accel_std, gyro_std=n.gyro_std, accel_bias=n.accel_bias,
+                    attitude_std=n.attitude_std, seed=seeds.imu)
+    return World(spec, cfg.fov, plant, pos, imu, pushes, p0, v0, seeds)

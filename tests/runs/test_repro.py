@@ -1,0 +1,42 @@
+"""The reproduction against the baseline taken before the layout change (issue 10).
+
+``fixtures/repro30_summary.json`` is ``summary.json`` of ``fovmpc repro --no-rotorpy --runs 30`` run with the
+code before the move. The single runs (Figs. 3–5) and the Monte Carlo of Fig. 2 (30 runs per arm) are rerun
+here and must give the same numbers to the last digit written (the solver's wall-clock block aside). The
+disturbance sweep is left to the by-hand comparison (it is 300 more runs).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from fovmpc.runs.loop import run_scenario
+from fovmpc.runs.montecarlo import run_montecarlo
+from fovmpc.runs.repro import SINGLE_RUNS, _arm_table, _push_metrics
+from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
+
+BASELINE: dict[str, Any] = json.loads((Path(__file__).parent / "fixtures" / "repro30_summary.json").read_text())
+
+
+@pytest.mark.parametrize("key, name", [pytest.param(k, n, marks=pytest.mark.slow) if k == "noisy" else (k, n)
+                                       for k, n in SINGLE_RUNS])
+def test_single_runs_match_the_baseline(key: str, name: str) -> None:
+    sc = load_scenario(SCENARIO_DIR / name)
+    log = run_scenario(sc)
+    row = log.summary()
+    row.pop("solver")
+    row.update(_push_metrics(log, sc))
+    assert row == BASELINE[key]
+
+
+@pytest.mark.slow
+def test_montecarlo_matches_the_baseline() -> None:
+    mc = load_scenario(SCENARIO_DIR / "fig2_montecarlo.toml")
+    runs = BASELINE["montecarlo"]["runs"]
+    table = _arm_table(run_montecarlo(mc, runs, jobs=1))
+    for arm, row in table.items():
+        assert row == BASELINE["montecarlo"][arm], arm
