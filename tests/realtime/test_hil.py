@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 pytest.importorskip("lcm")
@@ -64,23 +65,23 @@ def hil_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 @needs_java
 def test_hil_meets_the_acceptance_criteria(hil_run: dict[str, Any]) -> None:
     s = hil_run["summary"]
-    report = json.dumps({k: v for k, v in s.items() if k != "sim_config"}, indent=1)
-    assert 0.95 * DURATION * 100 <= s["commands"] <= 1.05 * DURATION * 100, report  # ≈ 2000 at 100 Hz
-    assert s["deadline_misses"] < 0.01 * s["commands"], report
-    assert s["latency_ms_p99"] < 20.0, report
-    assert s["violation_steps"] == 0, report
-    assert s["period_jitter_ms_p99"] is not None and s["latency_ms_p50"] is not None
-    assert s["controller_exit_status"] == 0 and s["sim_exit_status"] == 0, report
-    assert Path(s["log"]).is_file()
-    for key in ("commands", "deadline_misses", "period_jitter_ms_p99", "latency_ms_p50", "latency_ms_p99",
-                "violation_steps", "log"):
-        assert key in s
+    rt = s["realtime"]
+    report = json.dumps({k: v for k, v in rt.items() if k != "messages"}, indent=1)
+    assert 0.95 * DURATION * 100 <= rt["commands"] <= 1.05 * DURATION * 100, report  # ≈ 2000 at 100 Hz
+    assert rt["deadline_misses"] < 0.01 * rt["commands"], report
+    assert rt["latency_ms_p99"] < 20.0, report
+    assert s["violation_steps"] == 0 and rt["sim_violation_steps"] == 0, report
+    assert rt["period_jitter_ms_p99"] is not None and rt["latency_ms_p50"] is not None
+    assert rt["controller_exit_status"] == 0 and rt["sim_exit_status"] == 0, report
+    assert Path(rt["log"]).is_file()
+    for key in ("commands", "deadline_misses", "period_jitter_ms_p99", "latency_ms_p50", "latency_ms_p99", "log"):
+        assert key in rt
 
 
 @pytest.mark.slow
 @needs_java
 def test_hil_leaves_no_process_behind(hil_run: dict[str, Any]) -> None:
-    port = hil_run["summary"]["port"]
+    port = hil_run["summary"]["realtime"]["port"]
     assert isinstance(port, int)
     assert _processes_mentioning(f"127.0.0.1:{port}") == []  # the nodes' --lcm URL
     assert _processes_mentioning(f"TCPService {port}") == []
@@ -90,11 +91,11 @@ def test_hil_leaves_no_process_behind(hil_run: dict[str, Any]) -> None:
 @pytest.mark.slow
 @needs_java
 def test_replay_reproduces_the_commands(hil_run: dict[str, Any], tmp_path: Path) -> None:
-    log = hil_run["summary"]["log"]
+    log = hil_run["summary"]["realtime"]["log"]
     proc = _fovmpc("replay", log, "--out", str(tmp_path), "--tol", "1e-9", timeout=120)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     report = json.loads((tmp_path / "replay.json").read_text())
-    assert report["compared"] == hil_run["summary"]["commands"]
+    assert report["compared"] == hil_run["summary"]["realtime"]["commands"]
     assert report["max_abs_diff_command"] <= 1e-9
     (session,) = report["sessions"]
     assert session["missing_fixes"] == session["missing_imu"] == session["missing_commands"] == 0
@@ -108,10 +109,39 @@ def test_replay_detects_a_different_controller(hil_run: dict[str, Any], tmp_path
     """The comparison is not vacuous: another configuration gives other commands."""
     cfg = tmp_path / "other.toml"
     cfg.write_text("[controller.mpc]\nmu_x = 20.0\n")
-    proc = _fovmpc("replay", hil_run["summary"]["log"], "--out", str(tmp_path), "--config", str(cfg),
+    proc = _fovmpc("replay", hil_run["summary"]["realtime"]["log"], "--out", str(tmp_path), "--config", str(cfg),
                    "--tol", "1e-9", timeout=120)
     assert proc.returncode == 1, proc.stderr + proc.stdout
     assert json.loads((tmp_path / "replay.json").read_text())["max_abs_diff_command"] > 1e-6
+
+
+@pytest.mark.slow
+@needs_java
+def test_hil_performs_the_scenarios_hand_pushes(tmp_path: Path) -> None:
+    """``fovmpc hil --scenario scenarios/rotorpy_push.toml``: the first hand push (at 5 s, carried for 3 s to
+    0.07 m from the +x face, released moving out at 0.09 m/s) happens in real time, and the summary has the
+    keys of ``fovmpc run``'s summary of the same scenario."""
+    from fovmpc.runs.scenario import SCENARIO_DIR
+
+    proc = _fovmpc("hil", "--scenario", str(SCENARIO_DIR / "rotorpy_push.toml"), "--duration", "10",
+                   "--out", str(tmp_path), timeout=300)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["scenario"] == "rotorpy_push" and s["plant"] == "rotorpy"
+    rec = read_log(tmp_path / "hil.lcmlog")
+    from fovmpc import FieldOfView
+
+    fov = FieldOfView()
+    carried = [t for t in rec.truth if 5.0 <= t.sim_time <= 8.0]
+    assert carried, "the simulator did not reach the push"
+    x = np.array([t.position[0] for t in carried])
+    assert x[-1] - x[0] > 2.0  # carried toward the +x face
+    released = [t for t in rec.truth if 7.95 <= t.sim_time <= 8.2]
+    assert min(fov.margin(np.array(t.position)) for t in released) < 0.09  # left near the face
+    assert s["min_margin_m"] < 0.09 and s["realtime"]["sim_steps"] > 900
+    offline = {"scenario", "plant", "steps", "violation_steps", "failed_solves", "fallbacks", "safe_mode_steps",
+               "min_margin_m", "max_barrier", "iterations_median", "iterations_max", "excursions", "solver"}
+    assert set(s) - {"realtime"} == offline
 
 
 @pytest.mark.slow

@@ -17,7 +17,7 @@ from fovmpc.realtime.fovmpc_lcm import (  # noqa: E402
     position_fix_t,
     sim_truth_t,
 )
-from fovmpc.realtime.logs import LogRecorder, read_log, summarize  # noqa: E402
+from fovmpc.realtime.logs import LogRecorder, read_log, run_log, summarize  # noqa: E402
 
 
 def _write(path: Path) -> None:
@@ -42,6 +42,7 @@ def _write(path: Path) -> None:
         rec(m.CHANNEL_COMMAND, cmd.encode())
         tel = controller_telemetry_t()
         tel.session, tel.tick, tel.fix_utime = 7, k, fix.utime
+        tel.tick_utime = fix.utime + 5000
         tel.deadline_misses = 1 if k >= 90 else 0
         rec(m.CHANNEL_TELEMETRY, tel.encode())
     rec("SOMETHING_ELSE", b"xyz")
@@ -55,16 +56,38 @@ def test_summary_of_a_synthetic_log(tmp_path: Path) -> None:
     assert rec.counts["SOMETHING_ELSE"] == 1
     assert rec.sessions() == [7]
     s = summarize(rec)
-    assert s["commands"] == 100 and s["ticks"] == 100
-    assert s["deadline_misses"] == 1
-    assert s["violation_steps"] == 1
-    assert s["latency_ms_p50"] == pytest.approx(3.0)
-    assert s["latency_ms_p99"] == pytest.approx(13.0)
+    rt = s["realtime"]
+    assert rt["commands"] == 100 and rt["ticks"] == 100 and s["steps"] == 100
+    assert rt["deadline_misses"] == 1
+    assert s["violation_steps"] == 1 and rt["sim_violation_steps"] == 1
+    assert s["min_margin_m"] < 0 and s["excursions"][0]["exit_s"] == pytest.approx(0.50)  # tick 49 flew to it
+    assert rt["latency_ms_p50"] == pytest.approx(3.0)
+    assert rt["latency_ms_p99"] == pytest.approx(13.0)
     # a 13 ms late command after an on-time one and before one: |Δt − T| = 10 ms around it
     lateness = np.array([10.0 if (k % 10 == 0) else 0.0 for k in range(100)])
     diffs = np.abs(np.diff(lateness))
-    assert s["period_jitter_ms_p99"] == pytest.approx(float(np.percentile(diffs, 99)))
-    assert s["fixes"] == s["fixes_used"] == 100
+    assert rt["period_jitter_ms_p99"] == pytest.approx(float(np.percentile(diffs, 99)))
+    assert rt["fixes"] == rt["fixes_used"] == 100
+
+
+def test_the_recording_is_a_run_log_with_the_run_summary_keys(tmp_path: Path) -> None:
+    """``fovmpc hil`` and ``fovmpc run`` name the same numbers the same way: the recording becomes a RunLog."""
+    from fovmpc.runs.log import RunLog
+    from fovmpc.runs.loop import run_scenario
+    from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
+
+    path = tmp_path / "x.lcmlog"
+    _write(path)
+    log = run_log(read_log(path))
+    assert isinstance(log, RunLog) and log.steps == 100
+    np.testing.assert_allclose(log.time[1] - log.time[0], 0.01)
+    np.testing.assert_array_equal(log.measured[3], [0.0, 0.0, 17.0])
+    assert log.info.plant == "rotorpy" and log.info.control_dt == pytest.approx(0.01)
+    log.save(tmp_path / "hil.npz")
+    assert RunLog.load(tmp_path / "hil.npz").summary()["violation_steps"] == 1
+    offline = run_scenario(load_scenario(SCENARIO_DIR / "fig5_noisy.toml", {"duration": 0.1, "pushes": []}))  # estimator on
+    hil = summarize(read_log(path))
+    assert set(hil) - {"realtime"} == set(offline.summary())
 
 
 def test_read_log_errors(tmp_path: Path) -> None:

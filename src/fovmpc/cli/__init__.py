@@ -1,7 +1,8 @@
 """The ``fovmpc`` command. The only module (with :mod:`fovmpc.plots`) that parses arguments.
 
-Each sub-command lives in the module that owns its part of the data flow; this file only declares the
-table. A module listed here provides ``add_arguments(parser)`` and ``run(args) -> int``.
+One module per command (``fovmpc.cli.<command>``, bench's in :mod:`fovmpc.bench`): it parses the
+arguments and calls the library; this file only declares the table. A module listed here provides
+``add_arguments(parser)`` and ``run(args) -> int``.
 """
 
 from __future__ import annotations
@@ -15,11 +16,11 @@ from collections.abc import Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("fovmpc.cli.simulate", "the Sec. IV simulation on the linear model (Fig. 3)"),
     "run": ("fovmpc.cli.run", "run one scenario file"),
-    "repro": ("fovmpc.runs.repro", "reproduce the paper: every run, figures, summary.json, report.md"),
+    "repro": ("fovmpc.cli.repro", "reproduce the paper: every run, figures, summary.json, report.md"),
     "bench": ("fovmpc.bench", "benchmark the solver against OSQP, DAQP and cvxpy + Clarabel"),
-    "node": ("fovmpc.realtime.nodes", "run a controller or simulator node over LCM"),
-    "hil": ("fovmpc.realtime.hil", "controller and RotorPy simulator as separate processes over LCM"),
-    "replay": ("fovmpc.realtime.replay", "re-run the controller on a recorded LCM log"),
+    "node": ("fovmpc.cli.node", "run a controller or simulator node over LCM"),
+    "hil": ("fovmpc.cli.hil", "controller and RotorPy simulator as separate processes over LCM"),
+    "replay": ("fovmpc.cli.replay", "re-run the controller on a recorded LCM log"),
 }
 
 

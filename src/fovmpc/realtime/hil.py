@@ -9,7 +9,11 @@ One run:
    ``FOVMPC_CONFIG`` once warmed up; then the simulator node starts (``python -m fovmpc node sim``).
 4. ``--duration`` seconds after the first command, the controller and then the simulator are stopped
    (SIGINT, escalating to SIGTERM and SIGKILL of their process groups), then the TCP service.
-5. ``DIR/summary.json`` is written from the log (:func:`~fovmpc.realtime.logs.summarize`).
+5. ``DIR/summary.json`` is written from the log (:func:`~fovmpc.realtime.logs.summarize`): the keys of
+   ``fovmpc run``'s summary for the same scenario, plus the real-time numbers under ``realtime``.
+
+The simulator flies the scenario file's world (``--scenario``, default ``scenarios/hil.toml``; its hand
+pushes, impulses, wind, gusts and sensor models as in ``fovmpc run``), copied to ``DIR/scenario.toml``.
 
 Every child runs in its own process group and dies with this process (``PR_SET_PDEATHSIG``); everything is
 stopped in ``finally`` blocks, on errors and on SIGINT/SIGTERM too.
@@ -17,28 +21,29 @@ stopped in ``finally`` blocks, on errors and on SIGINT/SIGTERM too.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import signal
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from types import FrameType, TracebackType
+from types import TracebackType
 from typing import Any
 
+from ..runs.scenario import SCENARIO_DIR, load_scenario
 from . import messages as msgs
 from .fovmpc_lcm import attitude_command_t, controller_telemetry_t
 from .logs import LogRecorder, read_log, summarize
 from .procs import Child, spawn
-from .settings import SimConfig, read_text, sim_config_from_text
-from .transport import Bus, JavaMissing, LcmError, TcpService, TcpServiceError, find_java
+from .settings import controller_config_from_text, read_text
+from .transport import Bus, JavaMissing, LcmError, TcpService, find_java
 
-__all__ = ["HilError", "HilSession", "add_arguments", "run", "run_hil"]
+__all__ = ["DEFAULT_SCENARIO", "HilError", "HilSession", "run_hil"]
 
 LOG_NAME = "hil.lcmlog"
 SUMMARY_NAME = "summary.json"
+#: The simulator's scenario when none is given.
+DEFAULT_SCENARIO = SCENARIO_DIR / "hil.toml"
 
 
 class HilError(RuntimeError):
@@ -77,9 +82,8 @@ class HilSession:
     port : int, optional
         TCP service port (default: a free one).
     scenario : path, optional
-        Simulator settings: a scenario file (:mod:`fovmpc.runs.scenario`) or a file with a ``[hil]`` table
-        (:func:`~fovmpc.realtime.settings.sim_config_from_text`); default: ``SimConfig()``, written to
-        ``DIR/scenario.toml``.
+        The simulator's scenario file (:mod:`fovmpc.runs.scenario`, with an optional ``[realtime]`` table);
+        default :data:`DEFAULT_SCENARIO`. Copied to ``DIR/scenario.toml``.
     config : path, optional
         Controller settings file (its ``[controller]`` table); default: ``scenario`` (a scenario's
         ``[controller]`` table), else the defaults.
@@ -93,18 +97,15 @@ class HilSession:
         self.out = Path(out_dir)
         self.port = port
         self.python = python
+        source = Path(scenario) if scenario is not None else DEFAULT_SCENARIO
+        read_text(source)  # a missing file is named before anything starts
+        self.scenario = load_scenario(source)  # fail early, FILE:LINE: field
+        self.scenario_source = source
+        self.scenario_path = self.out / "scenario.toml"
         if config is None:
-            config = scenario
-        self.config_path = None if config is None else Path(config)
-        if self.config_path is not None:
-            from .settings import controller_config_from_text
-
-            controller_config_from_text(read_text(self.config_path), str(self.config_path))  # fail early
-        self.scenario_path = None if scenario is None else Path(scenario)
-        if self.scenario_path is not None:
-            self.sim_config = sim_config_from_text(read_text(self.scenario_path), str(self.scenario_path))
-        else:
-            self.sim_config = SimConfig()
+            config = source
+        self.config_path = Path(config)
+        controller_config_from_text(read_text(self.config_path), str(self.config_path))  # fail early
         self.service: TcpService | None = None
         self.bus: Bus | None = None
         self.recorder: LogRecorder | None = None
@@ -125,9 +126,7 @@ class HilSession:
     def start(self) -> HilSession:
         """Start the TCP service and the recorder."""
         self.out.mkdir(parents=True, exist_ok=True)
-        if self.scenario_path is None:
-            self.scenario_path = self.out / "scenario.toml"
-            self.scenario_path.write_text(self.sim_config.to_toml(), encoding="utf-8")
+        self.scenario_path.write_text(read_text(self.scenario_source), encoding="utf-8")
         if find_java() is None:
             raise JavaMissing("java not found: LCM's TCP service needs a Java runtime (e.g. run .ci/java.sh)")
         self.service = TcpService(self.port, log_path=self.out / "tcpservice.log").start()
@@ -137,7 +136,8 @@ class HilSession:
         return self
 
     def _on_message(self, channel: str, data: bytes) -> None:
-        assert self.recorder is not None
+        if self.recorder is None:
+            return
         self.recorder(channel, data)
         if channel == msgs.CHANNEL_COMMAND:
             self.last_command = attitude_command_t.decode(data)
@@ -189,21 +189,20 @@ class HilSession:
     @property
     def url(self) -> str:
         """The TCP service's URL."""
-        assert self.service is not None, "session not started"
+        if self.service is None:
+            raise HilError("the session is not started (use it as a context manager or call start())")
         return self.service.url
 
     def start_controller(self, extra: list[str] | None = None) -> Child:
         """Start the controller node (its output appends to ``DIR/controller.log``)."""
-        argv = [self.python, "-m", "fovmpc", "node", "controller", "--lcm", self.url]
-        if self.config_path is not None:
-            argv += ["--config", str(self.config_path)]
+        argv = [self.python, "-m", "fovmpc", "node", "controller", "--lcm", self.url,
+                "--config", str(self.config_path)]
         self.controller = spawn(argv + (extra or []), log_path=self.out / "controller.log", env=_child_env(),
                                 name="controller")
         return self.controller
 
     def start_sim(self, extra: list[str] | None = None) -> Child:
         """Start the simulator node (its output appends to ``DIR/sim.log``)."""
-        assert self.scenario_path is not None
         argv = [self.python, "-m", "fovmpc", "node", "sim", "--lcm", self.url, "--scenario", str(self.scenario_path)]
         self.sim = spawn(argv + (extra or []), log_path=self.out / "sim.log", env=_child_env(), name="sim")
         return self.sim
@@ -245,7 +244,8 @@ class HilSession:
         HilError
             A node or the service died.
         """
-        assert self.bus is not None
+        if self.bus is None:
+            raise HilError("the session is not started (use it as a context manager or call start())")
         end = time.monotonic() + seconds
         next_check = 0.0
         while True:
@@ -265,94 +265,48 @@ class HilSession:
             raise HilError(f"timed out after {timeout_s:g} s waiting for {what}")
 
 
-def run_hil(duration_s: float, out_dir: str | os.PathLike[str], port: int | None = None,
+def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int | None = None,
             scenario: str | os.PathLike[str] | None = None, config: str | os.PathLike[str] | None = None,
             ready_timeout_s: float = 180.0) -> dict[str, Any]:
     """One HIL run (see the module docstring); returns the summary (also written to ``DIR/summary.json``).
 
     Parameters
     ----------
-    duration_s : float
-        s of control, counted from the first command.
+    duration_s : float, optional
+        s of control, counted from the first command; default: the scenario's ``duration``.
     out_dir : path
     port : int, optional
     scenario, config : path, optional
     ready_timeout_s : float
         s to wait for the controller to announce itself (a cold numba cache compiles first).
     """
-    if not duration_s > 0:
+    if duration_s is not None and not duration_s > 0:
         raise ValueError(f"--duration must be positive, got {duration_s!r}")
     out = Path(out_dir)
     started = time.monotonic()
-    with HilSession(out, port=port, scenario=scenario, config=config) as s:
+    session = HilSession(out, port=port, scenario=scenario, config=config)
+    duration = session.scenario.duration if duration_s is None else float(duration_s)
+    with session as s:
         s.start_controller()
         s.wait_for(lambda: s.config_seen > 0, ready_timeout_s, "the controller node")
         s.start_sim()
         s.wait_for(lambda: s.first_command_at is not None, 60.0, "the first command")
-        assert s.first_command_at is not None
-        s.pump_for(duration_s - (time.monotonic() - s.first_command_at))
+        first = s.first_command_at if s.first_command_at is not None else time.monotonic()
+        s.pump_for(duration - (time.monotonic() - first))
         ctl_status = s.stop_controller()
         sim_status = s.stop_sim()
         port_used = s.service.port if s.service is not None else None
-    summary = summarize(read_log(s.log_path))
-    summary.update(
+    summary = summarize(read_log(s.log_path), s.scenario)
+    summary["realtime"].update(
         {
             "log": str(s.log_path.resolve()),
-            "duration_s": float(duration_s),
+            "scenario_file": str(s.scenario_source),
+            "duration_s": duration,
             "wall_time_s": time.monotonic() - started,
             "port": port_used,
             "controller_exit_status": ctl_status,
             "sim_exit_status": sim_status,
-            "sim_config": s.sim_config.to_dict(),
         }
     )
     (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     return summary
-
-
-# ---------------------------------------------------------------------------------------------- CLI
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The ``hil`` sub-command's arguments."""
-    parser.add_argument("--duration", type=float, default=20.0, metavar="S", help="seconds of control (default 20)")
-    parser.add_argument("--out", required=True, metavar="DIR", help="output directory (log, summary.json)")
-    parser.add_argument("--port", type=int, metavar="P", help="TCP service port on 127.0.0.1 (default: a free one)")
-    parser.add_argument("--scenario", metavar="FILE",
-                        help="scenario file (or a TOML file with a [hil] table) for the simulator; "
-                             "its [controller] table configures the controller unless --config is given")
-    parser.add_argument("--config", metavar="FILE", help="controller settings (TOML, [controller] table)")
-
-
-def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt
-
-
-def run(args: argparse.Namespace) -> int:
-    """``fovmpc hil``: run, print the headline figures, 0 on success."""
-    from ..cli import CliError
-
-    if args.port is not None and not 0 < args.port < 65536:
-        raise ValueError(f"--port must be in 1..65535, got {args.port!r}")
-    if find_java() is None:
-        raise CliError("java not found: LCM's TCP service needs a Java runtime (install a JRE, e.g. .ci/java.sh)")
-    previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM unwinds through the finally blocks
-    try:
-        summary = run_hil(args.duration, args.out, port=args.port, scenario=args.scenario, config=args.config)
-    except (HilError, JavaMissing, LcmError, TcpServiceError) as exc:
-        raise CliError(str(exc)) from None
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-    def f(v: Any, fmt: str = ".2f") -> str:
-        return "n/a" if v is None else format(v, fmt)
-
-    print(
-        f"commands {summary['commands']}, deadline misses {summary['deadline_misses']}, "
-        f"period jitter p99 {f(summary['period_jitter_ms_p99'])} ms, "
-        f"latency p50 {f(summary['latency_ms_p50'])} ms / p99 {f(summary['latency_ms_p99'])} ms, "
-        f"violation steps {summary['violation_steps']}"
-    )
-    print(f"log: {summary['log']}")
-    print(f"summary: {Path(args.out) / SUMMARY_NAME}")
-    return 0

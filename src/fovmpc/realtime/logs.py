@@ -1,9 +1,30 @@
-"""LCM logs of this package: an in-process recorder, a reader, and the timing and safety summary.
+"""LCM logs of this package: an in-process recorder, a reader, the run record and the summary.
 
 The recorder (:class:`LogRecorder`) writes every message it receives to an LCM event log
 (:class:`lcm.EventLog`), stamped with the receive time in µs of the host's monotonic clock (the time base
-of every ``utime`` in the messages). :func:`read_log` decodes such a log; :func:`summarize` computes what
-``fovmpc hil`` reports.
+of every ``utime`` in the messages). :func:`read_log` decodes such a log; :func:`run_log` turns it into the
+same :class:`~fovmpc.runs.log.RunLog` the offline runs write (one row per controller tick, built from the
+truth, fix, command and telemetry channels); :func:`summarize` is ``RunLog.summary()`` (the keys of
+``fovmpc run``, documented in :mod:`fovmpc.runs.log`) plus the real-time-only numbers under ``realtime``:
+
+================================ ==========================================================================
+``realtime`` key                 meaning
+================================ ==========================================================================
+``commands``, ``ticks``          commands and telemetry messages recorded
+``controller_sessions``          controller processes seen (a restart is a new session)
+``deadline_misses``              the controller's own count, summed over sessions
+``deadline_miss_fraction``       ``deadline_misses / ticks``
+``period_jitter_ms_p99``/``max`` ``|Δt − T|`` between consecutive ticks' command publications, ms
+``latency_ms_p50``/``p99``/``max`` fix time stamp → command published, ms
+``fix_transport_ms_p99``         fix time stamp → received by the controller, ms
+``release_delay_ms_p99``         controller tick release → start, ms
+``step_time_ms_p99``             ``Controller.step`` wall time, ms
+``sim_steps``                    simulator steps (truth messages)
+``sim_violation_steps``          simulator steps whose true position is not strictly inside
+``sim_deadline_misses``          the simulator's own count
+``fixes``, ``fixes_used``        fixes recorded, and those the controller consumed
+``imu_samples``, ``messages``    IMU samples; events per channel
+================================ ==========================================================================
 """
 
 from __future__ import annotations
@@ -16,7 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from ..config import FieldOfView, MPCConfig
+from ..constraints import barrier_value, fov_constraints, input_constraints
+from ..model import NX, POS, VEL
+from ..runs.log import RunInfo, RunLog
+from ..runs.scenario import Scenario
 from . import messages as msgs
 from .fovmpc_lcm import (
     attitude_command_t,
@@ -27,7 +51,7 @@ from .fovmpc_lcm import (
     sim_truth_t,
 )
 
-__all__ = ["LogRecorder", "Recording", "read_log", "summarize"]
+__all__ = ["LogRecorder", "Recording", "read_log", "run_log", "summarize"]
 
 
 class LogRecorder:
@@ -152,26 +176,95 @@ def _pct(values: list[float] | np.ndarray, q: float) -> float | None:
     return None if a.size == 0 else float(np.percentile(a, q))
 
 
-def summarize(rec: Recording, fov: FieldOfView | None = None) -> dict[str, Any]:
-    """Timing and safety figures of a recording (all controller sessions together).
+def _controller_config(rec: Recording) -> Any:
+    """The controller's configuration as logged on ``FOVMPC_CONFIG`` (none logged: the defaults)."""
+    from .settings import controller_config_from_text
+
+    return controller_config_from_text(rec.configs[-1].toml if rec.configs else "", "logged config")
+
+
+def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
+    """The recording as a :class:`~fovmpc.runs.log.RunLog`: one row per controller tick (all sessions, in
+    log order).
+
+    Each tick's true state is the newest simulator truth at or before the tick's release; ``margin_m`` and
+    ``barrier`` use the next truth after it (the state the command flew to), as offline. ``measured`` is the
+    fix the tick consumed, ``command`` the tick's recorded command (NaN when lost), ``mpc_state`` NaN (not
+    recorded). The metadata comes from the logged controller configuration; the scenario's name, seed and
+    push times from ``scenario`` (the simulator's; default: name ``"hil"``, seed 0, no pushes). The plant is
+    ``"rotorpy"``: the simulator node flies RotorPy.
+
+    Raises
+    ------
+    ValueError
+        The recording has no telemetry or no truth.
+    """
+    if not rec.telemetry or not rec.truth:
+        raise ValueError("the recording needs controller telemetry and simulator truth to make a run log")
+    cfg = _controller_config(rec)
+    m = cfg.mpc
+    tele = list(rec.telemetry)
+    n = len(tele)
+    truth = sorted(rec.truth, key=lambda t: t.utime)
+    tu = np.array([t.utime for t in truth], dtype=np.int64)
+    tp = np.array([t.position for t in truth], dtype=float).reshape(-1, 3)
+    tv = np.array([t.velocity for t in truth], dtype=float).reshape(-1, 3)
+    ticks = np.array([t.tick_utime for t in tele], dtype=np.int64)
+    now = np.clip(np.searchsorted(tu, ticks, side="right") - 1, 0, tu.size - 1)
+    after = np.clip(now + 1, 0, tu.size - 1)
+    commands = {(c.session, c.tick): c for c in rec.commands}
+    measured = np.full((n, 3), np.nan)
+    command = np.full((n, 4), np.nan)
+    for k, t in enumerate(tele):
+        fix = rec.fixes.get(t.fix_utime) if t.fix_utime else None
+        if fix is not None:
+            measured[k] = fix.position
+        c = commands.get((t.session, t.tick))
+        if c is not None:
+            command[k] = (c.roll, c.pitch, c.yaw_rate, c.thrust)
+    u = np.array([t.u for t in tele], dtype=float).reshape(-1, 3)
+    dist = np.array([t.disturbance for t in tele], dtype=float).reshape(-1, NX)
+    x_after = np.zeros((n, NX))
+    x_after[:, POS] = tp[after] - m.reference
+    f_x, b_x = fov_constraints(m.fov, m.reference)
+    f_u, b_u = input_constraints(m.u_min, m.u_max)
+    info = RunInfo(fov=m.fov, control_dt=cfg.period_s, model_dt=m.dt, estimator=cfg.use_estimator,
+                   plant="rotorpy", scenario="hil" if scenario is None else scenario.name,
+                   seed=0 if scenario is None else scenario.seed)
+    return RunLog(
+        time=(ticks - ticks[0]) * 1e-6,
+        true_position=tp[now],
+        true_velocity=tv[now],
+        measured=measured,
+        estimate_position=np.array([t.position_estimate for t in tele], dtype=float).reshape(-1, 3),
+        estimate_velocity=np.array([t.velocity_estimate for t in tele], dtype=float).reshape(-1, 3),
+        mpc_state=np.full((n, NX), np.nan),
+        input=u,
+        command=command,
+        disturbance_estimate=dist[:, VEL] / m.dt,
+        status=np.array([t.solver_status for t in tele], dtype=np.int64),
+        iterations=np.array([t.iterations for t in tele], dtype=np.int64),
+        solve_time_s=np.array([t.solve_time_us for t in tele], dtype=float) * 1e-6,
+        barrier=np.asarray(barrier_value(x_after, u, f_x, b_x, f_u, b_u, m.mu_x, m.mu_u), dtype=float),
+        fallback=np.array([bool(t.fallback) for t in tele], dtype=bool),
+        safe_mode=np.array([bool(t.safe_mode) for t in tele], dtype=bool),
+        margin_m=np.asarray(m.fov.margin(tp[after]), dtype=float),
+        info=info,
+        events=() if scenario is None else tuple(p.time for p in scenario.pushes),
+    )
+
+
+def summarize(rec: Recording, scenario: Scenario | None = None) -> dict[str, Any]:
+    """``run_log(rec, scenario).summary()`` plus the real-time numbers under ``realtime`` (module docstring).
 
     Parameters
     ----------
     rec : Recording
-    fov : FieldOfView, optional
-        For ``violation_steps``; default ``MPCConfig().fov``.
-
-    Returns
-    -------
-    dict
-        ``commands``; ``ticks`` (telemetry messages); ``deadline_misses`` (the controller's count, summed
-        over sessions); ``period_jitter_ms_p99`` (99th percentile of ``|Δt − T|`` between the publication
-        times of consecutive ticks' commands, ms); ``latency_ms_p50``, ``latency_ms_p99`` (fix time stamp →
-        command published, ms, over commands with a fix); ``violation_steps`` (simulator steps whose true
-        position is not strictly inside ``fov``); and further details (safe-mode ticks, solver failures,
-        solve and step times, the simulator's own deadline misses, message counts).
+    scenario : Scenario, optional
+        The simulator's scenario (for the run's metadata).
     """
-    fov = fov if fov is not None else MPCConfig().fov
+    log = run_log(rec, scenario)
+    fov = log.info.fov
     rate = rec.configs[-1].rate_hz if rec.configs else 100.0
     period_us = 1e6 / rate
     misses = 0
@@ -192,17 +285,14 @@ def summarize(rec: Recording, fov: FieldOfView | None = None) -> dict[str, Any]:
             if b.tick == a.tick + 1:
                 jitter.append(abs((b.utime - a.utime) - period_us) * 1e-3)
     positions = np.array([t.position for t in rec.truth], dtype=float).reshape(-1, 3)
-    inside = np.asarray(fov.contains(positions), dtype=bool) if positions.size else np.zeros(0, dtype=bool)
-    margins = np.asarray(fov.margin(positions), dtype=float) if positions.size else np.zeros(0)
-    statuses = np.array([t.solver_status for t in rec.telemetry], dtype=int)
-    solved = statuses[statuses >= 0]
+    inside = np.asarray(fov.contains(positions), dtype=bool)
     used_fixes = {t.fix_utime for t in rec.telemetry if t.fix_utime}
-    return {
+    realtime = {
         "commands": len(rec.commands),
         "ticks": len(rec.telemetry),
         "controller_sessions": len(rec.sessions()),
         "deadline_misses": int(misses),
-        "deadline_miss_fraction": (misses / len(rec.telemetry)) if rec.telemetry else None,
+        "deadline_miss_fraction": misses / len(rec.telemetry),
         "period_jitter_ms_p99": _pct(jitter, 99),
         "period_jitter_ms_max": max(jitter) if jitter else None,
         "latency_ms_p50": _pct(latency, 50),
@@ -213,17 +303,12 @@ def summarize(rec: Recording, fov: FieldOfView | None = None) -> dict[str, Any]:
         ),
         "release_delay_ms_p99": _pct([t.release_delay_us * 1e-3 for t in rec.telemetry], 99),
         "step_time_ms_p99": _pct([t.step_time_us * 1e-3 for t in rec.telemetry], 99),
-        "solve_time_ms_p50": _pct([t.solve_time_us * 1e-3 for t in rec.telemetry if t.solver_status >= 0], 50),
-        "solve_time_ms_p99": _pct([t.solve_time_us * 1e-3 for t in rec.telemetry if t.solver_status >= 0], 99),
-        "solver_not_solved": int((solved != 0).sum()),
-        "fallbacks": int(sum(bool(t.fallback) for t in rec.telemetry)),
-        "safe_mode_ticks": int(sum(bool(t.safe_mode) for t in rec.telemetry)),
-        "violation_steps": int((~inside).sum()),
         "sim_steps": len(rec.truth),
-        "min_fov_margin_m": float(margins.min()) if margins.size else None,
+        "sim_violation_steps": int((~inside).sum()),
         "sim_deadline_misses": int(max((t.deadline_misses for t in rec.truth), default=0)),
         "fixes": len(rec.fixes),
         "fixes_used": len(used_fixes & set(rec.fixes)),
         "imu_samples": len(rec.imus),
         "messages": dict(sorted(rec.counts.items())),
     }
+    return {**log.summary(), "realtime": realtime}

@@ -1,9 +1,15 @@
 """The RotorPy simulator as an LCM node, paced in real time.
 
-Step ``k`` is released at ``t0 + k·T`` on the monotonic clock (absolute deadlines); simulated time is
-``k·T``, so simulated and wall time never drift apart. At each release:
+The node flies the world of a scenario file — the same file ``fovmpc run`` reads, built by the same
+builder (:func:`fovmpc.world.build.build_world`, with the ``[realtime]`` table's physics step, rate,
+aerodynamics and camera-FOV fixes): the same plant disturbances, sensor models, seeds and pushes (impulses
+and hand pushes) as offline.
 
-1. the plant's state at ``k·T`` (computed during step ``k − 1``) is measured and the fix and IMU sample are
+Step ``k`` is released at ``t0 + k·T`` on the monotonic clock (absolute deadlines); simulated time is
+``k·T``, so simulated and wall time never drift apart. At each release, as in the offline loop
+(:func:`fovmpc.runs.loop.vehicle_step`):
+
+1. the pushes of ``[k·T, (k+1)·T)`` act on the plant; its state is measured and the fix and IMU sample are
    published at once, stamped ``t0 + k·T`` (their measurement instant);
 2. the newest command received so far is latched (before the first one: level attitude, hover thrust);
    the true state is published on ``FOVMPC_TRUTH``;
@@ -22,18 +28,16 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 
-from ..config import FieldOfView, MPCConfig
-from ..sensors.models import ImuSensor, PositionSensor
-from ..vehicle.disturbances import PushSchedule
+from ..runs.scenario import Scenario
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
+from ..world.build import World, build_world
 from . import messages as msgs
 from .clock import Ticker
 from .fovmpc_lcm import attitude_command_t, sim_truth_t
-from .settings import SimConfig
 from .transport import Bus
 
-__all__ = ["SimNode", "SimNodeStats", "build_plant"]
+__all__ = ["SimNode", "SimNodeStats", "build_sim_world"]
 
 
 @dataclass(frozen=True)
@@ -66,27 +70,9 @@ class SimNodeStats:
                 raise ValueError(f"SimNodeStats.{name} must be ≥ 0, got {getattr(self, name)!r}")
 
 
-def _seeds(cfg: SimConfig) -> tuple[int, int, int]:
-    """Plant, fix and IMU seeds: the child seeds ``fovmpc run`` uses for the same master seed."""
-    from ..runs.loop import seeds_for
-
-    _, s_plant, s_pos, s_imu = seeds_for(cfg.seed, 4)
-    return s_plant, s_pos, s_imu
-
-
-def build_plant(cfg: SimConfig):  # type: ignore[no-untyped-def]  # -> RotorPyPlant
-    """The RotorPy plant of ``cfg`` with its disturbances (as ``fovmpc run`` builds them), reset to the
-    initial state."""
-    from ..runs.loop import disturbance_models
-    from ..vehicle.rotorpy_plant import RotorPyPlant
-
-    accel, wind = disturbance_models(
-        _seeds(cfg)[0], cfg.constant_accel, cfg.disturbance, cfg.disturbance_period, cfg.wind, cfg.gust_sigma,
-        cfg.gust_length_scale,
-    )
-    plant = RotorPyPlant(wind=wind, disturbance=accel, physics_dt=cfg.physics_dt, aero=cfg.aero)
-    plant.reset(cfg.initial_position, cfg.initial_velocity, cfg.initial_yaw)
-    return plant
+def build_sim_world(scenario: Scenario) -> World:
+    """The world the node flies: ``scenario``'s, built for real time (RotorPy, ``[realtime]`` settings)."""
+    return build_world(scenario.world, scenario.controller, scenario.seed, realtime=True)
 
 
 class SimNode:
@@ -96,16 +82,18 @@ class SimNode:
     ----------
     url : str
         LCM URL.
-    config : SimConfig
-    fov : FieldOfView, optional
-        For ``inside_fov`` of the truth messages (and for ``camera_fov`` fixes); default ``MPCConfig().fov``.
+    scenario : Scenario
+        Its world (``[realtime]`` included); its controller's field of view decides ``inside_fov`` of the
+        truth messages and, with ``realtime.camera_fov``, whether a fix exists.
     """
 
-    def __init__(self, url: str, config: SimConfig, fov: FieldOfView | None = None) -> None:
+    def __init__(self, url: str, scenario: Scenario) -> None:
+        if not isinstance(scenario, Scenario):
+            raise ValueError(f"SimNode.scenario must be a Scenario, got {scenario!r}")
         self.url = url
-        self.config = config
-        self.fov = fov if fov is not None else MPCConfig().fov
-        self.period_ns = int(round(1e9 / config.rate_hz / 1000.0)) * 1000
+        self.scenario = scenario
+        self.fov = scenario.mpc.fov
+        self.period_ns = int(round(1e9 / scenario.realtime.rate_hz / 1000.0)) * 1000
         self._latest: attitude_command_t | None = None
         self._commands = 0
 
@@ -115,21 +103,16 @@ class SimNode:
 
     def run(self, stop: Callable[[], bool], duration_s: float | None = None) -> SimNodeStats:
         """Run until ``stop()`` is true (checked at least once a period) or for ``duration_s`` s."""
-        cfg = self.config
+        sc = self.scenario
         lc = Bus(self.url)
         lc.subscribe(msgs.CHANNEL_COMMAND, self._on_command)
         pump = lc.pump
 
-        plant = build_plant(cfg)
-        plant.step(AttitudeCommand(0.0, 0.0, 0.0, GRAVITY), self.period_ns * 1e-9)  # warm-up (imports, caches)
-        plant = build_plant(cfg)
-        _, s_pos, s_imu = _seeds(cfg)
-        fixes = PositionSensor(std=cfg.position_std, rate_hz=cfg.position_rate_hz, dropouts=cfg.dropouts,
-                               seed=s_pos, fov=self.fov if cfg.camera_fov else None)
-        imu = ImuSensor(accel_std=cfg.accel_std, gyro_std=cfg.gyro_std, attitude_std=cfg.attitude_std,
-                        accel_bias=cfg.accel_bias, seed=s_imu)
-        pushes = PushSchedule.from_pairs((p[0], p[1:]) for p in cfg.pushes)
-        with_cov = cfg.fix_covariance and cfg.position_std > 0.0
+        warm = build_sim_world(sc)
+        warm.plant.step(AttitudeCommand(0.0, 0.0, 0.0, GRAVITY), self.period_ns * 1e-9)  # imports, caches
+        world = build_sim_world(sc)
+        plant = world.plant
+        with_cov = sc.realtime.fix_covariance and sc.noise.position_std > 0.0
         gc.collect()
         gc.freeze()
 
@@ -149,12 +132,12 @@ class SimNode:
             t_sim = rel.tick * dt
             lag = t_sim - plant.state().time
             if lag > 1e-9:  # releases were skipped: catch up with the held command
-                pushes.apply(plant, t_sim - lag, t_sim)
+                world.begin_step(t_sim - lag, lag)
                 plant.step(held, lag)
-            state = plant.state()
+            # 1. the step's pushes, then the measurements, at once
+            state = world.begin_step(t_sim, dt)
             utime = t0_us + rel.tick * (period // 1000)
-            # 1. measurements, at once
-            fix = fixes.measure(state)
+            fix, reading = world.sense(state)
             if fix is not None:
                 m = msgs.fix_to_lcm(fix)
                 m.utime = t0_us + msgs.s_to_utime(fix.time)
@@ -162,7 +145,6 @@ class SimNode:
                     m.has_covariance = False
                     m.covariance = [0.0] * 9
                 lc.publish(msgs.CHANNEL_POSITION, m.encode())
-            reading = imu.measure(state)
             im = msgs.imu_to_lcm(reading)
             im.utime = utime
             lc.publish(msgs.CHANNEL_IMU, im.encode())
@@ -190,9 +172,8 @@ class SimNode:
             tr.release_delay_us = rel.delay_ns // 1000
             tr.plant_step_us = plant_us
             lc.publish(msgs.CHANNEL_TRUTH, tr.encode())
-            # 3. advance to the next release (pushes of [k·T, (k+1)·T) first)
+            # 3. advance to the next release
             t_plant = time.perf_counter_ns()
-            pushes.apply(plant, t_sim, t_sim + dt)
             plant.step(held, dt)
             plant_us = (time.perf_counter_ns() - t_plant) // 1000
             steps += 1

@@ -1,13 +1,12 @@
-"""``fovmpc repro``: the paper's runs as scenarios, their figures, ``summary.json`` and ``report.md``."""
+"""The paper's runs as scenarios, their figures, ``summary.json`` and ``report.md`` (:func:`reproduce`; the
+command is :mod:`fovmpc.cli.repro`)."""
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -32,15 +31,7 @@ ROTORPY_RUNS: tuple[tuple[str, str], ...] = (
 )
 SWEEP_STRENGTHS = (1.0, 2.0, 3.0, 4.0, 5.0)
 
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", type=Path, default=Path("out/repro"), help="output folder (default: %(default)s)")
-    p.add_argument("--runs", type=int, default=None, help="Monte Carlo runs per arm (default: the scenario's, 100)")
-    p.add_argument("--seed", type=int, default=None, help="base seed of every run (default: each scenario's own)")
-    p.add_argument("--jobs", type=int, default=None, help="processes for the Monte Carlo (default: all cores)")
-    p.add_argument("--scenarios", type=Path, default=SCENARIO_DIR, help="folder of the scenario files")
-    p.add_argument("--no-rotorpy", action="store_true", help="skip the RotorPy runs")
-    p.add_argument("--no-sweep", action="store_true", help="skip the disturbance-strength sweep")
+__all__ = ["ROTORPY_RUNS", "SINGLE_RUNS", "SWEEP_STRENGTHS", "reproduce"]
 
 
 class _Progress:
@@ -92,26 +83,49 @@ def _single(args: tuple[Scenario, str]) -> tuple[str, RunLog]:
     return key, run_scenario(sc)
 
 
-def run(args: argparse.Namespace) -> int:
+def reproduce(
+    out: Path,
+    runs: int | None = None,
+    seed: int | None = None,
+    jobs: int | None = None,
+    folder: Path = SCENARIO_DIR,
+    rotorpy: bool = True,
+    sweep: bool = True,
+) -> dict[str, Any]:
+    """Every run of the reproduction into ``out`` (figures, ``summary.json``, ``timing.json``,
+    ``report.md``, ``logs/``); returns the summary.
+
+    Parameters
+    ----------
+    out : Path
+    runs : int, optional
+        Monte Carlo runs per arm (default: the scenario's).
+    seed : int, optional
+        Base seed of every run (default: each scenario's own).
+    jobs : int, optional
+        Processes (default: all cores).
+    folder : Path
+        Scenario files.
+    rotorpy, sweep : bool
+        Include the RotorPy runs / the disturbance-strength sweep.
+    """
     from .. import plots
 
-    t_start = time.perf_counter()
-    out: Path = args.out
-    folder: Path = args.scenarios
-    jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
+    jobs = jobs if jobs is not None else (os.cpu_count() or 1)
     if jobs <= 0:
         raise ValueError(f"--jobs must be positive, got {jobs!r}")
-    if args.runs is not None and args.runs <= 0:
-        raise ValueError(f"--runs must be positive, got {args.runs!r}")
+    if runs is not None and runs <= 0:
+        raise ValueError(f"--runs must be positive, got {runs!r}")
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
     progress = _Progress()
     summary: dict[str, Any] = {}
 
     # ---- Fig. 2: Monte Carlo with and without restart
-    mc = _load(folder, "fig2_montecarlo.toml", args.seed)
-    assert mc.montecarlo is not None
-    runs = args.runs if args.runs is not None else mc.montecarlo.runs
+    mc = _load(folder, "fig2_montecarlo.toml", seed)
+    if mc.montecarlo is None:
+        raise ValueError(f"{folder / 'fig2_montecarlo.toml'}: needs a [montecarlo] table")
+    runs = runs if runs is not None else mc.montecarlo.runs
     total = runs * len(mc.montecarlo.arms)
     with progress.bar(total, "Monte Carlo (Fig. 2)") as bar:
         results = run_montecarlo(mc, runs, jobs=jobs, tick=bar.update)
@@ -136,24 +150,24 @@ def run(args: argparse.Namespace) -> int:
     summary["montecarlo"]["shown_run"] = shown
 
     # ---- sensitivity of Fig. 2 to the disturbance strength
-    if not args.no_sweep:
+    if sweep:
         sweep_runs = max(1, runs // 2)
         strengths = SWEEP_STRENGTHS
-        sweep: dict[str, Any] = {"runs": sweep_runs, "strengths": list(strengths), "arms": {}}
+        swept: dict[str, Any] = {"runs": sweep_runs, "strengths": list(strengths), "arms": {}}
         with progress.bar(sweep_runs * len(strengths) * len(mc.montecarlo.arms), "Disturbance sweep") as bar:
             for d in strengths:
                 sc = mc.with_world(disturbance=dataclasses.replace(mc.disturbance, uniform_accel=d))
                 res = run_montecarlo(sc, sweep_runs, jobs=jobs, tick=bar.update)
                 for arm, row in _arm_table(res).items():
-                    sweep["arms"].setdefault(arm, []).append(
+                    swept["arms"].setdefault(arm, []).append(
                         {k: row[k] for k in ("failed_runs", "runs_with_failures", "failed_solves", "violation_steps")}
                     )
-        summary["sweep"] = sweep
+        summary["sweep"] = swept
 
     # ---- single runs (Figs. 3–5, and RotorPy)
-    singles = [(key, _load(folder, name, args.seed)) for key, name in SINGLE_RUNS]
+    singles = [(key, _load(folder, name, seed)) for key, name in SINGLE_RUNS]
     rotorpy_note = None
-    if not args.no_rotorpy:
+    if rotorpy:
         try:
             import rotorpy  # noqa: F401
         except ImportError:
@@ -161,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             for key, name in ROTORPY_RUNS:
                 if (folder / name).exists():
-                    singles.append((key, _load(folder, name, args.seed)))
+                    singles.append((key, _load(folder, name, seed)))
     with progress.bar(len(singles), "Scenario runs") as bar:
         logs = dict(parallel_map(_single, [(sc, key) for key, sc in singles], jobs, bar.update))
     scen = dict(singles)
@@ -190,19 +204,7 @@ def run(args: argparse.Namespace) -> int:
     from .report import write_report
 
     write_report(out / "report.md", summary, scen)
-    elapsed = time.perf_counter() - t_start
-    print(f"fovmpc repro: wrote {out}/ (summary.json, report.md, figures, logs) in {elapsed:.0f} s")
-    for arm in mc.montecarlo.arms:
-        row = summary["montecarlo"][arm]
-        print(f"  {arm:18s} runs ending in a chain of failures {row['failed_runs']:3d}/{runs}, failed solves "
-              f"{row['failed_solves']:5d}, steps outside {row['violation_steps']:5d}")
-    for key, _ in singles:
-        s = summary[key]
-        extra = f", position RMS error {s['position_rms_error_m']:.3f} m" if "position_rms_error_m" in s else ""
-        print(f"  {key:18s} steps outside {s['violation_steps']}, failed solves {s['failed_solves']}, "
-              f"smallest margin {s['min_margin_m']:.3f} m{extra}")
-    print(f"  solver: median {summary['solver']['median_us']:.0f} µs, p99 {summary['solver']['p99_us']:.0f} µs per step")
-    return 0
+    return summary
 
 
 def _push_metrics(log: RunLog, sc: Scenario) -> dict[str, float]:

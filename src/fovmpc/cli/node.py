@@ -1,8 +1,9 @@
 """``fovmpc node controller|sim``: one LCM node per process.
 
-``fovmpc node controller --lcm URL [--config FILE]`` runs :class:`ControllerNode`;
-``fovmpc node sim --lcm URL --scenario FILE`` runs :class:`SimNode`. Both stop cleanly on SIGINT or
-SIGTERM (within one period) and print one line of statistics to stderr.
+``fovmpc node controller --lcm URL [--config FILE]`` runs :class:`~fovmpc.realtime.controller_node.ControllerNode`;
+``fovmpc node sim --lcm URL --scenario FILE`` runs :class:`~fovmpc.realtime.sim_node.SimNode` on the scenario
+file's world. Both stop cleanly on SIGINT or SIGTERM (within one period) and print one line of statistics to
+stderr.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ import sys
 from types import FrameType
 from typing import Any
 
-from .transport import LcmError, check_url
+from ..realtime.transport import LcmError, check_url
+from . import CliError
 
 __all__ = ["add_arguments", "run"]
 
@@ -35,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--lcm", required=True, metavar="URL",
                    help="LCM URL: tcpq://127.0.0.1:PORT (between processes), memq:// or file://")
     s.add_argument("--scenario", required=True, metavar="FILE",
-                   help="scenario file (fovmpc.runs.scenario), or a TOML file whose [hil] table is the SimConfig")
+                   help="scenario file (as for fovmpc run; its [realtime] table sets rate, physics step, ...)")
     s.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
 
 
@@ -74,8 +76,6 @@ def run(args: argparse.Namespace) -> int:
     try:
         stats = _run_node(args, url, duration, stop)
     except LcmError as exc:  # no service, or a lost connection: one line, not a traceback
-        from ..cli import CliError
-
         raise CliError(str(exc)) from None
     fields = ", ".join(f"{k}={v}" for k, v in vars(stats).items())
     print(f"fovmpc node {args.node}: stopped ({fields})", file=sys.stderr)
@@ -84,16 +84,17 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: _StopFlag) -> Any:
     if args.node == "controller":
-        from .controller_node import ControllerNode
-        from .settings import controller_config_from_text, read_text
+        from ..realtime.controller_node import ControllerNode
+        from ..realtime.settings import controller_config_from_text, read_text
 
         text = read_text(args.config) if args.config else ""
         config = controller_config_from_text(text, args.config or "config")
         node = ControllerNode(url, config, text, phase_s=args.phase_ms * 1e-3)
         return node.run(stop, duration_s=duration)
     else:
-        from .settings import read_text, sim_config_from_text
-        from .sim_node import SimNode
+        from ..realtime.settings import read_text
+        from ..realtime.sim_node import SimNode
+        from ..runs.scenario import load_scenario
 
-        sim = sim_config_from_text(read_text(args.scenario), args.scenario)
-        return SimNode(url, sim).run(stop, duration_s=duration)
+        read_text(args.scenario)  # a missing file: one line naming it
+        return SimNode(url, load_scenario(args.scenario)).run(stop, duration_s=duration)
