@@ -75,7 +75,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import FieldOfView, _positive
+from ..checks import boolean, positive, seed
+from ..config import FieldOfView
 
 F = NDArray[np.float64]
 
@@ -120,14 +121,10 @@ class RunInfo:
     def __post_init__(self) -> None:
         if not isinstance(self.fov, FieldOfView):
             raise ValueError(f"RunInfo.fov must be a FieldOfView, got {self.fov!r}")
-        object.__setattr__(self, "control_dt", _positive("RunInfo.control_dt", self.control_dt))
-        object.__setattr__(self, "model_dt", _positive("RunInfo.model_dt", self.model_dt))
-        if not isinstance(self.estimator, (bool, np.bool_)):
-            raise ValueError(f"RunInfo.estimator must be true or false, got {self.estimator!r}")
-        object.__setattr__(self, "estimator", bool(self.estimator))
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"RunInfo.seed must be a non-negative integer, got {self.seed!r}")
-        object.__setattr__(self, "seed", int(self.seed))
+        object.__setattr__(self, "control_dt", positive("RunInfo.control_dt", self.control_dt))
+        object.__setattr__(self, "model_dt", positive("RunInfo.model_dt", self.model_dt))
+        object.__setattr__(self, "estimator", boolean("RunInfo.estimator", self.estimator))
+        object.__setattr__(self, "seed", seed("RunInfo.seed", self.seed))
         for name in ("plant", "scenario"):
             if not isinstance(getattr(self, name), str):
                 raise ValueError(f"RunInfo.{name} must be a string, got {getattr(self, name)!r}")

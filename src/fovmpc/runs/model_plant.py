@@ -13,6 +13,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from ..checks import positive_int
 from ..config import MPCConfig
 from ..constraints import barrier_value
 from ..model import NX, POS, VEL
@@ -56,8 +57,7 @@ def run_model_plant(
     RunLog
         With the optional ``planned``, ``backtracks``, ``phase1``, ``disturbance`` and ``true_state``.
     """
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps <= 0:
-        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    steps = positive_int("steps", steps)
     if disturbance_feedback not in ("none", "previous"):
         raise ValueError(f"disturbance_feedback must be 'none' or 'previous', got {disturbance_feedback!r}")
     config = mpc.config

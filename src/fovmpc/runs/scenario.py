@@ -45,7 +45,8 @@ from typing import Any
 
 import numpy as np
 
-from ..config import FieldOfView, _finite_scalar
+from ..checks import positive, positive_int, seed
+from ..config import FieldOfView
 from ..controller import ControllerConfig
 from ..world.spec import (
     DisturbanceSpec,
@@ -92,15 +93,13 @@ class MonteCarloSpec:
     chain_steps: int = 10
 
     def __post_init__(self) -> None:
-        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs <= 0:
-            raise ValueError(f"montecarlo.runs must be a positive integer, got {self.runs!r}")
+        object.__setattr__(self, "runs", positive_int("montecarlo.runs", self.runs))
         arms = tuple(self.arms)
         for a in arms:
             if a not in ARMS:
                 raise ValueError(f"montecarlo.arms: unknown arm {a!r}; known: {', '.join(ARMS)}")
         object.__setattr__(self, "arms", arms)
-        if isinstance(self.chain_steps, bool) or not isinstance(self.chain_steps, int) or self.chain_steps <= 0:
-            raise ValueError(f"montecarlo.chain_steps must be a positive integer, got {self.chain_steps!r}")
+        object.__setattr__(self, "chain_steps", positive_int("montecarlo.chain_steps", self.chain_steps))
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,12 +131,9 @@ class Scenario:
     def __post_init__(self) -> None:
         if not isinstance(self.world, WorldSpec):
             raise ValueError(f"world must be a WorldSpec, got {self.world!r}")
-        d = _finite_scalar("duration", self.duration)
-        if d <= 0.0:
-            raise ValueError(f"duration must be positive, got {self.duration!r}")
+        d = positive("duration", self.duration)
         object.__setattr__(self, "duration", d)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        object.__setattr__(self, "seed", seed("seed", self.seed))
         fov: FieldOfView = self.controller.mpc.fov
         if self.initial.position is not None and not fov.contains(self.initial.position):
             raise ValueError(f"initial.position must be inside the field of view, got {list(self.initial.position)!r}")

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..checks import seed as check_seed
 from ..config import FieldOfView
 from ..controller import ControllerConfig
 from ..model import POS, VEL
@@ -159,11 +160,10 @@ def build_world(spec: WorldSpec, controller: ControllerConfig, seed: int, realti
     ValueError
         A bad seed, or ``realtime`` with the model plant's state noise (``noise.state_uniform``).
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    seeds = WorldSeeds.of(int(seed))
+    seed = check_seed("seed", seed)
+    seeds = WorldSeeds.of(seed)
     cfg = controller.mpc
-    p0, v0 = initial_state(spec, controller, int(seed))
+    p0, v0 = initial_state(spec, controller, seed)
     pushes = PushSchedule(spec.pushes, cfg.fov)
     n, rt = spec.noise, spec.realtime
     if realtime and n.state_uniform > 0:

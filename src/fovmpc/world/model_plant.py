@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import MPCConfig, _finite_scalar
+from ..checks import nonneg
+from ..config import MPCConfig
 from ..model import NX, POS, VEL, discrete_model
 
 F = NDArray[np.float64]
@@ -68,10 +69,8 @@ class ModelPlant:
 
     def __init__(self, config: MPCConfig, seed: int, noise: float = 0.5, disturbance: float = 1.0,
                  x0: F | None = None) -> None:
-        self.noise = _finite_scalar("ModelPlant.noise", noise)
-        self.disturbance = _finite_scalar("ModelPlant.disturbance", disturbance)
-        if self.noise < 0 or self.disturbance < 0:
-            raise ValueError(f"noise and disturbance must be ≥ 0, got noise={noise!r}, disturbance={disturbance!r}")
+        self.noise = nonneg("ModelPlant.noise", noise)
+        self.disturbance = nonneg("ModelPlant.disturbance", disturbance)
         model = discrete_model(config.dt)
         self.A, self.B = model.A, model.B
         self.reference = np.asarray(config.reference, dtype=float)

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..config import _finite_scalar, _positive, _vector
+from ..checks import boolean, finite_scalar, nonneg, positive, vector
 
 __all__ = [
     "DisturbanceSpec",
@@ -32,21 +32,8 @@ PLANTS = ("model", "linear", "rotorpy")
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
 
-def _bool(name: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise ValueError(f"{name} must be true or false, got {value!r}")
-    return value
-
-
 def _three(name: str, value: Any) -> tuple[float, float, float]:
-    return tuple(float(v) for v in _vector(name, value, 3))  # type: ignore[return-value]
-
-
-def _nonneg(name: str, value: Any) -> float:
-    v = _finite_scalar(name, value)
-    if v < 0.0:
-        raise ValueError(f"{name} must be ≥ 0, got {value!r}")
-    return v
+    return tuple(float(v) for v in vector(name, value, 3))  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -61,7 +48,7 @@ class InitialSpec:
         if self.position is not None:
             object.__setattr__(self, "position", _three("initial.position", self.position))
         object.__setattr__(self, "velocity", _three("initial.velocity", self.velocity))
-        object.__setattr__(self, "random", _bool("initial.random", self.random))
+        object.__setattr__(self, "random", boolean("initial.random", self.random))
 
 
 @dataclass(frozen=True)
@@ -97,16 +84,16 @@ class NoiseSpec:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "state_uniform", _nonneg("noise.state_uniform", self.state_uniform))
-        s(self, "position_std", _nonneg("noise.position_std", self.position_std))
-        s(self, "position_rate_hz", _positive("noise.position_rate_hz", self.position_rate_hz))
-        s(self, "accel_std", _nonneg("noise.accel_std", self.accel_std))
-        s(self, "gyro_std", _nonneg("noise.gyro_std", self.gyro_std))
+        s(self, "state_uniform", nonneg("noise.state_uniform", self.state_uniform))
+        s(self, "position_std", nonneg("noise.position_std", self.position_std))
+        s(self, "position_rate_hz", positive("noise.position_rate_hz", self.position_rate_hz))
+        s(self, "accel_std", nonneg("noise.accel_std", self.accel_std))
+        s(self, "gyro_std", nonneg("noise.gyro_std", self.gyro_std))
         s(self, "accel_bias", _three("noise.accel_bias", self.accel_bias))
-        s(self, "attitude_std", _nonneg("noise.attitude_std", self.attitude_std))
+        s(self, "attitude_std", nonneg("noise.attitude_std", self.attitude_std))
         drops = []
         for k, d in enumerate(self.dropouts):
-            t0, t1 = (_finite_scalar(f"noise.dropouts[{k}]", v) for v in d) if len(d) == 2 else (None, None)
+            t0, t1 = (finite_scalar(f"noise.dropouts[{k}]", v) for v in d) if len(d) == 2 else (None, None)
             if t0 is None or not 0.0 <= t0 < t1:
                 raise ValueError(f"noise.dropouts[{k}] must be [t0, t1] with 0 ≤ t0 < t1, got {d!r}")
             drops.append((t0, t1))
@@ -146,9 +133,9 @@ class DisturbanceSpec:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "uniform_accel", _nonneg("disturbance.uniform_accel", self.uniform_accel))
+        s(self, "uniform_accel", nonneg("disturbance.uniform_accel", self.uniform_accel))
         if self.uniform_period is not None:
-            s(self, "uniform_period", _positive("disturbance.uniform_period", self.uniform_period))
+            s(self, "uniform_period", positive("disturbance.uniform_period", self.uniform_period))
         s(self, "constant_accel", _three("disturbance.constant_accel", self.constant_accel))
         if self.feedback not in ("none", "previous"):
             raise ValueError(f"disturbance.feedback must be 'none' or 'previous', got {self.feedback!r}")
@@ -178,7 +165,7 @@ class PushSpec:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "time", _nonneg("time", self.time))
+        s(self, "time", nonneg("time", self.time))
         if (self.delta_v is None) == (self.face is None):
             raise ValueError(f"a push needs either delta_v or face (with margin and speed), got delta_v={self.delta_v!r}, face={self.face!r}")
         if self.delta_v is not None:
@@ -188,12 +175,12 @@ class PushSpec:
                 raise ValueError(f"face must be one of {', '.join(FACES)}, got {self.face!r}")
             if self.margin is None:
                 raise ValueError("margin is required with face (distance in m from that face)")
-            m = _finite_scalar("margin", self.margin)
+            m = finite_scalar("margin", self.margin)
             if m <= 0.0:
                 raise ValueError(f"margin must be positive: the push would land outside the field of view, got {self.margin!r}")
             s(self, "margin", m)
-            s(self, "speed", _nonneg("speed", self.speed))
-            s(self, "duration", _positive("duration", self.duration))
+            s(self, "speed", nonneg("speed", self.speed))
+            s(self, "duration", positive("duration", self.duration))
 
 
 @dataclass(frozen=True)
@@ -228,14 +215,14 @@ class RealtimeSpec:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "rate_hz", _positive("realtime.rate_hz", self.rate_hz))
-        s(self, "physics_dt", _positive("realtime.physics_dt", self.physics_dt))
+        s(self, "rate_hz", positive("realtime.rate_hz", self.rate_hz))
+        s(self, "physics_dt", positive("realtime.physics_dt", self.physics_dt))
         if self.physics_dt > 1.0 / self.rate_hz:
             raise ValueError(f"realtime.physics_dt must be ≤ 1/rate_hz = {1.0 / self.rate_hz:g} s, got {self.physics_dt!r}")
-        s(self, "aero", _bool("realtime.aero", self.aero))
-        s(self, "initial_yaw", _finite_scalar("realtime.initial_yaw", self.initial_yaw))
-        s(self, "fix_covariance", _bool("realtime.fix_covariance", self.fix_covariance))
-        s(self, "camera_fov", _bool("realtime.camera_fov", self.camera_fov))
+        s(self, "aero", boolean("realtime.aero", self.aero))
+        s(self, "initial_yaw", finite_scalar("realtime.initial_yaw", self.initial_yaw))
+        s(self, "fix_covariance", boolean("realtime.fix_covariance", self.fix_covariance))
+        s(self, "camera_fov", boolean("realtime.camera_fov", self.camera_fov))
 
     @property
     def period_s(self) -> float:
