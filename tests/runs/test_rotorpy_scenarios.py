@@ -10,7 +10,6 @@ the field of view, a finite barrier at every step, and (with the Kalman filter) 
 
 from __future__ import annotations
 
-import dataclasses
 import tomllib
 from typing import Any
 
