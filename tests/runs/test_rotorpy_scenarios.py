@@ -10,7 +10,9 @@ the field of view, a finite barrier at every step, and (with the Kalman filter) 
 
 from __future__ import annotations
 
+import json
 import tomllib
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,7 +20,7 @@ import pytest
 
 pytest.importorskip("rotorpy")
 
-from fovmpc.runs.log import RunLog
+from fovmpc.runs.log import RunLog  # noqa: E402
 from fovmpc.runs.loop import run_scenario  # noqa: E402
 from fovmpc.runs.scenario import SCENARIO_DIR, Scenario, load_scenario  # noqa: E402
 
@@ -145,3 +147,14 @@ def test_gusts_short_stays_inside_and_the_wind_reaches_the_vehicle() -> None:
     # Eq. (8) estimate sees a mean +x disturbance of several tenths of m/s² once the start-up has passed.
     d = log.disturbance_estimate[log.time >= 2.0]
     assert d[:, 0].mean() > 0.2
+
+
+def test_gusts_first_second_matches_the_baseline() -> None:
+    """The first second of ``rotorpy_gusts.toml`` (Dryden gusts on a 2 m/s wind, Kalman filter) is the one the
+    code before the world/run-record change flew, to 1e-9 (``fixtures/rotorpy_gusts_first_1s.json``: the first
+    100 steps of its ``fovmpc run`` log)."""
+    ref = json.loads((Path(__file__).parent / "fixtures" / "rotorpy_gusts_first_1s.json").read_text())
+    log = run_scenario(load_scenario(SCENARIO_DIR / "rotorpy_gusts.toml", {"duration": 1.0}))
+    np.testing.assert_allclose(log.margin_m, ref["margin_m"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(log.true_position, ref["true_position"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(log.input, ref["input"], rtol=0, atol=1e-9)
