@@ -32,5 +32,19 @@ fi
 out="$root/src/fovmpc/realtime"
 rm -rf "$out/fovmpc_lcm"
 "$gen" --python --ppath "$out" "$root"/lcmtypes/*.lcm
+# lcm-gen initialises a fixed-size byte array (byte name[N]) to b"", which encodes N bytes short: give it
+# its N zero bytes (the signature of the signed types; fovmpc.realtime.signing)
+"$py" - "$root" <<'PY'
+import pathlib, re, sys
+root = pathlib.Path(sys.argv[1])
+for lcm in sorted((root / "lcmtypes").glob("*.lcm")):
+    for name, n in re.findall(r"^\s*byte\s+(\w+)\[(\d+)\];", lcm.read_text(), flags=re.M):
+        py = root / "src/fovmpc/realtime/fovmpc_lcm" / (lcm.stem + ".py")
+        text = py.read_text()
+        fixed = text.replace(f'self.{name} = b""', f"self.{name} = bytes({n})")
+        if fixed == text:
+            sys.exit(f"gen_lcm.sh: no default of {name} in {py.name}")
+        py.write_text(fixed)
+PY
 echo "gen_lcm.sh: $("$gen" --version 2>&1 | head -n1) -> src/fovmpc/realtime/fovmpc_lcm/"
 ls "$out/fovmpc_lcm"

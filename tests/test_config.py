@@ -107,3 +107,24 @@ def test_fov_margin_is_distance_to_nearest_face():
     assert fov.margin([3.5, 0, 18]) == pytest.approx(0.1 / np.sqrt(1 + 0.04))
     assert fov.margin([0, 0, 19.5]) == pytest.approx(-0.5)
     assert fov.contains([0, 0, 17]) and not fov.contains([0, 0, 15])
+
+
+@pytest.mark.parametrize(("field", "value", "limit"), [("dt", 1e300, "at most 10 s"), ("horizon", 100000, "at most 1000"),
+                                                       ("mu_x", 1e300, "at most 1e+06"), ("mu_u", 1e7, "at most 1e+06")])
+def test_sizes_are_bounded_with_the_limit_in_the_message(field: str, value: float, limit: str) -> None:
+    import re
+
+    with pytest.raises(ValueError, match=re.escape(f"MPCConfig.{field} must be {limit}")):
+        MPCConfig(**{field: value})
+
+
+def test_a_hair_wide_input_box_is_refused() -> None:
+    with pytest.raises(ValueError, match="by at least 0.001"):
+        MPCConfig(u_min=(-5.0, -5.0, -5.0), u_max=(-5.0 + 1e-12, 5.0, 7.0))
+
+
+def test_control_with_a_dict_names_the_argument() -> None:
+    from fovmpc.solver import BarrierMPC
+
+    with pytest.raises(ValueError, match="x0 must be an array of 9 numbers"):
+        BarrierMPC(MPCConfig()).control({"a": 1})  # type: ignore[arg-type]

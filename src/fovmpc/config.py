@@ -97,6 +97,17 @@ class FieldOfView:
         return bool(m > 0.0) if np.ndim(m) == 0 else m > 0.0
 
 
+MAX_DT_S = 10.0
+"""s, the longest model step :class:`MPCConfig` accepts."""
+MAX_HORIZON = 1000
+"""The longest horizon :class:`MPCConfig` accepts (its buffers grow linearly with it)."""
+MAX_MU = 1e6
+"""The largest barrier weight :class:`MPCConfig` accepts (beyond it the Newton systems cannot be solved
+to the tolerance in double precision)."""
+MIN_INPUT_WIDTH = 1e-3
+"""m/s², the narrowest input box per axis :class:`MPCConfig` accepts (a box of 1e-12 m/s² never solves)."""
+
+
 @dataclass(frozen=True, eq=False)
 class MPCConfig:
     """Settings of the barrier MPC (defaults: Table I of the paper, plus the conventions of the README).
@@ -163,11 +174,18 @@ class MPCConfig:
     def __post_init__(self) -> None:
         s = object.__setattr__
         s(self, "dt", positive("MPCConfig.dt", self.dt))
+        if self.dt > MAX_DT_S:
+            raise ValueError(f"MPCConfig.dt must be at most {MAX_DT_S:g} s, got {self.dt!r}")
         s(self, "horizon", positive_int("MPCConfig.horizon", self.horizon))
+        if self.horizon > MAX_HORIZON:
+            raise ValueError(f"MPCConfig.horizon must be at most {MAX_HORIZON}, got {self.horizon!r}")
         s(self, "Q", spd("MPCConfig.Q", self.Q, 9))
         s(self, "R", spd("MPCConfig.R", self.R, 3))
         s(self, "mu_x", positive("MPCConfig.mu_x", self.mu_x))
         s(self, "mu_u", positive("MPCConfig.mu_u", self.mu_u))
+        for name in ("mu_x", "mu_u"):
+            if getattr(self, name) > MAX_MU:
+                raise ValueError(f"MPCConfig.{name} must be at most {MAX_MU:g}, got {getattr(self, name)!r}")
         if isinstance(self.fov, Mapping):
             s(self, "fov", from_mapping(FieldOfView, self.fov, "MPCConfig.fov"))
         if not isinstance(self.fov, FieldOfView):
@@ -175,10 +193,10 @@ class MPCConfig:
         s(self, "reference", vector("MPCConfig.reference", self.reference, 3))
         s(self, "u_min", vector("MPCConfig.u_min", self.u_min, 3))
         s(self, "u_max", vector("MPCConfig.u_max", self.u_max, 3))
-        if np.any(self.u_min >= self.u_max):
+        if np.any(self.u_max - self.u_min < MIN_INPUT_WIDTH):
             raise ValueError(
-                f"MPCConfig.u_min must be below u_max elementwise, got u_min={self.u_min.tolist()!r}, "
-                f"u_max={self.u_max.tolist()!r}"
+                f"MPCConfig.u_min must be below u_max by at least {MIN_INPUT_WIDTH:g} m/s² on every axis, got "
+                f"u_min={self.u_min.tolist()!r}, u_max={self.u_max.tolist()!r}"
             )
         if not self.fov.contains(self.reference):
             raise ValueError(

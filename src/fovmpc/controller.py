@@ -32,6 +32,7 @@ from . import checks
 from .checks import boolean, finite_scalar, known_keys, positive, vector
 from .config import MPCConfig
 from .estimation.disturbance import DisturbanceEstimator
+from .estimation.gates import FixGate, GateConfig, ImuGate
 from .estimation.kalman import KalmanConfig, KalmanFilter
 from .estimation.state import MPCStateBuilder
 from .sensors.base import ImuReading, PositionFix
@@ -76,7 +77,13 @@ class ControllerConfig:
     fix_timeout_s : float
         Safe mode after this long without a fused fix, s.
     integral_limit : float, optional
-        Anti-windup clamp of the error integral in m·s (see :class:`MPCStateBuilder`); default none.
+        Anti-windup clamp of the error integral in m·s (see :class:`MPCStateBuilder`); ``None``: none.
+        Default 60 m·s: above what any of the paper's runs reaches (42.5 m·s, z of ``fig5_noisy``, so they
+        are unchanged), far below what an hour of a steady push winds up. The integral is also frozen
+        while fixes are gated.
+    gates : GateConfig
+        Input gates on fixes and IMU samples (:mod:`fovmpc.estimation.gates`); ``enabled = false``
+        turns them off.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -88,7 +95,8 @@ class ControllerConfig:
     attitude: AttitudeLimits | None = None
     yaw_des: float = 0.0
     fix_timeout_s: float = 0.2
-    integral_limit: float | None = None
+    integral_limit: float | None = 60.0
+    gates: GateConfig = field(default_factory=GateConfig)
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -97,6 +105,8 @@ class ControllerConfig:
         if not isinstance(self.mpc, MPCConfig):
             raise ValueError(f"ControllerConfig.mpc must be an MPCConfig, got {self.mpc!r}")
         s(self, "rate_hz", positive("ControllerConfig.rate_hz", self.rate_hz))
+        if not 0.1 <= self.rate_hz <= 10_000.0:
+            raise ValueError(f"ControllerConfig.rate_hz must be in [0.1, 10000] Hz, got {self.rate_hz!r}")
         s(self, "use_estimator", boolean("ControllerConfig.use_estimator", self.use_estimator))
         if isinstance(self.kalman, Mapping):
             s(self, "kalman", checks.from_mapping(KalmanConfig, self.kalman, "ControllerConfig.kalman"))
@@ -127,6 +137,10 @@ class ControllerConfig:
         s(self, "fix_timeout_s", positive("ControllerConfig.fix_timeout_s", self.fix_timeout_s))
         if self.integral_limit is not None:
             s(self, "integral_limit", positive("ControllerConfig.integral_limit", self.integral_limit))
+        if isinstance(self.gates, Mapping):
+            s(self, "gates", checks.from_mapping(GateConfig, self.gates, "ControllerConfig.gates"))
+        if not isinstance(self.gates, GateConfig):
+            raise ValueError(f"ControllerConfig.gates must be a GateConfig, got {self.gates!r}")
 
     @property
     def period_s(self) -> float:
@@ -148,7 +162,7 @@ class ControllerConfig:
         """
         if not isinstance(data, Mapping):
             raise ValueError(f"{where} must be a table, got {data!r}")
-        for name, sub in (("mpc", MPCConfig), ("kalman", KalmanConfig)):
+        for name, sub in (("mpc", MPCConfig), ("kalman", KalmanConfig), ("gates", GateConfig)):
             value = data.get(name)
             if value is not None and not isinstance(value, (Mapping, sub)):
                 raise ValueError(f"{where}.{name} must be a table, got {value!r}")
@@ -161,7 +175,7 @@ class ControllerConfig:
             v = getattr(self, f.name)
             if isinstance(v, MPCConfig):
                 v = v.to_dict()
-            elif isinstance(v, (KalmanConfig, AttitudeLimits)):
+            elif isinstance(v, (KalmanConfig, AttitudeLimits, GateConfig)):
                 v = dataclasses.asdict(v)
             out[f.name] = v
         return out
@@ -194,6 +208,11 @@ class ControllerOutput:
         Time since the last fused fix on the controller's clock (``t`` of the step that fused it), s.
     safe_mode : bool
         Whether the safe command was output.
+    fix_gated : bool
+        The last fix handed to the controller was refused by a gate (the integral is frozen until a fix
+        passes).
+    imu_silent : bool
+        No IMU sample was accepted for longer than ``gates.imu_timeout_s``.
     """
 
     time: float
@@ -206,6 +225,8 @@ class ControllerOutput:
     disturbance: F
     fix_age_s: float
     safe_mode: bool
+    fix_gated: bool = False
+    imu_silent: bool = False
 
 
 class Controller:
@@ -225,6 +246,8 @@ class Controller:
         Non-finite IMU samples skipped since :meth:`reset` (``kalman.skip_invalid``).
     fix_rejected : int
         Non-finite fixes skipped since :meth:`reset` (``kalman.skip_invalid``).
+    fix_gate, imu_gate : FixGate, ImuGate
+        The input gates; their ``refused`` counts what they refused since :meth:`reset`.
     """
 
     def __init__(self, config: ControllerConfig | None = None) -> None:
@@ -234,6 +257,8 @@ class Controller:
         self.kf = KalmanFilter(cfg.kalman)
         self.builder = MPCStateBuilder(cfg.mpc.reference, cfg.integral_limit)
         self.disturbance = DisturbanceEstimator(cfg.mpc.dt, self._g, cfg.disturbance_time_constant)
+        self.fix_gate = FixGate(cfg.gates)
+        self.imu_gate = ImuGate(cfg.gates)
         self._safe_command = AttitudeCommand(roll=0.0, pitch=0.0, yaw_rate=0.0, thrust_acc=self._g, saturated=False)
         self.reset(cfg.mpc.reference)
 
@@ -272,6 +297,10 @@ class Controller:
         self._p_fix = p.copy()
         self.imu_rejected = 0
         self.fix_rejected = 0
+        self.fix_gate.reset()
+        self.imu_gate.reset()
+        self._gated = False
+        self._t_imu: float | None = None
 
     # ------------------------------------------------------------------ one step
     def step(self, t: float, fix: PositionFix | None, imu: ImuReading | None) -> ControllerOutput:
@@ -304,6 +333,8 @@ class Controller:
         self._t = now
         if self._t_fix is None:
             self._t_fix = now
+        if self._t_imu is None or imu_parts is not None:
+            self._t_imu = now
         if imu_parts is not None:
             f, R, yaw = imu_parts
             self._yaw = yaw
@@ -318,9 +349,7 @@ class Controller:
                 self.kf.predict(a_world, dt)
             fused = False
             if fix is not None:
-                before = self.kf.rejected
-                fused = self.kf.update(fix.position, fix.covariance)
-                self.fix_rejected += self.kf.rejected - before
+                fused = self._fuse(fix, now)
             p, v = self.kf.position, self.kf.velocity
         else:
             fused, p, v = self._direct(fix, now)
@@ -347,7 +376,8 @@ class Controller:
             if self._was_safe:  # the stored plan and warm start are stale
                 self.mpc.reset()
                 self._was_safe = False
-            x = self.builder.update(p, v, dt)
+            # the integral is frozen while the fixes are gated (the estimate runs on the IMU alone)
+            x = self.builder.hold(p, v) if self._gated else self.builder.update(p, v, dt)
             control = self.mpc.control(x, omega if cfg.disturbance_compensation else None)
             u = control.u
             command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)
@@ -364,9 +394,39 @@ class Controller:
             disturbance=omega,
             fix_age_s=fix_age,
             safe_mode=safe,
+            fix_gated=self._gated,
+            imu_silent=now - self._t_imu > cfg.gates.imu_timeout_s,
         )
 
     # ------------------------------------------------------------------ helpers
+    def _fuse(self, fix: PositionFix, now: float) -> bool:
+        """Time gate, innovation gate, Kalman update and re-acquisition of one fix; whether it was fused."""
+        gate = self.fix_gate
+        stamp = float(fix.time)
+        if not np.isfinite(stamp) or gate.check_time(stamp, now) is not None:
+            self._gated = gate.config.enabled
+            return False
+        kf = self.kf
+        before, gated_before = kf.rejected, kf.gated
+        fused = kf.update(fix.position, fix.covariance, gate.threshold)
+        self.fix_rejected += kf.rejected - before
+        if fused:
+            gate.passed(stamp)
+            self._gated = False
+            return True
+        if kf.gated == gated_before:  # non-finite, skipped (kalman.skip_invalid)
+            return False
+        self._gated = True
+        if not gate.innovation_refused(stamp, now):
+            return False
+        # persistent refusals: the fixes, not the prediction, are right (EKF2's reset to GNSS)
+        R0 = kf.config.position_std**2 * np.eye(3)
+        R = R0 if fix.covariance is None else np.asarray(fix.covariance, dtype=float)
+        kf.reacquire(fix.position, R + R0, gate.config.reacquire_velocity_std)  # inflated: R + σ² I
+        gate.passed(stamp)
+        self._gated = False
+        return True
+
     def _imu(self, imu: ImuReading | None) -> tuple[F, F, float] | None:
         """``(specific_force, C_gb, yaw)`` of a usable IMU sample, else None."""
         if imu is None:
@@ -380,6 +440,11 @@ class Controller:
             raise ValueError(
                 f"imu must be finite, got specific_force={f.tolist()!r}, attitude={att.tolist()!r}"
             )
+        w = np.asarray(imu.angular_rate, dtype=float).reshape(-1)
+        if w.shape != (3,) or not np.all(np.isfinite(w)):
+            w = np.zeros(3)  # the rate is not used downstream; the gate judges the rest
+        if self.imu_gate.check(float(imu.time), f, w, att) is not None:
+            return None
         return f, rotation_zyx(att[0], att[1], att[2]), float(att[2])
 
     def _direct(self, fix: PositionFix | None, now: float) -> tuple[bool, F, F]:

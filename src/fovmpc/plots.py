@@ -9,8 +9,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .config import FieldOfView
+from .io import atomic_write_bytes
 
-__all__ = ["barrier_history", "path_3d", "position_history", "restart_comparison"]
+__all__ = ["barrier_history", "path_3d", "position_history", "restart_comparison", "save_figure"]
 
 F = NDArray[np.float64]
 
@@ -22,6 +23,15 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def save_figure(fig, out: str | Path, dpi: int) -> None:  # type: ignore[no-untyped-def]
+    """Render ``fig`` to ``out`` (format from its suffix) atomically (:func:`fovmpc.io.atomic_write_bytes`)."""
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format=Path(out).suffix.lstrip(".") or "png", dpi=dpi)
+    atomic_write_bytes(out, buf.getvalue())
 
 
 def _pyramid_edges(fov: FieldOfView) -> list[F]:
@@ -59,7 +69,7 @@ def path_3d(positions: F, fov: FieldOfView, out: Path, title: str = "Simulated p
     ax.set_title(title)
     ax.legend(loc="upper left")
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    save_figure(fig, out, 120)
     plt.close(fig)
     return out
 
@@ -79,7 +89,7 @@ def barrier_history(time: F, barrier: F, out: Path, title: str = "Barrier value 
     ax.set_title(title)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    save_figure(fig, out, 120)
     plt.close(fig)
     return out
 
@@ -124,7 +134,7 @@ def position_history(
     axes[3].grid(alpha=0.3)
     axes[0].set_title(title)
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    save_figure(fig, out, 120)
     plt.close(fig)
     return out
 
@@ -150,6 +160,6 @@ def restart_comparison(arms: Mapping[str, tuple[F, F, F]], out: Path, title: str
     axes[-1, 0].set_xlabel("t [s]")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    save_figure(fig, out, 120)
     plt.close(fig)
     return out

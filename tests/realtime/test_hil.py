@@ -24,9 +24,6 @@ from fovmpc.realtime import messages as msgs  # noqa: E402
 from fovmpc.realtime.hil import HilSession  # noqa: E402
 from fovmpc.realtime.logs import read_log  # noqa: E402
 from fovmpc.realtime.procs import pid_alive  # noqa: E402
-from fovmpc.realtime.transport import find_java  # noqa: E402
-
-needs_java = pytest.mark.skipif(find_java() is None, reason="LCM's TCP service needs java (.ci/java.sh)")
 
 DURATION = 20.0
 
@@ -52,8 +49,6 @@ def _fovmpc(*args: str, timeout: float) -> subprocess.CompletedProcess[str]:
 
 @pytest.fixture(scope="module")
 def hil_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    if find_java() is None:
-        pytest.skip("no java")
     out = tmp_path_factory.mktemp("hil")
     proc = _fovmpc("hil", "--duration", str(DURATION), "--out", str(out), timeout=300)
     assert proc.returncode == 0, proc.stderr + proc.stdout
@@ -62,7 +57,6 @@ def hil_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 
 @pytest.mark.slow
-@needs_java
 def test_hil_meets_the_acceptance_criteria(hil_run: dict[str, Any]) -> None:
     s = hil_run["summary"]
     rt = s["realtime"]
@@ -79,17 +73,15 @@ def test_hil_meets_the_acceptance_criteria(hil_run: dict[str, Any]) -> None:
 
 
 @pytest.mark.slow
-@needs_java
 def test_hil_leaves_no_process_behind(hil_run: dict[str, Any]) -> None:
     port = hil_run["summary"]["realtime"]["port"]
     assert isinstance(port, int)
     assert _processes_mentioning(f"127.0.0.1:{port}") == []  # the nodes' --lcm URL
-    assert _processes_mentioning(f"TCPService {port}") == []
+    assert _processes_mentioning(f"broker --port {port}") == []
     assert _processes_mentioning(str(hil_run["out"])) == []
 
 
 @pytest.mark.slow
-@needs_java
 def test_replay_reproduces_the_commands(hil_run: dict[str, Any], tmp_path: Path) -> None:
     log = hil_run["summary"]["realtime"]["log"]
     proc = _fovmpc("replay", log, "--out", str(tmp_path), "--tol", "1e-9", timeout=120)
@@ -104,7 +96,6 @@ def test_replay_reproduces_the_commands(hil_run: dict[str, Any], tmp_path: Path)
 
 
 @pytest.mark.slow
-@needs_java
 def test_replay_detects_a_different_controller(hil_run: dict[str, Any], tmp_path: Path) -> None:
     """The comparison is not vacuous: another configuration gives other commands."""
     cfg = tmp_path / "other.toml"
@@ -116,7 +107,6 @@ def test_replay_detects_a_different_controller(hil_run: dict[str, Any], tmp_path
 
 
 @pytest.mark.slow
-@needs_java
 def test_hil_performs_the_scenarios_hand_pushes(tmp_path: Path) -> None:
     """``fovmpc hil --scenario scenarios/rotorpy_push.toml``: the first hand push (at 5 s, carried for 3 s to
     0.07 m from the +x face, released moving out at 0.09 m/s) happens in real time, and the summary has the
@@ -145,7 +135,6 @@ def test_hil_performs_the_scenarios_hand_pushes(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@needs_java
 def test_sim_crash_gives_safe_mode_and_restart_resumes_control(tmp_path: Path) -> None:
     with HilSession(tmp_path) as s:
         s.start_controller()
@@ -199,8 +188,8 @@ def test_sim_crash_gives_safe_mode_and_restart_resumes_control(tmp_path: Path) -
 def test_hil_says_in_one_line_that_java_is_missing(tmp_path: Path) -> None:
     env = {k: v for k, v in os.environ.items() if k != "JAVA_HOME"}
     env["PATH"] = str(tmp_path)  # no java here
-    proc = subprocess.run([sys.executable, "-m", "fovmpc", "hil", "--duration", "1", "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True, timeout=60, env=env)
+    proc = subprocess.run([sys.executable, "-m", "fovmpc", "hil", "--broker", "java", "--duration", "1",
+                           "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=60, env=env)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "java" in lines[0], proc.stderr
@@ -216,7 +205,7 @@ def _start_hil(out: Path, port: int) -> subprocess.Popen[str]:
 def _wait_for_nodes(port: int, proc: subprocess.Popen[str], timeout: float = 180.0) -> None:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        if len(_processes_mentioning(f"127.0.0.1:{port}")) >= 2 and _processes_mentioning(f"TCPService {port}"):
+        if len(_processes_mentioning(f"127.0.0.1:{port}")) >= 2 and _processes_mentioning(f"broker --port {port}"):
             return
         assert proc.poll() is None, proc.communicate()
         time.sleep(0.2)
@@ -226,14 +215,13 @@ def _wait_for_nodes(port: int, proc: subprocess.Popen[str], timeout: float = 180
 def _wait_gone(port: int, timeout: float = 15.0) -> list[int]:
     end = time.monotonic() + timeout
     while True:
-        left = _processes_mentioning(f"127.0.0.1:{port}") + _processes_mentioning(f"TCPService {port}")
+        left = _processes_mentioning(f"127.0.0.1:{port}") + _processes_mentioning(f"broker --port {port}")
         if not left or time.monotonic() > end:
             return left
         time.sleep(0.1)
 
 
 @pytest.mark.slow
-@needs_java
 @pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
 def test_stopping_hil_leaves_no_process(tmp_path: Path, how: str) -> None:
     """SIGTERM unwinds through the clean-up; even SIGKILL of hil takes its children down (PDEATHSIG)."""
@@ -255,5 +243,5 @@ def test_stopping_hil_leaves_no_process(tmp_path: Path, how: str) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-        for pid in _processes_mentioning(f"127.0.0.1:{port}") + _processes_mentioning(f"TCPService {port}"):
+        for pid in _processes_mentioning(f"127.0.0.1:{port}") + _processes_mentioning(f"broker --port {port}"):
             os.kill(pid, 9)

@@ -93,8 +93,20 @@ def test_the_recording_is_a_run_log_with_the_run_summary_keys(tmp_path: Path) ->
 def test_read_log_errors(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError):
         read_log(tmp_path / "missing.lcmlog")
+    with pytest.raises(ValueError, match="directory"):
+        read_log(tmp_path)
+    good = m.fix_to_lcm(m.PositionFix(1.0, np.array([0.0, 0.0, 17.0]))).encode()
     rec = LogRecorder(tmp_path / "bad.lcmlog")
     rec(m.CHANNEL_POSITION, b"not a fix")
+    rec(m.CHANNEL_POSITION, good[:-3])  # truncated
+    rec(m.CHANNEL_COMMAND, good)  # another type
+    rec(m.CHANNEL_POSITION, good)
     rec.close()
-    with pytest.raises(ValueError, match="FOVMPC_POSITION"):
-        read_log(tmp_path / "bad.lcmlog")
+    got = read_log(tmp_path / "bad.lcmlog")  # what cannot be decoded is skipped and counted
+    assert got.undecodable == {m.CHANNEL_POSITION: 2, m.CHANNEL_COMMAND: 1}
+    assert list(got.fixes) == [1_000_000]
+    # a log cut off mid-event (a killed recorder) ends at its last complete event
+    data = (tmp_path / "bad.lcmlog").read_bytes()
+    (tmp_path / "cut.lcmlog").write_bytes(data[:-20])
+    cut = read_log(tmp_path / "cut.lcmlog")
+    assert sum(cut.counts.values()) == 3 and not cut.fixes

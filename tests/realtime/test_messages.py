@@ -57,6 +57,9 @@ def _filled(cls: Any, rng: np.random.Generator) -> Any:
                 return "[mpc]\nhorizon = 10 # µ ≥ 0\n"
             raise AssertionError(typ)
 
+        if typ == "byte":  # a fixed-size byte array is a bytes object in Python
+            setattr(msg, name, bytes(int(b) for b in rng.integers(0, 256, n)))
+            continue
         setattr(msg, name, one() if dims is None else [one() for _ in range(n)])
     return msg
 

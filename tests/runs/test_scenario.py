@@ -81,3 +81,26 @@ def test_arms_switch_line_search_and_restart():
     assert b.mpc.line_search == "feasible" and b.mpc.restart and b.mpc.recovery == "plan"
     c = sc.with_arm("feasible_restart_recovery")
     assert c.mpc.line_search == "feasible" and c.mpc.restart and c.mpc.recovery == "phase1"
+
+
+@pytest.mark.parametrize(("text", "msg"), [
+    ('name = "../../x"', "name must be a plain name"),
+    ('name = "/etc"', "name must be a plain name"),
+    ("duration = true", "duration must be a number of seconds"),
+    ("duration = 1e12", r"duration must be at most 10000 s \(1000000 control steps"),
+    ("[controller]\nrate_hz = 1e-9", r"rate_hz must be in \[0.1, 10000\] Hz"),
+    ("pushes = 5", r"pushes must be an array of tables"),
+])
+def test_bad_scenario_values_are_one_line_errors(tmp_path, text: str, msg: str) -> None:
+    with pytest.raises(ScenarioError, match=msg) as exc:
+        load_scenario(_write(tmp_path, text))
+    assert "\n" not in str(exc.value)
+
+
+def test_a_fifo_is_refused_not_read(tmp_path) -> None:
+    import os
+
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    with pytest.raises(ValueError, match="not a regular file"):
+        load_scenario(fifo)

@@ -201,9 +201,9 @@ def write_outputs(result: dict[str, Any], out: str | Path, plot: bool = True) ->
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {"json": folder / "bench.json"}
-    with open(paths["json"], "w", encoding="utf-8") as fh:
-        json.dump(to_json(result), fh, indent=1, allow_nan=False)
-        fh.write("\n")
+    from ..io import atomic_write_text
+
+    atomic_write_text(paths["json"], json.dumps(to_json(result), indent=1, allow_nan=False) + "\n")
     if plot:
         from .plot import plot_bench
 

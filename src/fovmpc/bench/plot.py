@@ -119,5 +119,7 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
     machine = result.get("machine", {})
     fig.suptitle(f"fovmpc bench — {machine.get('cpu_model', '')}, Python {machine.get('python', '')}")
     out = Path(path)
-    fig.savefig(out, dpi=110)
+    from ..plots import save_figure
+
+    save_figure(fig, out, 110)
     return out

@@ -9,8 +9,10 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from ..realtime.hil import SUMMARY_NAME, HilError, run_hil
-from ..realtime.transport import JavaMissing, LcmError, TcpServiceError, find_java
+from ..realtime.faults import parse_faults
+from ..realtime.hil import MAX_DURATION_S, SUMMARY_NAME, HilError, run_hil
+from ..realtime.signing import load_key
+from ..realtime.transport import LOOPBACK, JavaMissing, LcmError, TcpServiceError, find_java
 from . import CliError
 
 __all__ = ["add_arguments", "run"]
@@ -26,6 +28,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="scenario file for the simulator (default: scenarios/hil.toml); its [controller] "
                              "table configures the controller unless --config is given")
     parser.add_argument("--config", metavar="FILE", help="controller settings (TOML, [controller] table)")
+    parser.add_argument("--fault", metavar="SPEC", default="",
+                        help="faults to inject, KIND@START[:DURATION][=VALUE],... in s of simulated time, e.g. "
+                             "kill-sim@5,nan-fix@8:1,spoof-cmd@10:2,drop-fix@12:5,flood-fix@15:1")
+    parser.add_argument("--no-signing", action="store_true", help="do not sign the bus (default: signed)")
+    parser.add_argument("--key-file", metavar="FILE", help="bus key (hex or raw, 16-64 bytes; default: a fresh one)")
+    parser.add_argument("--broker", choices=("python", "java"), default="python",
+                        help="the loopback broker (default) or LCM's Java TCP service (listens on every interface)")
+    parser.add_argument("--listen", metavar="HOST", default=LOOPBACK,
+                        help=f"address the broker listens on (default {LOOPBACK}; anything else exposes the bus)")
 
 
 def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
@@ -36,11 +47,18 @@ def run(args: argparse.Namespace) -> int:
     """``fovmpc hil``: run, print the headline figures, 0 on success."""
     if args.port is not None and not 0 < args.port < 65536:
         raise ValueError(f"--port must be in 1..65535, got {args.port!r}")
-    if find_java() is None:
+    if args.duration is not None and not 0.0 < args.duration <= MAX_DURATION_S:
+        raise ValueError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {args.duration!r}")
+    if args.broker == "java" and find_java() is None:
         raise CliError("java not found: LCM's TCP service needs a Java runtime (install a JRE, e.g. .ci/java.sh)")
+    plan = parse_faults(args.fault, max_time_s=MAX_DURATION_S)
+    key = load_key(args.key_file) if args.key_file else None
+    if args.no_signing and key is not None:
+        raise ValueError("--key-file and --no-signing contradict each other")
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM unwinds through the finally blocks
     try:
-        summary = run_hil(args.duration, args.out, port=args.port, scenario=args.scenario, config=args.config)
+        summary = run_hil(args.duration, args.out, port=args.port, scenario=args.scenario, config=args.config,
+                          signing=not args.no_signing, key=key, faults=plan, broker=args.broker, listen=args.listen)
     except (HilError, JavaMissing, LcmError, TcpServiceError) as exc:
         raise CliError(str(exc)) from None
     finally:
@@ -58,6 +76,13 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"  steps outside the field of view: {summary['violation_steps']}    smallest margin: "
           f"{f(summary['min_margin_m'], '.3f')} m    failed solves: {summary['failed_solves']}")
+    rej, ctl = rt["rejected"], rt["rejected"]["controller"]
+    print(f"  refused: controller {ctl['rejected_fix']} fixes + {ctl['rejected_imu']} IMU on arrival, "
+          f"{ctl['gated_fix']} fixes + {ctl['gated_imu']} IMU by its gates; simulator {rej['sim_commands']} "
+          f"commands; undecodable in the log {sum(rej['log_undecodable'].values())}")
+    for w in summary.get("faults", {}).get("windows", []):
+        print(f"  fault {w['fault']}: refused {w['refused']}, min margin {f(w['min_fov_margin_m'], '.3f')} m, "
+              f"steps outside {w['violation_steps']}")
     print(f"  log: {rt['log']}")
     print(f"  summary: {Path(args.out) / SUMMARY_NAME}")
     return 0

@@ -4,6 +4,9 @@
 ``fovmpc node sim --lcm URL --scenario FILE`` runs :class:`~fovmpc.realtime.sim_node.SimNode` on the scenario
 file's world. Both stop cleanly on SIGINT or SIGTERM (within one period) and print one line of statistics to
 stderr.
+With a bus key (``--key-file FILE``, else the environment variable ``FOVMPC_BUS_KEY``, hex) both sign what
+they publish and refuse unsigned, mis-signed and replayed input (:mod:`fovmpc.realtime.signing`); ``fovmpc
+node sim --fault SPEC`` injects sensor faults (:mod:`fovmpc.realtime.faults`).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--phase-ms", type=float, default=5.0, metavar="MS",
                    help="ms between a fix's time stamp and the tick that consumes it (default 5)")
     c.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of ticks")
+    c.add_argument("--key-file", metavar="FILE", help="bus key (hex or raw bytes); default $FOVMPC_BUS_KEY; none: unsigned")
     s = sub.add_parser("sim", help="the RotorPy simulator, paced in real time",
                        description="the RotorPy simulator, paced in real time")
     s.add_argument("--lcm", required=True, metavar="URL",
@@ -39,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--scenario", required=True, metavar="FILE",
                    help="scenario file (as for fovmpc run; its [realtime] table sets rate, physics step, ...)")
     s.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    s.add_argument("--key-file", metavar="FILE", help="bus key (hex or raw bytes); default $FOVMPC_BUS_KEY; none: unsigned")
+    s.add_argument("--fault", metavar="SPEC", default="",
+                   help="sensor faults KIND@START[:DURATION][=VALUE],... (s of simulated time; fovmpc.realtime.faults)")
 
 
 class _StopFlag:
@@ -82,19 +89,31 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _key(args: argparse.Namespace) -> bytes | None:
+    from .signing import key_from_env, load_key
+
+    return load_key(args.key_file) if args.key_file else key_from_env()
+
+
 def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: _StopFlag) -> Any:
+    key = _key(args)
     if args.node == "controller":
         from ..realtime.controller_node import ControllerNode
         from ..realtime.settings import controller_config_from_text, read_text
 
         text = read_text(args.config) if args.config else ""
         config = controller_config_from_text(text, args.config or "config")
-        node = ControllerNode(url, config, text, phase_s=args.phase_ms * 1e-3)
+        node = ControllerNode(url, config, text, phase_s=args.phase_ms * 1e-3, key=key)
         return node.run(stop, duration_s=duration)
     else:
         from ..realtime.settings import read_text
         from ..realtime.sim_node import SimNode
         from ..runs.scenario import load_scenario
 
+        from ..realtime.faults import parse_faults
+
+        plan = parse_faults(args.fault)
+        if plan.bus:
+            raise ValueError(f"--fault: the simulator injects sensor faults only, got {plan.bus[0].kind!r}")
         read_text(args.scenario)  # a missing file: one line naming it
-        return SimNode(url, load_scenario(args.scenario)).run(stop, duration_s=duration)
+        return SimNode(url, load_scenario(args.scenario), key=key, faults=plan.sensor).run(stop, duration_s=duration)

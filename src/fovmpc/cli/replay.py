@@ -4,11 +4,11 @@ write ``DIR/replay.json``."""
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from ..io import atomic_write_json, check_output_dir
 from ..realtime.logs import read_log
 from ..realtime.replay import REPLAY_NAME, replay
 from ..realtime.settings import read_text
@@ -42,15 +42,19 @@ def run(args: argparse.Namespace) -> int:
         "max_abs_diff_command": worst,
         "ticks": sum(r.ticks for r in results),
         "compared": sum(r.compared for r in results),
+        "undecodable": dict(sorted(rec.undecodable.items())),
         "sessions": [asdict(r) for r in results],
     }
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / REPLAY_NAME).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    out = check_output_dir(out)
+    atomic_write_json(out / REPLAY_NAME, report)
     print(
         f"replayed {report['ticks']} ticks ({report['compared']} compared) in "
         f"{sum(r.replay_time_s for r in results):.2f} s: max |Δcommand| = {worst:.3g}"
     )
+    skipped = sum(rec.undecodable.values())
+    if skipped:
+        print(f"skipped {skipped} undecodable message(s): {dict(sorted(rec.undecodable.items()))}")
     print(f"report: {out / REPLAY_NAME}")
     if args.tol is not None and worst > args.tol:
         return 1

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
+from ..io import atomic_write_json, check_output_dir, mark_incomplete
 from ..runs.loop import run_scenario
 from ..runs.scenario import load_scenario
 
@@ -31,11 +31,12 @@ def run(args: argparse.Namespace) -> int:
     if sc.montecarlo is not None:
         raise ValueError(f"{args.file} is a Monte Carlo study; run it with `fovmpc repro`")
     out: Path = args.out if args.out is not None else Path("out") / sc.name
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_dir(out)
+    mark_incomplete(out / "summary.json")  # removed when summary.json is written: a killed run says so
     log = run_scenario(sc)
     log.save(out / "run.npz")
     summary = log.summary()
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
+    atomic_write_json(out / "summary.json", summary, sort_keys=True)
     if sc.plant == "model":
         plots.path_3d(np.vstack([log.true_position]), sc.mpc.fov, out / "path.png", f"{sc.name}: path")
         plots.barrier_history(log.time, log.barrier, out / "barrier.png")

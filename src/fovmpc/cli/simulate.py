@@ -4,10 +4,10 @@ with its noise, disturbance, duration and solver settings as options."""
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
+from ..io import atomic_write_json, check_output_dir, mark_incomplete
 from ..runs.loop import run_scenario
 from ..runs.scenario import SCENARIO_DIR, load_scenario
 
@@ -38,12 +38,13 @@ def run(args: argparse.Namespace) -> int:
     sc = load_scenario(SCENARIO_DIR / "fig3_simulation.toml", over)
     log = run_scenario(sc)
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_dir(out)
+    mark_incomplete(out / "summary.json")
     log.save(out / "run.npz")
     plots.path_3d(log.true_position, sc.mpc.fov, out / "path.png", "Sec. IV simulation: path inside the field of view")
     plots.barrier_history(log.time, log.barrier, out / "barrier.png")
     s = log.summary()
-    (out / "summary.json").write_text(json.dumps(s, indent=2, sort_keys=True) + "\n")
+    atomic_write_json(out / "summary.json", s, sort_keys=True)
     barrier = "undefined (left the field of view)" if s["max_barrier"] is None else f"{s['max_barrier']:.2f}"
     print(f"fovmpc simulate: {s['steps']} steps of {sc.control_period} s, seed {sc.seed}")
     print(f"  steps outside the field of view: {s['violation_steps']}")

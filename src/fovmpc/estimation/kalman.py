@@ -93,6 +93,12 @@ class KalmanFilter:
         Fixes fused since :meth:`reset`.
     rejected : int
         Non-finite fixes skipped since :meth:`reset` (``skip_invalid=True``).
+    gated : int
+        Fixes refused by the innovation gate of :meth:`update` since :meth:`reset`.
+    gated_nis : float
+        NIS of the last gated fix (NaN before the first).
+    reacquisitions : int
+        :meth:`reacquire` calls since :meth:`reset`.
     """
 
     def __init__(
@@ -131,6 +137,9 @@ class KalmanFilter:
         self.nis: float = math.nan
         self.updates = 0
         self.rejected = 0
+        self.gated = 0
+        self.gated_nis: float = math.nan
+        self.reacquisitions = 0
 
     # ------------------------------------------------------------------ time update
     def _build(self, dt: float) -> None:
@@ -163,7 +172,8 @@ class KalmanFilter:
         self._P = 0.5 * (P + P.T)
 
     # ------------------------------------------------------------------ measurement update
-    def update(self, p_meas: ArrayLike | None, covariance: ArrayLike | None = None) -> bool:
+    def update(self, p_meas: ArrayLike | None, covariance: ArrayLike | None = None,
+               nis_gate: float = math.inf) -> bool:
         """Fuse a position fix.
 
         Parameters
@@ -172,11 +182,14 @@ class KalmanFilter:
             Measured position in m; ``None`` means no fix this step (nothing happens).
         covariance : array_like, shape (3, 3), optional
             Fix covariance ``R`` in m², symmetric positive semi-definite; default ``position_std² I``.
+        nis_gate : float
+            Innovation gate (:mod:`fovmpc.estimation.gates`): a fix whose ``NIS = yᵀ S⁻¹ y`` exceeds it is
+            not fused (counted in :attr:`gated`, its NIS kept in :attr:`gated_nis`). Default: no gate.
 
         Returns
         -------
         bool
-            Whether the fix was fused (False for ``None`` and for a skipped non-finite fix).
+            Whether the fix was fused (False for ``None``, a skipped non-finite fix and a gated fix).
 
         Raises
         ------
@@ -212,6 +225,12 @@ class KalmanFilter:
         PHt = P @ H.T
         S = H @ PHt + R
         S = 0.5 * (S + S.T)
+        # NIS = yᵀ S⁻¹ y                  (the innovation test: χ² with 3 dof when consistent)
+        nis = float(y @ np.linalg.solve(S, y))
+        if nis > nis_gate:
+            self.gated += 1
+            self.gated_nis = nis
+            return False
         # K = P Hᵀ S⁻¹                     (gain; S symmetric, so K = (S⁻¹ H P)ᵀ)
         K = np.linalg.solve(S, PHt.T).T
         # x = x + K y
@@ -220,12 +239,23 @@ class KalmanFilter:
         IKH = _I6 - K @ H
         P = IKH @ P @ IKH.T + K @ R @ K.T
         self._P = 0.5 * (P + P.T)
-        # NIS = yᵀ S⁻¹ y
         self.innovation = y
         self.innovation_cov = S
-        self.nis = float(y @ np.linalg.solve(S, y))
+        self.nis = nis
         self.updates += 1
         return True
+
+    def reacquire(self, position: ArrayLike, position_cov: ArrayLike, velocity_std: float) -> None:
+        """Reset the position to ``position`` (3,) m with covariance ``position_cov`` (3, 3) m², keep the
+        velocity with standard deviation ``velocity_std`` m/s per axis, no cross-covariance (after the
+        innovation gate refused every fix for a while: the fixes, not the prediction, are right)."""
+        p = vector("position", position, 3)
+        C = matrix("position_cov", position_cov, (3, 3))
+        self._x[:3] = p
+        self._P[:] = 0.0
+        self._P[:3, :3] = 0.5 * (C + C.T)
+        self._P[3:, 3:] = positive("velocity_std", velocity_std) ** 2 * np.eye(3)
+        self.reacquisitions += 1
 
     # ------------------------------------------------------------------ read-out
     @property

@@ -21,7 +21,9 @@ start-up and once a second.
 from __future__ import annotations
 
 import gc
+import os
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -33,6 +35,7 @@ from ..sensors.base import ImuReading, PositionFix
 from . import messages as msgs
 from .clock import Ticker
 from .fovmpc_lcm import controller_config_t, controller_telemetry_t, imu_t, position_fix_t
+from .signing import Signer, Verifier
 from .transport import Bus
 
 __all__ = ["ControllerNode", "ControllerNodeStats", "telemetry_message", "warm_up"]
@@ -53,9 +56,13 @@ class ControllerNodeStats:
     fixes : int
         Fixes received.
     fixes_superseded : int
-        Fixes never handed to the controller because a newer one arrived before the tick.
+        Fixes and IMU samples never looked at because a newer one arrived before the tick (coalesced).
     safe_mode_ticks : int
         Ticks in safe mode.
+    rejected : int
+        Messages refused on arrival (all channels; :class:`~fovmpc.realtime.messages.Inbox`).
+    gated : int
+        Fixes and IMU samples refused by the controller's gates.
     """
 
     ticks: int
@@ -64,6 +71,8 @@ class ControllerNodeStats:
     fixes: int
     fixes_superseded: int
     safe_mode_ticks: int
+    rejected: int = 0
+    gated: int = 0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -111,6 +120,7 @@ def telemetry_message(
     release_delay_us: int,
     barrier: float,
     deadline_misses: int,
+    counts: tuple[int, int, int, int, int, int] = (0, 0, 0, 0, 0, 0),
 ) -> controller_telemetry_t:
     """Fill a :class:`controller_telemetry_t` from one :class:`ControllerOutput` (times in µs)."""
     m = controller_telemetry_t()
@@ -148,6 +158,7 @@ def telemetry_message(
     d[: np.size(out.disturbance)] = np.ravel(out.disturbance)[:9]
     m.disturbance = [float(v) for v in d]
     m.deadline_misses = int(deadline_misses)
+    (m.rejected_fix, m.rejected_imu, m.gated_fix, m.gated_imu, m.reacquisitions, m.coalesced) = (int(c) for c in counts)
     return m
 
 
@@ -165,9 +176,22 @@ class ControllerNode:
         s between a fix's time stamp and the tick that consumes it (sets ``t0``), ``0 ≤ phase_s < T``.
         Default half a period at 100 Hz: a fix may take up to 5 ms from the sensor to this node and still
         be used by the next tick.
+    key : bytes, optional
+        The bus key (:mod:`fovmpc.realtime.signing`): fixes and IMU samples must be signed with it and
+        commands are signed. None: signing off.
+
+    Notes
+    -----
+    Flood-proof loop: the LCM callbacks only keep the raw bytes of the newest few messages per channel;
+    at each tick the newest one that passes the checks (:class:`~fovmpc.realtime.messages.Inbox`) is
+    used and the older ones are dropped unread (counted as coalesced), so the work per tick is bounded
+    whatever arrives.
     """
 
-    def __init__(self, url: str, config: ControllerConfig, config_text: str = "", phase_s: float = 0.005) -> None:
+    _KEEP = 4  # raw messages kept per channel between ticks
+
+    def __init__(self, url: str, config: ControllerConfig, config_text: str = "", phase_s: float = 0.005,
+                 key: bytes | None = None) -> None:
         self.url = url
         self.config = config
         self.config_text = config_text
@@ -175,23 +199,41 @@ class ControllerNode:
         if not 0.0 <= phase_s < self.period_ns * 1e-9:
             raise ValueError(f"phase_s must be in [0, {self.period_ns * 1e-9:g}) s, got {phase_s!r}")
         self.phase_ns = int(round(phase_s * 1e6)) * 1000
-        self._fix: position_fix_t | None = None
-        self._fix_received = 0
-        self._imu: imu_t | None = None
+        self.inbox = msgs.Inbox(Verifier(key))
+        self._signer = None if key is None else Signer(key, os.getpid() & 0x7FFFFFFF or 1)
+        self._fix_raw: deque[tuple[bytes, int]] = deque(maxlen=self._KEEP)
+        self._imu_raw: deque[tuple[bytes, int]] = deque(maxlen=self._KEEP)
         self._fixes = 0
         self._superseded = 0
 
-    # ------------------------------------------------------------------ LCM callbacks
+    # ------------------------------------------------------------------ LCM callbacks (raw bytes only)
     def _on_fix(self, channel: str, data: bytes) -> None:
-        msg = position_fix_t.decode(data)
         self._fixes += 1
-        if self._fix is not None:
+        if not self.inbox.plausible(channel, data):
+            return
+        if len(self._fix_raw) == self._KEEP:
             self._superseded += 1
-        self._fix = msg
-        self._fix_received = msgs.monotonic_utime()
+        self._fix_raw.append((data, msgs.monotonic_utime()))
 
     def _on_imu(self, channel: str, data: bytes) -> None:
-        self._imu = imu_t.decode(data)
+        if not self.inbox.plausible(channel, data):
+            return
+        if len(self._imu_raw) == self._KEEP:
+            self._superseded += 1
+        self._imu_raw.append((data, 0))
+
+    def _take(self, raw: deque[tuple[bytes, int]], channel: str) -> tuple[position_fix_t | imu_t | None, int]:
+        """The newest acceptable message of ``raw`` (and when it arrived), newest first, at most
+        ``_KEEP`` checks; empties ``raw``."""
+        got, rx = None, 0
+        while raw:
+            data, when = raw.pop()
+            if got is None:
+                got = self.inbox.receive(channel, data)
+                rx = when
+            else:
+                self._superseded += 1
+        return got, rx
 
     def _config_message(self, session: int) -> bytes:
         m = controller_config_t()
@@ -233,16 +275,20 @@ class ControllerNode:
         if on_ready is not None:
             on_ready()
 
-        # ---- wait for the first fix
-        while self._fix is None:
+        # ---- wait for the first acceptable fix
+        first_fix: position_fix_t | None = None
+        first_rx = 0
+        while first_fix is None:
             if stop():
-                return self._stats(None, 0, 0)
+                return self._stats(None, 0, 0, controller)
             pump(0.05)
+            if self._fix_raw:
+                first_fix, first_rx = self._take(self._fix_raw, msgs.CHANNEL_POSITION)  # type: ignore[assignment]
             if time.monotonic_ns() >= next_config_ns:
                 lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
                 next_config_ns += 1_000_000_000
         period = self.period_ns
-        t0 = self._fix.utime * 1000 + self.phase_ns
+        t0 = first_fix.utime * 1000 + self.phase_ns
         now = time.monotonic_ns()
         if t0 <= now:
             t0 += ((now - t0) // period + 1) * period
@@ -258,8 +304,10 @@ class ControllerNode:
             rel = ticker.wait(pump)
             if stop() or (end_ns is not None and rel.release_ns >= end_ns):
                 break
-            fix_msg, imu_msg, fix_rx = self._fix, self._imu, self._fix_received
-            self._fix = self._imu = None
+            fix_msg, fix_rx = self._take(self._fix_raw, msgs.CHANNEL_POSITION)
+            imu_msg, _ = self._take(self._imu_raw, msgs.CHANNEL_IMU)
+            if first and fix_msg is None:  # the first tick starts from the first acceptable fix
+                fix_msg, fix_rx = first_fix, first_rx
             tick_utime = rel.release_ns // 1000
             fix = msgs.fix_from_lcm(fix_msg) if fix_msg is not None else None
             imu = msgs.imu_from_lcm(imu_msg) if imu_msg is not None else None
@@ -280,7 +328,10 @@ class ControllerNode:
                 utime=cmd_utime, fix_utime=last_fix_utime, tick=rel.tick, session=session,
                 status=status, safe_mode=out.safe_mode,
             )
-            lc.publish(msgs.CHANNEL_COMMAND, msgs.command_to_lcm(out.command, info).encode())
+            cmd_msg = msgs.command_to_lcm(out.command, info)
+            signer = self._signer
+            lc.publish(msgs.CHANNEL_COMMAND,
+                       cmd_msg.encode() if signer is None else signer.sign(msgs.CHANNEL_COMMAND, cmd_msg))
             ticker.complete(cmd_utime * 1000)
             ticks += 1
             safe_ticks += int(out.safe_mode)
@@ -298,14 +349,23 @@ class ControllerNode:
                 release_delay_us=rel.delay_ns // 1000,
                 barrier=barrier(out),
                 deadline_misses=ticker.misses,
+                counts=self._counts(controller),
             )
             lc.publish(msgs.CHANNEL_TELEMETRY, tele.encode())
             if time.monotonic_ns() >= next_config_ns:
                 lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
                 next_config_ns += 1_000_000_000
-        return self._stats(ticker, ticks, safe_ticks)
+        return self._stats(ticker, ticks, safe_ticks, controller)
 
-    def _stats(self, ticker: Ticker | None, ticks: int, safe_ticks: int) -> ControllerNodeStats:
+    def _counts(self, controller: Controller) -> tuple[int, int, int, int, int, int]:
+        rej = self.inbox.rejections
+        return (rej.total(msgs.CHANNEL_POSITION), rej.total(msgs.CHANNEL_IMU),
+                controller.fix_gate.total_refused + controller.fix_rejected,
+                controller.imu_gate.total_refused + controller.imu_rejected,
+                controller.fix_gate.reacquisitions, self._superseded)
+
+    def _stats(self, ticker: Ticker | None, ticks: int, safe_ticks: int,
+               controller: Controller) -> ControllerNodeStats:
         return ControllerNodeStats(
             ticks=ticks,
             deadline_misses=0 if ticker is None else ticker.misses,
@@ -313,4 +373,6 @@ class ControllerNode:
             fixes=self._fixes,
             fixes_superseded=self._superseded,
             safe_mode_ticks=safe_ticks,
+            rejected=self.inbox.rejections.total(),
+            gated=sum(self._counts(controller)[2:4]),
         )

@@ -2,15 +2,21 @@
 
 One run:
 
-1. LCM's TCP service starts on 127.0.0.1 (a free port, or ``--port``); every process connects with
-   ``tcpq://127.0.0.1:PORT``.
+1. The loopback broker (:mod:`fovmpc.realtime.broker`, LCM's ``tcpq`` protocol) starts on 127.0.0.1 (a
+   free port, or ``--port``; ``--listen HOST`` binds another address on purpose; ``--broker java`` uses
+   LCM's own service, which listens on every interface); every process connects with
+   ``tcpq://127.0.0.1:PORT``. Signing is on (``--no-signing`` turns it off): a fresh key per run (or
+   ``--key-file``) goes to the nodes in their environment, and they refuse unsigned, mis-signed and
+   replayed fixes, IMU samples and commands (:mod:`fovmpc.realtime.signing`).
 2. This process records every channel to ``DIR/hil.lcmlog`` (:class:`~fovmpc.realtime.logs.LogRecorder`).
 3. The controller node starts (``python -m fovmpc node controller``) and announces itself on
    ``FOVMPC_CONFIG`` once warmed up; then the simulator node starts (``python -m fovmpc node sim``).
 4. ``--duration`` seconds after the first command, the controller and then the simulator are stopped
    (SIGINT, escalating to SIGTERM and SIGKILL of their process groups), then the TCP service.
 5. ``DIR/summary.json`` is written from the log (:func:`~fovmpc.realtime.logs.summarize`): the keys of
-   ``fovmpc run``'s summary for the same scenario, plus the real-time numbers under ``realtime``.
+   ``fovmpc run``'s summary for the same scenario, plus the real-time numbers under ``realtime`` (with what every node refused per channel) and, for
+   each injected fault (``--fault SPEC``, :mod:`fovmpc.realtime.faults`), what was refused and the
+   field-of-view margin while it lasted; written atomically.
 
 The simulator flies the scenario file's world (``--scenario``, default ``scenarios/hil.toml``; its hand
 pushes, impulses, wind, gusts and sensor models as in ``fovmpc run``), copied to ``DIR/scenario.toml``.
@@ -21,8 +27,8 @@ stopped in ``finally`` blocks, on errors and on SIGINT/SIGTERM too.
 
 from __future__ import annotations
 
-import json
 import os
+import random
 import sys
 import time
 from collections.abc import Callable
@@ -31,12 +37,16 @@ from types import TracebackType
 from typing import Any
 
 from ..runs.scenario import SCENARIO_DIR, load_scenario
+from ..io import atomic_write_json, atomic_write_text, check_output_dir, mark_incomplete
 from . import messages as msgs
-from .fovmpc_lcm import attitude_command_t, controller_telemetry_t
-from .logs import LogRecorder, read_log, summarize
+from .broker import BrokerService
+from .faults import BusFault, FaultPlan, fault_label, parse_faults
+from .fovmpc_lcm import attitude_command_t, controller_telemetry_t, position_fix_t
+from .logs import LogRecorder, fault_windows, read_log, summarize
 from .procs import Child, spawn
 from .settings import controller_config_from_text, read_text
-from .transport import Bus, JavaMissing, LcmError, TcpService, find_java
+from .signing import KEY_ENV, Verifier, new_key
+from .transport import LOOPBACK, Bus, JavaMissing, LcmError, TcpService, find_java
 
 __all__ = ["DEFAULT_SCENARIO", "HilError", "HilSession", "run_hil"]
 
@@ -44,6 +54,8 @@ LOG_NAME = "hil.lcmlog"
 SUMMARY_NAME = "summary.json"
 #: The simulator's scenario when none is given.
 DEFAULT_SCENARIO = SCENARIO_DIR / "hil.toml"
+MAX_DURATION_S = 86400.0
+"""s, the longest ``--duration`` (one day)."""
 
 
 class HilError(RuntimeError):
@@ -89,14 +101,38 @@ class HilSession:
         ``[controller]`` table), else the defaults.
     python : str
         Interpreter for the nodes (default: this one).
+    signing : bool
+        Sign the bus (default): a key (``key``, else a fresh one) is handed to the nodes.
+    key : bytes, optional
+        The bus key (default: a fresh random one per session).
+    faults : FaultPlan, optional
+        Faults to inject (:mod:`fovmpc.realtime.faults`).
+    broker : str
+        ``"python"`` (the loopback broker) or ``"java"`` (LCM's service; listens on every interface).
+    listen : str
+        Address the Python broker binds (default 127.0.0.1).
     """
 
     def __init__(self, out_dir: str | os.PathLike[str], port: int | None = None,
                  scenario: str | os.PathLike[str] | None = None, config: str | os.PathLike[str] | None = None,
-                 python: str = sys.executable) -> None:
+                 python: str = sys.executable, signing: bool = True, key: bytes | None = None,
+                 faults: FaultPlan | None = None, broker: str = "python", listen: str = LOOPBACK) -> None:
+        if broker not in ("python", "java"):
+            raise ValueError(f"broker must be 'python' or 'java', got {broker!r}")
         self.out = Path(out_dir)
         self.port = port
         self.python = python
+        self.broker = broker
+        self.listen = listen
+        self.key = (key if key is not None else new_key()) if signing else None
+        self.faults = faults if faults is not None else FaultPlan()
+        self.inbox = msgs.Inbox(Verifier(self.key))
+        self.sim_epoch: float | None = None  # monotonic s at simulated time 0 (from the first truth message)
+        self.fault_log: list[tuple[str, int, int]] = []  # (label, start utime, end utime) as injected
+        self._injected: dict[str, int] = {}
+        self._captured_cmds: list[bytes] = []
+        self._captured_fix: bytes | None = None
+        self._rng = random.Random(0x5EED)
         source = Path(scenario) if scenario is not None else DEFAULT_SCENARIO
         read_text(source)  # a missing file is named before anything starts
         self.scenario = load_scenario(source)  # fail early, FILE:LINE: field
@@ -106,7 +142,7 @@ class HilSession:
             config = source
         self.config_path = Path(config)
         controller_config_from_text(read_text(self.config_path), str(self.config_path))  # fail early
-        self.service: TcpService | None = None
+        self.service: TcpService | BrokerService | None = None
         self.bus: Bus | None = None
         self.recorder: LogRecorder | None = None
         self.controller: Child | None = None
@@ -125,11 +161,15 @@ class HilSession:
 
     def start(self) -> HilSession:
         """Start the TCP service and the recorder."""
-        self.out.mkdir(parents=True, exist_ok=True)
-        self.scenario_path.write_text(read_text(self.scenario_source), encoding="utf-8")
-        if find_java() is None:
-            raise JavaMissing("java not found: LCM's TCP service needs a Java runtime (e.g. run .ci/java.sh)")
-        self.service = TcpService(self.port, log_path=self.out / "tcpservice.log").start()
+        check_output_dir(self.out)
+        atomic_write_text(self.scenario_path, read_text(self.scenario_source))
+        if self.broker == "java":
+            if find_java() is None:
+                raise JavaMissing("java not found: LCM's TCP service needs a Java runtime (e.g. run .ci/java.sh)")
+            self.service = TcpService(self.port, log_path=self.out / "tcpservice.log").start()
+        else:
+            self.service = BrokerService(self.port, log_path=self.out / "broker.log", host=self.listen,
+                                         python=self.python, env=_child_env()).start()
         self.bus = Bus(self.service.url)
         self.recorder = LogRecorder(self.log_path)
         self.bus.subscribe(".*", self._on_message)
@@ -138,17 +178,25 @@ class HilSession:
     def _on_message(self, channel: str, data: bytes) -> None:
         if self.recorder is None:
             return
-        self.recorder(channel, data)
+        self.recorder(channel, data)  # everything that arrived, decodable or not
+        msg = self.inbox.receive(channel, data)
+        if msg is None:
+            return
         if channel == msgs.CHANNEL_COMMAND:
-            self.last_command = attitude_command_t.decode(data)
+            self.last_command = msg
             if self.first_command_at is None:
                 self.first_command_at = time.monotonic()
+            if len(self._captured_cmds) < 200:
+                self._captured_cmds.append(data)
         elif channel == msgs.CHANNEL_TELEMETRY:
-            self.last_telemetry = controller_telemetry_t.decode(data)
+            self.last_telemetry = msg
         elif channel == msgs.CHANNEL_CONFIG:
             self.config_seen += 1
         elif channel == msgs.CHANNEL_POSITION:
             self.fixes_seen += 1
+            self._captured_fix = data
+        elif channel == msgs.CHANNEL_TRUTH and self.sim_epoch is None:
+            self.sim_epoch = time.monotonic() - float(msg.sim_time)
 
     def close(self) -> None:
         """Stop everything (controller, simulator, service), drain and close the log. Idempotent."""
@@ -193,18 +241,27 @@ class HilSession:
             raise HilError("the session is not started (use it as a context manager or call start())")
         return self.service.url
 
+    def _node_env(self) -> dict[str, str]:
+        env = _child_env()
+        env.pop(KEY_ENV, None)
+        if self.key is not None:
+            env[KEY_ENV] = self.key.hex()
+        return env
+
     def start_controller(self, extra: list[str] | None = None) -> Child:
         """Start the controller node (its output appends to ``DIR/controller.log``)."""
         argv = [self.python, "-m", "fovmpc", "node", "controller", "--lcm", self.url,
                 "--config", str(self.config_path)]
-        self.controller = spawn(argv + (extra or []), log_path=self.out / "controller.log", env=_child_env(),
+        self.controller = spawn(argv + (extra or []), log_path=self.out / "controller.log", env=self._node_env(),
                                 name="controller")
         return self.controller
 
     def start_sim(self, extra: list[str] | None = None) -> Child:
-        """Start the simulator node (its output appends to ``DIR/sim.log``)."""
+        """Start the simulator node (its output appends to ``DIR/sim.log``), with the plan's sensor faults."""
         argv = [self.python, "-m", "fovmpc", "node", "sim", "--lcm", self.url, "--scenario", str(self.scenario_path)]
-        self.sim = spawn(argv + (extra or []), log_path=self.out / "sim.log", env=_child_env(), name="sim")
+        if self.faults.sensor:
+            argv += ["--fault", self.faults.sensor_spec]
+        self.sim = spawn(argv + (extra or []), log_path=self.out / "sim.log", env=self._node_env(), name="sim")
         return self.sim
 
     def stop_controller(self) -> int | None:
@@ -257,7 +314,120 @@ class HilSession:
             if now >= next_check:
                 self._check_children()
                 next_check = now + 0.1
-            self.bus.pump(min(0.02, end - now))
+            wait = 0.02
+            if self.faults.bus and self.sim_epoch is not None:
+                wait = self._inject(now - self.sim_epoch)
+            self.bus.pump(min(wait, end - now))
+
+    # ------------------------------------------------------------------ fault injection
+    def sim_time(self) -> float | None:
+        """s of simulated time now (None before the first truth message)."""
+        return None if self.sim_epoch is None else time.monotonic() - self.sim_epoch
+
+    def _utime_at(self, sim_s: float) -> int:
+        """µs of the host's monotonic clock at simulated time ``sim_s``."""
+        assert self.sim_epoch is not None
+        now_sim = time.monotonic() - self.sim_epoch
+        return msgs.monotonic_utime() - int(round((now_sim - sim_s) * 1e6))
+
+    def log_sensor_faults(self) -> None:
+        """Add the sensor faults' windows to :attr:`fault_log` (once the simulated clock is known)."""
+        if self.sim_epoch is None:
+            return
+        for f in self.faults.sensor:
+            label = _label(f)
+            if all(entry[0] != label for entry in self.fault_log):
+                start = self._utime_at(f.start)
+                self.fault_log.append((label, start, start + int(round(f.duration * 1e6))))
+
+    def _inject(self, now_sim: float) -> float:
+        """Run the bus faults due at ``now_sim`` s; the s to wait before the next call."""
+        assert self.bus is not None
+        wait = 0.02
+        for i, f in enumerate(self.faults.bus):
+            key = f"{i}"
+            label = _label(f)
+            if f.kind == "kill-sim":
+                state = self._injected.get(key, 0)
+                if state == 0 and now_sim >= f.start and self.sim is not None:
+                    self.kill_sim()
+                    self._injected[key] = 1
+                    start = self._utime_at(f.start)
+                    self.fault_log.append((label, start, start + int(round(f.duration * 1e6))))
+                elif state == 1 and f.duration > 0 and now_sim >= f.end:
+                    self.start_sim()
+                    self._injected[key] = 2
+                continue
+            # active during [start, end); a fault whose window the loop stepped over still fires once
+            if now_sim < f.start or (now_sim >= f.end and key in self._injected):
+                continue
+            if key not in self._injected:
+                self._injected[key] = 0
+                start = self._utime_at(f.start)
+                self.fault_log.append((label, start, start + int(round(f.duration * 1e6))))
+            if f.kind == "spoof-cmd":
+                self._spoof_command(f, self._injected[key])
+                self._injected[key] += 1
+                wait = min(wait, 0.01)
+            elif f.kind == "flood-fix":
+                self._injected[key] += self._flood_fixes(0.005)
+                wait = 0.0
+            elif f.kind == "garbage":
+                self._garbage()
+                self._injected[key] += 1
+                wait = min(wait, 0.01)
+        return wait
+
+    def _spoof_command(self, f: BusFault, n: int) -> None:
+        """An unsigned, a forged or a replayed command (in turn), rolling by ``f.value`` rad."""
+        assert self.bus is not None
+        m = attitude_command_t()
+        m.utime = msgs.monotonic_utime()
+        m.roll = 0.5 if f.value is None else float(f.value)
+        m.thrust = 9.81
+        m.tick = n
+        m.signature = bytes(6)
+        kind = n % 3
+        if kind == 1:  # forged: a sender, a sequence and a random signature
+            m.sender, m.sequence, m.sign_time = 4242, 10**15 + n, m.utime & ((1 << 48) - 1)
+            m.signature = bytes(self._rng.getrandbits(8) for _ in range(6))
+        if kind == 2 and self._captured_cmds:  # replayed: a genuine command captured earlier
+            self.bus.publish(msgs.CHANNEL_COMMAND, self._captured_cmds[n % len(self._captured_cmds)])
+            return
+        self.bus.publish(msgs.CHANNEL_COMMAND, m.encode())
+
+    def _flood_fixes(self, seconds: float) -> int:
+        """Publish fixes (replays of the newest genuine one, and garbage) for ``seconds`` s; how many."""
+        assert self.bus is not None
+        end = time.perf_counter() + seconds
+        n = 0
+        data = self._captured_fix
+        if data is None:
+            m = position_fix_t()
+            m.utime = msgs.monotonic_utime()
+            m.position = [0.0, 0.0, 17.0]
+            m.signature = bytes(6)
+            data = m.encode()
+        while time.perf_counter() < end:
+            self.bus.publish(msgs.CHANNEL_POSITION, data if n % 2 == 0 else data[: len(data) // 2])
+            n += 1
+        return n
+
+    def _garbage(self) -> None:
+        """Random, empty, truncated and wrong-type payloads on every channel."""
+        assert self.bus is not None
+        rnd = self._rng
+        for ch in (msgs.CHANNEL_POSITION, msgs.CHANNEL_IMU, msgs.CHANNEL_COMMAND):
+            self.bus.publish(ch, bytes(rnd.getrandbits(8) for _ in range(rnd.randrange(0, 200))))
+            self.bus.publish(ch, b"")
+            if self._captured_fix is not None:
+                self.bus.publish(ch, self._captured_fix[: rnd.randrange(1, len(self._captured_fix))])
+        if self._captured_fix is not None:
+            self.bus.publish(msgs.CHANNEL_COMMAND, self._captured_fix)  # a fix on the command channel
+
+    def injected(self) -> dict[str, Any]:
+        """What the bus faults sent (messages per fault, in order)."""
+        return {_label(f): self._injected.get(str(i), 0) for i, f in enumerate(self.faults.bus)}
 
     def wait_for(self, until: Callable[[], bool], timeout_s: float, what: str) -> None:
         """:meth:`pump_for` that raises :class:`HilError` naming ``what`` on timeout."""
@@ -265,9 +435,14 @@ class HilSession:
             raise HilError(f"timed out after {timeout_s:g} s waiting for {what}")
 
 
+def _label(f: Any) -> str:
+    return fault_label(f)
+
+
 def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int | None = None,
             scenario: str | os.PathLike[str] | None = None, config: str | os.PathLike[str] | None = None,
-            ready_timeout_s: float = 180.0) -> dict[str, Any]:
+            ready_timeout_s: float = 180.0, signing: bool = True, key: bytes | None = None,
+            faults: FaultPlan | None = None, broker: str = "python", listen: str = LOOPBACK) -> dict[str, Any]:
     """One HIL run (see the module docstring); returns the summary (also written to ``DIR/summary.json``).
 
     Parameters
@@ -279,24 +454,36 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
     scenario, config : path, optional
     ready_timeout_s : float
         s to wait for the controller to announce itself (a cold numba cache compiles first).
+    signing, key, faults, broker, listen
+        See :class:`HilSession`.
     """
     if duration_s is not None and not duration_s > 0:
         raise ValueError(f"--duration must be positive, got {duration_s!r}")
     out = Path(out_dir)
     started = time.monotonic()
-    session = HilSession(out, port=port, scenario=scenario, config=config)
+    session = HilSession(out, port=port, scenario=scenario, config=config, signing=signing, key=key,
+                         faults=faults, broker=broker, listen=listen)
     duration = session.scenario.duration if duration_s is None else float(duration_s)
     with session as s:
+        mark_incomplete(out / SUMMARY_NAME)
         s.start_controller()
         s.wait_for(lambda: s.config_seen > 0, ready_timeout_s, "the controller node")
         s.start_sim()
         s.wait_for(lambda: s.first_command_at is not None, 60.0, "the first command")
         first = s.first_command_at if s.first_command_at is not None else time.monotonic()
         s.pump_for(duration - (time.monotonic() - first))
+        s.log_sensor_faults()
         ctl_status = s.stop_controller()
         sim_status = s.stop_sim()
         port_used = s.service.port if s.service is not None else None
-    summary = summarize(read_log(s.log_path), s.scenario)
+    rec = read_log(s.log_path)
+    summary = summarize(rec, s.scenario)
+    summary["realtime"]["rejected"]["hil"] = s.inbox.rejections.as_dict()
+    summary["realtime"]["signing"] = s.key is not None
+    summary["realtime"]["broker"] = {"kind": broker, "listen": listen if broker == "python" else "0.0.0.0"}
+    if s.faults.sensor or s.faults.bus:
+        summary["faults"] = {"spec": s.faults.text, "injected": s.injected(),
+                             "windows": fault_windows(rec, s.fault_log, fov=s.scenario.mpc.fov)}
     summary["realtime"].update(
         {
             "log": str(s.log_path.resolve()),
@@ -308,5 +495,5 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
             "sim_exit_status": sim_status,
         }
     )
-    (out / SUMMARY_NAME).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    atomic_write_json(out / SUMMARY_NAME, summary)  # also clears the incomplete-run marker
     return summary

@@ -51,7 +51,7 @@ from .fovmpc_lcm import (
     sim_truth_t,
 )
 
-__all__ = ["LogRecorder", "Recording", "read_log", "run_log", "summarize"]
+__all__ = ["LogRecorder", "Recording", "fault_windows", "read_log", "run_log", "summarize"]
 
 
 class LogRecorder:
@@ -100,6 +100,9 @@ class Recording:
         Events per channel (unknown channels included).
     duplicate_stamps : int
         Fixes or IMU samples whose ``utime`` an earlier one already had (the later one is kept).
+    undecodable : dict
+        Events of this package's channels that did not decode as their channel's type (skipped), per
+        channel.
     """
 
     fixes: dict[int, position_fix_t] = field(default_factory=dict)
@@ -110,6 +113,7 @@ class Recording:
     configs: list[controller_config_t] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
     duplicate_stamps: int = 0
+    undecodable: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.duplicate_stamps < 0:
@@ -127,21 +131,32 @@ class Recording:
 def read_log(path: str | os.PathLike[str]) -> Recording:
     """Decode an LCM log of this package's channels (other channels are only counted).
 
+    A message that does not decode as its channel's type (random bytes, a truncated payload, another
+    type) is skipped and counted in :attr:`Recording.undecodable`; a log cut off mid-event (a killed
+    recorder) ends at its last complete event.
+
     Raises
     ------
     FileNotFoundError
         No such file.
     ValueError
-        A message does not decode as its channel's type.
+        Not a regular file, or not an LCM log.
     """
     import lcm
 
+    from ..io import check_input_file
+
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise FileNotFoundError(f"no such log: {p}")
+    check_input_file(p, "LOG", max_bytes=1 << 40)
     rec = Recording()
     duplicates = 0
-    log = lcm.EventLog(str(p), "r")
+    try:
+        log = lcm.EventLog(str(p), "r")
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{p}: not an LCM log ({exc})") from None
+    bad = msgs.Rejections()
     try:
         for ev in log:
             ch = ev.channel
@@ -150,8 +165,9 @@ def read_log(path: str | os.PathLike[str]) -> Recording:
                 continue
             try:
                 m = msgs.decode(ch, ev.data)
-            except ValueError:
-                raise ValueError(f"{p}: event {ev.eventnum} on {ch} is not a {msgs.CHANNEL_TYPES[ch].__name__}") from None
+            except msgs.DECODE_ERRORS:
+                bad.add(ch, "decode")
+                continue
             if ch == msgs.CHANNEL_POSITION:
                 duplicates += int(m.utime in rec.fixes)
                 rec.fixes[m.utime] = m
@@ -168,7 +184,8 @@ def read_log(path: str | os.PathLike[str]) -> Recording:
                 rec.configs.append(m)
     finally:
         log.close()
-    return dataclasses.replace(rec, duplicate_stamps=duplicates)
+    undecodable = {ch: bad.total(ch) for ch in bad.by_channel}
+    return dataclasses.replace(rec, duplicate_stamps=duplicates, undecodable=undecodable)
 
 
 def _pct(values: list[float] | np.ndarray, q: float) -> float | None:
@@ -310,5 +327,74 @@ def summarize(rec: Recording, scenario: Scenario | None = None) -> dict[str, Any
         "fixes_used": len(used_fixes & set(rec.fixes)),
         "imu_samples": len(rec.imus),
         "messages": dict(sorted(rec.counts.items())),
+        "rejected": _rejected(rec),
+        "failsafe_steps": int(sum(1 for t in rec.truth if t.failsafe)),
     }
     return {**log.summary(), "realtime": realtime}
+
+
+_TELEMETRY_COUNTS = ("rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced")
+
+
+def _rejected(rec: Recording) -> dict[str, Any]:
+    """What each node refused: the controller's counters (last telemetry of each session, summed), the
+    simulator's refused commands (its last truth message per run), and what did not decode in the log."""
+    ctl = dict.fromkeys(_TELEMETRY_COUNTS, 0)
+    for s in rec.sessions():
+        last = max((t for t in rec.telemetry if t.session == s), key=lambda t: t.tick)
+        for name in _TELEMETRY_COUNTS:
+            ctl[name] += int(getattr(last, name))
+    sim = 0
+    prev = None
+    for tr in rec.truth:  # a restarted simulator counts from 0 again
+        if prev is not None and tr.step < prev.step:
+            sim += int(prev.commands_rejected)
+        prev = tr
+    if prev is not None:
+        sim += int(prev.commands_rejected)
+    return {"controller": ctl, "sim_commands": sim, "log_undecodable": dict(sorted(rec.undecodable.items()))}
+
+
+def fault_windows(rec: Recording, faults: list[tuple[str, int, int]], settle_s: float = 1.0,
+                  fov: FieldOfView | None = None) -> list[dict[str, Any]]:
+    """Per injected fault ``(label, start utime, end utime)``: what was refused and the margin from its
+    start to ``settle_s`` s after its end.
+
+    Returns
+    -------
+    list of dict
+        ``fault``, ``start_utime``, ``end_utime``; ``refused`` (increase of each controller counter and of
+        the simulator's refused commands over the window); ``min_fov_margin_m``, ``violation_steps``,
+        ``safe_mode_ticks``, ``failsafe_steps`` in the window.
+    """
+    fov = fov if fov is not None else MPCConfig().fov
+    out: list[dict[str, Any]] = []
+    tele = sorted(rec.telemetry, key=lambda t: t.utime)
+    truth = sorted(rec.truth, key=lambda t: t.utime)
+    for label, start, end in faults:
+        stop = end + int(settle_s * 1e6)
+        tw = [t for t in tele if start <= t.utime <= stop]
+        before = [t for t in tele if t.utime < start]
+        refused: dict[str, int] = {}
+        if tw:
+            first = before[-1] if before and before[-1].session == tw[-1].session else None
+            for name in _TELEMETRY_COUNTS:
+                refused[name] = int(getattr(tw[-1], name)) - (int(getattr(first, name)) if first is not None else 0)
+        sw = [t for t in truth if start <= t.utime <= stop]
+        sb = [t for t in truth if t.utime < start]
+        if sw:
+            base = sb[-1].commands_rejected if sb and sb[-1].step <= sw[0].step else 0
+            refused["sim_commands"] = int(max(t.commands_rejected for t in sw)) - int(base)
+        pos = np.array([t.position for t in sw], dtype=float).reshape(-1, 3)
+        margins = np.asarray(fov.margin(pos), dtype=float) if pos.size else np.zeros(0)
+        out.append({
+            "fault": label,
+            "start_utime": int(start),
+            "end_utime": int(end),
+            "refused": refused,
+            "min_fov_margin_m": float(margins.min()) if margins.size else None,
+            "violation_steps": int((margins <= 0).sum()) if margins.size else 0,
+            "safe_mode_ticks": int(sum(bool(t.safe_mode) for t in tw)),
+            "failsafe_steps": int(sum(1 for t in sw if t.failsafe)),
+        })
+    return out

@@ -14,6 +14,7 @@ bit-identical times to :meth:`Controller.step`. ``0`` means "none".
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -41,8 +42,13 @@ __all__ = [
     "CHANNEL_TELEMETRY",
     "CHANNEL_TRUTH",
     "CHANNEL_TYPES",
+    "FUTURE_TOLERANCE_US",
     "NO_SOLVE",
     "CommandInfo",
+    "DECODE_ERRORS",
+    "Inbox",
+    "Rejections",
+    "check_message",
     "command_from_lcm",
     "command_info",
     "command_to_lcm",
@@ -81,6 +87,8 @@ CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_CONFIG: controller_config_t,
 }
 """The message type of each channel."""
+
+_UNSIGNED = bytes(6)  # the generated classes default to b"", which would encode a short message
 
 NO_SOLVE = -1
 """``status`` of a command (and ``solver_status`` of telemetry) when no solve ran."""
@@ -126,6 +134,7 @@ def fix_to_lcm(fix: PositionFix) -> position_fix_t:
     else:
         msg.has_covariance = True
         msg.covariance = _vec("PositionFix.covariance", fix.covariance, 9)
+    msg.signature = _UNSIGNED
     return msg
 
 
@@ -142,6 +151,7 @@ def imu_to_lcm(imu: ImuReading) -> imu_t:
     msg.specific_force = _vec("ImuReading.specific_force", imu.specific_force, 3)
     msg.angular_rate = _vec("ImuReading.angular_rate", imu.angular_rate, 3)
     msg.attitude = _vec("ImuReading.attitude", imu.attitude, 3)
+    msg.signature = _UNSIGNED
     return msg
 
 
@@ -221,6 +231,7 @@ def command_to_lcm(command: AttitudeCommand, info: CommandInfo) -> attitude_comm
     msg.saturated = bool(command.saturated)
     msg.status = info.status
     msg.safe_mode = info.safe_mode
+    msg.signature = _UNSIGNED
     return msg
 
 
@@ -255,12 +266,171 @@ def decode(channel: str, data: bytes) -> Any:
     KeyError
         ``channel`` is not one of :data:`CHANNEL_TYPES`.
     ValueError
-        The payload is not of the channel's type (fingerprint mismatch).
+        The payload is not of the channel's type (fingerprint mismatch, or the wrong size for a
+        fixed-size type: LCM's decoder would take a short byte array silently).
     """
     cls: _Decodable = CHANNEL_TYPES[channel]
+    size = _SHAPES[channel][1]
+    if size is not None and len(data) != size:
+        raise ValueError(f"a {channel} message is {size} bytes, got {len(data)}")
     return cls.decode(data)
 
 
 def decoder(channel: str) -> Callable[[bytes], Any]:
     """The ``decode`` function of ``channel``'s message type."""
     return CHANNEL_TYPES[channel].decode  # type: ignore[no-any-return]
+
+
+# ---------------------------------------------------------------------------------------------- input checks
+
+FUTURE_TOLERANCE_US = 50_000
+"""µs: a fix or IMU sample stamped later than this after the receiver's clock is refused (``future``)."""
+POSITION_LIMIT_M = 1.0e4
+"""m: a fix component beyond this is refused (``range``); the gates refuse what is merely implausible."""
+COVARIANCE_LIMIT_M2 = 1.0e8
+"""m²: a fix covariance entry beyond this is refused (``range``)."""
+ANGLE_LIMIT_RAD = 4.0 * math.pi
+"""rad: attitude angles beyond this are refused (``range``)."""
+TILT_LIMIT_RAD = 0.5 * math.pi
+"""rad: a commanded roll or pitch beyond this is refused (``range``)."""
+YAW_RATE_LIMIT = 20.0
+"""rad/s: a commanded yaw rate beyond this is refused (``range``)."""
+THRUST_LIMIT = 100.0
+"""m/s²: a commanded thrust acceleration outside ``[0, THRUST_LIMIT]`` is refused (``range``)."""
+
+DECODE_ERRORS = (ValueError, struct.error, UnicodeDecodeError, IndexError, TypeError, OverflowError, EOFError)
+
+
+def _finite(values: Any) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def check_message(channel: str, msg: Any) -> str | None:
+    """Why a decoded message of ``channel`` must be refused (``"non-finite"``, ``"range"``), or None.
+
+    Only what no sensor or controller can send is refused here (NaN/inf, a time stamp ≤ 0, a covariance
+    that is not symmetric positive semi-definite, angles or positions beyond physical limits); whether a
+    reading is *plausible* is for the gates (:mod:`fovmpc.estimation.gates`).
+    """
+    if channel == CHANNEL_POSITION:
+        if not (_finite(msg.position) and (not msg.has_covariance or _finite(msg.covariance))):
+            return "non-finite"
+        if msg.utime <= 0 or max(abs(v) for v in msg.position) > POSITION_LIMIT_M:
+            return "range"
+        if msg.has_covariance:
+            c = msg.covariance
+            if max(abs(v) for v in c) > COVARIANCE_LIMIT_M2:
+                return "range"
+            r = np.array(c, dtype=float).reshape(3, 3)
+            if not np.allclose(r, r.T, rtol=1e-9, atol=1e-12):
+                return "range"
+            if np.linalg.eigvalsh(0.5 * (r + r.T)).min() < -1e-12 * max(1.0, float(np.abs(r).max())):
+                return "range"
+        return None
+    if channel == CHANNEL_IMU:
+        if not (_finite(msg.specific_force) and _finite(msg.angular_rate) and _finite(msg.attitude)):
+            return "non-finite"
+        if msg.utime <= 0 or max(abs(v) for v in msg.attitude) > ANGLE_LIMIT_RAD:
+            return "range"
+        return None
+    if channel == CHANNEL_COMMAND:
+        if not _finite((msg.roll, msg.pitch, msg.yaw_rate, msg.thrust)):
+            return "non-finite"
+        if (msg.utime <= 0 or abs(msg.roll) > TILT_LIMIT_RAD or abs(msg.pitch) > TILT_LIMIT_RAD
+                or abs(msg.yaw_rate) > YAW_RATE_LIMIT or not 0.0 <= msg.thrust <= THRUST_LIMIT):
+            return "range"
+        return None
+    return None
+
+
+class Rejections:
+    """Messages refused, per channel and reason (``decode``, ``unknown-channel``, ``non-finite``,
+    ``range``, ``future``, ``unsigned``, ``bad-signature``, ``replayed``, ``stale-signature``)."""
+
+    def __init__(self) -> None:
+        self.by_channel: dict[str, dict[str, int]] = {}
+
+    def add(self, channel: str, reason: str) -> None:
+        """Count one refused message."""
+        per = self.by_channel.setdefault(channel, {})
+        per[reason] = per.get(reason, 0) + 1
+
+    def total(self, channel: str | None = None) -> int:
+        """Refused messages on ``channel`` (None: on every channel)."""
+        if channel is None:
+            return sum(sum(d.values()) for d in self.by_channel.values())
+        return sum(self.by_channel.get(channel, {}).values())
+
+    def as_dict(self) -> dict[str, dict[str, int]]:
+        """``{channel: {reason: count}}`` (copies, sorted)."""
+        return {ch: dict(sorted(d.items())) for ch, d in sorted(self.by_channel.items())}
+
+
+class Inbox:
+    """The one way a node takes a message off the bus: decode, check, verify; refusals are counted.
+
+    Parameters
+    ----------
+    verifier : Verifier, optional
+        Signature checks (:class:`~fovmpc.realtime.signing.Verifier`) for the signed channels; default: off.
+    future_tolerance_us : int
+        A fix or IMU sample stamped later than this after now is refused as ``future``.
+    """
+
+    def __init__(self, verifier: Any = None, future_tolerance_us: int = FUTURE_TOLERANCE_US) -> None:
+        self.verifier = verifier
+        self.future_tolerance_us = int(future_tolerance_us)
+        self.rejections = Rejections()
+
+    def plausible(self, channel: str, data: bytes) -> bool:
+        """A cheap first look (fingerprint and size, no decoding) for a node's LCM callback; a message
+        that fails it is counted as ``decode`` (or ``unknown-channel``) and need not be kept."""
+        shape = _SHAPES.get(channel)
+        if shape is None:
+            self.rejections.add(channel, "unknown-channel")
+            return False
+        fingerprint, size = shape
+        if data[:8] != fingerprint or (size is not None and len(data) != size):
+            self.rejections.add(channel, "decode")
+            return False
+        return True
+
+    def receive(self, channel: str, data: bytes) -> Any | None:
+        """The decoded message, or None (and counted) if it is refused. Never raises on bad input."""
+        cls = CHANNEL_TYPES.get(channel)
+        if cls is None:
+            self.rejections.add(channel, "unknown-channel")
+            return None
+        size = _SHAPES[channel][1]
+        if size is not None and len(data) != size:  # LCM's decoder takes a short byte array silently
+            self.rejections.add(channel, "decode")
+            return None
+        try:
+            msg = cls.decode(data)
+        except DECODE_ERRORS:
+            self.rejections.add(channel, "decode")
+            return None
+        reason = check_message(channel, msg)
+        if reason is None and channel in (CHANNEL_POSITION, CHANNEL_IMU):
+            if msg.utime > monotonic_utime() + self.future_tolerance_us:
+                reason = "future"
+        if reason is None and self.verifier is not None and hasattr(msg, "signature"):
+            reason = self.verifier.check(channel, msg)
+        if reason is not None:
+            self.rejections.add(channel, reason)
+            return None
+        return msg
+
+
+def _shape(cls: Any) -> tuple[bytes, int | None]:
+    """Fingerprint and encoded size of a message type (None: variable size)."""
+    fp = cls._get_packed_fingerprint()
+    if "string" in cls.__typenames__:
+        return fp, None
+    m = cls()
+    if hasattr(m, "signature"):
+        m.signature = _UNSIGNED
+    return fp, len(m.encode())
+
+
+_SHAPES: dict[str, tuple[bytes, int | None]] = {ch: _shape(cls) for ch, cls in CHANNEL_TYPES.items()}

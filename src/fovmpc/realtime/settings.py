@@ -23,9 +23,12 @@ __all__ = ["controller_config_from_text", "read_text"]
 
 def read_text(path: str | Path) -> str:
     """The text of a settings file (``FileNotFoundError`` names the path)."""
+    from ..io import check_input_file
+
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise FileNotFoundError(f"no such settings file: {p}")
+    check_input_file(p, "settings file", max_bytes=1 << 20)  # a FIFO or a directory is refused, not read
     return p.read_text(encoding="utf-8")
 
 

@@ -11,8 +11,12 @@ Step ``k`` is released at ``t0 + k·T`` on the monotonic clock (absolute deadlin
 
 1. the pushes of ``[k·T, (k+1)·T)`` act on the plant; its state is measured and the fix and IMU sample are
    published at once, stamped ``t0 + k·T`` (their measurement instant);
-2. the newest command received so far is latched (before the first one: level attitude, hover thrust);
-   the true state is published on ``FOVMPC_TRUTH``;
+2. the newest acceptable command received since the last step is latched (before the first one: level
+   attitude, hover thrust); commands are checked on arrival (:class:`~fovmpc.realtime.messages.Inbox`:
+   undecodable, non-finite, out of range, and — with a key — unsigned, mis-signed or replayed ones are
+   refused and counted). When no command was accepted for ``FailsafeConfig.timeout_s`` the simulated
+   bridge brakes to a hover on its own, and descends after ``descend_after_s``
+   (:mod:`fovmpc.vehicle.failsafe`). The true state is published on ``FOVMPC_TRUTH``;
 3. the plant is advanced to ``(k + 1)·T`` with the latched command (zero-order hold).
 
 After an overrun the releases already past are skipped and the plant catches up with the held command, so
@@ -22,19 +26,23 @@ simulated time stays equal to wall time since ``t0``.
 from __future__ import annotations
 
 import gc
-import math
+import os
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
 
 from ..runs.scenario import Scenario
+from ..sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
+from ..vehicle.failsafe import Failsafe, FailsafeConfig, FailsafeState
 from ..world.build import World, build_world
 from . import messages as msgs
 from .clock import Ticker
 from .fovmpc_lcm import attitude_command_t, sim_truth_t
+from .signing import Signer, Verifier
 from .transport import Bus
 
 __all__ = ["SimNode", "SimNodeStats", "build_sim_world"]
@@ -53,9 +61,11 @@ class SimNodeStats:
     commands : int
         Commands received.
     rejected_commands : int
-        Commands with a non-finite field (ignored; the previous one is held).
+        Commands refused on arrival (undecodable, non-finite, out of range, unsigned, mis-signed, replayed).
     violation_steps : int
         Steps whose true position was not strictly inside the field of view.
+    failsafe_steps : int
+        Steps flown on the bridge's own failsafe command (braking or descending).
     """
 
     steps: int
@@ -63,6 +73,7 @@ class SimNodeStats:
     commands: int
     rejected_commands: int
     violation_steps: int
+    failsafe_steps: int = 0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -85,21 +96,44 @@ class SimNode:
     scenario : Scenario
         Its world (``[realtime]`` included); its controller's field of view decides ``inside_fov`` of the
         truth messages and, with ``realtime.camera_fov``, whether a fix exists.
+    key : bytes, optional
+        Bus key: fixes and IMU samples are signed, commands must be (:mod:`fovmpc.realtime.signing`).
+    faults : tuple of SensorFault
+        Sensor faults to inject (times in s of simulated time).
+    failsafe : FailsafeConfig, optional
+        The simulated bridge's command timeout.
     """
 
-    def __init__(self, url: str, scenario: Scenario) -> None:
+    def __init__(self, url: str, scenario: Scenario, key: bytes | None = None,
+                 faults: tuple[SensorFault, ...] = (), failsafe: FailsafeConfig | None = None) -> None:
         if not isinstance(scenario, Scenario):
             raise ValueError(f"SimNode.scenario must be a Scenario, got {scenario!r}")
         self.url = url
         self.scenario = scenario
         self.fov = scenario.mpc.fov
         self.period_ns = int(round(1e9 / scenario.realtime.rate_hz / 1000.0)) * 1000
-        self._latest: attitude_command_t | None = None
+        self.inbox = msgs.Inbox(Verifier(key))
+        self._signer = None if key is None else Signer(key, os.getpid() & 0x7FFFFFFF or 1)
+        self.faults = tuple(faults)
+        self.failsafe = Failsafe(failsafe)
+        self._raw: deque[bytes] = deque(maxlen=4)
         self._commands = 0
 
     def _on_command(self, channel: str, data: bytes) -> None:
-        self._latest = attitude_command_t.decode(data)
         self._commands += 1
+        if self.inbox.plausible(channel, data):
+            self._raw.append(data)  # checked at the next step (bounded work whatever arrives)
+
+    def _take(self) -> attitude_command_t | None:
+        got = None
+        while self._raw:
+            data = self._raw.pop()
+            if got is None:
+                got = self.inbox.receive(msgs.CHANNEL_COMMAND, data)
+        return got
+
+    def _encode(self, channel: str, msg: object) -> bytes:
+        return msg.encode() if self._signer is None else self._signer.sign(channel, msg)  # type: ignore[attr-defined]
 
     def run(self, stop: Callable[[], bool], duration_s: float | None = None) -> SimNodeStats:
         """Run until ``stop()`` is true (checked at least once a period) or for ``duration_s`` s."""
@@ -120,7 +154,9 @@ class SimNode:
         dt = period * 1e-9
         hover = AttitudeCommand(0.0, 0.0, 0.0, GRAVITY)
         held, held_utime = hover, 0
-        rejected = violations = steps = plant_us = 0
+        last_ok_ns: int | None = None  # when the last command was accepted
+        failsafe_steps = violations = steps = plant_us = 0
+        fs_state = FailsafeState.FRESH
         ticker = Ticker(period, start_ns=(msgs.monotonic_utime() + 1000) * 1000)
         t0_us = ticker.t0_ns // 1000
         end_ns = None if duration_s is None else ticker.t0_ns + int(duration_s * 1e9)
@@ -138,25 +174,30 @@ class SimNode:
             state = world.begin_step(t_sim, dt)
             utime = t0_us + rel.tick * (period // 1000)
             fix, reading = world.sense(state)
+            if self.faults:
+                fix = apply_fix_faults(fix, t_sim, dt, self.faults)
+                reading = apply_imu_faults(reading, t_sim, dt, self.faults)
             if fix is not None:
                 m = msgs.fix_to_lcm(fix)
                 m.utime = t0_us + msgs.s_to_utime(fix.time)
                 if not with_cov:
                     m.has_covariance = False
                     m.covariance = [0.0] * 9
-                lc.publish(msgs.CHANNEL_POSITION, m.encode())
+                lc.publish(msgs.CHANNEL_POSITION, self._encode(msgs.CHANNEL_POSITION, m))
             im = msgs.imu_to_lcm(reading)
             im.utime = utime
-            lc.publish(msgs.CHANNEL_IMU, im.encode())
-            # 2. latch the newest command, publish the truth
-            latest = self._latest
+            lc.publish(msgs.CHANNEL_IMU, self._encode(msgs.CHANNEL_IMU, im))
+            # 2. latch the newest acceptable command (else the failsafe's), publish the truth
+            latest = self._take()
             if latest is not None and latest.utime != held_utime:
-                cmd = msgs.command_from_lcm(latest)
-                if all(math.isfinite(v) for v in (cmd.roll, cmd.pitch, cmd.yaw_rate, cmd.thrust_acc)):
-                    held, held_utime = cmd, latest.utime
-                else:
-                    rejected += 1
-                    held_utime = latest.utime
+                held, held_utime = msgs.command_from_lcm(latest), latest.utime
+                last_ok_ns = rel.start_ns
+                fs_state = FailsafeState.FRESH
+            elif last_ok_ns is not None:
+                fs_state = self.failsafe.state((rel.start_ns - last_ok_ns) * 1e-9)
+                if fs_state != FailsafeState.FRESH:
+                    held = self.failsafe.command(fs_state, state.velocity, float(euler_zyx(state.rotation)[2]))
+                    failsafe_steps += 1
             inside = bool(self.fov.contains(state.position))
             violations += int(not inside)
             tr = sim_truth_t()
@@ -171,6 +212,8 @@ class SimNode:
             tr.deadline_misses = ticker.misses
             tr.release_delay_us = rel.delay_ns // 1000
             tr.plant_step_us = plant_us
+            tr.commands_rejected = self.inbox.rejections.total()
+            tr.failsafe = int(fs_state)
             lc.publish(msgs.CHANNEL_TRUTH, tr.encode())
             # 3. advance to the next release
             t_plant = time.perf_counter_ns()
@@ -182,6 +225,7 @@ class SimNode:
             steps=steps,
             deadline_misses=ticker.misses,
             commands=self._commands,
-            rejected_commands=rejected,
+            rejected_commands=self.inbox.rejections.total(),
             violation_steps=violations,
+            failsafe_steps=failsafe_steps,
         )

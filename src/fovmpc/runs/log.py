@@ -202,8 +202,11 @@ class RunLog:
         object.__setattr__(self, "events", tuple(float(t) for t in self.events))
 
     def save(self, path: str | Path) -> Path:
-        """Write the log as compressed NPZ (keys as in the module docstring, ``info_*`` for the metadata)."""
-        p = Path(path)
+        """Write the log as compressed NPZ (keys as in the module docstring, ``info_*`` for the metadata),
+        atomically (:func:`fovmpc.io.atomic_savez`: a kill mid-save leaves the previous file, never a
+        truncated one)."""
+        from ..io import atomic_savez
+
         data: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
@@ -211,8 +214,7 @@ class RunLog:
                 continue
             data[f.name] = np.asarray(v, dtype=float) if f.name == "events" else np.asarray(v)
         data.update(self.info.to_npz())
-        np.savez_compressed(p, **data)
-        return p
+        return atomic_savez(path, compressed=True, **data)
 
     @classmethod
     def load(cls, path: str | Path, info: RunInfo | None = None) -> RunLog:

@@ -159,7 +159,9 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
     L.append("## Runs\n")
     for key, sc in scenarios.items():
         L.append(f"- `{key}`: scenario `{sc.name}` ({sc.plant} plant, {sc.duration:g} s, seed {sc.seed}): {sc.description}")
-    path.write_text("\n".join(L) + "\n")
+    from ..io import atomic_write_text
+
+    atomic_write_text(path, "\n".join(L) + "\n")
     return path
 
 

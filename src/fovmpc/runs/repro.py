@@ -4,7 +4,6 @@ command is :mod:`fovmpc.cli.repro`)."""
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import sys
 from pathlib import Path
@@ -12,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ..io import atomic_write_json
 from .montecarlo import RunStats, parallel_map, run_montecarlo, run_seed
 from .log import RunLog
 from .loop import run_scenario
@@ -199,8 +199,8 @@ def reproduce(
     if rotorpy_note:
         summary["notes"] = [rotorpy_note]
     # Everything in summary.json depends on the seed only, except the wall-clock "solver" block.
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    (out / "timing.json").write_text(json.dumps(timing, indent=2, sort_keys=True) + "\n")
+    atomic_write_json(out / "summary.json", summary, sort_keys=True)
+    atomic_write_json(out / "timing.json", timing, sort_keys=True)
     from .report import write_report
 
     write_report(out / "report.md", summary, scen)

@@ -102,6 +102,10 @@ class MonteCarloSpec:
         object.__setattr__(self, "chain_steps", positive_int("montecarlo.chain_steps", self.chain_steps))
 
 
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:+-]{0,127}")
+MAX_STEPS = 1_000_000
+"""The most control steps one run may take (its log is about 200 bytes a step)."""
+
 @dataclass(frozen=True, eq=False)
 class Scenario:
     """One run (or one Monte Carlo study) as data. See the module docstring for the file format.
@@ -129,11 +133,20 @@ class Scenario:
     montecarlo: MonteCarloSpec | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not _PLAIN_NAME.fullmatch(self.name):
+            raise ValueError(f"name must be a plain name (letters, digits, _ . : + -; no path), got {self.name!r}")
+        if isinstance(self.duration, bool):
+            raise ValueError(f"duration must be a number of seconds, got {self.duration!r}")
         if not isinstance(self.world, WorldSpec):
             raise ValueError(f"world must be a WorldSpec, got {self.world!r}")
         d = positive("duration", self.duration)
         object.__setattr__(self, "duration", d)
         object.__setattr__(self, "seed", seed("seed", self.seed))
+        if self.steps > MAX_STEPS:
+            raise ValueError(
+                f"duration must be at most {MAX_STEPS * self.control_period:g} s ({MAX_STEPS} control steps of "
+                f"{self.control_period:g} s), got {self.duration!r}"
+            )
         fov: FieldOfView = self.controller.mpc.fov
         if self.initial.position is not None and not fov.contains(self.initial.position):
             raise ValueError(f"initial.position must be inside the field of view, got {list(self.initial.position)!r}")
@@ -244,6 +257,8 @@ def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
         elif key == "pushes":
             pushes = []
             names = {f.name for f in dataclasses.fields(PushSpec)}
+            if not isinstance(value, list) or not all(isinstance(p, Mapping) for p in value):
+                raise ValueError(f"pushes must be an array of tables ([[pushes]]), got {value!r}")
             for k, p in enumerate(value):
                 bad = sorted(set(p) - names)
                 if bad:
@@ -268,7 +283,12 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         One line: ``FILE:LINE: field: problem, got value``.
     FileNotFoundError
     """
+    from ..io import check_input_file
+
     p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"no such scenario file: {p}")
+    check_input_file(p, "scenario file", max_bytes=1 << 20)  # a FIFO or a directory is refused, not read
     text = p.read_text()
     try:
         data = tomllib.loads(text)

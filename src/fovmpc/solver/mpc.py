@@ -96,6 +96,14 @@ class ControlResult:
     plan_age: int
 
 
+
+def _as_array(name: str, value: ArrayLike) -> F:
+    """``value`` as a float64 array; anything that is not numbers is a ValueError naming ``name``."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name} must be an array of 9 numbers, got {value!r}") from None
+
 class BarrierMPC:
     """Barrier MPC of the paper, Eq. (5)–(11), solved by Algorithm 1.
 
@@ -288,12 +296,12 @@ class BarrierMPC:
     # ------------------------------------------------------------------ internals
     def _inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
         """Shape checks only; finiteness is checked inside the kernel (no extra pass)."""
-        x0a = x0 if type(x0) is np.ndarray and x0.dtype == np.float64 else np.asarray(x0, dtype=np.float64)
+        x0a = x0 if type(x0) is np.ndarray and x0.dtype == np.float64 else _as_array("x0", x0)
         if x0a.shape != (NX,):
             raise ValueError(f"x0 must have shape (9,), got shape {x0a.shape}")
         if w is None:
             return x0a, self._zero_w
-        wa = w if type(w) is np.ndarray and w.dtype == np.float64 else np.asarray(w, dtype=np.float64)
+        wa = w if type(w) is np.ndarray and w.dtype == np.float64 else _as_array("w", w)
         if wa.shape != (NX,):
             raise ValueError(f"w must have shape (9,), got shape {wa.shape}")
         return x0a, wa

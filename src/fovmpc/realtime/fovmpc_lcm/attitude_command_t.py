@@ -10,11 +10,11 @@ import struct
 class attitude_command_t(object):
     """ The inner (attitude) loop's set-points, Eq. (1), channel FOVMPC_COMMAND, one per controller tick. """
 
-    __slots__ = ["utime", "fix_utime", "session", "tick", "roll", "pitch", "yaw_rate", "thrust", "saturated", "status", "safe_mode"]
+    __slots__ = ["utime", "fix_utime", "session", "tick", "roll", "pitch", "yaw_rate", "thrust", "saturated", "status", "safe_mode", "sender", "sequence", "sign_time", "signature"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "double", "double", "double", "double", "boolean", "int8_t", "boolean"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "double", "double", "double", "double", "boolean", "int8_t", "boolean", "int32_t", "int64_t", "int64_t", "byte"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None, None, None, None, [6]]
 
     def __init__(self):
         self.utime = 0
@@ -84,6 +84,21 @@ class attitude_command_t(object):
         LCM Type: boolean
         """
 
+        self.sender = 0
+        """
+        --- authentication (fovmpc.realtime.signing), in the manner of MAVLink 2 message signing:
+        sender id (0: unsigned), a sequence number strictly increasing per sender, a 48-bit time stamp
+        (us of the host monotonic clock modulo 2^48) and the first 6 bytes of SHA-256(key, channel,
+        this message encoded with signature zeroed); all zero when signing is off
+        LCM Type: int32_t
+        """
+
+        self.sequence = 0
+        """ LCM Type: int64_t """
+        self.sign_time = 0
+        """ LCM Type: int64_t """
+        self.signature = bytes(6)
+        """ LCM Type: byte[6] """
 
     def encode(self):
         buf = BytesIO()
@@ -92,7 +107,8 @@ class attitude_command_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qqqqddddbbb", self.utime, self.fix_utime, self.session, self.tick, self.roll, self.pitch, self.yaw_rate, self.thrust, self.saturated, self.status, self.safe_mode))
+        buf.write(struct.pack(">qqqqddddbbbiqq", self.utime, self.fix_utime, self.session, self.tick, self.roll, self.pitch, self.yaw_rate, self.thrust, self.saturated, self.status, self.safe_mode, self.sender, self.sequence, self.sign_time))
+        buf.write(bytearray(self.signature[:6]))
 
     @staticmethod
     def decode(data: bytes):
@@ -111,12 +127,14 @@ class attitude_command_t(object):
         self.saturated = bool(struct.unpack('b', buf.read(1))[0])
         self.status = struct.unpack(">b", buf.read(1))[0]
         self.safe_mode = bool(struct.unpack('b', buf.read(1))[0])
+        self.sender, self.sequence, self.sign_time = struct.unpack(">iqq", buf.read(20))
+        self.signature = buf.read(6)
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if attitude_command_t in parents: return 0
-        tmphash = (0x95aa40df01c1ebef) & 0xffffffffffffffff
+        tmphash = (0xf7cc609cebaf48b9) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -17,11 +17,11 @@ class controller_telemetry_t(object):
     if reset is true, Controller.reset(reset_position, reset_velocity) came first.
     """
 
-    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses"]
+    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses", "rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "double", "double", "double", "double", "double", "int64_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "double", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -170,6 +170,36 @@ class controller_telemetry_t(object):
         LCM Type: int64_t
         """
 
+        self.rejected_fix = 0
+        """
+        messages refused before the controller saw them, since the node started, per channel
+        (undecodable, wrong type, non-finite or out-of-range field, future time stamp, unsigned,
+        mis-signed or replayed when signing is on): FOVMPC_POSITION, FOVMPC_IMU
+        LCM Type: int64_t
+        """
+
+        self.rejected_imu = 0
+        """ LCM Type: int64_t """
+        self.gated_fix = 0
+        """
+        fixes and IMU samples the controller's gates refused (fovmpc.estimation.gates), since start
+        LCM Type: int64_t
+        """
+
+        self.gated_imu = 0
+        """ LCM Type: int64_t """
+        self.reacquisitions = 0
+        """
+        the position estimate was reset to the fixes after persistent gate rejections (re-acquisitions)
+        LCM Type: int64_t
+        """
+
+        self.coalesced = 0
+        """
+        messages that arrived but were superseded by a newer one before the tick (coalesced), since start
+        LCM Type: int64_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -186,7 +216,7 @@ class controller_telemetry_t(object):
         buf.write(struct.pack('>3d', *self.position_estimate[:3]))
         buf.write(struct.pack('>3d', *self.velocity_estimate[:3]))
         buf.write(struct.pack('>9d', *self.disturbance[:9]))
-        buf.write(struct.pack(">q", self.deadline_misses))
+        buf.write(struct.pack(">qqqqqqq", self.deadline_misses, self.rejected_fix, self.rejected_imu, self.gated_fix, self.gated_imu, self.reacquisitions, self.coalesced))
 
     @staticmethod
     def decode(data: bytes):
@@ -213,13 +243,13 @@ class controller_telemetry_t(object):
         self.position_estimate = struct.unpack('>3d', buf.read(24))
         self.velocity_estimate = struct.unpack('>3d', buf.read(24))
         self.disturbance = struct.unpack('>9d', buf.read(72))
-        self.deadline_misses = struct.unpack(">q", buf.read(8))[0]
+        self.deadline_misses, self.rejected_fix, self.rejected_imu, self.gated_fix, self.gated_imu, self.reacquisitions, self.coalesced = struct.unpack(">qqqqqqq", buf.read(56))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_telemetry_t in parents: return 0
-        tmphash = (0xc246f994591ba008) & 0xffffffffffffffff
+        tmphash = (0x94f4a882208ffd70) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

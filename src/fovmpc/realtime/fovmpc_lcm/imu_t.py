@@ -10,11 +10,11 @@ import struct
 class imu_t(object):
     """ An IMU sample with the attitude estimate of the vehicle's inner loop, channel FOVMPC_IMU, 100 Hz. """
 
-    __slots__ = ["utime", "specific_force", "angular_rate", "attitude"]
+    __slots__ = ["utime", "specific_force", "angular_rate", "attitude", "sender", "sequence", "sign_time", "signature"]
 
-    __typenames__ = ["int64_t", "double", "double", "double"]
+    __typenames__ = ["int64_t", "double", "double", "double", "int32_t", "int64_t", "int64_t", "byte"]
 
-    __dimensions__ = [None, [3], [3], [3]]
+    __dimensions__ = [None, [3], [3], [3], None, None, None, [6]]
 
     def __init__(self):
         self.utime = 0
@@ -41,6 +41,21 @@ class imu_t(object):
         LCM Type: double[3]
         """
 
+        self.sender = 0
+        """
+        --- authentication (fovmpc.realtime.signing), in the manner of MAVLink 2 message signing:
+        sender id (0: unsigned), a sequence number strictly increasing per sender, a 48-bit time stamp
+        (us of the host monotonic clock modulo 2^48) and the first 6 bytes of SHA-256(key, channel,
+        this message encoded with signature zeroed); all zero when signing is off
+        LCM Type: int32_t
+        """
+
+        self.sequence = 0
+        """ LCM Type: int64_t """
+        self.sign_time = 0
+        """ LCM Type: int64_t """
+        self.signature = bytes(6)
+        """ LCM Type: byte[6] """
 
     def encode(self):
         buf = BytesIO()
@@ -53,6 +68,8 @@ class imu_t(object):
         buf.write(struct.pack('>3d', *self.specific_force[:3]))
         buf.write(struct.pack('>3d', *self.angular_rate[:3]))
         buf.write(struct.pack('>3d', *self.attitude[:3]))
+        buf.write(struct.pack(">iqq", self.sender, self.sequence, self.sign_time))
+        buf.write(bytearray(self.signature[:6]))
 
     @staticmethod
     def decode(data: bytes):
@@ -71,12 +88,14 @@ class imu_t(object):
         self.specific_force = struct.unpack('>3d', buf.read(24))
         self.angular_rate = struct.unpack('>3d', buf.read(24))
         self.attitude = struct.unpack('>3d', buf.read(24))
+        self.sender, self.sequence, self.sign_time = struct.unpack(">iqq", buf.read(20))
+        self.signature = buf.read(6)
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if imu_t in parents: return 0
-        tmphash = (0x468c7b83cd7cc45d) & 0xffffffffffffffff
+        tmphash = (0xad7a18ccf1b8db0e) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

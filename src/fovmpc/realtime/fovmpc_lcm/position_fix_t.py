@@ -16,11 +16,11 @@ class position_fix_t(object):
     (CLOCK_MONOTONIC), which every process on one host shares. Zero means "none".
     """
 
-    __slots__ = ["utime", "position", "has_covariance", "covariance"]
+    __slots__ = ["utime", "position", "has_covariance", "covariance", "sender", "sequence", "sign_time", "signature"]
 
-    __typenames__ = ["int64_t", "double", "boolean", "double"]
+    __typenames__ = ["int64_t", "double", "boolean", "double", "int32_t", "int64_t", "int64_t", "byte"]
 
-    __dimensions__ = [None, [3], None, [9]]
+    __dimensions__ = [None, [3], None, [9], None, None, None, [6]]
 
     def __init__(self):
         self.utime = 0
@@ -47,6 +47,21 @@ class position_fix_t(object):
         LCM Type: double[9]
         """
 
+        self.sender = 0
+        """
+        --- authentication (fovmpc.realtime.signing), in the manner of MAVLink 2 message signing:
+        sender id (0: unsigned), a sequence number strictly increasing per sender, a 48-bit time stamp
+        (us of the host monotonic clock modulo 2^48) and the first 6 bytes of SHA-256(key, channel,
+        this message encoded with signature zeroed); all zero when signing is off
+        LCM Type: int32_t
+        """
+
+        self.sequence = 0
+        """ LCM Type: int64_t """
+        self.sign_time = 0
+        """ LCM Type: int64_t """
+        self.signature = bytes(6)
+        """ LCM Type: byte[6] """
 
     def encode(self):
         buf = BytesIO()
@@ -59,6 +74,8 @@ class position_fix_t(object):
         buf.write(struct.pack('>3d', *self.position[:3]))
         buf.write(struct.pack(">b", self.has_covariance))
         buf.write(struct.pack('>9d', *self.covariance[:9]))
+        buf.write(struct.pack(">iqq", self.sender, self.sequence, self.sign_time))
+        buf.write(bytearray(self.signature[:6]))
 
     @staticmethod
     def decode(data: bytes):
@@ -77,12 +94,14 @@ class position_fix_t(object):
         self.position = struct.unpack('>3d', buf.read(24))
         self.has_covariance = bool(struct.unpack('b', buf.read(1))[0])
         self.covariance = struct.unpack('>9d', buf.read(72))
+        self.sender, self.sequence, self.sign_time = struct.unpack(">iqq", buf.read(20))
+        self.signature = buf.read(6)
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if position_fix_t in parents: return 0
-        tmphash = (0x2977e8531705f759) & 0xffffffffffffffff
+        tmphash = (0xec2934a597764166) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

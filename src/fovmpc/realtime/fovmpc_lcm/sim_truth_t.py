@@ -13,11 +13,11 @@ class sim_truth_t(object):
     channel FOVMPC_TRUTH, one per simulator step.
     """
 
-    __slots__ = ["utime", "sim_time", "step", "position", "velocity", "attitude", "command_utime", "inside_fov", "deadline_misses", "release_delay_us", "plant_step_us"]
+    __slots__ = ["utime", "sim_time", "step", "position", "velocity", "attitude", "command_utime", "inside_fov", "deadline_misses", "release_delay_us", "plant_step_us", "commands_rejected", "failsafe"]
 
-    __typenames__ = ["int64_t", "double", "int64_t", "double", "double", "double", "int64_t", "boolean", "int64_t", "int32_t", "int32_t"]
+    __typenames__ = ["int64_t", "double", "int64_t", "double", "double", "double", "int64_t", "boolean", "int64_t", "int32_t", "int32_t", "int64_t", "int8_t"]
 
-    __dimensions__ = [None, None, None, [3], [3], [3], None, None, None, None, None]
+    __dimensions__ = [None, None, None, [3], [3], [3], None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -86,6 +86,19 @@ class sim_truth_t(object):
         LCM Type: int32_t
         """
 
+        self.commands_rejected = 0
+        """
+        commands refused (undecodable, non-finite, out of range, unsigned, mis-signed or replayed), since start
+        LCM Type: int64_t
+        """
+
+        self.failsafe = 0
+        """
+        failsafe of the simulated vehicle bridge: 0 commands fresh, 1 braking hover (command timeout),
+        2 descent (command lost for longer)
+        LCM Type: int8_t
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -98,7 +111,7 @@ class sim_truth_t(object):
         buf.write(struct.pack('>3d', *self.position[:3]))
         buf.write(struct.pack('>3d', *self.velocity[:3]))
         buf.write(struct.pack('>3d', *self.attitude[:3]))
-        buf.write(struct.pack(">qbqii", self.command_utime, self.inside_fov, self.deadline_misses, self.release_delay_us, self.plant_step_us))
+        buf.write(struct.pack(">qbqiiqb", self.command_utime, self.inside_fov, self.deadline_misses, self.release_delay_us, self.plant_step_us, self.commands_rejected, self.failsafe))
 
     @staticmethod
     def decode(data: bytes):
@@ -119,13 +132,13 @@ class sim_truth_t(object):
         self.attitude = struct.unpack('>3d', buf.read(24))
         self.command_utime = struct.unpack(">q", buf.read(8))[0]
         self.inside_fov = bool(struct.unpack('b', buf.read(1))[0])
-        self.deadline_misses, self.release_delay_us, self.plant_step_us = struct.unpack(">qii", buf.read(16))
+        self.deadline_misses, self.release_delay_us, self.plant_step_us, self.commands_rejected, self.failsafe = struct.unpack(">qiiqb", buf.read(25))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if sim_truth_t in parents: return 0
-        tmphash = (0x2cbb61d2ecff0b83) & 0xffffffffffffffff
+        tmphash = (0x98ce3bce737105b4) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

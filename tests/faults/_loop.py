@@ -1,0 +1,60 @@
+"""A closed loop on the linear plant with Fig. 5's sensors and injected sensor faults."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from fovmpc.controller import Controller
+from fovmpc.runs.loop import initial_state, make_plant, seeds_for
+from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
+from fovmpc.sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults
+from fovmpc.sensors.models import ImuSensor, PositionSensor
+
+
+def fig5(duration: float = 40.0, **controller: Any) -> Any:
+    """fig5_noisy cut to ``duration`` s (controller fields overridden by ``controller``)."""
+    sc = load_scenario(SCENARIO_DIR / "fig5_noisy.toml")
+    sc = dataclasses.replace(sc, duration=duration, pushes=tuple(p for p in sc.pushes if p.time < duration))
+    if controller:
+        sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, **controller))
+    return sc
+
+
+def run(sc: Any, faults: tuple[SensorFault, ...] = (), seed: int | None = None) -> dict[str, Any]:
+    """Steps outside the field of view, the smallest margin and the controller's gate counts."""
+    seed = sc.seed if seed is None else seed
+    _, s_plant, s_pos, s_imu = seeds_for(seed, 4)
+    p0, v0 = initial_state(sc, seed)
+    plant = make_plant(sc, s_plant)
+    plant.reset(p0, v0, 0.0)
+    n = sc.noise
+    pos = PositionSensor(std=n.position_std, rate_hz=n.position_rate_hz, dropouts=n.dropouts, seed=s_pos)
+    imu = ImuSensor(accel_std=n.accel_std, gyro_std=n.gyro_std, accel_bias=n.accel_bias,
+                    attitude_std=n.attitude_std, seed=s_imu)
+    ctrl = Controller(sc.controller)
+    ctrl.reset(p0, v0, time=0.0)
+    fov = sc.mpc.fov
+    dt = sc.control_period
+    outside, margin, safe, gated = 0, np.inf, 0, 0
+    pushes = {round(p.time / dt): p for p in sc.pushes}
+    for k in range(sc.steps):
+        t = k * dt
+        if k in pushes:
+            plant.push(np.asarray(pushes[k].delta_v, dtype=float))
+        st = plant.state()
+        fix = apply_fix_faults(pos.measure(st), t, dt, faults)
+        reading = apply_imu_faults(imu.measure(st), t, dt, faults)
+        out = ctrl.step(t, fix, reading)
+        plant.step(out.command, dt)
+        p = plant.state().position
+        outside += int(not fov.contains(p))
+        margin = min(margin, float(fov.margin(p)))
+        safe += int(out.safe_mode)
+        gated += int(out.fix_gated)
+    return {"outside": outside, "margin": margin, "safe_steps": safe, "gated_steps": gated,
+            "fix_refused": dict(ctrl.fix_gate.refused), "imu_refused": dict(ctrl.imu_gate.refused),
+            "reacquisitions": ctrl.fix_gate.reacquisitions, "final_margin": float(fov.margin(plant.state().position)),
+            "final_speed": float(np.linalg.norm(plant.state().velocity))}
