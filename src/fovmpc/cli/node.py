@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _key(args: argparse.Namespace) -> bytes | None:
-    from .signing import key_from_env, load_key
+    from ..realtime.signing import key_from_env, load_key
 
     return load_key(args.key_file) if args.key_file else key_from_env()
 
