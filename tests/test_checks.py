@@ -148,3 +148,10 @@ def test_known_keys_names_them_all() -> None:
     with pytest.raises(ValueError, match=r"^two: unknown key\(s\) 'c', 'd'; known: a, b$"):
         checks.known_keys(Two, {"d": 1, "c": 2, "a": 3}, "two")
 
+
+
+def test_returned_names_the_call() -> None:
+    np.testing.assert_array_equal(checks.returned("m.wind", (1, 2, 3), 3), [1.0, 2.0, 3.0])
+    for bad in ([1.0, 2.0], [1.0, math.nan, 0.0], "abc", None):
+        with pytest.raises(ValueError, match=r"^m\.wind must return a finite \(3,\), got "):
+            checks.returned("m.wind", bad, 3)

@@ -26,6 +26,7 @@ __all__ = [
     "nonneg",
     "positive",
     "positive_int",
+    "returned",
     "seed",
     "spd",
     "vector",
@@ -158,6 +159,30 @@ def vector(name: str, value: Any, length: int, *, finite: bool = True) -> NDArra
     if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
     arr.setflags(write=False)
+    return arr
+
+
+def returned(name: str, value: Any, length: int) -> NDArray[np.float64]:
+    """What a user-supplied model returned (e.g. ``wind(t)``), as a new finite ``float64`` array.
+
+    Parameters
+    ----------
+    name : str
+        The call, as the message should name it (``"RotorPyPlant.wind.wind"``).
+    value : array_like, shape (length,)
+    length : int
+
+    Raises
+    ------
+    ValueError
+        ``"<name> must return a finite (<length>,), got …"`` for any other shape, type or a non-finite value.
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = np.full(0, np.nan)
+    if arr.shape != (length,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must return a finite ({length},), got {value!r}")
     return arr
 
 

@@ -12,7 +12,9 @@ from .attitude import wrap_angle
 from .base import GRAVITY, AttitudeCommand, Plant, VehicleState
 from .linear_plant import LinearPlant
 
-__getattr__, __dir__ = lazy_exports(__name__, {"RotorPyPlant": ".rotorpy_plant", "hummingbird_params": ".rotorpy_plant"})
+__getattr__, __dir__ = lazy_exports(
+    __name__, {"RotorPyPlant": ".rotorpy_plant", "hummingbird_params": ".rotorpy_plant"}
+)
 
 __all__ = [
     "GRAVITY",

@@ -302,22 +302,12 @@ def attitude_to_acceleration(
     ndarray, shape (3,)
         m/s².
     """
-    phi = finite_scalar("roll", roll)
-    theta = finite_scalar("pitch", pitch)
-    psi = finite_scalar("yaw", yaw)
+    z_body = rotation_zyx(roll, pitch, yaw)[:, 2]  # third column of C_gb
     a_b = finite_scalar("thrust_acc", thrust_acc)
     g = finite_scalar("g", g)
-    cf, sf = math.cos(phi), math.sin(phi)
-    ct, st = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(psi), math.sin(psi)
-    # third column of C_gb times a_b
-    return np.array(
-        [
-            (cp * st * cf + sp * sf) * a_b,
-            (sp * st * cf - cp * sf) * a_b,
-            ct * cf * a_b - g,
-        ]
-    )
+    out = z_body * a_b
+    out[2] -= g
+    return out
 
 
 _DEFAULT_LIMITS = AttitudeLimits()

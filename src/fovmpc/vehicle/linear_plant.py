@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..checks import finite_scalar, positive, vector
+from ..checks import finite_scalar, positive, returned, vector
 from .attitude import attitude_to_acceleration, rotation_zyx, wrap_angle
 from .base import GRAVITY, AttitudeCommand, F, VehicleState
 
@@ -116,9 +116,8 @@ class LinearPlant:
         dt = positive("LinearPlant.step: dt", dt)
         a = attitude_to_acceleration(roll, pitch, self._yaw, thrust, self._g)
         if self._disturbance is not None:
-            w = np.asarray(self._disturbance.acceleration(self._t + 0.5 * dt), dtype=float)
-            if w.shape != (3,) or not np.all(np.isfinite(w)):
-                raise ValueError(f"LinearPlant.disturbance.acceleration must return a finite (3,), got {w!r}")
+            w_raw = self._disturbance.acceleration(self._t + 0.5 * dt)
+            w = returned("LinearPlant.disturbance.acceleration", w_raw, 3)
         else:
             w = np.zeros(3)
         acc = a + w

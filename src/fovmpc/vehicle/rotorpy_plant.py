@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..checks import boolean, finite_scalar, positive, vector
+from ..checks import boolean, finite_scalar, positive, returned, vector
 from .attitude import rotation_zyx, wrap_angle
 from .base import AttitudeCommand, F, VehicleState
 from .linear_plant import command_array
@@ -202,15 +202,7 @@ class RotorPyPlant:
         self._a = np.zeros(3)
 
     def step(self, command: AttitudeCommand, dt: float) -> None:
-        """Hold ``command`` for ``dt`` s: ``round(dt / physics_dt)`` RotorPy steps.
-
-        Parameters
-        ----------
-        command : AttitudeCommand
-            Roll, pitch (rad), yaw rate (rad/s), thrust acceleration (m/s²); must be finite.
-        dt : float
-            s, positive.
-        """
+        """Hold ``command`` for ``dt`` s (as :meth:`LinearPlant.step`) in ``round(dt / physics_dt)`` RotorPy steps."""
         roll, pitch, yaw_rate, thrust = command_array(command)
         dt = positive("RotorPyPlant.step: dt", dt)
         n = max(1, int(round(dt / self._physics_dt)))
@@ -225,11 +217,8 @@ class RotorPyPlant:
             s["wind"] = self._wind(t_mid)
             s = self._vehicle.step(s, {"cmd_thrust": cmd_thrust, "cmd_q": q_des}, h)
             if self._disturbance is not None:
-                w = np.asarray(self._disturbance.acceleration(t_mid), dtype=float)
-                if w.shape != (3,) or not np.all(np.isfinite(w)):
-                    raise ValueError(
-                        f"RotorPyPlant.disturbance.acceleration must return a finite (3,), got {w!r}"
-                    )
+                w_raw = self._disturbance.acceleration(t_mid)
+                w = returned("RotorPyPlant.disturbance.acceleration", w_raw, 3)
                 s["x"] = s["x"] + 0.5 * h * h * w
                 s["v"] = s["v"] + h * w
         self._s = {k: np.array(val, dtype=float) for k, val in s.items()}
@@ -262,7 +251,4 @@ class RotorPyPlant:
     def _wind(self, t: float) -> F:
         if self._wind_model is None:
             return np.zeros(3)
-        w = np.asarray(self._wind_model.wind(t), dtype=float)
-        if w.shape != (3,) or not np.all(np.isfinite(w)):
-            raise ValueError(f"RotorPyPlant.wind.wind must return a finite (3,), got {w!r}")
-        return w.copy()
+        return returned("RotorPyPlant.wind.wind", self._wind_model.wind(t), 3)
