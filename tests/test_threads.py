@@ -13,7 +13,7 @@ from fovmpc.threads import SINGLE_THREAD_ENV, is_single_threaded, single_thread_
 
 
 def test_the_constant_names_each_library_once_and_is_read_only() -> None:
-    assert set(SINGLE_THREAD_ENV) == {"OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"}
+    assert set(SINGLE_THREAD_ENV) == {"OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"}
     assert set(SINGLE_THREAD_ENV.values()) == {"1"}
     with pytest.raises(TypeError):
         SINGLE_THREAD_ENV["OMP_NUM_THREADS"] = "4"  # type: ignore[index]

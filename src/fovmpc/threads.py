@@ -1,7 +1,7 @@
 """One thread per process for the numerical libraries: the environment that says so, in one place.
 
 The MPC's blocks are 3×3 and 9×9; multi-threaded BLAS on them is many times slower than one thread, and
-worker processes that each start a thread pool oversubscribe the cores. These variables are read when a
+worker processes that each start a BLAS thread pool oversubscribe the cores. These variables are read when a
 library loads, so they must be in a process's environment before it imports NumPy (child processes: pass
 :func:`single_thread_env` as their ``env``, or start them inside :func:`single_threaded_environ`).
 """
@@ -15,9 +15,11 @@ from types import MappingProxyType
 
 __all__ = ["SINGLE_THREAD_ENV", "is_single_threaded", "single_thread_env", "single_threaded_environ"]
 
-#: Environment variable → value that limits OpenMP, OpenBLAS, MKL and Numba to one thread.
+#: Environment variable → value that limits BLAS (OpenBLAS, MKL) and OpenMP to one thread. Numba's own
+#: thread pool (``prange`` kernels) is not limited here: set ``NUMBA_NUM_THREADS`` on top where a process
+#: must not run parallel kernels either.
 SINGLE_THREAD_ENV: Mapping[str, str] = MappingProxyType(
-    {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+    {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 )
 
 
