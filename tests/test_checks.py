@@ -155,3 +155,14 @@ def test_returned_names_the_call() -> None:
     for bad in ([1.0, 2.0], [1.0, math.nan, 0.0], "abc", None):
         with pytest.raises(ValueError, match=r"^m\.wind must return a finite \(3,\), got "):
             checks.returned("m.wind", bad, 3)
+
+
+def test_per_axis_broadcasts_a_scalar_and_checks_the_bound() -> None:
+    np.testing.assert_array_equal(checks.per_axis("s", 0.5, 3, zero=True), [0.5, 0.5, 0.5])
+    np.testing.assert_array_equal(checks.per_axis("s", [0.0, 1.0, 2.0], 3, zero=True), [0.0, 1.0, 2.0])
+    with pytest.raises(ValueError, match=r"^s must be positive, got \[0.0, 1.0, 2.0\]$"):
+        checks.per_axis("s", [0.0, 1.0, 2.0], 3, zero=False)
+    with pytest.raises(ValueError, match="^s must be ≥ 0, got -1.0$"):
+        checks.per_axis("s", -1.0, 3, zero=True)
+    with pytest.raises(ValueError, match=r"^s must have shape \(3,\)"):
+        checks.per_axis("s", [1.0, 2.0], 3, zero=True)

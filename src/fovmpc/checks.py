@@ -24,6 +24,7 @@ __all__ = [
     "known_keys",
     "matrix",
     "nonneg",
+    "per_axis",
     "positive",
     "positive_int",
     "returned",
@@ -158,6 +159,25 @@ def vector(name: str, value: Any, length: int, *, finite: bool = True) -> NDArra
         raise ValueError(f"{name} must have shape ({length},), got shape {arr.shape}: {value!r}")
     if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
+    arr.setflags(write=False)
+    return arr
+
+
+def per_axis(name: str, value: Any, length: int, *, zero: bool) -> NDArray[np.float64]:
+    """A scalar (the same on every axis) or a ``(length,)`` vector, each element ``≥ 0`` (``zero=True``)
+    or ``> 0`` (``zero=False``); returned as a read-only ``(length,)`` array.
+
+    Raises
+    ------
+    ValueError
+        Not finite, wrong shape, or an element below the bound (the message gives ``value`` as passed).
+    """
+    if np.ndim(value) == 0:
+        arr = np.full(length, finite_scalar(name, value))
+    else:
+        arr = np.array(vector(name, value, length))
+    if np.any(arr < 0.0) or (not zero and np.any(arr == 0.0)):
+        raise ValueError(f"{name} must be {'≥ 0' if zero else 'positive'}, got {value!r}")
     arr.setflags(write=False)
     return arr
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..checks import nonneg, positive, vector
+from ..checks import nonneg, per_axis, vector
 from ..model import INT, NX, POS, VEL
 
 __all__ = ["MPCStateBuilder"]
@@ -47,14 +47,7 @@ class MPCStateBuilder:
         if integral_limit is None:
             self.integral_limit: F | None = None
         else:
-            lim = (
-                np.full(3, positive("integral_limit", integral_limit))
-                if np.ndim(integral_limit) == 0
-                else vector("integral_limit", integral_limit, 3)
-            )
-            if np.any(lim <= 0.0):
-                raise ValueError(f"integral_limit must be positive, got {lim.tolist()!r}")
-            self.integral_limit = lim
+            self.integral_limit = per_axis("integral_limit", integral_limit, 3, zero=False)
         self._I = np.zeros(3)
         self._e = np.zeros(3)
         self._v = np.zeros(3)

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..checks import finite_scalar, from_mapping, positive, seed, vector
+from ..checks import finite_scalar, from_mapping, per_axis, positive, seed, vector
 from ..config import FieldOfView
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, VehicleState
@@ -48,20 +48,8 @@ def noise_std_from_density(density: Any, rate_hz: float) -> F:
     ndarray, shape (3,)
         Per-axis standard deviation in the density's units.
     """
-    d = _std3("density", density)
+    d = per_axis("density", density, 3, zero=True)
     return d * math.sqrt(positive("rate_hz", rate_hz) / 2.0)
-
-
-def _std3(name: str, value: Any) -> F:
-    if np.ndim(value) == 0:
-        s = finite_scalar(name, value)
-        arr = np.full(3, s)
-    else:
-        arr = np.array(vector(name, value, 3))
-    if np.any(arr < 0.0):
-        raise ValueError(f"{name} must be ≥ 0, got {value!r}")
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,7 +88,7 @@ class PositionSensor:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "std", _std3("PositionSensor.std", self.std))
+        s(self, "std", per_axis("PositionSensor.std", self.std, 3, zero=True))
         s(self, "rate_hz", positive("PositionSensor.rate_hz", self.rate_hz))
         windows = []
         try:
@@ -223,11 +211,11 @@ class ImuSensor:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "accel_std", _std3("ImuSensor.accel_std", self.accel_std))
-        s(self, "gyro_std", _std3("ImuSensor.gyro_std", self.gyro_std))
+        s(self, "accel_std", per_axis("ImuSensor.accel_std", self.accel_std, 3, zero=True))
+        s(self, "gyro_std", per_axis("ImuSensor.gyro_std", self.gyro_std, 3, zero=True))
         s(self, "accel_bias", vector("ImuSensor.accel_bias", self.accel_bias, 3))
         s(self, "gyro_bias", vector("ImuSensor.gyro_bias", self.gyro_bias, 3))
-        s(self, "attitude_std", _std3("ImuSensor.attitude_std", self.attitude_std))
+        s(self, "attitude_std", per_axis("ImuSensor.attitude_std", self.attitude_std, 3, zero=True))
         s(self, "seed", seed("ImuSensor.seed", self.seed))
         s(self, "g", positive("ImuSensor.g", self.g))
         s(self, "_clock", {})
