@@ -5,6 +5,15 @@ The readings (:class:`PositionFix`, :class:`ImuReading`) are what the controller
 """
 
 from .base import ImuReading, PositionFix
+from .camera import CameraSensor, camera_frame
 from .models import ImuSensor, PositionSensor, noise_std_from_density
 
-__all__ = ["ImuReading", "ImuSensor", "PositionFix", "PositionSensor", "noise_std_from_density"]
+__all__ = [
+    "CameraSensor",
+    "ImuReading",
+    "ImuSensor",
+    "PositionFix",
+    "PositionSensor",
+    "camera_frame",
+    "noise_std_from_density",
+]

@@ -2,7 +2,8 @@
 
 ``acceleration_to_attitude`` and ``attitude_to_acceleration`` map the MPC's net inertial acceleration to
 roll / pitch / yaw-rate / thrust set-points and back; :class:`LinearPlant` and :class:`RotorPyPlant` take
-those set-points (RotorPy is an optional extra: its plant is imported on first use). What acts on a plant
+those set-points (RotorPy is an optional extra: its plant is imported on first use); :class:`GroundRobot`
+carries the camera. What acts on a plant
 (wind, gusts, acceleration disturbances, pushes) is in :mod:`fovmpc.vehicle.disturbances`.
 """
 
@@ -10,6 +11,7 @@ from ..lazy import lazy_exports
 from .attitude import AttitudeLimits, acceleration_to_attitude, attitude_to_acceleration, euler_zyx, rotation_zyx
 from .attitude import wrap_angle
 from .base import GRAVITY, AttitudeCommand, Plant, VehicleState
+from .ground_robot import GroundRobot, RobotLimits, RobotPath, RobotState
 from .linear_plant import LinearPlant
 
 __getattr__, __dir__ = lazy_exports(
@@ -20,8 +22,12 @@ __all__ = [
     "GRAVITY",
     "AttitudeCommand",
     "AttitudeLimits",
+    "GroundRobot",
     "LinearPlant",
     "Plant",
+    "RobotLimits",
+    "RobotPath",
+    "RobotState",
     "RotorPyPlant",
     "VehicleState",
     "acceleration_to_attitude",
