@@ -1,7 +1,9 @@
-"""The import layers of pyproject.toml hold: the same check as CI's ``lint-imports``, seen from pytest."""
+"""Package rules: the import layers of pyproject.toml hold (CI's ``lint-imports``, seen from pytest), and no
+``assert`` stands in for an input check."""
 
 from __future__ import annotations
 
+import ast
 import os
 import shutil
 import subprocess
@@ -26,3 +28,22 @@ def test_lint_imports_passes() -> None:
     )
     broken = out.stdout[out.stdout.find("Broken contracts"):] if "Broken contracts" in out.stdout else out.stdout
     assert out.returncode == 0, f"lint-imports failed:\n{broken}\n{out.stderr}"
+
+
+#: Files allowed an ``assert`` on an internal invariant that no caller can break, and why.
+INTERNAL_INVARIANTS = {
+    "bench/loop.py": "run_model's optional outputs are always filled when it is given an mpc (type narrowing)",
+}
+
+
+def test_no_assert_in_the_package() -> None:
+    """User input is checked with explicit errors (``assert`` vanishes under ``python -O``)."""
+    src = ROOT / "src" / "fovmpc"
+    found = [
+        f"{path.relative_to(src)}:{node.lineno}"
+        for path in sorted(src.rglob("*.py"))
+        if "fovmpc_lcm" not in path.parts and path.relative_to(src).as_posix() not in INTERNAL_INVARIANTS
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+        if isinstance(node, ast.Assert)
+    ]
+    assert not found, f"assert statements in the package: {found}"

@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import ast
 import importlib
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 import fovmpc
+
+SRC = Path(fovmpc.__file__).parent
 
 #: What the issue asks each namespace to export (at least).
 REQUIRED = {
@@ -102,3 +106,22 @@ def test_lazy_names_load_on_first_use() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert json.loads(out.stdout) == [False, True]
 
+
+
+def _public_definitions(tree: ast.Module) -> list[str]:
+    names = [n.name for n in tree.body if isinstance(n, (ast.FunctionDef, ast.ClassDef))]
+    return [n for n in names if not n.startswith("_")]
+
+
+def test_every_module_with_public_definitions_declares_all() -> None:
+    missing = []
+    for path in sorted(SRC.rglob("*.py")):
+        if "fovmpc_lcm" in path.parts or path.name == "__main__.py":  # generated LCM types; entry points
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        targets = [t for n in tree.body if isinstance(n, ast.Assign) for t in n.targets]
+        targets += [n.target for n in tree.body if isinstance(n, ast.AnnAssign)]
+        declared = any(isinstance(t, ast.Name) and t.id == "__all__" for t in targets)
+        if not declared and _public_definitions(tree):
+            missing.append(str(path.relative_to(SRC)))
+    assert not missing, f"modules without __all__: {missing}"

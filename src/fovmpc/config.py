@@ -233,10 +233,3 @@ class MPCConfig:
 
 #: The same function as :func:`fovmpc.checks.from_mapping` (the name this module has always exported).
 config_from_mapping = from_mapping
-
-# Old private names, kept until the last importer outside this module has moved to fovmpc.checks.
-_finite_scalar = finite_scalar
-_positive = positive
-_vector = vector
-_spd = spd
-_positive_int = positive_int

@@ -12,6 +12,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+__all__ = ["COMMANDS", "CliError", "build_parser", "main"]
+
 #: sub-command → (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("fovmpc.cli.simulate", "the Sec. IV simulation on the linear model (Fig. 3)"),

@@ -11,6 +11,8 @@ import numpy as np
 from ..runs.loop import run_scenario
 from ..runs.scenario import load_scenario
 
+__all__ = ["add_arguments", "run"]
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", type=Path, help="scenario file (TOML); see scenarios/")

@@ -11,6 +11,8 @@ from typing import Any
 from ..runs.loop import run_scenario
 from ..runs.scenario import SCENARIO_DIR, load_scenario
 
+__all__ = ["add_arguments", "run"]
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("out/simulate"), help="output folder (default: %(default)s)")

@@ -265,7 +265,8 @@ class ControllerNode:
             imu = msgs.imu_from_lcm(imu_msg) if imu_msg is not None else None
             reset = None
             if first:
-                assert fix is not None
+                if fix is None:  # unreachable: the wait above ends with a fix pending and nothing clears it
+                    raise RuntimeError("controller node: no position fix at the first tick")
                 reset = (np.array(fix.position, dtype=float), zero3.copy())
                 controller.reset(reset[0], reset[1])
                 first = False

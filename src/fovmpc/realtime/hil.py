@@ -31,6 +31,7 @@ from types import TracebackType
 from typing import Any
 
 from ..runs.scenario import SCENARIO_DIR, load_scenario
+from ..threads import single_thread_env
 from . import messages as msgs
 from .fovmpc_lcm import attitude_command_t, controller_telemetry_t
 from .logs import LogRecorder, read_log, summarize
@@ -52,13 +53,12 @@ class HilError(RuntimeError):
 
 def _child_env() -> dict[str, str]:
     """Environment of the node processes: this package importable, single-threaded numerics, unbuffered."""
-    env = dict(os.environ)
+    env = single_thread_env()
+    env["NUMBA_NUM_THREADS"] = "1"  # a node runs no parallel kernels
     import fovmpc
 
     src = str(Path(fovmpc.__file__).resolve().parent.parent)
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    for var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        env[var] = "1"
     env["PYTHONUNBUFFERED"] = "1"
     return env
 

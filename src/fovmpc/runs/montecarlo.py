@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from ..threads import SINGLE_THREAD_ENV
 from .log import RunLog
 from .loop import run_scenario
 from .scenario import Scenario
@@ -71,8 +72,8 @@ def _one(args: tuple[Scenario, str, int, int, bool]) -> tuple[RunStats, RunLog |
 
 
 def _init_worker() -> None:
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    for var, value in SINGLE_THREAD_ENV.items():
+        os.environ.setdefault(var, value)
 
 
 def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int, tick: Callable[[], None] | None = None) -> list[Any]:

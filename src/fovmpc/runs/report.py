@@ -7,6 +7,8 @@ from typing import Any
 
 from .scenario import Scenario
 
+__all__ = ["ARM_LABEL", "write_report"]
+
 ARM_LABEL = {
     "paper_no_restart": "paper line search, no restart",
     "paper_restart": "paper line search, restart",

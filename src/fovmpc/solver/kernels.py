@@ -28,6 +28,22 @@ import math
 import numpy as np
 from numba import njit
 
+__all__ = [
+    "RESIDUAL_FLOOR",
+    "S_INVALID_INPUT",
+    "S_NEED_PHASE1",
+    "control_step",
+    "direction",
+    "evaluate",
+    "newton",
+    "prepare",
+    "restart_update",
+    "simulate",
+    "strictly_inside",
+    "track",
+    "workspace_size",
+]
+
 # Layout of the integer and float parameter vectors.
 P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA = 0, 1, 2, 3, 4
 I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART = 0, 1, 2, 3

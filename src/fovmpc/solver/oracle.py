@@ -15,6 +15,8 @@ from ..config import MPCConfig
 from ..constraints import fov_constraints, input_constraints
 from ..model import discrete_model
 
+__all__ = ["CLARABEL_TIGHT", "solve_barrier_cvxpy"]
+
 F = NDArray[np.float64]
 
 #: Clarabel settings tight enough to check our solver to 1e-6 and better.
