@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from ..checks import positive, positive_int, seed
+from ..checks import from_mapping, known_keys, positive, positive_int, seed
 from ..config import FieldOfView
 from ..controller import ControllerConfig
 from ..world.spec import (
@@ -233,21 +233,11 @@ def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
         if key == "controller":
             kwargs[key] = ControllerConfig.from_mapping(value, "controller")
         elif key in _TABLES:
-            cls = _TABLES[key]
-            if not isinstance(value, Mapping):
-                raise ValueError(f"{key} must be a table, got {value!r}")
-            names = {f.name for f in dataclasses.fields(cls)}
-            bad = sorted(set(value) - names)
-            if bad:
-                raise ValueError(f"{key}: unknown key(s) {', '.join(map(repr, bad))}; known: {', '.join(sorted(names))}")
-            kwargs[key] = cls(**value)
+            kwargs[key] = from_mapping(_TABLES[key], value, key)
         elif key == "pushes":
             pushes = []
-            names = {f.name for f in dataclasses.fields(PushSpec)}
             for k, p in enumerate(value):
-                bad = sorted(set(p) - names)
-                if bad:
-                    raise ValueError(f"pushes[{k}]: unknown key(s) {', '.join(map(repr, bad))}; known: {', '.join(sorted(names))}")
+                known_keys(PushSpec, p, f"pushes[{k}]")
                 try:
                     pushes.append(PushSpec(**p))
                 except (TypeError, ValueError) as exc:

@@ -29,19 +29,8 @@ import numpy as np
 from numba import njit
 
 __all__ = [
-    "RESIDUAL_FLOOR",
-    "S_INVALID_INPUT",
-    "S_NEED_PHASE1",
-    "control_step",
-    "direction",
-    "evaluate",
-    "newton",
-    "prepare",
-    "restart_update",
-    "simulate",
-    "strictly_inside",
-    "track",
-    "workspace_size",
+    "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_step", "direction", "evaluate", "newton",
+    "prepare", "restart_update", "simulate", "strictly_inside", "track", "workspace_size",
 ]
 
 # Layout of the integer and float parameter vectors.

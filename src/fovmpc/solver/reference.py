@@ -14,16 +14,8 @@ from numpy.typing import NDArray
 from . import kernels as kn
 
 __all__ = [
-    "control_step",
-    "direction",
-    "evaluate",
-    "hessian_blocks",
-    "newton",
-    "prepare",
-    "restart_update",
-    "simulate",
-    "strictly_inside",
-    "track",
+    "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
+    "simulate", "strictly_inside", "track",
 ]
 
 F = NDArray[np.float64]

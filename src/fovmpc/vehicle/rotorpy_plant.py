@@ -174,17 +174,8 @@ class RotorPyPlant:
     # ------------------------------------------------------------------ Plant
 
     def reset(self, position: F, velocity: F, yaw: float = 0.0) -> None:
-        """Place the vehicle level at time 0, rotors at hover speed, body rates zero.
-
-        Parameters
-        ----------
-        position : array_like, shape (3,)
-            m, camera frame.
-        velocity : array_like, shape (3,)
-            m/s.
-        yaw : float
-            rad.
-        """
+        """Place the vehicle level at time 0 (``position`` (3,) m, ``velocity`` (3,) m/s, ``yaw`` rad, as
+        :meth:`LinearPlant.reset`), rotors at hover speed, body rates zero."""
         p = np.array(vector("RotorPyPlant.reset: position", position, 3))
         v = np.array(vector("RotorPyPlant.reset: velocity", velocity, 3))
         psi = wrap_angle(finite_scalar("RotorPyPlant.reset: yaw", yaw))
