@@ -24,8 +24,10 @@ __all__ = [
     "known_keys",
     "matrix",
     "nonneg",
+    "per_axis",
     "positive",
     "positive_int",
+    "returned",
     "seed",
     "spd",
     "vector",
@@ -158,6 +160,49 @@ def vector(name: str, value: Any, length: int, *, finite: bool = True) -> NDArra
     if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
     arr.setflags(write=False)
+    return arr
+
+
+def per_axis(name: str, value: Any, length: int, *, zero: bool) -> NDArray[np.float64]:
+    """A scalar (the same on every axis) or a ``(length,)`` vector, each element ``≥ 0`` (``zero=True``)
+    or ``> 0`` (``zero=False``); returned as a read-only ``(length,)`` array.
+
+    Raises
+    ------
+    ValueError
+        Not finite, wrong shape, or an element below the bound (the message gives ``value`` as passed).
+    """
+    if np.ndim(value) == 0:
+        arr = np.full(length, finite_scalar(name, value))
+    else:
+        arr = np.array(vector(name, value, length))
+    if np.any(arr < 0.0) or (not zero and np.any(arr == 0.0)):
+        raise ValueError(f"{name} must be {'≥ 0' if zero else 'positive'}, got {value!r}")
+    arr.setflags(write=False)
+    return arr
+
+
+def returned(name: str, value: Any, length: int) -> NDArray[np.float64]:
+    """What a user-supplied model returned (e.g. ``wind(t)``), as a new finite ``float64`` array.
+
+    Parameters
+    ----------
+    name : str
+        The call, as the message should name it (``"RotorPyPlant.wind.wind"``).
+    value : array_like, shape (length,)
+    length : int
+
+    Raises
+    ------
+    ValueError
+        ``"<name> must return a finite (<length>,), got …"`` for any other shape, type or a non-finite value.
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = np.full(0, np.nan)
+    if arr.shape != (length,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must return a finite ({length},), got {value!r}")
     return arr
 
 
