@@ -326,7 +326,8 @@ class HilSession:
 
     def _utime_at(self, sim_s: float) -> int:
         """µs of the host's monotonic clock at simulated time ``sim_s``."""
-        assert self.sim_epoch is not None
+        if self.sim_epoch is None:
+            raise HilError("the simulator's clock is not known yet (no truth message received)")
         now_sim = time.monotonic() - self.sim_epoch
         return msgs.monotonic_utime() - int(round((now_sim - sim_s) * 1e6))
 
@@ -342,7 +343,8 @@ class HilSession:
 
     def _inject(self, now_sim: float) -> float:
         """Run the bus faults due at ``now_sim`` s; the s to wait before the next call."""
-        assert self.bus is not None
+        if self.bus is None:
+            raise HilError("session not started")
         wait = 0.02
         for i, f in enumerate(self.faults.bus):
             key = f"{i}"
@@ -380,7 +382,8 @@ class HilSession:
 
     def _spoof_command(self, f: BusFault, n: int) -> None:
         """An unsigned, a forged or a replayed command (in turn), rolling by ``f.value`` rad."""
-        assert self.bus is not None
+        if self.bus is None:
+            raise HilError("session not started")
         m = attitude_command_t()
         m.utime = msgs.monotonic_utime()
         m.roll = 0.5 if f.value is None else float(f.value)
@@ -398,7 +401,8 @@ class HilSession:
 
     def _flood_fixes(self, seconds: float) -> int:
         """Publish fixes (replays of the newest genuine one, and garbage) for ``seconds`` s; how many."""
-        assert self.bus is not None
+        if self.bus is None:
+            raise HilError("session not started")
         end = time.perf_counter() + seconds
         n = 0
         data = self._captured_fix
@@ -415,7 +419,8 @@ class HilSession:
 
     def _garbage(self) -> None:
         """Random, empty, truncated and wrong-type payloads on every channel."""
-        assert self.bus is not None
+        if self.bus is None:
+            raise HilError("session not started")
         rnd = self._rng
         for ch in (msgs.CHANNEL_POSITION, msgs.CHANNEL_IMU, msgs.CHANNEL_COMMAND):
             self.bus.publish(ch, bytes(rnd.getrandbits(8) for _ in range(rnd.randrange(0, 200))))
