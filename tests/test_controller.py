@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from fovmpc.config import MPCConfig, config_from_mapping
-from fovmpc.controller import Controller, ControllerConfig, ControllerOutput
+from fovmpc.controller import Controller, ControllerConfig, ControllerOutput, Regime
 from fovmpc.model import INT
+from fovmpc.solver import SolveStatus
 from fovmpc.sensors.base import ImuReading, PositionFix
 from fovmpc.vehicle.attitude import AttitudeLimits, attitude_to_acceleration, rotation_zyx
 
@@ -177,31 +178,112 @@ def test_perfect_measurement_mode_differentiates_the_fixes() -> None:
     assert np.linalg.norm(out.position_estimate - truth.p) < 0.01
 
 
-def test_safe_mode_after_timeout_and_recovery() -> None:
+def test_dropout_regimes_predict_then_brake_then_recover() -> None:
+    """No fix from 3 s to 5 s: TRACKING until the fix is 0.2 s old, PREDICTING (MPC on the prediction,
+    faces shrunk by a growing margin) until it is 1.5 s old, then BRAKING until the next fix."""
     rng = np.random.default_rng(23)
     cfg = ControllerConfig()
     ctrl, truth = start(cfg, rng, v0=(0.1, 0.0, 0.0))
-    gap = (3.0, 3.5)
-    outs = run(ctrl, truth, 6.0, rng, fix_ok=lambda t: not (gap[0] <= t < gap[1]))
+    gap = (3.0, 5.0)
+    outs = run(ctrl, truth, 7.0, rng, fix_ok=lambda t: not (gap[0] <= t < gap[1]))
     times = np.array([o.time for o in outs])
-    safe = np.array([o.safe_mode for o in outs])
-    # last fix fused at t = 2.99: safe once the age exceeds 0.2 s
-    np.testing.assert_array_equal(safe, (times > 2.99 + 0.2 + 1e-9) & (times < gap[1]))
-    in_gap = [o for o in outs if o.safe_mode]
-    assert len(in_gap) > 20
-    for o in in_gap:
-        c = o.command
-        assert (c.roll, c.pitch, c.yaw_rate, c.thrust_acc) == (0.0, 0.0, 0.0, G)
-        assert o.control is None and o.fix_age_s > cfg.fix_timeout_s
-        np.testing.assert_array_equal(o.u, 0.0)
-    # the integral is frozen in safe mode
-    np.testing.assert_array_equal(in_gap[0].state[INT], in_gap[-1].state[INT])
-    # the filter kept predicting: its covariance grew through the gap
+    regime = np.array([int(o.regime) for o in outs])
+    last_fix = 2.99
+    expect = np.where(
+        (times > last_fix + cfg.fix_timeout_s + 1e-9) & (times < gap[1]),
+        np.where(times > last_fix + cfg.dropout_limit_s + 1e-9, Regime.BRAKING, Regime.PREDICTING),
+        Regime.TRACKING,
+    )
+    np.testing.assert_array_equal(regime, expect)
+    np.testing.assert_array_equal([o.safe_mode for o in outs], regime == Regime.BRAKING)
+    predicting = [o for o in outs if o.regime is Regime.PREDICTING]
+    braking = [o for o in outs if o.regime is Regime.BRAKING]
+    assert len(predicting) > 100 and len(braking) > 40
+    # the MPC keeps flying the prediction, with a face shrink that grows with the covariance
+    assert all(o.control is not None for o in predicting)
+    shrink = np.array([o.tightening_m for o in predicting])
+    assert shrink[0] > 0.0 and np.all(np.diff(shrink) > 0.0)
+    assert all(o.tightening_m == 0.0 for o in outs if o.regime is Regime.TRACKING)
+    k_sigma = cfg.tighten_k * np.sqrt(ctrl.kf.P[0, 0])  # sanity of the units at the end (not in the gap)
+    assert k_sigma < 0.1
+    # braking: no solve, u = clip(−v̂/τ) within the input box, the integral frozen
+    for o in braking:
+        assert o.control is None
+        np.testing.assert_allclose(
+            o.u, np.clip(-o.velocity_estimate / cfg.brake_time_constant_s, cfg.mpc.u_min, cfg.mpc.u_max)
+        )
+    np.testing.assert_array_equal(braking[0].state[INT], braking[-1].state[INT])
+    assert np.linalg.norm(braking[-1].velocity_estimate) < np.linalg.norm(braking[0].velocity_estimate) + 1e-9
     first_back = next(o for o in outs if o.time >= gap[1])
-    assert not first_back.safe_mode and first_back.control is not None and first_back.fix_age_s == 0.0
-    assert all(not o.safe_mode for o in outs if o.time >= gap[1])
+    assert first_back.regime is Regime.TRACKING and first_back.control is not None and first_back.fix_age_s == 0.0
     assert all(cfg.mpc.fov.contains(o.position_estimate) for o in outs[-100:])
     assert cfg.mpc.fov.contains(truth.p)
+
+
+def test_braking_stops_the_vehicle_and_holds() -> None:
+    """Fixes lost, then a 0.4 s shove (seen by the IMU only): the safe behaviour drives the velocity
+    to zero within the input box and holds a hover."""
+    rng = np.random.default_rng(31)
+    cfg = ControllerConfig(dropout_limit_s=0.2)  # brake as soon as the fix is missing
+    ctrl, truth = start(cfg, rng, p0=(0.0, 0.0, 17.0), v0=(0.0, 0.0, 0.0))
+    run(ctrl, truth, 1.0, rng, fix_std=0.01)
+    outs = []
+    for k in range(300):
+        t = 1.0 + k * DT
+        truth.push = np.array([6.0, -4.0, 2.0]) if 1.3 <= t < 1.7 else np.zeros(3)
+        out = ctrl.step(t, None, truth.imu(t, rng, noise=0.01))
+        truth.fly(out, DT)
+        outs.append(out)
+    speed_after_shove = max(np.linalg.norm(o.velocity_estimate) for o in outs)
+    assert speed_after_shove > 0.5
+    assert all(o.regime is Regime.BRAKING for o in outs[25:])
+    assert np.linalg.norm(truth.v) < 0.05 and np.linalg.norm(outs[-1].velocity_estimate) < 0.05
+    assert all(np.all(o.u >= cfg.mpc.u_min) and np.all(o.u <= cfg.mpc.u_max) for o in outs)
+    np.testing.assert_allclose(outs[-1].command.thrust_acc, G, atol=0.2)  # holding: level hover
+    assert cfg.mpc.fov.contains(truth.p)
+
+
+def test_predicting_brakes_when_the_shrunken_view_cannot_hold_the_vehicle() -> None:
+    """A poor IMU (σ_a = 5 m/s² in the filter): through a dropout the 2σ shrink of the faces grows past
+    what the 3 m height band can hold; phase I proves that no trajectory stays inside the shrunken view
+    and the controller brakes long before the limit."""
+    rng = np.random.default_rng(32)
+    cfg = ControllerConfig(dropout_limit_s=5.0, kalman={"accel_std": 5.0, "position_std": 0.01})
+    ctrl, truth = start(cfg, rng, p0=(0.0, 0.0, 17.0), v0=(0.0, 0.0, 0.0))
+    ctrl.reset(truth.p, truth.v, yaw=truth.yaw)
+    outs = run(ctrl, truth, 4.0, rng, fix_std=0.01, fix_ok=lambda t: t < 0.5)
+    regimes = [o.regime for o in outs]
+    assert Regime.PREDICTING in regimes and regimes[-1] is Regime.BRAKING
+    k = regimes.index(Regime.BRAKING)
+    assert outs[k].time < 0.5 + cfg.dropout_limit_s - 1.0
+    assert outs[k].control is not None and outs[k].control.solve.status is SolveStatus.INFEASIBLE
+    assert outs[k - 1].regime is Regime.PREDICTING and outs[k - 1].tightening_m > 0.5
+    assert all(o.regime is Regime.BRAKING for o in outs[k:])  # latched until the next fix
+
+
+def test_se3_law_flies_the_same_pipeline() -> None:
+    pytest.importorskip("rotorpy")
+    rng = np.random.default_rng(33)
+    cfg = ControllerConfig(law="se3")
+    ctrl, truth = start(cfg, rng)
+    outs = run(ctrl, truth, 4.0, rng, fix_std=0.01)
+    assert all(o.control is None and o.regime is Regime.TRACKING for o in outs)
+    assert all(np.all(o.u >= cfg.mpc.u_min) and np.all(o.u <= cfg.mpc.u_max) for o in outs)
+    assert np.linalg.norm(truth.p - cfg.mpc.reference) < 0.1
+
+
+@pytest.mark.parametrize(
+    "over, match",
+    [
+        ({"dropout_limit_s": 0.1}, "ControllerConfig.dropout_limit_s must be ≥ fix_timeout_s"),
+        ({"tighten_k": -1.0}, "ControllerConfig.tighten_k"),
+        ({"brake_time_constant_s": 0.0}, "ControllerConfig.brake_time_constant_s"),
+        ({"law": "lqr"}, "ControllerConfig.law"),
+    ],
+)
+def test_dropout_settings_are_validated(over, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        ControllerConfig(**over)
 
 
 def test_filter_covariance_grows_in_safe_mode() -> None:
@@ -216,7 +298,7 @@ def test_filter_covariance_grows_in_safe_mode() -> None:
 def test_no_fix_ever_after_reset_goes_safe() -> None:
     rng = np.random.default_rng(25)
     ctrl, truth = start(ControllerConfig(), rng)
-    outs = run(ctrl, truth, 0.5, rng, fix_ok=lambda t: False)
+    outs = run(ctrl, truth, 2.0, rng, fix_ok=lambda t: False)
     assert not outs[0].safe_mode and outs[0].fix_age_s == 0.0  # the reset counts as a fix at the first t
     assert outs[-1].safe_mode
 

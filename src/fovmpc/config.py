@@ -139,6 +139,18 @@ class MPCConfig:
         ``"phase1"`` the first input of the trajectory whose worst violation is smallest (it steers
         back); ``"plan"`` the paper's restart fallback (the last good plan, or hover). Only the
         ``"feasible"`` line search runs phase I.
+    barrier : {"recentred", "paper"}
+        ``"paper"``: the log barriers of Eq. (7) as they are; their analytic centre is not the
+        reference, so the optimum sits between the two (the hover settles above the reference and the
+        error integral winds up). ``"recentred"`` (Wills & Heath, Automatica 2004): each barrier is
+        replaced by ``B(x) − B(x_r) − ∇B(x_r)ᵀ(x − x_r)`` at the reference (error 0, input 0), still
+        convex and the same barrier near a face, but zero with zero gradient at the reference, which is
+        then the unconstrained optimum. Only the gradient gains a constant term.
+    shift : {"time", "stage"}
+        How :meth:`BarrierMPC.control` advances the warm start and, after a failed solve, the stored
+        plan: ``"time"`` by the time elapsed since the previous call (its ``elapsed``; a fraction of a
+        stage, interpolated); ``"stage"`` by one stage per call whatever the time (the paper's
+        mechanism, which assumes one call per ``dt``). Identical when calls come every ``dt``.
     """
 
     dt: float = 0.1
@@ -159,6 +171,8 @@ class MPCConfig:
     beta: float = 0.5
     max_backtrack: int = 60
     recovery: Literal["phase1", "plan"] = "phase1"
+    barrier: Literal["recentred", "paper"] = "recentred"
+    shift: Literal["time", "stage"] = "time"
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -201,6 +215,10 @@ class MPCConfig:
         s(self, "max_backtrack", positive_int("MPCConfig.max_backtrack", self.max_backtrack))
         if self.recovery not in ("phase1", "plan"):
             raise ValueError(f"MPCConfig.recovery must be 'phase1' or 'plan', got {self.recovery!r}")
+        if self.barrier not in ("recentred", "paper"):
+            raise ValueError(f"MPCConfig.barrier must be 'recentred' or 'paper', got {self.barrier!r}")
+        if self.shift not in ("time", "stage"):
+            raise ValueError(f"MPCConfig.shift must be 'time' or 'stage', got {self.shift!r}")
 
     @classmethod
     def paper(cls, **overrides: Any) -> MPCConfig:

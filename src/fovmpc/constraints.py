@@ -8,7 +8,7 @@ from numpy.typing import ArrayLike, NDArray
 from .config import FieldOfView
 from .model import NX, NU, POS
 
-__all__ = ["fov_constraints", "input_constraints", "barrier_value", "moving_fov_rows"]
+__all__ = ["fov_constraints", "input_constraints", "barrier_value", "moving_fov_rows", "recentring_gradient"]
 
 
 def fov_constraints(
@@ -111,3 +111,26 @@ def moving_fov_rows(
     G[:, :, 2] = a[None, :, 2]
     b = np.broadcast_to(c - a @ np.asarray(c_ref, dtype=float), (th.shape[0], a.shape[0])).copy()
     return G, b
+
+def recentring_gradient(
+    f_x: NDArray[np.float64],
+    b_x: NDArray[np.float64],
+    f_u: NDArray[np.float64],
+    b_u: NDArray[np.float64],
+    mu_x: float,
+    mu_u: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Gradients of ``φ_x`` and ``φ_u`` at the reference (``x = 0``, ``u = 0``): ``μ_x F_xᵀ(1/b_x)`` (9,)
+    and ``μ_u F_uᵀ(1/b_u)`` (3,).
+
+    The recentred barrier of Wills & Heath (2004) is ``φ(x) − φ(0) − ∇φ(0)ᵀx``: still convex, zero with
+    zero gradient at the reference, the same barrier near a face; it adds the constant ``−∇φ(0)`` to the
+    objective's gradient. Raises ``ValueError`` when the reference is not strictly inside (some
+    ``b ≤ 0``).
+    """
+    if np.any(b_x <= 0.0) or np.any(b_u <= 0.0):
+        raise ValueError(
+            f"recentring needs the reference strictly inside: b_x={np.asarray(b_x).tolist()!r}, "
+            f"b_u={np.asarray(b_u).tolist()!r}"
+        )
+    return mu_x * (f_x.T @ (1.0 / b_x)), mu_u * (f_u.T @ (1.0 / b_u))

@@ -11,11 +11,20 @@ One :meth:`Controller.step` runs the whole data flow once::
 The control rate (default 100 Hz) differs from the MPC's model step (``dT = 0.1`` s, ``N = 10``): the MPC
 is called every control step with the current state, and ω is built with ``B_d`` for ``dT``.
 
-Safe mode: when no position fix has been fused for longer than ``fix_timeout_s``, the MPC is not called
-and the command is level attitude with hover thrust (``roll = pitch = 0``, ``yaw_rate = 0``,
-``thrust_acc = g``): the vehicle keeps its velocity while the estimate can no longer be trusted to hold it
-in the field of view. The Kalman filter keeps predicting with the IMU (its covariance grows), the error
-integral is frozen, and the MPC's warm start is discarded; normal control resumes at the first fused fix.
+The MPC is told the time since the previous call, so its warm start (and, after a failed solve, the
+stored plan it falls back on) advances by that time, not by one model step per call.
+
+Dropouts of the position fixes, three regimes (:class:`Regime`, reported in every output):
+
+- ``TRACKING``: a fix was fused within ``fix_timeout_s``; the MPC flies the estimate.
+- ``PREDICTING``: no fix for longer than ``fix_timeout_s``: the MPC keeps flying the Kalman filter's
+  prediction (IMU only), with every face of the field of view moved in by ``tighten_k`` standard
+  deviations of the estimate along its normal, ``k·√(fᵀPf)``: a growing covariance is a growing margin.
+- ``BRAKING`` (the safe behaviour): once the shrunken field of view can no longer hold the vehicle (the
+  MPC finds no strictly feasible trajectory in it) or after ``dropout_limit_s`` without a fix: the MPC is
+  not called, the command drives the estimated velocity to zero within the input box
+  (``u = clip(−v̂/τ, u_min, u_max)``, τ = ``brake_time_constant_s``) and then holds a level hover; the
+  error integral is frozen. Kept until the next fused fix, after which the MPC starts from a cold guess.
 """
 
 from __future__ import annotations
@@ -23,7 +32,8 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, cast
+from enum import IntEnum
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -35,13 +45,22 @@ from .estimation.disturbance import DisturbanceEstimator
 from .estimation.kalman import KalmanConfig, KalmanFilter
 from .estimation.state import MPCStateBuilder
 from .sensors.base import ImuReading, PositionFix
-from .solver import BarrierMPC, ControlResult
+from .model import POS
+from .solver import BarrierMPC, ControlResult, SolveStatus
 from .vehicle.attitude import AttitudeLimits, acceleration_to_attitude, attitude_to_acceleration, rotation_zyx
 from .vehicle.base import AttitudeCommand
 
-__all__ = ["Controller", "ControllerConfig", "ControllerOutput"]
+__all__ = ["Controller", "ControllerConfig", "ControllerOutput", "Regime"]
 
 F = NDArray[np.float64]
+
+
+class Regime(IntEnum):
+    """Which regime a control step was in (see the module docstring)."""
+
+    TRACKING = 0  #: a fresh fix; the MPC on the estimate
+    PREDICTING = 1  #: fixes missing; the MPC on the Kalman prediction, faces shrunk by k·√(fᵀPf)
+    BRAKING = 2  #: the safe behaviour: brake to zero estimated velocity, then hold
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,9 +93,21 @@ class ControllerConfig:
     yaw_des : float
         Desired yaw in rad.
     fix_timeout_s : float
-        Safe mode after this long without a fused fix, s.
+        A fix older than this (s) is missing: ``PREDICTING`` from then on.
     integral_limit : float, optional
         Anti-windup clamp of the error integral in m·s (see :class:`MPCStateBuilder`); default none.
+    law : {"mpc", "se3"}
+        ``"mpc"``: the barrier MPC. ``"se3"``: the baseline a RotorPy user would pick instead, RotorPy's
+        SE3 geometric controller's position loop with its own gains, clipped to the same input box
+        (:class:`fovmpc.baselines.se3.ClippedSE3`); same estimation, dropout regimes and attitude mapping.
+    dropout_limit_s : float
+        ``BRAKING`` after this long without a fused fix, s (≥ ``fix_timeout_s``; equal: brake as soon as
+        the fix is missing).
+    tighten_k : float
+        ``k`` of the face shrink ``k·√(fᵀPf)`` while ``PREDICTING`` (≥ 0; 0: no shrink). Only with the
+        estimator (the direct mode has no covariance).
+    brake_time_constant_s : float
+        τ of the braking law ``u = clip(−v̂/τ, u_min, u_max)``, s.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -89,6 +120,10 @@ class ControllerConfig:
     yaw_des: float = 0.0
     fix_timeout_s: float = 0.2
     integral_limit: float | None = None
+    law: Literal["mpc", "se3"] = "mpc"
+    dropout_limit_s: float = 1.5
+    tighten_k: float = 2.0
+    brake_time_constant_s: float = 0.3
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -127,6 +162,19 @@ class ControllerConfig:
         s(self, "fix_timeout_s", positive("ControllerConfig.fix_timeout_s", self.fix_timeout_s))
         if self.integral_limit is not None:
             s(self, "integral_limit", positive("ControllerConfig.integral_limit", self.integral_limit))
+        if self.law not in ("mpc", "se3"):
+            raise ValueError(f"ControllerConfig.law must be 'mpc' or 'se3', got {self.law!r}")
+        s(self, "dropout_limit_s", positive("ControllerConfig.dropout_limit_s", self.dropout_limit_s))
+        if self.dropout_limit_s < self.fix_timeout_s:
+            raise ValueError(
+                f"ControllerConfig.dropout_limit_s must be ≥ fix_timeout_s ({self.fix_timeout_s!r} s), "
+                f"got {self.dropout_limit_s!r}"
+            )
+        k = finite_scalar("ControllerConfig.tighten_k", self.tighten_k)
+        if k < 0.0:
+            raise ValueError(f"ControllerConfig.tighten_k must be ≥ 0, got {self.tighten_k!r}")
+        s(self, "tighten_k", k)
+        s(self, "brake_time_constant_s", positive("ControllerConfig.brake_time_constant_s", self.brake_time_constant_s))
 
     @property
     def period_s(self) -> float:
@@ -178,9 +226,10 @@ class ControllerOutput:
     command : AttitudeCommand
         For the inner loop.
     u : ndarray, shape (3,)
-        Net inertial acceleration asked for, m/s² (the MPC's input; zeros in safe mode).
+        Net inertial acceleration asked for, m/s² (the MPC's input, the braking law's, or the baseline's).
     control : ControlResult or None
-        The MPC step (solve status, iterations, fallback); ``None`` in safe mode (the MPC is not called).
+        The MPC step (solve status, iterations, fallback); ``None`` when the MPC was not called (braking,
+        or ``law="se3"``).
     position_estimate : ndarray, shape (3,)
         m.
     velocity_estimate : ndarray, shape (3,)
@@ -193,7 +242,11 @@ class ControllerOutput:
     fix_age_s : float
         Time since the last fused fix on the controller's clock (``t`` of the step that fused it), s.
     safe_mode : bool
-        Whether the safe command was output.
+        Whether the safe behaviour (braking) was output: ``regime is Regime.BRAKING``.
+    regime : Regime
+        ``TRACKING``, ``PREDICTING`` or ``BRAKING``.
+    tightening_m : float
+        The largest face shrink applied this step, m (0 unless ``PREDICTING``).
     """
 
     time: float
@@ -206,6 +259,8 @@ class ControllerOutput:
     disturbance: F
     fix_age_s: float
     safe_mode: bool
+    regime: Regime = Regime.TRACKING
+    tightening_m: float = 0.0
 
 
 class Controller:
@@ -234,7 +289,13 @@ class Controller:
         self.kf = KalmanFilter(cfg.kalman)
         self.builder = MPCStateBuilder(cfg.mpc.reference, cfg.integral_limit)
         self.disturbance = DisturbanceEstimator(cfg.mpc.dt, self._g, cfg.disturbance_time_constant)
-        self._safe_command = AttitudeCommand(roll=0.0, pitch=0.0, yaw_rate=0.0, thrust_acc=self._g, saturated=False)
+        self._normals = np.ascontiguousarray(self.mpc.f_x[:, POS])  # faces a_j·p ≤ c_j of the field of view
+        self._normal_len = np.linalg.norm(self._normals, axis=1)
+        self._baseline: Any = None
+        if cfg.law == "se3":
+            from .baselines.se3 import ClippedSE3
+
+            self._baseline = ClippedSE3(cfg.mpc.reference, cfg.mpc.u_min, cfg.mpc.u_max, cfg.yaw_des)
         self.reset(cfg.mpc.reference)
 
     # ------------------------------------------------------------------ lifecycle
@@ -266,6 +327,7 @@ class Controller:
         self._yaw = finite_scalar("yaw", yaw)
         self._u_applied = np.zeros(3)
         self._was_safe = False
+        self._braking = False
         # direct mode (use_estimator=False)
         self._v_direct = v.copy()
         self._fix_stamp: float | None = None
@@ -327,7 +389,13 @@ class Controller:
         if fused:
             self._t_fix = now
         fix_age = now - self._t_fix
-        safe = fix_age > cfg.fix_timeout_s
+        if fix_age <= cfg.fix_timeout_s:
+            regime = Regime.TRACKING
+            self._braking = False
+        elif fix_age <= cfg.dropout_limit_s and not self._braking:
+            regime = Regime.PREDICTING
+        else:
+            regime = Regime.BRAKING
 
         # --- Eq. (8) with the input applied over the interval the IMU sample measures
         if imu_parts is not None and dt > 0.0:
@@ -335,22 +403,33 @@ class Controller:
         else:
             omega = self.disturbance.omega
 
-        # --- MPC and attitude mapping
-        control: ControlResult | None
-        if safe:
-            x = self.builder.hold(p, v)  # integral frozen while the estimate is not trusted
-            control = None
-            u = np.zeros(3)
-            command = self._safe_command
-            self._was_safe = True
-        else:
+        # --- MPC (or the baseline, or the braking law) and attitude mapping
+        control: ControlResult | None = None
+        shrink = 0.0
+        if regime is not Regime.BRAKING:
             if self._was_safe:  # the stored plan and warm start are stale
                 self.mpc.reset()
                 self._was_safe = False
             x = self.builder.update(p, v, dt)
-            control = self.mpc.control(x, omega if cfg.disturbance_compensation else None)
-            u = control.u
-            command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)
+            if self._baseline is not None:
+                u = self._baseline.acceleration(p, v)
+            else:
+                tighten = None
+                if regime is Regime.PREDICTING and cfg.use_estimator and cfg.tighten_k > 0.0:
+                    tighten = cfg.tighten_k * self.kf.position_std_along(self._normals)
+                    shrink = float(np.max(tighten / self._normal_len))
+                control = self.mpc.control(x, omega if cfg.disturbance_compensation else None, dt, tighten)
+                u = control.u
+                if regime is Regime.PREDICTING and control.solve.status is SolveStatus.INFEASIBLE:
+                    regime = Regime.BRAKING  # the shrunken field of view can no longer hold the vehicle
+                    self._braking = True
+        else:
+            x = self.builder.hold(p, v)  # integral frozen while the estimate is not trusted
+        if regime is Regime.BRAKING:
+            self._braking = True
+            self._was_safe = True
+            u = np.clip(-v / cfg.brake_time_constant_s, cfg.mpc.u_min, cfg.mpc.u_max)
+        command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)
         # the net acceleration the command realises (= u unless saturated): u_{k−1} of the next Eq. (8)
         self._u_applied = attitude_to_acceleration(command.roll, command.pitch, self._yaw, command.thrust_acc, self._g)
         return ControllerOutput(
@@ -363,7 +442,9 @@ class Controller:
             state=x,
             disturbance=omega,
             fix_age_s=fix_age,
-            safe_mode=safe,
+            safe_mode=regime is Regime.BRAKING,
+            regime=regime,
+            tightening_m=shrink,
         )
 
     # ------------------------------------------------------------------ helpers

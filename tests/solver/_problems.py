@@ -29,4 +29,4 @@ def random_state(cfg: MPCConfig, rng: np.random.Generator, near_edge: float | No
 
 def workspace_args(mpc: BarrierMPC):
     """The problem-data arguments of the kernels for ``mpc``."""
-    return mpc._dyn, mpc._Q2, mpc._R2, mpc._G, mpc._bx, mpc._ubox
+    return mpc._dyn, mpc._Q2, mpc._R2, mpc._G, mpc._bx, mpc._ubox, mpc._lin

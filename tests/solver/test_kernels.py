@@ -26,18 +26,24 @@ def _buffers(n, m):
     return [np.empty((n, 3)), np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, m))]
 
 
-CONFIGS = [MPCConfig(), MPCConfig(horizon=4, mu_x=1.0, mu_u=0.1), MPCConfig(horizon=17, Q=np.eye(9) + 0.1, dt=0.05)]
+CONFIGS = [
+    MPCConfig(),
+    MPCConfig(barrier="paper"),
+    MPCConfig(horizon=4, mu_x=1.0, mu_u=0.1),
+    MPCConfig(horizon=17, Q=np.eye(9) + 0.1, dt=0.05),
+]
+IDS = ["table1", "table1-paper", "N4", "denseQ"]
 
 
-@pytest.mark.parametrize("cfg", CONFIGS, ids=["table1", "N4", "denseQ"])
+@pytest.mark.parametrize("cfg", CONFIGS, ids=IDS)
 def test_evaluate_twin(cfg, rng):
     mpc = BarrierMPC(cfg)
-    dyn, Q2, R2, G, bx, ubox = workspace_args(mpc)
+    dyn, Q2, R2, G, bx, ubox, lin = workspace_args(mpc)
     for _ in range(5):
         x0, w, U, X, V = _point(mpc, rng)
         a, b = _buffers(mpc.N, 6), _buffers(mpc.N, 6)
-        ra = kn.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, cfg.mu_x, cfg.mu_u, *a)
-        rb = ref.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, cfg.mu_x, cfg.mu_u, *b)
+        ra = kn.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, cfg.mu_x, cfg.mu_u, *a)
+        rb = ref.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, cfg.mu_x, cfg.mu_u, *b)
         assert ra == pytest.approx(rb, rel=1e-13)
         for p, q in zip(a, b):
             np.testing.assert_allclose(p, q, rtol=1e-12, atol=1e-12)
@@ -46,7 +52,7 @@ def test_evaluate_twin(cfg, rng):
 def test_evaluate_is_nan_outside_domain(rng):
     mpc = BarrierMPC()
     cfg = mpc.config
-    dyn, Q2, R2, G, bx, ubox = workspace_args(mpc)
+    dyn, Q2, R2, G, bx, ubox, lin = workspace_args(mpc)
     x0, w, U, X, V = _point(mpc, rng)
     for which in ("state", "input"):
         Xb, Ub = X.copy(), U.copy()
@@ -56,7 +62,7 @@ def test_evaluate_is_nan_outside_domain(rng):
             Ub[2, 1] = cfg.u_max[1] + 1e-9
         for k in (kn, ref):
             buf = _buffers(mpc.N, 6)
-            res = k.evaluate(x0, w, Ub, Xb, V, dyn, Q2, R2, G, bx, ubox, cfg.mu_x, cfg.mu_u, *buf)
+            res = k.evaluate(x0, w, Ub, Xb, V, dyn, Q2, R2, G, bx, ubox, lin, cfg.mu_x, cfg.mu_u, *buf)
             assert np.isnan(res)
             assert not kn.strictly_inside(Ub, Xb, G, bx, ubox)
             assert not ref.strictly_inside(Ub, Xb, G, bx, ubox)
@@ -82,14 +88,14 @@ def _dense_kkt(mpc: BarrierMPC, slo, shi, sx):
     return phi, M
 
 
-@pytest.mark.parametrize("cfg", CONFIGS, ids=["table1", "N4", "denseQ"])
+@pytest.mark.parametrize("cfg", CONFIGS, ids=IDS)
 def test_direction_solves_the_kkt_system(cfg, rng):
     mpc = BarrierMPC(cfg)
     n = mpc.N
-    dyn, Q2, R2, G, bx, ubox = workspace_args(mpc)
+    dyn, Q2, R2, G, bx, ubox, lin = workspace_args(mpc)
     x0, w, U, X, V = _point(mpc, rng)
     ru, rx, rp, slo, shi, sx = buf = _buffers(n, 6)
-    kn.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, cfg.mu_x, cfg.mu_u, *buf)
+    kn.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, cfg.mu_x, cfg.mu_u, *buf)
     out_nb = [np.zeros((n, 3)), np.zeros((n, 9)), np.zeros((n, 9))]
     out_np = [np.zeros((n, 3)), np.zeros((n, 9)), np.zeros((n, 9))]
     work = [np.zeros((n, 3, 9)), np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((9, 9)), np.zeros((9, 9)), np.zeros(96)]

@@ -772,6 +772,9 @@ def _profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, l
     for j in range(steps):
         x0 = rec.measured[j]
         if has_step:
+            if B._mem[kn.M_PENDING]:  # build B's guess as control_step would (shift of the stored solution)
+                kn.shift_guess(par[kn.P_SHIFT], B._SU, B._SX, B._SX0, B._GU, B._GX, B._GX0)
+                B._mem[kn.M_PENDING] = 0
             use = bool(B._mem[kn.M_HAS_GUESS] == 1)
             t0 = clock()
             code = kn.prepare(x0, w0, U, X, V, B._GU, B._GX, B._GX0, use, B.u_hover, B._uin, B._dyn, B._Kfb,
@@ -781,14 +784,14 @@ def _profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, l
             if code == 0:
                 U0, X0 = U.copy(), X.copy()
                 t0 = clock()
-                kn.newton(x0, w0, U, X, V, B._dyn, B._Q2, B._R2, B._G, B._bx, B._ubox, par, ipar0, fw, iw, oi, of)
+                kn.newton(x0, w0, U, X, V, B._dyn, B._Q2, B._R2, B._G, B._bx, B._ubox, B._lin, par, ipar0, fw, iw, oi, of)
                 t1 = clock()
                 t_newt0[j] = t1 - t0
                 np.copyto(U, U0)
                 np.copyto(X, X0)
                 V[:] = 0.0
                 t0 = clock()
-                kn.newton(x0, w0, U, X, V, B._dyn, B._Q2, B._R2, B._G, B._bx, B._ubox, par, ipar, fw, iw, oi, of)
+                kn.newton(x0, w0, U, X, V, B._dyn, B._Q2, B._R2, B._G, B._bx, B._ubox, B._lin, par, ipar, fw, iw, oi, of)
                 t1 = clock()
                 t_newt[j] = t1 - t0
                 it_n[j] = oi[kn.O_ITER]

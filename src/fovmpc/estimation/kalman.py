@@ -247,3 +247,20 @@ class KalmanFilter:
     def P(self) -> F64:
         """Estimate covariance (6, 6), order ``[p, v]``, m² / m²/s² (a copy)."""
         return self._P.copy()
+
+    def position_std_along(self, normals: ArrayLike) -> F64:
+        """``√(fᵀ P_pp f)`` for each row ``f`` of ``normals`` (m, 3): the standard deviation of ``f·p̂``.
+
+        For a face ``f·p ≤ c`` of the field of view this is the uncertainty of the estimate along the
+        face's (unnormalised) normal, in the units of ``c`` (m for a unit normal); ``k`` times it is how
+        far the face moves in for a ``k``-σ margin.
+
+        Returns
+        -------
+        ndarray, shape (m,)
+        """
+        f = np.asarray(normals, dtype=float)
+        if f.ndim != 2 or f.shape[1] != 3:
+            raise ValueError(f"normals must have shape (m, 3), got shape {f.shape}")
+        Ppp = self._P[:3, :3]
+        return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", f, Ppp, f), 0.0))

@@ -7,10 +7,14 @@ Notation (design.md §1, §2). Stage ``i = 0 … N−1`` holds the input ``u_i``
 state ``x_{i+1}`` (row ``i`` of ``X``) and the multiplier ``ν_i`` of the dynamics row
 ``x_{i+1} − A x_i − B u_i − ω = 0`` (``x_0`` given). Residuals::
 
-    r_u[i] = 2R u_i + μ_u (1/(u_hi − u_i) − 1/(u_i − u_lo)) − Bᵀ ν_i
-    r_x[i] = 2Q x_{i+1} + μ_x Gᵢᵀ (1/s_i) + ν_i − Aᵀ ν_{i+1}          (ν_N = 0)
+    r_u[i] = 2R u_i + μ_u (1/(u_hi − u_i) − 1/(u_i − u_lo)) − Bᵀ ν_i + c_u[i]
+    r_x[i] = 2Q x_{i+1} + μ_x Gᵢᵀ (1/s_i) + ν_i − Aᵀ ν_{i+1} + c_p[i]      (ν_N = 0)
     r_p[i] = x_{i+1} − A x_i − B u_i − ω
     s_i    = b_i − G_i p_{i+1}                                      (p = position error e_x, e_y, e_z)
+
+``c = lin`` (N, 6) is a constant linear term of the objective per stage, ``c_u`` in columns 0–2 and
+``c_p`` (on the position errors) in 3–5: zero for the paper's barrier, ``−∇B(reference)`` for the
+recentred barrier of Wills & Heath (2004). It changes the gradient only, never the Hessian.
 
 The barrier is undefined outside its domain: wherever a slack is ≤ 0, the gradient evaluates to NaN,
 so the residual norm is NaN (never the silent extension 1/s for s ≤ 0).
@@ -29,7 +33,8 @@ import numpy as np
 from numba import njit
 
 # Layout of the integer and float parameter vectors.
-P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA = 0, 1, 2, 3, 4
+P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA, P_SHIFT = 0, 1, 2, 3, 4, 5
+N_PAR = 6  # length of ``par``; ``par[P_SHIFT]`` is set per call: model steps elapsed since the previous call
 I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART = 0, 1, 2, 3
 MODE_FEASIBLE, MODE_PAPER = 0, 1
 # Layout of the integer output vector.
@@ -45,11 +50,11 @@ _JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 
 @njit(**_JIT)
-def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, ru, rx, rp, slo, shi, sx):
+def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx):
     """Slacks and residuals at ``(U, X, V)``; returns ``‖ρ‖₂`` (NaN outside the barrier's domain).
 
     Shapes: x0, w (9,); U (N, 3); X, V (N, 9); dyn (4, 3); Q2 (9, 9) = 2Q; R2 (3, 3) = 2R;
-    G (N, m, 3); bx (N, m); ubox (2, 3) rows u_lo, u_hi. Outputs ru (N, 3), rx, rp (N, 9),
+    G (N, m, 3); bx (N, m); ubox (2, 3) rows u_lo, u_hi; lin (N, 6) the linear term. Outputs ru (N, 3), rx, rp (N, 9),
     slo, shi (N, 3), sx (N, m).
     """
     n = U.shape[0]
@@ -72,6 +77,7 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, ru, rx, rp, s
             for l in range(3):
                 g += R2[k, l] * U[i, l]
             g -= b0 * V[i, 3 * k] + b1 * V[i, 3 * k + 1] + b2 * V[i, 3 * k + 2]
+            g += lin[i, k]
             ru[i, k] = g
             acc += g * g
         # --- state stage: 2Qx + ν_i − Aᵀν_{i+1} + μ_x Gᵀ(1/s)
@@ -84,6 +90,9 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, ru, rx, rp, s
                 rr = r - blk
                 g -= dyn[0, rr] * V[i + 1, blk] + dyn[1, rr] * V[i + 1, blk + 1] + dyn[2, rr] * V[i + 1, blk + 2]
             rx[i, r] = g
+        rx[i, 0] += lin[i, 3]
+        rx[i, 3] += lin[i, 4]
+        rx[i, 6] += lin[i, 5]
         for j in range(m):
             s = bx[i, j] - (G[i, j, 0] * X[i, 0] + G[i, j, 1] * X[i, 3] + G[i, j, 2] * X[i, 6])
             sx[i, j] = s
@@ -323,7 +332,7 @@ def _trial(U, X, V, dU, dX, dV, d, tU, tX, tV):
 
 
 @njit(**_JIT)
-def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, out_f):
+def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f):
     """Algorithm 1 in place on ``(U, X, V)``; writes status, iterations, backtracks and ``‖ρ‖``.
 
     ``fw`` is the float workspace of :func:`workspace_size`; ``iw`` is unused but reserved. With
@@ -368,7 +377,7 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, o
     Pn = fw[o : o + 81].reshape((9, 9)); o += 81
     tmp = fw[o : o + 96]; o += 96
 
-    res = evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, ru, rx, rp, slo, shi, sx)
+    res = evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx)
     if tol <= 0.0:  # fixed-iteration mode: stop early only at the floating-point floor
         tol = RESIDUAL_FLOOR
     it = 0
@@ -391,7 +400,7 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, o
             if nb > max_bt:
                 status = S_STALLED
                 break
-        tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx)
+        tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx)
         cap = _PAPER_BACKTRACK_CAP if paper else max_bt
         while tres > (1.0 - alpha * d) * res:
             d *= beta
@@ -399,7 +408,7 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, o
             if nb > cap:
                 break
             _trial(U, X, V, dU, dX, dV, d, tU, tX, tV)
-            tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx)
+            tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx)
         backtracks += nb
         if nb > cap:
             status = S_STALLED
@@ -442,7 +451,13 @@ def workspace_size(horizon: int, n_fov_rows: int) -> int:
 
 S_NEED_PHASE1 = -1  # prepare(): the simulated guess is not strictly inside; the caller runs phase I
 S_INVALID_INPUT = -2  # prepare(): x0 or w is not finite
-M_HAS_GUESS, M_HAS_PLAN, M_PLAN_AGE = 0, 1, 2  # layout of the controller's memory vector
+# layout of the controller's integer memory ``mem``: has a guess, has a plan, failed calls since the plan,
+# a stored solution waiting to be shifted into the guess
+M_HAS_GUESS, M_HAS_PLAN, M_PLAN_AGE, M_PENDING = 0, 1, 2, 3
+N_MEM = 4
+F_PLAN_AGE = 0  # layout of the float memory ``fmem``: age of the stored plan in model steps (time / dT)
+N_FMEM = 1
+_STAGE_EPS = 1e-9  # a time within this fraction of a model step of a stage boundary counts as on it
 R_NONE, R_SOLVER_FAILED, R_NO_PLAN, R_NON_FINITE_INPUT = 0, 1, 2, 3  # FallbackReason codes
 
 
@@ -512,13 +527,68 @@ def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb,
 
 
 @njit(**_JIT)
-def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX, GX0, PLAN, mem, u_out):
-    """The restart mechanism (Sec. III, design.md §2) after a solve ending with ``status``.
+def _split(pos, jmax):
+    """``(j, f)`` with ``pos = j + f``, ``0 ≤ f < 1``, snapped to a stage within ``_STAGE_EPS``;
+    ``(jmax, 0)`` at or beyond ``jmax`` (hold the last stage)."""
+    if pos >= jmax - _STAGE_EPS:
+        return jmax, 0.0
+    j = int(math.floor(pos + _STAGE_EPS))
+    f = pos - j
+    if f < _STAGE_EPS:
+        f = 0.0
+    return j, f
 
-    Updates the stored guess ``GU, GX`` (N, 3), (N, 9) and the state it starts from ``GX0`` (9,)
-    (this plan's predicted ``x_1``), the stored plan ``PLAN`` (N, 3) and ``mem``
-    (has_guess, has_plan, plan_age); writes the input to apply into ``u_out`` and returns the
-    fallback reason code.
+
+@njit(**_JIT)
+def plan_stage(age, n):
+    """Stage of a stored plan (N stages) that applies ``age`` model steps after it was computed: the
+    plan's inputs are piecewise constant, ``u_j`` on ``[j·dT, (j+1)·dT)``; the last stage is held."""
+    j, _ = _split(age, n - 1)
+    return j
+
+
+@njit(**_JIT)
+def shift_guess(s, SU, SX, SX0, GU, GX, GX0):
+    """The warm start ``s`` model steps (a real number ≥ 0: elapsed time / dT) after the stored solution.
+
+    The stored solution is ``SU`` (N, 3) = ``u_0 … u_{N−1}``, ``SX`` (N, 9) = ``x_1 … x_N`` and
+    ``SX0`` (9,) = the ``x_0`` it started from. Writes ``GU[i] = u(s + i)``, ``GX[i] = x(s + i + 1)``
+    and ``GX0 = x(s)``, linearly interpolated between stages and holding the last stage beyond the
+    horizon. With ``s = 1`` this is the paper's shift by one stage, exactly (copies, no arithmetic).
+    """
+    n = SU.shape[0]
+    for i in range(n):
+        j, f = _split(s + i, n - 1)
+        for k in range(3):
+            if f == 0.0:
+                GU[i, k] = SU[j, k]
+            else:
+                GU[i, k] = (1.0 - f) * SU[j, k] + f * SU[j + 1, k]
+    # states on the grid x_0 … x_N: x_0 = SX0, x_j = SX[j − 1]
+    for i in range(-1, n):
+        j, f = _split(s + i + 1, n)
+        for r in range(9):
+            a = SX0[r] if j == 0 else SX[j - 1, r]
+            if f != 0.0:
+                a = (1.0 - f) * a + f * SX[j, r]
+            if i < 0:
+                GX0[r] = a
+            else:
+                GX[i, r] = a
+
+
+@njit(**_JIT)
+def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem,
+                   u_out):
+    """The restart mechanism (Sec. III, design.md §2) after a solve from ``x0`` ending with ``status``.
+
+    A good solve is stored (``SU, SX, SX0`` = its inputs, states and ``x0``; the next call shifts it by
+    the time elapsed into the guess, see :func:`shift_guess`) and becomes the stored plan ``PLAN``
+    (N, 3). On a failure the guess is kept and the input is the stored plan's input for now: ``shift``
+    (model steps since the previous call) is added to the plan's age ``fmem[F_PLAN_AGE]`` and the
+    input is ``PLAN[plan_stage(age)]`` (the plan at its own pace; one stage per call when calls come
+    every dT, the paper's mechanism). ``mem`` = (has_guess, has_plan, failed calls, pending). Writes
+    the input to apply into ``u_out`` and returns the fallback reason code.
     """
     n = U.shape[0]
     ok = status == S_SOLVED or (fixed_iter and (status == S_MAX_ITER or status == S_STALLED))
@@ -535,25 +605,28 @@ def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX
     if restart and not ok:
         if mem[M_HAS_PLAN] == 0:
             mem[M_PLAN_AGE] = 0
+            fmem[F_PLAN_AGE] = 0.0
             for k in range(3):
                 u_out[k] = hover[k]
             return R_NO_PLAN
         mem[M_PLAN_AGE] += 1
-        stage = min(mem[M_PLAN_AGE], n - 1)
+        fmem[F_PLAN_AGE] += shift
+        stage = plan_stage(fmem[F_PLAN_AGE], n)
         for k in range(3):
             u_out[k] = PLAN[stage, k]
         return R_SOLVER_FAILED
-    # store the shifted solution as the next guess (with restart off: whatever it is, no repair)
+    # store the solution; the next call shifts it into the guess (with restart off: whatever it is)
     for i in range(n):
-        src = min(i + 1, n - 1)
         for k in range(3):
-            GU[i, k] = U[src, k]
+            SU[i, k] = U[i, k]
         for r in range(9):
-            GX[i, r] = X[src, r]
+            SX[i, r] = X[i, r]
     for r in range(9):
-        GX0[r] = X[0, r]
+        SX0[r] = x0[r]
     mem[M_HAS_GUESS] = 1
+    mem[M_PENDING] = 1
     mem[M_PLAN_AGE] = 0
+    fmem[F_PLAN_AGE] = 0.0
     if restart:
         PLAN[:, :] = U
         mem[M_HAS_PLAN] = 1
@@ -567,16 +640,28 @@ def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX
 
 
 @njit(**_JIT)
-def control_step(x0, w, U, X, V, GU, GX, GX0, PLAN, mem, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, par, ipar,
-                 fw, iw, out_i, out_f, u_out, Usim, Xsim):
+def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G, bx,
+                 ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim):
     """One closed-loop step; ``out_i[3]`` is the fallback reason, or ``S_NEED_PHASE1`` /
-    ``S_INVALID_INPUT`` in ``out_i[0]`` when the caller must act (nothing else is changed then)."""
+    ``S_INVALID_INPUT`` in ``out_i[0]`` when the caller must act (then only the guess may have been
+    built from the stored solution).
+
+    The guess is the stored solution shifted by ``par[P_SHIFT]`` model steps (the time elapsed since
+    the previous call / dT), built once after each stored solution and kept while solves fail.
+    """
     paper = ipar[I_MODE] == MODE_PAPER
+    if mem[M_PENDING] == 1:
+        for r in range(9):
+            if not (math.isfinite(x0[r]) and math.isfinite(w[r])):
+                out_i[O_STATUS] = S_INVALID_INPUT
+                return
+        shift_guess(par[P_SHIFT], SU, SX, SX0, GU, GX, GX0)
+        mem[M_PENDING] = 0
     code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, G, bx, ubox, paper,
                    Usim, Xsim)
     if code != 0:
         out_i[O_STATUS] = code
         return
-    newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, out_f)
-    out_i[3] = restart_update(out_i[O_STATUS], U, X, par[P_TOL] == 0.0, ipar[I_RESTART] == 1, G, bx, ubox, hover,
-                              GU, GX, GX0, PLAN, mem, u_out)
+    newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
+    out_i[3] = restart_update(out_i[O_STATUS], x0, U, X, par[P_TOL] == 0.0, ipar[I_RESTART] == 1, par[P_SHIFT], G,
+                              bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out)

@@ -3,6 +3,7 @@ paper's restart mechanism."""
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -11,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..config import MPCConfig
-from ..constraints import fov_constraints, input_constraints
+from ..constraints import fov_constraints, input_constraints, recentring_gradient
 from ..model import NU, NX, POS, DiscreteModel, discrete_model
 from . import kernels as kn
 from . import reference as ref
@@ -129,12 +130,22 @@ class BarrierMPC:
         self._G = np.ascontiguousarray(np.repeat(self.f_x[None, :, POS], n, axis=0))
         self._bx = np.ascontiguousarray(np.repeat(self.b_x[None, :], n, axis=0))
         self._ubox = np.vstack([cfg.u_min, cfg.u_max])
-        self._par = np.zeros(5)
+        # the objective's constant linear term per stage (kernels.evaluate): −∇φ at the reference for the
+        # recentred barrier (inputs in columns 0–2, position errors in 3–5), zero for the paper's
+        self._lin = np.zeros((n, 6))
+        if cfg.barrier == "recentred":
+            g_x, g_u = recentring_gradient(self.f_x, self.b_x, self.f_u, self.b_u, cfg.mu_x, cfg.mu_u)
+            self._lin[:, :3] = -g_u
+            self._lin[:, 3:] = -g_x[POS]
+        self._tightened = False
+        self._per_stage = cfg.shift == "stage"
+        self._par = np.zeros(kn.N_PAR)
         self._par[kn.P_MU_X] = cfg.mu_x
         self._par[kn.P_MU_U] = cfg.mu_u
         self._par[kn.P_TOL] = cfg.tol
         self._par[kn.P_ALPHA] = cfg.alpha
         self._par[kn.P_BETA] = cfg.beta
+        self._par[kn.P_SHIFT] = 1.0
         self._ipar = np.zeros(4, dtype=np.int64)
         self._ipar[kn.I_MAX_ITER] = cfg.max_iter
         self._ipar[kn.I_MAX_BACKTRACK] = cfg.max_backtrack
@@ -152,12 +163,17 @@ class BarrierMPC:
         self._Xsim = np.zeros((n, NX))
         self._zero_w = np.zeros(NX)
         self._u_out = np.zeros(NU)
-        # controller memory: stored guess, stored plan, (has_guess, has_plan, plan_age)
+        # controller memory: the guess, the stored solution it is shifted from, the stored plan,
+        # (has_guess, has_plan, failed calls, pending shift) and the plan's age in model steps
         self._GU = np.zeros((n, NU))
         self._GX = np.zeros((n, NX))
         self._GX0 = np.zeros(NX)
+        self._SU = np.zeros((n, NU))
+        self._SX = np.zeros((n, NX))
+        self._SX0 = np.zeros(NX)
         self._PLAN = np.zeros((n, NU))
-        self._mem = np.zeros(3, dtype=np.int64)
+        self._mem = np.zeros(kn.N_MEM, dtype=np.int64)
+        self._fmem = np.zeros(kn.N_FMEM)
         # The hover input: zero if strictly inside the box, else the box's middle.
         mid = 0.5 * (cfg.u_min + cfg.u_max)
         self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
@@ -171,12 +187,13 @@ class BarrierMPC:
         # The kernels' argument lists after (x0, w): the buffers are allocated once, so the tuples hold
         # for the object's life (the per-step call does no attribute look-ups; benchmarks reuse them).
         self._step_args = (
-            self._U, self._X, self._V, self._GU, self._GX, self._GX0, self._PLAN, self._mem, self.u_hover,
-            self._uin, self._dyn, self._Kfb, self._Q2, self._R2, self._G, self._bx, self._ubox, self._par,
-            self._ipar, self._fw, self._iw, self._out_i, self._out_f, self._u_out, self._Usim, self._Xsim,
+            self._U, self._X, self._V, self._GU, self._GX, self._GX0, self._SU, self._SX, self._SX0, self._PLAN,
+            self._mem, self._fmem, self.u_hover, self._uin, self._dyn, self._Kfb, self._Q2, self._R2, self._G,
+            self._bx, self._ubox, self._lin, self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
+            self._u_out, self._Usim, self._Xsim,
         )
         self._newton_args = (
-            self._U, self._X, self._V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox,
+            self._U, self._X, self._V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox, self._lin,
             self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
         )
         self.reset()
@@ -185,6 +202,7 @@ class BarrierMPC:
     def reset(self) -> None:
         """Forget the warm start and the stored plan (next :meth:`control` starts cold)."""
         self._mem[:] = 0
+        self._fmem[:] = 0.0
 
     def cold_guess(self) -> Guess:
         """The zero guess: hover inputs and the reference state (strictly inside by construction)."""
@@ -193,19 +211,40 @@ class BarrierMPC:
 
     @property
     def warm_guess(self) -> Guess | None:
-        """The stored guess the next :meth:`control` call starts from (None before the first success)."""
+        """The guess the next :meth:`control` call starts from if it comes one model step ``dT`` after the
+        last (None before the first success); a call after ``elapsed`` s shifts the stored solution by
+        ``elapsed / dT`` stages instead."""
         if not self._mem[kn.M_HAS_GUESS]:
             return None
+        if self._mem[kn.M_PENDING]:
+            gu, gx, gx0 = np.zeros_like(self._GU), np.zeros_like(self._GX), np.zeros(NX)
+            ref.shift_guess(1.0, self._SU, self._SX, self._SX0, gu, gx, gx0)
+            return Guess(gu, gx)
         return Guess(self._GU.copy(), self._GX.copy())
 
-    def control(self, x0: ArrayLike, w: ArrayLike | None = None) -> ControlResult:
+    @property
+    def tightening(self) -> F:
+        """What is subtracted from ``b_x`` now, per stage and row (N, m); zeros unless :meth:`control`
+        was given ``tighten``."""
+        return (self.b_x[None, :] - self._bx).copy()
+
+    def control(
+        self,
+        x0: ArrayLike,
+        w: ArrayLike | None = None,
+        elapsed: float | None = None,
+        tighten: ArrayLike | None = None,
+    ) -> ControlResult:
         """One closed-loop step: warm-started solve, restart mechanism, input to apply now.
 
-        The warm start is the shifted previous solution (with the feasible line search, tracked from
-        ``x0`` by an LQR feedback). With ``config.restart``, a solve that is not converged, finite and
-        strictly feasible leaves the stored guess as it was, and the input is the one the last good
-        plan scheduled for now (advancing one stage per failed step, holding the last stage when the
-        plan runs out). Without it, the shifted result of every call, good or bad, is the next guess.
+        The warm start is the previous solution shifted by the time elapsed since the previous call
+        (``elapsed / dT`` stages, interpolated between stages; with the feasible line search, tracked
+        from ``x0`` by an LQR feedback). With ``config.restart``, a solve that is not converged, finite
+        and strictly feasible leaves the guess as it was, and the input is the one the last good plan
+        scheduled for now: the plan's input for the time since it was computed (the plan at its own
+        pace, holding the last stage when it runs out). Calls every ``dT`` (``elapsed=None``) give the
+        paper's mechanism exactly: one stage per call. Without restart, the shifted result of every
+        call, good or bad, is the next guess.
         When phase I proves that no strictly feasible trajectory exists and ``config.recovery`` is
         ``"phase1"``, the input is the first of the least violating trajectory instead
         (``FallbackReason.RECOVERY``).
@@ -216,9 +255,30 @@ class BarrierMPC:
             Current error state.
         w : array_like, shape (9,), optional
             Disturbance ``ω`` held over the horizon (default zeros).
+        elapsed : float, optional
+            Time since the previous call in s, ≥ 0 (default ``dT``: one stage per call; ignored with
+            ``config.shift == "stage"``).
+        tighten : array_like, shape (m,) or (N, m), optional
+            Subtracted from ``b_x`` (per row, or per stage and row; ≥ 0) for this call and the next
+            ones until given again: ``F_x x ≤ b_x − tighten``. To move face ``j`` in by ``d`` m pass
+            ``d·‖F_x[j]‖`` (e.g. ``k·√(f_jᵀ P f_j)`` for an estimate with position covariance ``P``).
+            ``None`` restores the nominal field of view. The recentred barrier keeps its linear term
+            (recentred at the nominal faces).
         """
         t0 = time.perf_counter()
         x0a, wa = self._inputs(x0, w)
+        if elapsed is None or self._per_stage:
+            self._par[kn.P_SHIFT] = 1.0
+        else:
+            e = float(elapsed)
+            if not (e >= 0.0 and math.isfinite(e)):
+                raise ValueError(f"elapsed must be a finite time ≥ 0 s, got {elapsed!r}")
+            self._par[kn.P_SHIFT] = e / self.config.dt
+        if tighten is not None:
+            self._set_tightening(tighten)
+        elif self._tightened:
+            self._bx[:] = self.b_x
+            self._tightened = False
         k = self._k
         out_i = self._out_i
         k.control_step(x0a, wa, *self._step_args)
@@ -230,8 +290,9 @@ class BarrierMPC:
             phase1 = True
             self._phase_one_and_newton(x0a, wa)
             out_i[3] = k.restart_update(
-                out_i[kn.O_STATUS], self._U, self._X, self._fixed_iter, self.config.restart, self._G, self._bx,
-                self._ubox, self.u_hover, self._GU, self._GX, self._GX0, self._PLAN, self._mem, self._u_out,
+                out_i[kn.O_STATUS], x0a, self._U, self._X, self._fixed_iter, self.config.restart,
+                self._par[kn.P_SHIFT], self._G, self._bx, self._ubox, self.u_hover, self._SU, self._SX, self._SX0,
+                self._PLAN, self._mem, self._fmem, self._u_out,
             )
             if self._recovery_ok and self.config.recovery == "phase1":
                 # no strictly feasible trajectory: fly the least violating one (its inputs are in bounds)
@@ -286,6 +347,16 @@ class BarrierMPC:
         return self._result(t0, code == kn.S_NEED_PHASE1)
 
     # ------------------------------------------------------------------ internals
+    def _set_tightening(self, tighten: ArrayLike) -> None:
+        t = np.asarray(tighten, dtype=np.float64)
+        n, m = self._bx.shape
+        if t.shape not in ((m,), (n, m)):
+            raise ValueError(f"tighten must have shape ({m},) or ({n}, {m}), got shape {t.shape}")
+        if not (np.all(np.isfinite(t)) and np.all(t >= 0.0)):
+            raise ValueError(f"tighten must be finite and ≥ 0, got {t.tolist()!r}")
+        np.subtract(self.b_x, t, out=self._bx)
+        self._tightened = True
+
     def _inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
         """Shape checks only; finiteness is checked inside the kernel (no extra pass)."""
         x0a = x0 if type(x0) is np.ndarray and x0.dtype == np.float64 else np.asarray(x0, dtype=np.float64)
@@ -313,7 +384,7 @@ class BarrierMPC:
         and ``U, X`` hold the least violating trajectory (the recovery plan) if the LP was solved,
         else the tracked guess; ``self._recovery_ok`` says which.
         """
-        feasible, solved = self._phase1.solve(x0, w, self._U)
+        feasible, solved = self._phase1.solve(x0, w, self._U, self._bx)
         self._recovery_ok = solved and not feasible
         if solved:
             self._k.simulate(x0, w, self._U, self._dyn, self._X)
@@ -334,7 +405,8 @@ class BarrierMPC:
 
     # ------------------------------------------------------------------ diagnostics
     def objective(self, x0: ArrayLike, res: SolveResult | Guess) -> float:
-        """Barrier objective of Eq. (5) at a plan (NaN outside the domain)."""
+        """Barrier objective of Eq. (5) at a plan, with the recentring term for ``barrier="recentred"``
+        (up to its constant; NaN outside the domain). The nominal field of view, not a tightened one."""
         U, X = res.inputs, res.states
         cfg = self.config
         sx = self.b_x - X @ self.f_x.T
@@ -342,7 +414,8 @@ class BarrierMPC:
         if np.any(sx <= 0) or np.any(su <= 0):
             return float("nan")
         quad = np.einsum("ij,jk,ik->", X, cfg.Q, X) + np.einsum("ij,jk,ik->", U, cfg.R, U)
-        return float(quad - cfg.mu_x * np.log(sx).sum() - cfg.mu_u * np.log(su).sum())
+        lin = float(np.sum(self._lin[:, :3] * U) + np.sum(self._lin[:, 3:] * X[:, POS]))
+        return float(quad + lin - cfg.mu_x * np.log(sx).sum() - cfg.mu_u * np.log(su).sum())
 
 
 _LINPROG_READY = False
@@ -427,8 +500,10 @@ class _PhaseOne:
         self._c[-1] = -1.0
         _warm_up_linprog()
 
-    def solve(self, x0: F, w: F, U: F) -> tuple[bool, bool]:
+    def solve(self, x0: F, w: F, U: F, bx: F | None = None) -> tuple[bool, bool]:
         """The most interior inputs, or, when there are none, the least violating.
+
+        ``bx`` (N, m): the right-hand sides per stage (default: the nominal ``b``).
 
         Writes the LP's inputs into ``U`` (N, 3) whenever the LP is solved, and returns
         ``(strictly_feasible, solved)``. The inputs always respect their bounds; when no strictly
@@ -439,7 +514,8 @@ class _PhaseOne:
 
         n, m = self.n, self._m
         p_free = self.Sx @ x0 + self.Sw @ w  # (n, 3)
-        b_x = (self._b[None, :] - p_free @ self._g.T).reshape(n * m)
+        b = self._b[None, :] if bx is None else bx
+        b_x = (b - p_free @ self._g.T).reshape(n * m)
         b_ub = np.concatenate([b_x, self._bu])
         sol = linprog(self._c, A_ub=self.A_ub, b_ub=b_ub, bounds=self._bounds, method="highs")
         if sol.status != 0 or sol.x is None:

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..config import MPCConfig
-from ..constraints import fov_constraints, input_constraints
+from ..constraints import fov_constraints, input_constraints, recentring_gradient
 from ..model import discrete_model
 
 F = NDArray[np.float64]
@@ -32,9 +32,16 @@ CLARABEL_TIGHT = dict(
 
 
 def solve_barrier_cvxpy(
-    config: MPCConfig, x0: ArrayLike, w: ArrayLike | None = None, **clarabel: float
+    config: MPCConfig,
+    x0: ArrayLike,
+    w: ArrayLike | None = None,
+    tighten: ArrayLike | None = None,
+    **clarabel: float,
 ) -> tuple[F, F, str]:
     """Minimise the barrier objective of Eq. (5) with cvxpy + Clarabel.
+
+    With ``config.barrier == "recentred"`` the objective has the recentring term ``−∇φ(0)ᵀz`` per stage
+    (the barriers' gradient at the reference, on the nominal faces).
 
     Parameters
     ----------
@@ -43,6 +50,8 @@ def solve_barrier_cvxpy(
         Initial error state.
     w : array_like, shape (9,), optional
         Disturbance held over the horizon.
+    tighten : array_like, shape (m,), optional
+        Subtracted from ``b_x`` (as :meth:`fovmpc.BarrierMPC.control`).
     **clarabel
         Overrides of :data:`CLARABEL_TIGHT`.
 
@@ -61,6 +70,11 @@ def solve_barrier_cvxpy(
     n = config.horizon
     x0a = np.asarray(x0, dtype=float)
     wa = np.zeros(9) if w is None else np.asarray(w, dtype=float)
+    g_x, g_u = np.zeros(9), np.zeros(3)
+    if config.barrier == "recentred":
+        g_x, g_u = recentring_gradient(f_x, b_x, f_u, b_u, config.mu_x, config.mu_u)
+    if tighten is not None:
+        b_x = b_x - np.asarray(tighten, dtype=float)
     U = cp.Variable((n, 3))
     X = cp.Variable((n, 9))
     cons = []
@@ -68,7 +82,7 @@ def solve_barrier_cvxpy(
     for i in range(n):
         xp = x0a if i == 0 else X[i - 1]
         cons.append(X[i] == model.A @ xp + model.B @ U[i] + wa)
-        obj += cp.quad_form(X[i], config.Q) + cp.quad_form(U[i], config.R)
+        obj += cp.quad_form(X[i], config.Q) + cp.quad_form(U[i], config.R) - g_x @ X[i] - g_u @ U[i]
         obj += -config.mu_x * cp.sum(cp.log(b_x - f_x @ X[i]))
         obj += -config.mu_u * cp.sum(cp.log(b_u - f_u @ U[i]))
     prob = cp.Problem(cp.Minimize(obj), cons)

@@ -23,7 +23,7 @@ def _dense(dyn: F) -> tuple[F, F]:
     return A, B
 
 
-def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, ru, rx, rp, slo, shi, sx) -> float:
+def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx) -> float:
     """Twin of :func:`fovmpc.solver.kernels.evaluate` (same outputs, written in place)."""
     A, B = _dense(dyn)
     n = U.shape[0]
@@ -35,10 +35,10 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, ru, rx, rp, s
         inside_u = (slo > 0) & (shi > 0)
         gu = np.where(inside_u, mu_u * (1.0 / shi - 1.0 / slo), np.nan)
         gx = np.where(sx > 0, mu_x / sx, np.nan)
-    ru[:] = U @ R2.T + gu - V @ B
+    ru[:] = U @ R2.T + gu - V @ B + lin[:, :3]
     v_next = np.vstack([V[1:], np.zeros((1, 9))])
     rx[:] = X @ Q2.T + V - v_next @ A
-    rx[:, [0, 3, 6]] += np.einsum("ijk,ij->ik", G, gx)
+    rx[:, [0, 3, 6]] += lin[:, 3:] + np.einsum("ijk,ij->ik", G, gx)
     x_prev = np.vstack([x0[None, :], X[:-1]])
     rp[:] = X - x_prev @ A.T - U @ B.T - w
     return float(np.sqrt(np.sum(ru**2) + np.sum(rx**2) + np.sum(rp**2))) if n else 0.0
@@ -102,7 +102,7 @@ def simulate(x0: F, w: F, U: F, dyn: F, X: F) -> None:
         X[i] = x
 
 
-def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, out_f) -> None:
+def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f) -> None:
     """Twin of :func:`fovmpc.solver.kernels.newton` (Algorithm 1 with both line searches)."""
     mu_x, mu_u, tol, alpha, beta = (float(par[j]) for j in (kn.P_MU_X, kn.P_MU_U, kn.P_TOL, kn.P_ALPHA, kn.P_BETA))
     max_iter, max_bt = int(ipar[kn.I_MAX_ITER]), int(ipar[kn.I_MAX_BACKTRACK])
@@ -113,7 +113,7 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, o
         return [np.empty((n, 3)), np.empty((n, 9)), np.empty((n, 9)), np.empty((n, 3)), np.empty((n, 3)), np.empty((n, m))]
 
     def ev(u, x, v, buf):
-        return evaluate(x0, w, u, x, v, dyn, Q2, R2, G, bx, ubox, mu_x, mu_u, *buf)
+        return evaluate(x0, w, u, x, v, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, *buf)
 
     cur = buffers()
     res = ev(U, X, V, cur)
@@ -199,23 +199,57 @@ def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb,
     return 0 if ok else kn.S_NEED_PHASE1
 
 
-def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX, GX0, PLAN, mem, u_out) -> int:
+def _split(pos: float, jmax: int) -> tuple[int, float]:
+    """Twin of ``kernels._split``."""
+    eps = kn._STAGE_EPS
+    if pos >= jmax - eps:
+        return jmax, 0.0
+    j = int(np.floor(pos + eps))
+    f = pos - j
+    return j, (0.0 if f < eps else f)
+
+
+def plan_stage(age: float, n: int) -> int:
+    """Twin of :func:`fovmpc.solver.kernels.plan_stage`."""
+    return _split(age, n - 1)[0]
+
+
+def shift_guess(s: float, SU: F, SX: F, SX0: F, GU: F, GX: F, GX0: F) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.shift_guess` (interpolation on the stage grid)."""
+    n = SU.shape[0]
+    grid = np.vstack([SX0[None, :], SX])  # x_0 … x_N
+
+    def at(rows: F, pos: float, jmax: int) -> F:
+        j, f = _split(pos, jmax)
+        return rows[j].copy() if f == 0.0 else (1.0 - f) * rows[j] + f * rows[j + 1]
+
+    GU[:] = [at(SU, s + i, n - 1) for i in range(n)]
+    GX0[:] = at(grid, s, n)
+    GX[:] = [at(grid, s + i + 1, n) for i in range(n)]
+
+
+def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem,
+                   u_out) -> int:
     """Twin of :func:`fovmpc.solver.kernels.restart_update`."""
     ok = status == kn.S_SOLVED or (fixed_iter and status in (kn.S_MAX_ITER, kn.S_STALLED))
     ok = ok and bool(np.isfinite(U).all() and np.isfinite(X).all()) and strictly_inside(U, X, G, bx, ubox)
     if restart and not ok:
         if not mem[kn.M_HAS_PLAN]:
             mem[kn.M_PLAN_AGE] = 0
+            fmem[kn.F_PLAN_AGE] = 0.0
             u_out[:] = hover
             return kn.R_NO_PLAN
         mem[kn.M_PLAN_AGE] += 1
-        u_out[:] = PLAN[min(mem[kn.M_PLAN_AGE], U.shape[0] - 1)]
+        fmem[kn.F_PLAN_AGE] += shift
+        u_out[:] = PLAN[plan_stage(float(fmem[kn.F_PLAN_AGE]), U.shape[0])]
         return kn.R_SOLVER_FAILED
-    GU[:] = np.vstack([U[1:], U[-1:]])
-    GX[:] = np.vstack([X[1:], X[-1:]])
-    GX0[:] = X[0]
+    SU[:] = U
+    SX[:] = X
+    SX0[:] = x0
     mem[kn.M_HAS_GUESS] = 1
+    mem[kn.M_PENDING] = 1
     mem[kn.M_PLAN_AGE] = 0
+    fmem[kn.F_PLAN_AGE] = 0.0
     if restart:
         PLAN[:] = U
         mem[kn.M_HAS_PLAN] = 1
@@ -224,15 +258,21 @@ def restart_update(status, U, X, fixed_iter, restart, G, bx, ubox, hover, GU, GX
     return kn.R_NONE if finite else kn.R_NON_FINITE_INPUT
 
 
-def control_step(x0, w, U, X, V, GU, GX, GX0, PLAN, mem, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, par, ipar,
-                 fw, iw, out_i, out_f, u_out, Usim, Xsim) -> None:
+def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G, bx,
+                 ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim) -> None:
     """Twin of :func:`fovmpc.solver.kernels.control_step`."""
     paper = int(ipar[kn.I_MODE]) == kn.MODE_PAPER
+    if mem[kn.M_PENDING] == 1:
+        if not (np.isfinite(x0).all() and np.isfinite(w).all()):
+            out_i[kn.O_STATUS] = kn.S_INVALID_INPUT
+            return
+        shift_guess(float(par[kn.P_SHIFT]), SU, SX, SX0, GU, GX, GX0)
+        mem[kn.M_PENDING] = 0
     code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[kn.M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, G, bx, ubox, paper,
                    Usim, Xsim)
     if code != 0:
         out_i[kn.O_STATUS] = code
         return
-    newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, par, ipar, fw, iw, out_i, out_f)
-    out_i[3] = restart_update(int(out_i[kn.O_STATUS]), U, X, par[kn.P_TOL] == 0.0, ipar[kn.I_RESTART] == 1, G, bx,
-                              ubox, hover, GU, GX, GX0, PLAN, mem, u_out)
+    newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
+    out_i[3] = restart_update(int(out_i[kn.O_STATUS]), x0, U, X, par[kn.P_TOL] == 0.0, ipar[kn.I_RESTART] == 1,
+                              float(par[kn.P_SHIFT]), G, bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out)

@@ -1,0 +1,103 @@
+"""Side-by-side runs of one scenario: the barrier MPC against RotorPy's clipped SE3 controller, and the
+paper's barrier against the recentred one.
+
+Every arm flies the same scenario with the same seed (same plant, sensors, disturbances and pushes); only
+the controller setting differs. The numbers are the ones issue 12 asks about:
+
+- ``position_rms_m``: RMS of the 3-D distance to the hover reference, away from the pushes (each hand push
+  from its start to ``settle_s`` after its release, each impulse for ``settle_s``);
+- ``mean_offset_m``: mean position minus reference over the same steps (the hover offset);
+- ``integral_end``, ``integral_max_abs``: the error integral (m·s) the MPC was given, at the end and its
+  largest magnitude per axis (its growth);
+- ``z_rise_m``: the climb in the 5 s after the first hand push is released (Fig. 4), as ``fovmpc repro``;
+- ``min_margin_m``, ``violation_steps``: the distance to the field of view's boundary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .loop import RunLog, run_scenario
+from .scenario import Scenario
+
+__all__ = ["away_from_pushes", "compare_barriers", "compare_laws", "run_metrics"]
+
+#: s after a push's release (or an impulse) left out of the tracking numbers.
+SETTLE_S = 3.0
+
+
+def away_from_pushes(log: RunLog, sc: Scenario, settle_s: float = SETTLE_S) -> NDArray[np.bool_]:
+    """Mask (K,) of the steps not within a push: ``[start, release + settle_s)`` for each push."""
+    keep = np.ones(log.steps, dtype=bool)
+    for p in sc.pushes:
+        carry = p.duration if p.face is not None else 0.0
+        keep &= ~((log.time >= p.time) & (log.time < p.time + carry + settle_s))
+    return keep
+
+
+def run_metrics(log: RunLog, sc: Scenario, settle_s: float = SETTLE_S) -> dict[str, Any]:
+    """The numbers of the module docstring for one run of ``sc``."""
+    from .repro import _push_metrics
+
+    ref = sc.mpc.reference
+    keep = away_from_pushes(log, sc, settle_s)
+    err = log.true_position[keep] - ref
+    integral = log.mpc_state[:, [2, 5, 8]]
+    out: dict[str, Any] = {
+        "position_rms_m": round(float(np.sqrt(np.mean(np.sum(err**2, axis=1)))), 4),
+        "mean_offset_m": np.round(err.mean(axis=0), 4).tolist(),
+        "integral_end": np.round(integral[-1], 3).tolist(),
+        "integral_max_abs": np.round(np.nanmax(np.abs(integral), axis=0), 3).tolist(),
+        "min_margin_m": round(float(log.margin_m.min()), 4),
+        "violation_steps": int((log.margin_m <= 0).sum()),
+        "braking_steps": int(log.safe_mode.sum()),
+    }
+    rise = _push_metrics(log, sc).get("z_rise_m")
+    if rise is not None:
+        out["z_rise_m"] = round(float(rise), 4)
+    return out
+
+
+def _with_controller(sc: Scenario, **changes: Any) -> Scenario:
+    mpc_changes = {k: changes.pop(k) for k in ("barrier",) if k in changes}
+    ctrl = sc.controller
+    if mpc_changes:
+        ctrl = dataclasses.replace(ctrl, mpc=dataclasses.replace(ctrl.mpc, **mpc_changes))
+    return dataclasses.replace(sc, controller=dataclasses.replace(ctrl, **changes))
+
+
+def compare_laws(sc: Scenario, seed: int | None = None, settle_s: float = SETTLE_S) -> dict[str, Any]:
+    """``sc`` flown by the barrier MPC (as configured) and by RotorPy's SE3 controller clipped to the same
+    input box (``law="se3"``), same seed.
+
+    Returns
+    -------
+    dict
+        ``{"mpc": metrics, "se3": metrics, "rms_ratio": mpc RMS / se3 RMS}`` (see :func:`run_metrics`).
+    """
+    out: dict[str, Any] = {"scenario": sc.name, "barrier": sc.mpc.barrier}
+    for law in ("mpc", "se3"):
+        run = _with_controller(sc, law=law)
+        out[law] = run_metrics(run_scenario(run, seed=seed), run, settle_s)
+    out["rms_ratio"] = round(out["mpc"]["position_rms_m"] / out["se3"]["position_rms_m"], 3)
+    return out
+
+
+def compare_barriers(sc: Scenario, seed: int | None = None, settle_s: float = SETTLE_S) -> dict[str, Any]:
+    """``sc`` flown with ``barrier="paper"`` and with ``barrier="recentred"``, same seed.
+
+    Returns
+    -------
+    dict
+        ``{"paper": metrics, "recentred": metrics}`` (see :func:`run_metrics`), for ``fovmpc repro`` to
+        report side by side (Fig. 4's climb ``z_rise_m``, ``position_rms_m``, ``integral_max_abs``).
+    """
+    out: dict[str, Any] = {"scenario": sc.name}
+    for barrier in ("paper", "recentred"):
+        run = _with_controller(sc, barrier=barrier)
+        out[barrier] = run_metrics(run_scenario(run, seed=seed), run, settle_s)
+    return out
