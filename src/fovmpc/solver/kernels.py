@@ -566,7 +566,7 @@ def shift_guess(s, SU, SX, SX0, GU, GX, GX0):
                 GU[i, k] = (1.0 - f) * SU[j, k] + f * SU[j + 1, k]
     # states on the grid x_0 … x_N: x_0 = SX0, x_j = SX[j − 1]
     for i in range(-1, n):
-        j, f = _split(s + i + 1, n)
+        j, f = _split(s + (i + 1), n)
         for r in range(9):
             a = SX0[r] if j == 0 else SX[j - 1, r]
             if f != 0.0:
