@@ -150,7 +150,7 @@ def test_sim_crash_gives_safe_mode_and_restart_resumes_control(tmp_path: Path) -
     with HilSession(tmp_path) as s:
         s.start_controller()
         s.wait_for(lambda: s.config_seen > 0, 180.0, "the controller")
-        timeout = 0.2  # ControllerConfig().fix_timeout_s
+        timeout = 1.5  # ControllerConfig().dropout_limit_s: the controller predicts through the gap, then brakes
         s.start_sim()
         s.wait_for(lambda: s.first_command_at is not None, 60.0, "the first command")
         s.pump_for(2.0)

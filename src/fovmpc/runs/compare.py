@@ -83,7 +83,8 @@ def compare_laws(sc: Scenario, seed: int | None = None, settle_s: float = SETTLE
     for law in ("mpc", "se3"):
         run = _with_controller(sc, law=law)
         out[law] = run_metrics(run_scenario(run, seed=seed), run, settle_s)
-    out["rms_ratio"] = round(out["mpc"]["position_rms_m"] / out["se3"]["position_rms_m"], 3)
+    den = out["se3"]["position_rms_m"]
+    out["rms_ratio"] = round(out["mpc"]["position_rms_m"] / den, 3) if den > 0 else float("nan")
     return out
 
 
