@@ -250,3 +250,14 @@ def test_perfect_fix_with_zero_covariance_is_fused_exactly():
     assert kf.update([1.1, 2.0, 17.0], np.zeros((3, 3)))
     np.testing.assert_allclose(kf.position, [1.1, 2.0, 17.0], atol=1e-12)
     assert np.all(np.linalg.eigvalsh(kf.P) > -1e-12)
+
+
+def test_std_along_face_normals_is_sqrt_fPf() -> None:
+    kf = KalmanFilter()
+    kf.reset(np.array([0.0, 0.0, 17.0]))
+    kf.predict(np.zeros(3), 0.5)
+    f = np.array([[1.0, 0.0, -0.2], [0.0, -1.0, -0.2], [0.0, 0.0, 1.0]])
+    P = kf.P[:3, :3]
+    np.testing.assert_allclose(kf.position_std_along(f), np.sqrt(np.einsum("ij,jk,ik->i", f, P, f)), rtol=1e-14)
+    with pytest.raises(ValueError, match=r"normals must have shape \(m, 3\)"):
+        kf.position_std_along(np.ones(3))
