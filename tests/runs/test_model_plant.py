@@ -9,7 +9,7 @@ from fovmpc.runs.model_plant import random_initial_state, run_model
 
 
 def test_600_steps_stay_inside_with_restart():
-    cfg = MPCConfig(restart=True)
+    cfg = MPCConfig(restart=True, barrier="paper")  # the paper's barrier: its pull toward the band's middle
     run = run_model(cfg, 600, seed=3)
     s = run.summary()
     assert s["violation_steps"] == 0 and (run.margin_m > 0).all()
