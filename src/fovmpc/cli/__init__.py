@@ -23,6 +23,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "node": ("fovmpc.cli.node", "run a controller or simulator node over LCM"),
     "hil": ("fovmpc.cli.hil", "controller and RotorPy simulator as separate processes over LCM"),
     "replay": ("fovmpc.cli.replay", "re-run the controller on a recorded LCM log"),
+    "animate": ("fovmpc.cli.animate", "animate a run log or a hil log (GIF, MP4)"),
+    "export": ("fovmpc.cli.export", "export a run log or a hil log as MCAP for Foxglove"),
 }
 
 

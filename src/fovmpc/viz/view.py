@@ -1,0 +1,239 @@
+"""What a picture of a run shows, whatever the run was: one :class:`RunView` from a run log or a hil log.
+
+A :class:`RunView` holds, per sample ``k`` (K samples, in time order):
+
+===================== ========== ==================================================================
+attribute             shape      meaning
+===================== ========== ==================================================================
+``time``              (K,)       s since the first sample
+``true_position``     (K, 3)     m, world frame (the camera frame when the robot stands still)
+``estimate_position`` (K, 3)     m, what the controller believed (NaN: no estimate)
+``margin_m``          (K,)       signed distance to the field-of-view boundary (positive inside)
+``barrier``           (K,)       ``φ_x + φ_u`` (NaN: outside, undefined)
+``status``            (K,) int   :class:`~fovmpc.SolveStatus` (−1: safe mode, no solve)
+``fallback``          (K,) bool  the restart mechanism (or hover) supplied the input
+``safe_mode``         (K,) bool  the controller output its safe command
+``dropout``           (K,) bool  no position fix this step
+``camera_position``   (K, 3)     m, origin of the camera frame (the robot's camera) in the world
+``camera_yaw``        (K,)       rad, the robot's heading (camera frame rotated about z)
+===================== ========== ==================================================================
+
+plus ``events`` (push times, s), ``fov`` (:class:`~fovmpc.FieldOfView`, in the camera frame), ``dt``
+(s, the length of one sample), ``source`` (a one-line description) and ``skipped_events`` (events of a hil
+log that did not decode and are not shown).
+
+The camera pose arrays are zero for a robot that stands still; a run log that carries ``camera_position``
+and ``camera_yaw`` (a moving robot) fills them, and the pyramid moves and turns with them
+(:func:`pyramid_edges`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..config import FieldOfView, MPCConfig
+
+F = NDArray[np.float64]
+
+__all__ = ["RunView", "load_view", "view_from_runlog", "pyramid_edges", "is_lcm_log", "rotation_z"]
+
+_LCM_SYNC = b"\xed\xa1\xda\x01"  # first word of every event of an LCM log
+_NPZ_MAGIC = b"PK\x03\x04"
+
+
+@dataclass(frozen=True, eq=False)
+class RunView:
+    """The samples of one run that an animation or an export shows; see the module docstring."""
+
+    time: F
+    true_position: F
+    estimate_position: F
+    margin_m: F
+    barrier: F
+    status: NDArray[np.int64]
+    fallback: NDArray[np.bool_]
+    safe_mode: NDArray[np.bool_]
+    dropout: NDArray[np.bool_]
+    camera_position: F
+    camera_yaw: F
+    fov: FieldOfView
+    dt: float
+    events: tuple[float, ...] = ()
+    source: str = ""
+    skipped_events: int = 0
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.time, dtype=float)
+        if t.ndim != 1 or t.size == 0:
+            raise ValueError(f"RunView.time must be a non-empty 1-D array, got shape {t.shape}")
+        if not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+            raise ValueError("RunView.time must be finite and non-decreasing")
+        k = t.size
+        shapes = {"true_position": (k, 3), "estimate_position": (k, 3), "margin_m": (k,), "barrier": (k,),
+                  "status": (k,), "fallback": (k,), "safe_mode": (k,), "dropout": (k,), "camera_position": (k, 3),
+                  "camera_yaw": (k,)}
+        for name, shape in shapes.items():
+            got = np.shape(getattr(self, name))
+            if got != shape:
+                raise ValueError(f"RunView.{name} must have shape {shape}, got {got}")
+        if not np.all(np.isfinite(self.true_position)):
+            raise ValueError("RunView.true_position must be finite")
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"RunView.dt must be positive, got {self.dt!r}")
+        object.__setattr__(self, "time", t)
+
+    @property
+    def samples(self) -> int:
+        """K, the number of samples."""
+        return int(self.time.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """s covered by the samples: the last one lasts ``dt``."""
+        return float(self.time[-1] - self.time[0] + self.dt)
+
+    @property
+    def moving_camera(self) -> bool:
+        """Whether the camera (the robot) moves or turns during the run."""
+        return bool(np.ptp(self.camera_position, axis=0).max() > 0 or np.ptp(self.camera_yaw) > 0)
+
+    def index_at(self, t: float | F) -> NDArray[np.int64]:
+        """The sample shown at time ``t`` (s since the start): the last one with ``time ≤ t``.
+
+        A tolerance of 1e-9 s absorbs the rounding of ``t`` built as ``i / fps``.
+        """
+        idx = np.searchsorted(self.time - self.time[0], np.asarray(t, dtype=float) + 1e-9, side="right") - 1
+        return np.clip(idx, 0, self.samples - 1).astype(np.int64)
+
+
+def rotation_z(yaw: float) -> F:
+    """``R_z(yaw)``, shape (3, 3): camera frame → world frame for a robot heading ``yaw`` (rad)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def pyramid_edges(fov: FieldOfView, z_low: float, camera_position: F | None = None, yaw: float = 0.0) -> tuple[F, F]:
+    """Edges of the field of view, in the world frame, for a camera at ``camera_position`` heading ``yaw``.
+
+    Parameters
+    ----------
+    fov : FieldOfView
+    z_low : float
+        m, camera-frame height where the drawn extension of the pyramid below ``z_min`` starts
+        (``0 ≤ z_low ≤ z_min``; 0 draws it from the camera).
+    camera_position : array, shape (3,), optional
+        m, camera-frame origin in the world (default: the world origin).
+    yaw : float
+        rad, heading of the camera frame.
+
+    Returns
+    -------
+    frustum : array, shape (12, 2, 3)
+        m, the segments of the volume ``z_min ≤ z ≤ z_max`` (4 bottom, 4 top, 4 side edges).
+    below : array, shape (4, 2, 3)
+        m, the side edges from ``z_low`` up to ``z_min``.
+    """
+    if not 0.0 <= z_low <= fov.z_min:
+        raise ValueError(f"z_low must be in [0, z_min = {fov.z_min}] m, got {z_low!r}")
+    signs = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+
+    def ring(z: float) -> F:
+        return np.column_stack([signs[:, 0] * fov.tan_half_x * z, signs[:, 1] * fov.tan_half_y * z, np.full(4, z)])
+
+    lo, hi, base = ring(fov.z_min), ring(fov.z_max), ring(z_low)
+    nxt = np.roll(np.arange(4), -1)
+    frustum = np.concatenate([np.stack([lo, lo[nxt]], 1), np.stack([hi, hi[nxt]], 1), np.stack([lo, hi], 1)])
+    below = np.stack([base, lo], 1)
+    rot = rotation_z(yaw)
+    origin = np.zeros(3) if camera_position is None else np.asarray(camera_position, dtype=float)
+    return frustum @ rot.T + origin, below @ rot.T + origin
+
+
+def _optional(log: Any, name: str) -> Any:
+    """An optional field of a run log (``None`` when the log does not carry it)."""
+    return getattr(log, name, None)
+
+
+def view_from_runlog(log: Any, fov: FieldOfView | None = None, source: str = "run log") -> RunView:
+    """The view of a :class:`~fovmpc.runs.loop.RunLog`.
+
+    Parameters
+    ----------
+    log : RunLog
+    fov : FieldOfView, optional
+        Used when the log does not carry its field of view; default ``MPCConfig().fov`` (Table I).
+    source : str
+        One-line description shown in the animation's title.
+    """
+    fov = _optional(log, "fov") or fov or MPCConfig().fov
+    t = np.asarray(log.time, dtype=float)
+    k = t.size
+    dt = _optional(log, "dt") or _optional(log, "control_dt")
+    if dt is None:
+        dt = float(np.median(np.diff(t))) if k > 1 else 1.0
+    cam = _optional(log, "camera_position")
+    yaw = _optional(log, "camera_yaw")
+    return RunView(
+        time=t - t[0],
+        true_position=np.asarray(log.true_position, dtype=float),
+        estimate_position=np.asarray(log.estimate_position, dtype=float),
+        margin_m=np.asarray(log.margin_m, dtype=float),
+        barrier=np.asarray(log.barrier, dtype=float),
+        status=np.asarray(log.status, dtype=np.int64),
+        fallback=np.asarray(log.fallback, dtype=bool),
+        safe_mode=np.asarray(log.safe_mode, dtype=bool),
+        dropout=~np.all(np.isfinite(np.asarray(log.measured, dtype=float)), axis=1),
+        camera_position=np.zeros((k, 3)) if cam is None else np.asarray(cam, dtype=float),
+        camera_yaw=np.zeros(k) if yaw is None else np.asarray(yaw, dtype=float),
+        fov=fov,
+        dt=float(dt),
+        events=tuple(float(e) - float(t[0]) for e in log.events),
+        source=source,
+    )
+
+
+def is_lcm_log(path: str | Path) -> bool:
+    """Whether ``path`` starts like an LCM event log (else it is taken for a run log, NPZ)."""
+    with open(path, "rb") as fh:
+        return fh.read(4) == _LCM_SYNC
+
+
+def load_view(path: str | Path, fov: FieldOfView | None = None) -> RunView:
+    """The view of a log file: a run log (``run.npz``, ``repro``'s ``logs/*.npz``) or a hil LCM log.
+
+    Parameters
+    ----------
+    path : path
+    fov : FieldOfView, optional
+        When the log does not say (see :func:`view_from_runlog`).
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    ValueError
+        Neither a run log nor an LCM log, or a log without samples.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no such log: {p}")
+    if is_lcm_log(p):
+        from .lcmlog import read_events, view_from_events
+
+        return view_from_events(read_events(p), fov=fov, source=p.name)
+    with open(p, "rb") as fh:
+        if fh.read(4) != _NPZ_MAGIC:
+            raise ValueError(f"{p} is neither a run log (NPZ) nor an LCM log")
+    from ..runs.loop import RunLog
+
+    try:
+        log = RunLog.load(p)
+    except KeyError as exc:
+        raise ValueError(f"{p} is not a run log: it has no field {exc}") from None
+    return view_from_runlog(log, fov=fov, source=p.name)
+
