@@ -134,6 +134,8 @@ class Animator:
         Markers of the true position, the estimated position (empty when there is none) and the robot.
     frames : int
         Number of frames (:func:`frame_count`).
+    z_floor : float
+        m, height of the floor of the 3-D box (where the robot, its path and the shadow are drawn).
     """
 
     def __init__(self, view: RunView, cfg: AnimationConfig | None = None) -> None:
@@ -158,12 +160,12 @@ class Animator:
         self._ax_barrier = fig.add_subplot(gs[1, 1], sharex=self._ax_margin)
 
         # --- 3-D box: the frustum slab, a floor below it for the robot and the shadows ---
-        self._z_floor = max(0.0, fov.z_min - 0.25 * (fov.z_max - fov.z_min) - 0.5)
+        self.z_floor = max(0.0, fov.z_min - 0.25 * (fov.z_max - fov.z_min) - 0.5)
         pts = [view.true_position]
         for k in self._pose_samples():
-            fr, _ = pyramid_edges(fov, self._z_floor, view.camera_position[k], float(view.camera_yaw[k]))
+            fr, _ = pyramid_edges(fov, self.z_floor, view.camera_position[k], float(view.camera_yaw[k]))
             pts.append(fr.reshape(-1, 3))
-        pts.append(np.column_stack([view.camera_position[:, :2], np.full(view.samples, self._z_floor)]))
+        pts.append(np.column_stack([view.camera_position[:, :2], np.full(view.samples, self.z_floor)]))
         allp = np.vstack(pts)
         lo, hi = allp.min(axis=0), allp.max(axis=0)
         half = 0.5 * max(hi[0] - lo[0], hi[1] - lo[1]) + 0.3
@@ -171,8 +173,8 @@ class Animator:
         ztop = max(fov.z_max, float(view.true_position[:, 2].max())) + 0.3
         ax.set_xlim(cx - half, cx + half)
         ax.set_ylim(cy - half, cy + half)
-        ax.set_zlim(self._z_floor, ztop)
-        ax.set_box_aspect((1.0, 1.0, max(0.35, (ztop - self._z_floor) / (2 * half))))
+        ax.set_zlim(self.z_floor, ztop)
+        ax.set_box_aspect((1.0, 1.0, max(0.35, (ztop - self.z_floor) / (2 * half))))
         ax.view_init(elev=18, azim=-60)
         ax.set_xlabel("x (m)", labelpad=-6, fontsize=7)
         ax.set_ylabel("y (m)", labelpad=-6, fontsize=7)
@@ -181,7 +183,8 @@ class Animator:
         for a in (ax.xaxis, ax.yaxis, ax.zaxis):
             a.pane.set_alpha(0.08)
 
-        fr, below = pyramid_edges(fov, self._z_floor, view.camera_position[0], float(view.camera_yaw[0]))
+        fr, below = pyramid_edges(fov, self.z_floor, view.camera_position[0], float(view.camera_yaw[0]))
+        self._pyramid_now = fr
         self._frustum = Line3DCollection(list(fr), colors=_C_PYR, linewidths=1.0)
         self._below = Line3DCollection(list(below), colors=_C_PYR, linewidths=0.7, linestyles="dashed")
         ax.add_collection3d(self._frustum, autolim=False)
@@ -240,14 +243,20 @@ class Animator:
 
     def _set_pyramid(self, k: int) -> None:
         v = self.view
-        fr, below = pyramid_edges(v.fov, self._z_floor, v.camera_position[k], float(v.camera_yaw[k]))
+        fr, below = pyramid_edges(v.fov, self.z_floor, v.camera_position[k], float(v.camera_yaw[k]))
+        self._pyramid_now = fr
         self._frustum.set_segments(list(fr))
         self._below.set_segments(list(below))
 
+    @property
+    def pyramid_segments(self) -> NDArray[np.float64]:
+        """m, the drawn frustum edges (12, 2, 3), world frame."""
+        return self._pyramid_now.copy()
+
     def _set_robot(self, k: int) -> None:
         c = self.view.camera_position[: k + 1]
-        self.robot.set_data_3d([c[-1, 0]], [c[-1, 1]], [self._z_floor])
-        self.robot_path.set_data_3d(c[:, 0], c[:, 1], np.full(c.shape[0], self._z_floor))
+        self.robot.set_data_3d([c[-1, 0]], [c[-1, 1]], [self.z_floor])
+        self.robot_path.set_data_3d(c[:, 0], c[:, 1], np.full(c.shape[0], self.z_floor))
 
     def _set_margin_limits(self) -> None:
         m = self.view.margin_m[np.isfinite(self.view.margin_m)]
@@ -269,7 +278,7 @@ class Animator:
         k = int(v.index_at(t))
         p = v.true_position[k]
         self.vehicle.set_data_3d([p[0]], [p[1]], [p[2]])
-        self.shadow.set_data_3d([p[0]], [p[1]], [self._z_floor])
+        self.shadow.set_data_3d([p[0]], [p[1]], [self.z_floor])
         k0 = int(v.index_at(max(0.0, t - self.cfg.trail_s))) if self.cfg.trail_s > 0 else k
         tr = v.true_position[k0 : k + 1]
         self.trail.set_data_3d(tr[:, 0], tr[:, 1], tr[:, 2])

@@ -1,0 +1,210 @@
+"""MCAP exports, read back with the mcap reader: every message of the source once, in time order, schemas
+valid, values equal to the source; corrupted hil events skipped and counted; the Foxglove layout."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mcap")
+pytest.importorskip("foxglove")
+jsonschema = pytest.importorskip("jsonschema")
+pytest.importorskip("google.protobuf")
+
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
+
+from fovmpc.runs.loop import RunLog  # noqa: E402
+from fovmpc.viz.export import (  # noqa: E402
+    TOPIC_EVENTS,
+    TOPIC_RUN,
+    TOPIC_SCENE,
+    TOPIC_VIEW,
+    export_mcap,
+    foxglove_layout,
+)
+from fovmpc.viz.view import load_view  # noqa: E402
+
+from .conftest import HIL_STEPS  # noqa: E402
+
+DOCS_LAYOUT = Path(__file__).resolve().parents[2] / "docs" / "foxglove_layout.json"
+
+
+def _read(path: Path) -> tuple[list[tuple[Any, Any, Any]], dict[str, dict[str, str]]]:
+    with open(path, "rb") as fh:
+        r = make_reader(fh)
+        msgs = list(r.iter_messages(log_time_order=False))  # file order: what was written
+        meta = {m.name: dict(m.metadata) for m in r.iter_metadata()}
+    return msgs, meta
+
+
+def _nan(v: Any) -> Any:
+    """JSON value → array, ``None`` → NaN."""
+    return np.array(v, dtype=float) if not isinstance(v, bool) else v
+
+
+def _validators(msgs: list[tuple[Any, Any, Any]]) -> dict[int, Any]:
+    out = {}
+    for schema, channel, _ in msgs:
+        if channel.message_encoding == "json" and schema.id not in out:
+            assert schema.encoding == "jsonschema"
+            doc = json.loads(schema.data)
+            jsonschema.Draft202012Validator.check_schema(doc)
+            out[schema.id] = jsonschema.Draft202012Validator(doc)
+    return out
+
+
+def _protobuf_class(schema: Any) -> Any:
+    assert schema.encoding == "protobuf"
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+
+
+def _check_common(msgs: list[tuple[Any, Any, Any]]) -> None:
+    """Time order, valid JSON messages."""
+    times = [m.log_time for _, _, m in msgs]
+    assert times == sorted(times)
+    val = _validators(msgs)
+    for schema, channel, m in msgs:
+        if channel.message_encoding == "json":
+            val[schema.id].validate(json.loads(m.data))
+
+
+def test_run_log_export(run_log: Path, tmp_path: Path) -> None:
+    log = RunLog.load(run_log)
+    rep = export_mcap(run_log, tmp_path / "run.mcap")
+    assert rep.kind == "run" and rep.skipped == {}
+    assert rep.source_messages == log.steps + len(log.events)
+    assert rep.messages == {TOPIC_EVENTS: 1, TOPIC_RUN: log.steps, TOPIC_SCENE: log.steps, TOPIC_VIEW: log.steps}
+    msgs, meta = _read(rep.path)
+    _check_common(msgs)
+    assert meta["fovmpc.export"]["kind"] == "run" and json.loads(meta["fovmpc.export"]["skipped"]) == {}
+    steps = [(m, json.loads(m.data)) for _, c, m in msgs if c.topic == TOPIC_RUN]
+    assert [d["step"] for _, d in steps] == list(range(log.steps))  # every step once, in order
+    assert [m.sequence for m, _ in steps] == list(range(log.steps))
+    assert [m.log_time for m, _ in steps] == [round(t * 1e9) for t in log.time]
+    fields = [f.name for f in dataclasses.fields(log) if f.name != "events"]
+    for name in fields:  # every field, every value (NaN is null)
+        got = np.array([_nan(d[name]) for _, d in steps], dtype=np.asarray(getattr(log, name)).dtype)
+        np.testing.assert_array_equal(got, getattr(log, name), err_msg=name)
+    assert {name for _, d in steps for name in d} == {"step", *fields}
+    pushes = [json.loads(m.data) for _, c, m in msgs if c.topic == TOPIC_EVENTS]
+    assert pushes == [{"time": 0.5, "kind": "push"}]
+
+
+def test_run_log_scene_messages(run_log: Path, tmp_path: Path) -> None:
+    log = RunLog.load(run_log)
+    view = load_view(run_log)
+    msgs, _ = _read(export_mcap(run_log, tmp_path / "run.mcap").path)
+    scenes = [(s, m) for s, c, m in msgs if c.topic == TOPIC_SCENE]
+    assert len(scenes) == log.steps
+    cls = _protobuf_class(scenes[0][0])
+    for k in (0, 40, 60, log.steps - 1):
+        s, m = scenes[k]
+        up = cls.FromString(m.data)
+        ents = {e.id: e for e in up.entities}
+        assert {"fov", "quadrotor", "robot"} <= set(ents)
+        q = ents["quadrotor"].spheres[0].pose.position
+        np.testing.assert_array_equal([q.x, q.y, q.z], log.true_position[k])
+        assert ents["quadrotor"].timestamp.seconds * 10**9 + ents["quadrotor"].timestamp.nanos == m.log_time
+        pts = np.array([[p.x, p.y, p.z] for p in ents["fov"].lines[0].points])
+        np.testing.assert_allclose(view.fov.margin(pts), 0.0, atol=1e-12)
+        e = ents["estimate"].spheres[0].pose.position
+        np.testing.assert_array_equal([e.x, e.y, e.z], log.estimate_position[k])
+
+
+def test_nan_estimates_delete_the_estimate(run_log_nan_estimates: Path, tmp_path: Path) -> None:
+    log = RunLog.load(run_log_nan_estimates)
+    lost = ~np.isfinite(log.estimate_position).all(axis=1)
+    msgs, _ = _read(export_mcap(run_log_nan_estimates, tmp_path / "nan.mcap").path)
+    scenes = [(s, m) for s, c, m in msgs if c.topic == TOPIC_SCENE]
+    cls = _protobuf_class(scenes[0][0])
+    for k, (_, m) in enumerate(scenes):
+        up = cls.FromString(m.data)
+        has = "estimate" in {e.id for e in up.entities}
+        deleted = [d.id for d in up.deletions]
+        assert has == (not lost[k]) and deleted == (["estimate"] if lost[k] else [])
+    view_msgs = [json.loads(m.data) for _, c, m in msgs if c.topic == TOPIC_VIEW]
+    assert all((v["estimate_position"] == [None] * 3) == lost[k] for k, v in enumerate(view_msgs))
+
+
+def _source_events(path: Path, injected_after: int | None) -> list[tuple[int, str, Any]]:
+    """The hil log's events decoded independently (by channel, with the realtime decoder), minus the ones
+    the fixture corrupted on purpose (the 4 events logged right after tick 70's telemetry)."""
+    import lcm
+
+    from fovmpc.realtime import messages as m
+
+    out = []
+    log = lcm.EventLog(str(path), "r")
+    for ev in log:
+        if injected_after is not None and injected_after < ev.timestamp <= injected_after + 400:
+            continue
+        out.append((int(ev.timestamp), ev.channel, m.decode(ev.channel, ev.data)))
+    log.close()
+    return out
+
+
+@pytest.mark.parametrize("corrupt", [False, True])
+def test_hil_log_export(hil_log: Path, hil_log_corrupt: Path, tmp_path: Path, corrupt: bool) -> None:
+    from .conftest import HIL_T0_US
+
+    src = hil_log_corrupt if corrupt else hil_log
+    tel70 = HIL_T0_US + 100 + 70 * 10_000 + 3100
+    expected = _source_events(src, tel70 if corrupt else None)
+    rep = export_mcap(src, tmp_path / "hil.mcap")
+    assert rep.kind == "hil"
+    assert rep.source_messages == len(expected)
+    assert rep.skipped == ({"FOVMPC_TELEMETRY": 2, "FOVMPC_TRUTH": 1, "SOMETHING_ELSE": 1} if corrupt else {})
+    msgs, meta = _read(rep.path)
+    _check_common(msgs)
+    assert json.loads(meta["fovmpc.export"]["skipped"]) == rep.skipped
+    source = [(s, c, m) for s, c, m in msgs if c.topic.startswith("FOVMPC_")]
+    assert len(source) == len(expected)  # every decodable message once
+    for (schema, channel, m), (ts, ch, msg) in zip(source, expected):  # in time order, equal values
+        assert (m.log_time, channel.topic) == (ts * 1000, ch)
+        assert schema.name == f"fovmpc_lcm.{type(msg).__name__}"
+        d = json.loads(m.data)
+        assert set(d) == set(msg.__slots__)
+        for name in msg.__slots__:
+            want = getattr(msg, name)
+            if isinstance(want, float) or (isinstance(want, (list, tuple)) and want and isinstance(want[0], float)):
+                np.testing.assert_array_equal(_nan(d[name]), np.array(want, dtype=float), err_msg=name)
+            else:
+                assert d[name] == (list(want) if isinstance(want, tuple) else want), name
+    assert rep.messages[TOPIC_SCENE] == rep.messages[TOPIC_VIEW] == HIL_STEPS
+
+
+def test_export_errors(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="no such log"):
+        export_mcap(tmp_path / "none.npz", tmp_path / "x.mcap")
+    (tmp_path / "x.txt").write_text("hello")
+    with pytest.raises(ValueError, match="neither a run log"):
+        export_mcap(tmp_path / "x.txt", tmp_path / "x.mcap")
+
+
+def test_the_layout_in_docs_is_the_generated_one_and_uses_exported_fields(run_log: Path, tmp_path: Path) -> None:
+    assert json.loads(DOCS_LAYOUT.read_text()) == json.loads(foxglove_layout())
+    msgs, _ = _read(export_mcap(run_log, tmp_path / "run.mcap").path)
+    view_schema = next(json.loads(s.data) for s, c, _ in msgs if c.topic == TOPIC_VIEW)
+    text = DOCS_LAYOUT.read_text()
+    used = {p.split(".", 1)[1] for p in _paths(json.loads(text)) if p.startswith(TOPIC_VIEW + ".")}
+    assert used and used <= set(view_schema["properties"])
+    assert TOPIC_SCENE in text
+
+
+def _paths(node: Any) -> list[str]:
+    if isinstance(node, dict):
+        return [v for k, v in node.items() if k == "value" and isinstance(v, str)] + [
+            p for v in node.values() for p in _paths(v)]
+    if isinstance(node, list):
+        return [p for v in node for p in _paths(v)]
+    return []
