@@ -31,7 +31,7 @@ def test_view_of_a_run_log(run_log: Path) -> None:
     assert v.events == log.events == (0.5,)
     assert v.dt == pytest.approx(0.02)
     assert v.duration == pytest.approx(3.0)
-    assert not v.moving_camera and v.source == "run.npz"
+    assert not v.moving_camera and v.source.endswith("/run.npz")
 
 
 @given(st.floats(min_value=-1.0, max_value=5.0, allow_nan=False))

@@ -235,5 +235,5 @@ def load_view(path: str | Path, fov: FieldOfView | None = None) -> RunView:
         log = RunLog.load(p)
     except KeyError as exc:
         raise ValueError(f"{p} is not a run log: it has no field {exc}") from None
-    return view_from_runlog(log, fov=fov, source=p.name)
+    return view_from_runlog(log, fov=fov, source=f"{p.parent.name}/{p.name}" if p.parent.name else p.name)
 
