@@ -19,9 +19,9 @@ def test_animate_a_hil_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert main(["animate", str(log), "--out", str(out), "--fps", "20", "--speed", "2", "--start", "0.5",
                  "--no-progress"]) == 0
     with Image.open(out) as im:
-        assert im.n_frames == 10  # 1 s of run time at 20 fps, twice real time
+        assert im.n_frames == 5  # 0.5 s of run time at 20 fps, twice real time
     line = capsys.readouterr().out.strip()
-    assert line.startswith(f"fovmpc animate: wrote {out} (10 frames")
+    assert line.startswith(f"fovmpc animate: wrote {out} (5 frames")
     assert line.endswith("4 undecodable events of the log skipped")
 
 

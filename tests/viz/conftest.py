@@ -12,7 +12,7 @@ from fovmpc.runs.loop import RunLog, run_scenario
 from fovmpc.runs.scenario import scenario_from_mapping
 
 HIL_RATE_HZ = 100.0
-HIL_STEPS = 150  # 1.5 s
+HIL_STEPS = 100  # 1 s
 HIL_T0_US = 5_000_000_000  # µs, the first stamp (any monotonic clock value)
 HIL_FOV_TOML = "[controller.mpc.fov]\ntan_half_x = 0.25\ntan_half_y = 0.2\nz_min = 15.5\nz_max = 19.0\n"
 

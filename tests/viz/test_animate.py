@@ -45,26 +45,26 @@ def _expected_pixel(anim: Animator, p: np.ndarray) -> np.ndarray:
     return anim.ax3d.transData.transform((x, y))
 
 
-@pytest.mark.parametrize("frame", [0, 7, 13, 26])
-def test_a_frame_shows_the_vehicle_where_the_log_says(run_log: Path, frame: int) -> None:
+def test_a_frame_shows_the_vehicle_where_the_log_says(run_log: Path) -> None:
     from fovmpc.runs.loop import RunLog
 
     log = RunLog.load(run_log)
     cfg = AnimationConfig(fps=10)
     anim = Animator(load_view(run_log), cfg)
-    shown = anim.draw_frame(frame)
-    t = frame / cfg.fps  # s since the start
-    k = int(np.flatnonzero(log.time - log.time[0] <= t + 1e-9)[-1])
-    assert shown == k
-    p = log.true_position[k]
-    px = _marker_pixel(anim, anim.vehicle)
-    np.testing.assert_allclose(px, _expected_pixel(anim, p), atol=1e-6)
-    # and the canvas has the vehicle's colour there (row 0 of the buffer is the top)
-    rgba = anim.rgba()
-    col, row = int(round(px[0])), int(round(rgba.shape[0] - px[1]))
-    assert tuple(rgba[row, col, :3]) == (0x1F, 0x77, 0xB4)
-    est = log.estimate_position[k]
-    np.testing.assert_allclose(_marker_pixel(anim, anim.estimate), _expected_pixel(anim, est), atol=1e-6)
+    for frame in (0, 7, 13, 26):
+        shown = anim.draw_frame(frame)
+        t = frame / cfg.fps  # s since the start
+        k = int(np.flatnonzero(log.time - log.time[0] <= t + 1e-9)[-1])
+        assert shown == k
+        p = log.true_position[k]
+        px = _marker_pixel(anim, anim.vehicle)
+        np.testing.assert_allclose(px, _expected_pixel(anim, p), atol=1e-6)
+        # and the canvas has the vehicle's colour there (row 0 of the buffer is the top)
+        rgba = anim.rgba()
+        col, row = int(round(px[0])), int(round(rgba.shape[0] - px[1]))
+        assert tuple(rgba[row, col, :3]) == (0x1F, 0x77, 0xB4)
+        est = log.estimate_position[k]
+        np.testing.assert_allclose(_marker_pixel(anim, anim.estimate), _expected_pixel(anim, est), atol=1e-6)
 
 
 def test_the_vehicle_moves_on_screen_as_in_the_log(run_log: Path) -> None:
@@ -92,17 +92,17 @@ def test_nan_estimates_render(run_log_nan_estimates: Path, tmp_path: Path) -> No
     assert k in lost
     assert len(anim.estimate.get_xydata()) == 0  # no estimate marker
     assert np.isfinite(_marker_pixel(anim, anim.vehicle)).all()
-    res = render(v, tmp_path / "nan.gif", AnimationConfig(fps=5), progress=False)
-    assert _gif_frames(res.path) == 15
+    res = render(v, tmp_path / "nan.gif", AnimationConfig(fps=2), progress=False)
+    assert _gif_frames(res.path) == 6
 
 
 def test_a_hil_log_renders(hil_log: Path, tmp_path: Path) -> None:
     v = load_view(hil_log)
     res = render(v, tmp_path / "hil.gif", AnimationConfig(fps=10), progress=False)
-    assert res.frames == _gif_frames(res.path) == 15  # 1.5 s
+    assert res.frames == _gif_frames(res.path) == 10  # 1 s
     anim = Animator(v, AnimationConfig(fps=10))
-    k = anim.draw_frame(10)
-    assert k == 100
+    k = anim.draw_frame(5)
+    assert k == 50
     np.testing.assert_allclose(_marker_pixel(anim, anim.vehicle), _expected_pixel(anim, v.true_position[k]), atol=1e-6)
 
 

@@ -189,6 +189,10 @@ def test_export_errors(tmp_path: Path) -> None:
     (tmp_path / "x.txt").write_text("hello")
     with pytest.raises(ValueError, match="neither a run log"):
         export_mcap(tmp_path / "x.txt", tmp_path / "x.mcap")
+    np.savez(tmp_path / "other.npz", a=np.zeros(3))
+    with pytest.raises(ValueError, match="not a run log"):
+        export_mcap(tmp_path / "other.npz", tmp_path / "x.mcap")
+    assert not (tmp_path / "x.mcap").exists()  # nothing half-written
 
 
 def test_the_layout_in_docs_is_the_generated_one_and_uses_exported_fields(run_log: Path, tmp_path: Path) -> None:

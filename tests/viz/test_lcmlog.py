@@ -93,7 +93,7 @@ def test_view_of_a_hil_log(hil_log: Path) -> None:
     np.testing.assert_array_equal(v.safe_mode, (held >= 45) & (held < 60))
     np.testing.assert_array_equal(v.dropout, (held >= 40) & (held < 60))
     np.testing.assert_array_equal(v.fallback, held == 30)
-    assert v.status[0] == m.NO_SOLVE and v.status[50] == -1 and v.status[100] == 0
+    assert v.status[0] == m.NO_SOLVE and v.status[50] == -1 and v.status[90] == 0
     assert not v.moving_camera
 
 

@@ -379,7 +379,7 @@ def _writer(path: Path, fps: float) -> Any:
         from matplotlib.animation import FFMpegWriter
 
         return FFMpegWriter(fps=fps, codec="h264", extra_args=["-pix_fmt", "yuv420p"])
-    raise ValueError(f"{path}: the animation must be a .gif or an .mp4 file, got {suffix or 'no suffix'!r}")
+    raise ValueError(f"{path}: the animation must be a {' or an '.join(FORMATS)} file, got {suffix or 'no suffix'!r}")
 
 
 def render(view: RunView, out: str | Path, cfg: AnimationConfig | None = None, progress: bool = True) -> RenderResult:

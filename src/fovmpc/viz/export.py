@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from ..realtime import fovmpc_lcm
 from .lcmlog import LcmEvents, in_time_order, read_events, view_from_events
-from .view import RunView, is_lcm_log, pyramid_edges, view_from_runlog
+from .view import RunView, load_runlog, log_kind, pyramid_edges, view_from_runlog
 
 __all__ = [
     "ExportReport",
@@ -347,12 +347,7 @@ def _metadata_value(v: Any) -> str:
 
 
 def _export_run(src: Path, out: _Out) -> tuple[int, dict[str, str]]:
-    from ..runs.loop import RunLog
-
-    try:
-        log = RunLog.load(src)
-    except KeyError as exc:
-        raise ValueError(f"{src} is not a run log: it has no field {exc}") from None
+    log = load_runlog(src)
     k = log.steps
     t = np.asarray(log.time, dtype=float)
     per_step: dict[str, NDArray[Any]] = {}
@@ -432,15 +427,9 @@ def export_mcap(log: str | Path, out: str | Path) -> ExportReport:
         Neither a run log nor an LCM log.
     """
     src = Path(log)
-    if not src.is_file():
-        raise FileNotFoundError(f"no such log: {src}")
+    lcm_log = log_kind(src) == "hil"
     dst = Path(out)
     dst.parent.mkdir(parents=True, exist_ok=True)
-    lcm_log = is_lcm_log(src)
-    if not lcm_log:
-        with open(src, "rb") as fh:
-            if fh.read(4) != b"PK\x03\x04":
-                raise ValueError(f"{src} is neither a run log (NPZ) nor an LCM log")
     w = _Out(dst)
     meta: dict[str, dict[str, str]] = {}
     skipped: dict[str, int] = {}
@@ -456,8 +445,11 @@ def export_mcap(log: str | Path, out: str | Path) -> ExportReport:
             info = {"kind": "run"}
         meta["fovmpc.export"] = {"source": src.name, **info, "source_messages": str(n),
                                  "skipped": json.dumps(skipped)}
-    finally:
-        w.close(meta)
+    except BaseException:
+        w.close({})
+        dst.unlink(missing_ok=True)  # no half-written export
+        raise
+    w.close(meta)
     return ExportReport(path=dst, kind=info["kind"], source_messages=n, messages=dict(sorted(w.counts.items())),
                         skipped=skipped)
 

@@ -40,7 +40,7 @@ from ..config import FieldOfView, MPCConfig
 
 F = NDArray[np.float64]
 
-__all__ = ["RunView", "load_view", "view_from_runlog", "pyramid_edges", "is_lcm_log", "rotation_z"]
+__all__ = ["RunView", "load_runlog", "load_view", "log_kind", "pyramid_edges", "rotation_z", "view_from_runlog"]
 
 _LCM_SYNC = b"\xed\xa1\xda\x01"  # first word of every event of an LCM log
 _NPZ_MAGIC = b"PK\x03\x04"
@@ -197,10 +197,36 @@ def view_from_runlog(log: Any, fov: FieldOfView | None = None, source: str = "ru
     )
 
 
-def is_lcm_log(path: str | Path) -> bool:
-    """Whether ``path`` starts like an LCM event log (else it is taken for a run log, NPZ)."""
-    with open(path, "rb") as fh:
-        return fh.read(4) == _LCM_SYNC
+def log_kind(path: str | Path) -> str:
+    """``"hil"`` for an LCM event log, ``"run"`` for a run log (NPZ), from the file's first bytes.
+
+    Raises
+    ------
+    FileNotFoundError
+        No such file.
+    ValueError
+        Neither kind.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no such log: {p}")
+    with open(p, "rb") as fh:
+        head = fh.read(4)
+    if head == _LCM_SYNC:
+        return "hil"
+    if head == _NPZ_MAGIC:
+        return "run"
+    raise ValueError(f"{p} is neither a run log (NPZ) nor an LCM log")
+
+
+def load_runlog(path: str | Path) -> Any:
+    """:meth:`RunLog.load <fovmpc.runs.loop.RunLog.load>`, with a one-line error for an NPZ that is not a run log."""
+    from ..runs.loop import RunLog
+
+    try:
+        return RunLog.load(path)
+    except KeyError as exc:
+        raise ValueError(f"{path} is not a run log: it has no field {exc}") from None
 
 
 def load_view(path: str | Path, fov: FieldOfView | None = None) -> RunView:
@@ -220,20 +246,9 @@ def load_view(path: str | Path, fov: FieldOfView | None = None) -> RunView:
         Neither a run log nor an LCM log, or a log without samples.
     """
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"no such log: {p}")
-    if is_lcm_log(p):
+    if log_kind(p) == "hil":
         from .lcmlog import read_events, view_from_events
 
         return view_from_events(read_events(p), fov=fov, source=p.name)
-    with open(p, "rb") as fh:
-        if fh.read(4) != _NPZ_MAGIC:
-            raise ValueError(f"{p} is neither a run log (NPZ) nor an LCM log")
-    from ..runs.loop import RunLog
-
-    try:
-        log = RunLog.load(p)
-    except KeyError as exc:
-        raise ValueError(f"{p} is not a run log: it has no field {exc}") from None
-    return view_from_runlog(log, fov=fov, source=f"{p.parent.name}/{p.name}" if p.parent.name else p.name)
-
+    source = f"{p.parent.name}/{p.name}" if p.parent.name else p.name
+    return view_from_runlog(load_runlog(p), fov=fov, source=source)
