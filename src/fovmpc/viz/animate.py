@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import _finite_scalar, _positive
+from ..checks import finite_scalar, nonneg, positive
 from .view import RunView, pyramid_edges
 
 __all__ = ["AnimationConfig", "Animator", "RenderResult", "render", "frame_count"]
@@ -80,20 +80,15 @@ class AnimationConfig:
 
     def __post_init__(self) -> None:
         for name in ("fps", "speed", "width_in", "height_in", "dpi"):
-            object.__setattr__(self, name, _positive(f"AnimationConfig.{name}", getattr(self, name)))
-        start = _finite_scalar("AnimationConfig.start", self.start)
-        if start < 0:
-            raise ValueError(f"AnimationConfig.start must be ≥ 0 s, got {self.start!r}")
+            object.__setattr__(self, name, positive(f"AnimationConfig.{name}", getattr(self, name)))
+        start = nonneg("AnimationConfig.start", self.start, "s")
         object.__setattr__(self, "start", start)
         if self.end is not None:
-            end = _finite_scalar("AnimationConfig.end", self.end)
+            end = finite_scalar("AnimationConfig.end", self.end)
             if end <= start:
                 raise ValueError(f"AnimationConfig.end must be after start = {start} s, got {self.end!r}")
             object.__setattr__(self, "end", end)
-        trail = _finite_scalar("AnimationConfig.trail_s", self.trail_s)
-        if trail < 0:
-            raise ValueError(f"AnimationConfig.trail_s must be ≥ 0 s, got {self.trail_s!r}")
-        object.__setattr__(self, "trail_s", trail)
+        object.__setattr__(self, "trail_s", nonneg("AnimationConfig.trail_s", self.trail_s, "s"))
 
 
 def _window(view: RunView, cfg: AnimationConfig) -> tuple[float, float]:
