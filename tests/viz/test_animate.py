@@ -136,3 +136,31 @@ def test_formats_and_config_errors(run_log: Path, tmp_path: Path, monkeypatch: p
         frame_count(v, AnimationConfig(start=10.0))
     with pytest.raises(ValueError, match="frame must be in"):
         Animator(v, AnimationConfig(fps=10)).frame_time(30)
+
+
+def test_a_hil_log_from_lcms_file_provider_renders(tmp_path: Path) -> None:
+    """Messages published through LCM's ``file://`` provider (stamped by LCM with the time of publication)."""
+    import time
+
+    lcm = pytest.importorskip("lcm")
+    from fovmpc.realtime import messages as m
+    from fovmpc.realtime.fovmpc_lcm import controller_telemetry_t, sim_truth_t
+
+    path = tmp_path / "live.lcmlog"
+    lc = lcm.LCM(f"file://{path}?mode=w")
+    for k in range(25):
+        tr = sim_truth_t()
+        tr.step, tr.position = k, [0.1 * k, 0.0, 17.0]
+        lc.publish(m.CHANNEL_TRUTH, tr.encode())
+        tel = controller_telemetry_t()
+        tel.tick, tel.position_estimate = k, [0.1 * k, 0.05, 17.0]
+        lc.publish(m.CHANNEL_TELEMETRY, tel.encode())
+        time.sleep(0.01)
+    del lc  # closes the log
+    v = load_view(path)
+    assert v.samples == 25 and v.duration > 0.2
+    res = render(v, tmp_path / "live.gif", AnimationConfig(fps=20), progress=False)
+    assert res.frames == round(v.duration * 20) == _gif_frames(res.path)
+    anim = Animator(v, AnimationConfig(fps=20))
+    k = anim.draw_frame(res.frames - 1)
+    np.testing.assert_allclose(_marker_pixel(anim, anim.vehicle), _expected_pixel(anim, v.true_position[k]), atol=1e-6)
