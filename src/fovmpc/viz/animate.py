@@ -130,7 +130,8 @@ class Animator:
     frames : int
         Number of frames (:func:`frame_count`).
     z_floor : float
-        m, height of the floor of the 3-D box (where the robot, its path and the shadow are drawn).
+        m, world height of the floor of the 3-D box, where the robot, its path and the quadrotor's shadow are
+        drawn (the drawn pyramid starts there, below the lowest camera pose).
     """
 
     def __init__(self, view: RunView, cfg: AnimationConfig | None = None) -> None:
@@ -155,17 +156,19 @@ class Animator:
         self._ax_barrier = fig.add_subplot(gs[1, 1], sharex=self._ax_margin)
 
         # --- 3-D box: the frustum slab, a floor below it for the robot and the shadows ---
-        self.z_floor = max(0.0, fov.z_min - 0.25 * (fov.z_max - fov.z_min) - 0.5)
+        # camera-frame height where the drawn pyramid starts; the floor is there, below the lowest camera pose
+        self._z_low = max(0.0, fov.z_min - 0.25 * (fov.z_max - fov.z_min) - 0.5)
+        self.z_floor = float(view.camera_position[:, 2].min()) + self._z_low
         pts = [view.true_position]
         for k in self._pose_samples():
-            fr, _ = pyramid_edges(fov, self.z_floor, view.camera_position[k], float(view.camera_yaw[k]))
+            fr, _ = pyramid_edges(fov, self._z_low, view.camera_position[k], float(view.camera_yaw[k]))
             pts.append(fr.reshape(-1, 3))
         pts.append(np.column_stack([view.camera_position[:, :2], np.full(view.samples, self.z_floor)]))
         allp = np.vstack(pts)
         lo, hi = allp.min(axis=0), allp.max(axis=0)
         half = 0.5 * max(hi[0] - lo[0], hi[1] - lo[1]) + 0.3
         cx, cy = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])
-        ztop = max(fov.z_max, float(view.true_position[:, 2].max())) + 0.3
+        ztop = max(float(allp[:, 2].max()), float(view.true_position[:, 2].max())) + 0.3
         ax.set_xlim(cx - half, cx + half)
         ax.set_ylim(cy - half, cy + half)
         ax.set_zlim(self.z_floor, ztop)
@@ -178,7 +181,7 @@ class Animator:
         for a in (ax.xaxis, ax.yaxis, ax.zaxis):
             a.pane.set_alpha(0.08)
 
-        fr, below = pyramid_edges(fov, self.z_floor, view.camera_position[0], float(view.camera_yaw[0]))
+        fr, below = pyramid_edges(fov, self._z_low, view.camera_position[0], float(view.camera_yaw[0]))
         self._pyramid_now = fr
         self._frustum = Line3DCollection(list(fr), colors=_C_PYR, linewidths=1.0)
         self._below = Line3DCollection(list(below), colors=_C_PYR, linewidths=0.7, linestyles="dashed")
@@ -238,7 +241,7 @@ class Animator:
 
     def _set_pyramid(self, k: int) -> None:
         v = self.view
-        fr, below = pyramid_edges(v.fov, self.z_floor, v.camera_position[k], float(v.camera_yaw[k]))
+        fr, below = pyramid_edges(v.fov, self._z_low, v.camera_position[k], float(v.camera_yaw[k]))
         self._pyramid_now = fr
         self._frustum.set_segments(list(fr))
         self._below.set_segments(list(below))
