@@ -110,11 +110,11 @@ def test_a_moving_camera_moves_the_pyramid(run_log: Path) -> None:
     v = load_view(run_log)
     k = v.samples
     cam = np.column_stack([np.linspace(0, 2, k), np.zeros(k), np.full(k, 0.4)])  # a camera 0.4 m above ground
-    moving = dataclasses.replace(v, camera_position=cam, camera_yaw=np.linspace(0, 1, k))
+    moving = dataclasses.replace(v, camera_position=cam, camera_heading=np.linspace(0, 1, k))
     anim = Animator(moving, AnimationConfig(fps=10))
     shown = anim.draw_frame(20)
     z_low = anim.z_floor - 0.4  # the camera-frame height the drawn pyramid starts at
-    expect, _ = pyramid_edges(v.fov, z_low, moving.camera_position[shown], float(moving.camera_yaw[shown]))
+    expect, _ = pyramid_edges(v.fov, z_low, moving.camera_position[shown], float(moving.camera_heading[shown]))
     np.testing.assert_allclose(anim.pyramid_segments, expect)
     np.testing.assert_allclose(_marker_pixel(anim, anim.robot),
                                _expected_pixel(anim, np.r_[moving.camera_position[shown, :2], anim.z_floor]), atol=1e-6)

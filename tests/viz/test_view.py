@@ -50,7 +50,7 @@ def _view(time: np.ndarray, fov: FieldOfView = FOV) -> RunView:
     return RunView(time=time, true_position=np.tile([0.0, 0.0, 17.0], (k, 1)), estimate_position=np.full((k, 3), np.nan),
                    margin_m=np.ones(k), barrier=np.zeros(k), status=np.zeros(k, dtype=np.int64),
                    fallback=np.zeros(k, bool), safe_mode=np.zeros(k, bool), dropout=np.zeros(k, bool),
-                   camera_position=np.zeros((k, 3)), camera_yaw=np.zeros(k), fov=fov, dt=0.1)
+                   camera_position=np.zeros((k, 3)), camera_heading=np.zeros(k), fov=fov, dt=0.1)
 
 
 def test_view_validation_names_the_field() -> None:
@@ -98,14 +98,14 @@ def test_load_view_errors(tmp_path: Path, run_log: Path) -> None:
 
 
 def test_a_run_log_carrying_a_camera_pose_moves_the_view(run_log: Path) -> None:
-    """A log of a moving robot carries ``camera_position`` and ``camera_yaw`` (optional fields)."""
+    """A log of a moving robot carries ``camera_position`` and ``camera_heading`` (optional fields)."""
     log = RunLog.load(run_log)
     k = log.steps
     extra = type("MovingLog", (), {})()
     for f in dataclasses.fields(log):
         setattr(extra, f.name, getattr(log, f.name))
     extra.camera_position = np.column_stack([np.linspace(0, 1, k), np.zeros(k), np.zeros(k)])
-    extra.camera_yaw = np.linspace(0, 0.5, k)
+    extra.camera_heading = np.linspace(0, 0.5, k)
     v = view_from_runlog(extra)
     assert v.moving_camera
-    np.testing.assert_array_equal(v.camera_yaw, extra.camera_yaw)
+    np.testing.assert_array_equal(v.camera_heading, extra.camera_heading)

@@ -161,7 +161,7 @@ class Animator:
         self.z_floor = float(view.camera_position[:, 2].min()) + self._z_low
         pts = [view.true_position]
         for k in self._pose_samples():
-            fr, _ = pyramid_edges(fov, self._z_low, view.camera_position[k], float(view.camera_yaw[k]))
+            fr, _ = pyramid_edges(fov, self._z_low, view.camera_position[k], float(view.camera_heading[k]))
             pts.append(fr.reshape(-1, 3))
         pts.append(np.column_stack([view.camera_position[:, :2], np.full(view.samples, self.z_floor)]))
         allp = np.vstack(pts)
@@ -181,7 +181,7 @@ class Animator:
         for a in (ax.xaxis, ax.yaxis, ax.zaxis):
             a.pane.set_alpha(0.08)
 
-        fr, below = pyramid_edges(fov, self._z_low, view.camera_position[0], float(view.camera_yaw[0]))
+        fr, below = pyramid_edges(fov, self._z_low, view.camera_position[0], float(view.camera_heading[0]))
         self._pyramid_now = fr
         self._frustum = Line3DCollection(list(fr), colors=_C_PYR, linewidths=1.0)
         self._below = Line3DCollection(list(below), colors=_C_PYR, linewidths=0.7, linestyles="dashed")
@@ -241,7 +241,7 @@ class Animator:
 
     def _set_pyramid(self, k: int) -> None:
         v = self.view
-        fr, below = pyramid_edges(v.fov, self._z_low, v.camera_position[k], float(v.camera_yaw[k]))
+        fr, below = pyramid_edges(v.fov, self._z_low, v.camera_position[k], float(v.camera_heading[k]))
         self._pyramid_now = fr
         self._frustum.set_segments(list(fr))
         self._below.set_segments(list(below))

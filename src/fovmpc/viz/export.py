@@ -191,7 +191,7 @@ def _scene_update(view: RunView, k: int, ts: Any) -> bytes:
     from foxglove import messages as fm
 
     fov = view.fov
-    frustum, below = pyramid_edges(fov, 0.0, view.camera_position[k], float(view.camera_yaw[k]))
+    frustum, below = pyramid_edges(fov, 0.0, view.camera_position[k], float(view.camera_heading[k]))
     level = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
     ident = fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=0.0), orientation=level)
 
@@ -223,9 +223,9 @@ def _scene_update(view: RunView, k: int, ts: Any) -> bytes:
         ents.append(entity("trail", lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, pose=ident,
                                                             thickness=1.5, scale_invariant=True, points=pts,
                                                             color=blue)]))
-    c, yaw = view.camera_position[k], float(view.camera_yaw[k])
+    c, heading = view.camera_position[k], float(view.camera_heading[k])
     robot_pose = fm.Pose(position=fm.Vector3(x=float(c[0]), y=float(c[1]), z=float(c[2]) - 0.15),
-                         orientation=fm.Quaternion(x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2))))
+                         orientation=fm.Quaternion(x=0.0, y=0.0, z=float(np.sin(heading / 2)), w=float(np.cos(heading / 2))))
     ents.append(entity("robot", cubes=[fm.CubePrimitive(pose=robot_pose, size=fm.Vector3(x=0.5, y=0.4, z=0.3),
                                                         color=dark)]))
     deletions = []
@@ -250,7 +250,7 @@ def _view_columns(view: RunView) -> tuple[dict[str, list[Any]], bytes]:
         "safe_mode": view.safe_mode,
         "dropout": view.dropout,
         "camera_position": view.camera_position,
-        "camera_yaw": view.camera_yaw,
+        "camera_heading": view.camera_heading,
     }
     schema = _object_schema("fovmpc.View", "One sample of a run as fovmpc animates it (fovmpc.viz.view.RunView): "
                             "time in s since the first sample, positions in m, margin in m, status -1: no solve.",

@@ -200,7 +200,7 @@ def view_from_events(events: LcmEvents, fov: FieldOfView | None = None, source: 
         safe_mode=held([m.message.safe_mode for m in tele], False, bool),
         dropout=held([m.message.fix_utime == 0 for m in tele], False, bool),
         camera_position=np.zeros((k, 3)),
-        camera_yaw=np.zeros(k),
+        camera_heading=np.zeros(k),
         fov=fov,
         dt=dt if dt > 0 else 0.01,
         events=(),

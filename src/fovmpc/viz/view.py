@@ -15,7 +15,7 @@ attribute             shape      meaning
 ``safe_mode``         (K,) bool  the controller output its safe command
 ``dropout``           (K,) bool  no position fix this step
 ``camera_position``   (K, 3)     m, origin of the camera frame (the robot's camera) in the world
-``camera_yaw``        (K,)       rad, the robot's heading (camera frame rotated about z)
+``camera_heading``    (K,)       rad, the robot's heading (camera frame rotated about z)
 ===================== ========== ==================================================================
 
 plus ``events`` (push times, s), ``fov`` (:class:`~fovmpc.FieldOfView`, in the camera frame), ``dt``
@@ -23,7 +23,7 @@ plus ``events`` (push times, s), ``fov`` (:class:`~fovmpc.FieldOfView`, in the c
 log that did not decode and are not shown).
 
 The camera pose arrays are zero for a robot that stands still; a run log that carries ``camera_position``
-and ``camera_yaw`` (a moving robot) fills them, and the pyramid moves and turns with them
+and ``camera_heading`` (a moving robot) fills them, and the pyramid moves and turns with them
 (:func:`pyramid_edges`).
 """
 
@@ -60,7 +60,7 @@ class RunView:
     safe_mode: NDArray[np.bool_]
     dropout: NDArray[np.bool_]
     camera_position: F
-    camera_yaw: F
+    camera_heading: F
     fov: FieldOfView
     dt: float
     events: tuple[float, ...] = ()
@@ -76,7 +76,7 @@ class RunView:
         k = t.size
         shapes = {"true_position": (k, 3), "estimate_position": (k, 3), "margin_m": (k,), "barrier": (k,),
                   "status": (k,), "fallback": (k,), "safe_mode": (k,), "dropout": (k,), "camera_position": (k, 3),
-                  "camera_yaw": (k,)}
+                  "camera_heading": (k,)}
         for name, shape in shapes.items():
             got = np.shape(getattr(self, name))
             if got != shape:
@@ -100,7 +100,7 @@ class RunView:
     @property
     def moving_camera(self) -> bool:
         """Whether the camera (the robot) moves or turns during the run."""
-        return bool(np.ptp(self.camera_position, axis=0).max() > 0 or np.ptp(self.camera_yaw) > 0)
+        return bool(np.ptp(self.camera_position, axis=0).max() > 0 or np.ptp(self.camera_heading) > 0)
 
     def index_at(self, t: float | F) -> NDArray[np.int64]:
         """The sample shown at time ``t`` (s since the start): the last one with ``time ≤ t``.
@@ -111,14 +111,14 @@ class RunView:
         return np.clip(idx, 0, self.samples - 1).astype(np.int64)
 
 
-def rotation_z(yaw: float) -> F:
-    """``R_z(yaw)``, shape (3, 3): camera frame → world frame for a robot heading ``yaw`` (rad)."""
-    c, s = np.cos(yaw), np.sin(yaw)
+def rotation_z(heading: float) -> F:
+    """``R_z(heading)``, shape (3, 3): camera frame → world frame for a robot heading ``heading`` (rad)."""
+    c, s = np.cos(heading), np.sin(heading)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def pyramid_edges(fov: FieldOfView, z_low: float, camera_position: F | None = None, yaw: float = 0.0) -> tuple[F, F]:
-    """Edges of the field of view, in the world frame, for a camera at ``camera_position`` heading ``yaw``.
+def pyramid_edges(fov: FieldOfView, z_low: float, camera_position: F | None = None, heading: float = 0.0) -> tuple[F, F]:
+    """Edges of the field of view, in the world frame, for a camera at ``camera_position`` heading ``heading``.
 
     Parameters
     ----------
@@ -128,7 +128,7 @@ def pyramid_edges(fov: FieldOfView, z_low: float, camera_position: F | None = No
         (``0 ≤ z_low ≤ z_min``; 0 draws it from the camera).
     camera_position : array, shape (3,), optional
         m, camera-frame origin in the world (default: the world origin).
-    yaw : float
+    heading : float
         rad, heading of the camera frame.
 
     Returns
@@ -149,7 +149,7 @@ def pyramid_edges(fov: FieldOfView, z_low: float, camera_position: F | None = No
     nxt = np.roll(np.arange(4), -1)
     frustum = np.concatenate([np.stack([lo, lo[nxt]], 1), np.stack([hi, hi[nxt]], 1), np.stack([lo, hi], 1)])
     below = np.stack([base, lo], 1)
-    rot = rotation_z(yaw)
+    rot = rotation_z(heading)
     origin = np.zeros(3) if camera_position is None else np.asarray(camera_position, dtype=float)
     return frustum @ rot.T + origin, below @ rot.T + origin
 
@@ -177,7 +177,7 @@ def view_from_runlog(log: Any, fov: FieldOfView | None = None, source: str = "ru
     if dt is None:
         dt = float(np.median(np.diff(t))) if k > 1 else 1.0
     cam = _optional(log, "camera_position")
-    yaw = _optional(log, "camera_yaw")
+    heading = _optional(log, "camera_heading")
     return RunView(
         time=t - t[0],
         true_position=np.asarray(log.true_position, dtype=float),
@@ -189,7 +189,7 @@ def view_from_runlog(log: Any, fov: FieldOfView | None = None, source: str = "ru
         safe_mode=np.asarray(log.safe_mode, dtype=bool),
         dropout=~np.all(np.isfinite(np.asarray(log.measured, dtype=float)), axis=1),
         camera_position=np.zeros((k, 3)) if cam is None else np.asarray(cam, dtype=float),
-        camera_yaw=np.zeros(k) if yaw is None else np.asarray(yaw, dtype=float),
+        camera_heading=np.zeros(k) if heading is None else np.asarray(heading, dtype=float),
         fov=fov,
         dt=float(dt),
         events=tuple(float(e) - float(t[0]) for e in log.events),
