@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fovmpc.runs.loop import RunLog, run_scenario
+from fovmpc.runs.log import RunLog
+from fovmpc.runs.loop import run_scenario
 from fovmpc.runs.scenario import scenario_from_mapping
 
 HIL_RATE_HZ = 100.0

@@ -46,7 +46,7 @@ def _expected_pixel(anim: Animator, p: np.ndarray) -> np.ndarray:
 
 
 def test_a_frame_shows_the_vehicle_where_the_log_says(run_log: Path) -> None:
-    from fovmpc.runs.loop import RunLog
+    from fovmpc.runs.log import RunLog
 
     log = RunLog.load(run_log)
     cfg = AnimationConfig(fps=10)
@@ -69,7 +69,7 @@ def test_a_frame_shows_the_vehicle_where_the_log_says(run_log: Path) -> None:
 
 def test_the_vehicle_moves_on_screen_as_in_the_log(run_log: Path) -> None:
     """Between two frames, the marker moves by the projected displacement of the logged positions."""
-    from fovmpc.runs.loop import RunLog
+    from fovmpc.runs.log import RunLog
 
     log = RunLog.load(run_log)
     anim = Animator(load_view(run_log), AnimationConfig(fps=10))
@@ -151,10 +151,10 @@ def test_a_hil_log_from_lcms_file_provider_renders(tmp_path: Path) -> None:
     lc = lcm.LCM(f"file://{path}?mode=w")
     for k in range(25):
         tr = sim_truth_t()
-        tr.step, tr.position = k, [0.1 * k, 0.0, 17.0]
+        tr.utime, tr.step, tr.position = m.monotonic_utime(), k, [0.1 * k, 0.0, 17.0]
         lc.publish(m.CHANNEL_TRUTH, tr.encode())
         tel = controller_telemetry_t()
-        tel.tick, tel.position_estimate = k, [0.1 * k, 0.05, 17.0]
+        tel.tick, tel.tick_utime, tel.position_estimate = k, tr.utime, [0.1 * k, 0.05, 17.0]
         lc.publish(m.CHANNEL_TELEMETRY, tel.encode())
         time.sleep(0.01)
     del lc  # closes the log

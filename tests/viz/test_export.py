@@ -19,7 +19,7 @@ pytest.importorskip("google.protobuf")
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 
-from fovmpc.runs.loop import RunLog  # noqa: E402
+from fovmpc.runs.log import RunLog  # noqa: E402
 from fovmpc.viz.export import (  # noqa: E402
     TOPIC_EVENTS,
     TOPIC_RUN,
@@ -91,13 +91,38 @@ def test_run_log_export(run_log: Path, tmp_path: Path) -> None:
     assert [d["step"] for _, d in steps] == list(range(log.steps))  # every step once, in order
     assert [m.sequence for m, _ in steps] == list(range(log.steps))
     assert [m.log_time for m, _ in steps] == [round(t * 1e9) for t in log.time]
-    fields = [f.name for f in dataclasses.fields(log) if f.name != "events"]
+    fields = [f.name for f in dataclasses.fields(log) if f.name not in ("events", "info") and getattr(log, f.name) is not None]
     for name in fields:  # every field, every value (NaN is null)
         got = np.array([_nan(d[name]) for _, d in steps], dtype=np.asarray(getattr(log, name)).dtype)
         np.testing.assert_array_equal(got, getattr(log, name), err_msg=name)
     assert {name for _, d in steps for name in d} == {"step", *fields}
     pushes = [json.loads(m.data) for _, c, m in msgs if c.topic == TOPIC_EVENTS]
     assert pushes == [{"time": 0.5, "kind": "push"}]
+    info = json.loads(meta["fovmpc.run_log"]["info"])  # the metadata
+    assert info["scenario"] == log.info.scenario and info["control_dt"] == log.info.control_dt
+    assert info["fov"] == dataclasses.asdict(log.info.fov)
+
+
+def test_model_plant_log_export_has_every_row_of_the_true_state(tmp_path: Path) -> None:
+    """The model plant's log has optional fields, one of them (``true_state``) with K + 1 rows."""
+    from fovmpc.runs.loop import run_scenario
+    from fovmpc.runs.scenario import scenario_from_mapping
+
+    sc = scenario_from_mapping({"name": "viz_model", "plant": "model", "duration": 0.5, "seed": 1})
+    log = run_scenario(sc)
+    assert log.true_state is not None and log.true_state.shape[0] == log.steps + 1
+    log.save(tmp_path / "model.npz")
+    rep = export_mcap(tmp_path / "model.npz", tmp_path / "model.mcap")
+    assert rep.source_messages == log.steps + log.steps + 1
+    msgs, _ = _read(rep.path)
+    _check_common(msgs)
+    rows = [json.loads(m.data) for _, c, m in msgs if c.topic == f"{TOPIC_RUN}/true_state"]
+    assert [r["row"] for r in rows] == list(range(log.steps + 1))
+    np.testing.assert_array_equal([_nan(r["true_state"]) for r in rows], log.true_state)
+    steps = [json.loads(m.data) for _, c, m in msgs if c.topic == TOPIC_RUN]
+    for name in ("planned", "backtracks", "phase1", "disturbance"):
+        np.testing.assert_array_equal(np.array([_nan(d[name]) for d in steps], dtype=getattr(log, name).dtype),
+                                      getattr(log, name), err_msg=name)
 
 
 def test_run_log_scene_messages(run_log: Path, tmp_path: Path) -> None:
@@ -190,7 +215,7 @@ def test_export_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="neither a run log"):
         export_mcap(tmp_path / "x.txt", tmp_path / "x.mcap")
     np.savez(tmp_path / "other.npz", a=np.zeros(3))
-    with pytest.raises(ValueError, match="not a run log"):
+    with pytest.raises(ValueError, match="run log"):
         export_mcap(tmp_path / "other.npz", tmp_path / "x.mcap")
     assert not (tmp_path / "x.mcap").exists()  # nothing half-written
 

@@ -14,9 +14,9 @@ pytest.importorskip("lcm")
 from fovmpc.config import FieldOfView  # noqa: E402
 from fovmpc.realtime import messages as m  # noqa: E402
 from fovmpc.realtime.fovmpc_lcm import controller_telemetry_t, sim_truth_t  # noqa: E402
-from fovmpc.viz.lcmlog import decode_event, lcm_types, read_events, view_from_events  # noqa: E402
+from fovmpc.viz.lcmlog import decode_event, lcm_types, read_events, recording_of, view_from_events  # noqa: E402
 
-from .conftest import HIL_STEPS, hil_truth_position  # noqa: E402
+from .conftest import HIL_STEPS, HIL_T0_US, hil_truth_position  # noqa: E402
 
 
 def _telemetry() -> bytes:
@@ -78,23 +78,39 @@ def test_read_events_missing_file(tmp_path: Path) -> None:
 
 
 def test_view_of_a_hil_log(hil_log: Path) -> None:
+    """The view is the run log of the recording (fovmpc.realtime.logs.run_log): one sample per tick."""
     v = view_from_events(read_events(hil_log))
     assert v.fov == FieldOfView(tan_half_x=0.25, tan_half_y=0.2, z_min=15.5, z_max=19.0)  # from the logged config
     assert v.samples == HIL_STEPS
     assert v.dt == pytest.approx(0.01)
-    np.testing.assert_array_equal(v.true_position, [hil_truth_position(k) for k in range(HIL_STEPS)])
+    assert v.origin_ns == (HIL_T0_US + 100) * 1000  # the first tick's release
+    truth = np.array([hil_truth_position(k) for k in range(HIL_STEPS)])
+    np.testing.assert_array_equal(v.true_position, truth)  # the truth at each tick's release
     np.testing.assert_allclose(v.time, np.arange(HIL_STEPS) * 0.01, atol=1e-12)
-    np.testing.assert_allclose(v.margin_m, v.fov.margin(v.true_position))
-    # telemetry of tick k is logged 3.1 ms after truth k: truth k shows tick k − 1 (none before the first)
-    assert np.all(np.isnan(v.estimate_position[0]))
-    np.testing.assert_allclose(v.estimate_position[1:], np.array([hil_truth_position(k) for k in range(HIL_STEPS - 1)])
-                               + 0.01)
-    held = np.arange(HIL_STEPS) - 1
-    np.testing.assert_array_equal(v.safe_mode, (held >= 45) & (held < 60))
-    np.testing.assert_array_equal(v.dropout, (held >= 40) & (held < 60))
-    np.testing.assert_array_equal(v.fallback, held == 30)
-    assert v.status[0] == m.NO_SOLVE and v.status[50] == -1 and v.status[90] == 0
-    assert not v.moving_camera
+    np.testing.assert_allclose(v.estimate_position, truth + 0.01)
+    ticks = np.arange(HIL_STEPS)
+    np.testing.assert_array_equal(v.safe_mode, (ticks >= 45) & (ticks < 60))
+    np.testing.assert_array_equal(v.dropout, (ticks >= 40) & (ticks < 60))
+    np.testing.assert_array_equal(v.fallback, ticks == 30)
+    assert v.status[0] == 0 and v.status[50] == -1 and v.status[90] == 0
+    assert v.skipped_events == 0 and not v.moving_camera
+
+
+def test_the_view_of_a_corrupted_hil_log_is_that_of_the_intact_one(hil_log: Path, hil_log_corrupt: Path) -> None:
+    good, bad = view_from_events(read_events(hil_log)), view_from_events(read_events(hil_log_corrupt))
+    assert bad.skipped_events == 4
+    for name in ("time", "true_position", "estimate_position", "margin_m", "barrier", "status", "safe_mode"):
+        np.testing.assert_array_equal(getattr(bad, name), getattr(good, name), err_msg=name)
+
+
+def test_recording_of_intact_events_is_what_read_log_makes(hil_log: Path) -> None:
+    from fovmpc.realtime.logs import read_log
+
+    a, b = recording_of(read_events(hil_log)), read_log(hil_log)
+    assert a.counts == b.counts and a.duplicate_stamps == b.duplicate_stamps
+    for name in ("commands", "telemetry", "truth", "configs"):
+        assert [x.encode() for x in getattr(a, name)] == [x.encode() for x in getattr(b, name)], name
+    assert {k: x.encode() for k, x in a.fixes.items()} == {k: x.encode() for k, x in b.fixes.items()}
 
 
 def test_a_log_without_truth_has_no_view(tmp_path: Path) -> None:
@@ -104,5 +120,5 @@ def test_a_log_without_truth_has_no_view(tmp_path: Path) -> None:
     log = lcm.EventLog(str(p), "w", overwrite=True)
     log.write_event(1, m.CHANNEL_TELEMETRY, _telemetry())
     log.close()
-    with pytest.raises(ValueError, match="FOVMPC_TRUTH"):
+    with pytest.raises(ValueError, match="simulator truth"):
         view_from_events(read_events(p))

@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from fovmpc.config import FieldOfView
-from fovmpc.runs.loop import RunLog
+from fovmpc.runs.log import RunLog
 from fovmpc.viz.view import RunView, load_view, pyramid_edges, rotation_z, view_from_runlog
 
 FOV = FieldOfView(tan_half_x=0.2, tan_half_y=0.3, z_min=16.0, z_max=19.0)
@@ -30,8 +30,10 @@ def test_view_of_a_run_log(run_log: Path) -> None:
     assert v.dropout.sum() == 30  # 0.6 s at 50 Hz
     assert v.events == log.events == (0.5,)
     assert v.dt == pytest.approx(0.02)
+    assert v.origin_ns == 0
     assert v.duration == pytest.approx(3.0)
-    assert not v.moving_camera and v.source.endswith("/run.npz")
+    assert v.fov == log.info.fov and v.dt == log.info.control_dt
+    assert not v.moving_camera and v.source == "viz_test (linear): run.npz"
 
 
 @given(st.floats(min_value=-1.0, max_value=5.0, allow_nan=False))
@@ -93,7 +95,7 @@ def test_load_view_errors(tmp_path: Path, run_log: Path) -> None:
     with pytest.raises(ValueError, match="neither a run log"):
         load_view(tmp_path / "x.txt")
     np.savez(tmp_path / "other.npz", a=np.zeros(3))
-    with pytest.raises(ValueError, match="not a run log"):
+    with pytest.raises(ValueError, match="run log"):
         load_view(tmp_path / "other.npz")
 
 

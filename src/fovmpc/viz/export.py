@@ -8,7 +8,9 @@ event time stamps — µs of the host's monotonic clock — in ns for a hil log)
 topic                   schema (encoding)            one message per
 ======================= ============================ ===================================================
 ``/fovmpc/run``         ``fovmpc.RunLogStep`` (JSON) step of a run log: ``step`` and every per-step
-                                                     field of the :class:`~fovmpc.runs.loop.RunLog`
+                                                     field of the :class:`~fovmpc.runs.log.RunLog`
+``/fovmpc/run/<field>`` ``fovmpc.RunLogRow.<field>`` row of a field with K + 1 rows (``true_state``:
+                        (JSON)                       at each step's start and after the last)
 ``/fovmpc/events``      ``fovmpc.RunLogEvent`` (JSON) push of a run log (``time``, ``kind``)
 ``FOVMPC_*`` (channel)  ``fovmpc_lcm.<type>`` (JSON) decodable event of a hil log, all its fields
 ``/fovmpc/view``        ``fovmpc.View`` (JSON)        sample shown (:class:`~fovmpc.viz.view.RunView`):
@@ -20,8 +22,7 @@ topic                   schema (encoding)            one message per
 JSON has no NaN: a non-finite number is written as ``null`` (the schemas say ``["number", "null"]``). A
 hil event that does not decode (unknown type or corrupted payload, :mod:`fovmpc.viz.lcmlog`) is skipped
 and counted in :attr:`ExportReport.skipped` and in the file's ``fovmpc.export`` metadata record. The
-non-per-step fields of a run log (its metadata, when it has some) go in a ``fovmpc.run_log`` metadata
-record. ``docs/foxglove_layout.json`` (:func:`foxglove_layout`) shows the scene, the margin and barrier
+other fields of a run log (its metadata, ``info``) go in a ``fovmpc.run_log`` metadata record. ``docs/foxglove_layout.json`` (:func:`foxglove_layout`) shows the scene, the margin and barrier
 plots and the solver status.
 """
 
@@ -37,9 +38,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..realtime import fovmpc_lcm
+from ..runs.log import RunLog
 from .lcmlog import LcmEvents, in_time_order, read_events, view_from_events
-from .view import RunView, load_runlog, log_kind, pyramid_edges, view_from_runlog
+from .view import RunView, log_kind, pyramid_edges, view_from_runlog
 
 __all__ = [
     "ExportReport",
@@ -300,10 +301,11 @@ class _Out:
         self._fh.close()
 
 
-def _derived(view: RunView, log_ns: list[int] | NDArray[np.int64], out: _Out) -> Iterator[_Record]:
-    """The ``/fovmpc/view`` and ``/fovmpc/scene`` messages of ``view``, sample ``k`` at ``log_ns[k]``."""
+def _derived(view: RunView, out: _Out) -> Iterator[_Record]:
+    """The ``/fovmpc/view`` and ``/fovmpc/scene`` messages of ``view`` (sample ``k`` at ``origin_ns + time[k]``)."""
     from foxglove import messages as fm
 
+    log_ns = view.origin_ns + _seconds_to_ns(view.time)
     cols, schema = _view_columns(view)
     ch_view = out.channel(TOPIC_VIEW, "fovmpc.View", "json", schema)
     sc = fm.SceneUpdate.get_schema()
@@ -347,10 +349,11 @@ def _metadata_value(v: Any) -> str:
 
 
 def _export_run(src: Path, out: _Out) -> tuple[int, dict[str, str]]:
-    log = load_runlog(src)
+    log = RunLog.load(src)
     k = log.steps
-    t = np.asarray(log.time, dtype=float)
+    ns = _seconds_to_ns(np.asarray(log.time, dtype=float))
     per_step: dict[str, NDArray[Any]] = {}
+    per_boundary: dict[str, NDArray[Any]] = {}  # K + 1 rows: at each step's start and after the last step
     meta: dict[str, str] = {}
     for f in dataclasses.fields(log):
         v = getattr(log, f.name)
@@ -358,18 +361,30 @@ def _export_run(src: Path, out: _Out) -> tuple[int, dict[str, str]]:
             continue
         if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == k:
             per_step[f.name] = v
+        elif isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == k + 1:
+            per_boundary[f.name] = v
         else:
             meta[f.name] = _metadata_value(v)
     cols = {n: _json_column(a) for n, a in per_step.items()}
     props = {"step": {"type": "integer"}, **{n: _schema_of_array(a) for n, a in per_step.items()}}
     ch_run = out.channel(TOPIC_RUN, "fovmpc.RunLogStep", "json",
                          _object_schema("fovmpc.RunLogStep", "One control step of a fovmpc run log (RunLog; schema "
-                                        "and units in fovmpc.runs.loop). NaN is written as null.", props))
-    ns = _seconds_to_ns(t)
+                                        "and units in fovmpc.runs.log). NaN is written as null.", props))
 
     def steps() -> Iterator[_Record]:
         for i in range(k):
             yield int(ns[i]), ch_run, TOPIC_RUN, _encode({"step": i, **{n: c[i] for n, c in cols.items()}}), i
+
+    def boundary(name: str, a: NDArray[Any]) -> Iterator[_Record]:
+        topic = f"{TOPIC_RUN}/{name}"
+        ch = out.channel(topic, f"fovmpc.RunLogRow.{name}", "json",
+                         _object_schema(f"fovmpc.RunLogRow.{name}", f"RunLog.{name}: row i at the start of step i, "
+                                        "row K after the last step (log time: that step's time plus control_dt).",
+                                        {"row": {"type": "integer"}, name: _schema_of_array(a)}))
+        rows = _json_column(a)
+        end_ns = int(ns[-1]) + int(round(log.info.control_dt * 1e9))
+        for i in range(k + 1):
+            yield (int(ns[i]) if i < k else end_ns), ch, topic, _encode({"row": i, name: rows[i]}), i
 
     def events() -> Iterator[_Record]:
         if not log.events:
@@ -381,8 +396,9 @@ def _export_run(src: Path, out: _Out) -> tuple[int, dict[str, str]]:
             yield int(_seconds_to_ns(np.array([e]))[0]), ch, TOPIC_EVENTS, _encode({"time": float(e), "kind": "push"}), j
 
     view = view_from_runlog(log, source=src.name)
-    _write_merged(out, steps(), events(), _derived(view, ns, out))
-    return k + len(log.events), meta
+    streams = [steps(), *(boundary(n, a) for n, a in per_boundary.items()), events(), _derived(view, out)]
+    _write_merged(out, *streams)
+    return k + len(log.events) + sum(a.shape[0] for a in per_boundary.values()), meta
 
 
 def _export_lcm(src: Path, out: _Out) -> tuple[int, LcmEvents]:
@@ -401,10 +417,9 @@ def _export_lcm(src: Path, out: _Out) -> tuple[int, LcmEvents]:
     try:
         view = view_from_events(events, source=src.name)
     except ValueError:
-        view = None  # no simulator truth: the source channels only
-    if view is not None:  # its samples are the truth events in time order
-        truth_ns = [e.timestamp * 1000 for e in in_time_order(events.of(fovmpc_lcm.sim_truth_t))]
-        streams.append(_derived(view, truth_ns, out))
+        view = None  # no telemetry or no truth to show: the source channels only
+    if view is not None:
+        streams.append(_derived(view, out))
     _write_merged(out, *streams)
     return len(events.events), events
 

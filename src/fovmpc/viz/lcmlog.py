@@ -6,25 +6,23 @@ Every LCM message starts with the 8-byte fingerprint of its type. :func:`read_ev
 kept only if it decodes *and* encodes back to the same bytes (this catches truncated and padded payloads and
 bytes that are not a valid encoding, such as a boolean that is neither 0 nor 1); every other event — unknown
 fingerprint, short payload, trailing bytes — is counted in :attr:`LcmEvents.skipped` by channel.
-:func:`view_from_events` turns the events into the :class:`~fovmpc.viz.view.RunView` that the animation and
-the export show.
+:func:`view_from_events` turns the rest into the :class:`~fovmpc.viz.view.RunView` that the animation and the
+export show, through the one hil recording → run log conversion (:func:`fovmpc.realtime.logs.run_log`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from ..config import FieldOfView, MPCConfig
 from ..realtime import fovmpc_lcm
-from ..realtime import messages as msgs
-from .view import RunView
+from ..realtime.logs import Recording
+from .view import RunView, view_from_runlog
 
-__all__ = ["LcmEvent", "LcmEvents", "in_time_order", "lcm_types", "read_events", "view_from_events"]
+__all__ = ["LcmEvent", "LcmEvents", "in_time_order", "lcm_types", "read_events", "recording_of", "view_from_events"]
 
 
 def lcm_types() -> dict[bytes, type]:
@@ -137,73 +135,47 @@ def read_events(path: str | Path) -> LcmEvents:
     return LcmEvents(tuple(events), skipped, total)
 
 
-def logged_fov(events: LcmEvents) -> FieldOfView | None:
-    """The field of view of the controller's configuration in the log (its last ``controller_config_t``),
-    or ``None`` when the log has none."""
-    from ..realtime.settings import controller_config_from_text
+def recording_of(events: LcmEvents) -> Recording:
+    """The decodable events as the :class:`~fovmpc.realtime.logs.Recording` that
+    :func:`~fovmpc.realtime.logs.read_log` makes of an intact log (messages sorted by type, not by channel)."""
+    from ..realtime.fovmpc_lcm import imu_t, position_fix_t
 
-    configs = events.of(fovmpc_lcm.controller_config_t)
-    if not configs:
-        return None
-    return controller_config_from_text(configs[-1].message.toml, f"the logged config (event {configs[-1].eventnum})").mpc.fov
+    lists: dict[type, list[Any]] = {t: [] for t in (fovmpc_lcm.attitude_command_t, fovmpc_lcm.controller_telemetry_t,
+                                                    fovmpc_lcm.sim_truth_t, fovmpc_lcm.controller_config_t)}
+    stamped: dict[type, dict[int, Any]] = {position_fix_t: {}, imu_t: {}}
+    counts: dict[str, int] = {}
+    duplicates = 0
+    for e in events.events:
+        counts[e.channel] = counts.get(e.channel, 0) + 1
+        cls = type(e.message)
+        if cls in stamped:
+            duplicates += int(e.message.utime in stamped[cls])
+            stamped[cls][e.message.utime] = e.message
+        elif cls in lists:
+            lists[cls].append(e.message)
+    return Recording(fixes=stamped[position_fix_t], imus=stamped[imu_t],
+                     commands=lists[fovmpc_lcm.attitude_command_t], telemetry=lists[fovmpc_lcm.controller_telemetry_t],
+                     truth=lists[fovmpc_lcm.sim_truth_t], configs=lists[fovmpc_lcm.controller_config_t], counts=counts,
+                     duplicate_stamps=duplicates)
 
 
-def view_from_events(events: LcmEvents, fov: FieldOfView | None = None, source: str = "hil log") -> RunView:
-    """The view of a hil log: one sample per simulator step (``sim_truth_t``), with the controller's telemetry
-    of the newest tick logged before it (zero-order hold; no estimate before the first tick).
-
-    Parameters
-    ----------
-    events : LcmEvents
-    fov : FieldOfView, optional
-        When the log holds no controller configuration; default ``MPCConfig().fov``.
-    source : str
+def view_from_events(events: LcmEvents, source: str = "hil log") -> RunView:
+    """The view of a hil log: the :class:`~fovmpc.runs.log.RunLog` that :func:`fovmpc.realtime.logs.run_log`
+    makes of its decodable events (one sample per controller tick; field of view and step from the logged
+    controller configuration), with the number of skipped events and the first tick's release as time 0.
 
     Raises
     ------
     ValueError
-        The log has no simulator truth (``FOVMPC_TRUTH``) to show.
+        The log lacks controller telemetry or simulator truth.
     """
-    fov = logged_fov(events) or fov or MPCConfig().fov
-    truth = in_time_order(events.of(fovmpc_lcm.sim_truth_t))
-    if not truth:
-        raise ValueError(f"{source}: no {msgs.CHANNEL_TRUTH} messages (sim_truth_t) to show")
-    tele = in_time_order(events.of(fovmpc_lcm.controller_telemetry_t))
-    t_truth = np.array([e.timestamp for e in truth], dtype=np.int64)
-    t_tele = np.array([e.timestamp for e in tele], dtype=np.int64)
-    k = t_truth.size
-    pos = np.array([e.message.position for e in truth], dtype=float).reshape(k, 3)
-    # telemetry index in force at each truth sample (−1: none yet)
-    j = np.searchsorted(t_tele, t_truth, side="right") - 1
-    have = j >= 0
-    jj = np.where(have, j, 0)
+    from ..realtime.logs import run_log
 
-    def held(values: list[Any], fill: Any, dtype: Any, width: int | None = None) -> Any:
-        shape = (k,) if width is None else (k, width)
-        out = np.full(shape, fill, dtype=dtype)
-        if tele:
-            arr = np.asarray(values, dtype=dtype).reshape((len(tele),) if width is None else (len(tele), width))
-            out[have] = arr[jj[have]]
-        return out
-
-    est = held([m.message.position_estimate for m in tele], np.nan, float, 3)
-    t_s = (t_truth - t_truth[0]) * 1e-6
-    dt = float(np.median(np.diff(t_s))) if k > 1 else 0.01
-    return RunView(
-        time=t_s,
-        true_position=pos,
-        estimate_position=est,
-        margin_m=np.asarray(fov.margin(pos), dtype=float).reshape(k),
-        barrier=held([m.message.barrier for m in tele], np.nan, float),
-        status=held([m.message.solver_status for m in tele], msgs.NO_SOLVE, np.int64),
-        fallback=held([m.message.fallback for m in tele], False, bool),
-        safe_mode=held([m.message.safe_mode for m in tele], False, bool),
-        dropout=held([m.message.fix_utime == 0 for m in tele], False, bool),
-        camera_position=np.zeros((k, 3)),
-        camera_heading=np.zeros(k),
-        fov=fov,
-        dt=dt if dt > 0 else 0.01,
-        events=(),
-        source=source,
-        skipped_events=events.skipped_total,
-    )
+    rec = recording_of(events)
+    try:
+        log = run_log(rec)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from None
+    view = view_from_runlog(log, source=source)
+    # RunLog.time of a recording counts from the first tick's release (its tick_utime)
+    return dataclasses.replace(view, skipped_events=events.skipped_total, origin_ns=rec.telemetry[0].tick_utime * 1000)

@@ -19,8 +19,10 @@ attribute             shape      meaning
 ===================== ========== ==================================================================
 
 plus ``events`` (push times, s), ``fov`` (:class:`~fovmpc.FieldOfView`, in the camera frame), ``dt``
-(s, the length of one sample), ``source`` (a one-line description) and ``skipped_events`` (events of a hil
-log that did not decode and are not shown).
+(s, the length of one sample), ``source`` (a one-line description), ``skipped_events`` (events of a hil
+log that did not decode and are not shown) and ``origin_ns`` (the source's time stamp of ``time = 0``, ns:
+the log's first ``time`` for a run log, the first controller tick's release on the host's monotonic clock for
+a hil log).
 
 The camera pose arrays are zero for a robot that stands still; a run log that carries ``camera_position``
 and ``camera_heading`` (a moving robot) fills them, and the pyramid moves and turns with them
@@ -31,16 +33,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import FieldOfView, MPCConfig
+from ..config import FieldOfView
+from ..runs.log import RunLog
 
 F = NDArray[np.float64]
 
-__all__ = ["RunView", "load_runlog", "load_view", "log_kind", "pyramid_edges", "rotation_z", "view_from_runlog"]
+__all__ = ["RunView", "load_view", "log_kind", "pyramid_edges", "rotation_z", "view_from_runlog"]
 
 _LCM_SYNC = b"\xed\xa1\xda\x01"  # first word of every event of an LCM log
 _NPZ_MAGIC = b"PK\x03\x04"
@@ -66,6 +68,7 @@ class RunView:
     events: tuple[float, ...] = ()
     source: str = ""
     skipped_events: int = 0
+    origin_ns: int = 0
 
     def __post_init__(self) -> None:
         t = np.asarray(self.time, dtype=float)
@@ -154,30 +157,23 @@ def pyramid_edges(fov: FieldOfView, z_low: float, camera_position: F | None = No
     return frustum @ rot.T + origin, below @ rot.T + origin
 
 
-def _optional(log: Any, name: str) -> Any:
-    """An optional field of a run log (``None`` when the log does not carry it)."""
-    return getattr(log, name, None)
-
-
-def view_from_runlog(log: Any, fov: FieldOfView | None = None, source: str = "run log") -> RunView:
-    """The view of a :class:`~fovmpc.runs.loop.RunLog`.
+def view_from_runlog(log: RunLog, source: str | None = None) -> RunView:
+    """The view of a :class:`~fovmpc.runs.log.RunLog` (its field of view and step from its metadata).
 
     Parameters
     ----------
     log : RunLog
-    fov : FieldOfView, optional
-        Used when the log does not carry its field of view; default ``MPCConfig().fov`` (Table I).
-    source : str
-        One-line description shown in the animation's title.
+    source : str, optional
+        One-line description shown in the animation's title (default: the scenario and the plant).
+
+    The camera pose comes from the optional ``camera_position`` (K, 3) and ``camera_heading`` (K,) of a log that
+    carries them (a moving robot); otherwise the camera stands at the origin.
     """
-    fov = _optional(log, "fov") or fov or MPCConfig().fov
     t = np.asarray(log.time, dtype=float)
     k = t.size
-    dt = _optional(log, "dt") or _optional(log, "control_dt")
-    if dt is None:
-        dt = float(np.median(np.diff(t))) if k > 1 else 1.0
-    cam = _optional(log, "camera_position")
-    heading = _optional(log, "camera_heading")
+    cam = getattr(log, "camera_position", None)
+    heading = getattr(log, "camera_heading", None)
+    info = log.info
     return RunView(
         time=t - t[0],
         true_position=np.asarray(log.true_position, dtype=float),
@@ -190,10 +186,11 @@ def view_from_runlog(log: Any, fov: FieldOfView | None = None, source: str = "ru
         dropout=~np.all(np.isfinite(np.asarray(log.measured, dtype=float)), axis=1),
         camera_position=np.zeros((k, 3)) if cam is None else np.asarray(cam, dtype=float),
         camera_heading=np.zeros(k) if heading is None else np.asarray(heading, dtype=float),
-        fov=fov,
-        dt=float(dt),
+        fov=info.fov,
+        dt=float(info.control_dt),
         events=tuple(float(e) - float(t[0]) for e in log.events),
-        source=source,
+        source=f"{info.scenario} ({info.plant})" if source is None else source,
+        origin_ns=int(round(float(t[0]) * 1e9)),
     )
 
 
@@ -219,36 +216,21 @@ def log_kind(path: str | Path) -> str:
     raise ValueError(f"{p} is neither a run log (NPZ) nor an LCM log")
 
 
-def load_runlog(path: str | Path) -> Any:
-    """:meth:`RunLog.load <fovmpc.runs.loop.RunLog.load>`, with a one-line error for an NPZ that is not a run log."""
-    from ..runs.loop import RunLog
-
-    try:
-        return RunLog.load(path)
-    except KeyError as exc:
-        raise ValueError(f"{path} is not a run log: it has no field {exc}") from None
-
-
-def load_view(path: str | Path, fov: FieldOfView | None = None) -> RunView:
+def load_view(path: str | Path) -> RunView:
     """The view of a log file: a run log (``run.npz``, ``repro``'s ``logs/*.npz``) or a hil LCM log.
-
-    Parameters
-    ----------
-    path : path
-    fov : FieldOfView, optional
-        When the log does not say (see :func:`view_from_runlog`).
 
     Raises
     ------
     FileNotFoundError
         No such file.
     ValueError
-        Neither a run log nor an LCM log, or a log without samples.
+        Neither a run log nor an LCM log, or one that cannot be shown (see :meth:`RunLog.load
+        <fovmpc.runs.log.RunLog.load>` and :func:`~fovmpc.viz.lcmlog.view_from_events`).
     """
     p = Path(path)
     if log_kind(p) == "hil":
         from .lcmlog import read_events, view_from_events
 
-        return view_from_events(read_events(p), fov=fov, source=p.name)
-    source = f"{p.parent.name}/{p.name}" if p.parent.name else p.name
-    return view_from_runlog(load_runlog(p), fov=fov, source=source)
+        return view_from_events(read_events(p), source=p.name)
+    log = RunLog.load(p)
+    return view_from_runlog(log, source=f"{log.info.scenario} ({log.info.plant}): {p.name}")
