@@ -35,3 +35,13 @@ def test_animate_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert err[0].startswith("fovmpc animate: error: ") and "must be a .gif or an .mp4" in err[0]
     assert "AnimationConfig.fps must be positive, got -1.0" in err[1]
     assert "no such log" in err[2]
+
+
+def test_run_with_animate_writes_the_gif(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sc = tmp_path / "short.toml"
+    sc.write_text('name = "short"\nplant = "model"\nduration = 1.0\nseed = 2\n')
+    out = tmp_path / "out"
+    assert main(["run", str(sc), "--out", str(out), "--animate"]) == 0
+    with Image.open(out / "run.gif") as im:
+        assert im.n_frames == 10  # 1 s at 10 fps
+    assert f"wrote {out / 'run.gif'} (10 frames" in capsys.readouterr().out

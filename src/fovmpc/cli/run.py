@@ -19,6 +19,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/<scenario name>)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     p.add_argument("--plant", choices=("model", "linear", "rotorpy"), default=None, help="override the plant")
+    p.add_argument("--animate", action="store_true", help="also animate the run into DIR/run.gif (see fovmpc animate)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,5 +61,10 @@ def run(args: argparse.Namespace) -> int:
     if "position_rms_error_m" in summary:
         print(f"  position RMS error of the estimate: {summary['position_rms_error_m']:.3f} m")
     print(f"  solve time: median {summary['solver']['median_us']} µs, p99 {summary['solver']['p99_us']} µs")
+    if args.animate:
+        from ..viz.animate import AnimationConfig
+        from .animate import animate_log
+
+        print(f"  {animate_log(out / 'run.npz', out / 'run.gif', AnimationConfig(), progress=True)}")
     print(f"  wrote {out}/")
     return 0
