@@ -1,8 +1,9 @@
 """Export a run as MCAP for Foxglove: every field of a run log, or every channel of a hil LCM log, as JSON
 messages with a JSON schema, plus Foxglove scene messages (the pyramid, the quadrotor, the robot).
 
-Topics of an export (log time = the run's time stamps: ``RunLog.time`` in ns for a run log, the LCM log's
-event time stamps — µs of the host's monotonic clock — in ns for a hil log):
+Topics of an export (log time = the run's time stamps: ``RunLog.time`` in ns for a run log; for a hil log the
+LCM log's event time stamps — µs of the host's monotonic clock — in ns on its own channels, and the controller
+ticks' release times on the same clock for ``/fovmpc/view`` and ``/fovmpc/scene``):
 
 ======================= ============================ ===================================================
 topic                   schema (encoding)            one message per
