@@ -10,6 +10,9 @@ if TYPE_CHECKING:
     from ..viz.animate import AnimationConfig
 
 
+__all__ = ["add_arguments", "animate_log", "run"]
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("log", type=Path, help="run log (run.npz, out/repro/logs/*.npz) or hil log (hil.lcmlog)")
     p.add_argument("--out", type=Path, required=True, metavar="FILE", help="animation: .gif, or .mp4 (needs ffmpeg)")

@@ -6,6 +6,9 @@ import argparse
 from pathlib import Path
 
 
+__all__ = ["add_arguments", "run"]
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("log", type=Path, help="run log (run.npz, out/repro/logs/*.npz) or hil log (hil.lcmlog)")
     p.add_argument("--mcap", type=Path, required=True, metavar="FILE", help="MCAP file to write (overwritten)")
