@@ -204,7 +204,7 @@ def test_hil_log_export(hil_log: Path, hil_log_corrupt: Path, tmp_path: Path, co
             if isinstance(want, float) or (isinstance(want, (list, tuple)) and want and isinstance(want[0], float)):
                 np.testing.assert_array_equal(_nan(d[name]), np.array(want, dtype=float), err_msg=name)
             else:
-                assert d[name] == (list(want) if isinstance(want, tuple) else want), name
+                assert d[name] == (list(want) if isinstance(want, (tuple, bytes)) else want), name  # bytes: a list of ints
     assert rep.messages[TOPIC_SCENE] == rep.messages[TOPIC_VIEW] == HIL_STEPS
 
 
