@@ -38,7 +38,8 @@ def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
     t1, t2 = ((o / "summary.json").read_text() for o in outs)
     assert json.dumps(_drop_timing(s1), sort_keys=True) == json.dumps(_drop_timing(s2), sort_keys=True)
     report = (outs[0] / "report.md").read_text()
-    assert report.count("reproduce") >= 7
+    # every claim has a verdict: reproduces, does not reproduce, or the runs cannot tell the arms apart
+    assert report.count("reproduce") + report.count("cannot tell the arms apart") >= 7
 
 
 def test_run_one_scenario(tmp_path):

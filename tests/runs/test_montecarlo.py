@@ -1,9 +1,18 @@
-"""Monte Carlo: same seeds per arm, same numbers whatever the job count, chains detected."""
+"""Monte Carlo: same seeds per arm, the same numbers serially and on two Dask workers, chains detected."""
+
+import dataclasses
 
 import numpy as np
+import pytest
 
-from fovmpc.runs.montecarlo import ends_in_chain, run_montecarlo, run_seed
+from fovmpc.runs.loop import run_scenario
+from fovmpc.runs.montecarlo import Chunk, chunks_for, ends_in_chain, run_chunk, run_montecarlo, run_seed, score_run
 from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
+
+
+@pytest.fixture(scope="module")
+def short():
+    return load_scenario(SCENARIO_DIR / "fig2_montecarlo.toml", {"duration": 4.0})
 
 
 def test_chain_definition():
@@ -12,15 +21,49 @@ def test_chain_definition():
     assert not ends_in_chain(np.array([2, 2]), 3)
 
 
-def test_same_numbers_for_one_and_two_jobs():
-    sc = load_scenario(SCENARIO_DIR / "fig2_montecarlo.toml", {"duration": 5.0})
-    a = run_montecarlo(sc, 6, jobs=1)
-    b = run_montecarlo(sc, 6, jobs=2)
-    for arm in a:
-        for (sa, _), (sb, _) in zip(a[arm], b[arm]):
-            assert (sa.run, sa.seed, sa.failed_solves, sa.violation_steps, sa.chain) == (
-                sb.run, sb.seed, sb.failed_solves, sb.violation_steps, sb.chain)
+def test_chunks_cover_every_run_once():
+    cells = [object(), object()]
+    ch = chunks_for(cells, 7, 3, chunk_runs=3)  # type: ignore[arg-type]
+    assert [(c.cell, c.first, c.count) for c in ch] == [(0, 0, 3), (0, 3, 3), (0, 6, 1), (1, 0, 3), (1, 3, 3), (1, 6, 1)]
+    for bad in (0, -1, 2.5):
+        with pytest.raises(ValueError, match="runs must be a positive integer"):
+            chunks_for(cells, bad, 3)  # type: ignore[arg-type]
+
+
+def test_chunking_does_not_change_the_numbers(short):
+    sc = short.with_arm("paper_no_restart")
+    whole = run_chunk(Chunk(0, sc, 5, 0, 4))
+    split = [s for c in chunks_for([sc], 4, 5, chunk_runs=1) for s in run_chunk(c)]
+    assert whole == split
+    assert [s.seed for s in whole] == [run_seed(5, i) for i in range(4)]
+
+
+def test_score_run_counts_what_the_log_holds(short):
+    sc = short.with_world(disturbance=dataclasses.replace(short.disturbance, uniform_accel=5.0))
+    sc = sc.with_arm("paper_no_restart")
+    seed = run_seed(sc.seed, 3)
+    log = run_scenario(sc, seed=seed)
+    s = score_run(log, 3, seed, sc.mpc.reference, 10)
+    assert s.steps == log.steps == 40
+    assert s.failed_solves == int((log.status > 0).sum())
+    assert s.violation_steps == int((log.margin_m <= 0).sum())
+    assert s.min_margin_m == log.summary()["min_margin_m"] == pytest.approx(float(log.margin_m.min()), rel=1e-11)
+    rms = np.sqrt(np.mean(np.sum((log.true_position - np.array(sc.mpc.reference)) ** 2, axis=1)))
+    assert s.tracking_rms_m == pytest.approx(rms, rel=1e-12)
+
+
+def test_dask_equals_serial_bit_for_bit(short, engine2):
+    runs = 5
+    par = run_montecarlo(short, runs, engine2, chunk_runs=2)
+    for arm in short.montecarlo.arms:
+        serial = run_chunk(Chunk(0, short.with_arm(arm), short.seed, 0, runs))
+        assert par[arm] == serial  # dataclass equality: every float compared exactly
     # every arm sees the same seeds
-    seeds = {arm: [s.seed for s, _ in lst] for arm, lst in a.items()}
+    seeds = {arm: [s.seed for s in lst] for arm, lst in par.items()}
     assert len({tuple(v) for v in seeds.values()}) == 1
-    assert seeds["paper_restart"] == [run_seed(sc.seed, i) for i in range(6)]
+    assert seeds["paper_restart"] == [run_seed(short.seed, i) for i in range(runs)]
+
+
+def test_needs_a_montecarlo_table(short, engine2):
+    with pytest.raises(ValueError, match="has no \\[montecarlo\\] table"):
+        run_montecarlo(dataclasses.replace(short, montecarlo=None), 2, engine2)

@@ -14,6 +14,7 @@ from typing import Any
 
 import pytest
 
+from fovmpc.runs.engine import Engine, EngineConfig
 from fovmpc.runs.loop import run_scenario
 from fovmpc.runs.montecarlo import run_montecarlo
 from fovmpc.runs.repro import SINGLE_RUNS, _arm_table, _push_metrics
@@ -37,6 +38,8 @@ def test_single_runs_match_the_baseline(key: str, name: str) -> None:
 def test_montecarlo_matches_the_baseline() -> None:
     mc = load_scenario(SCENARIO_DIR / "fig2_montecarlo.toml")
     runs = BASELINE["montecarlo"]["runs"]
-    table = _arm_table(run_montecarlo(mc, runs, jobs=1))
+    with Engine(EngineConfig(in_process=True)) as eng:
+        table = _arm_table(run_montecarlo(mc, runs, eng))
     for arm, row in table.items():
-        assert row == BASELINE["montecarlo"][arm], arm
+        base = BASELINE["montecarlo"][arm]
+        assert {k: row[k] for k in base} == base, arm

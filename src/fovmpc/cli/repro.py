@@ -6,6 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
+from ..runs.engine import ENV_SCHEDULER
 from ..runs.repro import ROTORPY_RUNS, SINGLE_RUNS, reproduce
 from ..runs.scenario import SCENARIO_DIR
 
@@ -17,7 +18,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("out/repro"), help="output folder (default: %(default)s)")
     p.add_argument("--runs", type=int, default=None, help="Monte Carlo runs per arm (default: the scenario's, 100)")
     p.add_argument("--seed", type=int, default=None, help="base seed of every run (default: each scenario's own)")
-    p.add_argument("--jobs", type=int, default=None, help="processes for the Monte Carlo (default: all cores)")
+    p.add_argument("--workers", "--jobs", dest="workers", type=int, default=None,
+                   help="workers of the embedded Dask cluster (default: one per core; 1: in this process)")
+    p.add_argument("--scheduler", default=None,
+                   help=f"an existing Dask scheduler, tcp://HOST:PORT (default: ${ENV_SCHEDULER}, else embedded)")
     p.add_argument("--scenarios", type=Path, default=SCENARIO_DIR, help="folder of the scenario files")
     p.add_argument("--no-rotorpy", action="store_true", help="skip the RotorPy runs")
     p.add_argument("--no-sweep", action="store_true", help="skip the disturbance-strength sweep")
@@ -27,8 +31,8 @@ def run(args: argparse.Namespace) -> int:
     """``fovmpc repro``: write everything into ``--out``, print the headline numbers; 0."""
     t_start = time.perf_counter()
     out: Path = args.out
-    summary = reproduce(out, runs=args.runs, seed=args.seed, jobs=args.jobs, folder=args.scenarios,
-                        rotorpy=not args.no_rotorpy, sweep=not args.no_sweep)
+    summary = reproduce(out, runs=args.runs, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                        folder=args.scenarios, rotorpy=not args.no_rotorpy, sweep=not args.no_sweep)
     elapsed = time.perf_counter() - t_start
     mc = summary["montecarlo"]
     print(f"fovmpc repro: wrote {out}/ (summary.json, report.md, figures, logs) in {elapsed:.0f} s")

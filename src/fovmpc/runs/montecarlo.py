@@ -1,33 +1,78 @@
-"""Monte Carlo over random initial states, several solver arms on the same seeds, spread over processes.
+"""Monte Carlo over random initial states: cells (arms, or any scenario variants) on the same seeds,
+in chunks of runs on the Dask engine (:mod:`fovmpc.runs.engine`).
 
-Run ``i`` of every arm uses the seed ``SeedSequence([scenario.seed, i])``: the same initial state,
-noise and disturbance draws whatever the arm and whatever the number of processes, so the numbers
-depend on the seed only.
+Run ``i`` of every cell uses the seed ``run_seed(base_seed, i) = SeedSequence([base_seed, i])``: the same
+initial state, noise and disturbance draws whatever the cell, the chunking and the number of workers, so
+the numbers depend on the seed only (and cells are compared on common random numbers).
 """
 
 from __future__ import annotations
 
-import os
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+import dataclasses
+import math
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..threads import SINGLE_THREAD_ENV
+from ..checks import positive_int
+from .engine import Engine, EngineConfig
 from .log import RunLog
 from .loop import run_scenario
 from .scenario import Scenario
 
-__all__ = ["RunStats", "run_seed", "run_montecarlo", "ends_in_chain", "parallel_map"]
+__all__ = [
+    "CHUNK_RUNS",
+    "Chunk",
+    "RunStats",
+    "chunks_for",
+    "ends_in_chain",
+    "run_cells",
+    "run_chunk",
+    "run_montecarlo",
+    "run_seed",
+    "score_run",
+    "stats_row",
+]
+
+#: Default runs per task. A model-plant run of 30 s takes ~0.2–0.5 s here; 20 runs make tasks of several
+#: seconds, against a per-task scheduling cost of milliseconds (``benchmarks/sweep_engine.py``).
+CHUNK_RUNS = 20
+#: Chain length when a scenario has no ``[montecarlo]`` table.
+DEFAULT_CHAIN_STEPS = 10
 
 
 @dataclass(frozen=True)
 class RunStats:
-    """The scored numbers of one Monte Carlo run."""
+    """The scored numbers of one run (deterministic for a seed: no wall-clock times).
 
-    arm: str
+    Attributes
+    ----------
+    run : int
+        Run index ``i`` within its cell.
+    seed : int
+        ``run_seed(base_seed, run)``.
+    steps : int
+        Control steps.
+    failed_solves : int
+        Solves that did not end ``SOLVED`` (safe-mode steps, which do not solve, excluded).
+    violation_steps : int
+        Steps whose true position after the step is not strictly inside the field of view.
+    fallbacks : int
+        Steps flown by the restart mechanism (or hover).
+    chain : bool
+        The run ended in a chain of failures (its last ``chain_steps`` solves all failed).
+    first_failure_s : float or None
+        Time of the first failed solve, s.
+    min_margin_m : float
+        Smallest signed distance to the boundary over the run, m (negative: it left).
+    tracking_rms_m : float
+        RMS distance of the true position from the hover reference, m.
+    max_barrier : float or None
+        Largest finite barrier value ``φ_x + φ_u`` (None: never finite).
+    """
+
     run: int
     seed: int
     steps: int
@@ -36,7 +81,14 @@ class RunStats:
     fallbacks: int
     chain: bool
     first_failure_s: float | None
-    solve_time_s: np.ndarray
+    min_margin_m: float
+    tracking_rms_m: float
+    max_barrier: float | None
+
+    @property
+    def ever_outside(self) -> bool:
+        """The run left the field of view at least once."""
+        return self.violation_steps > 0
 
 
 def run_seed(base_seed: int, run: int) -> int:
@@ -50,75 +102,147 @@ def ends_in_chain(status: np.ndarray, chain_steps: int) -> bool:
     return bool(tail.size == chain_steps and np.all(tail != 0))
 
 
-def _one(args: tuple[Scenario, str, int, int, bool]) -> tuple[RunStats, RunLog | None]:
-    sc, arm, run, seed, keep = args
-    log = run_scenario(sc, seed=seed)
+def score_run(log: RunLog, run: int, seed: int, reference: Sequence[float], chain_steps: int) -> RunStats:
+    """The :class:`RunStats` of one run's log.
+
+    Parameters
+    ----------
+    log : RunLog
+        The run.
+    run, seed : int
+        Its index and seed.
+    reference : (3,)
+        Hover reference, m (for the tracking error).
+    chain_steps : int
+        Failed solves at the end that make a chain.
+    """
+    s = log.summary()  # the run record's one set of summary numbers
     status = log.status
-    failed = np.nonzero(status != 0)[0]
-    chain_steps = sc.montecarlo.chain_steps if sc.montecarlo is not None else 10
-    stats = RunStats(
-        arm=arm,
+    failed = np.nonzero((status != 0) & (status >= 0))[0]
+    err = log.true_position - np.asarray(reference, dtype=float)
+    return RunStats(
         run=run,
         seed=seed,
-        steps=log.steps,
-        failed_solves=int((status != 0).sum()),
-        violation_steps=int((log.margin_m <= 0).sum()),
-        fallbacks=int(log.fallback.sum()),
+        steps=s["steps"],
+        failed_solves=s["failed_solves"],
+        violation_steps=s["violation_steps"],
+        fallbacks=s["fallbacks"],
         chain=ends_in_chain(status, chain_steps),
         first_failure_s=float(log.time[failed[0]]) if failed.size else None,
-        solve_time_s=log.solve_time_s,
+        min_margin_m=s["min_margin_m"],
+        tracking_rms_m=float(np.sqrt(np.mean(np.sum(err**2, axis=1)))),
+        max_barrier=s["max_barrier"],
     )
-    return stats, (log if keep else None)
 
 
-def _init_worker() -> None:
-    for var, value in SINGLE_THREAD_ENV.items():
-        os.environ.setdefault(var, value)
+@dataclass(frozen=True)
+class Chunk:
+    """One task: runs ``first … first + count − 1`` of cell ``cell`` (a scenario), seeded from ``base_seed``."""
+
+    cell: int
+    scenario: Scenario
+    base_seed: int
+    first: int
+    count: int
+
+    @property
+    def runs(self) -> range:
+        return range(self.first, self.first + self.count)
 
 
-def parallel_map(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int, tick: Callable[[], None] | None = None) -> list[Any]:
-    """``[fn(x) for x in items]`` over ``jobs`` processes, results in input order."""
-    out: list[Any] = []
-    if jobs <= 1 or len(items) <= 1:
-        for it in items:
-            out.append(fn(it))
-            if tick:
-                tick()
-        return out
-    with ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker) as pool:
-        for res in pool.map(fn, items, chunksize=max(1, len(items) // (8 * jobs))):
-            out.append(res)
-            if tick:
-                tick()
+def run_chunk(chunk: Chunk) -> list[RunStats]:
+    """Run a chunk (in a worker, or here): one :class:`RunStats` per run, in run order."""
+    sc = chunk.scenario
+    chain = sc.montecarlo.chain_steps if sc.montecarlo is not None else DEFAULT_CHAIN_STEPS
+    out = []
+    for i in chunk.runs:
+        seed = run_seed(chunk.base_seed, i)
+        out.append(score_run(run_scenario(sc, seed=seed), i, seed, sc.mpc.reference, chain))
+    return out
+
+
+def chunks_for(cells: Sequence[Scenario], runs: int, base_seed: int, chunk_runs: int = CHUNK_RUNS) -> list[Chunk]:
+    """Split ``runs`` runs of every cell into chunks of at most ``chunk_runs`` (the last one shorter)."""
+    runs = positive_int("runs", runs)
+    chunk_runs = positive_int("chunk", chunk_runs)
+    per = math.ceil(runs / chunk_runs)
+    return [
+        Chunk(c, sc, base_seed, k * chunk_runs, min(chunk_runs, runs - k * chunk_runs))
+        for c, sc in enumerate(cells)
+        for k in range(per)
+    ]
+
+
+def run_cells(
+    engine: Engine,
+    chunks: Sequence[Chunk],
+    on_chunk: Callable[[Chunk, list[RunStats]], Any] | None = None,
+    keys: Sequence[str] | None = None,
+) -> dict[int, list[RunStats]]:
+    """Run chunks on the engine; ``on_chunk(chunk, stats)`` as each finishes (in completion order).
+
+    Returns
+    -------
+    dict
+        cell → its runs' :class:`RunStats`, in run order (only the runs of the given chunks).
+    """
+    out: dict[int, list[RunStats]] = {}
+    for i, stats in engine.as_completed(run_chunk, chunks, keys=keys):
+        out.setdefault(chunks[i].cell, []).extend(stats)
+        if on_chunk is not None:
+            on_chunk(chunks[i], stats)
+    for lst in out.values():
+        lst.sort(key=lambda s: s.run)
     return out
 
 
 def run_montecarlo(
     scenario: Scenario,
     runs: int,
-    jobs: int = 1,
-    keep_runs: Sequence[int] = (),
-    tick: Callable[[], None] | None = None,
-) -> dict[str, list[tuple[RunStats, RunLog | None]]]:
-    """Run every arm of ``scenario.montecarlo`` on ``runs`` seeds; logs are kept for ``keep_runs``.
+    engine: Engine | None = None,
+    tick: Callable[[int], Any] | None = None,
+    arms: Collection[str] | None = None,
+    chunk_runs: int = CHUNK_RUNS,
+) -> dict[str, list[RunStats]]:
+    """Run every arm of ``scenario.montecarlo`` (or ``arms``) on ``runs`` seeds.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        With a ``[montecarlo]`` table.
+    runs : int
+        Runs per arm, > 0.
+    engine : Engine, optional
+        A started engine; default: an embedded cluster for this call.
+    tick : callable, optional
+        ``tick(n)`` after each chunk of ``n`` runs (a progress bar's ``update``).
+    arms : collection of str, optional
+        Arms to run (default: the scenario's).
+    chunk_runs : int
+        Runs per task.
 
     Returns
     -------
     dict
-        arm → list (in run order) of ``(RunStats, RunLog or None)``.
+        arm → list of :class:`RunStats` in run order.
     """
     if scenario.montecarlo is None:
         raise ValueError(f"scenario {scenario.name!r} has no [montecarlo] table")
-    if runs <= 0:
-        raise ValueError(f"runs must be positive, got {runs!r}")
-    keep = set(keep_runs)
-    tasks = []
-    for arm in scenario.montecarlo.arms:
-        sc = scenario.with_arm(arm)
-        for i in range(runs):
-            tasks.append((sc, arm, i, run_seed(scenario.seed, i), i in keep))
-    results = parallel_map(_one, tasks, jobs, tick)
-    out: dict[str, list[tuple[RunStats, RunLog | None]]] = {arm: [] for arm in scenario.montecarlo.arms}
-    for stats, log in results:
-        out[stats.arm].append((stats, log))
-    return out
+    names = list(arms if arms is not None else scenario.montecarlo.arms)
+    chunks = chunks_for([scenario.with_arm(a) for a in names], runs, scenario.seed, chunk_runs)
+
+    def done(chunk: Chunk, stats: list[RunStats]) -> None:
+        if tick is not None:
+            tick(len(stats))
+
+    if engine is None:
+        with Engine(EngineConfig()) as eng:
+            res = run_cells(eng, chunks, done)
+    else:
+        res = run_cells(engine, chunks, done)
+    return {a: res[c] for c, a in enumerate(names)}
+
+
+def stats_row(stats: RunStats) -> dict[str, Any]:
+    """A :class:`RunStats` as a flat row (column → value)."""
+    return dataclasses.asdict(stats)

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from .scenario import Scenario
+from .stats import Comparison, Interval, compare_means, compare_rates, wilson
 
 __all__ = ["ARM_LABEL", "write_report"]
 
@@ -20,6 +21,24 @@ ARM_LABEL = {
 
 def _verdict(ok: bool | None) -> str:
     return {True: "**reproduces**", False: "**does not reproduce**", None: "n/a"}[ok]
+
+
+def _compared(cmp: Comparison, want: str, runs: int) -> str:
+    """Verdict of "arm a is ``want`` (lower/higher) than arm b" from their 95 % intervals: it reproduces only
+    when the intervals separate in that direction; overlapping intervals cannot tell the arms apart."""
+    if cmp.verdict == "undecided":
+        more = (f"about {cmp.runs_needed} runs per arm would separate them if these rates held"
+                if cmp.runs_needed is not None else "no run count separates equal rates")
+        return f"**cannot tell the arms apart at {runs} runs** (95 % intervals overlap; {more})"
+    return _verdict(cmp.verdict == want)
+
+
+def _pct(iv: Interval) -> str:
+    return f"{100 * iv.value:.1f} % [{100 * iv.lo:.1f}, {100 * iv.hi:.1f}]"
+
+
+def _rate(k: int | None, n: int) -> str:
+    return "n/a" if k is None else f"{k}/{n} = {_pct(wilson(k, n))}"
 
 
 def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) -> Path:
@@ -39,24 +58,38 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
     L.append("## Claims\n")
     L.append("| # | claim (paper) | measured here | verdict |")
     L.append("|---|---|---|---|")
-    c1 = a0.get("failed_runs", 0) > 0
+    # Claims 1-3 rest on 95 % intervals (Wilson for rates, seeded bootstrap for means; runs/stats.py).
+    chains0 = wilson(a0.get("failed_runs", 0), runs)
+    c1 = chains0.lo > 0
     L.append(
         f"| 1 | Fig. 2, Sec. III: without the restart, once the solver fails near the boundary it keeps failing "
-        f"(\"the solver keeps failing ever after\") | paper line search without restart: {a0.get('failed_runs')} of "
-        f"{runs} runs end in a chain of failures; {a0.get('failed_solves')} failed solves | {_verdict(c1)} |"
+        f"(\"the solver keeps failing ever after\") | paper line search without restart: "
+        f"{_rate(a0.get('failed_runs'), runs)} of runs end in a chain of failures (95 % interval above 0: "
+        f"{'yes' if c1 else 'no'}); {a0.get('failed_solves')} failed solves | {_verdict(c1)} |"
     )
-    c2 = a1.get("failed_runs", 0) < a0.get("failed_runs", 0) if c1 else None
+    c2: bool | None = None
+    v2 = "n/a (no chain without restart)"
+    if c1:
+        cmp2 = compare_rates(a1.get("failed_runs", 0), runs, a0.get("failed_runs", 0), runs)
+        c2 = cmp2.verdict == "lower"
+        v2 = _compared(cmp2, "lower", runs)
     L.append(
-        f"| 2 | Fig. 2: the restart mechanism avoids that chain of failures | with restart: {a1.get('failed_runs')} of "
-        f"{runs} runs end in a chain (vs {a0.get('failed_runs')}); failed solves {a1.get('failed_solves')} (vs "
-        f"{a0.get('failed_solves')}) | {_verdict(c2)} |"
+        f"| 2 | Fig. 2: the restart mechanism avoids that chain of failures | runs ending in a chain: with restart "
+        f"{_rate(a1.get('failed_runs'), runs)}, without {_rate(a0.get('failed_runs'), runs)}; failed solves "
+        f"{a1.get('failed_solves')} (vs {a0.get('failed_solves')}) | {v2} |"
     )
-    c3 = a1.get("violation_steps", 0) <= a0.get("violation_steps", 0)
+    per0, per1 = (a.get("violation_steps_per_run") for a in (a0, a1))
+    if per0 and per1:
+        i0, i1 = (Interval(p["mean"], p["lo"], p["hi"]) for p in (per0, per1))
+        v3 = _compared(compare_means(i1, i0, runs), "lower", runs)
+        per_text = f"steps outside per run {i1} with restart vs {i0} without (mean [95 % bootstrap]); "
+    else:
+        v3, per_text = "n/a", ""
     L.append(
         f"| 3 | Sec. III: applying the last good plan \"increases the chances of getting the quadrotor back into the "
-        f"visibility zone\" | steps outside: {a1.get('violation_steps')} with restart vs {a0.get('violation_steps')} "
-        f"without ({a1.get('runs_with_violations')} vs {a0.get('runs_with_violations')} runs ever outside) | "
-        f"{_verdict(c3)} |"
+        f"visibility zone\" | {per_text}steps outside in total {a1.get('violation_steps')} vs "
+        f"{a0.get('violation_steps')} ({a1.get('runs_with_violations')} vs {a0.get('runs_with_violations')} runs "
+        f"ever outside) | {v3} |"
     )
     sim = s["simulation"]
     c4 = sim["violation_steps"] == 0 and sim["max_barrier"] is not None
@@ -122,15 +155,25 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
     if "sweep" in s:
         sw = s["sweep"]
         L.append("## Sensitivity of Fig. 2 to the disturbance strength\n")
-        L.append(f"{sw['runs']} runs per arm and strength; runs ending in a chain / failed solves / steps outside.\n")
+        n = sw["runs"]
+        L.append(
+            f"{n} runs per arm and strength (`fovmpc repro` keeps its default under 5 minutes; "
+            "`fovmpc sweep sweeps/fig2.toml` runs 1000 per cell). Each cell: runs ending in a chain, and runs ever "
+            "outside, as rate [Wilson 95 % interval]. Two cells whose intervals overlap cannot be ordered at this "
+            "count.\n"
+        )
         L.append("| arm | " + " | ".join(f"{d:g} m/s²" for d in sw["strengths"]) + " |")
         L.append("|---|" + "---|" * len(sw["strengths"]))
         for arm, rows in sw["arms"].items():
-            cells = [f"{r['failed_runs']} / {r['failed_solves']} / {r['violation_steps']}" for r in rows]
+            cells = [
+                f"chain {_pct(wilson(r['failed_runs'], n))}; outside "
+                + (_pct(wilson(r["runs_with_violations"], n)) if "runs_with_violations" in r else "n/a")
+                for r in rows
+            ]
             L.append(f"| {ARM_LABEL.get(arm, arm)} | " + " | ".join(cells) + " |")
         L.append("")
     L.append("## Findings\n")
-    if c2 is not None and a1.get("failed_solves", 0) > 0:
+    if c2 and a1.get("failed_solves", 0) > 0:
         L.append(
             "- The restart mechanism removes the *chain*, but not the failures: with the paper's line search, "
             f"{a1.get('failed_solves')} solves still fail with restart on. Near the boundary the paper's backtracking "

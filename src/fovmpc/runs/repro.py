@@ -4,7 +4,6 @@ command is :mod:`fovmpc.cli.repro`)."""
 from __future__ import annotations
 
 import dataclasses
-import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -12,10 +11,12 @@ from typing import Any
 import numpy as np
 
 from ..io import atomic_write_json
-from .montecarlo import RunStats, parallel_map, run_montecarlo, run_seed
+from .engine import Engine, EngineConfig
 from .log import RunLog
 from .loop import run_scenario
+from .montecarlo import RunStats, chunks_for, run_cells, run_montecarlo, run_seed
 from .scenario import SCENARIO_DIR, Scenario, load_scenario
+from .stats import bootstrap_mean
 
 #: The runs of the reproduction: (key in summary.json, scenario file, figure builder name).
 SINGLE_RUNS: tuple[tuple[str, str], ...] = (
@@ -53,11 +54,13 @@ def _load(folder: Path, name: str, seed: int | None, overrides: dict[str, Any] |
     return load_scenario(folder / name, over or None)
 
 
-def _arm_table(results: dict[str, list[tuple[RunStats, RunLog | None]]]) -> dict[str, dict[str, Any]]:
+def _arm_table(results: dict[str, list[RunStats]], seed: int = 0) -> dict[str, dict[str, Any]]:
+    """Per arm: counts, and the mean steps outside per run with a seeded bootstrap 95 % interval."""
     table = {}
-    for arm, lst in results.items():
-        st = [s for s, _ in lst]
+    for arm, st in results.items():
+        iv = bootstrap_mean([s.violation_steps for s in st], seed)
         table[arm] = {
+            "violation_steps_per_run": {"mean": iv.value, "lo": iv.lo, "hi": iv.hi},
             "runs": len(st),
             "failed_runs": sum(s.chain for s in st),
             "runs_with_failures": sum(s.failed_solves > 0 for s in st),
@@ -69,13 +72,13 @@ def _arm_table(results: dict[str, list[tuple[RunStats, RunLog | None]]]) -> dict
     return table
 
 
-def _pick_run(results: dict[str, list[tuple[RunStats, RunLog | None]]]) -> int:
+def _pick_run(results: dict[str, list[RunStats]]) -> int:
     """The run shown in Fig. 2: the first that ends in a chain without restart, else the one with most failures."""
     base = results.get("paper_no_restart") or next(iter(results.values()))
-    for s, _ in base:
+    for s in base:
         if s.chain:
             return s.run
-    return max(base, key=lambda r: (r[0].failed_solves, -r[0].run))[0].run
+    return max(base, key=lambda r: (r.failed_solves, -r.run)).run
 
 
 def _single(args: tuple[Scenario, str]) -> tuple[str, RunLog]:
@@ -87,7 +90,8 @@ def reproduce(
     out: Path,
     runs: int | None = None,
     seed: int | None = None,
-    jobs: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
     folder: Path = SCENARIO_DIR,
     rotorpy: bool = True,
     sweep: bool = True,
@@ -102,20 +106,26 @@ def reproduce(
         Monte Carlo runs per arm (default: the scenario's).
     seed : int, optional
         Base seed of every run (default: each scenario's own).
-    jobs : int, optional
-        Processes (default: all cores).
+    workers : int, optional
+        Workers of the embedded Dask cluster (default: one per core; 1: in this process).
+    scheduler : str, optional
+        An existing Dask scheduler, ``tcp://HOST:PORT`` (default: ``$FOVMPC_SCHEDULER``, else embedded).
     folder : Path
         Scenario files.
     rotorpy, sweep : bool
         Include the RotorPy runs / the disturbance-strength sweep.
     """
-    from .. import plots
-
-    jobs = jobs if jobs is not None else (os.cpu_count() or 1)
-    if jobs <= 0:
-        raise ValueError(f"--jobs must be positive, got {jobs!r}")
     if runs is not None and runs <= 0:
         raise ValueError(f"--runs must be positive, got {runs!r}")
+    with Engine(EngineConfig.from_env(scheduler, workers)) as eng:
+        return _reproduce(eng, out, runs, seed, folder, rotorpy, sweep)
+
+
+def _reproduce(
+    eng: Engine, out: Path, runs: int | None, seed: int | None, folder: Path, rotorpy: bool, sweep: bool
+) -> dict[str, Any]:
+    from .. import plots
+
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
     progress = _Progress()
@@ -128,13 +138,13 @@ def reproduce(
     runs = runs if runs is not None else mc.montecarlo.runs
     total = runs * len(mc.montecarlo.arms)
     with progress.bar(total, "Monte Carlo (Fig. 2)") as bar:
-        results = run_montecarlo(mc, runs, jobs=jobs, tick=bar.update)
+        results = run_montecarlo(mc, runs, eng, tick=bar.update)
     summary["montecarlo"] = {
         "runs": runs,
         "scenario": mc.name,
         "chain_steps": mc.montecarlo.chain_steps,
         "disturbance_uniform_accel": mc.disturbance.uniform_accel,
-        **_arm_table(results),
+        **_arm_table(results, mc.seed),
     }
     shown = _pick_run(results)
     arm_logs = {arm: run_scenario(mc.with_arm(arm), seed=run_seed(mc.seed, shown)) for arm in mc.montecarlo.arms}
@@ -154,14 +164,20 @@ def reproduce(
         sweep_runs = max(1, runs // 2)
         strengths = SWEEP_STRENGTHS
         swept: dict[str, Any] = {"runs": sweep_runs, "strengths": list(strengths), "arms": {}}
-        with progress.bar(sweep_runs * len(strengths) * len(mc.montecarlo.arms), "Disturbance sweep") as bar:
-            for d in strengths:
-                sc = mc.with_world(disturbance=dataclasses.replace(mc.disturbance, uniform_accel=d))
-                res = run_montecarlo(sc, sweep_runs, jobs=jobs, tick=bar.update)
-                for arm, row in _arm_table(res).items():
-                    swept["arms"].setdefault(arm, []).append(
-                        {k: row[k] for k in ("failed_runs", "runs_with_failures", "failed_solves", "violation_steps")}
-                    )
+        # every (arm, strength) cell in one submission: the engine balances all of them at once
+        grid = [(arm, d) for arm in mc.montecarlo.arms for d in strengths]
+        cells = [
+            mc.with_world(disturbance=dataclasses.replace(mc.disturbance, uniform_accel=d)).with_arm(arm)
+            for arm, d in grid
+        ]
+        with progress.bar(sweep_runs * len(cells), "Disturbance sweep") as bar:
+            res = run_cells(eng, chunks_for(cells, sweep_runs, mc.seed), lambda _c, st: bar.update(len(st)))
+        for c, (arm, _d) in enumerate(grid):
+            row = _arm_table({arm: res[c]})[arm]
+            swept["arms"].setdefault(arm, []).append(
+                {k: row[k] for k in ("failed_runs", "runs_with_failures", "failed_solves", "violation_steps",
+                                     "runs_with_violations")}
+            )
         summary["sweep"] = swept
 
     # ---- single runs (Figs. 3–5, and RotorPy)
@@ -177,7 +193,7 @@ def reproduce(
                 if (folder / name).exists():
                     singles.append((key, _load(folder, name, seed)))
     with progress.bar(len(singles), "Scenario runs") as bar:
-        logs = dict(parallel_map(_single, [(sc, key) for key, sc in singles], jobs, bar.update))
+        logs = dict(eng.map(_single, [(sc, key) for key, sc in singles], bar.update))
     scen = dict(singles)
     timing: dict[str, Any] = {}
     for key, sc in singles:
