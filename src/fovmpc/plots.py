@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -11,7 +12,15 @@ from numpy.typing import NDArray
 from .config import FieldOfView
 from .io import atomic_write_bytes
 
-__all__ = ["barrier_history", "path_3d", "position_history", "restart_comparison", "save_figure"]
+__all__ = [
+    "barrier_history",
+    "path_3d",
+    "position_history",
+    "restart_comparison",
+    "save_figure",
+    "sweep_intervals",
+    "sweep_tradeoff",
+]
 
 F = NDArray[np.float64]
 
@@ -161,5 +170,93 @@ def restart_comparison(arms: Mapping[str, tuple[F, F, F]], out: Path, title: str
     fig.suptitle(title)
     fig.tight_layout()
     save_figure(fig, out, 120)
+    plt.close(fig)
+    return out
+
+
+def _sweep_x_axis(axes: Sequence[str], cells: Sequence[Mapping[str, Any]]) -> str | None:
+    """The numeric axis with the most distinct values (None: no numeric axis)."""
+    best, count = None, 1
+    for ax in axes:
+        vals = {c[ax] for c in cells if c.get(ax) is not None}
+        if vals and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals) and len(vals) > count:
+            best, count = ax, len(vals)
+    return best
+
+
+def _short(ax: str) -> str:
+    return ax.rsplit(".", 1)[-1]
+
+
+def sweep_intervals(
+    name: str, axes: Sequence[str], cells: Sequence[Mapping[str, Any]], metrics: Sequence[tuple[str, str]], out: Path
+) -> Path:
+    """One panel per metric of a sweep against its main numeric axis, one line per combination of the
+    other axes, the 95 % intervals as error bars.
+
+    Parameters
+    ----------
+    name : str
+        Sweep name (title).
+    axes : sequence of str
+        The varied keys (dotted paths or ``arm``).
+    cells : sequence of mapping
+        Per cell: the axes' values, ``runs``, and for each metric ``col``, ``col_lo``, ``col_hi``.
+    metrics : sequence of (column, label)
+        Up to six.
+    out : Path
+        PNG to write.
+    """
+    plt = _plt()
+    x_ax = _sweep_x_axis(axes, cells)
+    others = [a for a in axes if a != x_ax]
+    groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
+    for c in cells:
+        groups.setdefault(tuple(c.get(a) for a in others), []).append(c)
+    fig, panels = plt.subplots(2, 3, figsize=(15, 8.5), squeeze=False)
+    for (col, label), ax in zip(metrics, panels.ravel()):
+        for key, rows in groups.items():
+            rows = sorted(rows, key=lambda r: r[x_ax]) if x_ax is not None else list(rows)
+            xs = [r[x_ax] if x_ax is not None else r["cell"] for r in rows]
+            ys = [r[col] for r in rows]
+            err = [[r[col] - r[f"{col}_lo"] for r in rows], [r[f"{col}_hi"] - r[col] for r in rows]]
+            lab = ", ".join(f"{_short(a)}={v}" for a, v in zip(others, key)) or name
+            ax.errorbar(xs, ys, yerr=err, marker="o", ms=4, capsize=3, label=lab)
+        ax.set_title(label, fontsize=10)
+        ax.set_xlabel(x_ax if x_ax is not None else "cell")
+        vals = sorted({float(c[x_ax]) for c in cells}) if x_ax is not None else []
+        if len(vals) >= 3 and vals[0] > 0 and vals[-1] / vals[0] >= 20:
+            ax.set_xscale("log")
+        ax.grid(alpha=0.3)
+    handles, labels = panels[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=max(1, min(4, len(labels))), fontsize=8)
+    runs = cells[0]["runs"] if cells else 0
+    fig.suptitle(f"sweep {name}: {runs} runs per cell, 95 % intervals (Wilson for rates, bootstrap for means)")
+    fig.tight_layout(rect=(0, 0.08, 1, 0.96))
+    save_figure(fig, out, 110)
+    plt.close(fig)
+    return out
+
+
+def sweep_tradeoff(name: str, axes: Sequence[str], cells: Sequence[Mapping[str, Any]], out: Path) -> Path:
+    """Per cell of a sweep: the RMS distance from the reference (``tracking_rms_m``) against the rate of
+    runs ever outside (``outside_rate``), both with their 95 % intervals — the figure to tune with."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 6))
+    for c in cells:
+        ax.errorbar(
+            c["tracking_rms_m"], c["outside_rate"],
+            xerr=[[c["tracking_rms_m"] - c["tracking_rms_m_lo"]], [c["tracking_rms_m_hi"] - c["tracking_rms_m"]]],
+            yerr=[[c["outside_rate"] - c["outside_rate_lo"]], [c["outside_rate_hi"] - c["outside_rate"]]],
+            marker="o", ms=4, capsize=2, color="C0", alpha=0.8,
+        )
+        ax.annotate(", ".join(f"{_short(a)}={c[a]}" for a in axes), (c["tracking_rms_m"], c["outside_rate"]),
+                    fontsize=6, xytext=(3, 3), textcoords="offset points")
+    ax.set_xlabel("RMS distance from the reference, m (tracking error)")
+    ax.set_ylabel("runs ever outside the field of view (rate)")
+    ax.set_title(f"sweep {name}: tracking error against runs outside, per cell (95 % intervals)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure(fig, out, 110)
     plt.close(fig)
     return out

@@ -531,9 +531,11 @@ def run_sweep(
     pq.write_table(ctable, out / "cells.parquet")
     pcsv.write_csv(ctable, out / "cells.csv")
     if figures:
-        from .sweep_figures import sweep_figures
+        from .. import plots
 
-        sweep_figures(spec, cells, out)
+        metrics = [(k, lab) for k, (lab, _) in RATES.items()] + [(k, lab) for k, (lab, _) in MEANS.items()]
+        plots.sweep_intervals(spec.name, spec.axes, cells, metrics, out / "rates.png")
+        plots.sweep_tradeoff(spec.name, spec.axes, cells, out / "tradeoff.png")
     return SweepResult(len(todo), len(chunks) - len(todo), cells)
 
 
