@@ -19,7 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("fovmpc.cli.simulate", "the Sec. IV simulation on the linear model (Fig. 3)"),
     "run": ("fovmpc.cli.run", "run one scenario file"),
     "repro": ("fovmpc.cli.repro", "reproduce the paper: every run, figures, summary.json, report.md"),
-    "sweep": ("fovmpc.cli.sweep", "many runs per cell over a grid of overrides, on Dask, with 95 % intervals"),
+    "sweep": ("fovmpc.cli.sweep", "many runs per cell over a grid of overrides, on Dask, with confidence intervals"),
     "bench": ("fovmpc.bench", "benchmark the solver against OSQP, DAQP and cvxpy + Clarabel"),
     "node": ("fovmpc.cli.node", "run a controller or simulator node over LCM"),
     "hil": ("fovmpc.cli.hil", "controller and RotorPy simulator as separate processes over LCM"),
