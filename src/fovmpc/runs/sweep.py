@@ -315,7 +315,7 @@ def load_sweep(path: str | Path, runs: int | None = None, seed: int | None = Non
             except (ScenarioError, ValueError, TypeError) as exc:
                 raise SweepError(f"{p}: cell {label}: {_strip_file(exc, scen_file)}") from None
             params.append(assign)
-            cells.append(dataclasses.replace(sc, name=f"{name}[{len(cells)}]", seed=base_seed))
+            cells.append(dataclasses.replace(sc, name=f"{name}:{len(cells)}", seed=base_seed))
     return SweepSpec(name, description, p, scen_file, runs, base_seed, chunk, axes, tuple(params), tuple(cells))
 
 
