@@ -77,3 +77,23 @@ def test_imu_bias_and_attitude_noise_reach_the_estimator():
     err = lambda lg: (lg.estimate_position - lg.true_position)[300:].mean(axis=0)  # noqa: E731
     assert abs(err(biased)[0] - err(clean)[0]) > 0.01
     assert (biased.margin_m > 0).all()
+
+
+def test_the_log_records_the_dropout_regimes() -> None:
+    """A 5 s fix dropout on the linear plant: the log says tracking, then predicting (after fix_timeout_s),
+    then braking (after dropout_limit_s), then tracking again once fixes are back."""
+    from fovmpc.controller import Regime
+    from fovmpc.runs.loop import run_scenario
+    from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
+
+    sc = load_scenario(SCENARIO_DIR / "rotorpy_dropout.toml",
+                       {"plant": "linear", "duration": 7.0, "pushes": [], "noise": {"dropouts": [[2.0, 5.0]]}})
+    log = run_scenario(sc)
+    assert log.regime is not None
+    t = log.time
+    reg = log.regime
+    assert set(reg[t < 2.0]) == {int(Regime.TRACKING)}
+    assert set(reg[(t > 2.3) & (t < 3.4)]) == {int(Regime.PREDICTING)}
+    assert set(reg[(t > 3.6) & (t < 5.0)]) == {int(Regime.BRAKING)}
+    assert set(reg[t > 5.5]) == {int(Regime.TRACKING)}
+    np.testing.assert_array_equal(log.safe_mode, reg == int(Regime.BRAKING))

@@ -33,6 +33,8 @@ Optional (the model plant's Sec. IV loop records them; None elsewhere): ``planne
 each solve (differs from ``input`` on fallback steps), ``backtracks`` (K,) line-search halvings, ``phase1``
 (K,) whether the solve needed the phase-I program, ``disturbance`` (K, 3) the true ``w_k`` in m/s²,
 ``true_state`` (K + 1, 9) the plant's error state at each step start and after the last (integral included).
+The vehicle loop records ``regime`` (K,) int, the controller's :class:`~fovmpc.controller.Regime` of each step
+(0 tracking, 1 predicting through a fix dropout on shrunken faces, 2 braking).
 
 The metadata (:class:`RunInfo`: field of view, control and model steps, estimator on/off, plant, scenario
 name, seed) travels with the log, so :meth:`RunLog.summary` takes no arguments. :meth:`RunLog.save` writes
@@ -185,6 +187,7 @@ class RunLog:
     phase1: NDArray[np.bool_] | None = None
     disturbance: F | None = None
     true_state: F | None = None
+    regime: NDArray[np.int64] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.info, RunInfo):

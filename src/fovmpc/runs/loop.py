@@ -97,6 +97,7 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
     tsolve = np.zeros(n)
     fallback = np.zeros(n, dtype=bool)
     safe = np.zeros(n, dtype=bool)
+    regime = np.zeros(n, dtype=np.int64)
     p_after = np.zeros((n, 3))
     for k in range(n):
         t = k * dt
@@ -122,6 +123,7 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
             tsolve[k] = out.control.solve.solve_time_s
             fallback[k] = out.control.fallback
         safe[k] = out.safe_mode
+        regime[k] = int(out.regime)
         p_after[k] = after.position
         if progress is not None:
             progress(k)
@@ -148,4 +150,5 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
         margin_m=np.asarray(fov.margin(p_after), dtype=float),
         info=info,
         events=world.pushes.times,
+        regime=regime,
     )
