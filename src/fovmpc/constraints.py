@@ -8,7 +8,7 @@ from numpy.typing import ArrayLike, NDArray
 from .config import FieldOfView
 from .model import NX, NU, POS
 
-__all__ = ["fov_constraints", "input_constraints", "barrier_value", "moving_fov_rows", "recentring_gradient"]
+__all__ = ["fov_constraints", "input_constraints", "barrier_value", "barrier_of", "moving_fov_rows", "recentring_gradient"]
 
 
 def fov_constraints(
@@ -134,3 +134,24 @@ def recentring_gradient(
             f"b_u={np.asarray(b_u).tolist()!r}"
         )
     return mu_x * (f_x.T @ (1.0 / b_x)), mu_u * (f_u.T @ (1.0 / b_u))
+
+
+def barrier_of(config: "MPCConfig", x: ArrayLike, u: ArrayLike) -> float | NDArray[np.float64]:
+    """``φ_x(x) + φ_u(u)`` of Eq. (7) with the field of view, input box and weights of ``config``.
+
+    Parameters
+    ----------
+    config : MPCConfig
+    x : array_like, shape (9,) or (K, 9)
+        Error state(s).
+    u : array_like, shape (3,) or (K, 3)
+        Input(s) in m/s².
+
+    Returns
+    -------
+    float or ndarray (K,)
+        NaN where a slack is ≤ 0 (outside the barrier's domain).
+    """
+    f_x, b_x = fov_constraints(config.fov, config.reference)
+    f_u, b_u = input_constraints(config.u_min, config.u_max)
+    return barrier_value(x, u, f_x, b_x, f_u, b_u, config.mu_x, config.mu_u)

@@ -152,9 +152,11 @@ def test_gusts_short_stays_inside_and_the_wind_reaches_the_vehicle() -> None:
 def test_gusts_first_second_matches_the_baseline() -> None:
     """The first second of ``rotorpy_gusts.toml`` (Dryden gusts on a 2 m/s wind, Kalman filter) is the one the
     code before the world/run-record change flew, to 1e-9 (``fixtures/rotorpy_gusts_first_1s.json``: the first
-    100 steps of its ``fovmpc run`` log)."""
+    100 steps of its ``fovmpc run`` log), with that code's controller settings: the paper's barrier and the
+    per-call warm-start shift (issue 12 made the recentred barrier and the time-based shift the defaults)."""
     ref = json.loads((Path(__file__).parent / "fixtures" / "rotorpy_gusts_first_1s.json").read_text())
-    log = run_scenario(load_scenario(SCENARIO_DIR / "rotorpy_gusts.toml", {"duration": 1.0}))
+    old = {"duration": 1.0, "controller": {"mpc": {"barrier": "paper", "shift": "stage"}}}
+    log = run_scenario(load_scenario(SCENARIO_DIR / "rotorpy_gusts.toml", old))
     np.testing.assert_allclose(log.margin_m, ref["margin_m"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(log.true_position, ref["true_position"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(log.input, ref["input"], rtol=0, atol=1e-9)

@@ -271,3 +271,24 @@ def test_recovery_brings_a_vehicle_back_from_outside():
     back = fly("phase1")
     assert back[10:].all()
     assert not fly("plan").any()
+
+
+def test_barrier_method_equals_the_constraint_function() -> None:
+    """``BarrierMPC.barrier(x, u)`` (and ``constraints.barrier_of``) is Eq. (7)'s φ_x + φ_u, row by row, NaN outside."""
+    from fovmpc import BarrierMPC, MPCConfig
+    from fovmpc.constraints import barrier_of, barrier_value, fov_constraints, input_constraints
+
+    cfg = MPCConfig()
+    mpc = BarrierMPC(cfg)
+    rng = np.random.default_rng(3)
+    x = np.zeros((50, 9))
+    x[:, [0, 3, 6]] = rng.uniform(-4, 3, (50, 3))
+    u = rng.uniform(-6, 8, (50, 3))
+    f_x, b_x = fov_constraints(cfg.fov, cfg.reference)
+    f_u, b_u = input_constraints(cfg.u_min, cfg.u_max)
+    want = barrier_value(x, u, f_x, b_x, f_u, b_u, cfg.mu_x, cfg.mu_u)
+    got = mpc.barrier(x, u)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    assert np.isnan(want).any() and np.isfinite(want).any()
+    np.testing.assert_allclose(got[np.isfinite(want)], want[np.isfinite(want)], rtol=1e-15)
+    np.testing.assert_allclose(barrier_of(cfg, x, u), got, rtol=1e-15, equal_nan=True)

@@ -9,6 +9,8 @@ from pathlib import Path
 
 from ..runs.engine import ENV_SCHEDULER, Engine, EngineConfig
 
+__all__ = ["add_arguments", "run"]
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("spec", type=Path, help="sweep spec (TOML; see sweeps/)")

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..constraints import barrier_value, fov_constraints, input_constraints
+from ..constraints import barrier_of
 from ..controller import Controller, ControllerConfig, ControllerOutput
 from ..sensors.base import ImuReading, PositionFix
 from . import messages as msgs
@@ -96,13 +96,10 @@ class _Barrier:
     """``φ_x(x) + φ_u(u)`` of Eq. (7) for the telemetry."""
 
     def __init__(self, config: ControllerConfig) -> None:
-        m = config.mpc
-        self.f_x, self.b_x = fov_constraints(m.fov, m.reference)
-        self.f_u, self.b_u = input_constraints(m.u_min, m.u_max)
-        self.mu_x, self.mu_u = m.mu_x, m.mu_u
+        self.mpc = config.mpc
 
     def __call__(self, out: ControllerOutput) -> float:
-        return barrier_value(out.state, out.u, self.f_x, self.b_x, self.f_u, self.b_u, self.mu_x, self.mu_u)
+        return float(barrier_of(self.mpc, out.state, out.u))
 
 
 def telemetry_message(

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ..constraints import barrier_value, fov_constraints, input_constraints
+from ..constraints import barrier_of
 from ..model import NX, POS, VEL
 from ..runs.log import RunInfo, RunLog
 from ..runs.scenario import Scenario
@@ -243,8 +243,6 @@ def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
     dist = np.array([t.disturbance for t in tele], dtype=float).reshape(-1, NX)
     x_after = np.zeros((n, NX))
     x_after[:, POS] = tp[after] - m.reference
-    f_x, b_x = fov_constraints(m.fov, m.reference)
-    f_u, b_u = input_constraints(m.u_min, m.u_max)
     info = RunInfo(fov=m.fov, control_dt=cfg.period_s, model_dt=m.dt, estimator=cfg.use_estimator,
                    plant="rotorpy", scenario="hil" if scenario is None else scenario.name,
                    seed=0 if scenario is None else scenario.seed)
@@ -262,7 +260,7 @@ def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
         status=np.array([t.solver_status for t in tele], dtype=np.int64),
         iterations=np.array([t.iterations for t in tele], dtype=np.int64),
         solve_time_s=np.array([t.solve_time_us for t in tele], dtype=float) * 1e-6,
-        barrier=np.asarray(barrier_value(x_after, u, f_x, b_x, f_u, b_u, m.mu_x, m.mu_u), dtype=float),
+        barrier=np.asarray(barrier_of(m, x_after, u), dtype=float),
         fallback=np.array([bool(t.fallback) for t in tele], dtype=bool),
         safe_mode=np.array([bool(t.safe_mode) for t in tele], dtype=bool),
         margin_m=np.asarray(m.fov.margin(tp[after]), dtype=float),

@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 
-from ..constraints import barrier_value
 from ..controller import Controller, ControllerOutput
 from ..model import NX, POS, VEL
 from ..solver import BarrierMPC
@@ -88,7 +87,6 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
     ctrl.reset(world.initial_position, world.initial_velocity, time=0.0)
     dt = sc.control_period
     n = sc.steps
-    f_x, b_x, f_u, b_u = ctrl.mpc.f_x, ctrl.mpc.b_x, ctrl.mpc.f_u, ctrl.mpc.b_u
     log = {k: np.full((n, 3), np.nan) for k in ("tp", "tv", "meas", "ep", "ev", "u", "dist")}
     mpc_state = np.full((n, NX), np.nan)
     command = np.full((n, 4), np.nan)
@@ -129,7 +127,7 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
             progress(k)
     x_after = np.zeros((n, NX))
     x_after[:, POS] = p_after - cfg.reference
-    barrier = barrier_value(x_after, log["u"], f_x, b_x, f_u, b_u, cfg.mu_x, cfg.mu_u)
+    barrier = ctrl.mpc.barrier(x_after, log["u"])
     return RunLog(
         time=np.arange(n) * dt,
         true_position=log["tp"],

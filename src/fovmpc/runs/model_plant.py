@@ -15,7 +15,6 @@ from numpy.typing import NDArray
 
 from ..checks import positive_int
 from ..config import MPCConfig
-from ..constraints import barrier_value
 from ..model import NX, POS, VEL
 from ..solver import BarrierMPC
 from ..world.model_plant import ModelPlant, random_initial_state
@@ -103,7 +102,7 @@ def run_model_plant(
         phase1[k] = res.solve.phase1
         w_prev = w
     ref = np.asarray(config.reference, dtype=float)
-    barrier = barrier_value(xs[1:], us, mpc.f_x, mpc.b_x, mpc.f_u, mpc.b_u, config.mu_x, config.mu_u)
+    barrier = mpc.barrier(xs[1:], us)
     return RunLog(
         time=np.arange(steps) * dt,
         true_position=xs[:-1, POS] + ref,

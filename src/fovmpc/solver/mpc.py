@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..config import MPCConfig
-from ..constraints import fov_constraints, input_constraints, recentring_gradient
+from ..constraints import barrier_value, fov_constraints, input_constraints, recentring_gradient
 from ..model import NU, NX, POS, DiscreteModel, discrete_model
 from . import kernels as kn
 from . import reference as ref
@@ -412,6 +412,23 @@ class BarrierMPC:
         )
 
     # ------------------------------------------------------------------ diagnostics
+    def barrier(self, x: ArrayLike, u: ArrayLike) -> float | NDArray[np.float64]:
+        """``φ_x(x) + φ_u(u)`` of Eq. (7) with this controller's constraints and weights.
+
+        Parameters
+        ----------
+        x : array_like, shape (9,) or (K, 9)
+            Error state(s).
+        u : array_like, shape (3,) or (K, 3)
+            Input(s) in m/s².
+
+        Returns
+        -------
+        float or ndarray (K,)
+            NaN where a slack is ≤ 0 (outside the barrier's domain).
+        """
+        return barrier_value(x, u, self.f_x, self.b_x, self.f_u, self.b_u, self.config.mu_x, self.config.mu_u)
+
     def objective(self, x0: ArrayLike, res: SolveResult | Guess) -> float:
         """Barrier objective of Eq. (5) at a plan, with the recentring term for ``barrier="recentred"``
         (up to its constant; NaN outside the domain). The nominal field of view, not a tightened one."""
