@@ -21,10 +21,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from ..threads import SINGLE_THREAD_ENV
+
 __all__ = ["BenchSizes", "add_arguments", "format_table", "main", "run", "run_bench", "write_outputs"]
 
 _CHILD_FLAG = "FOVMPC_BENCH_CHILD"
-_BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+_BLAS_ENV = tuple(SINGLE_THREAD_ENV)  # the package's one list of thread-count variables
 
 
 def __getattr__(name: str) -> Any:
