@@ -25,6 +25,7 @@ pytest.importorskip("rotorpy")
 from fovmpc.realtime import messages as msgs  # noqa: E402
 from fovmpc.realtime.logs import read_log  # noqa: E402
 from fovmpc.realtime.replay import replay  # noqa: E402
+from tests.realtime._pace import require_real_time  # noqa: E402
 
 SPEC = "garbage@2:1,spoof-cmd@3:1,nan-fix@4:0.5,flood-fix@5:0.5,drop-fix@6:1,kill-sim@9"
 DURATION = 10.0
@@ -86,22 +87,25 @@ def test_nothing_listens_outside_loopback(faulted: dict[str, Any]) -> None:
 
 @pytest.mark.slow
 def test_every_node_survives_and_every_refusal_is_counted(faulted: dict[str, Any]) -> None:
-    s = faulted["summary"]
+    require_real_time()  # the simulator must step for its refusals and truth to exist
+    s = faulted["summary"]["realtime"]  # the real-time numbers of a hil summary
+    faults = faulted["summary"]["faults"]
     assert s["signing"] is True and s["controller_exit_status"] == 0
     ctl = s["rejected"]["controller"]
     assert ctl["rejected_fix"] > 0 and ctl["rejected_imu"] > 0  # garbage, NaN fixes, flood replays
     assert s["rejected"]["sim_commands"] > 0  # spoofed, forged, replayed, garbage
-    windows = {w["fault"]: w for w in s["faults"]["windows"]}
+    windows = {w["fault"]: w for w in faults["windows"]}
     assert set(windows) == set(SPEC.split(","))
     assert windows["nan-fix@4:0.5"]["refused"]["rejected_fix"] > 0
     assert windows["spoof-cmd@3:1"]["refused"]["sim_commands"] > 0
-    assert s["faults"]["injected"]["spoof-cmd@3:1"] > 0 and s["faults"]["injected"]["flood-fix@5:0.5"] > 100
+    assert faults["injected"]["spoof-cmd@3:1"] > 0 and faults["injected"]["flood-fix@5:0.5"] > 100
     # the controller kept ticking through everything: a command for every tick until the end
     assert s["ticks"] >= 0.5 * DURATION * 100 and s["commands"] == s["ticks"]
 
 
 @pytest.mark.slow
 def test_no_spoofed_command_was_ever_applied(faulted: dict[str, Any]) -> None:
+    require_real_time()  # the simulator must step for its refusals and truth to exist
     rec = read_log(faulted["out"] / "hil.lcmlog")
     (session,) = rec.sessions()
     genuine = {c.utime for c in rec.commands if c.session == session and c.sender != 0}

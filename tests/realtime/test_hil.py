@@ -24,6 +24,7 @@ from fovmpc.realtime import messages as msgs  # noqa: E402
 from fovmpc.realtime.hil import HilSession  # noqa: E402
 from fovmpc.realtime.logs import read_log  # noqa: E402
 from fovmpc.realtime.procs import pid_alive  # noqa: E402
+from tests.realtime._pace import require_real_time  # noqa: E402
 
 DURATION = 20.0
 
@@ -58,6 +59,7 @@ def hil_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 @pytest.mark.slow
 def test_hil_meets_the_acceptance_criteria(hil_run: dict[str, Any]) -> None:
+    require_real_time()
     s = hil_run["summary"]
     rt = s["realtime"]
     report = json.dumps({k: v for k, v in rt.items() if k != "messages"}, indent=1)
@@ -111,6 +113,7 @@ def test_hil_performs_the_scenarios_hand_pushes(tmp_path: Path) -> None:
     """``fovmpc hil --scenario scenarios/rotorpy_push.toml``: the first hand push (at 5 s, carried for 3 s to
     0.07 m from the +x face, released moving out at 0.09 m/s) happens in real time, and the summary has the
     keys of ``fovmpc run``'s summary of the same scenario."""
+    require_real_time()
     from fovmpc.runs.scenario import SCENARIO_DIR
 
     proc = _fovmpc("hil", "--scenario", str(SCENARIO_DIR / "rotorpy_push.toml"), "--duration", "10",
@@ -136,6 +139,7 @@ def test_hil_performs_the_scenarios_hand_pushes(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_sim_crash_gives_safe_mode_and_restart_resumes_control(tmp_path: Path) -> None:
+    require_real_time()
     with HilSession(tmp_path) as s:
         s.start_controller()
         s.wait_for(lambda: s.config_seen > 0, 180.0, "the controller")

@@ -87,7 +87,7 @@ __all__ = ["RunInfo", "RunLog", "STATUS_SAFE_MODE"]
 #: ``status`` of a step in safe mode (no solve).
 STATUS_SAFE_MODE = -1
 
-_OPTIONAL = ("planned", "backtracks", "phase1", "disturbance", "true_state")
+_OPTIONAL = ("planned", "backtracks", "phase1", "disturbance", "true_state", "regime")
 
 
 @dataclass(frozen=True)

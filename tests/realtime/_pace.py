@@ -1,0 +1,42 @@
+"""Whether this machine can run the RotorPy simulator node in real time (a precondition of the hil tests that
+need the simulator to keep pace, like Java is one of every hil test)."""
+
+from __future__ import annotations
+
+import functools
+import statistics
+import time
+
+import pytest
+
+#: The simulator's share of its 10 ms period that one plant step may take (the rest: sensing, publishing).
+SHARE = 0.5
+
+
+@functools.lru_cache(maxsize=1)
+def plant_step_ms() -> tuple[float, float]:
+    """Median wall time of one 10 ms RotorPy step of the hil world (ms), and the period (ms)."""
+    from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
+    from fovmpc.vehicle.base import GRAVITY, AttitudeCommand
+    from fovmpc.world.build import build_world
+
+    sc = load_scenario(SCENARIO_DIR / "hil.toml")
+    world = build_world(sc.world, sc.controller, sc.seed, realtime=True)
+    period = 1.0 / sc.world.realtime.rate_hz
+    hover = AttitudeCommand(0.0, 0.0, 0.0, GRAVITY)
+    for _ in range(5):
+        world.plant.step(hover, period)
+    times = []
+    for _ in range(30):
+        t0 = time.perf_counter()
+        world.plant.step(hover, period)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e3, period * 1e3
+
+
+def require_real_time() -> None:
+    """Skip (with the measured numbers) when one plant step takes more than :data:`SHARE` of the period."""
+    step, period = plant_step_ms()
+    if step > SHARE * period:
+        pytest.skip(f"one RotorPy step of the simulator node takes {step:.1f} ms of its {period:.0f} ms period on "
+                    f"this machine: it cannot run in real time here")
