@@ -151,7 +151,22 @@ class GateConfig:
         return chi2_3_threshold(self.nis_probability)
 
 
-class FixGate:
+class _Refusals:
+    """Counts refusals by reason (``refused``: reason → count since ``reset``)."""
+
+    refused: dict[str, int]
+
+    @property
+    def total_refused(self) -> int:
+        """Readings refused since ``reset``."""
+        return sum(self.refused.values())
+
+    def _refuse(self, reason: str) -> str:
+        self.refused[reason] = self.refused.get(reason, 0) + 1
+        return reason
+
+
+class FixGate(_Refusals):
     """Time checks and the re-acquisition rule for position fixes (the innovation test itself runs in
     :meth:`KalmanFilter.update` with :attr:`threshold`).
 
@@ -178,14 +193,6 @@ class FixGate:
         self.refused: dict[str, int] = {}
         self.reacquisitions = 0
 
-    @property
-    def total_refused(self) -> int:
-        """Fixes refused since :meth:`reset`."""
-        return sum(self.refused.values())
-
-    def _refuse(self, reason: str) -> str:
-        self.refused[reason] = self.refused.get(reason, 0) + 1
-        return reason
 
     def check_time(self, fix_time: float, now: float) -> str | None:
         """The reason to refuse a fix stamped ``fix_time`` s at controller time ``now`` s, or None."""
@@ -222,7 +229,7 @@ class FixGate:
         return False
 
 
-class ImuGate:
+class ImuGate(_Refusals):
     """Plausibility checks of IMU samples (see the module docstring).
 
     Attributes
@@ -247,14 +254,6 @@ class ImuGate:
         self._rate_since: float | None = None
         self.refused: dict[str, int] = {}
 
-    @property
-    def total_refused(self) -> int:
-        """Samples refused since :meth:`reset`."""
-        return sum(self.refused.values())
-
-    def _refuse(self, reason: str) -> str:
-        self.refused[reason] = self.refused.get(reason, 0) + 1
-        return reason
 
     def check(self, time: float, specific_force: F64, angular_rate: F64, attitude: F64) -> str | None:
         """The reason to refuse a (finite) sample taken at ``time`` s, or None (then it is accepted)."""

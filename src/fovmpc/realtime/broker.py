@@ -35,10 +35,10 @@ import socket
 import struct
 import sys
 import time
-from types import FrameType, TracebackType
+from types import FrameType
 
 from .procs import Child, spawn
-from .transport import LOOPBACK, TcpServiceError, free_port, tcpq_url
+from .transport import LOOPBACK, ChildService, TcpServiceError, free_port, tcpq_url
 
 __all__ = ["Broker", "BrokerService", "MAX_BACKLOG", "MAX_CHANNEL", "MAX_PAYLOAD", "main"]
 
@@ -309,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-class BrokerService:
+class BrokerService(ChildService):
     """:class:`Broker` as a supervised child process (``python -m fovmpc.realtime.broker``), with the
     interface of :class:`~fovmpc.realtime.transport.TcpService` (``start``, ``stop``, ``url``, ``port``,
     ``child``).
@@ -378,18 +378,6 @@ class BrokerService:
             child.stop()
         raise TcpServiceError(last)
 
-    def stop(self) -> None:
-        """Stop the broker (SIGTERM, then SIGKILL) and reap it. Idempotent."""
-        if self.child is not None:
-            self.child.stop(sig_first=15)
-        self.child = None
-        self.port = None
-
-    def __enter__(self) -> BrokerService:
-        return self.start()
-
-    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
-        self.stop()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -275,7 +275,31 @@ def _connectable(port: int, timeout_s: float = 0.2) -> bool:
         return False
 
 
-class TcpService:
+class ChildService:
+    """A service run as a child process listening on ``port``: stop and context-manager protocol shared by
+    :class:`TcpService` and :class:`~fovmpc.realtime.broker.BrokerService` (each provides ``start()``)."""
+
+    child: Child | None
+    port: int | None
+
+    def start(self) -> ChildService:  # pragma: no cover - provided by each service
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        """Stop the service (SIGTERM, then SIGKILL to its process group) and reap it. Idempotent."""
+        if self.child is not None:
+            self.child.stop(sig_first=15)
+        self.child = None
+        self.port = None
+
+    def __enter__(self) -> ChildService:
+        return self.start()
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
+        self.stop()
+
+
+class TcpService(ChildService):
     """LCM's TCP relay (``java -cp lcm.jar lcm.lcm.TCPService PORT``) as a supervised child process.
 
     Clients connect with ``tcpq://127.0.0.1:PORT`` (:attr:`url`). Use as a context manager, or call
@@ -356,15 +380,3 @@ class TcpService:
             child.stop()
         raise TcpServiceError(last)
 
-    def stop(self) -> None:
-        """Stop the service (SIGTERM, then SIGKILL to its process group) and reap it."""
-        if self.child is not None:
-            self.child.stop(sig_first=15)
-        self.child = None
-        self.port = None
-
-    def __enter__(self) -> TcpService:
-        return self.start()
-
-    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
-        self.stop()
