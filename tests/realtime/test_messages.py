@@ -11,14 +11,7 @@ import pytest
 lcm = pytest.importorskip("lcm")
 
 from fovmpc.realtime import messages as m  # noqa: E402
-from fovmpc.realtime.fovmpc_lcm import (  # noqa: E402
-    attitude_command_t,
-    controller_config_t,
-    controller_telemetry_t,
-    imu_t,
-    position_fix_t,
-    sim_truth_t,
-)
+from fovmpc.realtime.fovmpc_lcm import controller_telemetry_t, imu_t  # noqa: E402
 from fovmpc.sensors.base import ImuReading, PositionFix  # noqa: E402
 from fovmpc.vehicle.base import AttitudeCommand  # noqa: E402
 
@@ -64,7 +57,7 @@ def _filled(cls: Any, rng: np.random.Generator) -> Any:
     return msg
 
 
-ALL_TYPES = [position_fix_t, imu_t, attitude_command_t, controller_telemetry_t, sim_truth_t, controller_config_t]
+ALL_TYPES = list(m.CHANNEL_TYPES.values())  # every type the package puts on the bus
 
 
 @pytest.mark.parametrize("cls", ALL_TYPES, ids=lambda c: c.__name__)

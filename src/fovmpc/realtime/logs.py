@@ -33,6 +33,7 @@ import dataclasses
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -41,15 +42,8 @@ from ..constraints import barrier_of
 from ..model import NX, POS, VEL
 from ..runs.log import RunInfo, RunLog
 from ..runs.scenario import Scenario
+from . import fovmpc_lcm as lcmt
 from . import messages as msgs
-from .fovmpc_lcm import (
-    attitude_command_t,
-    controller_config_t,
-    controller_telemetry_t,
-    imu_t,
-    position_fix_t,
-    sim_truth_t,
-)
 
 __all__ = ["LogRecorder", "Recording", "fault_windows", "read_log", "run_log", "summarize"]
 
@@ -105,12 +99,12 @@ class Recording:
         channel.
     """
 
-    fixes: dict[int, position_fix_t] = field(default_factory=dict)
-    imus: dict[int, imu_t] = field(default_factory=dict)
-    commands: list[attitude_command_t] = field(default_factory=list)
-    telemetry: list[controller_telemetry_t] = field(default_factory=list)
-    truth: list[sim_truth_t] = field(default_factory=list)
-    configs: list[controller_config_t] = field(default_factory=list)
+    fixes: dict[int, lcmt.position_fix_t] = field(default_factory=dict)
+    imus: dict[int, lcmt.imu_t] = field(default_factory=dict)
+    commands: list[lcmt.attitude_command_t] = field(default_factory=list)
+    telemetry: list[lcmt.controller_telemetry_t] = field(default_factory=list)
+    truth: list[lcmt.sim_truth_t] = field(default_factory=list)
+    configs: list[lcmt.controller_config_t] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
     duplicate_stamps: int = 0
     undecodable: dict[str, int] = field(default_factory=dict)
@@ -118,6 +112,26 @@ class Recording:
     def __post_init__(self) -> None:
         if self.duplicate_stamps < 0:
             raise ValueError(f"Recording.duplicate_stamps must be ≥ 0, got {self.duplicate_stamps!r}")
+
+    @classmethod
+    def of_messages(cls, messages: Iterable[Any], counts: dict[str, int] | None = None,
+                    undecodable: dict[str, int] | None = None) -> Recording:
+        """The recording of decoded ``messages`` in log order, sorted by their type (messages of other types
+        are left out; a fix or IMU sample whose ``utime`` an earlier one had replaces it and is counted in
+        :attr:`duplicate_stamps`)."""
+        rec = cls(counts=dict(counts or {}), undecodable=dict(undecodable or {}))
+        stamped = {lcmt.position_fix_t: rec.fixes, lcmt.imu_t: rec.imus}
+        listed = {lcmt.attitude_command_t: rec.commands, lcmt.controller_telemetry_t: rec.telemetry,
+                  lcmt.sim_truth_t: rec.truth, lcmt.controller_config_t: rec.configs}
+        duplicates = 0
+        for m in messages:
+            by_stamp = stamped.get(type(m))
+            if by_stamp is not None:
+                duplicates += int(m.utime in by_stamp)
+                by_stamp[m.utime] = m
+            elif type(m) in listed:
+                listed[type(m)].append(m)
+        return dataclasses.replace(rec, duplicate_stamps=duplicates)
 
     def sessions(self) -> list[int]:
         """Controller sessions (start ``utime``) in order of their first telemetry."""
@@ -150,8 +164,8 @@ def read_log(path: str | os.PathLike[str]) -> Recording:
     if not p.exists():
         raise FileNotFoundError(f"no such log: {p}")
     check_input_file(p, "LOG", max_bytes=1 << 40)
-    rec = Recording()
-    duplicates = 0
+    counts: dict[str, int] = {}
+    decoded: list[Any] = []
     try:
         log = lcm.EventLog(str(p), "r")
     except (OSError, ValueError) as exc:
@@ -160,32 +174,16 @@ def read_log(path: str | os.PathLike[str]) -> Recording:
     try:
         for ev in log:
             ch = ev.channel
-            rec.counts[ch] = rec.counts.get(ch, 0) + 1
+            counts[ch] = counts.get(ch, 0) + 1
             if ch not in msgs.CHANNEL_TYPES:
                 continue
             try:
-                m = msgs.decode(ch, ev.data)
+                decoded.append(msgs.decode(ch, ev.data))
             except msgs.DECODE_ERRORS:
                 bad.add(ch, "decode")
-                continue
-            if ch == msgs.CHANNEL_POSITION:
-                duplicates += int(m.utime in rec.fixes)
-                rec.fixes[m.utime] = m
-            elif ch == msgs.CHANNEL_IMU:
-                duplicates += int(m.utime in rec.imus)
-                rec.imus[m.utime] = m
-            elif ch == msgs.CHANNEL_COMMAND:
-                rec.commands.append(m)
-            elif ch == msgs.CHANNEL_TELEMETRY:
-                rec.telemetry.append(m)
-            elif ch == msgs.CHANNEL_TRUTH:
-                rec.truth.append(m)
-            elif ch == msgs.CHANNEL_CONFIG:
-                rec.configs.append(m)
     finally:
         log.close()
-    undecodable = {ch: bad.total(ch) for ch in bad.by_channel}
-    return dataclasses.replace(rec, duplicate_stamps=duplicates, undecodable=undecodable)
+    return Recording.of_messages(decoded, counts, {ch: bad.total(ch) for ch in bad.by_channel})
 
 
 def _pct(values: list[float] | np.ndarray, q: float) -> float | None:
@@ -289,7 +287,7 @@ def summarize(rec: Recording, scenario: Scenario | None = None) -> dict[str, Any
     # period jitter and latency from the commands, per session
     jitter: list[float] = []
     latency: list[float] = []
-    by_session: dict[int, list[attitude_command_t]] = {}
+    by_session: dict[int, list[lcmt.attitude_command_t]] = {}
     for c in rec.commands:
         by_session.setdefault(c.session, []).append(c)
         if c.fix_utime > 0:

@@ -138,25 +138,10 @@ def read_events(path: str | Path) -> LcmEvents:
 def recording_of(events: LcmEvents) -> Recording:
     """The decodable events as the :class:`~fovmpc.realtime.logs.Recording` that
     :func:`~fovmpc.realtime.logs.read_log` makes of an intact log (messages sorted by type, not by channel)."""
-    from ..realtime.fovmpc_lcm import imu_t, position_fix_t
-
-    lists: dict[type, list[Any]] = {t: [] for t in (fovmpc_lcm.attitude_command_t, fovmpc_lcm.controller_telemetry_t,
-                                                    fovmpc_lcm.sim_truth_t, fovmpc_lcm.controller_config_t)}
-    stamped: dict[type, dict[int, Any]] = {position_fix_t: {}, imu_t: {}}
     counts: dict[str, int] = {}
-    duplicates = 0
     for e in events.events:
         counts[e.channel] = counts.get(e.channel, 0) + 1
-        cls = type(e.message)
-        if cls in stamped:
-            duplicates += int(e.message.utime in stamped[cls])
-            stamped[cls][e.message.utime] = e.message
-        elif cls in lists:
-            lists[cls].append(e.message)
-    return Recording(fixes=stamped[position_fix_t], imus=stamped[imu_t],
-                     commands=lists[fovmpc_lcm.attitude_command_t], telemetry=lists[fovmpc_lcm.controller_telemetry_t],
-                     truth=lists[fovmpc_lcm.sim_truth_t], configs=lists[fovmpc_lcm.controller_config_t], counts=counts,
-                     duplicate_stamps=duplicates)
+    return Recording.of_messages((e.message for e in events.events), counts)
 
 
 def view_from_events(events: LcmEvents, source: str = "hil log") -> RunView:
