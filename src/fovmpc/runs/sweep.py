@@ -40,7 +40,6 @@ import dataclasses
 import hashlib
 import itertools
 import json
-import os
 import re
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
@@ -52,6 +51,7 @@ import numpy as np
 
 from ..checks import positive_int
 from ..checks import seed as check_seed
+from ..io import atomic_write_bytes
 from .engine import Engine
 from .montecarlo import CHUNK_RUNS, Chunk, RunStats, chunks_for, run_cells, stats_row
 from .scenario import ARMS, SCENARIO_DIR, Scenario, ScenarioError, load_scenario
@@ -372,13 +372,20 @@ def _task_file(out: Path, chunk: Chunk) -> Path:
     return out / "runs" / f"cell{chunk.cell:05d}-run{chunk.first:07d}.parquet"
 
 
-def _write_task(path: Path, table: Any) -> None:
-    """Write ``table`` to ``path`` atomically: a temporary file in the same folder, then ``os.replace``."""
-    import pyarrow.parquet as pq
+def _write_table(path: Path, table: Any, fmt: str = "parquet") -> None:
+    """Write ``table`` to ``path`` as Parquet or CSV, atomically (:func:`fovmpc.io.atomic_write_bytes`)."""
+    import pyarrow as pa
 
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    sink = pa.BufferOutputStream()
+    if fmt == "csv":
+        import pyarrow.csv as pcsv
+
+        pcsv.write_csv(table, sink)
+    else:
+        import pyarrow.parquet as pq
+
+        pq.write_table(table, sink)
+    atomic_write_bytes(path, sink.getvalue().to_pybytes())
 
 
 def read_rows(out: str | Path) -> Any:
@@ -511,7 +518,7 @@ def run_sweep(
     def write(chunk: Chunk, stats: list[RunStats]) -> None:
         nonlocal complete
         table = pa.Table.from_pylist(_rows(spec, schema, chunk.cell, stats), schema=schema)
-        _write_task(_task_file(out, chunk), table)
+        _write_table(_task_file(out, chunk), table)
         left[chunk.cell] -= 1
         complete += left[chunk.cell] == 0
         if progress is not None:
@@ -524,12 +531,9 @@ def run_sweep(
     table = read_rows(out)
     by_cell = _stats_from_table(table)
     cells = aggregate(spec, by_cell)
-    import pyarrow.csv as pcsv
-    import pyarrow.parquet as pq
-
     ctable = pa.Table.from_pylist(cells)
-    pq.write_table(ctable, out / "cells.parquet")
-    pcsv.write_csv(ctable, out / "cells.csv")
+    _write_table(out / "cells.parquet", ctable)
+    _write_table(out / "cells.csv", ctable, "csv")
     if figures:
         from .. import plots
 
