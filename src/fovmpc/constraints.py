@@ -137,21 +137,8 @@ def recentring_gradient(
 
 
 def barrier_of(config: "MPCConfig", x: ArrayLike, u: ArrayLike) -> float | NDArray[np.float64]:
-    """``φ_x(x) + φ_u(u)`` of Eq. (7) with the field of view, input box and weights of ``config``.
-
-    Parameters
-    ----------
-    config : MPCConfig
-    x : array_like, shape (9,) or (K, 9)
-        Error state(s).
-    u : array_like, shape (3,) or (K, 3)
-        Input(s) in m/s².
-
-    Returns
-    -------
-    float or ndarray (K,)
-        NaN where a slack is ≤ 0 (outside the barrier's domain).
-    """
+    """:func:`barrier_value` of ``x`` (9,) or (K, 9) and ``u`` (3,) or (K, 3), m/s², with the field of view,
+    input box and weights of ``config``: a float or an array (K,), NaN outside the barrier's domain."""
     f_x, b_x = fov_constraints(config.fov, config.reference)
     f_u, b_u = input_constraints(config.u_min, config.u_max)
     return barrier_value(x, u, f_x, b_x, f_u, b_u, config.mu_x, config.mu_u)
