@@ -8,7 +8,8 @@ from numpy.typing import ArrayLike, NDArray
 from .config import FieldOfView
 from .model import NX, NU, POS
 
-__all__ = ["fov_constraints", "input_constraints", "barrier_value", "barrier_of", "moving_fov_rows", "recentring_gradient"]
+__all__ = ["fov_constraints", "input_constraints", "barrier_value", "barrier_of", "moving_fov_rows", "recentring_gradient",
+           "rotate_rows"]
 
 
 def fov_constraints(
@@ -103,14 +104,26 @@ def moving_fov_rows(
     if th.ndim != 1 or not np.all(np.isfinite(th)):
         raise ValueError(f"headings must be a finite array of shape (N,), got shape {th.shape}")
     a, c = fov.halfspaces()
-    cos, sin = np.cos(th), np.sin(th)
+    G = rotate_rows(a, th)
+    b = np.broadcast_to(c - a @ np.asarray(c_ref, dtype=float), (th.shape[0], a.shape[0])).copy()
+    return G, b
+
+
+def rotate_rows(
+    a: NDArray[np.float64], headings: NDArray[np.float64], out: NDArray[np.float64] | None = None
+) -> NDArray[np.float64]:
+    """Rows ``a`` (m, 3) rotated per stage: ``a R_z(θ_i)ᵀ`` (N, m, 3) for headings ``θ_i`` (N,) in rad.
+
+    The core of :func:`moving_fov_rows` (``BarrierMPC`` fills its buffer with the compiled twin,
+    :func:`fovmpc.solver.kernels.set_heading`). Written into ``out`` when given.
+    """
+    cos, sin = np.cos(headings), np.sin(headings)
+    G = np.empty((headings.shape[0], a.shape[0], 3)) if out is None else out
     # a R_z(θ)ᵀ: row (a_x, a_y, a_z) → (a_x cos θ − a_y sin θ, a_x sin θ + a_y cos θ, a_z)
-    G = np.empty((th.shape[0], a.shape[0], 3))
     G[:, :, 0] = a[None, :, 0] * cos[:, None] - a[None, :, 1] * sin[:, None]
     G[:, :, 1] = a[None, :, 0] * sin[:, None] + a[None, :, 1] * cos[:, None]
     G[:, :, 2] = a[None, :, 2]
-    b = np.broadcast_to(c - a @ np.asarray(c_ref, dtype=float), (th.shape[0], a.shape[0])).copy()
-    return G, b
+    return G
 
 def recentring_gradient(
     f_x: NDArray[np.float64],

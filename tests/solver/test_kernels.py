@@ -18,7 +18,7 @@ def _point(mpc: BarrierMPC, rng: np.random.Generator):
     X = np.stack([random_state(cfg, rng) for _ in range(n)])
     V = rng.normal(0, 1, (n, 9))
     x0 = random_state(cfg, rng)
-    w = rng.normal(0, 0.01, 9)
+    w = rng.normal(0, 0.01, (n, 9))  # per-stage disturbance ω_i
     return x0, w, U, X, V
 
 
@@ -119,14 +119,14 @@ def test_simulate_twin(rng):
     mpc = BarrierMPC(MPCConfig(horizon=12))
     U = rng.normal(0, 1, (12, 3))
     x0 = rng.normal(0, 1, 9)
-    w = rng.normal(0, 0.1, 9)
+    w = rng.normal(0, 0.1, (12, 9))
     a, b = np.empty((12, 9)), np.empty((12, 9))
     kn.simulate(x0, w, U, mpc._dyn, a)
     ref.simulate(x0, w, U, mpc._dyn, b)
     np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-14)
     x = x0
     for i in range(12):
-        x = mpc.model.step(x, U[i], w)
+        x = mpc.model.step(x, U[i], w[i])
         np.testing.assert_allclose(a[i], x, atol=1e-13)
 
 
@@ -157,7 +157,7 @@ def test_track_twin_and_convergence(cold, rng):
     outs = []
     for k in (kn, ref):
         Uo, Xo = np.zeros((n, 3)), np.zeros((n, 9))
-        k.track(x0, np.zeros(9), Ug, Xg, xg0, cold, mpc.u_hover, mpc._uin, mpc._dyn, mpc._Kfb, Uo, Xo)
+        k.track(x0, np.zeros((n, 9)), Ug, Xg, xg0, cold, mpc.u_hover, mpc._uin, mpc._dyn, mpc._Kfb, Uo, Xo)
         outs.append((Uo, Xo))
     np.testing.assert_allclose(outs[0][0], outs[1][0], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(outs[0][1], outs[1][1], rtol=1e-12, atol=1e-12)

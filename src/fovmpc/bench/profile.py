@@ -44,7 +44,7 @@ def profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, lo
     U, X, V = np.zeros((n, NU)), np.zeros((n, NX)), np.zeros((n, NX))
     Xs = np.zeros((n, NX))
     Us = np.zeros((n, NU))
-    w0 = B._zero_w
+    w0 = B._zero_W
     fw, iw = np.zeros_like(B._fw), np.zeros_like(B._iw)
     oi, of = np.zeros_like(B._out_i), np.zeros_like(B._out_f)
     par, ipar = B._par, B._ipar

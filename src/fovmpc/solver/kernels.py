@@ -5,11 +5,11 @@ twin in :mod:`fovmpc.solver.reference`, and the tests check that they agree.
 
 Notation (design.md §1, §2). Stage ``i = 0 … N−1`` holds the input ``u_i`` (row ``i`` of ``U``), the
 state ``x_{i+1}`` (row ``i`` of ``X``) and the multiplier ``ν_i`` of the dynamics row
-``x_{i+1} − A x_i − B u_i − ω = 0`` (``x_0`` given). Residuals::
+``x_{i+1} − A x_i − B u_i − ω_i = 0`` (``x_0`` given). Residuals::
 
     r_u[i] = 2R u_i + μ_u (1/(u_hi − u_i) − 1/(u_i − u_lo)) − Bᵀ ν_i + c_u[i]
     r_x[i] = 2Q x_{i+1} + μ_x Gᵢᵀ (1/s_i) + ν_i − Aᵀ ν_{i+1} + c_p[i]      (ν_N = 0)
-    r_p[i] = x_{i+1} − A x_i − B u_i − ω
+    r_p[i] = x_{i+1} − A x_i − B u_i − ω_i                          (w (N, 9): ω_i in row i)
     s_i    = b_i − G_i p_{i+1}                                      (p = position error e_x, e_y, e_z)
 
 ``c = lin`` (N, 6) is a constant linear term of the objective per stage, ``c_u`` in columns 0–2 and
@@ -34,7 +34,7 @@ from numba import njit
 
 __all__ = [
     "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_step", "direction", "evaluate", "newton",
-    "prepare", "restart_update", "simulate", "strictly_inside", "track", "workspace_size",
+    "prepare", "restart_update", "set_heading", "simulate", "strictly_inside", "track", "workspace_size",
 ]
 
 # Layout of the integer and float parameter vectors.
@@ -58,7 +58,7 @@ _JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx):
     """Slacks and residuals at ``(U, X, V)``; returns ``‖ρ‖₂`` (NaN outside the barrier's domain).
 
-    Shapes: x0, w (9,); U (N, 3); X, V (N, 9); dyn (4, 3); Q2 (9, 9) = 2Q; R2 (3, 3) = 2R;
+    Shapes: x0 (9,); w (N, 9) the disturbance ω_i of each stage; U (N, 3); X, V (N, 9); dyn (4, 3); Q2 (9, 9) = 2Q; R2 (3, 3) = 2R;
     G (N, m, 3); bx (N, m); ubox (2, 3) rows u_lo, u_hi; lin (N, 6) the linear term. Outputs ru (N, 3), rx, rp (N, 9),
     slo, shi (N, 3), sx (N, m).
     """
@@ -117,7 +117,7 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, 
                     ax = dyn[rr, 0] * x0[blk] + dyn[rr, 1] * x0[blk + 1] + dyn[rr, 2] * x0[blk + 2]
                 else:
                     ax = dyn[rr, 0] * X[i - 1, blk] + dyn[rr, 1] * X[i - 1, blk + 1] + dyn[rr, 2] * X[i - 1, blk + 2]
-                e = X[i, blk + rr] - ax - dyn[3, rr] * U[i, blk // 3] - w[blk + rr]
+                e = X[i, blk + rr] - ax - dyn[3, rr] * U[i, blk // 3] - w[i, blk + rr]
                 rp[i, blk + rr] = e
                 acc += e * e
     return math.sqrt(acc)
@@ -308,21 +308,22 @@ def strictly_inside(U, X, G, bx, ubox):
 
 @njit(**_JIT)
 def simulate(x0, w, U, dyn, X):
-    """Forward simulation ``X[i] = A X[i−1] + B U[i] + ω`` from ``x0`` (dynamically consistent states)."""
+    """Forward simulation ``X[i] = A X[i−1] + B U[i] + ω_i`` from ``x0`` (dynamically consistent states);
+    ``w`` (N, 9) holds ``ω_i`` in row ``i``."""
     for i in range(U.shape[0]):
         _advance(x0, w, U, dyn, X, i)
 
 
 @njit(**_JIT)
 def _advance(x0, w, U, dyn, X, i):
-    """``X[i] = A x_i + B U[i] + ω`` with ``x_0 = x0`` and ``x_i = X[i−1]`` (one stage of :func:`simulate`)."""
+    """``X[i] = A x_i + B U[i] + ω_i`` with ``x_0 = x0`` and ``x_i = X[i−1]`` (one stage of :func:`simulate`)."""
     for blk in range(0, 9, 3):
         for rr in range(3):
             if i == 0:
                 ax = dyn[rr, 0] * x0[blk] + dyn[rr, 1] * x0[blk + 1] + dyn[rr, 2] * x0[blk + 2]
             else:
                 ax = dyn[rr, 0] * X[i - 1, blk] + dyn[rr, 1] * X[i - 1, blk + 1] + dyn[rr, 2] * X[i - 1, blk + 2]
-            X[i, blk + rr] = ax + dyn[3, rr] * U[i, blk // 3] + w[blk + rr]
+            X[i, blk + rr] = ax + dyn[3, rr] * U[i, blk // 3] + w[i, blk + rr]
 
 
 @njit(**_JIT)
@@ -469,7 +470,7 @@ R_NONE, R_SOLVER_FAILED, R_NO_PLAN, R_NON_FINITE_INPUT = 0, 1, 2, 3  # FallbackR
 @njit(**_JIT)
 def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo):
     """Forward simulation that tracks a guess: ``u_i = clip(U_g[i] − K (x_i − x^g_i))``,
-    ``x_{i+1} = A x_i + B u_i + ω`` from ``x0``, into ``Uo`` (N, 3), ``Xo`` (N, 9).
+    ``x_{i+1} = A x_i + B u_i + ω_i`` from ``x0`` (``w`` (N, 9)), into ``Uo`` (N, 3), ``Xo`` (N, 9).
 
     ``x^g_0 = xg0``, ``x^g_i = X_g[i−1]``; ``cold``: track the reference (hover inputs, zero states),
     i.e. the LQR law ``u = −K x``. ``Kfb`` (3, 9) is the infinite-horizon LQR gain of the MPC's own
@@ -498,6 +499,46 @@ def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo):
 
 
 @njit(**_JIT)
+def _finite_inputs(x0, w):
+    """Whether ``x0`` (9,) and every stage's ``w`` (N, 9) are finite."""
+    for r in range(9):
+        if not math.isfinite(x0[r]):
+            return False
+    for i in range(w.shape[0]):
+        for r in range(9):
+            if not math.isfinite(w[i, r]):
+                return False
+    return True
+
+
+@njit(**_JIT)
+def set_heading(a, g0, th, G, lin):
+    """Field-of-view rows and recentring term of a camera that turns (design.md §6), in place.
+
+    ``G[i] = a R_z(θ_i)ᵀ`` (N, m, 3) from the camera-frame rows ``a`` (m, 3) and the headings ``th`` (N,)
+    in rad, the rows of :func:`fovmpc.constraints.moving_fov_rows`; and the linear term's position part
+    ``lin[i, 3:6] = −R_z(θ_i) g0`` with ``g0`` (3,) the barrier's position gradient at the reference in
+    the camera frame (``μ_x aᵀ(1/b)``; zeros for the paper's barrier): ``∇φ_x`` at stage ``i``'s
+    reference is ``μ_x G_iᵀ(1/b) = R_z(θ_i) g0``. Returns False (and writes nothing) unless every
+    heading is finite.
+    """
+    for i in range(th.shape[0]):
+        if not math.isfinite(th[i]):
+            return False
+    for i in range(th.shape[0]):
+        c = math.cos(th[i])
+        s = math.sin(th[i])
+        for j in range(a.shape[0]):
+            G[i, j, 0] = a[j, 0] * c - a[j, 1] * s
+            G[i, j, 1] = a[j, 0] * s + a[j, 1] * c
+            G[i, j, 2] = a[j, 2]
+        lin[i, 3] = -(g0[0] * c - g0[1] * s)
+        lin[i, 4] = -(g0[0] * s + g0[1] * c)
+        lin[i, 5] = -g0[2]
+    return True
+
+
+@njit(**_JIT)
 def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb, G, bx, ubox, paper, Usim, Xsim):
     """Load the starting point into ``(U, X, V)``; returns 0, ``S_NEED_PHASE1`` or ``S_INVALID_INPUT``.
 
@@ -508,9 +549,8 @@ def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb,
     inside, the caller runs phase I (``S_NEED_PHASE1``, with the tracked guess in ``U, X``).
     """
     n = U.shape[0]
-    for r in range(9):
-        if not (math.isfinite(x0[r]) and math.isfinite(w[r])):
-            return S_INVALID_INPUT
+    if not _finite_inputs(x0, w):
+        return S_INVALID_INPUT
     for i in range(n):
         for r in range(9):
             V[i, r] = 0.0  # Algorithm 1, line 5: η = 0
@@ -656,10 +696,9 @@ def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, mem, fmem, hove
     """
     paper = ipar[I_MODE] == MODE_PAPER
     if mem[M_PENDING] == 1:
-        for r in range(9):
-            if not (math.isfinite(x0[r]) and math.isfinite(w[r])):
-                out_i[O_STATUS] = S_INVALID_INPUT
-                return
+        if not _finite_inputs(x0, w):
+            out_i[O_STATUS] = S_INVALID_INPUT
+            return
         shift_guess(par[P_SHIFT], SU, SX, SX0, GU, GX, GX0)
         mem[M_PENDING] = 0
     code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, G, bx, ubox, paper,

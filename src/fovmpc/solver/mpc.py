@@ -98,12 +98,12 @@ class ControlResult:
 
 
 
-def _as_array(name: str, value: ArrayLike) -> F:
+def _as_array(name: str, value: ArrayLike, what: str = "9 numbers") -> F:
     """``value`` as a float64 array; anything that is not numbers is a ValueError naming ``name``."""
     try:
         return np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{name} must be an array of 9 numbers, got {value!r}") from None
+        raise ValueError(f"{name} must be an array of {what}, got {value!r}") from None
 
 class BarrierMPC:
     """Barrier MPC of the paper, Eq. (5)–(11), solved by Algorithm 1.
@@ -141,10 +141,22 @@ class BarrierMPC:
         # the objective's constant linear term per stage (kernels.evaluate): −∇φ at the reference for the
         # recentred barrier (inputs in columns 0–2, position errors in 3–5), zero for the paper's
         self._lin = np.zeros((n, 6))
+        self._g0 = np.zeros(3)  # the position part of ∇φ_x at the reference, camera frame (heading 0)
         if cfg.barrier == "recentred":
             g_x, g_u = recentring_gradient(self.f_x, self.b_x, self.f_u, self.b_u, cfg.mu_x, cfg.mu_u)
             self._lin[:, :3] = -g_u
             self._lin[:, 3:] = -g_x[POS]
+            self._g0[:] = g_x[POS]
+        # a moving camera (design.md §6): the fixed rows and linear term, restored when heading is None
+        self._a = np.ascontiguousarray(self.f_x[:, POS])
+        self._G0 = self._G.copy()
+        self._lin0 = self._lin.copy()
+        self._th = np.zeros(n)
+        self._rotated = False
+        # per-stage disturbance ω_i (N, 9): the kernels' w, filled per call; zeros for w=None
+        self._W = np.zeros((n, NX))
+        self._zero_W = np.zeros((n, NX))
+        self._w1 = self._zero_w = np.zeros(NX)  # phase I's view of w: (9,) when held, else the rows
         self._tightened = False
         self._per_stage = cfg.shift == "stage"
         self._par = np.zeros(kn.N_PAR)
@@ -169,7 +181,6 @@ class BarrierMPC:
         self._X = np.zeros((n, NX))
         self._V = np.zeros((n, NX))
         self._Xsim = np.zeros((n, NX))
-        self._zero_w = np.zeros(NX)
         self._u_out = np.zeros(NU)
         # controller memory: the guess, the stored solution it is shifted from, the stored plan,
         # (has_guess, has_plan, failed calls, pending shift) and the plan's age in model steps
@@ -242,6 +253,8 @@ class BarrierMPC:
         w: ArrayLike | None = None,
         elapsed: float | None = None,
         tighten: ArrayLike | None = None,
+        *,
+        heading: ArrayLike | None = None,
     ) -> ControlResult:
         """One closed-loop step: warm-started solve, restart mechanism, input to apply now.
 
@@ -261,8 +274,9 @@ class BarrierMPC:
         ----------
         x0 : array_like, shape (9,)
             Current error state.
-        w : array_like, shape (9,), optional
-            Disturbance ``ω`` held over the horizon (default zeros).
+        w : array_like, shape (9,) or (N, 9), optional
+            Disturbance: ``ω`` held over the horizon (9,), or ``ω_i`` per stage (N, 9) in
+            ``x_{i+1} = A x_i + B u_i + ω_i`` (default zeros).
         elapsed : float, optional
             Time since the previous call in s, ≥ 0 (default ``dT``: one stage per call; ignored with
             ``config.shift == "stage"``).
@@ -272,9 +286,13 @@ class BarrierMPC:
             ``d·‖F_x[j]‖`` (e.g. ``k·√(f_jᵀ P f_j)`` for an estimate with position covariance ``P``).
             ``None`` restores the nominal field of view. The recentred barrier keeps its linear term
             (recentred at the nominal faces).
+        heading : array_like, shape (N,), optional
+            Camera heading ``θ_i`` in rad at stage ``i`` (the time of ``x_{i+1}``): the field-of-view
+            rows become ``F_c R_z(θ_i)ᵀ`` (design.md §6). ``None``: the fixed field of view.
         """
         t0 = time.perf_counter()
         x0a, wa = self._inputs(x0, w)
+        self._set_heading(heading)
         if elapsed is None or self._per_stage:
             self._par[kn.P_SHIFT] = 1.0
         else:
@@ -312,7 +330,10 @@ class BarrierMPC:
         return ControlResult(self._u_out.copy(), res, reason is not FallbackReason.NONE, reason, age)
 
     # ------------------------------------------------------------------ one solve
-    def solve(self, x0: ArrayLike, w: ArrayLike | None = None, guess: Guess | None = None) -> SolveResult:
+    def solve(
+        self, x0: ArrayLike, w: ArrayLike | None = None, guess: Guess | None = None, *,
+        heading: ArrayLike | None = None,
+    ) -> SolveResult:
         """One call of Algorithm 1 from ``guess`` (default: the cold guess).
 
         With ``line_search="paper"`` the guess is used exactly as given. With ``"feasible"``, the
@@ -326,12 +347,15 @@ class BarrierMPC:
         ----------
         x0 : array_like, shape (9,)
             Current error state.
-        w : array_like, shape (9,), optional
-            Disturbance ``ω`` held over the horizon.
+        w : array_like, shape (9,) or (N, 9), optional
+            Disturbance: ``ω`` held over the horizon (9,), or ``ω_i`` per stage (N, 9).
         guess : Guess, optional
+        heading : array_like, shape (N,), optional
+            Camera heading ``θ_i`` in rad per stage (see :meth:`control`); ``None``: the fixed field of view.
         """
         t0 = time.perf_counter()
         x0a, wa = self._inputs(x0, w)
+        self._set_heading(heading)
         U, X, V = self._U, self._X, self._V
         if guess is not None and (np.shape(guess.inputs) != U.shape or np.shape(guess.states) != X.shape):
             raise ValueError(
@@ -366,16 +390,36 @@ class BarrierMPC:
         self._tightened = True
 
     def _inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
-        """Shape checks only; finiteness is checked inside the kernel (no extra pass)."""
+        """Shape checks only; finiteness is checked inside the kernel (no extra pass). Returns ``x0`` and
+        the per-stage disturbance (N, 9): a preallocated buffer filled from ``w`` (zeros for None)."""
         x0a = x0 if type(x0) is np.ndarray and x0.dtype == np.float64 else _as_array("x0", x0)
         if x0a.shape != (NX,):
             raise ValueError(f"x0 must have shape (9,), got shape {x0a.shape}")
         if w is None:
-            return x0a, self._zero_w
+            self._w1 = self._zero_w
+            return x0a, self._zero_W
         wa = w if type(w) is np.ndarray and w.dtype == np.float64 else _as_array("w", w)
-        if wa.shape != (NX,):
-            raise ValueError(f"w must have shape (9,), got shape {wa.shape}")
-        return x0a, wa
+        if wa.shape != (NX,) and wa.shape != self._W.shape:
+            raise ValueError(f"w must have shape (9,) or ({self.N}, 9), got shape {wa.shape}")
+        self._W[:] = wa  # a (9,) w is broadcast to every stage: no allocation
+        self._w1 = wa if wa.ndim == 1 else self._W
+        return x0a, self._W
+
+    def _set_heading(self, heading: ArrayLike | None) -> None:
+        """Rotate the field-of-view rows (and the recentring term) to ``heading`` (N,) in place; ``None``
+        restores the fixed rows (a copy only if a heading was set before)."""
+        if heading is None:
+            if self._rotated:
+                self._G[:] = self._G0
+                self._lin[:] = self._lin0
+                self._rotated = False
+            return
+        th = heading if type(heading) is np.ndarray and heading.dtype == np.float64 else _as_array("heading", heading, "angles")
+        if th.shape != self._th.shape:
+            raise ValueError(f"heading must have shape ({self.N},), got shape {th.shape}")
+        if not self._k.set_heading(self._a, self._g0, th, self._G, self._lin):
+            raise ValueError(f"heading must be finite, got {th.tolist()!r}")
+        self._rotated = True
 
     @staticmethod
     def _raise_invalid(x0: F, w: F) -> None:
@@ -392,7 +436,7 @@ class BarrierMPC:
         and ``U, X`` hold the least violating trajectory (the recovery plan) if the LP was solved,
         else the tracked guess; ``self._recovery_ok`` says which.
         """
-        feasible, solved = self._phase1.solve(x0, w, self._U, self._bx)
+        feasible, solved = self._phase1.solve(x0, self._w1, self._U, self._bx, self._G if self._rotated else None)
         self._recovery_ok = solved and not feasible
         if solved:
             self._k.simulate(x0, w, self._U, self._dyn, self._X)
@@ -483,6 +527,7 @@ class _PhaseOne:
     maximise t  s.t.  a_jᵀ p_{i+1}(U) + ‖a_j‖ t ≤ c_j,  u_lo + t ≤ u_i ≤ u_hi − t,  u_lo ≤ u_i ≤ u_hi,
     t ≤ t_max, with the states eliminated through the dynamics. A strictly feasible trajectory exists
     iff t* > 0; when t* ≤ 0 the solution is the trajectory whose worst violation is smallest.
+    The rows ``a_j`` may differ per stage (a turning camera) and the disturbance may be per stage.
     """
 
     def __init__(self, model: DiscreteModel, n: int, g: F, b: F, u_lo: F, u_hi: F) -> None:
@@ -503,10 +548,16 @@ class _PhaseOne:
             acc = acc + Apow[i]
             Sw.append(acc[POS].copy())
         self.Sw = np.stack(Sw)  # (n, 3, 9)
+        # per-stage disturbance: p_{i+1} gets Σ_{k ≤ i} A^{i−k}[POS] ω_k
+        self.Swk = np.zeros((n, 3, n * NX))
+        for i in range(n):
+            for k in range(i + 1):
+                self.Swk[i, :, NX * k : NX * (k + 1)] = Apow[i - k][POS]
         Su = np.zeros((n, 3, n * NU))
         for i in range(n):
             for k in range(i + 1):
                 Su[i, :, NU * k : NU * (k + 1)] = (Apow[i - k] @ B)[POS]
+        self.Su = Su
         m = g.shape[0]
         norms = np.linalg.norm(g, axis=1)
         rows_x = np.einsum("jp,ipv->ijv", g, Su).reshape(n * m, n * NU)
@@ -515,6 +566,7 @@ class _PhaseOne:
         ones = np.ones((n * NU, 1))
         a_u = np.vstack([np.hstack([eye, ones]), np.hstack([-eye, ones])])
         self.A_ub = np.vstack([a_x, a_u])
+        self._a_u = a_u
         self._g, self._b, self._m = g, b, m
         self._bu = np.concatenate([np.tile(u_hi, n), -np.tile(u_lo, n)])
         self._t_max = 0.25 * float(width.min())
@@ -525,10 +577,12 @@ class _PhaseOne:
         self._c[-1] = -1.0
         _warm_up_linprog()
 
-    def solve(self, x0: F, w: F, U: F, bx: F | None = None) -> tuple[bool, bool]:
+    def solve(self, x0: F, w: F, U: F, bx: F | None = None, G: F | None = None) -> tuple[bool, bool]:
         """The most interior inputs, or, when there are none, the least violating.
 
-        ``bx`` (N, m): the right-hand sides per stage (default: the nominal ``b``).
+        ``w``: the disturbance held over the horizon (9,) or per stage (N, 9). ``bx`` (N, m): the
+        right-hand sides per stage (default: the nominal ``b``). ``G`` (N, m, 3): the field-of-view rows
+        per stage (a turning camera; default: the fixed rows, whose constraint matrix is built once).
 
         Writes the LP's inputs into ``U`` (N, 3) whenever the LP is solved, and returns
         ``(strictly_feasible, solved)``. The inputs always respect their bounds; when no strictly
@@ -538,11 +592,18 @@ class _PhaseOne:
         from scipy.optimize import linprog
 
         n, m = self.n, self._m
-        p_free = self.Sx @ x0 + self.Sw @ w  # (n, 3)
+        p_free = self.Sx @ x0 + (self.Sw @ w if w.ndim == 1 else self.Swk @ w.reshape(-1))  # (n, 3)
         b = self._b[None, :] if bx is None else bx
-        b_x = (b - p_free @ self._g.T).reshape(n * m)
+        if G is None:
+            a_ub = self.A_ub
+            b_x = (b - p_free @ self._g.T).reshape(n * m)
+        else:
+            rows_x = np.einsum("ijp,ipv->ijv", G, self.Su).reshape(n * m, n * NU)
+            norms = np.linalg.norm(G, axis=2).reshape(n * m, 1)
+            a_ub = np.vstack([np.hstack([rows_x, norms]), self._a_u])
+            b_x = (b - np.einsum("ijp,ip->ij", G, p_free)).reshape(n * m)
         b_ub = np.concatenate([b_x, self._bu])
-        sol = linprog(self._c, A_ub=self.A_ub, b_ub=b_ub, bounds=self._bounds, method="highs")
+        sol = linprog(self._c, A_ub=a_ub, b_ub=b_ub, bounds=self._bounds, method="highs")
         if sol.status != 0 or sol.x is None:
             return False, False
         U[:] = sol.x[:-1].reshape(n, NU)

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..config import MPCConfig
-from ..constraints import fov_constraints, input_constraints, recentring_gradient
+from ..constraints import fov_constraints, input_constraints, moving_fov_rows, recentring_gradient
 from ..model import discrete_model
 
 __all__ = ["CLARABEL_TIGHT", "solve_barrier_cvxpy"]
@@ -38,22 +38,27 @@ def solve_barrier_cvxpy(
     x0: ArrayLike,
     w: ArrayLike | None = None,
     tighten: ArrayLike | None = None,
+    heading: ArrayLike | None = None,
     **clarabel: float,
 ) -> tuple[F, F, str]:
     """Minimise the barrier objective of Eq. (5) with cvxpy + Clarabel.
 
     With ``config.barrier == "recentred"`` the objective has the recentring term ``−∇φ(0)ᵀz`` per stage
-    (the barriers' gradient at the reference, on the nominal faces).
+    (the barriers' gradient at the reference, on the nominal faces; with ``heading``, at stage ``i``'s
+    reference on its rotated faces).
 
     Parameters
     ----------
     config : MPCConfig
     x0 : array_like, shape (9,)
         Initial error state.
-    w : array_like, shape (9,), optional
-        Disturbance held over the horizon.
+    w : array_like, shape (9,) or (N, 9), optional
+        Disturbance held over the horizon, or ``ω_i`` per stage.
     tighten : array_like, shape (m,), optional
         Subtracted from ``b_x`` (as :meth:`fovmpc.BarrierMPC.control`).
+    heading : array_like, shape (N,), optional
+        Camera heading per stage in rad: stage ``i``'s field-of-view rows are
+        :func:`fovmpc.constraints.moving_fov_rows` (design.md §6); default the fixed rows.
     **clarabel
         Overrides of :data:`CLARABEL_TIGHT`.
 
@@ -71,10 +76,19 @@ def solve_barrier_cvxpy(
     f_u, b_u = input_constraints(config.u_min, config.u_max)
     n = config.horizon
     x0a = np.asarray(x0, dtype=float)
-    wa = np.zeros(9) if w is None else np.asarray(w, dtype=float)
-    g_x, g_u = np.zeros(9), np.zeros(3)
+    wa = np.broadcast_to(np.zeros(9) if w is None else np.asarray(w, dtype=float), (n, 9))
+    # per-stage rows: the fixed F_x, or F_c R_z(θ_i)ᵀ on the positions
+    if heading is None:
+        fs = np.repeat(f_x[None], n, axis=0)
+    else:
+        G, _ = moving_fov_rows(config.fov, config.reference, heading)
+        fs = np.zeros((n, f_x.shape[0], 9))
+        fs[:, :, [0, 3, 6]] = G
+    g_u = np.zeros(3)
+    g_xs = np.zeros((n, 9))
     if config.barrier == "recentred":
-        g_x, g_u = recentring_gradient(f_x, b_x, f_u, b_u, config.mu_x, config.mu_u)
+        _, g_u = recentring_gradient(f_x, b_x, f_u, b_u, config.mu_x, config.mu_u)
+        g_xs = config.mu_x * np.einsum("ijk,j->ik", fs, 1.0 / b_x)
     if tighten is not None:
         b_x = b_x - np.asarray(tighten, dtype=float)
     U = cp.Variable((n, 3))
@@ -83,9 +97,9 @@ def solve_barrier_cvxpy(
     obj = 0
     for i in range(n):
         xp = x0a if i == 0 else X[i - 1]
-        cons.append(X[i] == model.A @ xp + model.B @ U[i] + wa)
-        obj += cp.quad_form(X[i], config.Q) + cp.quad_form(U[i], config.R) - g_x @ X[i] - g_u @ U[i]
-        obj += -config.mu_x * cp.sum(cp.log(b_x - f_x @ X[i]))
+        cons.append(X[i] == model.A @ xp + model.B @ U[i] + wa[i])
+        obj += cp.quad_form(X[i], config.Q) + cp.quad_form(U[i], config.R) - g_xs[i] @ X[i] - g_u @ U[i]
+        obj += -config.mu_x * cp.sum(cp.log(b_x - fs[i] @ X[i]))
         obj += -config.mu_u * cp.sum(cp.log(b_u - f_u @ U[i]))
     prob = cp.Problem(cp.Minimize(obj), cons)
     status = "not_solved"

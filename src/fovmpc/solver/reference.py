@@ -11,11 +11,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ..constraints import rotate_rows
 from . import kernels as kn
 
 __all__ = [
     "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
-    "simulate", "strictly_inside", "track",
+    "set_heading", "simulate", "strictly_inside", "track",
 ]
 
 F = NDArray[np.float64]
@@ -92,6 +93,16 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
         dV[i] = dv
 
 
+def set_heading(a: F, g0: F, th: F, G: F, lin: F) -> bool:
+    """Twin of :func:`fovmpc.solver.kernels.set_heading`: the rows of
+    :func:`fovmpc.constraints.rotate_rows`, and ``lin[:, 3:] = −R_z(θ_i) g0``."""
+    if not np.isfinite(th).all():
+        return False
+    rotate_rows(a, th, out=G)
+    lin[:, 3:] = -rotate_rows(g0[None, :], th)[:, 0, :]
+    return True
+
+
 def strictly_inside(U: F, X: F, G: F, bx: F, ubox: F) -> bool:
     """Twin of :func:`fovmpc.solver.kernels.strictly_inside`."""
     s = bx - np.einsum("ijk,ik->ij", G, X[:, [0, 3, 6]])
@@ -103,7 +114,7 @@ def simulate(x0: F, w: F, U: F, dyn: F, X: F) -> None:
     A, B = _dense(dyn)
     x = x0
     for i in range(U.shape[0]):
-        x = A @ x + B @ U[i] + w
+        x = A @ x + B @ U[i] + w[i]
         X[i] = x
 
 
@@ -181,7 +192,7 @@ def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo) -> None:
         d = x - ref
         u = u - Kfb @ np.where(np.isfinite(d), d, 0.0)
         Uo[i] = np.clip(u, uin[0], uin[1])
-        x = A @ x + B @ Uo[i] + w
+        x = A @ x + B @ Uo[i] + w[i]
         Xo[i] = x
 
 
