@@ -30,6 +30,7 @@ TINY = BenchSizes(
     mc_steps=100,
     mc_episode=50,
     profile_steps=30,
+    time_varying_steps=30,
     warmup=3,
 )
 
@@ -44,7 +45,7 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert paths["png"].stat().st_size > 10_000
     data = json.loads(paths["json"].read_text(encoding="utf-8"))
     for key in ("machine", "settings", "closed_loop", "ratios", "scaling", "fixed_iteration", "monte_carlo",
-                "accuracy", "profile", "targets", "samples_us"):
+                "accuracy", "profile", "time_varying", "targets", "samples_us"):
         assert key in data, key
     for name in ("ours", "osqp", "daqp", "clarabel", "ours_cold", "osqp_cold"):
         stats = data["closed_loop"][name]
@@ -63,6 +64,10 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert set(data["ratios"]) >= {"median_ours_over_osqp", "p99_ours_over_osqp"}
     assert len(data["samples_us"]["ours"]) == TINY.steps
     assert "OSQP" in format_table(bench_result)
+    tv = data["time_varying"]
+    assert tv["moving"]["n"] == TINY.time_varying_steps and tv["static_rows_same_inputs"]
+    assert tv["moving_fallbacks"] == 0 and tv["moving_last_plan_min_slack"] > 0.0
+    assert "time-varying" in format_table(bench_result)
 
 
 def test_answers_agree(bench_result: dict) -> None:

@@ -172,6 +172,12 @@ def format_table(result: dict[str, Any]) -> str:
     if pr and "error" not in pr:
         lines.append(f"profile: control {pr['control_median_us']:.1f} µs = newton kernel "
                      f"{pr['newton_kernel_median_us']:.1f} µs + Python path {pr['python_path_median_us']:.1f} µs")
+    tv = result.get("time_varying")
+    if tv:
+        lines.append(f"time-varying: static {tv['static']['median_us']:.1f} µs, static with (N, 9) w "
+                     f"{tv['static_rows']['median_us']:.1f} µs, turning {tv['rate_rad_s']:g} rad/s + "
+                     f"{tv['accel_m_s2']:g} m/s² {tv['moving']['median_us']:.1f} µs (median; "
+                     f"×{tv['median_moving_over_static']:.2f} of static)")
     acc = result.get("accuracy")
     if acc:
         lines.append(f"max |u_ours − u_reference(numpy)| = {acc['max_abs_u_ours_minus_reference']:.2e} "

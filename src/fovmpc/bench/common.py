@@ -66,6 +66,8 @@ class BenchSizes:
         Steps per Monte Carlo episode (a fresh random initial state each).
     profile_steps : int
         Steps of the profile section.
+    time_varying_steps : int
+        Steps of the time-varying section (each of its three controllers).
     warmup : int
         Untimed calls before each timed section.
     """
@@ -80,6 +82,7 @@ class BenchSizes:
     mc_steps: int = 10000
     mc_episode: int = 500
     profile_steps: int = 1000
+    time_varying_steps: int = 1000
     warmup: int = 30
 
     @classmethod
@@ -87,7 +90,7 @@ class BenchSizes:
         """A fast run (a few seconds of measurement) for smoke tests and CI."""
         return cls(
             steps=steps, scaling_steps=100, fixed_iterations=(1, 2, 4), fixed_steps=200, clarabel_calls=5,
-            mc_steps=1000, mc_episode=250, profile_steps=200, warmup=10,
+            mc_steps=1000, mc_episode=250, profile_steps=200, time_varying_steps=200, warmup=10,
         )
 
 

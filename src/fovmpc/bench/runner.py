@@ -11,6 +11,8 @@ Sections (all times per call, from ``perf_counter_ns`` around the call):
 - ``accuracy``: our numba closed loop against the NumPy-backend reference (must agree to 1e-8); each
   peer's first input against ours and against each other.
 - ``profile``: where our time goes (Python call path against the numba kernel).
+- ``time_varying``: a turning camera and an accelerating reference (per-stage ``w`` and ``heading``)
+  against the static call, interleaved.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from .monte_carlo import monte_carlo_section
 from .profile import profile_section
 from .qp import OSQP_SETTINGS
 from .scaling import scaling_section
+from .time_varying import time_varying_section
 
 __all__ = ["run_bench", "to_json"]
 
@@ -42,7 +45,9 @@ def run_bench(
     config: MPCConfig | None = None,
     seed: int = 0,
     log: Any = None,
-    sections: Sequence[str] = ("closed_loop", "accuracy", "scaling", "fixed_iteration", "monte_carlo", "profile"),
+    sections: Sequence[str] = (
+        "closed_loop", "accuracy", "scaling", "fixed_iteration", "monte_carlo", "profile", "time_varying",
+    ),
 ) -> dict[str, Any]:
     """Run the benchmark in this process and return the ``bench.json`` content (with raw samples).
 
@@ -121,6 +126,8 @@ def run_bench(
                 result["profile"] = profile_section(config, sizes, rec, log)
             except Exception as exc:  # private solver internals may change under the lead's work
                 result["profile"] = {"error": f"{type(exc).__name__}: {exc}"}
+        if "time_varying" in sections:
+            result["time_varying"] = time_varying_section(config, sizes, rec, log)
         sc = result.get("scaling", {})
         t_ratio = sc.get("ours_t100_over_t10")
         result["targets"] = {
