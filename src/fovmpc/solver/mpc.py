@@ -292,7 +292,8 @@ class BarrierMPC:
         """
         t0 = time.perf_counter()
         x0a, wa = self._inputs(x0, w)
-        self._set_heading(heading)
+        if heading is not None or self._rotated:
+            self._set_heading(heading)
         if elapsed is None or self._per_stage:
             self._par[kn.P_SHIFT] = 1.0
         else:
@@ -355,7 +356,8 @@ class BarrierMPC:
         """
         t0 = time.perf_counter()
         x0a, wa = self._inputs(x0, w)
-        self._set_heading(heading)
+        if heading is not None or self._rotated:
+            self._set_heading(heading)
         U, X, V = self._U, self._X, self._V
         if guess is not None and (np.shape(guess.inputs) != U.shape or np.shape(guess.states) != X.shape):
             raise ValueError(
