@@ -44,6 +44,7 @@ def test_each_predictor_flies_the_moving_view(turn_logs: dict[str, RunLog]) -> N
         assert np.linalg.norm(log.robot_position[-1] - log.robot_position[0]) > 2.0
         # lateral margin agrees with the camera-frame positions
         c = camera_frame_positions(log)
+        np.testing.assert_allclose(log.in_camera_frame(), c, atol=1e-12)
         assert np.all(np.abs(c[:, 0]) < 0.2 * c[:, 2])
     rms = {p: turn_logs[p].summary()["tracking_rms_m"] for p in turn_logs}
     assert rms["plan"] < rms["static"] and rms["odometry"] < rms["static"]  # prediction helps on the start-up

@@ -52,8 +52,9 @@ def run(args: argparse.Namespace) -> int:
         plots.path_3d(np.vstack([log.true_position]), sc.mpc.fov, out / "path.png", f"{sc.name}: path")
         plots.barrier_history(log.time, log.barrier, out / "barrier.png")
     else:
-        est = log.estimate_position if sc.controller.use_estimator else None
-        plots.position_history(log.time, log.true_position, sc.mpc.fov, log.barrier, out / "history.png",
+        est = log.in_camera_frame(log.estimate_position) if sc.controller.use_estimator else None
+        # in the camera frame (a driving robot's moving view; the world frame when the robot stands still)
+        plots.position_history(log.time, log.in_camera_frame(), sc.mpc.fov, log.barrier, out / "history.png",
                                f"{sc.name}: positions and barrier", estimates=est, events=log.events)
     print(f"fovmpc run: {sc.name} ({sc.plant} plant), {summary['steps']} steps")
     print(f"  steps outside the field of view: {summary['violation_steps']}    smallest margin: "

@@ -307,15 +307,21 @@ class RunLog:
         }
         return out
 
+    def in_camera_frame(self, position: F | None = None) -> F:
+        """m, (K, 3): world positions per step (default ``true_position``) seen from the camera at that step,
+        ``R_z(θ)ᵀ (p − p_c)`` (robot runs: ``camera_position``, ``camera_heading``); unchanged without a robot
+        (the camera at the origin)."""
+        p = np.asarray(self.true_position if position is None else position, dtype=float)
+        if self.camera_position is None or self.camera_heading is None:
+            return p
+        d = p - self.camera_position
+        c, s = np.cos(self.camera_heading), np.sin(self.camera_heading)
+        return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]])
+
     def lateral_margin(self) -> F:
         """m, per step (K,): the signed distance of ``true_position`` to the nearest of the four side faces of the
-        field of view, in the camera frame of that step (robot runs: ``camera_position``, ``camera_heading``;
-        otherwise the camera at the origin). Positive inside."""
-        p = np.asarray(self.true_position, dtype=float)
-        if self.camera_position is not None and self.camera_heading is not None:
-            d = p - self.camera_position
-            c, s = np.cos(self.camera_heading), np.sin(self.camera_heading)
-            p = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]])  # R_z(θ)ᵀ d
+        field of view, in the camera frame of that step (:meth:`in_camera_frame`). Positive inside."""
+        p = self.in_camera_frame()
         f = self.info.fov
         mx = (f.tan_half_x * p[:, 2] - np.abs(p[:, 0])) / np.hypot(1.0, f.tan_half_x)
         my = (f.tan_half_y * p[:, 2] - np.abs(p[:, 1])) / np.hypot(1.0, f.tan_half_y)
