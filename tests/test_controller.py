@@ -112,6 +112,7 @@ def test_config_from_mapping_nested_and_round_trip() -> None:
         ({"rate_hz": -1.0}, "ControllerConfig.rate_hz"),
         ({"fix_timeout_s": 0.0}, "ControllerConfig.fix_timeout_s"),
         ({"use_estimator": "yes"}, "ControllerConfig.use_estimator"),
+        ({"offset_free": 1}, "ControllerConfig.offset_free"),
         ({"disturbance_time_constant": -0.1}, "ControllerConfig.disturbance_time_constant"),
         ({"yaw_des": float("nan")}, "ControllerConfig.yaw_des"),
         ({"mpc": 3}, "controller.mpc must be a table"),
@@ -314,6 +315,23 @@ def test_disturbance_compensation_recovers_a_constant_push() -> None:
     np.testing.assert_allclose(outs[-1].disturbance, ctrl.mpc.model.B @ ctrl.disturbance.acceleration)
     assert all(cfg.mpc.fov.contains(o.position_estimate) for o in outs)
     assert cfg.mpc.fov.contains(truth.p)
+
+
+@pytest.mark.parametrize("offset_free", [True, False])
+def test_offset_free_holds_the_reference_against_a_steady_push(offset_free: bool) -> None:
+    """The input cost centred on ``−d̂`` leaves no offset from a steady push; centred on 0 it does."""
+    rng = np.random.default_rng(29)
+    cfg = ControllerConfig(disturbance_compensation=True, offset_free=offset_free)
+    ctrl, truth = start(cfg, rng, p0=cfg.mpc.reference, v0=(0.0, 0.0, 0.0))
+    truth.push = np.array([0.8, -0.4, 0.0])
+    run(ctrl, truth, 4.0, rng, fix_std=0.01)
+    outs = run(ctrl, truth, 2.0, rng, fix_std=0.01, t0=4.0)
+    offset = np.mean([o.position_estimate for o in outs], axis=0) - cfg.mpc.reference
+    if offset_free:
+        assert np.linalg.norm(offset) < 0.03
+        np.testing.assert_allclose(np.mean([o.u for o in outs], axis=0), -truth.push, atol=0.05)
+    else:
+        assert offset[0] > 0.2 and offset[1] < -0.1  # downwind, until the slow integral removes it
 
 
 def test_without_imu_the_applied_input_drives_the_prediction() -> None:

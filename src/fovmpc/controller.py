@@ -85,6 +85,13 @@ class ControllerConfig:
     kalman : KalmanConfig
     disturbance_compensation : bool
         Pass the Eq. (8) estimate ω to the MPC (it is computed and reported either way).
+    offset_free : bool
+        With ``disturbance_compensation``: centre the MPC's input cost (and the recentred input barrier) on
+        the steady-state input that holds the reference against the estimate, ``u_ref = −d̂``
+        (``BarrierMPC.control(…, u_ref=…)``), so that a steady disturbance leaves no offset (offset-free
+        MPC, Muske & Badgwell 2002). ``False``: the cost penalises ``u`` itself, and a steady disturbance
+        ``d`` leaves the offset where that penalty balances the state weight (0.6 m in a 2 m/s wind on
+        RotorPy, ``docs/flying.md``) until the slow integral removes it; the paper's Fig. 5 pins this.
     disturbance_time_constant : float or None
         Low-pass time constant of the disturbance estimate in s (``None``: raw Eq. (8)). Default 0.2 s:
         two model steps, enough to average the IMU noise of 100 Hz samples by ~6×.
@@ -122,6 +129,7 @@ class ControllerConfig:
     use_estimator: bool = True
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     disturbance_compensation: bool = False
+    offset_free: bool = True
     disturbance_time_constant: float | None = 0.2
     attitude: AttitudeLimits | None = None
     yaw_des: float = 0.0
@@ -152,6 +160,7 @@ class ControllerConfig:
             "disturbance_compensation",
             boolean("ControllerConfig.disturbance_compensation", self.disturbance_compensation),
         )
+        s(self, "offset_free", boolean("ControllerConfig.offset_free", self.offset_free))
         if self.disturbance_time_constant is not None:
             s(
                 self,
@@ -448,7 +457,11 @@ class Controller:
                 if regime is Regime.PREDICTING and cfg.use_estimator and cfg.tighten_k > 0.0:
                     tighten = cfg.tighten_k * self.kf.position_std_along(self._normals)
                     shrink = float(np.max(tighten / self._normal_len))
-                control = self.mpc.control(x, omega if cfg.disturbance_compensation else None, dt, tighten)
+                if cfg.disturbance_compensation:
+                    u_ref = -self.disturbance.acceleration if cfg.offset_free else None
+                    control = self.mpc.control(x, omega, dt, tighten, u_ref=u_ref)
+                else:
+                    control = self.mpc.control(x, None, dt, tighten)
                 u = control.u
                 if regime is Regime.PREDICTING and control.solve.status is SolveStatus.INFEASIBLE:
                     regime = Regime.BRAKING  # the shrunken field of view can no longer hold the vehicle

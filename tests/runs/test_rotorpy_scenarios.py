@@ -153,9 +153,12 @@ def test_gusts_first_second_matches_the_baseline() -> None:
     """The first second of ``rotorpy_gusts.toml`` (Dryden gusts on a 2 m/s wind, Kalman filter) is the one the
     code before the world/run-record change flew, to 1e-9 (``fixtures/rotorpy_gusts_first_1s.json``: the first
     100 steps of its ``fovmpc run`` log), with that code's controller settings: the paper's barrier and the
-    per-call warm-start shift (issue 12 made the recentred barrier and the time-based shift the defaults)."""
+    per-call warm-start shift, the paper-regime weights and the input cost on u itself (issue 12 made the
+    recentred barrier, the time-based shift, the stiffer Q and the offset-free input target the defaults)."""
     ref = json.loads((Path(__file__).parent / "fixtures" / "rotorpy_gusts_first_1s.json").read_text())
-    old = {"duration": 1.0, "controller": {"mpc": {"barrier": "paper", "shift": "stage"}}}
+    paper_q = [1.0, 1.0, 0.1] * 3  # MPCConfig's default (the file sets the flight weights)
+    mpc = {"barrier": "paper", "shift": "stage", "Q": paper_q}
+    old = {"duration": 1.0, "controller": {"offset_free": False, "mpc": mpc}}
     log = run_scenario(load_scenario(SCENARIO_DIR / "rotorpy_gusts.toml", old))
     np.testing.assert_allclose(log.margin_m, ref["margin_m"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(log.true_position, ref["true_position"], rtol=0, atol=1e-9)

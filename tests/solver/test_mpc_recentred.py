@@ -59,3 +59,35 @@ def test_bad_barrier_is_rejected() -> None:
         MPCConfig(barrier="centred")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="recentring needs the reference strictly inside"):
         recentring_gradient(np.eye(3), np.array([1.0, 0.0, 1.0]), np.eye(3), np.ones(3), 1.0, 1.0)
+
+
+def test_input_target_makes_the_reference_the_optimum_under_a_steady_disturbance() -> None:
+    """With ``w = B_d d`` and ``u_ref = −d`` the plan holds the reference exactly (offset-free); without
+    the target the optimum leaves the reference downwind; ``u_ref=None`` restores the plain cost."""
+    cfg = MPCConfig()
+    mpc = BarrierMPC(cfg)
+    d = np.array([0.8, -0.4, -0.9])
+    w = mpc.model.B @ d
+    x0 = np.zeros(9)
+    res = mpc.control(x0, w, u_ref=-d).solve
+    assert res.status is SolveStatus.SOLVED
+    np.testing.assert_allclose(res.inputs, np.tile(-d, (cfg.horizon, 1)), atol=1e-9)
+    np.testing.assert_allclose(res.states, 0.0, atol=1e-9)
+    mpc.reset()
+    plain = mpc.control(x0, w).solve
+    assert plain.status is SolveStatus.SOLVED
+    # R on u itself: the plan lets the disturbance push it (along +x for d_x > 0)
+    assert plain.states[-1, 0] > 0.05
+    np.testing.assert_array_equal(mpc._lin, BarrierMPC(cfg)._lin)
+
+
+def test_input_target_is_clipped_and_validated() -> None:
+    cfg = MPCConfig()
+    mpc = BarrierMPC(cfg)
+    res = mpc.control(np.zeros(9), u_ref=[100.0, -100.0, 0.0])
+    assert res.solve.status is SolveStatus.SOLVED
+    assert np.all(res.u <= cfg.u_max) and np.all(res.u >= cfg.u_min)
+    with pytest.raises(ValueError, match="u_ref"):
+        mpc.control(np.zeros(9), u_ref=[np.nan, 0.0, 0.0])
+    with pytest.raises(ValueError, match="u_ref"):
+        mpc.control(np.zeros(9), u_ref=[0.0, 0.0])

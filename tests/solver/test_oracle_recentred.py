@@ -45,3 +45,23 @@ def test_tightened_faces_agree_with_clarabel() -> None:
         np.testing.assert_allclose(res.states, X, atol=1e-6, rtol=0)
         slack = mpc.b_x - tighten - res.states @ mpc.f_x.T
         assert slack.min() > 0.0
+
+
+@pytest.mark.parametrize("barrier", ["recentred", "paper"])
+def test_input_target_agrees_with_clarabel(barrier: str) -> None:
+    """``control(…, u_ref=r)``: cost ``(u − r)ᵀR(u − r)``, the recentred input barrier flat at ``r``."""
+    cfg = MPCConfig(barrier=barrier)
+    rng = np.random.default_rng(1220 + (barrier == "paper"))
+    mpc = BarrierMPC(cfg)
+    for _ in range(3):
+        x0 = random_state(cfg, rng)
+        x0[[0, 3, 6]] *= 0.5
+        u_ref = rng.uniform(-1.5, 1.5, 3)
+        w = mpc.model.B @ -u_ref
+        mpc.reset()
+        res = mpc.control(x0, w, u_ref=u_ref).solve
+        assert res.status is SolveStatus.SOLVED
+        U, X, status = solve_barrier_cvxpy(cfg, x0, w, u_ref=u_ref)
+        assert status == "optimal"
+        np.testing.assert_allclose(res.inputs, U, atol=1e-6, rtol=0)
+        np.testing.assert_allclose(res.states, X, atol=1e-6, rtol=0)

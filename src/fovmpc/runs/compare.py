@@ -16,6 +16,7 @@ the controller setting differs. The numbers are the ones issue 12 asks about:
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -24,7 +25,7 @@ from numpy.typing import NDArray
 from .loop import RunLog, run_scenario
 from .scenario import Scenario
 
-__all__ = ["away_from_pushes", "compare_barriers", "compare_laws", "run_metrics"]
+__all__ = ["BARRIERS", "away_from_pushes", "compare_barriers", "compare_laws", "run_metrics", "with_barrier"]
 
 #: s after a push's release (or an impulse) left out of the tracking numbers.
 SETTLE_S = 3.0
@@ -88,17 +89,45 @@ def compare_laws(sc: Scenario, seed: int | None = None, settle_s: float = SETTLE
     return out
 
 
-def compare_barriers(sc: Scenario, seed: int | None = None, settle_s: float = SETTLE_S) -> dict[str, Any]:
+BARRIERS: tuple[str, str] = ("paper", "recentred")
+
+
+def with_barrier(sc: Scenario, barrier: str) -> Scenario:
+    """``sc`` with ``controller.mpc.barrier`` set to ``barrier`` (everything else as it is)."""
+    return _with_controller(sc, barrier=barrier)
+
+
+def compare_barriers(
+    sc: Scenario,
+    seed: int | None = None,
+    settle_s: float = SETTLE_S,
+    logs: Mapping[str, RunLog] | None = None,
+) -> dict[str, Any]:
     """``sc`` flown with ``barrier="paper"`` and with ``barrier="recentred"``, same seed.
+
+    Parameters
+    ----------
+    sc : Scenario
+    seed : int, optional
+        Default: the scenario's.
+    settle_s : float
+        s after each push left out of the tracking numbers.
+    logs : mapping, optional
+        Runs already flown, by barrier (``{"paper": log}``, e.g. the reproduction's own run of a scenario
+        that pins ``barrier = "paper"``): used instead of flying that arm again.
 
     Returns
     -------
     dict
-        ``{"paper": metrics, "recentred": metrics}`` (see :func:`run_metrics`), for ``fovmpc repro`` to
-        report side by side (Fig. 4's climb ``z_rise_m``, ``position_rms_m``, ``integral_max_abs``).
+        ``{"scenario": name, "paper": metrics, "recentred": metrics}`` (see :func:`run_metrics`), what
+        ``fovmpc repro`` reports side by side (Fig. 4's climb ``z_rise_m``, ``position_rms_m``,
+        ``integral_max_abs``).
     """
     out: dict[str, Any] = {"scenario": sc.name}
-    for barrier in ("paper", "recentred"):
-        run = _with_controller(sc, barrier=barrier)
-        out[barrier] = run_metrics(run_scenario(run, seed=seed), run, settle_s)
+    for barrier in BARRIERS:
+        run = with_barrier(sc, barrier)
+        log = logs.get(barrier) if logs is not None else None
+        if log is None:
+            log = run_scenario(run, seed=seed)
+        out[barrier] = run_metrics(log, run, settle_s)
     return out

@@ -201,6 +201,8 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
         for n in s["notes"]:
             L.append(f"- {n}")
     L.append("")
+    if s.get("barriers"):
+        L.extend(_barrier_table(s["barriers"]))
     L.append("## Runs\n")
     for key, sc in scenarios.items():
         L.append(f"- `{key}`: scenario `{sc.name}` ({sc.plant} plant, {sc.duration:g} s, seed {sc.seed}): {sc.description}")
@@ -208,6 +210,29 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
 
     atomic_write_text(path, "\n".join(L) + "\n")
     return path
+
+
+def _barrier_table(barriers: dict[str, Any]) -> list[str]:
+    """Markdown lines: the paper's barrier and the recentred one side by side, per run."""
+    L = [
+        "## Both barriers\n",
+        "The same runs (same seed) with the paper's barrier (Eq. (7), what the claims above use) and the "
+        "recentred one (Wills & Heath 2004; the library's default). RMS and offset away from the pushes; "
+        "the climb is the rise in the 5 s after the hand push's release (Fig. 4).\n",
+        "| run | barrier | position RMS (m) | mean offset z (m) | largest \\|I\\| x, y, z (m·s) | climb (m) "
+        "| smallest margin (m) | steps outside |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for key, row in barriers.items():
+        for barrier in ("paper", "recentred"):
+            m = row[barrier]
+            integral = ", ".join(f"{v:.2f}" for v in m["integral_max_abs"])
+            L.append(
+                f"| `{key}` | {barrier} | {m['position_rms_m']:.3f} | {m['mean_offset_m'][2]:+.3f} | {integral} | "
+                f"{_num(m.get('z_rise_m'))} | {m['min_margin_m']:.3f} | {m['violation_steps']} |"
+            )
+    L.append("")
+    return L
 
 
 def _num(v: float | None, digits: int = 3) -> str:

@@ -31,8 +31,12 @@ ROTORPY_RUNS: tuple[tuple[str, str], ...] = (
     ("rotorpy_gusts", "rotorpy_gusts.toml"),
 )
 SWEEP_STRENGTHS = (1.0, 2.0, 3.0, 4.0, 5.0)
+#: The single runs reported with both barriers side by side (summary.json's ``barriers``): the Sec. IV
+#: simulation (hover offset, tracking RMS, integral growth) and Fig. 4 (the climb after the release). Each
+#: scenario's own run is one arm; only the other barrier is flown again.
+BARRIER_RUNS: tuple[str, ...] = ("simulation", "push")
 
-__all__ = ["ROTORPY_RUNS", "SINGLE_RUNS", "SWEEP_STRENGTHS", "reproduce"]
+__all__ = ["BARRIER_RUNS", "ROTORPY_RUNS", "SINGLE_RUNS", "SWEEP_STRENGTHS", "reproduce"]
 
 
 class _Progress:
@@ -203,6 +207,7 @@ def _reproduce(
         timing[key] = row.pop("solver")  # wall clock: kept out of summary.json's per-run rows
         summary[key] = {**row, **_push_metrics(log, sc)}
     _figures(plots, out, scen, logs)
+    summary["barriers"] = _barriers(eng, scen, logs, progress)
 
     # Solver timing: the Fig. 3 run again, alone in this process (the parallel runs share the cores).
     timed = run_scenario(scen["simulation"])
@@ -221,6 +226,20 @@ def _reproduce(
 
     write_report(out / "report.md", summary, scen)
     return summary
+
+
+def _barriers(eng: Engine, scen: dict[str, Scenario], logs: dict[str, RunLog], progress: _Progress) -> dict[str, Any]:
+    """Both barriers on :data:`BARRIER_RUNS` (:func:`fovmpc.runs.compare.compare_barriers`): each scenario's
+    own run is the arm of its barrier; the other arm is flown here, the runs in parallel."""
+    from .compare import BARRIERS, compare_barriers, with_barrier
+
+    keys = [k for k in BARRIER_RUNS if k in scen]
+    other = {k: next(b for b in BARRIERS if b != scen[k].mpc.barrier) for k in keys}
+    with progress.bar(len(keys), "Other barrier") as bar:
+        flown = dict(eng.map(_single, [(with_barrier(scen[k], other[k]), k) for k in keys], bar.update))
+    return {
+        k: compare_barriers(scen[k], logs={scen[k].mpc.barrier: logs[k], other[k]: flown[k]}) for k in keys
+    }
 
 
 def _push_metrics(log: RunLog, sc: Scenario) -> dict[str, float]:

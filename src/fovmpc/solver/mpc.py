@@ -80,7 +80,7 @@ class ControlResult:
     Attributes
     ----------
     u : ndarray, shape (3,)
-        Input to apply now, m/s² (always finite).
+        Input to apply now, m/s² (always finite, always inside ``[u_min, u_max]``).
     solve : SolveResult
         This step's solve.
     fallback : bool
@@ -88,6 +88,10 @@ class ControlResult:
     reason : FallbackReason
     plan_age : int
         Steps since the plan that supplied ``u`` was computed (0 for a fresh plan).
+    clipped : bool
+        Whether the input the solver produced was outside the input box and ``u`` is it clipped into the
+        box (only the paper's line search without restart can produce one: its iterate may leave the
+        barrier's domain).
     """
 
     u: F
@@ -95,7 +99,13 @@ class ControlResult:
     fallback: bool
     reason: FallbackReason
     plan_age: int
+    clipped: bool = False
 
+
+
+#: Fraction of the input box's width on each side that ``control(…, u_ref=…)`` keeps ``u_ref`` away
+#: from the bounds (a disturbance the box cannot hold is held as far as it can be).
+UREF_MARGIN = 0.05
 
 
 def _as_array(name: str, value: ArrayLike, what: str = "9 numbers") -> F:
@@ -157,6 +167,13 @@ class BarrierMPC:
         self._W = np.zeros((n, NX))
         self._zero_W = np.zeros((n, NX))
         self._w1 = self._zero_w = np.zeros(NX)  # phase I's view of w: (9,) when held, else the rows
+        self._lin_u0 = self._lin[:, :3].copy()  # the input part for u_ref = 0 (see _set_input_target)
+        self._ur = np.zeros(NU)
+        self._gu = np.zeros(NU)
+        self._su = np.zeros(self.f_u.shape[0])
+        width = cfg.u_max - cfg.u_min
+        self._ur_box = np.vstack([cfg.u_min + UREF_MARGIN * width, cfg.u_max - UREF_MARGIN * width])
+        self._targeted = False
         self._tightened = False
         self._per_stage = cfg.shift == "stage"
         self._par = np.zeros(kn.N_PAR)
@@ -255,6 +272,7 @@ class BarrierMPC:
         tighten: ArrayLike | None = None,
         *,
         heading: ArrayLike | None = None,
+        u_ref: ArrayLike | None = None,
     ) -> ControlResult:
         """One closed-loop step: warm-started solve, restart mechanism, input to apply now.
 
@@ -289,6 +307,13 @@ class BarrierMPC:
         heading : array_like, shape (N,), optional
             Camera heading ``θ_i`` in rad at stage ``i`` (the time of ``x_{i+1}``): the field-of-view
             rows become ``F_c R_z(θ_i)ᵀ`` (design.md §6). ``None``: the fixed field of view.
+        u_ref : array_like, shape (3,), optional
+            Steady-state input in m/s² the input cost is centred on, ``(u − u_ref)ᵀR(u − u_ref)``, and, with
+            the recentred barrier, the input barrier's recentring point (zero gradient at ``u_ref``); held
+            until given again, ``None`` restores ``u_ref = 0``. With ``w = B_d d`` for a constant
+            disturbance acceleration ``d``, ``u_ref = −d`` makes the reference (error 0, input ``−d``) the
+            unconstrained optimum: offset-free tracking (Muske & Badgwell 2002). Clipped into the input box
+            shrunk by :data:`UREF_MARGIN` of its width on each side.
         """
         t0 = time.perf_counter()
         x0a, wa = self._inputs(x0, w)
@@ -306,6 +331,11 @@ class BarrierMPC:
         elif self._tightened:
             self._bx[:] = self.b_x
             self._tightened = False
+        if u_ref is not None:
+            self._set_input_target(u_ref)
+        elif self._targeted:
+            self._lin[:, :3] = self._lin_u0
+            self._targeted = False
         k = self._k
         out_i = self._out_i
         k.control_step(x0a, wa, *self._step_args)
@@ -328,7 +358,12 @@ class BarrierMPC:
         res = self._result(t0, phase1)
         reason = self._reasons[out_i[3]]
         age = int(self._mem[kn.M_PLAN_AGE]) if reason in (FallbackReason.SOLVER_FAILED, FallbackReason.RECOVERY) else 0
-        return ControlResult(self._u_out.copy(), res, reason is not FallbackReason.NONE, reason, age)
+        u = self._u_out.copy()
+        ub = self._ubox
+        clipped = not (ub[0, 0] <= u[0] <= ub[1, 0] and ub[0, 1] <= u[1] <= ub[1, 1] and ub[0, 2] <= u[2] <= ub[1, 2])
+        if clipped:  # a vehicle never gets an out-of-bounds command
+            np.clip(u, ub[0], ub[1], out=u)
+        return ControlResult(u, res, reason is not FallbackReason.NONE, reason, age, clipped)
 
     # ------------------------------------------------------------------ one solve
     def solve(
@@ -390,6 +425,26 @@ class BarrierMPC:
             raise ValueError(f"tighten must be finite and ≥ 0, got {t.tolist()!r}")
         np.subtract(self.b_x, t, out=self._bx)
         self._tightened = True
+
+    def _set_input_target(self, u_ref: ArrayLike) -> None:
+        """The input part of the linear term for ``(u − u_r)ᵀR(u − u_r)`` and a barrier recentred at u_r:
+        ``−R2 u_r − μ_u F_uᵀ(1/(b_u − F_u u_r))`` (the last term only for ``barrier="recentred"``)."""
+        u = u_ref if type(u_ref) is np.ndarray and u_ref.dtype == np.float64 else _as_array("u_ref", u_ref, "3 numbers")
+        if u.shape != (NU,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"u_ref must be 3 finite numbers (m/s²), got {np.asarray(u).tolist()!r}")
+        ur, su = self._ur, self._su
+        np.clip(u, self._ur_box[0], self._ur_box[1], out=ur)
+        lin = self._lin[0, :3]
+        np.dot(self._R2, ur, out=lin)
+        np.negative(lin, out=lin)
+        if self.config.barrier == "recentred":
+            np.dot(self.f_u, ur, out=su)
+            np.subtract(self.b_u, su, out=su)
+            np.divide(self.config.mu_u, su, out=su)
+            np.dot(self.f_u.T, su, out=self._gu)
+            lin -= self._gu
+        self._lin[1:, :3] = lin
+        self._targeted = True
 
     def _inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
         """Shape checks only; finiteness is checked inside the kernel (no extra pass). Returns ``x0`` and
