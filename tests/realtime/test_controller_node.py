@@ -42,3 +42,31 @@ def test_a_flood_costs_at_most_four_checks_per_tick() -> None:
     got, _ = node._take(node._fix_raw, m.CHANNEL_POSITION)
     assert got is not None and got.position[0] == 0.001 * 19_999  # the newest
     assert node._superseded == 20_000 - 1 and not node._fix_raw
+
+
+def test_telemetry_says_which_regime_each_tick_was_in() -> None:
+    """A fix loss on a hovering controller: tracking, then predicting (faces shrunk), then braking; each
+    tick's telemetry carries the regime, the shrink and whether the input was clipped, and decodes back."""
+    from fovmpc.controller import Controller, Regime
+    from fovmpc.realtime.controller_node import telemetry_message
+    from fovmpc.realtime.fovmpc_lcm import controller_telemetry_t
+    from fovmpc.sensors.base import ImuReading
+
+    cfg = ControllerConfig()
+    ctl = Controller(cfg)
+    ref = np.asarray(cfg.mpc.reference, dtype=float)
+    ctl.reset(ref)
+    hover = np.array([0.0, 0.0, cfg.limits.g])
+    seen = {}
+    for k in range(220):
+        t = 0.01 * k
+        fix = PositionFix(t, ref) if t < 0.5 else None  # fixes stop at 0.5 s: braking after 1.5 s more
+        out = ctl.step(t, fix, ImuReading(t, hover, np.zeros(3), np.zeros(3)))
+        msg = controller_telemetry_t.decode(telemetry_message(
+            out, utime=k + 1, session=1, tick=k, tick_utime=k + 1, fix_utime=0, imu_utime=0, fix_receive_utime=0,
+            reset=None, step_time_us=0, release_delay_us=0, barrier=0.0, deadline_misses=0).encode())
+        assert msg.regime == int(out.regime) and msg.safe_mode == (out.regime is Regime.BRAKING)
+        assert msg.tightening == out.tightening_m and not msg.clipped
+        seen.setdefault(Regime(msg.regime), []).append(msg.tightening)
+    assert set(seen) == {Regime.TRACKING, Regime.PREDICTING, Regime.BRAKING}
+    assert max(seen[Regime.TRACKING]) == 0.0 and min(seen[Regime.PREDICTING]) > 0.0

@@ -44,6 +44,10 @@ def _write(path: Path) -> None:
         tel.session, tel.tick, tel.fix_utime = 7, k, fix.utime
         tel.tick_utime = fix.utime + 5000
         tel.deadline_misses = 1 if k >= 90 else 0
+        tel.regime = 1 if 60 <= k < 70 else 2 if 70 <= k < 80 else 0  # a dropout: predicting, then braking
+        tel.safe_mode = tel.regime == 2
+        tel.tightening = 0.01 * (k - 59) if tel.regime == 1 else 0.0
+        tel.clipped = k == 5
         rec(m.CHANNEL_TELEMETRY, tel.encode())
     rec("SOMETHING_ELSE", b"xyz")
     rec.close()
@@ -68,6 +72,13 @@ def test_summary_of_a_synthetic_log(tmp_path: Path) -> None:
     diffs = np.abs(np.diff(lateness))
     assert rt["period_jitter_ms_p99"] == pytest.approx(float(np.percentile(diffs, 99)))
     assert rt["fixes"] == rt["fixes_used"] == 100
+    assert rt["regime_ticks"] == {"tracking": 80, "predicting": 10, "braking": 10}
+    assert rt["clipped_ticks"] == 1
+    log = run_log(rec)
+    assert log.regime is not None
+    np.testing.assert_array_equal(np.nonzero(log.regime == 2)[0], np.arange(70, 80))
+    tel = rec.telemetry[65]
+    assert tel.regime == 1 and tel.tightening == pytest.approx(0.06)
 
 
 def test_the_recording_is_a_run_log_with_the_run_summary_keys(tmp_path: Path) -> None:

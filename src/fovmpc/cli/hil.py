@@ -76,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"  steps outside the field of view: {summary['violation_steps']}    smallest margin: "
           f"{f(summary['min_margin_m'], '.3f')} m    failed solves: {summary['failed_solves']}")
+    regimes = ", ".join(f"{name} {n}" for name, n in rt["regime_ticks"].items())
+    print(f"  ticks per regime: {regimes}    inputs clipped into the box: {rt['clipped_ticks']}")
     rej, ctl = rt["rejected"], rt["rejected"]["controller"]
     print(f"  refused: controller {ctl['rejected_fix']} fixes + {ctl['rejected_imu']} IMU on arrival, "
           f"{ctl['gated_fix']} fixes + {ctl['gated_imu']} IMU by its gates; simulator {rej['sim_commands']} "

@@ -147,6 +147,9 @@ def telemetry_message(
     m.release_delay_us = int(release_delay_us)
     m.barrier = float(barrier)
     m.safe_mode = bool(out.safe_mode)
+    m.regime = int(out.regime)
+    m.tightening = float(out.tightening_m)
+    m.clipped = ctl is not None and bool(ctl.clipped)
     m.fix_age = float(out.fix_age_s)
     m.u = [float(v) for v in out.u]
     m.position_estimate = [float(v) for v in out.position_estimate]

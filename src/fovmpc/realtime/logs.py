@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from ..constraints import barrier_of
+from ..controller import Regime
 from ..model import NX, POS, VEL
 from ..runs.log import RunInfo, RunLog
 from ..runs.scenario import Scenario
@@ -261,6 +262,7 @@ def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
         barrier=np.asarray(barrier_of(m, x_after, u), dtype=float),
         fallback=np.array([bool(t.fallback) for t in tele], dtype=bool),
         safe_mode=np.array([bool(t.safe_mode) for t in tele], dtype=bool),
+        regime=np.array([int(t.regime) for t in tele], dtype=np.int64),
         margin_m=np.asarray(m.fov.margin(tp[after]), dtype=float),
         info=info,
         events=() if scenario is None else tuple(p.time for p in scenario.pushes),
@@ -325,8 +327,21 @@ def summarize(rec: Recording, scenario: Scenario | None = None) -> dict[str, Any
         "messages": dict(sorted(rec.counts.items())),
         "rejected": _rejected(rec),
         "failsafe_steps": int(sum(1 for t in rec.truth if t.failsafe)),
+        "regime_ticks": _regime_ticks(rec),
+        "clipped_ticks": int(sum(bool(t.clipped) for t in rec.telemetry)),
     }
     return {**log.summary(), "realtime": realtime}
+
+
+def _regime_ticks(rec: Recording) -> dict[str, int]:
+    """Controller ticks per regime (:class:`~fovmpc.controller.Regime`, from the telemetry), by lower-case
+    name; a value no regime has counts as ``"unknown"``."""
+    counts = {r.name.lower(): 0 for r in Regime}
+    names = {int(r): r.name.lower() for r in Regime}
+    for t in rec.telemetry:
+        name = names.get(int(t.regime), "unknown")
+        counts[name] = counts.get(name, 0) + 1
+    return counts
 
 
 _TELEMETRY_COUNTS = ("rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced")

@@ -17,11 +17,11 @@ class controller_telemetry_t(object):
     if reset is true, Controller.reset(reset_position, reset_velocity) came first.
     """
 
-    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses", "rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced"]
+    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "regime", "tightening", "clipped", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses", "rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "double", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "int8_t", "double", "boolean", "double", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -129,7 +129,26 @@ class controller_telemetry_t(object):
 
         self.safe_mode = False
         """
-        the controller is in safe mode
+        the controller is in safe mode (regime == 2)
+        LCM Type: boolean
+        """
+
+        self.regime = 0
+        """
+        fovmpc.controller.Regime of this tick: 0 tracking (a fresh fix), 1 predicting (fixes missing: the MPC
+        on the Kalman prediction, faces shrunk), 2 braking (the safe behaviour)
+        LCM Type: int8_t
+        """
+
+        self.tightening = 0.0
+        """
+        m, the largest face shrink of this tick (0 unless predicting)
+        LCM Type: double
+        """
+
+        self.clipped = False
+        """
+        the MPC's input was outside the input box and u is it clipped into the box
         LCM Type: boolean
         """
 
@@ -211,7 +230,7 @@ class controller_telemetry_t(object):
         buf.write(struct.pack(">qqqqqqqb", self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime, self.fix_receive_utime, self.reset))
         buf.write(struct.pack('>3d', *self.reset_position[:3]))
         buf.write(struct.pack('>3d', *self.reset_velocity[:3]))
-        buf.write(struct.pack(">biiiidbbd", self.solver_status, self.iterations, self.solve_time_us, self.step_time_us, self.release_delay_us, self.barrier, self.fallback, self.safe_mode, self.fix_age))
+        buf.write(struct.pack(">biiiidbbbdbd", self.solver_status, self.iterations, self.solve_time_us, self.step_time_us, self.release_delay_us, self.barrier, self.fallback, self.safe_mode, self.regime, self.tightening, self.clipped, self.fix_age))
         buf.write(struct.pack('>3d', *self.u[:3]))
         buf.write(struct.pack('>3d', *self.position_estimate[:3]))
         buf.write(struct.pack('>3d', *self.velocity_estimate[:3]))
@@ -238,6 +257,8 @@ class controller_telemetry_t(object):
         self.solver_status, self.iterations, self.solve_time_us, self.step_time_us, self.release_delay_us, self.barrier = struct.unpack(">biiiid", buf.read(25))
         self.fallback = bool(struct.unpack('b', buf.read(1))[0])
         self.safe_mode = bool(struct.unpack('b', buf.read(1))[0])
+        self.regime, self.tightening = struct.unpack(">bd", buf.read(9))
+        self.clipped = bool(struct.unpack('b', buf.read(1))[0])
         self.fix_age = struct.unpack(">d", buf.read(8))[0]
         self.u = struct.unpack('>3d', buf.read(24))
         self.position_estimate = struct.unpack('>3d', buf.read(24))
@@ -249,7 +270,7 @@ class controller_telemetry_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_telemetry_t in parents: return 0
-        tmphash = (0x94f4a882208ffd70) & 0xffffffffffffffff
+        tmphash = (0x91d7f172688673d) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
