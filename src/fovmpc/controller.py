@@ -23,8 +23,9 @@ Dropouts of the position fixes, three regimes (:class:`Regime`, reported in ever
 - ``BRAKING`` (the safe behaviour): once the shrunken field of view can no longer hold the vehicle (the
   MPC finds no strictly feasible trajectory in it) or after ``dropout_limit_s`` without a fix: the MPC is
   not called, the command drives the estimated velocity to zero within the input box
-  (``u = clip(−v̂/τ, u_min, u_max)``, τ = ``brake_time_constant_s``) and then holds a level hover; the
-  error integral is frozen. Kept until the next fused fix, after which the MPC starts from a cold guess.
+  (``u = clip(−v̂/τ, u_min, u_max)``, τ = ``brake_time_constant_s``; with ``disturbance_compensation``
+  ``clip(−v̂/τ − d̂, …)``, so that a steady disturbance does not leave ``v̂ = τ·d``) and then holds a
+  level hover; the error integral is frozen. Kept until the next fused fix, after which the MPC starts from a cold guess.
 """
 
 from __future__ import annotations
@@ -121,7 +122,8 @@ class ControllerConfig:
         ``k`` of the face shrink ``k·√(fᵀPf)`` while ``PREDICTING`` (≥ 0; 0: no shrink). Only with the
         estimator (the direct mode has no covariance).
     brake_time_constant_s : float
-        τ of the braking law ``u = clip(−v̂/τ, u_min, u_max)``, s.
+        τ of the braking law ``u = clip(−v̂/τ, u_min, u_max)`` (``−v̂/τ − d̂`` with
+        ``disturbance_compensation``), s.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -471,7 +473,10 @@ class Controller:
         if regime is Regime.BRAKING:
             self._braking = True
             self._was_safe = True
-            u = np.clip(-v / cfg.brake_time_constant_s, cfg.mpc.u_min, cfg.mpc.u_max)
+            u = -v / cfg.brake_time_constant_s
+            if cfg.disturbance_compensation:  # a steady disturbance would leave v = τ·d
+                u -= self.disturbance.acceleration
+            u = np.clip(u, cfg.mpc.u_min, cfg.mpc.u_max)
         command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)
         # the net acceleration the command realises (= u unless saturated): u_{k−1} of the next Eq. (8)
         self._u_applied = attitude_to_acceleration(command.roll, command.pitch, self._yaw, command.thrust_acc, self._g)

@@ -22,8 +22,9 @@ def fig5(duration: float = 40.0, **controller: Any) -> Any:
     return sc
 
 
-def run(sc: Any, faults: tuple[SensorFault, ...] = (), seed: int | None = None) -> dict[str, Any]:
-    """Steps outside the field of view, the smallest margin and the controller's gate counts."""
+def run(sc: Any, faults: tuple[SensorFault, ...] = (), seed: int | None = None, probe: float | None = None) -> dict[str, Any]:
+    """Steps outside the field of view, the smallest margin and the controller's gate counts; with ``probe``
+    (s), also the regime, margin, true speed and estimated speed of the last step before that time."""
     seed = sc.seed if seed is None else seed
     world = build_world(sc.world, sc.controller, seed)
     plant, pos, imu = world.plant, world.position_sensor, world.imu_sensor
@@ -32,6 +33,7 @@ def run(sc: Any, faults: tuple[SensorFault, ...] = (), seed: int | None = None) 
     fov = sc.mpc.fov
     dt = sc.control_period
     outside, margin, safe, gated = 0, np.inf, 0, 0
+    seen: dict[str, Any] = {}
     for k in range(sc.steps):
         t = k * dt
         st = world.begin_step(t, dt)
@@ -44,7 +46,11 @@ def run(sc: Any, faults: tuple[SensorFault, ...] = (), seed: int | None = None) 
         margin = min(margin, float(fov.margin(p)))
         safe += int(out.safe_mode)
         gated += int(out.fix_gated)
-    return {"outside": outside, "margin": margin, "safe_steps": safe, "gated_steps": gated,
+        if probe is not None and t < probe <= t + dt:
+            seen = {"regime": out.regime, "margin": float(fov.margin(p)),
+                    "speed": float(np.linalg.norm(plant.state().velocity)),
+                    "estimated_speed": float(np.linalg.norm(out.velocity_estimate))}
+    return {"probe": seen if probe is not None else None, "outside": outside, "margin": margin, "safe_steps": safe, "gated_steps": gated,
             "fix_refused": dict(ctrl.fix_gate.refused), "imu_refused": dict(ctrl.imu_gate.refused),
             "reacquisitions": ctrl.fix_gate.reacquisitions, "final_margin": float(fov.margin(plant.state().position)),
             "final_speed": float(np.linalg.norm(plant.state().velocity))}

@@ -56,3 +56,16 @@ def test_stale_fixes_are_refused_and_the_loop_holds(scenario) -> None:  # type: 
     r = run(scenario, (SensorFault("stale-fix", AT, 1.0, 0.5),))  # fixes 0.5 s old for 1 s
     assert r["fix_refused"].get("stale", 0) == 100, r
     assert r["outside"] == 0, r
+
+
+@pytest.mark.slow
+def test_a_5s_fix_loss_ends_inside_braked(scenario) -> None:  # type: ignore[no-untyped-def]
+    """Issue 11: a 5 s loss of every fix ends inside the field of view, in the braking safe behaviour (issue
+    12: the MPC flies the prediction with shrunken faces, then brakes to zero estimated velocity and holds)."""
+    from fovmpc.controller import Regime
+
+    r = run(scenario, (SensorFault("drop-fix", AT, 5.0),), probe=AT + 5.0)
+    end = r["probe"]
+    assert r["outside"] == 0, r
+    assert end["regime"] is Regime.BRAKING, r
+    assert end["margin"] > 0.3 and end["speed"] < 0.1 and end["estimated_speed"] < 0.02, r

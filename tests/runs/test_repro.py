@@ -4,6 +4,11 @@
 code before the move. The single runs (Figs. 3–5) and the Monte Carlo of Fig. 2 (30 runs per arm) are rerun
 here and must give the same numbers to the last digit written (the solver's wall-clock block aside). The
 disturbance sweep is left to the by-hand comparison (it is 300 more runs).
+
+One deliberate change since (issue 11): ``BarrierMPC.control`` clips its input into the input box, and only
+the paper's line search without restart ever produced one outside (its iterate leaves the barrier's
+domain). That arm's numbers were updated: failed solves 911 → 898, steps outside 834 → 848, runs with
+steps outside 4 → 3; its runs ending in a chain (3) and every other arm are unchanged.
 """
 
 from __future__ import annotations

@@ -292,3 +292,22 @@ def test_barrier_method_equals_the_constraint_function() -> None:
     assert np.isnan(want).any() and np.isfinite(want).any()
     np.testing.assert_allclose(got[np.isfinite(want)], want[np.isfinite(want)], rtol=1e-15)
     np.testing.assert_allclose(barrier_of(cfg, x, u), got, rtol=1e-15, equal_nan=True)
+
+
+def test_control_u_is_always_inside_the_input_box_and_says_when_clipped():
+    """Issue 11: the paper's line search without restart leaves the barrier's domain and its raw input can
+    be outside the box; ``control().u`` is clipped into it and ``clipped`` says so."""
+    cfg = MPCConfig(line_search="paper", restart=False)
+    _, _, results = _push_loop(cfg)
+    for r in results:
+        assert np.all(r.u >= cfg.u_min) and np.all(r.u <= cfg.u_max)
+        raw = r.solve.inputs[0]
+        outside = bool(np.any(raw < cfg.u_min) or np.any(raw > cfg.u_max))
+        if not r.fallback:
+            assert r.clipped == outside
+            if r.clipped:
+                np.testing.assert_array_equal(r.u, np.clip(raw, cfg.u_min, cfg.u_max))
+    assert any(r.clipped for r in results)
+    # the default solver never needs it
+    _, _, good = _push_loop(MPCConfig())
+    assert not any(r.clipped for r in good)
