@@ -37,7 +37,18 @@ def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
     # same seed, any job count: identical numbers (only the wall-clock solver block may differ)
     t1, t2 = ((o / "summary.json").read_text() for o in outs)
     assert json.dumps(_drop_timing(s1), sort_keys=True) == json.dumps(_drop_timing(s2), sort_keys=True)
+    # both barriers side by side: the paper arm is the reproduction's own run, the recentred one flown again
+    b = s1["barriers"]
+    assert set(b) == {"simulation", "push"}
+    assert b["push"]["paper"]["z_rise_m"] == round(s1["push"]["z_rise_m"], 4)
+    assert b["push"]["paper"]["min_margin_m"] == round(s1["push"]["min_margin_m"], 4)
+    for key in ("simulation", "push"):
+        paper, rec = b[key]["paper"], b[key]["recentred"]
+        assert abs(rec["mean_offset_m"][2]) < 0.5 * abs(paper["mean_offset_m"][2])  # the hover offset goes
+        assert rec["integral_max_abs"][2] < paper["integral_max_abs"][2]
+        assert paper["violation_steps"] == rec["violation_steps"] == 0
     report = (outs[0] / "report.md").read_text()
+    assert "## Both barriers" in report and report.count("| recentred |") == 2
     # every claim has a verdict: reproduces, does not reproduce, or the runs cannot tell the arms apart
     assert report.count("reproduce") + report.count("cannot tell the arms apart") >= 7
 
