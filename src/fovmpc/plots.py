@@ -203,7 +203,7 @@ def sweep_intervals(
     cells : sequence of mapping
         Per cell: the axes' values, ``runs``, and for each metric ``col``, ``col_lo``, ``col_hi``.
     metrics : sequence of (column, label)
-        Up to six.
+        One panel each, three to a row.
     out : Path
         PNG to write.
     """
@@ -213,7 +213,8 @@ def sweep_intervals(
     groups: dict[tuple[Any, ...], list[Mapping[str, Any]]] = {}
     for c in cells:
         groups.setdefault(tuple(c.get(a) for a in others), []).append(c)
-    fig, panels = plt.subplots(2, 3, figsize=(15, 8.5), squeeze=False)
+    nrow = max(1, -(-len(metrics) // 3))
+    fig, panels = plt.subplots(nrow, 3, figsize=(15, 4.25 * nrow), squeeze=False)
     for (col, label), ax in zip(metrics, panels.ravel()):
         for key, rows in groups.items():
             rows = sorted(rows, key=lambda r: r[x_ax]) if x_ax is not None else list(rows)
@@ -257,6 +258,122 @@ def sweep_tradeoff(name: str, axes: Sequence[str], cells: Sequence[Mapping[str, 
     ax.set_title(f"sweep {name}: tracking error against runs outside, per cell (95 % intervals)")
     ax.grid(alpha=0.3)
     fig.tight_layout()
+    save_figure(fig, out, 110)
+    plt.close(fig)
+    return out
+
+
+def envelope(cells: Sequence[Mapping[str, Any]], x: str, y: str, by: str, out: Path, title: str,
+             labels: tuple[str, str] | None = None) -> Path:
+    """The capability envelope: per value of ``by`` (the predictor) a heat map over ``x`` × ``y`` (robot speed ×
+    turn rate) of the fraction of steps outside the field of view (top row) and of the smallest margin (bottom
+    row, m; negative: the vehicle left), each cell annotated with its value.
+
+    Parameters
+    ----------
+    cells : sequence of mapping
+        Sweep cells (:func:`fovmpc.runs.sweep.aggregate`): the three axes' values, ``outside_fraction``,
+        ``min_margin_m`` and ``runs``.
+    x, y, by : str
+        The axes' keys.
+    out : Path
+        PNG to write.
+    title : str
+    labels : (str, str), optional
+        Axis labels of ``x`` and ``y`` (default: their last path component).
+    """
+    plt = _plt()
+    xlab, ylab = labels if labels is not None else (_short(x), _short(y))
+    groups = list(dict.fromkeys(c[by] for c in cells))
+    xs = sorted({float(c[x]) for c in cells})
+    ys = sorted({float(c[y]) for c in cells})
+    rows = (("outside_fraction", "fraction of steps outside", "Reds", 0.0, 1.0),
+            ("min_margin_m", "smallest margin, m", "RdYlGn", None, None))
+    grids = {}
+    for col, *_ in rows:
+        for g in groups:
+            m = np.full((len(ys), len(xs)), np.nan)
+            for c in cells:
+                if c[by] == g and c.get(col) is not None:
+                    m[ys.index(float(c[y])), xs.index(float(c[x]))] = float(c[col])
+            grids[col, g] = m
+    lim = max((np.nanmax(np.abs(grids["min_margin_m", g])) for g in groups
+               if np.isfinite(grids["min_margin_m", g]).any()), default=1.0)
+    fig, panels = plt.subplots(2, len(groups), figsize=(4.6 * len(groups), 8.0), squeeze=False)
+    for r, (col, label, cmap, lo, hi) in enumerate(rows):
+        for k, g in enumerate(groups):
+            ax = panels[r, k]
+            m = grids[col, g]
+            vmin, vmax = (lo, hi) if lo is not None else (-lim, lim)
+            im = ax.imshow(m, origin="lower", cmap=cmap, vmin=vmin, vmax=vmax, aspect="auto")
+            for i in range(len(ys)):
+                for j in range(len(xs)):
+                    if np.isfinite(m[i, j]):
+                        ax.text(j, i, f"{m[i, j]:.2f}", ha="center", va="center", fontsize=8)
+            ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs])
+            ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys])
+            ax.set_xlabel(xlab)
+            ax.set_ylabel(ylab)
+            ax.set_title(f"{g}: {label}", fontsize=10)
+            fig.colorbar(im, ax=ax, shrink=0.8)
+    runs = cells[0]["runs"] if cells else 0
+    fig.suptitle(f"{title} ({runs} runs per cell)")
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    save_figure(fig, out, 110)
+    plt.close(fig)
+    return out
+
+
+def moving_robot(runs: Mapping[str, Any], fov: FieldOfView, out: Path, title: str, instants: int = 5) -> Path:
+    """Top view of a driving robot's run and the margin over time, one line per predictor on the same seed.
+
+    Parameters
+    ----------
+    runs : mapping
+        Predictor → :class:`fovmpc.runs.log.RunLog` of a run with a ``[robot]`` (``camera_position``,
+        ``camera_heading``, ``robot_position`` recorded).
+    fov : FieldOfView
+        The camera's field of view (its footprint at the reference height is drawn).
+    out : Path
+        PNG to write.
+    title : str
+    instants : int
+        Footprints drawn per run, evenly spaced in time.
+    """
+    plt = _plt()
+    fig, (top, mar) = plt.subplots(1, 2, figsize=(14, 6), gridspec_kw={"width_ratios": [1.1, 1]})
+    first = next(iter(runs.values()))
+    top.plot(first.robot_position[:, 0], first.robot_position[:, 1], "k-", lw=2, label="robot path")
+    hx, hy = fov.tan_half_x, fov.tan_half_y
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for n, (name, lg) in enumerate(runs.items()):
+        col = colours[n % len(colours)]
+        top.plot(lg.true_position[:, 0], lg.true_position[:, 1], "-", color=col, lw=1.2, label=f"quadrotor, {name}")
+        lat = lg.lateral_margin()
+        mar.plot(lg.time, lat, "-", color=col, lw=1.2, label=f"{name}: min {float(np.min(lat)):.2f} m")
+    k_at = np.linspace(0, len(first.time) - 1, instants).astype(int)
+    for k in k_at:
+        p_c, th = first.camera_position[k], float(first.camera_heading[k])
+        h = float(first.true_position[k, 2] - p_c[2])  # the footprint at the quadrotor's height above the camera
+        corners = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy], [hx, hy]]) * max(h, 0.0)
+        c, s_ = np.cos(th), np.sin(th)
+        world = corners @ np.array([[c, s_], [-s_, c]]) + p_c[:2]
+        top.plot(world[:, 0], world[:, 1], ":", color="0.4", lw=1)
+        top.plot(*first.true_position[k, :2], "o", color=colours[0], ms=4)
+        top.annotate(f"{first.time[k]:.0f} s", p_c[:2], fontsize=7, color="0.3")
+    top.set_aspect("equal")
+    top.set_xlabel("x, m")
+    top.set_ylabel("y, m")
+    top.set_title("top view: robot, quadrotor and the field of view's footprint (dotted)", fontsize=10)
+    top.legend(fontsize=8, loc="best")
+    mar.axhline(0.0, color="k", lw=0.8)
+    mar.set_xlabel("time, s")
+    mar.set_ylabel("distance to the nearest side face, m (camera frame)")
+    mar.set_title("lateral margin over time, same seed", fontsize=10)
+    mar.legend(fontsize=8)
+    mar.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
     save_figure(fig, out, 110)
     plt.close(fig)
     return out

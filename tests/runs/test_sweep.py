@@ -137,6 +137,11 @@ def test_shipped_sweeps_load():
     fig2, tuning = load_sweep(root / "fig2.toml"), load_sweep(root / "tuning.toml")
     assert len(fig2.cells) == 20 and fig2.runs == 1000
     assert len(tuning.cells) == 25
+    envelope = load_sweep(root / "envelope.toml")
+    assert len(envelope.cells) == 72 and envelope.runs == 50
+    preds = {c.controller.prediction.predictor for c in envelope.cells}
+    assert preds == {"static", "odometry", "plan"}
+    assert {c.robot.path_params["speed"] for c in envelope.cells} == {1.0, 2.0, 4.0, 6.0, 8.0, 10.0}
 
 
 # ------------------------------------------------------------------ running on the LocalCluster

@@ -68,7 +68,8 @@ class RunStats:
     min_margin_m : float
         Smallest signed distance to the boundary over the run, m (negative: it left).
     tracking_rms_m : float
-        RMS distance of the true position from the hover reference, m.
+        RMS distance of the true position from the hover reference (the moving reference with a driving
+        robot), m.
     max_barrier : float or None
         Largest finite barrier value ``φ_x + φ_u`` (None: never finite).
     """
@@ -112,14 +113,18 @@ def score_run(log: RunLog, run: int, seed: int, reference: Sequence[float], chai
     run, seed : int
         Its index and seed.
     reference : (3,)
-        Hover reference, m (for the tracking error).
+        Hover reference, m (for the tracking error; a run with a driving robot uses its log's distance from
+        the moving reference).
     chain_steps : int
         Failed solves at the end that make a chain.
     """
     s = log.summary()  # the run record's one set of summary numbers
     status = log.status
     failed = np.nonzero((status != 0) & (status >= 0))[0]
-    err = log.true_position - np.asarray(reference, dtype=float)
+    if "tracking_rms_m" in s:  # a driving robot: the distance from the moving reference
+        tracking = float(s["tracking_rms_m"])
+    else:
+        tracking = float(np.sqrt(np.mean(np.sum((log.true_position - np.asarray(reference, dtype=float)) ** 2, axis=1))))
     return RunStats(
         run=run,
         seed=seed,
@@ -130,7 +135,7 @@ def score_run(log: RunLog, run: int, seed: int, reference: Sequence[float], chai
         chain=ends_in_chain(status, chain_steps),
         first_failure_s=float(log.time[failed[0]]) if failed.size else None,
         min_margin_m=s["min_margin_m"],
-        tracking_rms_m=float(np.sqrt(np.mean(np.sum(err**2, axis=1)))),
+        tracking_rms_m=tracking,
         max_barrier=s["max_barrier"],
     )
 

@@ -203,6 +203,10 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
     L.append("")
     if s.get("barriers"):
         L.extend(_barrier_table(s["barriers"]))
+    if "moving_robot" in s:
+        from .moving_robot import report_lines
+
+        L.extend(report_lines(s["moving_robot"]))
     L.append("## Runs\n")
     for key, sc in scenarios.items():
         L.append(f"- `{key}`: scenario `{sc.name}` ({sc.plant} plant, {sc.duration:g} s, seed {sc.seed}): {sc.description}")

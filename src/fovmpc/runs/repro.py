@@ -99,6 +99,7 @@ def reproduce(
     folder: Path = SCENARIO_DIR,
     rotorpy: bool = True,
     sweep: bool = True,
+    robot: bool = True,
 ) -> dict[str, Any]:
     """Every run of the reproduction into ``out`` (figures, ``summary.json``, ``timing.json``,
     ``report.md``, ``logs/``); returns the summary.
@@ -118,15 +119,18 @@ def reproduce(
         Scenario files.
     rotorpy, sweep : bool
         Include the RotorPy runs / the disturbance-strength sweep.
+    robot : bool
+        Include the moving ground robot (its runs, Fig. 6, the envelope of Fig. 7; :mod:`fovmpc.runs.moving_robot`).
     """
     if runs is not None and runs <= 0:
         raise ValueError(f"--runs must be positive, got {runs!r}")
     with Engine(EngineConfig.from_env(scheduler, workers)) as eng:
-        return _reproduce(eng, out, runs, seed, folder, rotorpy, sweep)
+        return _reproduce(eng, out, runs, seed, folder, rotorpy, sweep, robot)
 
 
 def _reproduce(
-    eng: Engine, out: Path, runs: int | None, seed: int | None, folder: Path, rotorpy: bool, sweep: bool
+    eng: Engine, out: Path, runs: int | None, seed: int | None, folder: Path, rotorpy: bool, sweep: bool,
+    robot: bool = True,
 ) -> dict[str, Any]:
     from .. import plots
 
@@ -208,6 +212,15 @@ def _reproduce(
         summary[key] = {**row, **_push_metrics(log, sc)}
     _figures(plots, out, scen, logs)
     summary["barriers"] = _barriers(eng, scen, logs, progress)
+
+    # ---- the moving ground robot (beyond the paper): its runs, Fig. 6, the envelope of Fig. 7
+    if robot:
+        from . import moving_robot as mr
+
+        with progress.bar(mr.run_count(), "Moving robot") as bar:
+            summary["moving_robot"], robot_scen = mr.moving_robot_section(
+                eng, out, folder, seed, rotorpy and rotorpy_note is None, plots, tick=bar.update)
+        scen.update(robot_scen)
 
     # Solver timing: the Fig. 3 run again, alone in this process (the parallel runs share the cores).
     timed = run_scenario(scen["simulation"])

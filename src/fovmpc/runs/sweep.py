@@ -59,6 +59,7 @@ from .scenario import _merge  # the scenario files' own deep merge of override t
 from .stats import bootstrap_mean, wilson
 
 __all__ = [
+    "sweep_from_mapping",
     "SweepError",
     "SweepSpec",
     "SweepResult",
@@ -80,6 +81,7 @@ RATES: dict[str, tuple[str, Callable[[RunStats], bool]]] = {
 #: Means per cell (seeded bootstrap 95 % intervals over runs): column → (label, RunStats → number).
 MEANS: dict[str, tuple[str, Callable[[RunStats], float]]] = {
     "failed_solve_fraction": ("failed-solve fraction", lambda s: s.failed_solves / s.steps),
+    "outside_fraction": ("fraction of steps outside the field of view", lambda s: s.violation_steps / s.steps),
     "min_margin_m": ("smallest margin to the boundary, m", lambda s: s.min_margin_m),
     "tracking_rms_m": ("RMS distance from the reference, m", lambda s: s.tracking_rms_m),
 }
@@ -244,6 +246,20 @@ def load_sweep(path: str | Path, runs: int | None = None, seed: int | None = Non
         data = tomllib.loads(p.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"{p}: not valid TOML: {exc}") from None
+    return sweep_from_mapping(data, p, runs, seed)
+
+
+def sweep_from_mapping(data: Mapping[str, Any], source: str | Path, runs: int | None = None,
+                       seed: int | None = None) -> SweepSpec:
+    """:func:`load_sweep` of a spec already read (the tables of a spec file as a mapping); a relative
+    ``scenario`` is resolved against ``source``'s folder, else among the packaged scenarios.
+
+    Raises
+    ------
+    SweepError
+        One line: ``SOURCE: where: problem, got value``.
+    """
+    p = Path(source)
     bad = sorted(set(data) - _TOP)
     if bad:
         raise SweepError(f"{p}: unknown key(s) {', '.join(map(repr, bad))}; known: {', '.join(sorted(_TOP))}")
