@@ -292,3 +292,46 @@ def test_barrier_method_equals_the_constraint_function() -> None:
     assert np.isnan(want).any() and np.isfinite(want).any()
     np.testing.assert_allclose(got[np.isfinite(want)], want[np.isfinite(want)], rtol=1e-15)
     np.testing.assert_allclose(barrier_of(cfg, x, u), got, rtol=1e-15, equal_nan=True)
+
+
+def test_results_are_safe_to_hold_and_immutable(rng):
+    mpc = BarrierMPC()
+    r1 = mpc.control(random_state(mpc.config, rng))
+    u1, plan1 = r1.u.copy(), r1.solve.inputs.copy()
+    r2 = mpc.control(random_state(mpc.config, rng))
+    assert not np.array_equal(r2.u, u1)
+    np.testing.assert_array_equal(r1.u, u1)  # the next call did not touch the held result
+    np.testing.assert_array_equal(r1.solve.inputs, plan1)
+    assert r1.solve.inputs[0].tolist() == r1.u.tolist() and r1.solve.states.shape == (mpc.N, 9)
+    with pytest.raises(AttributeError, match="immutable"):
+        r1.u = np.zeros(3)
+    with pytest.raises(AttributeError, match="immutable"):
+        r1.solve.iterations = 0
+    s = mpc.solve(random_state(mpc.config, rng))
+    held = s.inputs.copy()
+    mpc.control(random_state(mpc.config, rng))
+    np.testing.assert_array_equal(s.inputs, held)
+
+
+@pytest.mark.parametrize("config", [MPCConfig(), MPCConfig.paper()])
+def test_control_into_equals_control(config, rng):
+    """The allocation-free call gives the same inputs, reasons, statuses and iterations as control, with
+    the time-based shift and face tightening of the call passed through."""
+    u = np.empty(3)
+    lean, full = BarrierMPC(config), BarrierMPC(config)
+    x = random_state(config, rng)
+    calls = [(x, None, None), (x + 0.01, 0.05, None), (x - 0.02, 0.25, np.full(6, 0.1)), (x, None, None)]
+    for y, elapsed, tighten in calls:
+        reason = lean.control_into(u, y, elapsed=elapsed, tighten=tighten)
+        r = full.control(y, elapsed=elapsed, tighten=tighten)
+        assert reason is r.reason and np.array_equal(u, r.u)
+        assert lean.last_iterations == r.solve.iterations and lean.last_status is r.solve.status
+    with pytest.raises(ValueError, match="elapsed"):
+        lean.control_into(u, x, elapsed=-1.0)
+
+
+def test_advance_is_the_model_step(rng):
+    mpc = BarrierMPC()
+    x, u, om = rng.normal(size=9), rng.normal(size=3), rng.normal(size=9)
+    np.testing.assert_allclose(mpc.advance(x, u, om), mpc.model.A @ x + mpc.model.B @ u + om, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(mpc.advance(x, u), mpc.model.A @ x + mpc.model.B @ u, rtol=0, atol=1e-14)

@@ -16,11 +16,14 @@ from ..constraints import barrier_value, fov_constraints, input_constraints, rec
 from ..model import NU, NX, POS, DiscreteModel, discrete_model
 from . import kernels as kn
 from . import reference as ref
+from .phase1 import PhaseOne
 from .status import FallbackReason, SolveStatus
 
 __all__ = ["BarrierMPC", "SolveResult", "ControlResult", "Guess"]
 
 F = NDArray[np.float64]
+_clock = time.perf_counter
+_R_FAILED, _R_RECOVERY = int(FallbackReason.SOLVER_FAILED), int(FallbackReason.RECOVERY)
 
 
 @dataclass(frozen=True)
@@ -32,9 +35,31 @@ class Guess:
     states: F
 
 
-@dataclass(frozen=True)
-class SolveResult:
-    """Outcome of one call of Algorithm 1.
+_set = object.__setattr__
+_new = object.__new__
+
+
+class _Immutable:
+    """Read-only attributes (the results are safe to hold: they own their arrays)."""
+
+    __slots__ = ()
+
+    def __setattr__(self, name: str, value: object) -> None:
+        raise AttributeError(f"{type(self).__name__} is immutable (cannot set {name!r})")
+
+    def __delattr__(self, name: str) -> None:
+        raise AttributeError(f"{type(self).__name__} is immutable (cannot delete {name!r})")
+
+
+def _snapshot_views(snap: F, n: int) -> tuple[F, F, F]:
+    """``(U, X, V)`` views of a snapshot laid out as ``[u (3) | ‖ρ‖ (1) | U (3N) | X (9N) | V (9N)]``."""
+    a = 4 + NU * n
+    b = a + NX * n
+    return snap[4:a].reshape(n, NU), snap[a:b].reshape(n, NX), snap[b:].reshape(n, NX)
+
+
+class SolveResult(_Immutable):
+    """Outcome of one call of Algorithm 1 (immutable; it owns its arrays).
 
     Attributes
     ----------
@@ -55,27 +80,80 @@ class SolveResult:
         Wall time of the call in s.
     phase1 : bool
         Whether a phase-I problem supplied the starting point.
+
+    Notes
+    -----
+    Cheap to build on the hot path: the solver copies its buffers once into one private array (a
+    snapshot) and the three arrays above are views of it, made on first access.
     """
 
-    inputs: F
-    states: F
-    duals: F
-    status: SolveStatus
-    iterations: int
-    residual: float
-    backtracks: int
-    solve_time_s: float
-    phase1: bool = False
+    __slots__ = ("_snap", "_n", "_views", "status", "iterations", "backtracks", "solve_time_s", "phase1")
+
+    def __init__(
+        self, inputs: ArrayLike, states: ArrayLike, duals: ArrayLike, status: SolveStatus, iterations: int,
+        residual: float, backtracks: int, solve_time_s: float, phase1: bool = False,
+    ) -> None:
+        U = np.asarray(inputs, dtype=np.float64)
+        n = U.shape[0]
+        snap = np.concatenate([np.zeros(3), [float(residual)], U.ravel(), np.asarray(states, dtype=np.float64).ravel(),
+                               np.asarray(duals, dtype=np.float64).ravel()])
+        _fill_solve(self, snap, n, SolveStatus(status), int(iterations), int(backtracks), float(solve_time_s),
+                    bool(phase1))
+
+    @property
+    def inputs(self) -> F:
+        """``u_0 … u_{N−1}``, shape (N, 3), m/s²."""
+        return self._arrays()[0]
+
+    @property
+    def states(self) -> F:
+        """``x_1 … x_N``, shape (N, 9)."""
+        return self._arrays()[1]
+
+    @property
+    def duals(self) -> F:
+        """Multipliers ``η`` of the dynamics rows, shape (N, 9)."""
+        return self._arrays()[2]
+
+    @property
+    def residual(self) -> float:
+        """``‖ρ‖₂`` at the returned point (NaN outside the barrier's domain)."""
+        return float(self._snap[3])
 
     @property
     def success(self) -> bool:
         """``status == SOLVED``."""
         return self.status == SolveStatus.SOLVED
 
+    def _arrays(self) -> tuple[F, F, F]:
+        v = self._views
+        if v is None:
+            v = _snapshot_views(self._snap, self._n)
+            _set(self, "_views", v)
+        return v
 
-@dataclass(frozen=True)
-class ControlResult:
-    """Outcome of one closed-loop step :meth:`BarrierMPC.control`.
+    def __repr__(self) -> str:
+        return (f"SolveResult(status={self.status.name}, iterations={self.iterations}, residual={self.residual:.3g}, "
+                f"backtracks={self.backtracks}, solve_time_s={self.solve_time_s:.3g}, phase1={self.phase1}, "
+                f"N={self._n})")
+
+
+def _fill_solve(
+    r: SolveResult, snap: F, n: int, status: SolveStatus, iterations: int, backtracks: int, t: float, phase1: bool
+) -> SolveResult:
+    _set(r, "_snap", snap)
+    _set(r, "_n", n)
+    _set(r, "_views", None)
+    _set(r, "status", status)
+    _set(r, "iterations", iterations)
+    _set(r, "backtracks", backtracks)
+    _set(r, "solve_time_s", t)
+    _set(r, "phase1", phase1)
+    return r
+
+
+class ControlResult(_Immutable):
+    """Outcome of one closed-loop step :meth:`BarrierMPC.control` (immutable; it owns its arrays).
 
     Attributes
     ----------
@@ -90,11 +168,35 @@ class ControlResult:
         Steps since the plan that supplied ``u`` was computed (0 for a fresh plan).
     """
 
-    u: F
-    solve: SolveResult
-    fallback: bool
-    reason: FallbackReason
-    plan_age: int
+    __slots__ = ("_u", "solve", "reason", "plan_age")
+
+    def __init__(self, u: ArrayLike, solve: SolveResult, fallback: bool, reason: FallbackReason, plan_age: int) -> None:
+        reason = FallbackReason(reason)
+        if bool(fallback) != (reason is not FallbackReason.NONE):
+            raise ValueError(f"fallback must be {reason is not FallbackReason.NONE} for reason {reason.name}, "
+                             f"got {fallback!r}")
+        _set(self, "_u", np.array(u, dtype=np.float64).reshape(NU))
+        _set(self, "solve", solve)
+        _set(self, "reason", reason)
+        _set(self, "plan_age", int(plan_age))
+
+    @property
+    def u(self) -> F:
+        """Input to apply now, shape (3,), m/s² (always finite)."""
+        u = self._u
+        if u is None:
+            u = self.solve._snap[:3]
+            _set(self, "_u", u)
+        return u
+
+    @property
+    def fallback(self) -> bool:
+        """Whether ``u`` is not the fresh plan's first input."""
+        return self.reason is not FallbackReason.NONE
+
+    def __repr__(self) -> str:
+        return (f"ControlResult(u={self.u.tolist()!r}, reason={self.reason.name}, plan_age={self.plan_age}, "
+                f"solve={self.solve!r})")
 
 
 
@@ -161,37 +263,55 @@ class BarrierMPC:
         self._ipar[kn.I_RESTART] = int(cfg.restart)
         self._paper = cfg.line_search == "paper"
         self._fixed_iter = cfg.tol == 0.0
-        self._fw = np.zeros(kn.workspace_size(n, m))
-        self._iw = np.zeros(1, dtype=np.int64)
-        self._out_i = np.zeros(4, dtype=np.int64)
-        self._out_f = np.zeros(1)
-        self._U = np.zeros((n, NU))
-        self._X = np.zeros((n, NX))
-        self._V = np.zeros((n, NX))
-        self._Xsim = np.zeros((n, NX))
+        self._m = m
         self._zero_w = np.zeros(NX)
-        self._u_out = np.zeros(NU)
-        # controller memory: the guess, the stored solution it is shifted from, the stored plan,
-        # (has_guess, has_plan, failed calls, pending shift) and the plan's age in model steps
-        self._GU = np.zeros((n, NU))
-        self._GX = np.zeros((n, NX))
-        self._GX0 = np.zeros(NX)
-        self._SU = np.zeros((n, NU))
-        self._SX = np.zeros((n, NX))
-        self._SX0 = np.zeros(NX)
-        self._PLAN = np.zeros((n, NU))
-        self._mem = np.zeros(kn.N_MEM, dtype=np.int64)
-        self._fmem = np.zeros(kn.N_FMEM)
         # The hover input: zero if strictly inside the box, else the box's middle.
         mid = 0.5 * (cfg.u_min + cfg.u_max)
         self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
-        self._phase1 = _PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max)
+        self._phase1 = PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max)
         self._uin = np.vstack([self._phase1.u_lo_inner, self._phase1.u_hi_inner])
-        self._Usim = np.zeros((n, NU))
         self._Kfb = _lqr_gain(self.model, self._Q2, self._R2)
         self._recovery_ok = False
         self._statuses = tuple(SolveStatus)
         self._reasons = tuple(FallbackReason)
+        self._bind({name: np.zeros(shape, dtype=dt) for name, (shape, dt) in self._state_layout().items()})
+        self.reset()
+
+    def _state_layout(self) -> dict[str, tuple[tuple[int, ...], type]]:
+        """Shapes of the per-controller buffers (solver state, workspace, memory); :meth:`_bind` takes
+        arrays of these shapes (a batch stacks them, :class:`fovmpc.solver.batch.BatchedMPC`)."""
+        n, m = self.N, self._m
+        return {
+            "snap": ((4 + (NU + 2 * NX) * n,), np.float64),  # [u_out | ‖ρ‖ | U | X | V]: copied once per result
+            "fw": ((kn.workspace_size(n, m),), np.float64),
+            "iw": ((1,), np.int64),
+            "out_i": ((4,), np.int64),
+            "GU": ((n, NU), np.float64),
+            "GX": ((n, NX), np.float64),
+            "GX0": ((NX,), np.float64),
+            "SU": ((n, NU), np.float64),
+            "SX": ((n, NX), np.float64),
+            "SX0": ((NX,), np.float64),
+            "PLAN": ((n, NU), np.float64),
+            "mem": ((kn.N_MEM,), np.int64),
+            "fmem": ((kn.N_FMEM,), np.float64),
+            "Usim": ((n, NU), np.float64),
+            "Xsim": ((n, NX), np.float64),
+        }
+
+    def _bind(self, b: dict[str, NDArray]) -> None:
+        """Use the arrays ``b`` (see :meth:`_state_layout`) as this controller's buffers."""
+        self._snap = b["snap"]
+        self._u_out = self._snap[:3]
+        self._out_f = self._snap[3:4]
+        self._U, self._X, self._V = _snapshot_views(self._snap, self.N)
+        self._fw, self._iw, self._out_i = b["fw"], b["iw"], b["out_i"]
+        # controller memory: the guess, the stored solution it is shifted from, the stored plan,
+        # (has_guess, has_plan, failed calls, pending shift) and the plan's age in model steps
+        self._GU, self._GX, self._GX0 = b["GU"], b["GX"], b["GX0"]
+        self._SU, self._SX, self._SX0 = b["SU"], b["SX"], b["SX0"]
+        self._PLAN, self._mem, self._fmem = b["PLAN"], b["mem"], b["fmem"]
+        self._Usim, self._Xsim = b["Usim"], b["Xsim"]
         # The kernels' argument lists after (x0, w): the buffers are allocated once, so the tuples hold
         # for the object's life (the per-step call does no attribute look-ups; benchmarks reuse them).
         self._step_args = (
@@ -204,7 +324,6 @@ class BarrierMPC:
             self._U, self._X, self._V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox, self._lin,
             self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
         )
-        self.reset()
 
     # ------------------------------------------------------------------ closed loop
     def reset(self) -> None:
@@ -272,9 +391,76 @@ class BarrierMPC:
             ``d·‖F_x[j]‖`` (e.g. ``k·√(f_jᵀ P f_j)`` for an estimate with position covariance ``P``).
             ``None`` restores the nominal field of view. The recentred barrier keeps its linear term
             (recentred at the nominal faces).
+
+        Returns
+        -------
+        ControlResult
+            Safe to hold: it owns a copy of this step's input, plan and multipliers (one array copy
+            and two small objects). :meth:`control_into` skips even that.
         """
-        t0 = time.perf_counter()
+        t0 = _clock()
         x0a, wa = self._inputs(x0, w)
+        self._per_call(elapsed, tighten)
+        self._k.control_step(x0a, wa, *self._step_args)
+        status, it, bt, rc = self._out_i.tolist()
+        phase1 = status < 0
+        if phase1:
+            self._finish_step(x0a, wa, status)
+            status, it, bt, rc = self._out_i.tolist()
+        solve = _fill_solve(_new(SolveResult), self._snap.copy(), self.N, self._statuses[status], it, bt,
+                            _clock() - t0, phase1)
+        res = _new(ControlResult)
+        _set(res, "_u", None)
+        _set(res, "solve", solve)
+        _set(res, "reason", self._reasons[rc])
+        _set(res, "plan_age", int(self._mem[kn.M_PLAN_AGE]) if rc == _R_FAILED or rc == _R_RECOVERY else 0)
+        return res
+
+    def control_into(
+        self,
+        u_out: F,
+        x0: ArrayLike,
+        w: ArrayLike | None = None,
+        elapsed: float | None = None,
+        tighten: ArrayLike | None = None,
+    ) -> FallbackReason:
+        """:meth:`control` without a result object: the input to apply is written into ``u_out``.
+
+        Allocation-free (for loops that only need the input). The solve's details of this step stay
+        readable until the next call: :attr:`last_status`, :attr:`last_iterations`.
+
+        Parameters
+        ----------
+        u_out : ndarray, shape (3,), float64
+            Receives the input to apply now, m/s² (always finite).
+        x0, w, elapsed, tighten
+            As for :meth:`control`.
+
+        Returns
+        -------
+        FallbackReason
+        """
+        x0a, wa = self._inputs(x0, w)
+        self._per_call(elapsed, tighten)
+        self._k.control_step(x0a, wa, *self._step_args)
+        oi = self._out_i
+        if oi[kn.O_STATUS] < 0:
+            self._finish_step(x0a, wa, int(oi[kn.O_STATUS]))
+        u_out[:] = self._u_out
+        return self._reasons[oi[3]]
+
+    @property
+    def last_status(self) -> SolveStatus:
+        """Status of the last :meth:`control` / :meth:`control_into` / :meth:`solve` call's solve."""
+        return self._statuses[self._out_i[kn.O_STATUS]]
+
+    @property
+    def last_iterations(self) -> int:
+        """Newton iterations of the last call's solve."""
+        return int(self._out_i[kn.O_ITER])
+
+    def _per_call(self, elapsed: float | None, tighten: ArrayLike | None) -> None:
+        """This call's shift of the warm start (``elapsed / dT`` stages) and face tightening."""
         if elapsed is None or self._per_stage:
             self._par[kn.P_SHIFT] = 1.0
         else:
@@ -287,29 +473,47 @@ class BarrierMPC:
         elif self._tightened:
             self._bx[:] = self.b_x
             self._tightened = False
-        k = self._k
+
+    def _finish_step(self, x0a: F, wa: F, code: int) -> None:
+        """The rare end of a closed-loop step that the kernel hands back (``code < 0``): reject a
+        non-finite input, or run phase I, then Algorithm 1 and the restart mechanism."""
+        if code == kn.S_INVALID_INPUT:
+            self._raise_invalid(x0a, wa)
         out_i = self._out_i
-        k.control_step(x0a, wa, *self._step_args)
-        code = out_i[kn.O_STATUS]
-        phase1 = False
-        if code < 0:
-            if code == kn.S_INVALID_INPUT:
-                self._raise_invalid(x0a, wa)
-            phase1 = True
-            self._phase_one_and_newton(x0a, wa)
-            out_i[3] = k.restart_update(
-                out_i[kn.O_STATUS], x0a, self._U, self._X, self._fixed_iter, self.config.restart,
-                self._par[kn.P_SHIFT], self._G, self._bx, self._ubox, self.u_hover, self._SU, self._SX, self._SX0,
-                self._PLAN, self._mem, self._fmem, self._u_out,
-            )
-            if self._recovery_ok and self.config.recovery == "phase1":
-                # no strictly feasible trajectory: fly the least violating one (its inputs are in bounds)
-                self._u_out[:] = self._U[0]
-                out_i[3] = int(FallbackReason.RECOVERY)
-        res = self._result(t0, phase1)
-        reason = self._reasons[out_i[3]]
-        age = int(self._mem[kn.M_PLAN_AGE]) if reason in (FallbackReason.SOLVER_FAILED, FallbackReason.RECOVERY) else 0
-        return ControlResult(self._u_out.copy(), res, reason is not FallbackReason.NONE, reason, age)
+        self._phase_one_and_newton(x0a, wa)
+        out_i[3] = self._k.restart_update(
+            out_i[kn.O_STATUS], x0a, self._U, self._X, self._fixed_iter, self.config.restart,
+            self._par[kn.P_SHIFT], self._G, self._bx, self._ubox, self.u_hover, self._SU, self._SX, self._SX0,
+            self._PLAN, self._mem, self._fmem, self._u_out,
+        )
+        if self._recovery_ok and self.config.recovery == "phase1":
+            # no strictly feasible trajectory: fly the least violating one (its inputs are in bounds)
+            self._u_out[:] = self._U[0]
+            out_i[3] = int(FallbackReason.RECOVERY)
+
+    # ------------------------------------------------------------------ model of this controller
+    def advance(self, x: ArrayLike, u: ArrayLike, omega: ArrayLike | None = None) -> F:
+        """One step of the model, ``x⁺ = A_d x + B_d u + ω``, with the solver's own arithmetic (the stage
+        update of its prediction; the batched loop's plant uses the same).
+
+        Parameters
+        ----------
+        x : array_like, shape (9,)
+        u : array_like, shape (3,)
+            m/s².
+        omega : array_like, shape (9,), optional
+            Additive disturbance (default zeros), e.g. ``B_d w`` for an acceleration ``w``.
+
+        Returns
+        -------
+        ndarray, shape (9,)
+        """
+        xa = np.ascontiguousarray(x, dtype=np.float64).reshape(NX)
+        ua = np.ascontiguousarray(u, dtype=np.float64).reshape(1, NU)
+        wa = self._zero_w if omega is None else np.ascontiguousarray(omega, dtype=np.float64).reshape(NX)
+        out = np.empty((1, NX))
+        self._k.simulate(xa, wa, ua, self._dyn, out)
+        return out[0]
 
     # ------------------------------------------------------------------ one solve
     def solve(self, x0: ArrayLike, w: ArrayLike | None = None, guess: Guess | None = None) -> SolveResult:
@@ -330,7 +534,7 @@ class BarrierMPC:
             Disturbance ``ω`` held over the horizon.
         guess : Guess, optional
         """
-        t0 = time.perf_counter()
+        t0 = _clock()
         x0a, wa = self._inputs(x0, w)
         U, X, V = self._U, self._X, self._V
         if guess is not None and (np.shape(guess.inputs) != U.shape or np.shape(guess.states) != X.shape):
@@ -405,11 +609,9 @@ class BarrierMPC:
             self._out_f[0] = np.nan
 
     def _result(self, t0: float, phase1: bool) -> SolveResult:
-        o = self._out_i
-        return SolveResult(
-            self._U.copy(), self._X.copy(), self._V.copy(), self._statuses[o[kn.O_STATUS]], int(o[kn.O_ITER]),
-            float(self._out_f[0]), int(o[kn.O_BACKTRACK]), time.perf_counter() - t0, phase1,
-        )
+        status, it, bt, _ = self._out_i.tolist()
+        return _fill_solve(_new(SolveResult), self._snap.copy(), self.N, self._statuses[status], it, bt,
+                           _clock() - t0, phase1)
 
     # ------------------------------------------------------------------ diagnostics
     def barrier(self, x: ArrayLike, u: ArrayLike) -> float | NDArray[np.float64]:
@@ -443,21 +645,6 @@ class BarrierMPC:
         return float(quad + lin - cfg.mu_x * np.log(sx).sum() - cfg.mu_u * np.log(su).sum())
 
 
-_LINPROG_READY = False
-
-
-def _warm_up_linprog() -> None:
-    """The first HiGHS call in a process costs 0.15–0.5 s of one-time set-up; pay it at construction,
-    not in the first control step that needs phase I."""
-    global _LINPROG_READY
-    if _LINPROG_READY:
-        return
-    from scipy.optimize import linprog
-
-    linprog(np.array([1.0]), A_ub=np.array([[-1.0]]), b_ub=np.array([0.0]), bounds=[(None, 1.0)], method="highs")
-    _LINPROG_READY = True
-
-
 def _lqr_gain(model: DiscreteModel, Q2: F, R2: F) -> F:
     """LQR gain K (3×9) used only to track a guess (:func:`~fovmpc.solver.kernels.track`).
 
@@ -475,75 +662,3 @@ def _lqr_gain(model: DiscreteModel, Q2: F, R2: F) -> F:
     K = np.zeros((NU, NX))
     K[:, pv] = np.linalg.solve(R2 + B.T @ P @ B, B.T @ P @ A)
     return np.ascontiguousarray(K)
-
-
-class _PhaseOne:
-    """Phase I: the most interior trajectory, by a linear program over the inputs.
-
-    maximise t  s.t.  a_jᵀ p_{i+1}(U) + ‖a_j‖ t ≤ c_j,  u_lo + t ≤ u_i ≤ u_hi − t,  u_lo ≤ u_i ≤ u_hi,
-    t ≤ t_max, with the states eliminated through the dynamics. A strictly feasible trajectory exists
-    iff t* > 0; when t* ≤ 0 the solution is the trajectory whose worst violation is smallest.
-    """
-
-    def __init__(self, model: DiscreteModel, n: int, g: F, b: F, u_lo: F, u_hi: F) -> None:
-        A, B = model.A, model.B
-        self.n = n
-        width = u_hi - u_lo
-        self.u_lo_inner = u_lo + 1e-6 * width
-        self.u_hi_inner = u_hi - 1e-6 * width
-        self.u_lo, self.u_hi = u_lo, u_hi
-        # p_{i+1} = Sx_i x0 + Sw_i w + Σ_k Su_{i,k} u_k   (positions only)
-        Apow = [np.eye(NX)]
-        for _ in range(n):
-            Apow.append(A @ Apow[-1])
-        self.Sx = np.stack([Apow[i + 1][POS] for i in range(n)])  # (n, 3, 9)
-        acc = np.zeros((NX, NX))
-        Sw = []
-        for i in range(n):
-            acc = acc + Apow[i]
-            Sw.append(acc[POS].copy())
-        self.Sw = np.stack(Sw)  # (n, 3, 9)
-        Su = np.zeros((n, 3, n * NU))
-        for i in range(n):
-            for k in range(i + 1):
-                Su[i, :, NU * k : NU * (k + 1)] = (Apow[i - k] @ B)[POS]
-        m = g.shape[0]
-        norms = np.linalg.norm(g, axis=1)
-        rows_x = np.einsum("jp,ipv->ijv", g, Su).reshape(n * m, n * NU)
-        a_x = np.hstack([rows_x, np.tile(norms, n)[:, None]])
-        eye = np.eye(n * NU)
-        ones = np.ones((n * NU, 1))
-        a_u = np.vstack([np.hstack([eye, ones]), np.hstack([-eye, ones])])
-        self.A_ub = np.vstack([a_x, a_u])
-        self._g, self._b, self._m = g, b, m
-        self._bu = np.concatenate([np.tile(u_hi, n), -np.tile(u_lo, n)])
-        self._t_max = 0.25 * float(width.min())
-        # inputs stay inside their bounds even when t < 0 (then only the field of view is violated)
-        self._bounds = [(float(lo), float(hi)) for lo, hi in zip(np.tile(u_lo, n), np.tile(u_hi, n))]
-        self._bounds.append((None, self._t_max))
-        self._c = np.zeros(n * NU + 1)
-        self._c[-1] = -1.0
-        _warm_up_linprog()
-
-    def solve(self, x0: F, w: F, U: F, bx: F | None = None) -> tuple[bool, bool]:
-        """The most interior inputs, or, when there are none, the least violating.
-
-        ``bx`` (N, m): the right-hand sides per stage (default: the nominal ``b``).
-
-        Writes the LP's inputs into ``U`` (N, 3) whenever the LP is solved, and returns
-        ``(strictly_feasible, solved)``. The inputs always respect their bounds; when no strictly
-        feasible trajectory exists, they minimise the largest violation of the field of view over
-        the horizon (the recovery plan).
-        """
-        from scipy.optimize import linprog
-
-        n, m = self.n, self._m
-        p_free = self.Sx @ x0 + self.Sw @ w  # (n, 3)
-        b = self._b[None, :] if bx is None else bx
-        b_x = (b - p_free @ self._g.T).reshape(n * m)
-        b_ub = np.concatenate([b_x, self._bu])
-        sol = linprog(self._c, A_ub=self.A_ub, b_ub=b_ub, bounds=self._bounds, method="highs")
-        if sol.status != 0 or sol.x is None:
-            return False, False
-        U[:] = sol.x[:-1].reshape(n, NU)
-        return bool(sol.x[-1] > 1e-9), True
