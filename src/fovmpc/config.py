@@ -162,6 +162,13 @@ class MPCConfig:
         plan: ``"time"`` by the time elapsed since the previous call (its ``elapsed``; a fraction of a
         stage, interpolated); ``"stage"`` by one stage per call whatever the time (the paper's
         mechanism, which assumes one call per ``dt``). Identical when calls come every ``dt``.
+    warm_start : {"lqr", "sensitivity"}
+        How :meth:`BarrierMPC.control` tracks the shifted previous plan from the new state (feasible
+        line search only; ``"paper"`` uses the plan as it is): ``"lqr"`` with the fixed LQR gain of the
+        weights (the default: the shipped reproduction and RotorPy runs keep their exact numbers),
+        ``"sensitivity"`` with the last good solve's Riccati gains, shifted with its plan (the
+        first-order change of the optimum with the state: fewer Newton iterations, measured in
+        docs/performance.md; opt-in).
     """
 
     dt: float = 0.1
@@ -184,6 +191,7 @@ class MPCConfig:
     recovery: Literal["phase1", "plan"] = "phase1"
     barrier: Literal["recentred", "paper"] = "recentred"
     shift: Literal["time", "stage"] = "time"
+    warm_start: Literal["lqr", "sensitivity"] = "lqr"
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -237,6 +245,8 @@ class MPCConfig:
             raise ValueError(f"MPCConfig.barrier must be 'recentred' or 'paper', got {self.barrier!r}")
         if self.shift not in ("time", "stage"):
             raise ValueError(f"MPCConfig.shift must be 'time' or 'stage', got {self.shift!r}")
+        if self.warm_start not in ("lqr", "sensitivity"):
+            raise ValueError(f"MPCConfig.warm_start must be 'lqr' or 'sensitivity', got {self.warm_start!r}")
 
     @classmethod
     def paper(cls, **overrides: Any) -> MPCConfig:

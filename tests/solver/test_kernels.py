@@ -146,18 +146,19 @@ def test_newton_twin(line_search, near, rng):
         np.testing.assert_allclose(a.duals, b.duals, rtol=1e-12, atol=1e-12 * max(1.0, np.abs(b.duals).max()))
 
 
-@pytest.mark.parametrize("cold", [False, True])
-def test_track_twin_and_convergence(cold, rng):
+@pytest.mark.parametrize("cold, use_gk", [(False, False), (True, False), (False, True)])
+def test_track_twin_and_convergence(cold, use_gk, rng):
     mpc = BarrierMPC(MPCConfig(horizon=30))
     n = 30
     Ug = rng.uniform(-1, 1, (n, 3))
     Xg = np.stack([random_state(mpc.config, rng) for _ in range(n)]) * 0.1
     x0 = random_state(mpc.config, rng)
     xg0 = x0 + rng.normal(0, 0.3, 9)
+    GK = np.repeat(-mpc._Kfb[None], n, axis=0) * rng.uniform(0.5, 1.5, (n, 1, 1))  # stage-varying gains
     outs = []
     for k in (kn, ref):
         Uo, Xo = np.zeros((n, 3)), np.zeros((n, 9))
-        k.track(x0, np.zeros(9), Ug, Xg, xg0, cold, mpc.u_hover, mpc._uin, mpc._dyn, mpc._Kfb, Uo, Xo)
+        k.track(x0, np.zeros(9), Ug, Xg, xg0, cold, mpc.u_hover, mpc._uin, mpc._dyn, mpc._Kfb, GK, use_gk, Uo, Xo)
         outs.append((Uo, Xo))
     np.testing.assert_allclose(outs[0][0], outs[1][0], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(outs[0][1], outs[1][1], rtol=1e-12, atol=1e-12)

@@ -335,3 +335,46 @@ def test_advance_is_the_model_step(rng):
     x, u, om = rng.normal(size=9), rng.normal(size=3), rng.normal(size=9)
     np.testing.assert_allclose(mpc.advance(x, u, om), mpc.model.A @ x + mpc.model.B @ u + om, rtol=0, atol=1e-14)
     np.testing.assert_allclose(mpc.advance(x, u), mpc.model.A @ x + mpc.model.B @ u, rtol=0, atol=1e-14)
+
+
+def test_sensitivity_start_saves_iterations_and_keeps_the_answer():
+    """Tracking the shifted plan with the last solve's Riccati gains lands closer to the new optimum than
+    the LQR tracking: fewer Newton iterations (seeded, deterministic), the same inputs to the tolerance."""
+    from fovmpc.runs.model_plant import run_model
+
+    meas = run_model(MPCConfig(), 150, seed=4).mpc_state
+    runs = {}
+    for mode in ("lqr", "sensitivity"):
+        mpc = BarrierMPC(MPCConfig(warm_start=mode))
+        res = [mpc.control(y) for y in meas]
+        runs[mode] = (np.array([r.u for r in res]), np.array([r.solve.iterations for r in res]))
+        assert all(r.solve.success for r in res)
+    np.testing.assert_allclose(runs["sensitivity"][0], runs["lqr"][0], rtol=0, atol=1e-7)
+    assert runs["sensitivity"][1].mean() < runs["lqr"][1].mean() - 0.2
+
+
+def test_stored_gains_are_the_riccati_gains_shifted_with_the_plan(rng):
+    mpc = BarrierMPC(MPCConfig(warm_start="sensitivity"))
+    x = random_state(mpc.config, rng)
+    mpc.control(x)
+    K = mpc._K.copy()
+    assert mpc._mem[kn.M_HAS_GAIN] == 1 and np.isfinite(K).all() and np.abs(K).max() > 0
+    np.testing.assert_array_equal(mpc._SK, K)
+    mpc.control(x, elapsed=mpc.config.dt)  # one stage later: the gains move with the plan
+    np.testing.assert_array_equal(mpc._GK[:-1], K[1:])
+    np.testing.assert_array_equal(mpc._GK[-1], K[-1])
+    with pytest.raises(ValueError, match="MPCConfig.warm_start"):
+        MPCConfig(warm_start="cold")
+
+
+@pytest.mark.parametrize("shift", ["time", "stage"])
+def test_sensitivity_start_numpy_twin_in_closed_loop(shift, rng):
+    cfg = MPCConfig(warm_start="sensitivity", shift=shift)
+    a, b = BarrierMPC(cfg), BarrierMPC(cfg, backend="numpy")
+    x = random_state(cfg, rng)
+    for k in range(12):
+        y = x + rng.normal(0, 0.05, 9)
+        ra, rb = a.control(y, elapsed=0.05 * (1 + k % 3)), b.control(y, elapsed=0.05 * (1 + k % 3))
+        assert ra.reason is rb.reason and ra.solve.iterations == rb.solve.iterations
+        np.testing.assert_allclose(ra.u, rb.u, rtol=0, atol=1e-12)
+        x = a.advance(x, ra.u)

@@ -30,6 +30,18 @@ def test_shift_guess_kernel_matches_its_twin(s: float) -> None:
         np.testing.assert_allclose(p, q, rtol=1e-12, atol=1e-12)
 
 
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(s=st.one_of(st.sampled_from([0.0, 0.5, 1.0, 9.0, 12.5]), st.floats(0.0, 15.0)))
+def test_shift_gains_kernel_matches_its_twin_and_shifts_by_a_stage(s: float) -> None:
+    SK = np.random.default_rng(10).normal(size=(10, 3, 9))
+    a, b = np.zeros_like(SK), np.zeros_like(SK)
+    kn.shift_gains(s, SK, a)
+    ref.shift_gains(s, SK, b)
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+    kn.shift_gains(1.0, SK, a)
+    np.testing.assert_array_equal(a, np.concatenate([SK[1:], SK[-1:]]))
+
+
 def test_shift_by_one_stage_is_the_papers_shift_exactly() -> None:
     SU, SX, SX0 = _stored(np.random.default_rng(8))
     GU, GX, GX0 = np.zeros((10, 3)), np.zeros((10, 9)), np.zeros(9)

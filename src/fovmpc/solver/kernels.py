@@ -33,15 +33,17 @@ import numpy as np
 from numba import njit
 
 __all__ = [
-    "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_step", "direction", "evaluate", "newton",
-    "prepare", "restart_update", "simulate", "strictly_inside", "track", "workspace_size",
+    "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_step", "direction", "evaluate", "gain_offset",
+    "newton", "prepare", "restart_update", "shift_gains", "simulate", "strictly_inside", "track", "workspace_size",
 ]
 
 # Layout of the integer and float parameter vectors.
 P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA, P_SHIFT = 0, 1, 2, 3, 4, 5
 N_PAR = 6  # length of ``par``; ``par[P_SHIFT]`` is set per call: model steps elapsed since the previous call
-I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART = 0, 1, 2, 3
+I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM = 0, 1, 2, 3, 4
+N_IPAR = 5  # length of ``ipar``
 MODE_FEASIBLE, MODE_PAPER = 0, 1
+WARM_LQR, WARM_SENSITIVITY = 0, 1  # ipar[I_WARM]: how the shifted plan is tracked from the new state
 # Layout of the integer output vector.
 O_STATUS, O_ITER, O_BACKTRACK = 0, 1, 2
 # Status codes (mirror SolveStatus; kept as ints for numba).
@@ -440,6 +442,12 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
     out_f[0] = res
 
 
+@njit(**_JIT)
+def gain_offset(n, m):
+    """Offset in the workspace ``fw`` of the Riccati gains ``K`` (N, 3, 9) of :func:`newton`'s last step."""
+    return n * (2 * (3 + 9 + 9 + 3 + 3 + m) + 2 * (3 + 9 + 9))
+
+
 def workspace_size(horizon: int, n_fov_rows: int) -> int:
     """Length of the float workspace ``fw`` that :func:`newton` needs."""
     n, m = horizon, n_fov_rows
@@ -457,9 +465,9 @@ def workspace_size(horizon: int, n_fov_rows: int) -> int:
 S_NEED_PHASE1 = -1  # prepare(): the simulated guess is not strictly inside; the caller runs phase I
 S_INVALID_INPUT = -2  # prepare(): x0 or w is not finite
 # layout of the controller's integer memory ``mem``: has a guess, has a plan, failed calls since the plan,
-# a stored solution waiting to be shifted into the guess
-M_HAS_GUESS, M_HAS_PLAN, M_PLAN_AGE, M_PENDING = 0, 1, 2, 3
-N_MEM = 4
+# a stored solution waiting to be shifted into the guess, stored Riccati gains (``warm_start="sensitivity"``)
+M_HAS_GUESS, M_HAS_PLAN, M_PLAN_AGE, M_PENDING, M_HAS_GAIN = 0, 1, 2, 3, 4
+N_MEM = 5
 F_PLAN_AGE = 0  # layout of the float memory ``fmem``: age of the stored plan in model steps (time / dT)
 N_FMEM = 1
 _STAGE_EPS = 1e-9  # a time within this fraction of a model step of a stage boundary counts as on it
@@ -467,7 +475,7 @@ R_NONE, R_SOLVER_FAILED, R_NO_PLAN, R_NON_FINITE_INPUT = 0, 1, 2, 3  # FallbackR
 
 
 @njit(**_JIT)
-def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo):
+def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, GK, use_gk, Uo, Xo):
     """Forward simulation that tracks a guess: ``u_i = clip(U_g[i] − K (x_i − x^g_i))``,
     ``x_{i+1} = A x_i + B u_i + ω`` from ``x0``, into ``Uo`` (N, 3), ``Xo`` (N, 9).
 
@@ -475,6 +483,11 @@ def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo):
     i.e. the LQR law ``u = −K x``. ``Kfb`` (3, 9) is the infinite-horizon LQR gain of the MPC's own
     weights, so the simulated states converge to the guess's (strictly inside) states and the start is
     dynamically consistent. Non-finite guess inputs count as hover.
+
+    ``use_gk``: track with the time-varying gains ``GK`` (N, 3, 9) instead, ``u_i = U_g[i] + GK_i (x_i −
+    x^g_i)``: the last good solve's Riccati gains shifted with its plan (:func:`shift_gains`), i.e. the
+    first-order sensitivity of the barrier optimum to the new state (a start about one Newton step closer
+    than the LQR one).
     """
     n = Uo.shape[0]
     for i in range(n):
@@ -492,19 +505,24 @@ def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo):
                     ref = Xg[i - 1, r]
                 d = xr - ref
                 if math.isfinite(d):
-                    u -= Kfb[k, r] * d
+                    if use_gk:
+                        u += GK[i, k, r] * d
+                    else:
+                        u -= Kfb[k, r] * d
             Uo[i, k] = min(max(u, uin[0, k]), uin[1, k])
         _advance(x0, w, Uo, dyn, Xo, i)
 
 
 @njit(**_JIT)
-def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb, G, bx, ubox, paper, Usim, Xsim):
+def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb, GK, use_gk, G, bx, ubox, paper, Usim,
+            Xsim):
     """Load the starting point into ``(U, X, V)``; returns 0, ``S_NEED_PHASE1`` or ``S_INVALID_INPUT``.
 
     ``use_src``: start from the guess ``(src_U, src_X)`` (whose plan began at ``src_x0``), else from the
     cold guess (hover inputs, reference states). ``paper``: use the guess exactly as given.
     Otherwise the start is a dynamically consistent trajectory: the guess tracked from ``x0`` with the
-    LQR feedback (:func:`track`), or else the reference tracked the same way; when neither is strictly
+    LQR feedback (:func:`track`; with the gains ``GK`` when ``use_gk``, then with the LQR gain if that
+    start is not strictly inside), or else the reference tracked the same way; when none is strictly
     inside, the caller runs phase I (``S_NEED_PHASE1``, with the tracked guess in ``U, X``).
     """
     n = U.shape[0]
@@ -521,10 +539,14 @@ def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb,
             for r in range(9):
                 X[i, r] = src_X[i, r] if use_src else 0.0
         return 0
-    track(x0, w, src_U, src_X, src_x0, not use_src, hover, uin, dyn, Kfb, Usim, Xsim)
+    gk = use_src and use_gk
+    track(x0, w, src_U, src_X, src_x0, not use_src, hover, uin, dyn, Kfb, GK, gk, Usim, Xsim)
     ok = strictly_inside(Usim, Xsim, G, bx, ubox)
+    if not ok and gk:
+        track(x0, w, src_U, src_X, src_x0, False, hover, uin, dyn, Kfb, GK, False, Usim, Xsim)
+        ok = strictly_inside(Usim, Xsim, G, bx, ubox)
     if not ok and use_src:
-        track(x0, w, src_U, src_X, src_x0, True, hover, uin, dyn, Kfb, Usim, Xsim)
+        track(x0, w, src_U, src_X, src_x0, True, hover, uin, dyn, Kfb, GK, False, Usim, Xsim)
         ok = strictly_inside(Usim, Xsim, G, bx, ubox)
     U[:, :] = Usim
     X[:, :] = Xsim
@@ -583,8 +605,24 @@ def shift_guess(s, SU, SX, SX0, GU, GX, GX0):
 
 
 @njit(**_JIT)
+def shift_gains(s, SK, GK):
+    """The stored Riccati gains ``SK`` (N, 3, 9) shifted ``s`` model steps with their plan into ``GK``:
+    ``GK[i] = K(s + i)``, interpolated between stages like the inputs in :func:`shift_guess` and holding
+    the last stage (``s = 1``: ``GK[i] = SK[min(i + 1, N − 1)]``, copies)."""
+    n = SK.shape[0]
+    for i in range(n):
+        j, f = _split(s + i, n - 1)
+        for k in range(3):
+            for r in range(9):
+                if f == 0.0:
+                    GK[i, k, r] = SK[j, k, r]
+                else:
+                    GK[i, k, r] = (1.0 - f) * SK[j, k, r] + f * SK[j + 1, k, r]
+
+
+@njit(**_JIT)
 def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem,
-                   u_out):
+                   u_out, K, SK):
     """The restart mechanism (Sec. III, design.md §2) after a solve from ``x0`` ending with ``status``.
 
     A good solve is stored (``SU, SX, SX0`` = its inputs, states and ``x0``; the next call shifts it by
@@ -592,8 +630,10 @@ def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, ho
     (N, 3). On a failure the guess is kept and the input is the stored plan's input for now: ``shift``
     (model steps since the previous call) is added to the plan's age ``fmem[F_PLAN_AGE]`` and the
     input is ``PLAN[plan_stage(age)]`` (the plan at its own pace; one stage per call when calls come
-    every dT, the paper's mechanism). ``mem`` = (has_guess, has_plan, failed calls, pending). Writes
-    the input to apply into ``u_out`` and returns the fallback reason code.
+    every dT, the paper's mechanism). ``mem`` = (has_guess, has_plan, failed calls, pending, has_gain).
+    Writes the input to apply into ``u_out`` and returns the fallback reason code. With a good solve, the
+    Riccati gains ``K`` (N, 3, 9) of its last Newton step are stored in ``SK`` (shifted with the plan into
+    the next start's gains, :func:`shift_gains`).
     """
     n = U.shape[0]
     ok = status == S_SOLVED or (fixed_iter and (status == S_MAX_ITER or status == S_STALLED))
@@ -632,6 +672,12 @@ def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, ho
     mem[M_PENDING] = 1
     mem[M_PLAN_AGE] = 0
     fmem[F_PLAN_AGE] = 0.0
+    mem[M_HAS_GAIN] = 1 if ok else 0
+    if ok:
+        for i in range(n):
+            for k in range(3):
+                for r in range(9):
+                    SK[i, k, r] = K[i, k, r]
     if restart:
         PLAN[:, :] = U
         mem[M_HAS_PLAN] = 1
@@ -645,14 +691,15 @@ def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, ho
 
 
 @njit(**_JIT)
-def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G, bx,
-                 ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim):
+def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
+                 bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim):
     """One closed-loop step; ``out_i[3]`` is the fallback reason, or ``S_NEED_PHASE1`` /
     ``S_INVALID_INPUT`` in ``out_i[0]`` when the caller must act (then only the guess may have been
     built from the stored solution).
 
     The guess is the stored solution shifted by ``par[P_SHIFT]`` model steps (the time elapsed since
-    the previous call / dT), built once after each stored solution and kept while solves fail.
+    the previous call / dT), built once after each stored solution and kept while solves fail (so are
+    the stored gains, with ``ipar[I_WARM] == WARM_SENSITIVITY``).
     """
     paper = ipar[I_MODE] == MODE_PAPER
     if mem[M_PENDING] == 1:
@@ -661,12 +708,19 @@ def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, mem, fmem, hove
                 out_i[O_STATUS] = S_INVALID_INPUT
                 return
         shift_guess(par[P_SHIFT], SU, SX, SX0, GU, GX, GX0)
+        use_gk = ipar[I_WARM] == WARM_SENSITIVITY and mem[M_HAS_GAIN] == 1
+        if use_gk:
+            shift_gains(par[P_SHIFT], SK, GK)
         mem[M_PENDING] = 0
-    code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, G, bx, ubox, paper,
-                   Usim, Xsim)
+    use_gk = ipar[I_WARM] == WARM_SENSITIVITY and mem[M_HAS_GAIN] == 1
+    code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, GK, use_gk, G, bx, ubox,
+                   paper, Usim, Xsim)
     if code != 0:
         out_i[O_STATUS] = code
         return
     newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
+    n = U.shape[0]
+    o = gain_offset(n, G.shape[1])
+    K = fw[o : o + 27 * n].reshape((n, 3, 9))
     out_i[3] = restart_update(out_i[O_STATUS], x0, U, X, par[P_TOL] == 0.0, ipar[I_RESTART] == 1, par[P_SHIFT], G,
-                              bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out)
+                              bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out, K, SK)

@@ -256,11 +256,12 @@ class BarrierMPC:
         self._par[kn.P_ALPHA] = cfg.alpha
         self._par[kn.P_BETA] = cfg.beta
         self._par[kn.P_SHIFT] = 1.0
-        self._ipar = np.zeros(4, dtype=np.int64)
+        self._ipar = np.zeros(kn.N_IPAR, dtype=np.int64)
         self._ipar[kn.I_MAX_ITER] = cfg.max_iter
         self._ipar[kn.I_MAX_BACKTRACK] = cfg.max_backtrack
         self._ipar[kn.I_MODE] = kn.MODE_PAPER if cfg.line_search == "paper" else kn.MODE_FEASIBLE
         self._ipar[kn.I_RESTART] = int(cfg.restart)
+        self._ipar[kn.I_WARM] = kn.WARM_SENSITIVITY if cfg.warm_start == "sensitivity" else kn.WARM_LQR
         self._paper = cfg.line_search == "paper"
         self._fixed_iter = cfg.tol == 0.0
         self._m = m
@@ -293,6 +294,8 @@ class BarrierMPC:
             "SX": ((n, NX), np.float64),
             "SX0": ((NX,), np.float64),
             "PLAN": ((n, NU), np.float64),
+            "SK": ((n, NU, NX), np.float64),  # the last good solve's Riccati gains (warm_start="sensitivity")
+            "GK": ((n, NU, NX), np.float64),  # … shifted with the stored solution: the next start's gains
             "mem": ((kn.N_MEM,), np.int64),
             "fmem": ((kn.N_FMEM,), np.float64),
             "Usim": ((n, NU), np.float64),
@@ -311,12 +314,15 @@ class BarrierMPC:
         self._GU, self._GX, self._GX0 = b["GU"], b["GX"], b["GX0"]
         self._SU, self._SX, self._SX0 = b["SU"], b["SX"], b["SX0"]
         self._PLAN, self._mem, self._fmem = b["PLAN"], b["mem"], b["fmem"]
+        self._SK, self._GK = b["SK"], b["GK"]
+        o = kn.gain_offset(self.N, self._m)
+        self._K = self._fw[o : o + NU * NX * self.N].reshape(self.N, NU, NX)  # newton's last gains
         self._Usim, self._Xsim = b["Usim"], b["Xsim"]
         # The kernels' argument lists after (x0, w): the buffers are allocated once, so the tuples hold
         # for the object's life (the per-step call does no attribute look-ups; benchmarks reuse them).
         self._step_args = (
             self._U, self._X, self._V, self._GU, self._GX, self._GX0, self._SU, self._SX, self._SX0, self._PLAN,
-            self._mem, self._fmem, self.u_hover, self._uin, self._dyn, self._Kfb, self._Q2, self._R2, self._G,
+            self._SK, self._GK, self._mem, self._fmem, self.u_hover, self._uin, self._dyn, self._Kfb, self._Q2, self._R2, self._G,
             self._bx, self._ubox, self._lin, self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
             self._u_out, self._Usim, self._Xsim,
         )
@@ -330,6 +336,7 @@ class BarrierMPC:
         """Forget the warm start and the stored plan (next :meth:`control` starts cold)."""
         self._mem[:] = 0
         self._fmem[:] = 0.0
+        self._fw[:] = 0.0  # the workspace holds the last gains: a reset controller equals a new one
 
     def cold_guess(self) -> Guess:
         """The zero guess: hover inputs and the reference state (strictly inside by construction)."""
@@ -484,7 +491,7 @@ class BarrierMPC:
         out_i[3] = self._k.restart_update(
             out_i[kn.O_STATUS], x0a, self._U, self._X, self._fixed_iter, self.config.restart,
             self._par[kn.P_SHIFT], self._G, self._bx, self._ubox, self.u_hover, self._SU, self._SX, self._SX0,
-            self._PLAN, self._mem, self._fmem, self._u_out,
+            self._PLAN, self._mem, self._fmem, self._u_out, self._K, self._SK,
         )
         if self._recovery_ok and self.config.recovery == "phase1":
             # no strictly feasible trajectory: fly the least violating one (its inputs are in bounds)
@@ -548,7 +555,7 @@ class BarrierMPC:
         # a user's guess carries no start state: its stage 0 is tracked without correction
         code = k.prepare(
             x0a, wa, U, X, V, src_u, src_x, x0a, guess is not None, self.u_hover, self._uin, self._dyn, self._Kfb,
-            self._G, self._bx, self._ubox, self._paper, self._Usim, self._Xsim,
+            self._GK, False, self._G, self._bx, self._ubox, self._paper, self._Usim, self._Xsim,
         )
         if code == kn.S_INVALID_INPUT:
             self._raise_invalid(x0a, wa)

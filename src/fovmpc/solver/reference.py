@@ -15,7 +15,7 @@ from . import kernels as kn
 
 __all__ = [
     "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
-    "simulate", "strictly_inside", "track",
+    "shift_gains", "simulate", "step_one", "control_batch", "strictly_inside", "track",
 ]
 
 F = NDArray[np.float64]
@@ -61,7 +61,8 @@ def hessian_blocks(dyn: F, Q2: F, R2: F, G: F, mu_x: float, mu_u: float, slo: F,
 
 
 def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, *work) -> None:
-    """Twin of :func:`fovmpc.solver.kernels.direction`: the same Riccati recursion, dense."""
+    """Twin of :func:`fovmpc.solver.kernels.direction`: the same Riccati recursion, dense (the gains are
+    written into ``work[0]`` (N, 3, 9) when given, as the kernel's ``K``)."""
     A, B = _dense(dyn)
     n = dU.shape[0]
     Rt, Qt = hessian_blocks(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx)
@@ -80,6 +81,8 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
             p = rx[i - 1] + A.T @ (P @ c + p) + hux.T @ ks[i]
             P = Qt[i - 1] + A.T @ P @ A + hux.T @ Ks[i]
             P = 0.5 * (P + P.T)
+    if work:
+        work[0][:] = Ks
     dx = np.zeros(9)
     for i in range(n):
         du = Ks[i] @ dx + ks[i]
@@ -125,13 +128,15 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
     if tol <= 0.0:
         tol = kn.RESIDUAL_FLOOR
     dU, dX, dV = np.empty((n, 3)), np.empty((n, 9)), np.empty((n, 9))
+    o = kn.gain_offset(n, m)
+    K = fw[o : o + 27 * n].reshape(n, 3, 9)  # the gains stay in the workspace, as in the kernel
     it = backtracks = 0
     status = kn.S_MAX_ITER
     while res > tol:
         if it >= max_iter:
             break
         ru, rx, rp, slo, shi, sx = cur
-        direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV)
+        direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, K)
         d, nb = 1.0, 0
         if not paper:
             while not strictly_inside(U + d * dU, X + d * dX, G, bx, ubox):
@@ -170,7 +175,7 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
     out_f[0] = res
 
 
-def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo) -> None:
+def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, GK, use_gk, Uo, Xo) -> None:
     """Twin of :func:`fovmpc.solver.kernels.track`."""
     A, B = _dense(dyn)
     n = Uo.shape[0]
@@ -178,14 +183,15 @@ def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, Uo, Xo) -> None:
     for i in range(n):
         u = hover.copy() if cold else np.where(np.isfinite(Ug[i]), Ug[i], hover)
         ref = np.zeros(9) if cold else (xg0 if i == 0 else Xg[i - 1])
-        d = x - ref
-        u = u - Kfb @ np.where(np.isfinite(d), d, 0.0)
+        d = np.where(np.isfinite(x - ref), x - ref, 0.0)
+        u = u + GK[i] @ d if use_gk else u - Kfb @ d
         Uo[i] = np.clip(u, uin[0], uin[1])
         x = A @ x + B @ Uo[i] + w
         Xo[i] = x
 
 
-def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb, G, bx, ubox, paper, Usim, Xsim) -> int:
+def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb, GK, use_gk, G, bx, ubox, paper, Usim,
+            Xsim) -> int:
     """Twin of :func:`fovmpc.solver.kernels.prepare`."""
     if not (np.isfinite(x0).all() and np.isfinite(w).all()):
         return kn.S_INVALID_INPUT
@@ -194,11 +200,13 @@ def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb,
         U[:] = src_U if use_src else hover
         X[:] = src_X if use_src else 0.0
         return 0
-    track(x0, w, src_U, src_X, src_x0, not use_src, hover, uin, dyn, Kfb, Usim, Xsim)
-    ok = strictly_inside(Usim, Xsim, G, bx, ubox)
-    if not ok and use_src:
-        track(x0, w, src_U, src_X, src_x0, True, hover, uin, dyn, Kfb, Usim, Xsim)
+    gk = use_src and use_gk
+    attempts = [(not use_src, gk)] + ([(False, False)] if gk else []) + ([(True, False)] if use_src else [])
+    for cold, with_gk in attempts:
+        track(x0, w, src_U, src_X, src_x0, cold, hover, uin, dyn, Kfb, GK, with_gk, Usim, Xsim)
         ok = strictly_inside(Usim, Xsim, G, bx, ubox)
+        if ok:
+            break
     U[:] = Usim
     X[:] = Xsim
     return 0 if ok else kn.S_NEED_PHASE1
@@ -233,8 +241,16 @@ def shift_guess(s: float, SU: F, SX: F, SX0: F, GU: F, GX: F, GX0: F) -> None:
     GX[:] = [at(grid, s + i + 1, n) for i in range(n)]
 
 
+def shift_gains(s: float, SK: F, GK: F) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.shift_gains`."""
+    n = SK.shape[0]
+    for i in range(n):
+        j, f = _split(s + i, n - 1)
+        GK[i] = SK[j] if f == 0.0 else (1.0 - f) * SK[j] + f * SK[j + 1]
+
+
 def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem,
-                   u_out) -> int:
+                   u_out, K, SK) -> int:
     """Twin of :func:`fovmpc.solver.kernels.restart_update`."""
     ok = status == kn.S_SOLVED or (fixed_iter and status in (kn.S_MAX_ITER, kn.S_STALLED))
     ok = ok and bool(np.isfinite(U).all() and np.isfinite(X).all()) and strictly_inside(U, X, G, bx, ubox)
@@ -255,6 +271,9 @@ def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, ho
     mem[kn.M_PENDING] = 1
     mem[kn.M_PLAN_AGE] = 0
     fmem[kn.F_PLAN_AGE] = 0.0
+    mem[kn.M_HAS_GAIN] = int(ok)
+    if ok:
+        SK[:] = K
     if restart:
         PLAN[:] = U
         mem[kn.M_HAS_PLAN] = 1
@@ -263,8 +282,8 @@ def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, ho
     return kn.R_NONE if finite else kn.R_NON_FINITE_INPUT
 
 
-def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G, bx,
-                 ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim) -> None:
+def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
+                 bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim) -> None:
     """Twin of :func:`fovmpc.solver.kernels.control_step`."""
     paper = int(ipar[kn.I_MODE]) == kn.MODE_PAPER
     if mem[kn.M_PENDING] == 1:
@@ -272,12 +291,35 @@ def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, mem, fmem, hove
             out_i[kn.O_STATUS] = kn.S_INVALID_INPUT
             return
         shift_guess(float(par[kn.P_SHIFT]), SU, SX, SX0, GU, GX, GX0)
+        if int(ipar[kn.I_WARM]) == kn.WARM_SENSITIVITY and mem[kn.M_HAS_GAIN] == 1:
+            shift_gains(float(par[kn.P_SHIFT]), SK, GK)
         mem[kn.M_PENDING] = 0
-    code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[kn.M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, G, bx, ubox, paper,
-                   Usim, Xsim)
+    use_gk = int(ipar[kn.I_WARM]) == kn.WARM_SENSITIVITY and mem[kn.M_HAS_GAIN] == 1
+    code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[kn.M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, GK, use_gk, G, bx, ubox,
+                   paper, Usim, Xsim)
     if code != 0:
         out_i[kn.O_STATUS] = code
         return
     newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
+    n = U.shape[0]
+    o = kn.gain_offset(n, G.shape[1])
     out_i[3] = restart_update(int(out_i[kn.O_STATUS]), x0, U, X, par[kn.P_TOL] == 0.0, ipar[kn.I_RESTART] == 1,
-                              float(par[kn.P_SHIFT]), G, bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out)
+                              float(par[kn.P_SHIFT]), G, bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out,
+                              fw[o : o + 27 * n].reshape(n, 3, 9), SK)
+
+
+def step_one(x0, w, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim, hover, uin, dyn,
+             Kfb, Q2, R2, G, bx, ubox, lin, par, ipar) -> None:
+    """Twin of :func:`fovmpc.solver.batch.step_one`."""
+    n = GU.shape[0]
+    a, b = 4 + 3 * n, 4 + 12 * n
+    control_step(x0, w, snap[4:a].reshape(n, 3), snap[a:b].reshape(n, 9), snap[b:].reshape(n, 9), GU, GX, GX0, SU,
+                 SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw,
+                 out_i, snap[3:4], snap[0:3], Usim, Xsim)
+
+
+def control_batch(X0, W, active, *arrays) -> None:
+    """Twin of :func:`fovmpc.solver.batch.control_batch` (the problems one after the other)."""
+    per, shared = arrays[:17], arrays[17:]
+    for k in np.flatnonzero(active):
+        step_one(X0[k], W[k], *(a[k] for a in per), *shared)
