@@ -1,0 +1,229 @@
+"""K independent closed-loop controllers advanced in one numba call (parallel over K).
+
+Each of the K problems has its own state, disturbance, warm start and restart memory; they share only
+the configuration (model, weights, constraints). One call of :meth:`BatchedMPC.control` is K calls of
+:meth:`fovmpc.BarrierMPC.control`, bit for bit: every problem runs the same kernel
+(:func:`fovmpc.solver.kernels.control_step`) on its own slice of stacked buffers, and the rare step that
+needs phase I (a linear program, not compiled) is finished in Python by the same code as
+:meth:`BarrierMPC.control`.
+
+Each call is one step of ``dT`` for every problem: ``BarrierMPC.control(x0, w)`` with ``elapsed=None`` and
+no ``tighten`` (the warm start shifted by one stage, the nominal field of view). The disturbance is one
+``ω`` (9,) per problem, held over its horizon.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from numba import njit, prange
+from numpy.typing import ArrayLike, NDArray
+
+from ..config import MPCConfig
+from ..model import NU, NX
+from . import kernels as kn
+from . import reference as ref
+from .mpc import BarrierMPC
+from .status import FallbackReason
+
+__all__ = ["BatchedMPC", "control_batch", "step_one"]
+
+F = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+_PJIT = dict(kn._JIT, parallel=True)
+#: The per-problem buffers in the kernels' argument order (names of :meth:`BarrierMPC._state_layout`).
+_PER_PROBLEM = ("snap", "fw", "iw", "out_i", "GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem",
+                "Usim", "Xsim")
+
+
+@njit(**kn._JIT)
+def step_one(x0, w, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim, hover, uin, dyn,
+             Kfb, Q2, R2, G, bx, ubox, lin, par, ipar):
+    """:func:`~fovmpc.solver.kernels.control_step` on one problem whose plan lives in ``snap``.
+
+    ``snap`` (4 + 21N,) is laid out as ``[u_out (3) | ‖ρ‖ (1) | U (3N) | X (9N) | V (9N)]`` (the
+    layout of :class:`~fovmpc.BarrierMPC`'s snapshot buffer); the other arrays are as for
+    ``control_step``.
+    """
+    n = GU.shape[0]
+    a = 4 + 3 * n
+    b = a + 9 * n
+    U = snap[4:a].reshape((n, 3))
+    X = snap[a:b].reshape((n, 9))
+    V = snap[b:].reshape((n, 9))
+    kn.control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
+                    bx, ubox, lin, par, ipar, fw, iw, out_i, snap[3:4], snap[0:3], Usim, Xsim)
+
+
+@njit(**_PJIT)
+def control_batch(X0, W, active, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim,
+                  hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar):
+    """One closed-loop step of each active problem ``k`` (``active[k]``), in parallel over ``k``.
+
+    Shapes: X0, W (K, 9); active (K,) bool; every other per-problem array has a leading K axis
+    (``snap`` (K, 4 + 21N), ``fw`` (K, workspace), ``out_i`` (K, 4), ``GU`` (K, N, 3), …); the shared
+    problem data are those of :func:`~fovmpc.solver.kernels.control_step`. A problem whose
+    ``out_i[k, 0]`` is negative afterwards needs the caller (phase I or invalid input).
+    """
+    K = X0.shape[0]
+    for k in prange(K):
+        if active[k]:
+            step_one(X0[k], W[k], snap[k], fw[k], iw[k], out_i[k], GU[k], GX[k], GX0[k], SU[k], SX[k], SX0[k], PLAN[k],
+                     SK[k], GK[k], mem[k], fmem[k], Usim[k], Xsim[k], hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin,
+                     par, ipar)
+
+
+class BatchedMPC:
+    """K independent :class:`~fovmpc.BarrierMPC` controllers of one configuration, stepped together.
+
+    Build once; each :meth:`control` call advances every problem by one closed-loop step (in one numba
+    call, parallel over the K problems on numba's threads). Problem ``k``'s inputs, statuses and
+    memory are exactly those of a separate ``BarrierMPC(config).control`` call sequence on the same
+    states (bit for bit; tested).
+
+    Parameters
+    ----------
+    config : MPCConfig
+    K : int
+        Number of problems (≥ 1).
+    backend : {"numba", "numpy"}
+        ``"numpy"``: the NumPy twins, one problem after the other (the reference).
+    """
+
+    def __init__(self, config: MPCConfig | None, K: int, backend: Literal["numba", "numpy"] = "numba") -> None:
+        if isinstance(K, bool) or not isinstance(K, (int, np.integer)) or K < 1:
+            raise ValueError(f"K must be a positive integer, got {K!r}")
+        self.K = int(K)
+        self.template = tpl = BarrierMPC(config, backend=backend)
+        self.config = tpl.config
+        self.N = tpl.N
+        self.backend = backend
+        self._buf = {name: np.zeros((self.K, *shape), dtype=dt) for name, (shape, dt) in tpl._state_layout().items()}
+        b = self._buf
+        self._per = tuple(b[name] for name in _PER_PROBLEM)
+        self._shared = (tpl.u_hover, tpl._uin, tpl._dyn, tpl._Kfb, tpl._Q2, tpl._R2, tpl._G, tpl._bx, tpl._ubox,
+                        tpl._lin, tpl._par, tpl._ipar)
+        self._all = np.ones(self.K, dtype=bool)
+        self._zero_w = np.zeros((self.K, NX))
+        self._bound = -1  # which problem the template's buffers are bound to (-1: its own)
+        self._reasons = tpl._reasons
+        self._statuses = tpl._statuses
+
+    # ------------------------------------------------------------------ state
+    def reset(self, k: int | None = None) -> None:
+        """Forget problem ``k``'s warm start and stored plan (every problem's when ``k`` is None)."""
+        sel = slice(None) if k is None else self._index(k)
+        self._buf["mem"][sel] = 0
+        self._buf["fmem"][sel] = 0.0
+        self._buf["fw"][sel] = 0.0
+
+    def _index(self, k: int) -> int:
+        if not 0 <= int(k) < self.K:
+            raise ValueError(f"problem index must be in [0, {self.K}), got {k!r}")
+        return int(k)
+
+    @property
+    def u(self) -> F:
+        """Inputs of the last step, shape (K, 3), m/s² (a view, overwritten by the next call)."""
+        return self._buf["snap"][:, :NU]
+
+    @property
+    def status(self) -> I64:
+        """:class:`~fovmpc.SolveStatus` codes of the last step's solves, shape (K,) (a view)."""
+        return self._buf["out_i"][:, kn.O_STATUS]
+
+    @property
+    def iterations(self) -> I64:
+        """Newton iterations of the last step's solves, shape (K,) (a view)."""
+        return self._buf["out_i"][:, kn.O_ITER]
+
+    @property
+    def backtracks(self) -> I64:
+        """Line-search halvings of the last step's solves, shape (K,) (a view)."""
+        return self._buf["out_i"][:, kn.O_BACKTRACK]
+
+    @property
+    def reason(self) -> I64:
+        """:class:`~fovmpc.FallbackReason` codes of the last step, shape (K,) (a view)."""
+        return self._buf["out_i"][:, 3]
+
+    @property
+    def plan_age(self) -> I64:
+        """Steps since each problem's applied plan was computed, shape (K,) (a copy; 0 for a fresh plan)."""
+        r = self.reason
+        age = self._buf["mem"][:, kn.M_PLAN_AGE].copy()
+        age[(r != kn.R_SOLVER_FAILED) & (r != int(FallbackReason.RECOVERY))] = 0
+        return age
+
+    @property
+    def planned(self) -> F:
+        """First input of each problem's last solve, shape (K, 3) (a view)."""
+        return self._buf["snap"][:, 4 : 4 + NU]
+
+    def member(self, k: int) -> BarrierMPC:
+        """The template controller bound to problem ``k``'s buffers (valid until the next call of any
+        method of this object); for diagnostics such as ``member(k).warm_guess``."""
+        self._bind(self._index(k))
+        return self.template
+
+    def _bind(self, k: int) -> None:
+        if self._bound != k:
+            self.template._bind({name: arr[k] for name, arr in self._buf.items()})
+            self._bound = k
+
+    # ------------------------------------------------------------------ the step
+    def control(self, X0: ArrayLike, W: ArrayLike | None = None, active: ArrayLike | None = None) -> F:
+        """One closed-loop step of every (active) problem.
+
+        Parameters
+        ----------
+        X0 : array_like, shape (K, 9)
+            Current error state of each problem.
+        W : array_like, shape (K, 9), optional
+            Disturbance ``ω`` of each problem, held over its horizon (default zeros).
+        active : array_like of bool, shape (K,), optional
+            Problems to step (default all); the others are left as they were.
+
+        Returns
+        -------
+        ndarray, shape (K, 3)
+            The inputs to apply, m/s² (a view of the buffer: :attr:`u`; copy it to keep it). Statuses,
+            iterations and fallback reasons are in :attr:`status`, :attr:`iterations`, :attr:`reason`.
+        """
+        X0a = self._matrix("X0", X0)
+        Wa = self._zero_w if W is None else self._matrix("W", W)
+        act = self._all if active is None else np.ascontiguousarray(active, dtype=bool)
+        if act.shape != (self.K,):
+            raise ValueError(f"active must have shape ({self.K},), got {act.shape}")
+        self.step_arrays(X0a, Wa, act)
+        return self.u
+
+    def _matrix(self, name: str, a: ArrayLike) -> F:
+        arr = np.ascontiguousarray(a, dtype=np.float64)
+        if arr.shape != (self.K, NX):
+            raise ValueError(f"{name} must have shape ({self.K}, {NX}), got {arr.shape}")
+        return arr
+
+    def step_arrays(self, X0: F, W: F, active: NDArray[np.bool_]) -> None:
+        """:meth:`control` on arrays already of the right type and shape (no checks, no copies)."""
+        self.template._per_call(None, None)  # one stage per call, the nominal faces (shared by the problems)
+        if self.backend == "numba":
+            control_batch(X0, W, active, *self._per, *self._shared)
+        else:
+            ref.control_batch(X0, W, active, *self._per, *self._shared)
+        self.finish(X0, W, active)
+
+    def finish(self, X0: F, W: F, active: NDArray[np.bool_]) -> NDArray[np.intp]:
+        """Finish in Python the steps the kernel handed back (``status < 0``: phase I, or a non-finite
+        input, which raises ``ValueError`` naming the problem); returns their indices."""
+        back = np.flatnonzero(active & (self._buf["out_i"][:, kn.O_STATUS] < 0))
+        for k in back:
+            self._bind(int(k))
+            code = int(self._buf["out_i"][k, kn.O_STATUS])
+            try:
+                self.template._finish_step(X0[k], W[k], code)
+            except ValueError as exc:
+                raise ValueError(f"problem {k}: {exc}") from None
+        return back

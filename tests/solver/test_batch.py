@@ -1,0 +1,74 @@
+"""BatchedMPC: K problems in one numba call equal K separate BarrierMPC.control calls, bit for bit."""
+
+import numpy as np
+import pytest
+
+from fovmpc import BarrierMPC, MPCConfig
+from fovmpc.solver.batch import BatchedMPC
+from tests.solver._problems import random_state
+
+
+def _states(cfg, rng, K):
+    X = np.stack([random_state(cfg, rng) for _ in range(K)])
+    X[0] = random_state(cfg, rng, near_edge=0.004)
+    X[0, 1] = 2.0  # leaving the field of view: phase I, recovery and the restart mechanism
+    return X
+
+
+@pytest.mark.parametrize(
+    "backend, cfg",
+    [
+        ("numba", MPCConfig.paper(horizon=8)),
+        ("numpy", MPCConfig.paper(horizon=8)),
+        ("numba", MPCConfig(horizon=8, warm_start="sensitivity")),  # recentred barrier, time shift, gains
+    ],
+)
+def test_batch_equals_separate_controllers(backend, cfg, rng):
+    K = 5
+    bm = BatchedMPC(cfg, K, backend=backend)
+    singles = [BarrierMPC(cfg, backend=backend) for _ in range(K)]
+    reasons = set()
+    for t in range(12):
+        X0 = _states(cfg, rng, K)
+        W = np.zeros((K, 9))
+        W[:, [1, 4, 7]] = rng.uniform(-0.05, 0.05, (K, 3))
+        active = np.ones(K, dtype=bool)
+        active[t % K] = t % 3 != 0  # now and then one problem sits a step out
+        U = bm.control(X0, W, active=active).copy()
+        for k in range(K):
+            if not active[k]:
+                continue
+            r = singles[k].control(X0[k], W[k])
+            assert np.array_equal(r.u, U[k])
+            assert np.array_equal(r.solve.inputs[0], bm.planned[k])
+            assert (int(r.solve.status), r.solve.iterations, int(r.reason), r.plan_age) == (
+                bm.status[k], bm.iterations[k], bm.reason[k], bm.plan_age[k])
+            reasons.add(int(r.reason))
+    assert len(reasons) >= 2  # the fallback path was exercised, not only fresh plans
+    g = bm.member(2).warm_guess
+    assert g is not None and np.array_equal(g.inputs, singles[2].warm_guess.inputs)
+
+
+def test_numba_batch_matches_numpy_twin(rng):
+    cfg = MPCConfig(warm_start="sensitivity")
+    a, b = BatchedMPC(cfg, 4), BatchedMPC(cfg, 4, backend="numpy")
+    for _ in range(6):
+        X0 = np.stack([random_state(cfg, rng) for _ in range(4)])
+        np.testing.assert_allclose(a.control(X0), b.control(X0), rtol=0, atol=1e-12)
+        assert np.array_equal(a.iterations, b.iterations)
+
+
+def test_bad_input_names_the_problem():
+    bm = BatchedMPC(MPCConfig.paper(), 3)
+    X0 = np.zeros((3, 9))
+    X0[1, 4] = np.nan
+    with pytest.raises(ValueError, match=r"problem 1: x0 must be finite"):
+        bm.control(X0)
+    with pytest.raises(ValueError, match=r"X0 must have shape \(3, 9\)"):
+        bm.control(np.zeros((2, 9)))
+    with pytest.raises(ValueError, match=r"active must have shape \(3,\)"):
+        bm.control(np.zeros((3, 9)), active=[True])
+    with pytest.raises(ValueError, match="K must be a positive integer"):
+        BatchedMPC(MPCConfig.paper(), 0)
+    with pytest.raises(ValueError, match="problem index"):
+        bm.reset(3)
