@@ -67,3 +67,30 @@ def test_dask_equals_serial_bit_for_bit(short, engine2):
 def test_needs_a_montecarlo_table(short, engine2):
     with pytest.raises(ValueError, match="has no \\[montecarlo\\] table"):
         run_montecarlo(dataclasses.replace(short, montecarlo=None), 2, engine2)
+
+
+@pytest.mark.parametrize("arm", ["paper_restart", "feasible_restart_recovery"])
+def test_batched_chunk_agrees_with_separate_runs(short, arm):
+    """``[montecarlo] batched = true``: the chunk's runs in one numba call; the plant's stage update rounds
+    differently in the last bit, so the logs agree with run_scenario's to round-off, not bit for bit."""
+    sc = short.with_arm(arm)
+    sc_b = dataclasses.replace(sc, montecarlo=dataclasses.replace(sc.montecarlo, batched=True))
+    from fovmpc.runs.montecarlo import batched_logs
+
+    seeds = [run_seed(7, i) for i in range(3)]
+    for log, s in zip(batched_logs(sc_b, seeds), seeds):
+        one = run_scenario(sc, seed=s)
+        np.testing.assert_allclose(log.true_state, one.true_state, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(log.input, one.input, rtol=0, atol=1e-9)
+        assert np.array_equal(log.status, one.status) and np.array_equal(log.fallback, one.fallback)
+        assert log.info == one.info
+    stats = run_chunk(Chunk(0, sc_b, 7, 0, 3))
+    assert [s.seed for s in stats] == seeds and [s.steps for s in stats] == [sc.steps] * 3
+
+
+def test_batched_montecarlo_refuses_what_it_does_not_implement(short):
+    mc = dataclasses.replace(short.montecarlo, batched=True)
+    with pytest.raises(ValueError, match="montecarlo.batched runs the model plant without pushes only"):
+        dataclasses.replace(short.with_world(plant="linear"), montecarlo=mc)
+    with pytest.raises(ValueError, match="montecarlo.batched must be true or false"):
+        dataclasses.replace(short.montecarlo, batched=1)

@@ -23,7 +23,7 @@ from .log import RunInfo, RunLog
 
 F = NDArray[np.float64]
 
-__all__ = ["random_initial_state", "run_model", "run_model_plant"]
+__all__ = ["model_log", "random_initial_state", "run_model", "run_model_plant"]
 
 
 def run_model_plant(
@@ -101,10 +101,41 @@ def run_model_plant(
         backtracks[k] = res.solve.backtracks
         phase1[k] = res.solve.phase1
         w_prev = w
+    return model_log(mpc, xs, meas, ws, us, status, iters, tsolve, fb, planned, backtracks, phase1, told, info,
+                     () if pushes is None else pushes.times)
+
+
+def model_log(
+    mpc: BarrierMPC, xs: F, meas: F, ws: F, us: F, status: NDArray[np.int64], iters: NDArray[np.int64], tsolve: F,
+    fb: NDArray[np.bool_], planned: F, backtracks: NDArray[np.int64], phase1: NDArray[np.bool_], told: F,
+    info: RunInfo, events: tuple[float, ...] = (),
+) -> RunLog:
+    """The :class:`RunLog` of one model-plant loop's per-step arrays (also the batched loop's).
+
+    Parameters
+    ----------
+    mpc : BarrierMPC
+        Its config (reference, field of view) and barrier.
+    xs : ndarray, shape (K + 1, 9)
+        True error states, row ``k + 1`` after step ``k``.
+    meas : ndarray, shape (K, 9)
+        The fed-back states.
+    ws, us, planned, told : ndarray, shape (K, 3)
+        Disturbances (m/s²), applied inputs (m/s²), first planned inputs, the disturbance the controller was told.
+    status, iters, backtracks : ndarray, shape (K,), int
+    tsolve : ndarray, shape (K,)
+        s, solve wall time per step.
+    fb, phase1 : ndarray, shape (K,), bool
+    info : RunInfo
+    events : tuple of float
+        s, push times.
+    """
+    config = mpc.config
+    steps = us.shape[0]
     ref = np.asarray(config.reference, dtype=float)
     barrier = mpc.barrier(xs[1:], us)
     return RunLog(
-        time=np.arange(steps) * dt,
+        time=np.arange(steps) * config.dt,
         true_position=xs[:-1, POS] + ref,
         true_velocity=xs[:-1][:, VEL],
         measured=meas[:, POS] + ref,
@@ -122,7 +153,7 @@ def run_model_plant(
         safe_mode=np.zeros(steps, dtype=bool),
         margin_m=np.asarray(config.fov.margin(xs[1:, POS] + ref), dtype=float),
         info=info,
-        events=() if pushes is None else pushes.times,
+        events=events,
         planned=planned,
         backtracks=backtracks,
         phase1=phase1,

@@ -17,9 +17,11 @@ from typing import Any
 import numpy as np
 
 from ..checks import positive_int
+from ..model import NX, POS, VEL
+from ..world.build import WorldSeeds, initial_state
 from .engine import Engine, EngineConfig
 from .log import RunLog
-from .loop import run_scenario
+from .loop import run_info, run_scenario
 from .scenario import Scenario
 
 __all__ = [
@@ -29,6 +31,7 @@ __all__ = [
     "chunks_for",
     "ends_in_chain",
     "run_cells",
+    "batched_logs",
     "run_chunk",
     "run_montecarlo",
     "run_seed",
@@ -151,14 +154,46 @@ class Chunk:
 
 
 def run_chunk(chunk: Chunk) -> list[RunStats]:
-    """Run a chunk (in a worker, or here): one :class:`RunStats` per run, in run order."""
+    """Run a chunk (in a worker, or here): one :class:`RunStats` per run, in run order.
+
+    With ``[montecarlo] batched = true`` the chunk's runs advance together (:func:`batched_logs`)."""
     sc = chunk.scenario
     chain = sc.montecarlo.chain_steps if sc.montecarlo is not None else DEFAULT_CHAIN_STEPS
-    out = []
-    for i in chunk.runs:
-        seed = run_seed(chunk.base_seed, i)
-        out.append(score_run(run_scenario(sc, seed=seed), i, seed, sc.mpc.reference, chain))
-    return out
+    seeds = [run_seed(chunk.base_seed, i) for i in chunk.runs]
+    if sc.montecarlo is not None and sc.montecarlo.batched:
+        logs = batched_logs(sc, seeds)
+    else:
+        logs = [run_scenario(sc, seed=s) for s in seeds]
+    return [score_run(log, i, s, sc.mpc.reference, chain) for log, i, s in zip(logs, chunk.runs, seeds)]
+
+
+def batched_logs(scenario: Scenario, seeds: Sequence[int]) -> list[RunLog]:
+    """``run_scenario(scenario, seed=s)`` for every seed, advanced together in one numba call
+    (:func:`fovmpc.runs.batched.run_model_batch`): the same world (initial state, the plant's noise and
+    disturbance draws, disturbance feedback) and run metadata; the plant moves with the solver's stage
+    update, so the logs agree with ``run_scenario``'s to round-off.
+
+    Raises
+    ------
+    ValueError
+        A plant other than the model plant, or pushes (not implemented by the batched loop).
+    """
+    if scenario.plant != "model" or scenario.pushes:
+        what = f"plant = {scenario.plant!r}" if scenario.plant != "model" else f"{len(scenario.pushes)} pushes"
+        raise ValueError(f"the batched Monte Carlo runs the model plant without pushes only, got {what}")
+    from .batched import run_model_batch
+
+    cfg = scenario.mpc
+    x0 = np.zeros((len(seeds), NX))
+    for k, s in enumerate(seeds):
+        p0, v0 = initial_state(scenario.world, scenario.controller, s)
+        x0[k, POS] = p0 - cfg.reference
+        x0[k, VEL] = v0
+    return run_model_batch(
+        cfg, scenario.steps, [WorldSeeds.of(s).plant for s in seeds], x0=x0, noise=scenario.noise.state_uniform,
+        disturbance=scenario.disturbance.uniform_accel, disturbance_feedback=scenario.disturbance.feedback,
+        infos=[run_info(scenario, s) for s in seeds],
+    )
 
 
 def chunks_for(cells: Sequence[Scenario], runs: int, base_seed: int, chunk_runs: int = CHUNK_RUNS) -> list[Chunk]:

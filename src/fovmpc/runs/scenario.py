@@ -45,7 +45,7 @@ from typing import Any
 
 import numpy as np
 
-from ..checks import from_mapping, known_keys, positive, positive_int, seed
+from ..checks import boolean, from_mapping, known_keys, positive, positive_int, seed
 from ..config import FieldOfView
 from ..controller import ControllerConfig
 from ..world.spec import (
@@ -86,11 +86,18 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class MonteCarloSpec:
-    """Monte Carlo settings: ``runs`` random initial states, each arm (line search, restart) on the same seeds."""
+    """Monte Carlo settings: ``runs`` random initial states, each arm (line search, restart) on the same seeds.
+
+    ``batched``: the runs of a task advance together in one numba call
+    (:func:`fovmpc.runs.batched.run_model_batch`): the model plant without pushes only (else a ValueError).
+    Its plant moves with the solver's own stage update, so the runs agree with the separate runs to
+    round-off, not bit for bit; off by default (the shipped reproduction keeps its exact numbers).
+    """
 
     runs: int = 30
     arms: Any = ("paper_no_restart", "paper_restart", "feasible_restart")
     chain_steps: int = 10
+    batched: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "runs", positive_int("montecarlo.runs", self.runs))
@@ -100,6 +107,7 @@ class MonteCarloSpec:
                 raise ValueError(f"montecarlo.arms: unknown arm {a!r}; known: {', '.join(ARMS)}")
         object.__setattr__(self, "arms", arms)
         object.__setattr__(self, "chain_steps", positive_int("montecarlo.chain_steps", self.chain_steps))
+        object.__setattr__(self, "batched", boolean("montecarlo.batched", self.batched))
 
 
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:+-]{0,127}")
@@ -154,6 +162,9 @@ class Scenario:
             end = p.time + (p.duration if p.face is not None else 0.0)
             if end > d:
                 raise ValueError(f"pushes[{k}].time must end within the duration ({d} s), got {p.time!r}")
+        if self.montecarlo is not None and self.montecarlo.batched and (self.plant != "model" or self.pushes):
+            what = f"plant = {self.plant!r}" if self.plant != "model" else f"{len(self.pushes)} pushes"
+            raise ValueError(f"montecarlo.batched runs the model plant without pushes only, got {what}")
 
     @property
     def plant(self) -> str:

@@ -1,0 +1,253 @@
+"""The Sec. IV model-plant loop (:func:`fovmpc.runs.model_plant.run_model`) for K runs at once.
+
+K independent runs (their own seed, initial state, noise, disturbance, warm start and restart memory)
+advance together in one numba call, parallel over the runs: a step costs the solve and the plant
+update, no Python. The plant moves with the solver's own stage update (:meth:`BarrierMPC.advance`,
+:func:`fovmpc.solver.kernels.simulate`), so run ``k`` equals, bit for bit, the loop of separate
+:meth:`BarrierMPC.control` calls driven by that update with the same draws (tested). Against
+:func:`run_model`, whose :class:`~fovmpc.world.model_plant.ModelPlant` moves as NumPy's
+``A @ x + B @ u + B @ w`` (kept as it is: the shipped reproduction depends on its last bits), the two
+plant updates round differently in the last bit, so runs agree to round-off (tested to 1e-9 over a short
+run), not bit for bit. ``solve_time_s`` is the batch's wall time shared equally between its steps.
+
+The random draws are those of ``run_model``: per run ``numpy.random.default_rng(seed)``, per step nine
+noise components then three disturbance components, ``U[−a, a]`` each.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Literal
+
+import numpy as np
+from numba import njit, prange
+from numpy.typing import ArrayLike, NDArray
+
+from ..config import MPCConfig
+from ..model import NU, NX
+from ..solver import kernels as kn
+from ..solver import reference as ref
+from ..solver.batch import BatchedMPC, step_one
+from .log import RunInfo, RunLog
+from .model_plant import model_log
+
+__all__ = ["run_model_batch", "model_plant_batch", "record_step"]
+
+F = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+
+@njit(**kn._JIT)
+def record_step(t, x, u, wd, dyn, snap, out_i, us, planned, status, iters, backtracks, reason, omega, xnext):
+    """After the step-``t`` solve: log it and move the plant, ``x⁺ = A x + B u + B w`` (the solver's
+    stage update, :func:`fovmpc.solver.kernels.simulate`).
+
+    Shapes: x, xnext (9,) the state before and after; u (1, 3) work; wd (3,) the disturbance ``w``;
+    ``snap`` the problem's snapshot buffer; ``out_i`` (4,); logs us, planned (T, 3), status, iters,
+    backtracks, reason (T,); omega (9,) work.
+    """
+    for k in range(3):
+        u[0, k] = snap[k]
+        us[t, k] = snap[k]
+        planned[t, k] = snap[4 + k]
+    status[t] = out_i[kn.O_STATUS]
+    iters[t] = out_i[kn.O_ITER]
+    backtracks[t] = out_i[kn.O_BACKTRACK]
+    reason[t] = out_i[3]
+    for r in range(9):
+        omega[r] = dyn[3, r % 3] * wd[r // 3]
+    kn._advance(x, omega, u, dyn, xnext.reshape((1, 9)), 0)
+
+
+@njit(**kn._JIT)
+def _sense(t, feedback, xs, noise, dist, dyn, y, wm, told):
+    """Measured state ``y = x_t + n_t`` and the disturbance the controller is told: ``ω = B_d w_{t−1}``
+    (``feedback``) or zeros, held over its horizon."""
+    for r in range(9):
+        y[r] = xs[t, r] + noise[t, r]
+        wm[r] = 0.0
+    if feedback and t > 0:
+        for k in range(3):
+            told[t, k] = dist[t - 1, k]
+        for r in range(9):
+            wm[r] = dyn[3, r % 3] * dist[t - 1, r // 3]
+
+
+@njit(**dict(kn._JIT, parallel=True))
+def model_plant_batch(start, feedback, xs, noise, dist, Y, WM, told, us, planned, status, iters, backtracks, reason,
+                      pause, uwork, omega, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim,
+                      Xsim, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar):
+    """Advance run ``k`` from step ``start[k]`` until its end or until a step needs the caller.
+
+    Shapes (K runs, T steps): start, pause (K,) int; xs (K, T + 1, 9) true states (row 0 given);
+    noise (K, T, 9), dist (K, T, 3) the draws; Y, WM (K, 9) the last measured state and told
+    disturbance; told (K, T, 3); logs us, planned (K, T, 3), status, iters, backtracks, reason
+    (K, T); uwork (K, 1, 3), omega (K, 9) work; then the stacked controller buffers and the shared
+    data of :func:`fovmpc.solver.batch.control_batch`. ``pause[k]`` is T when run ``k`` is done,
+    else the step whose solve the caller must finish (phase I or a non-finite state).
+    """
+    K = xs.shape[0]
+    T = noise.shape[1]
+    for k in prange(K):
+        pause[k] = T
+        for t in range(start[k], T):
+            _sense(t, feedback, xs[k], noise[k], dist[k], dyn, Y[k], WM[k], told[k])
+            step_one(Y[k], WM[k], snap[k], fw[k], iw[k], out_i[k], GU[k], GX[k], GX0[k], SU[k], SX[k], SX0[k], PLAN[k],
+                     SK[k], GK[k], mem[k], fmem[k], Usim[k], Xsim[k], hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin,
+                     par, ipar)
+            if out_i[k, kn.O_STATUS] < 0:
+                pause[k] = t
+                break
+            record_step(t, xs[k, t], uwork[k], dist[k, t], dyn, snap[k], out_i[k], us[k], planned[k], status[k],
+                        iters[k], backtracks[k], reason[k], omega[k], xs[k, t + 1])
+
+
+def _model_plant_numpy(start, feedback, xs, noise, dist, Y, WM, told, us, planned, status, iters, backtracks, reason,
+                       pause, uwork, omega, *arrays) -> None:
+    """Twin of :func:`model_plant_batch` on the NumPy kernels (the runs one after the other)."""
+    per, shared = arrays[:17], arrays[17:]
+    snap, out_i = per[0], per[3]
+    dyn = shared[2]
+    b = dyn[3]
+    T = noise.shape[1]
+    for k in range(xs.shape[0]):
+        pause[k] = T
+        for t in range(int(start[k]), T):
+            Y[k] = xs[k, t] + noise[k, t]
+            WM[k] = 0.0
+            if feedback and t > 0:
+                told[k, t] = dist[k, t - 1]
+                WM[k] = np.repeat(dist[k, t - 1], 3) * np.tile(b, 3)
+            ref.step_one(Y[k], WM[k], *(a[k] for a in per), *shared)
+            if out_i[k, kn.O_STATUS] < 0:
+                pause[k] = t
+                break
+            _record_numpy(t, k, xs, dist, dyn, snap, out_i, us, planned, status, iters, backtracks, reason)
+
+
+def _record_numpy(t, k, xs, dist, dyn, snap, out_i, us, planned, status, iters, backtracks, reason) -> None:
+    """Twin of :func:`record_step`."""
+    us[k, t] = snap[k, :3]
+    planned[k, t] = snap[k, 4:7]
+    status[k, t], iters[k, t], backtracks[k, t], reason[k, t] = out_i[k]
+    omega = np.repeat(dist[k, t], 3) * np.tile(dyn[3], 3)
+    ref.simulate(xs[k, t], omega, snap[k, None, :3], dyn, xs[k, t + 1 : t + 2])
+
+
+def run_model_batch(
+    config: MPCConfig,
+    steps: int,
+    seeds: Sequence[int],
+    x0: ArrayLike | None = None,
+    noise: float = 0.5,
+    disturbance: float = 1.0,
+    disturbance_feedback: Literal["none", "previous"] = "none",
+    backend: Literal["numba", "numpy"] = "numba",
+    threads: int | None = None,
+    infos: Sequence[RunInfo] | None = None,
+) -> list[RunLog]:
+    """K = ``len(seeds)`` runs of the Sec. IV closed loop, advanced together.
+
+    Parameters
+    ----------
+    config : MPCConfig
+    steps : int
+        Steps of ``config.dt`` per run.
+    seeds : sequence of int
+        One seed per run (``numpy.random.default_rng(seed)``, as :func:`run_model`).
+    x0 : array_like, shape (K, 9) or (9,), optional
+        Initial true states (default: the reference, zeros).
+    noise, disturbance : float
+        Half-widths of the uniform measurement noise and acceleration disturbance (m/s²).
+    disturbance_feedback : {"none", "previous"}
+        As for :func:`run_model`.
+    backend : {"numba", "numpy"}
+        ``"numpy"``: the NumPy twins (slow; the reference).
+    threads : int, optional
+        numba threads for the parallel loop (default: numba's current setting).
+    infos : sequence of RunInfo, optional
+        The logs' metadata, one per run (default: :func:`run_model`'s, with ``seeds[k]``).
+
+    Returns
+    -------
+    list of RunLog
+        Run ``k`` as :func:`run_model` with ``seeds[k]`` and ``x0[k]`` would return it (to round-off, see
+        the module docstring); ``solve_time_s`` holds the batch's wall time divided by ``K · steps``.
+    """
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps <= 0:
+        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    seeds = [int(s) for s in seeds]
+    K = len(seeds)
+    if K == 0:
+        raise ValueError("seeds must hold at least one seed, got none")
+    if not (np.isfinite(noise) and noise >= 0 and np.isfinite(disturbance) and disturbance >= 0):
+        raise ValueError(f"noise and disturbance must be finite and ≥ 0, got noise={noise!r}, disturbance={disturbance!r}")
+    if infos is not None and len(infos) != K:
+        raise ValueError(f"infos must hold one RunInfo per seed ({K}), got {len(infos)}")
+    if disturbance_feedback not in ("none", "previous"):
+        raise ValueError(f"disturbance_feedback must be 'none' or 'previous', got {disturbance_feedback!r}")
+    if threads is not None:
+        import numba
+
+        if not 1 <= int(threads) <= numba.config.NUMBA_NUM_THREADS:
+            raise ValueError(f"threads must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {threads!r}")
+        numba.set_num_threads(int(threads))
+    bm = BatchedMPC(config, K, backend=backend)
+    T = int(steps)
+    xs = np.zeros((K, T + 1, NX))
+    if x0 is not None:
+        x0a = np.asarray(x0, dtype=np.float64)
+        if x0a.shape not in ((NX,), (K, NX)) or not np.isfinite(x0a).all():
+            raise ValueError(f"x0 must be finite of shape (9,) or ({K}, 9), got shape {x0a.shape}")
+        xs[:, 0] = x0a
+    # the draws of run_model: uniform(low, high) is low + (high − low)·random(), nine then three a step
+    raw = np.stack([np.random.default_rng(s).random((T, NX + 3)) for s in seeds])
+    nz = -noise + (noise - -noise) * raw[:, :, :NX]
+    dist = -disturbance + (disturbance - -disturbance) * raw[:, :, NX:]
+    nz, dist = np.ascontiguousarray(nz), np.ascontiguousarray(dist)
+    Y, WM = np.zeros((K, NX)), np.zeros((K, NX))
+    told = np.zeros((K, T, 3))
+    us, planned = np.zeros((K, T, NU)), np.zeros((K, T, NU))
+    status, iters, backtracks, reason = (np.zeros((K, T), dtype=np.int64) for _ in range(4))
+    phase1 = np.zeros((K, T), dtype=bool)
+    start = np.zeros(K, dtype=np.int64)
+    pause = np.zeros(K, dtype=np.int64)
+    uwork, omega = np.zeros((K, 1, NU)), np.zeros((K, NX))
+    feedback = disturbance_feedback == "previous"
+    kern = model_plant_batch if backend == "numba" else _model_plant_numpy
+    logs = (told, us, planned, status, iters, backtracks, reason, pause, uwork, omega)
+    t0 = time.perf_counter()
+    bm.template._per_call(None, None)  # one stage per step, the nominal faces
+    while True:
+        kern(start, feedback, xs, nz, dist, Y, WM, *logs, *bm._per, *bm._shared)
+        back = np.flatnonzero(pause < T)
+        if back.size == 0:
+            break
+        active = np.zeros(K, dtype=bool)
+        active[back] = True
+        bm.finish(Y, WM, active)  # phase I (the kernel left these problems untouched)
+        for k in back:
+            t = int(pause[k])
+            phase1[k, t] = True
+            if backend == "numba":
+                record_step(t, xs[k, t], uwork[k], dist[k, t], bm.template._dyn, bm._buf["snap"][k],
+                            bm._buf["out_i"][k], us[k], planned[k], status[k], iters[k], backtracks[k], reason[k],
+                            omega[k], xs[k, t + 1])
+            else:
+                _record_numpy(t, k, xs, dist, bm.template._dyn, bm._buf["snap"], bm._buf["out_i"], us, planned,
+                              status, iters, backtracks, reason)
+            start[k] = t + 1
+        start[pause >= T] = T
+    wall = time.perf_counter() - t0
+    tsolve = np.full(T, wall / (K * T))
+    tpl = bm.template
+    logs_out = []
+    for k in range(K):
+        info = infos[k] if infos is not None else RunInfo(
+            fov=bm.config.fov, control_dt=bm.config.dt, model_dt=bm.config.dt, estimator=False, plant="model",
+            scenario="sec4", seed=seeds[k])
+        logs_out.append(model_log(tpl, xs[k], np.ascontiguousarray(xs[k, :T] + nz[k]), dist[k], us[k], status[k],
+                                  iters[k], tsolve.copy(), reason[k] != 0, planned[k], backtracks[k], phase1[k],
+                                  told[k], info))
+    return logs_out
