@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import json
 
 import numpy as np
@@ -14,7 +12,7 @@ pytest.importorskip("daqp")
 pytest.importorskip("cvxpy")
 
 from fovmpc import MPCConfig  # noqa: E402
-from fovmpc.bench import add_arguments, format_table, write_outputs  # noqa: E402
+from fovmpc.bench import format_table, write_outputs  # noqa: E402
 from fovmpc.bench.qp import OSQP_SETTINGS, DaqpMPC, OsqpMPC, solve_qp_cvxpy, sparse_qp  # noqa: E402
 from fovmpc.bench.runner import BenchSizes, run_bench  # noqa: E402
 from fovmpc.model import discrete_model  # noqa: E402
@@ -31,6 +29,10 @@ TINY = BenchSizes(
     mc_episode=50,
     profile_steps=30,
     warmup=3,
+    active_steps=40,
+    batch_sizes=(1, 3),
+    batch_steps=20,
+    overhead_repeats=2,
 )
 
 
@@ -44,7 +46,7 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert paths["png"].stat().st_size > 10_000
     data = json.loads(paths["json"].read_text(encoding="utf-8"))
     for key in ("machine", "settings", "closed_loop", "ratios", "scaling", "fixed_iteration", "monte_carlo",
-                "accuracy", "profile", "targets", "samples_us"):
+                "accuracy", "profile", "targets", "samples_us", "overhead", "active", "batched"):
         assert key in data, key
     for name in ("ours", "osqp", "daqp", "clarabel", "ours_cold", "osqp_cold"):
         stats = data["closed_loop"][name]
@@ -63,6 +65,14 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert set(data["ratios"]) >= {"median_ours_over_osqp", "p99_ours_over_osqp"}
     assert len(data["samples_us"]["ours"]) == TINY.steps
     assert "OSQP" in format_table(bench_result)
+    ov = data["overhead"]
+    assert min(ov["kernel_us"], ov["control_into_us"], ov["control_us"], ov["validation_us"]) > 0.0  # no timing claims
+    ac = data["active"]
+    assert ac["steps"] == TINY.active_steps and ac["qp_active_steps"] > 0  # the pushes make constraints active
+    assert len(data["samples_us"]["active_daqp"]) == TINY.active_steps
+    assert [r["K"] for r in data["batched"]["rows"]] == list(TINY.batch_sizes)
+    assert all(r["steps"] == k * TINY.batch_steps for r, k in zip(data["batched"]["rows"], TINY.batch_sizes))
+    assert set(data["targets"]) >= {"median_ours_le_daqp", "active_ours_le_0.5_daqp", "batched_ge_200k_steps_per_s_per_core"}
 
 
 def test_answers_agree(bench_result: dict) -> None:
@@ -142,16 +152,10 @@ def test_osqp_peer_settings_are_its_mpc_defaults() -> None:
     assert cold.settings["warm_starting"] is False
 
 
-def test_cli_arguments() -> None:
-    from fovmpc.bench import _sizes_from_args
-
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    args = parser.parse_args(["--quick", "--steps", "40", "--horizons", "10,30", "--out", "x"])
-    sizes = _sizes_from_args(args)
-    assert sizes.steps == 40 and sizes.horizons == (10, 30)
-    assert sizes == dataclasses.replace(BenchSizes.quick(), steps=40, horizons=(10, 30), mc_workers=0)
-    with pytest.raises(ValueError, match="--horizons"):
-        _sizes_from_args(parser.parse_args(["--horizons", "10,x"]))
-    with pytest.raises(ValueError, match="--steps"):
-        _sizes_from_args(parser.parse_args(["--steps", "1"]))
+def test_bad_sizes_and_sections_are_rejected() -> None:
+    with pytest.raises(ValueError, match="BenchSizes.batch_sizes"):
+        BenchSizes(batch_sizes=(1, 0))
+    with pytest.raises(ValueError, match="BenchSizes.steps"):
+        BenchSizes(steps=0)
+    with pytest.raises(ValueError, match="sections must be among"):
+        run_bench(TINY, sections=("closed_loop", "everything"))

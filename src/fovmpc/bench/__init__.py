@@ -2,8 +2,13 @@
 
 Measurement only: one process, one run, ``bench.json`` + ``bench.png`` in ``--out``, a table on stdout.
 BLAS is limited to one thread: through ``threadpoolctl`` when installed, else the command re-runs itself
-in a child process with ``OPENBLAS_NUM_THREADS = OMP_NUM_THREADS = MKL_NUM_THREADS = 1`` set before
-NumPy is imported (the Monte Carlo worker processes always get that environment).
+in a child process with :data:`fovmpc.threads.SINGLE_THREAD_ENV` set before NumPy is
+imported (the Monte Carlo worker processes always get that environment).
+
+One module per section (``closed_loop``, ``overhead``, ``accuracy``, ``active``, ``scaling``,
+``fixed_iteration``, ``batched``, ``monte_carlo``, ``profile``), shared helpers in ``common``, the
+the check of the single-thread environment in ``env``; :func:`run_bench` (``runner``) runs them in order. The
+command itself is :mod:`fovmpc.cli.bench`.
 
 Library use::
 
@@ -13,20 +18,11 @@ Library use::
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
-from ..threads import SINGLE_THREAD_ENV
-
-__all__ = ["BenchSizes", "add_arguments", "format_table", "main", "run", "run_bench", "write_outputs"]
-
-_CHILD_FLAG = "FOVMPC_BENCH_CHILD"
-_BLAS_ENV = tuple(SINGLE_THREAD_ENV)  # the package's one list of thread-count variables
+__all__ = ["BenchSizes", "format_table", "run_bench", "write_outputs"]
 
 
 def __getattr__(name: str) -> Any:
@@ -36,79 +32,6 @@ def __getattr__(name: str) -> Any:
 
         return getattr(runner, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``fovmpc bench``.
-
-    Parameters
-    ----------
-    parser : argparse.ArgumentParser
-    """
-    parser.add_argument("--out", default="bench-results", metavar="DIR", help="output folder (default %(default)s)")
-    parser.add_argument("--steps", type=int, default=None, help="closed-loop steps of the main run (default 2000, "
-                        "300 with --quick)")
-    parser.add_argument("--quick", action="store_true", help="small sizes everywhere (a smoke run)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of noise and disturbance (default %(default)s)")
-    parser.add_argument("--horizons", default=None, metavar="N,N,…",
-                        help="horizons of the scaling section (default 10,20,50,100,200)")
-    parser.add_argument("--workers", type=int, default=0, help="Monte Carlo processes (default: every core)")
-    parser.add_argument("--clarabel-calls", type=int, default=None, help="cvxpy + Clarabel calls (default 20)")
-    parser.add_argument("--no-plot", action="store_true", help="skip bench.png")
-
-
-def _sizes_from_args(args: argparse.Namespace) -> Any:
-    import dataclasses
-
-    from .runner import BenchSizes
-
-    sizes = BenchSizes.quick() if args.quick else BenchSizes()
-    changes: dict[str, Any] = {"mc_workers": int(args.workers)}
-    if args.steps is not None:
-        if args.steps < 2:
-            raise ValueError(f"--steps must be at least 2, got {args.steps}")
-        changes["steps"] = int(args.steps)
-    if args.horizons:
-        try:
-            hs = tuple(int(h) for h in str(args.horizons).split(",") if h.strip())
-        except ValueError:
-            raise ValueError(f"--horizons must be a comma-separated list of integers, got {args.horizons!r}") from None
-        if not hs or min(hs) < 1:
-            raise ValueError(f"--horizons must list positive integers, got {args.horizons!r}")
-        changes["horizons"] = hs
-    if args.clarabel_calls is not None:
-        if args.clarabel_calls < 1:
-            raise ValueError(f"--clarabel-calls must be at least 1, got {args.clarabel_calls}")
-        changes["clarabel_calls"] = int(args.clarabel_calls)
-    return dataclasses.replace(sizes, **changes)
-
-
-def _needs_child() -> bool:
-    """Whether BLAS can only be pinned to one thread by re-running in a fresh process."""
-    if os.environ.get(_CHILD_FLAG) == "1":
-        return False
-    try:
-        import threadpoolctl  # noqa: F401
-
-        return False
-    except ImportError:
-        pass
-    return not all(os.environ.get(k) == "1" for k in _BLAS_ENV)
-
-
-def _argv(args: argparse.Namespace) -> list[str]:
-    out = ["--out", str(args.out), "--seed", str(args.seed), "--workers", str(args.workers)]
-    if args.steps is not None:
-        out += ["--steps", str(args.steps)]
-    if args.quick:
-        out.append("--quick")
-    if args.horizons:
-        out += ["--horizons", str(args.horizons)]
-    if args.clarabel_calls is not None:
-        out += ["--clarabel-calls", str(args.clarabel_calls)]
-    if args.no_plot:
-        out.append("--no-plot")
-    return out
 
 
 def format_table(result: dict[str, Any]) -> str:
@@ -168,6 +91,24 @@ def format_table(result: dict[str, Any]) -> str:
     if mc:
         lines.append(f"Monte Carlo: {mc['steps_per_s']:.0f} steps/s on {mc['all_cores']['workers']} processes "
                      f"({mc['single_process']['steps_per_s']:.0f} on one; efficiency {mc['parallel_efficiency']:.2f})")
+    ov = result.get("overhead")
+    if ov:
+        lines.append(f"Python path per call: control {ov['python_path_control_us']:.2f} µs, control_into "
+                     f"{ov['python_path_control_into_us']:.2f} µs over the kernel's {ov['kernel_us']:.2f} µs "
+                     f"(validation {ov['validation_us']:.2f} µs, result {ov['result_build_us']:.2f} µs)")
+    ac = result.get("active")
+    if ac:
+        a = {k: ac[k].get("active_steps", ac[k]) for k in ("ours", "daqp", "osqp")}
+        lines.append(f"active constraints ({ac['qp_active_steps']} of {ac['steps']} steps active), median µs on those: "
+                     f"ours {a['ours']['median_us']:.1f}, DAQP {a['daqp']['median_us']:.1f}, OSQP "
+                     f"{a['osqp']['median_us']:.1f} (ours/DAQP {a['ours']['median_us'] / a['daqp']['median_us']:.2f}, "
+                     f"ours/OSQP {a['ours']['median_us'] / a['osqp']['median_us']:.3f}); all steps: ours "
+                     f"{ac['ours']['median_us']:.1f}, DAQP {ac['daqp']['median_us']:.1f}, OSQP {ac['osqp']['median_us']:.1f}")
+    bt = result.get("batched")
+    if bt:
+        rows = ", ".join(f"K={r['K']}: {r['steps_per_s_per_core']:.0f}" for r in bt["rows"])
+        lines.append(f"batched model-plant loop, steps/s per core ({bt['threads']} threads): {rows}; run_model "
+                     f"{bt['run_model_steps_per_s']:.0f} steps/s")
     pr = result.get("profile")
     if pr and "error" not in pr:
         lines.append(f"profile: control {pr['control_median_us']:.1f} µs = newton kernel "
@@ -198,7 +139,7 @@ def write_outputs(result: dict[str, Any], out: str | Path, plot: bool = True) ->
     dict
         ``{"json": path, "png": path}`` (``png`` only when plotted).
     """
-    from .runner import to_json
+    from .common import to_json
 
     folder = Path(out)
     folder.mkdir(parents=True, exist_ok=True)
@@ -213,36 +154,3 @@ def write_outputs(result: dict[str, Any], out: str | Path, plot: bool = True) ->
     return paths
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run ``fovmpc bench``; 0 on success, 1 when our answers disagree with the reference beyond 1e-8.
-
-    Parameters
-    ----------
-    args : argparse.Namespace
-        Parsed by a parser prepared with :func:`add_arguments`.
-    """
-    sizes = _sizes_from_args(args)  # validate before any work
-    if _needs_child():
-        env = dict(os.environ)
-        env.update({k: "1" for k in _BLAS_ENV})
-        env[_CHILD_FLAG] = "1"
-        print("fovmpc bench: re-running with BLAS limited to one thread", file=sys.stderr, flush=True)
-        return subprocess.call([sys.executable, "-m", "fovmpc.bench", *_argv(args)], env=env)
-    from .runner import run_bench
-
-    def log(msg: str) -> None:
-        print(f"  … {msg}", file=sys.stderr, flush=True)
-
-    result = run_bench(sizes, seed=int(args.seed), log=log)
-    paths = write_outputs(result, args.out, plot=not args.no_plot)
-    print(format_table(result))
-    print("wrote " + ", ".join(str(p) for p in paths.values()))
-    acc = result.get("accuracy", {})
-    return 0 if acc.get("ok", True) else 1
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (``python -m fovmpc.bench``)."""
-    parser = argparse.ArgumentParser(prog="fovmpc bench", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))

@@ -1,6 +1,5 @@
-"""Section ``accuracy``: the numba closed loop against the NumPy reference backend; the peers' first
-inputs against ours.
-"""
+"""Section ``accuracy``: our numba closed loop against the NumPy reference backend (1e-8), and each peer's
+first input against ours and against each other."""
 
 from __future__ import annotations
 
@@ -13,8 +12,8 @@ from ..config import MPCConfig
 from ..model import NU
 from ..solver import BarrierMPC
 from . import loop as lp
-from .common import BenchSizes, REFERENCE_TOL, _u0_diff
-from .qp import DaqpMPC
+from .common import REFERENCE_TOL, BenchSizes, u0_diff
+from .qp import DaqpMPC, unconstrained_optimum
 
 __all__ = ["accuracy_section"]
 
@@ -42,25 +41,16 @@ def accuracy_section(
     planned = np.where(rec.fallback[:, None], np.nan, rec.planned)
     daqp_qp = DaqpMPC(config).qp
     # the unconstrained optimum of the QP: where it is strictly feasible, no constraint is active
-    inactive = np.zeros(rec.measured.shape[0], dtype=bool)
-    u_unc = np.empty((rec.measured.shape[0], NU))
-    Hinv = np.linalg.inv(daqp_qp.H)
-    for k in range(rec.measured.shape[0]):
-        f, d = daqp_qp.linear(rec.measured[k], rec.w_model[k])
-        U = -Hinv @ f
-        u_unc[k] = U[:NU]
-        inactive[k] = bool(
-            np.all(U > daqp_qp.lb + 1e-6) and np.all(U < daqp_qp.ub - 1e-6) and np.all(daqp_qp.C @ U < d - 1e-6)
-        )
+    u_unc, inactive = unconstrained_optimum(daqp_qp, rec.measured, rec.w_model)
     o, dq = replays["osqp"].u0, replays["daqp"].u0
     out["qp_constraints_inactive_steps"] = int(inactive.sum())
-    out["osqp_vs_daqp_u0"] = _u0_diff(o, dq)
-    out["osqp_vs_unconstrained_qp_u0_where_inactive"] = _u0_diff(o, u_unc, inactive)
-    out["daqp_vs_unconstrained_qp_u0_where_inactive"] = _u0_diff(dq, u_unc, inactive)
-    out["osqp_cold_vs_osqp_u0"] = _u0_diff(replays["osqp_cold"].u0, o)
-    out["osqp_default_eps_vs_daqp_u0"] = _u0_diff(replays["osqp_default_eps"].u0, dq)
-    out["ours_vs_osqp_u0_where_inactive"] = _u0_diff(planned, o, inactive)
-    out["ours_vs_osqp_u0_all"] = _u0_diff(planned, o)
+    out["osqp_vs_daqp_u0"] = u0_diff(o, dq)
+    out["osqp_vs_unconstrained_qp_u0_where_inactive"] = u0_diff(o, u_unc, inactive)
+    out["daqp_vs_unconstrained_qp_u0_where_inactive"] = u0_diff(dq, u_unc, inactive)
+    out["osqp_cold_vs_osqp_u0"] = u0_diff(replays["osqp_cold"].u0, o)
+    out["osqp_default_eps_vs_daqp_u0"] = u0_diff(replays["osqp_default_eps"].u0, dq)
+    out["ours_vs_osqp_u0_where_inactive"] = u0_diff(planned, o, inactive)
+    out["ours_vs_osqp_u0_all"] = u0_diff(planned, o)
     out["ours_vs_osqp_note"] = (
         "different problems: the barrier weights (mu_x = 10, mu_u = 0.6) are not small, so the barrier "
         "optimum differs from the hard QP's even where no constraint is active; see ours_small_mu_vs_qp"
@@ -74,13 +64,13 @@ def accuracy_section(
         if s.success:
             u_small[k] = s.inputs[0]
     out["ours_small_mu_vs_qp_u0"] = {
-        **_u0_diff(u_small, dq, inactive),
+        **u0_diff(u_small, dq, inactive),
         "mu_x": 1e-6,
         "mu_u": 1e-6,
         "note": "BarrierMPC.solve with mu_x = mu_u = 1e-6 against DAQP on states where the QP has no active "
         "constraint: the same problem in the limit mu -> 0",
     }
-    out["ours_cold_vs_ours_warm_u0"] = _u0_diff(extra["u_cold"], planned)
-    out["clarabel_tight_vs_ours_u0"] = _u0_diff(extra["u_clarabel_tight"], planned)
-    out["clarabel_default_vs_ours_u0"] = _u0_diff(extra["u_clarabel"], planned)
+    out["ours_cold_vs_ours_warm_u0"] = u0_diff(extra["u_cold"], planned)
+    out["clarabel_tight_vs_ours_u0"] = u0_diff(extra["u_clarabel_tight"], planned)
+    out["clarabel_default_vs_ours_u0"] = u0_diff(extra["u_clarabel"], planned)
     return out

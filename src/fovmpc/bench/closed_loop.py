@@ -1,21 +1,21 @@
-"""Section ``closed_loop``: our warm-started closed-loop step against OSQP, DAQP and cvxpy + Clarabel
-on the same fed-back states; cold variants.
-"""
+"""Section ``closed_loop``: our warm closed loop over the seeded Sec. IV simulation, the peers on the same
+fed-back states (OSQP, DAQP, cold variants) and cvxpy + Clarabel on the barrier problem."""
 
 from __future__ import annotations
 
 import time
 from typing import Any
 
-from numpy.typing import NDArray
 import numpy as np
+from numpy.typing import NDArray
 
 from ..config import MPCConfig
 from ..model import NU
 from ..solver import BarrierMPC
 from . import loop as lp
-from .common import BenchSizes, CLARABEL_DEFAULTS, _CpuWall, _int_stats, _status_counts, _timed_gc, _warm_ours, _warm_peer, latency_stats
-from .qp import DaqpMPC, OSQP_SETTINGS, OsqpMPC
+from .common import (CLARABEL_DEFAULTS, BenchSizes, CpuWall, int_stats, latency_stats, status_counts, timed_gc,
+                     warm_ours, warm_peer)
+from .qp import OSQP_SETTINGS, DaqpMPC, OsqpMPC
 
 __all__ = ["closed_loop_section"]
 
@@ -24,10 +24,10 @@ def closed_loop_section(
     config: MPCConfig, sizes: BenchSizes, seed: int, log: Any
 ) -> tuple[dict[str, Any], dict[str, Any], lp.LoopRecord, dict[str, NDArray[np.int64]]]:
     log(f"closed loop: ours, {sizes.steps} steps, N={config.horizon}")
-    _warm_ours(config, sizes.warmup, seed)
+    warm_ours(config, sizes.warmup, seed)
     mpc = BarrierMPC(config)
-    _timed_gc()
-    with _CpuWall() as cw:
+    timed_gc()
+    with CpuWall() as cw:
         rec = lp.closed_loop(mpc, sizes.steps, seed)
     meas, wm = rec.measured, rec.w_model
     samples: dict[str, NDArray[np.int64]] = {"ours": rec.latency_ns}
@@ -35,9 +35,9 @@ def closed_loop_section(
     margin = config.fov.margin(rec.true_states[:, [0, 3, 6]] + config.reference)
     out["ours"] = {
         **latency_stats(rec.latency_ns),
-        "iterations": _int_stats(rec.iterations),
+        "iterations": int_stats(rec.iterations),
         "backtracks_mean": float(rec.backtracks.mean()),
-        "status": _status_counts(rec.status),
+        "status": status_counts(rec.status),
         "fallbacks": int(rec.fallback.sum()),
         "phase1_calls": int(rec.phase1.sum()),
         "min_true_fov_margin_m": float(np.min(margin)),
@@ -58,16 +58,16 @@ def closed_loop_section(
     replays: dict[str, lp.ReplayRecord] = {}
     for name, (factory, desc) in peers.items():
         log(f"closed loop: {name} on the same {sizes.steps} fed-back states")
-        _warm_peer(factory, meas, wm, sizes.warmup)
+        warm_peer(factory, meas, wm, sizes.warmup)
         peer = factory()
-        _timed_gc()
-        with _CpuWall() as cw:
+        timed_gc()
+        with CpuWall() as cw:
             r = lp.replay(peer.solve, meas, wm)
         replays[name] = r
         samples[name] = r.latency_ns
         out[name] = {
             **latency_stats(r.latency_ns),
-            "iterations": _int_stats(r.iterations),
+            "iterations": int_stats(r.iterations),
             "status": r.statuses,
             "failed": int((~r.ok).sum()),
             "cpu_over_wall": cw.ratio,
@@ -86,8 +86,8 @@ def closed_loop_section(
     ph1 = 0
     u_cold = np.empty((sizes.steps, NU))
     clock = time.perf_counter_ns
-    _timed_gc()
-    with _CpuWall() as cw:
+    timed_gc()
+    with CpuWall() as cw:
         for k in range(sizes.steps):
             t0 = clock()
             s = cold.solve(meas[k])
@@ -100,8 +100,8 @@ def closed_loop_section(
     samples["ours_cold"] = lat
     out["ours_cold"] = {
         **latency_stats(lat),
-        "iterations": _int_stats(its),
-        "status": _status_counts(st),
+        "iterations": int_stats(its),
+        "status": status_counts(st),
         "phase1_calls": int(ph1),
         "cpu_over_wall": cw.ratio,
         "call": "BarrierMPC.solve(x) (no guess: hover inputs, reference states)",

@@ -1,33 +1,27 @@
-"""Shared pieces of ``fovmpc bench``: sizes, constants, statistics, machine and BLAS state, timers.
-"""
+"""What every section of ``fovmpc bench`` shares: sizes, latency statistics, machine facts, JSON."""
 
 from __future__ import annotations
 
 import dataclasses
 import gc
 import importlib.metadata
+import math
 import os
 import platform
 import time
 from typing import Any
 
-from numpy.typing import NDArray
 import numpy as np
+from numpy.typing import NDArray
 
 from ..config import MPCConfig
 from ..solver import BarrierMPC, SolveStatus
-from ..threads import SINGLE_THREAD_ENV
 from . import loop as lp
 
-__all__ = ["F", "BLAS_ENV", "REFERENCE_TOL", "CLARABEL_DEFAULTS", "SCHEMA", "BenchSizes", "latency_stats", "source_revision", "machine_info", "blas_state"]
-
+__all__ = ["BenchSizes", "CLARABEL_DEFAULTS", "CpuWall", "REFERENCE_TOL", "SCHEMA", "latency_stats", "machine_info",
+           "to_json"]
 
 F = NDArray[np.float64]
-
-
-#: Environment variables that pin BLAS / OpenMP to one thread (the package's one list).
-BLAS_ENV: tuple[str, ...] = tuple(SINGLE_THREAD_ENV)
-
 
 #: The accuracy the numba kernels must reach against the NumPy reference backend, in m/s².
 REFERENCE_TOL = 1e-8
@@ -38,6 +32,7 @@ CLARABEL_DEFAULTS: dict[str, float] = dict(tol_gap_abs=1e-8, tol_gap_rel=1e-8, t
 
 
 SCHEMA = "fovmpc-bench/1"
+
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,9 +60,17 @@ class BenchSizes:
     mc_episode : int
         Steps per Monte Carlo episode (a fresh random initial state each).
     profile_steps : int
-        Steps of the profile section.
+        Steps of the profile and overhead sections.
     warmup : int
         Untimed calls before each timed section.
+    active_steps : int
+        Closed-loop steps of the section with active constraints.
+    batch_sizes : sequence of int
+        K values of the batched-throughput section.
+    batch_steps : int
+        Steps per run in the batched-throughput section.
+    overhead_repeats : int
+        Replays per path in the overhead section.
     """
 
     steps: int = 2000
@@ -81,13 +84,27 @@ class BenchSizes:
     mc_episode: int = 500
     profile_steps: int = 1000
     warmup: int = 30
+    active_steps: int = 1000
+    batch_sizes: tuple[int, ...] = (1, 16, 256)
+    batch_steps: int = 500
+    overhead_repeats: int = 15
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            vals = v if isinstance(v, tuple) else (v,)
+            low = 0 if f.name == "mc_workers" else 1
+            if not vals or any(isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x < low for x in vals):
+                raise ValueError(f"BenchSizes.{f.name} must be {'a tuple of ' if isinstance(v, tuple) else ''}"
+                                 f"integers ≥ {low}, got {v!r}")
 
     @classmethod
     def quick(cls, steps: int = 300) -> BenchSizes:
         """A fast run (a few seconds of measurement) for smoke tests and CI."""
         return cls(
             steps=steps, scaling_steps=100, fixed_iterations=(1, 2, 4), fixed_steps=200, clarabel_calls=5,
-            mc_steps=1000, mc_episode=250, profile_steps=200, warmup=10,
+            mc_steps=1000, mc_episode=250, profile_steps=200, warmup=10, active_steps=200, batch_steps=100,
+            overhead_repeats=5,
         )
 
 
@@ -105,7 +122,7 @@ def latency_stats(lat_ns: NDArray[np.int64]) -> dict[str, float]:
     }
 
 
-def _int_stats(v: NDArray[np.int64]) -> dict[str, float]:
+def int_stats(v: NDArray[np.int64]) -> dict[str, float]:
     v = np.asarray(v)
     return {
         "mean": float(v.mean()),
@@ -116,7 +133,7 @@ def _int_stats(v: NDArray[np.int64]) -> dict[str, float]:
     }
 
 
-def _status_counts(status: NDArray[np.int64]) -> dict[str, int]:
+def status_counts(status: NDArray[np.int64]) -> dict[str, int]:
     vals, counts = np.unique(status, return_counts=True)
     return {SolveStatus(int(s)).name: int(c) for s, c in zip(vals, counts)}
 
@@ -179,19 +196,7 @@ def machine_info() -> dict[str, Any]:
     }
 
 
-def blas_state() -> dict[str, Any]:
-    """How BLAS is limited to one thread in this process: threadpoolctl if installed, else environment."""
-    env = {k: os.environ.get(k) for k in BLAS_ENV}
-    try:
-        import threadpoolctl  # noqa: F401
-
-        method = "threadpoolctl"
-    except ImportError:
-        method = "environment" if all(v == "1" for v in env.values()) else "none (environment not set)"
-    return {"method": method, "environment": env}
-
-
-def _u0_diff(a: F, b: F, mask: NDArray[np.bool_] | None = None) -> dict[str, float | int]:
+def u0_diff(a: F, b: F, mask: NDArray[np.bool_] | None = None) -> dict[str, float | int]:
     """Max and median ‖a − b‖_∞ per row over rows where both are finite (and ``mask``)."""
     d = np.max(np.abs(a - b), axis=1)
     good = np.isfinite(d)
@@ -202,27 +207,27 @@ def _u0_diff(a: F, b: F, mask: NDArray[np.bool_] | None = None) -> dict[str, flo
     return {"n": int(good.sum()), "max": float(d[good].max()), "median": float(np.median(d[good]))}
 
 
-def _warm_peer(factory: Any, measured: F, w: F, n: int) -> None:
+def warm_peer(factory: Any, measured: F, w: F, n: int) -> None:
     """Untimed calls on a throwaway instance (load code paths, caches)."""
     peer = factory()
     for k in range(min(n, measured.shape[0])):
         peer.solve(measured[k], w[k])
 
 
-def _warm_ours(config: MPCConfig, n: int, seed: int) -> None:
+def warm_ours(config: MPCConfig, n: int, seed: int) -> None:
     mpc = BarrierMPC(config)
     lp.closed_loop(mpc, n, seed + 1000)
 
 
-def _timed_gc() -> None:
+def timed_gc() -> None:
     gc.collect()
 
 
-class _CpuWall:
+class CpuWall:
     """Process CPU time over wall time of a block: well below 1 means the process was descheduled
     (other load on the machine), so its latencies are inflated."""
 
-    def __enter__(self) -> _CpuWall:
+    def __enter__(self) -> CpuWall:
         self._w = time.perf_counter()
         self._c = time.process_time()
         return self
@@ -236,7 +241,7 @@ class _CpuWall:
         return self.cpu_s / self.wall_s if self.wall_s > 0 else float("nan")
 
 
-def _cpu_times() -> list[int] | None:
+def cpu_times() -> list[int] | None:
     """The aggregate ``cpu`` line of /proc/stat (jiffies), or None off Linux."""
     try:
         with open("/proc/stat", encoding="ascii") as fh:
@@ -245,12 +250,12 @@ def _cpu_times() -> list[int] | None:
         return None
 
 
-def _own_cpu_s() -> float:
+def own_cpu_s() -> float:
     t = os.times()
     return t.user + t.system + t.children_user + t.children_system
 
 
-def _machine_busy(start: list[int] | None, end: list[int] | None, own_cpu_s: float) -> dict[str, float] | None:
+def machine_busy(start: list[int] | None, end: list[int] | None, own_cpu_s: float) -> dict[str, float] | None:
     """Share of all CPUs' time that was busy, busy with other processes than this run (and its joined
     children), and stolen by the hypervisor, during the run."""
     if start is None or end is None:
@@ -264,3 +269,26 @@ def _machine_busy(start: list[int] | None, end: list[int] | None, own_cpu_s: flo
         "other_processes_busy_fraction": max(busy / hz - own_cpu_s, 0.0) / (total / hz),
         "steal_fraction": d[7] / total if len(d) > 7 else 0.0,
     }
+
+
+def _finite(x: Any) -> Any:
+    """JSON-safe: NaN and infinities to None, NumPy scalars to Python."""
+    if isinstance(x, dict):
+        return {str(k): _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.ndarray):
+        return _finite(x.tolist())
+    return x
+
+
+def to_json(result: dict[str, Any]) -> dict[str, Any]:
+    """``result`` with NaN as ``null`` and NumPy scalars as Python numbers (strict JSON)."""
+    return _finite(result)

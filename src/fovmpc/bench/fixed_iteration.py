@@ -1,5 +1,4 @@
-"""Section ``fixed_iteration``: ``tol = 0, max_iter = k``; cost per Newton iteration.
-"""
+"""Section ``fixed_iteration``: ``tol = 0, max_iter = k``; the cost of one Newton iteration."""
 
 from __future__ import annotations
 
@@ -13,7 +12,7 @@ from ..config import MPCConfig
 from ..model import NU
 from ..solver import BarrierMPC
 from . import loop as lp
-from .common import BenchSizes, _status_counts, _timed_gc, latency_stats
+from .common import BenchSizes, latency_stats, status_counts, timed_gc
 
 __all__ = ["fixed_iteration_section"]
 
@@ -36,7 +35,7 @@ def fixed_iteration_section(
         st = np.empty(steps, dtype=np.int64)
         u = np.empty((steps, NU))
         clock = time.perf_counter_ns
-        _timed_gc()
+        timed_gc()
         for j in range(steps):
             t0 = clock()
             r = mpc.control(rec.measured[j])
@@ -52,7 +51,7 @@ def fixed_iteration_section(
                 **latency_stats(lat),
                 "iterations_mean": float(its.mean()),
                 "backtracks_mean": float(bts.mean()),
-                "status": _status_counts(st),
+                "status": status_counts(st),
                 "median_us_per_iteration_taken": float(np.median(lat / np.maximum(its, 1)) / 1e3),
                 "max_abs_u_vs_converged": float(np.max(np.abs(u - rec.applied[:steps]))),
             }

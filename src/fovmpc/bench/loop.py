@@ -15,12 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ..checks import positive_int
+from ..config import MPCConfig
 from ..model import NU, NX
 from ..runs.model_plant import run_model
 from ..solver import BarrierMPC
+from ..world.pushes import PushSchedule
+from ..world.spec import PushSpec
 from .qp import QPSolution
 
-__all__ = ["LoopRecord", "ReplayRecord", "closed_loop", "replay"]
+__all__ = ["LoopRecord", "ReplayRecord", "closed_loop", "face_pushes", "replay"]
 
 F = NDArray[np.float64]
 
@@ -91,7 +95,7 @@ class ReplayRecord:
 
 
 def closed_loop(
-    mpc: BarrierMPC, steps: int, seed: int, x_init: F | None = None
+    mpc: BarrierMPC, steps: int, seed: int, x_init: F | None = None, pushes: PushSchedule | None = None
 ) -> LoopRecord:
     """Run the Sec. IV closed loop (:func:`fovmpc.runs.model_plant.run_model`) for ``steps`` steps, timing
     each :meth:`BarrierMPC.control` call.
@@ -107,8 +111,11 @@ def closed_loop(
     seed : int
     x_init : ndarray, shape (9,), optional
         Initial true error state (default: the reference, zeros).
+    pushes : PushSchedule, optional
+        Applied to the plant at the start of each step (see :func:`face_pushes`).
     """
-    run = run_model(mpc.config, int(steps), seed, x0=x_init, noise=NOISE, disturbance=DISTURBANCE, mpc=mpc)
+    run = run_model(mpc.config, int(steps), seed, x0=x_init, noise=NOISE, disturbance=DISTURBANCE, mpc=mpc,
+                    pushes=pushes)
     assert run.planned is not None and run.backtracks is not None and run.phase1 is not None
     return LoopRecord(
         run.mpc_state, np.zeros((int(steps), NX)), run.input, run.planned,
@@ -147,3 +154,38 @@ def replay(solve: Callable[[F, F], QPSolution], measured: F, w_model: F) -> Repl
         internal[k] = s.internal_s
         statuses[s.status] = statuses.get(s.status, 0) + 1
     return ReplayRecord(lat, u0, ok, its, statuses, internal)
+
+
+def face_pushes(config: MPCConfig, steps: int, period: int = 20, margin: float = 0.3, speed: float = 1.5,
+                duration: float = 0.3) -> PushSchedule:
+    """Hand pushes toward the faces of the field of view for :func:`closed_loop`: every ``period`` steps
+    (from step ``period`` on, while inside ``steps``) the vehicle is carried over ``duration`` s to
+    ``margin`` m from the +x, +y, −x, −y face in turn and released moving outward at ``speed`` m/s (the
+    paper's hand push, :class:`~fovmpc.world.spec.PushSpec`). It makes the field-of-view and input
+    constraints active, so the QP peers iterate.
+
+    Parameters
+    ----------
+    config : MPCConfig
+        Its ``dt`` (s) and field of view.
+    steps : int
+        Length of the run in steps.
+    period : int
+        Steps between pushes (≥ 1).
+    margin : float
+        m from the face at the release (> 0).
+    speed : float
+        m/s outward at the release (≥ 0).
+    duration : float
+        s, how long the hand carries the vehicle (> 0).
+
+    Returns
+    -------
+    PushSchedule
+        A fresh (stateful) schedule: build one per run.
+    """
+    period = positive_int("face_pushes.period", period)
+    faces = ("+x", "+y", "-x", "-y")
+    specs = [PushSpec(time=k * config.dt, face=faces[j % 4], margin=margin, speed=speed, duration=duration)
+             for j, k in enumerate(range(period, int(steps), period))]
+    return PushSchedule(specs, config.fov)

@@ -1,6 +1,5 @@
-"""Section ``monte_carlo``: closed-loop steps per second over all cores (one process and one
-BarrierMPC per core).
-"""
+"""Section ``monte_carlo``: closed-loop steps per second over all cores (one process and one BarrierMPC
+per core, each its own Python loop)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""``bench.png``: latency distributions, time against the horizon, fixed-iteration cost.
+"""``bench.png``: latency distributions (DAQP's median as a named reference line), time against the
+horizon, fixed-iteration cost, the section with active constraints, batched throughput.
 
 Uses :class:`matplotlib.figure.Figure` with the Agg canvas directly, so the global pyplot backend is
 never touched.
@@ -42,9 +43,9 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(13, 9), layout="constrained")
+    fig = Figure(figsize=(19, 9), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(2, 2)
+    axes = fig.subplots(2, 3)
     samples = result.get("samples_us", {})
     n = result.get("settings", {}).get("config", {}).get("horizon", "?")
 
@@ -56,6 +57,7 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
         if key in samples and len(samples[key]) > 0:
             v = np.asarray(samples[key], dtype=float)
             ax.hist(v, bins=bins, histtype="step", lw=1.5, label=f"{label}: median {np.median(v):.1f} µs")
+    daqp_med = _daqp_line(ax, samples.get("daqp"), vertical=True)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("time per call [µs]")
@@ -87,6 +89,8 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
             ax.loglog(N, wo, "o--", label="ours, median of calls without phase I")
         ax.loglog(N, sc["ours_p99_us"], "o:", alpha=0.6, label="ours, p99")
         ax.loglog(N, sc["osqp_p99_us"], "s:", alpha=0.6, label="OSQP, p99")
+        if daqp_med is not None:
+            ax.axhline(daqp_med, color="tab:red", ls="--", lw=1.2, label=f"DAQP (warm), N = {n}: median {daqp_med:.1f} µs")
         ref = sc["ours_median_us"][0] * N / N[0]
         ax.loglog(N, ref, "k--", lw=0.8, label="O(N) from ours at N = %d" % int(N[0]))
         ax.set_xlabel("horizon N")
@@ -116,6 +120,43 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
     else:
         ax.set_axis_off()
 
+    ax = axes[0, 2]
+    names = {"active_ours": "ours (warm)", "active_osqp": "OSQP (warm)", "active_daqp": "DAQP (warm)"}
+    got = [np.asarray(samples[k], dtype=float) for k in names if len(samples.get(k, [])) > 0]
+    if got:
+        allv = np.concatenate(got)
+        bins = np.geomspace(max(allv.min() * 0.8, 1e-1), allv.max() * 1.2, 60)
+        for key, label in names.items():
+            if len(samples.get(key, [])) > 0:
+                v = np.asarray(samples[key], dtype=float)
+                ax.hist(v, bins=bins, histtype="step", lw=1.5, label=f"{label}: median {np.median(v):.1f} µs")
+        _daqp_line(ax, samples.get("active_daqp"), vertical=True)
+        ac = result.get("active", {})
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("time per call [µs]")
+        ax.set_ylabel("calls")
+        ax.set_title(f"Active constraints: pushes to the faces ({ac.get('qp_active_steps', '?')} of "
+                     f"{ac.get('steps', '?')} steps active)")
+        ax.legend(fontsize=8)
+    else:
+        ax.set_axis_off()
+
+    ax = axes[1, 2]
+    bt = result.get("batched")
+    if bt and bt.get("rows"):
+        ks = [str(r["K"]) for r in bt["rows"]]
+        ax.bar(ks, [r["steps_per_s_per_core"] for r in bt["rows"]], color="tab:blue", label="run_model_batch")
+        ax.axhline(bt["run_model_steps_per_s"], color="k", ls="--", lw=1, label="run_model (one call a step)")
+        ax.axhline(2e5, color="tab:green", ls=":", lw=1, label="goal 200 k")
+        ax.set_yscale("log")
+        ax.set_xlabel("K runs at once")
+        ax.set_ylabel("closed-loop steps / s / core")
+        ax.set_title(f"Batched Sec. IV loop ({bt['threads']} numba threads)")
+        ax.legend(fontsize=8)
+    else:
+        ax.set_axis_off()
+
     machine = result.get("machine", {})
     fig.suptitle(f"fovmpc bench — {machine.get('cpu_model', '')}, Python {machine.get('python', '')}")
     out = Path(path)
@@ -123,3 +164,13 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
 
     save_figure(fig, out, 110)
     return out
+
+
+def _daqp_line(ax: Any, daqp: Any, vertical: bool) -> float | None:
+    """DAQP's median as a named reference line; returns it (None without DAQP samples)."""
+    if daqp is None or len(daqp) == 0:
+        return None
+    med = float(np.median(np.asarray(daqp, dtype=float)))
+    line = ax.axvline if vertical else ax.axhline
+    line(med, color="tab:red", ls="--", lw=1.2, label=f"DAQP median (reference) {med:.1f} µs")
+    return med

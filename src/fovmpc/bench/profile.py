@@ -1,5 +1,4 @@
-"""Section ``profile``: where our time goes (Python call path against the numba kernel).
-"""
+"""Section ``profile``: where our time goes (the Python call path against direct numba kernel calls)."""
 
 from __future__ import annotations
 
@@ -10,16 +9,18 @@ import pstats
 import time
 from typing import Any
 
-from numpy.typing import NDArray
 import numpy as np
+from numpy.typing import NDArray
 
 from ..config import MPCConfig
 from ..model import NU, NX
 from ..solver import BarrierMPC
 from . import loop as lp
-from .common import BenchSizes, F, _timed_gc
+from .common import BenchSizes, timed_gc
 
 __all__ = ["profile_section"]
+
+F = NDArray[np.float64]
 
 
 def profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, log: Any) -> dict[str, Any]:
@@ -87,17 +88,20 @@ def profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, lo
     it_c = np.empty(steps, dtype=np.int64)
     same = 0
     compared = 0
-    _timed_gc()
+    timed_gc()
     for j in range(steps):
         x0 = rec.measured[j]
         if has_step:
             if B._mem[kn.M_PENDING]:  # build B's guess as control_step would (shift of the stored solution)
                 kn.shift_guess(par[kn.P_SHIFT], B._SU, B._SX, B._SX0, B._GU, B._GX, B._GX0)
                 B._mem[kn.M_PENDING] = 0
+                if B._ipar[kn.I_WARM] == kn.WARM_SENSITIVITY and B._mem[kn.M_HAS_GAIN] == 1:
+                    kn.shift_gains(par[kn.P_SHIFT], B._SK, B._GK)
             use = bool(B._mem[kn.M_HAS_GUESS] == 1)
+            use_gk = bool(B._ipar[kn.I_WARM] == kn.WARM_SENSITIVITY and B._mem[kn.M_HAS_GAIN] == 1)
             t0 = clock()
             code = kn.prepare(x0, w0, U, X, V, B._GU, B._GX, B._GX0, use, B.u_hover, B._uin, B._dyn, B._Kfb,
-                              B._G, B._bx, B._ubox, B._paper, Us, Xs)
+                              B._GK, use_gk, B._G, B._bx, B._ubox, B._paper, Us, Xs)
             t1 = clock()
             t_prep[j] = t1 - t0
             if code == 0:

@@ -34,6 +34,7 @@ __all__ = [
     "QPSolution",
     "SparseQP",
     "condensed_qp",
+    "unconstrained_optimum",
     "solve_qp_cvxpy",
     "sparse_qp",
 ]
@@ -155,6 +156,32 @@ class CondensedQP:
     def states(self, U: F, x0: F, w: F) -> F:
         """Predicted states (N, 9) of inputs ``U`` (3N,)."""
         return (self.Phi @ x0 + self.Gamma @ U + self.Psi @ w).reshape(-1, NX)
+
+
+def unconstrained_optimum(qp: CondensedQP, measured: F, w: F) -> tuple[F, NDArray[np.bool_]]:
+    """First input of the QP's unconstrained minimiser on each state, and whether that minimiser is
+    strictly feasible (then no constraint is active at the QP's solution).
+
+    Parameters
+    ----------
+    qp : CondensedQP
+    measured, w : ndarray, shape (T, 9)
+
+    Returns
+    -------
+    u0 : ndarray, shape (T, 3)
+    inactive : ndarray of bool, shape (T,)
+    """
+    T = measured.shape[0]
+    inactive = np.zeros(T, dtype=bool)
+    u0 = np.empty((T, NU))
+    Hinv = np.linalg.inv(qp.H)
+    for k in range(T):
+        f, d = qp.linear(measured[k], w[k])
+        U = -Hinv @ f
+        u0[k] = U[:NU]
+        inactive[k] = bool(np.all(U > qp.lb + 1e-6) and np.all(U < qp.ub - 1e-6) and np.all(qp.C @ U < d - 1e-6))
+    return u0, inactive
 
 
 def condensed_qp(config: MPCConfig) -> CondensedQP:

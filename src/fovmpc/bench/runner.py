@@ -16,7 +16,6 @@ Sections (all times per call, from ``perf_counter_ns`` around the call):
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import time
 from collections.abc import Sequence
@@ -26,15 +25,24 @@ import numpy as np
 
 from ..config import MPCConfig
 from .accuracy import accuracy_section
+from .active import active_section
+from .batched import batched_section
 from .closed_loop import closed_loop_section
-from .common import BenchSizes, CLARABEL_DEFAULTS, SCHEMA, _cpu_times, _machine_busy, _own_cpu_s, blas_state, machine_info
+from .common import (CLARABEL_DEFAULTS, SCHEMA, BenchSizes, cpu_times, machine_busy, machine_info, own_cpu_s,
+                     to_json)
+from .env import blas_state
 from .fixed_iteration import fixed_iteration_section
 from .monte_carlo import monte_carlo_section
+from .overhead import overhead_section
 from .profile import profile_section
 from .qp import OSQP_SETTINGS
 from .scaling import scaling_section
 
-__all__ = ["run_bench", "to_json"]
+__all__ = ["BenchSizes", "SECTIONS", "run_bench", "to_json"]
+
+#: Every section, in the order they run (``closed_loop`` always runs: the others replay its states).
+SECTIONS: tuple[str, ...] = ("closed_loop", "overhead", "accuracy", "active", "scaling", "fixed_iteration",
+                             "batched", "monte_carlo", "profile")
 
 
 def run_bench(
@@ -42,7 +50,7 @@ def run_bench(
     config: MPCConfig | None = None,
     seed: int = 0,
     log: Any = None,
-    sections: Sequence[str] = ("closed_loop", "accuracy", "scaling", "fixed_iteration", "monte_carlo", "profile"),
+    sections: Sequence[str] = SECTIONS,
 ) -> dict[str, Any]:
     """Run the benchmark in this process and return the ``bench.json`` content (with raw samples).
 
@@ -51,7 +59,8 @@ def run_bench(
     sizes : BenchSizes, optional
         Default: the full run (2 000 steps).
     config : MPCConfig, optional
-        Default: :meth:`MPCConfig.paper` (Table I, N = 10).
+        Default: :meth:`MPCConfig.paper` (Table I, N = 10) with ``warm_start="sensitivity"`` (the measured
+        opt-in start; the library default ``"lqr"`` keeps the shipped runs' exact numbers).
     seed : int
         Seed of the closed loop's noise and disturbance.
     log : callable, optional
@@ -65,11 +74,14 @@ def run_bench(
         JSON-serialisable results; ``result["samples_us"]`` holds the per-call latencies for plots.
     """
     sizes = sizes if sizes is not None else BenchSizes()
-    config = config if config is not None else MPCConfig.paper()
+    unknown = sorted(set(sections) - set(SECTIONS))
+    if unknown:
+        raise ValueError(f"sections must be among {list(SECTIONS)}, got {unknown}")
+    config = config if config is not None else MPCConfig.paper(warm_start="sensitivity")
     log = log if log is not None else (lambda msg: None)
     t_start = time.perf_counter()
-    cpu0 = _cpu_times()
-    own0 = _own_cpu_s()
+    cpu0 = cpu_times()
+    own0 = own_cpu_s()
     limiter = None
     try:
         from threadpoolctl import threadpool_limits
@@ -108,12 +120,19 @@ def run_bench(
             "median_ours_cold_over_osqp_cold": cl["ours_cold"]["median_us"] / cl["osqp_cold"]["median_us"],
             "p99_ours_cold_over_osqp_cold": cl["ours_cold"]["p99_us"] / cl["osqp_cold"]["p99_us"],
         }
+        if "overhead" in sections:
+            result["overhead"] = overhead_section(config, sizes, rec, log)
         if "accuracy" in sections:
             result["accuracy"] = accuracy_section(config, sizes, seed, rec, extra, log)
+        if "active" in sections:
+            result["active"], more = active_section(config, sizes, seed, log)
+            samples.update(more)
         if "scaling" in sections:
             result["scaling"] = scaling_section(config, sizes, seed, log)
         if "fixed_iteration" in sections:
             result["fixed_iteration"] = fixed_iteration_section(config, sizes, rec, log)
+        if "batched" in sections:
+            result["batched"] = batched_section(config, sizes, seed, log)
         if "monte_carlo" in sections:
             result["monte_carlo"] = monte_carlo_section(config, sizes, seed, log)
         if "profile" in sections:
@@ -121,16 +140,9 @@ def run_bench(
                 result["profile"] = profile_section(config, sizes, rec, log)
             except Exception as exc:  # private solver internals may change under the lead's work
                 result["profile"] = {"error": f"{type(exc).__name__}: {exc}"}
-        sc = result.get("scaling", {})
-        t_ratio = sc.get("ours_t100_over_t10")
-        result["targets"] = {
-            "median_ours_le_half_osqp": bool(result["ratios"]["median_ours_over_osqp"] <= 0.5),
-            "p99_ours_le_osqp": bool(result["ratios"]["p99_ours_over_osqp"] <= 1.0),
-            "t100_over_t10_le_12": None if t_ratio is None else bool(t_ratio <= 12.0),
-            "reference_agreement_le_1e-8": result.get("accuracy", {}).get("ok"),
-        }
+        result["targets"] = _targets(result)
         result["machine"]["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
-        result["machine"]["during_run"] = _machine_busy(cpu0, _cpu_times(), _own_cpu_s() - own0)
+        result["machine"]["during_run"] = machine_busy(cpu0, cpu_times(), own_cpu_s() - own0)
         result["elapsed_s"] = time.perf_counter() - t_start
         result["samples_us"] = {k: (np.asarray(v, dtype=float) / 1e3).round(3).tolist() for k, v in samples.items()}
         return result
@@ -139,24 +151,26 @@ def run_bench(
             limiter.restore_original_limits()
 
 
-def _finite(x: Any) -> Any:
-    """JSON-safe: NaN and infinities to None, NumPy scalars to Python."""
-    if isinstance(x, dict):
-        return {str(k): _finite(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_finite(v) for v in x]
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if isinstance(x, np.ndarray):
-        return _finite(x.tolist())
-    return x
+def _targets(result: dict[str, Any]) -> dict[str, bool | None]:
+    """The goals of the speed issue, from this run's ratios (None where a section did not run)."""
+    r = result["ratios"]
+    sc = result.get("scaling", {})
+    act = result.get("active", {}).get("ratios", {})
+    bt = result.get("batched", {})
+    t_ratio = sc.get("ours_t100_over_t10")
+    a_daqp = act.get("active_median_ours_over_daqp", act.get("median_ours_over_daqp"))
+    a_osqp = act.get("active_median_ours_over_osqp", act.get("median_ours_over_osqp"))
 
+    def le(v: float | None, bound: float) -> bool | None:
+        return None if v is None else bool(v <= bound)
 
-def to_json(result: dict[str, Any]) -> dict[str, Any]:
-    """``result`` with NaN as ``null`` and NumPy scalars as Python numbers (strict JSON)."""
-    return _finite(result)
+    return {
+        "median_ours_le_daqp": le(r["median_ours_over_daqp"], 1.0),
+        "median_ours_le_0.1_osqp": le(r["median_ours_over_osqp"], 0.1),
+        "p99_ours_le_0.2_osqp": le(r["p99_ours_over_osqp"], 0.2),
+        "active_ours_le_0.5_daqp": le(a_daqp, 0.5),
+        "active_ours_le_0.1_osqp": le(a_osqp, 0.1),
+        "batched_ge_200k_steps_per_s_per_core": None if not bt else bool(bt["best_steps_per_s_per_core"] >= 2e5),
+        "t100_over_t10_le_8": le(t_ratio, 8.0),
+        "reference_agreement_le_1e-8": result.get("accuracy", {}).get("ok"),
+    }

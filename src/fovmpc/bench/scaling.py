@@ -1,5 +1,4 @@
-"""Section ``scaling``: median per call against the horizon N, ours and OSQP's.
-"""
+"""Section ``scaling``: median time per call against the horizon N, ours and OSQP's."""
 
 from __future__ import annotations
 
@@ -11,7 +10,7 @@ import numpy as np
 from ..config import MPCConfig
 from ..solver import BarrierMPC
 from . import loop as lp
-from .common import BenchSizes, _timed_gc, _warm_ours, _warm_peer, latency_stats
+from .common import BenchSizes, latency_stats, timed_gc, warm_ours, warm_peer
 from .qp import OsqpMPC
 
 __all__ = ["scaling_section"]
@@ -22,14 +21,14 @@ def scaling_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
     for n in sizes.horizons:
         cfg = dataclasses.replace(config, horizon=int(n))
         log(f"scaling: N={n}, {sizes.scaling_steps} steps (ours, then OSQP on the same states)")
-        _warm_ours(cfg, min(sizes.warmup, 10), seed)
+        warm_ours(cfg, min(sizes.warmup, 10), seed)
         mpc = BarrierMPC(cfg)
-        _timed_gc()
+        timed_gc()
         rec = lp.closed_loop(mpc, sizes.scaling_steps, seed)
         factory = lambda cfg=cfg: OsqpMPC(cfg)  # noqa: E731
-        _warm_peer(factory, rec.measured, rec.w_model, min(sizes.warmup, 10))
+        warm_peer(factory, rec.measured, rec.w_model, min(sizes.warmup, 10))
         peer = factory()
-        _timed_gc()
+        timed_gc()
         r = lp.replay(peer.solve, rec.measured, rec.w_model)
         rows.append(
             {

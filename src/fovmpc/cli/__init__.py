@@ -1,6 +1,6 @@
 """The ``fovmpc`` command. The only module (with :mod:`fovmpc.plots`) that parses arguments.
 
-One module per command (``fovmpc.cli.<command>``, bench's in :mod:`fovmpc.bench`): it parses the
+One module per command (``fovmpc.cli.<command>``): it parses the
 arguments and calls the library; this file only declares the table. A module listed here provides
 ``add_arguments(parser)`` and ``run(args) -> int``.
 """
@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("fovmpc.cli.run", "run one scenario file"),
     "repro": ("fovmpc.cli.repro", "reproduce the paper: every run, figures, summary.json, report.md"),
     "sweep": ("fovmpc.cli.sweep", "many runs per cell over a grid of overrides, on Dask, with confidence intervals"),
-    "bench": ("fovmpc.bench", "benchmark the solver against OSQP, DAQP and cvxpy + Clarabel"),
+    "bench": ("fovmpc.cli.bench", "benchmark the solver against OSQP, DAQP and cvxpy + Clarabel"),
     "node": ("fovmpc.cli.node", "run a controller or simulator node over LCM"),
     "hil": ("fovmpc.cli.hil", "controller and RotorPy simulator as separate processes over LCM"),
     "replay": ("fovmpc.cli.replay", "re-run the controller on a recorded LCM log"),

@@ -1,0 +1,89 @@
+"""Section ``active``: a closed loop with hand pushes toward the faces of the field of view, so the
+constraints are active and the QP peers iterate (the ``closed_loop`` section's simulation has none).
+
+Our warm :meth:`BarrierMPC.control` runs the Sec. IV loop with :func:`~fovmpc.bench.loop.face_pushes`;
+OSQP and DAQP replay its fed-back states. A step counts as *active* where the QP's unconstrained
+minimiser is not strictly feasible (some constraint is active at the QP's solution); the medians are
+reported over all steps and over the active ones.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..config import MPCConfig
+from ..solver import BarrierMPC
+from . import loop as lp
+from .common import BenchSizes, CpuWall, latency_stats, status_counts, timed_gc, warm_ours, warm_peer
+from .qp import DaqpMPC, OsqpMPC, unconstrained_optimum
+
+__all__ = ["KICKS", "active_section"]
+
+#: The pushes of the section (:func:`~fovmpc.bench.loop.face_pushes`): every 20 steps (2 s) the hand carries
+#: the vehicle over 0.3 s to 0.3 m from a face (+x, +y, −x, −y in turn), released at 1.5 m/s outward.
+KICKS = {"period": 20, "margin": 0.3, "speed": 1.5, "duration": 0.3}
+
+
+def active_section(
+    config: MPCConfig, sizes: BenchSizes, seed: int, log: Any
+) -> tuple[dict[str, Any], dict[str, NDArray[np.int64]]]:
+    """Ours and the QP peers on a closed loop whose constraints are active (see the module docstring).
+
+    Parameters
+    ----------
+    config : MPCConfig
+    sizes : BenchSizes
+        ``active_steps`` closed-loop steps.
+    seed : int
+    log : callable
+
+    Returns
+    -------
+    section : dict
+    samples : dict
+        Per-call latencies in ns: ``active_ours``, ``active_osqp``, ``active_daqp``.
+    """
+    steps = sizes.active_steps
+    log(f"active constraints: ours, {steps} steps with pushes toward the faces, then OSQP and DAQP")
+    warm_ours(config, sizes.warmup, seed)
+    timed_gc()
+    with CpuWall() as cw:
+        rec = lp.closed_loop(BarrierMPC(config), steps, seed, pushes=lp.face_pushes(config, steps, **KICKS))
+    _, inactive = unconstrained_optimum(DaqpMPC(config).qp, rec.measured, rec.w_model)
+    act = ~inactive
+    margin = config.fov.margin(rec.true_states[:, [0, 3, 6]] + config.reference)
+
+    def stats(lat: np.ndarray, its: np.ndarray) -> dict[str, Any]:
+        out: dict[str, Any] = {**latency_stats(lat), "iterations_mean": float(its.mean())}
+        if act.any():
+            out["active_steps"] = {**latency_stats(lat[act]), "iterations_mean": float(its[act].mean())}
+        return out
+
+    result: dict[str, Any] = {
+        "steps": steps,
+        "qp_active_steps": int(act.sum()),
+        "pushes": {"period_steps": KICKS["period"], "margin_m": KICKS["margin"], "speed_m_s": KICKS["speed"],
+                   "duration_s": KICKS["duration"]},
+        "ours": {**stats(rec.latency_ns, rec.iterations), "fallbacks": int(rec.fallback.sum()),
+                 "phase1_calls": int(rec.phase1.sum()), "status": status_counts(rec.status),
+                 "min_true_fov_margin_m": float(margin.min()), "cpu_over_wall": cw.ratio},
+    }
+    samples = {"active_ours": rec.latency_ns}
+    for name, factory in (("osqp", lambda: OsqpMPC(config)), ("daqp", lambda: DaqpMPC(config))):
+        warm_peer(factory, rec.measured, rec.w_model, sizes.warmup)
+        timed_gc()
+        r = lp.replay(factory().solve, rec.measured, rec.w_model)
+        samples[f"active_{name}"] = r.latency_ns
+        result[name] = {**stats(r.latency_ns, r.iterations), "failed": int((~r.ok).sum()), "status": r.statuses}
+    o, d, q = result["ours"], result["daqp"], result["osqp"]
+    result["ratios"] = {
+        "median_ours_over_daqp": o["median_us"] / d["median_us"],
+        "median_ours_over_osqp": o["median_us"] / q["median_us"],
+    }
+    if act.any():
+        result["ratios"]["active_median_ours_over_daqp"] = o["active_steps"]["median_us"] / d["active_steps"]["median_us"]
+        result["ratios"]["active_median_ours_over_osqp"] = o["active_steps"]["median_us"] / q["active_steps"]["median_us"]
+    return result, samples

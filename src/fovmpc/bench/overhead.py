@@ -1,0 +1,95 @@
+"""Section ``overhead``: the Python cost of one closed-loop call (validation, kernel dispatch, result).
+
+Three controllers replay the same recorded states from the same reset, each through one path: the
+numba kernel called directly with :class:`BarrierMPC`'s own argument tuple, :meth:`BarrierMPC.control_into`
+and :meth:`BarrierMPC.control`. Each path is timed over the whole replay (one clock pair per
+repetition, so the timer's own cost is not in the per-call numbers); the solver work is identical, so
+the differences are the Python path. Input validation is timed the same way on its own.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ..config import MPCConfig
+from ..solver import BarrierMPC
+from ..solver import kernels as kn
+from . import loop as lp
+from .common import BenchSizes, timed_gc
+
+__all__ = ["overhead_section"]
+
+
+def overhead_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, log: Any) -> dict[str, Any]:
+    """Per-call cost of each path, median over ``sizes.overhead_repeats`` replays.
+
+    Parameters
+    ----------
+    config : MPCConfig
+    sizes : BenchSizes
+    rec : LoopRecord
+        The ``closed_loop`` section's record (its fed-back states are replayed).
+    log : callable
+    """
+    steps = min(sizes.profile_steps, rec.measured.shape[0])
+    states = [np.ascontiguousarray(x) for x in rec.measured[:steps]]
+    log(f"overhead: kernel / control_into / control, {steps} states x {sizes.overhead_repeats} repeats")
+    mpc = BarrierMPC(config)
+    args = mpc._step_args
+    w0 = mpc._zero_w
+    u = np.empty(3)
+    step = kn.control_step
+
+    def kernel() -> None:
+        for x in states:
+            step(x, w0, *args)
+
+    def into() -> None:
+        for x in states:
+            mpc.control_into(u, x)
+
+    def full() -> None:
+        for x in states:
+            mpc.control(x)
+
+    def check() -> None:
+        for x in states:
+            mpc._inputs(x, None)
+
+    clock = time.perf_counter_ns
+    paths = {"kernel": kernel, "control_into": into, "control": full}
+    times: dict[str, list[float]] = {k: [] for k in (*paths, "validation")}
+    for name, f in paths.items():  # untimed: JIT, caches
+        mpc.reset()
+        f()
+    timed_gc()
+    for _ in range(sizes.overhead_repeats):
+        for name, f in paths.items():
+            mpc.reset()
+            t0 = clock()
+            f()
+            times[name].append((clock() - t0) / steps / 1e3)
+        t0 = clock()
+        check()
+        times["validation"].append((clock() - t0) / steps / 1e3)
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    phase1 = bool(rec.phase1[:steps].any())
+    return {
+        "steps": steps,
+        "repeats": sizes.overhead_repeats,
+        "kernel_us": med["kernel"],
+        "control_into_us": med["control_into"],
+        "control_us": med["control"],
+        "validation_us": med["validation"],
+        "python_path_control_us": med["control"] - med["kernel"],
+        "python_path_control_into_us": med["control_into"] - med["kernel"],
+        "result_build_us": med["control"] - med["control_into"],
+        "replay_has_phase1": phase1,
+        "note": "per call, median over repeats of (replay wall time / calls); python_path = path - kernel "
+        "(validation, kernel dispatch through the method, result); result_build = control - control_into "
+        "(the snapshot copy and the two result objects, less control_into's copy of u)"
+        + ("; the replay includes phase-I steps, which the kernel path does not finish" if phase1 else ""),
+    }
