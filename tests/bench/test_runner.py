@@ -69,6 +69,9 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert min(ov["kernel_us"], ov["control_into_us"], ov["control_us"], ov["validation_us"]) > 0.0  # no timing claims
     ac = data["active"]
     assert ac["steps"] == TINY.active_steps and ac["qp_active_steps"] > 0  # the pushes make constraints active
+    assert 0 <= ac["qp_active_feasible_steps"] <= ac["qp_active_steps"]
+    assert ac["ours"]["phase1_calls_active_feasible"] <= ac["ours"]["phase1_calls"]
+    assert "constraints active (" in format_table(bench_result)
     assert len(data["samples_us"]["active_daqp"]) == TINY.active_steps
     assert [r["K"] for r in data["batched"]["rows"]] == list(TINY.batch_sizes)
     assert all(r["steps"] == k * TINY.batch_steps for r, k in zip(data["batched"]["rows"], TINY.batch_sizes))

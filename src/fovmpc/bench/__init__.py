@@ -98,12 +98,15 @@ def format_table(result: dict[str, Any]) -> str:
                      f"(validation {ov['validation_us']:.2f} µs, result {ov['result_build_us']:.2f} µs)")
     ac = result.get("active")
     if ac:
-        a = {k: ac[k].get("active_steps", ac[k]) for k in ("ours", "daqp", "osqp")}
-        lines.append(f"active constraints ({ac['qp_active_steps']} of {ac['steps']} steps active), median µs on those: "
-                     f"ours {a['ours']['median_us']:.1f}, DAQP {a['daqp']['median_us']:.1f}, OSQP "
-                     f"{a['osqp']['median_us']:.1f} (ours/DAQP {a['ours']['median_us'] / a['daqp']['median_us']:.2f}, "
-                     f"ours/OSQP {a['ours']['median_us'] / a['osqp']['median_us']:.3f}); all steps: ours "
-                     f"{ac['ours']['median_us']:.1f}, DAQP {ac['daqp']['median_us']:.1f}, OSQP {ac['osqp']['median_us']:.1f}")
+        for key, what in (("active_steps", "active"), ("active_feasible_steps", "active, QP feasible")):
+            if key not in ac["ours"]:
+                continue
+            a = {k: ac[k][key]["median_us"] for k in ("ours", "daqp", "osqp")}
+            lines.append(f"constraints {what} ({ac['ours'][key]['n']} of {ac['steps']} steps), median µs: ours "
+                         f"{a['ours']:.1f}, DAQP {a['daqp']:.1f}, OSQP {a['osqp']:.1f} (ours/DAQP "
+                         f"{a['ours'] / a['daqp']:.2f}, ours/OSQP {a['ours'] / a['osqp']:.3f})")
+        lines.append(f"  all steps of that loop: ours {ac['ours']['median_us']:.1f}, DAQP {ac['daqp']['median_us']:.1f}, "
+                     f"OSQP {ac['osqp']['median_us']:.1f}; our phase-I calls {ac['ours']['phase1_calls']}")
     bt = result.get("batched")
     if bt:
         rows = ", ".join(f"K={r['K']}: {r['steps_per_s_per_core']:.0f}" for r in bt["rows"])

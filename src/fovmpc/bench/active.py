@@ -4,7 +4,9 @@ constraints are active and the QP peers iterate (the ``closed_loop`` section's s
 Our warm :meth:`BarrierMPC.control` runs the Sec. IV loop with :func:`~fovmpc.bench.loop.face_pushes`;
 OSQP and DAQP replay its fed-back states. A step counts as *active* where the QP's unconstrained
 minimiser is not strictly feasible (some constraint is active at the QP's solution); the medians are
-reported over all steps and over the active ones.
+reported over all steps, over the active ones, and over the active ones where the QP is feasible (DAQP
+solved it): a push released at the face moving outward can leave no feasible plan, and then our solver
+runs phase I (a linear program) and flies the recovery plan while the QP peers report infeasibility.
 """
 
 from __future__ import annotations
@@ -56,26 +58,33 @@ def active_section(
     act = ~inactive
     margin = config.fov.margin(rec.true_states[:, [0, 3, 6]] + config.reference)
 
+    replays = {}
+    for name, factory in (("osqp", lambda: OsqpMPC(config)), ("daqp", lambda: DaqpMPC(config))):
+        warm_peer(factory, rec.measured, rec.w_model, sizes.warmup)
+        timed_gc()
+        replays[name] = lp.replay(factory().solve, rec.measured, rec.w_model)
+    feas = act & replays["daqp"].ok
+
     def stats(lat: np.ndarray, its: np.ndarray) -> dict[str, Any]:
         out: dict[str, Any] = {**latency_stats(lat), "iterations_mean": float(its.mean())}
-        if act.any():
-            out["active_steps"] = {**latency_stats(lat[act]), "iterations_mean": float(its[act].mean())}
+        for key, mask in (("active_steps", act), ("active_feasible_steps", feas)):
+            if mask.any():
+                out[key] = {**latency_stats(lat[mask]), "iterations_mean": float(its[mask].mean())}
         return out
 
     result: dict[str, Any] = {
         "steps": steps,
         "qp_active_steps": int(act.sum()),
+        "qp_active_feasible_steps": int(feas.sum()),
         "pushes": {"period_steps": KICKS["period"], "margin_m": KICKS["margin"], "speed_m_s": KICKS["speed"],
                    "duration_s": KICKS["duration"]},
         "ours": {**stats(rec.latency_ns, rec.iterations), "fallbacks": int(rec.fallback.sum()),
-                 "phase1_calls": int(rec.phase1.sum()), "status": status_counts(rec.status),
+                 "phase1_calls": int(rec.phase1.sum()), "phase1_calls_active_feasible": int(rec.phase1[feas].sum()),
+                 "status": status_counts(rec.status),
                  "min_true_fov_margin_m": float(margin.min()), "cpu_over_wall": cw.ratio},
     }
     samples = {"active_ours": rec.latency_ns}
-    for name, factory in (("osqp", lambda: OsqpMPC(config)), ("daqp", lambda: DaqpMPC(config))):
-        warm_peer(factory, rec.measured, rec.w_model, sizes.warmup)
-        timed_gc()
-        r = lp.replay(factory().solve, rec.measured, rec.w_model)
+    for name, r in replays.items():
         samples[f"active_{name}"] = r.latency_ns
         result[name] = {**stats(r.latency_ns, r.iterations), "failed": int((~r.ok).sum()), "status": r.statuses}
     o, d, q = result["ours"], result["daqp"], result["osqp"]
@@ -86,4 +95,8 @@ def active_section(
     if act.any():
         result["ratios"]["active_median_ours_over_daqp"] = o["active_steps"]["median_us"] / d["active_steps"]["median_us"]
         result["ratios"]["active_median_ours_over_osqp"] = o["active_steps"]["median_us"] / q["active_steps"]["median_us"]
+    if feas.any():
+        for peer, st in (("daqp", d), ("osqp", q)):
+            result["ratios"][f"active_feasible_median_ours_over_{peer}"] = (
+                o["active_feasible_steps"]["median_us"] / st["active_feasible_steps"]["median_us"])
     return result, samples
