@@ -28,6 +28,7 @@ TINY = BenchSizes(
     mc_steps=100,
     mc_episode=50,
     profile_steps=30,
+    time_varying_steps=30,
     warmup=3,
     active_steps=40,
     batch_sizes=(1, 3),
@@ -46,7 +47,7 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert paths["png"].stat().st_size > 10_000
     data = json.loads(paths["json"].read_text(encoding="utf-8"))
     for key in ("machine", "settings", "closed_loop", "ratios", "scaling", "fixed_iteration", "monte_carlo",
-                "accuracy", "profile", "targets", "samples_us", "overhead", "active", "batched"):
+                "accuracy", "profile", "time_varying", "targets", "samples_us", "overhead", "active", "batched"):
         assert key in data, key
     for name in ("ours", "osqp", "daqp", "clarabel", "ours_cold", "osqp_cold"):
         stats = data["closed_loop"][name]
@@ -76,6 +77,10 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert [r["K"] for r in data["batched"]["rows"]] == list(TINY.batch_sizes)
     assert all(r["steps"] == k * TINY.batch_steps for r, k in zip(data["batched"]["rows"], TINY.batch_sizes))
     assert set(data["targets"]) >= {"median_ours_le_daqp", "active_ours_le_0.5_daqp", "batched_ge_200k_steps_per_s_per_core"}
+    tv = data["time_varying"]
+    assert tv["moving"]["n"] == TINY.time_varying_steps and tv["static_rows_same_inputs"]
+    assert tv["moving_fallbacks"] == 0 and tv["moving_last_plan_min_slack"] > 0.0
+    assert "time-varying" in format_table(bench_result)
 
 
 def test_answers_agree(bench_result: dict) -> None:

@@ -72,3 +72,24 @@ def test_bad_input_names_the_problem():
         BatchedMPC(MPCConfig.paper(), 0)
     with pytest.raises(ValueError, match="problem index"):
         bm.reset(3)
+
+
+def test_per_stage_disturbance_equals_separate_controllers(rng):
+    """W (K, N, 9), the per-stage ω_i of issue 13, bit for bit as separate control(x, w) calls with (N, 9) w;
+    and a camera heading is not a batch option (the problems share the rows)."""
+    cfg = MPCConfig(horizon=6, warm_start="sensitivity")
+    K = 3
+    bm = BatchedMPC(cfg, K)
+    singles = [BarrierMPC(cfg) for _ in range(K)]
+    for _ in range(8):
+        X0 = _states(cfg, rng, K)
+        W = np.zeros((K, cfg.horizon, 9))
+        W[:, :, [1, 4, 7]] = rng.uniform(-0.1, 0.1, (K, cfg.horizon, 3))
+        U = bm.control(X0, W).copy()
+        for k in range(K):
+            r = singles[k].control(X0[k], W[k])
+            assert np.array_equal(r.u, U[k]) and r.solve.iterations == bm.iterations[k]
+    with pytest.raises(ValueError, match=r"W must have shape \(3, 9\) or \(3, 6, 9\)"):
+        bm.control(X0, np.zeros((3, 5, 9)))
+    with pytest.raises(TypeError):
+        bm.control(X0, heading=np.zeros(6))  # type: ignore[call-arg]

@@ -39,7 +39,7 @@ def overhead_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, l
     log(f"overhead: kernel / control_into / control, {steps} states x {sizes.overhead_repeats} repeats")
     mpc = BarrierMPC(config)
     args = mpc._step_args
-    w0 = mpc._zero_w
+    w0 = mpc._zero_W
     u = np.empty(3)
     step = kn.control_step
 

@@ -11,6 +11,11 @@ Sections (all times per call, from ``perf_counter_ns`` around the call):
 - ``accuracy``: our numba closed loop against the NumPy-backend reference (must agree to 1e-8); each
   peer's first input against ours and against each other.
 - ``profile``: where our time goes (Python call path against the numba kernel).
+- ``overhead``: the Python cost of one call (kernel alone, ``control_into``, ``control``, validation).
+- ``active``: hand pushes to the faces, so the constraints are active and the QP peers iterate.
+- ``batched``: closed-loop steps per second per core of the batched model-plant loop, K = 1, 16, 256.
+- ``time_varying``: a turning camera and an accelerating reference (per-stage ``w`` and ``heading``)
+  against the static call, interleaved.
 """
 
 from __future__ import annotations
@@ -37,12 +42,13 @@ from .overhead import overhead_section
 from .profile import profile_section
 from .qp import OSQP_SETTINGS
 from .scaling import scaling_section
+from .time_varying import time_varying_section
 
 __all__ = ["BenchSizes", "SECTIONS", "run_bench", "to_json"]
 
 #: Every section, in the order they run (``closed_loop`` always runs: the others replay its states).
 SECTIONS: tuple[str, ...] = ("closed_loop", "overhead", "accuracy", "active", "scaling", "fixed_iteration",
-                             "batched", "monte_carlo", "profile")
+                             "batched", "monte_carlo", "profile", "time_varying")
 
 
 def run_bench(
@@ -140,6 +146,8 @@ def run_bench(
                 result["profile"] = profile_section(config, sizes, rec, log)
             except Exception as exc:  # private solver internals may change under the lead's work
                 result["profile"] = {"error": f"{type(exc).__name__}: {exc}"}
+        if "time_varying" in sections:
+            result["time_varying"] = time_varying_section(config, sizes, rec, log)
         result["targets"] = _targets(result)
         result["machine"]["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
         result["machine"]["during_run"] = machine_busy(cpu0, cpu_times(), own_cpu_s() - own0)

@@ -45,7 +45,7 @@ def record_step(t, x, u, wd, dyn, snap, out_i, us, planned, status, iters, backt
 
     Shapes: x, xnext (9,) the state before and after; u (1, 3) work; wd (3,) the disturbance ``w``;
     ``snap`` the problem's snapshot buffer; ``out_i`` (4,); logs us, planned (T, 3), status, iters,
-    backtracks, reason (T,); omega (9,) work.
+    backtracks, reason (T,); omega (1, 9) work.
     """
     for k in range(3):
         u[0, k] = snap[k]
@@ -56,34 +56,37 @@ def record_step(t, x, u, wd, dyn, snap, out_i, us, planned, status, iters, backt
     backtracks[t] = out_i[kn.O_BACKTRACK]
     reason[t] = out_i[3]
     for r in range(9):
-        omega[r] = dyn[3, r % 3] * wd[r // 3]
+        omega[0, r] = dyn[3, r % 3] * wd[r // 3]
     kn._advance(x, omega, u, dyn, xnext.reshape((1, 9)), 0)
 
 
 @njit(**kn._JIT)
-def _sense(t, feedback, xs, noise, dist, dyn, y, wm, told):
+def _sense(t, feedback, xs, noise, dist, dyn, y, wm1, wm, told):
     """Measured state ``y = x_t + n_t`` and the disturbance the controller is told: ``ω = B_d w_{t−1}``
-    (``feedback``) or zeros, held over its horizon."""
+    (``feedback``) or zeros (``wm1`` (9,)), held over its horizon (every row of ``wm`` (N, 9))."""
     for r in range(9):
         y[r] = xs[t, r] + noise[t, r]
-        wm[r] = 0.0
+        wm1[r] = 0.0
     if feedback and t > 0:
         for k in range(3):
             told[t, k] = dist[t - 1, k]
         for r in range(9):
-            wm[r] = dyn[3, r % 3] * dist[t - 1, r // 3]
+            wm1[r] = dyn[3, r % 3] * dist[t - 1, r // 3]
+    for i in range(wm.shape[0]):
+        for r in range(9):
+            wm[i, r] = wm1[r]
 
 
 @njit(**dict(kn._JIT, parallel=True))
-def model_plant_batch(start, feedback, xs, noise, dist, Y, WM, told, us, planned, status, iters, backtracks, reason,
+def model_plant_batch(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, planned, status, iters, backtracks, reason,
                       pause, uwork, omega, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim,
                       Xsim, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar):
     """Advance run ``k`` from step ``start[k]`` until its end or until a step needs the caller.
 
     Shapes (K runs, T steps): start, pause (K,) int; xs (K, T + 1, 9) true states (row 0 given);
-    noise (K, T, 9), dist (K, T, 3) the draws; Y, WM (K, 9) the last measured state and told
-    disturbance; told (K, T, 3); logs us, planned (K, T, 3), status, iters, backtracks, reason
-    (K, T); uwork (K, 1, 3), omega (K, 9) work; then the stacked controller buffers and the shared
+    noise (K, T, 9), dist (K, T, 3) the draws; Y, WM1 (K, 9) the last measured state and told
+    disturbance, WM (K, N, 9) the latter in every stage; told (K, T, 3); logs us, planned (K, T, 3),
+    status, iters, backtracks, reason (K, T); uwork (K, 1, 3), omega (K, 1, 9) work; then the stacked controller buffers and the shared
     data of :func:`fovmpc.solver.batch.control_batch`. ``pause[k]`` is T when run ``k`` is done,
     else the step whose solve the caller must finish (phase I or a non-finite state).
     """
@@ -92,7 +95,7 @@ def model_plant_batch(start, feedback, xs, noise, dist, Y, WM, told, us, planned
     for k in prange(K):
         pause[k] = T
         for t in range(start[k], T):
-            _sense(t, feedback, xs[k], noise[k], dist[k], dyn, Y[k], WM[k], told[k])
+            _sense(t, feedback, xs[k], noise[k], dist[k], dyn, Y[k], WM1[k], WM[k], told[k])
             step_one(Y[k], WM[k], snap[k], fw[k], iw[k], out_i[k], GU[k], GX[k], GX0[k], SU[k], SX[k], SX0[k], PLAN[k],
                      SK[k], GK[k], mem[k], fmem[k], Usim[k], Xsim[k], hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin,
                      par, ipar)
@@ -103,7 +106,7 @@ def model_plant_batch(start, feedback, xs, noise, dist, Y, WM, told, us, planned
                         iters[k], backtracks[k], reason[k], omega[k], xs[k, t + 1])
 
 
-def _model_plant_numpy(start, feedback, xs, noise, dist, Y, WM, told, us, planned, status, iters, backtracks, reason,
+def _model_plant_numpy(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, planned, status, iters, backtracks, reason,
                        pause, uwork, omega, *arrays) -> None:
     """Twin of :func:`model_plant_batch` on the NumPy kernels (the runs one after the other)."""
     per, shared = arrays[:17], arrays[17:]
@@ -115,10 +118,11 @@ def _model_plant_numpy(start, feedback, xs, noise, dist, Y, WM, told, us, planne
         pause[k] = T
         for t in range(int(start[k]), T):
             Y[k] = xs[k, t] + noise[k, t]
-            WM[k] = 0.0
+            WM1[k] = 0.0
             if feedback and t > 0:
                 told[k, t] = dist[k, t - 1]
-                WM[k] = np.repeat(dist[k, t - 1], 3) * np.tile(b, 3)
+                WM1[k] = np.repeat(dist[k, t - 1], 3) * np.tile(b, 3)
+            WM[k] = WM1[k]
             ref.step_one(Y[k], WM[k], *(a[k] for a in per), *shared)
             if out_i[k, kn.O_STATUS] < 0:
                 pause[k] = t
@@ -132,7 +136,7 @@ def _record_numpy(t, k, xs, dist, dyn, snap, out_i, us, planned, status, iters, 
     planned[k, t] = snap[k, 4:7]
     status[k, t], iters[k, t], backtracks[k, t], reason[k, t] = out_i[k]
     omega = np.repeat(dist[k, t], 3) * np.tile(dyn[3], 3)
-    ref.simulate(xs[k, t], omega, snap[k, None, :3], dyn, xs[k, t + 1 : t + 2])
+    ref.simulate(xs[k, t], omega[None, :], snap[k, None, :3], dyn, xs[k, t + 1 : t + 2])
 
 
 def run_model_batch(
@@ -206,27 +210,27 @@ def run_model_batch(
     nz = -noise + (noise - -noise) * raw[:, :, :NX]
     dist = -disturbance + (disturbance - -disturbance) * raw[:, :, NX:]
     nz, dist = np.ascontiguousarray(nz), np.ascontiguousarray(dist)
-    Y, WM = np.zeros((K, NX)), np.zeros((K, NX))
+    Y, WM1, WM = np.zeros((K, NX)), np.zeros((K, NX)), np.zeros((K, bm.N, NX))
     told = np.zeros((K, T, 3))
     us, planned = np.zeros((K, T, NU)), np.zeros((K, T, NU))
     status, iters, backtracks, reason = (np.zeros((K, T), dtype=np.int64) for _ in range(4))
     phase1 = np.zeros((K, T), dtype=bool)
     start = np.zeros(K, dtype=np.int64)
     pause = np.zeros(K, dtype=np.int64)
-    uwork, omega = np.zeros((K, 1, NU)), np.zeros((K, NX))
+    uwork, omega = np.zeros((K, 1, NU)), np.zeros((K, 1, NX))
     feedback = disturbance_feedback == "previous"
     kern = model_plant_batch if backend == "numba" else _model_plant_numpy
     logs = (told, us, planned, status, iters, backtracks, reason, pause, uwork, omega)
     t0 = time.perf_counter()
     bm.template._per_call(None, None)  # one stage per step, the nominal faces
     while True:
-        kern(start, feedback, xs, nz, dist, Y, WM, *logs, *bm._per, *bm._shared)
+        kern(start, feedback, xs, nz, dist, Y, WM1, WM, *logs, *bm._per, *bm._shared)
         back = np.flatnonzero(pause < T)
         if back.size == 0:
             break
         active = np.zeros(K, dtype=bool)
         active[back] = True
-        bm.finish(Y, WM, active)  # phase I (the kernel left these problems untouched)
+        bm.finish(Y, WM, active, WM1)  # phase I (the kernel left these problems untouched)
         for k in back:
             t = int(pause[k])
             phase1[k, t] = True

@@ -9,7 +9,8 @@ needs phase I (a linear program, not compiled) is finished in Python by the same
 
 Each call is one step of ``dT`` for every problem: ``BarrierMPC.control(x0, w)`` with ``elapsed=None`` and
 no ``tighten`` (the warm start shifted by one stage, the nominal field of view). The disturbance is one
-``ω`` (9,) per problem, held over its horizon.
+``ω`` (9,) per problem held over its horizon, or ``ω_i`` per stage (N, 9) per problem. A camera heading
+(``heading=`` of :meth:`BarrierMPC.control`) is not supported: the problems share the field-of-view rows.
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def control_batch(X0, W, active, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, 
                   hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar):
     """One closed-loop step of each active problem ``k`` (``active[k]``), in parallel over ``k``.
 
-    Shapes: X0, W (K, 9); active (K,) bool; every other per-problem array has a leading K axis
+    Shapes: X0 (K, 9); W (K, N, 9) each problem's per-stage disturbance; active (K,) bool; every other per-problem array has a leading K axis
     (``snap`` (K, 4 + 21N), ``fw`` (K, workspace), ``out_i`` (K, 4), ``GU`` (K, N, 3), …); the shared
     problem data are those of :func:`~fovmpc.solver.kernels.control_step`. A problem whose
     ``out_i[k, 0]`` is negative afterwards needs the caller (phase I or invalid input).
@@ -106,6 +107,8 @@ class BatchedMPC:
         self._shared = (tpl.u_hover, tpl._uin, tpl._dyn, tpl._Kfb, tpl._Q2, tpl._R2, tpl._G, tpl._bx, tpl._ubox,
                         tpl._lin, tpl._par, tpl._ipar)
         self._all = np.ones(self.K, dtype=bool)
+        self._W = np.zeros((self.K, self.N, NX))  # the kernels' per-stage disturbance, filled per call
+        self._zero_W = np.zeros((self.K, self.N, NX))
         self._zero_w = np.zeros((self.K, NX))
         self._bound = -1  # which problem the template's buffers are bound to (-1: its own)
         self._reasons = tpl._reasons
@@ -181,8 +184,8 @@ class BatchedMPC:
         ----------
         X0 : array_like, shape (K, 9)
             Current error state of each problem.
-        W : array_like, shape (K, 9), optional
-            Disturbance ``ω`` of each problem, held over its horizon (default zeros).
+        W : array_like, shape (K, 9) or (K, N, 9), optional
+            Disturbance of each problem: ``ω`` held over its horizon, or ``ω_i`` per stage (default zeros).
         active : array_like of bool, shape (K,), optional
             Problems to step (default all); the others are left as they were.
 
@@ -192,38 +195,47 @@ class BatchedMPC:
             The inputs to apply, m/s² (a view of the buffer: :attr:`u`; copy it to keep it). Statuses,
             iterations and fallback reasons are in :attr:`status`, :attr:`iterations`, :attr:`reason`.
         """
-        X0a = self._matrix("X0", X0)
-        Wa = self._zero_w if W is None else self._matrix("W", W)
+        X0a = np.ascontiguousarray(X0, dtype=np.float64)
+        if X0a.shape != (self.K, NX):
+            raise ValueError(f"X0 must have shape ({self.K}, {NX}), got {X0a.shape}")
+        if W is None:
+            Wr, W1 = self._zero_W, self._zero_w
+        else:
+            Wa = np.asarray(W, dtype=np.float64)
+            if Wa.shape == (self.K, NX):
+                self._W[:] = Wa[:, None, :]  # held over the horizon: the same ω in every stage
+                Wr, W1 = self._W, Wa
+            elif Wa.shape == self._W.shape:
+                self._W[:] = Wa
+                Wr, W1 = self._W, None
+            else:
+                raise ValueError(f"W must have shape ({self.K}, {NX}) or ({self.K}, {self.N}, {NX}), got {Wa.shape}")
         act = self._all if active is None else np.ascontiguousarray(active, dtype=bool)
         if act.shape != (self.K,):
             raise ValueError(f"active must have shape ({self.K},), got {act.shape}")
-        self.step_arrays(X0a, Wa, act)
+        self.step_arrays(X0a, Wr, act, W1)
         return self.u
 
-    def _matrix(self, name: str, a: ArrayLike) -> F:
-        arr = np.ascontiguousarray(a, dtype=np.float64)
-        if arr.shape != (self.K, NX):
-            raise ValueError(f"{name} must have shape ({self.K}, {NX}), got {arr.shape}")
-        return arr
-
-    def step_arrays(self, X0: F, W: F, active: NDArray[np.bool_]) -> None:
-        """:meth:`control` on arrays already of the right type and shape (no checks, no copies)."""
+    def step_arrays(self, X0: F, W: F, active: NDArray[np.bool_], W1: F | None = None) -> None:
+        """:meth:`control` on arrays already of the right type and shape (no checks, no copies): ``W``
+        (K, N, 9) the per-stage disturbances, ``W1`` (K, 9) the held ones they came from (or None)."""
         self.template._per_call(None, None)  # one stage per call, the nominal faces (shared by the problems)
         if self.backend == "numba":
             control_batch(X0, W, active, *self._per, *self._shared)
         else:
             ref.control_batch(X0, W, active, *self._per, *self._shared)
-        self.finish(X0, W, active)
+        self.finish(X0, W, active, W1)
 
-    def finish(self, X0: F, W: F, active: NDArray[np.bool_]) -> NDArray[np.intp]:
+    def finish(self, X0: F, W: F, active: NDArray[np.bool_], W1: F | None = None) -> NDArray[np.intp]:
         """Finish in Python the steps the kernel handed back (``status < 0``: phase I, or a non-finite
-        input, which raises ``ValueError`` naming the problem); returns their indices."""
+        input, which raises ``ValueError`` naming the problem); returns their indices. ``W`` (K, N, 9);
+        ``W1`` (K, 9): what phase I reads, as :meth:`BarrierMPC.control` given a (9,) ``w`` (None: the rows)."""
         back = np.flatnonzero(active & (self._buf["out_i"][:, kn.O_STATUS] < 0))
         for k in back:
             self._bind(int(k))
             code = int(self._buf["out_i"][k, kn.O_STATUS])
             try:
-                self.template._finish_step(X0[k], W[k], code)
+                self.template._finish_step(X0[k], W[k], code, W[k] if W1 is None else W1[k])
             except ValueError as exc:
                 raise ValueError(f"problem {k}: {exc}") from None
         return back

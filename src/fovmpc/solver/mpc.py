@@ -200,12 +200,12 @@ class ControlResult(_Immutable):
 
 
 
-def _as_array(name: str, value: ArrayLike) -> F:
+def _as_array(name: str, value: ArrayLike, what: str = "9 numbers") -> F:
     """``value`` as a float64 array; anything that is not numbers is a ValueError naming ``name``."""
     try:
         return np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{name} must be an array of 9 numbers, got {value!r}") from None
+        raise ValueError(f"{name} must be an array of {what}, got {value!r}") from None
 
 class BarrierMPC:
     """Barrier MPC of the paper, Eq. (5)–(11), solved by Algorithm 1.
@@ -243,10 +243,22 @@ class BarrierMPC:
         # the objective's constant linear term per stage (kernels.evaluate): −∇φ at the reference for the
         # recentred barrier (inputs in columns 0–2, position errors in 3–5), zero for the paper's
         self._lin = np.zeros((n, 6))
+        self._g0 = np.zeros(3)  # the position part of ∇φ_x at the reference, camera frame (heading 0)
         if cfg.barrier == "recentred":
             g_x, g_u = recentring_gradient(self.f_x, self.b_x, self.f_u, self.b_u, cfg.mu_x, cfg.mu_u)
             self._lin[:, :3] = -g_u
             self._lin[:, 3:] = -g_x[POS]
+            self._g0[:] = g_x[POS]
+        # a moving camera (design.md §6): the fixed rows and linear term, restored when heading is None
+        self._a = np.ascontiguousarray(self.f_x[:, POS])
+        self._G0 = self._G.copy()
+        self._lin0 = self._lin.copy()
+        self._th = np.zeros(n)
+        self._rotated = False
+        # per-stage disturbance ω_i (N, 9): the kernels' w, filled per call; zeros for w=None
+        self._W = np.zeros((n, NX))
+        self._zero_W = np.zeros((n, NX))
+        self._w1 = self._zero_w = np.zeros(NX)  # phase I's view of w: (9,) when held, else the rows
         self._tightened = False
         self._per_stage = cfg.shift == "stage"
         self._par = np.zeros(kn.N_PAR)
@@ -265,7 +277,6 @@ class BarrierMPC:
         self._paper = cfg.line_search == "paper"
         self._fixed_iter = cfg.tol == 0.0
         self._m = m
-        self._zero_w = np.zeros(NX)
         # The hover input: zero if strictly inside the box, else the box's middle.
         mid = 0.5 * (cfg.u_min + cfg.u_max)
         self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
@@ -368,6 +379,8 @@ class BarrierMPC:
         w: ArrayLike | None = None,
         elapsed: float | None = None,
         tighten: ArrayLike | None = None,
+        *,
+        heading: ArrayLike | None = None,
     ) -> ControlResult:
         """One closed-loop step: warm-started solve, restart mechanism, input to apply now.
 
@@ -387,8 +400,9 @@ class BarrierMPC:
         ----------
         x0 : array_like, shape (9,)
             Current error state.
-        w : array_like, shape (9,), optional
-            Disturbance ``ω`` held over the horizon (default zeros).
+        w : array_like, shape (9,) or (N, 9), optional
+            Disturbance: ``ω`` held over the horizon (9,), or ``ω_i`` per stage (N, 9) in
+            ``x_{i+1} = A x_i + B u_i + ω_i`` (default zeros).
         elapsed : float, optional
             Time since the previous call in s, ≥ 0 (default ``dT``: one stage per call; ignored with
             ``config.shift == "stage"``).
@@ -404,10 +418,13 @@ class BarrierMPC:
         ControlResult
             Safe to hold: it owns a copy of this step's input, plan and multipliers (one array copy
             and two small objects). :meth:`control_into` skips even that.
+        heading : array_like, shape (N,), optional
+            Camera heading ``θ_i`` in rad at stage ``i`` (the time of ``x_{i+1}``): the field-of-view
+            rows become ``F_c R_z(θ_i)ᵀ`` (design.md §6). ``None``: the fixed field of view.
         """
         t0 = _clock()
         x0a, wa = self._inputs(x0, w)
-        self._per_call(elapsed, tighten)
+        self._per_call(elapsed, tighten, heading)
         self._k.control_step(x0a, wa, *self._step_args)
         status, it, bt, rc = self._out_i.tolist()
         phase1 = status < 0
@@ -430,6 +447,8 @@ class BarrierMPC:
         w: ArrayLike | None = None,
         elapsed: float | None = None,
         tighten: ArrayLike | None = None,
+        *,
+        heading: ArrayLike | None = None,
     ) -> FallbackReason:
         """:meth:`control` without a result object: the input to apply is written into ``u_out``.
 
@@ -440,7 +459,7 @@ class BarrierMPC:
         ----------
         u_out : ndarray, shape (3,), float64
             Receives the input to apply now, m/s² (always finite).
-        x0, w, elapsed, tighten
+        x0, w, elapsed, tighten, heading
             As for :meth:`control`.
 
         Returns
@@ -448,7 +467,7 @@ class BarrierMPC:
         FallbackReason
         """
         x0a, wa = self._inputs(x0, w)
-        self._per_call(elapsed, tighten)
+        self._per_call(elapsed, tighten, heading)
         self._k.control_step(x0a, wa, *self._step_args)
         oi = self._out_i
         if oi[kn.O_STATUS] < 0:
@@ -466,8 +485,10 @@ class BarrierMPC:
         """Newton iterations of the last call's solve."""
         return int(self._out_i[kn.O_ITER])
 
-    def _per_call(self, elapsed: float | None, tighten: ArrayLike | None) -> None:
-        """This call's shift of the warm start (``elapsed / dT`` stages) and face tightening."""
+    def _per_call(self, elapsed: float | None, tighten: ArrayLike | None, heading: ArrayLike | None = None) -> None:
+        """This call's camera heading, shift of the warm start (``elapsed / dT`` stages) and face tightening."""
+        if heading is not None or self._rotated:
+            self._set_heading(heading)
         if elapsed is None or self._per_stage:
             self._par[kn.P_SHIFT] = 1.0
         else:
@@ -481,9 +502,14 @@ class BarrierMPC:
             self._bx[:] = self.b_x
             self._tightened = False
 
-    def _finish_step(self, x0a: F, wa: F, code: int) -> None:
+    def _finish_step(self, x0a: F, wa: F, code: int, w1: F | None = None) -> None:
         """The rare end of a closed-loop step that the kernel hands back (``code < 0``): reject a
-        non-finite input, or run phase I, then Algorithm 1 and the restart mechanism."""
+        non-finite input, or run phase I, then Algorithm 1 and the restart mechanism.
+
+        ``wa`` (N, 9) is the step's per-stage disturbance; ``w1`` what phase I reads (the (9,) ``ω`` held
+        over the horizon, or the rows; default: what :meth:`_inputs` recorded for this call)."""
+        if w1 is not None:
+            self._w1 = w1
         if code == kn.S_INVALID_INPUT:
             self._raise_invalid(x0a, wa)
         out_i = self._out_i
@@ -517,13 +543,16 @@ class BarrierMPC:
         """
         xa = np.ascontiguousarray(x, dtype=np.float64).reshape(NX)
         ua = np.ascontiguousarray(u, dtype=np.float64).reshape(1, NU)
-        wa = self._zero_w if omega is None else np.ascontiguousarray(omega, dtype=np.float64).reshape(NX)
+        wa = self._zero_W[:1] if omega is None else np.ascontiguousarray(omega, dtype=np.float64).reshape(1, NX)
         out = np.empty((1, NX))
         self._k.simulate(xa, wa, ua, self._dyn, out)
         return out[0]
 
     # ------------------------------------------------------------------ one solve
-    def solve(self, x0: ArrayLike, w: ArrayLike | None = None, guess: Guess | None = None) -> SolveResult:
+    def solve(
+        self, x0: ArrayLike, w: ArrayLike | None = None, guess: Guess | None = None, *,
+        heading: ArrayLike | None = None,
+    ) -> SolveResult:
         """One call of Algorithm 1 from ``guess`` (default: the cold guess).
 
         With ``line_search="paper"`` the guess is used exactly as given. With ``"feasible"``, the
@@ -537,12 +566,16 @@ class BarrierMPC:
         ----------
         x0 : array_like, shape (9,)
             Current error state.
-        w : array_like, shape (9,), optional
-            Disturbance ``ω`` held over the horizon.
+        w : array_like, shape (9,) or (N, 9), optional
+            Disturbance: ``ω`` held over the horizon (9,), or ``ω_i`` per stage (N, 9).
         guess : Guess, optional
+        heading : array_like, shape (N,), optional
+            Camera heading ``θ_i`` in rad per stage (see :meth:`control`); ``None``: the fixed field of view.
         """
         t0 = _clock()
         x0a, wa = self._inputs(x0, w)
+        if heading is not None or self._rotated:
+            self._set_heading(heading)
         U, X, V = self._U, self._X, self._V
         if guess is not None and (np.shape(guess.inputs) != U.shape or np.shape(guess.states) != X.shape):
             raise ValueError(
@@ -577,16 +610,36 @@ class BarrierMPC:
         self._tightened = True
 
     def _inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
-        """Shape checks only; finiteness is checked inside the kernel (no extra pass)."""
+        """Shape checks only; finiteness is checked inside the kernel (no extra pass). Returns ``x0`` and
+        the per-stage disturbance (N, 9): a preallocated buffer filled from ``w`` (zeros for None)."""
         x0a = x0 if type(x0) is np.ndarray and x0.dtype == np.float64 else _as_array("x0", x0)
         if x0a.shape != (NX,):
             raise ValueError(f"x0 must have shape (9,), got shape {x0a.shape}")
         if w is None:
-            return x0a, self._zero_w
+            self._w1 = self._zero_w
+            return x0a, self._zero_W
         wa = w if type(w) is np.ndarray and w.dtype == np.float64 else _as_array("w", w)
-        if wa.shape != (NX,):
-            raise ValueError(f"w must have shape (9,), got shape {wa.shape}")
-        return x0a, wa
+        if wa.shape != (NX,) and wa.shape != self._W.shape:
+            raise ValueError(f"w must have shape (9,) or ({self.N}, 9), got shape {wa.shape}")
+        self._W[:] = wa  # a (9,) w is broadcast to every stage: no allocation
+        self._w1 = wa if wa.ndim == 1 else self._W
+        return x0a, self._W
+
+    def _set_heading(self, heading: ArrayLike | None) -> None:
+        """Rotate the field-of-view rows (and the recentring term) to ``heading`` (N,) in place; ``None``
+        restores the fixed rows (a copy only if a heading was set before)."""
+        if heading is None:
+            if self._rotated:
+                self._G[:] = self._G0
+                self._lin[:] = self._lin0
+                self._rotated = False
+            return
+        th = heading if type(heading) is np.ndarray and heading.dtype == np.float64 else _as_array("heading", heading, "angles")
+        if th.shape != self._th.shape:
+            raise ValueError(f"heading must have shape ({self.N},), got shape {th.shape}")
+        if not self._k.set_heading(self._a, self._g0, th, self._G, self._lin):
+            raise ValueError(f"heading must be finite, got {th.tolist()!r}")
+        self._rotated = True
 
     @staticmethod
     def _raise_invalid(x0: F, w: F) -> None:
@@ -603,7 +656,7 @@ class BarrierMPC:
         and ``U, X`` hold the least violating trajectory (the recovery plan) if the LP was solved,
         else the tracked guess; ``self._recovery_ok`` says which.
         """
-        feasible, solved = self._phase1.solve(x0, w, self._U, self._bx)
+        feasible, solved = self._phase1.solve(x0, self._w1, self._U, self._bx, self._G if self._rotated else None)
         self._recovery_ok = solved and not feasible
         if solved:
             self._k.simulate(x0, w, self._U, self._dyn, self._X)

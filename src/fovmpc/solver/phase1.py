@@ -33,6 +33,7 @@ class PhaseOne:
     maximise t  s.t.  a_jᵀ p_{i+1}(U) + ‖a_j‖ t ≤ c_j,  u_lo + t ≤ u_i ≤ u_hi − t,  u_lo ≤ u_i ≤ u_hi,
     t ≤ t_max, with the states eliminated through the dynamics. A strictly feasible trajectory exists
     iff t* > 0; when t* ≤ 0 the solution is the trajectory whose worst violation is smallest.
+    The rows ``a_j`` may differ per stage (a turning camera) and the disturbance may be per stage.
     """
 
     def __init__(self, model: DiscreteModel, n: int, g: F, b: F, u_lo: F, u_hi: F) -> None:
@@ -53,10 +54,16 @@ class PhaseOne:
             acc = acc + Apow[i]
             Sw.append(acc[POS].copy())
         self.Sw = np.stack(Sw)  # (n, 3, 9)
+        # per-stage disturbance: p_{i+1} gets Σ_{k ≤ i} A^{i−k}[POS] ω_k
+        self.Swk = np.zeros((n, 3, n * NX))
+        for i in range(n):
+            for k in range(i + 1):
+                self.Swk[i, :, NX * k : NX * (k + 1)] = Apow[i - k][POS]
         Su = np.zeros((n, 3, n * NU))
         for i in range(n):
             for k in range(i + 1):
                 Su[i, :, NU * k : NU * (k + 1)] = (Apow[i - k] @ B)[POS]
+        self.Su = Su
         m = g.shape[0]
         norms = np.linalg.norm(g, axis=1)
         rows_x = np.einsum("jp,ipv->ijv", g, Su).reshape(n * m, n * NU)
@@ -65,6 +72,7 @@ class PhaseOne:
         ones = np.ones((n * NU, 1))
         a_u = np.vstack([np.hstack([eye, ones]), np.hstack([-eye, ones])])
         self.A_ub = np.vstack([a_x, a_u])
+        self._a_u = a_u
         self._g, self._b, self._m = g, b, m
         self._bu = np.concatenate([np.tile(u_hi, n), -np.tile(u_lo, n)])
         self._t_max = 0.25 * float(width.min())
@@ -75,10 +83,12 @@ class PhaseOne:
         self._c[-1] = -1.0
         warm_up_linprog()
 
-    def solve(self, x0: F, w: F, U: F, bx: F | None = None) -> tuple[bool, bool]:
+    def solve(self, x0: F, w: F, U: F, bx: F | None = None, G: F | None = None) -> tuple[bool, bool]:
         """The most interior inputs, or, when there are none, the least violating.
 
-        ``bx`` (N, m): the right-hand sides per stage (default: the nominal ``b``).
+        ``w``: the disturbance held over the horizon (9,) or per stage (N, 9). ``bx`` (N, m): the
+        right-hand sides per stage (default: the nominal ``b``). ``G`` (N, m, 3): the field-of-view rows
+        per stage (a turning camera; default: the fixed rows, whose constraint matrix is built once).
 
         Writes the LP's inputs into ``U`` (N, 3) whenever the LP is solved, and returns
         ``(strictly_feasible, solved)``. The inputs always respect their bounds; when no strictly
@@ -88,11 +98,18 @@ class PhaseOne:
         from scipy.optimize import linprog
 
         n, m = self.n, self._m
-        p_free = self.Sx @ x0 + self.Sw @ w  # (n, 3)
+        p_free = self.Sx @ x0 + (self.Sw @ w if w.ndim == 1 else self.Swk @ w.reshape(-1))  # (n, 3)
         b = self._b[None, :] if bx is None else bx
-        b_x = (b - p_free @ self._g.T).reshape(n * m)
+        if G is None:
+            a_ub = self.A_ub
+            b_x = (b - p_free @ self._g.T).reshape(n * m)
+        else:
+            rows_x = np.einsum("ijp,ipv->ijv", G, self.Su).reshape(n * m, n * NU)
+            norms = np.linalg.norm(G, axis=2).reshape(n * m, 1)
+            a_ub = np.vstack([np.hstack([rows_x, norms]), self._a_u])
+            b_x = (b - np.einsum("ijp,ip->ij", G, p_free)).reshape(n * m)
         b_ub = np.concatenate([b_x, self._bu])
-        sol = linprog(self._c, A_ub=self.A_ub, b_ub=b_ub, bounds=self._bounds, method="highs")
+        sol = linprog(self._c, A_ub=a_ub, b_ub=b_ub, bounds=self._bounds, method="highs")
         if sol.status != 0 or sol.x is None:
             return False, False
         U[:] = sol.x[:-1].reshape(n, NU)
