@@ -316,14 +316,20 @@ def test_results_are_safe_to_hold_and_immutable(rng):
 @pytest.mark.parametrize("config", [MPCConfig(), MPCConfig.paper()])
 def test_control_into_equals_control(config, rng):
     """The allocation-free call gives the same inputs, reasons, statuses and iterations as control, with
-    the time-based shift and face tightening of the call passed through."""
+    the time-based shift, face tightening, per-stage disturbance and camera heading of the call passed
+    through."""
     u = np.empty(3)
     lean, full = BarrierMPC(config), BarrierMPC(config)
     x = random_state(config, rng)
-    calls = [(x, None, None), (x + 0.01, 0.05, None), (x - 0.02, 0.25, np.full(6, 0.1)), (x, None, None)]
-    for y, elapsed, tighten in calls:
-        reason = lean.control_into(u, y, elapsed=elapsed, tighten=tighten)
-        r = full.control(y, elapsed=elapsed, tighten=tighten)
+    n = config.horizon
+    w_rows = np.zeros((n, 9))
+    w_rows[:, [1, 4, 7]] = 0.02 * np.linspace(-1, 1, n)[:, None]
+    calls = [(x, None, None, None, None), (x + 0.01, None, 0.05, None, None),
+             (x - 0.02, None, 0.25, np.full(6, 0.1), None), (x, w_rows, None, None, np.linspace(0, 0.2, n)),
+             (x, w_rows[0], None, None, None)]
+    for y, w, elapsed, tighten, heading in calls:
+        reason = lean.control_into(u, y, w, elapsed=elapsed, tighten=tighten, heading=heading)
+        r = full.control(y, w, elapsed=elapsed, tighten=tighten, heading=heading)
         assert reason is r.reason and np.array_equal(u, r.u)
         assert lean.last_iterations == r.solve.iterations and lean.last_status is r.solve.status
     with pytest.raises(ValueError, match="elapsed"):
