@@ -89,7 +89,8 @@ def test_numpy_twin_agrees():
     [
         (dict(steps=0), "steps must be a positive integer"),
         (dict(seeds=[]), "seeds must hold at least one seed"),
-        (dict(noise=-1.0), "noise and disturbance must be finite"),
+        (dict(noise=-1.0), "noise must be ≥ 0"),
+        (dict(disturbance=float("nan")), "disturbance must be finite"),
         (dict(disturbance_feedback="all"), "disturbance_feedback must be"),
         (dict(x0=np.zeros((2, 9))), r"x0 must be finite of shape"),
         (dict(threads=0), "threads must be in"),

@@ -68,6 +68,6 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
         "run_model_steps_per_s": single,
         "best_steps_per_s_per_core": best,
         "best_over_run_model": best / single,
-        "note": "wall time of run_model_batch (draws, kernel, phase-I steps in Python, ModelRun records); "
+        "note": "wall time of run_model_batch (draws, kernel, phase-I steps in Python, RunLogs); "
         "per core = divided by numba's thread count",
     }

@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit, prange
 from numpy.typing import ArrayLike, NDArray
 
+from ..checks import nonneg, positive_int
 from ..config import MPCConfig
 from ..model import NU, NX
 from ..solver import kernels as kn
@@ -179,14 +180,13 @@ def run_model_batch(
         Run ``k`` as :func:`run_model` with ``seeds[k]`` and ``x0[k]`` would return it (to round-off, see
         the module docstring); ``solve_time_s`` holds the batch's wall time divided by ``K · steps``.
     """
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps <= 0:
-        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    steps = positive_int("steps", steps)
     seeds = [int(s) for s in seeds]
     K = len(seeds)
     if K == 0:
         raise ValueError("seeds must hold at least one seed, got none")
-    if not (np.isfinite(noise) and noise >= 0 and np.isfinite(disturbance) and disturbance >= 0):
-        raise ValueError(f"noise and disturbance must be finite and ≥ 0, got noise={noise!r}, disturbance={disturbance!r}")
+    noise = nonneg("noise", noise)
+    disturbance = nonneg("disturbance", disturbance, "m/s²")
     if infos is not None and len(infos) != K:
         raise ValueError(f"infos must hold one RunInfo per seed ({K}), got {len(infos)}")
     if disturbance_feedback not in ("none", "previous"):

@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit, prange
 from numpy.typing import ArrayLike, NDArray
 
+from ..checks import positive_int
 from ..config import MPCConfig
 from ..model import NU, NX
 from . import kernels as kn
@@ -94,9 +95,7 @@ class BatchedMPC:
     """
 
     def __init__(self, config: MPCConfig | None, K: int, backend: Literal["numba", "numpy"] = "numba") -> None:
-        if isinstance(K, bool) or not isinstance(K, (int, np.integer)) or K < 1:
-            raise ValueError(f"K must be a positive integer, got {K!r}")
-        self.K = int(K)
+        self.K = positive_int("K", K)
         self.template = tpl = BarrierMPC(config, backend=backend)
         self.config = tpl.config
         self.N = tpl.N
