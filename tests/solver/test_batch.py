@@ -91,5 +91,5 @@ def test_per_stage_disturbance_equals_separate_controllers(rng):
             assert np.array_equal(r.u, U[k]) and r.solve.iterations == bm.iterations[k]
     with pytest.raises(ValueError, match=r"W must have shape \(3, 9\) or \(3, 6, 9\)"):
         bm.control(X0, np.zeros((3, 5, 9)))
-    with pytest.raises(TypeError):
-        bm.control(X0, heading=np.zeros(6))  # type: ignore[call-arg]
+    with pytest.raises(ValueError, match="heading is not supported"):
+        bm.control(X0, heading=np.zeros(6))

@@ -176,7 +176,10 @@ class BatchedMPC:
             self._bound = k
 
     # ------------------------------------------------------------------ the step
-    def control(self, X0: ArrayLike, W: ArrayLike | None = None, active: ArrayLike | None = None) -> F:
+    def control(
+        self, X0: ArrayLike, W: ArrayLike | None = None, active: ArrayLike | None = None, *,
+        heading: ArrayLike | None = None,
+    ) -> F:
         """One closed-loop step of every (active) problem.
 
         Parameters
@@ -187,6 +190,8 @@ class BatchedMPC:
             Disturbance of each problem: ``ω`` held over its horizon, or ``ω_i`` per stage (default zeros).
         active : array_like of bool, shape (K,), optional
             Problems to step (default all); the others are left as they were.
+        heading : None
+            Not supported (the problems share the field-of-view rows): anything but None is a ValueError.
 
         Returns
         -------
@@ -194,6 +199,9 @@ class BatchedMPC:
             The inputs to apply, m/s² (a view of the buffer: :attr:`u`; copy it to keep it). Statuses,
             iterations and fallback reasons are in :attr:`status`, :attr:`iterations`, :attr:`reason`.
         """
+        if heading is not None:
+            raise ValueError("BatchedMPC.control: heading is not supported (the K problems share the field-of-view "
+                             "rows); use BarrierMPC.control(x0, w, heading=...) per problem")
         X0a = np.ascontiguousarray(X0, dtype=np.float64)
         if X0a.shape != (self.K, NX):
             raise ValueError(f"X0 must have shape ({self.K}, {NX}), got {X0a.shape}")
