@@ -311,3 +311,95 @@ def test_control_u_is_always_inside_the_input_box_and_says_when_clipped():
     # the default solver never needs it
     _, _, good = _push_loop(MPCConfig())
     assert not any(r.clipped for r in good)
+
+
+def test_results_are_safe_to_hold_and_immutable(rng):
+    mpc = BarrierMPC()
+    r1 = mpc.control(random_state(mpc.config, rng))
+    u1, plan1 = r1.u.copy(), r1.solve.inputs.copy()
+    r2 = mpc.control(random_state(mpc.config, rng))
+    assert not np.array_equal(r2.u, u1)
+    np.testing.assert_array_equal(r1.u, u1)  # the next call did not touch the held result
+    np.testing.assert_array_equal(r1.solve.inputs, plan1)
+    assert r1.solve.inputs[0].tolist() == r1.u.tolist() and r1.solve.states.shape == (mpc.N, 9)
+    with pytest.raises(AttributeError, match="immutable"):
+        r1.u = np.zeros(3)
+    with pytest.raises(AttributeError, match="immutable"):
+        r1.solve.iterations = 0
+    s = mpc.solve(random_state(mpc.config, rng))
+    held = s.inputs.copy()
+    mpc.control(random_state(mpc.config, rng))
+    np.testing.assert_array_equal(s.inputs, held)
+
+
+@pytest.mark.parametrize("config", [MPCConfig(), MPCConfig.paper()])
+def test_control_into_equals_control(config, rng):
+    """The allocation-free call gives the same inputs, reasons, statuses and iterations as control, with
+    the time-based shift, face tightening, per-stage disturbance and camera heading of the call passed
+    through."""
+    u = np.empty(3)
+    lean, full = BarrierMPC(config), BarrierMPC(config)
+    x = random_state(config, rng)
+    n = config.horizon
+    w_rows = np.zeros((n, 9))
+    w_rows[:, [1, 4, 7]] = 0.02 * np.linspace(-1, 1, n)[:, None]
+    calls = [(x, None, None, None, None), (x + 0.01, None, 0.05, None, None),
+             (x - 0.02, None, 0.25, np.full(6, 0.1), None), (x, w_rows, None, None, np.linspace(0, 0.2, n)),
+             (x, w_rows[0], None, None, None)]
+    for y, w, elapsed, tighten, heading in calls:
+        reason = lean.control_into(u, y, w, elapsed=elapsed, tighten=tighten, heading=heading)
+        r = full.control(y, w, elapsed=elapsed, tighten=tighten, heading=heading)
+        assert reason is r.reason and np.array_equal(u, r.u)
+        assert lean.last_iterations == r.solve.iterations and lean.last_status is r.solve.status
+    with pytest.raises(ValueError, match="elapsed"):
+        lean.control_into(u, x, elapsed=-1.0)
+
+
+def test_advance_is_the_model_step(rng):
+    mpc = BarrierMPC()
+    x, u, om = rng.normal(size=9), rng.normal(size=3), rng.normal(size=9)
+    np.testing.assert_allclose(mpc.advance(x, u, om), mpc.model.A @ x + mpc.model.B @ u + om, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(mpc.advance(x, u), mpc.model.A @ x + mpc.model.B @ u, rtol=0, atol=1e-14)
+
+
+def test_sensitivity_start_saves_iterations_and_keeps_the_answer():
+    """Tracking the shifted plan with the last solve's Riccati gains lands closer to the new optimum than
+    the LQR tracking: fewer Newton iterations (seeded, deterministic), the same inputs to the tolerance."""
+    from fovmpc.runs.model_plant import run_model
+
+    meas = run_model(MPCConfig(), 150, seed=4).mpc_state
+    runs = {}
+    for mode in ("lqr", "sensitivity"):
+        mpc = BarrierMPC(MPCConfig(warm_start=mode))
+        res = [mpc.control(y) for y in meas]
+        runs[mode] = (np.array([r.u for r in res]), np.array([r.solve.iterations for r in res]))
+        assert all(r.solve.success for r in res)
+    np.testing.assert_allclose(runs["sensitivity"][0], runs["lqr"][0], rtol=0, atol=1e-7)
+    assert runs["sensitivity"][1].mean() < runs["lqr"][1].mean() - 0.2
+
+
+def test_stored_gains_are_the_riccati_gains_shifted_with_the_plan(rng):
+    mpc = BarrierMPC(MPCConfig(warm_start="sensitivity"))
+    x = random_state(mpc.config, rng)
+    mpc.control(x)
+    K = mpc._K.copy()
+    assert mpc._mem[kn.M_HAS_GAIN] == 1 and np.isfinite(K).all() and np.abs(K).max() > 0
+    np.testing.assert_array_equal(mpc._SK, K)
+    mpc.control(x, elapsed=mpc.config.dt)  # one stage later: the gains move with the plan
+    np.testing.assert_array_equal(mpc._GK[:-1], K[1:])
+    np.testing.assert_array_equal(mpc._GK[-1], K[-1])
+    with pytest.raises(ValueError, match="MPCConfig.warm_start"):
+        MPCConfig(warm_start="cold")
+
+
+@pytest.mark.parametrize("shift", ["time", "stage"])
+def test_sensitivity_start_numpy_twin_in_closed_loop(shift, rng):
+    cfg = MPCConfig(warm_start="sensitivity", shift=shift)
+    a, b = BarrierMPC(cfg), BarrierMPC(cfg, backend="numpy")
+    x = random_state(cfg, rng)
+    for k in range(12):
+        y = x + rng.normal(0, 0.05, 9)
+        ra, rb = a.control(y, elapsed=0.05 * (1 + k % 3)), b.control(y, elapsed=0.05 * (1 + k % 3))
+        assert ra.reason is rb.reason and ra.solve.iterations == rb.solve.iterations
+        np.testing.assert_allclose(ra.u, rb.u, rtol=0, atol=1e-12)
+        x = a.advance(x, ra.u)

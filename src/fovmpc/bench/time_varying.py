@@ -24,7 +24,7 @@ from ..constraints import moving_fov_rows
 from ..model import NX, POS
 from ..solver import BarrierMPC
 from . import loop as lp
-from .common import BenchSizes, _status_counts, _timed_gc, latency_stats
+from .common import BenchSizes, latency_stats, status_counts, timed_gc
 
 __all__ = ["ACCEL", "RATE", "time_varying_section"]
 
@@ -74,7 +74,7 @@ def time_varying_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecor
     same = True
     x = np.zeros(NX)
     clock = time.perf_counter_ns
-    _timed_gc()
+    timed_gc()
     for j in range(steps):
         y = rec.measured[j]
         t0 = clock()
@@ -99,7 +99,7 @@ def time_varying_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecor
     out["median_static_rows_over_static"] = out["static_rows"]["median_us"] / med
     out["median_moving_over_static"] = out["moving"]["median_us"] / med
     out["static_rows_same_inputs"] = same
-    out["moving_status"] = _status_counts(status)
+    out["moving_status"] = status_counts(status)
     out["moving_fallbacks"] = int(fallback)
     out["moving_last_plan_min_slack"] = slack_min
     out["rate_rad_s"] = RATE
