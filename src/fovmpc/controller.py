@@ -25,6 +25,15 @@ Dropouts of the position fixes, three regimes (:class:`Regime`, reported in ever
   not called, the command drives the estimated velocity to zero within the input box
   (``u = clip(−v̂/τ, u_min, u_max)``, τ = ``brake_time_constant_s``) and then holds a level hover; the
   error integral is frozen. Kept until the next fused fix, after which the MPC starts from a cold guess.
+
+A driving ground robot (design.md §6): :meth:`Controller.step` also takes the robot's reading
+(:class:`~fovmpc.sensors.base.RobotReading`: odometry, and its plan for the ``plan`` predictor). Once one is
+accepted, the error state is relative to the moving reference ``p_ref = p_c + R_z(θ) c_ref`` (position and
+velocity, :class:`~fovmpc.estimation.moving_reference.MovingReference`), and the MPC gets the per-stage
+disturbance ``ω_i = −B_d a_ref,i`` (plus the Eq. (8) estimate with ``disturbance_compensation``) and the
+per-stage heading ``θ_i`` of ``[controller.prediction]``'s predictor. Camera-frame fixes are mapped into the
+world with the robot's pose at their capture time. Without an accepted reading for ``prediction.timeout_s`` the
+controller brakes (``BRAKING``) until readings come back.
 """
 
 from __future__ import annotations
@@ -44,12 +53,14 @@ from .config import MPCConfig
 from .estimation.disturbance import DisturbanceEstimator
 from .estimation.gates import FixGate, GateConfig, ImuGate
 from .estimation.kalman import KalmanConfig, KalmanFilter
+from .estimation.moving_reference import MovingReference, PredictionConfig
 from .estimation.state import MPCStateBuilder
-from .sensors.base import ImuReading, PositionFix
+from .sensors.base import FRAMES, ImuReading, PositionFix, RobotReading
 from .model import POS
 from .solver import BarrierMPC, ControlResult, SolveStatus
 from .vehicle.attitude import AttitudeLimits, acceleration_to_attitude, attitude_to_acceleration, rotation_zyx
 from .vehicle.base import AttitudeCommand
+from .vehicle.ground_robot import rotation_z
 
 __all__ = ["Controller", "ControllerConfig", "ControllerOutput", "Regime"]
 
@@ -115,6 +126,10 @@ class ControllerConfig:
         estimator (the direct mode has no covariance).
     brake_time_constant_s : float
         τ of the braking law ``u = clip(−v̂/τ, u_min, u_max)``, s.
+    prediction : PredictionConfig
+        The ground robot's motion over the horizon (``[controller.prediction]``: predictor ``static``,
+        ``odometry`` or ``plan``, the reading timeout and the jump checks); used only when robot readings
+        arrive.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -132,6 +147,7 @@ class ControllerConfig:
     dropout_limit_s: float = 1.5
     tighten_k: float = 2.0
     brake_time_constant_s: float = 0.3
+    prediction: PredictionConfig = field(default_factory=PredictionConfig)
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -189,6 +205,10 @@ class ControllerConfig:
             raise ValueError(f"ControllerConfig.tighten_k must be ≥ 0, got {self.tighten_k!r}")
         s(self, "tighten_k", k)
         s(self, "brake_time_constant_s", positive("ControllerConfig.brake_time_constant_s", self.brake_time_constant_s))
+        if isinstance(self.prediction, Mapping):
+            s(self, "prediction", checks.from_mapping(PredictionConfig, self.prediction, "ControllerConfig.prediction"))
+        if not isinstance(self.prediction, PredictionConfig):
+            raise ValueError(f"ControllerConfig.prediction must be a PredictionConfig, got {self.prediction!r}")
 
     @property
     def period_s(self) -> float:
@@ -210,7 +230,8 @@ class ControllerConfig:
         """
         if not isinstance(data, Mapping):
             raise ValueError(f"{where} must be a table, got {data!r}")
-        for name, sub in (("mpc", MPCConfig), ("kalman", KalmanConfig), ("gates", GateConfig)):
+        for name, sub in (("mpc", MPCConfig), ("kalman", KalmanConfig), ("gates", GateConfig),
+                          ("prediction", PredictionConfig)):
             value = data.get(name)
             if value is not None and not isinstance(value, (Mapping, sub)):
                 raise ValueError(f"{where}.{name} must be a table, got {value!r}")
@@ -223,7 +244,7 @@ class ControllerConfig:
             v = getattr(self, f.name)
             if isinstance(v, MPCConfig):
                 v = v.to_dict()
-            elif isinstance(v, (KalmanConfig, AttitudeLimits, GateConfig)):
+            elif isinstance(v, (KalmanConfig, AttitudeLimits, GateConfig, PredictionConfig)):
                 v = dataclasses.asdict(v)
             out[f.name] = v
         return out
@@ -266,6 +287,16 @@ class ControllerOutput:
         ``TRACKING``, ``PREDICTING`` or ``BRAKING``.
     tightening_m : float
         The largest face shrink applied this step, m (0 unless ``PREDICTING``).
+    reference_position, reference_velocity : ndarray, shape (3,), or None
+        m and m/s, the moving reference ``p_ref``, ``ṗ_ref`` the state was built against (None: no robot
+        readings, the fixed reference).
+    camera_heading : float or None
+        rad, the robot camera's heading ``θ`` the controller believed (None: no robot readings).
+    predictor : str or None
+        The predictor that made this step's per-stage data (``"odometry"`` where ``"plan"`` had no usable
+        plan); None without robot readings or when the MPC was not called.
+    robot_stale : bool
+        No robot reading was accepted for longer than ``prediction.timeout_s`` (the controller brakes).
     """
 
     time: float
@@ -282,6 +313,11 @@ class ControllerOutput:
     imu_silent: bool = False
     regime: Regime = Regime.TRACKING
     tightening_m: float = 0.0
+    reference_position: F | None = None
+    reference_velocity: F | None = None
+    camera_heading: float | None = None
+    predictor: str | None = None
+    robot_stale: bool = False
 
 
 class Controller:
@@ -303,6 +339,9 @@ class Controller:
         Non-finite fixes skipped since :meth:`reset` (``kalman.skip_invalid``).
     fix_gate, imu_gate : FixGate, ImuGate
         The input gates; their ``refused`` counts what they refused since :meth:`reset`.
+    robot : MovingReference
+        The ground robot as the controller sees it; ``robot.rejected`` / ``robot.rejected_by`` count the refused
+        readings since :meth:`reset`.
     """
 
     def __init__(self, config: ControllerConfig | None = None) -> None:
@@ -316,6 +355,9 @@ class Controller:
         self.imu_gate = ImuGate(cfg.gates)
         self._normals = np.ascontiguousarray(self.mpc.f_x[:, POS])  # faces a_j·p ≤ c_j of the field of view
         self._normal_len = np.linalg.norm(self._normals, axis=1)
+        self.robot = MovingReference(cfg.prediction, cfg.mpc.reference, cfg.mpc.horizon, cfg.mpc.dt)
+        self._Bd_T = np.ascontiguousarray(self.mpc.model.B.T)  # (3, 9): ω_i = −a_ref,i B_dᵀ
+        self._w_stages = np.zeros((cfg.mpc.horizon, self.mpc.model.B.shape[0]))
         self._baseline: Any = None
         if cfg.law == "se3":
             from .baselines.se3 import ClippedSE3
@@ -363,9 +405,11 @@ class Controller:
         self.imu_gate.reset()
         self._gated = False
         self._t_imu: float | None = None
+        self.robot.reset()
 
     # ------------------------------------------------------------------ one step
-    def step(self, t: float, fix: PositionFix | None, imu: ImuReading | None) -> ControllerOutput:
+    def step(self, t: float, fix: PositionFix | None, imu: ImuReading | None,
+             robot: RobotReading | None = None) -> ControllerOutput:
         """Run the pipeline once.
 
         Parameters
@@ -377,6 +421,10 @@ class Controller:
         imu : ImuReading or None
             The latest IMU sample (None: none; the previous applied acceleration stands in for the
             Kalman filter's input and the disturbance estimate is held).
+        robot : RobotReading or None
+            The ground robot's latest reading (None: none this step; a robot that never reports is a robot
+            that stands at the origin, the paper's setting). Refused readings are counted in
+            ``self.robot.rejected_by``.
 
         Returns
         -------
@@ -392,7 +440,17 @@ class Controller:
                 raise ValueError(f"t must not decrease, got t={t!r} after {self._t!r}")
         # --- IMU: inertial acceleration C_gb f − g e_z and yaw (checked before any state changes)
         imu_parts = self._imu(imu)
+        if fix is not None and fix.frame not in FRAMES:
+            raise ValueError(f"fix.frame must be one of {', '.join(FRAMES)}, got {fix.frame!r}")
         self._t = now
+        # --- the ground robot: its reading, and camera-frame fixes mapped into the world
+        mref = self.robot
+        if robot is not None:
+            mref.update(robot, now)
+        if fix is not None and fix.frame == "camera":
+            fix = mref.to_world(fix) if mref.active else None
+            if fix is None:
+                self.fix_rejected += 1  # no robot pose for its capture time
         if self._t_fix is None:
             self._t_fix = now
         if self._t_imu is None or imu_parts is not None:
@@ -418,6 +476,8 @@ class Controller:
         if fused:
             self._t_fix = now
         fix_age = now - self._t_fix
+        moving = mref.active
+        stale = moving and mref.age(now) > cfg.prediction.timeout_s
         if fix_age <= cfg.fix_timeout_s:
             regime = Regime.TRACKING
             self._braking = False
@@ -425,6 +485,12 @@ class Controller:
             regime = Regime.PREDICTING
         else:
             regime = Regime.BRAKING
+        if stale:
+            regime = Regime.BRAKING
+        p_ref = v_ref = None
+        heading = None
+        if moving:
+            p_ref, v_ref, heading = mref.reference(now)
 
         # --- Eq. (8) with the input applied over the interval the IMU sample measures
         if imu_parts is not None and dt > 0.0:
@@ -435,26 +501,43 @@ class Controller:
         # --- MPC (or the baseline, or the braking law) and attitude mapping
         control: ControlResult | None = None
         shrink = 0.0
+        predictor = None
         if regime is not Regime.BRAKING:
             if self._was_safe:  # the stored plan and warm start are stale
                 self.mpc.reset()
                 self._was_safe = False
             # the integral is frozen while the fixes are gated (the estimate runs on the IMU alone)
-            x = self.builder.hold(p, v) if self._gated else self.builder.update(p, v, dt)
+            if self._gated:
+                x = self.builder.hold(p, v, p_ref, v_ref)
+            else:
+                x = self.builder.update(p, v, dt, p_ref, v_ref)
             if self._baseline is not None:
-                u = self._baseline.acceleration(p, v)
+                u = self._baseline.acceleration(p if p_ref is None else p - p_ref + cfg.mpc.reference,
+                                                v if v_ref is None else v - v_ref)
             else:
                 tighten = None
                 if regime is Regime.PREDICTING and cfg.use_estimator and cfg.tighten_k > 0.0:
-                    tighten = cfg.tighten_k * self.kf.position_std_along(self._normals)
+                    normals = self._normals if heading is None else self._normals @ rotation_z(heading).T
+                    tighten = cfg.tighten_k * self.kf.position_std_along(normals)
                     shrink = float(np.max(tighten / self._normal_len))
-                control = self.mpc.control(x, omega if cfg.disturbance_compensation else None, dt, tighten)
+                w: Any = omega if cfg.disturbance_compensation else None
+                if heading is None:
+                    control = self.mpc.control(x, w, dt, tighten)
+                else:
+                    pred = mref.prediction(now)
+                    predictor = mref.predictor_used
+                    # ω_i = −B_d a_ref,i (+ the Eq. (8) estimate, held over the horizon)
+                    np.matmul(pred.accelerations, self._Bd_T, out=self._w_stages)
+                    np.negative(self._w_stages, out=self._w_stages)
+                    if w is not None:
+                        self._w_stages += w
+                    control = self.mpc.control(x, self._w_stages, dt, tighten, heading=pred.headings)
                 u = control.u
                 if regime is Regime.PREDICTING and control.solve.status is SolveStatus.INFEASIBLE:
                     regime = Regime.BRAKING  # the shrunken field of view can no longer hold the vehicle
                     self._braking = True
         else:
-            x = self.builder.hold(p, v)  # integral frozen while the estimate is not trusted
+            x = self.builder.hold(p, v, p_ref, v_ref)  # integral frozen while the estimate is not trusted
         if regime is Regime.BRAKING:
             self._braking = True
             self._was_safe = True
@@ -477,6 +560,11 @@ class Controller:
             imu_silent=now - self._t_imu > cfg.gates.imu_timeout_s,
             regime=regime,
             tightening_m=shrink,
+            reference_position=p_ref,
+            reference_velocity=v_ref,
+            camera_heading=heading,
+            predictor=predictor,
+            robot_stale=stale,
         )
 
     # ------------------------------------------------------------------ helpers

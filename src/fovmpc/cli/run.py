@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..estimation.robot_prediction import PREDICTORS
 from ..io import atomic_write_json, check_output_dir, mark_incomplete
 from ..runs.loop import run_scenario
 from ..runs.scenario import load_scenario
@@ -19,6 +20,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/<scenario name>)")
     p.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     p.add_argument("--plant", choices=("model", "linear", "rotorpy"), default=None, help="override the plant")
+    p.add_argument("--predictor", choices=PREDICTORS, default=None,
+                   help="override [controller.prediction] predictor (a scenario with a driving [robot])")
+    p.add_argument("--duration", type=float, default=None, help="override the scenario's duration, s")
     p.add_argument("--animate", action="store_true", help="also animate the run into DIR/run.gif (see fovmpc animate)")
 
 
@@ -30,6 +34,10 @@ def run(args: argparse.Namespace) -> int:
         over["seed"] = args.seed
     if args.plant is not None:
         over["plant"] = args.plant
+    if args.duration is not None:
+        over["duration"] = args.duration
+    if args.predictor is not None:
+        over["controller"] = {"prediction": {"predictor": args.predictor}}
     sc = load_scenario(args.file, over or None)
     if sc.montecarlo is not None:
         raise ValueError(f"{args.file} is a Monte Carlo study; run it with `fovmpc repro`")
@@ -60,6 +68,9 @@ def run(args: argparse.Namespace) -> int:
               f"{e['safe_mode_steps_outside']} safe-mode steps")
     if "position_rms_error_m" in summary:
         print(f"  position RMS error of the estimate: {summary['position_rms_error_m']:.3f} m")
+    if "tracking_rms_m" in summary:
+        print(f"  tracking RMS error w.r.t. the moving reference: {summary['tracking_rms_m']:.3f} m "
+              f"(predictor: {sc.controller.prediction.predictor}; margins in the robot's camera frame)")
     print(f"  solve time: median {summary['solver']['median_us']} µs, p99 {summary['solver']['p99_us']} µs")
     if args.animate:
         from ..viz.animate import AnimationConfig

@@ -63,7 +63,8 @@ class MPCStateBuilder:
         """Current error integral (3,) in m·s (a copy)."""
         return self._I.copy()
 
-    def update(self, position: ArrayLike, velocity: ArrayLike, dt: float) -> F:
+    def update(self, position: ArrayLike, velocity: ArrayLike, dt: float, reference: ArrayLike | None = None,
+               reference_velocity: ArrayLike | None = None) -> F:
         """Advance the integral over ``dt`` and return the 9-state at the new estimate.
 
         Parameters
@@ -74,6 +75,9 @@ class MPCStateBuilder:
             Estimated velocity in m/s.
         dt : float
             Time since the previous call in s, ``≥ 0`` (ignored on the first call after :meth:`reset`).
+        reference, reference_velocity : array_like, shape (3,), optional
+            A moving reference ``p_ref`` (m) and its rate ``ṗ_ref`` (m/s) at this estimate (a driving ground
+            robot, design.md §6): ``e = p − p_ref``, ``ė = v − ṗ_ref``. Default: the fixed ``reference``, at rest.
 
         Returns
         -------
@@ -88,8 +92,10 @@ class MPCStateBuilder:
             self._I += step * self._e + (0.5 * step * step) * self._v
             if self.integral_limit is not None:
                 np.clip(self._I, -self.integral_limit, self.integral_limit, out=self._I)
-        np.subtract(p, self.reference, out=self._e)
+        np.subtract(p, self.reference if reference is None else vector("reference", reference, 3), out=self._e)
         self._v[:] = v
+        if reference_velocity is not None:
+            self._v -= vector("reference_velocity", reference_velocity, 3)
         self._has_prev = True
         x = np.empty(NX)
         x[POS] = self._e
@@ -97,9 +103,10 @@ class MPCStateBuilder:
         x[INT] = self._I
         return x
 
-    def hold(self, position: ArrayLike, velocity: ArrayLike) -> F:
+    def hold(self, position: ArrayLike, velocity: ArrayLike, reference: ArrayLike | None = None,
+             reference_velocity: ArrayLike | None = None) -> F:
         """The 9-state at this estimate without advancing the integral (used while it is frozen).
 
         The estimate becomes the previous one for the next :meth:`update`.
         """
-        return self.update(position, velocity, 0.0)
+        return self.update(position, velocity, 0.0, reference, reference_velocity)

@@ -36,6 +36,13 @@ each solve (differs from ``input`` on fallback steps), ``backtracks`` (K,) line-
 The vehicle loop records ``regime`` (K,) int, the controller's :class:`~fovmpc.controller.Regime` of each step
 (0 tracking, 1 predicting through a fix dropout on shrunken faces, 2 braking).
 
+A run with a driving ground robot (``[robot]``) also records, at each step's ``time``: ``camera_position``
+(K, 3) m, the camera's origin in the world; ``camera_heading`` (K,) rad, its heading ``θ`` (the names
+:mod:`fovmpc.viz.view` reads: the pyramid moves and turns with them); ``robot_position`` (K, 3) m, the robot's
+ground point; ``reference_position`` (K, 3) m, the true moving reference ``p_ref = p_c + R_z(θ) c_ref``. In such
+a log ``margin_m`` and ``barrier`` are in the moving camera frame (the position after the step seen from the
+robot after the step), and ``measured`` is in the frame of the fixes (camera-frame fixes: ``c``).
+
 The metadata (:class:`RunInfo`: field of view, control and model steps, estimator on/off, plant, scenario
 name, seed) travels with the log, so :meth:`RunLog.summary` takes no arguments. :meth:`RunLog.save` writes
 one compressed NPZ (the keys above, ``info_*`` for the metadata); :meth:`RunLog.load` reads it back. Files
@@ -62,6 +69,8 @@ key                        meaning
                            ``return_s``, and who flew it (``fresh_plans_outside``, ``failed_solves_outside``,
                            ``fallback_steps_outside``, ``safe_mode_steps_outside``)
 ``position_rms_error_m``   RMS of ``estimate_position − true_position``, m (only with the estimator on)
+``tracking_rms_m``         robot runs only: RMS of ``‖true_position − reference_position‖``, m (the tracking
+                           error with respect to the moving reference)
 ``solver``                 ``median_us``, ``p99_us`` of ``solve_time_s`` over solved steps (wall clock: the
                            only numbers that vary between runs of the same seed)
 ========================== ================================================================================
@@ -87,7 +96,8 @@ __all__ = ["RunInfo", "RunLog", "STATUS_SAFE_MODE"]
 #: ``status`` of a step in safe mode (no solve).
 STATUS_SAFE_MODE = -1
 
-_OPTIONAL = ("planned", "backtracks", "phase1", "disturbance", "true_state", "regime")
+_OPTIONAL = ("planned", "backtracks", "phase1", "disturbance", "true_state", "regime", "camera_position",
+             "camera_heading", "robot_position", "reference_position")
 
 
 @dataclass(frozen=True)
@@ -188,6 +198,10 @@ class RunLog:
     disturbance: F | None = None
     true_state: F | None = None
     regime: NDArray[np.int64] | None = None
+    camera_position: F | None = None
+    camera_heading: F | None = None
+    robot_position: F | None = None
+    reference_position: F | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.info, RunInfo):
@@ -279,6 +293,9 @@ class RunLog:
         if self.info.estimator:
             err = self.estimate_position - self.true_position
             out["position_rms_error_m"] = _round(float(np.sqrt(np.mean(err**2))))
+        if self.reference_position is not None and self.steps:
+            d = self.true_position - self.reference_position
+            out["tracking_rms_m"] = _round(float(np.sqrt(np.mean(np.sum(d**2, axis=1)))))
         out["solver"] = {
             "median_us": round(float(np.median(t_us)), 1) if t_us.size else None,
             "p99_us": round(float(np.percentile(t_us, 99)), 1) if t_us.size else None,

@@ -8,6 +8,12 @@ summary keys there). Two steps exist, one per kind of plant:
   the MPC;
 - a vehicle (linear, RotorPy): :func:`vehicle_step` — pushes, sensing, ``Controller.step``, the plant's
   step — the same world objects the real-time simulator node steps (:mod:`fovmpc.realtime.sim_node`).
+
+With a driving ground robot (``[robot]``) the same step also hands the controller the robot's reading and
+drives the robot beside the plant; the log's margin, barrier and the summary's ``violation_steps`` are then in
+the camera frame of the moving robot, and the log carries the robot's pose per step (``camera_position``,
+``camera_heading``, ``robot_position``, ``reference_position``). :func:`run_robot` runs a robot scenario with a
+chosen predictor.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ from .log import STATUS_SAFE_MODE, RunInfo, RunLog
 from .model_plant import run_model_plant
 from .scenario import Scenario
 
-__all__ = ["RunLog", "run_info", "run_scenario", "vehicle_step"]
+__all__ = ["RunLog", "run_info", "run_robot", "run_scenario", "vehicle_step"]
 
 
 def run_info(scenario: Scenario, seed: int) -> RunInfo:
@@ -73,10 +79,12 @@ def vehicle_step(world: World, ctrl: Controller, t: float, dt: float) -> tuple[A
     """
     st = world.begin_step(t, dt)
     fix, imu = world.sense(st)
+    reading = world.robot_reading()
     t0 = _time.perf_counter()
-    out = ctrl.step(t, fix, imu)
+    out = ctrl.step(t, fix, imu, reading)
     elapsed = _time.perf_counter() - t0
     world.plant.step(out.command, dt)
+    world.end_step(dt)
     return st, fix, out, elapsed
 
 
@@ -97,14 +105,29 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
     safe = np.zeros(n, dtype=bool)
     regime = np.zeros(n, dtype=np.int64)
     p_after = np.zeros((n, 3))
+    robot = world.robot
+    if robot is not None:
+        cam_p = np.zeros((n, 3))
+        cam_h = np.zeros(n)
+        rob_p = np.zeros((n, 3))
+        ref_p = np.zeros((n, 3))
+        c_after = np.zeros((n, 3))
     for k in range(n):
         t = k * dt
+        if robot is not None:
+            rs = robot.state()
+            cam_p[k] = robot.camera_position()
+            cam_h[k] = rs.heading
+            rob_p[k] = rs.position
+            ref_p[k] = robot.reference_position()
         st, fix, out, elapsed = vehicle_step(world, ctrl, t, dt)
         after = world.plant.state()
+        if robot is not None:
+            c_after[k] = robot.camera_frame(after.position)  # the robot has driven the same step
         log["tp"][k] = st.position
         log["tv"][k] = st.velocity
         if fix is not None:
-            log["meas"][k] = fix.position
+            log["meas"][k] = fix.position  # in the fix's frame (camera-frame fixes: c)
         log["ep"][k] = out.position_estimate
         log["ev"][k] = out.velocity_estimate
         log["u"][k] = out.u
@@ -126,8 +149,13 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
         if progress is not None:
             progress(k)
     x_after = np.zeros((n, NX))
-    x_after[:, POS] = p_after - cfg.reference
+    seen = p_after if robot is None else c_after  # the position after the step in the camera frame
+    x_after[:, POS] = seen - cfg.reference
     barrier = ctrl.mpc.barrier(x_after, log["u"])
+    extra: dict[str, Any] = {}
+    if robot is not None:
+        extra = {"camera_position": cam_p, "camera_heading": cam_h, "robot_position": rob_p,
+                 "reference_position": ref_p}
     return RunLog(
         time=np.arange(n) * dt,
         true_position=log["tp"],
@@ -145,8 +173,63 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
         barrier=np.asarray(barrier, dtype=float),
         fallback=fallback,
         safe_mode=safe,
-        margin_m=np.asarray(fov.margin(p_after), dtype=float),
+        margin_m=np.asarray(fov.margin(seen), dtype=float),
         info=info,
         events=world.pushes.times,
         regime=regime,
+        **extra,
     )
+
+
+def run_robot(scenario: Scenario | str, predictor: str | None = None, seed: int | None = None,
+              duration: float | None = None, plant: str | None = None,
+              progress: Callable[[int], None] | None = None) -> RunLog:
+    """Run a ground-robot scenario once with a chosen predictor (the entry point for figures and sweeps).
+
+    Parameters
+    ----------
+    scenario : Scenario or str
+        A scenario with a ``[robot]`` table, or the name of a packaged one (``"robot_figure8"``) or a path.
+    predictor : {"static", "odometry", "plan"}, optional
+        Overrides ``[controller.prediction] predictor``; the log's scenario name gets ``":<predictor>"``.
+    seed : int, optional
+        Overrides the scenario's seed.
+    duration : float, optional
+        s, overrides the scenario's duration.
+    plant : {"linear", "rotorpy"}, optional
+        Overrides the scenario's plant.
+    progress : callable, optional
+        ``progress(k)`` after each step.
+
+    Raises
+    ------
+    ValueError
+        The scenario has no ``[robot]``, or a bad override.
+    """
+    import dataclasses
+
+    sc = _resolve(scenario)
+    if sc.robot is None:
+        raise ValueError(f"run_robot: scenario {sc.name!r} has no [robot] table")
+    if predictor is not None:
+        pred = dataclasses.replace(sc.controller.prediction, predictor=predictor)
+        sc = dataclasses.replace(sc, name=f"{sc.name}:{predictor}",
+                                 controller=dataclasses.replace(sc.controller, prediction=pred))
+    if duration is not None:
+        sc = dataclasses.replace(sc, duration=duration)
+    if plant is not None:
+        sc = sc.with_world(plant=plant)
+    return run_scenario(sc, seed, progress)
+
+
+def _resolve(scenario: Scenario | str) -> Scenario:
+    if isinstance(scenario, Scenario):
+        return scenario
+    from pathlib import Path
+
+    from .scenario import SCENARIO_DIR, load_scenario
+
+    path = Path(scenario)
+    if not path.suffix and not path.exists():
+        path = SCENARIO_DIR / f"{scenario}.toml"
+    return load_scenario(path)

@@ -26,8 +26,19 @@ A scenario file looks like this (every table and key optional; see ``scenarios/*
     [realtime]                  # only for the real-time simulator node (fovmpc hil): rate_hz, physics_dt,
                                 # aero, initial_yaw, fix_covariance, camera_fov
 
-``plant`` and the ``[initial]``, ``[noise]``, ``[disturbance]``, ``[[pushes]]`` and ``[realtime]`` tables are the
-run's world (:class:`fovmpc.world.spec.WorldSpec`); the builder (:func:`fovmpc.world.build.build_world`) turns
+    [robot]                     # a ground robot that drives (design.md §6; fovmpc.world.spec.RobotSpec)
+    path = "figure_eight"       # figure_eight, rectangle_with_stops, straight_with_braking, sharp_turns,
+                                # random_drive
+    fixes = "world"             # "world" (motion capture + odometry) or "camera" (the robot's camera)
+    camera_offset = [0.0, 0.0, 0.3]
+    [robot.path_params]         # the path's keyword arguments: speed, radius, turn_rate, ...
+    [robot.limits]              # v_max, a_max, a_brake, omega_max
+    [robot.odometry]            # noise on the robot's readings
+    [robot.camera]              # the camera as position sensor (fixes = "camera")
+    [controller.prediction]     # predictor = "static" | "odometry" | "plan", timeout_s, jump checks
+
+``plant`` and the ``[initial]``, ``[noise]``, ``[disturbance]``, ``[[pushes]]``, ``[realtime]`` and ``[robot]``
+tables are the run's world (:class:`fovmpc.world.spec.WorldSpec`); the builder (:func:`fovmpc.world.build.build_world`) turns
 it into plant, sensors and pushes for ``fovmpc run`` and ``fovmpc hil`` alike.
 
 Unknown keys are errors that name the file, the line and the key.
@@ -54,6 +65,7 @@ from ..world.spec import (
     NoiseSpec,
     PushSpec,
     RealtimeSpec,
+    RobotSpec,
     WorldSpec,
 )
 
@@ -185,6 +197,11 @@ class Scenario:
         """``world.realtime``."""
         return self.world.realtime
 
+    @property
+    def robot(self) -> RobotSpec | None:
+        """``world.robot`` (None: the camera stands at the origin)."""
+        return self.world.robot
+
     def with_world(self, **changes: Any) -> Scenario:
         """This scenario with fields of its world replaced (``plant=``, ``disturbance=``, …)."""
         return dataclasses.replace(self, world=dataclasses.replace(self.world, **changes))
@@ -221,9 +238,10 @@ _TABLES: dict[str, type] = {
     "disturbance": DisturbanceSpec,
     "realtime": RealtimeSpec,
     "montecarlo": MonteCarloSpec,
+    "robot": RobotSpec,
 }
 #: Keys of a scenario file that describe the world (the rest are the scenario's own).
-_WORLD = ("plant", "initial", "noise", "disturbance", "pushes", "realtime")
+_WORLD = ("plant", "initial", "noise", "disturbance", "pushes", "realtime", "robot")
 _TOP = ({f.name for f in dataclasses.fields(Scenario)} - {"world"}) | set(_WORLD)
 
 

@@ -4,16 +4,18 @@ The readings (:class:`PositionFix`, :class:`ImuReading`) are what the controller
 (:class:`PositionSensor`, :class:`ImuSensor`) are what a simulation uses to make them.
 """
 
-from .base import ImuReading, PositionFix
+from .base import FRAMES, ImuReading, PositionFix, RobotReading
 from .camera import CameraSensor, camera_frame
 from .models import ImuSensor, PositionSensor, noise_std_from_density
 
 __all__ = [
+    "FRAMES",
     "CameraSensor",
     "ImuReading",
     "ImuSensor",
     "PositionFix",
     "PositionSensor",
+    "RobotReading",
     "camera_frame",
     "noise_std_from_density",
 ]

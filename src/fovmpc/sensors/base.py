@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["ImuReading", "PositionFix"]
+__all__ = ["FRAMES", "ImuReading", "PositionFix", "RobotReading"]
+
+#: Frames a position fix can be given in: the world (motion capture) or the ground robot's camera.
+FRAMES = ("world", "camera")
 
 F = NDArray[np.float64]
 
@@ -21,14 +24,20 @@ class PositionFix:
     time : float
         s.
     position : ndarray, shape (3,)
-        m, camera frame.
+        m, in ``frame``.
     covariance : ndarray, shape (3, 3), optional
-        m²; None means "use the filter's configured noise".
+        m² in ``frame``; None means "use the filter's configured noise".
+    frame : {"world", "camera"}
+        ``"world"``: the position in the world frame (motion capture; with a robot that stands still at the
+        origin this is also the camera frame, the paper's setting). ``"camera"``: ``c = R_z(θ)ᵀ (p − p_c)``
+        measured by the moving robot's camera (design.md §6); the controller maps it into the world with the
+        robot's pose at ``time``.
     """
 
     time: float
     position: F
     covariance: F | None = None
+    frame: str = "world"
 
 
 @dataclass(frozen=True)
@@ -51,3 +60,45 @@ class ImuReading:
     specific_force: F
     angular_rate: F
     attitude: F
+
+
+@dataclass(frozen=True)
+class RobotReading:
+    """What the ground robot reports about itself at one instant (its odometry), and optionally its plan.
+
+    A raw reading, as it arrives: the controller checks it (non-finite values, heading jumps, time stamps
+    going back, a plan of the wrong shape are counted rejections, see
+    :class:`fovmpc.estimation.moving_reference.MovingReference`).
+
+    Attributes
+    ----------
+    time : float
+        s.
+    position : ndarray, shape (3,)
+        m, the robot's ground point ``(x, y, 0)`` in the world.
+    heading : float
+        rad, ``θ``.
+    speed : float
+        m/s, forward.
+    turn_rate : float
+        rad/s.
+    accel : float
+        m/s², tangential.
+    camera_offset : ndarray, shape (3,)
+        m, the camera's origin in the robot frame (forward, left, up): the static mounting the robot
+        publishes with its pose.
+    plan_headings : ndarray, shape (M,), optional
+        rad, the planned headings at ``time + (i + 1)·dT`` (a robot with a planner; the MPC's ``dT``).
+    plan_accelerations : ndarray, shape (M, 3), optional
+        m/s², the camera's planned mean acceleration over each of those stages, world frame.
+    """
+
+    time: float
+    position: F
+    heading: float
+    speed: float
+    turn_rate: float
+    accel: float = 0.0
+    camera_offset: F = field(default_factory=lambda: np.zeros(3))
+    plan_headings: F | None = None
+    plan_accelerations: F | None = None

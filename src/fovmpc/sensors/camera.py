@@ -124,7 +124,8 @@ class CameraSensor:
             if not lost and self.fov.contains(c):
                 sig = self.sigma(c)
                 t_k = k / self.rate_hz
-                st["queue"].append(PositionFix(time=t_k, position=c + sig * noise, covariance=np.eye(3) * sig * sig))
+                st["queue"].append(PositionFix(time=t_k, position=c + sig * noise, covariance=np.eye(3) * sig * sig,
+                                               frame="camera"))
         q = st["queue"]
         out = None
         while q and q[0].time + self.latency <= t + 1e-9:

@@ -38,6 +38,7 @@ __all__ = [
     "RobotPath",
     "RobotState",
     "Segment",
+    "arc_displacement",
     "figure_eight",
     "random_drive",
     "rectangle_with_stops",
@@ -54,6 +55,20 @@ def rotation_z(theta: float) -> F:
     c, s = math.cos(theta), math.sin(theta)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
+
+def arc_displacement(v0: float, a: float, w: float, th0: float, T: float) -> tuple[float, float]:
+    """m, the ground displacement ``∫_0^T (v0 + a s)(cos, sin)(θ0 + w s) ds`` of the unicycle over ``T`` s with
+    constant tangential acceleration ``a`` (m/s²) and turn rate ``w`` (rad/s) from speed ``v0`` (m/s) and
+    heading ``θ0`` (rad), in closed form (exact; a straight line when ``|w| < 1e-9``)."""
+    if abs(w) < 1e-9:
+        d = v0 * T + 0.5 * a * T * T
+        return d * math.cos(th0), d * math.sin(th0)
+    th1 = th0 + w * T
+    s0, c0, s1, c1 = math.sin(th0), math.cos(th0), math.sin(th1), math.cos(th1)
+    v1 = v0 + a * T
+    # ∫ v cos θ ds = [v sinθ / w + a cosθ / w²],  ∫ v sin θ ds = [−v cosθ / w + a sinθ / w²]
+    return ((v1 * s1 - v0 * s0) / w + a * (c1 - c0) / (w * w),
+            (-v1 * c1 + v0 * c0) / w + a * (s1 - s0) / (w * w))
 
 
 @dataclass(frozen=True)
@@ -273,19 +288,9 @@ class GroundRobot:
         self._t += dt
 
     def _advance_exact(self, v0: float, a: float, w: float, th0: float, T: float) -> None:
-        # ∫_0^T (v0 + a s)(cos, sin)(th0 + w s) ds, closed form (Simpson with 16 panels when w·T is tiny
-        # would be needless: the closed form is exact and stable for |w| > 1e-9).
-        if abs(w) < 1e-9:
-            d = v0 * T + 0.5 * a * T * T
-            self._p[0] += d * math.cos(th0)
-            self._p[1] += d * math.sin(th0)
-            return
-        th1 = th0 + w * T
-        s0, c0, s1, c1 = math.sin(th0), math.cos(th0), math.sin(th1), math.cos(th1)
-        v1 = v0 + a * T
-        # ∫ v cos θ ds = [v sinθ / w + a cosθ / w²],  ∫ v sin θ ds = [−v cosθ / w + a sinθ / w²]
-        self._p[0] += (v1 * s1 - v0 * s0) / w + a * (c1 - c0) / (w * w)
-        self._p[1] += (-v1 * c1 + v0 * c0) / w + a * (s1 - s0) / (w * w)
+        dx, dy = arc_displacement(v0, a, w, th0, T)
+        self._p[0] += dx
+        self._p[1] += dy
 
     # --------------------------------------------------------------------------------- camera
     def camera_position(self, state: RobotState | None = None) -> F:

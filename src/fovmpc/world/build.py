@@ -5,8 +5,13 @@ attached), the position and IMU sensors, the push schedule, the initial state an
 of running (``fovmpc run``, ``repro``, the Monte Carlo, the real-time simulator node) builds its world here,
 so the same scenario and seed give the same plant, noise, disturbances and pushes everywhere.
 
-Seeds: the run's seed ``s`` is split into four children (:func:`seeds_for`): the initial-state draw, the plant
-(its disturbances; on the model plant its noise and disturbance stream), the position fixes, the IMU.
+Seeds: the run's seed ``s`` is split into children (:func:`seeds_for`): the initial-state draw, the plant
+(its disturbances; on the model plant its noise and disturbance stream), the position fixes, the IMU, and for a
+driving ground robot (``[robot]``) its path (``random_drive``), its odometry noise and its camera. The first four
+are a prefix of the seven, so a world without a robot draws exactly what it drew before robots existed.
+
+With a ``[robot]`` the robot (:class:`~fovmpc.world.robot.RobotWorld`) is simulated beside the plant: the initial
+position and velocity of ``[initial]`` are read in the camera frame at ``t = 0`` and mapped into the world.
 """
 
 from __future__ import annotations
@@ -22,8 +27,10 @@ from ..config import FieldOfView
 from ..controller import ControllerConfig
 from ..model import POS, VEL
 from ..sensors.models import ImuSensor, PositionSensor
+from ..vehicle.ground_robot import rotation_z
 from .model_plant import ModelPlant, random_initial_state
 from .pushes import PushSchedule
+from .robot import RobotWorld
 from .spec import DisturbanceSpec, WorldSpec
 
 F = NDArray[np.float64]
@@ -38,17 +45,21 @@ def seeds_for(seed: int, n: int = 4) -> list[int]:
 
 @dataclass(frozen=True)
 class WorldSeeds:
-    """The child seeds of one run (:func:`seeds_for`): initial-state draw, plant, position fixes, IMU."""
+    """The child seeds of one run (:func:`seeds_for`): initial-state draw, plant, position fixes, IMU, and the
+    ground robot's path, odometry noise and camera."""
 
     initial: int
     plant: int
     position: int
     imu: int
+    robot_path: int = 0
+    robot_odometry: int = 0
+    robot_camera: int = 0
 
     @classmethod
     def of(cls, seed: int) -> WorldSeeds:
         """The children of the run seed ``seed``."""
-        return cls(*seeds_for(seed, 4))
+        return cls(*seeds_for(seed, 7))
 
 
 def initial_state(spec: WorldSpec, controller: ControllerConfig, seed: int) -> tuple[F, F]:
@@ -115,8 +126,10 @@ class World:
     imu_sensor : ImuSensor or None
     pushes : PushSchedule
     initial_position, initial_velocity : ndarray, shape (3,)
-        m and m/s.
+        m and m/s, world frame.
     seeds : WorldSeeds
+    robot : RobotWorld or None
+        The driving ground robot (None: the camera stands at the origin).
     """
 
     spec: WorldSpec
@@ -128,6 +141,7 @@ class World:
     initial_position: F
     initial_velocity: F
     seeds: WorldSeeds
+    robot: RobotWorld | None = None
 
     def begin_step(self, t: float, dt: float) -> Any:
         """Apply the pushes of the step ``[t, t + dt)`` and return the plant's state after them."""
@@ -135,10 +149,28 @@ class World:
         return self.plant.state()
 
     def sense(self, state: Any) -> tuple[Any, Any]:
-        """The position fix (or None) and the IMU reading of ``state`` (vehicle plants)."""
+        """The position fix (or None) and the IMU reading of ``state`` (vehicle plants).
+
+        With a robot whose fixes are camera-frame, the fix comes from its camera (and ``[noise] dropouts``
+        still remove fixes in their windows)."""
         if self.position_sensor is None or self.imu_sensor is None:
             raise ValueError("World.sense: the model plant has no sensors (use plant.sense())")
+        if self.robot is not None and self.robot.camera is not None:
+            fix = self.robot.camera_fix(state)
+            t = float(state.time)
+            if fix is not None and any(t0 <= t < t1 for t0, t1 in self.spec.noise.dropouts):
+                fix = None
+            return fix, self.imu_sensor.measure(state)
         return self.position_sensor.measure(state), self.imu_sensor.measure(state)
+
+    def robot_reading(self) -> Any:
+        """The robot's reading now (:class:`~fovmpc.sensors.base.RobotReading`), or None without a robot."""
+        return None if self.robot is None else self.robot.reading()
+
+    def end_step(self, dt: float) -> None:
+        """After the plant's step of ``dt`` s: the robot drives the same ``dt``."""
+        if self.robot is not None:
+            self.robot.step(dt)
 
 
 def build_world(spec: WorldSpec, controller: ControllerConfig, seed: int, realtime: bool = False) -> World:
@@ -164,6 +196,16 @@ def build_world(spec: WorldSpec, controller: ControllerConfig, seed: int, realti
     seeds = WorldSeeds.of(seed)
     cfg = controller.mpc
     p0, v0 = initial_state(spec, controller, seed)
+    robot = None
+    if spec.robot is not None:
+        if realtime:
+            raise ValueError("robot: the real-time nodes do not simulate a driving ground robot yet; "
+                             "run it offline (fovmpc run)")
+        robot = RobotWorld(spec.robot, cfg.fov, cfg.reference, cfg.horizon, cfg.dt,
+                           controller.prediction.predictor == "plan", seeds.robot_path, seeds.robot_odometry,
+                           seeds.robot_camera)
+        R0 = rotation_z(robot.state().heading)
+        p0, v0 = robot.to_world(p0), R0 @ v0  # [initial] is in the camera frame at t = 0; the robot is at rest
     pushes = PushSchedule(spec.pushes, cfg.fov)
     n, rt = spec.noise, spec.realtime
     if realtime and n.state_uniform > 0:
@@ -196,4 +238,4 @@ def build_world(spec: WorldSpec, controller: ControllerConfig, seed: int, realti
                          fov=fov)
     imu = ImuSensor(accel_std=n.accel_std, gyro_std=n.gyro_std, accel_bias=n.accel_bias,
                     attitude_std=n.attitude_std, seed=seeds.imu)
-    return World(spec, cfg.fov, plant, pos, imu, pushes, p0, v0, seeds)
+    return World(spec, cfg.fov, plant, pos, imu, pushes, p0, v0, seeds, robot)

@@ -1,18 +1,21 @@
 """The world a run happens in, as data: plant, initial state, sensor noise, disturbances, pushes, and what
-only real time needs.
+only real time needs, and the ground robot that carries the camera when it drives.
 
 :class:`WorldSpec` is what :func:`fovmpc.world.build.build_world` turns into objects (plant, sensors, push
-schedule); the scenario files (:mod:`fovmpc.runs.scenario`) read it from their top-level ``plant`` and their
-``[initial]``, ``[noise]``, ``[disturbance]``, ``[[pushes]]`` and ``[realtime]`` tables. Every class is a frozen
+schedule, robot); the scenario files (:mod:`fovmpc.runs.scenario`) read it from their top-level ``plant`` and
+their ``[initial]``, ``[noise]``, ``[disturbance]``, ``[[pushes]]``, ``[realtime]`` and ``[robot]`` tables. Every class is a frozen
 dataclass validated on construction (``ValueError`` naming the field and the value).
 """
 
 from __future__ import annotations
 
+import inspect
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..checks import boolean, finite_scalar, nonneg, positive, vector
+from ..checks import boolean, finite_scalar, from_mapping, nonneg, positive, vector
+from ..vehicle import ground_robot as gr
 
 __all__ = [
     "DisturbanceSpec",
@@ -21,7 +24,11 @@ __all__ = [
     "NoiseSpec",
     "PLANTS",
     "PushSpec",
+    "ROBOT_PATHS",
     "RealtimeSpec",
+    "RobotCameraSpec",
+    "RobotOdometrySpec",
+    "RobotSpec",
     "WorldSpec",
 ]
 
@@ -230,6 +237,128 @@ class RealtimeSpec:
         return 1.0 / self.rate_hz
 
 
+#: The ground robot's paths (:mod:`fovmpc.vehicle.ground_robot`): ``[robot] path`` names one, ``[robot.path_params]``
+#: holds its keyword arguments (``random_drive``'s seed is the run's robot child seed).
+ROBOT_PATHS: dict[str, Callable[..., gr.RobotPath]] = {
+    "figure_eight": gr.figure_eight,
+    "rectangle_with_stops": gr.rectangle_with_stops,
+    "straight_with_braking": gr.straight_with_braking,
+    "sharp_turns": gr.sharp_turns,
+    "random_drive": gr.random_drive,
+}
+#: Where position fixes are measured with a robot: the world (motion capture + the robot's odometry) or the
+#: robot's camera (``c`` directly; none while the quadrotor is outside the view).
+FIX_FRAMES = ("world", "camera")
+
+
+@dataclass(frozen=True)
+class RobotOdometrySpec:
+    """White noise on each robot reading the controller gets (``[robot.odometry]``): position (m, per ground
+    axis), heading (rad), speed (m/s), turn rate (rad/s), tangential acceleration (m/s²) standard deviations."""
+
+    position_std: float = 0.0
+    heading_std: float = 0.0
+    speed_std: float = 0.0
+    turn_rate_std: float = 0.0
+    accel_std: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("position_std", "heading_std", "speed_std", "turn_rate_std", "accel_std"):
+            object.__setattr__(self, name, nonneg(f"robot.odometry.{name}", getattr(self, name)))
+
+
+@dataclass(frozen=True)
+class RobotCameraSpec:
+    """The robot's camera as the position sensor (``[robot.camera]``, used with ``fixes = "camera"``; see
+    :class:`fovmpc.sensors.camera.CameraSensor`): noise std at zero range (m) and its growth (m per m of
+    range), frame rate (Hz), latency (s), dropout probability per frame."""
+
+    std: float = 0.01
+    std_per_m: float = 0.005
+    rate_hz: float = 30.0
+    latency: float = 0.03
+    dropout_probability: float = 0.0
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "std", nonneg("robot.camera.std", self.std))
+        s(self, "std_per_m", nonneg("robot.camera.std_per_m", self.std_per_m))
+        s(self, "rate_hz", positive("robot.camera.rate_hz", self.rate_hz))
+        s(self, "latency", nonneg("robot.camera.latency", self.latency))
+        p = nonneg("robot.camera.dropout_probability", self.dropout_probability)
+        if p >= 1.0:
+            raise ValueError(f"robot.camera.dropout_probability must be < 1, got {self.dropout_probability!r}")
+        s(self, "dropout_probability", p)
+
+
+@dataclass(frozen=True, eq=False)
+class RobotSpec:
+    """The ground robot that carries the camera and drives (design.md §6; the ``[robot]`` table).
+
+    Parameters
+    ----------
+    path : str
+        One of :data:`ROBOT_PATHS`.
+    path_params : mapping
+        Keyword arguments of that path function (``speed`` m/s, ``radius`` m, ``turn_rate`` rad/s, …); unknown
+        keys are errors.
+    limits : RobotLimits
+        Speed, acceleration, braking and turn-rate limits (``[robot.limits]``).
+    camera_offset : (3,)
+        m, the camera's origin in the robot frame (forward, left, up: its height is the third component).
+    start : (3,)
+        ``(x m, y m, θ rad)`` of the robot at ``t = 0`` (at rest).
+    odometry : RobotOdometrySpec
+        Noise on the readings the controller gets.
+    fixes : {"world", "camera"}
+        World-frame fixes of ``[noise]`` (motion capture) plus the odometry, or camera-frame fixes of
+        ``[robot.camera]``. ``[initial] position`` is in the camera frame at ``t = 0`` either way.
+    camera : RobotCameraSpec
+    """
+
+    path: str = "figure_eight"
+    path_params: Any = field(default_factory=dict)
+    limits: gr.RobotLimits = field(default_factory=gr.RobotLimits)
+    camera_offset: Any = (0.0, 0.0, 0.0)
+    start: Any = (0.0, 0.0, 0.0)
+    odometry: RobotOdometrySpec = field(default_factory=RobotOdometrySpec)
+    fixes: str = "world"
+    camera: RobotCameraSpec = field(default_factory=RobotCameraSpec)
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        if self.path not in ROBOT_PATHS:
+            raise ValueError(f"robot.path must be one of {', '.join(ROBOT_PATHS)}, got {self.path!r}")
+        if not isinstance(self.path_params, Mapping):
+            raise ValueError(f"robot.path_params must be a table, got {self.path_params!r}")
+        fn = ROBOT_PATHS[self.path]
+        known = [n for n in inspect.signature(fn).parameters if n != "seed"]
+        unknown = sorted(set(self.path_params) - set(known))
+        if unknown:
+            raise ValueError(f"robot.path_params: unknown key(s) {', '.join(map(repr, unknown))} for {self.path}; "
+                             f"known: {', '.join(known)}")
+        s(self, "path_params", dict(self.path_params))
+        self.make_path(0)  # the path function validates its parameters (ValueError naming them)
+        for name, cls in (("limits", gr.RobotLimits), ("odometry", RobotOdometrySpec), ("camera", RobotCameraSpec)):
+            v = getattr(self, name)
+            if isinstance(v, Mapping):
+                v = from_mapping(cls, v, f"robot.{name}")
+                s(self, name, v)
+            if not isinstance(v, cls):
+                raise ValueError(f"robot.{name} must be a table, got {v!r}")
+        s(self, "camera_offset", _three("robot.camera_offset", self.camera_offset))
+        s(self, "start", _three("robot.start", self.start))
+        if self.fixes not in FIX_FRAMES:
+            raise ValueError(f"robot.fixes must be one of {', '.join(FIX_FRAMES)}, got {self.fixes!r}")
+
+    def make_path(self, seed: int) -> gr.RobotPath:
+        """The path, with ``seed`` for ``random_drive``."""
+        fn = ROBOT_PATHS[self.path]
+        if self.path == "random_drive":
+            return fn(seed, **self.path_params)
+        return fn(**self.path_params)
+
+
 @dataclass(frozen=True, eq=False)
 class WorldSpec:
     """The world of one run: which plant, where it starts, what the sensors add, what pushes it.
@@ -243,6 +372,8 @@ class WorldSpec:
     pushes : tuple of PushSpec
         In time order.
     realtime : RealtimeSpec
+    robot : RobotSpec or None
+        A ground robot that drives (None: the paper's robot, standing at the origin).
     """
 
     plant: str = "linear"
@@ -251,6 +382,7 @@ class WorldSpec:
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     pushes: tuple[PushSpec, ...] = ()
     realtime: RealtimeSpec = field(default_factory=RealtimeSpec)
+    robot: RobotSpec | None = None
 
     def __post_init__(self) -> None:
         if self.plant not in PLANTS:
@@ -264,3 +396,13 @@ class WorldSpec:
             if not isinstance(p, PushSpec):
                 raise ValueError(f"pushes[{k}] must be a PushSpec, got {p!r}")
         object.__setattr__(self, "pushes", tuple(sorted(pushes, key=lambda q: q.time)))
+        if self.robot is not None:
+            if not isinstance(self.robot, RobotSpec):
+                raise ValueError(f"robot must be a RobotSpec, got {self.robot!r}")
+            if self.plant == "model":
+                raise ValueError("robot: the model plant (Sec. IV) has no world to drive in; use plant = 'linear' "
+                                 "or 'rotorpy', got plant='model'")
+            for k, p in enumerate(pushes):
+                if p.face is not None:
+                    raise ValueError(f"pushes[{k}].face: a hand push aims at a field of view that stands still; "
+                                     f"with a [robot] use delta_v, got face={p.face!r}")

@@ -1,0 +1,68 @@
+"""build_world with and without a driving robot."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fovmpc.controller import ControllerConfig
+from fovmpc.vehicle.base import GRAVITY, AttitudeCommand
+from fovmpc.world.build import WorldSeeds, build_world, seeds_for
+from fovmpc.world.spec import InitialSpec, NoiseSpec, RobotSpec, WorldSpec
+
+
+HOVER = AttitudeCommand(roll=0.0, pitch=0.0, yaw_rate=0.0, thrust_acc=GRAVITY)
+
+
+def test_robot_seeds_extend_the_old_ones() -> None:
+    for s in (0, 5, 2**31):
+        old = seeds_for(s, 4)
+        w = WorldSeeds.of(s)
+        assert [w.initial, w.plant, w.position, w.imu] == old
+        assert len({w.robot_path, w.robot_odometry, w.robot_camera, *old}) == 7
+
+
+def test_no_robot_world_is_unchanged() -> None:
+    spec = WorldSpec(plant="linear", noise=NoiseSpec(position_std=0.1))
+    w = build_world(spec, ControllerConfig(), 3)
+    assert w.robot is None and w.robot_reading() is None
+    st = w.plant.state()
+    fix, _ = w.sense(st)
+    # the position fixes' stream is the one of the old fourth-of-four seeds split
+    rng = np.random.default_rng(seeds_for(3, 4)[2])
+    np.testing.assert_allclose(fix.position, st.position + 0.1 * rng.standard_normal(3))
+    w.end_step(0.01)  # nothing to drive
+
+
+def test_initial_state_is_in_the_camera_frame() -> None:
+    spec = WorldSpec(plant="linear", initial=InitialSpec(position=(1.0, 0.5, 17.5), velocity=(0.2, 0.0, 0.0)),
+                     robot=RobotSpec(start=(3.0, -1.0, np.pi / 2), camera_offset=(0.0, 0.0, 0.3)))
+    w = build_world(spec, ControllerConfig(), 0)
+    assert w.robot is not None
+    np.testing.assert_allclose(w.initial_position, [3.0 - 0.5, -1.0 + 1.0, 17.8], atol=1e-12)
+    np.testing.assert_allclose(w.initial_velocity, [0.0, 0.2, 0.0], atol=1e-12)
+    np.testing.assert_allclose(w.robot.camera_frame(w.initial_position), [1.0, 0.5, 17.5], atol=1e-12)
+
+
+def test_plan_only_for_the_plan_predictor_and_no_realtime() -> None:
+    spec = WorldSpec(plant="linear", robot=RobotSpec())
+    plan = ControllerConfig(prediction={"predictor": "plan"})
+    assert build_world(spec, plan, 0).robot_reading().plan_headings is not None
+    assert build_world(spec, ControllerConfig(), 0).robot_reading().plan_headings is None
+    with pytest.raises(ValueError, match="real-time nodes do not simulate"):
+        build_world(spec, plan, 0, realtime=True)
+
+
+def test_camera_fixes_respect_dropout_windows() -> None:
+    spec = WorldSpec(plant="linear", noise=NoiseSpec(dropouts=[[0.0, 0.5]]),
+                     robot=RobotSpec(fixes="camera", camera={"latency": 0.0}))
+    w = build_world(spec, ControllerConfig(), 0)
+    got = []
+    for k in range(100):
+        st = w.begin_step(k * 0.01, 0.01)
+        fix, _ = w.sense(st)
+        got.append(fix is not None)
+        assert fix is None or fix.frame == "camera"
+        w.plant.step(HOVER, 0.01)
+        w.end_step(0.01)
+    assert not any(got[:50]) and any(got[50:])
