@@ -97,3 +97,30 @@ def test_decoded_values_survive_unchanged() -> None:
     inbox = m.Inbox()
     got = inbox.receive(m.CHANNEL_POSITION, _good(m.CHANNEL_POSITION))
     assert list(got.position) == [0.0, 0.0, 17.0] and not math.isnan(got.utime)
+
+
+def _robot(utime: int) -> bytes:
+    from fovmpc.sensors.base import RobotReading
+
+    msg = m.robot_to_lcm(RobotReading(1.0, np.zeros(3), 0.0, 1.0, 0.0, plan_headings=np.zeros(10),
+                                      plan_accelerations=np.zeros((10, 3))))
+    msg.utime = utime
+    return msg.encode()
+
+
+@given(st.data())
+def test_a_robot_message_cut_or_padded_anywhere_is_refused(data: st.DataObject) -> None:
+    good = _robot(m.monotonic_utime())
+    inbox = m.Inbox()
+    cut = data.draw(st.integers(0, len(good) - 1))
+    pad = data.draw(st.binary(min_size=1, max_size=64))
+    assert inbox.receive(m.CHANNEL_ROBOT, good[:cut]) is None
+    assert inbox.receive(m.CHANNEL_ROBOT, good + pad) is None
+    assert inbox.rejections.as_dict() == {m.CHANNEL_ROBOT: {"decode": 2}}
+    assert inbox.receive(m.CHANNEL_ROBOT, good) is not None
+
+
+def test_a_robot_message_from_the_future_is_refused() -> None:
+    inbox = m.Inbox()
+    assert inbox.receive(m.CHANNEL_ROBOT, _robot(m.monotonic_utime() + 3_600_000_000)) is None
+    assert inbox.rejections.as_dict() == {m.CHANNEL_ROBOT: {"future": 1}}

@@ -103,3 +103,23 @@ def test_keys_from_files_and_the_environment(tmp_path) -> None:  # type: ignore[
 def _write(path, data: bytes):  # type: ignore[no-untyped-def]
     path.write_bytes(data)
     return path
+
+
+def test_robot_readings_are_signed_like_fixes_plan_included() -> None:
+    from fovmpc.realtime.signing import SIGNED_CHANNELS
+    from fovmpc.sensors.base import RobotReading
+
+    assert m.CHANNEL_ROBOT in SIGNED_CHANNELS
+    key = new_key()
+    s, v = Signer(key, 9), Verifier(key)
+    inbox = m.Inbox(v)
+    reading = RobotReading(m.monotonic_utime() * 1e-6, np.zeros(3), 0.3, 1.0, 0.1, plan_headings=np.zeros(10),
+                           plan_accelerations=np.zeros((10, 3)))
+    good = s.sign(m.CHANNEL_ROBOT, m.robot_to_lcm(reading))
+    tampered = bytearray(good)
+    tampered[-6 - 8 * 3 - 4 - 20] ^= 1  # inside the plan
+    assert inbox.receive(m.CHANNEL_ROBOT, m.robot_to_lcm(reading).encode()) is None  # unsigned
+    assert inbox.receive(m.CHANNEL_ROBOT, bytes(tampered)) is None
+    assert inbox.receive(m.CHANNEL_ROBOT, good) is not None
+    assert inbox.receive(m.CHANNEL_ROBOT, good) is None  # replayed
+    assert inbox.rejections.as_dict() == {m.CHANNEL_ROBOT: {"bad-signature": 1, "replayed": 1, "unsigned": 1}}

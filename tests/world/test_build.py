@@ -44,13 +44,13 @@ def test_initial_state_is_in_the_camera_frame() -> None:
     np.testing.assert_allclose(w.robot.camera_frame(w.initial_position), [1.0, 0.5, 17.5], atol=1e-12)
 
 
-def test_plan_only_for_the_plan_predictor_and_no_realtime() -> None:
+def test_plan_only_for_the_plan_predictor_offline_and_in_real_time() -> None:
     spec = WorldSpec(plant="linear", robot=RobotSpec())
     plan = ControllerConfig(prediction={"predictor": "plan"})
     assert build_world(spec, plan, 0).robot_reading().plan_headings is not None
     assert build_world(spec, ControllerConfig(), 0).robot_reading().plan_headings is None
-    with pytest.raises(ValueError, match="real-time nodes do not simulate"):
-        build_world(spec, plan, 0, realtime=True)
+    rt = build_world(spec, plan, 0, realtime=True)  # the simulator node's world drives the robot too
+    assert rt.robot is not None and rt.robot_reading().plan_headings is not None
 
 
 def test_camera_fixes_respect_dropout_windows() -> None:

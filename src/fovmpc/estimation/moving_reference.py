@@ -23,6 +23,12 @@ first, and a bad one is a counted rejection, never a NaN downstream:
 - ``plan``: the reading is kept, its plan is not (shorter than the horizon, wrong shape, non-finite); that
   step predicts with ``odometry`` instead.
 
+When the readings stop (a robot on a bus, :mod:`fovmpc.realtime`), :meth:`MovingReference.regime` says which of
+three regimes a step is in (:class:`RobotRegime`): ``LIVE`` while the last accepted reading is at most
+``live_s`` old (the configured predictor); ``ODOMETRY`` after that, up to ``timeout_s``: the reference and the
+prediction are extrapolated from the last reading with its odometry (a ``plan`` predictor's plan is not used
+any more: it was made for the reading's time); ``STALE`` after ``timeout_s``: the controller brakes.
+
 Camera-frame fixes (``PositionFix.frame == "camera"``) are mapped into the world with the pose at their
 capture time (:meth:`MovingReference.to_world`), so the Kalman filter runs in the world frame with either kind
 of fix.
@@ -33,6 +39,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, replace
+from enum import IntEnum
 from typing import Any, Literal
 
 import numpy as np
@@ -43,12 +50,25 @@ from ..sensors.base import PositionFix, RobotReading
 from ..vehicle.ground_robot import arc_displacement, rotation_z
 from .robot_prediction import PREDICTORS, RobotOdometry, RobotPrediction, predict_odometry, predict_plan, predict_static
 
-__all__ = ["MovingReference", "PredictionConfig", "REJECTIONS"]
+__all__ = ["MovingReference", "PredictionConfig", "REJECTIONS", "RobotRegime"]
 
 F = NDArray[np.float64]
 
 #: Reasons a robot reading (or its plan) is refused, in the order of :attr:`MovingReference.rejected_by`.
 REJECTIONS = ("nonfinite", "time", "jump", "plan")
+
+
+class RobotRegime(IntEnum):
+    """Where the controller's knowledge of the robot comes from at a step (see the module docstring)."""
+
+    NONE = 0
+    """No reading accepted yet: the fixed reference (a robot standing at the origin)."""
+    LIVE = 1
+    """Readings arrive (the last is at most ``live_s`` old): the configured predictor."""
+    ODOMETRY = 2
+    """Readings stopped: odometry from the last one (``plan`` falls back to ``odometry``), up to ``timeout_s``."""
+    STALE = 3
+    """No reading for longer than ``timeout_s``: the controller brakes."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +84,10 @@ class PredictionConfig:
     timeout_s : float
         s. Without an accepted robot reading for longer than this (once one has been accepted), the controller
         brakes (its safe behaviour); the reference is extrapolated from the last reading until then.
+    live_s : float
+        s, ``≤ timeout_s``. A last reading older than this means the readings have stopped: the ``plan``
+        predictor falls back to ``odometry`` from the last reading (:class:`RobotRegime` ``ODOMETRY``).
+        Readings must come at least this often for a plan to be used.
     max_heading_jump : float
         rad, the largest accepted difference between a reading's heading and the last accepted reading's
         prediction of it.
@@ -75,6 +99,7 @@ class PredictionConfig:
 
     predictor: Literal["static", "odometry", "plan"] = "static"
     timeout_s: float = 0.5
+    live_s: float = 0.1
     max_heading_jump: float = 0.5
     max_position_jump: float = 1.0
     history_s: float = 1.0
@@ -84,6 +109,9 @@ class PredictionConfig:
         if self.predictor not in PREDICTORS:
             raise ValueError(f"prediction.predictor must be one of {', '.join(PREDICTORS)}, got {self.predictor!r}")
         s(self, "timeout_s", positive("prediction.timeout_s", self.timeout_s))
+        s(self, "live_s", positive("prediction.live_s", self.live_s))
+        if self.live_s > self.timeout_s:
+            raise ValueError(f"prediction.live_s must be ≤ prediction.timeout_s = {self.timeout_s:g} s, got {self.live_s!r}")
         s(self, "max_heading_jump", positive("prediction.max_heading_jump", self.max_heading_jump))
         s(self, "max_position_jump", positive("prediction.max_position_jump", self.max_position_jump))
         s(self, "history_s", positive("prediction.history_s", self.history_s))
@@ -164,6 +192,15 @@ class MovingReference:
     def age(self, now: float) -> float:
         """s since the last accepted reading (``inf`` before the first)."""
         return math.inf if self._last is None else now - self._last.odometry.time
+
+    def regime(self, now: float) -> RobotRegime:
+        """The :class:`RobotRegime` at ``now`` s (from the age of the last accepted reading)."""
+        if self._last is None:
+            return RobotRegime.NONE
+        age = self.age(now)
+        if age > self.config.timeout_s:
+            return RobotRegime.STALE
+        return RobotRegime.LIVE if age <= self.config.live_s else RobotRegime.ODOMETRY
 
     def update(self, reading: RobotReading, now: float) -> bool:
         """Check ``reading`` and take it (see the module docstring); whether it was accepted.
@@ -253,10 +290,12 @@ class MovingReference:
         return ground + lever, vel, th
 
     def prediction(self, now: float) -> RobotPrediction:
-        """Headings ``θ_i`` (N,) and reference accelerations ``a_ref,i`` (N, 3) over the horizon at ``now``."""
+        """Headings ``θ_i`` (N,) and reference accelerations ``a_ref,i`` (N, 3) over the horizon at ``now``
+        (``plan`` without a usable plan, or with the readings stopped — last one older than ``live_s`` —:
+        ``odometry`` from the last reading)."""
         pose = self._require()
         kind = self.config.predictor
-        if kind == "plan" and pose.plan is None:
+        if kind == "plan" and (pose.plan is None or self.age(now) > self.config.live_s):
             kind = "odometry"
         self.predictor_used = kind
         if kind == "plan" and pose.plan is not None:

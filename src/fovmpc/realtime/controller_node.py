@@ -2,10 +2,11 @@
 
 Per tick ``k`` (released at ``t0 + k·T``, absolute deadlines, :class:`~fovmpc.realtime.clock.Ticker`):
 
-1. the newest position fix and the newest IMU sample that arrived since tick ``k − 1`` (each or both may
-   be missing) are taken;
-2. ``Controller.step(tick_utime · 1e-6, fix, imu)`` runs (at tick 0, ``Controller.reset(first fix, 0)``
-   first);
+1. the newest position fix, the newest IMU sample and the newest ground-robot reading that arrived since
+   tick ``k − 1`` (each may be missing) are taken;
+2. ``Controller.step(tick_utime · 1e-6, fix, imu, robot)`` runs (at tick 0, ``Controller.reset(first fix, 0)``
+   first; a first fix in the camera frame of a driving robot is mapped into the world with the first robot
+   reading, so the node waits for both);
 3. the command is published on ``FOVMPC_COMMAND``, then the tick's telemetry on ``FOVMPC_TELEMETRY``.
    The telemetry names the inputs of the tick (the fix's and the IMU sample's ``utime``), so a log is enough
    to re-run the controller exactly (:mod:`fovmpc.realtime.replay`).
@@ -14,31 +15,42 @@ A tick whose command is published after the next release is a deadline miss; aft
 than one period the past releases are skipped and counted as misses. The clock starts at the first fix:
 ``t0 = first fix's utime + phase`` (rounded up by whole periods to the future), so with a sensor at the
 same rate each fix is consumed ``phase`` after it was taken. Safe mode on a fix timeout is the
-:class:`~fovmpc.controller.Controller`'s own. The configuration is published on ``FOVMPC_CONFIG`` at
+:class:`~fovmpc.controller.Controller`'s own.
+
+A driving ground robot (``FOVMPC_ROBOT``): each tick's telemetry says which robot regime the tick was in
+(:class:`~fovmpc.estimation.moving_reference.RobotRegime`: none yet, live prediction, odometry from the last
+reading once the readings stop, stale → the controller brakes after ``prediction.timeout_s``), the age of the
+last accepted reading, and what was refused — on arrival by reason (undecodable, non-finite, out of range,
+future, signature) and by the controller's checks (non-finite, time going back, jumps, plans of the wrong
+length). The configuration is published on ``FOVMPC_CONFIG`` at
 start-up and once a second.
 """
 
 from __future__ import annotations
 
 import gc
+import math
 import os
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..constraints import barrier_of
 from ..controller import Controller, ControllerConfig, ControllerOutput
-from ..sensors.base import ImuReading, PositionFix
+from ..estimation.moving_reference import REJECTIONS, RobotRegime
+from ..sensors.base import ImuReading, PositionFix, RobotReading
+from ..vehicle.ground_robot import rotation_z
 from . import messages as msgs
 from .clock import Ticker
-from .fovmpc_lcm import controller_config_t, controller_telemetry_t, imu_t, position_fix_t
+from .fovmpc_lcm import controller_config_t, controller_telemetry_t, imu_t, position_fix_t, robot_state_t
 from .signing import Signer, Verifier
 from .transport import Bus
 
-__all__ = ["ControllerNode", "ControllerNodeStats", "telemetry_message", "warm_up"]
+__all__ = ["ROBOT_COUNTS", "ControllerNode", "ControllerNodeStats", "first_position", "telemetry_message", "warm_up"]
 
 
 @dataclass(frozen=True)
@@ -63,6 +75,12 @@ class ControllerNodeStats:
         Messages refused on arrival (all channels; :class:`~fovmpc.realtime.messages.Inbox`).
     gated : int
         Fixes and IMU samples refused by the controller's gates.
+    robot_received : int
+        Ground-robot messages received.
+    robot_refused : int
+        Robot messages refused on arrival plus readings and plans the controller refused.
+    robot_stale_ticks : int
+        Ticks with the robot's readings stale (the controller braking for want of them).
     """
 
     ticks: int
@@ -73,6 +91,9 @@ class ControllerNodeStats:
     safe_mode_ticks: int
     rejected: int = 0
     gated: int = 0
+    robot_received: int = 0
+    robot_refused: int = 0
+    robot_stale_ticks: int = 0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -82,14 +103,22 @@ class ControllerNodeStats:
 
 def warm_up(config: ControllerConfig, steps: int = 5) -> None:
     """Run a throw-away :class:`Controller` for ``steps`` steps so that the compiled kernels are loaded
-    before the first real tick (the first call of a numba kernel costs 0.1–1 s, or a compile)."""
-    ctl = Controller(config)
+    before the first real tick (the first call of a numba kernel costs 0.1–1 s, or a compile); then as many
+    with a ground robot's readings (a robot standing at the origin), for the moving reference's path."""
     ref = np.asarray(config.mpc.reference, dtype=float)
-    ctl.reset(ref)
     g = config.limits.g
-    for k in range(steps):
-        t = k * config.period_s
-        ctl.step(t, PositionFix(t, ref + 0.01), ImuReading(t, np.array([0.0, 0.0, g]), np.zeros(3), np.zeros(3)))
+    n = config.mpc.horizon
+    for with_robot in (False, True):
+        ctl = Controller(config)
+        ctl.reset(ref)
+        for k in range(steps):
+            t = k * config.period_s
+            robot = None
+            if with_robot:
+                robot = RobotReading(t, np.zeros(3), 0.0, 0.0, 0.0, plan_headings=np.zeros(n),
+                                     plan_accelerations=np.zeros((n, 3)))
+            ctl.step(t, PositionFix(t, ref + 0.01), ImuReading(t, np.array([0.0, 0.0, g]), np.zeros(3), np.zeros(3)),
+                     robot)
 
 
 class _Barrier:
@@ -100,6 +129,16 @@ class _Barrier:
 
     def __call__(self, out: ControllerOutput) -> float:
         return float(barrier_of(self.mpc, out.state, out.u))
+
+
+ROBOT_COUNTS = ("robot_received", "robot_rejected_decode", "robot_rejected_nonfinite", "robot_rejected_range",
+                "robot_rejected_future", "robot_rejected_signature",
+                *(f"robot_refused_{r}" for r in REJECTIONS))
+"""The robot counters of :class:`controller_telemetry_t`, in the order :func:`telemetry_message` takes them."""
+
+_ARRIVAL_REASONS = {"decode": "decode", "unknown-channel": "decode", "non-finite": "nonfinite", "range": "range",
+                    "future": "future", "unsigned": "signature", "bad-signature": "signature",
+                    "replayed": "signature", "stale-signature": "signature"}
 
 
 def telemetry_message(
@@ -118,8 +157,13 @@ def telemetry_message(
     barrier: float,
     deadline_misses: int,
     counts: tuple[int, int, int, int, int, int] = (0, 0, 0, 0, 0, 0),
+    robot_utime: int = 0,
+    robot_regime: RobotRegime = RobotRegime.NONE,
+    robot_age: float = math.nan,
+    robot_counts: tuple[int, ...] = (0,) * len(ROBOT_COUNTS),
 ) -> controller_telemetry_t:
-    """Fill a :class:`controller_telemetry_t` from one :class:`ControllerOutput` (times in µs)."""
+    """Fill a :class:`controller_telemetry_t` from one :class:`ControllerOutput` (times in µs; ``robot_counts``
+    in the order of :data:`ROBOT_COUNTS`)."""
     m = controller_telemetry_t()
     m.utime = int(utime)
     m.session = int(session)
@@ -156,7 +200,33 @@ def telemetry_message(
     m.disturbance = [float(v) for v in d]
     m.deadline_misses = int(deadline_misses)
     (m.rejected_fix, m.rejected_imu, m.gated_fix, m.gated_imu, m.reacquisitions, m.coalesced) = (int(c) for c in counts)
+    m.robot_utime = int(robot_utime)
+    m.robot_regime = int(robot_regime)
+    m.robot_age = float(robot_age) if math.isfinite(robot_age) else math.nan
+    if len(robot_counts) != len(ROBOT_COUNTS):
+        raise ValueError(f"robot_counts must have {len(ROBOT_COUNTS)} entries, got {len(robot_counts)}")
+    for name, c in zip(ROBOT_COUNTS, robot_counts):
+        setattr(m, name, int(c))
     return m
+
+
+def first_position(fix: PositionFix, robot: robot_state_t | None) -> np.ndarray:
+    """m, the world position of the node's first fix (for ``Controller.reset``): a camera-frame fix ``c`` is
+    ``p_c + R_z(θ) c`` with the pose ``p_c = (x, y, 0) + R_z(θ) d``, ``θ`` of the robot's reading ``robot``
+    (its time, not the fix's: a guess the filter corrects).
+
+    Raises
+    ------
+    ValueError
+        A camera-frame fix without a robot reading.
+    """
+    c = np.array(fix.position, dtype=float)
+    if fix.frame != "camera":
+        return c
+    if robot is None:
+        raise ValueError("a camera-frame fix needs a robot reading to be placed in the world")
+    R = rotation_z(float(robot.heading))
+    return np.array([robot.x, robot.y, 0.0]) + R @ (np.array(robot.camera_offset, dtype=float) + c)
 
 
 class ControllerNode:
@@ -200,6 +270,8 @@ class ControllerNode:
         self._signer = None if key is None else Signer(key, os.getpid() & 0x7FFFFFFF or 1)
         self._fix_raw: deque[tuple[bytes, int]] = deque(maxlen=self._KEEP)
         self._imu_raw: deque[tuple[bytes, int]] = deque(maxlen=self._KEEP)
+        self._robot_raw: deque[tuple[bytes, int]] = deque(maxlen=self._KEEP)
+        self._robots = 0
         self._fixes = 0
         self._superseded = 0
 
@@ -219,7 +291,15 @@ class ControllerNode:
             self._superseded += 1
         self._imu_raw.append((data, 0))
 
-    def _take(self, raw: deque[tuple[bytes, int]], channel: str) -> tuple[position_fix_t | imu_t | None, int]:
+    def _on_robot(self, channel: str, data: bytes) -> None:
+        self._robots += 1
+        if not self.inbox.plausible(channel, data):
+            return
+        if len(self._robot_raw) == self._KEEP:
+            self._superseded += 1
+        self._robot_raw.append((data, 0))
+
+    def _take(self, raw: deque[tuple[bytes, int]], channel: str) -> tuple[Any, int]:
         """The newest acceptable message of ``raw`` (and when it arrived), newest first, at most
         ``_KEEP`` checks; empties ``raw``."""
         got, rx = None, 0
@@ -242,7 +322,7 @@ class ControllerNode:
 
     # ------------------------------------------------------------------ main loop
     def run(self, stop: Callable[[], bool], duration_s: float | None = None,
-            on_ready: Callable[[], None] | None = None) -> ControllerNodeStats:
+            on_ready: Callable[[], None] | None = None, bus: Bus | None = None) -> ControllerNodeStats:
         """Run until ``stop()`` is true (checked at least once a period) or for ``duration_s`` s of ticks.
 
         Parameters
@@ -253,11 +333,15 @@ class ControllerNode:
             s after the first tick to stop by itself.
         on_ready : callable, optional
             Called once the node is warmed up and subscribed.
+        bus : Bus, optional
+            The bus to use (default: a new one on ``url``); e.g. one ``memq://`` bus shared with the test that
+            feeds the node.
         """
-        lc = Bus(self.url)
+        lc = Bus(self.url) if bus is None else bus
         session = msgs.monotonic_utime()
         lc.subscribe(msgs.CHANNEL_POSITION, self._on_fix)
         lc.subscribe(msgs.CHANNEL_IMU, self._on_imu)
+        lc.subscribe(msgs.CHANNEL_ROBOT, self._on_robot)
         pump = lc.pump
 
         warm_up(self.config)
@@ -272,15 +356,20 @@ class ControllerNode:
         if on_ready is not None:
             on_ready()
 
-        # ---- wait for the first acceptable fix
+        # ---- wait for the first acceptable fix (and, for a camera-frame one, the first robot reading)
         first_fix: position_fix_t | None = None
+        first_robot: robot_state_t | None = None
         first_rx = 0
-        while first_fix is None:
+        while first_fix is None or (first_fix.camera_frame and first_robot is None):
             if stop():
                 return self._stats(None, 0, 0, controller)
             pump(0.05)
             if self._fix_raw:
-                first_fix, first_rx = self._take(self._fix_raw, msgs.CHANNEL_POSITION)  # type: ignore[assignment]
+                got, rx = self._take(self._fix_raw, msgs.CHANNEL_POSITION)
+                if got is not None:
+                    first_fix, first_rx = got, rx
+            if self._robot_raw:
+                first_robot = self._take(self._robot_raw, msgs.CHANNEL_ROBOT)[0] or first_robot
             if time.monotonic_ns() >= next_config_ns:
                 lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
                 next_config_ns += 1_000_000_000
@@ -293,6 +382,8 @@ class ControllerNode:
         end_ns = None if duration_s is None else t0 + int(duration_s * 1e9)
         ticks = 0
         safe_ticks = 0
+        stale_ticks = 0
+        mref = controller.robot
         last_fix_utime = 0
         zero3 = np.zeros(3)
         first = True
@@ -303,21 +394,28 @@ class ControllerNode:
                 break
             fix_msg, fix_rx = self._take(self._fix_raw, msgs.CHANNEL_POSITION)
             imu_msg, _ = self._take(self._imu_raw, msgs.CHANNEL_IMU)
+            robot_msg, _ = self._take(self._robot_raw, msgs.CHANNEL_ROBOT)
             if first and fix_msg is None:  # the first tick starts from the first acceptable fix
                 fix_msg, fix_rx = first_fix, first_rx
+            if first and robot_msg is None:
+                robot_msg = first_robot
             tick_utime = rel.release_ns // 1000
             fix = msgs.fix_from_lcm(fix_msg) if fix_msg is not None else None
             imu = msgs.imu_from_lcm(imu_msg) if imu_msg is not None else None
+            robot = msgs.robot_from_lcm(robot_msg) if robot_msg is not None else None
             reset = None
             if first:
                 if fix is None:  # unreachable: the wait above ends with a fix pending and nothing clears it
                     raise RuntimeError("controller node: no position fix at the first tick")
-                reset = (np.array(fix.position, dtype=float), zero3.copy())
+                reset = (first_position(fix, robot_msg), zero3.copy())
                 controller.reset(reset[0], reset[1])
                 first = False
+            now_s = msgs.utime_to_s(tick_utime)
             t_step = time.perf_counter_ns()
-            out = controller.step(msgs.utime_to_s(tick_utime), fix, imu)
+            out = controller.step(now_s, fix, imu, robot)
             step_us = (time.perf_counter_ns() - t_step) // 1000
+            regime = mref.regime(now_s)
+            stale_ticks += int(regime is RobotRegime.STALE)
             if fix_msg is not None:
                 last_fix_utime = fix_msg.utime
             status = msgs.NO_SOLVE if out.control is None else int(out.control.solve.status)
@@ -348,12 +446,23 @@ class ControllerNode:
                 barrier=barrier(out),
                 deadline_misses=ticker.misses,
                 counts=self._counts(controller),
+                robot_utime=0 if robot_msg is None else robot_msg.utime,
+                robot_regime=regime,
+                robot_age=mref.age(now_s),
+                robot_counts=self._robot_counts(controller),
             )
             lc.publish(msgs.CHANNEL_TELEMETRY, tele.encode())
             if time.monotonic_ns() >= next_config_ns:
                 lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
                 next_config_ns += 1_000_000_000
-        return self._stats(ticker, ticks, safe_ticks, controller)
+        return self._stats(ticker, ticks, safe_ticks, controller, stale_ticks)
+
+    def _robot_counts(self, controller: Controller) -> tuple[int, ...]:
+        """The robot counters in the order of :data:`ROBOT_COUNTS`."""
+        arrival = dict.fromkeys(("decode", "nonfinite", "range", "future", "signature"), 0)
+        for reason, n in self.inbox.rejections.by_channel.get(msgs.CHANNEL_ROBOT, {}).items():
+            arrival[_ARRIVAL_REASONS.get(reason, "decode")] += n
+        return (self._robots, *arrival.values(), *(controller.robot.rejected_by[r] for r in REJECTIONS))
 
     def _counts(self, controller: Controller) -> tuple[int, int, int, int, int, int]:
         rej = self.inbox.rejections
@@ -363,7 +472,7 @@ class ControllerNode:
                 controller.fix_gate.reacquisitions, self._superseded)
 
     def _stats(self, ticker: Ticker | None, ticks: int, safe_ticks: int,
-               controller: Controller) -> ControllerNodeStats:
+               controller: Controller, robot_stale_ticks: int = 0) -> ControllerNodeStats:
         return ControllerNodeStats(
             ticks=ticks,
             deadline_misses=0 if ticker is None else ticker.misses,
@@ -373,4 +482,7 @@ class ControllerNode:
             safe_mode_ticks=safe_ticks,
             rejected=self.inbox.rejections.total(),
             gated=sum(self._counts(controller)[2:4]),
+            robot_received=self._robots,
+            robot_refused=self.inbox.rejections.total(msgs.CHANNEL_ROBOT) + controller.robot.rejected,
+            robot_stale_ticks=robot_stale_ticks,
         )

@@ -24,6 +24,13 @@ truth, fix, command and telemetry channels); :func:`summarize` is ``RunLog.summa
 ``sim_deadline_misses``          the simulator's own count
 ``fixes``, ``fixes_used``        fixes recorded, and those the controller consumed
 ``imu_samples``, ``messages``    IMU samples; events per channel
+``robot``                        with a driving ground robot: ``messages`` (readings recorded), ``received``
+                                 and ``used`` by the controller, ``rejected_on_arrival`` by reason
+                                 (``decode``, ``nonfinite``, ``range``, ``future``, ``signature``),
+                                 ``refused_by_controller`` by reason (``nonfinite``, ``time``, ``jump``,
+                                 ``plan``), ``regime_ticks`` (``none``, ``live``, ``odometry``, ``stale``),
+                                 ``odometry_s``/``stale_s`` (time without fresh readings: extrapolating,
+                                 braking), ``age_ms_p99``/``max`` of the last accepted reading at a tick
 ================================ ==========================================================================
 """
 
@@ -42,6 +49,7 @@ from ..constraints import barrier_of
 from ..model import NX, POS, VEL
 from ..runs.log import RunInfo, RunLog
 from ..runs.scenario import Scenario
+from ..sensors.camera import camera_frame
 from . import fovmpc_lcm as lcmt
 from . import messages as msgs
 
@@ -88,12 +96,14 @@ class Recording:
         ``utime → position_fix_t``.
     imus : dict
         ``utime → imu_t``.
+    robots : dict
+        ``utime → robot_state_t`` (the driving ground robot's readings).
     commands, telemetry, truth, configs : list
         The messages of each channel.
     counts : dict
         Events per channel (unknown channels included).
     duplicate_stamps : int
-        Fixes or IMU samples whose ``utime`` an earlier one already had (the later one is kept).
+        Fixes, IMU samples or robot readings whose ``utime`` an earlier one already had (the later one is kept).
     undecodable : dict
         Events of this package's channels that did not decode as their channel's type (skipped), per
         channel.
@@ -101,6 +111,7 @@ class Recording:
 
     fixes: dict[int, lcmt.position_fix_t] = field(default_factory=dict)
     imus: dict[int, lcmt.imu_t] = field(default_factory=dict)
+    robots: dict[int, lcmt.robot_state_t] = field(default_factory=dict)
     commands: list[lcmt.attitude_command_t] = field(default_factory=list)
     telemetry: list[lcmt.controller_telemetry_t] = field(default_factory=list)
     truth: list[lcmt.sim_truth_t] = field(default_factory=list)
@@ -120,7 +131,7 @@ class Recording:
         are left out; a fix or IMU sample whose ``utime`` an earlier one had replaces it and is counted in
         :attr:`duplicate_stamps`)."""
         rec = cls(counts=dict(counts or {}), undecodable=dict(undecodable or {}))
-        stamped = {lcmt.position_fix_t: rec.fixes, lcmt.imu_t: rec.imus}
+        stamped = {lcmt.position_fix_t: rec.fixes, lcmt.imu_t: rec.imus, lcmt.robot_state_t: rec.robots}
         listed = {lcmt.attitude_command_t: rec.commands, lcmt.controller_telemetry_t: rec.telemetry,
                   lcmt.sim_truth_t: rec.truth, lcmt.controller_config_t: rec.configs}
         duplicates = 0
@@ -209,6 +220,11 @@ def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
     push times from ``scenario`` (the simulator's; default: name ``"hil"``, seed 0, no pushes). The plant is
     ``"rotorpy"``: the simulator node flies RotorPy.
 
+    With a driving ground robot (truth messages with ``has_robot``), ``margin_m`` and ``barrier`` are in the
+    moving camera frame (the position after the tick seen from the robot at that time), and the log has the
+    robot columns of an offline robot run (``camera_position``, ``camera_heading``, ``robot_position``,
+    ``reference_position`` at each tick), so its summary has ``tracking_rms_m``.
+
     Raises
     ------
     ValueError
@@ -239,8 +255,16 @@ def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
             command[k] = (c.roll, c.pitch, c.yaw_rate, c.thrust)
     u = np.array([t.u for t in tele], dtype=float).reshape(-1, 3)
     dist = np.array([t.disturbance for t in tele], dtype=float).reshape(-1, NX)
+    seen = _seen(truth, tp)
+    extra: dict[str, Any] = {}
+    if any(t.has_robot for t in truth):
+        extra = {"camera_position": np.array([t.camera_position for t in truth], dtype=float).reshape(-1, 3)[now],
+                 "camera_heading": np.array([t.camera_heading for t in truth], dtype=float)[now],
+                 "robot_position": np.array([t.robot_position for t in truth], dtype=float).reshape(-1, 3)[now],
+                 "reference_position": np.array([t.reference_position for t in truth],
+                                                dtype=float).reshape(-1, 3)[now]}
     x_after = np.zeros((n, NX))
-    x_after[:, POS] = tp[after] - m.reference
+    x_after[:, POS] = seen[after] - m.reference
     info = RunInfo(fov=m.fov, control_dt=cfg.period_s, model_dt=m.dt, estimator=cfg.use_estimator,
                    plant="rotorpy", scenario="hil" if scenario is None else scenario.name,
                    seed=0 if scenario is None else scenario.seed)
@@ -261,10 +285,21 @@ def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
         barrier=np.asarray(barrier_of(m, x_after, u), dtype=float),
         fallback=np.array([bool(t.fallback) for t in tele], dtype=bool),
         safe_mode=np.array([bool(t.safe_mode) for t in tele], dtype=bool),
-        margin_m=np.asarray(m.fov.margin(tp[after]), dtype=float),
+        margin_m=np.asarray(m.fov.margin(seen[after]), dtype=float),
         info=info,
         events=() if scenario is None else tuple(p.time for p in scenario.pushes),
+        **extra,
     )
+
+
+def _seen(truth: list[lcmt.sim_truth_t], positions: np.ndarray) -> np.ndarray:
+    """m, the true positions (K, 3) in the camera frame: as they are without a robot, else seen from the robot's
+    camera at the same instant (``R_z(θ)ᵀ (p − p_c)``)."""
+    out = np.array(positions, dtype=float, copy=True)
+    for k, t in enumerate(truth):
+        if t.has_robot:
+            out[k] = camera_frame(out[k], np.array(t.camera_position, dtype=float), float(t.camera_heading))
+    return out
 
 
 def summarize(rec: Recording, scenario: Scenario | None = None) -> dict[str, Any]:
@@ -297,7 +332,7 @@ def summarize(rec: Recording, scenario: Scenario | None = None) -> dict[str, Any
         for a, b in zip(cmds, cmds[1:]):
             if b.tick == a.tick + 1:
                 jitter.append(abs((b.utime - a.utime) - period_us) * 1e-3)
-    positions = np.array([t.position for t in rec.truth], dtype=float).reshape(-1, 3)
+    positions = _seen(rec.truth, np.array([t.position for t in rec.truth], dtype=float).reshape(-1, 3))
     inside = np.asarray(fov.contains(positions), dtype=bool)
     used_fixes = {t.fix_utime for t in rec.telemetry if t.fix_utime}
     realtime = {
@@ -326,7 +361,38 @@ def summarize(rec: Recording, scenario: Scenario | None = None) -> dict[str, Any
         "rejected": _rejected(rec),
         "failsafe_steps": int(sum(1 for t in rec.truth if t.failsafe)),
     }
+    if rec.robots or any(t.robot_received for t in rec.telemetry):
+        realtime["robot"] = _robot(rec, 1.0 / rate)
     return {**log.summary(), "realtime": realtime}
+
+
+def _robot(rec: Recording, period_s: float) -> dict[str, Any]:
+    """The ground robot's messages (the ``realtime.robot`` block, module docstring)."""
+    from ..estimation.moving_reference import RobotRegime
+    from .controller_node import ROBOT_COUNTS
+
+    counts = dict.fromkeys(ROBOT_COUNTS, 0)
+    for s in rec.sessions():
+        last = max((t for t in rec.telemetry if t.session == s), key=lambda t: t.tick)
+        for name in ROBOT_COUNTS:
+            counts[name] += int(getattr(last, name))
+    regimes = [int(t.robot_regime) for t in rec.telemetry]
+    ticks = {r.name.lower(): regimes.count(int(r)) for r in RobotRegime}
+    ages = [t.robot_age * 1e3 for t in rec.telemetry if np.isfinite(t.robot_age)]
+    used = {t.robot_utime for t in rec.telemetry if t.robot_utime}
+    prefix_a, prefix_c = "robot_rejected_", "robot_refused_"
+    return {
+        "messages": len(rec.robots),
+        "received": counts["robot_received"],
+        "used": len(used & set(rec.robots)),
+        "rejected_on_arrival": {k[len(prefix_a):]: v for k, v in counts.items() if k.startswith(prefix_a)},
+        "refused_by_controller": {k[len(prefix_c):]: v for k, v in counts.items() if k.startswith(prefix_c)},
+        "regime_ticks": ticks,
+        "odometry_s": ticks["odometry"] * period_s,
+        "stale_s": ticks["stale"] * period_s,
+        "age_ms_p99": _pct(ages, 99),
+        "age_ms_max": max(ages) if ages else None,
+    }
 
 
 _TELEMETRY_COUNTS = ("rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced")

@@ -1,6 +1,6 @@
 """Conversions between the LCM message types (:mod:`fovmpc.realtime.fovmpc_lcm`) and the project's
 dataclasses (:class:`~fovmpc.sensors.base.PositionFix`, :class:`~fovmpc.sensors.base.ImuReading`,
-:class:`~fovmpc.vehicle.base.AttitudeCommand`).
+:class:`~fovmpc.sensors.base.RobotReading`, :class:`~fovmpc.vehicle.base.AttitudeCommand`).
 
 Time base
 ---------
@@ -23,7 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..sensors.base import ImuReading, PositionFix
+from ..sensors.base import FRAMES, ImuReading, PositionFix, RobotReading
 from ..vehicle.base import AttitudeCommand
 from .fovmpc_lcm import (
     attitude_command_t,
@@ -31,6 +31,7 @@ from .fovmpc_lcm import (
     controller_telemetry_t,
     imu_t,
     position_fix_t,
+    robot_state_t,
     sim_truth_t,
 )
 
@@ -39,6 +40,7 @@ __all__ = [
     "CHANNEL_CONFIG",
     "CHANNEL_IMU",
     "CHANNEL_POSITION",
+    "CHANNEL_ROBOT",
     "CHANNEL_TELEMETRY",
     "CHANNEL_TRUTH",
     "CHANNEL_TYPES",
@@ -58,6 +60,8 @@ __all__ = [
     "fix_to_lcm",
     "imu_from_lcm",
     "imu_to_lcm",
+    "robot_from_lcm",
+    "robot_to_lcm",
     "monotonic_utime",
     "s_to_utime",
     "utime_to_s",
@@ -77,6 +81,8 @@ CHANNEL_TRUTH = "FOVMPC_TRUTH"
 """The simulator's true state, :class:`sim_truth_t`."""
 CHANNEL_CONFIG = "FOVMPC_CONFIG"
 """The controller's configuration, :class:`controller_config_t`."""
+CHANNEL_ROBOT = "FOVMPC_ROBOT"
+"""The driving ground robot's readings (odometry, optional plan), :class:`robot_state_t`."""
 
 CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_POSITION: position_fix_t,
@@ -85,6 +91,7 @@ CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_TELEMETRY: controller_telemetry_t,
     CHANNEL_TRUTH: sim_truth_t,
     CHANNEL_CONFIG: controller_config_t,
+    CHANNEL_ROBOT: robot_state_t,
 }
 """The message type of each channel."""
 
@@ -124,10 +131,14 @@ def _vec(name: str, value: ArrayLike, n: int) -> list[float]:
 
 
 def fix_to_lcm(fix: PositionFix) -> position_fix_t:
-    """:class:`PositionFix` → :class:`position_fix_t` (``time`` in s → ``utime`` in µs)."""
+    """:class:`PositionFix` → :class:`position_fix_t` (``time`` in s → ``utime`` in µs; ``frame ==
+    "camera"`` → ``camera_frame``)."""
     msg = position_fix_t()
     msg.utime = s_to_utime(fix.time)
     msg.position = _vec("PositionFix.position", fix.position, 3)
+    if fix.frame not in FRAMES:
+        raise ValueError(f"PositionFix.frame must be one of {', '.join(FRAMES)}, got {fix.frame!r}")
+    msg.camera_frame = fix.frame == "camera"
     if fix.covariance is None:
         msg.has_covariance = False
         msg.covariance = [0.0] * 9
@@ -141,7 +152,8 @@ def fix_to_lcm(fix: PositionFix) -> position_fix_t:
 def fix_from_lcm(msg: position_fix_t) -> PositionFix:
     """:class:`position_fix_t` → :class:`PositionFix` (``time = utime * 1e-6`` s)."""
     cov = np.array(msg.covariance, dtype=float).reshape(3, 3) if msg.has_covariance else None
-    return PositionFix(time=utime_to_s(msg.utime), position=np.array(msg.position, dtype=float), covariance=cov)
+    return PositionFix(time=utime_to_s(msg.utime), position=np.array(msg.position, dtype=float), covariance=cov,
+                       frame="camera" if msg.camera_frame else "world")
 
 
 def imu_to_lcm(imu: ImuReading) -> imu_t:
@@ -162,6 +174,62 @@ def imu_from_lcm(msg: imu_t) -> ImuReading:
         specific_force=np.array(msg.specific_force, dtype=float),
         angular_rate=np.array(msg.angular_rate, dtype=float),
         attitude=np.array(msg.attitude, dtype=float),
+    )
+
+
+def robot_to_lcm(reading: RobotReading) -> robot_state_t:
+    """:class:`RobotReading` → :class:`robot_state_t` (``position[2]`` is not sent: the ground point is on the
+    ground; a plan goes as ``n_plan`` stages of headings and accelerations).
+
+    Raises
+    ------
+    ValueError
+        A field of the wrong shape (``position``/``camera_offset`` not (3,), the plan's headings (M,) and
+        accelerations (M, 3) not given together or of different lengths).
+    """
+    msg = robot_state_t()
+    msg.utime = s_to_utime(reading.time)
+    pos = _vec("RobotReading.position", reading.position, 3)
+    msg.x, msg.y = pos[0], pos[1]
+    msg.heading = float(reading.heading)
+    msg.speed = float(reading.speed)
+    msg.turn_rate = float(reading.turn_rate)
+    msg.accel = float(reading.accel)
+    msg.camera_offset = _vec("RobotReading.camera_offset", reading.camera_offset, 3)
+    heads, accs = reading.plan_headings, reading.plan_accelerations
+    if (heads is None) != (accs is None):
+        raise ValueError("RobotReading: plan_headings and plan_accelerations come together")
+    if heads is None:
+        msg.n_plan, msg.plan_headings, msg.plan_accelerations = 0, [], []
+    else:
+        h = np.asarray(heads, dtype=float)
+        a = np.asarray(accs, dtype=float)
+        if h.ndim != 1 or a.shape != (h.size, 3):
+            raise ValueError(f"RobotReading: the plan must be headings (M,) and accelerations (M, 3), got shapes "
+                             f"{np.shape(heads)} and {np.shape(accs)}")
+        msg.n_plan = int(h.size)
+        msg.plan_headings = [float(v) for v in h]
+        msg.plan_accelerations = [[float(v) for v in row] for row in a]
+    msg.signature = _UNSIGNED
+    return msg
+
+
+def robot_from_lcm(msg: robot_state_t) -> RobotReading:
+    """:class:`robot_state_t` → :class:`RobotReading` (``time = utime * 1e-6`` s; no plan when ``n_plan == 0``)."""
+    heads = accs = None
+    if msg.n_plan > 0:
+        heads = np.array(msg.plan_headings, dtype=float)
+        accs = np.array(msg.plan_accelerations, dtype=float).reshape(-1, 3)
+    return RobotReading(
+        time=utime_to_s(msg.utime),
+        position=np.array([msg.x, msg.y, 0.0]),
+        heading=float(msg.heading),
+        speed=float(msg.speed),
+        turn_rate=float(msg.turn_rate),
+        accel=float(msg.accel),
+        camera_offset=np.array(msg.camera_offset, dtype=float),
+        plan_headings=heads,
+        plan_accelerations=accs,
     )
 
 
@@ -273,7 +341,10 @@ def decode(channel: str, data: bytes) -> Any:
     size = _SHAPES[channel][1]
     if size is not None and len(data) != size:
         raise ValueError(f"a {channel} message is {size} bytes, got {len(data)}")
-    return cls.decode(data)
+    msg = cls.decode(data)
+    if size is None and len(msg.encode()) != len(data):  # LCM's decoder ignores trailing bytes
+        raise ValueError(f"a {channel} message of {len(data)} bytes has trailing bytes")
+    return msg
 
 
 def decoder(channel: str) -> Callable[[bytes], Any]:
@@ -284,7 +355,7 @@ def decoder(channel: str) -> Callable[[bytes], Any]:
 # ---------------------------------------------------------------------------------------------- input checks
 
 FUTURE_TOLERANCE_US = 50_000
-"""µs: a fix or IMU sample stamped later than this after the receiver's clock is refused (``future``)."""
+"""µs: a fix, IMU sample or robot reading stamped later than this after the receiver's clock is refused (``future``)."""
 POSITION_LIMIT_M = 1.0e4
 """m: a fix component beyond this is refused (``range``); the gates refuse what is merely implausible."""
 COVARIANCE_LIMIT_M2 = 1.0e8
@@ -297,6 +368,17 @@ YAW_RATE_LIMIT = 20.0
 """rad/s: a commanded yaw rate beyond this is refused (``range``)."""
 THRUST_LIMIT = 100.0
 """m/s²: a commanded thrust acceleration outside ``[0, THRUST_LIMIT]`` is refused (``range``)."""
+ROBOT_SPEED_LIMIT = 50.0
+"""m/s: a ground robot's speed beyond this is refused (``range``)."""
+ROBOT_TURN_RATE_LIMIT = 20.0
+"""rad/s: a ground robot's turn rate beyond this is refused (``range``)."""
+ROBOT_ACCEL_LIMIT = 100.0
+"""m/s²: a ground robot's tangential or planned acceleration beyond this is refused (``range``)."""
+ROBOT_OFFSET_LIMIT_M = 10.0
+"""m: a camera offset component beyond this is refused (``range``)."""
+MAX_PLAN = 1000
+"""Stages: a robot plan longer than this is refused (``range``); one shorter than the controller's horizon is
+the controller's to refuse (:class:`~fovmpc.estimation.moving_reference.MovingReference`, ``plan``)."""
 
 DECODE_ERRORS = (ValueError, struct.error, UnicodeDecodeError, IndexError, TypeError, OverflowError, EOFError)
 
@@ -309,8 +391,10 @@ def check_message(channel: str, msg: Any) -> str | None:
     """Why a decoded message of ``channel`` must be refused (``"non-finite"``, ``"range"``), or None.
 
     Only what no sensor or controller can send is refused here (NaN/inf, a time stamp ≤ 0, a covariance
-    that is not symmetric positive semi-definite, angles or positions beyond physical limits); whether a
-    reading is *plausible* is for the gates (:mod:`fovmpc.estimation.gates`).
+    that is not symmetric positive semi-definite, angles, positions, robot speeds and rates beyond physical
+    limits, a robot plan longer than :data:`MAX_PLAN`); whether a reading is *plausible* is for the gates
+    (:mod:`fovmpc.estimation.gates`; a robot reading's heading jumps, time stamps going back and plans shorter
+    than the horizon: :class:`~fovmpc.estimation.moving_reference.MovingReference`).
     """
     if channel == CHANNEL_POSITION:
         if not (_finite(msg.position) and (not msg.has_covariance or _finite(msg.covariance))):
@@ -331,6 +415,20 @@ def check_message(channel: str, msg: Any) -> str | None:
         if not (_finite(msg.specific_force) and _finite(msg.angular_rate) and _finite(msg.attitude)):
             return "non-finite"
         if msg.utime <= 0 or max(abs(v) for v in msg.attitude) > ANGLE_LIMIT_RAD:
+            return "range"
+        return None
+    if channel == CHANNEL_ROBOT:
+        plan_acc = [v for row in msg.plan_accelerations for v in row]
+        if not (_finite((msg.x, msg.y, msg.heading, msg.speed, msg.turn_rate, msg.accel)) and _finite(msg.camera_offset)
+                and _finite(msg.plan_headings) and _finite(plan_acc)):
+            return "non-finite"
+        if (msg.utime <= 0 or max(abs(msg.x), abs(msg.y)) > POSITION_LIMIT_M or abs(msg.heading) > ANGLE_LIMIT_RAD
+                or abs(msg.speed) > ROBOT_SPEED_LIMIT or abs(msg.turn_rate) > ROBOT_TURN_RATE_LIMIT
+                or abs(msg.accel) > ROBOT_ACCEL_LIMIT or max(abs(v) for v in msg.camera_offset) > ROBOT_OFFSET_LIMIT_M
+                or not 0 <= msg.n_plan <= MAX_PLAN or len(msg.plan_headings) != msg.n_plan
+                or len(msg.plan_accelerations) != msg.n_plan
+                or any(abs(v) > ANGLE_LIMIT_RAD for v in msg.plan_headings)
+                or any(abs(v) > ROBOT_ACCEL_LIMIT for v in plan_acc)):
             return "range"
         return None
     if channel == CHANNEL_COMMAND:
@@ -374,7 +472,7 @@ class Inbox:
     verifier : Verifier, optional
         Signature checks (:class:`~fovmpc.realtime.signing.Verifier`) for the signed channels; default: off.
     future_tolerance_us : int
-        A fix or IMU sample stamped later than this after now is refused as ``future``.
+        A fix, IMU sample or robot reading stamped later than this after now is refused as ``future``.
     """
 
     def __init__(self, verifier: Any = None, future_tolerance_us: int = FUTURE_TOLERANCE_US) -> None:
@@ -390,7 +488,7 @@ class Inbox:
             self.rejections.add(channel, "unknown-channel")
             return False
         fingerprint, size = shape
-        if data[:8] != fingerprint or (size is not None and len(data) != size):
+        if data[:8] != fingerprint or (size is not None and len(data) != size) or len(data) > _MAX_BYTES:
             self.rejections.add(channel, "decode")
             return False
         return True
@@ -406,12 +504,12 @@ class Inbox:
             self.rejections.add(channel, "decode")
             return None
         try:
-            msg = cls.decode(data)
+            msg = decode(channel, data)
         except DECODE_ERRORS:
             self.rejections.add(channel, "decode")
             return None
         reason = check_message(channel, msg)
-        if reason is None and channel in (CHANNEL_POSITION, CHANNEL_IMU):
+        if reason is None and channel in (CHANNEL_POSITION, CHANNEL_IMU, CHANNEL_ROBOT):
             if msg.utime > monotonic_utime() + self.future_tolerance_us:
                 reason = "future"
         if reason is None and self.verifier is not None and hasattr(msg, "signature"):
@@ -422,10 +520,16 @@ class Inbox:
         return msg
 
 
+_MAX_BYTES = 1 << 20
+"""Bytes: a message longer than this is refused at the first look (``decode``; the largest is a robot state
+with a :data:`MAX_PLAN`-stage plan, about 32 kB, or a controller configuration)."""
+
+
 def _shape(cls: Any) -> tuple[bytes, int | None]:
-    """Fingerprint and encoded size of a message type (None: variable size)."""
+    """Fingerprint and encoded size of a message type (None: variable size, a string or a variable array)."""
     fp = cls._get_packed_fingerprint()
-    if "string" in cls.__typenames__:
+    variable = any(isinstance(d, str) for dims in cls.__dimensions__ if dims for d in dims)
+    if "string" in cls.__typenames__ or variable:
         return fp, None
     m = cls()
     if hasattr(m, "signature"):

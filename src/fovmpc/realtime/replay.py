@@ -1,7 +1,8 @@
 """``fovmpc replay LOG --out DIR``: re-run the controller on a recorded log, off-line, as fast as possible.
 
 The controller node's telemetry names each tick's inputs (:mod:`fovmpc.realtime.controller_node`): the
-tick time, the ``utime`` of the fix and of the IMU sample it handed to ``Controller.step`` (0: none), and
+tick time, the ``utime`` of the fix, of the IMU sample and of the ground robot's reading it handed to
+``Controller.step`` (0: none), and
 the arguments of a ``Controller.reset``. The replay rebuilds the controller from the logged
 ``FOVMPC_CONFIG`` (or ``--config``), feeds it exactly those inputs — the same messages, decoded the same way,
 at the same ticks — and compares its commands with the recorded ones. With the same code and configuration
@@ -45,7 +46,7 @@ class ReplayResult:
         Largest of the four command fields (0 when nothing was compared).
     safe_mode_mismatches : int
         Ticks whose safe-mode flag differs.
-    missing_fixes, missing_imu : int
+    missing_fixes, missing_imu, missing_robot : int
         Inputs named by the telemetry but absent from the log (replayed as None).
     missing_commands : int
         Ticks without a recorded command.
@@ -63,9 +64,11 @@ class ReplayResult:
     missing_imu: int
     missing_commands: int
     replay_time_s: float
+    missing_robot: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("ticks", "compared", "safe_mode_mismatches", "missing_fixes", "missing_imu", "missing_commands"):
+        for name in ("ticks", "compared", "safe_mode_mismatches", "missing_fixes", "missing_imu", "missing_commands",
+                     "missing_robot"):
             if getattr(self, name) < 0:
                 raise ValueError(f"ReplayResult.{name} must be ≥ 0, got {getattr(self, name)!r}")
         if self.compared > self.ticks:
@@ -115,7 +118,7 @@ def replay(rec: Recording, session: int | None = None, config_text: str | None =
 
     ctl = Controller(config)
     worst = dict.fromkeys((*_FIELDS, "u"), 0.0)
-    compared = safe_mismatch = miss_fix = miss_imu = miss_cmd = 0
+    compared = safe_mismatch = miss_fix = miss_imu = miss_cmd = miss_robot = 0
     start = time.perf_counter()
     for t in ticks:
         if t.reset:
@@ -129,7 +132,12 @@ def replay(rec: Recording, session: int | None = None, config_text: str | None =
             m2 = rec.imus.get(t.imu_utime)
             miss_imu += int(m2 is None)
             imu = None if m2 is None else msgs.imu_from_lcm(m2)
-        out = ctl.step(msgs.utime_to_s(t.tick_utime), fix, imu)
+        robot = None
+        if t.robot_utime:
+            m3 = rec.robots.get(t.robot_utime)
+            miss_robot += int(m3 is None)
+            robot = None if m3 is None else msgs.robot_from_lcm(m3)
+        out = ctl.step(msgs.utime_to_s(t.tick_utime), fix, imu, robot)
         for i in range(3):
             worst["u"] = max(worst["u"], _diff(float(out.u[i]), float(t.u[i])))
         cmd = commands.get(t.tick)
@@ -153,4 +161,5 @@ def replay(rec: Recording, session: int | None = None, config_text: str | None =
         missing_imu=miss_imu,
         missing_commands=miss_cmd,
         replay_time_s=elapsed,
+        missing_robot=miss_robot,
     )

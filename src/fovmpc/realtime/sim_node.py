@@ -17,7 +17,14 @@ Step ``k`` is released at ``t0 + k·T`` on the monotonic clock (absolute deadlin
    refused and counted). When no command was accepted for ``FailsafeConfig.timeout_s`` the simulated
    bridge brakes to a hover on its own, and descends after ``descend_after_s``
    (:mod:`fovmpc.vehicle.failsafe`). The true state is published on ``FOVMPC_TRUTH``;
-3. the plant is advanced to ``(k + 1)·T`` with the latched command (zero-order hold).
+3. the plant is advanced to ``(k + 1)·T`` with the latched command (zero-order hold), and the driving ground
+   robot with it.
+
+With a ``[robot]`` the robot drives beside the plant, as offline: its reading (odometry, and its plan when the
+controller predicts with ``plan``) is published on ``FOVMPC_ROBOT`` with the step's measurements, stamped with
+its time, every ``realtime.robot_rate_hz`` (default every step); camera-frame fixes go out with
+``camera_frame`` set; the truth carries the robot's pose and ``inside_fov`` is judged in the moving camera
+frame.
 
 After an overrun the releases already past are skipped and the plant catches up with the held command, so
 simulated time stays equal to wall time since ``t0``.
@@ -146,6 +153,8 @@ class SimNode:
         warm.plant.step(AttitudeCommand(0.0, 0.0, 0.0, GRAVITY), self.period_ns * 1e-9)  # imports, caches
         world = build_sim_world(sc)
         plant = world.plant
+        robot = world.robot
+        robot_every = sc.realtime.robot_every
         with_cov = sc.realtime.fix_covariance and sc.noise.position_std > 0.0
         gc.collect()
         gc.freeze()
@@ -170,6 +179,7 @@ class SimNode:
             if lag > 1e-9:  # releases were skipped: catch up with the held command
                 world.begin_step(t_sim - lag, lag)
                 plant.step(held, lag)
+                world.end_step(lag)
             # 1. the step's pushes, then the measurements, at once
             state = world.begin_step(t_sim, dt)
             utime = t0_us + rel.tick * (period // 1000)
@@ -180,13 +190,17 @@ class SimNode:
             if fix is not None:
                 m = msgs.fix_to_lcm(fix)
                 m.utime = t0_us + msgs.s_to_utime(fix.time)
-                if not with_cov:
+                if not with_cov and not m.camera_frame:  # a camera's fixes keep their range-dependent covariance
                     m.has_covariance = False
                     m.covariance = [0.0] * 9
                 lc.publish(msgs.CHANNEL_POSITION, self._encode(msgs.CHANNEL_POSITION, m))
             im = msgs.imu_to_lcm(reading)
             im.utime = utime
             lc.publish(msgs.CHANNEL_IMU, self._encode(msgs.CHANNEL_IMU, im))
+            if robot is not None and rel.tick % robot_every == 0:
+                rm = msgs.robot_to_lcm(robot.reading())
+                rm.utime = t0_us + rm.utime
+                lc.publish(msgs.CHANNEL_ROBOT, self._encode(msgs.CHANNEL_ROBOT, rm))
             # 2. latch the newest acceptable command (else the failsafe's), publish the truth
             latest = self._take()
             if latest is not None and latest.utime != held_utime:
@@ -198,7 +212,8 @@ class SimNode:
                 if fs_state != FailsafeState.FRESH:
                     held = self.failsafe.command(fs_state, state.velocity, float(euler_zyx(state.rotation)[2]))
                     failsafe_steps += 1
-            inside = bool(self.fov.contains(state.position))
+            seen = state.position if robot is None else robot.camera_frame(state.position)
+            inside = bool(self.fov.contains(seen))
             violations += int(not inside)
             tr = sim_truth_t()
             tr.utime = utime
@@ -214,11 +229,19 @@ class SimNode:
             tr.plant_step_us = plant_us
             tr.commands_rejected = self.inbox.rejections.total()
             tr.failsafe = int(fs_state)
+            if robot is not None:
+                rs = robot.state()
+                tr.has_robot = True
+                tr.camera_position = [float(v) for v in robot.camera_position()]
+                tr.camera_heading = float(rs.heading)
+                tr.robot_position = [float(v) for v in rs.position]
+                tr.reference_position = [float(v) for v in robot.reference_position()]
             lc.publish(msgs.CHANNEL_TRUTH, tr.encode())
             # 3. advance to the next release
             t_plant = time.perf_counter_ns()
             plant.step(held, dt)
             plant_us = (time.perf_counter_ns() - t_plant) // 1000
+            world.end_step(dt)
             steps += 1
             ticker.complete()
         return SimNodeStats(

@@ -198,9 +198,6 @@ def build_world(spec: WorldSpec, controller: ControllerConfig, seed: int, realti
     p0, v0 = initial_state(spec, controller, seed)
     robot = None
     if spec.robot is not None:
-        if realtime:
-            raise ValueError("robot: the real-time nodes do not simulate a driving ground robot yet; "
-                             "run it offline (fovmpc run)")
         robot = RobotWorld(spec.robot, cfg.fov, cfg.reference, cfg.horizon, cfg.dt,
                            controller.prediction.predictor == "plan", seeds.robot_path, seeds.robot_odometry,
                            seeds.robot_camera)

@@ -211,6 +211,9 @@ class RealtimeSpec:
     camera_fov : bool
         Fixes only while the vehicle is strictly inside the controller's field of view (a camera instead of
         motion capture).
+    robot_rate_hz : float, optional
+        Hz, how often the node publishes the driving ground robot's reading (``[robot]``) on ``FOVMPC_ROBOT``;
+        ``rate_hz`` divided by it must be a whole number of steps. None: every step, as offline.
     """
 
     rate_hz: float = 100.0
@@ -219,6 +222,7 @@ class RealtimeSpec:
     initial_yaw: float = 0.0
     fix_covariance: bool = True
     camera_fov: bool = False
+    robot_rate_hz: float | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -230,6 +234,18 @@ class RealtimeSpec:
         s(self, "initial_yaw", finite_scalar("realtime.initial_yaw", self.initial_yaw))
         s(self, "fix_covariance", boolean("realtime.fix_covariance", self.fix_covariance))
         s(self, "camera_fov", boolean("realtime.camera_fov", self.camera_fov))
+        if self.robot_rate_hz is not None:
+            r = positive("realtime.robot_rate_hz", self.robot_rate_hz)
+            every = self.rate_hz / r
+            if every < 1.0 - 1e-9 or abs(every - round(every)) > 1e-9:
+                raise ValueError(f"realtime.robot_rate_hz must divide rate_hz = {self.rate_hz:g} Hz into whole steps, "
+                                 f"got {self.robot_rate_hz!r}")
+            s(self, "robot_rate_hz", r)
+
+    @property
+    def robot_every(self) -> int:
+        """Steps between two published robot readings (1: every step)."""
+        return 1 if self.robot_rate_hz is None else int(round(self.rate_hz / self.robot_rate_hz))
 
     @property
     def period_s(self) -> float:

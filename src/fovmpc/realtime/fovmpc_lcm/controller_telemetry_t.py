@@ -12,16 +12,17 @@ class controller_telemetry_t(object):
     One controller tick, channel FOVMPC_TELEMETRY, published right after the tick's command.
     
     The tick's inputs are recoverable from a log: the controller called
-    Controller.step(tick_utime * 1e-6, fix, imu) where fix is the FOVMPC_POSITION message whose utime is
-    fix_utime (None if fix_utime == 0) and imu the FOVMPC_IMU message whose utime is imu_utime (None if 0);
+    Controller.step(tick_utime * 1e-6, fix, imu, robot) where fix is the FOVMPC_POSITION message whose utime is
+    fix_utime (None if fix_utime == 0), imu the FOVMPC_IMU message whose utime is imu_utime (None if 0) and
+    robot the FOVMPC_ROBOT message whose utime is robot_utime (None if 0);
     if reset is true, Controller.reset(reset_position, reset_velocity) came first.
     """
 
-    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses", "rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced"]
+    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "robot_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses", "rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced", "robot_regime", "robot_age", "robot_received", "robot_rejected_decode", "robot_rejected_nonfinite", "robot_rejected_range", "robot_rejected_future", "robot_rejected_signature", "robot_refused_nonfinite", "robot_refused_time", "robot_refused_jump", "robot_refused_plan"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "double", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "double", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int8_t", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -57,6 +58,12 @@ class controller_telemetry_t(object):
         self.imu_utime = 0
         """
         us, the IMU sample handed to step() this tick, 0: none
+        LCM Type: int64_t
+        """
+
+        self.robot_utime = 0
+        """
+        us, the ground robot's reading handed to step() this tick, 0: none
         LCM Type: int64_t
         """
 
@@ -200,6 +207,55 @@ class controller_telemetry_t(object):
         LCM Type: int64_t
         """
 
+        self.robot_regime = 0
+        """
+        --- the driving ground robot (FOVMPC_ROBOT)
+        fovmpc.estimation.moving_reference.RobotRegime of this tick: 0 none (no robot reading accepted yet:
+        the fixed reference), 1 live (readings arrive: the configured predictor), 2 odometry (readings stopped:
+        the odometry prediction from the last one), 3 stale (none for longer than the timeout: braking)
+        LCM Type: int8_t
+        """
+
+        self.robot_age = 0.0
+        """
+        s since the last accepted robot reading at this tick (NaN: none yet)
+        LCM Type: double
+        """
+
+        self.robot_received = 0
+        """
+        robot messages that arrived, since the node started
+        LCM Type: int64_t
+        """
+
+        self.robot_rejected_decode = 0
+        """
+        robot messages refused on arrival, by reason: undecodable or wrong type, a NaN or infinite field, a
+        value out of range (plan length included), stamped in the future, unsigned/mis-signed/replayed
+        LCM Type: int64_t
+        """
+
+        self.robot_rejected_nonfinite = 0
+        """ LCM Type: int64_t """
+        self.robot_rejected_range = 0
+        """ LCM Type: int64_t """
+        self.robot_rejected_future = 0
+        """ LCM Type: int64_t """
+        self.robot_rejected_signature = 0
+        """ LCM Type: int64_t """
+        self.robot_refused_nonfinite = 0
+        """
+        robot readings the controller refused (MovingReference.rejected_by): non-finite, time stamp going back
+        or ahead, heading or position jump; and plans dropped (wrong length or shape; the reading is kept)
+        LCM Type: int64_t
+        """
+
+        self.robot_refused_time = 0
+        """ LCM Type: int64_t """
+        self.robot_refused_jump = 0
+        """ LCM Type: int64_t """
+        self.robot_refused_plan = 0
+        """ LCM Type: int64_t """
 
     def encode(self):
         buf = BytesIO()
@@ -208,7 +264,7 @@ class controller_telemetry_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qqqqqqqb", self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime, self.fix_receive_utime, self.reset))
+        buf.write(struct.pack(">qqqqqqqqb", self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime, self.robot_utime, self.fix_receive_utime, self.reset))
         buf.write(struct.pack('>3d', *self.reset_position[:3]))
         buf.write(struct.pack('>3d', *self.reset_velocity[:3]))
         buf.write(struct.pack(">biiiidbbd", self.solver_status, self.iterations, self.solve_time_us, self.step_time_us, self.release_delay_us, self.barrier, self.fallback, self.safe_mode, self.fix_age))
@@ -216,7 +272,7 @@ class controller_telemetry_t(object):
         buf.write(struct.pack('>3d', *self.position_estimate[:3]))
         buf.write(struct.pack('>3d', *self.velocity_estimate[:3]))
         buf.write(struct.pack('>9d', *self.disturbance[:9]))
-        buf.write(struct.pack(">qqqqqqq", self.deadline_misses, self.rejected_fix, self.rejected_imu, self.gated_fix, self.gated_imu, self.reacquisitions, self.coalesced))
+        buf.write(struct.pack(">qqqqqqqbdqqqqqqqqqq", self.deadline_misses, self.rejected_fix, self.rejected_imu, self.gated_fix, self.gated_imu, self.reacquisitions, self.coalesced, self.robot_regime, self.robot_age, self.robot_received, self.robot_rejected_decode, self.robot_rejected_nonfinite, self.robot_rejected_range, self.robot_rejected_future, self.robot_rejected_signature, self.robot_refused_nonfinite, self.robot_refused_time, self.robot_refused_jump, self.robot_refused_plan))
 
     @staticmethod
     def decode(data: bytes):
@@ -231,7 +287,7 @@ class controller_telemetry_t(object):
     @staticmethod
     def _decode_one(buf):
         self = controller_telemetry_t()
-        self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime, self.fix_receive_utime = struct.unpack(">qqqqqqq", buf.read(56))
+        self.utime, self.session, self.tick, self.tick_utime, self.fix_utime, self.imu_utime, self.robot_utime, self.fix_receive_utime = struct.unpack(">qqqqqqqq", buf.read(64))
         self.reset = bool(struct.unpack('b', buf.read(1))[0])
         self.reset_position = struct.unpack('>3d', buf.read(24))
         self.reset_velocity = struct.unpack('>3d', buf.read(24))
@@ -243,13 +299,13 @@ class controller_telemetry_t(object):
         self.position_estimate = struct.unpack('>3d', buf.read(24))
         self.velocity_estimate = struct.unpack('>3d', buf.read(24))
         self.disturbance = struct.unpack('>9d', buf.read(72))
-        self.deadline_misses, self.rejected_fix, self.rejected_imu, self.gated_fix, self.gated_imu, self.reacquisitions, self.coalesced = struct.unpack(">qqqqqqq", buf.read(56))
+        self.deadline_misses, self.rejected_fix, self.rejected_imu, self.gated_fix, self.gated_imu, self.reacquisitions, self.coalesced, self.robot_regime, self.robot_age, self.robot_received, self.robot_rejected_decode, self.robot_rejected_nonfinite, self.robot_rejected_range, self.robot_rejected_future, self.robot_rejected_signature, self.robot_refused_nonfinite, self.robot_refused_time, self.robot_refused_jump, self.robot_refused_plan = struct.unpack(">qqqqqqqbdqqqqqqqqqq", buf.read(145))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_telemetry_t in parents: return 0
-        tmphash = (0x94f4a882208ffd70) & 0xffffffffffffffff
+        tmphash = (0x167ccbf16b3a0b53) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -16,11 +16,11 @@ class position_fix_t(object):
     (CLOCK_MONOTONIC), which every process on one host shares. Zero means "none".
     """
 
-    __slots__ = ["utime", "position", "has_covariance", "covariance", "sender", "sequence", "sign_time", "signature"]
+    __slots__ = ["utime", "position", "camera_frame", "has_covariance", "covariance", "sender", "sequence", "sign_time", "signature"]
 
-    __typenames__ = ["int64_t", "double", "boolean", "double", "int32_t", "int64_t", "int64_t", "byte"]
+    __typenames__ = ["int64_t", "double", "boolean", "boolean", "double", "int32_t", "int64_t", "int64_t", "byte"]
 
-    __dimensions__ = [None, [3], None, [9], None, None, None, [6]]
+    __dimensions__ = [None, [3], None, None, [9], None, None, None, [6]]
 
     def __init__(self):
         self.utime = 0
@@ -31,8 +31,15 @@ class position_fix_t(object):
 
         self.position = [ 0.0 for dim0 in range(3) ]
         """
-        m, camera frame (origin on the ground robot's camera, z up)
+        m, in the world frame, or in the ground robot's camera frame when camera_frame (a driving robot's camera
+        measures c = R_z(theta)^T (p - p_c) itself; with a robot standing at the origin both are the same)
         LCM Type: double[3]
+        """
+
+        self.camera_frame = False
+        """
+        the position (and covariance) is in the camera frame of the driving ground robot
+        LCM Type: boolean
         """
 
         self.has_covariance = False
@@ -72,7 +79,7 @@ class position_fix_t(object):
     def _encode_one(self, buf):
         buf.write(struct.pack(">q", self.utime))
         buf.write(struct.pack('>3d', *self.position[:3]))
-        buf.write(struct.pack(">b", self.has_covariance))
+        buf.write(struct.pack(">bb", self.camera_frame, self.has_covariance))
         buf.write(struct.pack('>9d', *self.covariance[:9]))
         buf.write(struct.pack(">iqq", self.sender, self.sequence, self.sign_time))
         buf.write(bytearray(self.signature[:6]))
@@ -92,6 +99,7 @@ class position_fix_t(object):
         self = position_fix_t()
         self.utime = struct.unpack(">q", buf.read(8))[0]
         self.position = struct.unpack('>3d', buf.read(24))
+        self.camera_frame = bool(struct.unpack('b', buf.read(1))[0])
         self.has_covariance = bool(struct.unpack('b', buf.read(1))[0])
         self.covariance = struct.unpack('>9d', buf.read(72))
         self.sender, self.sequence, self.sign_time = struct.unpack(">iqq", buf.read(20))
@@ -101,7 +109,7 @@ class position_fix_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if position_fix_t in parents: return 0
-        tmphash = (0xec2934a597764166) & 0xffffffffffffffff
+        tmphash = (0xa4f70aa488051f3a) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

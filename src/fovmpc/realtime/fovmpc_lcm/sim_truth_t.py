@@ -13,11 +13,11 @@ class sim_truth_t(object):
     channel FOVMPC_TRUTH, one per simulator step.
     """
 
-    __slots__ = ["utime", "sim_time", "step", "position", "velocity", "attitude", "command_utime", "inside_fov", "deadline_misses", "release_delay_us", "plant_step_us", "commands_rejected", "failsafe"]
+    __slots__ = ["utime", "sim_time", "step", "position", "velocity", "attitude", "command_utime", "inside_fov", "has_robot", "camera_position", "camera_heading", "robot_position", "reference_position", "deadline_misses", "release_delay_us", "plant_step_us", "commands_rejected", "failsafe"]
 
-    __typenames__ = ["int64_t", "double", "int64_t", "double", "double", "double", "int64_t", "boolean", "int64_t", "int32_t", "int32_t", "int64_t", "int8_t"]
+    __typenames__ = ["int64_t", "double", "int64_t", "double", "double", "double", "int64_t", "boolean", "boolean", "double", "double", "double", "double", "int64_t", "int32_t", "int32_t", "int64_t", "int8_t"]
 
-    __dimensions__ = [None, None, None, [3], [3], [3], None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, [3], [3], [3], None, None, None, [3], None, [3], [3], None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -40,7 +40,7 @@ class sim_truth_t(object):
 
         self.position = [ 0.0 for dim0 in range(3) ]
         """
-        m, camera frame
+        m, world frame (the camera frame when no ground robot drives)
         LCM Type: double[3]
         """
 
@@ -64,8 +64,38 @@ class sim_truth_t(object):
 
         self.inside_fov = False
         """
-        position strictly inside the simulator's field of view
+        position strictly inside the simulator's field of view (in the moving camera frame with a robot)
         LCM Type: boolean
+        """
+
+        self.has_robot = False
+        """
+        a ground robot drives (the scenario's [robot]); the rest of this block is zero otherwise
+        LCM Type: boolean
+        """
+
+        self.camera_position = [ 0.0 for dim0 in range(3) ]
+        """
+        m, the camera's origin p_c in the world
+        LCM Type: double[3]
+        """
+
+        self.camera_heading = 0.0
+        """
+        rad, the camera's heading theta
+        LCM Type: double
+        """
+
+        self.robot_position = [ 0.0 for dim0 in range(3) ]
+        """
+        m, the robot's ground point
+        LCM Type: double[3]
+        """
+
+        self.reference_position = [ 0.0 for dim0 in range(3) ]
+        """
+        m, the true moving reference p_ref = p_c + R_z(theta) c_ref
+        LCM Type: double[3]
         """
 
         self.deadline_misses = 0
@@ -111,7 +141,12 @@ class sim_truth_t(object):
         buf.write(struct.pack('>3d', *self.position[:3]))
         buf.write(struct.pack('>3d', *self.velocity[:3]))
         buf.write(struct.pack('>3d', *self.attitude[:3]))
-        buf.write(struct.pack(">qbqiiqb", self.command_utime, self.inside_fov, self.deadline_misses, self.release_delay_us, self.plant_step_us, self.commands_rejected, self.failsafe))
+        buf.write(struct.pack(">qbb", self.command_utime, self.inside_fov, self.has_robot))
+        buf.write(struct.pack('>3d', *self.camera_position[:3]))
+        buf.write(struct.pack(">d", self.camera_heading))
+        buf.write(struct.pack('>3d', *self.robot_position[:3]))
+        buf.write(struct.pack('>3d', *self.reference_position[:3]))
+        buf.write(struct.pack(">qiiqb", self.deadline_misses, self.release_delay_us, self.plant_step_us, self.commands_rejected, self.failsafe))
 
     @staticmethod
     def decode(data: bytes):
@@ -132,13 +167,18 @@ class sim_truth_t(object):
         self.attitude = struct.unpack('>3d', buf.read(24))
         self.command_utime = struct.unpack(">q", buf.read(8))[0]
         self.inside_fov = bool(struct.unpack('b', buf.read(1))[0])
+        self.has_robot = bool(struct.unpack('b', buf.read(1))[0])
+        self.camera_position = struct.unpack('>3d', buf.read(24))
+        self.camera_heading = struct.unpack(">d", buf.read(8))[0]
+        self.robot_position = struct.unpack('>3d', buf.read(24))
+        self.reference_position = struct.unpack('>3d', buf.read(24))
         self.deadline_misses, self.release_delay_us, self.plant_step_us, self.commands_rejected, self.failsafe = struct.unpack(">qiiqb", buf.read(25))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if sim_truth_t in parents: return 0
-        tmphash = (0x98ce3bce737105b4) & 0xffffffffffffffff
+        tmphash = (0xc4d3b1972add3440) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
