@@ -182,3 +182,41 @@ def test_whatever_arrives_the_reference_stays_finite(steps: list[tuple[float, fl
             pred = m.prediction(max(t, 0.0) + 0.01)
             assert np.all(np.isfinite(p)) and np.all(np.isfinite(vel)) and math.isfinite(h)
             assert np.all(np.isfinite(pred.headings)) and np.all(np.isfinite(pred.accelerations))
+
+
+def test_when_readings_stop_the_plan_gives_way_to_odometry_then_the_reference_goes_stale() -> None:
+    """Readings stop: ``live_s`` later the plan (made for the last reading's time) is no longer used — the
+    prediction is the odometry one from the last reading — and ``timeout_s`` later the robot is stale."""
+    from fovmpc.estimation.moving_reference import RobotRegime
+
+    robot = circling()
+    m = mref("plan", live_s=0.1, timeout_s=0.5)
+    t0 = robot.state().time
+    assert m.regime(t0) is RobotRegime.NONE
+    assert m.update(reading_of(robot, plan=True), t0)
+    odo = mref("odometry")
+    odo.update(reading_of(robot), t0)
+    for age, regime, used in ((0.0, RobotRegime.LIVE, "plan"), (0.09, RobotRegime.LIVE, "plan"),
+                              (0.11, RobotRegime.ODOMETRY, "odometry"), (0.49, RobotRegime.ODOMETRY, "odometry"),
+                              (0.51, RobotRegime.STALE, "odometry")):
+        assert m.regime(t0 + age) is regime, age
+        pred = m.prediction(t0 + age)
+        assert m.predictor_used == used, age
+        if used == "odometry":
+            ref = odo.prediction(t0 + age)
+            np.testing.assert_array_equal(pred.headings, ref.headings)
+            np.testing.assert_array_equal(pred.accelerations, ref.accelerations)
+    for _ in range(60):
+        robot.step(0.01)
+    t1 = robot.state().time
+    assert m.update(reading_of(robot, plan=True), t1)  # after the timeout a reading is taken as it is
+    assert m.regime(t1) is RobotRegime.LIVE
+    m.prediction(t1)
+    assert m.predictor_used == "plan"
+
+
+def test_live_s_is_at_most_the_timeout() -> None:
+    with pytest.raises(ValueError, match="prediction.live_s must be ≤ prediction.timeout_s"):
+        PredictionConfig(live_s=0.6, timeout_s=0.5)
+    with pytest.raises(ValueError, match="prediction.live_s"):
+        PredictionConfig(live_s=-1.0)

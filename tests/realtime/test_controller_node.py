@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
 from fovmpc.controller import ControllerConfig
 from fovmpc.realtime import messages as m
 from fovmpc.realtime.controller_node import ControllerNode
 from fovmpc.realtime.signing import Signer, new_key
-from fovmpc.sensors.base import PositionFix
+from fovmpc.realtime.transport import Bus
+from fovmpc.sensors.base import ImuReading, PositionFix, RobotReading
 
 
 def _fix(x: float) -> m.position_fix_t:
@@ -42,3 +47,127 @@ def test_a_flood_costs_at_most_four_checks_per_tick() -> None:
     got, _ = node._take(node._fix_raw, m.CHANNEL_POSITION)
     assert got is not None and got.position[0] == 0.001 * 19_999  # the newest
     assert node._superseded == 20_000 - 1 and not node._fix_raw
+
+
+# ------------------------------------------------------------------------------------ the driving ground robot
+
+class _FeedingBus(Bus):
+    """A ``memq://`` bus shared by the node and this test: each time the node pumps it, the next due step of
+    the feed is published on it (one step per call, in the node's own thread: no second thread on LCM)."""
+
+    def __init__(self, feed: Any) -> None:
+        super().__init__("memq://")
+        self.feed = feed
+
+    def pump(self, timeout_s: float) -> int:
+        for channel, data in self.feed():
+            self.publish(channel, data)
+        return super().pump(min(timeout_s, 0.002))
+
+
+class _RobotFeed:
+    """Fixes, IMU samples and robot readings at 100 Hz, the robot driving straight along x at 1 m/s and the
+    quadrotor on its moving reference; the readings carry a plan and stop at ``stop_s``. Four bad readings
+    stand alone (no good reading two steps around them, so none is coalesced away): a NaN pose, a heading
+    jump, a plan of the wrong length, a time stamp going back."""
+
+    PERIOD_US = 10_000
+    BAD = {40: "nan", 50: "jump", 60: "short-plan", 70: "time-back"}
+
+    def __init__(self, horizon: int, stop_s: float, key: bytes) -> None:
+        self.horizon = horizon
+        self.stop_k = int(stop_s * 100)
+        self.k = 0
+        self.t0: int | None = None
+        self.robot_sent = 0
+        self.last_good_utime = 0
+        self.signer = Signer(key, 21)
+
+    def _reading(self, utime: int, heading: float = 0.0, n_plan: int | None = None) -> bytes:
+        n = self.horizon if n_plan is None else n_plan
+        x = (utime - self.t0) * 1e-6  # 1 m/s along x since t0
+        msg = m.robot_to_lcm(RobotReading(m.utime_to_s(utime), np.array([x, 0.0, 0.0]), heading, 1.0, 0.0,
+                                          plan_headings=np.zeros(n), plan_accelerations=np.zeros((n, 3))))
+        return self.signer.sign(m.CHANNEL_ROBOT, msg)
+
+    def __call__(self) -> list[tuple[str, bytes]]:
+        now = m.monotonic_utime()
+        if self.t0 is None:
+            self.t0 = now
+        if now < self.t0 + self.k * self.PERIOD_US:
+            return []
+        k, self.k = self.k, self.k + 1
+        x = (now - self.t0) * 1e-6
+        fix = m.fix_to_lcm(PositionFix(m.utime_to_s(now), np.array([x, 0.0, 17.0])))
+        imu = m.imu_to_lcm(ImuReading(m.utime_to_s(now), np.array([0.0, 0.0, 9.81]), np.zeros(3), np.zeros(3)))
+        out = [(m.CHANNEL_POSITION, self.signer.sign(m.CHANNEL_POSITION, fix)),
+               (m.CHANNEL_IMU, self.signer.sign(m.CHANNEL_IMU, imu))]
+        if k >= self.stop_k or any(0 < abs(k - b) <= 2 for b in self.BAD):
+            return out
+        bad = self.BAD.get(k)
+        if bad == "nan":
+            msg = m.robot_state_t.decode(self._reading(now))
+            msg.x = math.nan
+            data = self.signer.sign(m.CHANNEL_ROBOT, msg)
+        elif bad == "jump":
+            data = self._reading(now, heading=1.0)
+        elif bad == "short-plan":
+            data = self._reading(now, n_plan=self.horizon // 2)
+        elif bad == "time-back":
+            data = self._reading(self.last_good_utime - 200_000)
+        else:
+            data = self._reading(now)
+            self.last_good_utime = now
+        self.robot_sent += 1
+        return [*out, (m.CHANNEL_ROBOT, data)]
+
+
+def test_node_fed_robot_readings_then_starved_of_them(tmp_path: Path) -> None:
+    """Live prediction while readings arrive, odometry from the last one once they stop, then stale (braking);
+    bad readings counted by reason; never a NaN command; the recorded log replays the robot inputs exactly."""
+    from fovmpc.estimation.moving_reference import RobotRegime
+    from fovmpc.realtime.logs import LogRecorder, read_log
+    from fovmpc.realtime.replay import replay
+
+    from fovmpc.realtime.settings import controller_config_from_text
+
+    key = new_key()
+    text = '[controller.prediction]\npredictor = "plan"\nlive_s = 0.1\ntimeout_s = 0.5\n'
+    cfg = controller_config_from_text(text)
+    node = ControllerNode("memq://", cfg, config_text=text, key=key)
+    feed = _RobotFeed(cfg.mpc.horizon, stop_s=1.0, key=key)
+    bus = _FeedingBus(feed)
+    telemetry: list[Any] = []
+    commands: list[Any] = []
+    bus.subscribe(m.CHANNEL_TELEMETRY, lambda ch, data: telemetry.append(m.decode(ch, data)))
+    bus.subscribe(m.CHANNEL_COMMAND, lambda ch, data: commands.append(m.decode(ch, data)))
+    recorder = LogRecorder(tmp_path / "robot.lcmlog")
+    bus.subscribe(".*", recorder)
+    stats = node.run(lambda: False, duration_s=1.8, bus=bus)
+    recorder.close()
+
+    assert stats.ticks == len(telemetry) > 100
+    assert all(math.isfinite(v) for c in commands for v in (c.roll, c.pitch, c.yaw_rate, c.thrust))
+    regimes = [RobotRegime(t.robot_regime) for t in telemetry]
+    seen = [r for i, r in enumerate(regimes) if i == 0 or r != regimes[i - 1]]
+    assert seen[-3:] == [RobotRegime.LIVE, RobotRegime.ODOMETRY, RobotRegime.STALE], seen
+    assert regimes.count(RobotRegime.LIVE) > 50
+    for t, r in zip(telemetry, regimes):  # the regime is the age of the last accepted reading at the tick
+        if r is RobotRegime.LIVE:
+            assert t.robot_age <= 0.1 and not t.safe_mode
+        elif r is RobotRegime.ODOMETRY:
+            assert 0.1 < t.robot_age <= 0.5 and not t.safe_mode
+        elif r is RobotRegime.STALE:
+            assert t.robot_age > 0.5 and t.safe_mode  # braking
+    last = telemetry[-1]
+    assert last.robot_received == feed.robot_sent == stats.robot_received
+    assert (last.robot_rejected_nonfinite, last.robot_refused_jump, last.robot_refused_plan,
+            last.robot_refused_time) == (1, 1, 1, 1)
+    assert last.robot_rejected_decode == last.robot_rejected_signature == last.robot_refused_nonfinite == 0
+    assert stats.robot_refused == 4 and stats.robot_stale_ticks == regimes.count(RobotRegime.STALE)
+
+    rec = read_log(tmp_path / "robot.lcmlog")
+    assert len(rec.robots) == feed.robot_sent
+    result = replay(rec)
+    assert result.missing_robot == 0 and result.compared == len(telemetry)
+    assert result.max_abs_diff_command == 0.0 and result.safe_mode_mismatches == 0

@@ -45,3 +45,26 @@ def test_sensor_faults_act_only_in_their_window() -> None:
                                   np.zeros(3))
     with pytest.raises(ValueError, match="SensorFault.kind"):
         SensorFault("melt-imu", 1.0)
+
+
+def test_robot_faults_act_only_in_their_window_and_parse() -> None:
+    from fovmpc.realtime import messages as m
+    from fovmpc.sensors.base import RobotReading
+    from fovmpc.sensors.faults import apply_robot_faults
+
+    plan = parse_faults("drop-robot@8:2,nan-robot@5:0.5,jump-robot@6,cut-plan@7:1=4,back-robot@10.5")
+    assert {f.kind for f in plan.sensor} == {"drop-robot", "nan-robot", "jump-robot", "cut-plan", "back-robot"}
+    assert not plan.bus and "cut-plan@7:1=4" in plan.sensor_spec
+    r = RobotReading(5.2, np.array([1.0, 2.0, 0.0]), 0.3, 1.0, 0.1, plan_headings=np.zeros(10),
+                     plan_accelerations=np.zeros((10, 3)))
+    f = plan.sensor
+    assert apply_robot_faults(r, 4.99, 0.01, f) is r
+    assert m.check_message(m.CHANNEL_ROBOT, m.robot_to_lcm(apply_robot_faults(r, 5.2, 0.01, f))) == "non-finite"
+    assert apply_robot_faults(r, 6.0, 0.01, f).heading == pytest.approx(1.3)
+    assert apply_robot_faults(r, 6.01, 0.01, f) is r  # one reading only
+    cut = apply_robot_faults(r, 7.5, 0.01, f)
+    assert cut.plan_headings.shape == (4,) and cut.plan_accelerations.shape == (4, 3)
+    assert apply_robot_faults(r, 10.5, 0.01, f).time == pytest.approx(5.2 - 0.3)
+    assert apply_robot_faults(r, 9.5, 0.01, f) is None
+    with pytest.raises(ValueError, match="cut-plan"):
+        SensorFault("cut-plan", 1.0, value=2.5)

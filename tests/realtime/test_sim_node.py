@@ -59,3 +59,64 @@ def test_realtime_table_is_validated(tmp_path) -> None:  # type: ignore[no-untyp
     p.write_text('[realtime]\nrate = 3\n')
     with pytest.raises(ScenarioError, match="realtime: unknown key"):
         load_scenario(p)
+
+
+def test_realtime_world_drives_the_robot_exactly_like_the_offline_one() -> None:
+    """A ``[robot]`` scenario: the node's world gives the same robot readings (plan included) and the same
+    camera-frame fixes as offline."""
+    sc = load_scenario(SCENARIO_DIR / "robot_figure8_camera.toml", {"duration": 1.0,
+                                                                    "realtime": {"physics_dt": 0.002}})
+    offline = build_world(sc.world, sc.controller, sc.seed)
+    online = build_sim_world(sc)
+    assert offline.robot is not None and online.robot is not None
+    dt, fixes = 0.01, 0
+    for k in range(40):
+        a, b = offline.begin_step(k * dt, dt), online.begin_step(k * dt, dt)
+        (fa, _), (fb, _) = offline.sense(a), online.sense(b)
+        ra, rb = offline.robot_reading(), online.robot_reading()
+        assert ra.time == rb.time and ra.heading == rb.heading
+        np.testing.assert_array_equal(ra.position, rb.position)
+        np.testing.assert_array_equal(ra.plan_accelerations, rb.plan_accelerations)
+        assert (fa is None) == (fb is None)
+        if fa is not None:
+            assert fa.frame == fb.frame == "camera"
+            np.testing.assert_array_equal(fa.position, fb.position)
+            fixes += 1
+        for w in (offline, online):
+            w.plant.step(HOVER, dt)
+            w.end_step(dt)
+    assert fixes > 5
+    assert online.robot.state().time == pytest.approx(0.4)
+
+
+def test_node_publishes_the_robot_at_its_rate_and_its_pose_in_the_truth() -> None:
+    from fovmpc.realtime import messages as m
+    from fovmpc.realtime.transport import Bus
+    from fovmpc.sensors.camera import camera_frame
+    from fovmpc.vehicle.ground_robot import rotation_z
+
+    sc = load_scenario(SCENARIO_DIR / "robot_figure8.toml", {"realtime": {"robot_rate_hz": 50.0}})
+    bus = Bus("memq://")
+    got: dict[str, list] = {m.CHANNEL_ROBOT: [], m.CHANNEL_TRUTH: [], m.CHANNEL_POSITION: []}
+    for ch in got:
+        bus.subscribe(ch, lambda channel, data: got[channel].append(m.decode(channel, data)))
+    stats = SimNode("memq://", sc).run(lambda: False, duration_s=0.5, bus=bus)
+    while bus.pump(0.0):  # what the node published after its last wait
+        pass
+    robots, truth = got[m.CHANNEL_ROBOT], got[m.CHANNEL_TRUTH]
+    assert stats.steps == len(truth) >= 2 and robots  # RotorPy may not keep pace here: releases are skipped
+    steps = {tr.utime for tr in truth}
+    for r in robots:
+        assert m.check_message(m.CHANNEL_ROBOT, r) is None
+        assert r.n_plan == sc.mpc.horizon  # the plan predictor: the robot publishes its plan
+        assert r.utime in steps  # stamped with the robot's time, the step's
+    gaps = np.diff([r.utime for r in robots])
+    assert (gaps >= 20_000).all()  # at most 50 Hz
+    assert not any(f.camera_frame for f in got[m.CHANNEL_POSITION])  # world-frame fixes in this scenario
+    for tr in truth:
+        assert tr.has_robot
+        R = rotation_z(tr.camera_heading)
+        np.testing.assert_allclose(tr.reference_position, np.array(tr.camera_position) + R @ sc.mpc.reference,
+                                   atol=1e-9)
+        seen = camera_frame(np.array(tr.position), np.array(tr.camera_position), tr.camera_heading)
+        assert tr.inside_fov == bool(sc.mpc.fov.contains(seen))

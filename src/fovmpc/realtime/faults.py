@@ -3,8 +3,8 @@
 ``SPEC`` is a comma-separated list of ``KIND@START[:DURATION][=VALUE]`` (s of simulated time, from the
 simulator's start), e.g. ``kill-sim@5,nan-fix@8:1,spoof-cmd@10:2,drop-fix@12:5,flood-fix@15:1``.
 
-Sensor faults (:data:`~fovmpc.sensors.faults.FIX_FAULTS`, :data:`~fovmpc.sensors.faults.IMU_FAULTS`) are the
-sensor itself misbehaving: the simulator node applies them to its readings and signs them as usual. Bus
+Sensor faults (:data:`~fovmpc.sensors.faults.FIX_FAULTS`, :data:`~fovmpc.sensors.faults.IMU_FAULTS`,
+:data:`~fovmpc.sensors.faults.ROBOT_FAULTS`) are the sensor (or the driving ground robot) itself misbehaving: the simulator node applies them to its readings and signs them as usual. Bus
 faults are a third party on the bus, without the key, run by ``fovmpc hil``:
 
 - ``kill-sim``: SIGKILL the simulator (a crashed vehicle bridge); with a duration it is restarted after it;
@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..sensors.faults import DEFAULT_VALUES, FIX_FAULTS, IMU_FAULTS, SensorFault
+from ..sensors.faults import DEFAULT_VALUES, FIX_FAULTS, IMU_FAULTS, ROBOT_FAULTS, SensorFault
 
 __all__ = ["BUS_FAULTS", "BusFault", "FaultPlan", "fault_label", "parse_faults"]
 
@@ -130,12 +130,12 @@ def parse_faults(spec: str, max_time_s: float = 3600.0) -> FaultPlan:
         for what, v in (("the start", start), ("the duration", duration)):
             if not 0.0 <= v <= max_time_s:
                 raise ValueError(f"--fault: {what} of {item!r} must be in [0, {max_time_s:g}] s, got {v:g}")
-        if kind in FIX_FAULTS or kind in IMU_FAULTS:
+        if kind in FIX_FAULTS or kind in IMU_FAULTS or kind in ROBOT_FAULTS:
             sensor.append(SensorFault(kind, start, duration, value))
         elif kind in BUS_FAULTS:
             bus.append(BusFault(kind, start, duration, value))
         else:
-            known = ", ".join(FIX_FAULTS + IMU_FAULTS + BUS_FAULTS)
+            known = ", ".join(FIX_FAULTS + IMU_FAULTS + ROBOT_FAULTS + BUS_FAULTS)
             raise ValueError(f"--fault: unknown kind {kind!r} in {item!r}; known: {known}")
     text = ",".join(w[0] for w in FaultPlan(tuple(sensor), tuple(bus)).windows())
     return FaultPlan(tuple(sensor), tuple(bus), text)

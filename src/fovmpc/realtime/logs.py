@@ -429,7 +429,10 @@ def fault_windows(rec: Recording, faults: list[tuple[str, int, int]], settle_s: 
         the simulator's refused commands over the window); ``min_fov_margin_m``, ``violation_steps``,
         ``safe_mode_ticks``, ``failsafe_steps`` in the window.
     """
+    from .controller_node import ROBOT_COUNTS
+
     fov = fov if fov is not None else MPCConfig().fov
+    robot_counts = ROBOT_COUNTS[1:] if rec.robots or any(t.robot_received for t in rec.telemetry) else ()
     out: list[dict[str, Any]] = []
     tele = sorted(rec.telemetry, key=lambda t: t.utime)
     truth = sorted(rec.truth, key=lambda t: t.utime)
@@ -440,14 +443,14 @@ def fault_windows(rec: Recording, faults: list[tuple[str, int, int]], settle_s: 
         refused: dict[str, int] = {}
         if tw:
             first = before[-1] if before and before[-1].session == tw[-1].session else None
-            for name in _TELEMETRY_COUNTS:
+            for name in _TELEMETRY_COUNTS + robot_counts:
                 refused[name] = int(getattr(tw[-1], name)) - (int(getattr(first, name)) if first is not None else 0)
         sw = [t for t in truth if start <= t.utime <= stop]
         sb = [t for t in truth if t.utime < start]
         if sw:
             base = sb[-1].commands_rejected if sb and sb[-1].step <= sw[0].step else 0
             refused["sim_commands"] = int(max(t.commands_rejected for t in sw)) - int(base)
-        pos = np.array([t.position for t in sw], dtype=float).reshape(-1, 3)
+        pos = _seen(sw, np.array([t.position for t in sw], dtype=float).reshape(-1, 3))
         margins = np.asarray(fov.margin(pos), dtype=float) if pos.size else np.zeros(0)
         out.append({
             "fault": label,

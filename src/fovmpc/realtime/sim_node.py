@@ -22,7 +22,7 @@ Step ``k`` is released at ``t0 + k·T`` on the monotonic clock (absolute deadlin
 
 With a ``[robot]`` the robot drives beside the plant, as offline: its reading (odometry, and its plan when the
 controller predicts with ``plan``) is published on ``FOVMPC_ROBOT`` with the step's measurements, stamped with
-its time, every ``realtime.robot_rate_hz`` (default every step); camera-frame fixes go out with
+its time, at ``realtime.robot_rate_hz`` (default every step; after skipped releases at the next step); camera-frame fixes go out with
 ``camera_frame`` set; the truth carries the robot's pose and ``inside_fov`` is judged in the moving camera
 frame.
 
@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 
 from ..runs.scenario import Scenario
-from ..sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults
+from ..sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults, apply_robot_faults
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
 from ..vehicle.failsafe import Failsafe, FailsafeConfig, FailsafeState
@@ -142,10 +142,11 @@ class SimNode:
     def _encode(self, channel: str, msg: object) -> bytes:
         return msg.encode() if self._signer is None else self._signer.sign(channel, msg)  # type: ignore[attr-defined]
 
-    def run(self, stop: Callable[[], bool], duration_s: float | None = None) -> SimNodeStats:
-        """Run until ``stop()`` is true (checked at least once a period) or for ``duration_s`` s."""
+    def run(self, stop: Callable[[], bool], duration_s: float | None = None, bus: Bus | None = None) -> SimNodeStats:
+        """Run until ``stop()`` is true (checked at least once a period) or for ``duration_s`` s (on ``bus``,
+        default a new one on ``url``)."""
         sc = self.scenario
-        lc = Bus(self.url)
+        lc = Bus(self.url) if bus is None else bus
         lc.subscribe(msgs.CHANNEL_COMMAND, self._on_command)
         pump = lc.pump
 
@@ -154,7 +155,8 @@ class SimNode:
         world = build_sim_world(sc)
         plant = world.plant
         robot = world.robot
-        robot_every = sc.realtime.robot_every
+        robot_period_s = sc.realtime.robot_every * self.period_ns * 1e-9
+        next_robot_s = 0.0
         with_cov = sc.realtime.fix_covariance and sc.noise.position_std > 0.0
         gc.collect()
         gc.freeze()
@@ -197,10 +199,15 @@ class SimNode:
             im = msgs.imu_to_lcm(reading)
             im.utime = utime
             lc.publish(msgs.CHANNEL_IMU, self._encode(msgs.CHANNEL_IMU, im))
-            if robot is not None and rel.tick % robot_every == 0:
-                rm = msgs.robot_to_lcm(robot.reading())
-                rm.utime = t0_us + rm.utime
-                lc.publish(msgs.CHANNEL_ROBOT, self._encode(msgs.CHANNEL_ROBOT, rm))
+            if robot is not None and t_sim >= next_robot_s - 1e-9:  # due (releases may have been skipped)
+                next_robot_s += robot_period_s * (1 + int((t_sim - next_robot_s) // robot_period_s))
+                rr = robot.reading()
+                if self.faults:
+                    rr = apply_robot_faults(rr, t_sim, robot_period_s, self.faults)
+                if rr is not None:
+                    rm = msgs.robot_to_lcm(rr)
+                    rm.utime = t0_us + rm.utime
+                    lc.publish(msgs.CHANNEL_ROBOT, self._encode(msgs.CHANNEL_ROBOT, rm))
             # 2. latch the newest acceptable command (else the failsafe's), publish the truth
             latest = self._take()
             if latest is not None and latest.utime != held_utime:

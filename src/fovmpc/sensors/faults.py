@@ -14,6 +14,11 @@ or after ``start``). Kinds:
 ``spike-imu``  specific force + ``value`` m/s² along z
 ``stuck-imu``  the specific force reads exactly ``value`` m/s² (default 0) on every axis
 ``nan-imu``    NaN specific force
+``drop-robot`` no ground-robot readings (the robot's messages stop)
+``nan-robot``  robot readings with a NaN pose
+``jump-robot`` robot readings with the heading off by ``value`` rad
+``cut-plan``   robot readings with a plan of ``value`` stages (shorter than the horizon)
+``back-robot`` robot readings stamped ``value`` s in the past (time going back)
 =============  =====================================================================================
 """
 
@@ -25,14 +30,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import ImuReading, PositionFix
+from .base import ImuReading, PositionFix, RobotReading
 
-__all__ = ["DEFAULT_VALUES", "FIX_FAULTS", "IMU_FAULTS", "SensorFault", "apply_fix_faults", "apply_imu_faults"]
+__all__ = ["DEFAULT_VALUES", "FIX_FAULTS", "IMU_FAULTS", "ROBOT_FAULTS", "SensorFault", "apply_fix_faults",
+           "apply_imu_faults", "apply_robot_faults"]
 
 FIX_FAULTS = ("offset-fix", "scale-fix", "tight-fix", "nan-fix", "drop-fix", "stale-fix")
 IMU_FAULTS = ("spike-imu", "stuck-imu", "nan-imu")
+ROBOT_FAULTS = ("drop-robot", "nan-robot", "jump-robot", "cut-plan", "back-robot")
 DEFAULT_VALUES = {"offset-fix": 5.0, "scale-fix": 1000.0, "tight-fix": 5.0, "stale-fix": 0.5, "spike-imu": 1000.0,
-             "stuck-imu": 0.0, "nan-fix": 0.0, "drop-fix": 0.0, "nan-imu": 0.0}
+             "stuck-imu": 0.0, "nan-fix": 0.0, "drop-fix": 0.0, "nan-imu": 0.0, "drop-robot": 0.0, "nan-robot": 0.0,
+             "jump-robot": 1.0, "cut-plan": 3.0, "back-robot": 0.3}
 
 
 @dataclass(frozen=True)
@@ -42,7 +50,7 @@ class SensorFault:
     Parameters
     ----------
     kind : str
-        One of :data:`FIX_FAULTS` or :data:`IMU_FAULTS`.
+        One of :data:`FIX_FAULTS`, :data:`IMU_FAULTS` or :data:`ROBOT_FAULTS`.
     start : float
         s, when it begins (≥ 0).
     duration : float
@@ -57,8 +65,9 @@ class SensorFault:
     value: float | None = None
 
     def __post_init__(self) -> None:
-        if self.kind not in FIX_FAULTS + IMU_FAULTS:
-            raise ValueError(f"SensorFault.kind must be one of {', '.join(FIX_FAULTS + IMU_FAULTS)}, got {self.kind!r}")
+        kinds = FIX_FAULTS + IMU_FAULTS + ROBOT_FAULTS
+        if self.kind not in kinds:
+            raise ValueError(f"SensorFault.kind must be one of {', '.join(kinds)}, got {self.kind!r}")
         for name in ("start", "duration"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -66,6 +75,8 @@ class SensorFault:
         v = DEFAULT_VALUES[self.kind] if self.value is None else self.value
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise ValueError(f"SensorFault.value must be a finite number, got {v!r}")
+        if self.kind == "cut-plan" and (v < 0 or v != int(v)):
+            raise ValueError(f"SensorFault.value of cut-plan must be a whole number of stages ≥ 0, got {v!r}")
         object.__setattr__(self, "value", float(v))
 
     def active(self, t: float, dt: float) -> bool:
@@ -114,3 +125,28 @@ def apply_imu_faults(imu: ImuReading, t: float, dt: float, faults: tuple[SensorF
             sf = np.full(3, np.nan)
         imu = dataclasses.replace(imu, specific_force=sf)
     return imu
+
+
+def apply_robot_faults(reading: RobotReading | None, t: float, dt: float,
+                       faults: tuple[SensorFault, ...]) -> RobotReading | None:
+    """The reading a faulty ground robot delivers at ``t`` s instead of ``reading`` (None: none)."""
+    if reading is None:
+        return None
+    for f in faults:
+        if f.kind not in ROBOT_FAULTS or not f.active(t, dt):
+            continue
+        v = float(f.value)  # type: ignore[arg-type]
+        if f.kind == "drop-robot":
+            return None
+        if f.kind == "nan-robot":
+            reading = dataclasses.replace(reading, position=np.full(3, np.nan))
+        elif f.kind == "jump-robot":
+            reading = dataclasses.replace(reading, heading=reading.heading + v)
+        elif f.kind == "cut-plan":
+            n = int(v)
+            if reading.plan_headings is not None and reading.plan_accelerations is not None:
+                reading = dataclasses.replace(reading, plan_headings=np.asarray(reading.plan_headings)[:n],
+                                              plan_accelerations=np.asarray(reading.plan_accelerations)[:n])
+        else:  # back-robot
+            reading = dataclasses.replace(reading, time=reading.time - v)
+    return reading
