@@ -249,3 +249,55 @@ def test_stopping_hil_leaves_no_process(tmp_path: Path, how: str) -> None:
             proc.communicate()
         for pid in _processes_mentioning(f"127.0.0.1:{port}") + _processes_mentioning(f"broker --port {port}"):
             os.kill(pid, 9)
+
+
+@pytest.mark.slow
+def test_hil_flies_the_moving_robot(tmp_path: Path) -> None:
+    """``fovmpc hil --scenario scenarios/robot_figure8.toml``: the moving robot over LCM, with the deadline and
+    latency figures of the static case; the robot's readings arrive and are used the whole run, the
+    quadrotor stays in the moving field of view, and the log replays."""
+    require_real_time()
+    from fovmpc.runs.scenario import SCENARIO_DIR
+
+    duration = 10.0
+    proc = _fovmpc("hil", "--scenario", str(SCENARIO_DIR / "robot_figure8.toml"), "--duration", str(duration),
+                   "--out", str(tmp_path), timeout=300)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    s = json.loads((tmp_path / "summary.json").read_text())
+    rt = s["realtime"]
+    report = json.dumps({k: v for k, v in rt.items() if k != "messages"}, indent=1)
+    assert s["scenario"] == "robot_figure8" and "robot:" in proc.stdout
+    assert 0.95 * duration * 100 <= rt["commands"] <= 1.05 * duration * 100, report
+    assert rt["deadline_misses"] < 0.01 * rt["commands"], report
+    assert rt["latency_ms_p99"] < 20.0, report
+    assert s["violation_steps"] == 0 and rt["sim_violation_steps"] == 0, report
+    assert "tracking_rms_m" in s
+    robot = rt["robot"]
+    assert robot["used"] >= 0.95 * rt["ticks"], report
+    assert sum(robot["rejected_on_arrival"].values()) == sum(robot["refused_by_controller"].values()) == 0, report
+    assert robot["regime_ticks"]["stale"] == 0 and robot["regime_ticks"]["live"] >= 0.99 * rt["ticks"], report
+    replay = _fovmpc("replay", str(tmp_path / "hil.lcmlog"), "--out", str(tmp_path / "replay"), timeout=300)
+    assert replay.returncode == 0, replay.stderr
+    assert json.loads((tmp_path / "replay" / "replay.json").read_text())["max_abs_diff_command"] == 0.0
+
+
+@pytest.mark.slow
+def test_hil_robot_messages_stop_then_come_back(tmp_path: Path) -> None:
+    """``--fault drop-robot@4:1,nan-robot@7,jump-robot@8``: while the robot's messages stop the controller
+    predicts with odometry from the last one, then brakes; when they return it tracks again; the bad readings
+    are counted, never a NaN command."""
+    require_real_time()
+    from fovmpc.runs.scenario import SCENARIO_DIR
+
+    proc = _fovmpc("hil", "--scenario", str(SCENARIO_DIR / "robot_figure8.toml"), "--duration", "10",
+                   "--fault", "drop-robot@4:1,nan-robot@7,jump-robot@8", "--out", str(tmp_path), timeout=300)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    s = json.loads((tmp_path / "summary.json").read_text())
+    robot = s["realtime"]["robot"]
+    assert robot["rejected_on_arrival"]["nonfinite"] == 1 and robot["refused_by_controller"]["jump"] == 1
+    assert 0.3 <= robot["odometry_s"] <= 0.5 and 0.4 <= robot["stale_s"] <= 0.7, robot
+    rec = read_log(tmp_path / "hil.lcmlog")
+    regimes = [t.robot_regime for t in rec.telemetry]
+    changes = [r for i, r in enumerate(regimes) if i == 0 or r != regimes[i - 1]]
+    assert changes[-4:] == [1, 2, 3, 1], changes  # live, odometry, stale, live again
+    assert all(np.isfinite([c.roll, c.pitch, c.yaw_rate, c.thrust]).all() for c in rec.commands)

@@ -110,3 +110,64 @@ def test_read_log_errors(tmp_path: Path) -> None:
     (tmp_path / "cut.lcmlog").write_bytes(data[:-20])
     cut = read_log(tmp_path / "cut.lcmlog")
     assert sum(cut.counts.values()) == 3 and not cut.fixes
+
+
+def test_a_robot_log_is_scored_in_the_moving_camera_frame(tmp_path: Path) -> None:
+    """With a driving robot the truth carries its pose: the margin is the camera frame's, the run log has the
+    robot columns (and ``tracking_rms_m``), and the summary counts the robot's messages and regimes."""
+    from fovmpc import FieldOfView
+    from fovmpc.realtime.fovmpc_lcm import robot_state_t
+    from fovmpc.sensors.camera import camera_frame
+    from fovmpc.vehicle.ground_robot import rotation_z
+
+    path = tmp_path / "robot.lcmlog"
+    rec = LogRecorder(path)
+    cfg = controller_config_t()
+    cfg.session, cfg.rate_hz = 7, 100.0
+    rec(m.CHANNEL_CONFIG, cfg.encode())
+    t0 = 1_000_000
+    c = np.array([3.0, -1.0, 17.0])  # where the camera sees the quadrotor (inside)
+    for k in range(100):
+        utime = t0 + 10_000 * k
+        th = 0.02 * k  # the robot turns: world and camera frames part
+        cam = np.array([0.05 * k, 0.0, 0.3])
+        p = cam + rotation_z(th) @ c
+        tr = sim_truth_t()
+        tr.utime, tr.step = utime, k
+        tr.position = [float(v) for v in p]
+        tr.has_robot, tr.camera_position, tr.camera_heading = True, [float(v) for v in cam], th
+        tr.robot_position = [float(cam[0]), 0.0, 0.0]
+        tr.reference_position = [float(v) for v in cam + rotation_z(th) @ np.array([0.0, 0.0, 17.0])]
+        rec(m.CHANNEL_TRUTH, tr.encode())
+        if k < 60:
+            r = robot_state_t()
+            r.utime, r.x, r.heading = utime, float(cam[0]), th
+            rec(m.CHANNEL_ROBOT, r.encode())
+        tel = controller_telemetry_t()
+        tel.session, tel.tick, tel.tick_utime = 7, k, utime + 5000
+        tel.robot_utime = utime if k < 60 else 0
+        tel.robot_age = 0.005 if k < 60 else 0.005 + 0.01 * (k - 59)
+        tel.robot_regime = 1 if tel.robot_age <= 0.1 else (2 if tel.robot_age <= 0.5 else 3)
+        tel.robot_received, tel.robot_rejected_nonfinite, tel.robot_refused_jump = min(k + 1, 62), 1, 2
+        rec(m.CHANNEL_TELEMETRY, tel.encode())
+    rec.close()
+    got = read_log(path)
+    assert len(got.robots) == 60
+    log = run_log(got)
+    fov = FieldOfView()
+    np.testing.assert_allclose(log.margin_m[:-1], float(fov.margin(c)), atol=1e-9)
+    assert float(fov.margin(np.array(got.truth[50].position))) != pytest.approx(float(fov.margin(c)))
+    assert log.camera_heading is not None and log.camera_heading[10] == pytest.approx(0.2)
+    s = summarize(got)
+    assert s["violation_steps"] == 0 and s["realtime"]["sim_violation_steps"] == 0
+    assert "tracking_rms_m" in s
+    robot = s["realtime"]["robot"]
+    assert robot["messages"] == robot["used"] == 60 and robot["received"] == 62
+    assert robot["rejected_on_arrival"]["nonfinite"] == 1 and robot["refused_by_controller"]["jump"] == 2
+    ticks = robot["regime_ticks"]
+    ages = np.array([0.005 if k < 60 else 0.005 + 0.01 * (k - 59) for k in range(100)])
+    assert ticks == {"none": 0, "live": int((ages <= 0.1).sum()), "odometry": int(((ages > 0.1) & (ages <= 0.5)).sum()),
+                     "stale": int((ages > 0.5).sum())}
+    assert robot["stale_s"] == pytest.approx(0.01 * ticks["stale"])
+    seen = camera_frame(np.array(got.truth[3].position), np.array(got.truth[3].camera_position), 0.06)
+    np.testing.assert_allclose(seen, c, atol=1e-9)

@@ -80,6 +80,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"  refused: controller {ctl['rejected_fix']} fixes + {ctl['rejected_imu']} IMU on arrival, "
           f"{ctl['gated_fix']} fixes + {ctl['gated_imu']} IMU by its gates; simulator {rej['sim_commands']} "
           f"commands; undecodable in the log {sum(rej['log_undecodable'].values())}")
+    robot = rt.get("robot")
+    if robot is not None:
+        refused = {k: v for k, v in {**robot["rejected_on_arrival"], **robot["refused_by_controller"]}.items() if v}
+        print(f"  robot: {robot['received']} messages received, {robot['used']} used, refused {refused or 'none'}; "
+              f"ticks live {robot['regime_ticks']['live']}, odometry {robot['regime_ticks']['odometry']}, "
+              f"stale {robot['regime_ticks']['stale']} ({f(robot['stale_s'])} s)"
+              + (f"    tracking RMS {f(summary['tracking_rms_m'], '.3f')} m" if "tracking_rms_m" in summary else ""))
     for w in summary.get("faults", {}).get("windows", []):
         print(f"  fault {w['fault']}: refused {w['refused']}, min margin {f(w['min_fov_margin_m'], '.3f')} m, "
               f"steps outside {w['violation_steps']}")
