@@ -71,6 +71,9 @@ key                        meaning
 ``position_rms_error_m``   RMS of ``estimate_position − true_position``, m (only with the estimator on)
 ``tracking_rms_m``         robot runs only: RMS of ``‖true_position − reference_position‖``, m (the tracking
                            error with respect to the moving reference)
+``min_lateral_margin_m``   robot runs only: the smallest distance, m, of ``true_position`` (seen from the camera
+                           at the same ``time``) to the four side faces of the field of view — the faces the
+                           robot's motion pushes against (``min_margin_m`` is often the ``z_min`` face's)
 ``solver``                 ``median_us``, ``p99_us`` of ``solve_time_s`` over solved steps (wall clock: the
                            only numbers that vary between runs of the same seed)
 ========================== ================================================================================
@@ -296,11 +299,27 @@ class RunLog:
         if self.reference_position is not None and self.steps:
             d = self.true_position - self.reference_position
             out["tracking_rms_m"] = _round(float(np.sqrt(np.mean(np.sum(d**2, axis=1)))))
+        if self.camera_position is not None and self.camera_heading is not None and self.steps:
+            out["min_lateral_margin_m"] = _round(float(self.lateral_margin().min()))
         out["solver"] = {
             "median_us": round(float(np.median(t_us)), 1) if t_us.size else None,
             "p99_us": round(float(np.percentile(t_us, 99)), 1) if t_us.size else None,
         }
         return out
+
+    def lateral_margin(self) -> F:
+        """m, per step (K,): the signed distance of ``true_position`` to the nearest of the four side faces of the
+        field of view, in the camera frame of that step (robot runs: ``camera_position``, ``camera_heading``;
+        otherwise the camera at the origin). Positive inside."""
+        p = np.asarray(self.true_position, dtype=float)
+        if self.camera_position is not None and self.camera_heading is not None:
+            d = p - self.camera_position
+            c, s = np.cos(self.camera_heading), np.sin(self.camera_heading)
+            p = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]])  # R_z(θ)ᵀ d
+        f = self.info.fov
+        mx = (f.tan_half_x * p[:, 2] - np.abs(p[:, 0])) / np.hypot(1.0, f.tan_half_x)
+        my = (f.tan_half_y * p[:, 2] - np.abs(p[:, 1])) / np.hypot(1.0, f.tan_half_y)
+        return np.minimum(mx, my)
 
     def excursions(self) -> list[dict[str, Any]]:
         """Each stay outside the field of view: when it began, how long, how deep, how it ended."""
