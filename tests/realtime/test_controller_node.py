@@ -66,17 +66,19 @@ class _FeedingBus(Bus):
 
 
 class _RobotFeed:
-    """Fixes, IMU samples and robot readings at 100 Hz, the robot driving straight along x at 1 m/s and the
-    quadrotor on its moving reference; the readings carry a plan and stop at ``stop_s``. Four bad readings
-    stand alone (no good reading two steps around them, so none is coalesced away): a NaN pose, a heading
-    jump, a plan of the wrong length, a time stamp going back."""
+    """A fix, an IMU sample and a robot reading per controller tick (the next step is published once the node
+    has received and taken the last one: one of each per tick whatever the load, none coalesced away), the robot driving
+    straight along x at 0.2 m/s and the quadrotor on its moving reference; the readings carry a plan and stop
+    after ``stop_k`` steps. Four bad readings: a NaN pose, a heading jump, a plan of the wrong length, a time
+    stamp going back."""
 
-    PERIOD_US = 10_000
-    BAD = {40: "nan", 50: "jump", 60: "short-plan", 70: "time-back"}
+    BAD = {20: "nan", 30: "jump", 40: "short-plan", 50: "time-back"}
+    SPEED = 0.2  # m/s
 
-    def __init__(self, horizon: int, stop_s: float, key: bytes) -> None:
+    def __init__(self, horizon: int, stop_k: int, key: bytes, node: ControllerNode) -> None:
         self.horizon = horizon
-        self.stop_k = int(stop_s * 100)
+        self.stop_k = stop_k
+        self.node = node
         self.k = 0
         self.t0: int | None = None
         self.robot_sent = 0
@@ -85,24 +87,26 @@ class _RobotFeed:
 
     def _reading(self, utime: int, heading: float = 0.0, n_plan: int | None = None) -> bytes:
         n = self.horizon if n_plan is None else n_plan
-        x = (utime - self.t0) * 1e-6  # 1 m/s along x since t0
-        msg = m.robot_to_lcm(RobotReading(m.utime_to_s(utime), np.array([x, 0.0, 0.0]), heading, 1.0, 0.0,
+        x = self.SPEED * (utime - self.t0) * 1e-6  # along x since t0
+        msg = m.robot_to_lcm(RobotReading(m.utime_to_s(utime), np.array([x, 0.0, 0.0]), heading, self.SPEED, 0.0,
                                           plan_headings=np.zeros(n), plan_accelerations=np.zeros((n, 3))))
         return self.signer.sign(m.CHANNEL_ROBOT, msg)
 
     def __call__(self) -> list[tuple[str, bytes]]:
+        n = self.node
+        taken = n._fixes == self.k and not n._fix_raw and n._robots == self.robot_sent and not n._robot_raw
+        if not taken:
+            return []
         now = m.monotonic_utime()
         if self.t0 is None:
             self.t0 = now
-        if now < self.t0 + self.k * self.PERIOD_US:
-            return []
         k, self.k = self.k, self.k + 1
-        x = (now - self.t0) * 1e-6
+        x = self.SPEED * (now - self.t0) * 1e-6
         fix = m.fix_to_lcm(PositionFix(m.utime_to_s(now), np.array([x, 0.0, 17.0])))
         imu = m.imu_to_lcm(ImuReading(m.utime_to_s(now), np.array([0.0, 0.0, 9.81]), np.zeros(3), np.zeros(3)))
         out = [(m.CHANNEL_POSITION, self.signer.sign(m.CHANNEL_POSITION, fix)),
                (m.CHANNEL_IMU, self.signer.sign(m.CHANNEL_IMU, imu))]
-        if k >= self.stop_k or any(0 < abs(k - b) <= 2 for b in self.BAD):
+        if k >= self.stop_k:
             return out
         bad = self.BAD.get(k)
         if bad == "nan":
@@ -135,15 +139,17 @@ def test_node_fed_robot_readings_then_starved_of_them(tmp_path: Path) -> None:
     text = '[controller.prediction]\npredictor = "plan"\nlive_s = 0.1\ntimeout_s = 0.5\n'
     cfg = controller_config_from_text(text)
     node = ControllerNode("memq://", cfg, config_text=text, key=key)
-    feed = _RobotFeed(cfg.mpc.horizon, stop_s=1.0, key=key)
-    bus = _FeedingBus(feed)
     telemetry: list[Any] = []
+    feed = _RobotFeed(cfg.mpc.horizon, stop_k=60, key=key, node=node)
+    bus = _FeedingBus(feed)
     commands: list[Any] = []
     bus.subscribe(m.CHANNEL_TELEMETRY, lambda ch, data: telemetry.append(m.decode(ch, data)))
     bus.subscribe(m.CHANNEL_COMMAND, lambda ch, data: commands.append(m.decode(ch, data)))
     recorder = LogRecorder(tmp_path / "robot.lcmlog")
     bus.subscribe(".*", recorder)
     stats = node.run(lambda: False, duration_s=1.8, bus=bus)
+    while Bus.pump(bus, 0.0):  # what the node published after its last wait (no more feeding)
+        pass
     recorder.close()
 
     assert stats.ticks == len(telemetry) > 100
@@ -151,7 +157,7 @@ def test_node_fed_robot_readings_then_starved_of_them(tmp_path: Path) -> None:
     regimes = [RobotRegime(t.robot_regime) for t in telemetry]
     seen = [r for i, r in enumerate(regimes) if i == 0 or r != regimes[i - 1]]
     assert seen[-3:] == [RobotRegime.LIVE, RobotRegime.ODOMETRY, RobotRegime.STALE], seen
-    assert regimes.count(RobotRegime.LIVE) > 50
+    assert regimes.count(RobotRegime.LIVE) > 40
     for t, r in zip(telemetry, regimes):  # the regime is the age of the last accepted reading at the tick
         if r is RobotRegime.LIVE:
             assert t.robot_age <= 0.1 and not t.safe_mode
