@@ -237,3 +237,37 @@ def _paths(node: Any) -> list[str]:
     if isinstance(node, list):
         return [p for v in node for p in _paths(v)]
     return []
+
+
+def test_hil_log_with_robot_messages_exports_them_with_their_plans(hil_log: Path, tmp_path: Path) -> None:
+    """``robot_state_t`` (variable-length plan) is exported like every other type: its JSON schema has the
+    plan arrays without a fixed length and validates the messages, whose values are the logged ones."""
+    import lcm
+
+    from fovmpc.realtime import messages as m
+    from fovmpc.sensors.base import RobotReading
+
+    src = tmp_path / "robot.lcmlog"
+    out = lcm.EventLog(str(src), "w", overwrite=True)
+    sent = []
+    for k, ev in enumerate(lcm.EventLog(str(hil_log), "r")):
+        out.write_event(ev.timestamp, ev.channel, ev.data)
+        if ev.channel == m.CHANNEL_TRUTH and k % 3 == 0:
+            n = 1 + k % 7
+            msg = m.robot_to_lcm(RobotReading(ev.timestamp * 1e-6, np.array([0.1 * k, 0.0, 0.0]), 0.01 * k, 1.0, 0.3,
+                                              plan_headings=np.linspace(0.0, 1.0, n),
+                                              plan_accelerations=np.full((n, 3), 0.5)))
+            out.write_event(ev.timestamp + 1, m.CHANNEL_ROBOT, msg.encode())
+            sent.append(msg)
+    out.close()
+    rep = export_mcap(src, tmp_path / "robot.mcap")
+    assert rep.messages[m.CHANNEL_ROBOT] == len(sent) > 3 and rep.skipped == {}
+    msgs, _ = _read(rep.path)
+    robot = [(s, mm) for s, c, mm in msgs if c.topic == m.CHANNEL_ROBOT]
+    schema = json.loads(robot[0][0].data)
+    assert "minItems" not in schema["properties"]["plan_headings"]
+    for (_, mm), msg in zip(robot, sent):
+        d = json.loads(mm.data)
+        jsonschema.validate(d, schema)
+        assert d["n_plan"] == msg.n_plan and d["plan_headings"] == list(msg.plan_headings)
+        assert d["plan_accelerations"] == [list(r) for r in msg.plan_accelerations]
