@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from fovmpc.controller import ControllerConfig
 from fovmpc.realtime import messages as m
@@ -75,7 +76,8 @@ class _RobotFeed:
     BAD = {20: "nan", 30: "jump", 40: "short-plan", 50: "time-back"}
     SPEED = 0.2  # m/s
 
-    def __init__(self, horizon: int, stop_k: int, key: bytes, node: ControllerNode) -> None:
+    def __init__(self, horizon: int, stop_k: int, key: bytes, node: ControllerNode, frame: str = "world") -> None:
+        self.frame = frame
         self.horizon = horizon
         self.stop_k = stop_k
         self.node = node
@@ -102,7 +104,8 @@ class _RobotFeed:
             self.t0 = now
         k, self.k = self.k, self.k + 1
         x = self.SPEED * (now - self.t0) * 1e-6
-        fix = m.fix_to_lcm(PositionFix(m.utime_to_s(now), np.array([x, 0.0, 17.0])))
+        p = np.array([x, 0.0, 17.0]) if self.frame == "world" else np.array([0.0, 0.0, 17.0])  # c = p - p_c
+        fix = m.fix_to_lcm(PositionFix(m.utime_to_s(now), p, frame=self.frame))
         imu = m.imu_to_lcm(ImuReading(m.utime_to_s(now), np.array([0.0, 0.0, 9.81]), np.zeros(3), np.zeros(3)))
         out = [(m.CHANNEL_POSITION, self.signer.sign(m.CHANNEL_POSITION, fix)),
                (m.CHANNEL_IMU, self.signer.sign(m.CHANNEL_IMU, imu))]
@@ -126,9 +129,11 @@ class _RobotFeed:
         return [*out, (m.CHANNEL_ROBOT, data)]
 
 
-def test_node_fed_robot_readings_then_starved_of_them(tmp_path: Path) -> None:
+@pytest.mark.parametrize("frame", ["world", "camera"])
+def test_node_fed_robot_readings_then_starved_of_them(tmp_path: Path, frame: str) -> None:
     """Live prediction while readings arrive, odometry from the last one once they stop, then stale (braking);
-    bad readings counted by reason; never a NaN command; the recorded log replays the robot inputs exactly."""
+    bad readings counted by reason; never a NaN command; the recorded log replays the robot inputs exactly.
+    With camera-frame fixes the first fix is placed with the first robot reading."""
     from fovmpc.estimation.moving_reference import RobotRegime
     from fovmpc.realtime.logs import LogRecorder, read_log
     from fovmpc.realtime.replay import replay
@@ -140,7 +145,7 @@ def test_node_fed_robot_readings_then_starved_of_them(tmp_path: Path) -> None:
     cfg = controller_config_from_text(text)
     node = ControllerNode("memq://", cfg, config_text=text, key=key)
     telemetry: list[Any] = []
-    feed = _RobotFeed(cfg.mpc.horizon, stop_k=60, key=key, node=node)
+    feed = _RobotFeed(cfg.mpc.horizon, stop_k=60, key=key, node=node, frame=frame)
     bus = _FeedingBus(feed)
     commands: list[Any] = []
     bus.subscribe(m.CHANNEL_TELEMETRY, lambda ch, data: telemetry.append(m.decode(ch, data)))
@@ -177,3 +182,17 @@ def test_node_fed_robot_readings_then_starved_of_them(tmp_path: Path) -> None:
     result = replay(rec)
     assert result.missing_robot == 0 and result.compared == len(telemetry)
     assert result.max_abs_diff_command == 0.0 and result.safe_mode_mismatches == 0
+
+
+def test_a_first_camera_frame_fix_is_placed_with_the_robot_pose() -> None:
+    from fovmpc.realtime.controller_node import first_position
+    from fovmpc.vehicle.ground_robot import rotation_z
+
+    c = np.array([0.5, -0.2, 17.0])
+    robot = m.robot_to_lcm(RobotReading(1.0, np.array([3.0, -1.0, 0.0]), np.pi / 3, 1.0, 0.0,
+                                        camera_offset=np.array([0.1, 0.0, 0.3])))
+    want = np.array([3.0, -1.0, 0.0]) + rotation_z(np.pi / 3) @ (np.array([0.1, 0.0, 0.3]) + c)
+    np.testing.assert_allclose(first_position(PositionFix(1.0, c, frame="camera"), robot), want, atol=1e-12)
+    np.testing.assert_array_equal(first_position(PositionFix(1.0, c), None), c)  # world frame: as it is
+    with pytest.raises(ValueError, match="camera-frame fix needs a robot reading"):
+        first_position(PositionFix(1.0, c, frame="camera"), None)

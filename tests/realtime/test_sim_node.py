@@ -120,3 +120,12 @@ def test_node_publishes_the_robot_at_its_rate_and_its_pose_in_the_truth() -> Non
                                    atol=1e-9)
         seen = camera_frame(np.array(tr.position), np.array(tr.camera_position), tr.camera_heading)
         assert tr.inside_fov == bool(sc.mpc.fov.contains(seen))
+
+
+def test_robot_rate_divides_the_step_rate() -> None:
+    from fovmpc.world.spec import RealtimeSpec
+
+    assert RealtimeSpec().robot_every == 1 and RealtimeSpec(robot_rate_hz=25.0).robot_every == 4
+    for bad in (30.0, 200.0, 0.0, float("nan")):
+        with pytest.raises(ValueError, match="realtime.robot_rate_hz"):
+            RealtimeSpec(robot_rate_hz=bad)
