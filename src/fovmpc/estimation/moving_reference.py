@@ -111,7 +111,8 @@ class PredictionConfig:
         s(self, "timeout_s", positive("prediction.timeout_s", self.timeout_s))
         s(self, "live_s", positive("prediction.live_s", self.live_s))
         if self.live_s > self.timeout_s:
-            raise ValueError(f"prediction.live_s must be ≤ prediction.timeout_s = {self.timeout_s:g} s, got {self.live_s!r}")
+            raise ValueError(f"prediction.live_s must be ≤ prediction.timeout_s = {self.timeout_s:g} s, "
+                             f"got {self.live_s!r}")
         s(self, "max_heading_jump", positive("prediction.max_heading_jump", self.max_heading_jump))
         s(self, "max_position_jump", positive("prediction.max_position_jump", self.max_position_jump))
         s(self, "history_s", positive("prediction.history_s", self.history_s))

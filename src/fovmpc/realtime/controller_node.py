@@ -8,22 +8,22 @@ Per tick ``k`` (released at ``t0 + k·T``, absolute deadlines, :class:`~fovmpc.r
    first; a first fix in the camera frame of a driving robot is mapped into the world with the first robot
    reading, so the node waits for both);
 3. the command is published on ``FOVMPC_COMMAND``, then the tick's telemetry on ``FOVMPC_TELEMETRY``.
-   The telemetry names the inputs of the tick (the fix's and the IMU sample's ``utime``), so a log is enough
-   to re-run the controller exactly (:mod:`fovmpc.realtime.replay`).
+   The telemetry names the inputs of the tick (the fix's, the IMU sample's and the robot reading's
+   ``utime``), so a log is enough to re-run the controller exactly (:mod:`fovmpc.realtime.replay`).
 
 A tick whose command is published after the next release is a deadline miss; after an overrun of more
 than one period the past releases are skipped and counted as misses. The clock starts at the first fix:
 ``t0 = first fix's utime + phase`` (rounded up by whole periods to the future), so with a sensor at the
 same rate each fix is consumed ``phase`` after it was taken. Safe mode on a fix timeout is the
-:class:`~fovmpc.controller.Controller`'s own.
+:class:`~fovmpc.controller.Controller`'s own. The configuration is published on ``FOVMPC_CONFIG`` at
+start-up and once a second.
 
 A driving ground robot (``FOVMPC_ROBOT``): each tick's telemetry says which robot regime the tick was in
 (:class:`~fovmpc.estimation.moving_reference.RobotRegime`: none yet, live prediction, odometry from the last
 reading once the readings stop, stale → the controller brakes after ``prediction.timeout_s``), the age of the
 last accepted reading, and what was refused — on arrival by reason (undecodable, non-finite, out of range,
 future, signature) and by the controller's checks (non-finite, time going back, jumps, plans of the wrong
-length). The configuration is published on ``FOVMPC_CONFIG`` at
-start-up and once a second.
+length).
 """
 
 from __future__ import annotations
@@ -369,7 +369,9 @@ class ControllerNode:
                 if got is not None:
                     first_fix, first_rx = got, rx
             if self._robot_raw:
-                first_robot = self._take(self._robot_raw, msgs.CHANNEL_ROBOT)[0] or first_robot
+                got_robot = self._take(self._robot_raw, msgs.CHANNEL_ROBOT)[0]
+                if got_robot is not None:
+                    first_robot = got_robot
             if time.monotonic_ns() >= next_config_ns:
                 lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
                 next_config_ns += 1_000_000_000

@@ -4,8 +4,9 @@
 simulator's start), e.g. ``kill-sim@5,nan-fix@8:1,spoof-cmd@10:2,drop-fix@12:5,flood-fix@15:1``.
 
 Sensor faults (:data:`~fovmpc.sensors.faults.FIX_FAULTS`, :data:`~fovmpc.sensors.faults.IMU_FAULTS`,
-:data:`~fovmpc.sensors.faults.ROBOT_FAULTS`) are the sensor (or the driving ground robot) itself misbehaving: the simulator node applies them to its readings and signs them as usual. Bus
-faults are a third party on the bus, without the key, run by ``fovmpc hil``:
+:data:`~fovmpc.sensors.faults.ROBOT_FAULTS`) are the sensor (or the driving ground robot) itself misbehaving:
+the simulator node applies them to its readings and signs them as usual. Bus faults are a third party on the
+bus, without the key, run by ``fovmpc hil``:
 
 - ``kill-sim``: SIGKILL the simulator (a crashed vehicle bridge); with a duration it is restarted after it;
 - ``spoof-cmd``: commands at 100 Hz for the duration (a roll of ``VALUE`` rad, default 0.5): unsigned ones,

@@ -22,9 +22,9 @@ Step ``k`` is released at ``t0 + k·T`` on the monotonic clock (absolute deadlin
 
 With a ``[robot]`` the robot drives beside the plant, as offline: its reading (odometry, and its plan when the
 controller predicts with ``plan``) is published on ``FOVMPC_ROBOT`` with the step's measurements, stamped with
-its time, at ``realtime.robot_rate_hz`` (default every step; after skipped releases at the next step); camera-frame fixes go out with
-``camera_frame`` set; the truth carries the robot's pose and ``inside_fov`` is judged in the moving camera
-frame.
+its time, at ``realtime.robot_rate_hz`` (default every step; after skipped releases at the next step);
+camera-frame fixes go out with ``camera_frame`` set; the truth carries the robot's pose and ``inside_fov`` is
+judged in the moving camera frame.
 
 After an overrun the releases already past are skipped and the plant catches up with the held command, so
 simulated time stays equal to wall time since ``t0``.
