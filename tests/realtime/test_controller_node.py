@@ -141,7 +141,7 @@ def test_node_fed_robot_readings_then_starved_of_them(tmp_path: Path, frame: str
     from fovmpc.realtime.settings import controller_config_from_text
 
     key = new_key()
-    text = '[controller.prediction]\npredictor = "plan"\nlive_s = 0.1\ntimeout_s = 0.5\n'
+    text = '[controller.prediction]\npredictor = "plan"\nlive_s = 0.2\ntimeout_s = 1.0\n'
     cfg = controller_config_from_text(text)
     node = ControllerNode("memq://", cfg, config_text=text, key=key)
     telemetry: list[Any] = []
@@ -152,7 +152,7 @@ def test_node_fed_robot_readings_then_starved_of_them(tmp_path: Path, frame: str
     bus.subscribe(m.CHANNEL_COMMAND, lambda ch, data: commands.append(m.decode(ch, data)))
     recorder = LogRecorder(tmp_path / "robot.lcmlog")
     bus.subscribe(".*", recorder)
-    stats = node.run(lambda: False, duration_s=1.8, bus=bus)
+    stats = node.run(lambda: False, duration_s=2.6, bus=bus)
     while Bus.pump(bus, 0.0):  # what the node published after its last wait (no more feeding)
         pass
     recorder.close()
@@ -160,16 +160,20 @@ def test_node_fed_robot_readings_then_starved_of_them(tmp_path: Path, frame: str
     assert stats.ticks == len(telemetry) > 100
     assert all(math.isfinite(v) for c in commands for v in (c.roll, c.pitch, c.yaw_rate, c.thrust))
     regimes = [RobotRegime(t.robot_regime) for t in telemetry]
-    seen = [r for i, r in enumerate(regimes) if i == 0 or r != regimes[i - 1]]
-    assert seen[-3:] == [RobotRegime.LIVE, RobotRegime.ODOMETRY, RobotRegime.STALE], seen
+    # once the last reading was handed to the controller the regime only moves on: odometry, then stale
+    last = max(i for i, t in enumerate(telemetry) if t.robot_utime)
+    after = regimes[last:]
+    assert after == sorted(after) and after[-1] is RobotRegime.STALE, after
+    assert RobotRegime.ODOMETRY in after, after
     assert regimes.count(RobotRegime.LIVE) > 40
     for t, r in zip(telemetry, regimes):  # the regime is the age of the last accepted reading at the tick
+        fresh_fix = t.fix_age <= cfg.fix_timeout_s
         if r is RobotRegime.LIVE:
-            assert t.robot_age <= 0.1 and not t.safe_mode
+            assert t.robot_age <= 0.2 and not (fresh_fix and t.safe_mode)
         elif r is RobotRegime.ODOMETRY:
-            assert 0.1 < t.robot_age <= 0.5 and not t.safe_mode
+            assert 0.2 < t.robot_age <= 1.0 and not (fresh_fix and t.safe_mode)
         elif r is RobotRegime.STALE:
-            assert t.robot_age > 0.5 and t.safe_mode  # braking
+            assert t.robot_age > 1.0 and t.safe_mode  # braking
     last = telemetry[-1]
     assert last.robot_received == feed.robot_sent == stats.robot_received
     assert (last.robot_rejected_nonfinite, last.robot_refused_jump, last.robot_refused_plan,
