@@ -23,8 +23,9 @@ Dropouts of the position fixes, three regimes (:class:`Regime`, reported in ever
 - ``BRAKING`` (the safe behaviour): once the shrunken field of view can no longer hold the vehicle (the
   MPC finds no strictly feasible trajectory in it) or after ``dropout_limit_s`` without a fix: the MPC is
   not called, the command drives the estimated velocity to zero within the input box
-  (``u = clip(−v̂/τ, u_min, u_max)``, τ = ``brake_time_constant_s``) and then holds a level hover; the
-  error integral is frozen. Kept until the next fused fix, after which the MPC starts from a cold guess.
+  (``u = clip(−v̂/τ, u_min, u_max)``, τ = ``brake_time_constant_s``; with ``disturbance_compensation``
+  ``clip(−v̂/τ − d̂, …)``, so that a steady disturbance does not leave ``v̂ = τ·d``) and then holds a
+  level hover; the error integral is frozen. Kept until the next fused fix, after which the MPC starts from a cold guess.
 
 A driving ground robot (design.md §6): :meth:`Controller.step` also takes the robot's reading
 (:class:`~fovmpc.sensors.base.RobotReading`: odometry, and its plan for the ``plan`` predictor). Once one is
@@ -96,6 +97,13 @@ class ControllerConfig:
     kalman : KalmanConfig
     disturbance_compensation : bool
         Pass the Eq. (8) estimate ω to the MPC (it is computed and reported either way).
+    offset_free : bool
+        With ``disturbance_compensation``: centre the MPC's input cost (and the recentred input barrier) on
+        the steady-state input that holds the reference against the estimate, ``u_ref = −d̂``
+        (``BarrierMPC.control(…, u_ref=…)``), so that a steady disturbance leaves no offset (offset-free
+        MPC, Muske & Badgwell 2002). ``False``: the cost penalises ``u`` itself, and a steady disturbance
+        ``d`` leaves the offset where that penalty balances the state weight (0.6 m in a 2 m/s wind on
+        RotorPy, ``docs/flying.md``) until the slow integral removes it; the paper's Fig. 5 pins this.
     disturbance_time_constant : float or None
         Low-pass time constant of the disturbance estimate in s (``None``: raw Eq. (8)). Default 0.2 s:
         two model steps, enough to average the IMU noise of 100 Hz samples by ~6×.
@@ -125,7 +133,8 @@ class ControllerConfig:
         ``k`` of the face shrink ``k·√(fᵀPf)`` while ``PREDICTING`` (≥ 0; 0: no shrink). Only with the
         estimator (the direct mode has no covariance).
     brake_time_constant_s : float
-        τ of the braking law ``u = clip(−v̂/τ, u_min, u_max)``, s.
+        τ of the braking law ``u = clip(−v̂/τ, u_min, u_max)`` (``−v̂/τ − d̂`` with
+        ``disturbance_compensation``), s.
     prediction : PredictionConfig
         The ground robot's motion over the horizon (``[controller.prediction]``: predictor ``static``,
         ``odometry`` or ``plan``, the reading timeout and the jump checks); used only when robot readings
@@ -137,6 +146,7 @@ class ControllerConfig:
     use_estimator: bool = True
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
     disturbance_compensation: bool = False
+    offset_free: bool = True
     disturbance_time_constant: float | None = 0.2
     attitude: AttitudeLimits | None = None
     yaw_des: float = 0.0
@@ -168,6 +178,7 @@ class ControllerConfig:
             "disturbance_compensation",
             boolean("ControllerConfig.disturbance_compensation", self.disturbance_compensation),
         )
+        s(self, "offset_free", boolean("ControllerConfig.offset_free", self.offset_free))
         if self.disturbance_time_constant is not None:
             s(
                 self,
@@ -521,8 +532,10 @@ class Controller:
                     tighten = cfg.tighten_k * self.kf.position_std_along(normals)
                     shrink = float(np.max(tighten / self._normal_len))
                 w: Any = omega if cfg.disturbance_compensation else None
+                # offset-free: the input cost and input barrier centred on the steady-state input −d̂
+                u_ref = -self.disturbance.acceleration if cfg.disturbance_compensation and cfg.offset_free else None
                 if heading is None:
-                    control = self.mpc.control(x, w, dt, tighten)
+                    control = self.mpc.control(x, w, dt, tighten, u_ref=u_ref)
                 else:
                     pred = mref.prediction(now)
                     predictor = mref.predictor_used
@@ -531,7 +544,8 @@ class Controller:
                     np.negative(self._w_stages, out=self._w_stages)
                     if w is not None:
                         self._w_stages += w
-                    control = self.mpc.control(x, self._w_stages, dt, tighten, heading=pred.headings)
+                    control = self.mpc.control(x, self._w_stages, dt, tighten, heading=pred.headings,
+                                                u_ref=u_ref)
                 u = control.u
                 if regime is Regime.PREDICTING and control.solve.status is SolveStatus.INFEASIBLE:
                     regime = Regime.BRAKING  # the shrunken field of view can no longer hold the vehicle
@@ -541,7 +555,10 @@ class Controller:
         if regime is Regime.BRAKING:
             self._braking = True
             self._was_safe = True
-            u = np.clip(-v / cfg.brake_time_constant_s, cfg.mpc.u_min, cfg.mpc.u_max)
+            u = -v / cfg.brake_time_constant_s
+            if cfg.disturbance_compensation:  # a steady disturbance would leave v = τ·d
+                u -= self.disturbance.acceleration
+            u = np.clip(u, cfg.mpc.u_min, cfg.mpc.u_max)
         command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)
         # the net acceleration the command realises (= u unless saturated): u_{k−1} of the next Eq. (8)
         self._u_applied = attitude_to_acceleration(command.roll, command.pitch, self._yaw, command.thrust_acc, self._g)
