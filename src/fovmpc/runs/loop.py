@@ -212,9 +212,7 @@ def run_robot(scenario: Scenario | str, predictor: str | None = None, seed: int 
     if sc.robot is None:
         raise ValueError(f"run_robot: scenario {sc.name!r} has no [robot] table")
     if predictor is not None:
-        pred = dataclasses.replace(sc.controller.prediction, predictor=predictor)
-        sc = dataclasses.replace(sc, name=f"{sc.name}:{predictor}",
-                                 controller=dataclasses.replace(sc.controller, prediction=pred))
+        sc = sc.with_predictor(predictor)
     if duration is not None:
         sc = dataclasses.replace(sc, duration=duration)
     if plant is not None:

@@ -14,7 +14,6 @@ What :func:`moving_robot_section` runs, on the engine:
 
 from __future__ import annotations
 
-import dataclasses
 import shutil
 from pathlib import Path
 from typing import Any
@@ -68,10 +67,7 @@ def _jobs(folder: Path, seed: int | None, rotorpy: bool, duration: float) -> lis
         if not rotorpy:
             sc = sc.with_world(plant="linear")
         for pred in (PREDICTORS if name == FIG6_SCENARIO else ("plan",)):
-            p = dataclasses.replace(sc.controller.prediction, predictor=pred)
-            jobs.append((f"{name}:{pred}", dataclasses.replace(sc, name=f"{name}:{pred}",
-                                                                controller=dataclasses.replace(sc.controller,
-                                                                                               prediction=p))))
+            jobs.append((f"{name}:{pred}", sc.with_predictor(pred)))
     return jobs
 
 

@@ -236,6 +236,13 @@ class Scenario:
         """The initial position in m (the reference when not given)."""
         return np.array(self.mpc.reference if self.initial.position is None else self.initial.position, dtype=float)
 
+    def with_predictor(self, predictor: str) -> Scenario:
+        """This scenario with the ground robot predicted by ``predictor`` (``[controller.prediction]``); the
+        name gets ``":<predictor>"``."""
+        pred = dataclasses.replace(self.controller.prediction, predictor=predictor)
+        return dataclasses.replace(self, name=f"{self.name}:{predictor}",
+                                   controller=dataclasses.replace(self.controller, prediction=pred))
+
     def with_arm(self, arm: str) -> Scenario:
         """This scenario with the line search, restart and recovery of a Monte Carlo arm."""
         ls, restart, recovery = ARMS[arm]
