@@ -118,7 +118,8 @@ def moving_robot_section(eng: Engine, out: Path, folder: Path, seed: int | None,
         name, pred = key.split(":")
         row = lg.summary()
         runs.setdefault(name, {})[pred] = {k: row.get(k) for k in _KEYS} | {"plant": lg.info.plant}
-    sc6 = dict(jobs)[f"{FIG6_SCENARIO}:plan"]
+    scenarios = dict(jobs)
+    sc6 = scenarios[f"{FIG6_SCENARIO}:plan"]
     plots.moving_robot({p: logs[f"{FIG6_SCENARIO}:{p}"] for p in PREDICTORS}, sc6.mpc.fov,
                        out / "fig6_moving_robot.png",
                        f"Fig. 6: {FIG6_SCENARIO}, the three predictors ({sc6.plant} plant, seed {sc6.seed})")
@@ -140,7 +141,7 @@ def moving_robot_section(eng: Engine, out: Path, folder: Path, seed: int | None,
               "min_margin_m": c["min_margin_m"], "tracking_rms_m": c["tracking_rms_m"]} for c in res.cells]
     summary = {"duration_s": duration, "runs": runs,
                "envelope": {"runs_per_cell": envelope_runs, "scenario": "robot_envelope", "cells": cells}}
-    return summary, {k: sc for k, sc in jobs}
+    return summary, scenarios
 
 
 def _f(v: Any, digits: int = 3) -> str:
