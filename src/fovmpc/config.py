@@ -169,6 +169,12 @@ class MPCConfig:
         ``"sensitivity"`` with the last good solve's Riccati gains, shifted with its plan (the
         first-order change of the optimum with the state: fewer Newton iterations, measured in
         docs/performance.md; opt-in).
+    phase1 : {"ipm", "highs"}
+        How phase I's linear program (the most interior trajectory, or the least violating one) is
+        solved: ``"ipm"`` by the compiled interior point method of :mod:`fovmpc.solver.lp` (tens of µs,
+        no allocation), ``"highs"`` by SciPy's HiGHS (milliseconds of wrapper). The LP's optimum is the
+        same; where it is not unique the plans differ (HiGHS returns a vertex, the interior point method
+        the middle of the optimal face). Measured in docs/performance.md.
     """
 
     dt: float = 0.1
@@ -192,6 +198,7 @@ class MPCConfig:
     barrier: Literal["recentred", "paper"] = "recentred"
     shift: Literal["time", "stage"] = "time"
     warm_start: Literal["lqr", "sensitivity"] = "lqr"
+    phase1: Literal["ipm", "highs"] = "ipm"
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -247,6 +254,8 @@ class MPCConfig:
             raise ValueError(f"MPCConfig.shift must be 'time' or 'stage', got {self.shift!r}")
         if self.warm_start not in ("lqr", "sensitivity"):
             raise ValueError(f"MPCConfig.warm_start must be 'lqr' or 'sensitivity', got {self.warm_start!r}")
+        if self.phase1 not in ("ipm", "highs"):
+            raise ValueError(f"MPCConfig.phase1 must be 'ipm' or 'highs', got {self.phase1!r}")
 
     @classmethod
     def paper(cls, **overrides: Any) -> MPCConfig:

@@ -306,7 +306,7 @@ class BarrierMPC:
         # The hover input: zero if strictly inside the box, else the box's middle.
         mid = 0.5 * (cfg.u_min + cfg.u_max)
         self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
-        self._phase1 = PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max)
+        self._phase1 = PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max, cfg.phase1, backend)
         self._uin = np.vstack([self._phase1.u_lo_inner, self._phase1.u_hi_inner])
         self._Kfb = _lqr_gain(self.model, self._Q2, self._R2)
         self._recovery_ok = False

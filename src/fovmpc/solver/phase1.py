@@ -1,5 +1,7 @@
-"""Phase I of the barrier solve: the most interior trajectory by a linear program (HiGHS), or, when
-no strictly feasible trajectory exists, the least violating one (the recovery plan)."""
+"""Phase I of the barrier solve: the most interior trajectory by a linear program, or, when no strictly
+feasible trajectory exists, the least violating one (the recovery plan). The LP is solved by the
+compiled interior point method of :mod:`fovmpc.solver.lp` (``MPCConfig.phase1 = "ipm"``) or by SciPy's
+HiGHS (``"highs"``)."""
 
 from __future__ import annotations
 
@@ -7,12 +9,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..model import NU, NX, POS, DiscreteModel
+from . import lp
 
-__all__ = ["PhaseOne", "warm_up_linprog"]
+__all__ = ["FEASIBLE_MARGIN", "PhaseOne", "warm_up_linprog"]
 
 F = NDArray[np.float64]
 
 _LINPROG_READY = False
+
+#: m: the optimal margin ``t*`` above which the LP's plan counts as strictly feasible.
+FEASIBLE_MARGIN = 1e-9
 
 
 def warm_up_linprog() -> None:
@@ -34,11 +40,42 @@ class PhaseOne:
     t ≤ t_max, with the states eliminated through the dynamics. A strictly feasible trajectory exists
     iff t* > 0; when t* ≤ 0 the solution is the trajectory whose worst violation is smallest.
     The rows ``a_j`` may differ per stage (a turning camera) and the disturbance may be per stage.
+
+    Parameters
+    ----------
+    model : DiscreteModel
+    n : int
+        Horizon ``N``.
+    g : ndarray, shape (m, 3)
+        The fixed field-of-view rows (on the position error).
+    b : ndarray, shape (m,)
+        Their right-hand sides, m.
+    u_lo, u_hi : ndarray, shape (3,)
+        Input box, m/s².
+    method : {"ipm", "highs"}
+        ``MPCConfig.phase1``.
+    backend : {"numba", "numpy"}
+        For ``"ipm"``: the compiled kernel :func:`fovmpc.solver.lp.ipm` or its NumPy twin.
+
+    Attributes
+    ----------
+    last_t : float
+        The last LP's optimal ``t*`` in m (NaN before the first solve or when it failed).
+    last_iterations : int
+        Interior point iterations of the last solve (0 for HiGHS).
     """
 
-    def __init__(self, model: DiscreteModel, n: int, g: F, b: F, u_lo: F, u_hi: F) -> None:
+    def __init__(self, model: DiscreteModel, n: int, g: F, b: F, u_lo: F, u_hi: F, method: str = "ipm",
+                 backend: str = "numba") -> None:
+        if method not in ("ipm", "highs"):
+            raise ValueError(f"MPCConfig.phase1 must be 'ipm' or 'highs', got {method!r}")
+        if backend not in ("numba", "numpy"):
+            raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
         A, B = model.A, model.B
         self.n = n
+        self.method = method
+        self.last_t = float("nan")
+        self.last_iterations = 0
         width = u_hi - u_lo
         self.u_lo_inner = u_lo + 1e-6 * width
         self.u_hi_inner = u_hi - 1e-6 * width
@@ -81,7 +118,20 @@ class PhaseOne:
         self._bounds.append((None, self._t_max))
         self._c = np.zeros(n * NU + 1)
         self._c[-1] = -1.0
-        warm_up_linprog()
+        # the interior point method's data and work arrays (allocated once)
+        self._A = np.ascontiguousarray(A)
+        self._sl = lp.lag_response(A, B, n)
+        self._G = np.ascontiguousarray(np.repeat(g[None, :, :], n, axis=0))
+        self._bx = np.ascontiguousarray(np.repeat(b[None, :], n, axis=0))
+        self._ubox = np.ascontiguousarray(np.vstack([u_lo, u_hi]))
+        self._wn = np.zeros((n, NX))
+        self._fw = np.zeros(lp.workspace_size(n, m))
+        self._Ub = np.zeros((n, NU))
+        self._oi = np.zeros(2, dtype=np.int64)
+        self._of = np.zeros(2)
+        self._ipm = lp.ipm if backend == "numba" else lp.ipm_numpy
+        if method == "highs":
+            warm_up_linprog()
 
     def solve(self, x0: F, w: F, U: F, bx: F | None = None, G: F | None = None) -> tuple[bool, bool]:
         """The most interior inputs, or, when there are none, the least violating.
@@ -93,8 +143,11 @@ class PhaseOne:
         Writes the LP's inputs into ``U`` (N, 3) whenever the LP is solved, and returns
         ``(strictly_feasible, solved)``. The inputs always respect their bounds; when no strictly
         feasible trajectory exists, they minimise the largest violation of the field of view over
-        the horizon (the recovery plan).
+        the horizon (the recovery plan). ``solved`` is False only if the LP solver failed (then ``U`` is
+        left as it was).
         """
+        if self.method == "ipm":
+            return self._solve_ipm(x0, w, U, bx, G)
         from scipy.optimize import linprog
 
         n, m = self.n, self._m
@@ -111,6 +164,27 @@ class PhaseOne:
         b_ub = np.concatenate([b_x, self._bu])
         sol = linprog(self._c, A_ub=a_ub, b_ub=b_ub, bounds=self._bounds, method="highs")
         if sol.status != 0 or sol.x is None:
+            self.last_t = float("nan")
             return False, False
         U[:] = sol.x[:-1].reshape(n, NU)
-        return bool(sol.x[-1] > 1e-9), True
+        self.last_t = float(sol.x[-1])
+        self.last_iterations = 0
+        return bool(sol.x[-1] > FEASIBLE_MARGIN), True
+
+    def _solve_ipm(self, x0: F, w: F, U: F, bx: F | None, G: F | None) -> tuple[bool, bool]:
+        """:meth:`solve` by :func:`fovmpc.solver.lp.ipm`; strictly feasible iff the plan's own worst
+        margin (computed from its inputs, not the LP's ``t``) exceeds :data:`FEASIBLE_MARGIN`."""
+        if w.ndim == 1:
+            self._wn[:] = w  # held over the horizon: broadcast, no allocation
+            w = self._wn
+        oi, of = self._oi, self._of
+        Ub = self._Ub  # the kernel's plan, copied to U only on success
+        self._ipm(x0, w, Ub, self._A, self._sl, self._G if G is None else G, self._bx if bx is None else bx,
+                  self._ubox, self._t_max, lp.MAX_ITER, self._fw, oi, of)
+        self.last_iterations = int(oi[0])
+        if oi[0] == lp.LP_FAILED:
+            self.last_t = float("nan")
+            return False, False
+        U[:] = Ub
+        self.last_t = float(of[0])
+        return bool(of[1] > FEASIBLE_MARGIN), True
