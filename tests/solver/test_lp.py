@@ -1,0 +1,166 @@
+"""Phase I's LP: the numba interior point method against its NumPy twin and against HiGHS."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fovmpc import BarrierMPC, MPCConfig
+from fovmpc.model import discrete_model
+from fovmpc.solver import lp
+from fovmpc.solver.phase1 import PhaseOne
+
+from tests.solver._problems import moving_case
+
+
+def _case(rng: np.random.Generator, mpc: BarrierMPC, spread: float, per_stage_w: bool, turn: bool):
+    """A random phase-I problem: ``(x0, w, G, bx)``; ``spread`` scales how far outside the FOV x0 may be."""
+    cfg, n = mpc.config, mpc.N
+    x0 = np.zeros(9)
+    x0[[0, 3, 6]] = rng.normal(0.0, spread, 3)
+    x0[[1, 4, 7]] = rng.normal(0.0, spread, 3)
+    x0[[2, 5, 8]] = rng.normal(0.0, 0.5, 3)
+    w = rng.normal(0.0, 0.02, (n, 9)) if per_stage_w else rng.normal(0.0, 0.02, 9)
+    if turn:
+        _, _, heading = moving_case(cfg, rng)
+        mpc._set_heading(heading)
+    else:
+        mpc._set_heading(None)
+    bx = mpc.b_x[None, :] - rng.uniform(0.0, 0.3, (n, mpc._m))  # tightened faces, per stage
+    return x0, w, mpc._G.copy(), np.ascontiguousarray(bx)
+
+
+def _margins(mpc: BarrierMPC, x0, w, U, G, bx):
+    """Per stage and row ``(b_ij − g_ijᵀ p_{i+1}) / ‖g_ij‖`` (N, m), from a simulation of ``U``."""
+    model = mpc.model
+    x = x0.copy()
+    out = np.empty(bx.shape)
+    for i in range(mpc.N):
+        x = model.A @ x + model.B @ U[i] + (w if w.ndim == 1 else w[i])
+        out[i] = (bx[i] - G[i] @ x[[0, 3, 6]]) / np.linalg.norm(G[i], axis=1)
+    return out
+
+
+def _check_against_highs(mpc: BarrierMPC, x0, w, G, bx) -> None:
+    cfg, n = mpc.config, mpc.N
+    args = (mpc.model, n, mpc._G0[0], mpc.b_x, cfg.u_min, cfg.u_max)
+    ours, highs = PhaseOne(*args, method="ipm"), PhaseOne(*args, method="highs")
+    Uo, Uh = np.zeros((n, 3)), np.zeros((n, 3))
+    fo, so = ours.solve(x0, w, Uo, bx, G)
+    fh, sh = highs.solve(x0, w, Uh, bx, G)
+    assert so and sh
+    assert ours.last_t == pytest.approx(highs.last_t, abs=1e-7)
+    assert np.all(Uo >= cfg.u_min) and np.all(Uo <= cfg.u_max)
+    worst = _margins(mpc, x0, w, Uo, G, bx).min()
+    box = np.minimum(Uo - cfg.u_min, cfg.u_max - Uo).min()
+    if highs.last_t > 1e-6:
+        assert fo and fh
+        assert worst > 0.0 and box > 0.0  # strictly feasible
+        assert min(worst, box) == pytest.approx(highs.last_t, abs=1e-7)
+    elif highs.last_t < -1e-6:
+        assert not fo and not fh
+        # the least violating plan: its worst violation is HiGHS's optimum
+        assert -worst == pytest.approx(-highs.last_t, abs=1e-7)
+        assert -_margins(mpc, x0, w, Uh, G, bx).min() == pytest.approx(-worst, abs=1e-7)
+
+
+@pytest.mark.parametrize("per_stage_w", [False, True], ids=["held-w", "stage-w"])
+@pytest.mark.parametrize("turn", [False, True], ids=["fixed", "turning"])
+def test_ipm_matches_highs_seeded(per_stage_w, turn):
+    rng = np.random.default_rng(7 + 2 * per_stage_w + turn)
+    mpc = BarrierMPC(MPCConfig())
+    seen = set()
+    for spread in (0.3, 1.0, 3.0, 3.0, 6.0, 10.0):
+        x0, w, G, bx = _case(rng, mpc, spread, per_stage_w, turn)
+        _check_against_highs(mpc, x0, w, G, bx)
+        u = PhaseOne(mpc.model, mpc.N, mpc._G0[0], mpc.b_x, mpc.config.u_min, mpc.config.u_max)
+        u.solve(x0, w, np.zeros((mpc.N, 3)), bx, G)
+        seen.add(u.last_t > 0)
+    assert seen == {True, False}  # both branches exercised
+
+
+@settings(max_examples=25, deadline=None, derandomize=True, database=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 30), spread=st.floats(0.05, 8.0),
+       per_stage_w=st.booleans(), turn=st.booleans())
+def test_hypothesis_ipm_matches_highs(seed, n, spread, per_stage_w, turn):
+    mpc = BarrierMPC(MPCConfig(horizon=n))
+    x0, w, G, bx = _case(np.random.default_rng(seed), mpc, spread, per_stage_w, turn)
+    _check_against_highs(mpc, x0, w, G, bx)
+
+
+def _both(mpc: BarrierMPC, x0, w, G, bx, max_iter):
+    cfg, n = mpc.config, mpc.N
+    sl = lp.lag_response(mpc.model.A, mpc.model.B, n)
+    ubox = np.vstack([cfg.u_min, cfg.u_max])
+    t_max = 0.25 * float((cfg.u_max - cfg.u_min).min())
+    w = np.ascontiguousarray(np.broadcast_to(w, (n, 9)))
+    out = []
+    for f in (lp.ipm, lp.ipm_numpy):
+        U, oi, of = np.zeros((n, 3)), np.zeros(2, np.int64), np.zeros(2)
+        f(x0, w, U, mpc.model.A, sl, G, bx, ubox, t_max, max_iter, np.zeros(lp.workspace_size(n, mpc._m)), oi, of)
+        out.append((U, oi, of))
+    return out
+
+
+@pytest.mark.parametrize("max_iter", [1, 3, 5])
+def test_ipm_twin_iterates(max_iter):
+    """The first iterates of the kernel and its NumPy twin agree to 1e-12. Near convergence the normal
+    equations become ill-conditioned (ratios z/s of 1e±10) and, on a non-unique optimal face, the two
+    arithmetic orders drift apart in the plan (1e-11 at iteration 6, 1e-3 at the end on these cases)
+    while agreeing on t* and on the plan's margin (the next test)."""
+    rng = np.random.default_rng(3)
+    mpc = BarrierMPC(MPCConfig())
+    for k in range(6):
+        x0, w, G, bx = _case(rng, mpc, 3.0, k % 2 == 0, k % 3 == 0)
+        (Ua, ia, fa), (Ub, ib, fb) = _both(mpc, x0, w, G, bx, max_iter)
+        np.testing.assert_array_equal(ia, ib)
+        np.testing.assert_allclose(Ua, Ub, rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(fa, fb, rtol=0.0, atol=1e-12)
+
+
+def test_ipm_twin_converged():
+    rng = np.random.default_rng(4)
+    mpc = BarrierMPC(MPCConfig())
+    for k in range(8):
+        x0, w, G, bx = _case(rng, mpc, 4.0, k % 2 == 0, k % 3 == 0)
+        (Ua, ia, fa), (Ub, ib, fb) = _both(mpc, x0, w, G, bx, lp.MAX_ITER)
+        assert ia[0] > 0 and ia[0] == ib[0]
+        assert fa[0] == pytest.approx(fb[0], abs=1e-12)
+        assert fa[1] == pytest.approx(fb[1], abs=1e-9)
+
+
+def test_ipm_failure_is_reported(monkeypatch):
+    """An LP that does not converge is ``solved = False`` (never a plan from an unfinished iteration)."""
+    mpc = BarrierMPC(MPCConfig())
+    x0, w, G, bx = _case(np.random.default_rng(5), mpc, 4.0, False, False)
+    ph = PhaseOne(mpc.model, mpc.N, mpc._G0[0], mpc.b_x, mpc.config.u_min, mpc.config.u_max)
+    monkeypatch.setattr(lp, "MAX_ITER", 2)
+    U = np.full((mpc.N, 3), 0.25)
+    assert ph.solve(x0, w, U, bx, G) == (False, False)
+    assert np.all(U == 0.25) and np.isnan(ph.last_t)
+
+
+def test_non_finite_data_fails_the_lp():
+    mpc = BarrierMPC(MPCConfig())
+    x0, w, G, bx = _case(np.random.default_rng(6), mpc, 1.0, False, False)
+    bx[2, 1] = np.nan
+    ph = PhaseOne(mpc.model, mpc.N, mpc._G0[0], mpc.b_x, mpc.config.u_min, mpc.config.u_max)
+    assert ph.solve(x0, w, np.zeros((mpc.N, 3)), bx, G) == (False, False)
+
+
+def test_lag_response_and_bad_model():
+    model = discrete_model(0.1)
+    s = lp.lag_response(model.A, model.B, 4)
+    np.testing.assert_allclose(s, [0.005, 0.015, 0.025, 0.035], rtol=1e-12)
+    B = model.B.copy()
+    B[3, 0] = 0.1  # couples the x input into the y position
+    with pytest.raises(ValueError, match="axis blocks"):
+        lp.lag_response(model.A, B, 4)
+
+
+def test_phase1_setting_is_validated():
+    with pytest.raises(ValueError, match="MPCConfig.phase1"):
+        MPCConfig(phase1="simplex")
+    model = discrete_model(0.1)
+    with pytest.raises(ValueError, match="phase1"):
+        PhaseOne(model, 3, np.eye(3), np.ones(3), -np.ones(3), np.ones(3), method="simplex")
