@@ -107,6 +107,13 @@ def format_table(result: dict[str, Any]) -> str:
                          f"{a['ours'] / a['daqp']:.2f}, ours/OSQP {a['ours'] / a['osqp']:.3f})")
         lines.append(f"  all steps of that loop: ours {ac['ours']['median_us']:.1f}, DAQP {ac['daqp']['median_us']:.1f}, "
                      f"OSQP {ac['osqp']['median_us']:.1f}; our phase-I calls {ac['ours']['phase1_calls']}")
+        for method, b in ac.get("by_phase1", {}).items():
+            o, r = b["ours"], b["ratios"]
+            lines.append(f"  phase I by {method}: ours over active steps {o.get('active_steps', float('nan')):.1f} µs "
+                         f"(feasible {o.get('active_feasible_steps', float('nan')):.1f}, infeasible "
+                         f"{o.get('active_infeasible_steps', float('nan')):.1f}); ours/DAQP "
+                         f"{r.get('active_median_ours_over_daqp', float('nan')):.2f}, ours/OSQP "
+                         f"{r.get('active_median_ours_over_osqp', float('nan')):.3f}")
     bt = result.get("batched")
     if bt:
         rows = ", ".join(f"K={r['K']}: {r['steps_per_s_per_core']:.0f}" for r in bt["rows"])

@@ -7,10 +7,16 @@ minimiser is not strictly feasible (some constraint is active at the QP's soluti
 reported over all steps, over the active ones, and over the active ones where the QP is feasible (DAQP
 solved it): a push released at the face moving outward can leave no feasible plan, and then our solver
 runs phase I (a linear program) and flies the recovery plan while the QP peers report infeasibility.
+The active steps are also split into feasible and infeasible ones (``active_infeasible_steps``).
+
+The loop is flown twice in the same run, once per phase-I implementation (``MPCConfig.phase1``: the
+compiled interior point method and SciPy's HiGHS), each replayed by the peers; the section's top-level
+numbers are those of ``config.phase1``, and ``by_phase1`` holds both.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -22,11 +28,13 @@ from . import loop as lp
 from .common import BenchSizes, CpuWall, latency_stats, status_counts, timed_gc, warm_ours, warm_peer
 from .qp import DaqpMPC, OsqpMPC, unconstrained_optimum
 
-__all__ = ["KICKS", "active_section"]
+__all__ = ["KICKS", "PHASE1_METHODS", "active_section"]
 
 #: The pushes of the section (:func:`~fovmpc.bench.loop.face_pushes`): every 20 steps (2 s) the hand carries
 #: the vehicle over 0.3 s to 0.3 m from a face (+x, +y, −x, −y in turn), released at 1.5 m/s outward.
 KICKS = {"period": 20, "margin": 0.3, "speed": 1.5, "duration": 0.3}
+#: The phase-I implementations the section compares (``MPCConfig.phase1``).
+PHASE1_METHODS = ("ipm", "highs")
 
 
 def active_section(
@@ -45,11 +53,37 @@ def active_section(
     Returns
     -------
     section : dict
+        The loop with ``config.phase1``, and ``by_phase1``: for each of :data:`PHASE1_METHODS`, the medians
+        of ours and the peers over all, active, active-feasible and active-infeasible steps, and the
+        ratios (the peers replay that implementation's loop).
     samples : dict
-        Per-call latencies in ns: ``active_ours``, ``active_osqp``, ``active_daqp``.
+        Per-call latencies in ns (``config.phase1``'s loop): ``active_ours``, ``active_osqp``,
+        ``active_daqp``.
     """
+    result, samples = _section(config, sizes, seed, log)
+    by: dict[str, Any] = {}
+    for method in PHASE1_METHODS:
+        r = result if method == config.phase1 else _section(dataclasses.replace(config, phase1=method), sizes,
+                                                             seed, log)[0]
+        keys = ("active_steps", "active_feasible_steps", "active_infeasible_steps")
+        by[method] = {
+            "qp_active_steps": r["qp_active_steps"], "qp_active_feasible_steps": r["qp_active_feasible_steps"],
+            "phase1_calls": r["ours"]["phase1_calls"], "ratios": r["ratios"],
+            **{who: {"median_us": r[who]["median_us"],
+                     **{k: r[who][k]["median_us"] for k in keys if k in r[who]}} for who in ("ours", "daqp", "osqp")},
+        }
+    result["phase1"] = config.phase1
+    result["by_phase1"] = by
+    return result, samples
+
+
+def _section(
+    config: MPCConfig, sizes: BenchSizes, seed: int, log: Any
+) -> tuple[dict[str, Any], dict[str, NDArray[np.int64]]]:
+    """:func:`active_section` for one phase-I implementation (``config.phase1``)."""
     steps = sizes.active_steps
-    log(f"active constraints: ours, {steps} steps with pushes toward the faces, then OSQP and DAQP")
+    log(f"active constraints (phase I: {config.phase1}): ours, {steps} steps with pushes toward the faces, then "
+        f"OSQP and DAQP")
     warm_ours(config, sizes.warmup, seed)
     timed_gc()
     with CpuWall() as cw:
@@ -64,10 +98,11 @@ def active_section(
         timed_gc()
         replays[name] = lp.replay(factory().solve, rec.measured, rec.w_model)
     feas = act & replays["daqp"].ok
+    infeas = act & ~replays["daqp"].ok
 
     def stats(lat: np.ndarray, its: np.ndarray) -> dict[str, Any]:
         out: dict[str, Any] = {**latency_stats(lat), "iterations_mean": float(its.mean())}
-        for key, mask in (("active_steps", act), ("active_feasible_steps", feas)):
+        for key, mask in (("active_steps", act), ("active_feasible_steps", feas), ("active_infeasible_steps", infeas)):
             if mask.any():
                 out[key] = {**latency_stats(lat[mask]), "iterations_mean": float(its[mask].mean())}
         return out
@@ -76,10 +111,12 @@ def active_section(
         "steps": steps,
         "qp_active_steps": int(act.sum()),
         "qp_active_feasible_steps": int(feas.sum()),
+        "qp_active_infeasible_steps": int(infeas.sum()),
         "pushes": {"period_steps": KICKS["period"], "margin_m": KICKS["margin"], "speed_m_s": KICKS["speed"],
                    "duration_s": KICKS["duration"]},
         "ours": {**stats(rec.latency_ns, rec.iterations), "fallbacks": int(rec.fallback.sum()),
                  "phase1_calls": int(rec.phase1.sum()), "phase1_calls_active_feasible": int(rec.phase1[feas].sum()),
+                 "phase1_method": config.phase1,
                  "status": status_counts(rec.status),
                  "min_true_fov_margin_m": float(margin.min()), "cpu_over_wall": cw.ratio},
     }
@@ -95,8 +132,9 @@ def active_section(
     if act.any():
         result["ratios"]["active_median_ours_over_daqp"] = o["active_steps"]["median_us"] / d["active_steps"]["median_us"]
         result["ratios"]["active_median_ours_over_osqp"] = o["active_steps"]["median_us"] / q["active_steps"]["median_us"]
-    if feas.any():
-        for peer, st in (("daqp", d), ("osqp", q)):
-            result["ratios"][f"active_feasible_median_ours_over_{peer}"] = (
-                o["active_feasible_steps"]["median_us"] / st["active_feasible_steps"]["median_us"])
+    for key, mask in (("active_feasible", feas), ("active_infeasible", infeas)):
+        if mask.any():
+            for peer, st in (("daqp", d), ("osqp", q)):
+                result["ratios"][f"{key}_median_ours_over_{peer}"] = (
+                    o[f"{key}_steps"]["median_us"] / st[f"{key}_steps"]["median_us"])
     return result, samples

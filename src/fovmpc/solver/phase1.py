@@ -33,6 +33,18 @@ def warm_up_linprog() -> None:
     _LINPROG_READY = True
 
 
+_IPM_READY = False
+
+
+def _warm_up_ipm(ph: PhaseOne) -> None:
+    """Load the compiled kernel (the first call in a process reads numba's cache: milliseconds) at
+    construction, not in the first control step that needs phase I."""
+    global _IPM_READY
+    if not _IPM_READY:
+        ph.solve(np.zeros(NX), np.zeros(NX), np.zeros((ph.n, NU)))
+        _IPM_READY = True
+
+
 class PhaseOne:
     """Phase I: the most interior trajectory, by a linear program over the inputs.
 
@@ -132,6 +144,8 @@ class PhaseOne:
         self._ipm = lp.ipm if backend == "numba" else lp.ipm_numpy
         if method == "highs":
             warm_up_linprog()
+        elif backend == "numba":
+            _warm_up_ipm(self)
 
     def solve(self, x0: F, w: F, U: F, bx: F | None = None, G: F | None = None) -> tuple[bool, bool]:
         """The most interior inputs, or, when there are none, the least violating.
