@@ -198,22 +198,34 @@ def _normal(n, m, sl, G, gn, d, M, H):
 
 
 @njit(**_JIT)
+def _dot_rows(M, i, j, n):
+    """``Σ_{k<n} M[i, k] M[j, k]`` with four partial sums (independent chains: the loop is not latency-bound)."""
+    a0 = a1 = a2 = a3 = 0.0
+    k = 0
+    while k + 4 <= n:
+        a0 += M[i, k] * M[j, k]
+        a1 += M[i, k + 1] * M[j, k + 1]
+        a2 += M[i, k + 2] * M[j, k + 2]
+        a3 += M[i, k + 3] * M[j, k + 3]
+        k += 4
+    while k < n:
+        a0 += M[i, k] * M[j, k]
+        k += 1
+    return (a0 + a1) + (a2 + a3)
+
+
+@njit(**_JIT)
 def _cholesky(M, nv):
     """In-place lower Cholesky factor of ``M`` (lower triangle); a pivot lost to rounding is replaced by
     a huge one (the usual interior-point safeguard: that component of the step becomes zero)."""
     for j in range(nv):
-        s = M[j, j]
-        for k in range(j):
-            s -= M[j, k] * M[j, k]
+        s = M[j, j] - _dot_rows(M, j, j, j)
         if not s > 1e-30 * (1.0 + abs(M[j, j])):
             s = 1e128
         r = math.sqrt(s)
         M[j, j] = r
         for i in range(j + 1, nv):
-            a = M[i, j]
-            for k in range(j):
-                a -= M[i, k] * M[j, k]
-            M[i, j] = a / r
+            M[i, j] = (M[i, j] - _dot_rows(M, i, j, j)) / r
 
 
 @njit(**_JIT)
