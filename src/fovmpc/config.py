@@ -171,9 +171,10 @@ class MPCConfig:
         docs/performance.md; opt-in).
     phase1 : {"ipm", "highs"}
         How phase I's linear program (the most interior trajectory, or the least violating one) is
-        solved: ``"ipm"`` by the compiled interior point method of :mod:`fovmpc.solver.lp` (tens of µs,
-        no allocation), ``"highs"`` by SciPy's HiGHS (milliseconds of wrapper). The LP's optimum is the
-        same; where it is not unique the plans differ (HiGHS returns a vertex, the interior point method
+        solved: ``"ipm"`` by the compiled interior point method of :mod:`fovmpc.solver.lp` (no
+        allocation; at N = 10 about 1/50 of HiGHS's time, but O(N³): slower than HiGHS from N ≈ 60),
+        ``"highs"`` by SciPy's HiGHS (milliseconds, mostly wrapper). The LP's optimum is the same; where
+        it is not unique the plans differ (HiGHS returns a vertex, the interior point method a point in
         the middle of the optimal face). Measured in docs/performance.md.
     """
 

@@ -72,6 +72,12 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert ac["steps"] == TINY.active_steps and ac["qp_active_steps"] > 0  # the pushes make constraints active
     assert 0 <= ac["qp_active_feasible_steps"] <= ac["qp_active_steps"]
     assert ac["ours"]["phase1_calls_active_feasible"] <= ac["ours"]["phase1_calls"]
+    # the loop flown once per phase-I implementation, each replayed by the peers; the top level is the default's
+    assert set(ac["by_phase1"]) == {"ipm", "highs"} and ac["phase1"] == "ipm"
+    for b in ac["by_phase1"].values():
+        assert b["qp_active_steps"] > 0 and b["ours"]["median_us"] > 0 and b["ratios"]["median_ours_over_osqp"] > 0
+    assert ac["by_phase1"]["ipm"]["ours"]["active_steps"] == ac["ours"]["active_steps"]["median_us"]
+    assert ac["qp_active_feasible_steps"] + ac["qp_active_infeasible_steps"] == ac["qp_active_steps"]
     assert "constraints active (" in format_table(bench_result)
     assert len(data["samples_us"]["active_daqp"]) == TINY.active_steps
     assert [r["K"] for r in data["batched"]["rows"]] == list(TINY.batch_sizes)
