@@ -11,14 +11,15 @@ with ``p_{i+1}(U) = p_free,i + Su_i U`` (the states eliminated through the dynam
 zero beyond the first ``3(i+1)`` columns). Written ``A y + s = b, s ≥ 0`` with ``nc = N·m + 12N + 1``
 rows, the Newton systems are the normal equations ``Aᵀ D A Δy = r`` (``D = Z S⁻¹``), a dense
 ``(3N+1)²`` matrix built stage by stage through the 3×3 blocks ``G_iᵀ D_i G_i`` and factored by
-Cholesky. The start ``U = `` the box's middle, ``t`` below every margin is strictly feasible, and
+Cholesky. The start (inputs at the box's middle, ``t`` below every margin) is strictly feasible and
 the steps keep ``A y + s = b``, so every iterate's inputs are inside their box.
 
-Why this method (measured in docs/performance.md): the LP has few variables (31 at N = 10) and
-rows of which most are simple bounds, so one iteration is a 31×31 Cholesky; the Mehrotra iteration
-converges in 10–20 of them whatever the data, with no combinatorial worst case and no branches on the
-active set, and it needs no warm start. A stage-wise Riccati barrier method would scale as O(N) instead
-of O(N³) but is only worth it at long horizons, where phase I is not the bottleneck of the benchmark.
+Why this method (measured in docs/performance.md): the LP has few variables (31 at N = 10) and rows of
+which most are simple bounds, so one iteration is a 31×31 Cholesky; Mehrotra's iteration converges in
+9–14 of them on the benchmark's data, with no combinatorial worst case, no branches on an active set
+and no warm start. The cost grows as O(N³): about 1/50 of HiGHS's time at N = 10, the same at N ≈ 60,
+1.5× HiGHS's at N = 100. A stage-wise Riccati barrier method would scale as O(N) but costs more at
+N = 10; it is what long horizons would need.
 
 Layout of the float work array (:func:`workspace_size`); the kernel slices it, it allocates nothing.
 """
