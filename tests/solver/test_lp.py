@@ -164,3 +164,15 @@ def test_phase1_setting_is_validated():
     model = discrete_model(0.1)
     with pytest.raises(ValueError, match="phase1"):
         PhaseOne(model, 3, np.eye(3), np.ones(3), -np.ones(3), np.ones(3), method="simplex")
+
+
+def test_ipm_twin_survives_ill_conditioned_normal_equations():
+    """Near convergence the normal matrix can lose definiteness to rounding (``np.linalg.cholesky``
+    raised on one of these cases); both keep the pivot safeguard and converge to the same t*."""
+    rng = np.random.default_rng(1)
+    mpc = BarrierMPC(MPCConfig())
+    for k, spread in enumerate(np.tile([0.3, 1.0, 2.0, 4.0, 8.0], 8)):
+        x0, w, G, bx = _case(rng, mpc, spread, k % 2 == 0, k % 3 == 0)
+        (_, ia, fa), (_, ib, fb) = _both(mpc, x0, w, G, bx, lp.MAX_ITER)
+        assert ia[0] > 0 and ib[0] > 0
+        assert fa[0] == pytest.approx(fb[0], abs=1e-10)

@@ -420,6 +420,19 @@ def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
     out_f[1] = marg
 
 
+def _cholesky_numpy(M: F) -> F:
+    """Twin of :func:`_cholesky` (the same pivot safeguard; ``np.linalg.cholesky`` would raise instead)."""
+    nv = M.shape[0]
+    L = np.zeros_like(M)
+    for j in range(nv):
+        s = M[j, j] - L[j, :j] @ L[j, :j]
+        if not s > 1e-30 * (1.0 + abs(M[j, j])):
+            s = 1e128
+        L[j, j] = r = np.sqrt(s)
+        L[j + 1:, j] = (M[j + 1:, j] - L[j + 1:, :j] @ L[j, :j]) / r
+    return L
+
+
 def ipm_numpy(x0: F, w: F, U: F, A: F, sl: F, G: F, bx: F, ubox: F, t_max: float, max_iter: int, fw: F,
               out_i: NDArray[np.int64], out_f: F) -> None:
     """Plain NumPy twin of :func:`ipm` (same iteration, written with the dense constraint matrix and
@@ -470,7 +483,7 @@ def ipm_numpy(x0: F, w: F, U: F, A: F, sl: F, G: F, bx: F, ubox: F, t_max: float
             break
         mu = gap / nc
         d = z / s
-        L = np.linalg.cholesky(Am.T @ (d[:, None] * Am))
+        L = _cholesky_numpy(Am.T @ (d[:, None] * Am))
 
         def direction(rc: F) -> tuple[F, F, F]:
             rhs = -rd - Am.T @ ((z * rp - rc) / s)
