@@ -176,3 +176,22 @@ def test_ipm_twin_survives_ill_conditioned_normal_equations():
         (_, ia, fa), (_, ib, fb) = _both(mpc, x0, w, G, bx, lp.MAX_ITER)
         assert ia[0] > 0 and ib[0] > 0
         assert fa[0] == pytest.approx(fb[0], abs=1e-10)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_an_lp_failure_is_a_status_not_a_recovery(monkeypatch, backend):
+    """The controller sees a failed phase-I LP as status INFEASIBLE with the restart fallback (the paper's
+    stale plan or hover), never a recovery input from an unfinished LP; nothing is raised."""
+    from fovmpc.solver.status import FallbackReason, SolveStatus
+
+    mpc = BarrierMPC(MPCConfig(), backend=backend)
+    mpc.control(np.zeros(9))
+    x = np.zeros(9)
+    x[0], x[1] = 4.0, 0.5  # outside the field of view, moving outward: phase I runs
+    monkeypatch.setattr(lp, "MAX_ITER", 2)
+    res = mpc.control(x)
+    assert res.solve.status is SolveStatus.INFEASIBLE and res.solve.phase1
+    assert res.fallback and res.reason is not FallbackReason.RECOVERY
+    monkeypatch.setattr(lp, "MAX_ITER", 60)
+    res = mpc.control(x)
+    assert res.reason is FallbackReason.RECOVERY and res.u[0] < -0.9 * 5.0  # the LP solved: steer back
