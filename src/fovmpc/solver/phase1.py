@@ -92,6 +92,31 @@ class PhaseOne:
         self.u_lo_inner = u_lo + 1e-6 * width
         self.u_hi_inner = u_hi - 1e-6 * width
         self.u_lo, self.u_hi = u_lo, u_hi
+        m = g.shape[0]
+        self._g, self._b, self._m = g, b, m
+        self._t_max = 0.25 * float(width.min())
+        if method == "highs":
+            self._build_highs(A, B, g, u_lo, u_hi)
+        # the interior point method's data and work arrays (allocated once)
+        self._A = np.ascontiguousarray(A)
+        self._sl = lp.lag_response(A, B, n)
+        self._G = np.ascontiguousarray(np.repeat(g[None, :, :], n, axis=0))
+        self._bx = np.ascontiguousarray(np.repeat(b[None, :], n, axis=0))
+        self._ubox = np.ascontiguousarray(np.vstack([u_lo, u_hi]))
+        self._wn = np.zeros((n, NX))
+        self._fw = np.zeros(lp.workspace_size(n, m))
+        self._Ub = np.zeros((n, NU))
+        self._oi = np.zeros(2, dtype=np.int64)
+        self._of = np.zeros(2)
+        self._ipm = lp.ipm if backend == "numba" else lp.ipm_numpy
+        if method == "highs":
+            warm_up_linprog()
+        elif backend == "numba":
+            _warm_up_ipm(self)
+
+    def _build_highs(self, A: F, B: F, g: F, u_lo: F, u_hi: F) -> None:
+        """The dense LP of ``linprog`` (built only for ``method="highs"``: O(N²) memory)."""
+        n, m = self.n, self._m
         # p_{i+1} = Sx_i x0 + Sw_i w + Σ_k Su_{i,k} u_k   (positions only)
         Apow = [np.eye(NX)]
         for _ in range(n):
@@ -113,7 +138,6 @@ class PhaseOne:
             for k in range(i + 1):
                 Su[i, :, NU * k : NU * (k + 1)] = (Apow[i - k] @ B)[POS]
         self.Su = Su
-        m = g.shape[0]
         norms = np.linalg.norm(g, axis=1)
         rows_x = np.einsum("jp,ipv->ijv", g, Su).reshape(n * m, n * NU)
         a_x = np.hstack([rows_x, np.tile(norms, n)[:, None]])
@@ -122,30 +146,12 @@ class PhaseOne:
         a_u = np.vstack([np.hstack([eye, ones]), np.hstack([-eye, ones])])
         self.A_ub = np.vstack([a_x, a_u])
         self._a_u = a_u
-        self._g, self._b, self._m = g, b, m
         self._bu = np.concatenate([np.tile(u_hi, n), -np.tile(u_lo, n)])
-        self._t_max = 0.25 * float(width.min())
         # inputs stay inside their bounds even when t < 0 (then only the field of view is violated)
         self._bounds = [(float(lo), float(hi)) for lo, hi in zip(np.tile(u_lo, n), np.tile(u_hi, n))]
         self._bounds.append((None, self._t_max))
         self._c = np.zeros(n * NU + 1)
         self._c[-1] = -1.0
-        # the interior point method's data and work arrays (allocated once)
-        self._A = np.ascontiguousarray(A)
-        self._sl = lp.lag_response(A, B, n)
-        self._G = np.ascontiguousarray(np.repeat(g[None, :, :], n, axis=0))
-        self._bx = np.ascontiguousarray(np.repeat(b[None, :], n, axis=0))
-        self._ubox = np.ascontiguousarray(np.vstack([u_lo, u_hi]))
-        self._wn = np.zeros((n, NX))
-        self._fw = np.zeros(lp.workspace_size(n, m))
-        self._Ub = np.zeros((n, NU))
-        self._oi = np.zeros(2, dtype=np.int64)
-        self._of = np.zeros(2)
-        self._ipm = lp.ipm if backend == "numba" else lp.ipm_numpy
-        if method == "highs":
-            warm_up_linprog()
-        elif backend == "numba":
-            _warm_up_ipm(self)
 
     def solve(self, x0: F, w: F, U: F, bx: F | None = None, G: F | None = None) -> tuple[bool, bool]:
         """The most interior inputs, or, when there are none, the least violating.
