@@ -10,6 +10,7 @@ FIGS = ("fig2_restart.png", "fig3_path.png", "fig3_barrier.png", "fig4_push.png"
 def _drop_timing(s: dict) -> dict:
     s = dict(s)
     s.pop("solver")
+    s.pop("timings_s")
     return s
 
 
@@ -33,6 +34,16 @@ def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
         assert k in s1["simulation"]
     assert "min_margin_m" in s1["push"] and "position_rms_error_m" in s1["noisy"]
     assert s1["solver"]["median_us"] > 0 and s1["solver"]["p99_us"] >= s1["solver"]["median_us"]
+    # what each phase cost: wall and CPU seconds, positive, the phases summing to at most the total
+    for s in (s1, s2):
+        tm = s["timings_s"]
+        for kind in ("wall", "cpu"):
+            phases = {k: v for k, v in tm[kind].items() if k != "total"}
+            assert {"engine_start", "montecarlo", "fig2", "single_runs", "figures", "barriers",
+                    "solver_timing"} <= set(phases), kind
+            assert all(v > 0 for v in tm[kind].values()), tm[kind]
+            assert sum(phases.values()) <= tm[kind]["total"] + 1e-3, kind
+        assert set(tm["run_cpu"]) == {"simulation", "push", "noisy"} and all(v > 0 for v in tm["run_cpu"].values())
     # the default solver keeps the simulation and the push run inside
     assert s1["simulation"]["violation_steps"] == 0 and s1["push"]["violation_steps"] == 0
     # same seed, any job count: identical numbers (only the wall-clock solver block may differ)

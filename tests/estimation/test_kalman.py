@@ -243,6 +243,20 @@ def test_bad_input_names_the_argument(call, message: str) -> None:
         call(kf)
 
 
+def test_a_bad_covariance_after_good_ones_is_still_refused():
+    """The check of a fix covariance is skipped only for a repeat of the last one that passed."""
+    kf = KalmanFilter(KalmanConfig())
+    good = 1e-4 * np.eye(3)
+    for _ in range(3):
+        kf.predict(np.zeros(3), 0.01)
+        assert kf.update([0.01, 0.0, 0.0], good.copy())
+    with pytest.raises(ValueError, match="covariance must be symmetric"):
+        kf.update([0.0, 0.0, 0.0], good + np.array([[0.0, 1e-3, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    with pytest.raises(ValueError, match="positive semi-definite"):
+        kf.update([0.0, 0.0, 0.0], -good)
+    assert kf.update([0.01, 0.0, 0.0], good) and kf.updates == 4
+
+
 def test_perfect_fix_with_zero_covariance_is_fused_exactly():
     kf = KalmanFilter(KalmanConfig())
     kf.reset([1.0, 2.0, 17.0], [0.0, 0.0, 0.0])

@@ -5,7 +5,7 @@ import socket
 
 import pytest
 
-from fovmpc.runs.engine import ENV_SCHEDULER, Engine, EngineConfig, EngineError
+from fovmpc.runs.engine import ENV_SCHEDULER, Engine, EngineConfig, EngineError, PhaseClock
 
 
 def _free_port() -> int:
@@ -73,3 +73,42 @@ def test_local_cluster_maps_in_order_on_two_single_threaded_workers(engine2):
     done = dict(engine2.as_completed(_square, [3, 4, 5], keys=["a", "b", "c"]))
     assert done == {0: 9, 1: 16, 2: 25}
     assert "embedded cluster, 2 worker(s)" in engine2.describe()
+
+
+def _spin(seconds: float) -> float:
+    """Busy for ``seconds`` of this process's CPU time; returns it."""
+    import time
+
+    t0 = time.process_time()
+    x = 0
+    while time.process_time() - t0 < seconds:
+        x += 1
+    return time.process_time() - t0
+
+
+def test_phase_clock_counts_the_workers_cpu(engine2):
+    """The CPU seconds of a phase include what its tasks burnt on the workers, not only this process's."""
+    clock = PhaseClock(engine2)
+    with clock.phase("spin"):
+        spent = sum(engine2.map(_spin, [0.3, 0.3]))
+    with clock.phase("idle"):
+        pass
+    with clock.phase("spin"):  # a phase entered twice adds up
+        spent += sum(engine2.map(_spin, [0.1]))
+    block = clock.block()
+    assert set(block["wall"]) == set(block["cpu"]) == {"spin", "idle", "total"}
+    assert block["cpu"]["spin"] >= spent - 1e-3 and spent >= 0.7 - 1e-3
+    assert block["cpu"]["idle"] < block["cpu"]["spin"]
+    for kind in ("wall", "cpu"):
+        assert all(v >= 0 for v in block[kind].values())
+        assert block[kind]["spin"] + block[kind]["idle"] <= block[kind]["total"] + 1e-3
+
+
+def test_phase_clock_in_process_is_this_process_cpu():
+    with Engine(EngineConfig(in_process=True)) as eng:
+        clock = PhaseClock(eng)
+        with clock.phase("spin"):
+            spent = _spin(0.2)
+        block = clock.block()
+    assert block["cpu"]["spin"] >= spent - 1e-3 and block["wall"]["spin"] > 0
+    assert block["run_cpu"] == {}

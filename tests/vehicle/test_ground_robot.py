@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fovmpc.vehicle.ground_robot import (
@@ -24,6 +25,31 @@ from fovmpc.vehicle.ground_robot import (
 
 def drive(robot: GroundRobot, T: float, dt: float) -> list:
     return [robot.step(dt) for _ in range(int(round(T / dt)))]
+
+
+def ghost_plan(robot: GroundRobot, horizon: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The plan as it was first written: a copy of the robot stepped over the horizon, its camera velocity
+    differenced (the reference the scalar :meth:`GroundRobot.plan` must reproduce)."""
+    ghost = copy.deepcopy(robot)
+    v_prev = ghost.camera_velocity()
+    times, heads, accs = [], [], []
+    for _ in range(horizon):
+        s = ghost.step(dt)
+        v = ghost.camera_velocity(s)
+        times.append(s.time)
+        heads.append(s.heading)
+        accs.append((v - v_prev) / dt)
+        v_prev = v
+    return np.array(times), np.array(heads), np.array(accs)
+
+
+def assert_plan_is_the_ghosts(robot: GroundRobot, horizon: int, dt: float) -> None:
+    before = robot.state()
+    for got, want in zip(robot.plan(horizon, dt), ghost_plan(robot, horizon, dt)):
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12)
+    after = robot.state()  # planning does not move the robot
+    assert (after.time, after.heading, after.speed) == (before.time, before.heading, before.speed)
+    np.testing.assert_array_equal(after.position, before.position)
 
 
 def test_constant_turn_is_a_circle_of_radius_v_over_omega() -> None:
@@ -112,6 +138,27 @@ def test_plan_is_the_robots_own_future() -> None:
         vel.append(robot.camera_velocity(s))
     # the mean accelerations integrate to the camera's velocity at every stage end
     np.testing.assert_allclose(v0 + np.cumsum(accs, axis=0) * 0.1, np.array(vel), atol=1e-12)
+
+
+@given(seed=st.integers(0, 2**31 - 1), ox=st.floats(-0.5, 0.5), oy=st.floats(-0.5, 0.5),
+       dt=st.sampled_from([0.01, 0.02, 0.1]), steps=st.integers(0, 300))
+@settings(max_examples=40, deadline=None)
+def test_plan_equals_stepping_a_copy_on_random_drives(seed: int, ox: float, oy: float, dt: float, steps: int) -> None:
+    robot = GroundRobot(random_drive(seed, duration=8.0, speed=3.0, turn_rate=2.5),
+                        RobotLimits(v_max=2.5, a_max=1.5, a_brake=3.0, omega_max=2.0), camera_offset=(ox, oy, 0.3),
+                        start=(1.0, -2.0, 0.4))
+    drive(robot, steps * 0.01, 0.01)
+    assert_plan_is_the_ghosts(robot, 12, dt)
+
+
+def test_plan_rejects_a_bad_horizon_or_stage() -> None:
+    robot = GroundRobot(figure_eight())
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match="horizon"):
+            robot.plan(bad, 0.1)  # type: ignore[arg-type]
+    for bad_dt in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="dt"):
+            robot.plan(5, bad_dt)
 
 
 @pytest.mark.parametrize(

@@ -109,6 +109,7 @@ class KalmanFilter:
     ) -> None:
         self.config = cfg = config if config is not None else KalmanConfig()
         self._R_default = cfg.position_std**2 * np.eye(3)
+        self._R_checked = b""  # the bytes of the last fix covariance found symmetric PSD (a sensor repeats it)
         self._var_a = cfg.accel_std**2
         self._x = np.zeros(6)
         self._P = np.zeros((6, 6))
@@ -211,13 +212,14 @@ class KalmanFilter:
             name = "p_meas" if not np.all(np.isfinite(z)) else "covariance"
             value = z if name == "p_meas" else R
             raise ValueError(f"{name} must be finite, got {value.tolist()!r}")
-        if R is not self._R_default:
+        if R is not self._R_default and R.tobytes() != self._R_checked:
             if not np.allclose(R, R.T, rtol=1e-9, atol=1e-12):
                 raise ValueError(f"covariance must be symmetric, got {R.tolist()!r}")
             # a perfect fix (R = 0) is legitimate: R must be positive semi-definite, S = HPHᵀ + R is then
             # positive definite because P is
             if np.linalg.eigvalsh(0.5 * (R + R.T)).min() < -1e-12 * max(1.0, float(np.abs(R).max())):
                 raise ValueError(f"covariance must be positive semi-definite, got {R.tolist()!r}")
+            self._R_checked = R.tobytes()
         H, P, x = _H, self._P, self._x
         # y = z − H x                      (innovation)
         y = z - H @ x

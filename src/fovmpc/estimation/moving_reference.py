@@ -124,8 +124,15 @@ def _wrap(angle: float) -> float:
 
 
 def _finite(*values: Any) -> bool:
+    """Whether every value (a number or an array of numbers) is finite; False for anything not numeric."""
     try:
-        return all(bool(np.all(np.isfinite(np.asarray(v, dtype=float)))) for v in values)
+        for v in values:
+            if type(v) is float:  # the common case, without an array per scalar
+                if not math.isfinite(v):
+                    return False
+            elif not np.isfinite(np.asarray(v, dtype=float)).all():
+                return False
+        return True
     except (TypeError, ValueError):
         return False
 

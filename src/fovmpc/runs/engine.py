@@ -20,14 +20,16 @@ from __future__ import annotations
 import importlib.util
 import logging
 import os
+import time
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from ..checks import positive_int
 from ..threads import SINGLE_THREAD_ENV
 
-__all__ = ["ENV_SCHEDULER", "EngineConfig", "EngineError", "Engine", "default_workers"]
+__all__ = ["ENV_SCHEDULER", "EngineConfig", "EngineError", "Engine", "PhaseClock", "default_workers"]
 
 #: Environment variable naming an existing scheduler (``tcp://HOST:PORT``) when no ``--scheduler`` is given.
 ENV_SCHEDULER = "FOVMPC_SCHEDULER"
@@ -219,6 +221,16 @@ class Engine:
         dash_text = f"dashboard {dash}" if dash else "no dashboard (install bokeh for one)"
         return f"{where}, {self.n_workers} worker(s), {dash_text}"
 
+    def cpu_seconds(self) -> float:
+        """s, CPU time (user + system) used so far by this process and every worker connected now: the
+        difference of two calls is what the work between them cost, whatever the load of the machine (a
+        worker that joined or restarted in between makes it an underestimate; on a shared cluster it
+        includes other clients' tasks)."""
+        own = time.process_time()
+        if self.config.in_process or self._client is None:
+            return own
+        return own + float(sum(self.client.run(time.process_time).values()))
+
     # ---- work
     def as_completed(
         self, fn: Callable[[T], R], items: Sequence[T], keys: Sequence[str] | None = None
@@ -256,3 +268,43 @@ class Engine:
             if tick is not None:
                 tick(1)
         return out
+
+
+class PhaseClock:
+    """Wall and CPU seconds per named phase of the work on an engine (``fovmpc repro``'s ``timings_s``).
+
+    Create it before the engine starts, so that the total includes the cluster's start; CPU is
+    :meth:`Engine.cpu_seconds` (this process and the workers: on a loaded machine the stable number, where
+    the wall time grows with the load).
+
+    Parameters
+    ----------
+    engine : Engine
+    """
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self.wall: dict[str, float] = {}
+        self.cpu: dict[str, float] = {}
+        self.run_cpu: dict[str, float] = {}
+        self._w0 = time.perf_counter()
+        self._c0 = engine.cpu_seconds()
+
+    @contextmanager
+    def phase(self, name: str) -> Iterator[None]:
+        """Add the wall and CPU seconds of the ``with`` block to phase ``name``."""
+        w0, c0 = time.perf_counter(), self.engine.cpu_seconds()
+        try:
+            yield
+        finally:
+            self.wall[name] = self.wall.get(name, 0.0) + time.perf_counter() - w0
+            self.cpu[name] = self.cpu.get(name, 0.0) + max(self.engine.cpu_seconds() - c0, 0.0)
+
+    def block(self) -> dict[str, Any]:
+        """``{"wall": {phase: s, ..., "total": s}, "cpu": {...}, "run_cpu": {run: s}}``, rounded to 0.1 ms; the
+        totals run from the clock's creation to now (phases do not overlap, so they sum to at most the total)."""
+        wall = {k: round(v, 4) for k, v in self.wall.items()}
+        cpu = {k: round(v, 4) for k, v in self.cpu.items()}
+        wall["total"] = round(time.perf_counter() - self._w0, 4)
+        cpu["total"] = round(max(self.engine.cpu_seconds() - self._c0, 0.0), 4)
+        return {"wall": wall, "cpu": cpu, "run_cpu": {k: round(v, 4) for k, v in self.run_cpu.items()}}

@@ -115,11 +115,9 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
     for k in range(n):
         t = k * dt
         if robot is not None:
-            rs = robot.state()
-            cam_p[k] = robot.camera_position()
+            rs, cam_p[k], ref_p[k] = robot.poses()
             cam_h[k] = rs.heading
             rob_p[k] = rs.position
-            ref_p[k] = robot.reference_position()
         st, fix, out, elapsed = vehicle_step(world, ctrl, t, dt)
         after = world.plant.state()
         if robot is not None:

@@ -15,11 +15,13 @@ What :func:`moving_robot_section` runs, on the engine:
 from __future__ import annotations
 
 import shutil
+import time
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 from ..estimation.robot_prediction import PREDICTORS
-from .engine import Engine
+from .engine import Engine, PhaseClock
 from .log import RunLog
 from .loop import run_scenario
 from .scenario import Scenario, load_scenario
@@ -71,14 +73,17 @@ def _jobs(folder: Path, seed: int | None, rotorpy: bool, duration: float) -> lis
     return jobs
 
 
-def _run(job: tuple[str, Scenario]) -> tuple[str, RunLog]:
+def _run(job: tuple[str, Scenario]) -> tuple[str, RunLog, float]:
+    """Run ``job = (key, scenario)``: ``(key, log, CPU seconds of the run in its worker)``."""
     key, sc = job
-    return key, run_scenario(sc)
+    c0 = time.process_time()
+    log = run_scenario(sc)
+    return key, log, time.process_time() - c0
 
 
 def moving_robot_section(eng: Engine, out: Path, folder: Path, seed: int | None, rotorpy: bool, plots: Any,
                          duration: float = ROBOT_DURATION_S, envelope_runs: int = ENVELOPE_RUNS,
-                         tick: Any = None) -> tuple[dict[str, Any], dict[str, Scenario]]:
+                         tick: Any = None, clock: PhaseClock | None = None) -> tuple[dict[str, Any], dict[str, Scenario]]:
     """Run the robot scenarios and the envelope; write their logs, ``fig6_moving_robot.png`` and
     ``fig7_envelope.png`` into ``out``.
 
@@ -101,6 +106,9 @@ def moving_robot_section(eng: Engine, out: Path, folder: Path, seed: int | None,
         Runs per envelope cell.
     tick : callable, optional
         ``tick(n)`` after ``n`` runs finish (a progress bar's ``update``).
+    clock : PhaseClock, optional
+        Gets the phases ``robot_runs``, ``fig6``, ``envelope``, ``fig7`` and each robot run's CPU seconds
+        (``robot:<key>``).
 
     Returns
     -------
@@ -110,8 +118,15 @@ def moving_robot_section(eng: Engine, out: Path, folder: Path, seed: int | None,
     scenarios : dict
         Key → the scenario each robot run flew (for the report's list of runs).
     """
+    def phase(name: str) -> Any:
+        return clock.phase(name) if clock is not None else nullcontext()
+
     jobs = _jobs(folder, seed, rotorpy, duration)
-    logs = dict(eng.map(_run, jobs, tick))
+    with phase("robot_runs"):
+        done = eng.map(_run, jobs, tick)
+    logs = {key: lg for key, lg, _ in done}
+    if clock is not None:
+        clock.run_cpu.update({f"robot:{key}": cpu for key, _, cpu in done})
     runs: dict[str, dict[str, Any]] = {}
     for key, lg in logs.items():
         lg.save(out / "logs" / f"{key.replace(':', '_')}.npz")
@@ -120,9 +135,10 @@ def moving_robot_section(eng: Engine, out: Path, folder: Path, seed: int | None,
         runs.setdefault(name, {})[pred] = {k: row.get(k) for k in _KEYS} | {"plant": lg.info.plant}
     scenarios = dict(jobs)
     sc6 = scenarios[f"{FIG6_SCENARIO}:plan"]
-    plots.moving_robot({p: logs[f"{FIG6_SCENARIO}:{p}"] for p in PREDICTORS}, sc6.mpc.fov,
-                       out / "fig6_moving_robot.png",
-                       f"Fig. 6: {FIG6_SCENARIO}, the three predictors ({sc6.plant} plant, seed {sc6.seed})")
+    with phase("fig6"):
+        plots.moving_robot({p: logs[f"{FIG6_SCENARIO}:{p}"] for p in PREDICTORS}, sc6.mpc.fov,
+                           out / "fig6_moving_robot.png",
+                           f"Fig. 6: {FIG6_SCENARIO}, the three predictors ({sc6.plant} plant, seed {sc6.seed})")
 
     spec = sweep_from_mapping({"name": "envelope", "scenario": "robot_envelope.toml", "runs": envelope_runs,
                                "seed": 13 if seed is None else seed, "chunk": envelope_runs,
@@ -130,12 +146,14 @@ def moving_robot_section(eng: Engine, out: Path, folder: Path, seed: int | None,
     env_dir = out / "envelope"
     if env_dir.exists():  # the reproduction regenerates: no rows of an earlier code version are kept
         shutil.rmtree(env_dir)
-    res = run_sweep(spec, env_dir, eng, progress=(lambda n, _cells: tick(n)) if tick is not None else None,
-                    figures=False)
+    with phase("envelope"):
+        res = run_sweep(spec, env_dir, eng, progress=(lambda n, _cells: tick(n)) if tick is not None else None,
+                        figures=False)
     x, y, by = ENVELOPE_GRID
-    plots.envelope(res.cells, x, y, by, out / "fig7_envelope.png",
-                   "Fig. 7: capability envelope on the linear plant (robot taking 90° turns while driving)",
-                   ("robot speed, m/s", "turn rate, rad/s"))
+    with phase("fig7"):
+        plots.envelope(res.cells, x, y, by, out / "fig7_envelope.png",
+                       "Fig. 7: capability envelope on the linear plant (robot taking 90° turns while driving)",
+                       ("robot speed, m/s", "turn rate, rad/s"))
     cells = [{"speed": c[x], "turn_rate": c[y], "predictor": c[by], "runs": c["runs"],
               "outside_fraction": c["outside_fraction"], "outside_rate": c["outside_rate"],
               "min_margin_m": c["min_margin_m"], "tracking_rms_m": c["tracking_rms_m"]} for c in res.cells]

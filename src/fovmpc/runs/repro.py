@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..io import atomic_write_json
-from .engine import Engine, EngineConfig
+from .engine import Engine, EngineConfig, PhaseClock
 from .log import RunLog
 from .loop import run_scenario
 from .montecarlo import RunStats, chunks_for, run_cells, run_montecarlo, run_seed
@@ -85,9 +86,12 @@ def _pick_run(results: dict[str, list[RunStats]]) -> int:
     return max(base, key=lambda r: (r.failed_solves, -r.run)).run
 
 
-def _single(args: tuple[Scenario, str]) -> tuple[str, RunLog]:
+def _single(args: tuple[Scenario, str]) -> tuple[str, RunLog, float]:
+    """Run ``args = (scenario, key)``: ``(key, log, CPU seconds of the run in its worker)``."""
     sc, key = args
-    return key, run_scenario(sc)
+    c0 = time.process_time()
+    log = run_scenario(sc)
+    return key, log, time.process_time() - c0
 
 
 def reproduce(
@@ -124,15 +128,22 @@ def reproduce(
     """
     if runs is not None and runs <= 0:
         raise ValueError(f"--runs must be positive, got {runs!r}")
-    with Engine(EngineConfig.from_env(scheduler, workers)) as eng:
-        return _reproduce(eng, out, runs, seed, folder, rotorpy, sweep, robot)
+    eng = Engine(EngineConfig.from_env(scheduler, workers))
+    clock = PhaseClock(eng)
+    with clock.phase("engine_start"):
+        eng.start()
+    with eng:
+        return _reproduce(eng, out, runs, seed, folder, rotorpy, sweep, robot, clock)
 
 
 def _reproduce(
     eng: Engine, out: Path, runs: int | None, seed: int | None, folder: Path, rotorpy: bool, sweep: bool,
-    robot: bool = True,
+    robot: bool = True, clock: PhaseClock | None = None,
 ) -> dict[str, Any]:
     from .. import plots
+
+    clock = clock if clock is not None else PhaseClock(eng)
+    phase = clock.phase
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "logs").mkdir(exist_ok=True)
@@ -145,7 +156,7 @@ def _reproduce(
         raise ValueError(f"{folder / 'fig2_montecarlo.toml'}: needs a [montecarlo] table")
     runs = runs if runs is not None else mc.montecarlo.runs
     total = runs * len(mc.montecarlo.arms)
-    with progress.bar(total, "Monte Carlo (Fig. 2)") as bar:
+    with progress.bar(total, "Monte Carlo (Fig. 2)") as bar, phase("montecarlo"):
         results = run_montecarlo(mc, runs, eng, tick=bar.update)
     summary["montecarlo"] = {
         "runs": runs,
@@ -155,16 +166,17 @@ def _reproduce(
         **_arm_table(results, mc.seed),
     }
     shown = _pick_run(results)
-    arm_logs = {arm: run_scenario(mc.with_arm(arm), seed=run_seed(mc.seed, shown)) for arm in mc.montecarlo.arms}
-    plots.restart_comparison(
-        {
-            f"{arm}: {int((lg.status != 0).sum())} failed solves, {int((lg.margin_m <= 0).sum())} steps outside": (
-                lg.time, lg.input, lg.status != 0)
-            for arm, lg in arm_logs.items()
-        },
-        out / "fig2_restart.png",
-        f"Fig. 2: Monte Carlo run {shown} (same seed in every arm)",
-    )
+    with phase("fig2"):
+        arm_logs = {arm: run_scenario(mc.with_arm(arm), seed=run_seed(mc.seed, shown)) for arm in mc.montecarlo.arms}
+        plots.restart_comparison(
+            {
+                f"{arm}: {int((lg.status != 0).sum())} failed solves, {int((lg.margin_m <= 0).sum())} steps outside": (
+                    lg.time, lg.input, lg.status != 0)
+                for arm, lg in arm_logs.items()
+            },
+            out / "fig2_restart.png",
+            f"Fig. 2: Monte Carlo run {shown} (same seed in every arm)",
+        )
     summary["montecarlo"]["shown_run"] = shown
 
     # ---- sensitivity of Fig. 2 to the disturbance strength
@@ -178,7 +190,7 @@ def _reproduce(
             mc.with_world(disturbance=dataclasses.replace(mc.disturbance, uniform_accel=d)).with_arm(arm)
             for arm, d in grid
         ]
-        with progress.bar(sweep_runs * len(cells), "Disturbance sweep") as bar:
+        with progress.bar(sweep_runs * len(cells), "Disturbance sweep") as bar, phase("sweep"):
             res = run_cells(eng, chunks_for(cells, sweep_runs, mc.seed), lambda _c, st: bar.update(len(st)))
         for c, (arm, _d) in enumerate(grid):
             row = _arm_table({arm: res[c]})[arm]
@@ -200,8 +212,13 @@ def _reproduce(
             for key, name in ROTORPY_RUNS:
                 if (folder / name).exists():
                     singles.append((key, _load(folder, name, seed)))
-    with progress.bar(len(singles), "Scenario runs") as bar:
-        logs = dict(eng.map(_single, [(sc, key) for key, sc in singles], bar.update))
+    # longest first (RotorPy's runs cost several times a linear-plant run of the same length): the workers
+    # finish together instead of one of them flying the last long run alone
+    longest_first = sorted(singles, key=lambda ks: (ks[1].plant == "rotorpy", ks[1].duration), reverse=True)
+    with progress.bar(len(singles), "Scenario runs") as bar, phase("single_runs"):
+        done = eng.map(_single, [(sc, key) for key, sc in longest_first], bar.update)
+    logs = {key: log for key, log, _ in done}
+    clock.run_cpu.update({key: cpu for key, _, cpu in done})
     scen = dict(singles)
     timing: dict[str, Any] = {}
     for key, sc in singles:
@@ -210,8 +227,10 @@ def _reproduce(
         row = log.summary()
         timing[key] = row.pop("solver")  # wall clock: kept out of summary.json's per-run rows
         summary[key] = {**row, **_push_metrics(log, sc)}
-    _figures(plots, out, scen, logs)
-    summary["barriers"] = _barriers(eng, scen, logs, progress)
+    with phase("figures"):
+        _figures(plots, out, scen, logs)
+    with phase("barriers"):
+        summary["barriers"] = _barriers(eng, scen, logs, progress)
 
     # ---- the moving ground robot (beyond the paper): its runs, Fig. 6, the envelope of Fig. 7
     if robot:
@@ -219,11 +238,12 @@ def _reproduce(
 
         with progress.bar(mr.run_count(), "Moving robot") as bar:
             summary["moving_robot"], robot_scen = mr.moving_robot_section(
-                eng, out, folder, seed, rotorpy and rotorpy_note is None, plots, tick=bar.update)
+                eng, out, folder, seed, rotorpy and rotorpy_note is None, plots, tick=bar.update, clock=clock)
         scen.update(robot_scen)
 
     # Solver timing: the Fig. 3 run again, alone in this process (the parallel runs share the cores).
-    timed = run_scenario(scen["simulation"])
+    with phase("solver_timing"):
+        timed = run_scenario(scen["simulation"])
     t_us = timed.solve_time_s * 1e6
     summary["solver"] = {
         "median_us": round(float(np.median(t_us)), 1),
@@ -232,7 +252,8 @@ def _reproduce(
     }
     if rotorpy_note:
         summary["notes"] = [rotorpy_note]
-    # Everything in summary.json depends on the seed only, except the wall-clock "solver" block.
+    summary["timings_s"] = clock.block()
+    # Everything in summary.json depends on the seed only, except the wall-clock "solver" and "timings_s" blocks.
     atomic_write_json(out / "summary.json", summary, sort_keys=True)
     atomic_write_json(out / "timing.json", timing, sort_keys=True)
     from .report import write_report
@@ -249,7 +270,8 @@ def _barriers(eng: Engine, scen: dict[str, Scenario], logs: dict[str, RunLog], p
     keys = [k for k in BARRIER_RUNS if k in scen]
     other = {k: next(b for b in BARRIERS if b != scen[k].mpc.barrier) for k in keys}
     with progress.bar(len(keys), "Other barrier") as bar:
-        flown = dict(eng.map(_single, [(with_barrier(scen[k], other[k]), k) for k in keys], bar.update))
+        flown = {k: log for k, log, _ in eng.map(_single, [(with_barrier(scen[k], other[k]), k) for k in keys],
+                                                  bar.update)}
     return {
         k: compare_barriers(scen[k], logs={scen[k].mpc.barrier: logs[k], other[k]: flown[k]}) for k in keys
     }

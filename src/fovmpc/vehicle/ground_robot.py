@@ -21,6 +21,7 @@ depend on the step size beyond the hold of the commands.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -138,7 +139,7 @@ class RobotPath:
 
     segments: tuple[Segment, ...]
     repeat: bool = False
-    _ends: F = field(init=False, repr=False, compare=False)
+    _ends: tuple[float, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         segs = tuple(self.segments)
@@ -148,14 +149,12 @@ class RobotPath:
             if not isinstance(sg, Segment):
                 raise ValueError(f"robot path: segments[{i}] must be a Segment, got {sg!r}")
         object.__setattr__(self, "segments", segs)
-        ends = np.cumsum([sg.duration for sg in segs])
-        ends.setflags(write=False)
-        object.__setattr__(self, "_ends", ends)
+        object.__setattr__(self, "_ends", tuple(float(e) for e in np.cumsum([sg.duration for sg in segs])))
 
     @property
     def period(self) -> float:
         """s, the duration of one pass over the segments."""
-        return float(self._ends[-1])
+        return self._ends[-1]
 
     def command(self, t: float) -> tuple[float, float]:
         """The commanded ``(speed m/s, turn rate rad/s)`` at time ``t`` (s, ``≥ 0``)."""
@@ -165,7 +164,7 @@ class RobotPath:
             t = math.fmod(t, self.period)
         elif t >= self.period:
             return 0.0, 0.0
-        k = int(np.searchsorted(self._ends, t, side="right"))
+        k = bisect.bisect_right(self._ends, t)
         sg = self.segments[min(k, len(self.segments) - 1)]
         return sg.speed, sg.turn_rate
 
@@ -240,7 +239,7 @@ class GroundRobot:
         """Back to the start pose, at rest, ``t = 0``."""
         x, y, th = self._start
         self._t = 0.0
-        self._p = np.array([x, y, 0.0])
+        self._x, self._y = float(x), float(y)
         self._th = float(th)
         self._v = 0.0
         self._w = 0.0
@@ -248,7 +247,7 @@ class GroundRobot:
 
     def state(self) -> RobotState:
         """The robot now."""
-        return RobotState(self._t, self._p.copy(), self._th, self._v, self._w, self._a)
+        return RobotState(self._t, np.array([self._x, self._y, 0.0]), self._th, self._v, self._w, self._a)
 
     def step(self, dt: float) -> RobotState:
         """Advance by ``dt`` s with the path's command at the start of the step held; returns the new state.
@@ -259,38 +258,9 @@ class GroundRobot:
         """
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"GroundRobot.step: dt must be a positive finite number of s, got {dt!r}")
-        lim = self.limits
-        v_cmd, w_cmd = self.path.command(self._t + 1e-9)
-        v_cmd = min(v_cmd, lim.v_max)
-        w = min(max(w_cmd, -lim.omega_max), lim.omega_max)
-        dv = v_cmd - self._v
-        a = lim.a_max if dv > 0.0 else -lim.a_brake
-        t_reach = dv / a if dv != 0.0 else 0.0
-        if t_reach >= dt:
-            self._advance(a, w, dt)
-            self._a = a
-        else:
-            if t_reach > 0.0:
-                self._advance(a, w, t_reach)
-            self._v = v_cmd  # exactly, not up to round-off
-            self._advance(0.0, w, dt - t_reach)
-            self._a = 0.0
-        self._th = math.atan2(math.sin(self._th), math.cos(self._th))
-        self._w = w
+        (self._t, self._x, self._y, self._th, self._v, self._w, self._a) = _drive(
+            self.path, self.limits, self._t, self._x, self._y, self._th, self._v, dt)
         return self.state()
-
-    def _advance(self, a: float, w: float, dt: float) -> None:
-        """Exact integration over ``dt`` of ``v̇ = a``, ``θ̇ = w`` (speed kept ≥ 0)."""
-        v0, th0 = self._v, self._th
-        self._advance_exact(v0, a, w, th0, dt)
-        self._th = th0 + w * dt
-        self._v = max(v0 + a * dt, 0.0)
-        self._t += dt
-
-    def _advance_exact(self, v0: float, a: float, w: float, th0: float, T: float) -> None:
-        dx, dy = arc_displacement(v0, a, w, th0, T)
-        self._p[0] += dx
-        self._p[1] += dy
 
     # --------------------------------------------------------------------------------- camera
     def camera_position(self, state: RobotState | None = None) -> F:
@@ -306,7 +276,8 @@ class GroundRobot:
 
     def plan(self, horizon: int, dt: float) -> tuple[F, F, F]:
         """What a robot with a planner would publish: its own poses over the next ``horizon`` stages of ``dt``
-        s, from a copy of itself driven by its path.
+        s, the robot's own motion along its path from now (the same integration as :meth:`step`, on scalars;
+        the robot itself does not move).
 
         Returns
         -------
@@ -320,21 +291,67 @@ class GroundRobot:
         """
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon <= 0:
             raise ValueError(f"GroundRobot.plan: horizon must be a positive integer, got {horizon!r}")
-        ghost = GroundRobot(self.path, self.limits, self.camera_offset, self._start)
-        ghost._t, ghost._p, ghost._th = self._t, self._p.copy(), self._th
-        ghost._v, ghost._w, ghost._a = self._v, self._w, self._a
-        times = np.empty(horizon)
-        heads = np.empty(horizon)
-        accs = np.empty((horizon, 3))
-        v_prev = ghost.camera_velocity()
-        for i in range(horizon):
-            st = ghost.step(dt)
-            times[i] = st.time
-            heads[i] = st.heading
-            v_now = ghost.camera_velocity(st)
-            accs[i] = (v_now - v_prev) / dt
-            v_prev = v_now
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"GroundRobot.plan: dt must be a positive finite number of s, got {dt!r}")
+        n = int(horizon)
+        times = np.empty(n)
+        heads = np.empty(n)
+        accs = np.empty((n, 3))
+        path, lim, off = self.path, self.limits, self.camera_offset
+        t, x, y, th, v, w = self._t, self._x, self._y, self._th, self._v, self._w
+        vx0, vy0 = _camera_velocity(th, v, w, off)
+        for i in range(n):
+            t, x, y, th, v, w, _ = _drive(path, lim, t, x, y, th, v, dt)
+            times[i] = t
+            heads[i] = th
+            vx, vy = _camera_velocity(th, v, w, off)
+            accs[i, 0] = (vx - vx0) / dt
+            accs[i, 1] = (vy - vy0) / dt
+            vx0, vy0 = vx, vy
+        accs[:, 2] = 0.0
         return times, heads, accs
+
+
+def _rotate(theta: float, d: F) -> tuple[float, float, float]:
+    """``R_z(θ) d`` for ``d`` (3,) as three floats."""
+    c, s = math.cos(theta), math.sin(theta)
+    return c * d[0] - s * d[1], s * d[0] + c * d[1], float(d[2])
+
+
+def _camera_velocity(th: float, v: float, w: float, offset: F) -> tuple[float, float]:
+    """m/s, the ground components of :meth:`GroundRobot.camera_velocity` from the pose's heading ``th``, speed
+    ``v`` and turn rate ``w`` (the vertical one is 0)."""
+    d0, d1, _ = _rotate(th, offset)
+    return v * math.cos(th) + w * -d1, v * math.sin(th) + w * d0
+
+
+def _drive(path: RobotPath, lim: RobotLimits, t: float, x: float, y: float, th: float, v: float,
+           dt: float) -> tuple[float, float, float, float, float, float, float]:
+    """One :meth:`GroundRobot.step` of ``dt`` s on scalars: from time ``t`` (s), ground point ``(x, y)`` (m),
+    heading ``th`` (rad) and speed ``v`` (m/s) to the new ``(t, x, y, θ, v, ω, v̇)``."""
+    v_cmd, w_cmd = path.command(t + 1e-9)
+    v_cmd = min(v_cmd, lim.v_max)
+    w = min(max(w_cmd, -lim.omega_max), lim.omega_max)
+    dv = v_cmd - v
+    a = lim.a_max if dv > 0.0 else -lim.a_brake  # type: ignore[operator]
+    t_reach = dv / a if dv != 0.0 else 0.0
+    if t_reach >= dt:
+        t, x, y, th, v = _advance(t, x, y, th, v, a, w, dt)
+        acc = a
+    else:
+        if t_reach > 0.0:
+            t, x, y, th, v = _advance(t, x, y, th, v, a, w, t_reach)
+        v = v_cmd  # exactly, not up to round-off
+        t, x, y, th, v = _advance(t, x, y, th, v, 0.0, w, dt - t_reach)
+        acc = 0.0
+    return t, x, y, math.atan2(math.sin(th), math.cos(th)), v, w, acc
+
+
+def _advance(t: float, x: float, y: float, th: float, v: float, a: float, w: float,
+             T: float) -> tuple[float, float, float, float, float]:
+    """Exact integration over ``T`` s of ``v̇ = a``, ``θ̇ = w`` (speed kept ≥ 0): the new ``(t, x, y, θ, v)``."""
+    dx, dy = arc_displacement(v, a, w, th, T)
+    return t + T, x + dx, y + dy, th + w * T, max(v + a * T, 0.0)
 
 
 # --------------------------------------------------------------------------------------- paths

@@ -81,6 +81,14 @@ class RobotWorld:
         """m, the camera's origin ``p_c`` in the world now, shape (3,)."""
         return self.robot.camera_position()
 
+    def poses(self) -> tuple[RobotState, F, F]:
+        """The robot now, the camera's origin ``p_c`` (3,) m and the true reference ``p_ref`` (3,) m in the world
+        (one state and one rotation for the three: what a run logs per step)."""
+        st = self.robot.state()
+        R = rotation_z(st.heading)
+        p_c = st.position + R @ self.robot.camera_offset
+        return st, p_c, p_c + R @ self.c_ref
+
     def reference_position(self) -> F:
         """m, the true moving reference ``p_ref = p_c + R_z(θ) c_ref`` now, shape (3,)."""
         st = self.robot.state()
