@@ -46,3 +46,14 @@ def test_overlapping_intervals_cannot_tell_and_say_how_many_runs(tmp_path):
     # the restart arm doing worse, separated: does not reproduce
     p = write_report(tmp_path / "r.md", _summary(1000, 2, 40, (1.0, 0.8, 1.2), (8.0, 7.0, 9.0)), {})
     assert _claim(p.read_text(), 2).endswith("**does not reproduce** |")
+
+
+def test_report_says_what_each_phase_cost(tmp_path):
+    s = _summary(100, 4, 1, (8.0, 7.0, 9.0), (1.0, 0.8, 1.2))
+    s["timings_s"] = {"wall": {"montecarlo": 12.0, "envelope": 30.5, "total": 50.0},
+                      "cpu": {"montecarlo": 23.0, "envelope": 60.2, "total": 90.0}, "run_cpu": {}}
+    text = write_report(tmp_path / "r.md", s, {}).read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("CPU / wall seconds"))
+    assert "total 90 / 50; envelope 60 / 30, montecarlo 23 / 12." in line  # the costliest phase first
+    assert "What the reproduction cost" not in write_report(tmp_path / "q.md", _summary(100, 4, 1, (8.0, 7.0, 9.0),
+                                                                                       (1.0, 0.8, 1.2)), {}).read_text()

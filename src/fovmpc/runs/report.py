@@ -207,6 +207,8 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
         from .moving_robot import report_lines
 
         L.extend(report_lines(s["moving_robot"]))
+    if "timings_s" in s:
+        L.extend(_timing_lines(s["timings_s"]))
     L.append("## Runs\n")
     for key, sc in scenarios.items():
         L.append(f"- `{key}`: scenario `{sc.name}` ({sc.plant} plant, {sc.duration:g} s, seed {sc.seed}): {sc.description}")
@@ -214,6 +216,16 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
 
     atomic_write_text(path, "\n".join(L) + "\n")
     return path
+
+
+def _timing_lines(tm: dict[str, Any]) -> list[str]:
+    """One line per kind of the cost of the reproduction (``summary.json``'s ``timings_s``), phases by CPU."""
+    wall, cpu = tm["wall"], tm["cpu"]
+    phases = sorted((k for k in cpu if k != "total"), key=lambda k: -cpu[k])
+    parts = ", ".join(f"{k} {cpu[k]:.0f} / {wall.get(k, 0.0):.0f}" for k in phases)
+    return ["## What the reproduction cost\n",
+            f"CPU / wall seconds (this process and the workers; on a loaded machine the CPU seconds are the stable "
+            f"number): total {cpu['total']:.0f} / {wall['total']:.0f}; {parts}.\n"]
 
 
 def _barrier_table(barriers: dict[str, Any]) -> list[str]:
