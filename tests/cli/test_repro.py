@@ -41,7 +41,8 @@ def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
             phases = {k: v for k, v in tm[kind].items() if k != "total"}
             assert {"engine_start", "montecarlo", "fig2", "single_runs", "figures", "barriers",
                     "solver_timing"} <= set(phases), kind
-            assert all(v > 0 for v in tm[kind].values()), tm[kind]
+            assert all(v >= 0 for v in tm[kind].values()), tm[kind]  # engine_start is 0 with --jobs 1 (no cluster)
+            assert all(tm[kind][k] > 0 for k in ("montecarlo", "fig2", "single_runs", "barriers", "total")), tm[kind]
             assert sum(phases.values()) <= tm[kind]["total"] + 1e-3, kind
         assert set(tm["run_cpu"]) == {"simulation", "push", "noisy"} and all(v > 0 for v in tm["run_cpu"].values())
     # the default solver keeps the simulation and the push run inside
