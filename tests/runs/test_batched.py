@@ -59,6 +59,25 @@ def test_batch_equals_separate_calls_bit_for_bit(feedback):
     assert any(r.phase1.any() for r in runs) and any(r.fallback.any() for r in runs)
 
 
+def test_threads_give_the_same_bits_and_numba_is_restored():
+    """1 or 2 numba threads, one run at a time on each, runs pausing for phase I: the same logs."""
+    import numba
+
+    cfg = MPCConfig.paper()
+    seeds = [3, 11, 12]
+    x0 = _initial_states(cfg, len(seeds), 5)
+    x0[1, 0], x0[1, 1] = 0.97 * 17 * 0.2, 1.2  # run 1 pauses for phase I, the others go on
+    before = numba.get_num_threads()
+    a = run_model_batch(cfg, 30, seeds, x0=x0, disturbance=2.0, threads=1)
+    b = run_model_batch(cfg, 30, seeds, x0=x0, disturbance=2.0, threads=min(2, numba.config.NUMBA_NUM_THREADS))
+    assert numba.get_num_threads() == before
+    assert a[1].phase1.any()
+    for ra, rb in zip(a, b):
+        for f in FIELDS:
+            x, y = getattr(ra, f), getattr(rb, f)
+            assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), f
+
+
 def test_batch_matches_run_model_to_round_off():
     """run_model's plant rounds differently in the last bit (NumPy matmuls, kept for the shipped runs'
     exact numbers); over a short run the two loops agree to 1e-9."""

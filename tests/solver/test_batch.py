@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from fovmpc import BarrierMPC, MPCConfig
-from fovmpc.solver.batch import BatchedMPC
+from fovmpc.solver.batch import BatchedMPC, parallel_over
 from tests.solver._problems import random_state
 
 
@@ -93,3 +93,30 @@ def test_per_stage_disturbance_equals_separate_controllers(rng):
         bm.control(X0, np.zeros((3, 5, 9)))
     with pytest.raises(ValueError, match="heading is not supported"):
         bm.control(X0, heading=np.zeros(6))
+
+
+@pytest.mark.parametrize("K, threads, used", [(1, 2, 1), (3, 2, 2), (3, 1, 1)])
+def test_parallel_over_caps_threads_and_restores_numba(K, threads, used):
+    import numba
+
+    before = numba.get_num_threads()
+    cap = min(threads, numba.config.NUMBA_NUM_THREADS)
+    with parallel_over(K, cap) as n:
+        assert n == min(used, cap) == numba.get_num_threads()
+        assert numba.get_parallel_chunksize() == 1
+    assert numba.get_num_threads() == before and numba.get_parallel_chunksize() == 0
+
+
+def test_batch_result_does_not_depend_on_threads(rng):
+    """One problem at a time on 1 or 2 threads: the same bits (each problem's arithmetic is its own)."""
+    import numba
+
+    cfg = MPCConfig(horizon=8, warm_start="sensitivity")
+    X = [_states(cfg, rng, 6) for _ in range(5)]
+    out = []
+    for th in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+        numba.set_num_threads(th)
+        bm = BatchedMPC(cfg, 6)
+        out.append(np.stack([np.concatenate([bm.control(x).copy(), bm.iterations[:, None].copy()], axis=1) for x in X]))
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    assert all(np.array_equal(o, out[0]) for o in out)

@@ -116,9 +116,13 @@ def format_table(result: dict[str, Any]) -> str:
                          f"{r.get('active_median_ours_over_osqp', float('nan')):.3f}")
     bt = result.get("batched")
     if bt:
-        rows = ", ".join(f"K={r['K']}: {r['steps_per_s_per_core']:.0f}" for r in bt["rows"])
-        lines.append(f"batched model-plant loop, steps/s per core ({bt['threads']} threads): {rows}; run_model "
-                     f"{bt['run_model_steps_per_s']:.0f} steps/s")
+        for key, what in (("rows_1_thread", "1 thread"), ("rows", f"{bt['threads']} threads")):
+            rows = ", ".join(f"K={r['K']}: {r['steps_per_s_per_core']:.0f} ({r['over_run_model']:.2f}×, "
+                             f"{r['cpu_us_per_step']:.1f} CPU µs)" for r in bt.get(key, ()))
+            lines.append(f"batched model-plant loop, steps/s per core ({what}): {rows}")
+        lines.append(f"  run_model {bt['run_model_steps_per_s']:.0f} steps/s ({bt['run_model_cpu_us_per_step']:.1f} CPU "
+                     f"µs a step); best / run_model {bt['best_over_run_model']:.2f}× (goal "
+                     f"{bt['scaled_target']:.1f}×: {'met' if bt['scaled_target_met'] else 'not met'})")
     pr = result.get("profile")
     if pr and "error" not in pr:
         lines.append(f"profile: control {pr['control_median_us']:.1f} µs = newton kernel "

@@ -20,6 +20,7 @@ import time
 from collections.abc import Sequence
 from typing import Literal
 
+import numba
 import numpy as np
 from numba import njit, prange
 from numpy.typing import ArrayLike, NDArray
@@ -29,7 +30,7 @@ from ..config import MPCConfig
 from ..model import NU, NX
 from ..solver import kernels as kn
 from ..solver import reference as ref
-from ..solver.batch import BatchedMPC, step_one
+from ..solver.batch import BatchedMPC, parallel_over, step_one
 from .log import RunInfo, RunLog
 from .model_plant import model_log
 
@@ -170,7 +171,8 @@ def run_model_batch(
     backend : {"numba", "numpy"}
         ``"numpy"``: the NumPy twins (slow; the reference).
     threads : int, optional
-        numba threads for the parallel loop (default: numba's current setting).
+        At most this many numba threads for the parallel loop (default: numba's current setting; never
+        more than K; numba's setting is restored afterwards).
     infos : sequence of RunInfo, optional
         The logs' metadata, one per run (default: :func:`run_model`'s, with ``seeds[k]``).
 
@@ -191,12 +193,8 @@ def run_model_batch(
         raise ValueError(f"infos must hold one RunInfo per seed ({K}), got {len(infos)}")
     if disturbance_feedback not in ("none", "previous"):
         raise ValueError(f"disturbance_feedback must be 'none' or 'previous', got {disturbance_feedback!r}")
-    if threads is not None:
-        import numba
-
-        if not 1 <= int(threads) <= numba.config.NUMBA_NUM_THREADS:
-            raise ValueError(f"threads must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {threads!r}")
-        numba.set_num_threads(int(threads))
+    if threads is not None and not 1 <= int(threads) <= numba.config.NUMBA_NUM_THREADS:
+        raise ValueError(f"threads must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {threads!r}")
     bm = BatchedMPC(config, K, backend=backend)
     T = int(steps)
     xs = np.zeros((K, T + 1, NX))
@@ -224,7 +222,8 @@ def run_model_batch(
     t0 = time.perf_counter()
     bm.template._per_call(None, None)  # one stage per step, the nominal faces
     while True:
-        kern(start, feedback, xs, nz, dist, Y, WM1, WM, *logs, *bm._per, *bm._shared)
+        with parallel_over(K, threads):
+            kern(start, feedback, xs, nz, dist, Y, WM1, WM, *logs, *bm._per, *bm._shared)
         back = np.flatnonzero(pause < T)
         if back.size == 0:
             break

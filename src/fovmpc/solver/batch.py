@@ -15,8 +15,11 @@ no ``tighten`` (the warm start shifted by one stage, the nominal field of view).
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from typing import Literal
 
+import numba
 import numpy as np
 from numba import njit, prange
 from numpy.typing import ArrayLike, NDArray
@@ -29,7 +32,7 @@ from . import reference as ref
 from .mpc import BarrierMPC
 from .status import FallbackReason
 
-__all__ = ["BatchedMPC", "control_batch", "step_one"]
+__all__ = ["BatchedMPC", "control_batch", "parallel_over", "step_one"]
 
 F = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -38,6 +41,34 @@ _PJIT = dict(kn._JIT, parallel=True)
 #: The per-problem buffers in the kernels' argument order (names of :meth:`BarrierMPC._state_layout`).
 _PER_PROBLEM = ("snap", "fw", "iw", "out_i", "GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem",
                 "Usim", "Xsim")
+
+
+@contextlib.contextmanager
+def parallel_over(K: int, threads: int | None = None) -> Iterator[int]:
+    """Run the ``prange`` kernels inside on ``min(K, threads)`` numba threads, handing out one problem at a
+    time; yields that thread count and restores numba's settings on exit.
+
+    One problem at a time (numba's chunk size 1, instead of ``K / threads`` contiguous problems per
+    thread) keeps the threads busy when the problems cost unequal times: a run that pauses early for
+    phase I, or the few problems the kernel is re-entered for after that pause. Fewer threads than
+    problems would only spin at the loop's end. The results do not depend on either setting: each
+    problem's arithmetic is the same on any thread.
+
+    Parameters
+    ----------
+    K : int
+        Number of problems of the ``prange`` loop.
+    threads : int, optional
+        Upper bound (default: numba's current thread count).
+    """
+    before = numba.get_num_threads()
+    n = max(1, min(int(K), before if threads is None else int(threads)))
+    numba.set_num_threads(n)
+    try:
+        with numba.parallel_chunksize(1):
+            yield n
+    finally:
+        numba.set_num_threads(before)
 
 
 @njit(**kn._JIT)
@@ -228,7 +259,8 @@ class BatchedMPC:
         (K, N, 9) the per-stage disturbances, ``W1`` (K, 9) the held ones they came from (or None)."""
         self.template._per_call(None, None)  # one stage per call, the nominal faces (shared by the problems)
         if self.backend == "numba":
-            control_batch(X0, W, active, *self._per, *self._shared)
+            with parallel_over(self.K):
+                control_batch(X0, W, active, *self._per, *self._shared)
         else:
             ref.control_batch(X0, W, active, *self._per, *self._shared)
         self.finish(X0, W, active, W1)
