@@ -108,7 +108,7 @@ def test_parallel_over_caps_threads_and_restores_numba(K, threads, used):
 
 
 def test_batch_result_does_not_depend_on_threads(rng):
-    """One problem at a time on 1 or 2 threads: the same bits (each problem's arithmetic is its own)."""
+    """On 1 or 2 numba threads: the same bits (each problem's arithmetic is its own)."""
     import numba
 
     cfg = MPCConfig(horizon=8, warm_start="sensitivity")

@@ -52,7 +52,9 @@ def parallel_over(K: int, threads: int | None = None) -> Iterator[int]:
     thread) keeps the threads busy when the problems cost unequal times: a run that pauses early for
     phase I, or the few problems the kernel is re-entered for after that pause. Fewer threads than
     problems would only spin at the loop's end. The results do not depend on either setting: each
-    problem's arithmetic is the same on any thread.
+    problem's arithmetic is the same on any thread. Entering and leaving costs ~10–20 µs (numba's
+    setters), so it wraps whole runs (:func:`fovmpc.runs.batched.run_model_batch`), not the one-step
+    :meth:`BatchedMPC.control`, whose problems cost alike anyway.
 
     Parameters
     ----------
@@ -258,9 +260,8 @@ class BatchedMPC:
         """:meth:`control` on arrays already of the right type and shape (no checks, no copies): ``W``
         (K, N, 9) the per-stage disturbances, ``W1`` (K, 9) the held ones they came from (or None)."""
         self.template._per_call(None, None)  # one stage per call, the nominal faces (shared by the problems)
-        if self.backend == "numba":
-            with parallel_over(self.K):
-                control_batch(X0, W, active, *self._per, *self._shared)
+        if self.backend == "numba":  # numba's settings as they are: one step each, the problems cost alike
+            control_batch(X0, W, active, *self._per, *self._shared)
         else:
             ref.control_batch(X0, W, active, *self._per, *self._shared)
         self.finish(X0, W, active, W1)
