@@ -62,6 +62,11 @@ def parallel_over(K: int, threads: int | None = None) -> Iterator[int]:
         Number of problems of the ``prange`` loop.
     threads : int, optional
         Upper bound (default: numba's current thread count).
+
+    Yields
+    ------
+    int
+        The numba threads the kernels inside run on.
     """
     before = numba.get_num_threads()
     n = max(1, min(int(K), before if threads is None else int(threads)))
