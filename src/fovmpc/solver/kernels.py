@@ -41,8 +41,8 @@ __all__ = [
 # Layout of the integer and float parameter vectors.
 P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA, P_SHIFT = 0, 1, 2, 3, 4, 5
 N_PAR = 6  # length of ``par``; ``par[P_SHIFT]`` is set per call: model steps elapsed since the previous call
-I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM = 0, 1, 2, 3, 4
-N_IPAR = 5  # length of ``ipar``
+I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM, I_DIAG = 0, 1, 2, 3, 4, 5
+N_IPAR = 6  # length of ``ipar``; ``ipar[I_DIAG]`` = 1: Q and R are diagonal (set once, at construction)
 MODE_FEASIBLE, MODE_PAPER = 0, 1
 WARM_LQR, WARM_SENSITIVITY = 0, 1  # ipar[I_WARM]: how the shifted plan is tracked from the new state
 # Layout of the integer output vector.
@@ -58,8 +58,11 @@ _JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
 
 @njit(**_JIT)
-def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx):
+def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx, diag=False):
     """Slacks and residuals at ``(U, X, V)``; returns ``‖ρ‖₂`` (NaN outside the barrier's domain).
+
+    ``diag``: ``Q2`` and ``R2`` are diagonal; their off-diagonal products are skipped (they add exact
+    zeros, so the result is the same, bit for bit, for finite iterates).
 
     Shapes: x0 (9,); w (N, 9) the disturbance ω_i of each stage; U (N, 3); X, V (N, 9); dyn (4, 3); Q2 (9, 9) = 2Q; R2 (3, 3) = 2R;
     G (N, m, 3); bx (N, m); ubox (2, 3) rows u_lo, u_hi; lin (N, 6) the linear term. Outputs ru (N, 3), rx, rp (N, 9),
@@ -82,8 +85,11 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, 
                 g = mu_u * (1.0 / hi - 1.0 / lo)
             else:
                 g = _NAN
-            for l in range(3):
-                g += R2[k, l] * U[i, l]
+            if diag:
+                g += R2[k, k] * U[i, k]
+            else:
+                for l in range(3):
+                    g += R2[k, l] * U[i, l]
             g -= b0 * V[i, 3 * k] + b1 * V[i, 3 * k + 1] + b2 * V[i, 3 * k + 2]
             g += lin[i, k]
             ru[i, k] = g
@@ -91,8 +97,11 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, 
         # --- state stage: 2Qx + ν_i − Aᵀν_{i+1} + μ_x Gᵀ(1/s)
         for r in range(9):
             g = V[i, r]
-            for c in range(9):
-                g += Q2[r, c] * X[i, c]
+            if diag:
+                g += Q2[r, r] * X[i, r]
+            else:
+                for c in range(9):
+                    g += Q2[r, c] * X[i, c]
             if i + 1 < n:
                 blk = 3 * (r // 3)
                 rr = r - blk
@@ -127,8 +136,10 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, 
 
 
 @njit(**_JIT)
-def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, K, kk, Hp, P, Pn, tmp):
+def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, K, kk, Hp, P, Pn, tmp, diag=False):
     """Newton step of Eq. (11) by a Riccati recursion over the stages.
+
+    ``diag``: ``Q2`` is diagonal; the products with its zeros are skipped (same result, bit for bit).
 
     Solves ``[Φ Mᵀ; M 0][Δz; Δν] = −[r_d; r_p]`` with Φ the block-diagonal Hessian at the slacks
     ``slo, shi, sx`` (all positive). Outputs dU (N, 3), dX, dV (N, 9). Work arrays: K (N, 3, 9),
@@ -246,7 +257,8 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
                         acc = a01 * Pn[blk, c] + Pn[blk + 1, c] + a21 * Pn[blk + 2, c]
                     else:
                         acc = Pn[blk + 2, c]
-                    acc += Q2[r, c]
+                    if c == r or not diag:
+                        acc += Q2[r, c]
                     acc += hux[0, r] * K[i, 0, c] + hux[1, r] * K[i, 1, c] + hux[2, r] * K[i, 2, c]
                     P[r, c] = acc
         for a in range(3):
@@ -279,8 +291,11 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
     for i in range(n - 1, -1, -1):
         for r in range(9):
             acc = -rx[i, r]
-            for c in range(9):
-                acc -= Q2[r, c] * dX[i, c]
+            if diag:
+                acc -= Q2[r, r] * dX[i, r]
+            else:
+                for c in range(9):
+                    acc -= Q2[r, c] * dX[i, c]
             if i + 1 < n:
                 blk = 3 * (r // 3)
                 rr = r - blk
@@ -341,6 +356,14 @@ def _trial(U, X, V, dU, dX, dV, d, tU, tX, tV):
 
 
 @njit(**_JIT)
+def _copy2(src, dst):
+    """``dst[:, :] = src`` for two (rows, cols) arrays, as a plain loop."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@njit(**_JIT)
 def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f):
     """Algorithm 1 in place on ``(U, X, V)``; writes status, iterations, backtracks and ``‖ρ‖``.
 
@@ -359,6 +382,7 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
     max_iter = ipar[I_MAX_ITER]
     max_bt = ipar[I_MAX_BACKTRACK]
     paper = ipar[I_MODE] == MODE_PAPER
+    diag = ipar[I_DIAG] == 1
 
     o = 0
     ru = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
@@ -386,7 +410,12 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
     Pn = fw[o : o + 81].reshape((9, 9)); o += 81
     tmp = fw[o : o + 96]; o += 96
 
-    res = evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx)
+    # The iterate and its residuals live in (U, X, V, ru, …) and the trial in (tU, tX, tV, tru, …); an
+    # accepted trial swaps the two sets (no copy), and ``swapped`` says whether the iterate ended up in
+    # the workspace (then it is copied into the caller's U, X, V once, at the end).
+    U0, X0, V0 = U, X, V
+    swapped = False
+    res = evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx, diag)
     if tol <= 0.0:  # fixed-iteration mode: stop early only at the floating-point floor
         tol = RESIDUAL_FLOOR
     it = 0
@@ -395,7 +424,7 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
     while res > tol:  # NaN > tol is False: an undefined point ends the loop, as in the paper
         if it >= max_iter:
             break
-        direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, K, kk, Hp, P, Pn, tmp)
+        direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, K, kk, Hp, P, Pn, tmp, diag)
         d = 1.0
         nb = 0
         _trial(U, X, V, dU, dX, dV, d, tU, tX, tV)
@@ -409,7 +438,8 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
             if nb > max_bt:
                 status = S_STALLED
                 break
-        tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx)
+        tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx,
+                            diag)
         cap = _PAPER_BACKTRACK_CAP if paper else max_bt
         while tres > (1.0 - alpha * d) * res:
             d *= beta
@@ -417,23 +447,29 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
             if nb > cap:
                 break
             _trial(U, X, V, dU, dX, dV, d, tU, tX, tV)
-            tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx)
+            tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx,
+                            diag)
         backtracks += nb
         if nb > cap:
             status = S_STALLED
             break
-        # accept the trial
-        U[:, :] = tU
-        X[:, :] = tX
-        V[:, :] = tV
-        ru[:, :] = tru
-        rx[:, :] = trx
-        rp[:, :] = trp
-        slo[:, :] = tslo
-        shi[:, :] = tshi
-        sx[:, :] = tsx
+        # accept the trial: swap the iterate's and the trial's buffers
+        U, tU = tU, U
+        X, tX = tX, X
+        V, tV = tV, V
+        ru, tru = tru, ru
+        rx, trx = trx, rx
+        rp, trp = trp, rp
+        slo, tslo = tslo, slo
+        shi, tshi = tshi, shi
+        sx, tsx = tsx, sx
+        swapped = not swapped
         res = tres
         it += 1
+    if swapped:
+        _copy2(U, U0)
+        _copy2(X, X0)
+        _copy2(V, V0)
     if res <= tol:
         status = S_SOLVED
     elif not math.isfinite(res):

@@ -300,6 +300,9 @@ class BarrierMPC:
         self._ipar[kn.I_MODE] = kn.MODE_PAPER if cfg.line_search == "paper" else kn.MODE_FEASIBLE
         self._ipar[kn.I_RESTART] = int(cfg.restart)
         self._ipar[kn.I_WARM] = kn.WARM_SENSITIVITY if cfg.warm_start == "sensitivity" else kn.WARM_LQR
+        # diagonal weights (the default): the kernels skip the products with their zeros (same bits)
+        diag = not (np.any(self._Q2 - np.diag(np.diag(self._Q2))) or np.any(self._R2 - np.diag(np.diag(self._R2))))
+        self._ipar[kn.I_DIAG] = int(diag)
         self._paper = cfg.line_search == "paper"
         self._fixed_iter = cfg.tol == 0.0
         self._m = m
