@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit
 
 __all__ = [
-    "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_step", "direction", "evaluate", "gain_offset",
+    "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_packed", "control_step", "direction", "evaluate", "gain_offset",
     "newton", "prepare", "restart_update", "set_heading", "shift_gains", "simulate", "strictly_inside", "track",
     "workspace_size",
 ]
@@ -800,3 +800,54 @@ def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fm
     K = fw[o : o + 27 * n].reshape((n, 3, 9))
     out_i[3] = restart_update(out_i[O_STATUS], x0, U, X, par[P_TOL] == 0.0, ipar[I_RESTART] == 1, par[P_SHIFT], G,
                               bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out, K, SK)
+
+
+# ---------------------------------------------------------------------------------------------
+# The same step on packed buffers: a numba call unboxes each array argument (about as much as a Newton
+# iteration costs for control_step's 35), so BarrierMPC keeps all of its arrays in one float and one
+# integer array and passes those; the views are taken here, where they cost nothing.
+
+#: The float arrays of one controller in a packed float buffer, in this order (``fo[j]`` is where the
+#: j-th starts, ``fo[-1]`` the buffer's length); the integer ones, likewise, with ``io``.
+PACKED_FLOAT = ("snap", "fw", "GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "fmem", "Usim", "Xsim",
+                "hover", "uin", "dyn", "Kfb", "Q2", "R2", "G", "bx", "ubox", "lin", "par")
+PACKED_INT = ("iw", "out_i", "mem", "ipar")
+(_F_SNAP, _F_FW, _F_GU, _F_GX, _F_GX0, _F_SU, _F_SX, _F_SX0, _F_PLAN, _F_SK, _F_GK, _F_FMEM, _F_USIM, _F_XSIM, _F_HOVER,
+ _F_UIN, _F_DYN, _F_KFB, _F_Q2, _F_R2, _F_G, _F_BX, _F_UBOX, _F_LIN, _F_PAR) = range(len(PACKED_FLOAT))
+_I_IW, _I_OUT, _I_MEM, _I_IPAR = range(len(PACKED_INT))
+
+
+@njit(**_JIT)
+def _piece(buf, off, j):
+    """The j-th array of a packed buffer, flat."""
+    return buf[off[j] : off[j + 1]]
+
+
+@njit(**_JIT)
+def control_packed(x0, w, fb, ib, fo, io):
+    """:func:`control_step` on a controller whose arrays are packed into ``fb`` (float64) and ``ib``
+    (int64) at the offsets ``fo``, ``io`` (layouts :data:`PACKED_FLOAT`, :data:`PACKED_INT`; the shapes
+    are those of ``control_step``'s arguments, with N = ``w.shape[0]`` and m from ``bx``). The same
+    arithmetic on the same memory: the results are control_step's, bit for bit.
+    """
+    n = w.shape[0]
+    m = (fo[_F_BX + 1] - fo[_F_BX]) // n
+    snap = _piece(fb, fo, _F_SNAP)
+    a = 4 + 3 * n
+    b = a + 9 * n
+    U = snap[4:a].reshape((n, 3))
+    X = snap[a:b].reshape((n, 9))
+    V = snap[b:].reshape((n, 9))
+    control_step(
+        x0, w, U, X, V, _piece(fb, fo, _F_GU).reshape((n, 3)), _piece(fb, fo, _F_GX).reshape((n, 9)),
+        _piece(fb, fo, _F_GX0), _piece(fb, fo, _F_SU).reshape((n, 3)), _piece(fb, fo, _F_SX).reshape((n, 9)),
+        _piece(fb, fo, _F_SX0), _piece(fb, fo, _F_PLAN).reshape((n, 3)), _piece(fb, fo, _F_SK).reshape((n, 3, 9)),
+        _piece(fb, fo, _F_GK).reshape((n, 3, 9)), _piece(ib, io, _I_MEM), _piece(fb, fo, _F_FMEM),
+        _piece(fb, fo, _F_HOVER), _piece(fb, fo, _F_UIN).reshape((2, 3)), _piece(fb, fo, _F_DYN).reshape((4, 3)),
+        _piece(fb, fo, _F_KFB).reshape((3, 9)), _piece(fb, fo, _F_Q2).reshape((9, 9)),
+        _piece(fb, fo, _F_R2).reshape((3, 3)), _piece(fb, fo, _F_G).reshape((n, m, 3)),
+        _piece(fb, fo, _F_BX).reshape((n, m)), _piece(fb, fo, _F_UBOX).reshape((2, 3)),
+        _piece(fb, fo, _F_LIN).reshape((n, 6)), _piece(fb, fo, _F_PAR), _piece(ib, io, _I_IPAR),
+        _piece(fb, fo, _F_FW), _piece(ib, io, _I_IW), _piece(ib, io, _I_OUT), snap[3:4], snap[0:3],
+        _piece(fb, fo, _F_USIM).reshape((n, 3)), _piece(fb, fo, _F_XSIM).reshape((n, 9)),
+    )

@@ -23,6 +23,8 @@ __all__ = ["BarrierMPC", "SolveResult", "ControlResult", "Guess"]
 
 F = NDArray[np.float64]
 _clock = time.perf_counter
+_F64 = np.dtype(np.float64)  # the native float64 descriptor: an identity test on the hot path
+_SHAPE_X = (NX,)
 _R_FAILED, _R_RECOVERY = int(FallbackReason.SOLVER_FAILED), int(FallbackReason.RECOVERY)
 
 
@@ -84,10 +86,11 @@ class SolveResult(_Immutable):
     Notes
     -----
     Cheap to build on the hot path: the solver copies its buffers once into one private array (a
-    snapshot) and the three arrays above are views of it, made on first access.
+    snapshot) and the three arrays above are views of it, made on first access; the scalars are one
+    tuple (two attribute stores per result).
     """
 
-    __slots__ = ("_snap", "_n", "_views", "status", "iterations", "backtracks", "solve_time_s", "phase1")
+    __slots__ = ("_snap", "_meta", "_views")
 
     def __init__(
         self, inputs: ArrayLike, states: ArrayLike, duals: ArrayLike, status: SolveStatus, iterations: int,
@@ -99,6 +102,31 @@ class SolveResult(_Immutable):
                                np.asarray(duals, dtype=np.float64).ravel()])
         _fill_solve(self, snap, n, SolveStatus(status), int(iterations), int(backtracks), float(solve_time_s),
                     bool(phase1))
+
+    @property
+    def status(self) -> SolveStatus:
+        """How the solve ended."""
+        return self._meta[0]
+
+    @property
+    def iterations(self) -> int:
+        """Newton steps taken."""
+        return self._meta[1]
+
+    @property
+    def backtracks(self) -> int:
+        """Total line-search halvings."""
+        return self._meta[2]
+
+    @property
+    def solve_time_s(self) -> float:
+        """Wall time of the call in s."""
+        return self._meta[3]
+
+    @property
+    def phase1(self) -> bool:
+        """Whether a phase-I problem supplied the starting point."""
+        return self._meta[4]
 
     @property
     def inputs(self) -> F:
@@ -126,29 +154,24 @@ class SolveResult(_Immutable):
         return self.status == SolveStatus.SOLVED
 
     def _arrays(self) -> tuple[F, F, F]:
-        v = self._views
-        if v is None:
-            v = _snapshot_views(self._snap, self._n)
+        try:
+            return self._views
+        except AttributeError:  # first access: the slot is not set yet
+            v = _snapshot_views(self._snap, self._meta[5])
             _set(self, "_views", v)
-        return v
+            return v
 
     def __repr__(self) -> str:
         return (f"SolveResult(status={self.status.name}, iterations={self.iterations}, residual={self.residual:.3g}, "
                 f"backtracks={self.backtracks}, solve_time_s={self.solve_time_s:.3g}, phase1={self.phase1}, "
-                f"N={self._n})")
+                f"N={self._meta[5]})")
 
 
 def _fill_solve(
     r: SolveResult, snap: F, n: int, status: SolveStatus, iterations: int, backtracks: int, t: float, phase1: bool
 ) -> SolveResult:
     _set(r, "_snap", snap)
-    _set(r, "_n", n)
-    _set(r, "_views", None)
-    _set(r, "status", status)
-    _set(r, "iterations", iterations)
-    _set(r, "backtracks", backtracks)
-    _set(r, "solve_time_s", t)
-    _set(r, "phase1", phase1)
+    _set(r, "_meta", (status, iterations, backtracks, t, phase1, n))
     return r
 
 
@@ -180,7 +203,7 @@ class ControlResult(_Immutable):
         barrier's domain).
     """
 
-    __slots__ = ("_u", "solve", "reason", "plan_age", "clipped")
+    __slots__ = ("_u", "solve", "_meta")
 
     def __init__(self, u: ArrayLike, solve: SolveResult, fallback: bool, reason: FallbackReason, plan_age: int,
                  clipped: bool = False) -> None:
@@ -190,23 +213,37 @@ class ControlResult(_Immutable):
                              f"got {fallback!r}")
         _set(self, "_u", np.array(u, dtype=np.float64).reshape(NU))
         _set(self, "solve", solve)
-        _set(self, "reason", reason)
-        _set(self, "plan_age", int(plan_age))
-        _set(self, "clipped", bool(clipped))
+        _set(self, "_meta", (reason, int(plan_age), bool(clipped)))
 
     @property
     def u(self) -> F:
         """Input to apply now, shape (3,), m/s² (always finite, always inside ``[u_min, u_max]``)."""
-        u = self._u
-        if u is None:
+        try:
+            return self._u
+        except AttributeError:  # first access: a view of the solve's snapshot
             u = self.solve._snap[:3]
             _set(self, "_u", u)
-        return u
+            return u
+
+    @property
+    def reason(self) -> FallbackReason:
+        """Why ``u`` is not the fresh plan's first input (``NONE`` when it is)."""
+        return self._meta[0]
+
+    @property
+    def plan_age(self) -> int:
+        """Steps since the plan that supplied ``u`` was computed (0 for a fresh plan)."""
+        return self._meta[1]
+
+    @property
+    def clipped(self) -> bool:
+        """Whether the solver's input was outside the input box and ``u`` is it clipped into the box."""
+        return self._meta[2]
 
     @property
     def fallback(self) -> bool:
         """Whether ``u`` is not the fresh plan's first input."""
-        return self.reason is not FallbackReason.NONE
+        return self._meta[0] is not FallbackReason.NONE
 
     def __repr__(self) -> str:
         return (f"ControlResult(u={self.u.tolist()!r}, reason={self.reason.name}, plan_age={self.plan_age}, "
@@ -259,6 +296,7 @@ class BarrierMPC:
         self._G = np.ascontiguousarray(np.repeat(self.f_x[None, :, POS], n, axis=0))
         self._bx = np.ascontiguousarray(np.repeat(self.b_x[None, :], n, axis=0))
         self._ubox = np.vstack([cfg.u_min, cfg.u_max])
+        self._box = tuple(float(v) for k in range(NU) for v in self._ubox[:, k])  # (lo_0, hi_0, lo_1, …)
         # the objective's constant linear term per stage (kernels.evaluate): −∇φ at the reference for the
         # recentred barrier (inputs in columns 0–2, position errors in 3–5), zero for the paper's
         self._lin = np.zeros((n, 6))
@@ -294,6 +332,7 @@ class BarrierMPC:
         self._par[kn.P_ALPHA] = cfg.alpha
         self._par[kn.P_BETA] = cfg.beta
         self._par[kn.P_SHIFT] = 1.0
+        self._shift_one = True
         self._ipar = np.zeros(kn.N_IPAR, dtype=np.int64)
         self._ipar[kn.I_MAX_ITER] = cfg.max_iter
         self._ipar[kn.I_MAX_BACKTRACK] = cfg.max_backtrack
@@ -316,8 +355,38 @@ class BarrierMPC:
         self._last_clipped = False
         self._statuses = tuple(SolveStatus)
         self._reasons = tuple(FallbackReason)
-        self._bind({name: np.zeros(shape, dtype=dt) for name, (shape, dt) in self._state_layout().items()})
+        self._pack()
         self.reset()
+
+    #: The problem data of the kernels (attribute names, in :data:`kernels.PACKED_FLOAT` order after the state)
+    _PROBLEM = {"hover": "u_hover", "uin": "_uin", "dyn": "_dyn", "Kfb": "_Kfb", "Q2": "_Q2", "R2": "_R2", "G": "_G",
+                "bx": "_bx", "ubox": "_ubox", "lin": "_lin", "par": "_par", "ipar": "_ipar"}
+
+    def _pack(self) -> None:
+        """Allocate this controller's buffers as views of one float64 and one int64 array, and move the
+        problem data (weights, rows, limits, parameters) there too: the closed-loop step is then one
+        numba call with six arguments (:func:`kernels.control_packed`) instead of 35, whose unboxing
+        cost about one Newton iteration. The views stay the attributes every other method uses; the
+        Python code writes into them in place."""
+        layout = self._state_layout()
+        shapes: dict[str, tuple[int, ...]] = {name: shape for name, (shape, _) in layout.items()}
+        for key, attr in self._PROBLEM.items():
+            shapes[key] = getattr(self, attr).shape
+        views: dict[str, NDArray] = {}
+        packed = []
+        for names, dt in ((kn.PACKED_FLOAT, np.float64), (kn.PACKED_INT, np.int64)):
+            off = np.cumsum([0] + [math.prod(shapes[k]) for k in names]).astype(np.int64)
+            buf = np.zeros(int(off[-1]), dtype=dt)
+            for j, k in enumerate(names):
+                views[k] = buf[off[j] : off[j + 1]].reshape(shapes[k])
+            packed += [buf, off]
+        for key, attr in self._PROBLEM.items():
+            views[key][...] = getattr(self, attr)
+            setattr(self, attr, views[key])
+        self._bind({name: views[name] for name in layout})
+        if self.backend == "numba":
+            fb, fo, ib, io = packed
+            self._step = (kn.control_packed, (fb, ib, fo, io))
 
     def _state_layout(self) -> dict[str, tuple[tuple[int, ...], type]]:
         """Shapes of the per-controller buffers (solver state, workspace, memory); :meth:`_bind` takes
@@ -371,6 +440,8 @@ class BarrierMPC:
             self._U, self._X, self._V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox, self._lin,
             self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
         )
+        # the closed-loop step's kernel and arguments after (x0, w); _pack replaces it by the packed call
+        self._step = (self._k.control_step, self._step_args)
 
     # ------------------------------------------------------------------ closed loop
     def reset(self) -> None:
@@ -463,21 +534,27 @@ class BarrierMPC:
         t0 = _clock()
         x0a, wa = self._inputs(x0, w)
         self._per_call(elapsed, tighten, heading, u_ref)
-        self._k.control_step(x0a, wa, *self._step_args)
+        step, args = self._step
+        step(x0a, wa, *args)
         status, it, bt, rc = self._out_i.tolist()
         phase1 = status < 0
         if phase1:
             self._finish_step(x0a, wa, status)
             status, it, bt, rc = self._out_i.tolist()
         snap = self._snap.copy()
-        clipped = _clip_into_box(snap[:NU], self._ubox)  # a vehicle never gets an out-of-bounds command
-        solve = _fill_solve(_new(SolveResult), snap, self.N, self._statuses[status], it, bt, _clock() - t0, phase1)
-        res = _new(ControlResult)
-        _set(res, "_u", None)
-        _set(res, "clipped", clipped)
+        # a vehicle never gets an out-of-bounds command: test on Python floats, clip (rare) with NumPy
+        a, b, c = self._u_out.tolist()
+        l0, h0, l1, h1, l2, h2 = self._box
+        clipped = not (l0 <= a <= h0 and l1 <= b <= h1 and l2 <= c <= h2)
+        if clipped:
+            _clip_into_box(snap[:NU], self._ubox)
+        solve = _new(SolveResult)
+        _set(solve, "_snap", snap)
+        _set(solve, "_meta", (self._statuses[status], it, bt, _clock() - t0, phase1, self.N))
+        res = _new(ControlResult)  # its u is a view of the snapshot, made on first access
         _set(res, "solve", solve)
-        _set(res, "reason", self._reasons[rc])
-        _set(res, "plan_age", int(self._mem[kn.M_PLAN_AGE]) if rc == _R_FAILED or rc == _R_RECOVERY else 0)
+        _set(res, "_meta", (self._reasons[rc], int(self._mem[kn.M_PLAN_AGE]) if rc == _R_FAILED or rc == _R_RECOVERY
+                            else 0, clipped))
         return res
 
     def control_into(
@@ -510,7 +587,8 @@ class BarrierMPC:
         """
         x0a, wa = self._inputs(x0, w)
         self._per_call(elapsed, tighten, heading, u_ref)
-        self._k.control_step(x0a, wa, *self._step_args)
+        step, args = self._step
+        step(x0a, wa, *args)
         oi = self._out_i
         if oi[kn.O_STATUS] < 0:
             self._finish_step(x0a, wa, int(oi[kn.O_STATUS]))
@@ -540,8 +618,11 @@ class BarrierMPC:
         if heading is not None or self._rotated:
             self._set_heading(heading)
         if elapsed is None or self._per_stage:
-            self._par[kn.P_SHIFT] = 1.0
+            if not self._shift_one:  # the par write only when the shift changes
+                self._par[kn.P_SHIFT] = 1.0
+                self._shift_one = True
         else:
+            self._shift_one = False
             e = float(elapsed)
             if not (e >= 0.0 and math.isfinite(e)):
                 raise ValueError(f"elapsed must be a finite time ≥ 0 s, got {elapsed!r}")
@@ -687,14 +768,14 @@ class BarrierMPC:
     def _inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
         """Shape checks only; finiteness is checked inside the kernel (no extra pass). Returns ``x0`` and
         the per-stage disturbance (N, 9): a preallocated buffer filled from ``w`` (zeros for None)."""
-        x0a = x0 if type(x0) is np.ndarray and x0.dtype == np.float64 else _as_array("x0", x0)
-        if x0a.shape != (NX,):
+        x0a = x0 if type(x0) is np.ndarray and x0.dtype is _F64 else _as_array("x0", x0)
+        if x0a.shape != _SHAPE_X:
             raise ValueError(f"x0 must have shape (9,), got shape {x0a.shape}")
         if w is None:
             self._w1 = self._zero_w
             return x0a, self._zero_W
-        wa = w if type(w) is np.ndarray and w.dtype == np.float64 else _as_array("w", w)
-        if wa.shape != (NX,) and wa.shape != self._W.shape:
+        wa = w if type(w) is np.ndarray and w.dtype is _F64 else _as_array("w", w)
+        if wa.shape != _SHAPE_X and wa.shape != self._W.shape:
             raise ValueError(f"w must have shape (9,) or ({self.N}, 9), got shape {wa.shape}")
         self._W[:] = wa  # a (9,) w is broadcast to every stage: no allocation
         self._w1 = wa if wa.ndim == 1 else self._W
