@@ -1,7 +1,7 @@
 """Section ``overhead``: the Python cost of one closed-loop call (validation, kernel dispatch, result).
 
 Three controllers replay the same recorded states from the same reset, each through one path: the
-numba kernel called directly with :class:`BarrierMPC`'s own argument tuple, :meth:`BarrierMPC.control_into`
+numba kernel called directly as :class:`BarrierMPC` calls it (``_step``: the packed call), :meth:`BarrierMPC.control_into`
 and :meth:`BarrierMPC.control`. Each path is timed over the whole replay (one clock pair per
 repetition, so the timer's own cost is not in the per-call numbers); the solver work is identical, so
 the differences are the Python path. Input validation is timed the same way on its own.
@@ -16,7 +16,6 @@ import numpy as np
 
 from ..config import MPCConfig
 from ..solver import BarrierMPC
-from ..solver import kernels as kn
 from . import loop as lp
 from .common import BenchSizes, timed_gc
 
@@ -38,10 +37,9 @@ def overhead_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, l
     states = [np.ascontiguousarray(x) for x in rec.measured[:steps]]
     log(f"overhead: kernel / control_into / control, {steps} states x {sizes.overhead_repeats} repeats")
     mpc = BarrierMPC(config)
-    args = mpc._step_args
+    step, args = mpc._step  # the kernel call control() makes (kernels.control_packed on packed buffers)
     w0 = mpc._zero_W
     u = np.empty(3)
-    step = kn.control_step
 
     def kernel() -> None:
         for x in states:

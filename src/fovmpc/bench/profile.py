@@ -65,10 +65,10 @@ def profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, lo
     noop17(*args17)
     noop25(*args17, w0, w0, w0, w0, w0, w0, w0, w0)
 
-    step_args = B._step_args
+    step_fn, step_args = B._step  # the kernel call control() makes
 
     def step_b(x0: F) -> int:
-        kn.control_step(x0, w0, *step_args)
+        step_fn(x0, w0, *step_args)
         return int(B._out_i[kn.O_STATUS])
 
     for j in range(min(sizes.warmup, steps)):
