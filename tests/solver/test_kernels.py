@@ -182,3 +182,70 @@ def test_long_horizon_closed_loop_rarely_needs_phase_one():
     mpc = BarrierMPC(MPCConfig(horizon=100))
     phase1 = sum(mpc.control(y).solve.phase1 for y in meas)
     assert phase1 == 0
+
+
+@pytest.mark.parametrize("cfg", [CONFIGS[0], CONFIGS[2]], ids=["table1", "N4"])
+def test_diagonal_weights_skip_exact_zeros(cfg, rng):
+    """evaluate and direction with ``diag`` (the zero products of diagonal Q, R skipped) equal the general
+    loops bit for bit, and BarrierMPC sets the flag only for diagonal weights."""
+    mpc = BarrierMPC(cfg)
+    assert mpc._ipar[kn.I_DIAG] == 1
+    assert BarrierMPC(CONFIGS[3])._ipar[kn.I_DIAG] == 0  # a full Q takes the general loops
+    dyn, Q2, R2, G, bx, ubox, lin = workspace_args(mpc)
+    n = mpc.N
+    for _ in range(5):
+        x0, w, U, X, V = _point(mpc, rng)
+        a, b = _buffers(n, 6), _buffers(n, 6)
+        ra = kn.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, cfg.mu_x, cfg.mu_u, *a, True)
+        rb = kn.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, cfg.mu_x, cfg.mu_u, *b, False)
+        assert ra == rb
+        for p, q in zip(a, b):
+            np.testing.assert_array_equal(p, q)
+        out = [[np.empty((n, 3)), np.empty((n, 9)), np.empty((n, 9))] for _ in range(2)]
+        work = [[np.empty((n, 3, 9)), np.empty((n, 3)), np.empty((n, 3, 3)), np.empty((9, 9)), np.empty((9, 9)),
+                 np.empty(96)] for _ in range(2)]
+        ru, rx, rp, slo, shi, sx = a
+        for o, wk, diag in zip(out, work, (True, False)):
+            kn.direction(dyn, Q2, R2, G, cfg.mu_x, cfg.mu_u, slo, shi, sx, ru, rx, rp, *o, *wk, diag)
+        for p, q in zip(out[0] + work[0][:1], out[1] + work[1][:1]):
+            np.testing.assert_array_equal(p, q)
+
+
+def _closed_loop_calls(steps: int, rng: np.random.Generator):
+    """Seeded per-step arguments of ``control``: states near the faces and outside one, a per-stage or held ``w``, a
+    time-based shift, face tightening and a turning camera now and then."""
+    cfg = MPCConfig(horizon=8)
+    calls = []
+    for k in range(steps):
+        x = random_state(cfg, rng, near_edge=0.05 if k % 7 == 3 else -0.05 if k % 13 == 6 else None)
+        kw: dict = {}
+        if k % 3 == 1:
+            kw["w"] = rng.normal(0, 0.01, (8, 9))
+        elif k % 3 == 2:
+            kw["w"] = rng.normal(0, 0.01, 9)
+        if k % 4 == 1:
+            kw["elapsed"] = float(rng.uniform(0.5, 2.5) * cfg.dt)
+        if k % 5 == 2:
+            kw["tighten"] = rng.uniform(0.0, 0.05, (8, 6))
+        if k % 6 == 4:
+            kw["heading"] = np.linspace(0.0, 0.3, 8)
+        calls.append((x, kw))
+    return cfg, calls
+
+
+@pytest.mark.parametrize("warm", ["lqr", "sensitivity"])
+def test_packed_step_equals_the_argument_list_step(warm, rng):
+    """control_packed (BarrierMPC's call: six arguments) equals control_step with its 35 arrays, bit for
+    bit, in every buffer, through shifts, tightening, headings, per-stage w and the rare phase-I step."""
+    cfg, calls = _closed_loop_calls(40, rng)
+    cfg = MPCConfig(horizon=8, warm_start=warm)
+    a, b = BarrierMPC(cfg), BarrierMPC(cfg)
+    assert a._step[0] is kn.control_packed
+    b._step = (kn.control_step, b._step_args)  # the same buffers, passed one by one
+    for x, kw in calls:
+        ra, rb = a.control(x, **kw), b.control(x, **kw)
+        np.testing.assert_array_equal(ra.solve._snap, rb.solve._snap)
+        assert (ra.reason, ra.plan_age, ra.solve.status, ra.solve.iterations) == (
+            rb.reason, rb.plan_age, rb.solve.status, rb.solve.iterations)
+        for name in ("_fw", "_mem", "_fmem", "_SU", "_SX", "_SK", "_GK", "_PLAN", "_out_i"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))

@@ -33,7 +33,8 @@ import numpy as np
 from numba import njit
 
 __all__ = [
-    "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_packed", "control_step", "direction", "evaluate", "gain_offset",
+    "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_packed",
+    "control_step", "direction", "evaluate", "gain_offset",
     "newton", "prepare", "restart_update", "set_heading", "shift_gains", "simulate", "strictly_inside", "track",
     "workspace_size",
 ]
@@ -447,8 +448,8 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
             if nb > cap:
                 break
             _trial(U, X, V, dU, dX, dV, d, tU, tX, tV)
-            tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx,
-                            diag)
+            tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo, tshi,
+                            tsx, diag)
         backtracks += nb
         if nb > cap:
             status = S_STALLED
