@@ -593,7 +593,11 @@ class BarrierMPC:
         if oi[kn.O_STATUS] < 0:
             self._finish_step(x0a, wa, int(oi[kn.O_STATUS]))
         u_out[:] = self._u_out
-        self._last_clipped = _clip_into_box(u_out, self._ubox)
+        a, b, c = self._u_out.tolist()
+        l0, h0, l1, h1, l2, h2 = self._box
+        self._last_clipped = not (l0 <= a <= h0 and l1 <= b <= h1 and l2 <= c <= h2)
+        if self._last_clipped:
+            _clip_into_box(u_out, self._ubox)
         return self._reasons[oi[3]]
 
     @property
