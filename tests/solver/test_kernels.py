@@ -249,3 +249,26 @@ def test_packed_step_equals_the_argument_list_step(warm, rng):
             rb.reason, rb.plan_age, rb.solve.status, rb.solve.iterations)
         for name in ("_fw", "_mem", "_fmem", "_SU", "_SX", "_SK", "_GK", "_PLAN", "_out_i"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_packed_step_twin_and_layout(rng):
+    """reference.control_packed on a copy of the packed buffers agrees with the kernel to 1e-12, and the
+    packed shapes are those of the controller's buffer layout."""
+    cfg, calls = _closed_loop_calls(12, rng)
+    mpc = BarrierMPC(cfg)
+    shapes = kn.packed_shapes(mpc.N, mpc._m)
+    assert all(shapes[name] == shape for name, (shape, _) in mpc._state_layout().items())
+    step, (fb, ib, fo, io) = mpc._step
+    for x, kw in calls:
+        if "w" in kw or "heading" in kw or "tighten" in kw:
+            continue  # the plain step: the twin reads the same problem data
+        fb2, ib2 = fb.copy(), ib.copy()
+        w0 = mpc._zero_W
+        step(x, w0, fb, ib, fo, io)
+        ref.control_packed(x, w0, fb2, ib2, fo, io)
+        if ib[io[1]] < 0:  # phase I is finished in Python: not part of the kernel
+            continue
+        np.testing.assert_array_equal(ib, ib2)
+        o = fo[kn.PACKED_FLOAT.index("fw")] + kn.gain_offset(mpc.N, mpc._m)  # the twin keeps only the gains in fw
+        for sl in (slice(0, fo[1]), slice(fo[2], None), slice(o, o + 27 * mpc.N)):  # snap, after fw, gains
+            np.testing.assert_allclose(fb[sl], fb2[sl], rtol=1e-12, atol=1e-12)

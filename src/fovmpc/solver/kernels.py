@@ -34,7 +34,7 @@ from numba import njit
 
 __all__ = [
     "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_packed",
-    "control_step", "direction", "evaluate", "gain_offset",
+    "control_step", "packed_shapes", "direction", "evaluate", "gain_offset",
     "newton", "prepare", "restart_update", "set_heading", "shift_gains", "simulate", "strictly_inside", "track",
     "workspace_size",
 ]
@@ -816,6 +816,19 @@ PACKED_INT = ("iw", "out_i", "mem", "ipar")
 (_F_SNAP, _F_FW, _F_GU, _F_GX, _F_GX0, _F_SU, _F_SX, _F_SX0, _F_PLAN, _F_SK, _F_GK, _F_FMEM, _F_USIM, _F_XSIM, _F_HOVER,
  _F_UIN, _F_DYN, _F_KFB, _F_Q2, _F_R2, _F_G, _F_BX, _F_UBOX, _F_LIN, _F_PAR) = range(len(PACKED_FLOAT))
 _I_IW, _I_OUT, _I_MEM, _I_IPAR = range(len(PACKED_INT))
+
+
+def packed_shapes(horizon: int, n_fov_rows: int) -> dict[str, tuple[int, ...]]:
+    """Shape of each array of :data:`PACKED_FLOAT` and :data:`PACKED_INT` for a horizon N and m
+    field-of-view rows (the shapes :func:`control_step` takes)."""
+    n, m = horizon, n_fov_rows
+    return {
+        "snap": (4 + 21 * n,), "fw": (workspace_size(n, m),), "GU": (n, 3), "GX": (n, 9), "GX0": (9,), "SU": (n, 3),
+        "SX": (n, 9), "SX0": (9,), "PLAN": (n, 3), "SK": (n, 3, 9), "GK": (n, 3, 9), "fmem": (N_FMEM,), "Usim": (n, 3),
+        "Xsim": (n, 9), "hover": (3,), "uin": (2, 3), "dyn": (4, 3), "Kfb": (3, 9), "Q2": (9, 9), "R2": (3, 3),
+        "G": (n, m, 3), "bx": (n, m), "ubox": (2, 3), "lin": (n, 6), "par": (N_PAR,),
+        "iw": (1,), "out_i": (4,), "mem": (N_MEM,), "ipar": (N_IPAR,),
+    }
 
 
 @njit(**_JIT)

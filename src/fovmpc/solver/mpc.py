@@ -369,9 +369,7 @@ class BarrierMPC:
         cost about one Newton iteration. The views stay the attributes every other method uses; the
         Python code writes into them in place."""
         layout = self._state_layout()
-        shapes: dict[str, tuple[int, ...]] = {name: shape for name, (shape, _) in layout.items()}
-        for key, attr in self._PROBLEM.items():
-            shapes[key] = getattr(self, attr).shape
+        shapes = kn.packed_shapes(self.N, self._m)
         views: dict[str, NDArray] = {}
         packed = []
         for names, dt in ((kn.PACKED_FLOAT, np.float64), (kn.PACKED_INT, np.int64)):

@@ -15,7 +15,7 @@ from ..constraints import rotate_rows
 from . import kernels as kn
 
 __all__ = [
-    "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
+    "control_packed", "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
     "set_heading", "shift_gains", "simulate", "step_one", "control_batch", "strictly_inside", "track",
 ]
 
@@ -334,3 +334,21 @@ def control_batch(X0, W, active, *arrays) -> None:
     per, shared = arrays[:17], arrays[17:]
     for k in np.flatnonzero(active):
         step_one(X0[k], W[k], *(a[k] for a in per), *shared)
+
+
+def control_packed(x0: F, w: F, fb: F, ib: NDArray[np.int64], fo: NDArray[np.int64], io: NDArray[np.int64]) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.control_packed`: the packed arrays by name, then
+    :func:`control_step` on them."""
+    n = w.shape[0]
+    m = (int(fo[kn._F_BX + 1]) - int(fo[kn._F_BX])) // n
+    shapes = kn.packed_shapes(n, m)
+    v = {}
+    for names, buf, off in ((kn.PACKED_FLOAT, fb, fo), (kn.PACKED_INT, ib, io)):
+        for j, k in enumerate(names):
+            v[k] = buf[off[j] : off[j + 1]].reshape(shapes[k])
+    snap = v["snap"]
+    a, b = 4 + 3 * n, 4 + 12 * n
+    control_step(x0, w, snap[4:a].reshape(n, 3), snap[a:b].reshape(n, 9), snap[b:].reshape(n, 9),
+                 *(v[k] for k in ("GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem", "hover", "uin",
+                                  "dyn", "Kfb", "Q2", "R2", "G", "bx", "ubox", "lin", "par", "ipar", "fw", "iw", "out_i")),
+                 snap[3:4], snap[0:3], v["Usim"], v["Xsim"])
