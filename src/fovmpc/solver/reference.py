@@ -348,7 +348,7 @@ def control_packed(x0: F, w: F, fb: F, ib: NDArray[np.int64], fo: NDArray[np.int
             v[k] = buf[off[j] : off[j + 1]].reshape(shapes[k])
     snap = v["snap"]
     a, b = 4 + 3 * n, 4 + 12 * n
+    names = ("GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem", "hover", "uin", "dyn", "Kfb", "Q2",
+             "R2", "G", "bx", "ubox", "lin", "par", "ipar", "fw", "iw", "out_i")  # control_step's argument order
     control_step(x0, w, snap[4:a].reshape(n, 3), snap[a:b].reshape(n, 9), snap[b:].reshape(n, 9),
-                 *(v[k] for k in ("GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem", "hover", "uin",
-                                  "dyn", "Kfb", "Q2", "R2", "G", "bx", "ubox", "lin", "par", "ipar", "fw", "iw", "out_i")),
-                 snap[3:4], snap[0:3], v["Usim"], v["Xsim"])
+                 *(v[k] for k in names), snap[3:4], snap[0:3], v["Usim"], v["Xsim"])
