@@ -97,7 +97,15 @@ class PhaseOne:
         self._t_max = 0.25 * float(width.min())
         if method == "highs":
             self._build_highs(A, B, g, u_lo, u_hi)
-        # the interior point method's data and work arrays (allocated once)
+            warm_up_linprog()
+        else:
+            self._build_ipm(A, B, g, b, u_lo, u_hi, backend)
+            if backend == "numba":
+                _warm_up_ipm(self)
+
+    def _build_ipm(self, A: F, B: F, g: F, b: F, u_lo: F, u_hi: F, backend: str) -> None:
+        """The interior point method's data and work arrays (built only for ``method="ipm"``, once)."""
+        n, m = self.n, self._m
         self._A = np.ascontiguousarray(A)
         self._sl = lp.lag_response(A, B, n)
         self._G = np.ascontiguousarray(np.repeat(g[None, :, :], n, axis=0))
@@ -109,10 +117,6 @@ class PhaseOne:
         self._oi = np.zeros(2, dtype=np.int64)
         self._of = np.zeros(2)
         self._ipm = lp.ipm if backend == "numba" else lp.ipm_numpy
-        if method == "highs":
-            warm_up_linprog()
-        elif backend == "numba":
-            _warm_up_ipm(self)
 
     def _build_highs(self, A: F, B: F, g: F, u_lo: F, u_hi: F) -> None:
         """The dense LP of ``linprog`` (built only for ``method="highs"``: O(N²) memory)."""
