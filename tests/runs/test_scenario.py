@@ -56,6 +56,10 @@ def test_overrides_field_by_field(tmp_path):
         ('plant = "gazebo"\n', 1, "plant must be one of model, linear, rotorpy, got 'gazebo'"),
         ('[initial]\nposition = [0.0, 0.0, 30.0]\n', 2, "initial.position must be inside the field of view"),
         ('duration = 10.0\n[[pushes]]\ntime = 20.0\ndelta_v = [1.0, 0.0, 0.0]\n', 3, "within the duration"),
+        ('[rotorpy]\nphysics_dt = 0.0\n', 2, "rotorpy.physics_dt must be positive, got 0.0"),
+        ('[rotorpy]\nphysics_dt = 0.5\n', 2, "rotorpy.physics_dt must be ≤ 0.1 s"),
+        ('[rotorpy]\ninitial_step = "rk4"\n', 2, "rotorpy.initial_step must be one of 'physics', 'auto', got 'rk4'"),
+        ('[rotorpy]\nphysics_step = 0.002\n', 2, "rotorpy: unknown key(s) 'physics_step'"),
     ],
 )
 def test_bad_files_give_one_line_with_file_line_field_value(tmp_path, text, line, needle):

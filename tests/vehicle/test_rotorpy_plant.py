@@ -127,9 +127,42 @@ def test_leaving_the_field_of_view_does_not_crash() -> None:
         assert np.all(np.isfinite(arr))
 
 
+def _fly(plant: RotorPyPlant, seconds: float = 2.0) -> np.ndarray:
+    """States (n, 13): position, velocity, quaternion, body rates of a PD flight from an offset start."""
+    plant.reset(REF + np.array([0.3, -0.2, 0.15]), np.array([0.4, 0.0, -0.2]))
+    _pd_hover(plant, seconds, dt=0.01)
+    s = plant._s  # noqa: SLF001 - the whole RotorPy state, to compare attitudes and rates too
+    return np.concatenate([s["x"], s["v"], s["q"], s["w"]])
+
+
+def test_whole_step_first_trial_matches_solve_ivps_own_choice() -> None:
+    """``initial_step = "physics"`` only changes RK45's first trial step (its error control stays): the flight
+    is the one solve_ivp's own initial-step estimate gives, to its tolerance, and the trial is the step."""
+    whole, auto = RotorPyPlant(), RotorPyPlant(initial_step="auto")
+    a, b = _fly(whole), _fly(auto)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-5)
+    assert whole._vehicle.integrator_kwargs["first_step"] == pytest.approx(0.005)  # noqa: SLF001
+    assert "first_step" not in auto._vehicle.integrator_kwargs  # noqa: SLF001
+    # an explicit first_step in integrator_kwargs is kept
+    own = RotorPyPlant(integrator_kwargs={"method": "RK45", "first_step": 1e-3})
+    _fly(own, 0.05)
+    assert own._vehicle.integrator_kwargs["first_step"] == 1e-3  # noqa: SLF001
+
+
+def test_5_ms_physics_step_flies_as_2_ms() -> None:
+    """The default 5 ms inner-loop step against a 2 ms one: the same PD flight to a few millimetres."""
+    a = _fly(RotorPyPlant())
+    b = _fly(RotorPyPlant(physics_dt=0.002, initial_step="auto"))
+    assert np.abs(a[:3] - b[:3]).max() < 5e-3 and np.abs(a[3:6] - b[3:6]).max() < 1e-2
+
+
 def test_bad_arguments_are_rejected() -> None:
     with pytest.raises(ValueError, match="physics_dt"):
         RotorPyPlant(physics_dt=0.0)
+    with pytest.raises(ValueError, match="initial_step must be 'physics' or 'auto', got 'rk4'"):
+        RotorPyPlant(initial_step="rk4")
+    with pytest.raises(ValueError, match="integrator_kwargs must be a mapping"):
+        RotorPyPlant(integrator_kwargs=[("method", "RK45")])  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="unknown key"):
         RotorPyPlant(params={"mas": 1.0})
     plant = RotorPyPlant()

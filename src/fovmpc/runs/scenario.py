@@ -25,6 +25,7 @@ A scenario file looks like this (every table and key optional; see ``scenarios/*
 
     [realtime]                  # only for the real-time simulator node (fovmpc hil): rate_hz, physics_dt,
                                 # aero, initial_yaw, fix_covariance, camera_fov
+    [rotorpy]                   # RotorPy's integration offline: physics_dt (5 ms), initial_step
 
     [robot]                     # a ground robot that drives (design.md §6; fovmpc.world.spec.RobotSpec)
     path = "figure_eight"       # figure_eight, rectangle_with_stops, straight_with_braking, sharp_turns,
@@ -37,7 +38,7 @@ A scenario file looks like this (every table and key optional; see ``scenarios/*
     [robot.camera]              # the camera as position sensor (fixes = "camera")
     [controller.prediction]     # predictor = "static" | "odometry" | "plan", timeout_s, jump checks
 
-``plant`` and the ``[initial]``, ``[noise]``, ``[disturbance]``, ``[[pushes]]``, ``[realtime]`` and ``[robot]``
+``plant`` and the ``[initial]``, ``[noise]``, ``[disturbance]``, ``[[pushes]]``, ``[realtime]``, ``[rotorpy]`` and ``[robot]``
 tables are the run's world (:class:`fovmpc.world.spec.WorldSpec`); the builder (:func:`fovmpc.world.build.build_world`) turns
 it into plant, sensors and pushes for ``fovmpc run`` and ``fovmpc hil`` alike.
 
@@ -65,6 +66,7 @@ from ..world.spec import (
     NoiseSpec,
     PushSpec,
     RealtimeSpec,
+    RotorPySpec,
     RobotSpec,
     WorldSpec,
 )
@@ -255,11 +257,12 @@ _TABLES: dict[str, type] = {
     "noise": NoiseSpec,
     "disturbance": DisturbanceSpec,
     "realtime": RealtimeSpec,
+    "rotorpy": RotorPySpec,
     "montecarlo": MonteCarloSpec,
     "robot": RobotSpec,
 }
 #: Keys of a scenario file that describe the world (the rest are the scenario's own).
-_WORLD = ("plant", "initial", "noise", "disturbance", "pushes", "realtime", "robot")
+_WORLD = ("plant", "initial", "noise", "disturbance", "pushes", "realtime", "rotorpy", "robot")
 _TOP = ({f.name for f in dataclasses.fields(Scenario)} - {"world"}) | set(_WORLD)
 
 

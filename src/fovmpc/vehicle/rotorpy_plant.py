@@ -3,7 +3,7 @@
 RotorPy (3.0.0) simulates the rigid body, the four motors (first-order lag, speed limits) and the
 aerodynamics (parasitic drag, rotor H-force, translational lift) of a multirotor. This adapter drives its
 ``Multirotor`` model with a hand-written loop over ``Multirotor.step(state, control, h)`` at an internal
-physics step ``h`` (default 2 ms, i.e. a 500 Hz inner loop; the paper's ran at 1 kHz), through the
+physics step ``h`` (default 5 ms, i.e. a 200 Hz inner loop; the paper's ran at 1 kHz), through the
 ``cmd_ctatt`` control abstraction: collective thrust in N and attitude quaternion ``[i, j, k, w]``, tracked by
 RotorPy's attitude PD loop (``kp_att``, ``kd_att`` of the parameter set) and motor allocation.
 
@@ -91,6 +91,11 @@ class RotorPyPlant:
         Overrides of the Hummingbird parameters (RotorPy's keys and units, e.g. ``{"mass": 0.55}``).
     integrator_kwargs : mapping, optional
         Passed to ``scipy.integrate.solve_ivp`` by RotorPy (default ``{"method": "RK45"}``).
+    initial_step : {"physics", "auto"}
+        ``"physics"`` (default): each physics step's integration first tries the whole step ``h``
+        (``first_step=h``; RK45's error control still shortens it when its tolerance asks), unless
+        ``integrator_kwargs`` sets ``first_step``; ``"auto"``: ``solve_ivp`` estimates a first step from the
+        dynamics, which costs one more evaluation of them per physics step (RotorPy's own call).
 
     Notes
     -----
@@ -103,10 +108,11 @@ class RotorPyPlant:
         self,
         wind: WindModel | None = None,
         disturbance: AccelerationModel | None = None,
-        physics_dt: float = 0.002,
+        physics_dt: float = 0.005,
         aero: bool = True,
         params: Mapping[str, Any] | None = None,
         integrator_kwargs: Mapping[str, Any] | None = None,
+        initial_step: str = "physics",
     ) -> None:
         Multirotor, base_params = _import_rotorpy()
         if wind is not None and not callable(getattr(wind, "wind", None)):
@@ -126,7 +132,14 @@ class RotorPyPlant:
         self._physics_dt = positive("RotorPyPlant.physics_dt", physics_dt)
         self._params = qp
         self._mass = positive("RotorPyPlant.params['mass']", qp["mass"])
-        kwargs = None if integrator_kwargs is None else dict(integrator_kwargs)
+        if initial_step not in ("physics", "auto"):
+            raise ValueError(f"RotorPyPlant.initial_step must be 'physics' or 'auto', got {initial_step!r}")
+        if integrator_kwargs is not None and not isinstance(integrator_kwargs, Mapping):
+            raise ValueError(f"RotorPyPlant.integrator_kwargs must be a mapping, got {integrator_kwargs!r}")
+        kwargs = {"method": "RK45"} if integrator_kwargs is None else dict(integrator_kwargs)
+        # the first trial step is set per step() to that step's h (RotorPy keeps the dict and unpacks it)
+        self._whole_step = initial_step == "physics" and "first_step" not in kwargs
+        self._first_h = -1.0
         self._vehicle = Multirotor(
             qp,
             control_abstraction="cmd_ctatt",
@@ -199,6 +212,9 @@ class RotorPyPlant:
         n = max(1, int(round(dt / self._physics_dt)))
         h = dt / n
         v0 = np.array(self._s["v"], dtype=float)
+        if self._whole_step and h != self._first_h:
+            self._vehicle.integrator_kwargs["first_step"] = h
+            self._first_h = h
         cmd_thrust = self._mass * thrust
         s = self._s
         for i in range(n):

@@ -5,7 +5,7 @@
 from .build import World, WorldSeeds, build_world, disturbance_models, initial_state, seeds_for
 from .model_plant import ModelPlant, random_initial_state
 from .pushes import PushSchedule, place_near_face
-from .spec import DisturbanceSpec, InitialSpec, NoiseSpec, PushSpec, RealtimeSpec, WorldSpec
+from .spec import DisturbanceSpec, InitialSpec, NoiseSpec, PushSpec, RealtimeSpec, RotorPySpec, WorldSpec
 
 __all__ = [
     "DisturbanceSpec",
@@ -15,6 +15,7 @@ __all__ = [
     "PushSchedule",
     "PushSpec",
     "RealtimeSpec",
+    "RotorPySpec",
     "World",
     "WorldSeeds",
     "WorldSpec",

@@ -29,6 +29,7 @@ __all__ = [
     "RobotCameraSpec",
     "RobotOdometrySpec",
     "RobotSpec",
+    "RotorPySpec",
     "WorldSpec",
 ]
 
@@ -190,6 +191,40 @@ class PushSpec:
             s(self, "duration", positive("duration", self.duration))
 
 
+#: How RotorPy's ``solve_ivp`` (RK45) picks the first trial step of each physics step.
+INITIAL_STEPS = ("physics", "auto")
+
+
+@dataclass(frozen=True)
+class RotorPySpec:
+    """RotorPy's integration (the ``[rotorpy]`` table; RotorPy plant only).
+
+    Parameters
+    ----------
+    physics_dt : float
+        s, RotorPy's internal (inner-loop) step offline: each 10 ms control step is ``round(0.01 /
+        physics_dt)`` physics steps with the command held. 5 ms (a 200 Hz attitude loop), as the real-time
+        node's default: measured against 2 ms on the shipped RotorPy runs in docs/rotorpy.md ("Physics
+        step"), 2.5× less CPU for margins within a millimetre. The real-time node takes its own from
+        ``[realtime]``.
+    initial_step : {"physics", "auto"}
+        ``"physics"``: RK45 first tries the whole physics step (``solve_ivp(first_step=h)``), its error
+        control still halving it when the tolerance asks; ``"auto"``: ``solve_ivp`` estimates a first step
+        (RotorPy's own call, one evaluation of the dynamics more per physics step).
+    """
+
+    physics_dt: float = 0.005
+    initial_step: str = "physics"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "physics_dt", positive("rotorpy.physics_dt", self.physics_dt))
+        if self.physics_dt > 0.1:
+            raise ValueError(f"rotorpy.physics_dt must be ≤ 0.1 s (an inner-loop step), got {self.physics_dt!r}")
+        if self.initial_step not in INITIAL_STEPS:
+            raise ValueError(f"rotorpy.initial_step must be one of {', '.join(map(repr, INITIAL_STEPS))}, "
+                             f"got {self.initial_step!r}")
+
+
 @dataclass(frozen=True)
 class RealtimeSpec:
     """What only the real-time simulator node needs (the ``[realtime]`` table; ignored offline).
@@ -200,7 +235,7 @@ class RealtimeSpec:
         Hz: the node's step, its IMU rate and the pace of its loop (the paper's IMU: 100 Hz).
     physics_dt : float
         s, RotorPy's internal step in real time; 5 ms keeps a step well inside the 10 ms period on a small
-        machine (offline runs use the plant's own 2 ms).
+        machine (offline runs use ``[rotorpy] physics_dt``, also 5 ms by default).
     aero : bool
         RotorPy's aerodynamic wrenches.
     initial_yaw : float
@@ -388,6 +423,8 @@ class WorldSpec:
     pushes : tuple of PushSpec
         In time order.
     realtime : RealtimeSpec
+    rotorpy : RotorPySpec
+        RotorPy's physics step and first trial step (RotorPy plant only).
     robot : RobotSpec or None
         A ground robot that drives (None: the paper's robot, standing at the origin).
     """
@@ -398,13 +435,14 @@ class WorldSpec:
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     pushes: tuple[PushSpec, ...] = ()
     realtime: RealtimeSpec = field(default_factory=RealtimeSpec)
+    rotorpy: RotorPySpec = field(default_factory=RotorPySpec)
     robot: RobotSpec | None = None
 
     def __post_init__(self) -> None:
         if self.plant not in PLANTS:
             raise ValueError(f"plant must be one of {', '.join(PLANTS)}, got {self.plant!r}")
         for name, cls in (("initial", InitialSpec), ("noise", NoiseSpec), ("disturbance", DisturbanceSpec),
-                          ("realtime", RealtimeSpec)):
+                          ("realtime", RealtimeSpec), ("rotorpy", RotorPySpec)):
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
         pushes = tuple(self.pushes)
