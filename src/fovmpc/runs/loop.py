@@ -32,7 +32,7 @@ from .log import STATUS_SAFE_MODE, RunInfo, RunLog
 from .model_plant import run_model_plant
 from .scenario import Scenario
 
-__all__ = ["RunLog", "run_info", "run_robot", "run_scenario", "vehicle_step"]
+__all__ = ["RunLog", "run_info", "run_robot", "run_scenario", "timed_run", "vehicle_step"]
 
 
 def run_info(scenario: Scenario, seed: int) -> RunInfo:
@@ -62,6 +62,14 @@ def run_scenario(
         return run_model_plant(world.plant, mpc, scenario.steps, info, world.pushes if scenario.pushes else None,
                                scenario.disturbance.feedback)  # type: ignore[arg-type]
     return _run_vehicle(scenario, world, info, progress)
+
+
+def timed_run(job: tuple[str, Scenario]) -> tuple[str, RunLog, float]:
+    """Run ``job = (key, scenario)`` (an engine task): ``(key, log, CPU seconds of the run in its process)``."""
+    key, sc = job
+    c0 = _time.process_time()
+    log = run_scenario(sc)
+    return key, log, _time.process_time() - c0
 
 
 def vehicle_step(world: World, ctrl: Controller, t: float, dt: float) -> tuple[Any, Any, ControllerOutput, float]:

@@ -15,7 +15,6 @@ What :func:`moving_robot_section` runs, on the engine:
 from __future__ import annotations
 
 import shutil
-import time
 from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
@@ -23,13 +22,12 @@ from typing import Any
 from ..estimation.robot_prediction import PREDICTORS
 from .engine import Engine, PhaseClock
 from .log import RunLog
-from .loop import run_scenario
+from .loop import timed_run
 from .scenario import Scenario, load_scenario
 from .sweep import run_sweep, sweep_from_mapping
 
 __all__ = ["ENVELOPE_GRID", "ENVELOPE_RUNS", "ENVELOPE_SET", "FIG6_SCENARIO", "ROBOT_DURATION_S", "ROBOT_SCENARIOS",
-           "moving_robot_section", "report_lines",
-           "run_count"]
+           "moving_robot_section", "report_lines", "robot_jobs", "run_count"]
 
 #: The robot scenarios of the reproduction (packaged scenario names).
 ROBOT_SCENARIOS = ("robot_figure8", "robot_stop_go", "robot_turn")
@@ -59,7 +57,10 @@ def run_count(envelope_runs: int = ENVELOPE_RUNS) -> int:
     return len(ROBOT_SCENARIOS) + len(PREDICTORS) - 1 + cells * envelope_runs
 
 
-def _jobs(folder: Path, seed: int | None, rotorpy: bool, duration: float) -> list[tuple[str, Scenario]]:
+def robot_jobs(folder: Path, seed: int | None, rotorpy: bool,
+               duration: float = ROBOT_DURATION_S) -> list[tuple[str, Scenario]]:
+    """The robot runs of :func:`moving_robot_section`: ``[(key "scenario:predictor", scenario), ...]``
+    (``rotorpy`` False: on the linear plant; ``duration`` s each)."""
     jobs = []
     for name in ROBOT_SCENARIOS:
         over: dict[str, Any] = {"duration": duration}
@@ -73,17 +74,11 @@ def _jobs(folder: Path, seed: int | None, rotorpy: bool, duration: float) -> lis
     return jobs
 
 
-def _run(job: tuple[str, Scenario]) -> tuple[str, RunLog, float]:
-    """Run ``job = (key, scenario)``: ``(key, log, CPU seconds of the run in its worker)``."""
-    key, sc = job
-    c0 = time.process_time()
-    log = run_scenario(sc)
-    return key, log, time.process_time() - c0
-
-
 def moving_robot_section(eng: Engine, out: Path, folder: Path, seed: int | None, rotorpy: bool, plots: Any,
                          duration: float = ROBOT_DURATION_S, envelope_runs: int = ENVELOPE_RUNS,
-                         tick: Any = None, clock: PhaseClock | None = None) -> tuple[dict[str, Any], dict[str, Scenario]]:
+                         tick: Any = None, clock: PhaseClock | None = None,
+                         flown: dict[str, tuple[RunLog, float]] | None = None,
+                         ) -> tuple[dict[str, Any], dict[str, Scenario]]:
     """Run the robot scenarios and the envelope; write their logs, ``fig6_moving_robot.png`` and
     ``fig7_envelope.png`` into ``out``.
 
@@ -109,6 +104,9 @@ def moving_robot_section(eng: Engine, out: Path, folder: Path, seed: int | None,
     clock : PhaseClock, optional
         Gets the phases ``robot_runs``, ``fig6``, ``envelope``, ``fig7`` and each robot run's CPU seconds
         (``robot:<key>``).
+    flown : dict, optional
+        ``{key: (log, CPU s)}`` of :func:`robot_jobs` already run by the caller (the reproduction runs them
+        with its other single runs, so the workers stay busy); None: run them here.
 
     Returns
     -------
@@ -121,12 +119,16 @@ def moving_robot_section(eng: Engine, out: Path, folder: Path, seed: int | None,
     def phase(name: str) -> Any:
         return clock.phase(name) if clock is not None else nullcontext()
 
-    jobs = _jobs(folder, seed, rotorpy, duration)
-    with phase("robot_runs"):
-        done = eng.map(_run, jobs, tick)
-    logs = {key: lg for key, lg, _ in done}
+    jobs = robot_jobs(folder, seed, rotorpy, duration)
+    if flown is None:
+        with phase("robot_runs"):
+            flown = {key: (lg, cpu) for key, lg, cpu in eng.map(timed_run, jobs, tick)}
+    missing = sorted({key for key, _ in jobs} - set(flown))
+    if missing:
+        raise ValueError(f"moving_robot_section: flown lacks the robot run(s) {', '.join(missing)}")
+    logs = {key: flown[key][0] for key, _ in jobs}
     if clock is not None:
-        clock.run_cpu.update({f"robot:{key}": cpu for key, _, cpu in done})
+        clock.run_cpu.update({f"robot:{key}": flown[key][1] for key, _ in jobs})
     runs: dict[str, dict[str, Any]] = {}
     for key, lg in logs.items():
         lg.save(out / "logs" / f"{key.replace(':', '_')}.npz")

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +13,7 @@ import numpy as np
 from ..io import atomic_write_json
 from .engine import Engine, EngineConfig, PhaseClock
 from .log import RunLog
-from .loop import run_scenario
+from .loop import run_scenario, timed_run
 from .montecarlo import RunStats, chunks_for, run_cells, run_montecarlo, run_seed
 from .scenario import SCENARIO_DIR, Scenario, load_scenario
 from .stats import bootstrap_mean
@@ -86,12 +85,16 @@ def _pick_run(results: dict[str, list[RunStats]]) -> int:
     return max(base, key=lambda r: (r.failed_solves, -r.run)).run
 
 
-def _single(args: tuple[Scenario, str]) -> tuple[str, RunLog, float]:
-    """Run ``args = (scenario, key)``: ``(key, log, CPU seconds of the run in its worker)``."""
-    sc, key = args
-    c0 = time.process_time()
-    log = run_scenario(sc)
-    return key, log, time.process_time() - c0
+#: Relative CPU per simulated second by plant, to hand out the single runs most expensive first (measured
+#: here: RotorPy at its 5 ms physics step about 5× a linear-plant step, the model plant's step ~1/50).
+_PLANT_COST = {"rotorpy": 5.0, "linear": 1.0, "model": 0.02}
+
+
+def _cost(sc: Scenario) -> float:
+    """Estimated relative CPU of one run of ``sc``."""
+    return sc.duration * _PLANT_COST.get(sc.plant, 1.0)
+
+
 
 
 def reproduce(
@@ -200,7 +203,9 @@ def _reproduce(
             )
         summary["sweep"] = swept
 
-    # ---- single runs (Figs. 3–5, and RotorPy)
+    # ---- every single run in one submission (Figs. 3–5, RotorPy, the other barrier's arms, the moving
+    # robot's runs), most expensive first: the workers finish together instead of one of them flying the
+    # last long run alone while the other waits at a phase boundary
     singles = [(key, _load(folder, name, seed)) for key, name in SINGLE_RUNS]
     rotorpy_note = None
     if rotorpy:
@@ -212,14 +217,22 @@ def _reproduce(
             for key, name in ROTORPY_RUNS:
                 if (folder / name).exists():
                     singles.append((key, _load(folder, name, seed)))
-    # longest first (RotorPy's runs cost several times a linear-plant run of the same length): the workers
-    # finish together instead of one of them flying the last long run alone
-    longest_first = sorted(singles, key=lambda ks: (ks[1].plant == "rotorpy", ks[1].duration), reverse=True)
-    with progress.bar(len(singles), "Scenario runs") as bar, phase("single_runs"):
-        done = eng.map(_single, [(sc, key) for key, sc in longest_first], bar.update)
-    logs = {key: log for key, log, _ in done}
-    clock.run_cpu.update({key: cpu for key, _, cpu in done})
     scen = dict(singles)
+    from .compare import BARRIERS, compare_barriers, with_barrier
+
+    other = {k: next(b for b in BARRIERS if b != scen[k].mpc.barrier) for k in BARRIER_RUNS if k in scen}
+    jobs = list(singles) + [(f"barrier:{k}", with_barrier(scen[k], b)) for k, b in other.items()]
+    robot_jobs: list[tuple[str, Scenario]] = []
+    if robot:
+        from . import moving_robot as mr
+
+        robot_jobs = mr.robot_jobs(folder, seed, rotorpy and rotorpy_note is None)
+        jobs += [(f"robot:{key}", sc) for key, sc in robot_jobs]
+    with progress.bar(len(jobs), "Scenario runs") as bar, phase("single_runs"):
+        done = eng.map(timed_run, sorted(jobs, key=lambda j: _cost(j[1]), reverse=True), bar.update)
+    flown = {key: (log, cpu) for key, log, cpu in done}
+    clock.run_cpu.update({key: cpu for key, (_, cpu) in flown.items() if not key.startswith("robot:")})
+    logs = {key: flown[key][0] for key, _ in singles}
     timing: dict[str, Any] = {}
     for key, sc in singles:
         log = logs[key]
@@ -230,15 +243,17 @@ def _reproduce(
     with phase("figures"):
         _figures(plots, out, scen, logs)
     with phase("barriers"):
-        summary["barriers"] = _barriers(eng, scen, logs, progress)
+        summary["barriers"] = {
+            k: compare_barriers(scen[k], logs={scen[k].mpc.barrier: logs[k], b: flown[f"barrier:{k}"][0]})
+            for k, b in other.items()
+        }
 
-    # ---- the moving ground robot (beyond the paper): its runs, Fig. 6, the envelope of Fig. 7
+    # ---- the moving ground robot (beyond the paper): its runs (flown above), Fig. 6, the envelope of Fig. 7
     if robot:
-        from . import moving_robot as mr
-
-        with progress.bar(mr.run_count(), "Moving robot") as bar:
+        with progress.bar(mr.run_count() - len(robot_jobs), "Envelope") as bar:
             summary["moving_robot"], robot_scen = mr.moving_robot_section(
-                eng, out, folder, seed, rotorpy and rotorpy_note is None, plots, tick=bar.update, clock=clock)
+                eng, out, folder, seed, rotorpy and rotorpy_note is None, plots, tick=bar.update, clock=clock,
+                flown={key: flown[f"robot:{key}"] for key, _ in robot_jobs})
         scen.update(robot_scen)
 
     # Solver timing: the Fig. 3 run again, alone in this process (the parallel runs share the cores).
@@ -260,21 +275,6 @@ def _reproduce(
 
     write_report(out / "report.md", summary, scen)
     return summary
-
-
-def _barriers(eng: Engine, scen: dict[str, Scenario], logs: dict[str, RunLog], progress: _Progress) -> dict[str, Any]:
-    """Both barriers on :data:`BARRIER_RUNS` (:func:`fovmpc.runs.compare.compare_barriers`): each scenario's
-    own run is the arm of its barrier; the other arm is flown here, the runs in parallel."""
-    from .compare import BARRIERS, compare_barriers, with_barrier
-
-    keys = [k for k in BARRIER_RUNS if k in scen]
-    other = {k: next(b for b in BARRIERS if b != scen[k].mpc.barrier) for k in keys}
-    with progress.bar(len(keys), "Other barrier") as bar:
-        flown = {k: log for k, log, _ in eng.map(_single, [(with_barrier(scen[k], other[k]), k) for k in keys],
-                                                  bar.update)}
-    return {
-        k: compare_barriers(scen[k], logs={scen[k].mpc.barrier: logs[k], other[k]: flown[k]}) for k in keys
-    }
 
 
 def _push_metrics(log: RunLog, sc: Scenario) -> dict[str, float]:
