@@ -155,13 +155,13 @@ def test_gusts_first_second_matches_the_baseline() -> None:
     100 steps of its ``fovmpc run`` log), with that code's controller settings: the paper's barrier and the
     per-call warm-start shift, the paper-regime weights and the input cost on u itself (issue 12 made the
     recentred barrier, the time-based shift, the stiffer Q and the offset-free input target the defaults; issue
-    14 the 5 ms physics step with the whole step as RK45's first trial)."""
+    14 the 5 ms physics step, RK23, the whole step as the first trial)."""
     ref = json.loads((Path(__file__).parent / "fixtures" / "rotorpy_gusts_first_1s.json").read_text())
     paper_q = [1.0, 1.0, 0.1] * 3  # MPCConfig's default (the file sets the flight weights)
     mpc = {"barrier": "paper", "shift": "stage", "Q": paper_q}
-    # ... and that code's RotorPy integration: a 2 ms physics step, solve_ivp choosing its first step
+    # ... and that code's RotorPy integration: a 2 ms physics step, RK45, solve_ivp choosing its first step
     old = {"duration": 1.0, "controller": {"offset_free": False, "mpc": mpc},
-           "rotorpy": {"physics_dt": 0.002, "initial_step": "auto"}}
+           "rotorpy": {"physics_dt": 0.002, "method": "RK45", "initial_step": "auto"}}
     log = run_scenario(load_scenario(SCENARIO_DIR / "rotorpy_gusts.toml", old))
     np.testing.assert_allclose(log.margin_m, ref["margin_m"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(log.true_position, ref["true_position"], rtol=0, atol=1e-9)

@@ -60,6 +60,7 @@ def test_overrides_field_by_field(tmp_path):
         ('[rotorpy]\nphysics_dt = 0.5\n', 2, "rotorpy.physics_dt must be ≤ 0.1 s"),
         ('[rotorpy]\ninitial_step = "rk4"\n', 2, "rotorpy.initial_step must be one of 'physics', 'auto', got 'rk4'"),
         ('[rotorpy]\nphysics_step = 0.002\n', 2, "rotorpy: unknown key(s) 'physics_step'"),
+        ('[rotorpy]\nmethod = "LSODA"\n', 2, "rotorpy.method must be one of 'RK23', 'RK45', 'DOP853', got 'LSODA'"),
     ],
 )
 def test_bad_files_give_one_line_with_file_line_field_value(tmp_path, text, line, needle):

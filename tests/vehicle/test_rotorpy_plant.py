@@ -149,11 +149,14 @@ def test_whole_step_first_trial_matches_solve_ivps_own_choice() -> None:
     assert own._vehicle.integrator_kwargs["first_step"] == 1e-3  # noqa: SLF001
 
 
-def test_5_ms_physics_step_flies_as_2_ms() -> None:
-    """The default 5 ms inner-loop step against a 2 ms one: the same PD flight to a few millimetres."""
+def test_default_integration_flies_as_rotorpys_own_at_2_ms() -> None:
+    """The defaults (5 ms inner-loop step, RK23, the whole step first) against RotorPy's own RK45 at a 2 ms
+    step: the same PD flight to a few millimetres; RK23 against RK45 at the same step closer still."""
     a = _fly(RotorPyPlant())
-    b = _fly(RotorPyPlant(physics_dt=0.002, initial_step="auto"))
+    b = _fly(RotorPyPlant(physics_dt=0.002, method="RK45", initial_step="auto"))
+    c = _fly(RotorPyPlant(method="RK45"))
     assert np.abs(a[:3] - b[:3]).max() < 5e-3 and np.abs(a[3:6] - b[3:6]).max() < 1e-2
+    assert np.abs(a[:3] - c[:3]).max() < np.abs(c[:3] - b[:3]).max()
 
 
 def test_bad_arguments_are_rejected() -> None:
@@ -161,6 +164,8 @@ def test_bad_arguments_are_rejected() -> None:
         RotorPyPlant(physics_dt=0.0)
     with pytest.raises(ValueError, match="initial_step must be 'physics' or 'auto', got 'rk4'"):
         RotorPyPlant(initial_step="rk4")
+    with pytest.raises(ValueError, match="method must be one of 'RK23', 'RK45', 'DOP853', got 'BDF'"):
+        RotorPyPlant(method="BDF")
     with pytest.raises(ValueError, match="integrator_kwargs must be a mapping"):
         RotorPyPlant(integrator_kwargs=[("method", "RK45")])  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="unknown key"):

@@ -72,11 +72,13 @@ def test_rotorpy_table_reaches_the_plant_offline_and_the_realtime_step_in_real_t
     pytest.importorskip("rotorpy")
     from fovmpc.world.spec import RealtimeSpec, RotorPySpec
 
-    spec = WorldSpec(plant="rotorpy", rotorpy=RotorPySpec(physics_dt=0.002, initial_step="auto"),
+    spec = WorldSpec(plant="rotorpy", rotorpy=RotorPySpec(physics_dt=0.002, method="RK45", initial_step="auto"),
                      realtime=RealtimeSpec(physics_dt=0.0025))
     offline = build_world(spec, ControllerConfig(), 0).plant
     assert offline.physics_dt == 0.002 and not offline._whole_step  # noqa: SLF001
+    assert offline._vehicle.integrator_kwargs["method"] == "RK45"  # noqa: SLF001
     node = build_world(spec, ControllerConfig(), 0, realtime=True).plant
     assert node.physics_dt == 0.0025 and not node._whole_step  # noqa: SLF001
     default = build_world(WorldSpec(plant="rotorpy"), ControllerConfig(), 0).plant
     assert default.physics_dt == 0.005 and default._whole_step  # noqa: SLF001
+    assert default._vehicle.integrator_kwargs["method"] == "RK23"  # noqa: SLF001

@@ -3,7 +3,8 @@
 RotorPy (3.0.0) simulates the rigid body, the four motors (first-order lag, speed limits) and the
 aerodynamics (parasitic drag, rotor H-force, translational lift) of a multirotor. This adapter drives its
 ``Multirotor`` model with a hand-written loop over ``Multirotor.step(state, control, h)`` at an internal
-physics step ``h`` (default 5 ms, i.e. a 200 Hz inner loop; the paper's ran at 1 kHz), through the
+physics step ``h`` (default 5 ms, i.e. a 200 Hz inner loop; the paper's ran at 1 kHz; integrated by
+``solve_ivp``, default RK23), through the
 ``cmd_ctatt`` control abstraction: collective thrust in N and attitude quaternion ``[i, j, k, w]``, tracked by
 RotorPy's attitude PD loop (``kp_att``, ``kd_att`` of the parameter set) and motor allocation.
 
@@ -45,7 +46,10 @@ from .linear_plant import command_array
 if TYPE_CHECKING:
     from .disturbances import AccelerationModel, WindModel
 
-__all__ = ["RotorPyPlant", "hummingbird_params"]
+__all__ = ["METHODS", "RotorPyPlant", "hummingbird_params"]
+
+#: ``solve_ivp``'s explicit Runge–Kutta methods a physics step may use.
+METHODS = ("RK23", "RK45", "DOP853")
 
 _INSTALL_HINT = "RotorPyPlant needs RotorPy 3.0.0: pip install fovmpc[rotorpy]"
 
@@ -89,8 +93,13 @@ class RotorPyPlant:
         RotorPy's aerodynamic wrenches (parasitic drag, rotor drag, translational lift).
     params : mapping, optional
         Overrides of the Hummingbird parameters (RotorPy's keys and units, e.g. ``{"mass": 0.55}``).
+    method : {"RK23", "RK45", "DOP853"}
+        ``solve_ivp``'s explicit Runge–Kutta method for each physics step (RotorPy's own default is
+        ``"RK45"``). Default ``"RK23"``: 4 evaluations of RotorPy's dynamics per 5 ms step instead of 7, with
+        the same error control (``rtol`` 1e-3, ``atol`` 1e-6); measured in docs/rotorpy.md ("Physics step").
     integrator_kwargs : mapping, optional
-        Passed to ``scipy.integrate.solve_ivp`` by RotorPy (default ``{"method": "RK45"}``).
+        Further keyword arguments of ``scipy.integrate.solve_ivp`` (``rtol``, ``atol``, ``max_step``, …);
+        a ``method`` here wins over ``method``.
     initial_step : {"physics", "auto"}
         ``"physics"`` (default): each physics step's integration first tries the whole step ``h``
         (``first_step=h``; RK45's error control still shortens it when its tolerance asks), unless
@@ -113,6 +122,7 @@ class RotorPyPlant:
         params: Mapping[str, Any] | None = None,
         integrator_kwargs: Mapping[str, Any] | None = None,
         initial_step: str = "physics",
+        method: str = "RK23",
     ) -> None:
         Multirotor, base_params = _import_rotorpy()
         if wind is not None and not callable(getattr(wind, "wind", None)):
@@ -136,7 +146,9 @@ class RotorPyPlant:
             raise ValueError(f"RotorPyPlant.initial_step must be 'physics' or 'auto', got {initial_step!r}")
         if integrator_kwargs is not None and not isinstance(integrator_kwargs, Mapping):
             raise ValueError(f"RotorPyPlant.integrator_kwargs must be a mapping, got {integrator_kwargs!r}")
-        kwargs = {"method": "RK45"} if integrator_kwargs is None else dict(integrator_kwargs)
+        if method not in METHODS:
+            raise ValueError(f"RotorPyPlant.method must be one of {', '.join(map(repr, METHODS))}, got {method!r}")
+        kwargs = {"method": method, **(dict(integrator_kwargs) if integrator_kwargs is not None else {})}
         # the first trial step is set per step() to that step's h (RotorPy keeps the dict and unpacks it)
         self._whole_step = initial_step == "physics" and "first_step" not in kwargs
         self._first_h = -1.0

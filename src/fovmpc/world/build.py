@@ -227,10 +227,11 @@ def build_world(spec: WorldSpec, controller: ControllerConfig, seed: int, realti
         rp = spec.rotorpy
         if realtime:
             plant = RotorPyPlant(wind=wind, disturbance=accel, physics_dt=rt.physics_dt, aero=rt.aero,
-                                 initial_step=rp.initial_step)
+                                 initial_step=rp.initial_step, method=rp.method)
             plant.reset(p0, v0, rt.initial_yaw)
         else:
-            plant = RotorPyPlant(wind=wind, disturbance=accel, physics_dt=rp.physics_dt, initial_step=rp.initial_step)
+            plant = RotorPyPlant(wind=wind, disturbance=accel, physics_dt=rp.physics_dt, initial_step=rp.initial_step,
+                                 method=rp.method)
             plant.reset(p0, v0, 0.0)
     fov = cfg.fov if (realtime and rt.camera_fov) else None
     pos = PositionSensor(std=n.position_std, rate_hz=n.position_rate_hz, dropouts=n.dropouts, seed=seeds.position,

@@ -16,6 +16,7 @@ from typing import Any
 
 from ..checks import boolean, finite_scalar, from_mapping, nonneg, positive, vector
 from ..vehicle import ground_robot as gr
+from ..vehicle.rotorpy_plant import METHODS
 
 __all__ = [
     "DisturbanceSpec",
@@ -195,6 +196,7 @@ class PushSpec:
 INITIAL_STEPS = ("physics", "auto")
 
 
+
 @dataclass(frozen=True)
 class RotorPySpec:
     """RotorPy's integration (the ``[rotorpy]`` table; RotorPy plant only).
@@ -205,21 +207,28 @@ class RotorPySpec:
         s, RotorPy's internal (inner-loop) step offline: each 10 ms control step is ``round(0.01 /
         physics_dt)`` physics steps with the command held. 5 ms (a 200 Hz attitude loop), as the real-time
         node's default: measured against 2 ms on the shipped RotorPy runs in docs/rotorpy.md ("Physics
-        step"), 2.5× less CPU for margins within a millimetre. The real-time node takes its own from
-        ``[realtime]``.
+        step"): margins within a millimetre for a fraction of the CPU. The real-time node takes its step
+        from ``[realtime]`` and its method and first step from here.
+    method : {"RK23", "RK45", "DOP853"}
+        ``solve_ivp``'s method for each physics step (RotorPy's own default: ``"RK45"``). ``"RK23"``: 4
+        evaluations of the dynamics per physics step instead of 7, the same error control; its flights
+        differ from RK45's by less than the 2 ms → 5 ms change does (docs/rotorpy.md, "Physics step").
     initial_step : {"physics", "auto"}
-        ``"physics"``: RK45 first tries the whole physics step (``solve_ivp(first_step=h)``), its error
-        control still halving it when the tolerance asks; ``"auto"``: ``solve_ivp`` estimates a first step
-        (RotorPy's own call, one evaluation of the dynamics more per physics step).
+        ``"physics"``: the method first tries the whole physics step (``solve_ivp(first_step=h)``), its
+        error control still shortening it when the tolerance asks; ``"auto"``: ``solve_ivp`` estimates a
+        first step (RotorPy's own call, one evaluation of the dynamics more per physics step).
     """
 
     physics_dt: float = 0.005
+    method: str = "RK23"
     initial_step: str = "physics"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "physics_dt", positive("rotorpy.physics_dt", self.physics_dt))
         if self.physics_dt > 0.1:
             raise ValueError(f"rotorpy.physics_dt must be ≤ 0.1 s (an inner-loop step), got {self.physics_dt!r}")
+        if self.method not in METHODS:
+            raise ValueError(f"rotorpy.method must be one of {', '.join(map(repr, METHODS))}, got {self.method!r}")
         if self.initial_step not in INITIAL_STEPS:
             raise ValueError(f"rotorpy.initial_step must be one of {', '.join(map(repr, INITIAL_STEPS))}, "
                              f"got {self.initial_step!r}")
