@@ -55,5 +55,9 @@ def test_report_says_what_each_phase_cost(tmp_path):
     text = write_report(tmp_path / "r.md", s, {}).read_text()
     line = next(ln for ln in text.splitlines() if ln.startswith("CPU / wall seconds"))
     assert "total 90 / 50; envelope 60 / 30, montecarlo 23 / 12." in line  # the costliest phase first
+    assert "per single run" not in text  # no runs timed, no line
+    s["timings_s"]["run_cpu"] = {"push": 7.34, "rotorpy_gusts": 65.27, "robot:robot_turn:plan": 10.4}
+    text = write_report(tmp_path / "r.md", s, {}).read_text()
+    assert "most expensive first: rotorpy_gusts 65.3, robot:robot_turn:plan 10.4, push 7.3." in text
     assert "What the reproduction cost" not in write_report(tmp_path / "q.md", _summary(100, 4, 1, (8.0, 7.0, 9.0),
                                                                                        (1.0, 0.8, 1.2)), {}).read_text()

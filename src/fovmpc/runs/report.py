@@ -223,9 +223,16 @@ def _timing_lines(tm: dict[str, Any]) -> list[str]:
     wall, cpu = tm["wall"], tm["cpu"]
     phases = sorted((k for k in cpu if k != "total"), key=lambda k: -cpu[k])
     parts = ", ".join(f"{k} {cpu[k]:.0f} / {wall.get(k, 0.0):.0f}" for k in phases)
-    return ["## What the reproduction cost\n",
-            f"CPU / wall seconds (this process and the workers; on a loaded machine the CPU seconds are the stable "
-            f"number): total {cpu['total']:.0f} / {wall['total']:.0f}; {parts}.\n"]
+    L = ["## What the reproduction cost\n",
+         f"CPU / wall seconds (this process and the workers; on a loaded machine the CPU seconds are the stable "
+         f"number): total {cpu['total']:.0f} / {wall['total']:.0f}; {parts}. `single_runs` is every single run in "
+         f"one submission (Figs. 3–5, RotorPy, the other barrier's arms, the moving robot's runs).\n"]
+    runs = tm.get("run_cpu", {})
+    if runs:
+        top = sorted(runs, key=lambda k: -runs[k])
+        L.append("CPU seconds per single run, most expensive first: "
+                 + ", ".join(f"{k} {runs[k]:.1f}" for k in top) + ".\n")
+    return L
 
 
 def _barrier_table(barriers: dict[str, Any]) -> list[str]:
