@@ -44,7 +44,9 @@ def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
             assert all(v >= 0 for v in tm[kind].values()), tm[kind]  # engine_start is 0 with --jobs 1 (no cluster)
             assert all(tm[kind][k] > 0 for k in ("montecarlo", "fig2", "single_runs", "barriers", "total")), tm[kind]
             assert sum(phases.values()) <= tm[kind]["total"] + 1e-3, kind
-        assert set(tm["run_cpu"]) == {"simulation", "push", "noisy"} and all(v > 0 for v in tm["run_cpu"].values())
+        # every single run, the other barrier's arms (flown in the same submission) included
+        assert set(tm["run_cpu"]) == {"simulation", "push", "noisy", "barrier:simulation", "barrier:push"}
+        assert all(v > 0 for v in tm["run_cpu"].values())
     # the default solver keeps the simulation and the push run inside
     assert s1["simulation"]["violation_steps"] == 0 and s1["push"]["violation_steps"] == 0
     # same seed, any job count: identical numbers (only the wall-clock solver block may differ)

@@ -24,7 +24,7 @@ def test_realtime_world_steps_exactly_like_the_offline_one(name: str, pushes: li
     pushes, impulses and gusts included."""
     sc = load_scenario(SCENARIO_DIR / name, {"duration": 1.0, "pushes": pushes,
                                              "noise": {"position_std": 0.01},
-                                             "realtime": {"physics_dt": 0.002, "rate_hz": 100.0}})
+                                             "realtime": {"physics_dt": 0.005, "rate_hz": 100.0}})
     offline = build_world(sc.world, sc.controller, sc.seed)
     online = build_sim_world(sc)
     dt = 0.01
@@ -65,7 +65,7 @@ def test_realtime_world_drives_the_robot_exactly_like_the_offline_one() -> None:
     """A ``[robot]`` scenario: the node's world gives the same robot readings (plan included) and the same
     camera-frame fixes as offline."""
     sc = load_scenario(SCENARIO_DIR / "robot_figure8_camera.toml", {"duration": 1.0,
-                                                                    "realtime": {"physics_dt": 0.002}})
+                                                                    "realtime": {"physics_dt": 0.005}})
     offline = build_world(sc.world, sc.controller, sc.seed)
     online = build_sim_world(sc)
     assert offline.robot is not None and online.robot is not None
