@@ -11,6 +11,7 @@ This module is the bottom layer of the package: it imports nothing from :mod:`fo
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
@@ -59,7 +60,7 @@ def finite_scalar(name: str, value: Any) -> float:
         out = float(value)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not np.isfinite(out):
+    if not math.isfinite(out):
         raise ValueError(f"{name} must be finite, got {value!r}")
     return out
 
@@ -157,7 +158,7 @@ def vector(name: str, value: Any, length: int, *, finite: bool = True) -> NDArra
         raise ValueError(f"{name} must be a sequence of {length} numbers, got {value!r}") from None
     if arr.shape != (length,):
         raise ValueError(f"{name} must have shape ({length},), got shape {arr.shape}: {value!r}")
-    if finite and not np.all(np.isfinite(arr)):
+    if finite and not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
     arr.setflags(write=False)
     return arr
@@ -201,7 +202,7 @@ def returned(name: str, value: Any, length: int) -> NDArray[np.float64]:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
         arr = np.full(0, np.nan)
-    if arr.shape != (length,) or not np.all(np.isfinite(arr)):
+    if arr.shape != (length,) or not np.isfinite(arr).all():
         raise ValueError(f"{name} must return a finite ({length},), got {value!r}")
     return arr
 
@@ -231,7 +232,7 @@ def matrix(name: str, value: Any, shape: tuple[int, int], *, finite: bool = True
         raise ValueError(f"{name} must be a {rows}×{cols} matrix, got {value!r}") from None
     if arr.shape != (rows, cols):
         raise ValueError(f"{name} must have shape ({rows}, {cols}), got shape {arr.shape}")
-    if finite and not np.all(np.isfinite(arr)):
+    if finite and not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
     arr.setflags(write=False)
     return arr
@@ -259,7 +260,7 @@ def spd(name: str, value: Any, n: int) -> NDArray[np.float64]:
         arr = np.diag(arr)
     if arr.shape != (n, n):
         raise ValueError(f"{name} must have shape ({n}, {n}) (or ({n},) for a diagonal), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
     if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
         raise ValueError(f"{name} must be symmetric, got {arr.tolist()!r}")

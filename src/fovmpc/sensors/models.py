@@ -138,6 +138,7 @@ class PositionSensor:
         """Restart the random stream and the sample clock (the next fix is the one at ``t = 0``)."""
         self._clock["rng"] = np.random.default_rng(self.seed)
         self._clock["next"] = 0
+        self._clock["cov"] = self.covariance  # each fix gets a copy of it
 
     def in_dropout(self, t: float) -> bool:
         """Whether time ``t`` (s) is inside a dropout window."""
@@ -169,7 +170,7 @@ class PositionSensor:
         p = np.asarray(state.position, dtype=float)
         if self.fov is not None and not self.fov.contains(p):
             return None
-        return PositionFix(time=t_k, position=p + noise, covariance=self.covariance)
+        return PositionFix(time=t_k, position=p + noise, covariance=c["cov"].copy())
 
 
 @dataclass(frozen=True, eq=False)

@@ -162,9 +162,11 @@ def rotation_zyx(roll: float, pitch: float, yaw: float) -> F:
     -------
     ndarray, shape (3, 3)
     """
-    phi = finite_scalar("roll", roll)
-    theta = finite_scalar("pitch", pitch)
-    psi = finite_scalar("yaw", yaw)
+    return _rotation_zyx(finite_scalar("roll", roll), finite_scalar("pitch", pitch), finite_scalar("yaw", yaw))
+
+
+def _rotation_zyx(phi: float, theta: float, psi: float) -> F:
+    """:func:`rotation_zyx` of angles already known to be finite floats (the loop's own, unchecked)."""
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
@@ -192,15 +194,19 @@ def euler_zyx(R: ArrayLike) -> tuple[float, float, float]:
         set to 0 and the whole rotation about z is put into roll.
     """
     m = matrix("R", R, (3, 3))
-    if np.abs(m.T @ m - np.eye(3)).max() > 1e-6 or np.linalg.det(m) < 0.0:
-        raise ValueError(f"R must be a rotation matrix (orthonormal, det +1), got {m.tolist()!r}")
-    cos_pitch = math.hypot(m[0, 0], m[1, 0])
-    pitch = math.atan2(-m[2, 0], cos_pitch)
+    (a, b, c), (d, e, f), (g, h, i) = rows = m.tolist()
+    # RᵀR − I, one entry per pair of columns (symmetric), and det R as the triple product, on floats
+    gram = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0), abs(c * c + f * f + i * i - 1.0),
+               abs(a * b + d * e + g * h), abs(a * c + d * f + g * i), abs(b * c + e * f + h * i))
+    if gram > 1e-6 or a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) < 0.0:
+        raise ValueError(f"R must be a rotation matrix (orthonormal, det +1), got {rows!r}")
+    cos_pitch = math.hypot(a, d)
+    pitch = math.atan2(-g, cos_pitch)
     if cos_pitch > 1e-12:
-        roll = math.atan2(m[2, 1], m[2, 2])
-        yaw = math.atan2(m[1, 0], m[0, 0])
+        roll = math.atan2(h, i)
+        yaw = math.atan2(d, a)
     else:  # gimbal lock: R = [[0, ±s, ±c], [0, c, −s], [∓1, 0, 0]] with yaw := 0
-        roll = math.atan2(-m[2, 0] * m[0, 1], m[1, 1])
+        roll = math.atan2(-g * b, e)
         yaw = 0.0
     return roll, pitch, yaw
 
@@ -302,12 +308,18 @@ def attitude_to_acceleration(
     ndarray, shape (3,)
         m/s².
     """
-    z_body = rotation_zyx(roll, pitch, yaw)[:, 2]  # third column of C_gb
-    a_b = finite_scalar("thrust_acc", thrust_acc)
-    g = finite_scalar("g", g)
-    out = z_body * a_b
-    out[2] -= g
-    return out
+    return _attitude_to_acceleration(finite_scalar("roll", roll), finite_scalar("pitch", pitch),
+                                     finite_scalar("yaw", yaw), finite_scalar("thrust_acc", thrust_acc),
+                                     finite_scalar("g", g))
+
+
+def _attitude_to_acceleration(phi: float, theta: float, psi: float, a_b: float, g: float) -> F:
+    """:func:`attitude_to_acceleration` of finite floats (unchecked): the third column of
+    :func:`rotation_zyx`, entry by entry with the same operations, times ``a_b``, minus ``g e_z``."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array([(cp * st * cf + sp * sf) * a_b, (sp * st * cf - cp * sf) * a_b, ct * cf * a_b - g])
 
 
 _DEFAULT_LIMITS = AttitudeLimits()
