@@ -40,6 +40,7 @@ controller brakes (``BRAKING``) until readings come back.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -59,7 +60,7 @@ from .estimation.state import MPCStateBuilder
 from .sensors.base import FRAMES, ImuReading, PositionFix, RobotReading
 from .model import POS
 from .solver import BarrierMPC, ControlResult, SolveStatus
-from .vehicle.attitude import AttitudeLimits, acceleration_to_attitude, attitude_to_acceleration, rotation_zyx
+from .vehicle.attitude import AttitudeLimits, _attitude_to_acceleration, _rotation_zyx, acceleration_to_attitude
 from .vehicle.base import AttitudeCommand
 from .vehicle.ground_robot import rotation_z
 
@@ -477,7 +478,7 @@ class Controller:
         # --- estimation
         if cfg.use_estimator:
             if dt > 0.0:
-                self.kf.predict(a_world, dt)
+                self.kf._predict(a_world, dt)  # a finite (3,) array, dt > 0: checked above
             fused = False
             if fix is not None:
                 fused = self._fuse(fix, now)
@@ -505,7 +506,7 @@ class Controller:
 
         # --- Eq. (8) with the input applied over the interval the IMU sample measures
         if imu_parts is not None and dt > 0.0:
-            omega = self.disturbance.update((imu_parts[0], imu_parts[1]), self._u_applied, dt)
+            omega = self.disturbance._update(imu_parts[0], imu_parts[1], self._u_applied, dt)  # checked in _imu
         else:
             omega = self.disturbance.omega
 
@@ -518,10 +519,8 @@ class Controller:
                 self.mpc.reset()
                 self._was_safe = False
             # the integral is frozen while the fixes are gated (the estimate runs on the IMU alone)
-            if self._gated:
-                x = self.builder.hold(p, v, p_ref, v_ref)
-            else:
-                x = self.builder.update(p, v, dt, p_ref, v_ref)
+            # (the filter's and the robot's finite estimates: the builder's unchecked path)
+            x = self.builder._update(p, v, 0.0 if self._gated else dt, p_ref, v_ref)
             if self._baseline is not None:
                 u = self._baseline.acceleration(p if p_ref is None else p - p_ref + cfg.mpc.reference,
                                                 v if v_ref is None else v - v_ref)
@@ -551,7 +550,7 @@ class Controller:
                     regime = Regime.BRAKING  # the shrunken field of view can no longer hold the vehicle
                     self._braking = True
         else:
-            x = self.builder.hold(p, v, p_ref, v_ref)  # integral frozen while the estimate is not trusted
+            x = self.builder._update(p, v, 0.0, p_ref, v_ref)  # integral frozen while the estimate is not trusted
         if regime is Regime.BRAKING:
             self._braking = True
             self._was_safe = True
@@ -561,7 +560,8 @@ class Controller:
             u = np.clip(u, cfg.mpc.u_min, cfg.mpc.u_max)
         command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)
         # the net acceleration the command realises (= u unless saturated): u_{k−1} of the next Eq. (8)
-        self._u_applied = attitude_to_acceleration(command.roll, command.pitch, self._yaw, command.thrust_acc, self._g)
+        # (the command is finite: acceleration_to_attitude checked u)
+        self._u_applied = _attitude_to_acceleration(command.roll, command.pitch, self._yaw, command.thrust_acc, self._g)
         return ControllerOutput(
             time=now,
             command=command,
@@ -589,7 +589,7 @@ class Controller:
         """Time gate, innovation gate, Kalman update and re-acquisition of one fix; whether it was fused."""
         gate = self.fix_gate
         stamp = float(fix.time)
-        if not np.isfinite(stamp) or gate.check_time(stamp, now) is not None:
+        if not math.isfinite(stamp) or gate.check_time(stamp, now) is not None:
             self._gated = gate.config.enabled
             return False
         kf = self.kf
@@ -619,7 +619,7 @@ class Controller:
             return None
         f = vector("imu.specific_force", imu.specific_force, 3, finite=False)
         att = vector("imu.attitude", imu.attitude, 3, finite=False)
-        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(att))):
+        if not (np.isfinite(f).all() and np.isfinite(att).all()):
             if self.config.kalman.skip_invalid:
                 self.imu_rejected += 1
                 return None
@@ -627,11 +627,12 @@ class Controller:
                 f"imu must be finite, got specific_force={f.tolist()!r}, attitude={att.tolist()!r}"
             )
         w = np.asarray(imu.angular_rate, dtype=float).reshape(-1)
-        if w.shape != (3,) or not np.all(np.isfinite(w)):
+        if w.shape != (3,) or not np.isfinite(w).all():
             w = np.zeros(3)  # the rate is not used downstream; the gate judges the rest
         if self.imu_gate.check(float(imu.time), f, w, att) is not None:
             return None
-        return f, rotation_zyx(att[0], att[1], att[2]), float(att[2])
+        roll, pitch, yaw = att.tolist()
+        return f, _rotation_zyx(roll, pitch, yaw), yaw
 
     def _direct(self, fix: PositionFix | None, now: float) -> tuple[bool, F, F]:
         """``use_estimator=False``: position = fix, velocity = difference quotient of the fixes."""

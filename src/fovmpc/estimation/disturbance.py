@@ -118,8 +118,11 @@ class DisturbanceEstimator:
                 ) from None
             f = vector("specific_force", f_raw, 3)
             R = matrix("rotation", R_raw, (3, 3))
-        u = vector("u_prev", u_prev, 3)
-        step = positive("dt", dt)
+        return self._update(f, R, vector("u_prev", u_prev, 3), positive("dt", dt))
+
+    def _update(self, f: F, R: F, u: F, step: float) -> F:
+        """:meth:`update` of finite arrays ``f`` (3,), ``R`` (3, 3), ``u`` (3,) and a positive finite ``step``
+        (unchecked: the controller's own, checked where they entered)."""
         # d = C_gb f − g e_z − u_{k−1}
         d = R @ f
         d[2] -= self.g

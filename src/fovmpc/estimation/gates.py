@@ -240,15 +240,12 @@ class ImuGate(_Refusals):
 
     def __init__(self, config: GateConfig | None = None) -> None:
         self.config = config if config is not None else GateConfig()
-        self._prev = np.full(9, np.nan)
-        self._good = np.full(9, np.nan)
-        self._now = np.empty(9)
         self.reset()
 
     def reset(self) -> None:
         """Forget the history and the counts."""
-        self._prev[:] = np.nan
-        self._good[:] = np.nan
+        self._prev: tuple[float, float, float] | None = None  # the last sample's specific force
+        self._good: list[float] | None = None  # the last accepted sample: force, rate, attitude (9)
         self._last_time = -math.inf
         self._repeats = 0
         self._rate_since: float | None = None
@@ -260,29 +257,30 @@ class ImuGate(_Refusals):
         cfg = self.config
         if not cfg.enabled:
             return None
-        now = self._now
-        now[0:3] = specific_force
-        now[3:6] = angular_rate
-        now[6:9] = attitude
         if time <= self._last_time:
             return self._refuse("out-of-order")
         self._last_time = time
-        same = bool(np.array_equal(now[0:3], self._prev[0:3]))  # the accelerometer repeats itself
-        self._prev[:] = now
+        # on floats (the sample is finite): the same comparisons as on its arrays
+        f0, f1, f2 = np.asarray(specific_force, dtype=float).tolist()
+        w0, w1, w2 = np.asarray(angular_rate, dtype=float).tolist()
+        a0, a1, a2 = np.asarray(attitude, dtype=float).tolist()
+        prev = self._prev
+        same = prev is not None and f0 == prev[0] and f1 == prev[1] and f2 == prev[2]  # the accelerometer repeats itself
+        self._prev = (f0, f1, f2)
         self._repeats = self._repeats + 1 if same else 1
         if self._repeats >= cfg.imu_stuck_samples:
             return self._refuse("stuck")
-        if np.abs(now[0:3]).max() > cfg.imu_accel_limit or np.abs(now[3:6]).max() > cfg.imu_gyro_limit:
+        if max(abs(f0), abs(f1), abs(f2)) > cfg.imu_accel_limit or max(abs(w0), abs(w1), abs(w2)) > cfg.imu_gyro_limit:
             return self._refuse("range")
         good = self._good
-        if not np.isnan(good[0]):
-            d_att = np.abs(now[6:9] - good[6:9])
-            d_att[2] = abs(math.remainder(float(d_att[2]), 2.0 * math.pi))
-            if np.abs(now[0:3] - good[0:3]).max() > cfg.imu_accel_step or d_att.max() > cfg.imu_attitude_step:
+        if good is not None:
+            d_att = max(abs(a0 - good[6]), abs(a1 - good[7]), abs(math.remainder(abs(a2 - good[8]), 2.0 * math.pi)))
+            if max(abs(f0 - good[0]), abs(f1 - good[1]), abs(f2 - good[2])) > cfg.imu_accel_step \
+                    or d_att > cfg.imu_attitude_step:
                 if self._rate_since is None:
                     self._rate_since = time
                 if time - self._rate_since < cfg.imu_reacquire_s:
                     return self._refuse("rate")
         self._rate_since = None
-        good[:] = now
+        self._good = [f0, f1, f2, w0, w1, w2, a0, a1, a2]
         return None

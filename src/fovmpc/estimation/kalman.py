@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.linalg import _umath_linalg
 from numpy.typing import ArrayLike, NDArray
 
 from ..checks import boolean, matrix, positive, vector
@@ -27,8 +28,9 @@ __all__ = ["KalmanConfig", "KalmanFilter"]
 F64 = NDArray[np.float64]
 
 _I6 = np.eye(6)
-_H = np.hstack([np.eye(3), np.zeros((3, 3))])  # z = H x: the fix measures the position
-_H.setflags(write=False)
+# z = H x with H = [I 0]: the fix measures the position (the update uses the slices H picks)
+_solve1 = _umath_linalg.solve1  # the gufuncs behind np.linalg.solve (vector and matrix right-hand side)
+_solve = _umath_linalg.solve
 
 
 @dataclass(frozen=True)
@@ -161,8 +163,10 @@ class KalmanFilter:
         dt : float
             Step in s, positive.
         """
-        a = vector("a_world", a_world, 3)
-        step = positive("dt", dt)
+        self._predict(vector("a_world", a_world, 3), positive("dt", dt))
+
+    def _predict(self, a: F64, step: float) -> None:
+        """:meth:`predict` of a finite (3,) float array ``a`` and a positive finite ``step`` (unchecked)."""
         if step != self._dt:
             self._build(step)
         F, G = self._F, self._G
@@ -205,11 +209,11 @@ class KalmanFilter:
             R = self._R_default
         else:
             R = matrix("covariance", covariance, (3, 3), finite=False)
-        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
+        if not (np.isfinite(z).all() and np.isfinite(R).all()):
             if self.config.skip_invalid:
                 self.rejected += 1
                 return False
-            name = "p_meas" if not np.all(np.isfinite(z)) else "covariance"
+            name = "p_meas" if not np.isfinite(z).all() else "covariance"
             value = z if name == "p_meas" else R
             raise ValueError(f"{name} must be finite, got {value.tolist()!r}")
         if R is not self._R_default and R.tobytes() != self._R_checked:
@@ -220,25 +224,32 @@ class KalmanFilter:
             if np.linalg.eigvalsh(0.5 * (R + R.T)).min() < -1e-12 * max(1.0, float(np.abs(R).max())):
                 raise ValueError(f"covariance must be positive semi-definite, got {R.tolist()!r}")
             self._R_checked = R.tobytes()
-        H, P, x = _H, self._P, self._x
+        P, x = self._P, self._x
+        # H = [I 0] picks the position: H x = x[:3], P Hᵀ = P[:, :3], H P Hᵀ = P[:3, :3] and K H = [K 0] are
+        # slices, not products (the same numbers: a product adds exact zeros and multiplies by one)
         # y = z − H x                      (innovation)
-        y = z - H @ x
+        y = z - x[:3]
         # S = H P Hᵀ + R                   (innovation covariance)
-        PHt = P @ H.T
-        S = H @ PHt + R
+        PHt = P[:, :3]
+        S = P[:3, :3] + R
         S = 0.5 * (S + S.T)
         # NIS = yᵀ S⁻¹ y                  (the innovation test: χ² with 3 dof when consistent)
-        nis = float(y @ np.linalg.solve(S, y))
+        # (LAPACK's solve as np.linalg.solve calls it, without its wrapper; S is positive definite)
+        nis = float(y @ _solve1(S, y, signature="dd->d"))
+        if not math.isfinite(nis):
+            np.linalg.solve(S, y)  # raises LinAlgError for a singular S
+            raise ValueError(f"the innovation covariance must be positive definite, got {S.tolist()!r}")
         if nis > nis_gate:
             self.gated += 1
             self.gated_nis = nis
             return False
         # K = P Hᵀ S⁻¹                     (gain; S symmetric, so K = (S⁻¹ H P)ᵀ)
-        K = np.linalg.solve(S, PHt.T).T
+        K = _solve(S, PHt.T, signature="dd->d").T
         # x = x + K y
         self._x = x + K @ y
         # P = (I−KH) P (I−KH)ᵀ + K R Kᵀ    (Joseph form)
-        IKH = _I6 - K @ H
+        IKH = _I6.copy()
+        IKH[:, :3] -= K
         P = IKH @ P @ IKH.T + K @ R @ K.T
         self._P = 0.5 * (P + P.T)
         self.innovation = y

@@ -87,15 +87,22 @@ class MPCStateBuilder:
         p = vector("position", position, 3)
         v = vector("velocity", velocity, 3)
         step = nonneg("dt", dt, unit="s")
+        ref = None if reference is None else vector("reference", reference, 3)
+        ref_v = None if reference_velocity is None else vector("reference_velocity", reference_velocity, 3)
+        return self._update(p, v, step, ref, ref_v)
+
+    def _update(self, p: F, v: F, step: float, reference: F | None = None, reference_velocity: F | None = None) -> F:
+        """:meth:`update` of finite (3,) float arrays and a finite ``step ≥ 0`` (unchecked: the controller's own
+        estimates)."""
         if self._has_prev:
             # I⁺ = I + dt·e + dt²/2·v   (A's third row, previous e and v)
             self._I += step * self._e + (0.5 * step * step) * self._v
             if self.integral_limit is not None:
                 np.clip(self._I, -self.integral_limit, self.integral_limit, out=self._I)
-        np.subtract(p, self.reference if reference is None else vector("reference", reference, 3), out=self._e)
+        np.subtract(p, self.reference if reference is None else reference, out=self._e)
         self._v[:] = v
         if reference_velocity is not None:
-            self._v -= vector("reference_velocity", reference_velocity, 3)
+            self._v -= reference_velocity
         self._has_prev = True
         x = np.empty(NX)
         x[POS] = self._e
