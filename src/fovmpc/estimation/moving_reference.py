@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Literal
 
@@ -146,6 +146,7 @@ class _Pose:
     lever: F  # d + c_ref, m, robot frame
     offset: F  # d, m, robot frame
     plan: RobotPrediction | None
+    xy: tuple[float, float] = (0.0, 0.0)  # position[:2] as floats
 
 
 class MovingReference:
@@ -227,13 +228,15 @@ class MovingReference:
             return False
         if last is not None and t == last.odometry.time:
             return False
-        odo = RobotOdometry(t, _wrap(float(r.heading)), float(r.speed), float(r.turn_rate), float(r.accel))
+        # (finite floats, checked above)
+        odo = RobotOdometry._trusted(t, _wrap(float(r.heading)), float(r.speed), float(r.turn_rate), float(r.accel))
         pos = np.array(r.position, dtype=float)
         pos[2] = 0.0
         if last is not None and t - last.odometry.time <= self.config.timeout_s:
-            p_pred, th_pred = self._ground(last, t)
+            x_pred, y_pred, th_pred = self._ground_xy(last, t)
+            ex, ey = float(pos[0]) - x_pred, float(pos[1]) - y_pred
             if abs(_wrap(odo.heading - th_pred)) > self.config.max_heading_jump \
-                    or float(np.linalg.norm(pos[:2] - p_pred[:2])) > self.config.max_position_jump:
+                    or math.sqrt(ex * ex + ey * ey) > self.config.max_position_jump:
                 self.rejected_by["jump"] += 1
                 return False
         plan = None
@@ -246,7 +249,7 @@ class MovingReference:
                 self.rejected_by["plan"] += 1
                 plan = None
         offset = np.array(r.camera_offset, dtype=float)
-        self._last = _Pose(odo, pos, offset + self.c_ref, offset, plan)
+        self._last = _Pose(odo, pos, offset + self.c_ref, offset, plan, (float(pos[0]), float(pos[1])))
         hist = self._history
         hist.append((t, pos + rotation_z(odo.heading) @ offset, odo.heading))
         while hist and hist[0][0] < t - self.config.history_s:
@@ -257,6 +260,12 @@ class MovingReference:
     @staticmethod
     def _ground(pose: _Pose, t: float) -> tuple[F, float]:
         """Ground point and heading of ``pose`` extrapolated to ``t`` (constant turn rate and speed change)."""
+        x, y, th = MovingReference._ground_xy(pose, t)
+        return np.array([x, y, pose.position[2] + 0.0]), th
+
+    @staticmethod
+    def _ground_xy(pose: _Pose, t: float) -> tuple[float, float, float]:
+        """:meth:`_ground` as floats: the ground point's ``x``, ``y`` (m) and the heading (rad)."""
         o = pose.odometry
         T = max(t - o.time, 0.0)
         a = o.accel
@@ -265,12 +274,14 @@ class MovingReference:
             dx, dy = arc_displacement(o.speed, a, o.turn_rate, o.heading, T_stop)
         else:
             dx, dy = arc_displacement(o.speed, a, o.turn_rate, o.heading, T)
-        return pose.position + np.array([dx, dy, 0.0]), o.heading + o.turn_rate * T
+        x0, y0 = pose.xy
+        return x0 + dx, y0 + dy, o.heading + o.turn_rate * T
 
     def _odometry_at(self, now: float) -> RobotOdometry:
         o = self._require().odometry
         T = max(now - o.time, 0.0)
-        return replace(o, time=now, heading=o.heading + o.turn_rate * T, speed=max(o.speed + o.accel * T, 0.0))
+        return RobotOdometry._trusted(now, o.heading + o.turn_rate * T, max(o.speed + o.accel * T, 0.0), o.turn_rate,
+                                      o.accel)
 
     def _require(self) -> _Pose:
         if self._last is None:
@@ -291,10 +302,11 @@ class MovingReference:
         """
         pose = self._require()
         ground, th = self._ground(pose, now)
-        o = self._odometry_at(now)
+        o = pose.odometry
+        speed = max(o.speed + o.accel * max(now - o.time, 0.0), 0.0)  # the odometry's speed at now
         lever = rotation_z(th) @ pose.lever
-        vel = np.array([o.speed * math.cos(th) - o.turn_rate * lever[1],
-                        o.speed * math.sin(th) + o.turn_rate * lever[0], 0.0])
+        l0, l1, _ = lever.tolist()
+        vel = np.array([speed * math.cos(th) - o.turn_rate * l1, speed * math.sin(th) + o.turn_rate * l0, 0.0])
         return ground + lever, vel, th
 
     def prediction(self, now: float) -> RobotPrediction:

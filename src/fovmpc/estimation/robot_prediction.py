@@ -67,6 +67,18 @@ class RobotOdometry:
                 raise ValueError(f"RobotOdometry.{name} must be a finite number, got {v!r}")
             object.__setattr__(self, name, float(v))
 
+    @classmethod
+    def _trusted(cls, time: float, heading: float, speed: float, turn_rate: float, accel: float) -> RobotOdometry:
+        """An odometry of finite floats the caller has already checked, without the checks of construction."""
+        o = object.__new__(cls)
+        s = object.__setattr__
+        s(o, "time", time)
+        s(o, "heading", heading)
+        s(o, "speed", speed)
+        s(o, "turn_rate", turn_rate)
+        s(o, "accel", accel)
+        return o
+
 
 @dataclass(frozen=True)
 class RobotPrediction:
@@ -90,7 +102,7 @@ class RobotPrediction:
             raise ValueError(
                 f"RobotPrediction: headings must be (N,) and accelerations (N, 3), got {h.shape} and {a.shape}"
             )
-        if not (np.all(np.isfinite(h)) and np.all(np.isfinite(a))):
+        if not (np.isfinite(h).all() and np.isfinite(a).all()):
             raise ValueError("RobotPrediction: headings and accelerations must be finite")
         object.__setattr__(self, "headings", h)
         object.__setattr__(self, "accelerations", a)

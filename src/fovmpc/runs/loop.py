@@ -26,6 +26,7 @@ import numpy as np
 
 from ..controller import Controller, ControllerOutput
 from ..model import NX, POS, VEL
+from ..sensors.camera import camera_frame
 from ..solver import BarrierMPC
 from ..world.build import World, build_world
 from .log import STATUS_SAFE_MODE, RunInfo, RunLog
@@ -72,9 +73,11 @@ def timed_run(job: tuple[str, Scenario]) -> tuple[str, RunLog, float]:
     return key, log, _time.process_time() - c0
 
 
-def vehicle_step(world: World, ctrl: Controller, t: float, dt: float) -> tuple[Any, Any, ControllerOutput, float]:
+def vehicle_step(world: World, ctrl: Controller, t: float, dt: float,
+                 state: Any = None) -> tuple[Any, Any, ControllerOutput, float]:
     """One control step on a vehicle plant: the step's pushes, the sensors, ``Controller.step`` and the
-    plant's step of ``dt`` s with the command.
+    plant's step of ``dt`` s with the command (``state``: the plant's state now if the caller has it, see
+    :meth:`~fovmpc.world.build.World.begin_step`).
 
     Returns
     -------
@@ -85,7 +88,7 @@ def vehicle_step(world: World, ctrl: Controller, t: float, dt: float) -> tuple[A
     elapsed : float
         s, wall time of ``Controller.step``.
     """
-    st = world.begin_step(t, dt)
+    st = world.begin_step(t, dt, state)
     fix, imu = world.sense(st)
     reading = world.robot_reading()
     t0 = _time.perf_counter()
@@ -120,16 +123,21 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
         rob_p = np.zeros((n, 3))
         ref_p = np.zeros((n, 3))
         c_after = np.zeros((n, 3))
+    after = None  # the plant's state after the last step: the next step's state unless a push acts
+    poses = robot.poses() if robot is not None else None
     for k in range(n):
         t = k * dt
-        if robot is not None:
-            rs, cam_p[k], ref_p[k] = robot.poses()
+        if poses is not None:
+            rs, cam_p[k], ref_p[k] = poses
             cam_h[k] = rs.heading
             rob_p[k] = rs.position
-        st, fix, out, elapsed = vehicle_step(world, ctrl, t, dt)
+        st, fix, out, elapsed = vehicle_step(world, ctrl, t, dt, after)
         after = world.plant.state()
         if robot is not None:
-            c_after[k] = robot.camera_frame(after.position)  # the robot has driven the same step
+            # the robot has driven the same step: its poses now are the next step's, and its camera sees the
+            # position after the step (RobotWorld.camera_frame with the camera's origin of the poses)
+            poses = robot.poses()
+            c_after[k] = camera_frame(after.position, poses[1], poses[0].heading)
         log["tp"][k] = st.position
         log["tv"][k] = st.velocity
         if fix is not None:

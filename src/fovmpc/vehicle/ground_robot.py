@@ -232,6 +232,7 @@ class GroundRobot:
         self.path = path
         self.limits = limits if limits is not None else RobotLimits()
         self.camera_offset = vector("robot.camera_offset", camera_offset, 3)
+        self._offset = tuple(self.camera_offset.tolist())  # the same numbers as floats, for the scalar paths
         self._start = vector("robot.start", start, 3)
         self.reset()
 
@@ -297,7 +298,7 @@ class GroundRobot:
         times = np.empty(n)
         heads = np.empty(n)
         accs = np.empty((n, 3))
-        path, lim, off = self.path, self.limits, self.camera_offset
+        path, lim, off = self.path, self.limits, self._offset
         t, x, y, th, v, w = self._t, self._x, self._y, self._th, self._v, self._w
         vx0, vy0 = _camera_velocity(th, v, w, off)
         for i in range(n):
@@ -312,17 +313,13 @@ class GroundRobot:
         return times, heads, accs
 
 
-def _rotate(theta: float, d: F) -> tuple[float, float, float]:
-    """``R_z(θ) d`` for ``d`` (3,) as three floats."""
-    c, s = math.cos(theta), math.sin(theta)
-    return c * d[0] - s * d[1], s * d[0] + c * d[1], float(d[2])
-
-
-def _camera_velocity(th: float, v: float, w: float, offset: F) -> tuple[float, float]:
+def _camera_velocity(th: float, v: float, w: float, offset: tuple[float, float, float]) -> tuple[float, float]:
     """m/s, the ground components of :meth:`GroundRobot.camera_velocity` from the pose's heading ``th``, speed
-    ``v`` and turn rate ``w`` (the vertical one is 0)."""
-    d0, d1, _ = _rotate(th, offset)
-    return v * math.cos(th) + w * -d1, v * math.sin(th) + w * d0
+    ``v`` and turn rate ``w`` (the vertical one is 0); ``offset`` the camera offset as floats."""
+    c, s = math.cos(th), math.sin(th)
+    d0 = c * offset[0] - s * offset[1]  # R_z(θ) d, ground components
+    d1 = s * offset[0] + c * offset[1]
+    return v * c + w * -d1, v * s + w * d0
 
 
 def _drive(path: RobotPath, lim: RobotLimits, t: float, x: float, y: float, th: float, v: float,

@@ -143,10 +143,14 @@ class World:
     seeds: WorldSeeds
     robot: RobotWorld | None = None
 
-    def begin_step(self, t: float, dt: float) -> Any:
-        """Apply the pushes of the step ``[t, t + dt)`` and return the plant's state after them."""
-        self.pushes.apply(self.plant, t, dt)
-        return self.plant.state()
+    def begin_step(self, t: float, dt: float, state: Any = None) -> Any:
+        """Apply the pushes of the step ``[t, t + dt)`` and return the plant's state after them.
+
+        ``state``: the plant's state now, when the caller already has it (the loop read it after the last
+        step); it is returned as it is when no push acts, instead of reading the plant again."""
+        if self.pushes.apply(self.plant, t, dt) or state is None:
+            return self.plant.state()
+        return state
 
     def sense(self, state: Any) -> tuple[Any, Any]:
         """The position fix (or None) and the IMU reading of ``state`` (vehicle plants).

@@ -57,6 +57,8 @@ class RobotWorld:
         self.model_dt = float(model_dt)
         self.publish_plan = bool(publish_plan)
         self._odometry_seed = int(odometry_seed)
+        n = spec.odometry
+        self._odometry_std = np.array([n.heading_std, n.speed_std, n.turn_rate_std, n.accel_std])
         cam = spec.camera
         self.camera: CameraSensor | None = None
         if spec.fixes == "camera":
@@ -108,20 +110,20 @@ class RobotWorld:
     def reading(self) -> RobotReading:
         """The robot's report now: its odometry with the configured noise, and its plan when published."""
         st = self.robot.state()
-        n = self.spec.odometry
-        r = self._rng
-        dxy = r.standard_normal(2) * n.position_std
-        noise = r.standard_normal(4) * np.array([n.heading_std, n.speed_std, n.turn_rate_std, n.accel_std])
+        # one draw of six: the same stream as two (position) then four (heading, speed, turn rate, acceleration)
+        z = self._rng.standard_normal(6)
+        dxy = z[:2] * self.spec.odometry.position_std
+        n0, n1, n2, n3 = (z[2:] * self._odometry_std).tolist()
         heads = accs = None
         if self.publish_plan:
             _, heads, accs = self.robot.plan(self.horizon, self.model_dt)
         return RobotReading(
             time=st.time,
             position=st.position + np.array([dxy[0], dxy[1], 0.0]),
-            heading=st.heading + float(noise[0]),
-            speed=st.speed + float(noise[1]),
-            turn_rate=st.turn_rate + float(noise[2]),
-            accel=st.accel + float(noise[3]),
+            heading=st.heading + n0,
+            speed=st.speed + n1,
+            turn_rate=st.turn_rate + n2,
+            accel=st.accel + n3,
             camera_offset=self.robot.camera_offset.copy(),
             plan_headings=heads,
             plan_accelerations=accs,
