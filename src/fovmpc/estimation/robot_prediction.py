@@ -107,6 +107,14 @@ class RobotPrediction:
         object.__setattr__(self, "headings", h)
         object.__setattr__(self, "accelerations", a)
 
+    @classmethod
+    def _trusted(cls, headings: F, accelerations: F) -> RobotPrediction:
+        """A prediction of finite float arrays of the right shapes that the caller made itself (no checks)."""
+        out = object.__new__(cls)
+        object.__setattr__(out, "headings", headings)
+        object.__setattr__(out, "accelerations", accelerations)
+        return out
+
     @property
     def horizon(self) -> int:
         """N."""
@@ -115,7 +123,7 @@ class RobotPrediction:
 
 def predict_static(odometry: RobotOdometry, horizon: int) -> RobotPrediction:
     """``θ_i = θ(t)``, ``a_ref,i = 0``."""
-    return RobotPrediction(np.full(horizon, odometry.heading), np.zeros((horizon, 3)))
+    return RobotPrediction._trusted(np.full(horizon, odometry.heading), np.zeros((horizon, 3)))  # a checked odometry
 
 
 def predict_odometry(odometry: RobotOdometry, horizon: int, dt: float, camera_offset: ArrayLike = (0.0, 0.0, 0.0)
@@ -146,8 +154,15 @@ def predict_odometry(odometry: RobotOdometry, horizon: int, dt: float, camera_of
     # ṗ_c = v (cos θ, sin θ) + ω ẑ × R_z(θ) d
     dx = c * d[0] - s * d[1]
     dy = s * d[0] + c * d[1]
-    vel = np.stack([v * c - w * dy, v * s + w * dx, np.zeros(horizon + 1)], axis=1)
-    return RobotPrediction(th[1:].copy(), np.diff(vel, axis=0) / dt)
+    vx = v * c - w * dy
+    vy = v * s + w * dx
+    # the mean over each stage: differences of the stage-end velocities over dt (the vertical one is 0)
+    acc = np.empty((horizon, 3))
+    acc[:, 0] = vx[1:] - vx[:-1]
+    acc[:, 1] = vy[1:] - vy[:-1]
+    acc[:, 2] = 0.0
+    acc /= dt
+    return RobotPrediction._trusted(th[1:].copy(), acc)  # from a checked odometry and a checked dt
 
 
 def predict_plan(headings: ArrayLike, accelerations: ArrayLike, horizon: int) -> RobotPrediction:
