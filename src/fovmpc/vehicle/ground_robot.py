@@ -272,8 +272,8 @@ class GroundRobot:
     def camera_velocity(self, state: RobotState | None = None) -> F:
         """m/s, ``ṗ_c`` in W, shape (3,): the ground velocity plus the offset's rotation ``ω ẑ × R_z(θ) d``."""
         st = self.state() if state is None else state
-        d = rotation_z(st.heading) @ self.camera_offset
-        return st.velocity() + st.turn_rate * np.array([-d[1], d[0], 0.0])
+        vx, vy = _camera_velocity(float(st.heading), float(st.speed), float(st.turn_rate), self._offset)
+        return np.array([vx, vy, 0.0])  # the one formula, the one :meth:`plan` differences
 
     def plan(self, horizon: int, dt: float) -> tuple[F, F, F]:
         """What a robot with a planner would publish: its own poses over the next ``horizon`` stages of ``dt``
