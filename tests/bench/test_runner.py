@@ -82,6 +82,8 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert len(data["samples_us"]["active_daqp"]) == TINY.active_steps
     assert [r["K"] for r in data["batched"]["rows"]] == list(TINY.batch_sizes)
     assert all(r["steps"] == k * TINY.batch_steps for r, k in zip(data["batched"]["rows"], TINY.batch_sizes))
+    bt = data["batched"]
+    assert bt["scaled_target_steps_per_s"] == pytest.approx(bt["scaled_target"] * bt["run_model_steps_per_s"])
     assert set(data["targets"]) >= {"median_ours_le_daqp", "active_ours_le_0.5_daqp", "batched_ge_200k_steps_per_s_per_core"}
     tv = data["time_varying"]
     assert tv["moving"]["n"] == TINY.time_varying_steps and tv["static_rows_same_inputs"]
@@ -173,3 +175,22 @@ def test_bad_sizes_and_sections_are_rejected() -> None:
         BenchSizes(steps=0)
     with pytest.raises(ValueError, match="sections must be among"):
         run_bench(TINY, sections=("closed_loop", "everything"))
+
+
+def test_batched_goal_line_is_the_scaled_goal(bench_result: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fovmpc.bench.plot import batched_goal_line
+
+    bt = bench_result["batched"]
+    fig, ax = plt.subplots()
+    try:
+        line = batched_goal_line(ax, bt)
+        assert list(line.get_ydata()) == [bt["scaled_target_steps_per_s"]] * 2
+        assert bt["scaled_target_steps_per_s"] != 2e5
+        assert f"{bt['scaled_target']:.1f}×" in line.get_label()
+    finally:
+        plt.close(fig)

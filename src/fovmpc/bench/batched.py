@@ -67,8 +67,9 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
     dict
         ``rows`` (all threads) and ``rows_1_thread``, one per K: steps/s per core, CPU µs per step,
         ratios to ``run_model``; ``run_model_steps_per_s`` and ``run_model_cpu_us_per_step``;
-        ``best_steps_per_s_per_core``, ``best_over_run_model`` and ``scaled_target_met`` (best ≥
-        :data:`SCALED_TARGET` × ``run_model``).
+        ``best_steps_per_s_per_core``, ``best_over_run_model``, ``scaled_target_steps_per_s`` (the goal on this
+        machine, :data:`SCALED_TARGET` × ``run_model``; the plot draws it) and ``scaled_target_met`` (best ≥
+        that).
     """
     threads = numba.get_num_threads()
     steps = sizes.batch_steps
@@ -107,6 +108,7 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
         "best_steps_per_s_per_core": best,
         "best_over_run_model": best / rate,
         "scaled_target": SCALED_TARGET,
+        "scaled_target_steps_per_s": SCALED_TARGET * rate,
         "scaled_target_met": bool(best / rate >= SCALED_TARGET),
         "note": "wall time of run_model_batch (draws, kernel, phase-I steps in Python, RunLogs); per core = "
         "divided by min(K, numba threads); cpu = process CPU time (all threads) per step",

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["plot_bench"]
+__all__ = ["batched_goal_line", "plot_bench"]
 
 _LABELS = {
     "ours": "ours (warm)",
@@ -148,7 +148,7 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
         ks = [str(r["K"]) for r in bt["rows"]]
         ax.bar(ks, [r["steps_per_s_per_core"] for r in bt["rows"]], color="tab:blue", label="run_model_batch")
         ax.axhline(bt["run_model_steps_per_s"], color="k", ls="--", lw=1, label="run_model (one call a step)")
-        ax.axhline(2e5, color="tab:green", ls=":", lw=1, label="goal 200 k")
+        batched_goal_line(ax, bt)
         ax.set_yscale("log")
         ax.set_xlabel("K runs at once")
         ax.set_ylabel("closed-loop steps / s / core")
@@ -164,6 +164,14 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
 
     save_figure(fig, out, 110)
     return out
+
+
+def batched_goal_line(ax: Any, batched: dict[str, Any]) -> Any:
+    """The batched panel's goal: the issue's 200 k steps/s per core scaled to this machine
+    (``scaled_target_steps_per_s`` of the batched section, the goal its text reports); returns the line."""
+    goal = float(batched["scaled_target_steps_per_s"])
+    return ax.axhline(goal, color="tab:green", ls=":", lw=1,
+                      label=f"goal {batched['scaled_target']:.1f}× run_model = {goal / 1e3:.1f} k")
 
 
 def _daqp_line(ax: Any, daqp: Any, vertical: bool) -> float | None:
