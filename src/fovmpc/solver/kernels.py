@@ -174,7 +174,15 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
     p = tmp[63:72]
     huu = tmp[72:81].reshape((3, 3))
     hu = tmp[81:84]
-    lch = tmp[84:93].reshape((3, 3))
+    b0 = dyn[3, 0]
+    b1 = dyn[3, 1]
+    b2 = dyn[3, 2]
+    # A's axis block is [[1, a01, 0], [0, 1, 0], [a20, a21, 1]] (Eq. 2; checked by BarrierMPC), so
+    # (M A)[:, 0] = M[:, 0] + a20 M[:, 2], (M A)[:, 1] = a01 M[:, 0] + M[:, 1] + a21 M[:, 2], (M A)[:, 2] = M[:, 2]
+    # (used for H_ux = (BᵀP) A and P A; the products with A's ones and zeros they skip are exact)
+    a01 = dyn[0, 1]
+    a20 = dyn[2, 0]
+    a21 = dyn[2, 1]
     for i in range(n - 1, -1, -1):
         # pc = P c + p with c = −r_p[i]
         for r in range(9):
@@ -185,83 +193,82 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
         # Bᵀ P (3×9): row k = bᵀ P[3k:3k+3, :]
         for k in range(3):
             for c in range(9):
-                bp[k, c] = dyn[3, 0] * P[3 * k, c] + dyn[3, 1] * P[3 * k + 1, c] + dyn[3, 2] * P[3 * k + 2, c]
+                bp[k, c] = b0 * P[3 * k, c] + b1 * P[3 * k + 1, c] + b2 * P[3 * k + 2, c]
         # H_uu = R̃ + Bᵀ P B,  h_u = r_u + Bᵀ(P c + p),  H_ux = Bᵀ P A
         for k in range(3):
-            for l in range(3):
-                huu[k, l] = R2[k, l] + bp[k, 3 * l] * dyn[3, 0] + bp[k, 3 * l + 1] * dyn[3, 1] + bp[k, 3 * l + 2] * dyn[3, 2]
+            for l in range(k + 1):  # the lower triangle: all the Cholesky factorisation reads
+                huu[k, l] = R2[k, l] + bp[k, 3 * l] * b0 + bp[k, 3 * l + 1] * b1 + bp[k, 3 * l + 2] * b2
             huu[k, k] += mu_u * (1.0 / (slo[i, k] * slo[i, k]) + 1.0 / (shi[i, k] * shi[i, k]))
-            hu[k] = ru[i, k] + dyn[3, 0] * pc[3 * k] + dyn[3, 1] * pc[3 * k + 1] + dyn[3, 2] * pc[3 * k + 2]
-            for blk in range(0, 9, 3):
-                for cc in range(3):
-                    hux[k, blk + cc] = bp[k, blk] * dyn[0, cc] + bp[k, blk + 1] * dyn[1, cc] + bp[k, blk + 2] * dyn[2, cc]
-        # Cholesky of H_uu (3×3), then K = −H_uu⁻¹ H_ux, k = −H_uu⁻¹ h_u
+            hu[k] = ru[i, k] + b0 * pc[3 * k] + b1 * pc[3 * k + 1] + b2 * pc[3 * k + 2]
+            for blk in range(0, 9, 3):  # H_ux = (Bᵀ P) A with A's axis block
+                q0 = bp[k, blk]
+                q1 = bp[k, blk + 1]
+                q2 = bp[k, blk + 2]
+                hux[k, blk] = q0 + q2 * a20
+                hux[k, blk + 1] = q0 * a01 + q1 + q2 * a21
+                hux[k, blk + 2] = q2
+        # Cholesky of H_uu (3×3), then K = −H_uu⁻¹ H_ux, k = −H_uu⁻¹ h_u (the same operations per column)
         l00 = math.sqrt(huu[0, 0])
         l10 = huu[1, 0] / l00
         l20 = huu[2, 0] / l00
         l11 = math.sqrt(huu[1, 1] - l10 * l10)
         l21 = (huu[2, 1] - l20 * l10) / l11
         l22 = math.sqrt(huu[2, 2] - l20 * l20 - l21 * l21)
-        lch[0, 0] = l00
-        lch[1, 0] = l10
-        lch[2, 0] = l20
-        lch[1, 1] = l11
-        lch[2, 1] = l21
-        lch[2, 2] = l22
-        for c in range(10):
-            if c < 9:
-                y0 = hux[0, c]
-                y1 = hux[1, c]
-                y2 = hux[2, c]
-            else:
-                y0 = hu[0]
-                y1 = hu[1]
-                y2 = hu[2]
-            y0 = y0 / l00
-            y1 = (y1 - l10 * y0) / l11
-            y2 = (y2 - l20 * y0 - l21 * y1) / l22
+        for c in range(9):  # independent columns: vectorisable
+            y0 = hux[0, c] / l00
+            y1 = (hux[1, c] - l10 * y0) / l11
+            y2 = (hux[2, c] - l20 * y0 - l21 * y1) / l22
             z2 = y2 / l22
             z1 = (y1 - l21 * z2) / l11
             z0 = (y0 - l10 * z1 - l20 * z2) / l00
-            if c < 9:
-                K[i, 0, c] = -z0
-                K[i, 1, c] = -z1
-                K[i, 2, c] = -z2
-            else:
-                kk[i, 0] = -z0
-                kk[i, 1] = -z1
-                kk[i, 2] = -z2
+            K[i, 0, c] = -z0
+            K[i, 1, c] = -z1
+            K[i, 2, c] = -z2
+        y0 = hu[0] / l00
+        y1 = (hu[1] - l10 * y0) / l11
+        y2 = (hu[2] - l20 * y0 - l21 * y1) / l22
+        z2 = y2 / l22
+        z1 = (y1 - l21 * z2) / l11
+        z0 = (y0 - l10 * z1 - l20 * z2) / l00
+        kk[i, 0] = -z0
+        kk[i, 1] = -z1
+        kk[i, 2] = -z2
         if i == 0:
             break
         # P' = 2Q + Hp[i−1] + AᵀPA + H_uxᵀ K ;  p' = r_x[i−1] + Aᵀ(Pc + p) + H_uxᵀ k
-        # A's axis block is [[1, a01, 0], [0, 1, 0], [a20, a21, 1]] (Eq. 2; checked by BarrierMPC), so
-        # (M A)[:, 0] = M[:, 0] + a20 M[:, 2], (M A)[:, 1] = a01 M[:, 0] + M[:, 1] + a21 M[:, 2], (M A)[:, 2] = M[:, 2]
-        a01 = dyn[0, 1]
-        a20 = dyn[2, 0]
-        a21 = dyn[2, 1]
-        for r in range(9):  # Pn ← P A
-            for blk in range(0, 9, 3):
-                p0 = P[r, blk]
-                p1 = P[r, blk + 1]
-                p2 = P[r, blk + 2]
-                Pn[r, blk] = p0 + a20 * p2
-                Pn[r, blk + 1] = a01 * p0 + p1 + a21 * p2
-                Pn[r, blk + 2] = p2
-        # P ← Aᵀ Pn + 2Q + H_uxᵀ K, upper triangle (P is symmetric), then mirrored
+        for rb in range(0, 9, 3):  # Pn ← P A: row block rb, the columns ≥ rb (what the upper triangle reads)
+            for r in range(rb, rb + 3):
+                for cb in range(rb, 9, 3):
+                    p0 = P[r, cb]
+                    p1 = P[r, cb + 1]
+                    p2 = P[r, cb + 2]
+                    Pn[r, cb] = p0 + a20 * p2
+                    Pn[r, cb + 1] = a01 * p0 + p1 + a21 * p2
+                    Pn[r, cb + 2] = p2
+        # P ← Aᵀ Pn + 2Q + H_uxᵀ K, upper triangle (P is symmetric), then mirrored; one term at a time
+        # over a row (acc = AᵀPn; acc += 2Q; acc += H_uxᵀK, as one expression per entry did)
         for blk in range(0, 9, 3):
             for rr in range(3):
                 r = blk + rr
+                if rr == 0:
+                    for c in range(r, 9):
+                        P[r, c] = Pn[blk, c] + a20 * Pn[blk + 2, c]
+                elif rr == 1:
+                    for c in range(r, 9):
+                        P[r, c] = a01 * Pn[blk, c] + Pn[blk + 1, c] + a21 * Pn[blk + 2, c]
+                else:
+                    for c in range(r, 9):
+                        P[r, c] = Pn[blk + 2, c]
+                if diag:
+                    P[r, r] += Q2[r, r]
+                else:
+                    for c in range(r, 9):
+                        P[r, c] += Q2[r, c]
+                h0 = hux[0, r]
+                h1 = hux[1, r]
+                h2 = hux[2, r]
                 for c in range(r, 9):
-                    if rr == 0:
-                        acc = Pn[blk, c] + a20 * Pn[blk + 2, c]
-                    elif rr == 1:
-                        acc = a01 * Pn[blk, c] + Pn[blk + 1, c] + a21 * Pn[blk + 2, c]
-                    else:
-                        acc = Pn[blk + 2, c]
-                    if c == r or not diag:
-                        acc += Q2[r, c]
-                    acc += hux[0, r] * K[i, 0, c] + hux[1, r] * K[i, 1, c] + hux[2, r] * K[i, 2, c]
-                    P[r, c] = acc
+                    P[r, c] += h0 * K[i, 0, c] + h1 * K[i, 1, c] + h2 * K[i, 2, c]
         for a in range(3):
             for b in range(a, 3):
                 P[3 * a, 3 * b] += Hp[i - 1, a, b]
