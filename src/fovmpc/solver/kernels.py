@@ -174,6 +174,7 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
     p = tmp[63:72]
     huu = tmp[72:81].reshape((3, 3))
     hu = tmp[81:84]
+    ncol = K.shape[2]  # 9
     b0 = dyn[3, 0]
     b1 = dyn[3, 1]
     b2 = dyn[3, 2]
@@ -214,7 +215,7 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
         l11 = math.sqrt(huu[1, 1] - l10 * l10)
         l21 = (huu[2, 1] - l20 * l10) / l11
         l22 = math.sqrt(huu[2, 2] - l20 * l20 - l21 * l21)
-        for c in range(9):  # independent columns: vectorisable
+        for c in range(ncol):  # independent columns; a run-time trip count: vectorised, not unrolled
             y0 = hux[0, c] / l00
             y1 = (hux[1, c] - l10 * y0) / l11
             y2 = (hux[2, c] - l20 * y0 - l21 * y1) / l22
