@@ -87,10 +87,10 @@ class SolveResult(_Immutable):
     -----
     Cheap to build on the hot path: the solver copies its buffers once into one private array (a
     snapshot) and the three arrays above are views of it, made on first access; the scalars are one
-    tuple (two attribute stores per result).
+    tuple that also holds the snapshot (one attribute store per result).
     """
 
-    __slots__ = ("_snap", "_meta", "_views")
+    __slots__ = ("_meta", "_views")  # _meta = (status, iterations, backtracks, solve_time_s, phase1, N, snapshot)
 
     def __init__(
         self, inputs: ArrayLike, states: ArrayLike, duals: ArrayLike, status: SolveStatus, iterations: int,
@@ -146,7 +146,12 @@ class SolveResult(_Immutable):
     @property
     def residual(self) -> float:
         """``‖ρ‖₂`` at the returned point (NaN outside the barrier's domain)."""
-        return float(self._snap[3])
+        return float(self._meta[6][3])
+
+    @property
+    def _snap(self) -> F:
+        """The private snapshot ``[u (3) | ‖ρ‖ (1) | U (3N) | X (9N) | V (9N)]`` the arrays are views of."""
+        return self._meta[6]
 
     @property
     def success(self) -> bool:
@@ -157,7 +162,7 @@ class SolveResult(_Immutable):
         try:
             return self._views
         except AttributeError:  # first access: the slot is not set yet
-            v = _snapshot_views(self._snap, self._meta[5])
+            v = _snapshot_views(self._meta[6], self._meta[5])
             _set(self, "_views", v)
             return v
 
@@ -170,8 +175,7 @@ class SolveResult(_Immutable):
 def _fill_solve(
     r: SolveResult, snap: F, n: int, status: SolveStatus, iterations: int, backtracks: int, t: float, phase1: bool
 ) -> SolveResult:
-    _set(r, "_snap", snap)
-    _set(r, "_meta", (status, iterations, backtracks, t, phase1, n))
+    _set(r, "_meta", (status, iterations, backtracks, t, phase1, n, snap))
     return r
 
 
@@ -203,7 +207,7 @@ class ControlResult(_Immutable):
         barrier's domain).
     """
 
-    __slots__ = ("_u", "solve", "_meta")
+    __slots__ = ("_u", "_meta")  # _meta = (reason, plan_age, clipped, solve): one store builds it
 
     def __init__(self, u: ArrayLike, solve: SolveResult, fallback: bool, reason: FallbackReason, plan_age: int,
                  clipped: bool = False) -> None:
@@ -212,8 +216,12 @@ class ControlResult(_Immutable):
             raise ValueError(f"fallback must be {reason is not FallbackReason.NONE} for reason {reason.name}, "
                              f"got {fallback!r}")
         _set(self, "_u", np.array(u, dtype=np.float64).reshape(NU))
-        _set(self, "solve", solve)
-        _set(self, "_meta", (reason, int(plan_age), bool(clipped)))
+        _set(self, "_meta", (reason, int(plan_age), bool(clipped), solve))
+
+    @property
+    def solve(self) -> SolveResult:
+        """This step's solve."""
+        return self._meta[3]
 
     @property
     def u(self) -> F:
@@ -221,7 +229,7 @@ class ControlResult(_Immutable):
         try:
             return self._u
         except AttributeError:  # first access: a view of the solve's snapshot
-            u = self.solve._snap[:3]
+            u = self._meta[3]._meta[6][:3]
             _set(self, "_u", u)
             return u
 
@@ -547,12 +555,10 @@ class BarrierMPC:
         if clipped:
             _clip_into_box(snap[:NU], self._ubox)
         solve = _new(SolveResult)
-        _set(solve, "_snap", snap)
-        _set(solve, "_meta", (self._statuses[status], it, bt, _clock() - t0, phase1, self.N))
+        _set(solve, "_meta", (self._statuses[status], it, bt, _clock() - t0, phase1, self.N, snap))
         res = _new(ControlResult)  # its u is a view of the snapshot, made on first access
-        _set(res, "solve", solve)
         _set(res, "_meta", (self._reasons[rc], int(self._mem[kn.M_PLAN_AGE]) if rc == _R_FAILED or rc == _R_RECOVERY
-                            else 0, clipped))
+                            else 0, clipped, solve))
         return res
 
     def control_into(
