@@ -304,3 +304,30 @@ def test_packed_step_twin_and_layout(rng):
         o = fo[kn.PACKED_FLOAT.index("fw")] + kn.gain_offset(mpc.N, mpc._m)  # the twin keeps only the gains in fw
         for sl in (slice(0, fo[1]), slice(fo[2], None), slice(o, o + 27 * mpc.N)):  # snap, after fw, gains
             np.testing.assert_allclose(fb[sl], fb2[sl], rtol=1e-12, atol=1e-12)
+
+
+def test_views_are_reshapes_of_the_same_memory():
+    """kernels.view2 / view3 (the hot path's views without numba's reshape helper) give the arrays that
+    reshape gives, on the same memory: a write through the view lands in the buffer."""
+    from numba import njit
+
+    @njit(cache=False)
+    def both(buf, off, a, b, c):
+        v2 = kn.view2(buf, off, a, b)
+        v3 = kn.view3(buf, off, a, b, c)
+        r2 = buf[off : off + a * b].reshape((a, b))
+        r3 = buf[off : off + a * b * c].reshape((a, b, c))
+        v2[a - 1, b - 1] += 0.5
+        return v2.copy(), r2.copy(), v3.copy(), r3.copy()
+
+    buf = np.arange(200.0)
+    for off, a, b, c in ((0, 3, 9, 2), (7, 10, 3, 5), (13, 1, 1, 1), (50, 4, 6, 3)):
+        before = buf.copy()
+        v2, r2, v3, r3 = both(buf, off, a, b, c)
+        np.testing.assert_array_equal(v2, r2)
+        np.testing.assert_array_equal(v3, r3)
+        assert v2.shape == (a, b) and v3.shape == (a, b, c)
+        assert buf[off + a * b - 1] == before[off + a * b - 1] + 0.5
+        assert np.array_equal(np.delete(buf, off + a * b - 1), np.delete(before, off + a * b - 1))
+    ib = np.arange(30, dtype=np.int64)
+    np.testing.assert_array_equal(both(ib, 2, 3, 4, 2)[0], ib[2:14].reshape(3, 4))

@@ -31,6 +31,10 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.core import cgutils, types
+from numba.core.imputils import impl_ret_borrowed
+from numba.extending import intrinsic
+from numba.np.arrayobj import populate_array
 
 __all__ = [
     "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_packed",
@@ -56,6 +60,45 @@ RESIDUAL_FLOOR = 1e-12  # ‖ρ‖ below which the fixed-iteration mode (tol = 0
 _PAPER_BACKTRACK_CAP = 4000  # β^k underflows to 0 long before this; the paper's loop then ends by itself.
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+
+
+def _view_codegen(ndim):
+    """Code of :func:`view2` / :func:`view3`: the array struct of a C-contiguous view, written directly."""
+
+    def codegen(context, builder, sig, args):
+        src = context.make_array(sig.args[0])(context, builder, args[0])
+        ret = sig.return_type
+        out = context.make_array(ret)(context, builder)
+        item = context.get_constant(types.intp, context.get_abi_sizeof(context.get_data_type(ret.dtype)))
+        off, *dims = (context.cast(builder, v, t, types.intp) for v, t in zip(args[1:], sig.args[1:]))
+        strides = [item]
+        for d in reversed(dims[1:]):
+            strides.insert(0, builder.mul(strides[0], d))
+        populate_array(out, data=builder.gep(src.data, [off]), shape=cgutils.pack_array(builder, dims),
+                       strides=cgutils.pack_array(builder, strides), itemsize=item, meminfo=src.meminfo,
+                       parent=src.parent)
+        return impl_ret_borrowed(context, builder, ret, out._getvalue())
+
+    return codegen
+
+
+@intrinsic
+def view2(typingctx, buf, off, n0, n1):
+    """``buf[off : off + n0·n1].reshape((n0, n1))`` for a 1-D C-contiguous ``buf``, without numba's
+    reshape (a call into a C helper, about as long as 30 multiply-adds on the hot path, where the step
+    takes some 60 views). The same memory, so the same results; no bounds check: the callers' offsets
+    come from the layouts (:func:`workspace_size`, :data:`PACKED_FLOAT`)."""
+    if not (isinstance(buf, types.Array) and buf.ndim == 1 and buf.layout == "C"):
+        return None
+    return types.Array(buf.dtype, 2, "C")(buf, off, n0, n1), _view_codegen(2)
+
+
+@intrinsic
+def view3(typingctx, buf, off, n0, n1, n2):
+    """``buf[off : off + n0·n1·n2].reshape((n0, n1, n2))``, as :func:`view2`."""
+    if not (isinstance(buf, types.Array) and buf.ndim == 1 and buf.layout == "C"):
+        return None
+    return types.Array(buf.dtype, 3, "C")(buf, off, n0, n1, n2), _view_codegen(3)
 
 
 @njit(**_JIT)
@@ -175,12 +218,12 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
         for b in range(3):
             P[3 * a, 3 * b] += Hp[n - 1, a, b]
     pc = tmp[0:9]  # P c + p
-    bp = tmp[9:36].reshape((3, 9))  # Bᵀ P
-    hux = tmp[36:63].reshape((3, 9))
+    bp = view2(tmp, 9, 3, 9)  # Bᵀ P
+    hux = view2(tmp, 36, 3, 9)
     for r in range(9):
         tmp[63 + r] = rx[n - 1, r]  # p
     p = tmp[63:72]
-    huu = tmp[72:81].reshape((3, 3))
+    huu = view2(tmp, 72, 3, 3)
     hu = tmp[81:84]
     ncol = K.shape[2]  # 9
     b0 = dyn[3, 0]
@@ -402,29 +445,29 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
     diag = ipar[I_DIAG] == 1
 
     o = 0
-    ru = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
-    rx = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
-    rp = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
-    slo = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
-    shi = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
-    sx = fw[o : o + m * n].reshape((n, m)); o += m * n
-    tru = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
-    trx = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
-    trp = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
-    tslo = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
-    tshi = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
-    tsx = fw[o : o + m * n].reshape((n, m)); o += m * n
-    tU = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
-    tX = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
-    tV = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
-    dU = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
-    dX = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
-    dV = fw[o : o + 9 * n].reshape((n, 9)); o += 9 * n
-    K = fw[o : o + 27 * n].reshape((n, 3, 9)); o += 27 * n
-    kk = fw[o : o + 3 * n].reshape((n, 3)); o += 3 * n
-    Hp = fw[o : o + 9 * n].reshape((n, 3, 3)); o += 9 * n
-    P = fw[o : o + 81].reshape((9, 9)); o += 81
-    Pn = fw[o : o + 81].reshape((9, 9)); o += 81
+    ru = view2(fw, o, n, 3); o += 3 * n
+    rx = view2(fw, o, n, 9); o += 9 * n
+    rp = view2(fw, o, n, 9); o += 9 * n
+    slo = view2(fw, o, n, 3); o += 3 * n
+    shi = view2(fw, o, n, 3); o += 3 * n
+    sx = view2(fw, o, n, m); o += m * n
+    tru = view2(fw, o, n, 3); o += 3 * n
+    trx = view2(fw, o, n, 9); o += 9 * n
+    trp = view2(fw, o, n, 9); o += 9 * n
+    tslo = view2(fw, o, n, 3); o += 3 * n
+    tshi = view2(fw, o, n, 3); o += 3 * n
+    tsx = view2(fw, o, n, m); o += m * n
+    tU = view2(fw, o, n, 3); o += 3 * n
+    tX = view2(fw, o, n, 9); o += 9 * n
+    tV = view2(fw, o, n, 9); o += 9 * n
+    dU = view2(fw, o, n, 3); o += 3 * n
+    dX = view2(fw, o, n, 9); o += 9 * n
+    dV = view2(fw, o, n, 9); o += 9 * n
+    K = view3(fw, o, n, 3, 9); o += 27 * n
+    kk = view2(fw, o, n, 3); o += 3 * n
+    Hp = view3(fw, o, n, 3, 3); o += 9 * n
+    P = view2(fw, o, 9, 9); o += 81
+    Pn = view2(fw, o, 9, 9); o += 81
     tmp = fw[o : o + 96]; o += 96
 
     # The iterate and its residuals live in (U, X, V, ru, …) and the trial in (tU, tX, tV, tru, …); an
@@ -818,7 +861,7 @@ def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fm
     newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
     n = U.shape[0]
     o = gain_offset(n, G.shape[1])
-    K = fw[o : o + 27 * n].reshape((n, 3, 9))
+    K = view3(fw, o, n, 3, 9)
     out_i[3] = restart_update(out_i[O_STATUS], x0, U, X, par[P_TOL] == 0.0, ipar[I_RESTART] == 1, par[P_SHIFT], G,
                               bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out, K, SK)
 
@@ -869,19 +912,19 @@ def control_packed(x0, w, fb, ib, fo, io):
     snap = _piece(fb, fo, _F_SNAP)
     a = 4 + 3 * n
     b = a + 9 * n
-    U = snap[4:a].reshape((n, 3))
-    X = snap[a:b].reshape((n, 9))
-    V = snap[b:].reshape((n, 9))
+    U = view2(snap, 4, n, 3)
+    X = view2(snap, a, n, 9)
+    V = view2(snap, b, n, 9)
     control_step(
-        x0, w, U, X, V, _piece(fb, fo, _F_GU).reshape((n, 3)), _piece(fb, fo, _F_GX).reshape((n, 9)),
-        _piece(fb, fo, _F_GX0), _piece(fb, fo, _F_SU).reshape((n, 3)), _piece(fb, fo, _F_SX).reshape((n, 9)),
-        _piece(fb, fo, _F_SX0), _piece(fb, fo, _F_PLAN).reshape((n, 3)), _piece(fb, fo, _F_SK).reshape((n, 3, 9)),
-        _piece(fb, fo, _F_GK).reshape((n, 3, 9)), _piece(ib, io, _I_MEM), _piece(fb, fo, _F_FMEM),
-        _piece(fb, fo, _F_HOVER), _piece(fb, fo, _F_UIN).reshape((2, 3)), _piece(fb, fo, _F_DYN).reshape((4, 3)),
-        _piece(fb, fo, _F_KFB).reshape((3, 9)), _piece(fb, fo, _F_Q2).reshape((9, 9)),
-        _piece(fb, fo, _F_R2).reshape((3, 3)), _piece(fb, fo, _F_G).reshape((n, m, 3)),
-        _piece(fb, fo, _F_BX).reshape((n, m)), _piece(fb, fo, _F_UBOX).reshape((2, 3)),
-        _piece(fb, fo, _F_LIN).reshape((n, 6)), _piece(fb, fo, _F_PAR), _piece(ib, io, _I_IPAR),
+        x0, w, U, X, V, view2(fb, fo[_F_GU], n, 3), view2(fb, fo[_F_GX], n, 9),
+        _piece(fb, fo, _F_GX0), view2(fb, fo[_F_SU], n, 3), view2(fb, fo[_F_SX], n, 9),
+        _piece(fb, fo, _F_SX0), view2(fb, fo[_F_PLAN], n, 3), view3(fb, fo[_F_SK], n, 3, 9),
+        view3(fb, fo[_F_GK], n, 3, 9), _piece(ib, io, _I_MEM), _piece(fb, fo, _F_FMEM),
+        _piece(fb, fo, _F_HOVER), view2(fb, fo[_F_UIN], 2, 3), view2(fb, fo[_F_DYN], 4, 3),
+        view2(fb, fo[_F_KFB], 3, 9), view2(fb, fo[_F_Q2], 9, 9),
+        view2(fb, fo[_F_R2], 3, 3), view3(fb, fo[_F_G], n, m, 3),
+        view2(fb, fo[_F_BX], n, m), view2(fb, fo[_F_UBOX], 2, 3),
+        view2(fb, fo[_F_LIN], n, 6), _piece(fb, fo, _F_PAR), _piece(ib, io, _I_IPAR),
         _piece(fb, fo, _F_FW), _piece(ib, io, _I_IW), _piece(ib, io, _I_OUT), snap[3:4], snap[0:3],
-        _piece(fb, fo, _F_USIM).reshape((n, 3)), _piece(fb, fo, _F_XSIM).reshape((n, 9)),
+        view2(fb, fo[_F_USIM], n, 3), view2(fb, fo[_F_XSIM], n, 9),
     )
