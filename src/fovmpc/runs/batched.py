@@ -59,7 +59,7 @@ def record_step(t, x, u, wd, dyn, snap, out_i, us, planned, status, iters, backt
     reason[t] = out_i[3]
     for r in range(9):
         omega[0, r] = dyn[3, r % 3] * wd[r // 3]
-    kn._advance(x, omega, u, dyn, xnext.reshape((1, 9)), 0)
+    kn._advance(x, omega, u, dyn, kn.view2(xnext, 0, 1, 9), 0)
 
 
 @njit(**kn._JIT)

@@ -90,9 +90,9 @@ def step_one(x0, w, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK,
     n = GU.shape[0]
     a = 4 + 3 * n
     b = a + 9 * n
-    U = snap[4:a].reshape((n, 3))
-    X = snap[a:b].reshape((n, 9))
-    V = snap[b:].reshape((n, 9))
+    U = kn.view2(snap, 4, n, 3)
+    X = kn.view2(snap, a, n, 9)
+    V = kn.view2(snap, b, n, 9)
     kn.control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
                     bx, ubox, lin, par, ipar, fw, iw, out_i, snap[3:4], snap[0:3], Usim, Xsim)
 
