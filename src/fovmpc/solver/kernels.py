@@ -195,7 +195,7 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
 
     Solves ``[Φ Mᵀ; M 0][Δz; Δν] = −[r_d; r_p]`` with Φ the block-diagonal Hessian at the slacks
     ``slo, shi, sx`` (all positive). Outputs dU (N, 3), dX, dV (N, 9). Work arrays: K (N, 3, 9),
-    kk (N, 3), Hp (N, 3, 3), P, Pn (9, 9), tmp (≥ 64,).
+    kk (N, 3), Hp (N, 3, 3), P, Pn (9, 9), tmp (≥ 84,).
     """
     n = dU.shape[0]
     m = G.shape[1]
