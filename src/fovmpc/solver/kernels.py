@@ -40,7 +40,7 @@ __all__ = [
     "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_packed",
     "control_step", "packed_shapes", "direction", "evaluate", "gain_offset",
     "newton", "prepare", "restart_update", "set_heading", "shift_gains", "simulate", "strictly_inside", "track",
-    "workspace_size",
+    "view2", "view3", "workspace_size",
 ]
 
 # Layout of the integer and float parameter vectors.
