@@ -155,8 +155,9 @@ class SimNode:
         world = build_sim_world(sc)
         plant = world.plant
         robot = world.robot
-        robot_period_s = sc.realtime.robot_every * self.period_ns * 1e-9
-        next_robot_s = 0.0
+        robot_every = sc.realtime.robot_every
+        robot_period_s = robot_every * self.period_ns * 1e-9
+        next_robot_tick = 0  # in whole ticks: float times would round the due test either way
         with_cov = sc.realtime.fix_covariance and sc.noise.position_std > 0.0
         gc.collect()
         gc.freeze()
@@ -199,8 +200,8 @@ class SimNode:
             im = msgs.imu_to_lcm(reading)
             im.utime = utime
             lc.publish(msgs.CHANNEL_IMU, self._encode(msgs.CHANNEL_IMU, im))
-            if robot is not None and t_sim >= next_robot_s - 1e-9:  # due (releases may have been skipped)
-                next_robot_s += robot_period_s * (1 + int((t_sim - next_robot_s) // robot_period_s))
+            if robot is not None and rel.tick >= next_robot_tick:  # due (releases may have been skipped)
+                next_robot_tick += robot_every * (1 + (rel.tick - next_robot_tick) // robot_every)
                 rr = robot.reading()
                 if self.faults:
                     rr = apply_robot_faults(rr, t_sim, robot_period_s, self.faults)
