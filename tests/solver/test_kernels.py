@@ -211,38 +211,6 @@ def test_diagonal_weights_skip_exact_zeros(cfg, rng):
             np.testing.assert_array_equal(p, q)
 
 
-@pytest.mark.parametrize("cfg", [CONFIGS[0], CONFIGS[2]], ids=["table1", "N4"])
-def test_evaluate_inside_is_strictly_inside(cfg, rng):
-    """evaluate with ``inside`` (the line search's one pass over a trial) returns −1.0 exactly where
-    strictly_inside is False, and otherwise the residual of the plain evaluate, bit for bit with the same
-    buffers; the NumPy twin agrees (points inside, on and outside the faces and the input box)."""
-    mpc = BarrierMPC(cfg)
-    dyn, Q2, R2, G, bx, ubox, lin = workspace_args(mpc)
-    n = mpc.N
-    seen = set()
-    for j in range(40):
-        x0, w, U, X, V = _point(mpc, rng)
-        scale = (0.0, 1.0, 3.0, 10.0)[j % 4]
-        X = X + scale * rng.standard_normal(X.shape)
-        U = U + scale * rng.standard_normal(U.shape)
-        if j % 7 == 3:
-            X[rng.integers(n), 0] = np.nan
-        ok = kn.strictly_inside(U, X, G, bx, ubox)
-        seen.add(ok)
-        a, b, c = _buffers(n, 6), _buffers(n, 6), _buffers(n, 6)
-        ra = kn.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, cfg.mu_x, cfg.mu_u, *a, True, True)
-        rc = ref.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, cfg.mu_x, cfg.mu_u, *c, True, True)
-        if not ok:
-            assert ra == -1.0 and rc == -1.0
-            continue
-        rb = kn.evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, cfg.mu_x, cfg.mu_u, *b, True, False)
-        assert ra == rb and ra >= 0.0
-        assert rc == pytest.approx(ra, rel=1e-12, abs=1e-12)
-        for p, q in zip(a, b):
-            np.testing.assert_array_equal(p, q)
-    assert seen == {True, False}
-
-
 def _closed_loop_calls(steps: int, rng: np.random.Generator):
     """Seeded per-step arguments of ``control``: states near the faces and outside one, a per-stage or held ``w``, a
     time-based shift, face tightening and a turning camera now and then."""

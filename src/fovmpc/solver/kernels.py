@@ -102,15 +102,11 @@ def view3(typingctx, buf, off, n0, n1, n2):
 
 
 @njit(**_JIT)
-def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx, diag=False,
-             inside=False):
+def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx, diag=False):
     """Slacks and residuals at ``(U, X, V)``; returns ``‖ρ‖₂`` (NaN outside the barrier's domain).
 
     ``diag``: ``Q2`` and ``R2`` are diagonal; their off-diagonal products are skipped (they add exact
     zeros, so the result is the same, bit for bit, for finite iterates).
-    ``inside``: return −1.0 as soon as a slack is not > 0, i.e. exactly when :func:`strictly_inside`
-    is False (the same slacks, the same tests); otherwise the same value as without it. The line search
-    uses it in place of a separate :func:`strictly_inside` pass over the trial.
 
     Shapes: x0 (9,); w (N, 9) the disturbance ω_i of each stage; U (N, 3); X, V (N, 9); dyn (4, 3); Q2 (9, 9) = 2Q; R2 (3, 3) = 2R;
     G (N, m, 3); bx (N, m); ubox (2, 3) rows u_lo, u_hi; lin (N, 6) the linear term. Outputs ru (N, 3), rx, rp (N, 9),
@@ -131,8 +127,6 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, 
             shi[i, k] = hi
             if lo > 0.0 and hi > 0.0:
                 g = mu_u * (1.0 / hi - 1.0 / lo)
-            elif inside:
-                return -1.0
             else:
                 g = _NAN
             if diag:
@@ -165,8 +159,6 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, 
             sx[i, j] = s
             if s > 0.0:
                 inv = mu_x / s
-            elif inside:
-                return -1.0
             else:
                 inv = _NAN
             rx[i, 0] += G[i, j, 0] * inv
@@ -488,22 +480,18 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
         d = 1.0
         nb = 0
         _trial(U, X, V, dU, dX, dV, d, tU, tX, tV)
-        # first cut the step until the trial is strictly inside (Wang & Boyd): evaluate's ``inside`` test
-        # is strictly_inside's, and at an inside trial its value is the residual, so one pass does both
-        tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx,
-                        diag, not paper)
-        if not paper:
-            while tres == -1.0:
+        if not paper:  # first cut the step until the trial is strictly inside (Wang & Boyd)
+            while not strictly_inside(tU, tX, G, bx, ubox):
                 d *= beta
                 nb += 1
                 if nb > max_bt:
                     break
                 _trial(U, X, V, dU, dX, dV, d, tU, tX, tV)
-                tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo,
-                                tshi, tsx, diag, True)
             if nb > max_bt:
                 status = S_STALLED
                 break
+        tres = evaluate(x0, w, tU, tX, tV, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, tru, trx, trp, tslo, tshi, tsx,
+                            diag)
         cap = _PAPER_BACKTRACK_CAP if paper else max_bt
         while tres > (1.0 - alpha * d) * res:
             d *= beta

@@ -29,18 +29,14 @@ def _dense(dyn: F) -> tuple[F, F]:
     return A, B
 
 
-def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx, diag=False,
-             inside=False) -> float:
-    """Twin of :func:`fovmpc.solver.kernels.evaluate` (same outputs, written in place; ``diag`` changes nothing
-    here; ``inside``: −1.0 when a slack is not > 0)."""
+def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx) -> float:
+    """Twin of :func:`fovmpc.solver.kernels.evaluate` (same outputs, written in place)."""
     A, B = _dense(dyn)
     n = U.shape[0]
     slo[:] = U - ubox[0]
     shi[:] = ubox[1] - U
     pos = X[:, [0, 3, 6]]
     sx[:] = bx - np.einsum("ijk,ik->ij", G, pos)
-    if inside and not (np.all(slo > 0) and np.all(shi > 0) and np.all(sx > 0)):
-        return -1.0
     with np.errstate(divide="ignore", invalid="ignore"):
         inside_u = (slo > 0) & (shi > 0)
         gu = np.where(inside_u, mu_u * (1.0 / shi - 1.0 / slo), np.nan)
