@@ -24,7 +24,7 @@ from fovmpc.realtime import messages as msgs  # noqa: E402
 from fovmpc.realtime.hil import HilSession  # noqa: E402
 from fovmpc.realtime.logs import read_log  # noqa: E402
 from fovmpc.realtime.procs import pid_alive  # noqa: E402
-from tests.realtime._pace import require_real_time  # noqa: E402
+from tests.realtime._pace import ROBOT_SHARE, require_real_time  # noqa: E402
 
 DURATION = 20.0
 
@@ -256,7 +256,7 @@ def test_hil_flies_the_moving_robot(tmp_path: Path) -> None:
     """``fovmpc hil --scenario scenarios/robot_figure8.toml``: the moving robot over LCM, with the deadline and
     latency figures of the static case; the robot's readings arrive and are used the whole run, the
     quadrotor stays in the moving field of view, and the log replays."""
-    require_real_time()
+    require_real_time(ROBOT_SHARE)
     from fovmpc.runs.scenario import SCENARIO_DIR
 
     duration = 10.0

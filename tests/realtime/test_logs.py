@@ -20,7 +20,7 @@ from fovmpc.realtime.fovmpc_lcm import (  # noqa: E402
 from fovmpc.realtime.logs import LogRecorder, read_log, run_log, summarize  # noqa: E402
 
 
-def _write(path: Path) -> None:
+def _write(path: Path, spoof: bool = False) -> None:
     rec = LogRecorder(path)
     cfg = controller_config_t()
     cfg.session, cfg.rate_hz = 7, 100.0
@@ -40,6 +40,11 @@ def _write(path: Path) -> None:
         cmd.fix_utime = fix.utime
         cmd.utime = fix.utime + (3000 if k % 10 else 13_000)  # 10 % of the commands 13 ms late
         rec(m.CHANNEL_COMMAND, cmd.encode())
+        if spoof and k == 20:  # a third party on the bus: a replay of that command and one of its own
+            rec(m.CHANNEL_COMMAND, cmd.encode())
+            other = attitude_command_t()
+            other.session, other.tick, other.utime, other.roll = 99, 3, fix.utime + 1000, 0.5
+            rec(m.CHANNEL_COMMAND, other.encode())
         tel = controller_telemetry_t()
         tel.session, tel.tick, tel.fix_utime = 7, k, fix.utime
         tel.tick_utime = fix.utime + 5000
@@ -182,3 +187,13 @@ def test_a_robot_log_is_scored_in_the_moving_camera_frame(tmp_path: Path) -> Non
     assert robot["stale_s"] == pytest.approx(0.01 * ticks["stale"])
     seen = camera_frame(np.array(got.truth[3].position), np.array(got.truth[3].camera_position), 0.06)
     np.testing.assert_allclose(seen, c, atol=1e-9)
+
+
+def test_spoofed_commands_on_the_bus_are_not_the_controllers(tmp_path: Path) -> None:
+    """The log records the bus: a replayed and a foreign command are in it, but ``commands`` counts the ticks
+    that have their controller's command (``commands_on_wire`` every command message)."""
+    path = tmp_path / "s.lcmlog"
+    _write(path, spoof=True)
+    rt = summarize(read_log(path))["realtime"]
+    assert rt["commands"] == rt["ticks"] == 100
+    assert rt["commands_on_wire"] == 102

@@ -10,7 +10,9 @@ truth, fix, command and telemetry channels); :func:`summarize` is ``RunLog.summa
 ================================ ==========================================================================
 ``realtime`` key                 meaning
 ================================ ==========================================================================
-``commands``, ``ticks``          commands and telemetry messages recorded
+``commands``, ``ticks``          ticks with a command of the controller's, telemetry messages recorded
+``commands_on_wire``             every command message in the log (a third party's spoofed, forged or
+                                 replayed ones too: the log records the bus, not what the vehicle applied)
 ``controller_sessions``          controller processes seen (a restart is a new session)
 ``deadline_misses``              the controller's own count, summed over sessions
 ``deadline_miss_fraction``       ``deadline_misses / ticks``
@@ -338,7 +340,10 @@ def summarize(rec: Recording, scenario: Scenario | None = None) -> dict[str, Any
     inside = np.asarray(fov.contains(positions), dtype=bool)
     used_fixes = {t.fix_utime for t in rec.telemetry if t.fix_utime}
     realtime = {
-        "commands": len(rec.commands),
+        # a tick's command is the one its controller published for it (session, tick): a spoofer on the bus
+        # adds messages to the log, not commands to the controller's count
+        "commands": len({(c.session, c.tick) for c in rec.commands} & {(t.session, t.tick) for t in rec.telemetry}),
+        "commands_on_wire": len(rec.commands),
         "ticks": len(rec.telemetry),
         "controller_sessions": len(rec.sessions()),
         "deadline_misses": int(misses),
