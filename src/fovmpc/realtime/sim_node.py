@@ -22,7 +22,8 @@ Step ``k`` is released at ``t0 + k·T`` on the monotonic clock (absolute deadlin
 
 With a ``[robot]`` the robot drives beside the plant, as offline: its reading (odometry, and its plan when the
 controller predicts with ``plan``) is published on ``FOVMPC_ROBOT`` with the step's measurements, stamped with
-its time, at ``realtime.robot_rate_hz`` (default every step; after skipped releases at the next step);
+its time, at ``realtime.robot_rate_hz`` (default every step; after skipped releases at the next step, and
+the next one a full robot period after it);
 camera-frame fixes go out with ``camera_frame`` set; the truth carries the robot's pose and ``inside_fov`` is
 judged in the moving camera frame.
 
@@ -201,7 +202,7 @@ class SimNode:
             im.utime = utime
             lc.publish(msgs.CHANNEL_IMU, self._encode(msgs.CHANNEL_IMU, im))
             if robot is not None and rel.tick >= next_robot_tick:  # due (releases may have been skipped)
-                next_robot_tick += robot_every * (1 + (rel.tick - next_robot_tick) // robot_every)
+                next_robot_tick = rel.tick + robot_every  # never closer than the rate, even after a late one
                 rr = robot.reading()
                 if self.faults:
                     rr = apply_robot_faults(rr, t_sim, robot_period_s, self.faults)
