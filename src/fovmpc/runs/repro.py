@@ -95,8 +95,6 @@ def _cost(sc: Scenario) -> float:
     return sc.duration * _PLANT_COST.get(sc.plant, 1.0)
 
 
-
-
 def reproduce(
     out: Path,
     runs: int | None = None,

@@ -46,10 +46,12 @@ from .linear_plant import command_array
 if TYPE_CHECKING:
     from .disturbances import AccelerationModel, WindModel
 
-__all__ = ["METHODS", "RotorPyPlant", "hummingbird_params"]
+__all__ = ["INITIAL_STEPS", "METHODS", "RotorPyPlant", "hummingbird_params"]
 
 #: ``solve_ivp``'s explicit Runge–Kutta methods a physics step may use.
 METHODS = ("RK23", "RK45", "DOP853")
+#: How a physics step's first trial step is chosen: the whole step, or ``solve_ivp``'s own estimate.
+INITIAL_STEPS = ("physics", "auto")
 
 _INSTALL_HINT = "RotorPyPlant needs RotorPy 3.0.0: pip install fovmpc[rotorpy]"
 
@@ -142,8 +144,9 @@ class RotorPyPlant:
         self._physics_dt = positive("RotorPyPlant.physics_dt", physics_dt)
         self._params = qp
         self._mass = positive("RotorPyPlant.params['mass']", qp["mass"])
-        if initial_step not in ("physics", "auto"):
-            raise ValueError(f"RotorPyPlant.initial_step must be 'physics' or 'auto', got {initial_step!r}")
+        if initial_step not in INITIAL_STEPS:
+            raise ValueError(f"RotorPyPlant.initial_step must be {' or '.join(map(repr, INITIAL_STEPS))}, "
+                             f"got {initial_step!r}")
         if integrator_kwargs is not None and not isinstance(integrator_kwargs, Mapping):
             raise ValueError(f"RotorPyPlant.integrator_kwargs must be a mapping, got {integrator_kwargs!r}")
         if method not in METHODS:

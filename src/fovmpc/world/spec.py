@@ -16,7 +16,7 @@ from typing import Any
 
 from ..checks import boolean, finite_scalar, from_mapping, nonneg, positive, vector
 from ..vehicle import ground_robot as gr
-from ..vehicle.rotorpy_plant import METHODS
+from ..vehicle.rotorpy_plant import INITIAL_STEPS, METHODS
 
 __all__ = [
     "DisturbanceSpec",
@@ -190,11 +190,6 @@ class PushSpec:
             s(self, "margin", m)
             s(self, "speed", nonneg("speed", self.speed))
             s(self, "duration", positive("duration", self.duration))
-
-
-#: How RotorPy's ``solve_ivp`` (RK45) picks the first trial step of each physics step.
-INITIAL_STEPS = ("physics", "auto")
-
 
 
 @dataclass(frozen=True)
