@@ -84,6 +84,10 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert all(r["steps"] == k * TINY.batch_steps for r, k in zip(data["batched"]["rows"], TINY.batch_sizes))
     bt = data["batched"]
     assert bt["scaled_target_steps_per_s"] == pytest.approx(bt["scaled_target"] * bt["run_model_steps_per_s"])
+    every = bt["rows"] + bt["rows_1_thread"]  # the best is over both thread counts: each row is per core
+    assert bt["best_steps_per_s_per_core"] == max(r["steps_per_s_per_core"] for r in every)
+    assert any((r["K"], r["threads"]) == (bt["best_row"]["K"], bt["best_row"]["threads"])
+               and r["steps_per_s_per_core"] == bt["best_steps_per_s_per_core"] for r in every)
     assert set(data["targets"]) >= {"median_ours_le_daqp", "active_ours_le_0.5_daqp", "batched_ge_200k_steps_per_s_per_core"}
     tv = data["time_varying"]
     assert tv["moving"]["n"] == TINY.time_varying_steps and tv["static_rows_same_inputs"]

@@ -121,7 +121,8 @@ def format_table(result: dict[str, Any]) -> str:
                              f"{r['cpu_us_per_step']:.1f} CPU µs)" for r in bt.get(key, ()))
             lines.append(f"batched model-plant loop, steps/s per core ({what}): {rows}")
         lines.append(f"  run_model {bt['run_model_steps_per_s']:.0f} steps/s ({bt['run_model_cpu_us_per_step']:.1f} CPU "
-                     f"µs a step); best / run_model {bt['best_over_run_model']:.2f}× (goal "
+                     f"µs a step); best / run_model {bt['best_over_run_model']:.2f}× (K={bt['best_row']['K']}, "
+                     f"{bt['best_row']['threads']} thread(s); goal "
                      f"{bt['scaled_target']:.1f}×: {'met' if bt['scaled_target_met'] else 'not met'})")
     pr = result.get("profile")
     if pr and "error" not in pr:

@@ -67,7 +67,8 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
     dict
         ``rows`` (all threads) and ``rows_1_thread``, one per K: steps/s per core, CPU µs per step,
         ratios to ``run_model``; ``run_model_steps_per_s`` and ``run_model_cpu_us_per_step``;
-        ``best_steps_per_s_per_core``, ``best_over_run_model``, ``scaled_target_steps_per_s`` (the goal on this
+        ``best_steps_per_s_per_core`` (over every row, both thread counts: each is per core) and
+        ``best_row`` (its K and threads), ``best_over_run_model``, ``scaled_target_steps_per_s`` (the goal on this
         machine, :data:`SCALED_TARGET` × ``run_model``; the plot draws it) and ``scaled_target_met`` (best ≥
         that).
     """
@@ -97,7 +98,9 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
             r["over_run_model"] = r["steps_per_s_per_core"] / rate
             r["cpu_over_run_model"] = cpu_us / r["cpu_us_per_step"]
     rows = tables[threads]
-    best = max(r["steps_per_s_per_core"] for r in rows)
+    # every row is per core (divided by the threads that could work), the 1-thread ones too
+    best_row = max((r for t in tables.values() for r in t), key=lambda r: r["steps_per_s_per_core"])
+    best = best_row["steps_per_s_per_core"]
     return {
         "threads": threads,
         "rows": rows,
@@ -106,6 +109,7 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
         "run_model_steps_per_s_before_after": [before[0], after[0]],
         "run_model_cpu_us_per_step": cpu_us,
         "best_steps_per_s_per_core": best,
+        "best_row": {"K": best_row["K"], "threads": best_row["threads"]},
         "best_over_run_model": best / rate,
         "scaled_target": SCALED_TARGET,
         "scaled_target_steps_per_s": SCALED_TARGET * rate,

@@ -106,18 +106,30 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, 
     """Slacks and residuals at ``(U, X, V)``; returns ``‖ρ‖₂`` (NaN outside the barrier's domain).
 
     ``diag``: ``Q2`` and ``R2`` are diagonal; their off-diagonal products are skipped (they add exact
-    zeros, so the result is the same, bit for bit, for finite iterates).
+    zeros, so the result is the same, bit for bit, for finite iterates). The body is compiled once per
+    value of ``diag`` (:func:`_evaluate` inlined with a constant): a run-time ``diag`` left its tests
+    inside the stage loops, and the constant made a Newton solve 0.84× as long (docs/performance.md).
 
     Shapes: x0 (9,); w (N, 9) the disturbance ω_i of each stage; U (N, 3); X, V (N, 9); dyn (4, 3); Q2 (9, 9) = 2Q; R2 (3, 3) = 2R;
     G (N, m, 3); bx (N, m); ubox (2, 3) rows u_lo, u_hi; lin (N, 6) the linear term. Outputs ru (N, 3), rx, rp (N, 9),
     slo, shi (N, 3), sx (N, m).
     """
+    if diag:
+        return _evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx, True)
+    return _evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx, False)
+
+
+@njit(inline="always", **_JIT)
+def _evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx, diag):
+    """:func:`evaluate`'s body (``diag`` a constant where it is inlined)."""
     n = U.shape[0]
     m = G.shape[1]
     b0 = dyn[3, 0]
     b1 = dyn[3, 1]
     b2 = dyn[3, 2]
-    acc = 0.0
+    acc = 0.0  # three partial sums of ‖ρ‖² (inputs, states, dynamics): independent chains
+    acc_x = 0.0
+    acc_p = 0.0
     for i in range(n):
         # --- input stage: gradient of u'Ru − μ_u Σ ln(slack), minus Bᵀν
         for k in range(3):
@@ -165,7 +177,7 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, 
             rx[i, 3] += G[i, j, 1] * inv
             rx[i, 6] += G[i, j, 2] * inv
         for r in range(9):
-            acc += rx[i, r] * rx[i, r]
+            acc_x += rx[i, r] * rx[i, r]
         # --- dynamics: x_{i+1} − A x_i − B u_i − ω
         for blk in range(0, 9, 3):
             for rr in range(3):
@@ -175,8 +187,8 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, 
                     ax = dyn[rr, 0] * X[i - 1, blk] + dyn[rr, 1] * X[i - 1, blk + 1] + dyn[rr, 2] * X[i - 1, blk + 2]
                 e = X[i, blk + rr] - ax - dyn[3, rr] * U[i, blk // 3] - w[i, blk + rr]
                 rp[i, blk + rr] = e
-                acc += e * e
-    return math.sqrt(acc)
+                acc_p += e * e
+    return math.sqrt((acc + acc_x) + acc_p)
 
 
 @njit(**_JIT)
@@ -258,22 +270,25 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
         l11 = math.sqrt(huu[1, 1] - l10 * l10)
         l21 = (huu[2, 1] - l20 * l10) / l11
         l22 = math.sqrt(huu[2, 2] - l20 * l20 - l21 * l21)
+        i00 = 1.0 / l00
+        i11 = 1.0 / l11
+        i22 = 1.0 / l22
         for c in range(ncol):  # independent columns; a run-time trip count: vectorised, not unrolled
-            y0 = hux[0, c] / l00
-            y1 = (hux[1, c] - l10 * y0) / l11
-            y2 = (hux[2, c] - l20 * y0 - l21 * y1) / l22
-            z2 = y2 / l22
-            z1 = (y1 - l21 * z2) / l11
-            z0 = (y0 - l10 * z1 - l20 * z2) / l00
+            y0 = hux[0, c] * i00
+            y1 = (hux[1, c] - l10 * y0) * i11
+            y2 = (hux[2, c] - l20 * y0 - l21 * y1) * i22
+            z2 = y2 * i22
+            z1 = (y1 - l21 * z2) * i11
+            z0 = (y0 - l10 * z1 - l20 * z2) * i00
             K[i, 0, c] = -z0
             K[i, 1, c] = -z1
             K[i, 2, c] = -z2
-        y0 = hu[0] / l00
-        y1 = (hu[1] - l10 * y0) / l11
-        y2 = (hu[2] - l20 * y0 - l21 * y1) / l22
-        z2 = y2 / l22
-        z1 = (y1 - l21 * z2) / l11
-        z0 = (y0 - l10 * z1 - l20 * z2) / l00
+        y0 = hu[0] * i00
+        y1 = (hu[1] - l10 * y0) * i11
+        y2 = (hu[2] - l20 * y0 - l21 * y1) * i22
+        z2 = y2 * i22
+        z1 = (y1 - l21 * z2) * i11
+        z0 = (y0 - l10 * z1 - l20 * z2) * i00
         kk[i, 0] = -z0
         kk[i, 1] = -z1
         kk[i, 2] = -z2
@@ -326,18 +341,30 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
                 acc += hux[0, r] * kk[i, 0] + hux[1, r] * kk[i, 1] + hux[2, r] * kk[i, 2]
                 p[r] = acc
     # forward pass: δu_i = K_i δx_i + k_i, δx_{i+1} = A δx_i + B δu_i − r_p[i]
-    for i in range(n):
+    for k in range(3):
+        dU[0, k] = kk[0, k]
+    for blk in range(0, 9, 3):
+        u = dU[0, blk // 3]
+        for rr in range(3):
+            dX[0, blk + rr] = dyn[3, rr] * u - rp[0, blk + rr]
+    for i in range(1, n):
+        x0 = dX[i - 1, 0]
+        x1 = dX[i - 1, 1]
+        x2 = dX[i - 1, 2]
+        x3 = dX[i - 1, 3]
+        x4 = dX[i - 1, 4]
+        x5 = dX[i - 1, 5]
+        x6 = dX[i - 1, 6]
+        x7 = dX[i - 1, 7]
+        x8 = dX[i - 1, 8]
         for k in range(3):
-            acc = kk[i, k]
-            if i > 0:
-                for c in range(9):
-                    acc += K[i, k, c] * dX[i - 1, c]
-            dU[i, k] = acc
+            dU[i, k] = (kk[i, k] + K[i, k, 0] * x0 + K[i, k, 1] * x1 + K[i, k, 2] * x2 + K[i, k, 3] * x3
+                        + K[i, k, 4] * x4 + K[i, k, 5] * x5 + K[i, k, 6] * x6 + K[i, k, 7] * x7 + K[i, k, 8] * x8)
         for blk in range(0, 9, 3):
+            u = dU[i, blk // 3]
             for rr in range(3):
-                acc = dyn[3, rr] * dU[i, blk // 3] - rp[i, blk + rr]
-                if i > 0:
-                    acc += dyn[rr, 0] * dX[i - 1, blk] + dyn[rr, 1] * dX[i - 1, blk + 1] + dyn[rr, 2] * dX[i - 1, blk + 2]
+                acc = dyn[3, rr] * u - rp[i, blk + rr]
+                acc += dyn[rr, 0] * dX[i - 1, blk] + dyn[rr, 1] * dX[i - 1, blk + 1] + dyn[rr, 2] * dX[i - 1, blk + 2]
                 dX[i, blk + rr] = acc
     # multipliers: Δν_i = −(Φ_x δx_{i+1} + r_x[i]) + Aᵀ Δν_{i+1}
     for i in range(n - 1, -1, -1):
@@ -353,11 +380,11 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
                 rr = r - blk
                 acc += dyn[0, rr] * dV[i + 1, blk] + dyn[1, rr] * dV[i + 1, blk + 1] + dyn[2, rr] * dV[i + 1, blk + 2]
             dV[i, r] = acc
+        p0 = dX[i, 0]
+        p1 = dX[i, 3]
+        p2 = dX[i, 6]
         for a in range(3):
-            acc = 0.0
-            for b in range(3):
-                acc += Hp[i, a, b] * dX[i, 3 * b]
-            dV[i, 3 * a] -= acc
+            dV[i, 3 * a] -= Hp[i, a, 0] * p0 + Hp[i, a, 1] * p1 + Hp[i, a, 2] * p2
 
 
 @njit(**_JIT)

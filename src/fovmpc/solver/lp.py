@@ -199,47 +199,47 @@ def _normal(n, m, sl, G, gn, d, M, H):
 
 
 @njit(**_JIT)
-def _dot_rows(M, i, j, n):
-    """``Σ_{k<n} M[i, k] M[j, k]`` with four partial sums (independent chains: the loop is not latency-bound)."""
-    a0 = a1 = a2 = a3 = 0.0
-    k = 0
-    while k + 4 <= n:
-        a0 += M[i, k] * M[j, k]
-        a1 += M[i, k + 1] * M[j, k + 1]
-        a2 += M[i, k + 2] * M[j, k + 2]
-        a3 += M[i, k + 3] * M[j, k + 3]
-        k += 4
-    while k < n:
-        a0 += M[i, k] * M[j, k]
-        k += 1
-    return (a0 + a1) + (a2 + a3)
-
-
-@njit(**_JIT)
 def _cholesky(M, nv):
-    """In-place lower Cholesky factor of ``M`` (lower triangle); a pivot lost to rounding is replaced by
-    a huge one (the usual interior-point safeguard: that component of the step becomes zero)."""
+    """In place, the upper Cholesky factor ``U`` (``UᵀU = M``) of ``M`` given by its lower triangle, in
+    ``M``'s upper triangle; a pivot lost to rounding is replaced by a huge one (the usual interior-point
+    safeguard: that component of the step becomes zero).
+
+    Row ``j`` of ``U`` is ``M[j, j:]`` less ``U[k, j] · U[k, j:]`` for every earlier row ``k``, scaled by
+    its pivot, so every update runs along a row, contiguous in memory (the earlier lower-triangle form
+    summed dot products of rows and read its factor down columns in the solves; a phase-I LP now takes
+    0.93× as long, docs/performance.md).
+    """
     for j in range(nv):
-        s = M[j, j] - _dot_rows(M, j, j, j)
-        if not s > 1e-30 * (1.0 + abs(M[j, j])):
+        for i in range(j + 1, nv):
+            M[j, i] = M[i, j]
+    for j in range(nv):
+        d0 = M[j, j]
+        for k in range(j):
+            a = M[k, j]
+            for i in range(j, nv):
+                M[j, i] -= a * M[k, i]
+        s = M[j, j]
+        if not s > 1e-30 * (1.0 + abs(d0)):
             s = 1e128
         r = math.sqrt(s)
         M[j, j] = r
+        inv = 1.0 / r
         for i in range(j + 1, nv):
-            M[i, j] = (M[i, j] - _dot_rows(M, i, j, j)) / r
+            M[j, i] *= inv
 
 
 @njit(**_JIT)
 def _chol_solve(M, nv, x):
-    for i in range(nv):
-        a = x[i]
-        for k in range(i):
-            a -= M[i, k] * x[k]
-        x[i] = a / M[i, i]
+    """``x ← M⁻¹ x`` with the factor of :func:`_cholesky`: ``Uᵀ y = x`` then ``U x = y``, along rows."""
+    for k in range(nv):
+        xk = x[k] / M[k, k]
+        x[k] = xk
+        for i in range(k + 1, nv):
+            x[i] -= M[k, i] * xk
     for i in range(nv - 1, -1, -1):
         a = x[i]
         for k in range(i + 1, nv):
-            a -= M[k, i] * x[k]
+            a -= M[i, k] * x[k]
         x[i] = a / M[i, i]
 
 
@@ -421,7 +421,8 @@ def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
 
 
 def _cholesky_numpy(M: F) -> F:
-    """Twin of :func:`_cholesky` (the same pivot safeguard; ``np.linalg.cholesky`` would raise instead)."""
+    """Twin of :func:`_cholesky` (its lower factor ``L = Uᵀ``; the same pivot safeguard; ``np.linalg.cholesky``
+    would raise instead)."""
     nv = M.shape[0]
     L = np.zeros_like(M)
     for j in range(nv):
