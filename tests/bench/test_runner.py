@@ -34,6 +34,7 @@ TINY = BenchSizes(
     batch_sizes=(1, 3),
     batch_steps=20,
     overhead_repeats=2,
+    batch_repeats=2,
 )
 
 
@@ -85,9 +86,16 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     bt = data["batched"]
     assert bt["scaled_target_steps_per_s"] == pytest.approx(bt["scaled_target"] * bt["run_model_steps_per_s"])
     every = bt["rows"] + bt["rows_1_thread"]  # the best is over both thread counts: each row is per core
-    assert bt["best_steps_per_s_per_core"] == max(r["steps_per_s_per_core"] for r in every)
+    assert bt["best_over_run_model"] == max(r["over_run_model"] for r in every)
     assert any((r["K"], r["threads"]) == (bt["best_row"]["K"], bt["best_row"]["threads"])
                and r["steps_per_s_per_core"] == bt["best_steps_per_s_per_core"] for r in every)
+    for r in every:  # each repeat paired with a run_model run of its own; the ratio is their median
+        assert r["repeats"] == TINY.batch_repeats == len(r["run_model_steps_per_s_paired"])
+        paired = np.array(r["steps_per_s_per_core_repeats"]) / np.array(r["run_model_steps_per_s_paired"])
+        assert r["over_run_model"] == pytest.approx(float(np.median(paired)), rel=1e-12)
+        assert r["steps_per_s_per_core"] == max(r["steps_per_s_per_core_repeats"])
+    lo, hi = bt["run_model_steps_per_s_range"]
+    assert lo <= bt["run_model_steps_per_s"] <= hi
     assert set(data["targets"]) >= {"median_ours_le_daqp", "active_ours_le_0.5_daqp", "batched_ge_200k_steps_per_s_per_core"}
     tv = data["time_varying"]
     assert tv["moving"]["n"] == TINY.time_varying_steps and tv["static_rows_same_inputs"]

@@ -7,6 +7,10 @@ Per core = steps / wall time / the threads that can work (``min(K, threads)``: t
 problems, so K = 1 uses one thread whatever numba's setting). Each row also has the process CPU time per
 step, which other load on the machine inflates less than wall time (it still counts cache and
 scheduler effects), and the ratio of either to ``run_model``'s measured the same way.
+
+The machine is shared, and its speed drifts by up to 2× within minutes. So each row is timed
+``BenchSizes.batch_repeats`` times, each time right after a ``run_model`` run of its own, and a row's
+ratio is the median of those paired ratios (``over_run_model``); its rate is that of its fastest repeat.
 """
 
 from __future__ import annotations
@@ -28,19 +32,30 @@ __all__ = ["batched_section", "SCALED_TARGET"]
 SCALED_TARGET = 200e3 / 27e3
 
 
-def _row(config: MPCConfig, K: int, steps: int, threads: int, rng: np.random.Generator, log: Any) -> dict[str, Any]:
+def _row(config: MPCConfig, K: int, steps: int, threads: int, rng: np.random.Generator, single: Any,
+         repeats: int, log: Any) -> dict[str, Any]:
     x0 = np.stack([random_initial_state(config, rng) for _ in range(K)])
     seeds = [int(s) for s in rng.integers(0, 2**31, K)]
     cores = min(K, threads)
-    log(f"batched: K={K}, {steps} steps each, {cores} numba thread(s)")
-    timed_gc()
-    with CpuWall() as cw:
-        runs = run_model_batch(config, steps, seeds, x0=x0, threads=threads)
+    log(f"batched: K={K}, {steps} steps each, {cores} numba thread(s), {repeats} repeat(s) after run_model")
     total = K * steps
+    reps = []
+    for _ in range(repeats):
+        ref_rate, ref_cpu_us = single()
+        timed_gc()
+        with CpuWall() as cw:
+            runs = run_model_batch(config, steps, seeds, x0=x0, threads=threads)
+        reps.append((cw.wall_s, cw.cpu_s, ref_rate, ref_cpu_us))
+    best = min(reps, key=lambda r: r[0])
     return {
-        "K": int(K), "threads": cores, "steps": total, "wall_s": cw.wall_s, "cpu_s": cw.cpu_s,
-        "steps_per_s": total / cw.wall_s, "steps_per_s_per_core": total / cw.wall_s / cores,
-        "cpu_us_per_step": cw.cpu_s / total * 1e6,
+        "K": int(K), "threads": cores, "steps": total, "repeats": repeats, "wall_s": best[0], "cpu_s": best[1],
+        "steps_per_s": total / best[0], "steps_per_s_per_core": total / best[0] / cores,
+        "cpu_us_per_step": best[1] / total * 1e6,
+        # each repeat against the run_model run just before it; the median of those ratios
+        "over_run_model": float(np.median([total / w / cores / rr for w, _, rr, _ in reps])),
+        "cpu_over_run_model": float(np.median([rc / (c / total * 1e6) for _, c, _, rc in reps])),
+        "steps_per_s_per_core_repeats": [total / w / cores for w, _, _, _ in reps],
+        "run_model_steps_per_s_paired": [r[2] for r in reps],
         "iterations_mean": float(np.mean([r.iterations.mean() for r in runs])),
         "phase1_calls": int(sum(r.phase1.sum() for r in runs)),
         "fallbacks": int(sum(r.fallback.sum() for r in runs)),
@@ -51,9 +66,11 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
     """Throughput of the batched loop for each K in ``sizes.batch_sizes``, 1 thread and all threads.
 
     Each K: ``K`` runs of ``sizes.batch_steps`` steps from random initial states (design.md §1),
-    Sec. IV noise and disturbance; timed once after an untimed warm-up run (the same states and draws
-    for both thread counts). ``run_model`` is timed before and after the batched rows (the mean is
-    the reference), so that load changing during the section shows as the two disagreeing.
+    Sec. IV noise and disturbance (the same states and draws for both thread counts), timed
+    ``sizes.batch_repeats`` times, each right after a ``run_model`` run (one Python call per step) of
+    the same length: the ratio of each pair is taken while the machine runs at one speed, and the
+    spread of the ``run_model`` runs (``run_model_steps_per_s_range``) shows how much that speed moved
+    during the section.
 
     Parameters
     ----------
@@ -65,12 +82,14 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
     Returns
     -------
     dict
-        ``rows`` (all threads) and ``rows_1_thread``, one per K: steps/s per core, CPU µs per step,
-        ratios to ``run_model``; ``run_model_steps_per_s`` and ``run_model_cpu_us_per_step``;
-        ``best_steps_per_s_per_core`` (over every row, both thread counts: each is per core) and
-        ``best_row`` (its K and threads), ``best_over_run_model``, ``scaled_target_steps_per_s`` (the goal on this
-        machine, :data:`SCALED_TARGET` × ``run_model``; the plot draws it) and ``scaled_target_met`` (best ≥
-        that).
+        ``rows`` (all threads) and ``rows_1_thread``, one per K: steps/s per core (fastest repeat), CPU µs
+        per step, ratios to ``run_model`` (median over the repeats of each against its paired run);
+        ``run_model_steps_per_s`` (median of the paired runs), ``run_model_steps_per_s_range`` and
+        ``run_model_cpu_us_per_step``;
+        ``best_row`` (K and threads of the row with the highest ratio, over both thread counts: each row is
+        per core), its ``best_steps_per_s_per_core`` and ``best_over_run_model``; ``scaled_target_steps_per_s``
+        (the goal on this machine, :data:`SCALED_TARGET` × ``run_model``; the plot draws it) and
+        ``scaled_target_met`` (the best ratio ≥ :data:`SCALED_TARGET`).
     """
     threads = numba.get_num_threads()
     steps = sizes.batch_steps
@@ -78,42 +97,38 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
     n_single = min(steps, 2000)
 
     def single() -> tuple[float, float]:
-        log(f"batched: the same loop through run_model, {n_single} steps (one Python call per step)")
         run_model(config, 10, seed)
         timed_gc()
         with CpuWall() as cw:
             run_model(config, n_single, seed, x0=random_initial_state(config, np.random.default_rng(seed + 56)))
         return n_single / cw.wall_s, cw.cpu_s / n_single * 1e6
 
-    before = single()
     tables: dict[int, list[dict[str, Any]]] = {}
     for th in sorted({1, threads}):
         rng = np.random.default_rng(seed + 55)  # the same runs for every thread count
-        tables[th] = [_row(config, int(K), steps, th, rng, log) for K in sizes.batch_sizes]
-    after = single()
-    rate = 0.5 * (before[0] + after[0])
-    cpu_us = 0.5 * (before[1] + after[1])
-    for rows in tables.values():
-        for r in rows:
-            r["over_run_model"] = r["steps_per_s_per_core"] / rate
-            r["cpu_over_run_model"] = cpu_us / r["cpu_us_per_step"]
+        tables[th] = [_row(config, int(K), steps, th, rng, single, sizes.batch_repeats, log)
+                      for K in sizes.batch_sizes]
     rows = tables[threads]
+    every = [r for t in tables.values() for r in t]
+    paired = [v for r in every for v in r["run_model_steps_per_s_paired"]]
+    rate = float(np.median(paired))
+    cpu_us = float(np.median([r["cpu_us_per_step"] * r["cpu_over_run_model"] for r in every]))
     # every row is per core (divided by the threads that could work), the 1-thread ones too
-    best_row = max((r for t in tables.values() for r in t), key=lambda r: r["steps_per_s_per_core"])
+    best_row = max(every, key=lambda r: r["over_run_model"])
     best = best_row["steps_per_s_per_core"]
     return {
         "threads": threads,
         "rows": rows,
         "rows_1_thread": tables[1],
         "run_model_steps_per_s": rate,
-        "run_model_steps_per_s_before_after": [before[0], after[0]],
+        "run_model_steps_per_s_range": [min(paired), max(paired)],
         "run_model_cpu_us_per_step": cpu_us,
         "best_steps_per_s_per_core": best,
         "best_row": {"K": best_row["K"], "threads": best_row["threads"]},
-        "best_over_run_model": best / rate,
+        "best_over_run_model": best_row["over_run_model"],
         "scaled_target": SCALED_TARGET,
         "scaled_target_steps_per_s": SCALED_TARGET * rate,
-        "scaled_target_met": bool(best / rate >= SCALED_TARGET),
+        "scaled_target_met": bool(best_row["over_run_model"] >= SCALED_TARGET),
         "note": "wall time of run_model_batch (draws, kernel, phase-I steps in Python, RunLogs); per core = "
         "divided by min(K, numba threads); cpu = process CPU time (all threads) per step",
     }

@@ -73,6 +73,8 @@ class BenchSizes:
         Steps per run in the batched-throughput section.
     overhead_repeats : int
         Replays per path in the overhead section.
+    batch_repeats : int
+        Timed repeats of each batched row, each paired with a ``run_model`` run just before it.
     """
 
     steps: int = 2000
@@ -91,6 +93,7 @@ class BenchSizes:
     batch_sizes: tuple[int, ...] = (1, 16, 256)
     batch_steps: int = 500
     overhead_repeats: int = 15
+    batch_repeats: int = 3
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -107,7 +110,7 @@ class BenchSizes:
         return cls(
             steps=steps, scaling_steps=100, fixed_iterations=(1, 2, 4), fixed_steps=200, clarabel_calls=5,
             mc_steps=1000, mc_episode=250, profile_steps=200, time_varying_steps=200, warmup=10, active_steps=200,
-            batch_steps=100, overhead_repeats=5,
+            batch_steps=100, overhead_repeats=5, batch_repeats=1,
         )
 
 
