@@ -85,6 +85,11 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert all(r["steps"] == k * TINY.batch_steps for r, k in zip(data["batched"]["rows"], TINY.batch_sizes))
     bt = data["batched"]
     assert bt["scaled_target_steps_per_s"] == pytest.approx(bt["scaled_target"] * bt["run_model_steps_per_s"])
+    il = data["closed_loop"]["interleaved"]  # the same calls in turns: ours repeats the loop's inputs exactly
+    assert il["ours_same_inputs_as_loop"] and il["ours"]["n"] == il["daqp"]["n"] == il["osqp"]["n"] == TINY.steps
+    assert data["ratios"]["interleaved_median_ours_over_daqp"] == il["ours"]["median_us"] / il["daqp"]["median_us"]
+    assert data["targets"]["median_ours_le_daqp"] == (data["ratios"]["interleaved_median_ours_over_daqp"] <= 1.0)
+    assert "taking turns" in format_table(bench_result)
     every = bt["rows"] + bt["rows_1_thread"]  # the best is over both thread counts: each row is per core
     assert bt["best_over_run_model"] == max(r["over_run_model"] for r in every)
     assert any((r["K"], r["threads"]) == (bt["best_row"]["K"], bt["best_row"]["threads"])
@@ -206,3 +211,24 @@ def test_batched_goal_line_is_the_scaled_goal(bench_result: dict) -> None:
         assert f"{bt['scaled_target']:.1f}×" in line.get_label()
     finally:
         plt.close(fig)
+
+
+def test_interleaved_replays_make_the_plain_replays_calls() -> None:
+    """Taking turns changes when each call runs, not what it computes: each solver's answers equal its
+    plain replay's, and ours, from a fresh start, repeats the loop's applied inputs exactly."""
+    from fovmpc.bench import loop as lp
+    from fovmpc.solver import BarrierMPC
+
+    config = MPCConfig.paper(warm_start="sensitivity")
+    rec = lp.closed_loop(BarrierMPC(config), 60, 3)
+    plain = lp.replay(DaqpMPC(config).solve, rec.measured, rec.w_model)
+    turns = lp.interleaved_replays(
+        {"daqp": DaqpMPC(config).solve, "ours": lp.ours_as_peer(BarrierMPC(config))}, rec.measured, rec.w_model,
+        block=7,
+    )
+    assert np.array_equal(turns["daqp"].u0, plain.u0) and turns["daqp"].statuses == plain.statuses
+    assert np.array_equal(turns["daqp"].iterations, plain.iterations)
+    assert np.array_equal(turns["ours"].u0, rec.applied)
+    assert turns["ours"].latency_ns.shape == (60,) and (turns["ours"].latency_ns > 0).all()
+    with pytest.raises(ValueError, match="block"):
+        lp.interleaved_replays({}, rec.measured, rec.w_model, block=0)

@@ -70,6 +70,12 @@ def format_table(result: dict[str, Any]) -> str:
             f"{label:<34}{s['median_us']:11.1f}{s['p90_us']:10.1f}{s['p99_us']:10.1f}{s['max_us']:11.1f}{its}"
             f"{s['median_us'] / osqp['median_us']:10.3f}{s['p99_us'] / osqp['p99_us']:10.3f}"
         )
+    il = cl.get("interleaved")
+    if il:
+        o, d, q = il["ours"], il["daqp"], il["osqp"]
+        lines.append(f"taking turns ({il['block']} calls each; the targets use these): median µs ours {o['median_us']:.1f}, "
+                     f"DAQP {d['median_us']:.1f}, OSQP {q['median_us']:.1f}: ours/DAQP {o['median_us'] / d['median_us']:.2f}, "
+                     f"ours/OSQP {o['median_us'] / q['median_us']:.3f}, p99 ours/OSQP {o['p99_us'] / q['p99_us']:.3f}")
     sc = result.get("scaling")
     if sc:
         lines.append("")

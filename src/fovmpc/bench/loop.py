@@ -24,7 +24,8 @@ from ..world.pushes import PushSchedule
 from ..world.spec import PushSpec
 from .qp import QPSolution
 
-__all__ = ["LoopRecord", "ReplayRecord", "closed_loop", "face_pushes", "replay"]
+__all__ = ["INTERLEAVE_BLOCK", "LoopRecord", "ReplayRecord", "closed_loop", "face_pushes", "interleaved_replays",
+           "ours_as_peer", "replay"]
 
 F = NDArray[np.float64]
 
@@ -154,6 +155,64 @@ def replay(solve: Callable[[F, F], QPSolution], measured: F, w_model: F) -> Repl
         internal[k] = s.internal_s
         statuses[s.status] = statuses.get(s.status, 0) + 1
     return ReplayRecord(lat, u0, ok, its, statuses, internal)
+
+
+#: Calls per solver per turn of :func:`interleaved_replays`.
+INTERLEAVE_BLOCK = 50
+
+
+def interleaved_replays(
+    solvers: dict[str, Callable[[F, F], QPSolution]], measured: F, w_model: F, block: int = INTERLEAVE_BLOCK
+) -> dict[str, ReplayRecord]:
+    """:func:`replay` of several solvers on the same recorded states, taking turns: ``block`` calls of
+    each solver in order, then the next ``block`` states. Every solver sees every state once and in order
+    (so warm starts are those of a plain replay), and the solvers' calls are spread over the same
+    stretch of time: on a shared machine whose speed drifts within minutes, their latencies are then
+    measured at the same speeds, and their ratios do not depend on which ran when.
+
+    Parameters
+    ----------
+    solvers : dict
+        Name → ``solve(x0, w) -> QPSolution`` (objects keep their warm state between turns).
+    measured, w_model : ndarray, shape (T, 9)
+    block : int
+        Calls per solver per turn (≥ 1).
+
+    Returns
+    -------
+    dict
+        Name → :class:`ReplayRecord` over all T states.
+    """
+    block = positive_int("block", block)
+    T = measured.shape[0]
+    parts: dict[str, list[ReplayRecord]] = {name: [] for name in solvers}
+    for a in range(0, T, block):
+        for name, solve in solvers.items():
+            parts[name].append(replay(solve, measured[a : a + block], w_model[a : a + block]))
+    out = {}
+    for name, rs in parts.items():
+        statuses: dict[str, int] = {}
+        for r in rs:
+            for k, v in r.statuses.items():
+                statuses[k] = statuses.get(k, 0) + v
+        out[name] = ReplayRecord(
+            np.concatenate([r.latency_ns for r in rs]), np.concatenate([r.u0 for r in rs]),
+            np.concatenate([r.ok for r in rs]), np.concatenate([r.iterations for r in rs]), statuses,
+            np.concatenate([r.internal_s for r in rs]),
+        )
+    return out
+
+
+def ours_as_peer(mpc: BarrierMPC) -> Callable[[F, F], QPSolution]:
+    """``solve(x0, w)`` for :func:`replay`: one warm closed-loop step, :meth:`BarrierMPC.control`, the call
+    :func:`closed_loop` times (replayed from a fresh controller on a loop's recorded states it makes the
+    same calls, so the same inputs)."""
+
+    def solve(x0: F, w: F) -> QPSolution:
+        r = mpc.control(x0, w)
+        return QPSolution(r.u, not r.fallback, r.solve.status.name, r.solve.iterations)
+
+    return solve
 
 
 def face_pushes(config: MPCConfig, steps: int, period: int = 20, margin: float = 0.3, speed: float = 1.5,

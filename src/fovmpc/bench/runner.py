@@ -126,6 +126,12 @@ def run_bench(
             "median_ours_cold_over_osqp_cold": cl["ours_cold"]["median_us"] / cl["osqp_cold"]["median_us"],
             "p99_ours_cold_over_osqp_cold": cl["ours_cold"]["p99_us"] / cl["osqp_cold"]["p99_us"],
         }
+        il = cl["interleaved"]  # the same calls taking turns: what the targets use (see _targets)
+        result["ratios"].update({
+            "interleaved_median_ours_over_daqp": il["ours"]["median_us"] / il["daqp"]["median_us"],
+            "interleaved_median_ours_over_osqp": il["ours"]["median_us"] / il["osqp"]["median_us"],
+            "interleaved_p99_ours_over_osqp": il["ours"]["p99_us"] / il["osqp"]["p99_us"],
+        })
         if "overhead" in sections:
             result["overhead"] = overhead_section(config, sizes, rec, log)
         if "accuracy" in sections:
@@ -160,7 +166,8 @@ def run_bench(
 
 
 def _targets(result: dict[str, Any]) -> dict[str, bool | None]:
-    """The goals of the speed issue, from this run's ratios (None where a section did not run)."""
+    """The goals of the speed issue, from this run's ratios (None where a section did not run); the warm
+    step's from the interleaved replay of the closed-loop section (ours, DAQP and OSQP taking turns)."""
     r = result["ratios"]
     sc = result.get("scaling", {})
     act = result.get("active", {}).get("ratios", {})
@@ -172,10 +179,13 @@ def _targets(result: dict[str, Any]) -> dict[str, bool | None]:
     def le(v: float | None, bound: float) -> bool | None:
         return None if v is None else bool(v <= bound)
 
+    def il(key: str) -> float:  # the interleaved replay's ratio (the same calls, the machine's drift shared)
+        return r.get(f"interleaved_{key}", r[key])
+
     return {
-        "median_ours_le_daqp": le(r["median_ours_over_daqp"], 1.0),
-        "median_ours_le_0.1_osqp": le(r["median_ours_over_osqp"], 0.1),
-        "p99_ours_le_0.2_osqp": le(r["p99_ours_over_osqp"], 0.2),
+        "median_ours_le_daqp": le(il("median_ours_over_daqp"), 1.0),
+        "median_ours_le_0.1_osqp": le(il("median_ours_over_osqp"), 0.1),
+        "p99_ours_le_0.2_osqp": le(il("p99_ours_over_osqp"), 0.2),
         "active_ours_le_0.5_daqp": le(a_daqp, 0.5),
         "active_ours_le_0.1_osqp": le(a_osqp, 0.1),
         "batched_ge_200k_steps_per_s_per_core": None if not bt else bool(bt["best_steps_per_s_per_core"] >= 2e5),
