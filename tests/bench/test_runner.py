@@ -79,6 +79,7 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
         assert b["qp_active_steps"] > 0 and b["ours"]["median_us"] > 0 and b["ratios"]["median_ours_over_osqp"] > 0
     assert ac["by_phase1"]["ipm"]["ours"]["active_steps"] == ac["ours"]["active_steps"]["median_us"]
     assert ac["qp_active_feasible_steps"] + ac["qp_active_infeasible_steps"] == ac["qp_active_steps"]
+    assert ac["ours"]["same_inputs_as_loop"]  # the turns replay ours' loop call for call
     assert "constraints active (" in format_table(bench_result)
     assert len(data["samples_us"]["active_daqp"]) == TINY.active_steps
     assert [r["K"] for r in data["batched"]["rows"]] == list(TINY.batch_sizes)

@@ -8,6 +8,9 @@ reported over all steps, over the active ones, and over the active ones where th
 solved it): a push released at the face moving outward can leave no feasible plan, and then our solver
 runs phase I (a linear program) and flies the recovery plan while the QP peers report infeasibility.
 The active steps are also split into feasible and infeasible ones (``active_infeasible_steps``).
+The latencies are those of a replay of the loop's states in which ours (from a fresh controller: the
+same calls, checked) and the peers take turns (:func:`~fovmpc.bench.loop.interleaved_replays`), so the
+machine's drift does not decide the ratios; ``loop_median_us`` is the loop's own timing of ours.
 
 The loop is flown twice in the same run, once per phase-I implementation (``MPCConfig.phase1``: the
 compiled interior point method and SciPy's HiGHS), each replayed by the peers; the section's top-level
@@ -92,11 +95,16 @@ def _section(
     act = ~inactive
     margin = config.fov.margin(rec.true_states[:, [0, 3, 6]] + config.reference)
 
-    replays = {}
-    for name, factory in (("osqp", lambda: OsqpMPC(config)), ("daqp", lambda: DaqpMPC(config))):
+    for factory in (lambda: OsqpMPC(config), lambda: DaqpMPC(config)):
         warm_peer(factory, rec.measured, rec.w_model, sizes.warmup)
-        timed_gc()
-        replays[name] = lp.replay(factory().solve, rec.measured, rec.w_model)
+    # ours (a fresh controller makes the loop's calls again) and the peers taking turns on the loop's
+    # states, so that the machine's drift hits them alike; ours' latencies are those of its turns
+    timed_gc()
+    turns = lp.interleaved_replays(
+        {"ours": lp.ours_as_peer(BarrierMPC(config)), "osqp": OsqpMPC(config).solve, "daqp": DaqpMPC(config).solve},
+        rec.measured, rec.w_model, block=lp.INTERLEAVE_BLOCK,
+    )
+    replays = {"osqp": turns["osqp"], "daqp": turns["daqp"]}
     feas = act & replays["daqp"].ok
     infeas = act & ~replays["daqp"].ok
 
@@ -114,13 +122,15 @@ def _section(
         "qp_active_infeasible_steps": int(infeas.sum()),
         "pushes": {"period_steps": KICKS["period"], "margin_m": KICKS["margin"], "speed_m_s": KICKS["speed"],
                    "duration_s": KICKS["duration"]},
-        "ours": {**stats(rec.latency_ns, rec.iterations), "fallbacks": int(rec.fallback.sum()),
+        "ours": {**stats(turns["ours"].latency_ns, rec.iterations), "fallbacks": int(rec.fallback.sum()),
+                 "loop_median_us": float(np.median(rec.latency_ns)) / 1e3,
+                 "same_inputs_as_loop": bool(np.array_equal(turns["ours"].u0, rec.applied)),
                  "phase1_calls": int(rec.phase1.sum()), "phase1_calls_active_feasible": int(rec.phase1[feas].sum()),
                  "phase1_method": config.phase1,
                  "status": status_counts(rec.status),
                  "min_true_fov_margin_m": float(margin.min()), "cpu_over_wall": cw.ratio},
     }
-    samples = {"active_ours": rec.latency_ns}
+    samples = {"active_ours": turns["ours"].latency_ns}
     for name, r in replays.items():
         samples[f"active_{name}"] = r.latency_ns
         result[name] = {**stats(r.latency_ns, r.iterations), "failed": int((~r.ok).sum()), "status": r.statuses}

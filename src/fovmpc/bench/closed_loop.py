@@ -82,7 +82,7 @@ def closed_loop_section(
     again = BarrierMPC(config)  # from a fresh start it makes the loop's calls again, so its inputs
     turns_of = {"ours": lp.ours_as_peer(again), "daqp": DaqpMPC(config).solve, "osqp": OsqpMPC(config).solve}
     timed_gc()
-    turns = lp.interleaved_replays(turns_of, meas, wm)
+    turns = lp.interleaved_replays(turns_of, meas, wm, block=lp.INTERLEAVE_BLOCK)
     out["interleaved"] = {
         **{name: latency_stats(r.latency_ns) for name, r in turns.items()},
         "block": lp.INTERLEAVE_BLOCK,

@@ -157,8 +157,10 @@ def replay(solve: Callable[[F, F], QPSolution], measured: F, w_model: F) -> Repl
     return ReplayRecord(lat, u0, ok, its, statuses, internal)
 
 
-#: Calls per solver per turn of :func:`interleaved_replays`.
-INTERLEAVE_BLOCK = 50
+#: Calls per solver per turn of :func:`interleaved_replays`: long enough that a turn's first calls (caches and
+#: branch predictors warmed by the other solvers) matter little, short enough that each solver gets five turns
+#: of a 1 000-step run (measured: docs/performance.md, round four).
+INTERLEAVE_BLOCK = 200
 
 
 def interleaved_replays(
