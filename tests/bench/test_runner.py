@@ -100,6 +100,8 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
         paired = np.array(r["steps_per_s_per_core_repeats"]) / np.array(r["run_model_steps_per_s_paired"])
         assert r["over_run_model"] == pytest.approx(float(np.median(paired)), rel=1e-12)
         assert r["steps_per_s_per_core"] == max(r["steps_per_s_per_core_repeats"])
+    cpu_paired = [v for r in every for v in r["run_model_cpu_us_paired"]]
+    assert bt["run_model_cpu_us_per_step"] == pytest.approx(float(np.median(cpu_paired)), rel=1e-12)
     lo, hi = bt["run_model_steps_per_s_range"]
     assert lo <= bt["run_model_steps_per_s"] <= hi
     assert set(data["targets"]) >= {"median_ours_le_daqp", "active_ours_le_0.5_daqp", "batched_ge_200k_steps_per_s_per_core"}

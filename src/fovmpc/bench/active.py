@@ -97,13 +97,10 @@ def _section(
 
     for factory in (lambda: OsqpMPC(config), lambda: DaqpMPC(config)):
         warm_peer(factory, rec.measured, rec.w_model, sizes.warmup)
-    # ours (a fresh controller makes the loop's calls again) and the peers taking turns on the loop's
-    # states, so that the machine's drift hits them alike; ours' latencies are those of its turns
+    # ours and the peers taking turns on the loop's states, so that the machine's drift hits them alike;
+    # ours' latencies are those of its turns
     timed_gc()
-    turns = lp.interleaved_replays(
-        {"ours": lp.ours_as_peer(BarrierMPC(config)), "osqp": OsqpMPC(config).solve, "daqp": DaqpMPC(config).solve},
-        rec.measured, rec.w_model, block=lp.INTERLEAVE_BLOCK,
-    )
+    turns, same = lp.turns_with_peers(config, rec)
     replays = {"osqp": turns["osqp"], "daqp": turns["daqp"]}
     feas = act & replays["daqp"].ok
     infeas = act & ~replays["daqp"].ok
@@ -124,7 +121,7 @@ def _section(
                    "duration_s": KICKS["duration"]},
         "ours": {**stats(turns["ours"].latency_ns, rec.iterations), "fallbacks": int(rec.fallback.sum()),
                  "loop_median_us": float(np.median(rec.latency_ns)) / 1e3,
-                 "same_inputs_as_loop": bool(np.array_equal(turns["ours"].u0, rec.applied)),
+                 "same_inputs_as_loop": same,
                  "phase1_calls": int(rec.phase1.sum()), "phase1_calls_active_feasible": int(rec.phase1[feas].sum()),
                  "phase1_method": config.phase1,
                  "status": status_counts(rec.status),

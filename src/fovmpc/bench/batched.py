@@ -56,6 +56,7 @@ def _row(config: MPCConfig, K: int, steps: int, threads: int, rng: np.random.Gen
         "cpu_over_run_model": float(np.median([rc / (c / total * 1e6) for _, c, _, rc in reps])),
         "steps_per_s_per_core_repeats": [total / w / cores for w, _, _, _ in reps],
         "run_model_steps_per_s_paired": [r[2] for r in reps],
+        "run_model_cpu_us_paired": [r[3] for r in reps],
         "iterations_mean": float(np.mean([r.iterations.mean() for r in runs])),
         "phase1_calls": int(sum(r.phase1.sum() for r in runs)),
         "fallbacks": int(sum(r.fallback.sum() for r in runs)),
@@ -84,8 +85,8 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
     dict
         ``rows`` (all threads) and ``rows_1_thread``, one per K: steps/s per core (fastest repeat), CPU µs
         per step, ratios to ``run_model`` (median over the repeats of each against its paired run);
-        ``run_model_steps_per_s`` (median of the paired runs), ``run_model_steps_per_s_range`` and
-        ``run_model_cpu_us_per_step``;
+        ``run_model_steps_per_s`` and ``run_model_cpu_us_per_step`` (medians of the paired runs) and
+        ``run_model_steps_per_s_range``;
         ``best_row`` (K and threads of the row with the highest ratio, over both thread counts: each row is
         per core), its ``best_steps_per_s_per_core`` and ``best_over_run_model``; ``scaled_target_steps_per_s``
         (the goal on this machine, :data:`SCALED_TARGET` × ``run_model``; the plot draws it) and
@@ -112,7 +113,7 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
     every = [r for t in tables.values() for r in t]
     paired = [v for r in every for v in r["run_model_steps_per_s_paired"]]
     rate = float(np.median(paired))
-    cpu_us = float(np.median([r["cpu_us_per_step"] * r["cpu_over_run_model"] for r in every]))
+    cpu_us = float(np.median([v for r in every for v in r["run_model_cpu_us_paired"]]))
     # every row is per core (divided by the threads that could work), the 1-thread ones too
     best_row = max(every, key=lambda r: r["over_run_model"])
     best = best_row["steps_per_s_per_core"]

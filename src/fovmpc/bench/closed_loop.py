@@ -79,14 +79,12 @@ def closed_loop_section(
     # the same three again, taking turns in blocks: the machine's drift then hits all of them alike
     log(f"closed loop: ours, DAQP and OSQP taking turns on the same {sizes.steps} states "
         f"({lp.INTERLEAVE_BLOCK} calls each)")
-    again = BarrierMPC(config)  # from a fresh start it makes the loop's calls again, so its inputs
-    turns_of = {"ours": lp.ours_as_peer(again), "daqp": DaqpMPC(config).solve, "osqp": OsqpMPC(config).solve}
     timed_gc()
-    turns = lp.interleaved_replays(turns_of, meas, wm, block=lp.INTERLEAVE_BLOCK)
+    turns, same = lp.turns_with_peers(config, rec)
     out["interleaved"] = {
         **{name: latency_stats(r.latency_ns) for name, r in turns.items()},
         "block": lp.INTERLEAVE_BLOCK,
-        "ours_same_inputs_as_loop": bool(np.array_equal(turns["ours"].u0, rec.applied)),
+        "ours_same_inputs_as_loop": same,
         "call": "ours (BarrierMPC.control from a fresh start), DAQP and OSQP (warm, as above) in turns of "
         f"{lp.INTERLEAVE_BLOCK} calls on the loop's recorded states",
     }

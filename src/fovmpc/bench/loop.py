@@ -22,10 +22,10 @@ from ..runs.model_plant import run_model
 from ..solver import BarrierMPC
 from ..world.pushes import PushSchedule
 from ..world.spec import PushSpec
-from .qp import QPSolution
+from .qp import DaqpMPC, OsqpMPC, QPSolution
 
 __all__ = ["INTERLEAVE_BLOCK", "LoopRecord", "ReplayRecord", "closed_loop", "face_pushes", "interleaved_replays",
-           "ours_as_peer", "replay"]
+           "ours_as_peer", "replay", "turns_with_peers"]
 
 F = NDArray[np.float64]
 
@@ -164,7 +164,7 @@ INTERLEAVE_BLOCK = 200
 
 
 def interleaved_replays(
-    solvers: dict[str, Callable[[F, F], QPSolution]], measured: F, w_model: F, block: int = INTERLEAVE_BLOCK
+    solvers: dict[str, Callable[[F, F], QPSolution]], measured: F, w_model: F, block: int | None = None
 ) -> dict[str, ReplayRecord]:
     """:func:`replay` of several solvers on the same recorded states, taking turns: ``block`` calls of
     each solver in order, then the next ``block`` states. Every solver sees every state once and in order
@@ -177,15 +177,15 @@ def interleaved_replays(
     solvers : dict
         Name → ``solve(x0, w) -> QPSolution`` (objects keep their warm state between turns).
     measured, w_model : ndarray, shape (T, 9)
-    block : int
-        Calls per solver per turn (≥ 1).
+    block : int, optional
+        Calls per solver per turn (≥ 1; default :data:`INTERLEAVE_BLOCK`).
 
     Returns
     -------
     dict
         Name → :class:`ReplayRecord` over all T states.
     """
-    block = positive_int("block", block)
+    block = positive_int("block", INTERLEAVE_BLOCK if block is None else block)
     T = measured.shape[0]
     parts: dict[str, list[ReplayRecord]] = {name: [] for name in solvers}
     for a in range(0, T, block):
@@ -215,6 +215,24 @@ def ours_as_peer(mpc: BarrierMPC) -> Callable[[F, F], QPSolution]:
         return QPSolution(r.u, not r.fallback, r.solve.status.name, r.solve.iterations)
 
     return solve
+
+
+def turns_with_peers(config: MPCConfig, rec: LoopRecord) -> tuple[dict[str, ReplayRecord], bool]:
+    """Ours, DAQP and OSQP taking turns (:func:`interleaved_replays`) on the states of a loop ``rec`` of
+    :func:`closed_loop` with ``config``: ours from a fresh controller, which makes the loop's calls again.
+
+    Returns
+    -------
+    records : dict
+        ``"ours"``, ``"daqp"``, ``"osqp"`` → :class:`ReplayRecord`.
+    same_inputs : bool
+        Whether ours applied the loop's inputs exactly (the replay made the same calls).
+    """
+    turns = interleaved_replays(
+        {"ours": ours_as_peer(BarrierMPC(config)), "daqp": DaqpMPC(config).solve, "osqp": OsqpMPC(config).solve},
+        rec.measured, rec.w_model,
+    )
+    return turns, bool(np.array_equal(turns["ours"].u0, rec.applied))
 
 
 def face_pushes(config: MPCConfig, steps: int, period: int = 20, margin: float = 0.3, speed: float = 1.5,

@@ -179,13 +179,10 @@ def _targets(result: dict[str, Any]) -> dict[str, bool | None]:
     def le(v: float | None, bound: float) -> bool | None:
         return None if v is None else bool(v <= bound)
 
-    def il(key: str) -> float:  # the interleaved replay's ratio (the same calls, the machine's drift shared)
-        return r.get(f"interleaved_{key}", r[key])
-
     return {
-        "median_ours_le_daqp": le(il("median_ours_over_daqp"), 1.0),
-        "median_ours_le_0.1_osqp": le(il("median_ours_over_osqp"), 0.1),
-        "p99_ours_le_0.2_osqp": le(il("p99_ours_over_osqp"), 0.2),
+        "median_ours_le_daqp": le(r["interleaved_median_ours_over_daqp"], 1.0),
+        "median_ours_le_0.1_osqp": le(r["interleaved_median_ours_over_osqp"], 0.1),
+        "p99_ours_le_0.2_osqp": le(r["interleaved_p99_ours_over_osqp"], 0.2),
         "active_ours_le_0.5_daqp": le(a_daqp, 0.5),
         "active_ours_le_0.1_osqp": le(a_osqp, 0.1),
         "batched_ge_200k_steps_per_s_per_core": None if not bt else bool(bt["best_steps_per_s_per_core"] >= 2e5),
