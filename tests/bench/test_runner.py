@@ -59,6 +59,7 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert data["scaling"]["N"] == list(TINY.horizons)
     assert len(data["scaling"]["ours_median_us"]) == len(TINY.horizons)
     assert [r["max_iter"] for r in data["fixed_iteration"]["rows"]] == list(TINY.fixed_iterations)
+    assert all(r["ours"]["same_inputs_as_loop"] for r in data["scaling"]["rows"])  # the turns repeat each loop
     assert data["monte_carlo"]["steps_per_s"] > 0.0
     assert data["monte_carlo"]["all_cores"]["steps"] == TINY.mc_steps
     assert "error" not in data["profile"], data["profile"].get("error")
@@ -216,6 +217,48 @@ def test_batched_goal_line_is_the_scaled_goal(bench_result: dict) -> None:
         plt.close(fig)
 
 
+def test_daqp_call_updates_the_condensed_data_in_one_product() -> None:
+    """DaqpMPC.call's fused update (one product with the stacked matrices, into preallocated buffers) gives
+    CondensedQP.linear's ``f`` and general-row bounds, and solve() is call() then report()."""
+    config = MPCConfig.paper()
+    d = DaqpMPC(config)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        x0, w = rng.uniform(-0.3, 0.3, 9), rng.uniform(-0.3, 0.3, 9)
+        out = d.call(x0, w)
+        f, rhs = d.qp.linear(x0, w)
+        nu = d.qp.H.shape[0]
+        np.testing.assert_allclose(d._f, f, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(d._bu[nu:], rhs, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(d._bu[:nu], d.qp.ub)
+        s = d.report(out)
+        again = DaqpMPC(config, warm=False).solve(x0, w)
+        assert s.ok and again.ok
+        np.testing.assert_allclose(s.u0, again.u0, atol=1e-9)
+
+
+def test_replay_times_the_call_not_the_report(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Only a peer's ``call`` is inside the clock; building the benchmark's record (``report``) is not."""
+    from fovmpc.bench import loop as lp
+    from fovmpc.bench.qp import QPSolution
+
+    now = [0]
+    monkeypatch.setattr(lp.time, "perf_counter_ns", lambda: now[0])
+
+    class Peer:
+        def call(self, x0: np.ndarray, w: np.ndarray) -> np.ndarray:
+            now[0] += 7
+            return x0[:3]
+
+        def report(self, out: np.ndarray) -> QPSolution:
+            now[0] += 1000
+            return QPSolution(out, True, "ok", 1)
+
+    r = lp.replay(Peer(), np.arange(36.0).reshape(4, 9), np.zeros((4, 9)))
+    assert r.latency_ns.tolist() == [7] * 4
+    assert r.u0.tolist() == [[0.0, 1.0, 2.0], [9.0, 10.0, 11.0], [18.0, 19.0, 20.0], [27.0, 28.0, 29.0]]
+
+
 def test_interleaved_replays_make_the_plain_replays_calls() -> None:
     """Taking turns changes when each call runs, not what it computes: each solver's answers equal its
     plain replay's, and ours, from a fresh start, repeats the loop's applied inputs exactly."""
@@ -224,9 +267,9 @@ def test_interleaved_replays_make_the_plain_replays_calls() -> None:
 
     config = MPCConfig.paper(warm_start="sensitivity")
     rec = lp.closed_loop(BarrierMPC(config), 60, 3)
-    plain = lp.replay(DaqpMPC(config).solve, rec.measured, rec.w_model)
+    plain = lp.replay(DaqpMPC(config), rec.measured, rec.w_model)
     turns = lp.interleaved_replays(
-        {"daqp": DaqpMPC(config).solve, "ours": lp.ours_as_peer(BarrierMPC(config))}, rec.measured, rec.w_model,
+        {"daqp": DaqpMPC(config), "ours": lp.ours_as_peer(BarrierMPC(config))}, rec.measured, rec.w_model,
         block=7,
     )
     assert np.array_equal(turns["daqp"].u0, plain.u0) and turns["daqp"].statuses == plain.statuses

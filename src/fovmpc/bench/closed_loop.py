@@ -62,7 +62,7 @@ def closed_loop_section(
         peer = factory()
         timed_gc()
         with CpuWall() as cw:
-            r = lp.replay(peer.solve, meas, wm)
+            r = lp.replay(peer, meas, wm)
         replays[name] = r
         samples[name] = r.latency_ns
         out[name] = {

@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -19,12 +20,12 @@ from ..checks import positive_int
 from ..config import MPCConfig
 from ..model import NU, NX
 from ..runs.model_plant import run_model
-from ..solver import BarrierMPC
+from ..solver import BarrierMPC, ControlResult
 from ..world.pushes import PushSchedule
 from ..world.spec import PushSpec
 from .qp import DaqpMPC, OsqpMPC, QPSolution
 
-__all__ = ["INTERLEAVE_BLOCK", "LoopRecord", "ReplayRecord", "closed_loop", "face_pushes", "interleaved_replays",
+__all__ = ["INTERLEAVE_BLOCK", "LoopRecord", "Peer", "ReplayRecord", "closed_loop", "face_pushes", "interleaved_replays",
            "ours_as_peer", "replay", "turns_with_peers"]
 
 F = NDArray[np.float64]
@@ -125,13 +126,23 @@ def closed_loop(
     )
 
 
-def replay(solve: Callable[[F, F], QPSolution], measured: F, w_model: F) -> ReplayRecord:
-    """Call a peer's ``solve(x0, w)`` on each recorded state, timing each call.
+class Peer(Protocol):
+    """A solver for :func:`replay`: ``call(x0, w)`` is the step a user makes (timed), ``report(out)`` turns its
+    output into a :class:`QPSolution` (bookkeeping, not timed: every solver's own result type is kept as it
+    comes, so none is timed building the benchmark's record)."""
+
+    def call(self, x0: F, w: F) -> Any: ...
+
+    def report(self, out: Any) -> QPSolution: ...
+
+
+def replay(peer: Peer, measured: F, w_model: F) -> ReplayRecord:
+    """Call a peer on each recorded state, timing each ``peer.call(x0, w)``.
 
     Parameters
     ----------
-    solve : callable
-        ``solve(x0, w) -> QPSolution``.
+    peer : Peer
+        E.g. :class:`~fovmpc.bench.qp.DaqpMPC`, :class:`~fovmpc.bench.qp.OsqpMPC`, :func:`ours_as_peer`.
     measured, w_model : ndarray, shape (T, 9)
     """
     T = measured.shape[0]
@@ -142,13 +153,15 @@ def replay(solve: Callable[[F, F], QPSolution], measured: F, w_model: F) -> Repl
     statuses: dict[str, int] = {}
     internal = np.empty(T)
     clock = time.perf_counter_ns
+    call, report = peer.call, peer.report
     for k in range(T):
         x0 = measured[k]
         w = w_model[k]
         t0 = clock()
-        s = solve(x0, w)
+        out = call(x0, w)
         t1 = clock()
         lat[k] = t1 - t0
+        s = report(out)
         u0[k] = s.u0
         ok[k] = s.ok
         its[k] = s.iterations
@@ -164,7 +177,7 @@ INTERLEAVE_BLOCK = 200
 
 
 def interleaved_replays(
-    solvers: dict[str, Callable[[F, F], QPSolution]], measured: F, w_model: F, block: int | None = None
+    solvers: dict[str, Peer], measured: F, w_model: F, block: int | None = None
 ) -> dict[str, ReplayRecord]:
     """:func:`replay` of several solvers on the same recorded states, taking turns: ``block`` calls of
     each solver in order, then the next ``block`` states. Every solver sees every state once and in order
@@ -175,7 +188,7 @@ def interleaved_replays(
     Parameters
     ----------
     solvers : dict
-        Name → ``solve(x0, w) -> QPSolution`` (objects keep their warm state between turns).
+        Name → :class:`Peer` (objects keep their warm state between turns).
     measured, w_model : ndarray, shape (T, 9)
     block : int, optional
         Calls per solver per turn (≥ 1; default :data:`INTERLEAVE_BLOCK`).
@@ -189,8 +202,8 @@ def interleaved_replays(
     T = measured.shape[0]
     parts: dict[str, list[ReplayRecord]] = {name: [] for name in solvers}
     for a in range(0, T, block):
-        for name, solve in solvers.items():
-            parts[name].append(replay(solve, measured[a : a + block], w_model[a : a + block]))
+        for name, peer in solvers.items():
+            parts[name].append(replay(peer, measured[a : a + block], w_model[a : a + block]))
     out = {}
     for name, rs in parts.items():
         statuses: dict[str, int] = {}
@@ -205,16 +218,20 @@ def interleaved_replays(
     return out
 
 
-def ours_as_peer(mpc: BarrierMPC) -> Callable[[F, F], QPSolution]:
-    """``solve(x0, w)`` for :func:`replay`: one warm closed-loop step, :meth:`BarrierMPC.control`, the call
-    :func:`closed_loop` times (replayed from a fresh controller on a loop's recorded states it makes the
-    same calls, so the same inputs)."""
+@dataclass(frozen=True)
+class _Ours:
+    call: Callable[..., ControlResult]
 
-    def solve(x0: F, w: F) -> QPSolution:
-        r = mpc.control(x0, w)
+    @staticmethod
+    def report(r: ControlResult) -> QPSolution:
         return QPSolution(r.u, not r.fallback, r.solve.status.name, r.solve.iterations)
 
-    return solve
+
+def ours_as_peer(mpc: BarrierMPC) -> Peer:
+    """Ours for :func:`replay`: ``call`` is one warm closed-loop step, :meth:`BarrierMPC.control`, the call
+    :func:`closed_loop` times (replayed from a fresh controller on a loop's recorded states it makes the
+    same calls, so the same inputs)."""
+    return _Ours(mpc.control)
 
 
 def turns_with_peers(config: MPCConfig, rec: LoopRecord) -> tuple[dict[str, ReplayRecord], bool]:
@@ -229,7 +246,7 @@ def turns_with_peers(config: MPCConfig, rec: LoopRecord) -> tuple[dict[str, Repl
         Whether ours applied the loop's inputs exactly (the replay made the same calls).
     """
     turns = interleaved_replays(
-        {"ours": ours_as_peer(BarrierMPC(config)), "daqp": DaqpMPC(config).solve, "osqp": OsqpMPC(config).solve},
+        {"ours": ours_as_peer(BarrierMPC(config)), "daqp": DaqpMPC(config), "osqp": OsqpMPC(config)},
         rec.measured, rec.w_model,
     )
     return turns, bool(np.array_equal(turns["ours"].u0, rec.applied))

@@ -276,8 +276,9 @@ class OsqpMPC:
         self._nan = np.full(NU, np.nan)
         self.last_x: F | None = None
 
-    def solve(self, x0: F, w: F) -> QPSolution:
-        """Update the bounds for ``(x_0, ω)`` and solve; the first input and the status.
+    def call(self, x0: F, w: F) -> object:
+        """The solver call a user makes each step (what the benchmark times): update the bounds for
+        ``(x_0, ω)`` and solve; returns OSQP's result, for :meth:`report`.
 
         Parameters
         ----------
@@ -286,13 +287,25 @@ class OsqpMPC:
         self.qp.bounds(x0, w, self._l, self._u)
         s = self._solver
         s.update(l=self._l, u=self._u)
-        r = s.solve(raise_error=False)
-        info = r.info
+        return s.solve(raise_error=False)
+
+    def report(self, r: object) -> QPSolution:
+        """The first input and the status of :meth:`call`'s result (bookkeeping, not timed)."""
+        info = r.info  # type: ignore[attr-defined]
         ok = info.status_val == 1  # OSQP_SOLVED
-        x = r.x
+        x = r.x  # type: ignore[attr-defined]
         self.last_x = x
         u0 = x[:NU].copy() if (x is not None and np.all(np.isfinite(x[:NU]))) else self._nan.copy()
         return QPSolution(u0, bool(ok), str(info.status), int(info.iter), float(info.solve_time))
+
+    def solve(self, x0: F, w: F) -> QPSolution:
+        """:meth:`call`, then :meth:`report`: the first input and the status for ``(x_0, ω)``.
+
+        Parameters
+        ----------
+        x0, w : ndarray, shape (9,)
+        """
+        return self.report(self.call(x0, w))
 
 
 class DaqpMPC:
@@ -331,28 +344,52 @@ class DaqpMPC:
             self._model.settings = dict(settings)
         self._nan = np.full(NU, np.nan)
         self.last_U: F | None = None
+        # the per-step data in one product (CondensedQP.linear's four, fused): [f; −D_x x_0 − D_w ω]
+        self._M = np.ascontiguousarray(np.block([[qp.Fx, qp.Fw], [-qp.Dx, -qp.Dw]]))
+        self._xw = np.zeros(2 * NX)
+        self._lin = np.zeros(self._M.shape[0])
+        self._f, self._lin_d = self._lin[: self._nu], self._lin[self._nu :]
+        self._bu_d = self._bu[self._nu :]
 
-    def solve(self, x0: F, w: F) -> QPSolution:
-        """Update ``f`` and the general rows' upper bounds for ``(x_0, ω)`` and solve.
+    def call(self, x0: F, w: F) -> tuple[F, float, int, dict[str, object]]:
+        """The solver call a user makes each step (what the benchmark times): ``f`` and the general rows'
+        upper bounds for ``(x_0, ω)`` by one product with the stacked ``[F_x F_w; −D_x −D_w]`` into
+        preallocated buffers, then DAQP's update and solve; returns DAQP's ``(x, fval, exitflag, info)``.
 
         Parameters
         ----------
         x0, w : ndarray, shape (9,)
         """
-        qp = self.qp
-        f, d = qp.linear(x0, w)
-        self._bu[self._nu :] = d
+        xw = self._xw
+        xw[:NX] = x0
+        xw[NX:] = w
+        np.dot(self._M, xw, out=self._lin)
+        np.add(self.qp.d, self._lin_d, out=self._bu_d)
         if self.warm:
-            self._model.update(f=f, bupper=self._bu)
+            self._model.update(f=self._f, bupper=self._bu)
         else:
-            self._model.update(f=f, bupper=self._bu, blower=self._bl, sense=self._sense)
-        U, _, exitflag, info = self._model.solve()
+            self._model.update(f=self._f, bupper=self._bu, blower=self._bl, sense=self._sense)
+        return self._model.solve()
+
+    def report(self, out: tuple[F, float, int, dict[str, object]]) -> QPSolution:
+        """The first input and the status of :meth:`call`'s output (bookkeeping, not timed)."""
+        U, _, exitflag, info = out
         self.last_U = U
         ok = exitflag == 1
         u0 = np.array(U[:NU], dtype=float) if ok else self._nan.copy()
         return QPSolution(
             u0, bool(ok), str(int(exitflag)), int(info.get("iterations", -1)), float(info.get("solve_time", np.nan))
         )
+
+    def solve(self, x0: F, w: F) -> QPSolution:
+        """:meth:`call`, then :meth:`report`: update ``f`` and the general rows' upper bounds for
+        ``(x_0, ω)``, solve, and return the first input and the status.
+
+        Parameters
+        ----------
+        x0, w : ndarray, shape (9,)
+        """
+        return self.report(self.call(x0, w))
 
 
 def solve_qp_cvxpy(config: MPCConfig, x0: ArrayLike, w: ArrayLike | None = None) -> tuple[F, F, str]:

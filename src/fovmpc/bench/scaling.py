@@ -1,4 +1,10 @@
-"""Section ``scaling``: median time per call against the horizon N, ours and OSQP's."""
+"""Section ``scaling``: median time per call against the horizon N, ours and OSQP's.
+
+Per N: the seeded closed loop is run once (its iterations, phase-I calls and fallbacks), then ours, from a
+fresh controller (the loop's calls again, checked), and OSQP take turns on its recorded states
+(:func:`~fovmpc.bench.loop.interleaved_replays`): both are timed over the same stretch of time, so a drift
+of the machine's speed between them does not enter their ratio or the t(N = 100) / t(N = 10) ratio.
+"""
 
 from __future__ import annotations
 
@@ -20,28 +26,30 @@ def scaling_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
     rows: list[dict[str, Any]] = []
     for n in sizes.horizons:
         cfg = dataclasses.replace(config, horizon=int(n))
-        log(f"scaling: N={n}, {sizes.scaling_steps} steps (ours, then OSQP on the same states)")
+        log(f"scaling: N={n}, {sizes.scaling_steps} steps (the loop, then ours and OSQP taking turns on its states)")
         warm_ours(cfg, min(sizes.warmup, 10), seed)
-        mpc = BarrierMPC(cfg)
-        timed_gc()
-        rec = lp.closed_loop(mpc, sizes.scaling_steps, seed)
+        rec = lp.closed_loop(BarrierMPC(cfg), sizes.scaling_steps, seed)
         factory = lambda cfg=cfg: OsqpMPC(cfg)  # noqa: E731
         warm_peer(factory, rec.measured, rec.w_model, min(sizes.warmup, 10))
-        peer = factory()
         timed_gc()
-        r = lp.replay(peer.solve, rec.measured, rec.w_model)
+        turns = lp.interleaved_replays({"ours": lp.ours_as_peer(BarrierMPC(cfg)), "osqp": factory()}, rec.measured,
+                                       rec.w_model)
+        ours_ns, r = turns["ours"].latency_ns, turns["osqp"]
+        same = bool(np.array_equal(turns["ours"].u0, rec.applied))
         rows.append(
             {
                 "N": int(n),
-                "ours": {**latency_stats(rec.latency_ns), "iterations_mean": float(rec.iterations.mean()),
+                "ours": {**latency_stats(ours_ns), "iterations_mean": float(rec.iterations.mean()),
                          "fallbacks": int(rec.fallback.sum()), "phase1_calls": int(rec.phase1.sum()),
-                         "median_us_without_phase1": float(np.median(rec.latency_ns[~rec.phase1]) / 1e3)
-                         if (~rec.phase1).any() else None},
+                         "median_us_without_phase1": float(np.median(ours_ns[~rec.phase1]) / 1e3)
+                         if (~rec.phase1).any() else None,
+                         "same_inputs_as_loop": same, "loop_median_us": float(np.median(rec.latency_ns) / 1e3)},
                 "osqp": {**latency_stats(r.latency_ns), "iterations_mean": float(r.iterations.mean()),
                          "failed": int((~r.ok).sum())},
             }
         )
     out: dict[str, Any] = {
+        "timing": f"ours and OSQP in turns of {lp.INTERLEAVE_BLOCK} calls on each N's recorded states",
         "N": [r["N"] for r in rows],
         "ours_median_us": [r["ours"]["median_us"] for r in rows],
         "osqp_median_us": [r["osqp"]["median_us"] for r in rows],
