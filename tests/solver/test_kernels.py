@@ -251,6 +251,37 @@ def test_packed_step_equals_the_argument_list_step(warm, rng):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
 
 
+@pytest.mark.parametrize("recovery", ["phase1", "plan"])
+def test_phase_one_in_the_kernel_equals_the_python_path(recovery):
+    """control_step runs phase I itself (kernels.phase_one: lp.ipm, then Algorithm 1, the restart mechanism
+    and the recovery plan); handing the step back to BarrierMPC._finish_step instead (ipar[I_PHASE1] = 0,
+    the path of phase1="highs") gives the same results, bit for bit, on a loop with pushes through the faces."""
+    from fovmpc.bench import loop as lp_loop
+    from fovmpc.bench.active import KICKS
+
+    flown = MPCConfig(warm_start="sensitivity")  # the states of the bench's active loop, replayed by both
+    rec = lp_loop.closed_loop(BarrierMPC(flown), 120, 0, pushes=lp_loop.face_pushes(flown, 120, **KICKS))
+    cfg = MPCConfig(warm_start="sensitivity", recovery=recovery)
+    a, b = BarrierMPC(cfg), BarrierMPC(cfg)
+    b._ipar[kn.I_PHASE1] = 0
+    ran = 0
+    reasons = set()
+    for x in rec.measured:
+        ra, rb = a.control(x), b.control(x)
+        np.testing.assert_array_equal(ra.solve._snap, rb.solve._snap)
+        assert (ra.reason, ra.plan_age, ra.solve.status, ra.solve.iterations, ra.solve.phase1) == (
+            rb.reason, rb.plan_age, rb.solve.status, rb.solve.iterations, rb.solve.phase1)
+        for name in ("_mem", "_fmem", "_SU", "_SX", "_SK", "_PLAN"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        ran += ra.solve.phase1
+        reasons.add(ra.reason.name)
+    assert ran >= 10  # the pushes make phase I run, and (below) find no strictly feasible plan
+    if recovery == "phase1":
+        assert "RECOVERY" in reasons
+    else:
+        assert "RECOVERY" not in reasons and "SOLVER_FAILED" in reasons
+
+
 def test_packed_step_twin_and_layout(rng):
     """reference.control_packed on a copy of the packed buffers agrees with the kernel to 1e-12, and the
     packed shapes are those of the controller's buffer layout."""
@@ -266,8 +297,8 @@ def test_packed_step_twin_and_layout(rng):
         w0 = mpc._zero_W
         step(x, w0, fb, ib, fo, io)
         ref.control_packed(x, w0, fb2, ib2, fo, io)
-        if ib[io[1]] < 0:  # phase I is finished in Python: not part of the kernel
-            continue
+        if ib[io[0]] == 1 or ib2[io[0]] == 1:  # iw[0]: the step ran phase I, whose LP twin agrees on t* but
+            continue  # not always on the plan (a non-unique optimal face; tests/solver/test_lp.py)
         np.testing.assert_array_equal(ib, ib2)
         o = fo[kn.PACKED_FLOAT.index("fw")] + kn.gain_offset(mpc.N, mpc._m)  # the twin keeps only the gains in fw
         for sl in (slice(0, fo[1]), slice(fo[2], None), slice(o, o + 27 * mpc.N)):  # snap, after fw, gains

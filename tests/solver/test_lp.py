@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 
 from fovmpc import BarrierMPC, MPCConfig
 from fovmpc.model import discrete_model
+from fovmpc.solver import kernels as kn
 from fovmpc.solver import lp
 from fovmpc.solver.phase1 import PhaseOne
 
@@ -179,7 +180,7 @@ def test_ipm_twin_survives_ill_conditioned_normal_equations():
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
-def test_an_lp_failure_is_a_status_not_a_recovery(monkeypatch, backend):
+def test_an_lp_failure_is_a_status_not_a_recovery(backend):
     """The controller sees a failed phase-I LP as status INFEASIBLE with the restart fallback (the paper's
     stale plan or hover), never a recovery input from an unfinished LP; nothing is raised."""
     from fovmpc.solver.status import FallbackReason, SolveStatus
@@ -188,10 +189,10 @@ def test_an_lp_failure_is_a_status_not_a_recovery(monkeypatch, backend):
     mpc.control(np.zeros(9))
     x = np.zeros(9)
     x[0], x[1] = 4.0, 0.5  # outside the field of view, moving outward: phase I runs
-    monkeypatch.setattr(lp, "MAX_ITER", 2)
+    mpc._ipar[kn.I_LP_ITER] = 2  # the closed-loop step's phase-I iteration cap (lp.MAX_ITER)
     res = mpc.control(x)
     assert res.solve.status is SolveStatus.INFEASIBLE and res.solve.phase1
     assert res.fallback and res.reason is not FallbackReason.RECOVERY
-    monkeypatch.setattr(lp, "MAX_ITER", 60)
+    mpc._ipar[kn.I_LP_ITER] = lp.MAX_ITER
     res = mpc.control(x)
     assert res.reason is FallbackReason.RECOVERY and res.u[0] < -0.9 * 5.0  # the LP solved: steer back

@@ -81,14 +81,16 @@ def _sense(t, feedback, xs, noise, dist, dyn, y, wm1, wm, told):
 
 @njit(**dict(kn._JIT, parallel=True))
 def model_plant_batch(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, planned, status, iters, backtracks, reason,
-                      pause, uwork, omega, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim,
-                      Xsim, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar):
+                      pause, uwork, omega, phase1, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem,
+                      Usim, Xsim, lpfw, lpU, lpoi, lpof, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA,
+                      lpsl):
     """Advance run ``k`` from step ``start[k]`` until its end or until a step needs the caller.
 
     Shapes (K runs, T steps): start, pause (K,) int; xs (K, T + 1, 9) true states (row 0 given);
     noise (K, T, 9), dist (K, T, 3) the draws; Y, WM1 (K, 9) the last measured state and told
     disturbance, WM (K, N, 9) the latter in every stage; told (K, T, 3); logs us, planned (K, T, 3),
-    status, iters, backtracks, reason (K, T); uwork (K, 1, 3), omega (K, 1, 9) work; then the stacked controller buffers and the shared
+    status, iters, backtracks, reason (K, T); uwork (K, 1, 3), omega (K, 1, 9) work; phase1 (K, T) bool, set
+    where the step ran phase I (in the kernel: ``iw[k, 0]``); then the stacked controller buffers and the shared
     data of :func:`fovmpc.solver.batch.control_batch`. ``pause[k]`` is T when run ``k`` is done,
     else the step whose solve the caller must finish (phase I or a non-finite state).
     """
@@ -99,8 +101,9 @@ def model_plant_batch(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, pl
         for t in range(start[k], T):
             _sense(t, feedback, xs[k], noise[k], dist[k], dyn, Y[k], WM1[k], WM[k], told[k])
             step_one(Y[k], WM[k], snap[k], fw[k], iw[k], out_i[k], GU[k], GX[k], GX0[k], SU[k], SX[k], SX0[k], PLAN[k],
-                     SK[k], GK[k], mem[k], fmem[k], Usim[k], Xsim[k], hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin,
-                     par, ipar)
+                     SK[k], GK[k], mem[k], fmem[k], Usim[k], Xsim[k], lpfw[k], lpU[k], lpoi[k], lpof[k], hover, uin,
+                     dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA, lpsl)
+            phase1[k, t] = iw[k, 0] == 1
             if out_i[k, kn.O_STATUS] < 0:
                 pause[k] = t
                 break
@@ -109,9 +112,10 @@ def model_plant_batch(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, pl
 
 
 def _model_plant_numpy(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, planned, status, iters, backtracks, reason,
-                       pause, uwork, omega, *arrays) -> None:
+                       pause, uwork, omega, phase1, *arrays) -> None:
     """Twin of :func:`model_plant_batch` on the NumPy kernels (the runs one after the other)."""
-    per, shared = arrays[:17], arrays[17:]
+    per, shared = arrays[:21], arrays[21:]
+    iw = per[2]
     snap, out_i = per[0], per[3]
     dyn = shared[2]
     b = dyn[3]
@@ -126,6 +130,7 @@ def _model_plant_numpy(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, p
                 WM1[k] = np.repeat(dist[k, t - 1], 3) * np.tile(b, 3)
             WM[k] = WM1[k]
             ref.step_one(Y[k], WM[k], *(a[k] for a in per), *shared)
+            phase1[k, t] = iw[k, 0] == 1
             if out_i[k, kn.O_STATUS] < 0:
                 pause[k] = t
                 break
@@ -218,7 +223,7 @@ def run_model_batch(
     uwork, omega = np.zeros((K, 1, NU)), np.zeros((K, 1, NX))
     feedback = disturbance_feedback == "previous"
     kern = model_plant_batch if backend == "numba" else _model_plant_numpy
-    logs = (told, us, planned, status, iters, backtracks, reason, pause, uwork, omega)
+    logs = (told, us, planned, status, iters, backtracks, reason, pause, uwork, omega, phase1)
     t0 = time.perf_counter()
     bm.template._per_call(None, None)  # one stage per step, the nominal faces
     while True:

@@ -3,9 +3,9 @@
 Each of the K problems has its own state, disturbance, warm start and restart memory; they share only
 the configuration (model, weights, constraints). One call of :meth:`BatchedMPC.control` is K calls of
 :meth:`fovmpc.BarrierMPC.control`, bit for bit: every problem runs the same kernel
-(:func:`fovmpc.solver.kernels.control_step`) on its own slice of stacked buffers, and the rare step that
-needs phase I (a linear program, not compiled) is finished in Python by the same code as
-:meth:`BarrierMPC.control`.
+(:func:`fovmpc.solver.kernels.control_step`, phase I included) on its own slice of stacked buffers; with
+``MPCConfig.phase1 = "highs"`` (a SciPy call) the step that needs phase I is finished in Python by the same
+code as :meth:`BarrierMPC.control`.
 
 Each call is one step of ``dT`` for every problem: ``BarrierMPC.control(x0, w)`` with ``elapsed=None`` and
 no ``tighten`` (the warm start shifted by one stage, the nominal field of view). The disturbance is one
@@ -40,7 +40,7 @@ I64 = NDArray[np.int64]
 _PJIT = dict(kn._JIT, parallel=True)
 #: The per-problem buffers in the kernels' argument order (names of :meth:`BarrierMPC._state_layout`).
 _PER_PROBLEM = ("snap", "fw", "iw", "out_i", "GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem",
-                "Usim", "Xsim")
+                "Usim", "Xsim", "lpfw", "lpU", "lpoi", "lpof")
 
 
 @contextlib.contextmanager
@@ -79,8 +79,8 @@ def parallel_over(K: int, threads: int | None = None) -> Iterator[int]:
 
 
 @njit(**kn._JIT)
-def step_one(x0, w, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim, hover, uin, dyn,
-             Kfb, Q2, R2, G, bx, ubox, lin, par, ipar):
+def step_one(x0, w, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim, lpfw, lpU, lpoi,
+             lpof, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA, lpsl):
     """:func:`~fovmpc.solver.kernels.control_step` on one problem whose plan lives in ``snap``.
 
     ``snap`` (4 + 21N,) is laid out as ``[u_out (3) | ‖ρ‖ (1) | U (3N) | X (9N) | V (9N)]`` (the
@@ -94,12 +94,13 @@ def step_one(x0, w, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK,
     X = kn.view2(snap, a, n, 9)
     V = kn.view2(snap, b, n, 9)
     kn.control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
-                    bx, ubox, lin, par, ipar, fw, iw, out_i, snap[3:4], snap[0:3], Usim, Xsim)
+                    bx, ubox, lin, par, ipar, fw, iw, out_i, snap[3:4], snap[0:3], Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi,
+                    lpof)
 
 
 @njit(**_PJIT)
 def control_batch(X0, W, active, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim,
-                  hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar):
+                  lpfw, lpU, lpoi, lpof, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA, lpsl):
     """One closed-loop step of each active problem ``k`` (``active[k]``), in parallel over ``k``.
 
     Shapes: X0 (K, 9); W (K, N, 9) each problem's per-stage disturbance; active (K,) bool; every other per-problem array has a leading K axis
@@ -111,8 +112,8 @@ def control_batch(X0, W, active, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, 
     for k in prange(K):
         if active[k]:
             step_one(X0[k], W[k], snap[k], fw[k], iw[k], out_i[k], GU[k], GX[k], GX0[k], SU[k], SX[k], SX0[k], PLAN[k],
-                     SK[k], GK[k], mem[k], fmem[k], Usim[k], Xsim[k], hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin,
-                     par, ipar)
+                     SK[k], GK[k], mem[k], fmem[k], Usim[k], Xsim[k], lpfw[k], lpU[k], lpoi[k], lpof[k], hover, uin, dyn,
+                     Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA, lpsl)
 
 
 class BatchedMPC:
@@ -142,7 +143,7 @@ class BatchedMPC:
         b = self._buf
         self._per = tuple(b[name] for name in _PER_PROBLEM)
         self._shared = (tpl.u_hover, tpl._uin, tpl._dyn, tpl._Kfb, tpl._Q2, tpl._R2, tpl._G, tpl._bx, tpl._ubox,
-                        tpl._lin, tpl._par, tpl._ipar)
+                        tpl._lin, tpl._par, tpl._ipar, tpl._lpA, tpl._lpsl)
         self._all = np.ones(self.K, dtype=bool)
         self._W = np.zeros((self.K, self.N, NX))  # the kernels' per-stage disturbance, filled per call
         self._zero_W = np.zeros((self.K, self.N, NX))
@@ -272,7 +273,7 @@ class BatchedMPC:
         self.finish(X0, W, active, W1)
 
     def finish(self, X0: F, W: F, active: NDArray[np.bool_], W1: F | None = None) -> NDArray[np.intp]:
-        """Finish in Python the steps the kernel handed back (``status < 0``: phase I, or a non-finite
+        """Finish in Python the steps the kernel handed back (``status < 0``: phase I by HiGHS, or a non-finite
         input, which raises ``ValueError`` naming the problem); returns their indices. ``W`` (K, N, 9);
         ``W1`` (K, 9): what phase I reads, as :meth:`BarrierMPC.control` given a (9,) ``w`` (None: the rows)."""
         back = np.flatnonzero(active & (self._buf["out_i"][:, kn.O_STATUS] < 0))

@@ -36,18 +36,24 @@ from numba.core.imputils import impl_ret_borrowed
 from numba.extending import intrinsic
 from numba.np.arrayobj import populate_array
 
+from . import lp
+
 __all__ = [
     "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_packed",
     "control_step", "packed_shapes", "direction", "evaluate", "gain_offset",
-    "newton", "prepare", "restart_update", "set_heading", "shift_gains", "simulate", "strictly_inside", "track",
+    "newton", "phase_one", "prepare", "restart_update", "set_heading", "shift_gains", "simulate", "strictly_inside", "track",
     "view2", "view3", "workspace_size",
 ]
 
 # Layout of the integer and float parameter vectors.
-P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA, P_SHIFT = 0, 1, 2, 3, 4, 5
-N_PAR = 6  # length of ``par``; ``par[P_SHIFT]`` is set per call: model steps elapsed since the previous call
-I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM, I_DIAG = 0, 1, 2, 3, 4, 5
-N_IPAR = 6  # length of ``ipar``; ``ipar[I_DIAG]`` = 1: Q and R are diagonal (set once, at construction)
+P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA, P_SHIFT, P_TMAX = 0, 1, 2, 3, 4, 5, 6
+N_PAR = 7  # length of ``par``; ``par[P_SHIFT]`` is set per call: model steps elapsed since the previous call
+I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM, I_DIAG, I_PHASE1, I_RECOVERY, I_LP_ITER = range(9)
+# ``ipar[I_DIAG]`` = 1: Q and R are diagonal (set once, at construction); ``ipar[I_PHASE1]`` = 1: control_step
+# runs phase I itself (lp.ipm; else it hands the step back, S_NEED_PHASE1); ``ipar[I_RECOVERY]`` = 1: it then
+# flies the recovery plan (``MPCConfig.recovery = "phase1"``); ``ipar[I_LP_ITER]``: phase I's iteration cap
+# (lp.MAX_ITER); ``par[P_TMAX]``: phase I's cap on t, m
+N_IPAR = 9  # length of ``ipar
 MODE_FEASIBLE, MODE_PAPER = 0, 1
 WARM_LQR, WARM_SENSITIVITY = 0, 1  # ipar[I_WARM]: how the shifted plan is tracked from the new state
 # Layout of the integer output vector.
@@ -447,7 +453,7 @@ def _copy2(src, dst):
 def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f):
     """Algorithm 1 in place on ``(U, X, V)``; writes status, iterations, backtracks and ``‖ρ‖``.
 
-    ``fw`` is the float workspace of :func:`workspace_size`; ``iw`` is unused but reserved. With
+    ``fw`` is the float workspace of :func:`workspace_size`; ``iw`` is not read or written here (control_step keeps its phase-I flag there). With
     ``ipar[I_MODE] == MODE_PAPER`` the line search is the paper's
     ``while ‖ρ(z + dΔz, η + dΔη)‖ > (1 − αd)‖ρ(z, η)‖: d ← βd`` (an undefined, NaN, trial ends the loop
     and is taken); with ``MODE_FEASIBLE`` the step is first cut until the trial is strictly inside.
@@ -589,7 +595,7 @@ N_MEM = 5
 F_PLAN_AGE = 0  # layout of the float memory ``fmem``: age of the stored plan in model steps (time / dT)
 N_FMEM = 1
 _STAGE_EPS = 1e-9  # a time within this fraction of a model step of a stage boundary counts as on it
-R_NONE, R_SOLVER_FAILED, R_NO_PLAN, R_NON_FINITE_INPUT = 0, 1, 2, 3  # FallbackReason codes
+R_NONE, R_SOLVER_FAILED, R_NO_PLAN, R_NON_FINITE_INPUT, R_RECOVERY = 0, 1, 2, 3, 4  # FallbackReason codes
 
 
 @njit(**_JIT)
@@ -849,16 +855,21 @@ def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, ho
 
 @njit(**_JIT)
 def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
-                 bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim):
+                 bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi, lpof):
     """One closed-loop step; ``out_i[3]`` is the fallback reason, or ``S_NEED_PHASE1`` /
     ``S_INVALID_INPUT`` in ``out_i[0]`` when the caller must act (then only the guess may have been
-    built from the stored solution).
+    built from the stored solution). ``iw[0]`` is 1 when the step ran phase I, else 0.
 
     The guess is the stored solution shifted by ``par[P_SHIFT]`` model steps (the time elapsed since
     the previous call / dT), built once after each stored solution and kept while solves fail (so are
     the stored gains, with ``ipar[I_WARM] == WARM_SENSITIVITY``).
+
+    With ``ipar[I_PHASE1] == 1`` a step whose tracked guess is not strictly inside runs phase I here
+    (:func:`phase_one_step`, on the phase-I data ``lpA`` (9, 9) ``A_d``, ``lpsl`` (N,) the lag response and
+    the work arrays ``lpfw``, ``lpU`` (N, 3), ``lpoi`` (2,), ``lpof`` (2,)); otherwise it hands the step back.
     """
     paper = ipar[I_MODE] == MODE_PAPER
+    iw[0] = 0
     if mem[M_PENDING] == 1:
         if not _finite_inputs(x0, w):
             out_i[O_STATUS] = S_INVALID_INPUT
@@ -871,15 +882,49 @@ def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fm
     use_gk = ipar[I_WARM] == WARM_SENSITIVITY and mem[M_HAS_GAIN] == 1
     code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, GK, use_gk, G, bx, ubox,
                    paper, Usim, Xsim)
-    if code != 0:
+    if code == S_NEED_PHASE1 and ipar[I_PHASE1] == 1:
+        iw[0] = 1
+        feasible, solved = phase_one(x0, w, U, X, dyn, G, bx, ubox, par[P_TMAX], ipar[I_LP_ITER], lpA, lpsl, lpfw, lpU,
+                                     lpoi, lpof)
+        if feasible:
+            newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
+        else:
+            out_i[O_STATUS] = S_INFEASIBLE
+            out_i[O_ITER] = 0
+            out_i[O_BACKTRACK] = 0
+            out_f[0] = _NAN
+        recovery = solved and not feasible
+    elif code != 0:
         out_i[O_STATUS] = code
         return
-    newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
+    else:
+        newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
+        recovery = False
     n = U.shape[0]
     o = gain_offset(n, G.shape[1])
     K = view3(fw, o, n, 3, 9)
     out_i[3] = restart_update(out_i[O_STATUS], x0, U, X, par[P_TOL] == 0.0, ipar[I_RESTART] == 1, par[P_SHIFT], G,
                               bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out, K, SK)
+    if recovery and ipar[I_RECOVERY] == 1:
+        # no strictly feasible trajectory: fly the least violating one (its inputs are in bounds)
+        for k in range(3):
+            u_out[k] = U[0, k]
+        out_i[3] = R_RECOVERY
+
+
+@njit(**_JIT)
+def phase_one(x0, w, U, X, dyn, G, bx, ubox, t_max, max_iter, lpA, lpsl, lpfw, lpU, lpoi, lpof):
+    """Phase I (:class:`fovmpc.solver.phase1.PhaseOne` with ``method="ipm"``, in the kernel): the LP's most
+    interior inputs, or the least violating, by :func:`fovmpc.solver.lp.ipm`. When the LP is solved its
+    inputs go to ``U`` and their states to ``X``; returns ``(strictly_feasible, solved)``, strictly feasible
+    iff the plan's own worst margin exceeds :data:`fovmpc.solver.lp.FEASIBLE_MARGIN` (the rows ``G`` (N, m, 3),
+    right-hand sides ``bx`` (N, m) and ``w`` (N, 9) per stage; ``lpof[0]`` holds t*)."""
+    lp.ipm(x0, w, lpU, lpA, lpsl, G, bx, ubox, t_max, max_iter, lpfw, lpoi, lpof)
+    if lpoi[0] == lp.LP_FAILED:
+        return False, False
+    _copy2(lpU, U)
+    simulate(x0, w, U, dyn, X)
+    return lpof[1] > lp.FEASIBLE_MARGIN, True
 
 
 # ---------------------------------------------------------------------------------------------
@@ -890,11 +935,13 @@ def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fm
 #: The float arrays of one controller in a packed float buffer, in this order (``fo[j]`` is where the
 #: j-th starts, ``fo[-1]`` the buffer's length); the integer ones, likewise, with ``io``.
 PACKED_FLOAT = ("snap", "fw", "GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "fmem", "Usim", "Xsim",
-                "hover", "uin", "dyn", "Kfb", "Q2", "R2", "G", "bx", "ubox", "lin", "par")
-PACKED_INT = ("iw", "out_i", "mem", "ipar")
-(_F_SNAP, _F_FW, _F_GU, _F_GX, _F_GX0, _F_SU, _F_SX, _F_SX0, _F_PLAN, _F_SK, _F_GK, _F_FMEM, _F_USIM, _F_XSIM, _F_HOVER,
- _F_UIN, _F_DYN, _F_KFB, _F_Q2, _F_R2, _F_G, _F_BX, _F_UBOX, _F_LIN, _F_PAR) = range(len(PACKED_FLOAT))
-_I_IW, _I_OUT, _I_MEM, _I_IPAR = range(len(PACKED_INT))
+                "lpfw", "lpU", "lpof", "hover", "uin", "dyn", "Kfb", "Q2", "R2", "G", "bx", "ubox", "lin", "par", "lpA",
+                "lpsl")
+PACKED_INT = ("iw", "out_i", "mem", "lpoi", "ipar")
+(_F_SNAP, _F_FW, _F_GU, _F_GX, _F_GX0, _F_SU, _F_SX, _F_SX0, _F_PLAN, _F_SK, _F_GK, _F_FMEM, _F_USIM, _F_XSIM, _F_LPFW,
+ _F_LPU, _F_LPOF, _F_HOVER, _F_UIN, _F_DYN, _F_KFB, _F_Q2, _F_R2, _F_G, _F_BX, _F_UBOX, _F_LIN, _F_PAR, _F_LPA,
+ _F_LPSL) = range(len(PACKED_FLOAT))
+_I_IW, _I_OUT, _I_MEM, _I_LPOI, _I_IPAR = range(len(PACKED_INT))
 
 
 def packed_shapes(horizon: int, n_fov_rows: int) -> dict[str, tuple[int, ...]]:
@@ -906,7 +953,8 @@ def packed_shapes(horizon: int, n_fov_rows: int) -> dict[str, tuple[int, ...]]:
         "SX": (n, 9), "SX0": (9,), "PLAN": (n, 3), "SK": (n, 3, 9), "GK": (n, 3, 9), "fmem": (N_FMEM,), "Usim": (n, 3),
         "Xsim": (n, 9), "hover": (3,), "uin": (2, 3), "dyn": (4, 3), "Kfb": (3, 9), "Q2": (9, 9), "R2": (3, 3),
         "G": (n, m, 3), "bx": (n, m), "ubox": (2, 3), "lin": (n, 6), "par": (N_PAR,),
-        "iw": (1,), "out_i": (4,), "mem": (N_MEM,), "ipar": (N_IPAR,),
+        "lpfw": (lp.workspace_size(n, m),), "lpU": (n, 3), "lpof": (2,), "lpA": (9, 9), "lpsl": (n,),
+        "iw": (1,), "out_i": (4,), "mem": (N_MEM,), "lpoi": (2,), "ipar": (N_IPAR,),
     }
 
 
@@ -942,5 +990,7 @@ def control_packed(x0, w, fb, ib, fo, io):
         view2(fb, fo[_F_BX], n, m), view2(fb, fo[_F_UBOX], 2, 3),
         view2(fb, fo[_F_LIN], n, 6), _piece(fb, fo, _F_PAR), _piece(ib, io, _I_IPAR),
         _piece(fb, fo, _F_FW), _piece(ib, io, _I_IW), _piece(ib, io, _I_OUT), snap[3:4], snap[0:3],
-        view2(fb, fo[_F_USIM], n, 3), view2(fb, fo[_F_XSIM], n, 9),
+        view2(fb, fo[_F_USIM], n, 3), view2(fb, fo[_F_XSIM], n, 9), view2(fb, fo[_F_LPA], 9, 9),
+        _piece(fb, fo, _F_LPSL), _piece(fb, fo, _F_LPFW), view2(fb, fo[_F_LPU], n, 3), _piece(ib, io, _I_LPOI),
+        _piece(fb, fo, _F_LPOF),
     )

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["LP_FAILED", "MAX_ITER", "TOL", "ipm", "ipm_numpy", "lag_response", "workspace_size"]
+__all__ = ["FEASIBLE_MARGIN", "LP_FAILED", "MAX_ITER", "TOL", "ipm", "ipm_numpy", "lag_response", "workspace_size"]
 
 F = NDArray[np.float64]
 
@@ -42,6 +42,8 @@ _JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 TOL = 1e-11
 #: Iteration cap of the interior point method.
 MAX_ITER = 60
+#: m: the plan's worst margin above which phase I's plan counts as strictly feasible.
+FEASIBLE_MARGIN = 1e-9
 #: Returned in ``out_i[0]`` when the iteration did not converge (never seen on the LP's data; a status).
 LP_FAILED = -1
 _STEP = 0.995  # fraction of the step to the boundary (Mehrotra)
@@ -204,28 +206,50 @@ def _cholesky(M, nv):
     ``M``'s upper triangle; a pivot lost to rounding is replaced by a huge one (the usual interior-point
     safeguard: that component of the step becomes zero).
 
-    Row ``j`` of ``U`` is ``M[j, j:]`` less ``U[k, j] · U[k, j:]`` for every earlier row ``k``, scaled by
-    its pivot, so every update runs along a row, contiguous in memory (the earlier lower-triangle form
-    summed dot products of rows and read its factor down columns in the solves; a phase-I LP now takes
-    0.93× as long, docs/performance.md).
+    Row ``j`` of ``U`` is ``M[j, j:]`` less ``U[k, j] · U[k, j:]`` for every earlier row ``k`` (in order of
+    ``k``), scaled by its pivot. Each entry's sum runs in a register, four entries of the row at a time
+    (four independent chains reading four neighbours of each earlier row). Subtracting row by row in memory
+    instead (the previous form: the same operations in the same order, so the same bits) made each update
+    wait for the store of the last one: this form takes 0.4–0.6× as long for the phase-I LP's 31 × 31
+    (docs/performance.md, round five).
     """
     for j in range(nv):
         for i in range(j + 1, nv):
             M[j, i] = M[i, j]
     for j in range(nv):
         d0 = M[j, j]
+        s = d0
         for k in range(j):
             a = M[k, j]
-            for i in range(j, nv):
-                M[j, i] -= a * M[k, i]
-        s = M[j, j]
+            s -= a * a
         if not s > 1e-30 * (1.0 + abs(d0)):
             s = 1e128
         r = math.sqrt(s)
         M[j, j] = r
         inv = 1.0 / r
-        for i in range(j + 1, nv):
-            M[j, i] *= inv
+        i = j + 1
+        while i + 4 <= nv:
+            a0 = M[j, i]
+            a1 = M[j, i + 1]
+            a2 = M[j, i + 2]
+            a3 = M[j, i + 3]
+            for k in range(j):
+                c = M[k, j]
+                a0 -= c * M[k, i]
+                a1 -= c * M[k, i + 1]
+                a2 -= c * M[k, i + 2]
+                a3 -= c * M[k, i + 3]
+            M[j, i] = a0 * inv
+            M[j, i + 1] = a1 * inv
+            M[j, i + 2] = a2 * inv
+            M[j, i + 3] = a3 * inv
+            i += 4
+        while i < nv:
+            a0 = M[j, i]
+            for k in range(j):
+                a0 -= M[k, j] * M[k, i]
+            M[j, i] = a0 * inv
+            i += 1
 
 
 @njit(**_JIT)

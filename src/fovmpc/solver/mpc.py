@@ -15,6 +15,7 @@ from ..config import MPCConfig
 from ..constraints import barrier_value, fov_constraints, input_constraints, recentring_gradient
 from ..model import NU, NX, POS, DiscreteModel, discrete_model
 from . import kernels as kn
+from . import lp
 from . import reference as ref
 from .phase1 import PhaseOne
 from .status import FallbackReason, SolveStatus
@@ -358,6 +359,13 @@ class BarrierMPC:
         self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
         self._phase1 = PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max, cfg.phase1, backend)
         self._uin = np.vstack([self._phase1.u_lo_inner, self._phase1.u_hi_inner])
+        # phase I inside the closed-loop step (kernels.control_step; "highs" hands the step back to Python)
+        self._lpA = np.ascontiguousarray(self.model.A)
+        self._lpsl = lp.lag_response(self.model.A, self.model.B, n)
+        self._par[kn.P_TMAX] = self._phase1._t_max
+        self._ipar[kn.I_PHASE1] = int(cfg.phase1 == "ipm")
+        self._ipar[kn.I_RECOVERY] = int(cfg.recovery == "phase1")
+        self._ipar[kn.I_LP_ITER] = lp.MAX_ITER
         self._Kfb = _lqr_gain(self.model, self._Q2, self._R2)
         self._recovery_ok = False
         self._last_clipped = False
@@ -368,7 +376,7 @@ class BarrierMPC:
 
     #: The problem data of the kernels (attribute names, in :data:`kernels.PACKED_FLOAT` order after the state)
     _PROBLEM = {"hover": "u_hover", "uin": "_uin", "dyn": "_dyn", "Kfb": "_Kfb", "Q2": "_Q2", "R2": "_R2", "G": "_G",
-                "bx": "_bx", "ubox": "_ubox", "lin": "_lin", "par": "_par", "ipar": "_ipar"}
+                "bx": "_bx", "ubox": "_ubox", "lin": "_lin", "par": "_par", "ipar": "_ipar", "lpA": "_lpA", "lpsl": "_lpsl"}
 
     def _pack(self) -> None:
         """Allocate this controller's buffers as views of one float64 and one int64 array, and move the
@@ -416,6 +424,10 @@ class BarrierMPC:
             "fmem": ((kn.N_FMEM,), np.float64),
             "Usim": ((n, NU), np.float64),
             "Xsim": ((n, NX), np.float64),
+            "lpfw": ((lp.workspace_size(n, m),), np.float64),  # phase I's work arrays (kernels.phase_one)
+            "lpU": ((n, NU), np.float64),
+            "lpoi": ((2,), np.int64),
+            "lpof": ((2,), np.float64),
         }
 
     def _bind(self, b: dict[str, NDArray]) -> None:
@@ -434,13 +446,14 @@ class BarrierMPC:
         o = kn.gain_offset(self.N, self._m)
         self._K = self._fw[o : o + NU * NX * self.N].reshape(self.N, NU, NX)  # newton's last gains
         self._Usim, self._Xsim = b["Usim"], b["Xsim"]
+        self._lpfw, self._lpU, self._lpoi, self._lpof = b["lpfw"], b["lpU"], b["lpoi"], b["lpof"]
         # The kernels' argument lists after (x0, w): the buffers are allocated once, so the tuples hold
         # for the object's life (the per-step call does no attribute look-ups; benchmarks reuse them).
         self._step_args = (
             self._U, self._X, self._V, self._GU, self._GX, self._GX0, self._SU, self._SX, self._SX0, self._PLAN,
             self._SK, self._GK, self._mem, self._fmem, self.u_hover, self._uin, self._dyn, self._Kfb, self._Q2, self._R2, self._G,
             self._bx, self._ubox, self._lin, self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
-            self._u_out, self._Usim, self._Xsim,
+            self._u_out, self._Usim, self._Xsim, self._lpA, self._lpsl, self._lpfw, self._lpU, self._lpoi, self._lpof,
         )
         self._newton_args = (
             self._U, self._X, self._V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox, self._lin,
@@ -543,10 +556,12 @@ class BarrierMPC:
         step, args = self._step
         step(x0a, wa, *args)
         status, it, bt, rc = self._out_i.tolist()
-        phase1 = status < 0
-        if phase1:
+        if status < 0:  # handed back: phase I by HiGHS, or a non-finite input
             self._finish_step(x0a, wa, status)
             status, it, bt, rc = self._out_i.tolist()
+            phase1 = True
+        else:
+            phase1 = self._iw.item() != 0  # the kernel ran phase I
         snap = self._snap.copy()
         # a vehicle never gets an out-of-bounds command: test on Python floats, clip (rare) with NumPy
         a, b, c = self._u_out.tolist()
@@ -647,8 +662,9 @@ class BarrierMPC:
             self._targeted = False
 
     def _finish_step(self, x0a: F, wa: F, code: int, w1: F | None = None) -> None:
-        """The rare end of a closed-loop step that the kernel hands back (``code < 0``): reject a
-        non-finite input, or run phase I, then Algorithm 1 and the restart mechanism.
+        """The end of a closed-loop step that the kernel hands back (``code < 0``): reject a non-finite
+        input, or run phase I (by HiGHS: the compiled method runs in the kernel), then Algorithm 1 and the
+        restart mechanism.
 
         ``wa`` (N, 9) is the step's per-stage disturbance; ``w1`` what phase I reads (the (9,) ``ω`` held
         over the horizon, or the rows; default: what :meth:`_inputs` recorded for this call)."""

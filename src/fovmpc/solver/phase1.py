@@ -17,8 +17,8 @@ F = NDArray[np.float64]
 
 _LINPROG_READY = False
 
-#: m: the optimal margin ``t*`` above which the LP's plan counts as strictly feasible.
-FEASIBLE_MARGIN = 1e-9
+#: m: the plan's worst margin above which the LP's plan counts as strictly feasible.
+FEASIBLE_MARGIN = lp.FEASIBLE_MARGIN
 
 
 def warm_up_linprog() -> None:

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from ..constraints import rotate_rows
 from . import kernels as kn
+from . import lp
 
 __all__ = [
     "control_packed", "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
@@ -294,9 +295,11 @@ def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, ho
 
 
 def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
-                 bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim) -> None:
-    """Twin of :func:`fovmpc.solver.kernels.control_step`."""
+                 bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi,
+                 lpof) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.control_step` (phase I by :func:`fovmpc.solver.lp.ipm_numpy`)."""
     paper = int(ipar[kn.I_MODE]) == kn.MODE_PAPER
+    iw[0] = 0
     if mem[kn.M_PENDING] == 1:
         if not (np.isfinite(x0).all() and np.isfinite(w).all()):
             out_i[kn.O_STATUS] = kn.S_INVALID_INPUT
@@ -308,30 +311,57 @@ def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fm
     use_gk = int(ipar[kn.I_WARM]) == kn.WARM_SENSITIVITY and mem[kn.M_HAS_GAIN] == 1
     code = prepare(x0, w, U, X, V, GU, GX, GX0, mem[kn.M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, GK, use_gk, G, bx, ubox,
                    paper, Usim, Xsim)
-    if code != 0:
+    recovery = False
+    if code == kn.S_NEED_PHASE1 and int(ipar[kn.I_PHASE1]) == 1:
+        iw[0] = 1
+        feasible, solved = phase_one(x0, w, U, X, dyn, G, bx, ubox, float(par[kn.P_TMAX]), int(ipar[kn.I_LP_ITER]),
+                                     lpA, lpsl, lpfw, lpU, lpoi, lpof)
+        if feasible:
+            newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
+        else:
+            out_i[kn.O_STATUS] = kn.S_INFEASIBLE
+            out_i[kn.O_ITER] = 0
+            out_i[kn.O_BACKTRACK] = 0
+            out_f[0] = np.nan
+        recovery = solved and not feasible
+    elif code != 0:
         out_i[kn.O_STATUS] = code
         return
-    newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
+    else:
+        newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
     n = U.shape[0]
     o = kn.gain_offset(n, G.shape[1])
     out_i[3] = restart_update(int(out_i[kn.O_STATUS]), x0, U, X, par[kn.P_TOL] == 0.0, ipar[kn.I_RESTART] == 1,
                               float(par[kn.P_SHIFT]), G, bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out,
                               fw[o : o + 27 * n].reshape(n, 3, 9), SK)
+    if recovery and int(ipar[kn.I_RECOVERY]) == 1:
+        u_out[:] = U[0]
+        out_i[3] = kn.R_RECOVERY
 
 
-def step_one(x0, w, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim, hover, uin, dyn,
-             Kfb, Q2, R2, G, bx, ubox, lin, par, ipar) -> None:
+def phase_one(x0, w, U, X, dyn, G, bx, ubox, t_max, max_iter, lpA, lpsl, lpfw, lpU, lpoi, lpof) -> tuple[bool, bool]:
+    """Twin of :func:`fovmpc.solver.kernels.phase_one`."""
+    lp.ipm_numpy(x0, w, lpU, lpA, lpsl, G, bx, ubox, t_max, max_iter, lpfw, lpoi, lpof)
+    if lpoi[0] == lp.LP_FAILED:
+        return False, False
+    U[:] = lpU
+    simulate(x0, w, U, dyn, X)
+    return bool(lpof[1] > lp.FEASIBLE_MARGIN), True
+
+
+def step_one(x0, w, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim, lpfw, lpU, lpoi,
+             lpof, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA, lpsl) -> None:
     """Twin of :func:`fovmpc.solver.batch.step_one`."""
     n = GU.shape[0]
     a, b = 4 + 3 * n, 4 + 12 * n
     control_step(x0, w, snap[4:a].reshape(n, 3), snap[a:b].reshape(n, 9), snap[b:].reshape(n, 9), GU, GX, GX0, SU,
                  SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw,
-                 out_i, snap[3:4], snap[0:3], Usim, Xsim)
+                 out_i, snap[3:4], snap[0:3], Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi, lpof)
 
 
 def control_batch(X0, W, active, *arrays) -> None:
     """Twin of :func:`fovmpc.solver.batch.control_batch` (the problems one after the other)."""
-    per, shared = arrays[:17], arrays[17:]
+    per, shared = arrays[:21], arrays[21:]
     for k in np.flatnonzero(active):
         step_one(X0[k], W[k], *(a[k] for a in per), *shared)
 
@@ -351,4 +381,5 @@ def control_packed(x0: F, w: F, fb: F, ib: NDArray[np.int64], fo: NDArray[np.int
     names = ("GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem", "hover", "uin", "dyn", "Kfb", "Q2",
              "R2", "G", "bx", "ubox", "lin", "par", "ipar", "fw", "iw", "out_i")  # control_step's argument order
     control_step(x0, w, snap[4:a].reshape(n, 3), snap[a:b].reshape(n, 9), snap[b:].reshape(n, 9),
-                 *(v[k] for k in names), snap[3:4], snap[0:3], v["Usim"], v["Xsim"])
+                 *(v[k] for k in names), snap[3:4], snap[0:3], v["Usim"], v["Xsim"],
+                 *(v[k] for k in ("lpA", "lpsl", "lpfw", "lpU", "lpoi", "lpof")))
