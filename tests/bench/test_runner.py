@@ -90,6 +90,8 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     il = data["closed_loop"]["interleaved"]  # the same calls in turns: ours repeats the loop's inputs exactly
     assert il["ours_same_inputs_as_loop"] and il["ours"]["n"] == il["daqp"]["n"] == il["osqp"]["n"] == TINY.steps
     assert data["ratios"]["interleaved_median_ours_over_daqp"] == il["ours"]["median_us"] / il["daqp"]["median_us"]
+    for name in ("ours", "daqp", "osqp"):  # a turn's p99, median over the turns: within the replay's range
+        assert il[name]["min_us"] <= il[name]["p99_median_over_turns_us"] <= il[name]["max_us"]
     assert data["targets"]["median_ours_le_daqp"] == (data["ratios"]["interleaved_median_ours_over_daqp"] <= 1.0)
     assert "taking turns" in format_table(bench_result)
     every = bt["rows"] + bt["rows_1_thread"]  # the best is over both thread counts: each row is per core
@@ -257,6 +259,18 @@ def test_replay_times_the_call_not_the_report(monkeypatch: pytest.MonkeyPatch) -
     r = lp.replay(Peer(), np.arange(36.0).reshape(4, 9), np.zeros((4, 9)))
     assert r.latency_ns.tolist() == [7] * 4
     assert r.u0.tolist() == [[0.0, 1.0, 2.0], [9.0, 10.0, 11.0], [18.0, 19.0, 20.0], [27.0, 28.0, 29.0]]
+
+
+def test_percentile_over_turns_ignores_a_burst_in_one_turn() -> None:
+    """Each turn's percentile, then their median: a burst that fills one turn moves that turn only."""
+    from fovmpc.bench import loop as lp
+
+    lat = np.concatenate([np.full(200, 1000), np.full(200, 9_000_000), np.arange(2000, 2200)]).astype(np.int64)
+    assert lp.percentile_over_turns(lat, 99) == pytest.approx(np.percentile(np.arange(2000, 2200), 99) / 1e3)
+    assert lp.percentile_over_turns(lat, 50, block=300) == pytest.approx(
+        np.median([np.median(lat[:300]), np.median(lat[300:])]) / 1e3)
+    with pytest.raises(ValueError, match="block"):
+        lp.percentile_over_turns(lat, 99, block=0)
 
 
 def test_interleaved_replays_make_the_plain_replays_calls() -> None:

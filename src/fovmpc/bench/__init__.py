@@ -75,7 +75,9 @@ def format_table(result: dict[str, Any]) -> str:
         o, d, q = il["ours"], il["daqp"], il["osqp"]
         lines.append(f"taking turns ({il['block']} calls each; the targets use these): median µs ours {o['median_us']:.1f}, "
                      f"DAQP {d['median_us']:.1f}, OSQP {q['median_us']:.1f}: ours/DAQP {o['median_us'] / d['median_us']:.2f}, "
-                     f"ours/OSQP {o['median_us'] / q['median_us']:.3f}, p99 ours/OSQP {o['p99_us'] / q['p99_us']:.3f}")
+                     f"ours/OSQP {o['median_us'] / q['median_us']:.3f}, p99 ours/OSQP {o['p99_us'] / q['p99_us']:.3f} "
+                     f"(median over the turns of each turn's p99: "
+                     f"{o['p99_median_over_turns_us'] / q['p99_median_over_turns_us']:.3f})")
     sc = result.get("scaling")
     if sc:
         lines.append("")

@@ -82,7 +82,8 @@ def closed_loop_section(
     timed_gc()
     turns, same = lp.turns_with_peers(config, rec)
     out["interleaved"] = {
-        **{name: latency_stats(r.latency_ns) for name, r in turns.items()},
+        **{name: {**latency_stats(r.latency_ns), "p99_median_over_turns_us": lp.percentile_over_turns(r.latency_ns, 99)}
+           for name, r in turns.items()},
         "block": lp.INTERLEAVE_BLOCK,
         "ours_same_inputs_as_loop": same,
         "call": "ours (BarrierMPC.control from a fresh start), DAQP and OSQP (warm, as above) in turns of "

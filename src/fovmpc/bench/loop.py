@@ -26,7 +26,7 @@ from ..world.spec import PushSpec
 from .qp import DaqpMPC, OsqpMPC, QPSolution
 
 __all__ = ["INTERLEAVE_BLOCK", "LoopRecord", "Peer", "ReplayRecord", "closed_loop", "face_pushes", "interleaved_replays",
-           "ours_as_peer", "replay", "turns_with_peers"]
+           "ours_as_peer", "percentile_over_turns", "replay", "turns_with_peers"]
 
 F = NDArray[np.float64]
 
@@ -225,6 +225,25 @@ class _Ours:
     @staticmethod
     def report(r: ControlResult) -> QPSolution:
         return QPSolution(r.u, not r.fallback, r.solve.status.name, r.solve.iterations)
+
+
+def percentile_over_turns(latency_ns: NDArray[np.int64], q: float, block: int | None = None) -> float:
+    """The median over the turns of :func:`interleaved_replays` of each turn's ``q``-th percentile, in µs:
+    a burst of outside load that falls on one solver's turn inflates that turn's percentile only, where it
+    would set the whole replay's p99 (the plain percentile stays the one the targets use).
+
+    Parameters
+    ----------
+    latency_ns : ndarray of int64, shape (T,)
+        One solver's latencies from :func:`interleaved_replays`, in call order.
+    q : float
+        Percentile in [0, 100].
+    block : int, optional
+        The turn length it was run with (default :data:`INTERLEAVE_BLOCK`).
+    """
+    block = positive_int("block", INTERLEAVE_BLOCK if block is None else block)
+    turns = [latency_ns[a : a + block] for a in range(0, latency_ns.shape[0], block)]
+    return float(np.median([np.percentile(t, q) for t in turns]) / 1e3)
 
 
 def ours_as_peer(mpc: BarrierMPC) -> Peer:

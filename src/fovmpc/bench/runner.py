@@ -131,6 +131,8 @@ def run_bench(
             "interleaved_median_ours_over_daqp": il["ours"]["median_us"] / il["daqp"]["median_us"],
             "interleaved_median_ours_over_osqp": il["ours"]["median_us"] / il["osqp"]["median_us"],
             "interleaved_p99_ours_over_osqp": il["ours"]["p99_us"] / il["osqp"]["p99_us"],
+            "interleaved_p99_median_over_turns_ours_over_osqp": il["ours"]["p99_median_over_turns_us"]
+            / il["osqp"]["p99_median_over_turns_us"],
         })
         if "overhead" in sections:
             result["overhead"] = overhead_section(config, sizes, rec, log)
