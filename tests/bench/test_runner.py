@@ -220,18 +220,23 @@ def test_batched_goal_line_is_the_scaled_goal(bench_result: dict) -> None:
 
 
 def test_daqp_call_updates_the_condensed_data_in_one_product() -> None:
-    """DaqpMPC.call's fused update (one product with the stacked matrices, into preallocated buffers) gives
-    CondensedQP.linear's ``f`` and general-row bounds, and solve() is call() then report()."""
+    """DaqpMPC.call's update (CondensedQP.linear: one product with the stacked matrices, into preallocated
+    buffers) gives the ``f`` and general-row bounds of their four-product definition, and solve() is call()
+    then report()."""
     config = MPCConfig.paper()
     d = DaqpMPC(config)
     rng = np.random.default_rng(5)
     for _ in range(5):
         x0, w = rng.uniform(-0.3, 0.3, 9), rng.uniform(-0.3, 0.3, 9)
         out = d.call(x0, w)
-        f, rhs = d.qp.linear(x0, w)
-        nu = d.qp.H.shape[0]
-        np.testing.assert_allclose(d._f, f, rtol=1e-12, atol=1e-12)
+        qp = d.qp  # the data's definition, four products (CondensedQP.linear makes one, with L)
+        f, rhs = qp.Fx @ x0 + qp.Fw @ w, qp.d - qp.Dx @ x0 - qp.Dw @ w
+        nu = qp.H.shape[0]
+        np.testing.assert_allclose(d._lin[:nu], f, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(d._bu[nu:], rhs, rtol=1e-12, atol=1e-12)
+        f1, rhs1 = qp.linear(x0, w)  # without buffers: the same numbers
+        np.testing.assert_array_equal(f1, d._lin[:nu])
+        np.testing.assert_array_equal(rhs1, d._bu[nu:])
         np.testing.assert_array_equal(d._bu[:nu], d.qp.ub)
         s = d.report(out)
         again = DaqpMPC(config, warm=False).solve(x0, w)

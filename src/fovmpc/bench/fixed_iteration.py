@@ -1,7 +1,7 @@
 """Section ``fixed_iteration``: ``tol = 0, max_iter = k``; the cost of one Newton iteration.
 
 One controller per k replays the closed-loop section's states; the controllers take turns
-(:data:`~fovmpc.bench.loop.INTERLEAVE_BLOCK` calls each, in order of k), so the fit of time against
+(:func:`~fovmpc.bench.loop.interleaved_replays`, in order of k), so the fit of time against
 iterations compares calls made over the same stretch of time (timed one k after another, a drift of the
 machine's speed once gave the fit a negative slope).
 """
@@ -9,18 +9,33 @@ machine's speed once gave the fit a negative slope).
 from __future__ import annotations
 
 import dataclasses
-import time
 from typing import Any
 
 import numpy as np
 
 from ..config import MPCConfig
-from ..model import NU
-from ..solver import BarrierMPC
+from ..solver import BarrierMPC, ControlResult
 from . import loop as lp
 from .common import BenchSizes, latency_stats, status_counts, timed_gc
+from .qp import QPSolution
 
 __all__ = ["fixed_iteration_section"]
+
+
+class _Counted:
+    """Ours (:func:`~fovmpc.bench.loop.ours_as_peer`), also keeping each call's backtracks and status code,
+    which the benchmark's record does not hold (``report`` runs outside the clock)."""
+
+    def __init__(self, mpc: BarrierMPC) -> None:
+        self._ours = lp.ours_as_peer(mpc)
+        self.call = self._ours.call
+        self.backtracks: list[int] = []
+        self.status: list[int] = []
+
+    def report(self, r: ControlResult) -> QPSolution:
+        self.backtracks.append(r.solve.backtracks)
+        self.status.append(int(r.solve.status))
+        return self._ours.report(r)
 
 
 def fixed_iteration_section(
@@ -34,36 +49,21 @@ def fixed_iteration_section(
         for j in range(min(sizes.warmup, steps)):
             mpc.control(rec.measured[j])
         mpc.reset()
-    lat = {k: np.empty(steps, dtype=np.int64) for k in ks}
-    its = {k: np.empty(steps, dtype=np.int64) for k in ks}
-    bts = {k: np.empty(steps, dtype=np.int64) for k in ks}
-    st = {k: np.empty(steps, dtype=np.int64) for k in ks}
-    u = {k: np.empty((steps, NU)) for k in ks}
-    clock = time.perf_counter_ns
+    peers = {k: _Counted(mpc) for k, mpc in mpcs.items()}
     timed_gc()
-    for a in range(0, steps, lp.INTERLEAVE_BLOCK):
-        for k in ks:
-            mpc, lk, ik, bk, sk, uk = mpcs[k], lat[k], its[k], bts[k], st[k], u[k]
-            for j in range(a, min(a + lp.INTERLEAVE_BLOCK, steps)):
-                t0 = clock()
-                r = mpc.control(rec.measured[j])
-                t1 = clock()
-                lk[j] = t1 - t0
-                ik[j] = r.solve.iterations
-                bk[j] = r.solve.backtracks
-                sk[j] = int(r.solve.status)
-                uk[j] = r.u
+    turns = lp.interleaved_replays(peers, rec.measured[:steps], rec.w_model[:steps])
     rows = []
     for k in ks:
+        t, bts = turns[k], np.array(peers[k].backtracks)
         rows.append(
             {
                 "max_iter": k,
-                **latency_stats(lat[k]),
-                "iterations_mean": float(its[k].mean()),
-                "backtracks_mean": float(bts[k].mean()),
-                "status": status_counts(st[k]),
-                "median_us_per_iteration_taken": float(np.median(lat[k] / np.maximum(its[k], 1)) / 1e3),
-                "max_abs_u_vs_converged": float(np.max(np.abs(u[k] - rec.applied[:steps]))),
+                **latency_stats(t.latency_ns),
+                "iterations_mean": float(t.iterations.mean()),
+                "backtracks_mean": float(bts.mean()),
+                "status": status_counts(np.array(peers[k].status)),
+                "median_us_per_iteration_taken": float(np.median(t.latency_ns / np.maximum(t.iterations, 1)) / 1e3),
+                "max_abs_u_vs_converged": float(np.max(np.abs(t.u0 - rec.applied[:steps]))),
             }
         )
     # fit only where the line search does not yet backtrack after convergence (see note)

@@ -177,8 +177,8 @@ INTERLEAVE_BLOCK = 200
 
 
 def interleaved_replays(
-    solvers: dict[str, Peer], measured: F, w_model: F, block: int | None = None
-) -> dict[str, ReplayRecord]:
+    solvers: dict[Any, Peer], measured: F, w_model: F, block: int | None = None
+) -> dict[Any, ReplayRecord]:
     """:func:`replay` of several solvers on the same recorded states, taking turns: ``block`` calls of
     each solver in order, then the next ``block`` states. Every solver sees every state once and in order
     (so warm starts are those of a plain replay), and the solvers' calls are spread over the same
@@ -188,7 +188,7 @@ def interleaved_replays(
     Parameters
     ----------
     solvers : dict
-        Name → :class:`Peer` (objects keep their warm state between turns).
+        Name (any key) → :class:`Peer` (objects keep their warm state between turns).
     measured, w_model : ndarray, shape (T, 9)
     block : int, optional
         Calls per solver per turn (≥ 1; default :data:`INTERLEAVE_BLOCK`).
