@@ -360,9 +360,8 @@ class BarrierMPC:
         self._phase1 = PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max, cfg.phase1, backend)
         self._uin = np.vstack([self._phase1.u_lo_inner, self._phase1.u_hi_inner])
         # phase I inside the closed-loop step (kernels.control_step; "highs" hands the step back to Python)
-        self._lpA = np.ascontiguousarray(self.model.A)
-        self._lpsl = lp.lag_response(self.model.A, self.model.B, n)
-        self._par[kn.P_TMAX] = self._phase1._t_max
+        self._lpA, self._lpsl = self._phase1.A, self._phase1.lag
+        self._par[kn.P_TMAX] = self._phase1.t_max
         self._ipar[kn.I_PHASE1] = int(cfg.phase1 == "ipm")
         self._ipar[kn.I_RECOVERY] = int(cfg.recovery == "phase1")
         self._ipar[kn.I_LP_ITER] = lp.MAX_ITER

@@ -75,6 +75,11 @@ class PhaseOne:
         The last LP's optimal ``t*`` in m (NaN before the first solve or when it failed).
     last_iterations : int
         Interior point iterations of the last solve (0 for HiGHS).
+    A : ndarray, shape (9, 9)
+        The model's ``A_d``; with ``lag`` (N,), the input-to-position response per lag
+        (:func:`fovmpc.solver.lp.lag_response`), the interior point method's model data.
+    t_max : float
+        The cap on ``t``, m: a quarter of the input box's narrowest width.
     """
 
     def __init__(self, model: DiscreteModel, n: int, g: F, b: F, u_lo: F, u_hi: F, method: str = "ipm",
@@ -94,7 +99,10 @@ class PhaseOne:
         self.u_lo, self.u_hi = u_lo, u_hi
         m = g.shape[0]
         self._g, self._b, self._m = g, b, m
-        self._t_max = 0.25 * float(width.min())
+        self.t_max = 0.25 * float(width.min())
+        # the LP kernel's model data (also the closed-loop step's phase I: BarrierMPC packs them)
+        self.A = np.ascontiguousarray(A)
+        self.lag = lp.lag_response(A, B, n)
         if method == "highs":
             self._build_highs(A, B, g, u_lo, u_hi)
             warm_up_linprog()
@@ -106,8 +114,6 @@ class PhaseOne:
     def _build_ipm(self, A: F, B: F, g: F, b: F, u_lo: F, u_hi: F, backend: str) -> None:
         """The interior point method's data and work arrays (built only for ``method="ipm"``, once)."""
         n, m = self.n, self._m
-        self._A = np.ascontiguousarray(A)
-        self._sl = lp.lag_response(A, B, n)
         self._G = np.ascontiguousarray(np.repeat(g[None, :, :], n, axis=0))
         self._bx = np.ascontiguousarray(np.repeat(b[None, :], n, axis=0))
         self._ubox = np.ascontiguousarray(np.vstack([u_lo, u_hi]))
@@ -153,7 +159,7 @@ class PhaseOne:
         self._bu = np.concatenate([np.tile(u_hi, n), -np.tile(u_lo, n)])
         # inputs stay inside their bounds even when t < 0 (then only the field of view is violated)
         self._bounds = [(float(lo), float(hi)) for lo, hi in zip(np.tile(u_lo, n), np.tile(u_hi, n))]
-        self._bounds.append((None, self._t_max))
+        self._bounds.append((None, self.t_max))
         self._c = np.zeros(n * NU + 1)
         self._c[-1] = -1.0
 
@@ -203,8 +209,8 @@ class PhaseOne:
             w = self._wn
         oi, of = self._oi, self._of
         Ub = self._Ub  # the kernel's plan, copied to U only on success
-        self._ipm(x0, w, Ub, self._A, self._sl, self._G if G is None else G, self._bx if bx is None else bx,
-                  self._ubox, self._t_max, lp.MAX_ITER, self._fw, oi, of)
+        self._ipm(x0, w, Ub, self.A, self.lag, self._G if G is None else G, self._bx if bx is None else bx,
+                  self._ubox, self.t_max, lp.MAX_ITER, self._fw, oi, of)
         self.last_iterations = int(oi[0])
         if oi[0] == lp.LP_FAILED:
             self.last_t = float("nan")
