@@ -478,7 +478,7 @@ class Controller:
         # --- estimation
         if cfg.use_estimator:
             if dt > 0.0:
-                self.kf._predict(a_world, dt)  # a finite (3,) array, dt > 0: checked above
+                self.kf.predict_unchecked(a_world, dt)  # a finite (3,) array, dt > 0: checked above
             fused = False
             if fix is not None:
                 fused = self._fuse(fix, now)
@@ -506,7 +506,7 @@ class Controller:
 
         # --- Eq. (8) with the input applied over the interval the IMU sample measures
         if imu_parts is not None and dt > 0.0:
-            omega = self.disturbance._update(imu_parts[0], imu_parts[1], self._u_applied, dt)  # checked in _imu
+            omega = self.disturbance.update_unchecked(imu_parts[0], imu_parts[1], self._u_applied, dt)  # checked in _imu
         else:
             omega = self.disturbance.omega
 
@@ -520,7 +520,7 @@ class Controller:
                 self._was_safe = False
             # the integral is frozen while the fixes are gated (the estimate runs on the IMU alone)
             # (the filter's and the robot's finite estimates: the builder's unchecked path)
-            x = self.builder._update(p, v, 0.0 if self._gated else dt, p_ref, v_ref)
+            x = self.builder.update_unchecked(p, v, 0.0 if self._gated else dt, p_ref, v_ref)
             if self._baseline is not None:
                 u = self._baseline.acceleration(p if p_ref is None else p - p_ref + cfg.mpc.reference,
                                                 v if v_ref is None else v - v_ref)
@@ -550,7 +550,7 @@ class Controller:
                     regime = Regime.BRAKING  # the shrunken field of view can no longer hold the vehicle
                     self._braking = True
         else:
-            x = self.builder._update(p, v, 0.0, p_ref, v_ref)  # integral frozen while the estimate is not trusted
+            x = self.builder.update_unchecked(p, v, 0.0, p_ref, v_ref)  # integral frozen while the estimate is not trusted
         if regime is Regime.BRAKING:
             self._braking = True
             self._was_safe = True

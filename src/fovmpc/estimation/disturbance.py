@@ -118,11 +118,28 @@ class DisturbanceEstimator:
                 ) from None
             f = vector("specific_force", f_raw, 3)
             R = matrix("rotation", R_raw, (3, 3))
-        return self._update(f, R, vector("u_prev", u_prev, 3), positive("dt", dt))
+        return self.update_unchecked(f, R, vector("u_prev", u_prev, 3), positive("dt", dt))
 
-    def _update(self, f: F, R: F, u: F, step: float) -> F:
-        """:meth:`update` of finite arrays ``f`` (3,), ``R`` (3, 3), ``u`` (3,) and a positive finite ``step``
-        (unchecked: the controller's own, checked where they entered)."""
+    def update_unchecked(self, f: F, R: F, u: F, step: float) -> F:
+        """:meth:`update` without its argument checks, for a caller that validated the sample where it entered
+        (the controller checks each IMU sample once).
+
+        Parameters
+        ----------
+        f : ndarray, shape (3,), float64
+            Body-frame specific force in m/s², finite (not checked).
+        R : ndarray, shape (3, 3), float64
+            Rotation ``C_gb``, finite (not checked).
+        u : ndarray, shape (3,), float64
+            The net inertial acceleration applied over the sample's interval, m/s² (not checked).
+        step : float
+            Sample interval in s, positive and finite (not checked).
+
+        Returns
+        -------
+        ndarray, shape (9,)
+            ``ω``, as :meth:`update` returns it.
+        """
         # d = C_gb f − g e_z − u_{k−1}
         d = R @ f
         d[2] -= self.g

@@ -163,10 +163,19 @@ class KalmanFilter:
         dt : float
             Step in s, positive.
         """
-        self._predict(vector("a_world", a_world, 3), positive("dt", dt))
+        self.predict_unchecked(vector("a_world", a_world, 3), positive("dt", dt))
 
-    def _predict(self, a: F64, step: float) -> None:
-        """:meth:`predict` of a finite (3,) float array ``a`` and a positive finite ``step`` (unchecked)."""
+    def predict_unchecked(self, a: F64, step: float) -> None:
+        """:meth:`predict` without its argument checks, for a caller that has validated them (the controller's
+        loop checks each IMU sample once where it enters; checking it again costs time on every step).
+
+        Parameters
+        ----------
+        a : ndarray, shape (3,), float64
+            Net inertial acceleration in m/s², finite (not checked).
+        step : float
+            Step in s, positive and finite (not checked).
+        """
         if step != self._dt:
             self._build(step)
         F, G = self._F, self._G

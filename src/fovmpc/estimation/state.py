@@ -89,11 +89,27 @@ class MPCStateBuilder:
         step = nonneg("dt", dt, unit="s")
         ref = None if reference is None else vector("reference", reference, 3)
         ref_v = None if reference_velocity is None else vector("reference_velocity", reference_velocity, 3)
-        return self._update(p, v, step, ref, ref_v)
+        return self.update_unchecked(p, v, step, ref, ref_v)
 
-    def _update(self, p: F, v: F, step: float, reference: F | None = None, reference_velocity: F | None = None) -> F:
-        """:meth:`update` of finite (3,) float arrays and a finite ``step ≥ 0`` (unchecked: the controller's own
-        estimates)."""
+    def update_unchecked(self, p: F, v: F, step: float, reference: F | None = None,
+                         reference_velocity: F | None = None) -> F:
+        """:meth:`update` without its argument checks, for a caller whose inputs are already valid (the
+        controller passes its own filter's estimates, finite by construction).
+
+        Parameters
+        ----------
+        p, v : ndarray, shape (3,), float64
+            Estimated position (m) and velocity (m/s), finite (not checked).
+        step : float
+            Time since the previous call in s, finite and ``≥ 0`` (not checked).
+        reference, reference_velocity : ndarray, shape (3,), optional
+            As for :meth:`update` (not checked).
+
+        Returns
+        -------
+        ndarray, shape (9,)
+            The error state, as :meth:`update` returns it.
+        """
         if self._has_prev:
             # I⁺ = I + dt·e + dt²/2·v   (A's third row, previous e and v)
             self._I += step * self._e + (0.5 * step * step) * self._v
