@@ -30,7 +30,8 @@ from ..config import MPCConfig
 from ..model import NU, NX
 from ..solver import kernels as kn
 from ..solver import reference as ref
-from ..solver.batch import BatchedMPC, parallel_over, step_one
+from ..solver.batch import BatchedMPC, parallel_over
+from ..solver.layout import DATA_OFF, WorkspaceLayout
 from .log import RunInfo, RunLog
 from .model_plant import model_log
 
@@ -40,7 +41,7 @@ F = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
 
-@njit(**kn._JIT)
+@njit(**kn.JIT)
 def record_step(t, x, u, wd, dyn, snap, out_i, us, planned, status, iters, backtracks, reason, omega, xnext):
     """After the step-``t`` solve: log it and move the plant, ``x⁺ = A x + B u + B w`` (the solver's
     stage update, :func:`fovmpc.solver.kernels.simulate`).
@@ -59,10 +60,10 @@ def record_step(t, x, u, wd, dyn, snap, out_i, us, planned, status, iters, backt
     reason[t] = out_i[3]
     for r in range(9):
         omega[0, r] = dyn[3, r % 3] * wd[r // 3]
-    kn._advance(x, omega, u, dyn, kn.view2(xnext, 0, 1, 9), 0)
+    kn.advance_stage(x, omega, u, dyn, kn.view2(xnext, 0, 1, 9), 0)
 
 
-@njit(**kn._JIT)
+@njit(**kn.JIT)
 def _sense(t, feedback, xs, noise, dist, dyn, y, wm1, wm, told):
     """Measured state ``y = x_t + n_t`` and the disturbance the controller is told: ``ω = B_d w_{t−1}``
     (``feedback``) or zeros (``wm1`` (9,)), held over its horizon (every row of ``wm`` (N, 9))."""
@@ -79,45 +80,44 @@ def _sense(t, feedback, xs, noise, dist, dyn, y, wm1, wm, told):
             wm[i, r] = wm1[r]
 
 
-@njit(**dict(kn._JIT, parallel=True))
+@njit(**dict(kn.JIT, parallel=True))
 def model_plant_batch(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, planned, status, iters, backtracks, reason,
-                      pause, uwork, omega, phase1, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem,
-                      Usim, Xsim, lpfw, lpU, lpoi, lpof, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA,
-                      lpsl):
+                      pause, uwork, omega, phase1, work, iwork, state, istate, data, par, ipar):
     """Advance run ``k`` from step ``start[k]`` until its end or until a step needs the caller.
 
     Shapes (K runs, T steps): start, pause (K,) int; xs (K, T + 1, 9) true states (row 0 given);
     noise (K, T, 9), dist (K, T, 3) the draws; Y, WM1 (K, 9) the last measured state and told
     disturbance, WM (K, N, 9) the latter in every stage; told (K, T, 3); logs us, planned (K, T, 3),
     status, iters, backtracks, reason (K, T); uwork (K, 1, 3), omega (K, 1, 9) work; phase1 (K, T) bool, set
-    where the step ran phase I (in the kernel: ``iw[k, 0]``); then the stacked controller buffers and the shared
-    data of :func:`fovmpc.solver.batch.control_batch`. ``pause[k]`` is T when run ``k`` is done,
+    where the step ran phase I (in the kernel: ``iw[0]``); then the stacked controller groups and the shared
+    problem of :func:`fovmpc.solver.batch.control_batch` (:mod:`fovmpc.solver.layout`). ``pause[k]`` is T when run ``k`` is done,
     else the step whose solve the caller must finish (phase I or a non-finite state).
     """
     K = xs.shape[0]
     T = noise.shape[1]
+    n = WM.shape[1]
+    m = kn.rows_of(data, n)
+    dyn = kn.axis_dynamics(data, n)
     for k in prange(K):
         pause[k] = T
+        snap, iw, out_i = kn.step_outputs(work[k], iwork[k], n, m)
         for t in range(start[k], T):
             _sense(t, feedback, xs[k], noise[k], dist[k], dyn, Y[k], WM1[k], WM[k], told[k])
-            step_one(Y[k], WM[k], snap[k], fw[k], iw[k], out_i[k], GU[k], GX[k], GX0[k], SU[k], SX[k], SX0[k], PLAN[k],
-                     SK[k], GK[k], mem[k], fmem[k], Usim[k], Xsim[k], lpfw[k], lpU[k], lpoi[k], lpof[k], hover, uin,
-                     dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA, lpsl)
-            phase1[k, t] = iw[k, 0] == 1
-            if out_i[k, kn.O_STATUS] < 0:
+            kn.control_step(Y[k], WM[k], work[k], iwork[k], state[k], istate[k], data, par, ipar)
+            phase1[k, t] = iw[0] == 1
+            if out_i[kn.O_STATUS] < 0:
                 pause[k] = t
                 break
-            record_step(t, xs[k, t], uwork[k], dist[k, t], dyn, snap[k], out_i[k], us[k], planned[k], status[k],
+            record_step(t, xs[k, t], uwork[k], dist[k, t], dyn, snap, out_i, us[k], planned[k], status[k],
                         iters[k], backtracks[k], reason[k], omega[k], xs[k, t + 1])
 
 
 def _model_plant_numpy(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, planned, status, iters, backtracks, reason,
-                       pause, uwork, omega, phase1, *arrays) -> None:
+                       pause, uwork, omega, phase1, work, iwork, state, istate, data, par, ipar) -> None:
     """Twin of :func:`model_plant_batch` on the NumPy kernels (the runs one after the other)."""
-    per, shared = arrays[:21], arrays[21:]
-    iw = per[2]
-    snap, out_i = per[0], per[3]
-    dyn = shared[2]
+    lay = _layout(WM.shape[1], data)
+    snap, iw, out_i = lay.work.view(work, "snap"), lay.iwork.view(iwork, "iw"), lay.iwork.view(iwork, "out_i")
+    dyn = lay.data.view(data, "dyn")
     b = dyn[3]
     T = noise.shape[1]
     for k in range(xs.shape[0]):
@@ -129,12 +129,18 @@ def _model_plant_numpy(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, p
                 told[k, t] = dist[k, t - 1]
                 WM1[k] = np.repeat(dist[k, t - 1], 3) * np.tile(b, 3)
             WM[k] = WM1[k]
-            ref.step_one(Y[k], WM[k], *(a[k] for a in per), *shared)
+            ref.control_step(Y[k], WM[k], work[k], iwork[k], state[k], istate[k], data, par, ipar)
             phase1[k, t] = iw[k, 0] == 1
             if out_i[k, kn.O_STATUS] < 0:
                 pause[k] = t
                 break
             _record_numpy(t, k, xs, dist, dyn, snap, out_i, us, planned, status, iters, backtracks, reason)
+
+
+def _layout(n: int, data: F) -> WorkspaceLayout:
+    """The layout of a problem of horizon ``n`` whose ``data`` group is given (its rows from its length)."""
+    c = DATA_OFF[-1]
+    return WorkspaceLayout(n, (data.shape[0] - c[0] * n - c[2]) // (c[1] * n))
 
 
 def _record_numpy(t, k, xs, dist, dyn, snap, out_i, us, planned, status, iters, backtracks, reason) -> None:
@@ -225,10 +231,13 @@ def run_model_batch(
     kern = model_plant_batch if backend == "numba" else _model_plant_numpy
     logs = (told, us, planned, status, iters, backtracks, reason, pause, uwork, omega, phase1)
     t0 = time.perf_counter()
-    bm.template._per_call(None, None)  # one stage per step, the nominal faces
+    bm.prepare_step()  # one stage per step, the nominal faces
+    lay = bm.layout
+    snap, out_i = lay.work.view(bm.buffers.work, "snap"), lay.iwork.view(bm.buffers.iwork, "out_i")
+    dyn = lay.data.view(bm.problem.data, "dyn")
     while True:
         with parallel_over(K, threads):
-            kern(start, feedback, xs, nz, dist, Y, WM1, WM, *logs, *bm._per, *bm._shared)
+            kern(start, feedback, xs, nz, dist, Y, WM1, WM, *logs, *bm.buffers, *bm.problem)
         back = np.flatnonzero(pause < T)
         if back.size == 0:
             break
@@ -239,12 +248,10 @@ def run_model_batch(
             t = int(pause[k])
             phase1[k, t] = True
             if backend == "numba":
-                record_step(t, xs[k, t], uwork[k], dist[k, t], bm.template._dyn, bm._buf["snap"][k],
-                            bm._buf["out_i"][k], us[k], planned[k], status[k], iters[k], backtracks[k], reason[k],
-                            omega[k], xs[k, t + 1])
+                record_step(t, xs[k, t], uwork[k], dist[k, t], dyn, snap[k], out_i[k], us[k], planned[k], status[k],
+                            iters[k], backtracks[k], reason[k], omega[k], xs[k, t + 1])
             else:
-                _record_numpy(t, k, xs, dist, bm.template._dyn, bm._buf["snap"], bm._buf["out_i"], us, planned,
-                              status, iters, backtracks, reason)
+                _record_numpy(t, k, xs, dist, dyn, snap, out_i, us, planned, status, iters, backtracks, reason)
             start[k] = t + 1
         start[pause >= T] = T
     wall = time.perf_counter() - t0

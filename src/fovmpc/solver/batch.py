@@ -29,18 +29,16 @@ from ..config import MPCConfig
 from ..model import NU, NX
 from . import kernels as kn
 from . import reference as ref
+from .layout import ProblemBuffers, ProblemData, WorkspaceLayout
 from .mpc import BarrierMPC
-from .status import FallbackReason
+from .status import FallbackReason, SolveStatus
 
-__all__ = ["BatchedMPC", "control_batch", "parallel_over", "step_one"]
+__all__ = ["BatchedMPC", "control_batch", "parallel_over"]
 
 F = NDArray[np.float64]
 I64 = NDArray[np.int64]
 
-_PJIT = dict(kn._JIT, parallel=True)
-#: The per-problem buffers in the kernels' argument order (names of :meth:`BarrierMPC._state_layout`).
-_PER_PROBLEM = ("snap", "fw", "iw", "out_i", "GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem",
-                "Usim", "Xsim", "lpfw", "lpU", "lpoi", "lpof")
+_PJIT = dict(kn.JIT, parallel=True)
 
 
 @contextlib.contextmanager
@@ -78,42 +76,20 @@ def parallel_over(K: int, threads: int | None = None) -> Iterator[int]:
         numba.set_num_threads(before)
 
 
-@njit(**kn._JIT)
-def step_one(x0, w, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim, lpfw, lpU, lpoi,
-             lpof, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA, lpsl):
-    """:func:`~fovmpc.solver.kernels.control_step` on one problem whose plan lives in ``snap``.
-
-    ``snap`` (4 + 21N,) is laid out as ``[u_out (3) | ‖ρ‖ (1) | U (3N) | X (9N) | V (9N)]`` (the
-    layout of :class:`~fovmpc.BarrierMPC`'s snapshot buffer); the other arrays are as for
-    ``control_step``.
-    """
-    n = GU.shape[0]
-    a = 4 + 3 * n
-    b = a + 9 * n
-    U = kn.view2(snap, 4, n, 3)
-    X = kn.view2(snap, a, n, 9)
-    V = kn.view2(snap, b, n, 9)
-    kn.control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
-                    bx, ubox, lin, par, ipar, fw, iw, out_i, snap[3:4], snap[0:3], Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi,
-                    lpof)
-
-
 @njit(**_PJIT)
-def control_batch(X0, W, active, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim,
-                  lpfw, lpU, lpoi, lpof, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA, lpsl):
-    """One closed-loop step of each active problem ``k`` (``active[k]``), in parallel over ``k``.
+def control_batch(X0, W, active, work, iwork, state, istate, data, par, ipar):
+    """One closed-loop step of each active problem ``k`` (``active[k]``), in parallel over ``k``:
+    :func:`~fovmpc.solver.kernels.control_step` on row ``k`` of the stacked groups.
 
-    Shapes: X0 (K, 9); W (K, N, 9) each problem's per-stage disturbance; active (K,) bool; every other per-problem array has a leading K axis
-    (``snap`` (K, 4 + 21N), ``fw`` (K, workspace), ``out_i`` (K, 4), ``GU`` (K, N, 3), …); the shared
-    problem data are those of :func:`~fovmpc.solver.kernels.control_step`. A problem whose
-    ``out_i[k, 0]`` is negative afterwards needs the caller (phase I or invalid input).
+    Shapes: X0 (K, 9); W (K, N, 9) each problem's per-stage disturbance; active (K,) bool; ``work``,
+    ``iwork``, ``state``, ``istate`` (K, group size) each problem's groups (:mod:`fovmpc.solver.layout`);
+    ``data``, ``par``, ``ipar`` the shared problem. A problem whose status (``iwork`` segment ``out_i``)
+    is negative afterwards needs the caller (phase I or invalid input).
     """
     K = X0.shape[0]
     for k in prange(K):
         if active[k]:
-            step_one(X0[k], W[k], snap[k], fw[k], iw[k], out_i[k], GU[k], GX[k], GX0[k], SU[k], SX[k], SX0[k], PLAN[k],
-                     SK[k], GK[k], mem[k], fmem[k], Usim[k], Xsim[k], lpfw[k], lpU[k], lpoi[k], lpof[k], hover, uin, dyn,
-                     Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA, lpsl)
+            kn.control_step(X0[k], W[k], work[k], iwork[k], state[k], istate[k], data, par, ipar)
 
 
 class BatchedMPC:
@@ -139,26 +115,35 @@ class BatchedMPC:
         self.config = tpl.config
         self.N = tpl.N
         self.backend = backend
-        self._buf = {name: np.zeros((self.K, *shape), dtype=dt) for name, (shape, dt) in tpl._state_layout().items()}
-        b = self._buf
-        self._per = tuple(b[name] for name in _PER_PROBLEM)
-        self._shared = (tpl.u_hover, tpl._uin, tpl._dyn, tpl._Kfb, tpl._Q2, tpl._R2, tpl._G, tpl._bx, tpl._ubox,
-                        tpl._lin, tpl._par, tpl._ipar, tpl._lpA, tpl._lpsl)
+        self.layout: WorkspaceLayout = tpl.layout
+        lay = self.layout
+        #: The K problems' groups, stacked: row k is problem k's (see :attr:`BarrierMPC.buffers`).
+        self.buffers = ProblemBuffers(lay.work.zeros(self.K), lay.iwork.zeros(self.K), lay.state.zeros(self.K),
+                                      lay.istate.zeros(self.K))
+        self._snap = lay.work.view(self.buffers.work, "snap")  # (K, 4 + 21N)
+        self._out_i = lay.iwork.view(self.buffers.iwork, "out_i")  # (K, 4)
+        self._mem = lay.istate.view(self.buffers.istate, "mem")  # (K, N_MEM)
         self._all = np.ones(self.K, dtype=bool)
         self._W = np.zeros((self.K, self.N, NX))  # the kernels' per-stage disturbance, filled per call
         self._zero_W = np.zeros((self.K, self.N, NX))
         self._zero_w = np.zeros((self.K, NX))
         self._bound = -1  # which problem the template's buffers are bound to (-1: its own)
-        self._reasons = tpl._reasons
-        self._statuses = tpl._statuses
+        self._reasons = tuple(FallbackReason)
+        self._statuses = tuple(SolveStatus)
+
+    @property
+    def problem(self) -> ProblemData:
+        """The problem data the K problems share (the template's :attr:`BarrierMPC.problem`)."""
+        return self.template.problem
 
     # ------------------------------------------------------------------ state
     def reset(self, k: int | None = None) -> None:
         """Forget problem ``k``'s warm start and stored plan (every problem's when ``k`` is None)."""
         sel = slice(None) if k is None else self._index(k)
-        self._buf["mem"][sel] = 0
-        self._buf["fmem"][sel] = 0.0
-        self._buf["fw"][sel] = 0.0
+        lay = self.layout
+        self._mem[sel] = 0
+        lay.state.view(self.buffers.state, "fmem")[sel] = 0.0
+        lay.work.view(self.buffers.work, "fw")[sel] = 0.0
 
     def _index(self, k: int) -> int:
         if not 0 <= int(k) < self.K:
@@ -168,40 +153,40 @@ class BatchedMPC:
     @property
     def u(self) -> F:
         """Inputs of the last step, shape (K, 3), m/s² (a view, overwritten by the next call)."""
-        return self._buf["snap"][:, :NU]
+        return self._snap[:, :NU]
 
     @property
     def status(self) -> I64:
         """:class:`~fovmpc.SolveStatus` codes of the last step's solves, shape (K,) (a view)."""
-        return self._buf["out_i"][:, kn.O_STATUS]
+        return self._out_i[:, kn.O_STATUS]
 
     @property
     def iterations(self) -> I64:
         """Newton iterations of the last step's solves, shape (K,) (a view)."""
-        return self._buf["out_i"][:, kn.O_ITER]
+        return self._out_i[:, kn.O_ITER]
 
     @property
     def backtracks(self) -> I64:
         """Line-search halvings of the last step's solves, shape (K,) (a view)."""
-        return self._buf["out_i"][:, kn.O_BACKTRACK]
+        return self._out_i[:, kn.O_BACKTRACK]
 
     @property
     def reason(self) -> I64:
         """:class:`~fovmpc.FallbackReason` codes of the last step, shape (K,) (a view)."""
-        return self._buf["out_i"][:, 3]
+        return self._out_i[:, 3]
 
     @property
     def plan_age(self) -> I64:
         """Steps since each problem's applied plan was computed, shape (K,) (a copy; 0 for a fresh plan)."""
         r = self.reason
-        age = self._buf["mem"][:, kn.M_PLAN_AGE].copy()
+        age = self._mem[:, kn.M_PLAN_AGE].copy()
         age[(r != kn.R_SOLVER_FAILED) & (r != int(FallbackReason.RECOVERY))] = 0
         return age
 
     @property
     def planned(self) -> F:
         """First input of each problem's last solve, shape (K, 3) (a view)."""
-        return self._buf["snap"][:, 4 : 4 + NU]
+        return self._snap[:, 4 : 4 + NU]
 
     def member(self, k: int) -> BarrierMPC:
         """The template controller bound to problem ``k``'s buffers (valid until the next call of any
@@ -211,7 +196,7 @@ class BatchedMPC:
 
     def _bind(self, k: int) -> None:
         if self._bound != k:
-            self.template._bind({name: arr[k] for name, arr in self._buf.items()})
+            self.template.bind(ProblemBuffers(*(a[k] for a in self.buffers)))
             self._bound = k
 
     # ------------------------------------------------------------------ the step
@@ -265,23 +250,29 @@ class BatchedMPC:
     def step_arrays(self, X0: F, W: F, active: NDArray[np.bool_], W1: F | None = None) -> None:
         """:meth:`control` on arrays already of the right type and shape (no checks, no copies): ``W``
         (K, N, 9) the per-stage disturbances, ``W1`` (K, 9) the held ones they came from (or None)."""
-        self.template._per_call(None, None)  # one stage per call, the nominal faces (shared by the problems)
+        self.prepare_step()
         if self.backend == "numba":  # numba's settings as they are: one step each, the problems cost alike
-            control_batch(X0, W, active, *self._per, *self._shared)
+            control_batch(X0, W, active, *self.buffers, *self.template.problem)
         else:
-            ref.control_batch(X0, W, active, *self._per, *self._shared)
+            ref.control_batch(X0, W, active, *self.buffers, *self.template.problem)
         self.finish(X0, W, active, W1)
+
+    def prepare_step(self) -> None:
+        """Set the shared problem data for a batch step: one stage per call and the nominal field of view
+        (:meth:`BarrierMPC.set_call_options` with no options). :meth:`step_arrays` calls it; a caller that
+        runs the kernels on :attr:`buffers` and :attr:`problem` itself calls it first."""
+        self.template.set_call_options()
 
     def finish(self, X0: F, W: F, active: NDArray[np.bool_], W1: F | None = None) -> NDArray[np.intp]:
         """Finish in Python the steps the kernel handed back (``status < 0``: phase I by HiGHS, or a non-finite
         input, which raises ``ValueError`` naming the problem); returns their indices. ``W`` (K, N, 9);
         ``W1`` (K, 9): what phase I reads, as :meth:`BarrierMPC.control` given a (9,) ``w`` (None: the rows)."""
-        back = np.flatnonzero(active & (self._buf["out_i"][:, kn.O_STATUS] < 0))
+        back = np.flatnonzero(active & (self._out_i[:, kn.O_STATUS] < 0))
         for k in back:
             self._bind(int(k))
-            code = int(self._buf["out_i"][k, kn.O_STATUS])
+            code = int(self._out_i[k, kn.O_STATUS])
             try:
-                self.template._finish_step(X0[k], W[k], code, W[k] if W1 is None else W1[k])
+                self.template.finish_step(X0[k], W[k], code, W[k] if W1 is None else W1[k])
             except ValueError as exc:
                 raise ValueError(f"problem {k}: {exc}") from None
         return back

@@ -36,24 +36,25 @@ from numba.core.imputils import impl_ret_borrowed
 from numba.extending import intrinsic
 from numba.np.arrayobj import populate_array
 
+from . import layout as L
 from . import lp
 
 __all__ = [
-    "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "control_packed",
-    "control_step", "packed_shapes", "direction", "evaluate", "gain_offset",
-    "newton", "phase_one", "prepare", "restart_update", "set_heading", "shift_gains", "simulate", "strictly_inside", "track",
-    "view2", "view3", "workspace_size",
+    "JIT", "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "advance_stage",
+    "axis_dynamics", "control_packed", "control_step", "packed_shapes", "direction", "evaluate", "gain_offset",
+    "newton", "phase_one", "prepare", "restart_update", "set_heading", "shift_gains", "simulate", "step_outputs",
+    "strictly_inside", "track", "view2", "view3", "workspace_size",
 ]
 
 # Layout of the integer and float parameter vectors.
 P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA, P_SHIFT, P_TMAX = 0, 1, 2, 3, 4, 5, 6
-N_PAR = 7  # length of ``par``; ``par[P_SHIFT]`` is set per call: model steps elapsed since the previous call
+N_PAR = L.N_PAR  # length of ``par``; ``par[P_SHIFT]`` is set per call: model steps elapsed since the previous call
 I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM, I_DIAG, I_PHASE1, I_RECOVERY, I_LP_ITER = range(9)
 # ``ipar[I_DIAG]`` = 1: Q and R are diagonal (set once, at construction); ``ipar[I_PHASE1]`` = 1: control_step
 # runs phase I itself (lp.ipm; else it hands the step back, S_NEED_PHASE1); ``ipar[I_RECOVERY]`` = 1: it then
 # flies the recovery plan (``MPCConfig.recovery = "phase1"``); ``ipar[I_LP_ITER]``: phase I's iteration cap
 # (lp.MAX_ITER); ``par[P_TMAX]``: phase I's cap on t, m
-N_IPAR = 9  # length of ``ipar
+N_IPAR = L.N_IPAR  # length of ``ipar``
 MODE_FEASIBLE, MODE_PAPER = 0, 1
 WARM_LQR, WARM_SENSITIVITY = 0, 1  # ipar[I_WARM]: how the shifted plan is tracked from the new state
 # Layout of the integer output vector.
@@ -65,7 +66,9 @@ _NAN = np.nan
 RESIDUAL_FLOOR = 1e-12  # ‖ρ‖ below which the fixed-iteration mode (tol = 0) stops: nothing left to gain
 _PAPER_BACKTRACK_CAP = 4000  # β^k underflows to 0 long before this; the paper's loop then ends by itself.
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+#: The compile options of every kernel (other packages' kernels that call these use the same).
+JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+_JIT = JIT
 
 
 def _view_codegen(ndim):
@@ -105,6 +108,43 @@ def view3(typingctx, buf, off, n0, n1, n2):
     if not (isinstance(buf, types.Array) and buf.ndim == 1 and buf.layout == "C"):
         return None
     return types.Array(buf.dtype, 3, "C")(buf, off, n0, n1, n2), _view_codegen(3)
+
+
+@njit(inline="always", **_JIT)
+def _at(off, j, n, m):
+    """Start of segment ``j`` of a layout table ``off`` (:data:`fovmpc.solver.layout.OFFSETS`): ``a·N + b·N·m + c``."""
+    c = off[j]
+    return c[0] * n + c[1] * n * m + c[2]
+
+
+@njit(inline="always", **_JIT)
+def _dim(d, n, m):
+    """A table dimension: N, m (the symbolic :data:`layout.N`, :data:`layout.M`) or itself."""
+    if d == L.N:
+        return n
+    if d == L.M:
+        return m
+    return d
+
+
+@njit(inline="always", **_JIT)
+def _seg1(buf, off, j, n, m):
+    """Segment ``j`` of ``buf`` flat (up to the next segment's start)."""
+    return buf[_at(off, j, n, m) : _at(off, j + 1, n, m)]
+
+
+@njit(inline="always", **_JIT)
+def _seg2(buf, off, dims, j, n, m):
+    """Segment ``j`` of ``buf`` as its 2-D array (:func:`view2`)."""
+    d = dims[j]
+    return view2(buf, _at(off, j, n, m), _dim(d[0], n, m), _dim(d[1], n, m))
+
+
+@njit(inline="always", **_JIT)
+def _seg3(buf, off, dims, j, n, m):
+    """Segment ``j`` of ``buf`` as its 3-D array (:func:`view3`)."""
+    d = dims[j]
+    return view3(buf, _at(off, j, n, m), _dim(d[0], n, m), _dim(d[1], n, m), _dim(d[2], n, m))
 
 
 @njit(**_JIT)
@@ -415,11 +455,11 @@ def simulate(x0, w, U, dyn, X):
     """Forward simulation ``X[i] = A X[i−1] + B U[i] + ω_i`` from ``x0`` (dynamically consistent states);
     ``w`` (N, 9) holds ``ω_i`` in row ``i``."""
     for i in range(U.shape[0]):
-        _advance(x0, w, U, dyn, X, i)
+        advance_stage(x0, w, U, dyn, X, i)
 
 
 @njit(**_JIT)
-def _advance(x0, w, U, dyn, X, i):
+def advance_stage(x0, w, U, dyn, X, i):
     """``X[i] = A x_i + B U[i] + ω_i`` with ``x_0 = x0`` and ``x_i = X[i−1]`` (one stage of :func:`simulate`)."""
     for blk in range(0, 9, 3):
         for rr in range(3):
@@ -470,31 +510,30 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
     paper = ipar[I_MODE] == MODE_PAPER
     diag = ipar[I_DIAG] == 1
 
-    o = 0
-    ru = view2(fw, o, n, 3); o += 3 * n
-    rx = view2(fw, o, n, 9); o += 9 * n
-    rp = view2(fw, o, n, 9); o += 9 * n
-    slo = view2(fw, o, n, 3); o += 3 * n
-    shi = view2(fw, o, n, 3); o += 3 * n
-    sx = view2(fw, o, n, m); o += m * n
-    tru = view2(fw, o, n, 3); o += 3 * n
-    trx = view2(fw, o, n, 9); o += 9 * n
-    trp = view2(fw, o, n, 9); o += 9 * n
-    tslo = view2(fw, o, n, 3); o += 3 * n
-    tshi = view2(fw, o, n, 3); o += 3 * n
-    tsx = view2(fw, o, n, m); o += m * n
-    tU = view2(fw, o, n, 3); o += 3 * n
-    tX = view2(fw, o, n, 9); o += 9 * n
-    tV = view2(fw, o, n, 9); o += 9 * n
-    dU = view2(fw, o, n, 3); o += 3 * n
-    dX = view2(fw, o, n, 9); o += 9 * n
-    dV = view2(fw, o, n, 9); o += 9 * n
-    K = view3(fw, o, n, 3, 9); o += 27 * n
-    kk = view2(fw, o, n, 3); o += 3 * n
-    Hp = view3(fw, o, n, 3, 3); o += 9 * n
-    P = view2(fw, o, 9, 9); o += 81
-    Pn = view2(fw, o, 9, 9); o += 81
-    tmp = fw[o : o + 96]; o += 96
+    ru = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_RU, n, m)  # the workspace's layout: layout.NEWTON
+    rx = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_RX, n, m)
+    rp = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_RP, n, m)
+    slo = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_SLO, n, m)
+    shi = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_SHI, n, m)
+    sx = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_SX, n, m)
+    tru = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_TRU, n, m)
+    trx = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_TRX, n, m)
+    trp = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_TRP, n, m)
+    tslo = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_TSLO, n, m)
+    tshi = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_TSHI, n, m)
+    tsx = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_TSX, n, m)
+    tU = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_TU, n, m)
+    tX = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_TX, n, m)
+    tV = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_TV, n, m)
+    dU = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_DU, n, m)
+    dX = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_DX, n, m)
+    dV = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_DV, n, m)
+    K = _seg3(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_K, n, m)
+    kk = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_KK, n, m)
+    Hp = _seg3(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_HP, n, m)
+    P = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_P, n, m)
+    Pn = _seg2(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_PN, n, m)
+    tmp = _seg1(fw, L.NEWTON_OFF, L.NW_TMP, n, m)
 
     # The iterate and its residuals live in (U, X, V, ru, …) and the trial in (tU, tX, tV, tru, …); an
     # accepted trial swaps the two sets (no copy), and ``swapped`` says whether the iterate ended up in
@@ -568,19 +607,14 @@ def newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out
 
 @njit(**_JIT)
 def gain_offset(n, m):
-    """Offset in the workspace ``fw`` of the Riccati gains ``K`` (N, 3, 9) of :func:`newton`'s last step."""
-    return n * (2 * (3 + 9 + 9 + 3 + 3 + m) + 2 * (3 + 9 + 9))
+    """Offset in the workspace ``fw`` of the Riccati gains ``K`` (N, 3, 9) of :func:`newton`'s last step
+    (segment ``K`` of :data:`fovmpc.solver.layout.NEWTON`)."""
+    return _at(L.NEWTON_OFF, L.NW_K, n, m)
 
 
 def workspace_size(horizon: int, n_fov_rows: int) -> int:
-    """Length of the float workspace ``fw`` that :func:`newton` needs."""
-    n, m = horizon, n_fov_rows
-    per_stage = 3 + 9 + 9 + 3 + 3 + m  # residuals and slacks
-    per_stage *= 2  # current and trial
-    per_stage += 3 + 9 + 9  # trial iterate
-    per_stage += 3 + 9 + 9  # step
-    per_stage += 27 + 3 + 9  # K, k, Hp
-    return n * per_stage + 81 + 81 + 96
+    """Length of the float workspace ``fw`` that :func:`newton` needs (:data:`fovmpc.solver.layout.NEWTON`)."""
+    return L.WorkspaceLayout(horizon, n_fov_rows).newton.size
 
 
 # ---------------------------------------------------------------------------------------------
@@ -591,9 +625,9 @@ S_INVALID_INPUT = -2  # prepare(): x0 or w is not finite
 # layout of the controller's integer memory ``mem``: has a guess, has a plan, failed calls since the plan,
 # a stored solution waiting to be shifted into the guess, stored Riccati gains (``warm_start="sensitivity"``)
 M_HAS_GUESS, M_HAS_PLAN, M_PLAN_AGE, M_PENDING, M_HAS_GAIN = 0, 1, 2, 3, 4
-N_MEM = 5
+N_MEM = L.N_MEM
 F_PLAN_AGE = 0  # layout of the float memory ``fmem``: age of the stored plan in model steps (time / dT)
-N_FMEM = 1
+N_FMEM = L.N_FMEM
 _STAGE_EPS = 1e-9  # a time within this fraction of a model step of a stage boundary counts as on it
 R_NONE, R_SOLVER_FAILED, R_NO_PLAN, R_NON_FINITE_INPUT, R_RECOVERY = 0, 1, 2, 3, 4  # FallbackReason codes
 
@@ -634,7 +668,7 @@ def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, GK, use_gk, Uo, Xo):
                     else:
                         u -= Kfb[k, r] * d
             Uo[i, k] = min(max(u, uin[0, k]), uin[1, k])
-        _advance(x0, w, Uo, dyn, Xo, i)
+        advance_stage(x0, w, Uo, dyn, Xo, i)
 
 
 @njit(**_JIT)
@@ -854,9 +888,67 @@ def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, ho
 
 
 @njit(**_JIT)
-def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
-                 bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi, lpof):
-    """One closed-loop step; ``out_i[3]`` is the fallback reason, or ``S_NEED_PHASE1`` /
+def control_step(x0, w, work, iwork, state, istate, data, par, ipar):
+    """One closed-loop step on a controller's seven groups (:mod:`fovmpc.solver.layout`): ``work``,
+    ``iwork`` (this call's results and scratch), ``state``, ``istate`` (the memory between calls),
+    ``data``, ``par``, ``ipar`` (the problem). All are flat and C-contiguous; their segments are carved
+    here from the layout tables (N = ``w.shape[0]``, m from the length of ``data``), where views cost
+    nothing. ``x0`` (9,), ``w`` (N, 9). What the step does: :func:`step_arrays`.
+    """
+    n = w.shape[0]
+    m = rows_of(data, n)
+    snap = _seg1(work, L.WORK_OFF, L.W_SNAP, n, m)
+    st, sd = L.STATE_OFF, L.STATE_DIMS
+    dt, dd = L.DATA_OFF, L.DATA_DIMS
+    step_arrays(
+        x0, w, _seg2(snap, L.SNAPSHOT_OFF, L.SNAPSHOT_DIMS, L.S_UU, n, m),
+        _seg2(snap, L.SNAPSHOT_OFF, L.SNAPSHOT_DIMS, L.S_XX, n, m),
+        _seg2(snap, L.SNAPSHOT_OFF, L.SNAPSHOT_DIMS, L.S_VV, n, m),
+        _seg2(state, st, sd, L.ST_GU, n, m), _seg2(state, st, sd, L.ST_GX, n, m), _seg1(state, st, L.ST_GX0, n, m),
+        _seg2(state, st, sd, L.ST_SU, n, m), _seg2(state, st, sd, L.ST_SX, n, m), _seg1(state, st, L.ST_SX0, n, m),
+        _seg2(state, st, sd, L.ST_PLAN, n, m), _seg3(state, st, sd, L.ST_SK, n, m),
+        _seg3(state, st, sd, L.ST_GK, n, m), _seg1(istate, L.ISTATE_OFF, L.IS_MEM, n, m),
+        _seg1(state, st, L.ST_FMEM, n, m),
+        _seg1(data, dt, L.D_HOVER, n, m), _seg2(data, dt, dd, L.D_UIN, n, m), _seg2(data, dt, dd, L.D_DYN, n, m),
+        _seg2(data, dt, dd, L.D_KFB, n, m), _seg2(data, dt, dd, L.D_Q2, n, m), _seg2(data, dt, dd, L.D_R2, n, m),
+        _seg3(data, dt, dd, L.D_G, n, m), _seg2(data, dt, dd, L.D_BX, n, m), _seg2(data, dt, dd, L.D_UBOX, n, m),
+        _seg2(data, dt, dd, L.D_LIN, n, m), par, ipar, _seg1(work, L.WORK_OFF, L.W_FW, n, m),
+        _seg1(iwork, L.IWORK_OFF, L.IW_IW, n, m), _seg1(iwork, L.IWORK_OFF, L.IW_OUT, n, m),
+        _seg1(snap, L.SNAPSHOT_OFF, L.S_RES, n, m), _seg1(snap, L.SNAPSHOT_OFF, L.S_U, n, m),
+        _seg2(work, L.WORK_OFF, L.WORK_DIMS, L.W_USIM, n, m), _seg2(work, L.WORK_OFF, L.WORK_DIMS, L.W_XSIM, n, m),
+        _seg2(data, dt, dd, L.D_LPA, n, m), _seg1(data, dt, L.D_LPSL, n, m),
+        work[_at(L.WORK_OFF, L.W_LPFW, n, m) :], _seg2(work, L.WORK_OFF, L.WORK_DIMS, L.W_LPU, n, m),
+        _seg1(iwork, L.IWORK_OFF, L.IW_LPOI, n, m), _seg1(work, L.WORK_OFF, L.W_LPOF, n, m),
+    )
+
+
+@njit(inline="always", **_JIT)
+def rows_of(data, n):
+    """The field-of-view rows m of a ``data`` group of horizon ``n`` (its length is ``a·N + b·N·m + c``)."""
+    c = L.DATA_OFF[len(L.DATA_OFF) - 1]
+    return (data.shape[0] - c[0] * n - c[2]) // (c[1] * n)
+
+
+@njit(**_JIT)
+def step_outputs(work, iwork, n, m):
+    """The step's outputs in a controller's groups: ``(snap, iw, out_i)``, the snapshot ``[u (3) | ‖ρ‖ |
+    U | X | V]`` (4 + 21N,), the phase-I flag (1,) and (status, iterations, backtracks, reason) (4,)."""
+    return (_seg1(work, L.WORK_OFF, L.W_SNAP, n, m), _seg1(iwork, L.IWORK_OFF, L.IW_IW, n, m),
+            _seg1(iwork, L.IWORK_OFF, L.IW_OUT, n, m))
+
+
+@njit(**_JIT)
+def axis_dynamics(data, n):
+    """The axis dynamics ``dyn`` (4, 3) of a ``data`` group of horizon ``n``: ``a`` in rows 0–2, ``b`` in row 3."""
+    m = rows_of(data, n)
+    return _seg2(data, L.DATA_OFF, L.DATA_DIMS, L.D_DYN, n, m)
+
+
+@njit(**_JIT)
+def step_arrays(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
+                bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi, lpof):
+    """:func:`control_step` on its segments, one array each (the names of :mod:`fovmpc.solver.layout`'s
+    tables; ``out_f`` is the snapshot's ``res``, ``u_out`` its ``u``). ``out_i[3]`` is the fallback reason, or ``S_NEED_PHASE1`` /
     ``S_INVALID_INPUT`` in ``out_i[0]`` when the caller must act (then only the guess may have been
     built from the stored solution). ``iw[0]`` is 1 when the step ran phase I, else 0.
 
@@ -900,9 +992,7 @@ def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fm
     else:
         newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
         recovery = False
-    n = U.shape[0]
-    o = gain_offset(n, G.shape[1])
-    K = view3(fw, o, n, 3, 9)
+    K = _seg3(fw, L.NEWTON_OFF, L.NEWTON_DIMS, L.NW_K, U.shape[0], G.shape[1])  # newton's last gains
     out_i[3] = restart_update(out_i[O_STATUS], x0, U, X, par[P_TOL] == 0.0, ipar[I_RESTART] == 1, par[P_SHIFT], G,
                               bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem, u_out, K, SK)
     if recovery and ipar[I_RECOVERY] == 1:
@@ -928,69 +1018,38 @@ def phase_one(x0, w, U, X, dyn, G, bx, ubox, t_max, max_iter, lpA, lpsl, lpfw, l
 
 
 # ---------------------------------------------------------------------------------------------
-# The same step on packed buffers: a numba call unboxes each array argument (about as much as a Newton
-# iteration costs for control_step's 35), so BarrierMPC keeps all of its arrays in one float and one
-# integer array and passes those; the views are taken here, where they cost nothing.
+# The same step on the packed buffers: a numba call unboxes each array argument (about as much as a Newton
+# iteration costs for 35 of them), so BarrierMPC keeps its groups back to back in one float and one
+# integer buffer (layout.FLOAT_GROUPS, layout.INT_GROUPS) and passes those.
 
-#: The float arrays of one controller in a packed float buffer, in this order (``fo[j]`` is where the
-#: j-th starts, ``fo[-1]`` the buffer's length); the integer ones, likewise, with ``io``.
-PACKED_FLOAT = ("snap", "fw", "GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "fmem", "Usim", "Xsim",
-                "lpfw", "lpU", "lpof", "hover", "uin", "dyn", "Kfb", "Q2", "R2", "G", "bx", "ubox", "lin", "par", "lpA",
-                "lpsl")
-PACKED_INT = ("iw", "out_i", "mem", "lpoi", "ipar")
-(_F_SNAP, _F_FW, _F_GU, _F_GX, _F_GX0, _F_SU, _F_SX, _F_SX0, _F_PLAN, _F_SK, _F_GK, _F_FMEM, _F_USIM, _F_XSIM, _F_LPFW,
- _F_LPU, _F_LPOF, _F_HOVER, _F_UIN, _F_DYN, _F_KFB, _F_Q2, _F_R2, _F_G, _F_BX, _F_UBOX, _F_LIN, _F_PAR, _F_LPA,
- _F_LPSL) = range(len(PACKED_FLOAT))
-_I_IW, _I_OUT, _I_MEM, _I_LPOI, _I_IPAR = range(len(PACKED_INT))
+#: The segments of the packed float buffer, in memory order (``fo[j]`` is where the j-th starts, ``fo[-1]``
+#: the buffer's length); the integer ones, likewise, with ``io`` (:meth:`WorkspaceLayout.segment_offsets`).
+PACKED_FLOAT = tuple(name for g in L.FLOAT_GROUPS for name, _ in dict((n, t) for n, t, _ in L.GROUPS)[g])
+PACKED_INT = tuple(name for g in L.INT_GROUPS for name, _ in dict((n, t) for n, t, _ in L.GROUPS)[g])
+# the index in PACKED_FLOAT / PACKED_INT of each group's first segment, and of the end
+_PF_STATE = len(L.WORK)
+_PF_DATA = _PF_STATE + len(L.STATE)
+_PF_PAR = _PF_DATA + len(L.DATA)
+_PF_END = _PF_PAR + len(L.PAR)
+_PI_ISTATE = len(L.IWORK)
+_PI_IPAR = _PI_ISTATE + len(L.ISTATE)
+_PI_END = _PI_IPAR + len(L.IPAR)
 
 
 def packed_shapes(horizon: int, n_fov_rows: int) -> dict[str, tuple[int, ...]]:
-    """Shape of each array of :data:`PACKED_FLOAT` and :data:`PACKED_INT` for a horizon N and m
-    field-of-view rows (the shapes :func:`control_step` takes)."""
-    n, m = horizon, n_fov_rows
-    return {
-        "snap": (4 + 21 * n,), "fw": (workspace_size(n, m),), "GU": (n, 3), "GX": (n, 9), "GX0": (9,), "SU": (n, 3),
-        "SX": (n, 9), "SX0": (9,), "PLAN": (n, 3), "SK": (n, 3, 9), "GK": (n, 3, 9), "fmem": (N_FMEM,), "Usim": (n, 3),
-        "Xsim": (n, 9), "hover": (3,), "uin": (2, 3), "dyn": (4, 3), "Kfb": (3, 9), "Q2": (9, 9), "R2": (3, 3),
-        "G": (n, m, 3), "bx": (n, m), "ubox": (2, 3), "lin": (n, 6), "par": (N_PAR,),
-        "lpfw": (lp.workspace_size(n, m),), "lpU": (n, 3), "lpof": (2,), "lpA": (9, 9), "lpsl": (n,),
-        "iw": (1,), "out_i": (4,), "mem": (N_MEM,), "lpoi": (2,), "ipar": (N_IPAR,),
-    }
-
-
-@njit(**_JIT)
-def _piece(buf, off, j):
-    """The j-th array of a packed buffer, flat."""
-    return buf[off[j] : off[j + 1]]
+    """Shape of each segment of :data:`PACKED_FLOAT` and :data:`PACKED_INT` for a horizon N and m
+    field-of-view rows (:class:`fovmpc.solver.layout.WorkspaceLayout`)."""
+    lay = L.WorkspaceLayout(horizon, n_fov_rows)
+    return {s.name: s.shape for g in (*L.FLOAT_GROUPS, *L.INT_GROUPS) for s in lay.group(g).segments}
 
 
 @njit(**_JIT)
 def control_packed(x0, w, fb, ib, fo, io):
-    """:func:`control_step` on a controller whose arrays are packed into ``fb`` (float64) and ``ib``
-    (int64) at the offsets ``fo``, ``io`` (layouts :data:`PACKED_FLOAT`, :data:`PACKED_INT`; the shapes
-    are those of ``control_step``'s arguments, with N = ``w.shape[0]`` and m from ``bx``). The same
-    arithmetic on the same memory: the results are control_step's, bit for bit.
+    """:func:`control_step` on a controller whose groups are packed into ``fb`` (float64: ``work | state |
+    data | par``) and ``ib`` (int64: ``iwork | istate | ipar``), with the segment offsets ``fo``, ``io``
+    (:meth:`fovmpc.solver.layout.WorkspaceLayout.segment_offsets`). The same arithmetic on the same
+    memory: the results are control_step's, bit for bit.
     """
-    n = w.shape[0]
-    m = (fo[_F_BX + 1] - fo[_F_BX]) // n
-    snap = _piece(fb, fo, _F_SNAP)
-    a = 4 + 3 * n
-    b = a + 9 * n
-    U = view2(snap, 4, n, 3)
-    X = view2(snap, a, n, 9)
-    V = view2(snap, b, n, 9)
-    control_step(
-        x0, w, U, X, V, view2(fb, fo[_F_GU], n, 3), view2(fb, fo[_F_GX], n, 9),
-        _piece(fb, fo, _F_GX0), view2(fb, fo[_F_SU], n, 3), view2(fb, fo[_F_SX], n, 9),
-        _piece(fb, fo, _F_SX0), view2(fb, fo[_F_PLAN], n, 3), view3(fb, fo[_F_SK], n, 3, 9),
-        view3(fb, fo[_F_GK], n, 3, 9), _piece(ib, io, _I_MEM), _piece(fb, fo, _F_FMEM),
-        _piece(fb, fo, _F_HOVER), view2(fb, fo[_F_UIN], 2, 3), view2(fb, fo[_F_DYN], 4, 3),
-        view2(fb, fo[_F_KFB], 3, 9), view2(fb, fo[_F_Q2], 9, 9),
-        view2(fb, fo[_F_R2], 3, 3), view3(fb, fo[_F_G], n, m, 3),
-        view2(fb, fo[_F_BX], n, m), view2(fb, fo[_F_UBOX], 2, 3),
-        view2(fb, fo[_F_LIN], n, 6), _piece(fb, fo, _F_PAR), _piece(ib, io, _I_IPAR),
-        _piece(fb, fo, _F_FW), _piece(ib, io, _I_IW), _piece(ib, io, _I_OUT), snap[3:4], snap[0:3],
-        view2(fb, fo[_F_USIM], n, 3), view2(fb, fo[_F_XSIM], n, 9), view2(fb, fo[_F_LPA], 9, 9),
-        _piece(fb, fo, _F_LPSL), _piece(fb, fo, _F_LPFW), view2(fb, fo[_F_LPU], n, 3), _piece(ib, io, _I_LPOI),
-        _piece(fb, fo, _F_LPOF),
-    )
+    control_step(x0, w, fb[fo[0] : fo[_PF_STATE]], ib[io[0] : io[_PI_ISTATE]], fb[fo[_PF_STATE] : fo[_PF_DATA]],
+                 ib[io[_PI_ISTATE] : io[_PI_IPAR]], fb[fo[_PF_DATA] : fo[_PF_PAR]], fb[fo[_PF_PAR] : fo[_PF_END]],
+                 ib[io[_PI_IPAR] : io[_PI_END]])

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -18,9 +17,11 @@ from . import kernels as kn
 from . import lp
 from . import reference as ref
 from .phase1 import PhaseOne
+from .layout import ProblemBuffers, ProblemData, WorkspaceLayout
+from .results import ControlResult, Guess, SolveResult, control_result, snapshot_views, solve_result
 from .status import FallbackReason, SolveStatus
 
-__all__ = ["BarrierMPC", "SolveResult", "ControlResult", "Guess"]
+__all__ = ["BarrierMPC", "SolveResult", "ControlResult", "Guess"]  # the result types live in .results
 
 F = NDArray[np.float64]
 _clock = time.perf_counter
@@ -29,155 +30,6 @@ _SHAPE_X = (NX,)
 _R_FAILED, _R_RECOVERY = int(FallbackReason.SOLVER_FAILED), int(FallbackReason.RECOVERY)
 
 
-@dataclass(frozen=True)
-class Guess:
-    """A starting point for Algorithm 1: inputs (N, 3) and states (N, 9). The multipliers always start
-    at zero (Algorithm 1, line 5)."""
-
-    inputs: F
-    states: F
-
-
-_set = object.__setattr__
-_new = object.__new__
-
-
-class _Immutable:
-    """Read-only attributes (the results are safe to hold: they own their arrays)."""
-
-    __slots__ = ()
-
-    def __setattr__(self, name: str, value: object) -> None:
-        raise AttributeError(f"{type(self).__name__} is immutable (cannot set {name!r})")
-
-    def __delattr__(self, name: str) -> None:
-        raise AttributeError(f"{type(self).__name__} is immutable (cannot delete {name!r})")
-
-
-def _snapshot_views(snap: F, n: int) -> tuple[F, F, F]:
-    """``(U, X, V)`` views of a snapshot laid out as ``[u (3) | ‖ρ‖ (1) | U (3N) | X (9N) | V (9N)]``."""
-    a = 4 + NU * n
-    b = a + NX * n
-    return snap[4:a].reshape(n, NU), snap[a:b].reshape(n, NX), snap[b:].reshape(n, NX)
-
-
-class SolveResult(_Immutable):
-    """Outcome of one call of Algorithm 1 (immutable; it owns its arrays).
-
-    Attributes
-    ----------
-    inputs : ndarray, shape (N, 3)
-        ``u_0 … u_{N−1}`` in m/s².
-    states : ndarray, shape (N, 9)
-        ``x_1 … x_N`` (error state).
-    duals : ndarray, shape (N, 9)
-        Multipliers ``η`` of the dynamics rows.
-    status : SolveStatus
-    iterations : int
-        Newton steps taken.
-    residual : float
-        ``‖ρ‖₂`` at the returned point (NaN outside the barrier's domain).
-    backtracks : int
-        Total line-search halvings.
-    solve_time_s : float
-        Wall time of the call in s.
-    phase1 : bool
-        Whether a phase-I problem supplied the starting point.
-
-    Notes
-    -----
-    Cheap to build on the hot path: the solver copies its buffers once into one private array (a
-    snapshot) and the three arrays above are views of it, made on first access; the scalars are one
-    tuple that also holds the snapshot (one attribute store per result).
-    """
-
-    __slots__ = ("_meta", "_views")  # _meta = (status, iterations, backtracks, solve_time_s, phase1, N, snapshot)
-
-    def __init__(
-        self, inputs: ArrayLike, states: ArrayLike, duals: ArrayLike, status: SolveStatus, iterations: int,
-        residual: float, backtracks: int, solve_time_s: float, phase1: bool = False,
-    ) -> None:
-        U = np.asarray(inputs, dtype=np.float64)
-        n = U.shape[0]
-        snap = np.concatenate([np.zeros(3), [float(residual)], U.ravel(), np.asarray(states, dtype=np.float64).ravel(),
-                               np.asarray(duals, dtype=np.float64).ravel()])
-        _fill_solve(self, snap, n, SolveStatus(status), int(iterations), int(backtracks), float(solve_time_s),
-                    bool(phase1))
-
-    @property
-    def status(self) -> SolveStatus:
-        """How the solve ended."""
-        return self._meta[0]
-
-    @property
-    def iterations(self) -> int:
-        """Newton steps taken."""
-        return self._meta[1]
-
-    @property
-    def backtracks(self) -> int:
-        """Total line-search halvings."""
-        return self._meta[2]
-
-    @property
-    def solve_time_s(self) -> float:
-        """Wall time of the call in s."""
-        return self._meta[3]
-
-    @property
-    def phase1(self) -> bool:
-        """Whether a phase-I problem supplied the starting point."""
-        return self._meta[4]
-
-    @property
-    def inputs(self) -> F:
-        """``u_0 … u_{N−1}``, shape (N, 3), m/s²."""
-        return self._arrays()[0]
-
-    @property
-    def states(self) -> F:
-        """``x_1 … x_N``, shape (N, 9)."""
-        return self._arrays()[1]
-
-    @property
-    def duals(self) -> F:
-        """Multipliers ``η`` of the dynamics rows, shape (N, 9)."""
-        return self._arrays()[2]
-
-    @property
-    def residual(self) -> float:
-        """``‖ρ‖₂`` at the returned point (NaN outside the barrier's domain)."""
-        return float(self._meta[6][3])
-
-    @property
-    def _snap(self) -> F:
-        """The private snapshot ``[u (3) | ‖ρ‖ (1) | U (3N) | X (9N) | V (9N)]`` the arrays are views of."""
-        return self._meta[6]
-
-    @property
-    def success(self) -> bool:
-        """``status == SOLVED``."""
-        return self.status == SolveStatus.SOLVED
-
-    def _arrays(self) -> tuple[F, F, F]:
-        try:
-            return self._views
-        except AttributeError:  # first access: the slot is not set yet
-            v = _snapshot_views(self._meta[6], self._meta[5])
-            _set(self, "_views", v)
-            return v
-
-    def __repr__(self) -> str:
-        return (f"SolveResult(status={self.status.name}, iterations={self.iterations}, residual={self.residual:.3g}, "
-                f"backtracks={self.backtracks}, solve_time_s={self.solve_time_s:.3g}, phase1={self.phase1}, "
-                f"N={self._meta[5]})")
-
-
-def _fill_solve(
-    r: SolveResult, snap: F, n: int, status: SolveStatus, iterations: int, backtracks: int, t: float, phase1: bool
-) -> SolveResult:
-    _set(r, "_meta", (status, iterations, backtracks, t, phase1, n, snap))
-    return r
 
 
 def _clip_into_box(u: F, box: F) -> bool:
@@ -186,78 +38,6 @@ def _clip_into_box(u: F, box: F) -> bool:
         return False
     np.clip(u, box[0], box[1], out=u)
     return True
-
-
-class ControlResult(_Immutable):
-    """Outcome of one closed-loop step :meth:`BarrierMPC.control` (immutable; it owns its arrays).
-
-    Attributes
-    ----------
-    u : ndarray, shape (3,)
-        Input to apply now, m/s² (always finite, always inside ``[u_min, u_max]``).
-    solve : SolveResult
-        This step's solve.
-    fallback : bool
-        Whether ``u`` is not the fresh plan's first input.
-    reason : FallbackReason
-    plan_age : int
-        Steps since the plan that supplied ``u`` was computed (0 for a fresh plan).
-    clipped : bool
-        Whether the input the solver produced was outside the input box and ``u`` is it clipped into the
-        box (only the paper's line search without restart can produce one: its iterate may leave the
-        barrier's domain).
-    """
-
-    __slots__ = ("_u", "_meta")  # _meta = (reason, plan_age, clipped, solve): one store builds it
-
-    def __init__(self, u: ArrayLike, solve: SolveResult, fallback: bool, reason: FallbackReason, plan_age: int,
-                 clipped: bool = False) -> None:
-        reason = FallbackReason(reason)
-        if bool(fallback) != (reason is not FallbackReason.NONE):
-            raise ValueError(f"fallback must be {reason is not FallbackReason.NONE} for reason {reason.name}, "
-                             f"got {fallback!r}")
-        _set(self, "_u", np.array(u, dtype=np.float64).reshape(NU))
-        _set(self, "_meta", (reason, int(plan_age), bool(clipped), solve))
-
-    @property
-    def solve(self) -> SolveResult:
-        """This step's solve."""
-        return self._meta[3]
-
-    @property
-    def u(self) -> F:
-        """Input to apply now, shape (3,), m/s² (always finite, always inside ``[u_min, u_max]``)."""
-        try:
-            return self._u
-        except AttributeError:  # first access: a view of the solve's snapshot
-            u = self._meta[3]._meta[6][:3]
-            _set(self, "_u", u)
-            return u
-
-    @property
-    def reason(self) -> FallbackReason:
-        """Why ``u`` is not the fresh plan's first input (``NONE`` when it is)."""
-        return self._meta[0]
-
-    @property
-    def plan_age(self) -> int:
-        """Steps since the plan that supplied ``u`` was computed (0 for a fresh plan)."""
-        return self._meta[1]
-
-    @property
-    def clipped(self) -> bool:
-        """Whether the solver's input was outside the input box and ``u`` is it clipped into the box."""
-        return self._meta[2]
-
-    @property
-    def fallback(self) -> bool:
-        """Whether ``u`` is not the fresh plan's first input."""
-        return self._meta[0] is not FallbackReason.NONE
-
-    def __repr__(self) -> str:
-        return (f"ControlResult(u={self.u.tolist()!r}, reason={self.reason.name}, plan_age={self.plan_age}, "
-                f"clipped={self.clipped}, solve={self.solve!r})")
-
 
 
 #: Fraction of the input box's width on each side that ``control(…, u_ref=…)`` keeps ``u_ref`` away
@@ -354,6 +134,8 @@ class BarrierMPC:
         self._paper = cfg.line_search == "paper"
         self._fixed_iter = cfg.tol == 0.0
         self._m = m
+        #: Offsets and shapes of this controller's arrays (:class:`fovmpc.solver.layout.WorkspaceLayout`).
+        self.layout: WorkspaceLayout = WorkspaceLayout(n, m)
         # The hover input: zero if strictly inside the box, else the box's middle.
         mid = 0.5 * (cfg.u_min + cfg.u_max)
         self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
@@ -373,93 +155,104 @@ class BarrierMPC:
         self._pack()
         self.reset()
 
-    #: The problem data of the kernels (attribute names, in :data:`kernels.PACKED_FLOAT` order after the state)
+    #: The problem data of the kernels: segment of layout.DATA → attribute (moved into the packed buffer)
     _PROBLEM = {"hover": "u_hover", "uin": "_uin", "dyn": "_dyn", "Kfb": "_Kfb", "Q2": "_Q2", "R2": "_R2", "G": "_G",
-                "bx": "_bx", "ubox": "_ubox", "lin": "_lin", "par": "_par", "ipar": "_ipar", "lpA": "_lpA", "lpsl": "_lpsl"}
+                "bx": "_bx", "ubox": "_ubox", "lin": "_lin", "lpA": "_lpA", "lpsl": "_lpsl"}
 
     def _pack(self) -> None:
-        """Allocate this controller's buffers as views of one float64 and one int64 array, and move the
-        problem data (weights, rows, limits, parameters) there too: the closed-loop step is then one
-        numba call with six arguments (:func:`kernels.control_packed`) instead of 35, whose unboxing
-        cost about one Newton iteration. The views stay the attributes every other method uses; the
-        Python code writes into them in place."""
-        layout = self._state_layout()
-        shapes = kn.packed_shapes(self.N, self._m)
-        views: dict[str, NDArray] = {}
-        packed = []
-        for names, dt in ((kn.PACKED_FLOAT, np.float64), (kn.PACKED_INT, np.int64)):
-            off = np.cumsum([0] + [math.prod(shapes[k]) for k in names]).astype(np.int64)
-            buf = np.zeros(int(off[-1]), dtype=dt)
-            for j, k in enumerate(names):
-                views[k] = buf[off[j] : off[j + 1]].reshape(shapes[k])
-            packed += [buf, off]
+        """Allocate this controller's groups (:mod:`fovmpc.solver.layout`) as views of one float64 and one
+        int64 buffer, and move the problem data (weights, rows, limits, parameters) there too: the
+        closed-loop step is then one numba call with six arguments (:func:`kernels.control_packed`)
+        instead of 35, whose unboxing cost about one Newton iteration. The segment views stay the
+        attributes every other method uses; the Python code writes into them in place."""
+        lay = self.layout
+        fb, ib, bufs, data = lay.allocate()
+        views = lay.data.views(data.data)
         for key, attr in self._PROBLEM.items():
             views[key][...] = getattr(self, attr)
             setattr(self, attr, views[key])
-        self._bind({name: views[name] for name in layout})
+        data.par[:] = self._par
+        data.ipar[:] = self._ipar
+        self._par, self._ipar = data.par, data.ipar
+        self._data = data
+        self._own = bufs
+        self._bind(bufs)
         if self.backend == "numba":
-            fb, fo, ib, io = packed
-            self._step = (kn.control_packed, (fb, ib, fo, io))
+            self._step = (kn.control_packed, (fb, ib, lay.segment_offsets(np.float64), lay.segment_offsets(np.int64)))
+        self._own_step = self._step
 
     def _state_layout(self) -> dict[str, tuple[tuple[int, ...], type]]:
-        """Shapes of the per-controller buffers (solver state, workspace, memory); :meth:`_bind` takes
-        arrays of these shapes (a batch stacks them, :class:`fovmpc.solver.batch.BatchedMPC`)."""
-        n, m = self.N, self._m
-        return {
-            "snap": ((4 + (NU + 2 * NX) * n,), np.float64),  # [u_out | ‖ρ‖ | U | X | V]: copied once per result
-            "fw": ((kn.workspace_size(n, m),), np.float64),
-            "iw": ((1,), np.int64),
-            "out_i": ((4,), np.int64),
-            "GU": ((n, NU), np.float64),
-            "GX": ((n, NX), np.float64),
-            "GX0": ((NX,), np.float64),
-            "SU": ((n, NU), np.float64),
-            "SX": ((n, NX), np.float64),
-            "SX0": ((NX,), np.float64),
-            "PLAN": ((n, NU), np.float64),
-            "SK": ((n, NU, NX), np.float64),  # the last good solve's Riccati gains (warm_start="sensitivity")
-            "GK": ((n, NU, NX), np.float64),  # … shifted with the stored solution: the next start's gains
-            "mem": ((kn.N_MEM,), np.int64),
-            "fmem": ((kn.N_FMEM,), np.float64),
-            "Usim": ((n, NU), np.float64),
-            "Xsim": ((n, NX), np.float64),
-            "lpfw": ((lp.workspace_size(n, m),), np.float64),  # phase I's work arrays (kernels.phase_one)
-            "lpU": ((n, NU), np.float64),
-            "lpoi": ((2,), np.int64),
-            "lpof": ((2,), np.float64),
-        }
+        """Shapes and dtypes of the per-controller segments (``work``, ``iwork``, ``state``, ``istate`` of
+        :attr:`layout`), by name."""
+        lay = self.layout
+        return {s.name: (s.shape, g.dtype.type) for g in (lay.work, lay.iwork, lay.state, lay.istate)
+                for s in g.segments}
 
-    def _bind(self, b: dict[str, NDArray]) -> None:
-        """Use the arrays ``b`` (see :meth:`_state_layout`) as this controller's buffers."""
-        self._snap = b["snap"]
+    def _bind(self, b: ProblemBuffers) -> None:
+        """Use the groups ``b`` (see :attr:`layout`) as this controller's buffers."""
+        lay = self.layout
+        self._buffers = b
+        w, iw, st = lay.work.views(b.work), lay.iwork.views(b.iwork), lay.state.views(b.state)
+        self._snap = w["snap"]
         self._u_out = self._snap[:3]
         self._out_f = self._snap[3:4]
-        self._U, self._X, self._V = _snapshot_views(self._snap, self.N)
-        self._fw, self._iw, self._out_i = b["fw"], b["iw"], b["out_i"]
+        self._U, self._X, self._V = snapshot_views(self._snap, self.N)
+        self._fw, self._iw, self._out_i = w["fw"], iw["iw"], iw["out_i"]
         # controller memory: the guess, the stored solution it is shifted from, the stored plan,
         # (has_guess, has_plan, failed calls, pending shift) and the plan's age in model steps
-        self._GU, self._GX, self._GX0 = b["GU"], b["GX"], b["GX0"]
-        self._SU, self._SX, self._SX0 = b["SU"], b["SX"], b["SX0"]
-        self._PLAN, self._mem, self._fmem = b["PLAN"], b["mem"], b["fmem"]
-        self._SK, self._GK = b["SK"], b["GK"]
-        o = kn.gain_offset(self.N, self._m)
-        self._K = self._fw[o : o + NU * NX * self.N].reshape(self.N, NU, NX)  # newton's last gains
-        self._Usim, self._Xsim = b["Usim"], b["Xsim"]
-        self._lpfw, self._lpU, self._lpoi, self._lpof = b["lpfw"], b["lpU"], b["lpoi"], b["lpof"]
+        self._GU, self._GX, self._GX0 = st["GU"], st["GX"], st["GX0"]
+        self._SU, self._SX, self._SX0 = st["SU"], st["SX"], st["SX0"]
+        self._PLAN, self._mem, self._fmem = st["PLAN"], lay.istate.view(b.istate, "mem"), st["fmem"]
+        self._SK, self._GK = st["SK"], st["GK"]
+        self._K = lay.newton.view(self._fw, "K")  # newton's last gains
+        self._Usim, self._Xsim = w["Usim"], w["Xsim"]
+        self._lpfw, self._lpU, self._lpoi, self._lpof = w["lpfw"], w["lpU"], iw["lpoi"], w["lpof"]
         # The kernels' argument lists after (x0, w): the buffers are allocated once, so the tuples hold
         # for the object's life (the per-step call does no attribute look-ups; benchmarks reuse them).
-        self._step_args = (
-            self._U, self._X, self._V, self._GU, self._GX, self._GX0, self._SU, self._SX, self._SX0, self._PLAN,
-            self._SK, self._GK, self._mem, self._fmem, self.u_hover, self._uin, self._dyn, self._Kfb, self._Q2, self._R2, self._G,
-            self._bx, self._ubox, self._lin, self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
-            self._u_out, self._Usim, self._Xsim, self._lpA, self._lpsl, self._lpfw, self._lpU, self._lpoi, self._lpof,
-        )
+        self._step_args = (*b, *self._data)
         self._newton_args = (
             self._U, self._X, self._V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox, self._lin,
             self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
         )
         # the closed-loop step's kernel and arguments after (x0, w); _pack replaces it by the packed call
         self._step = (self._k.control_step, self._step_args)
+
+    # ------------------------------------------------------------------ public view of the data
+    @property
+    def buffers(self) -> ProblemBuffers:
+        """This controller's per-controller groups ``(work, iwork, state, istate)`` (views of its packed
+        buffers; layout: :attr:`layout`). A batch stacks K of them (:class:`fovmpc.solver.batch.BatchedMPC`)."""
+        return self._buffers
+
+    @property
+    def problem(self) -> ProblemData:
+        """The problem's groups ``(data, par, ipar)`` (views; layout: :attr:`layout`), after the buffers in
+        :func:`kernels.control_step`'s arguments. Written in place by :meth:`set_call_options` (the
+        heading, tightening and input target of a call); read-only otherwise."""
+        return self._data
+
+    def bind(self, buffers: ProblemBuffers) -> None:
+        """Use ``buffers`` (groups of :attr:`layout`'s shapes, e.g. row k of a batch's stacked groups) as this
+        controller's buffers from now on: :meth:`control`, :attr:`warm_guess` and the other methods then
+        read and write them. The problem data stay this controller's own.
+
+        Parameters
+        ----------
+        buffers : ProblemBuffers
+            ``work`` (float64), ``iwork`` (int64), ``state`` (float64), ``istate`` (int64), each 1-D,
+            C-contiguous, of its group's size.
+        """
+        lay = self.layout
+        for name, arr in zip(ProblemBuffers._fields, buffers):
+            g = lay.group(name)
+            if not (isinstance(arr, np.ndarray) and arr.dtype == g.dtype and arr.shape == (g.size,)
+                    and arr.flags.c_contiguous and arr.flags.writeable):
+                raise ValueError(f"buffers.{name} must be a writeable C-contiguous {g.dtype} array of shape "
+                                 f"({g.size},), got {getattr(arr, 'dtype', type(arr).__name__)} of shape "
+                                 f"{np.shape(arr)}")
+        self._bind(ProblemBuffers(*buffers))
+        if all(a is b for a, b in zip(buffers, self._own)):
+            self._step = self._own_step  # the own buffers again: the packed call
 
     # ------------------------------------------------------------------ closed loop
     def reset(self) -> None:
@@ -551,12 +344,12 @@ class BarrierMPC:
         """
         t0 = _clock()
         x0a, wa = self._inputs(x0, w)
-        self._per_call(elapsed, tighten, heading, u_ref)
+        self.set_call_options(elapsed, tighten, heading, u_ref)
         step, args = self._step
         step(x0a, wa, *args)
         status, it, bt, rc = self._out_i.tolist()
         if status < 0:  # handed back: phase I by HiGHS, or a non-finite input
-            self._finish_step(x0a, wa, status)
+            self.finish_step(x0a, wa, status)
             status, it, bt, rc = self._out_i.tolist()
             phase1 = True
         else:
@@ -568,12 +361,9 @@ class BarrierMPC:
         clipped = not (l0 <= a <= h0 and l1 <= b <= h1 and l2 <= c <= h2)
         if clipped:
             _clip_into_box(snap[:NU], self._ubox)
-        solve = _new(SolveResult)
-        _set(solve, "_meta", (self._statuses[status], it, bt, _clock() - t0, phase1, self.N, snap))
-        res = _new(ControlResult)  # its u is a view of the snapshot, made on first access
-        _set(res, "_meta", (self._reasons[rc], int(self._mem[kn.M_PLAN_AGE]) if rc == _R_FAILED or rc == _R_RECOVERY
-                            else 0, clipped, solve))
-        return res
+        solve = solve_result(snap, self.N, self._statuses[status], it, bt, _clock() - t0, phase1)
+        return control_result(self._reasons[rc], int(self._mem[kn.M_PLAN_AGE]) if rc == _R_FAILED or rc == _R_RECOVERY
+                              else 0, clipped, solve)
 
     def control_into(
         self,
@@ -604,12 +394,12 @@ class BarrierMPC:
         FallbackReason
         """
         x0a, wa = self._inputs(x0, w)
-        self._per_call(elapsed, tighten, heading, u_ref)
+        self.set_call_options(elapsed, tighten, heading, u_ref)
         step, args = self._step
         step(x0a, wa, *args)
         oi = self._out_i
         if oi[kn.O_STATUS] < 0:
-            self._finish_step(x0a, wa, int(oi[kn.O_STATUS]))
+            self.finish_step(x0a, wa, int(oi[kn.O_STATUS]))
         u_out[:] = self._u_out
         a, b, c = self._u_out.tolist()
         l0, h0, l1, h1, l2, h2 = self._box
@@ -633,10 +423,12 @@ class BarrierMPC:
         """Newton iterations of the last call's solve."""
         return int(self._out_i[kn.O_ITER])
 
-    def _per_call(self, elapsed: float | None, tighten: ArrayLike | None, heading: ArrayLike | None = None,
-                  u_ref: ArrayLike | None = None) -> None:
-        """This call's camera heading, shift of the warm start (``elapsed / dT`` stages), face tightening and
-        input target."""
+    def set_call_options(self, elapsed: float | None = None, tighten: ArrayLike | None = None,
+                         heading: ArrayLike | None = None, u_ref: ArrayLike | None = None) -> None:
+        """Write a call's options into the problem data (:attr:`problem`), as :meth:`control` does before
+        its kernel call: the camera heading, the warm start's shift (``elapsed / dT`` stages), the face
+        tightening and the input target. For callers that run the kernel themselves on these data (a
+        batch: :class:`fovmpc.solver.batch.BatchedMPC`); the arguments are those of :meth:`control`."""
         if heading is not None or self._rotated:
             self._set_heading(heading)
         if elapsed is None or self._per_stage:
@@ -660,13 +452,23 @@ class BarrierMPC:
             self._lin[:, :3] = self._lin_u0
             self._targeted = False
 
-    def _finish_step(self, x0a: F, wa: F, code: int, w1: F | None = None) -> None:
-        """The end of a closed-loop step that the kernel hands back (``code < 0``): reject a non-finite
-        input, or run phase I (by HiGHS: the compiled method runs in the kernel), then Algorithm 1 and the
-        restart mechanism.
+    def finish_step(self, x0a: F, wa: F, code: int, w1: F | None = None) -> None:
+        """The end of a closed-loop step that the kernel handed back (``code < 0`` in its status): reject a
+        non-finite input (ValueError naming it), or run phase I (by HiGHS: the compiled method runs in the
+        kernel), then Algorithm 1 and the restart mechanism, on the bound buffers (:meth:`bind`).
 
-        ``wa`` (N, 9) is the step's per-stage disturbance; ``w1`` what phase I reads (the (9,) ``ω`` held
-        over the horizon, or the rows; default: what :meth:`_inputs` recorded for this call)."""
+        Parameters
+        ----------
+        x0a : ndarray, shape (9,), float64
+            The step's state.
+        wa : ndarray, shape (N, 9), float64
+            The step's per-stage disturbance.
+        code : int
+            The status the kernel left (``kernels.S_NEED_PHASE1`` or ``kernels.S_INVALID_INPUT``).
+        w1 : ndarray, shape (9,) or (N, 9), optional
+            What phase I reads: the ``ω`` held over the horizon, or the rows (default: what the last
+            :meth:`control` recorded).
+        """
         if w1 is not None:
             self._w1 = w1
         if code == kn.S_INVALID_INPUT:
@@ -849,7 +651,7 @@ class BarrierMPC:
 
     def _result(self, t0: float, phase1: bool) -> SolveResult:
         status, it, bt, _ = self._out_i.tolist()
-        return _fill_solve(_new(SolveResult), self._snap.copy(), self.N, self._statuses[status], it, bt,
+        return solve_result(self._snap.copy(), self.N, self._statuses[status], it, bt,
                            _clock() - t0, phase1)
 
     # ------------------------------------------------------------------ diagnostics

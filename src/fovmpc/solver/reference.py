@@ -13,11 +13,12 @@ from numpy.typing import NDArray
 
 from ..constraints import rotate_rows
 from . import kernels as kn
+from . import layout as L
 from . import lp
 
 __all__ = [
     "control_packed", "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
-    "set_heading", "shift_gains", "simulate", "step_one", "control_batch", "strictly_inside", "track",
+    "set_heading", "shift_gains", "simulate", "step_arrays", "control_batch", "strictly_inside", "track",
 ]
 
 F = NDArray[np.float64]
@@ -294,10 +295,26 @@ def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, ho
     return kn.R_NONE if finite else kn.R_NON_FINITE_INPUT
 
 
-def control_step(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
-                 bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi,
-                 lpof) -> None:
-    """Twin of :func:`fovmpc.solver.kernels.control_step` (phase I by :func:`fovmpc.solver.lp.ipm_numpy`)."""
+def control_step(x0: F, w: F, work: F, iwork: NDArray[np.int64], state: F, istate: NDArray[np.int64], data: F,
+                 par: F, ipar: NDArray[np.int64]) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.control_step`: the groups carved by name with
+    :class:`fovmpc.solver.layout.WorkspaceLayout`, then :func:`step_arrays` on the segments."""
+    n = w.shape[0]
+    c = L.DATA_OFF[-1]
+    lay = L.WorkspaceLayout(n, (data.shape[0] - c[0] * n - c[2]) // (c[1] * n))
+    v = lay.work.views(work) | lay.iwork.views(iwork) | lay.state.views(state) | lay.istate.views(istate)
+    v |= lay.data.views(data)
+    snap = lay.snapshot.views(v["snap"])
+    names = ("GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem", "hover", "uin", "dyn", "Kfb", "Q2",
+             "R2", "G", "bx", "ubox", "lin")  # step_arrays' argument order
+    step_arrays(x0, w, snap["U"], snap["X"], snap["V"], *(v[k] for k in names), par, ipar, v["fw"], v["iw"], v["out_i"],
+                snap["res"], snap["u"], v["Usim"], v["Xsim"], *(v[k] for k in ("lpA", "lpsl", "lpfw", "lpU", "lpoi", "lpof")))
+
+
+def step_arrays(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
+                bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi,
+                lpof) -> None:
+    """Twin of :func:`fovmpc.solver.kernels.step_arrays` (phase I by :func:`fovmpc.solver.lp.ipm_numpy`)."""
     paper = int(ipar[kn.I_MODE]) == kn.MODE_PAPER
     iw[0] = 0
     if mem[kn.M_PENDING] == 1:
@@ -349,37 +366,15 @@ def phase_one(x0, w, U, X, dyn, G, bx, ubox, t_max, max_iter, lpA, lpsl, lpfw, l
     return bool(lpof[1] > lp.FEASIBLE_MARGIN), True
 
 
-def step_one(x0, w, snap, fw, iw, out_i, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, Usim, Xsim, lpfw, lpU, lpoi,
-             lpof, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, lpA, lpsl) -> None:
-    """Twin of :func:`fovmpc.solver.batch.step_one`."""
-    n = GU.shape[0]
-    a, b = 4 + 3 * n, 4 + 12 * n
-    control_step(x0, w, snap[4:a].reshape(n, 3), snap[a:b].reshape(n, 9), snap[b:].reshape(n, 9), GU, GX, GX0, SU,
-                 SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw,
-                 out_i, snap[3:4], snap[0:3], Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi, lpof)
-
-
-def control_batch(X0, W, active, *arrays) -> None:
+def control_batch(X0, W, active, work, iwork, state, istate, data, par, ipar) -> None:
     """Twin of :func:`fovmpc.solver.batch.control_batch` (the problems one after the other)."""
-    per, shared = arrays[:21], arrays[21:]
     for k in np.flatnonzero(active):
-        step_one(X0[k], W[k], *(a[k] for a in per), *shared)
+        control_step(X0[k], W[k], work[k], iwork[k], state[k], istate[k], data, par, ipar)
 
 
 def control_packed(x0: F, w: F, fb: F, ib: NDArray[np.int64], fo: NDArray[np.int64], io: NDArray[np.int64]) -> None:
-    """Twin of :func:`fovmpc.solver.kernels.control_packed`: the packed arrays by name, then
+    """Twin of :func:`fovmpc.solver.kernels.control_packed`: the groups of the packed buffers, then
     :func:`control_step` on them."""
-    n = w.shape[0]
-    m = (int(fo[kn._F_BX + 1]) - int(fo[kn._F_BX])) // n
-    shapes = kn.packed_shapes(n, m)
-    v = {}
-    for names, buf, off in ((kn.PACKED_FLOAT, fb, fo), (kn.PACKED_INT, ib, io)):
-        for j, k in enumerate(names):
-            v[k] = buf[off[j] : off[j + 1]].reshape(shapes[k])
-    snap = v["snap"]
-    a, b = 4 + 3 * n, 4 + 12 * n
-    names = ("GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem", "hover", "uin", "dyn", "Kfb", "Q2",
-             "R2", "G", "bx", "ubox", "lin", "par", "ipar", "fw", "iw", "out_i")  # control_step's argument order
-    control_step(x0, w, snap[4:a].reshape(n, 3), snap[a:b].reshape(n, 9), snap[b:].reshape(n, 9),
-                 *(v[k] for k in names), snap[3:4], snap[0:3], v["Usim"], v["Xsim"],
-                 *(v[k] for k in ("lpA", "lpsl", "lpfw", "lpU", "lpoi", "lpof")))
+    f0, f1, f2, f3, f4 = (int(fo[j]) for j in (0, kn._PF_STATE, kn._PF_DATA, kn._PF_PAR, kn._PF_END))
+    i0, i1, i2, i3 = (int(io[j]) for j in (0, kn._PI_ISTATE, kn._PI_IPAR, kn._PI_END))
+    control_step(x0, w, fb[f0:f1], ib[i0:i1], fb[f1:f2], ib[i1:i2], fb[f2:f3], fb[f3:f4], ib[i2:i3])
