@@ -226,13 +226,13 @@ class BatchedMPC:
         if heading is not None:
             raise ValueError("BatchedMPC.control: heading is not supported (the K problems share the field-of-view "
                              "rows); use BarrierMPC.control(x0, w, heading=...) per problem")
-        X0a = np.ascontiguousarray(X0, dtype=np.float64)
+        X0a = np.array(X0, dtype=np.float64, order="C")  # a copy in the kernels' layout, whatever X0's
         if X0a.shape != (self.K, NX):
             raise ValueError(f"X0 must have shape ({self.K}, {NX}), got {X0a.shape}")
         if W is None:
             Wr, W1 = self._zero_W, self._zero_w
         else:
-            Wa = np.asarray(W, dtype=np.float64)
+            Wa = np.array(W, dtype=np.float64, order="C")
             if Wa.shape == (self.K, NX):
                 self._W[:] = Wa[:, None, :]  # held over the horizon: the same ω in every stage
                 Wr, W1 = self._W, Wa
@@ -241,7 +241,7 @@ class BatchedMPC:
                 Wr, W1 = self._W, None
             else:
                 raise ValueError(f"W must have shape ({self.K}, {NX}) or ({self.K}, {self.N}, {NX}), got {Wa.shape}")
-        act = self._all if active is None else np.ascontiguousarray(active, dtype=bool)
+        act = self._all if active is None else np.array(active, dtype=bool, order="C")
         if act.shape != (self.K,):
             raise ValueError(f"active must have shape ({self.K},), got {act.shape}")
         self.step_arrays(X0a, Wr, act, W1)

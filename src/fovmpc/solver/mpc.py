@@ -21,7 +21,7 @@ from .layout import ProblemBuffers, ProblemData, WorkspaceLayout
 from .results import ControlResult, Guess, SolveResult, control_result, snapshot_views, solve_result
 from .status import FallbackReason, SolveStatus
 
-__all__ = ["BarrierMPC", "SolveResult", "ControlResult", "Guess"]  # the result types live in .results
+__all__ = ["ArgumentTypeError", "BarrierMPC", "SolveResult", "ControlResult", "Guess"]  # results: .results
 
 F = NDArray[np.float64]
 _clock = time.perf_counter
@@ -45,12 +45,30 @@ def _clip_into_box(u: F, box: F) -> bool:
 UREF_MARGIN = 0.05
 
 
+class ArgumentTypeError(TypeError, ValueError):
+    """An argument of the wrong type (a string, None, a mapping, an array of non-numbers where numbers are
+    expected). A :class:`TypeError`; also a :class:`ValueError`, so that callers that report bad input
+    caught as ValueError (the CLI, the loops) report it the same way."""
+
+
 def _as_array(name: str, value: ArrayLike, what: str = "9 numbers") -> F:
-    """``value`` as a float64 array; anything that is not numbers is a ValueError naming ``name``."""
+    """``value`` as a new float64 array, C-contiguous, aligned and writeable (a copy: any layout, dtype or
+    sequence a caller passes reaches the compiled kernels in the one layout they are compiled for, so a
+    strided, Fortran-ordered, read-only or float32 argument never triggers a compilation at run time).
+    Anything that is not numbers is an :class:`ArgumentTypeError` naming ``name``."""
+    if value is None or isinstance(value, (str, bytes, dict)):
+        raise ArgumentTypeError(f"{name} must be an array of {what}, got {type(value).__name__} {value!r}")
     try:
-        return np.asarray(value, dtype=np.float64)
+        return np.array(value, dtype=np.float64, order="C")
     except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{name} must be an array of {what}, got {value!r}") from None
+        raise ArgumentTypeError(f"{name} must be an array of {what}, got {value!r}") from None
+
+
+def _is_kernel_ready(a: object) -> bool:
+    """Whether ``a`` is already what the compiled kernels are compiled for: a native float64 ndarray,
+    C-contiguous, aligned and writeable (``flags.carray``); the hot path's test, about 0.1 µs."""
+    return type(a) is np.ndarray and a.dtype is _F64 and a.flags.carray
+
 
 class BarrierMPC:
     """Barrier MPC of the paper, Eq. (5)–(11), solved by Algorithm 1.
@@ -105,6 +123,7 @@ class BarrierMPC:
         self._W = np.zeros((n, NX))
         self._zero_W = np.zeros((n, NX))
         self._w1 = self._zero_w = np.zeros(NX)  # phase I's view of w: (9,) when held, else the rows
+        self._w9 = np.zeros(NX)  # a held (9,) w, copied
         self._lin_u0 = self._lin[:, :3].copy()  # the input part for u_ref = 0 (see _set_input_target)
         self._ur = np.zeros(NU)
         self._gu = np.zeros(NU)
@@ -393,6 +412,10 @@ class BarrierMPC:
         -------
         FallbackReason
         """
+        if type(u_out) is not np.ndarray or u_out.dtype is not _F64:
+            raise ArgumentTypeError(f"u_out must be a float64 ndarray of shape (3,), got {type(u_out).__name__}")
+        if u_out.shape != (NU,):
+            raise ValueError(f"u_out must have shape (3,), got shape {u_out.shape}")
         x0a, wa = self._inputs(x0, w)
         self.set_call_options(elapsed, tighten, heading, u_ref)
         step, args = self._step
@@ -437,7 +460,12 @@ class BarrierMPC:
                 self._shift_one = True
         else:
             self._shift_one = False
-            e = float(elapsed)
+            if isinstance(elapsed, (str, bytes)):
+                raise ArgumentTypeError(f"elapsed must be a time in s (a number), got {elapsed!r}")
+            try:
+                e = float(elapsed)
+            except (TypeError, ValueError):
+                raise ArgumentTypeError(f"elapsed must be a time in s (a number), got {elapsed!r}") from None
             if not (e >= 0.0 and math.isfinite(e)):
                 raise ValueError(f"elapsed must be a finite time ≥ 0 s, got {elapsed!r}")
             self._par[kn.P_SHIFT] = e / self.config.dt
@@ -502,9 +530,12 @@ class BarrierMPC:
         -------
         ndarray, shape (9,)
         """
-        xa = np.ascontiguousarray(x, dtype=np.float64).reshape(NX)
-        ua = np.ascontiguousarray(u, dtype=np.float64).reshape(1, NU)
-        wa = self._zero_W[:1] if omega is None else np.ascontiguousarray(omega, dtype=np.float64).reshape(1, NX)
+        xa, ua = _as_array("x", x), _as_array("u", u, "3 numbers")
+        wa = self._zero_W[:1] if omega is None else _as_array("omega", omega)
+        if xa.size != NX or ua.size != NU or wa.size != NX:
+            raise ValueError(f"x and omega must hold 9 numbers and u 3, got shapes {xa.shape}, {wa.shape} "
+                             f"and {ua.shape}")
+        xa, ua, wa = xa.reshape(NX), ua.reshape(1, NU), wa.reshape(1, NX)
         out = np.empty((1, NX))
         self._k.simulate(xa, wa, ua, self._dyn, out)
         return out[0]
@@ -538,13 +569,15 @@ class BarrierMPC:
         if heading is not None or self._rotated:
             self._set_heading(heading)
         U, X, V = self._U, self._X, self._V
+        if guess is not None and not isinstance(guess, (Guess, SolveResult)):
+            raise ArgumentTypeError(f"guess must be a Guess (inputs (N, 3), states (N, 9)), got {type(guess).__name__}")
         if guess is not None and (np.shape(guess.inputs) != U.shape or np.shape(guess.states) != X.shape):
             raise ValueError(
                 f"guess must hold inputs of shape {U.shape} and states of shape {X.shape}, got "
                 f"{np.shape(guess.inputs)} and {np.shape(guess.states)}"
             )
-        src_u = self._U if guess is None else np.ascontiguousarray(guess.inputs, dtype=np.float64)
-        src_x = self._X if guess is None else np.ascontiguousarray(guess.states, dtype=np.float64)
+        src_u = self._U if guess is None else _as_array("guess.inputs", guess.inputs, "numbers")
+        src_x = self._X if guess is None else _as_array("guess.states", guess.states, "numbers")
         k = self._k
         # a user's guess carries no start state: its stage 0 is tracked without correction
         code = k.prepare(
@@ -561,7 +594,7 @@ class BarrierMPC:
 
     # ------------------------------------------------------------------ internals
     def _set_tightening(self, tighten: ArrayLike) -> None:
-        t = np.asarray(tighten, dtype=np.float64)
+        t = tighten if type(tighten) is np.ndarray and tighten.dtype is _F64 else _as_array("tighten", tighten, "numbers")
         n, m = self._bx.shape
         if t.shape not in ((m,), (n, m)):
             raise ValueError(f"tighten must have shape ({m},) or ({n}, {m}), got shape {t.shape}")
@@ -593,7 +626,7 @@ class BarrierMPC:
     def _inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
         """Shape checks only; finiteness is checked inside the kernel (no extra pass). Returns ``x0`` and
         the per-stage disturbance (N, 9): a preallocated buffer filled from ``w`` (zeros for None)."""
-        x0a = x0 if type(x0) is np.ndarray and x0.dtype is _F64 else _as_array("x0", x0)
+        x0a = x0 if _is_kernel_ready(x0) else _as_array("x0", x0)
         if x0a.shape != _SHAPE_X:
             raise ValueError(f"x0 must have shape (9,), got shape {x0a.shape}")
         if w is None:
@@ -603,7 +636,11 @@ class BarrierMPC:
         if wa.shape != _SHAPE_X and wa.shape != self._W.shape:
             raise ValueError(f"w must have shape (9,) or ({self.N}, 9), got shape {wa.shape}")
         self._W[:] = wa  # a (9,) w is broadcast to every stage: no allocation
-        self._w1 = wa if wa.ndim == 1 else self._W
+        if wa.ndim == 1:  # phase I reads the held ω: a copy in the kernels' layout, whatever w's
+            self._w9[:] = wa
+            self._w1 = self._w9
+        else:
+            self._w1 = self._W
         return x0a, self._W
 
     def _set_heading(self, heading: ArrayLike | None) -> None:
@@ -615,7 +652,7 @@ class BarrierMPC:
                 self._lin[:] = self._lin0
                 self._rotated = False
             return
-        th = heading if type(heading) is np.ndarray and heading.dtype == np.float64 else _as_array("heading", heading, "angles")
+        th = heading if _is_kernel_ready(heading) else _as_array("heading", heading, "angles")
         if th.shape != self._th.shape:
             raise ValueError(f"heading must have shape ({self.N},), got shape {th.shape}")
         if not self._k.set_heading(self._a, self._g0, th, self._G, self._lin):
