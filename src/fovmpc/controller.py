@@ -506,7 +506,8 @@ class Controller:
 
         # --- Eq. (8) with the input applied over the interval the IMU sample measures
         if imu_parts is not None and dt > 0.0:
-            omega = self.disturbance.update_unchecked(imu_parts[0], imu_parts[1], self._u_applied, dt)  # checked in _imu
+            # the sample was checked in _imu
+            omega = self.disturbance.update_unchecked(imu_parts[0], imu_parts[1], self._u_applied, dt)
         else:
             omega = self.disturbance.omega
 
@@ -550,7 +551,8 @@ class Controller:
                     regime = Regime.BRAKING  # the shrunken field of view can no longer hold the vehicle
                     self._braking = True
         else:
-            x = self.builder.update_unchecked(p, v, 0.0, p_ref, v_ref)  # integral frozen while the estimate is not trusted
+            # the integral frozen while the estimate is not trusted
+            x = self.builder.update_unchecked(p, v, 0.0, p_ref, v_ref)
         if regime is Regime.BRAKING:
             self._braking = True
             self._was_safe = True

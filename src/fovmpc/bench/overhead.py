@@ -1,7 +1,7 @@
 """Section ``overhead``: the Python cost of one closed-loop call (validation, kernel dispatch, result).
 
 Three controllers replay the same recorded states from the same reset, each through one path: the
-numba kernel called directly as :class:`BarrierMPC` calls it (``_step``: the packed call), :meth:`BarrierMPC.control_into`
+numba kernel called directly as :class:`BarrierMPC` calls it (``kernel_call``: the packed call), :meth:`BarrierMPC.control_into`
 and :meth:`BarrierMPC.control`. Each path is timed over the whole replay (one clock pair per
 repetition, so the timer's own cost is not in the per-call numbers); the solver work is identical, so
 the differences are the Python path. Input validation is timed the same way on its own.
@@ -37,8 +37,8 @@ def overhead_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, l
     states = [np.ascontiguousarray(x) for x in rec.measured[:steps]]
     log(f"overhead: kernel / control_into / control, {steps} states x {sizes.overhead_repeats} repeats")
     mpc = BarrierMPC(config)
-    step, args = mpc._step  # the kernel call control() makes (kernels.control_packed on packed buffers)
-    w0 = mpc._zero_W
+    step, args = mpc.kernel_call  # the kernel call control() makes (kernels.control_packed on packed buffers)
+    _, w0 = mpc.normalise_inputs(np.zeros(9), None)
     u = np.empty(3)
 
     def kernel() -> None:
@@ -55,7 +55,7 @@ def overhead_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, l
 
     def check() -> None:
         for x in states:
-            mpc._inputs(x, None)
+            mpc.normalise_inputs(x, None)
 
     clock = time.perf_counter_ns
     paths = {"kernel": kernel, "control_into": into, "control": full}

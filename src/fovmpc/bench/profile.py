@@ -30,8 +30,8 @@ def profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, lo
     ``B`` through direct kernel calls on its own buffers (``kernels.control_step`` when the solver has
     it, the arguments :meth:`BarrierMPC.control` passes). Before each step of ``B``, the start that
     ``kernels.prepare`` builds from B's stored guess is copied and ``kernels.newton`` is timed on it
-    alone. This reads private buffers of :class:`BarrierMPC`: when they change, the section reports
-    the error instead of numbers.
+    alone. B's arrays are read through its public layout (:attr:`BarrierMPC.layout`, :attr:`BarrierMPC.buffers`,
+    :attr:`BarrierMPC.problem`).
     """
     from numba import njit
 
@@ -45,10 +45,17 @@ def profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, lo
     U, X, V = np.zeros((n, NU)), np.zeros((n, NX)), np.zeros((n, NX))
     Xs = np.zeros((n, NX))
     Us = np.zeros((n, NU))
-    w0 = B._zero_W
-    fw, iw = np.zeros_like(B._fw), np.zeros_like(B._iw)
-    oi, of = np.zeros_like(B._out_i), np.zeros_like(B._out_f)
-    par, ipar = B._par, B._ipar
+    lay = B.layout
+    v = (lay.work.views(B.buffers.work) | lay.iwork.views(B.buffers.iwork) | lay.state.views(B.buffers.state)
+         | lay.istate.views(B.buffers.istate) | lay.data.views(B.problem.data))
+    u_out = lay.snapshot.view(v["snap"], "u")
+    _, w0 = B.normalise_inputs(np.zeros(NX), None)
+    fw, iw = np.zeros_like(v["fw"]), np.zeros_like(v["iw"])
+    oi, of = np.zeros_like(v["out_i"]), np.zeros(1)
+    par, ipar = B.problem.par, B.problem.ipar
+    mem = v["mem"]
+    paper = config.line_search == "paper"
+    data = tuple(v[k] for k in ("dyn", "Q2", "R2", "G", "bx", "ubox"))
     ipar0 = ipar.copy()
     ipar0[kn.I_MAX_ITER] = 0
     has_step = hasattr(kn, "control_step") and hasattr(kn, "prepare")
@@ -61,15 +68,15 @@ def profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, lo
     def noop25(a, b, c, d, e, f, g, h, i, j, k, l, m, nn, o, p, q, r, s, t, u, v, x, y, z):  # noqa: E741
         return 0
 
-    args17 = (w0, w0, U, X, V, B._dyn, B._Q2, B._R2, B._G, B._bx, B._ubox, par, ipar, fw, iw, oi, of)
+    args17 = (w0, w0, U, X, V, *data, par, ipar, fw, iw, oi, of)
     noop17(*args17)
     noop25(*args17, w0, w0, w0, w0, w0, w0, w0, w0)
 
-    step_fn, step_args = B._step  # the kernel call control() makes
+    step_fn, step_args = B.kernel_call  # the kernel call control() makes
 
     def step_b(x0: F) -> int:
         step_fn(x0, w0, *step_args)
-        return int(B._out_i[kn.O_STATUS])
+        return int(v["out_i"][kn.O_STATUS])
 
     for j in range(min(sizes.warmup, steps)):
         A.control(rec.measured[j])
@@ -92,29 +99,29 @@ def profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, lo
     for j in range(steps):
         x0 = rec.measured[j]
         if has_step:
-            if B._mem[kn.M_PENDING]:  # build B's guess as control_step would (shift of the stored solution)
-                kn.shift_guess(par[kn.P_SHIFT], B._SU, B._SX, B._SX0, B._GU, B._GX, B._GX0)
-                B._mem[kn.M_PENDING] = 0
-                if B._ipar[kn.I_WARM] == kn.WARM_SENSITIVITY and B._mem[kn.M_HAS_GAIN] == 1:
-                    kn.shift_gains(par[kn.P_SHIFT], B._SK, B._GK)
-            use = bool(B._mem[kn.M_HAS_GUESS] == 1)
-            use_gk = bool(B._ipar[kn.I_WARM] == kn.WARM_SENSITIVITY and B._mem[kn.M_HAS_GAIN] == 1)
+            if mem[kn.M_PENDING]:  # build B's guess as control_step would (shift of the stored solution)
+                kn.shift_guess(par[kn.P_SHIFT], v["SU"], v["SX"], v["SX0"], v["GU"], v["GX"], v["GX0"])
+                mem[kn.M_PENDING] = 0
+                if ipar[kn.I_WARM] == kn.WARM_SENSITIVITY and mem[kn.M_HAS_GAIN] == 1:
+                    kn.shift_gains(par[kn.P_SHIFT], v["SK"], v["GK"])
+            use = bool(mem[kn.M_HAS_GUESS] == 1)
+            use_gk = bool(ipar[kn.I_WARM] == kn.WARM_SENSITIVITY and mem[kn.M_HAS_GAIN] == 1)
             t0 = clock()
-            code = kn.prepare(x0, w0, U, X, V, B._GU, B._GX, B._GX0, use, B.u_hover, B._uin, B._dyn, B._Kfb,
-                              B._GK, use_gk, B._G, B._bx, B._ubox, B._paper, Us, Xs)
+            code = kn.prepare(x0, w0, U, X, V, v["GU"], v["GX"], v["GX0"], use, v["hover"], v["uin"], v["dyn"],
+                              v["Kfb"], v["GK"], use_gk, v["G"], v["bx"], v["ubox"], paper, Us, Xs)
             t1 = clock()
             t_prep[j] = t1 - t0
             if code == 0:
                 U0, X0 = U.copy(), X.copy()
                 t0 = clock()
-                kn.newton(x0, w0, U, X, V, B._dyn, B._Q2, B._R2, B._G, B._bx, B._ubox, B._lin, par, ipar0, fw, iw, oi, of)
+                kn.newton(x0, w0, U, X, V, *data, v["lin"], par, ipar0, fw, iw, oi, of)
                 t1 = clock()
                 t_newt0[j] = t1 - t0
                 np.copyto(U, U0)
                 np.copyto(X, X0)
                 V[:] = 0.0
                 t0 = clock()
-                kn.newton(x0, w0, U, X, V, B._dyn, B._Q2, B._R2, B._G, B._bx, B._ubox, B._lin, par, ipar, fw, iw, oi, of)
+                kn.newton(x0, w0, U, X, V, *data, v["lin"], par, ipar, fw, iw, oi, of)
                 t1 = clock()
                 t_newt[j] = t1 - t0
                 it_n[j] = oi[kn.O_ITER]
@@ -141,7 +148,7 @@ def profile_section(config: MPCConfig, sizes: BenchSizes, rec: lp.LoopRecord, lo
         it_c[j] = r.solve.iterations
         if t_newt[j] >= 0:
             compared += 1
-            same += bool(np.array_equal(U, r.solve.inputs) and np.array_equal(B._u_out, r.u))
+            same += bool(np.array_equal(U, r.solve.inputs) and np.array_equal(u_out, r.u))
     ok = t_newt >= 0
 
     def med(a: NDArray[np.int64]) -> float:

@@ -948,9 +948,9 @@ def axis_dynamics(data, n):
 def step_arrays(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
                 bx, ubox, lin, par, ipar, fw, iw, out_i, out_f, u_out, Usim, Xsim, lpA, lpsl, lpfw, lpU, lpoi, lpof):
     """:func:`control_step` on its segments, one array each (the names of :mod:`fovmpc.solver.layout`'s
-    tables; ``out_f`` is the snapshot's ``res``, ``u_out`` its ``u``). ``out_i[3]`` is the fallback reason, or ``S_NEED_PHASE1`` /
-    ``S_INVALID_INPUT`` in ``out_i[0]`` when the caller must act (then only the guess may have been
-    built from the stored solution). ``iw[0]`` is 1 when the step ran phase I, else 0.
+    tables; ``out_f`` is the snapshot's ``res``, ``u_out`` its ``u``). ``out_i[3]`` is the fallback reason,
+    or ``S_NEED_PHASE1`` / ``S_INVALID_INPUT`` in ``out_i[0]`` when the caller must act (then only the guess
+    may have been built from the stored solution). ``iw[0]`` is 1 when the step ran phase I, else 0.
 
     The guess is the stored solution shifted by ``par[P_SHIFT]`` model steps (the time elapsed since
     the previous call / dT), built once after each stored solution and kept while solves fail (so are

@@ -169,7 +169,8 @@ OFFSETS = MappingProxyType({name: _offsets(g) for name, g, _ in GROUPS} | {"snap
 DIMS = MappingProxyType({name: _dims(g) for name, g, _ in GROUPS} | {"snapshot": _dims(SNAPSHOT),
                                                                     "newton": _dims(NEWTON)})
 # the same, as module constants the numba kernels read (globals are compile-time constants there)
-SNAPSHOT_OFF, NEWTON_OFF, WORK_OFF, IWORK_OFF = OFFSETS["snapshot"], OFFSETS["newton"], OFFSETS["work"], OFFSETS["iwork"]
+SNAPSHOT_OFF, NEWTON_OFF = OFFSETS["snapshot"], OFFSETS["newton"]
+WORK_OFF, IWORK_OFF = OFFSETS["work"], OFFSETS["iwork"]
 STATE_OFF, ISTATE_OFF, DATA_OFF = OFFSETS["state"], OFFSETS["istate"], OFFSETS["data"]
 SNAPSHOT_DIMS, NEWTON_DIMS, WORK_DIMS, IWORK_DIMS = DIMS["snapshot"], DIMS["newton"], DIMS["work"], DIMS["iwork"]
 STATE_DIMS, ISTATE_DIMS, DATA_DIMS = DIMS["state"], DIMS["istate"], DIMS["data"]

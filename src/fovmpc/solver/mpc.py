@@ -30,8 +30,6 @@ _SHAPE_X = (NX,)
 _R_FAILED, _R_RECOVERY = int(FallbackReason.SOLVER_FAILED), int(FallbackReason.RECOVERY)
 
 
-
-
 def _clip_into_box(u: F, box: F) -> bool:
     """Clip ``u`` (3,) in place into ``box`` (rows u_lo, u_hi); whether it was outside."""
     if box[0, 0] <= u[0] <= box[1, 0] and box[0, 1] <= u[1] <= box[1, 1] and box[0, 2] <= u[2] <= box[1, 2]:
@@ -238,6 +236,13 @@ class BarrierMPC:
 
     # ------------------------------------------------------------------ public view of the data
     @property
+    def kernel_call(self) -> tuple[object, tuple[NDArray, ...]]:
+        """``(kernel, args)``: the compiled call :meth:`control` makes, ``kernel(x0, w, *args)`` with ``x0``, ``w``
+        from :meth:`normalise_inputs` (``kernels.control_packed`` on the packed buffers; the NumPy twin of
+        ``control_step`` on the groups for ``backend="numpy"``). For benchmarks of the bare kernel."""
+        return self._step
+
+    @property
     def buffers(self) -> ProblemBuffers:
         """This controller's per-controller groups ``(work, iwork, state, istate)`` (views of its packed
         buffers; layout: :attr:`layout`). A batch stacks K of them (:class:`fovmpc.solver.batch.BatchedMPC`)."""
@@ -362,7 +367,7 @@ class BarrierMPC:
             shrunk by :data:`UREF_MARGIN` of its width on each side.
         """
         t0 = _clock()
-        x0a, wa = self._inputs(x0, w)
+        x0a, wa = self.normalise_inputs(x0, w)
         self.set_call_options(elapsed, tighten, heading, u_ref)
         step, args = self._step
         step(x0a, wa, *args)
@@ -416,7 +421,7 @@ class BarrierMPC:
             raise ArgumentTypeError(f"u_out must be a float64 ndarray of shape (3,), got {type(u_out).__name__}")
         if u_out.shape != (NU,):
             raise ValueError(f"u_out must have shape (3,), got shape {u_out.shape}")
-        x0a, wa = self._inputs(x0, w)
+        x0a, wa = self.normalise_inputs(x0, w)
         self.set_call_options(elapsed, tighten, heading, u_ref)
         step, args = self._step
         step(x0a, wa, *args)
@@ -565,7 +570,7 @@ class BarrierMPC:
             Camera heading ``θ_i`` in rad per stage (see :meth:`control`); ``None``: the fixed field of view.
         """
         t0 = _clock()
-        x0a, wa = self._inputs(x0, w)
+        x0a, wa = self.normalise_inputs(x0, w)
         if heading is not None or self._rotated:
             self._set_heading(heading)
         U, X, V = self._U, self._X, self._V
@@ -623,9 +628,20 @@ class BarrierMPC:
         self._lin[1:, :3] = lin
         self._targeted = True
 
-    def _inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
-        """Shape checks only; finiteness is checked inside the kernel (no extra pass). Returns ``x0`` and
-        the per-stage disturbance (N, 9): a preallocated buffer filled from ``w`` (zeros for None)."""
+    def normalise_inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
+        """``x0`` and ``w`` as :meth:`control` passes them to the kernel: ``x0`` (9,) float64 C-contiguous
+        and writeable (the argument itself when it already is, else a copy), and the per-stage
+        disturbance (N, 9), a preallocated buffer filled from ``w`` (held rows for a (9,) ``w``, zeros for
+        None; valid until the next call). Type and shape checks only; finiteness is checked inside the
+        kernel (no extra pass).
+
+        Raises
+        ------
+        ArgumentTypeError
+            Not numbers (names the parameter).
+        ValueError
+            A wrong shape (names the parameter and the shape).
+        """
         x0a = x0 if _is_kernel_ready(x0) else _as_array("x0", x0)
         if x0a.shape != _SHAPE_X:
             raise ValueError(f"x0 must have shape (9,), got shape {x0a.shape}")

@@ -307,8 +307,9 @@ def control_step(x0: F, w: F, work: F, iwork: NDArray[np.int64], state: F, istat
     snap = lay.snapshot.views(v["snap"])
     names = ("GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem", "hover", "uin", "dyn", "Kfb", "Q2",
              "R2", "G", "bx", "ubox", "lin")  # step_arrays' argument order
-    step_arrays(x0, w, snap["U"], snap["X"], snap["V"], *(v[k] for k in names), par, ipar, v["fw"], v["iw"], v["out_i"],
-                snap["res"], snap["u"], v["Usim"], v["Xsim"], *(v[k] for k in ("lpA", "lpsl", "lpfw", "lpU", "lpoi", "lpof")))
+    step_arrays(x0, w, snap["U"], snap["X"], snap["V"], *(v[k] for k in names), par, ipar, v["fw"], v["iw"],
+                v["out_i"], snap["res"], snap["u"], v["Usim"], v["Xsim"],
+                *(v[k] for k in ("lpA", "lpsl", "lpfw", "lpU", "lpoi", "lpof")))
 
 
 def step_arrays(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fmem, hover, uin, dyn, Kfb, Q2, R2, G,
