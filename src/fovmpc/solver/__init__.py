@@ -1,8 +1,9 @@
 """Algorithm 1 (infeasible start Newton) on the barrier MPC problem, and the closed-loop controller."""
 
 from .layout import WorkspaceLayout
-from .mpc import BarrierMPC
+from .mpc import ArgumentTypeError, BarrierMPC
 from .results import ControlResult, Guess, SolveResult
 from .status import FallbackReason, SolveStatus
 
-__all__ = ["BarrierMPC", "ControlResult", "FallbackReason", "Guess", "SolveResult", "SolveStatus", "WorkspaceLayout"]
+__all__ = ["ArgumentTypeError", "BarrierMPC", "ControlResult", "FallbackReason", "Guess", "SolveResult", "SolveStatus",
+           "WorkspaceLayout"]
