@@ -16,8 +16,8 @@ from ..model import NU, NX, POS, DiscreteModel, discrete_model
 from . import kernels as kn
 from . import lp
 from . import reference as ref
-from .phase1 import PhaseOne
 from .layout import ProblemBuffers, ProblemData, WorkspaceLayout
+from .phase1 import PhaseOne
 from .results import ControlResult, Guess, SolveResult, control_result, snapshot_views, solve_result
 from .status import FallbackReason, SolveStatus
 
@@ -642,7 +642,8 @@ class BarrierMPC:
         ValueError
             A wrong shape (names the parameter and the shape).
         """
-        x0a = x0 if _is_kernel_ready(x0) else _as_array("x0", x0)
+        # _is_kernel_ready, written out (the hot path: one call less)
+        x0a = x0 if type(x0) is np.ndarray and x0.dtype is _F64 and x0.flags.carray else _as_array("x0", x0)
         if x0a.shape != _SHAPE_X:
             raise ValueError(f"x0 must have shape (9,), got shape {x0a.shape}")
         if w is None:
