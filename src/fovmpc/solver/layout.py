@@ -33,6 +33,10 @@ shapes for one ``(N, m)``; the kernels read the same tables (:data:`OFFSETS`, :d
 offset is ``a·N + b·N·m + c``), so the carve inside the kernels, :func:`kernels.workspace_size` and
 :func:`kernels.gain_offset` cannot disagree. Phase I's workspace (``lpfw``, :func:`fovmpc.solver.lp.workspace_size`)
 has no such closed form; it is the last segment of ``work``.
+
+The compiled kernels freeze these tables as constants, and numba's cache (``cache=True``) is keyed on
+``kernels.py`` alone: after changing a table here, change ``kernels.py`` too (or clear its cache), or
+the cached kernels keep the old offsets.
 """
 
 from __future__ import annotations
@@ -40,7 +44,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Mapping, NamedTuple
+from collections.abc import Mapping
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
