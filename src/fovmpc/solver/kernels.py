@@ -42,8 +42,8 @@ from . import lp
 __all__ = [
     "JIT", "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "advance_stage",
     "axis_dynamics", "control_packed", "control_step", "packed_shapes", "direction", "evaluate", "gain_offset",
-    "newton", "phase_one", "prepare", "restart_update", "set_heading", "shift_gains", "simulate", "step_outputs",
-    "strictly_inside", "track", "view2", "view3", "workspace_size",
+    "newton", "phase_one", "prepare", "restart_update", "rows_of", "set_heading", "shift_gains", "simulate",
+    "step_arrays", "step_outputs", "strictly_inside", "track", "view2", "view3", "workspace_size",
 ]
 
 # Layout of the integer and float parameter vectors.
