@@ -17,6 +17,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..lazy import optional_import
+
 __all__ = ["ClippedSE3"]
 
 F = NDArray[np.float64]
@@ -38,7 +40,7 @@ class ClippedSE3:
 
     Raises
     ------
-    ImportError
+    fovmpc.lazy.MissingExtra
         When RotorPy is not installed (the ``rotorpy`` extra).
     """
 
@@ -50,13 +52,11 @@ class ClippedSE3:
         yaw_des: float = 0.0,
         quad_params: dict[str, Any] | None = None,
     ) -> None:
-        from rotorpy.controllers.quadrotor_control import SE3Control
-
+        control = optional_import("rotorpy.controllers.quadrotor_control", "rotorpy", "the SE3 baseline")
         if quad_params is None:
-            from rotorpy.vehicles.hummingbird_params import quad_params as hummingbird
-
-            quad_params = hummingbird
-        self.se3 = SE3Control(quad_params)
+            quad_params = optional_import("rotorpy.vehicles.hummingbird_params", "rotorpy",
+                                          "the SE3 baseline").quad_params
+        self.se3 = control.SE3Control(quad_params)
         self.reference = np.array(reference, dtype=float)
         self.u_min = np.array(u_min, dtype=float)
         self.u_max = np.array(u_max, dtype=float)

@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..config import MPCConfig
 from ..constraints import fov_constraints
+from ..lazy import optional_import
 from ..model import NU, NX, discrete_model
 
 __all__ = [
@@ -276,8 +277,7 @@ class OsqpMPC:
     """
 
     def __init__(self, config: MPCConfig, **settings: float | bool | int) -> None:
-        import osqp
-
+        osqp = optional_import("osqp", "bench", "the OSQP peer of fovmpc bench")
         self.qp = qp = sparse_qp(config)
         self.settings = dict(OSQP_SETTINGS)
         self.settings.update(settings)
@@ -334,8 +334,7 @@ class DaqpMPC:
     """
 
     def __init__(self, config: MPCConfig, warm: bool = True, **settings: float | int) -> None:
-        import daqp
-
+        daqp = optional_import("daqp", "bench", "the DAQP peer of fovmpc bench")
         self.qp = qp = condensed_qp(config)
         self.warm = warm
         self._model = daqp.Model()
@@ -419,8 +418,8 @@ def solve_qp_cvxpy(config: MPCConfig, x0: ArrayLike, w: ArrayLike | None = None)
     states : ndarray, shape (N, 9)
     status : str
     """
-    import cvxpy as cp
-
+    cp = optional_import("cvxpy", "bench", "the cvxpy + Clarabel peer of fovmpc bench")
+    optional_import("clarabel", "bench", "the cvxpy + Clarabel peer of fovmpc bench")
     model = discrete_model(config.dt)
     f_x, b_x = fov_constraints(config.fov, config.reference)
     n = config.horizon

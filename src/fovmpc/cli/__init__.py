@@ -12,6 +12,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from ..lazy import MissingExtra
+
 __all__ = ["COMMANDS", "CliError", "build_parser", "main"]
 
 #: sub-command → (module, one-line help)
@@ -52,8 +54,12 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
         try:
             mod = importlib.import_module(module)
             add = mod.add_arguments
+        except MissingExtra as exc:
+            p.set_defaults(_missing=str(exc))
+            p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+            continue
         except (ImportError, AttributeError) as exc:
-            p.set_defaults(_missing=f"{type(exc).__name__}: {exc}")
+            p.set_defaults(_missing=f"unavailable ({type(exc).__name__}: {exc})")
             p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
             continue
         add(p)
@@ -68,11 +74,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     missing = getattr(args, "_missing", None)
     if missing is not None:
-        print(f"fovmpc {args.command}: unavailable ({missing})", file=sys.stderr)
+        print(f"fovmpc {args.command}: {missing}", file=sys.stderr)
         return 2
     mod = importlib.import_module(args._module)
     try:
         return int(mod.run(args) or 0)
+    except MissingExtra as exc:  # an optional dependency: one line naming the extra to install
+        text = str(exc)
+        print(text if text.startswith(f"fovmpc {args.command} ") else f"fovmpc {args.command}: {text}",
+              file=sys.stderr)
+        return 2
     except (CliError, ValueError, FileNotFoundError) as exc:
         print(f"fovmpc {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..lazy import optional_import
 from ..runs.engine import ENV_SCHEDULER, Engine, EngineConfig
 
 __all__ = ["add_arguments", "run"]
@@ -27,10 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate the spec and the engine settings, then run the missing tasks."""
-    try:
-        import pyarrow  # noqa: F401
-    except ImportError:
-        raise ValueError("pyarrow is not installed (pip install 'fovmpc[sweep]')") from None
+    optional_import("pyarrow", "sweep", "fovmpc sweep")
     from tqdm import tqdm
 
     from ..runs.sweep import load_sweep, plan_note, run_sweep

@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from ..constraints import barrier_of
+from ..lazy import optional_import
 from ..controller import Regime
 from ..model import NX, POS, VEL
 from ..runs.log import RunInfo, RunLog
@@ -69,8 +70,7 @@ class LogRecorder:
     """
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
-        import lcm
-
+        lcm = optional_import("lcm", "lcm", "LCM logs")
         self.path = Path(path)
         self._log: Any = lcm.EventLog(str(self.path), "w", overwrite=True)
         self.counts: dict[str, int] = {}
@@ -170,8 +170,7 @@ def read_log(path: str | os.PathLike[str]) -> Recording:
     ValueError
         Not a regular file, or not an LCM log.
     """
-    import lcm
-
+    lcm = optional_import("lcm", "lcm", "LCM logs")
     from ..io import check_input_file
 
     p = Path(path)

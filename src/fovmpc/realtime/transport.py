@@ -20,6 +20,7 @@ from pathlib import Path
 from types import TracebackType
 from urllib.parse import urlsplit
 
+from ..lazy import optional_import
 from .procs import Child, spawn
 
 __all__ = [
@@ -98,8 +99,7 @@ def check_url(url: str | None) -> str:
 def open_lcm(url: str):  # type: ignore[no-untyped-def]  # -> lcm.LCM
     """``lcm.LCM(url)`` after :func:`check_url`; a failure to connect raises :class:`LcmError` naming the
     URL."""
-    import lcm
-
+    lcm = optional_import("lcm", "lcm", "the LCM transport")
     check_url(url)
     # the C library chats on stderr ("LCM tcpq: connecting..."); keep it, and show it only on failure
     with tempfile.TemporaryFile() as tmp:
@@ -258,8 +258,7 @@ def find_lcm_jar() -> Path:
     FileNotFoundError
         The wheel has no ``lcm.jar``.
     """
-    import lcm
-
+    lcm = optional_import("lcm", "lcm", "the LCM transport")
     base = Path(lcm.__file__).resolve().parent.parent
     for cand in (base / "share" / "java" / "lcm.jar", Path(lcm.LCM_BIN_DIR).resolve().parent / "share" / "java" / "lcm.jar"):
         if cand.is_file():

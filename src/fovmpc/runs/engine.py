@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from ..checks import positive_int
+from ..lazy import optional_import
 from ..threads import SINGLE_THREAD_ENV
 
 __all__ = ["ENV_SCHEDULER", "EngineConfig", "EngineError", "Engine", "PhaseClock", "default_workers"]
@@ -144,8 +145,8 @@ class Engine:
         """
         if self._client is not None or self.config.in_process:
             return
-        from distributed import Client, LocalCluster
-
+        distributed = optional_import("distributed", "sweep", "the Dask engine")
+        Client, LocalCluster = distributed.Client, distributed.LocalCluster
         cfg = self.config
         quiet = logging.CRITICAL
         if cfg.scheduler is None:
@@ -246,8 +247,7 @@ class Engine:
             for i, it in enumerate(items):
                 yield i, fn(it)
             return
-        from distributed import as_completed
-
+        as_completed = optional_import("distributed", "sweep", "the Dask engine").as_completed
         client = self.client
         futures = [
             client.submit(fn, it, pure=False, **({"key": keys[i]} if keys is not None else {}))

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from ..io import atomic_write_json
+from ..lazy import MissingExtra, optional_import
 from .engine import Engine, EngineConfig, PhaseClock
 from .log import RunLog
 from .loop import run_scenario, timed_run
@@ -129,6 +130,8 @@ def reproduce(
     """
     if runs is not None and runs <= 0:
         raise ValueError(f"--runs must be positive, got {runs!r}")
+    if robot:  # the envelope's rows go through the sweep machinery: say so now, not after minutes of runs
+        optional_import("pyarrow", "repro", "fovmpc repro")
     eng = Engine(EngineConfig.from_env(scheduler, workers))
     clock = PhaseClock(eng)
     with clock.phase("engine_start"):
@@ -208,9 +211,9 @@ def _reproduce(
     rotorpy_note = None
     if rotorpy:
         try:
-            import rotorpy  # noqa: F401
-        except ImportError:
-            rotorpy_note = "rotorpy is not installed (pip install fovmpc[rotorpy]); RotorPy runs skipped"
+            optional_import("rotorpy", "repro", "fovmpc repro")
+        except MissingExtra as exc:
+            rotorpy_note = f"{exc}; RotorPy runs skipped"
         else:
             for key, name in ROTORPY_RUNS:
                 if (folder / name).exists():

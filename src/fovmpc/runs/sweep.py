@@ -52,6 +52,7 @@ import numpy as np
 from ..checks import positive_int
 from ..checks import seed as check_seed
 from ..io import atomic_write_bytes
+from ..lazy import optional_import
 from .engine import Engine
 from .montecarlo import CHUNK_RUNS, Chunk, RunStats, chunks_for, run_cells, stats_row
 from .scenario import ARMS, SCENARIO_DIR, Scenario, ScenarioError, load_scenario
@@ -351,8 +352,7 @@ def _param_value(v: Any) -> Any:
 
 
 def _schema(spec: SweepSpec) -> Any:
-    import pyarrow as pa
-
+    pa = optional_import("pyarrow", "sweep", "a sweep's Parquet rows")
     fields = [pa.field("cell", pa.int64())]
     for ax in spec.axes:
         vals = [_param_value(p.get(ax)) for p in spec.params if ax in p]
@@ -390,24 +390,20 @@ def _task_file(out: Path, chunk: Chunk) -> Path:
 
 def _write_table(path: Path, table: Any, fmt: str = "parquet") -> None:
     """Write ``table`` to ``path`` as Parquet or CSV, atomically (:func:`fovmpc.io.atomic_write_bytes`)."""
-    import pyarrow as pa
-
+    pa = optional_import("pyarrow", "sweep", "a sweep's Parquet rows")
     sink = pa.BufferOutputStream()
     if fmt == "csv":
-        import pyarrow.csv as pcsv
-
+        pcsv = optional_import("pyarrow.csv", "sweep", "a sweep's Parquet rows")
         pcsv.write_csv(table, sink)
     else:
-        import pyarrow.parquet as pq
-
+        pq = optional_import("pyarrow.parquet", "sweep", "a sweep's Parquet rows")
         pq.write_table(table, sink)
     atomic_write_bytes(path, sink.getvalue().to_pybytes())
 
 
 def read_rows(out: str | Path) -> Any:
     """Every run row of a sweep folder as a :class:`pyarrow.Table`, sorted by cell and run."""
-    import pyarrow.dataset as ds
-
+    ds = optional_import("pyarrow.dataset", "sweep", "a sweep's Parquet rows")
     d = ds.dataset(str(Path(out) / "runs"), format="parquet", exclude_invalid_files=False,
                    ignore_prefixes=["."])
     return d.to_table().sort_by([("cell", "ascending"), ("run", "ascending")])
@@ -502,8 +498,7 @@ def run_sweep(
     SweepError
         When ``out`` holds another sweep, or rows without ``resume``.
     """
-    import pyarrow as pa
-
+    pa = optional_import("pyarrow", "sweep", "a sweep's Parquet rows")
     out = Path(out)
     _check_out(spec, out, resume)
     (out / "runs").mkdir(parents=True, exist_ok=True)

@@ -13,6 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..config import MPCConfig
 from ..constraints import fov_constraints, input_constraints, moving_fov_rows, recentring_gradient
+from ..lazy import optional_import
 from ..model import discrete_model
 
 __all__ = ["CLARABEL_TIGHT", "solve_barrier_cvxpy"]
@@ -74,8 +75,8 @@ def solve_barrier_cvxpy(
     status : str
         cvxpy's status string (``"optimal"`` when solved).
     """
-    import cvxpy as cp
-
+    cp = optional_import("cvxpy", "oracle", "the cvxpy + Clarabel oracle")
+    optional_import("clarabel", "oracle", "the cvxpy + Clarabel oracle")
     model = discrete_model(config.dt)
     f_x, b_x = fov_constraints(config.fov, config.reference)
     f_u, b_u = input_constraints(config.u_min, config.u_max)

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..checks import boolean, finite_scalar, positive, returned, vector
+from ..lazy import optional_import
 from .attitude import rotation_zyx, wrap_angle
 from .base import AttitudeCommand, F, VehicleState
 from .linear_plant import command_array
@@ -53,17 +54,12 @@ METHODS = ("RK23", "RK45", "DOP853")
 #: How a physics step's first trial step is chosen: the whole step, or ``solve_ivp``'s own estimate.
 INITIAL_STEPS = ("physics", "auto")
 
-_INSTALL_HINT = "RotorPyPlant needs RotorPy 3.0.0: pip install fovmpc[rotorpy]"
-
-
 def _import_rotorpy() -> tuple[Any, dict[str, Any]]:
-    """``(Multirotor, hummingbird quad_params)``, imported on first use (RotorPy is optional)."""
-    try:
-        from rotorpy.vehicles.hummingbird_params import quad_params
-        from rotorpy.vehicles.multirotor import Multirotor
-    except ImportError as exc:  # pragma: no cover - exercised only without the extra
-        raise ImportError(_INSTALL_HINT) from exc
-    return Multirotor, quad_params
+    """``(Multirotor, hummingbird quad_params)``, imported on first use (RotorPy is optional:
+    :class:`~fovmpc.lazy.MissingExtra` naming the ``rotorpy`` extra when it is not installed)."""
+    params = optional_import("rotorpy.vehicles.hummingbird_params", "rotorpy", "RotorPyPlant")
+    multirotor = optional_import("rotorpy.vehicles.multirotor", "rotorpy", "RotorPyPlant")
+    return multirotor.Multirotor, params.quad_params
 
 
 def hummingbird_params() -> dict[str, Any]:

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..lazy import optional_import
 from ..runs.log import RunLog
 from .lcmlog import LcmEvents, in_time_order, read_events, view_from_events
 from .view import RunView, log_kind, pyramid_edges, view_from_runlog
@@ -190,8 +191,7 @@ def _lcm_json(msg: Any) -> dict[str, Any]:
 
 def _scene_update(view: RunView, k: int, ts: Any) -> bytes:
     """The ``foxglove.SceneUpdate`` of sample ``k`` (protobuf bytes)."""
-    from foxglove import messages as fm
-
+    fm = optional_import("foxglove.messages", "viz", "fovmpc export")
     fov = view.fov
     frustum, below = pyramid_edges(fov, 0.0, view.camera_position[k], float(view.camera_heading[k]))
     level = fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
@@ -267,10 +267,9 @@ class _Out:
     """An MCAP writer with channels registered on first use and per-topic counts."""
 
     def __init__(self, path: Path) -> None:
-        from mcap.writer import Writer
-
+        writer = optional_import("mcap.writer", "viz", "fovmpc export")
         self._fh = open(path, "wb")
-        self.w = Writer(self._fh)
+        self.w = writer.Writer(self._fh)
         self.w.start(profile="", library="fovmpc")
         self._schemas: dict[tuple[str, str], int] = {}
         self._channels: dict[tuple[str, int], int] = {}
@@ -304,8 +303,7 @@ class _Out:
 
 def _derived(view: RunView, out: _Out) -> Iterator[_Record]:
     """The ``/fovmpc/view`` and ``/fovmpc/scene`` messages of ``view`` (sample ``k`` at ``origin_ns + time[k]``)."""
-    from foxglove import messages as fm
-
+    fm = optional_import("foxglove.messages", "viz", "fovmpc export")
     log_ns = view.origin_ns + _seconds_to_ns(view.time)
     cols, schema = _view_columns(view)
     ch_view = out.channel(TOPIC_VIEW, "fovmpc.View", "json", schema)
@@ -444,6 +442,8 @@ def export_mcap(log: str | Path, out: str | Path) -> ExportReport:
     """
     src = Path(log)
     lcm_log = log_kind(src) == "hil"
+    for module in ("mcap.writer", "foxglove.messages"):  # before the output file is opened
+        optional_import(module, "viz", "fovmpc export")
     dst = Path(out)
     dst.parent.mkdir(parents=True, exist_ok=True)
     w = _Out(dst)
@@ -473,8 +473,7 @@ def export_mcap(log: str | Path, out: str | Path) -> ExportReport:
 def foxglove_layout() -> str:
     """The Foxglove layout of ``docs/foxglove_layout.json`` (JSON text): the 3-D scene, the margin and the
     barrier over time, and the solver status, fallback and safe-mode flags."""
-    import foxglove.layouts as fl
-
+    fl = optional_import("foxglove.layouts", "viz", "fovmpc export")
     def plot(title: str, series: list[tuple[str, str]]) -> Any:
         return fl.PlotPanel(title=title, config=fl.PlotConfig(
             paths=[fl.PlotSeries(value=v, label=lab, enabled=True, timestamp_method="receiveTime") for v, lab in series],

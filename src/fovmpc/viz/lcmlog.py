@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..lazy import optional_import
 from ..realtime import fovmpc_lcm
 from ..realtime.logs import Recording
 from .view import RunView, view_from_runlog
@@ -112,8 +113,7 @@ def read_events(path: str | Path) -> LcmEvents:
     FileNotFoundError
         No such file.
     """
-    import lcm
-
+    lcm = optional_import("lcm", "lcm", "reading an LCM log")
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"no such log: {p}")
