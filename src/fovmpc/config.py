@@ -24,7 +24,7 @@ __all__ = [
     "config_from_mapping",
 ]
 
-#: Default state weight per axis ``[e, v, I]`` (paper: "small compared to μ"; see README).
+#: Default state weight per axis ``[e, v, I]`` (paper: "small compared to μ"; docs/design.md §1).
 DEFAULT_Q_DIAG: tuple[float, float, float] = (1.0, 1.0, 0.1)
 #: Default input weight per axis.
 DEFAULT_R_DIAG: float = 1.0
@@ -110,7 +110,7 @@ MIN_INPUT_WIDTH = 1e-3
 
 @dataclass(frozen=True, eq=False)
 class MPCConfig:
-    """Settings of the barrier MPC (defaults: Table I of the paper, plus the conventions of the README).
+    """Settings of the barrier MPC (defaults: Table I of the paper, plus the conventions of docs/design.md §1).
 
     Parameters
     ----------

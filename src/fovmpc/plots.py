@@ -1,4 +1,4 @@
-"""Figures. The only module (with the CLI) that imports matplotlib; always the Agg backend."""
+"""Figures of runs (matplotlib, always the Agg backend; the benchmark draws in ``bench/plot.py``, animations in ``viz/``)."""
 
 from __future__ import annotations
 

@@ -27,7 +27,7 @@ from .common import BenchSizes, CpuWall, timed_gc
 
 __all__ = ["batched_section", "SCALED_TARGET"]
 
-#: The issue's goal, 200 k batched steps/s per core where ``run_model`` made 27 k: as a ratio to
+#: The project's goal, 200 k batched steps/s per core where ``run_model`` made 27 k: as a ratio to
 #: ``run_model`` in the same run (absolute rates differ by machine).
 SCALED_TARGET = 200e3 / 27e3
 

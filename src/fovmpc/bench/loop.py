@@ -172,7 +172,7 @@ def replay(peer: Peer, measured: F, w_model: F) -> ReplayRecord:
 
 #: Calls per solver per turn of :func:`interleaved_replays`: long enough that a turn's first calls (caches and
 #: branch predictors warmed by the other solvers) matter little, short enough that each solver gets five turns
-#: of a 1 000-step run (measured: docs/performance.md, round four).
+#: of a 1 000-step run (docs/performance.md).
 INTERLEAVE_BLOCK = 200
 
 

@@ -167,7 +167,7 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
 
 
 def batched_goal_line(ax: Any, batched: dict[str, Any]) -> Any:
-    """The batched panel's goal: the issue's 200 k steps/s per core scaled to this machine
+    """The batched panel's goal: the project's 200 k steps/s per core scaled to this machine
     (``scaled_target_steps_per_s`` of the batched section, the goal its text reports); returns the line."""
     goal = float(batched["scaled_target_steps_per_s"])
     return ax.axhline(goal, color="tab:green", ls=":", lw=1,

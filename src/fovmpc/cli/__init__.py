@@ -1,4 +1,4 @@
-"""The ``fovmpc`` command. The only module (with :mod:`fovmpc.plots`) that parses arguments.
+"""The ``fovmpc`` command: the table of sub-commands and the entry point.
 
 One module per command (``fovmpc.cli.<command>``): it parses the
 arguments and calls the library; this file only declares the table. A module listed here provides

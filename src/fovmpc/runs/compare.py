@@ -2,7 +2,7 @@
 paper's barrier against the recentred one.
 
 Every arm flies the same scenario with the same seed (same plant, sensors, disturbances and pushes); only
-the controller setting differs. The numbers are the ones issue 12 asks about:
+the controller setting differs. The numbers are the ones docs/flying.md reports:
 
 - ``position_rms_m``: RMS of the 3-D distance to the hover reference, away from the pushes (each hand push
   from its start to ``settle_s`` after its release, each impulse for ``settle_s``);

@@ -86,8 +86,8 @@ def _pick_run(results: dict[str, list[RunStats]]) -> int:
     return max(base, key=lambda r: (r.failed_solves, -r.run)).run
 
 
-#: Relative CPU per simulated second by plant, to hand out the single runs most expensive first (measured
-#: here: RotorPy at its 5 ms physics step about 5× a linear-plant step, the model plant's step ~1/50).
+#: Relative CPU per simulated second by plant, to hand out the single runs most expensive first (rough ratios;
+#: each run's CPU is in report.md and docs/reproduction.md).
 _PLANT_COST = {"rotorpy": 5.0, "linear": 1.0, "model": 0.02}
 
 

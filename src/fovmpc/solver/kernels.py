@@ -113,9 +113,8 @@ def evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, 
 
     ``diag``: ``Q2`` and ``R2`` are diagonal; their off-diagonal products are skipped (they add exact
     zeros, so the result is the same, bit for bit, for finite iterates). The body is compiled once per
-    value of ``diag`` (:func:`_evaluate` inlined with a constant): a run-time ``diag`` left its tests
-    inside the stage loops; with the constant a Newton solve takes 0.92× as long (docs/performance.md,
-    round four).
+    value of ``diag`` (:func:`_evaluate` inlined with a constant), so the stage loops carry no test of it
+    (measurements: docs/performance.md).
 
     Shapes: x0 (9,); w (N, 9) the disturbance ω_i of each stage; U (N, 3); X, V (N, 9); dyn (4, 3); Q2 (9, 9) = 2Q; R2 (3, 3) = 2R;
     G (N, m, 3); bx (N, m); ubox (2, 3) rows u_lo, u_hi; lin (N, 6) the linear term. Outputs ru (N, 3), rx, rp (N, 9),

@@ -208,10 +208,9 @@ def _cholesky(M, nv):
 
     Row ``j`` of ``U`` is ``M[j, j:]`` less ``U[k, j] · U[k, j:]`` for every earlier row ``k`` (in order of
     ``k``), scaled by its pivot. Each entry's sum runs in a register, four entries of the row at a time
-    (four independent chains reading four neighbours of each earlier row). Subtracting row by row in memory
-    instead (the previous form: the same operations in the same order, so the same bits) made each update
-    wait for the store of the last one: this form takes 0.4–0.6× as long for the phase-I LP's 31 × 31
-    (docs/performance.md, round five).
+    (four independent chains reading four neighbours of each earlier row), so no update waits for the store
+    of the last one; the same operations in the same order as row-by-row subtraction, so the same bits
+    (measurements: docs/performance.md).
     """
     for j in range(nv):
         for i in range(j + 1, nv):

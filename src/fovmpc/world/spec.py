@@ -201,8 +201,8 @@ class RotorPySpec:
     physics_dt : float
         s, RotorPy's internal (inner-loop) step offline: each 10 ms control step is ``round(0.01 /
         physics_dt)`` physics steps with the command held. 5 ms (a 200 Hz attitude loop), as the real-time
-        node's default: measured against 2 ms on the shipped RotorPy runs in docs/rotorpy.md ("Physics
-        step"): margins within a millimetre for a fraction of the CPU. The real-time node takes its step
+        node's default; why this step: docs/rotorpy.md ("Physics
+        step"). The real-time node takes its step
         from ``[realtime]`` and its method and first step from here.
     method : {"RK23", "RK45", "DOP853"}
         ``solve_ivp``'s method for each physics step (RotorPy's own default: ``"RK45"``). ``"RK23"``: 4
