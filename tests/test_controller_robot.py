@@ -1,5 +1,5 @@
 """The controller with a driving ground robot: the moving reference, the per-stage data it hands the MPC, the
-checks on the robot's readings, camera-frame fixes (design.md §6)."""
+checks on the robot's readings, camera-frame fixes (docs/design.md §6)."""
 
 from __future__ import annotations
 

@@ -79,7 +79,7 @@ def barrier_value(
 def moving_fov_rows(
     fov: FieldOfView, c_ref: ArrayLike, headings: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Per-stage field-of-view rows of a camera that turns (design.md §6), in the world-frame position error.
+    """Per-stage field-of-view rows of a camera that turns (docs/design.md §6), in the world-frame position error.
 
     The polytope ``a c ≤ c_b`` of Eq. (3) holds in the camera frame, ``c = R_z(θ)ᵀ (p − p_c)``; with the
     reference fixed in that frame (``p_ref = p_c + R_z(θ) c_ref``) the error ``e = p − p_ref`` must satisfy

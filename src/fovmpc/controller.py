@@ -27,7 +27,7 @@ Dropouts of the position fixes, three regimes (:class:`Regime`, reported in ever
   ``clip(−v̂/τ − d̂, …)``, so that a steady disturbance does not leave ``v̂ = τ·d``) and then holds a
   level hover; the error integral is frozen. Kept until the next fused fix, after which the MPC starts from a cold guess.
 
-A driving ground robot (design.md §6): :meth:`Controller.step` also takes the robot's reading
+A driving ground robot (docs/design.md §6): :meth:`Controller.step` also takes the robot's reading
 (:class:`~fovmpc.sensors.base.RobotReading`: odometry, and its plan for the ``plan`` predictor). Once one is
 accepted, the error state is relative to the moving reference ``p_ref = p_c + R_z(θ) c_ref`` (position and
 velocity, :class:`~fovmpc.estimation.moving_reference.MovingReference`), and the MPC gets the per-stage

@@ -1,4 +1,4 @@
-"""Runs with a driving ground robot (design.md §6): the loop, the log's robot columns and summary, camera-frame
+"""Runs with a driving ground robot (docs/design.md §6): the loop, the log's robot columns and summary, camera-frame
 fixes that stop outside the view, run_robot."""
 
 from __future__ import annotations

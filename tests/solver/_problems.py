@@ -49,7 +49,7 @@ def moving_case(
     rate_max: float = 2.0,
     acc_max: float = 3.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A time-varying problem of design.md §6: ``(x0, w (N, 9), heading (N,))``.
+    """A time-varying problem of docs/design.md §6: ``(x0, w (N, 9), heading (N,))``.
 
     The camera turns at a rate up to ``rate_max`` rad/s (with a turn acceleration), the reference
     accelerates by up to ``acc_max`` m/s² (a ramp between two random accelerations), entering as

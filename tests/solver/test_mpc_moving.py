@@ -1,4 +1,4 @@
-"""Time-varying problems (design.md §6): per-stage disturbance ω_i and a turning camera, against the oracle,
+"""Time-varying problems (docs/design.md §6): per-stage disturbance ω_i and a turning camera, against the oracle,
 the NumPy twins and the static case."""
 
 from __future__ import annotations

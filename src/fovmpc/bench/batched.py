@@ -66,7 +66,7 @@ def _row(config: MPCConfig, K: int, steps: int, threads: int, rng: np.random.Gen
 def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -> dict[str, Any]:
     """Throughput of the batched loop for each K in ``sizes.batch_sizes``, 1 thread and all threads.
 
-    Each K: ``K`` runs of ``sizes.batch_steps`` steps from random initial states (design.md §1),
+    Each K: ``K`` runs of ``sizes.batch_steps`` steps from random initial states (docs/design.md §1),
     Sec. IV noise and disturbance (the same states and draws for both thread counts), timed
     ``sizes.batch_repeats`` times, each right after a ``run_model`` run (one Python call per step) of
     the same length: the ratio of each pair is taken while the machine runs at one speed, and the

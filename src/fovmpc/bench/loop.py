@@ -1,7 +1,7 @@
 """Closed loops for the benchmark: the Sec. IV simulation on the linear model, timed per call, and the
 replay of its fed-back states through a peer solver.
 
-Sec. IV (design.md §1): ``x⁺ = A x + B u + B w`` with ``w ~ U[−1, 1]³`` m/s², measurement noise
+Sec. IV (docs/design.md §1): ``x⁺ = A x + B u + B w`` with ``w ~ U[−1, 1]³`` m/s², measurement noise
 ``U[−0.5, 0.5]`` on each of the nine fed-back state components, start at the reference (``x = 0``).
 The controller does not know the disturbance (no estimator in Sec. IV): it is called with ``ω = 0``.
 """

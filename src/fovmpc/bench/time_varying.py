@@ -1,4 +1,4 @@
-"""Section ``time_varying``: a camera that turns and a reference that accelerates (design.md §6).
+"""Section ``time_varying``: a camera that turns and a reference that accelerates (docs/design.md §6).
 
 Three controllers step in lock step, so the same machine load falls on each (interleaved calls):
 

@@ -1,4 +1,4 @@
-"""The moving reference of a driving ground robot (design.md §6): what the controller needs from the robot's
+"""The moving reference of a driving ground robot (docs/design.md §6): what the controller needs from the robot's
 readings to build the MPC's state and its per-stage data.
 
 The reference is a point fixed in the camera frame, ``c_ref`` (the MPC's ``reference``), so in the world it

@@ -1,4 +1,4 @@
-"""Predicting the moving field of view over the MPC horizon (design.md §6).
+"""Predicting the moving field of view over the MPC horizon (docs/design.md §6).
 
 The MPC needs, for each stage ``i = 0 … N−1`` (``t_i = t + (i + 1)·dT``):
 

@@ -77,7 +77,7 @@ class MPCStateBuilder:
             Time since the previous call in s, ``≥ 0`` (ignored on the first call after :meth:`reset`).
         reference, reference_velocity : array_like, shape (3,), optional
             A moving reference ``p_ref`` (m) and its rate ``ṗ_ref`` (m/s) at this estimate (a driving ground
-            robot, design.md §6): ``e = p − p_ref``, ``ė = v − ṗ_ref``. Default: the fixed ``reference``, at rest.
+            robot, docs/design.md §6): ``e = p − p_ref``, ``ė = v − ṗ_ref``. Default: the fixed ``reference``, at rest.
 
         Returns
         -------

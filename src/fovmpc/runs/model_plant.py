@@ -2,7 +2,7 @@
 its noisy state fed straight to :meth:`BarrierMPC.control`, the result written as a :class:`RunLog`.
 
 Each step ``k``: the step's pushes act on the plant, the controller is given ``y_k = x_k + n_k``, computes
-``u_k``, and the plant moves as ``x_{k+1} = A_d x_k + B_d u_k + B_d w_k`` (design.md §1).
+``u_k``, and the plant moves as ``x_{k+1} = A_d x_k + B_d u_k + B_d w_k`` (docs/design.md §1).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The moving ground robot in the reproduction (issue 13; design.md §6): its runs, Fig. 6, the capability
+"""The moving ground robot in the reproduction (issue 13; docs/design.md §6): its runs, Fig. 6, the capability
 envelope of Fig. 7, and their lines in ``summary.json`` / ``report.md``.
 
 What :func:`moving_robot_section` runs, on the engine:

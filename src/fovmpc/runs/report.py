@@ -141,7 +141,7 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
     L.append("## Fig. 2 arms\n")
     L.append(f"{runs} runs per arm, the same seeds in every arm, {mc['disturbance_uniform_accel']} m/s² uniform "
              "disturbance (Sec. IV uses 1 m/s²; stronger so that some runs reach the boundary moving outward), "
-             "random initial states as design.md §1.\n")
+             "random initial states as docs/design.md §1.\n")
     L.append("| arm | runs ending in a chain | runs with failures | failed solves | steps outside | runs ever outside | fallbacks |")
     L.append("|---|---|---|---|---|---|---|")
     for arm in ("paper_no_restart", "paper_restart", "feasible_restart", "feasible_restart_recovery", "feasible_no_restart"):

@@ -7,7 +7,7 @@ A scenario file looks like this (every table and key optional; see ``scenarios/*
     duration = 60.0             # s
     seed = 4
 
-    [initial]                   # position (m) and velocity (m/s); random = true draws as design.md §1
+    [initial]                   # position (m) and velocity (m/s); random = true draws as docs/design.md §1
     position = [1.0, -0.5, 17.0]
 
     [controller]                # fovmpc.controller.ControllerConfig: use_estimator, rate_hz, ...
@@ -27,7 +27,7 @@ A scenario file looks like this (every table and key optional; see ``scenarios/*
                                 # aero, initial_yaw, fix_covariance, camera_fov
     [rotorpy]                   # RotorPy's integration offline: physics_dt (5 ms), initial_step
 
-    [robot]                     # a ground robot that drives (design.md §6; fovmpc.world.spec.RobotSpec)
+    [robot]                     # a ground robot that drives (docs/design.md §6; fovmpc.world.spec.RobotSpec)
     path = "figure_eight"       # figure_eight, rectangle_with_stops, straight_with_braking, sharp_turns,
                                 # random_drive
     fixes = "world"             # "world" (motion capture + odometry) or "camera" (the robot's camera)

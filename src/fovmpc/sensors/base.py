@@ -30,7 +30,7 @@ class PositionFix:
     frame : {"world", "camera"}
         ``"world"``: the position in the world frame (motion capture; with a robot that stands still at the
         origin this is also the camera frame, the paper's setting). ``"camera"``: ``c = R_z(θ)ᵀ (p − p_c)``
-        measured by the moving robot's camera (design.md §6); the controller maps it into the world with the
+        measured by the moving robot's camera (docs/design.md §6); the controller maps it into the world with the
         robot's pose at ``time``.
     """
 

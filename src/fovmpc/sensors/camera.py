@@ -1,4 +1,4 @@
-"""The ground robot's camera as a position sensor (design.md §6): it measures the quadrotor in the camera
+"""The ground robot's camera as a position sensor (docs/design.md §6): it measures the quadrotor in the camera
 frame, ``c = R_z(θ)ᵀ (p − p_c)``, with noise that grows with range, a latency, random dropouts, and no
 measurement at all while the quadrotor is outside the field of view (that is what "visible" means).
 

@@ -3,7 +3,7 @@
 Arrays in, arrays out; no allocation, logging or dict look-ups inside. Each kernel has a plain NumPy
 twin in :mod:`fovmpc.solver.reference`, and the tests check that they agree.
 
-Notation (design.md §1, §2). Stage ``i = 0 … N−1`` holds the input ``u_i`` (row ``i`` of ``U``), the
+Notation (docs/design.md §1, §2). Stage ``i = 0 … N−1`` holds the input ``u_i`` (row ``i`` of ``U``), the
 state ``x_{i+1}`` (row ``i`` of ``X``) and the multiplier ``ν_i`` of the dynamics row
 ``x_{i+1} − A x_i − B u_i − ω_i = 0`` (``x_0`` given). Residuals::
 
@@ -651,7 +651,7 @@ def _finite_inputs(x0, w):
 
 @njit(**_JIT)
 def set_heading(a, g0, th, G, lin):
-    """Field-of-view rows and recentring term of a camera that turns (design.md §6), in place.
+    """Field-of-view rows and recentring term of a camera that turns (docs/design.md §6), in place.
 
     ``G[i] = a R_z(θ_i)ᵀ`` (N, m, 3) from the camera-frame rows ``a`` (m, 3) and the headings ``th`` (N,)
     in rad, the rows of :func:`fovmpc.constraints.moving_fov_rows`; and the linear term's position part
@@ -785,7 +785,7 @@ def shift_gains(s, SK, GK):
 @njit(**_JIT)
 def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, hover, SU, SX, SX0, PLAN, mem, fmem,
                    u_out, K, SK):
-    """The restart mechanism (Sec. III, design.md §2) after a solve from ``x0`` ending with ``status``.
+    """The restart mechanism (Sec. III, docs/design.md §2) after a solve from ``x0`` ending with ``status``.
 
     A good solve is stored (``SU, SX, SX0`` = its inputs, states and ``x0``; the next call shifts it by
     the time elapsed into the guess, see :func:`shift_guess`) and becomes the stored plan ``PLAN``

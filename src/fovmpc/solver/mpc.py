@@ -315,7 +315,7 @@ class BarrierMPC:
             self._lin[:, :3] = -g_u
             self._lin[:, 3:] = -g_x[POS]
             self._g0[:] = g_x[POS]
-        # a moving camera (design.md §6): the fixed rows and linear term, restored when heading is None
+        # a moving camera (docs/design.md §6): the fixed rows and linear term, restored when heading is None
         self._a = np.ascontiguousarray(self.f_x[:, POS])
         self._G0 = self._G.copy()
         self._lin0 = self._lin.copy()
@@ -540,7 +540,7 @@ class BarrierMPC:
             and two small objects). :meth:`control_into` skips even that.
         heading : array_like, shape (N,), optional
             Camera heading ``θ_i`` in rad at stage ``i`` (the time of ``x_{i+1}``): the field-of-view
-            rows become ``F_c R_z(θ_i)ᵀ`` (design.md §6). ``None``: the fixed field of view.
+            rows become ``F_c R_z(θ_i)ᵀ`` (docs/design.md §6). ``None``: the fixed field of view.
         u_ref : array_like, shape (3,), optional
             Steady-state input in m/s² the input cost is centred on, ``(u − u_ref)ᵀR(u − u_ref)``, and, with
             the recentred barrier, the input barrier's recentring point (zero gradient at ``u_ref``); held

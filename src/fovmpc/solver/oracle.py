@@ -60,7 +60,7 @@ def solve_barrier_cvxpy(
         Subtracted from ``b_x`` (as :meth:`fovmpc.BarrierMPC.control`).
     heading : array_like, shape (N,), optional
         Camera heading per stage in rad: stage ``i``'s field-of-view rows are
-        :func:`fovmpc.constraints.moving_fov_rows` (design.md §6); default the fixed rows.
+        :func:`fovmpc.constraints.moving_fov_rows` (docs/design.md §6); default the fixed rows.
     u_ref : array_like, shape (3,), optional
         Steady-state input in m/s² (as :meth:`fovmpc.BarrierMPC.control`, used as given: not clipped):
         the input cost is ``(u − u_ref)ᵀR(u − u_ref)`` and the recentred input barrier has zero gradient

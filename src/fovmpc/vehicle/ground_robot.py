@@ -1,4 +1,4 @@
-"""The ground robot that carries the camera (design.md §6): a unicycle with speed, acceleration and
+"""The ground robot that carries the camera (docs/design.md §6): a unicycle with speed, acceleration and
 turn-rate limits, driven along a path given as a sequence of segments.
 
 Frames: world W (inertial, z up). The robot's pose is ``(x, y, θ)`` on the ground, ``θ`` its heading about
@@ -74,7 +74,7 @@ def arc_displacement(v0: float, a: float, w: float, th0: float, T: float) -> tup
 
 @dataclass(frozen=True)
 class RobotLimits:
-    """Limits of a Jackal/Husky-class robot (design.md §6).
+    """Limits of a Jackal/Husky-class robot (docs/design.md §6).
 
     Parameters
     ----------

@@ -64,7 +64,7 @@ class WorldSeeds:
 
 def initial_state(spec: WorldSpec, controller: ControllerConfig, seed: int) -> tuple[F, F]:
     """The initial position (m) and velocity (m/s) of a run with ``seed``: as given (the reference when no
-    position is given), or drawn (design.md §1) from the run's first child seed when ``initial.random``."""
+    position is given), or drawn (docs/design.md §1) from the run's first child seed when ``initial.random``."""
     cfg = controller.mpc
     if spec.initial.random:
         x0 = random_initial_state(cfg, np.random.default_rng(WorldSeeds.of(seed).initial))

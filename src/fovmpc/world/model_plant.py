@@ -2,7 +2,7 @@
 
 Each step the controller is given ``y_k = x_k + n_k`` (:meth:`ModelPlant.sense`, ``n_k ~ U[−noise, noise]⁹``)
 and the plant moves as ``x_{k+1} = A_d x_k + B_d u_k + B_d w_k`` (:meth:`ModelPlant.step`,
-``w_k ~ U[−d, d]³`` m/s², design.md §1). Both draws come from one ``numpy.random.default_rng(seed)``, noise
+``w_k ~ U[−d, d]³`` m/s², docs/design.md §1). Both draws come from one ``numpy.random.default_rng(seed)``, noise
 first, so a run depends on the seed only.
 """
 
@@ -31,7 +31,7 @@ class ModelState:
 
 
 def random_initial_state(config: MPCConfig, rng: np.random.Generator) -> F:
-    """Monte Carlo initial state (design.md §1): x, y ~ U[−3, 3] m, z ~ U[17, 19] m, velocities
+    """Monte Carlo initial state (docs/design.md §1): x, y ~ U[−3, 3] m, z ~ U[17, 19] m, velocities
     ~ U[−1, 1] m/s, integrals zero; redrawn until strictly inside the field of view.
 
     Returns

@@ -1,4 +1,4 @@
-"""The driving ground robot of a run, simulated beside the plant (design.md §6).
+"""The driving ground robot of a run, simulated beside the plant (docs/design.md §6).
 
 :class:`RobotWorld` is what :func:`fovmpc.world.build.build_world` makes of a ``[robot]`` table: the unicycle
 (:class:`~fovmpc.vehicle.ground_robot.GroundRobot`) on its path, the readings it sends the controller (its

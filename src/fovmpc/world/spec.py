@@ -47,7 +47,7 @@ def _three(name: str, value: Any) -> tuple[float, float, float]:
 
 @dataclass(frozen=True)
 class InitialSpec:
-    """Initial position (m) and velocity (m/s); ``random`` draws them as design.md §1 (per run seed)."""
+    """Initial position (m) and velocity (m/s); ``random`` draws them as docs/design.md §1 (per run seed)."""
 
     position: Any = None
     velocity: Any = (0.0, 0.0, 0.0)
@@ -348,7 +348,7 @@ class RobotCameraSpec:
 
 @dataclass(frozen=True, eq=False)
 class RobotSpec:
-    """The ground robot that carries the camera and drives (design.md §6; the ``[robot]`` table).
+    """The ground robot that carries the camera and drives (docs/design.md §6; the ``[robot]`` table).
 
     Parameters
     ----------
