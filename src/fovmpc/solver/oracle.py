@@ -13,6 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..config import MPCConfig
 from ..constraints import fov_constraints, input_constraints, moving_fov_rows, recentring_gradient
+from ..lazy import optional_import
 from ..model import discrete_model
 
 __all__ = ["CLARABEL_TIGHT", "solve_barrier_cvxpy"]
@@ -59,7 +60,7 @@ def solve_barrier_cvxpy(
         Subtracted from ``b_x`` (as :meth:`fovmpc.BarrierMPC.control`).
     heading : array_like, shape (N,), optional
         Camera heading per stage in rad: stage ``i``'s field-of-view rows are
-        :func:`fovmpc.constraints.moving_fov_rows` (design.md §6); default the fixed rows.
+        :func:`fovmpc.constraints.moving_fov_rows` (docs/design.md §6); default the fixed rows.
     u_ref : array_like, shape (3,), optional
         Steady-state input in m/s² (as :meth:`fovmpc.BarrierMPC.control`, used as given: not clipped):
         the input cost is ``(u − u_ref)ᵀR(u − u_ref)`` and the recentred input barrier has zero gradient
@@ -74,8 +75,8 @@ def solve_barrier_cvxpy(
     status : str
         cvxpy's status string (``"optimal"`` when solved).
     """
-    import cvxpy as cp
-
+    cp = optional_import("cvxpy", "oracle", "the cvxpy + Clarabel oracle")
+    optional_import("clarabel", "oracle", "the cvxpy + Clarabel oracle")
     model = discrete_model(config.dt)
     f_x, b_x = fov_constraints(config.fov, config.reference)
     f_u, b_u = input_constraints(config.u_min, config.u_max)

@@ -47,7 +47,7 @@ def _three(name: str, value: Any) -> tuple[float, float, float]:
 
 @dataclass(frozen=True)
 class InitialSpec:
-    """Initial position (m) and velocity (m/s); ``random`` draws them as design.md §1 (per run seed)."""
+    """Initial position (m) and velocity (m/s); ``random`` draws them as docs/design.md §1 (per run seed)."""
 
     position: Any = None
     velocity: Any = (0.0, 0.0, 0.0)
@@ -201,8 +201,8 @@ class RotorPySpec:
     physics_dt : float
         s, RotorPy's internal (inner-loop) step offline: each 10 ms control step is ``round(0.01 /
         physics_dt)`` physics steps with the command held. 5 ms (a 200 Hz attitude loop), as the real-time
-        node's default: measured against 2 ms on the shipped RotorPy runs in docs/rotorpy.md ("Physics
-        step"): margins within a millimetre for a fraction of the CPU. The real-time node takes its step
+        node's default; why this step: docs/rotorpy.md ("Physics
+        step"). The real-time node takes its step
         from ``[realtime]`` and its method and first step from here.
     method : {"RK23", "RK45", "DOP853"}
         ``solve_ivp``'s method for each physics step (RotorPy's own default: ``"RK45"``). ``"RK23"``: 4
@@ -348,7 +348,7 @@ class RobotCameraSpec:
 
 @dataclass(frozen=True, eq=False)
 class RobotSpec:
-    """The ground robot that carries the camera and drives (design.md §6; the ``[robot]`` table).
+    """The ground robot that carries the camera and drives (docs/design.md §6; the ``[robot]`` table).
 
     Parameters
     ----------
