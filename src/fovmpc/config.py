@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,15 +19,110 @@ from .checks import boolean, finite_scalar, from_mapping, nonneg, positive, posi
 __all__ = [
     "DEFAULT_Q_DIAG",
     "DEFAULT_R_DIAG",
+    "CameraIntrinsics",
     "FieldOfView",
     "MPCConfig",
     "config_from_mapping",
+    "distort_normalized",
+    "undistort_normalized",
 ]
 
 #: Default state weight per axis ``[e, v, I]`` (paper: "small compared to μ"; docs/design.md §1).
 DEFAULT_Q_DIAG: tuple[float, float, float] = (1.0, 1.0, 0.1)
 #: Default input weight per axis.
 DEFAULT_R_DIAG: float = 1.0
+
+
+@runtime_checkable
+class CameraIntrinsics(Protocol):
+    """What :meth:`FieldOfView.from_camera` reads from a camera: plain numbers, so this layer needs no
+    vision code (:class:`fovmpc.vision.camera.Camera` has these attributes).
+
+    ``fx, fy, cx, cy`` in px (pixel centres at integer coordinates, OpenCV's convention); ``width,
+    height`` in px; ``distortion`` OpenCV's coefficients ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``.
+    """
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+    distortion: tuple[float, ...]
+
+
+def _coefficients(coeffs: Any) -> NDArray[np.float64]:
+    """OpenCV's 4, 5 or 8 distortion coefficients as 8 (k1, k2, p1, p2, k3, k4, k5, k6)."""
+    c = np.asarray(coeffs, dtype=float).ravel()
+    if c.size not in (0, 4, 5, 8) or not np.isfinite(c).all():
+        raise ValueError(f"distortion must be 0, 4, 5 or 8 finite coefficients, got {np.asarray(coeffs).tolist()!r}")
+    out = np.zeros(8)
+    out[: c.size] = c
+    return out
+
+
+def distort_normalized(xy: ArrayLike, coeffs: Any) -> NDArray[np.float64]:
+    """OpenCV's lens model (plumb_bob / rational) on ideal normalized coordinates.
+
+    Parameters
+    ----------
+    xy : array_like, shape (n, 2)
+        Ideal normalized image coordinates ``(X/Z, Y/Z)``.
+    coeffs : array_like, shape (0,), (4,), (5,) or (8,)
+        ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``.
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        Distorted normalized coordinates (pixels are ``fx·x + cx``, ``fy·y + cy``).
+    """
+    k1, k2, p1, p2, k3, k4, k5, k6 = _coefficients(coeffs)
+    p = np.asarray(xy, dtype=float).reshape(-1, 2)
+    x, y = p[:, 0], p[:, 1]
+    r2 = x * x + y * y
+    radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return np.stack([xd, yd], axis=1)
+
+
+def undistort_normalized(xy_distorted: ArrayLike, coeffs: Any, iterations: int = 200) -> NDArray[np.float64]:
+    """The inverse of :func:`distort_normalized` by OpenCV's fixed-point iteration (``cv2.undistortPoints``).
+
+    Parameters
+    ----------
+    xy_distorted : array_like, shape (n, 2)
+        Distorted normalized coordinates.
+    coeffs : array_like
+        As :func:`distort_normalized`.
+    iterations : int, optional
+        Upper bound on the iterations; it stops once distorting the result reproduces the input to 1e-12.
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+
+    Raises
+    ------
+    ValueError
+        The iteration did not converge (the lens model folds over inside the region asked for).
+    """
+    k1, k2, p1, p2, k3, k4, k5, k6 = _coefficients(coeffs)
+    target = np.asarray(xy_distorted, dtype=float).reshape(-1, 2)
+    p = target.copy()
+    for _ in range(int(iterations)):
+        x, y = p[:, 0], p[:, 1]
+        r2 = x * x + y * y
+        radial = (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        p = np.stack([(target[:, 0] - dx) / radial, (target[:, 1] - dy) / radial], axis=1)
+        if np.abs(distort_normalized(p, (k1, k2, p1, p2, k3, k4, k5, k6)) - target).max() < 1e-12:
+            return p
+    raise ValueError(
+        "distortion: the lens model cannot be inverted over the image (the undistortion did not converge; "
+        f"coefficients {[float(c) for c in (k1, k2, p1, p2, k3, k4, k5, k6)]})"
+    )
 
 
 @dataclass(frozen=True)
@@ -59,6 +154,101 @@ class FieldOfView:
             raise ValueError(
                 f"FieldOfView.z_min must be below z_max, got z_min={self.z_min!r}, z_max={self.z_max!r}"
             )
+
+    @classmethod
+    def from_camera(
+        cls,
+        camera: CameraIntrinsics,
+        vehicle_radius: float,
+        margin_px: float = 10.0,
+        z_min: float = 16.0,
+        z_max: float = 19.0,
+    ) -> FieldOfView:
+        """The pyramid in which the whole vehicle stays in the image with a margin (the paper chose it by hand).
+
+        The margin box is the image shrunk by ``margin_px`` on each side; its border is undistorted
+        (:func:`undistort_normalized`) into ideal normalized coordinates, and the largest centred rectangle
+        ``[−a, a] × [−b, b]`` inside it is taken (half-widths from the nearest border point on each axis,
+        then shrunk until its distorted border lies in the box: this handles barrel and pincushion lenses
+        and an off-centre principal point). A vehicle of radius ``r`` centred at ``|x| ≤ z·t_x`` stays inside
+        while ``t_x + r/z ≤ a``; the tightest height is ``z_min``, so ``t_x = a − r/z_min`` (and ``t_y``
+        likewise). The vehicle is treated as a disc at its centre's height (its tilt and thickness are
+        left to the margin).
+
+        Parameters
+        ----------
+        camera : CameraIntrinsics
+            Anything with ``fx, fy, cx, cy, width, height, distortion`` (e.g.
+            :class:`fovmpc.vision.camera.Camera`).
+        vehicle_radius : float
+            m, ``≥ 0``: the vehicle's radius seen from below (rotor tips).
+        margin_px : float, optional
+            px, ``≥ 0``: the margin kept free at the image border.
+        z_min, z_max : float, optional
+            m, the height band (``z_max`` is not derived here: the detection map shows where it lies).
+
+        Raises
+        ------
+        ValueError
+            A camera attribute is missing or not a number, the margin leaves no image, or the vehicle does
+            not fit at ``z_min``.
+        """
+        vals = {}
+        for name in ("fx", "fy", "cx", "cy", "width", "height"):
+            if not hasattr(camera, name):
+                raise ValueError(f"FieldOfView.from_camera: camera has no attribute {name!r}")
+            vals[name] = finite_scalar(f"FieldOfView.from_camera: camera.{name}", getattr(camera, name))
+        fx = positive("FieldOfView.from_camera: camera.fx", vals["fx"])
+        fy = positive("FieldOfView.from_camera: camera.fy", vals["fy"])
+        coeffs = _coefficients(getattr(camera, "distortion", ()))
+        r = nonneg("FieldOfView.from_camera: vehicle_radius", vehicle_radius, unit="m")
+        m = nonneg("FieldOfView.from_camera: margin_px", margin_px, unit="px")
+        zlo = positive("FieldOfView.from_camera: z_min", z_min)
+        u0, u1 = -0.5 + m, vals["width"] - 0.5 - m
+        v0, v1 = -0.5 + m, vals["height"] - 0.5 - m
+        if not (u0 < vals["cx"] < u1 and v0 < vals["cy"] < v1):
+            raise ValueError(
+                f"FieldOfView.from_camera: margin_px={margin_px!r} leaves no image around the principal point "
+                f"({vals['cx']}, {vals['cy']}) of a {vals['width']:g}×{vals['height']:g} image"
+            )
+        n = 257
+        s = np.linspace(0.0, 1.0, n)
+
+        def border(a0: float, a1: float, b0: float, b1: float) -> NDArray[np.float64]:
+            # the four edges of a box, n points each: left, right, top, bottom
+            return np.concatenate([
+                np.stack([np.full(n, a0), b0 + (b1 - b0) * s], 1),
+                np.stack([np.full(n, a1), b0 + (b1 - b0) * s], 1),
+                np.stack([a0 + (a1 - a0) * s, np.full(n, b0)], 1),
+                np.stack([a0 + (a1 - a0) * s, np.full(n, b1)], 1),
+            ])
+
+        box = border((u0 - vals["cx"]) / fx, (u1 - vals["cx"]) / fx, (v0 - vals["cy"]) / fy, (v1 - vals["cy"]) / fy)
+        ideal = undistort_normalized(box, coeffs)
+        a = min(-ideal[:n, 0].max(), ideal[n : 2 * n, 0].min())
+        b = min(-ideal[2 * n : 3 * n, 1].max(), ideal[3 * n :, 1].min())
+        if not (a > 0.0 and b > 0.0):
+            raise ValueError("FieldOfView.from_camera: the undistorted image does not contain the optical axis")
+
+        def fits(scale: float) -> bool:
+            d = distort_normalized(border(-scale * a, scale * a, -scale * b, scale * b), coeffs)
+            u, v = fx * d[:, 0] + vals["cx"], fy * d[:, 1] + vals["cy"]
+            tol = 1e-9
+            return bool(((u >= u0 - tol) & (u <= u1 + tol) & (v >= v0 - tol) & (v <= v1 + tol)).all())
+
+        lo, hi = 0.0, 1.0
+        if not fits(1.0):
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if fits(mid) else (lo, mid)
+            a, b = lo * a, lo * b
+        tx, ty = a - r / zlo, b - r / zlo
+        if tx <= 0.0 or ty <= 0.0:
+            raise ValueError(
+                f"FieldOfView.from_camera: a vehicle of radius {r} m does not fit in the image at z_min={z_min!r} m "
+                f"(half-widths tan {a:.4g} × {b:.4g}, margin {margin_px} px)"
+            )
+        return cls(tan_half_x=float(tx), tan_half_y=float(ty), z_min=zlo, z_max=z_max)
 
     def halfspaces(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Rows ``a_j·p ≤ c_j`` in position coordinates: ``(a, c)`` of shapes (6, 3) and (6,).

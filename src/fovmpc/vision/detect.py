@@ -1,0 +1,441 @@
+"""Fiducial detection: image → camera-frame position fixes of the tag, with a covariance, stamped at capture.
+
+Corners come from ``cv2.aruco.ArucoDetector`` (AprilTag dictionaries; or ``pupil_apriltags`` when installed and
+asked for), the pose from ``cv2.solvePnPGeneric(..., SOLVEPNP_IPPE_SQUARE)`` on the undistorted model (the lens
+coefficients go to solvePnP). Of IPPE's two solutions of the planar ambiguity, the one whose rotation is nearer
+the attitude predicted from the IMU (``R_cb``, body → camera) is kept when an attitude is given, else the one
+with the smaller reprojection error.
+
+The covariance of a fix is a model (:class:`CovarianceModel`) of range, viewing angle and pixel noise, whose
+constants were fitted to rendered frames (docs/vision.md gives the numbers and the command that fitted them).
+
+Every detection passes the gates of :class:`Gates` or is dropped and counted in :class:`DetectionStats` by
+reason: wrong id, several tags of the id, a corner at the image border, blurred, saturated, a large
+reprojection error, a pose behind the camera or not finite, an attitude that matches neither solution. A fix
+never holds a NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..checks import nonneg, positive
+from .camera import Camera
+from .tag import FAMILIES, R_BODY_TAG, TagSpec, tag_object_points
+
+__all__ = [
+    "BACKENDS",
+    "REFINEMENTS",
+    "CovarianceModel",
+    "DetectionStats",
+    "Gates",
+    "TagDetector",
+    "TagFix",
+    "pupil_available",
+]
+
+F = NDArray[np.float64]
+
+#: corner refinement name → OpenCV constant name ("apriltag" refines on a crop around each marker).
+REFINEMENTS: dict[str, str] = {
+    "none": "CORNER_REFINE_NONE",
+    "subpix": "CORNER_REFINE_SUBPIX",
+    "contour": "CORNER_REFINE_CONTOUR",
+    "apriltag": "CORNER_REFINE_APRILTAG",
+}
+BACKENDS = ("opencv", "pupil")
+
+#: reasons a detection is dropped, in the order the gates run
+REASONS = ("wrong_id", "several", "border", "saturated", "blurred", "not_finite", "behind", "reprojection",
+           "attitude")
+
+
+def pupil_available() -> bool:
+    """Whether the optional ``pupil_apriltags`` backend can be imported."""
+    try:
+        import pupil_apriltags  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@dataclass(frozen=True)
+class CovarianceModel:
+    """Per-fix covariance from range ``r``, viewing angle ``α`` and the camera's read noise ``n``.
+
+    Along the line of sight and across it (``f = √(fx·fy)`` px, ``s`` the tag edge m)::
+
+        σ_⊥ = r/f · √(a_perp² + (b_perp·n)²)
+        σ_∥ = r²/(f·s) · √(a_par² + (b_par·n)²) · √(1 + c_angle·sin²α)
+
+    ``a`` are the noise-free floors (rasterisation, refinement), ``b`` the growth with read noise (DN), in px of
+    corner error. The covariance is ``R diag(σ_⊥², σ_⊥², σ_∥²) Rᵀ`` with ``R``'s third column the unit line of
+    sight, and ``scale`` multiplies it (1: as fitted).
+    """
+
+    a_perp: float = 0.12
+    b_perp: float = 0.04
+    a_par: float = 0.20
+    b_par: float = 0.08
+    c_angle: float = 1.0
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        for k in ("a_perp", "b_perp", "a_par", "b_par", "c_angle"):
+            object.__setattr__(self, k, nonneg(f"CovarianceModel.{k}", getattr(self, k)))
+        object.__setattr__(self, "scale", positive("CovarianceModel.scale", self.scale))
+        if self.a_perp == 0 and self.b_perp == 0 or self.a_par == 0 and self.b_par == 0:
+            raise ValueError("CovarianceModel: a zero variance (a_perp = b_perp = 0 or a_par = b_par = 0)")
+
+    def sigmas(self, range_m: float, view_angle: float, f_px: float, tag_size: float, read_noise: float) -> tuple[float, float]:
+        """``(σ_⊥, σ_∥)`` in m."""
+        n = read_noise
+        s_perp = range_m / f_px * math.hypot(self.a_perp, self.b_perp * n)
+        s_par = (range_m * range_m / (f_px * tag_size) * math.hypot(self.a_par, self.b_par * n)
+                 * math.sqrt(1.0 + self.c_angle * math.sin(view_angle) ** 2))
+        return s_perp, s_par
+
+    def covariance(self, position: F, normal: F, f_px: float, tag_size: float, read_noise: float) -> F:
+        """The (3, 3) covariance in m² of a fix at ``position`` (3,) m whose tag normal is ``normal`` (3,)."""
+        r = float(np.linalg.norm(position))
+        los = position / r
+        cos_a = min(abs(float(normal @ los)), 1.0)
+        s_perp, s_par = self.sigmas(r, math.acos(cos_a), f_px, tag_size, read_noise)
+        # P = σ_⊥² I + (σ_∥² − σ_⊥²) l lᵀ
+        return self.scale * (s_perp * s_perp * np.eye(3) + (s_par * s_par - s_perp * s_perp) * np.outer(los, los))
+
+
+@dataclass(frozen=True)
+class Gates:
+    """When a detection gives no fix.
+
+    Parameters
+    ----------
+    border_px : float
+        A corner nearer the image border than this (a tag cut by the border).
+    max_saturated_fraction : float
+        Fraction of the tag's pixels at 255 above which the frame is over-exposed.
+    max_edge_px : float
+        Edge width (contrast over the steepest gradient, px) above which the tag is blurred.
+    max_reprojection_px : float
+        RMS reprojection error of the kept pose.
+    max_attitude_error : float
+        rad, with an attitude given: the kept solution's rotation must be this near the predicted one.
+    min_range, max_range : float
+        m, the fix's range must lie in ``(min_range, max_range]``.
+    """
+
+    border_px: float = 2.0
+    max_saturated_fraction: float = 0.25
+    max_edge_px: float = 4.0
+    max_reprojection_px: float = 2.0
+    max_attitude_error: float = 0.6
+    min_range: float = 0.05
+    max_range: float = 1000.0
+
+    def __post_init__(self) -> None:
+        for k in ("border_px", "max_saturated_fraction", "max_edge_px", "max_reprojection_px",
+                  "max_attitude_error", "min_range"):
+            object.__setattr__(self, k, nonneg(f"Gates.{k}", getattr(self, k)))
+        object.__setattr__(self, "max_range", positive("Gates.max_range", self.max_range))
+
+
+@dataclass(frozen=True, eq=False)
+class TagFix:
+    """A camera-frame position fix of the tag.
+
+    Attributes
+    ----------
+    time : float
+        s, capture time of the frame.
+    tag_id : int
+    position : ndarray, shape (3,)
+        m, the tag's centre in the camera frame (OpenCV's: x right, y down, z along the optical axis).
+    covariance : ndarray, shape (3, 3)
+        m².
+    rotation : ndarray, shape (3, 3)
+        ``R_ct``, tag → camera (the chosen IPPE solution).
+    corners : ndarray, shape (4, 2)
+        px, as detected (distorted image).
+    reprojection_px : float
+        RMS reprojection error of the pose.
+    """
+
+    time: float
+    tag_id: int
+    position: F
+    covariance: F
+    rotation: F
+    corners: F
+    reprojection_px: float
+
+    def body_position(self, tag_offset: ArrayLike, rotation_cb: ArrayLike | None = None) -> F:
+        """The vehicle's centre in the camera frame, m (3,): the tag's centre minus the tag's mounting
+        offset ``tag_offset`` (3,) m (body frame) rotated by ``rotation_cb`` (default: the fix's own
+        rotation, ``R_ct R_bodytagᵀ``)."""
+        r_cb = self.rotation @ R_BODY_TAG.T if rotation_cb is None else np.asarray(rotation_cb, dtype=float)
+        return self.position - r_cb @ np.asarray(tag_offset, dtype=float)
+
+
+@dataclass
+class DetectionStats:
+    """Counters of a detector (mutable: the detector adds to them).
+
+    Attributes
+    ----------
+    frames : int
+    frames_with_fix : int
+    detections : int
+        Markers the backend returned (any id).
+    fixes : int
+    rejected : collections.Counter
+        reason (:data:`REASONS`) → count.
+    """
+
+    frames: int = 0
+    frames_with_fix: int = 0
+    detections: int = 0
+    fixes: int = 0
+    rejected: Counter[str] = field(default_factory=Counter)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON types."""
+        return {"frames": self.frames, "frames_with_fix": self.frames_with_fix, "detections": self.detections,
+                "fixes": self.fixes, "rejected": {k: int(self.rejected.get(k, 0)) for k in REASONS}}
+
+
+def _rotation_angle(a: F, b: F) -> float:
+    c = (np.trace(a.T @ b) - 1.0) / 2.0
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
+class TagDetector:
+    """Tags in images → :class:`TagFix` (see the module docstring).
+
+    Parameters
+    ----------
+    camera : Camera
+    tag : TagSpec
+        Size and family; ``tag_id`` is the id accepted unless ``any_id``.
+    any_id : bool
+        Accept every id of the family (the ``detect`` command without ``--tag-id``); several different ids
+        then each give a fix, several markers of one id are still refused.
+    refine : str
+        One of :data:`REFINEMENTS` (docs/vision.md measures them: "apriltag", the default, refines a
+        crop around each marker found with "subpix"; "subpix" alone overestimates range by ~0.6 %).
+    backend : str
+        "opencv" or "pupil" (``pupil_apriltags``, optional).
+    covariance : CovarianceModel, optional
+    gates : Gates, optional
+    """
+
+    def __init__(self, camera: Camera, tag: TagSpec, *, any_id: bool = False, refine: str = "apriltag",
+                 backend: str = "opencv", covariance: CovarianceModel | None = None,
+                 gates: Gates | None = None) -> None:
+        if not isinstance(camera, Camera):
+            raise ValueError(f"TagDetector.camera must be a Camera, got {camera!r}")
+        if not isinstance(tag, TagSpec):
+            raise ValueError(f"TagDetector.tag must be a TagSpec, got {tag!r}")
+        if refine not in REFINEMENTS:
+            raise ValueError(f"TagDetector.refine must be one of {', '.join(REFINEMENTS)}, got {refine!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"TagDetector.backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+        self.camera, self.tag, self.any_id, self.refine, self.backend = camera, tag, bool(any_id), refine, backend
+        self.covariance_model = covariance if covariance is not None else CovarianceModel()
+        self.gates = gates if gates is not None else Gates()
+        self.stats = DetectionStats()
+        self._k, self._d = camera.matrix, camera.dist_coeffs
+        self._f = math.sqrt(camera.fx * camera.fy)
+        self._obj = tag_object_points(tag.size).reshape(4, 1, 3)
+        name = FAMILIES[tag.family][0]
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = getattr(cv2.aruco, REFINEMENTS["subpix" if refine == "apriltag" else refine])
+        # one adaptive-threshold window instead of three: detection rate unchanged on rendered frames, ~2× faster
+        params.adaptiveThreshWinSizeMin = params.adaptiveThreshWinSizeMax = 13
+        self._detector = cv2.aruco.ArucoDetector(dictionary, params)
+        self._april: Any = None
+        if refine == "apriltag":
+            p2 = cv2.aruco.DetectorParameters()
+            p2.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_APRILTAG
+            self._april = cv2.aruco.ArucoDetector(dictionary, p2)
+        self._pupil: Any = None
+        if backend == "pupil":
+            try:
+                import pupil_apriltags
+            except ImportError:
+                raise ValueError("TagDetector.backend 'pupil' needs the pupil-apriltags package") from None
+            self._pupil = pupil_apriltags.Detector(families=tag.family, quad_decimate=1.0, refine_edges=1)
+
+    # --- corners ---------------------------------------------------------------------------------------------
+    def markers(self, gray: NDArray[np.uint8]) -> list[tuple[int, F]]:
+        """``(id, corners (4, 2) px)`` of every marker of the family in ``gray``, detector order."""
+        if self._pupil is not None:
+            out = []
+            for d in self._pupil.detect(gray):
+                # pupil gives (top-right, top-left, bottom-left, bottom-right) of the printed marker, pixel centres at +0.5
+                c = np.asarray(d.corners, dtype=float)[[1, 0, 3, 2]] - 0.5
+                out.append((int(d.tag_id), c))
+            return out
+        corners, ids, _ = self._detector.detectMarkers(gray)
+        if ids is None or len(corners) == 0:
+            return []
+        res = [(int(i), np.asarray(c, dtype=float).reshape(4, 2)) for c, i in zip(corners, ids.ravel())]
+        if self._april is None:
+            return res
+        refined = []
+        h, w = gray.shape
+        for i, c in res:
+            side = float(np.linalg.norm(c[0] - c[2]))
+            pad = int(0.5 * side) + 10
+            x0, y0 = max(int(c[:, 0].min()) - pad, 0), max(int(c[:, 1].min()) - pad, 0)
+            x1, y1 = min(int(c[:, 0].max()) + pad + 1, w), min(int(c[:, 1].max()) + pad + 1, h)
+            cc, ii, _ = self._april.detectMarkers(np.ascontiguousarray(gray[y0:y1, x0:x1]))
+            best = c
+            if ii is not None:
+                for c2, i2 in zip(cc, ii.ravel()):
+                    # AprilTag's corners put pixel centres at +0.5 (measured: +0.43 px on rendered frames)
+                    c2 = np.asarray(c2, dtype=float).reshape(4, 2) + [x0 - 0.5, y0 - 0.5]
+                    if int(i2) == i and np.abs(c2 - c).max() < 3.0:
+                        best = c2
+            refined.append((i, best))
+        return refined
+
+    # --- the gates -------------------------------------------------------------------------------------------
+    def _image_gates(self, gray: NDArray[np.uint8], c: F) -> str | None:
+        g, cam = self.gates, self.camera
+        if (c[:, 0].min() < g.border_px - 0.5 or c[:, 1].min() < g.border_px - 0.5
+                or c[:, 0].max() > cam.width - 0.5 - g.border_px or c[:, 1].max() > cam.height - 0.5 - g.border_px):
+            return "border"
+        h, w = gray.shape
+        x0, y0 = max(int(math.floor(c[:, 0].min())), 0), max(int(math.floor(c[:, 1].min())), 0)
+        x1, y1 = min(int(math.ceil(c[:, 0].max())) + 1, w), min(int(math.ceil(c[:, 1].max())) + 1, h)
+        patch = gray[y0:y1, x0:x1]
+        if patch.size < 9:
+            return "border"
+        if float(np.count_nonzero(patch >= 255)) / patch.size > g.max_saturated_fraction:
+            return "saturated"
+        pf = patch.astype(np.float32)
+        gx = cv2.Sobel(pf, cv2.CV_32F, 1, 0, ksize=1)
+        gy = cv2.Sobel(pf, cv2.CV_32F, 0, 1, ksize=1)
+        grad = 0.5 * float(np.sqrt(gx * gx + gy * gy).max())
+        lo, hi = np.percentile(pf, [5.0, 95.0])
+        if grad <= 0 or (hi - lo) / grad > g.max_edge_px:
+            return "blurred"
+        return None
+
+    def _pose(self, c: F, attitude: F | None) -> tuple[F, F, float] | str:
+        g = self.gates
+        try:
+            n, rvecs, tvecs, errs = cv2.solvePnPGeneric(self._obj, c.reshape(4, 1, 2), self._k, self._d,
+                                                        flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        except cv2.error:
+            return "not_finite"
+        sols = []
+        for k in range(int(n)):
+            rv, tv = np.asarray(rvecs[k], dtype=float).ravel(), np.asarray(tvecs[k], dtype=float).ravel()
+            e = float(np.asarray(errs).ravel()[k]) if errs is not None else 0.0
+            if not (np.isfinite(rv).all() and np.isfinite(tv).all() and math.isfinite(e)):
+                continue
+            sols.append((cv2.Rodrigues(rv)[0], tv, e))
+        if not sols:
+            return "not_finite"
+        if attitude is not None:
+            predicted = attitude @ R_BODY_TAG
+            angles = [_rotation_angle(r, predicted) for r, _, _ in sols]
+            k = int(np.argmin(angles))
+            if angles[k] > g.max_attitude_error:
+                return "attitude"
+        else:
+            k = int(np.argmin([e for _, _, e in sols]))
+        r, t, e = sols[k]
+        rng = float(np.linalg.norm(t))
+        if t[2] <= 0 or not (g.min_range < rng <= g.max_range):
+            return "behind"
+        if e > g.max_reprojection_px:
+            return "reprojection"
+        return r, t, e
+
+    # --- the entry point -------------------------------------------------------------------------------------
+    def detect(self, image: NDArray[Any], time: float, attitude: ArrayLike | None = None) -> list[TagFix]:
+        """The fixes of one frame (also counted in :attr:`stats`).
+
+        Parameters
+        ----------
+        image : ndarray, shape (height, width) or (height, width, 3), uint8
+            Greyscale or BGR; its size must be the camera's.
+        time : float
+            s, the frame's capture time (the fixes' stamp).
+        attitude : array_like, shape (3, 3), optional
+            ``R_cb`` (body → camera) from the IMU, to resolve the planar ambiguity.
+
+        Returns
+        -------
+        list of TagFix
+            Empty when no detection passes the gates.
+
+        Raises
+        ------
+        ValueError
+            ``image`` has the wrong size, type or channels, or ``attitude`` is not a finite 3×3 matrix.
+        """
+        gray = self.gray(image)
+        att = None
+        if attitude is not None:
+            att = np.asarray(attitude, dtype=float)
+            if att.shape != (3, 3) or not np.isfinite(att).all():
+                raise ValueError(f"TagDetector.detect: attitude must be a finite 3×3 matrix, got {att.tolist()!r}")
+        st = self.stats
+        st.frames += 1
+        found = self.markers(gray)
+        st.detections += len(found)
+        wanted = []
+        for i, c in found:
+            if not self.any_id and i != self.tag.tag_id:
+                st.rejected["wrong_id"] += 1
+            elif not np.isfinite(c).all():
+                st.rejected["not_finite"] += 1
+            else:
+                wanted.append((i, c))
+        ids = Counter(i for i, _ in wanted)
+        fixes = []
+        for i, c in wanted:
+            if ids[i] > 1:
+                st.rejected["several"] += 1
+                continue
+            reason = self._image_gates(gray, c)
+            pose = self._pose(c, att) if reason is None else reason
+            if isinstance(pose, str):
+                st.rejected[pose] += 1
+                continue
+            r, t, e = pose
+            cov = self.covariance_model.covariance(t, r[:, 2], self._f, self.tag.size, self.camera.read_noise)
+            if not np.isfinite(cov).all():
+                st.rejected["not_finite"] += 1
+                continue
+            fixes.append(TagFix(float(time), i, t, cov, r, c, e))
+        st.fixes += len(fixes)
+        st.frames_with_fix += bool(fixes)
+        return fixes
+
+    def gray(self, image: NDArray[Any]) -> NDArray[np.uint8]:
+        """``image`` as a contiguous uint8 greyscale of the camera's size (BGR and BGRA are converted)."""
+        a = np.asarray(image)
+        if a.dtype != np.uint8:
+            raise ValueError(f"TagDetector: image must be uint8, got {a.dtype}")
+        if a.ndim == 3 and a.shape[2] in (3, 4):
+            a = cv2.cvtColor(a, cv2.COLOR_BGR2GRAY if a.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+        elif a.ndim == 3 and a.shape[2] == 1:
+            a = a[:, :, 0]
+        if a.ndim != 2:
+            raise ValueError(f"TagDetector: image must be (h, w) or (h, w, 3), got shape {np.asarray(image).shape}")
+        if a.shape != (self.camera.height, self.camera.width):
+            raise ValueError(f"TagDetector: image is {a.shape[1]}×{a.shape[0]}, the camera {self.camera.width}×{self.camera.height}")
+        return np.ascontiguousarray(a)
