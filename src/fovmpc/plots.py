@@ -14,6 +14,7 @@ from .io import atomic_write_bytes
 
 __all__ = [
     "barrier_history",
+    "detection_map",
     "path_3d",
     "position_history",
     "restart_comparison",
@@ -375,5 +376,59 @@ def moving_robot(runs: Mapping[str, Any], fov: FieldOfView, out: Path, title: st
     fig.suptitle(title)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     save_figure(fig, out, 110)
+    plt.close(fig)
+    return out
+
+
+def detection_map(data: Mapping[str, Any], out: Path, title: str = "Detection map") -> Path:
+    """The vision detection map (:meth:`fovmpc.vision.map.DetectionMap.to_dict`): detection rate over each
+    height's cross-section of the pyramid, and rate and median error against height with the held ``z_max``.
+
+    Parameters
+    ----------
+    data : Mapping
+        ``heights_m`` (h,), ``rate`` (h, g, g), ``height_rate`` (h,), ``height_error_over_range`` (h,),
+        ``side_px`` (h,), ``z_max_m``, ``min_rate``, ``max_error``, ``fov``.
+    out : Path
+        PNG path.
+    """
+    plt = _plt()
+    hs = np.asarray(data["heights_m"], dtype=float)
+    rate = np.asarray(data["rate"], dtype=float)
+    n = hs.size
+    cols = min(n, 5)
+    rows = int(np.ceil(n / cols))
+    fig = plt.figure(figsize=(2.2 * cols + 4.2, 2.3 * rows + 0.6))
+    gs = fig.add_gridspec(rows, cols + 2)
+    tx, ty = float(data["fov"]["tan_half_x"]), float(data["fov"]["tan_half_y"])
+    im = None
+    for k in range(n):
+        ax = fig.add_subplot(gs[k // cols, k % cols])
+        hx, hy = hs[k] * tx, hs[k] * ty
+        im = ax.imshow(rate[k], origin="lower", extent=(-hx, hx, -hy, hy), vmin=0.0, vmax=1.0, cmap="viridis")
+        ax.set_title(f"z = {hs[k]:g} m, {data['side_px'][k]:.0f} px", fontsize=8)
+        ax.tick_params(labelsize=6)
+        if k % cols == 0:
+            ax.set_ylabel("y (m)", fontsize=7)
+        if k // cols == rows - 1:
+            ax.set_xlabel("x (m)", fontsize=7)
+    if im is not None:
+        fig.colorbar(im, ax=fig.axes, shrink=0.8, label="detection rate", location="left", pad=0.08)
+    ax = fig.add_subplot(gs[:, cols:])
+    ax.plot(hs, np.asarray(data["height_rate"], dtype=float), "o-", label="detection rate")
+    err = np.array([np.nan if v is None else v for v in data["height_error_over_range"]], dtype=float)
+    ax2 = ax.twinx()
+    ax2.plot(hs, 100.0 * err, "s--", color="tab:red", label="median error (% of range)")
+    ax2.axhline(100.0 * float(data["max_error"]), color="tab:red", lw=0.6, ls=":")
+    ax.axhline(float(data["min_rate"]), color="tab:blue", lw=0.6, ls=":")
+    if data.get("z_max_m") is not None:
+        ax.axvline(float(data["z_max_m"]), color="k", lw=1.0)
+        ax.text(float(data["z_max_m"]), 0.05, f" z_max ≈ {float(data['z_max_m']):g} m", fontsize=8)
+    ax.set_ylim(-0.02, 1.05)
+    ax.set_xlabel("height z (m)")
+    ax.set_ylabel("detection rate", color="tab:blue")
+    ax2.set_ylabel("median |error| / range (%)", color="tab:red")
+    fig.suptitle(title, fontsize=10)
+    save_figure(fig, out, dpi=110)
     plt.close(fig)
     return out

@@ -28,6 +28,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("fovmpc.cli.replay", "re-run the controller on a recorded LCM log"),
     "animate": ("fovmpc.cli.animate", "animate a run log or a hil log (GIF, MP4)"),
     "export": ("fovmpc.cli.export", "export a run log or a hil log as MCAP for Foxglove"),
+    "detect": ("fovmpc.cli.detect", "fiducial fixes from a video or a folder of images (detections.csv)"),
+    "vision-map": ("fovmpc.cli.vision_map", "detection rate and error over the camera's pyramid, rendered"),
 }
 
 

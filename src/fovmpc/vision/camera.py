@@ -126,10 +126,10 @@ class Camera:
 
     @classmethod
     def lab(cls) -> Camera:
-        """The lab-scale camera (2–4 m, docs/vision.md): 640×480, f = 500 px (half-angle tangents
-        0.64 × 0.48), a wide-angle lens with visible barrel distortion, 60 Hz, 4 ms."""
-        return cls(fx=500.0, fy=500.0, cx=319.5, cy=239.5, width=640, height=480,
-                   distortion=(-0.25, 0.08, 0.0, 0.0, -0.01), fps=60.0, name="lab")
+        """The lab-scale camera (2–4 m, docs/vision.md): 640×480, f = 700 px (half-angle tangents
+        0.46 × 0.34: a 0.15 m tag is 26 px across at 4 m), barrel distortion, 60 Hz, 4 ms."""
+        return cls(fx=700.0, fy=700.0, cx=319.5, cy=239.5, width=640, height=480,
+                   distortion=(-0.15, 0.05, 0.0, 0.0, 0.0), fps=60.0, name="lab")
 
     # --- derived ---------------------------------------------------------------------------------------
     @property
@@ -261,9 +261,10 @@ def _read_opencv(path: Path, width: int | None, height: int | None, **extra: Any
     where = str(path)
     try:
         fs = cv2.FileStorage(os.fspath(path), cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_FORMAT_YAML)
-    except cv2.error as exc:
-        msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "unreadable"
-        raise ValueError(f"{where}: not a readable OpenCV FileStorage file ({msg})") from None
+    except (cv2.error, SystemError) as exc:  # OpenCV 5's parser raises SystemError on a malformed file
+        cause = exc.__cause__ if exc.__cause__ is not None else exc
+        lines = [ln for ln in str(cause).strip().splitlines() if ln.strip()]
+        raise ValueError(f"{where}: not a readable OpenCV FileStorage file ({lines[-1] if lines else 'unreadable'})") from None
     try:
         if not fs.isOpened():
             raise ValueError(f"{where}: not a readable OpenCV FileStorage file")
@@ -309,8 +310,8 @@ def read_camera(path: str | os.PathLike[str], *, width: int | None = None, heigh
                 **extra: Any) -> Camera:
     """A :class:`Camera` from a calibration file: ROS ``camera_info`` YAML or OpenCV FileStorage YAML.
 
-    The format is told by the first line: ``%YAML:1.0`` (OpenCV's header) is read with
-    ``cv2.FileStorage``; anything else as a ROS file (``image_width``, ``image_height``, ``camera_matrix``
+    The format is told by the content: a file with OpenCV's ``%YAML:1.0`` header or an ``!!opencv-matrix``
+    (OpenCV 5 writes ``%YAML 1.2``) is read with ``cv2.FileStorage``; anything else as a ROS file (``image_width``, ``image_height``, ``camera_matrix``
     ``{rows, cols, data}``, ``distortion_model`` in :data:`DISTORTION_MODELS`, ``distortion_coefficients``).
     ROS's ``rectification_matrix`` and ``projection_matrix`` are ignored (a monocular camera's fixes come
     from ``camera_matrix`` and the distortion).
@@ -337,7 +338,6 @@ def read_camera(path: str | os.PathLike[str], *, width: int | None = None, heigh
     except UnicodeDecodeError:
         raise ValueError(f"{p}: not a text file (camera calibration YAML expected)") from None
     first = text.lstrip().splitlines()[0] if text.strip() else ""
-    if first.replace(" ", "").startswith("%YAML:1") or first.startswith("%YAML 1"):
-        if "!!opencv-matrix" in text or first.replace(" ", "").startswith("%YAML:1"):
-            return _read_opencv(p, width, height, **extra)
+    if first.startswith("%YAML:") or "!!opencv-matrix" in text:
+        return _read_opencv(p, width, height, **extra)
     return _read_ros(p, text, **extra)

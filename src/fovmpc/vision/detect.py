@@ -38,6 +38,7 @@ __all__ = [
     "Gates",
     "TagDetector",
     "TagFix",
+    "annotate",
     "pupil_available",
 ]
 
@@ -439,3 +440,19 @@ class TagDetector:
         if a.shape != (self.camera.height, self.camera.width):
             raise ValueError(f"TagDetector: image is {a.shape[1]}×{a.shape[0]}, the camera {self.camera.width}×{self.camera.height}")
         return np.ascontiguousarray(a)
+
+
+def annotate(image: NDArray[Any], fixes: list[TagFix], camera: Camera, tag_size: float) -> NDArray[np.uint8]:
+    """A BGR copy of ``image`` with each fix drawn: the detected corners, the pose's axes (x red, y green,
+    z blue, half the tag's edge long) and the range."""
+    a = np.asarray(image)
+    out = cv2.cvtColor(a, cv2.COLOR_GRAY2BGR) if a.ndim == 2 else a.copy()
+    for f in fixes:
+        cv2.aruco.drawDetectedMarkers(out, [f.corners.reshape(1, 4, 2).astype(np.float32)],
+                                      np.array([[f.tag_id]], np.int32))
+        rvec = cv2.Rodrigues(f.rotation)[0]
+        cv2.drawFrameAxes(out, camera.matrix, camera.dist_coeffs, rvec, f.position.reshape(3, 1), 0.5 * tag_size, 2)
+        org = (int(f.corners[:, 0].max()) + 6, int(f.corners[:, 1].min()))
+        cv2.putText(out, f"{np.linalg.norm(f.position):.2f} m", org, cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 255), 1,
+                    cv2.LINE_AA)
+    return out
