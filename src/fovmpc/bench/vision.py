@@ -131,16 +131,18 @@ def fit_covariance(s: CalibrationSet) -> CovarianceModel:
     g_par = r * r / (s.f_px * s.tag_size)
     n = s.read_noise
 
+    small = 30.0 * r / (s.f_px * s.tag_size)
+
     def nll(x: F) -> float:
-        a_p, b_p, a_l, b_l, c = np.exp(x)
+        a_p, b_p, a_l, b_l, c, g = np.exp(x)
         sp = g_perp * np.sqrt(a_p * a_p + (b_p * n) ** 2)
-        sl = g_par * np.sqrt(a_l * a_l + (b_l * n) ** 2) * np.sqrt(1.0 + c * sin2)
+        sl = g_par * np.sqrt(a_l * a_l + (b_l * n) ** 2 + (g * small) ** 2) * np.sqrt(1.0 + c * sin2)
         return float(np.sum(0.5 * par * par / (sl * sl) + np.log(sl) + 0.5 * perp2 / (sp * sp) + 2.0 * np.log(sp)))
 
-    x0 = np.log([0.1, 0.05, 0.2, 0.1, 1.0])
-    res = minimize(nll, x0, method="Nelder-Mead", options={"maxiter": 4000, "xatol": 1e-6, "fatol": 1e-9})
-    a_p, b_p, a_l, b_l, c = (float(v) for v in np.exp(res.x))
-    return CovarianceModel(a_perp=a_p, b_perp=b_p, a_par=a_l, b_par=b_l, c_angle=c)
+    x0 = np.log([0.1, 0.05, 0.1, 0.05, 1.0, 0.05])
+    res = minimize(nll, x0, method="Nelder-Mead", options={"maxiter": 8000, "xatol": 1e-7, "fatol": 1e-9})
+    a_p, b_p, a_l, b_l, c, g = (float(v) for v in np.exp(res.x))
+    return CovarianceModel(a_perp=a_p, b_perp=b_p, a_par=a_l, b_par=b_l, c_angle=c, g_small=g)
 
 
 def nees(model: CovarianceModel, s: CalibrationSet) -> F:
@@ -153,7 +155,7 @@ def nees(model: CovarianceModel, s: CalibrationSet) -> F:
 def _calibration_sets(frames: int, seed: int) -> list[CalibrationSet]:
     sets = []
     k = 0
-    for cam, tag, zr in ((Camera.paper(), TagSpec(0.4), (12.0, 30.0)), (Camera.lab(), TagSpec(0.15), (1.5, 6.0))):
+    for cam, tag, zr in ((Camera.paper(), TagSpec(0.4), (12.0, 30.0)), (Camera.lab(), TagSpec(0.15), (1.5, 4.5))):
         for noise in (0.5, 2.0, 5.0):
             c = dataclasses.replace(cam, read_noise=noise)
             sets.append(collect(c, tag, frames, zr, seed * 100 + k))

@@ -71,35 +71,42 @@ def pupil_available() -> bool:
 class CovarianceModel:
     """Per-fix covariance from range ``r``, viewing angle ``α`` and the camera's read noise ``n``.
 
-    Along the line of sight and across it (``f = √(fx·fy)`` px, ``s`` the tag edge m)::
+    Along the line of sight and across it (``f = √(fx·fy)`` px, ``s`` the tag edge m, ``S = f·s/r`` the tag's
+    edge in px)::
 
         σ_⊥ = r/f · √(a_perp² + (b_perp·n)²)
-        σ_∥ = r²/(f·s) · √(a_par² + (b_par·n)²) · √(1 + c_angle·sin²α)
+        σ_∥ = r²/(f·s) · √(a_par² + (b_par·n)² + (g_small·30 px/S)²) · √(1 + c_angle·sin²α)
 
     ``a`` are the noise-free floors (rasterisation, refinement), ``b`` the growth with read noise (DN), in px of
-    corner error. The covariance is ``R diag(σ_⊥², σ_⊥², σ_∥²) Rᵀ`` with ``R``'s third column the unit line of
+    corner error; ``g_small`` the growth of the range error on small tags (the corners of a tag of few pixels
+    per cell get worse, and biased outwards). The covariance is ``R diag(σ_⊥², σ_⊥², σ_∥²) Rᵀ`` with ``R``'s third column the unit line of
     sight, and ``scale`` multiplies it (1: as fitted).
     """
 
-    a_perp: float = 0.12
-    b_perp: float = 0.04
-    a_par: float = 0.20
-    b_par: float = 0.08
-    c_angle: float = 1.0
+    # fitted by `python -m fovmpc.bench.vision calibrate --frames 150` (docs/vision.md)
+    # (a_par and b_par came out below 1e-40: on rendered frames the range error is all small-tag growth)
+    a_perp: float = 0.0855
+    b_perp: float = 0.0026
+    a_par: float = 0.0
+    b_par: float = 0.0
+    c_angle: float = 7.22
+    g_small: float = 0.124
     scale: float = 1.0
 
     def __post_init__(self) -> None:
-        for k in ("a_perp", "b_perp", "a_par", "b_par", "c_angle"):
+        for k in ("a_perp", "b_perp", "a_par", "b_par", "c_angle", "g_small"):
             object.__setattr__(self, k, nonneg(f"CovarianceModel.{k}", getattr(self, k)))
         object.__setattr__(self, "scale", positive("CovarianceModel.scale", self.scale))
-        if self.a_perp == 0 and self.b_perp == 0 or self.a_par == 0 and self.b_par == 0:
-            raise ValueError("CovarianceModel: a zero variance (a_perp = b_perp = 0 or a_par = b_par = 0)")
+        if self.a_perp == 0 and self.b_perp == 0 or self.a_par == 0 and self.b_par == 0 and self.g_small == 0:
+            raise ValueError("CovarianceModel: a zero variance (a_perp = b_perp = 0 or a_par = b_par = g_small = 0)")
 
     def sigmas(self, range_m: float, view_angle: float, f_px: float, tag_size: float, read_noise: float) -> tuple[float, float]:
         """``(σ_⊥, σ_∥)`` in m."""
         n = read_noise
         s_perp = range_m / f_px * math.hypot(self.a_perp, self.b_perp * n)
-        s_par = (range_m * range_m / (f_px * tag_size) * math.hypot(self.a_par, self.b_par * n)
+        small = self.g_small * 30.0 * range_m / (f_px * tag_size)
+        s_par = (range_m * range_m / (f_px * tag_size)
+                 * math.sqrt(self.a_par**2 + (self.b_par * n) ** 2 + small * small)
                  * math.sqrt(1.0 + self.c_angle * math.sin(view_angle) ** 2))
         return s_perp, s_par
 
@@ -124,7 +131,8 @@ class Gates:
     max_saturated_fraction : float
         Fraction of the tag's pixels at 255 above which the frame is over-exposed.
     max_edge_px : float
-        Edge width (contrast over the steepest gradient, px) above which the tag is blurred.
+        Edge width (contrast over the steepest derivative across a pair of the tag's sides, px) above which
+        the tag is blurred (a sharp edge measures about 2 px).
     max_reprojection_px : float
         RMS reprojection error of the kept pose.
     max_attitude_error : float
@@ -135,7 +143,7 @@ class Gates:
 
     border_px: float = 2.0
     max_saturated_fraction: float = 0.25
-    max_edge_px: float = 4.0
+    max_edge_px: float = 5.0
     max_reprojection_px: float = 2.0
     max_attitude_error: float = 0.6
     min_range: float = 0.05
@@ -326,10 +334,15 @@ class TagDetector:
         pf = patch.astype(np.float32)
         gx = cv2.Sobel(pf, cv2.CV_32F, 1, 0, ksize=1)
         gy = cv2.Sobel(pf, cv2.CV_32F, 0, 1, ksize=1)
-        grad = 0.5 * float(np.sqrt(gx * gx + gy * gy).max())
         lo, hi = np.percentile(pf, [5.0, 95.0])
-        if grad <= 0 or (hi - lo) / grad > g.max_edge_px:
-            return "blurred"
+        # edge width across each pair of the quad's sides: contrast over the steepest derivative along the
+        # side's normal (a streak blurs the sides across it and leaves the others sharp)
+        for a, b in ((0, 1), (1, 2)):
+            d = c[b] - c[a]
+            n = np.array([-d[1], d[0]]) / max(float(np.hypot(*d)), 1e-9)
+            grad = 0.5 * float(np.abs(gx * n[0] + gy * n[1]).max())
+            if grad <= 0 or (hi - lo) / grad > g.max_edge_px:
+                return "blurred"
         return None
 
     def _pose(self, c: F, attitude: F | None) -> tuple[F, F, float] | str:
