@@ -128,3 +128,77 @@ def test_control_with_a_dict_names_the_argument() -> None:
 
     with pytest.raises(ValueError, match="x0 must be an array of 9 numbers"):
         BarrierMPC(MPCConfig()).control({"a": 1})  # type: ignore[arg-type]
+
+
+# --- FieldOfView.from_camera ----------------------------------------------------------------------------------
+def _cam(**kw):  # a duck-typed camera: plain numbers, no vision import needed
+    from types import SimpleNamespace
+
+    base = dict(fx=800.0, fy=800.0, cx=319.5, cy=239.5, width=640, height=480, distortion=())
+    base.update(kw)
+    return SimpleNamespace(**base)
+
+
+def test_from_camera_pinhole_is_exact():
+    """Without distortion: t = (half-width − margin)/f − r/z_min on each axis."""
+    fov = FieldOfView.from_camera(_cam(), vehicle_radius=0.2, margin_px=10.0, z_min=2.0, z_max=4.0)
+    assert fov.tan_half_x == pytest.approx((320.0 - 10.0) / 800.0 - 0.1, abs=1e-12)
+    assert fov.tan_half_y == pytest.approx((240.0 - 10.0) / 800.0 - 0.1, abs=1e-12)
+    assert (fov.z_min, fov.z_max) == (2.0, 4.0)
+    # an off-centre principal point: the nearer border decides
+    off = FieldOfView.from_camera(_cam(cx=300.0), 0.2, 10.0, 2.0, 4.0)
+    assert off.tan_half_x == pytest.approx((300.0 + 0.5 - 10.0) / 800.0 - 0.1, abs=1e-12)
+
+
+@pytest.mark.parametrize("dist", [(-0.3, 0.1, 0.0, 0.0, 0.0), (0.2, 0.05, 0.001, -0.002, 0.0),
+                                  (0.1, 0.01, 0.0, 0.0, 0.0, 0.3, 0.02, 0.0)])
+def test_from_camera_keeps_the_vehicle_in_the_image(dist):
+    """With a lens: a vehicle of radius r anywhere on the pyramid's boundary between z_min and z_max projects
+    (cv2.projectPoints) inside the margin box, and a slightly wider pyramid does not."""
+    cv2 = pytest.importorskip("cv2")
+    cam = _cam(distortion=dist)
+    r, m, z0, z1 = 0.25, 8.0, 2.0, 4.0
+    fov = FieldOfView.from_camera(cam, r, m, z0, z1)
+    k = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]])
+    a = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+
+    def worst(tx, ty):  # the largest excursion past the margin box, px (≤ 0: inside)
+        out = -np.inf
+        for z in (z0, 0.5 * (z0 + z1), z1):
+            for sx, sy in [(1, 1), (1, 0), (0, 1), (-1, 1), (-1, -1), (1, -1), (-1, 0), (0, -1), (0.5, 1), (1, 0.5)]:
+                c = np.array([sx * tx * z, sy * ty * z, z])
+                disc = np.stack([c[0] + r * np.cos(a), c[1] + r * np.sin(a), np.full(a.size, z)], 1)
+                uv, _ = cv2.projectPoints(disc, np.zeros(3), np.zeros(3), k, np.array(dist))
+                uv = uv.reshape(-1, 2)
+                ex = np.maximum.reduce([(-0.5 + m) - uv[:, 0], uv[:, 0] - (cam.width - 0.5 - m),
+                                        (-0.5 + m) - uv[:, 1], uv[:, 1] - (cam.height - 0.5 - m)])
+                out = max(out, float(ex.max()))
+        return out
+
+    assert worst(fov.tan_half_x, fov.tan_half_y) <= 1e-6
+    assert worst(fov.tan_half_x + 0.01, fov.tan_half_y) > 0 or worst(fov.tan_half_x, fov.tan_half_y + 0.01) > 0
+
+
+def test_from_camera_errors():
+    with pytest.raises(ValueError, match="does not fit"):
+        FieldOfView.from_camera(_cam(), vehicle_radius=2.0, margin_px=0.0, z_min=2.0, z_max=4.0)
+    with pytest.raises(ValueError, match="no attribute 'fy'"):
+        from types import SimpleNamespace
+
+        FieldOfView.from_camera(SimpleNamespace(fx=1.0), 0.1)
+    with pytest.raises(ValueError, match="margin_px"):
+        FieldOfView.from_camera(_cam(), 0.1, margin_px=400.0, z_min=2.0, z_max=4.0)
+    with pytest.raises(ValueError, match="distortion"):
+        FieldOfView.from_camera(_cam(distortion=(0.1, 0.2, 0.3)), 0.1, 1.0, 2.0, 4.0)
+
+
+def test_undistort_inverts_distort_like_opencv():
+    cv2 = pytest.importorskip("cv2")
+    from fovmpc.config import distort_normalized, undistort_normalized
+
+    d = (-0.28, 0.09, 0.001, -0.0015, -0.01)
+    xy = np.random.default_rng(0).uniform(-0.45, 0.45, (50, 2))
+    dd = distort_normalized(xy, d)
+    np.testing.assert_allclose(undistort_normalized(dd, d), xy, atol=1e-10)
+    uv, _ = cv2.projectPoints(np.column_stack([xy, np.ones(50)]), np.zeros(3), np.zeros(3), np.eye(3), np.array(d))
+    np.testing.assert_allclose(uv.reshape(-1, 2), dd, atol=1e-12)

@@ -179,3 +179,15 @@ def test_pose_follows_the_robot() -> None:
     np.testing.assert_allclose(c, expect, atol=1e-12)
     # the projection is OpenCV's: a point on the optical axis lands on the principal point
     np.testing.assert_allclose(cam.project([[0.0, 0.0, 5.0]]), [[319.5, 239.5]], atol=1e-9)
+
+
+def test_camera_is_what_field_of_view_reads() -> None:
+    """Camera satisfies config's CameraIntrinsics protocol; the paper camera with a 0.59 m vehicle and a 10 px
+    margin gives about the paper's hand-picked tan(ψ/2) = 0.2."""
+    from fovmpc.config import CameraIntrinsics, FieldOfView
+    from fovmpc.vision.tag import TagSpec, VehicleShape
+
+    cam = Camera.paper()
+    assert isinstance(cam, CameraIntrinsics)
+    fov = FieldOfView.from_camera(cam, VehicleShape.for_tag(TagSpec(0.4)).radius, 10.0, 16.0, 19.0)
+    assert 0.19 < fov.tan_half_y < 0.21 and fov.tan_half_x > fov.tan_half_y
