@@ -70,10 +70,13 @@ def test_covariance_model_shape() -> None:
     los = np.array([0.0, 0.0, 1.0])
     near = m.covariance(5.0 * los, -los, 700.0, 0.15, 1.0)
     far = m.covariance(10.0 * los, -los, 700.0, 0.15, 1.0)
-    # variance across the line of sight ∝ r², along it ∝ r⁶ (σ_∥ ∝ r³ with the fitted constants); the axis
-    # is the line of sight
-    assert far[0, 0] == pytest.approx(4.0 * near[0, 0])
-    assert far[2, 2] == pytest.approx(64.0 * near[2, 2])
+    # the axis is the line of sight; both grow faster than r² (small tags), along it faster than across
+    assert far[0, 0] > 4.0 * near[0, 0] and far[2, 2] > 4.0 * far[0, 0] / near[0, 0] * near[2, 2]
+    pure = CovarianceModel(a_perp=0.1, b_perp=0.0, g_perp=0.0, c_perp=0.0, a_par=0.1, b_par=0.0, g_par=0.0, c_par=0.0)
+    assert pure.covariance(10.0 * los, -los, 700.0, 0.15, 1.0)[0, 0] == pytest.approx(
+        4.0 * pure.covariance(5.0 * los, -los, 700.0, 0.15, 1.0)[0, 0])
+    assert pure.covariance(10.0 * los, -los, 700.0, 0.15, 1.0)[2, 2] == pytest.approx(
+        16.0 * pure.covariance(5.0 * los, -los, 700.0, 0.15, 1.0)[2, 2])
     assert near[2, 2] > near[0, 0] and abs(near[0, 2]) < 1e-15
     tilted = m.covariance(5.0 * los, np.array([0.0, np.sin(0.5), -np.cos(0.5)]), 700.0, 0.15, 1.0)
     assert tilted[2, 2] > near[2, 2]

@@ -134,15 +134,19 @@ def fit_covariance(s: CalibrationSet) -> CovarianceModel:
     small = 30.0 * r / (s.f_px * s.tag_size)
 
     def nll(x: F) -> float:
-        a_p, b_p, a_l, b_l, c, g = np.exp(x)
-        sp = g_perp * np.sqrt(a_p * a_p + (b_p * n) ** 2)
-        sl = g_par * np.sqrt(a_l * a_l + (b_l * n) ** 2 + (g * small) ** 2) * np.sqrt(1.0 + c * sin2)
+        a_p, b_p, g_p, c_p, a_l, b_l, g_l, c_l = np.exp(x)
+        sp = g_perp * np.sqrt(a_p * a_p + (b_p * n) ** 2 + (g_p * small) ** 2) * np.sqrt(1.0 + c_p * sin2)
+        sl = g_par * np.sqrt(a_l * a_l + (b_l * n) ** 2 + (g_l * small) ** 2) * np.sqrt(1.0 + c_l * sin2)
         return float(np.sum(0.5 * par * par / (sl * sl) + np.log(sl) + 0.5 * perp2 / (sp * sp) + 2.0 * np.log(sp)))
 
-    x0 = np.log([0.1, 0.05, 0.1, 0.05, 1.0, 0.05])
-    res = minimize(nll, x0, method="Nelder-Mead", options={"maxiter": 8000, "xatol": 1e-7, "fatol": 1e-9})
-    a_p, b_p, a_l, b_l, c, g = (float(v) for v in np.exp(res.x))
-    return CovarianceModel(a_perp=a_p, b_perp=b_p, a_par=a_l, b_par=b_l, c_angle=c, g_small=g)
+    x0 = np.log([0.05, 0.01, 0.01, 0.5, 0.05, 0.01, 0.05, 1.0])
+    res = minimize(nll, x0, method="Nelder-Mead", options={"maxiter": 20000, "maxfev": 20000, "xatol": 1e-7,
+                                                           "fatol": 1e-9})
+    res = minimize(nll, res.x, method="Nelder-Mead", options={"maxiter": 20000, "maxfev": 20000, "xatol": 1e-8,
+                                                              "fatol": 1e-10})  # a restart: Nelder-Mead stalls
+    a_p, b_p, g_p, c_p, a_l, b_l, g_l, c_l = (float(v) for v in np.exp(res.x))
+    return CovarianceModel(a_perp=a_p, b_perp=b_p, g_perp=g_p, c_perp=c_p, a_par=a_l, b_par=b_l, g_par=g_l,
+                           c_par=c_l)
 
 
 def nees(model: CovarianceModel, s: CalibrationSet) -> F:

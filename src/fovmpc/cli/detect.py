@@ -34,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tag-id", type=int, default=None, metavar="K", help="accept only this id (default: any)")
     parser.add_argument("--fps", type=float, default=None, metavar="F",
                         help="frame rate for t (default: the video's, or 30 for images)")
-    parser.add_argument("--refine", default="apriltag", choices=["apriltag", "subpix", "contour", "none"],
+    parser.add_argument("--refine", default="edges", choices=["edges", "apriltag", "subpix", "contour", "none"],
                         help="corner refinement (default %(default)s)")
     parser.add_argument("--backend", default="opencv", choices=["opencv", "pupil"], help="default %(default)s")
     parser.add_argument("--out", required=True, metavar="DIR", help="output folder")

@@ -40,12 +40,16 @@ __all__ = [
     "TagFix",
     "annotate",
     "pupil_available",
+    "refine_edges",
 ]
 
 F = NDArray[np.float64]
 
-#: corner refinement name → OpenCV constant name ("apriltag" refines on a crop around each marker).
+#: corner refinement name → OpenCV constant name of the first pass ("apriltag" refines again with
+#: CORNER_REFINE_APRILTAG on a crop around each marker; "edges" fits lines to the black square's sides,
+#: :func:`refine_edges`).
 REFINEMENTS: dict[str, str] = {
+    "edges": "CORNER_REFINE_SUBPIX",
     "none": "CORNER_REFINE_NONE",
     "subpix": "CORNER_REFINE_SUBPIX",
     "contour": "CORNER_REFINE_CONTOUR",
@@ -71,43 +75,46 @@ def pupil_available() -> bool:
 class CovarianceModel:
     """Per-fix covariance from range ``r``, viewing angle ``α`` and the camera's read noise ``n``.
 
-    Along the line of sight and across it (``f = √(fx·fy)`` px, ``s`` the tag edge m, ``S = f·s/r`` the tag's
+    Across the line of sight and along it (``f = √(fx·fy)`` px, ``s`` the tag edge m, ``S = f·s/r`` the tag's
     edge in px)::
 
-        σ_⊥ = r/f · √(a_perp² + (b_perp·n)²)
-        σ_∥ = r²/(f·s) · √(a_par² + (b_par·n)² + (g_small·30 px/S)²) · √(1 + c_angle·sin²α)
+        σ_⊥ = r/f     · √(a_perp² + (b_perp·n)² + (g_perp·30 px/S)²) · √(1 + c_perp·sin²α)
+        σ_∥ = r²/(f·s) · √(a_par² + (b_par·n)² + (g_par·30 px/S)²) · √(1 + c_par·sin²α)
 
-    ``a`` are the noise-free floors (rasterisation, refinement), ``b`` the growth with read noise (DN), in px of
-    corner error; ``g_small`` the growth of the range error on small tags (the corners of a tag of few pixels
-    per cell get worse, and biased outwards). The covariance is ``R diag(σ_⊥², σ_⊥², σ_∥²) Rᵀ`` with ``R``'s third column the unit line of
-    sight, and ``scale`` multiplies it (1: as fitted).
+    ``a`` are the noise-free floors (rasterisation, refinement), ``b`` the growth with read noise (DN), ``g``
+    the growth on small tags (few pixels per cell), ``c`` the growth with the tag's tilt from the line of
+    sight; all in px of corner error. The covariance is ``R diag(σ_⊥², σ_⊥², σ_∥²) Rᵀ`` with ``R``'s third
+    column the unit line of sight, times ``scale`` (1: as fitted). The defaults were fitted by
+    ``python -m fovmpc.bench.vision calibrate`` on rendered frames (docs/vision.md).
     """
 
-    # fitted by `python -m fovmpc.bench.vision calibrate --frames 150` (docs/vision.md)
-    # (a_par and b_par came out below 1e-40: on rendered frames the range error is all small-tag growth)
-    a_perp: float = 0.0855
-    b_perp: float = 0.0026
+    a_perp: float = 0.0159
+    b_perp: float = 0.00119
+    g_perp: float = 0.0188
+    c_perp: float = 1.39
     a_par: float = 0.0
-    b_par: float = 0.0
-    c_angle: float = 7.22
-    g_small: float = 0.124
+    b_par: float = 0.00489
+    g_par: float = 0.0443
+    c_par: float = 9.06
     scale: float = 1.0
 
     def __post_init__(self) -> None:
-        for k in ("a_perp", "b_perp", "a_par", "b_par", "c_angle", "g_small"):
+        for k in ("a_perp", "b_perp", "g_perp", "c_perp", "a_par", "b_par", "g_par", "c_par"):
             object.__setattr__(self, k, nonneg(f"CovarianceModel.{k}", getattr(self, k)))
         object.__setattr__(self, "scale", positive("CovarianceModel.scale", self.scale))
-        if self.a_perp == 0 and self.b_perp == 0 or self.a_par == 0 and self.b_par == 0 and self.g_small == 0:
-            raise ValueError("CovarianceModel: a zero variance (a_perp = b_perp = 0 or a_par = b_par = g_small = 0)")
+        if self.a_perp == self.b_perp == self.g_perp == 0 or self.a_par == self.b_par == self.g_par == 0:
+            raise ValueError("CovarianceModel: a zero variance (all of a, b, g zero across or along the line of sight)")
 
     def sigmas(self, range_m: float, view_angle: float, f_px: float, tag_size: float, read_noise: float) -> tuple[float, float]:
         """``(σ_⊥, σ_∥)`` in m."""
         n = read_noise
-        s_perp = range_m / f_px * math.hypot(self.a_perp, self.b_perp * n)
-        small = self.g_small * 30.0 * range_m / (f_px * tag_size)
+        small = 30.0 * range_m / (f_px * tag_size)
+        s2 = math.sin(view_angle) ** 2
+        s_perp = (range_m / f_px * math.sqrt(self.a_perp**2 + (self.b_perp * n) ** 2 + (self.g_perp * small) ** 2)
+                  * math.sqrt(1.0 + self.c_perp * s2))
         s_par = (range_m * range_m / (f_px * tag_size)
-                 * math.sqrt(self.a_par**2 + (self.b_par * n) ** 2 + small * small)
-                 * math.sqrt(1.0 + self.c_angle * math.sin(view_angle) ** 2))
+                 * math.sqrt(self.a_par**2 + (self.b_par * n) ** 2 + (self.g_par * small) ** 2)
+                 * math.sqrt(1.0 + self.c_par * s2))
         return s_perp, s_par
 
     def covariance(self, position: F, normal: F, f_px: float, tag_size: float, read_noise: float) -> F:
@@ -220,6 +227,94 @@ class DetectionStats:
                 "fixes": self.fixes, "rejected": {k: int(self.rejected.get(k, 0)) for k in REASONS}}
 
 
+def refine_edges(gray: NDArray[np.uint8], corners: F, camera: Camera, samples: int = 12) -> F:
+    """Corners from lines fitted to the black square's sides (AprilTag's ``refine_edges`` idea).
+
+    Along each side, ``samples`` points between 15 % and 85 % of its length are moved across the side to
+    the steepest intensity step (sub-pixel, parabola through the gradient's peak, searched within ±min(3 px,
+    a third of a cell)); the points are undistorted (``cv2.undistortPoints``, so the sides are straight lines
+    under any lens), a line is fitted to each side, and the corners are the intersections of adjacent lines,
+    distorted back. A side whose fit fails keeps the input corners.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (h, w), uint8
+    corners : ndarray, shape (4, 2)
+        px, detector order.
+    camera : Camera
+    samples : int
+
+    Returns
+    -------
+    ndarray, shape (4, 2)
+        px.
+    """
+    c = np.asarray(corners, dtype=float)
+    sides = np.roll(c, -1, axis=0) - c
+    length = np.linalg.norm(sides, axis=1)
+    if not np.all(length > 4.0):
+        return c
+    reach = float(min(3.0, length.mean() / 8.0 / 3.0 + 1.0))
+    offs = np.linspace(-reach, reach, int(2 * reach / 0.25) + 1)
+    ts = np.linspace(0.15, 0.85, samples)
+    normal = np.stack([sides[:, 1], -sides[:, 0]], axis=1) / length[:, None]  # outward for the detector's order
+    base = c[:, None, :] + ts[None, :, None] * sides[:, None, :]  # (4, m, 2)
+    pts = base[:, :, None, :] + offs[None, None, :, None] * normal[:, None, None, :]  # (4, m, k, 2)
+    mx = pts[..., 0].reshape(1, -1).astype(np.float32)
+    my = pts[..., 1].reshape(1, -1).astype(np.float32)
+    prof = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(float)
+    prof = prof.reshape(4, samples, offs.size)
+    # the step's mid-level crossing, dark inside to light outside (exact for a symmetric blur of a step; the
+    # bilinear profile is piecewise linear, so its gradient's peak would snap to the pixel grid)
+    lo = prof[..., :3].mean(axis=2, keepdims=True)
+    hi = prof[..., -3:].mean(axis=2, keepdims=True)
+    rel = (prof - 0.5 * (lo + hi)) * np.sign(hi - lo)
+    above = rel > 0
+    # first sample above mid-level, counted from the dark side
+    k = np.argmax(above, axis=2)
+    ok = (np.abs(hi - lo)[..., 0] > 10.0) & (k > 0) & above.any(axis=2)
+    kk = np.clip(k, 1, offs.size - 1)
+    r0 = np.take_along_axis(rel, (kk - 1)[..., None], 2)[..., 0]
+    r1 = np.take_along_axis(rel, kk[..., None], 2)[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(r1 - r0 > 1e-9, -r0 / (r1 - r0), 0.5)
+    where = offs[0] + (kk - 1 + np.clip(frac, 0.0, 1.0)) * (offs[1] - offs[0])
+    where = np.where(ok, where, np.nan)
+    edge = base + where[..., None] * normal[:, None, :]
+    ideal = cv2.undistortPoints(np.nan_to_num(edge).reshape(-1, 1, 2), camera.matrix,
+                                camera.dist_coeffs).reshape(4, samples, 2)
+    lines = []
+    for j in range(4):
+        q = ideal[j]
+        keep = np.isfinite(where[j])
+        if keep.sum() < 4:
+            return c
+        for _ in range(2):  # a fit, then a refit without the points far off it (a step inside the code)
+            ctr = q[keep].mean(axis=0)
+            _, _, vt = np.linalg.svd(q[keep] - ctr)
+            n = vt[1]
+            res = np.abs((q - ctr) @ n)
+            mad = float(np.median(res[keep]))
+            keep = res <= max(3.0 * 1.4826 * mad, 0.05 / camera.fx)
+            if keep.sum() < 4:
+                return c
+        lines.append((n, float(n @ ctr)))
+    out = np.empty((4, 2))
+    for j in range(4):
+        (n1, d1), (n0, d0) = lines[j], lines[j - 1]  # corner j joins side j-1 (into it) and side j (out of it)
+        a = np.array([n0, n1])
+        if abs(np.linalg.det(a)) < 1e-9:
+            return c
+        out[j] = np.linalg.solve(a, [d0, d1])
+    if not np.isfinite(out).all():
+        return c
+    pix = cv2.projectPoints(np.column_stack([out, np.ones(4)]), np.zeros(3), np.zeros(3), camera.matrix,
+                            camera.dist_coeffs)[0].reshape(4, 2)
+    if not np.isfinite(pix).all() or np.abs(pix - c).max() > 3.0:
+        return c
+    return pix
+
+
 def _rotation_angle(a: F, b: F) -> float:
     c = (np.trace(a.T @ b) - 1.0) / 2.0
     return math.acos(max(-1.0, min(1.0, c)))
@@ -237,15 +332,17 @@ class TagDetector:
         Accept every id of the family (the ``detect`` command without ``--tag-id``); several different ids
         then each give a fix, several markers of one id are still refused.
     refine : str
-        One of :data:`REFINEMENTS` (docs/vision.md measures them: "apriltag", the default, refines a
-        crop around each marker found with "subpix"; "subpix" alone overestimates range by ~0.6 %).
+        One of :data:`REFINEMENTS` (docs/vision.md measures them): "edges", the default, fits lines to
+        the sides (:func:`refine_edges`); "apriltag" refines a crop around each marker with OpenCV's
+        CORNER_REFINE_APRILTAG (twice the corner error, ~15 ms a marker); "subpix" alone overestimates the
+        range by ~0.6 %.
     backend : str
         "opencv" or "pupil" (``pupil_apriltags``, optional).
     covariance : CovarianceModel, optional
     gates : Gates, optional
     """
 
-    def __init__(self, camera: Camera, tag: TagSpec, *, any_id: bool = False, refine: str = "apriltag",
+    def __init__(self, camera: Camera, tag: TagSpec, *, any_id: bool = False, refine: str = "edges",
                  backend: str = "opencv", covariance: CovarianceModel | None = None,
                  gates: Gates | None = None) -> None:
         if not isinstance(camera, Camera):
@@ -297,6 +394,8 @@ class TagDetector:
         if ids is None or len(corners) == 0:
             return []
         res = [(int(i), np.asarray(c, dtype=float).reshape(4, 2)) for c, i in zip(corners, ids.ravel())]
+        if self.refine == "edges":
+            return [(i, refine_edges(gray, c, self.camera)) for i, c in res]
         if self._april is None:
             return res
         refined = []
