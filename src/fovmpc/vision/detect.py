@@ -283,29 +283,30 @@ def refine_edges(gray: NDArray[np.uint8], corners: F, camera: Camera, samples: i
     edge = base + where[..., None] * normal[:, None, :]
     ideal = cv2.undistortPoints(np.nan_to_num(edge).reshape(-1, 1, 2), camera.matrix,
                                 camera.dist_coeffs).reshape(4, samples, 2)
-    lines = []
-    for j in range(4):
-        q = ideal[j]
-        keep = np.isfinite(where[j])
-        if keep.sum() < 4:
+    # a total-least-squares line per side (the 2×2 scatter's major axis, in closed form), then a refit
+    # without the points far off it (a step inside the code pattern); all four sides at once
+    w = np.isfinite(where).astype(float)
+    for _ in range(2):
+        cnt = w.sum(axis=1)
+        if np.any(cnt < 4):
             return c
-        for _ in range(2):  # a fit, then a refit without the points far off it (a step inside the code)
-            ctr = q[keep].mean(axis=0)
-            _, _, vt = np.linalg.svd(q[keep] - ctr)
-            n = vt[1]
-            res = np.abs((q - ctr) @ n)
-            mad = float(np.median(res[keep]))
-            keep = res <= max(3.0 * 1.4826 * mad, 0.05 / camera.fx)
-            if keep.sum() < 4:
-                return c
-        lines.append((n, float(n @ ctr)))
-    out = np.empty((4, 2))
-    for j in range(4):
-        (n1, d1), (n0, d0) = lines[j], lines[j - 1]  # corner j joins side j-1 (into it) and side j (out of it)
-        a = np.array([n0, n1])
-        if abs(np.linalg.det(a)) < 1e-9:
-            return c
-        out[j] = np.linalg.solve(a, [d0, d1])
+        ctr = (w[..., None] * ideal).sum(axis=1) / cnt[:, None]
+        d = ideal - ctr[:, None, :]
+        sxx = (w * d[..., 0] ** 2).sum(axis=1)
+        syy = (w * d[..., 1] ** 2).sum(axis=1)
+        sxy = (w * d[..., 0] * d[..., 1]).sum(axis=1)
+        th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+        nrm = np.stack([-np.sin(th), np.cos(th)], axis=1)
+        res = np.abs((d * nrm[:, None, :]).sum(axis=2))
+        rms = np.sqrt((w * res * res).sum(axis=1) / cnt)
+        w = w * (res <= np.maximum(2.5 * rms, 0.05 / camera.fx)[:, None])
+    off = (nrm * ctr).sum(axis=1)
+    # corner j joins side j−1 (into it) and side j (out of it): n_{j−1}·x = d_{j−1}, n_j·x = d_j
+    n0, d0 = np.roll(nrm, 1, axis=0), np.roll(off, 1)
+    det = n0[:, 0] * nrm[:, 1] - n0[:, 1] * nrm[:, 0]
+    if np.any(np.abs(det) < 1e-9):
+        return c
+    out = np.stack([(d0 * nrm[:, 1] - n0[:, 1] * off) / det, (n0[:, 0] * off - d0 * nrm[:, 0]) / det], axis=1)
     if not np.isfinite(out).all():
         return c
     pix = cv2.projectPoints(np.column_stack([out, np.ones(4)]), np.zeros(3), np.zeros(3), camera.matrix,
