@@ -25,6 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--grid", type=int, default=5, help="cells per side of a cross-section (default %(default)s)")
     parser.add_argument("--frames", type=int, default=4, help="frames per cell (default %(default)s)")
     parser.add_argument("--read-noise", type=float, default=None, metavar="DN", help="override the camera's read noise")
+    parser.add_argument("--frame-height", type=float, default=None, metavar="Z",
+                        help="height of the example frame, m (default: the middle height)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="vision-map", metavar="DIR", help="output folder (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true")
@@ -74,7 +76,9 @@ def run(args: argparse.Namespace) -> int:
     plot_map(data, out / "vision_map.png",
              title=f"{name}: {camera.width}×{camera.height}, f = {camera.fx:g} px, tag {tag.size:g} m")
     # one frame at the middle height, the vehicle off-centre and tilted, with its detection drawn
-    z = float(heights[heights.size // 2])
+    z = float(heights[heights.size // 2]) if args.frame_height is None else float(args.frame_height)
+    if not (z > 0 and np.isfinite(z)):
+        raise ValueError(f"--frame-height must be a positive number of metres, got {args.frame_height!r}")
     renderer = Renderer(camera, tag, seed=args.seed)
     r = cv2.Rodrigues(np.array([0.12, -0.08, 0.0]))[0] @ cv2.Rodrigues(np.array([0.0, 0.0, 0.5]))[0]
     p = np.array([0.5 * m.fov.tan_half_x * z, -0.3 * m.fov.tan_half_y * z, z])
