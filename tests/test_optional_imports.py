@@ -48,6 +48,7 @@ MODULE_OF = {
     "opencv-python": "cv2",
     "opencv-python-headless": "cv2",
     "opencv-contrib-python-headless": "cv2",
+    "pyyaml": "yaml",
 }
 #: A requirement's extra that installs another distribution whose module the package imports.
 BRINGS = {"dask[distributed]": ("distributed",)}
@@ -180,6 +181,12 @@ def library():
     from fovmpc.realtime.logs import LogRecorder, read_log
     from fovmpc.viz.lcmlog import read_events
     from fovmpc.viz.export import export_mcap, foxglove_layout
+    from fovmpc.vision.camera import Camera, read_camera
+    from fovmpc.vision.detect import TagDetector, pupil_detector
+    from fovmpc.vision.render import Renderer
+    from fovmpc.vision.tag import TagSpec
+    ros = tmp / "camera_info.yaml"
+    ros.write_text("image_width: 640\n")
     return {
         "RotorPyPlant()": lambda: RotorPyPlant(),
         "ClippedSE3(...)": lambda: ClippedSE3([0.0, 0.0, 17.0], [-5.0] * 3, [5.0] * 3),
@@ -194,6 +201,10 @@ def library():
         "read_events": lambda: read_events(lcm_log),
         "export_mcap": lambda: export_mcap(run_log, tmp / "out.mcap"),
         "foxglove_layout": lambda: foxglove_layout(),
+        "Renderer(...)": lambda: Renderer(Camera.lab(), TagSpec()),
+        "TagDetector(...)": lambda: TagDetector(Camera.lab(), TagSpec()),
+        "read_camera (ROS)": lambda: read_camera(ros),
+        "pupil_detector": lambda: pupil_detector("tag36h11"),
     }
 
 
@@ -203,6 +214,9 @@ CLI = {
     "fovmpc export": ["export", str(run_log), "--mcap", str(tmp / "cli.mcap")],
     "fovmpc replay": ["replay", str(lcm_log), "--out", str(tmp / "replay")],
     "fovmpc run rotorpy": ["run", "rotorpy_push.toml", "--out", str(tmp / "run")],
+    "fovmpc detect": ["detect", str(tmp), "--camera", str(tmp / "camera_info.yaml"), "--tag-size", "0.1",
+                      "--out", str(tmp / "detect")],
+    "fovmpc vision-map": ["vision-map", "lab", "--tag-size", "0.1", "--out", str(tmp / "map")],
 }
 
 cases = {}
@@ -265,6 +279,10 @@ LIBRARY = {
     "read_events": "lcm",
     "export_mcap": "viz",
     "foxglove_layout": "viz",
+    "Renderer(...)": "vision",
+    "TagDetector(...)": "vision",
+    "read_camera (ROS)": "vision",
+    "pupil_detector": "apriltags",
 }
 #: Command case → the extra its one line must name.
 COMMANDS = {
@@ -273,6 +291,8 @@ COMMANDS = {
     "fovmpc export": "viz",
     "fovmpc replay": "lcm",
     "fovmpc run rotorpy": "rotorpy",
+    "fovmpc detect": "vision",
+    "fovmpc vision-map": "vision",
 }
 
 

@@ -33,6 +33,7 @@ from ..vision.camera import Camera
 from ..vision.detect import CovarianceModel, TagDetector
 from ..vision.render import Renderer, RenderOptions
 from ..vision.tag import TagSpec
+from ..vision import opencv
 
 __all__ = ["CalibrationSet", "collect", "fit_covariance", "nees", "random_pose", "timing"]
 
@@ -42,7 +43,7 @@ F = NDArray[np.float64]
 def random_pose(rng: np.random.Generator, fov: FieldOfView, z: tuple[float, float], tilt_std: float) -> tuple[F, F]:
     """A centre of mass uniform in the pyramid between heights ``z`` and an attitude (yaw uniform, roll and
     pitch normal with ``tilt_std`` rad): ``(position (3,) m, R_cb (3, 3))`` in the camera frame."""
-    import cv2
+    cv2 = opencv()
 
     zz = rng.uniform(*z)
     p = np.array([rng.uniform(-1, 1) * fov.tan_half_x * zz, rng.uniform(-1, 1) * fov.tan_half_y * zz, zz])
@@ -169,7 +170,7 @@ def _calibration_sets(frames: int, seed: int) -> list[CalibrationSet]:
 
 def timing(frames: int = 200, seed: int = 0) -> dict[str, Any]:
     """Median render and detect milliseconds per 1280×960 frame of the paper camera (OpenCV on one thread)."""
-    import cv2
+    cv2 = opencv()
 
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)

@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from ..io import atomic_write_json, atomic_write_text, check_output_dir, mark_incomplete
+from ..lazy import optional_import
+from ..vision import opencv
 
 __all__ = ["IMAGE_SUFFIXES", "add_arguments", "run"]
 
@@ -43,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _frames(source: Path, fps: float | None) -> tuple[Any, int | None, float]:
     """(iterator of images, frame count or None, fps)."""
-    import cv2
+    cv2 = opencv()
 
     if source.is_dir():
         files = sorted(p for p in source.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
@@ -51,6 +53,7 @@ def _frames(source: Path, fps: float | None) -> tuple[Any, int | None, float]:
             raise ValueError(f"SOURCE: no images ({', '.join(IMAGE_SUFFIXES)}) in {str(source)!r}")
 
         def images() -> Any:
+            cv2 = opencv()
             for p in files:
                 img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
                 if img is None:
@@ -91,6 +94,7 @@ def _frames(source: Path, fps: float | None) -> tuple[Any, int | None, float]:
 
 def run(args: argparse.Namespace) -> int:
     """``fovmpc detect``: write detections.csv and summary.json; 0."""
+    optional_import("cv2", "vision", "fovmpc detect")
     import numpy as np
     from tqdm import tqdm
 

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from ..lazy import optional_import
+from ..vision import opencv
 
 __all__ = ["add_arguments", "run"]
 
@@ -34,9 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """``fovmpc vision-map``; 0."""
+    optional_import("cv2", "vision", "fovmpc vision-map")
+    cv2 = opencv()
     import dataclasses
 
-    import cv2
     import numpy as np
     from tqdm import tqdm
 

@@ -28,6 +28,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..checks import finite_scalar, nonneg, positive, positive_int, vector
 from ..io import check_input_file
+from ..lazy import optional_import
+from . import opencv
 
 __all__ = ["DISTORTION_MODELS", "Camera", "read_camera", "rotation_z"]
 
@@ -175,7 +177,7 @@ class Camera:
 
     def project(self, points: ArrayLike) -> F:
         """Camera-frame points (n, 3) m → distorted pixel coordinates (n, 2); points need ``z > 0``."""
-        import cv2
+        cv2 = opencv()
 
         p = np.asarray(points, dtype=float).reshape(-1, 1, 3)
         uv, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), self.matrix, self.dist_coeffs)
@@ -225,7 +227,7 @@ def _camera_from(where: str, k: F, dist: F, width: Any, height: Any, name: str, 
 
 
 def _read_ros(path: Path, text: str, **extra: Any) -> Camera:
-    import yaml
+    yaml = optional_import("yaml", "vision", "reading a ROS camera_info file")
 
     where = str(path)
     try:
@@ -256,7 +258,7 @@ def _read_ros(path: Path, text: str, **extra: Any) -> Camera:
 
 
 def _read_opencv(path: Path, width: int | None, height: int | None, **extra: Any) -> Camera:
-    import cv2
+    cv2 = opencv()
 
     where = str(path)
     try:

@@ -22,13 +22,14 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..checks import nonneg, positive
 from .camera import Camera
 from .tag import FAMILIES, R_BODY_TAG, TagSpec, tag_object_points
+from ..lazy import optional_import
+from . import opencv
 
 __all__ = [
     "BACKENDS",
@@ -40,6 +41,7 @@ __all__ = [
     "TagFix",
     "annotate",
     "pupil_available",
+    "pupil_detector",
     "refine_edges",
 ]
 
@@ -65,10 +67,17 @@ REASONS = ("wrong_id", "several", "border", "saturated", "blurred", "not_finite"
 def pupil_available() -> bool:
     """Whether the optional ``pupil_apriltags`` backend can be imported."""
     try:
-        import pupil_apriltags  # noqa: F401
+        pupil_detector("tag36h11")
     except ImportError:
         return False
     return True
+
+
+def pupil_detector(family: str) -> Any:
+    """A ``pupil_apriltags.Detector`` for ``family`` (full resolution, edge refinement), or
+    :class:`fovmpc.lazy.MissingExtra` naming the extra ``apriltags``."""
+    pa = optional_import("pupil_apriltags", "apriltags", "TagDetector(backend='pupil')")
+    return pa.Detector(families=family, quad_decimate=1.0, refine_edges=1)
 
 
 @dataclass(frozen=True)
@@ -249,6 +258,7 @@ def refine_edges(gray: NDArray[np.uint8], corners: F, camera: Camera, samples: i
     ndarray, shape (4, 2)
         px.
     """
+    cv2 = opencv()
     c = np.asarray(corners, dtype=float)
     sides = np.roll(c, -1, axis=0) - c
     length = np.linalg.norm(sides, axis=1)
@@ -346,6 +356,7 @@ class TagDetector:
     def __init__(self, camera: Camera, tag: TagSpec, *, any_id: bool = False, refine: str = "edges",
                  backend: str = "opencv", covariance: CovarianceModel | None = None,
                  gates: Gates | None = None) -> None:
+        cv2 = opencv()
         if not isinstance(camera, Camera):
             raise ValueError(f"TagDetector.camera must be a Camera, got {camera!r}")
         if not isinstance(tag, TagSpec):
@@ -375,11 +386,7 @@ class TagDetector:
             self._april = cv2.aruco.ArucoDetector(dictionary, p2)
         self._pupil: Any = None
         if backend == "pupil":
-            try:
-                import pupil_apriltags
-            except ImportError:
-                raise ValueError("TagDetector.backend 'pupil' needs the pupil-apriltags package") from None
-            self._pupil = pupil_apriltags.Detector(families=tag.family, quad_decimate=1.0, refine_edges=1)
+            self._pupil = pupil_detector(tag.family)
 
     # --- corners ---------------------------------------------------------------------------------------------
     def markers(self, gray: NDArray[np.uint8]) -> list[tuple[int, F]]:
@@ -419,6 +426,7 @@ class TagDetector:
 
     # --- the gates -------------------------------------------------------------------------------------------
     def _image_gates(self, gray: NDArray[np.uint8], c: F) -> str | None:
+        cv2 = opencv()
         g, cam = self.gates, self.camera
         if (c[:, 0].min() < g.border_px - 0.5 or c[:, 1].min() < g.border_px - 0.5
                 or c[:, 0].max() > cam.width - 0.5 - g.border_px or c[:, 1].max() > cam.height - 0.5 - g.border_px):
@@ -446,6 +454,7 @@ class TagDetector:
         return None
 
     def _pose(self, c: F, attitude: F | None) -> tuple[F, F, float] | str:
+        cv2 = opencv()
         g = self.gates
         try:
             n, rvecs, tvecs, errs = cv2.solvePnPGeneric(self._obj, c.reshape(4, 1, 2), self._k, self._d,
@@ -541,6 +550,7 @@ class TagDetector:
 
     def gray(self, image: NDArray[Any]) -> NDArray[np.uint8]:
         """``image`` as a contiguous uint8 greyscale of the camera's size (BGR and BGRA are converted)."""
+        cv2 = opencv()
         a = np.asarray(image)
         if a.dtype != np.uint8:
             raise ValueError(f"TagDetector: image must be uint8, got {a.dtype}")
@@ -558,6 +568,7 @@ class TagDetector:
 def annotate(image: NDArray[Any], fixes: list[TagFix], camera: Camera, tag_size: float) -> NDArray[np.uint8]:
     """A BGR copy of ``image`` with each fix drawn: the detected corners, the pose's axes (x red, y green,
     z blue, half the tag's edge long) and the range."""
+    cv2 = opencv()
     a = np.asarray(image)
     out = cv2.cvtColor(a, cv2.COLOR_GRAY2BGR) if a.ndim == 2 else a.copy()
     for f in fixes:

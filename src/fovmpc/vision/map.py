@@ -23,6 +23,7 @@ from .camera import Camera
 from .detect import TagDetector
 from .render import Renderer, RenderOptions
 from .tag import TagSpec
+from . import opencv
 
 __all__ = ["DetectionMap", "default_heights", "detection_map"]
 
@@ -116,6 +117,7 @@ def detection_map(camera: Camera, tag: TagSpec, heights: Any = None, *, grid: in
     progress : callable, optional
         Called with the number of frames done after each height.
     """
+    cv2 = opencv()
     hs = default_heights(camera, tag) if heights is None else np.asarray(heights, dtype=float).ravel()
     if hs.size == 0 or not np.isfinite(hs).all() or hs.min() <= 0 or np.any(np.diff(hs) <= 0):
         raise ValueError(f"detection_map: heights must be positive and increasing, got {hs.tolist()!r}")
@@ -123,7 +125,6 @@ def detection_map(camera: Camera, tag: TagSpec, heights: Any = None, *, grid: in
     frames = positive_int("detection_map: frames", frames)
     positive("detection_map: min_rate", min_rate)
     positive("detection_map: max_error", max_error)
-    import cv2
 
     renderer = Renderer(camera, tag, options=options, seed=seed)
     fov = FieldOfView.from_camera(camera, renderer.vehicle.radius, margin_px, float(hs[0]), float(hs[-1]) + 1.0)

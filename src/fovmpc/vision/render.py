@@ -27,7 +27,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -35,6 +34,7 @@ from ..checks import finite_scalar, nonneg, positive, positive_int, vector
 from ..config import distort_normalized
 from .camera import Camera
 from .tag import FAMILIES, R_BODY_TAG, TagSpec, VehicleShape, tag_object_points
+from . import opencv
 
 __all__ = ["Frame", "RenderOptions", "Renderer", "camera_frame_state", "distortion_map"]
 
@@ -188,6 +188,7 @@ def camera_frame_state(
 def distortion_map(camera: Camera) -> tuple[NDArray[np.float32], NDArray[np.float32]] | None:
     """For each pixel of the distorted image, the ideal (pinhole) pixel it shows: ``(map_x, map_y)``, each
     (height, width) float32; None for a camera without distortion."""
+    cv2 = opencv()
     if not any(camera.distortion):
         return None
     u, v = np.meshgrid(np.arange(camera.width, dtype=np.float64), np.arange(camera.height, dtype=np.float64))
@@ -242,6 +243,7 @@ class Renderer:
 
     # --- set-up ------------------------------------------------------------------------------------------
     def _build_sky(self, rng: np.random.Generator) -> None:
+        cv2 = opencv()
         o, cam = self.options, self.camera
         h, w = cam.height, cam.width
         rows = np.linspace(o.sky_top, o.sky_bottom, h, dtype=np.float32)[:, None]
@@ -294,6 +296,7 @@ class Renderer:
 
     def _texture(self, cell_px: float) -> tuple[NDArray[np.float32], float]:
         """The tag image at the power-of-two cells size ≥ the projected one (≥ 2 px per cell)."""
+        cv2 = opencv()
         k = int(2 ** math.ceil(math.log2(max(cell_px, 2.0))))
         k = min(k, 64)
         if k not in self._textures:
@@ -356,6 +359,7 @@ class Renderer:
             s.
         rng : numpy.random.Generator, optional
         """
+        cv2 = opencv()
         cam, o = self.camera, self.options
         rng = self.rng if rng is None else rng
         p = vector("Renderer.render_camera: position", position, 3)
