@@ -376,9 +376,15 @@ class TagDetector:
         dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = getattr(cv2.aruco, REFINEMENTS["subpix" if refine == "apriltag" else refine])
-        # one adaptive-threshold window instead of three: detection rate unchanged on rendered frames, ~2× faster
+        # one adaptive-threshold window (13 px) instead of OpenCV's three (3, 13, 23): ~5× cheaper; a frame
+        # without a marker is searched again with the 23 px window alone, which finds the small far tags the
+        # 13 px window misses (docs/vision.md)
         params.adaptiveThreshWinSizeMin = params.adaptiveThreshWinSizeMax = 13
         self._detector = cv2.aruco.ArucoDetector(dictionary, params)
+        wide = cv2.aruco.DetectorParameters()
+        wide.cornerRefinementMethod = params.cornerRefinementMethod
+        wide.adaptiveThreshWinSizeMin = wide.adaptiveThreshWinSizeMax = 23
+        self._fallback = cv2.aruco.ArucoDetector(dictionary, wide)
         self._april: Any = None
         if refine == "apriltag":
             p2 = cv2.aruco.DetectorParameters()
@@ -399,6 +405,8 @@ class TagDetector:
                 out.append((int(d.tag_id), c))
             return out
         corners, ids, _ = self._detector.detectMarkers(gray)
+        if ids is None or len(corners) == 0:
+            corners, ids, _ = self._fallback.detectMarkers(gray)
         if ids is None or len(corners) == 0:
             return []
         res = [(int(i), np.asarray(c, dtype=float).reshape(4, 2)) for c, i in zip(corners, ids.ravel())]
