@@ -36,10 +36,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="ms between a fix's time stamp and the tick that consumes it (default 5)")
     c.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of ticks")
     c.add_argument("--key-file", metavar="FILE", help="bus key (hex or raw bytes); default $FOVMPC_BUS_KEY; none: unsigned")
-    s = sub.add_parser("sim", help="the RotorPy simulator, paced in real time",
-                       description="the RotorPy simulator, paced in real time")
-    s.add_argument("--lcm", required=True, metavar="URL",
-                   help="LCM URL: tcpq://127.0.0.1:PORT (between processes), memq:// or file://")
+    s = sub.add_parser("sim", help="the RotorPy simulator, paced in real time (over LCM, or behind MAVLink)",
+                       description="the RotorPy simulator, paced in real time (over LCM, or behind MAVLink)")
+    bus = s.add_mutually_exclusive_group(required=True)
+    bus.add_argument("--lcm", metavar="URL",
+                     help="LCM URL: tcpq://127.0.0.1:PORT (between processes), memq:// or file://")
+    bus.add_argument("--mavlink", metavar="URL",
+                     help="MAVLink endpoint (udpin:127.0.0.1:14540): the world behind a simulated PX4 or ArduPilot "
+                          "(fovmpc.bridges.testvehicle, docs/autopilots.md)")
+    s.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4", help="with --mavlink: which autopilot")
+    s.add_argument("--plant", choices=("linear", "rotorpy"), default=None, help="with --mavlink: override the plant")
+    s.add_argument("--hover-thrust", type=float, default=0.5, metavar="N",
+                   help="with --mavlink: the vehicle's true normalised hover thrust (default 0.5)")
+    s.add_argument("--cut", default="", metavar="START:DURATION,...",
+                   help="with --mavlink: telemetry cuts, s after the vehicle first enters the control mode")
+    s.add_argument("--stats", metavar="FILE", help="with --mavlink: write the vehicle's statistics as JSON")
+    s.add_argument("--origin-ned", default="0,0,0", metavar="N,E,D",
+                   help="with --mavlink: the camera's position in the vehicle's local NED frame, m")
+    s.add_argument("--heading", type=float, default=0.0, metavar="RAD",
+                   help="with --mavlink: fovmpc's x axis from east, counter-clockwise, rad")
+    s.add_argument("--com-of-loss-t", type=float, default=1.0, metavar="S", help="with --autopilot px4: COM_OF_LOSS_T")
+    s.add_argument("--guid-options", type=int, default=8, metavar="BITS",
+                   help="with --autopilot ardupilot: GUID_OPTIONS (bit 3, 8: thrust is thrust)")
+    s.add_argument("--guid-timeout", type=float, default=3.0, metavar="S",
+                   help="with --autopilot ardupilot: GUID_TIMEOUT")
     s.add_argument("--scenario", required=True, metavar="FILE",
                    help="scenario file (as for fovmpc run; its [realtime] table sets rate, physics step, ...)")
     s.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
@@ -75,8 +95,16 @@ def _duration(value: float | None) -> float | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the chosen node until SIGINT/SIGTERM (or ``--duration``); 0 on a clean stop."""
-    url = check_url(args.lcm)
     duration = _duration(args.duration)
+    if getattr(args, "mavlink", None):
+        stop = _StopFlag()
+        stop.install()
+        stats = _run_mavlink_vehicle(args, duration, stop)
+        print(f"fovmpc node sim: stopped (ticks={stats.ticks}, setpoints={stats.setpoints}, "
+              f"refused_setpoints={stats.refused_setpoints}, bad_packets={stats.bad_packets}, "
+              f"time_outside_s={stats.time_outside_s})", file=sys.stderr)
+        return 0
+    url = check_url(args.lcm)
     stop = _StopFlag()
     stop.install()
     stats: Any
@@ -87,6 +115,29 @@ def run(args: argparse.Namespace) -> int:
     fields = ", ".join(f"{k}={v}" for k, v in vars(stats).items())
     print(f"fovmpc node {args.node}: stopped ({fields})", file=sys.stderr)
     return 0
+
+
+def _run_mavlink_vehicle(args: argparse.Namespace, duration: float | None, stop: _StopFlag) -> Any:
+    from ..bridges.frames import LocalFrame
+    from ..bridges.testvehicle import MavlinkVehicle, VehicleParams, parse_cuts
+    from ..realtime.settings import read_text
+    from ..runs.scenario import load_scenario
+
+    read_text(args.scenario)  # a missing file: one line naming it
+    sc = load_scenario(args.scenario)
+    if args.plant is not None:
+        sc = sc.with_world(plant=args.plant)
+    try:
+        origin = tuple(float(x) for x in args.origin_ned.split(","))
+    except ValueError:
+        raise ValueError(f"--origin-ned: expected N,E,D in m, got {args.origin_ned!r}") from None
+    params = VehicleParams(autopilot=args.autopilot, hover_thrust=args.hover_thrust, com_of_loss_t=args.com_of_loss_t,
+                           guid_options=args.guid_options, guid_timeout=args.guid_timeout, cuts=parse_cuts(args.cut),
+                           frame=LocalFrame(origin, args.heading))  # type: ignore[arg-type]
+    stats = MavlinkVehicle(args.mavlink, sc, params, key=_key(args)).run(stop, duration_s=duration)
+    if args.stats:
+        stats.write(args.stats)
+    return stats
 
 
 def _key(args: argparse.Namespace) -> bytes | None:

@@ -1,0 +1,492 @@
+"""``fovmpc fly``: the controller on a real autopilot's telemetry, its commands as the autopilot's setpoints.
+
+One :class:`FlightSession` per flight, over a :class:`~fovmpc.bridges.mavlink.MavlinkLink`:
+
+1. **Connect**: heartbeats at 1 Hz until the autopilot's heartbeat arrives (``connect_timeout_s``), then the
+   telemetry streams are requested (``MAV_CMD_SET_MESSAGE_INTERVAL``) and awaited.
+2. **Pre-stream**: setpoints at the control rate for ``pre_stream_s`` (≥ 1 s: PX4 enables offboard control
+   only after receiving the setpoint signal for more than a second) before the mode is requested.
+3. **Mode**: OFFBOARD / GUIDED_NOGPS requested every 0.5 s until the heartbeat shows it (``mode_timeout_s``,
+   else the flight ends: "the vehicle refused the mode"); ``arm=True`` then arms (never without it).
+4. **Control**, each tick on absolute deadlines: the newest telemetry → :class:`~fovmpc.sensors.base.PositionFix`
+   and :class:`~fovmpc.sensors.base.ImuReading` in fovmpc's frame (:mod:`fovmpc.bridges.frames`) →
+   :meth:`Controller.step <fovmpc.controller.Controller.step>` → the attitude quaternion (yaw rate integrated
+   into a yaw setpoint) and the normalised thrust from the *estimated* hover thrust → ``SET_ATTITUDE_TARGET``.
+
+The failsafe ladder on our side (:class:`Ladder`), on the age of the newest position and attitude telemetry:
+
+- ``FRESH``: age ≤ ``timeout_s``: the controller flies;
+- ``BRAKE``: age > ``timeout_s``: level attitude at the yaw setpoint and the estimated hover thrust (the
+  controller's estimate would drift on nothing); temporary: fresh telemetry resumes control by itself (the
+  controller restarts from that telemetry's position and velocity);
+- ``LAND``: age > ``land_after_s``: ``MAV_CMD_NAV_LAND`` is sent (re-sent each second until the heartbeat
+  shows a mode other than the control mode), no setpoints any more; only an explicit :meth:`Ladder.reenter`
+  resumes (``fovmpc fly`` never does it by itself: the flight ends with a reason).
+
+Every transition is logged (``summary["bridge"]["transitions"]``) and counted. The vehicle leaving the control
+mode on its own (its offboard-loss failsafe, a pilot's switch) ends the flight with a reason.
+
+The :class:`~fovmpc.runs.log.RunLog` has one row per controlled tick, as ``fovmpc run`` writes: its
+``true_position``/``true_velocity`` are the autopilot's own estimate (a flight has no other truth), so
+``violation_steps`` and the margins are judged on that estimate.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+
+from ..checks import boolean, positive
+from ..controller import Controller
+from ..model import NX, POS, VEL
+from ..runs.log import STATUS_SAFE_MODE, RunInfo, RunLog
+from ..runs.scenario import Scenario
+from ..sensors.base import ImuReading, PositionFix
+from ..vehicle.base import AttitudeCommand
+from .frames import HoverEstimatorConfig, HoverThrustEstimator, LocalFrame, YawSetpoint, flu_frd
+from .mavlink import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, MavlinkLink
+
+__all__ = ["FlightResult", "FlightSession", "FlyConfig", "FlyError", "Ladder", "LadderState", "percentile_ms"]
+
+
+class FlyError(ValueError):
+    """The flight could not start or could not go on: one line, for the CLI."""
+
+
+class LadderState(IntEnum):
+    """The failsafe ladder's states (module docstring)."""
+
+    FRESH = 0
+    BRAKE = 1
+    LAND = 2
+
+
+@dataclass(frozen=True)
+class FlyConfig:
+    """Settings of :class:`FlightSession`.
+
+    Parameters
+    ----------
+    hover_thrust : float
+        Configured normalised hover thrust (the estimator's start), in (0, 1).
+    timeout_s : float
+        s of telemetry age before the brake stage.
+    land_after_s : float
+        s of telemetry age before the land command (> ``timeout_s``).
+    connect_timeout_s, telemetry_timeout_s, mode_timeout_s : float
+        s to wait for the first heartbeat, for the first telemetry, for the control mode.
+    pre_stream_s : float
+        s of setpoints before the mode request (≥ 1).
+    arm : bool
+        Arm the vehicle (``MAV_CMD_COMPONENT_ARM_DISARM``) once in the control mode.
+    frame : LocalFrame
+        The camera's pose in the autopilot's local NED frame.
+    stream_hz : float, optional
+        Telemetry rate requested (default: the control rate).
+    hover : HoverEstimatorConfig
+    """
+
+    hover_thrust: float = 0.5
+    timeout_s: float = 0.1
+    land_after_s: float = 2.0
+    connect_timeout_s: float = 10.0
+    telemetry_timeout_s: float = 5.0
+    mode_timeout_s: float = 5.0
+    pre_stream_s: float = 1.2
+    arm: bool = False
+    frame: LocalFrame = field(default_factory=LocalFrame)
+    stream_hz: float | None = None
+    hover: HoverEstimatorConfig = field(default_factory=HoverEstimatorConfig)
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        h = positive("FlyConfig.hover_thrust", self.hover_thrust)
+        if h >= 1.0:
+            raise ValueError(f"FlyConfig.hover_thrust must be in (0, 1), got {self.hover_thrust!r}")
+        for name in ("timeout_s", "land_after_s", "connect_timeout_s", "telemetry_timeout_s", "mode_timeout_s",
+                     "pre_stream_s"):
+            s(self, name, positive(f"FlyConfig.{name}", getattr(self, name)))
+        if self.land_after_s <= self.timeout_s:
+            raise ValueError(f"FlyConfig.land_after_s must exceed timeout_s ({self.timeout_s!r} s), got "
+                             f"{self.land_after_s!r}")
+        if self.pre_stream_s < 1.0:
+            raise ValueError(f"FlyConfig.pre_stream_s must be at least 1 s (PX4 needs the stream for more than a "
+                             f"second before OFFBOARD), got {self.pre_stream_s!r}")
+        s(self, "arm", boolean("FlyConfig.arm", self.arm))
+        if self.stream_hz is not None:
+            s(self, "stream_hz", positive("FlyConfig.stream_hz", self.stream_hz))
+        if not isinstance(self.frame, LocalFrame):
+            raise ValueError(f"FlyConfig.frame must be a LocalFrame, got {self.frame!r}")
+
+
+class Ladder:
+    """The failsafe ladder on the telemetry age (module docstring); LAND is sticky until :meth:`reenter`.
+
+    Parameters
+    ----------
+    timeout_s, land_after_s : float
+        s.
+    """
+
+    def __init__(self, timeout_s: float, land_after_s: float) -> None:
+        self.timeout_s = positive("Ladder.timeout_s", timeout_s)
+        self.land_after_s = positive("Ladder.land_after_s", land_after_s)
+        self.state = LadderState.FRESH
+        self.transitions: list[dict[str, Any]] = []
+        self.counts: Counter[str] = Counter()
+
+    def update(self, t: float, age_s: float) -> LadderState:
+        """The state at time ``t`` (s) with telemetry ``age_s`` s old (NaN/inf: none)."""
+        if self.state == LadderState.LAND:
+            return self.state
+        if not age_s <= self.land_after_s:  # NaN, inf or too old
+            new = LadderState.LAND
+        elif age_s > self.timeout_s:
+            new = LadderState.BRAKE
+        else:
+            new = LadderState.FRESH
+        if new != self.state:
+            self._move(t, new, age_s)
+        return self.state
+
+    def reenter(self, t: float) -> None:
+        """The explicit re-entry after a land: back to ``FRESH`` (the next update judges the age again)."""
+        if self.state == LadderState.LAND:
+            self._move(t, LadderState.FRESH, math.nan)
+
+    def _move(self, t: float, new: LadderState, age_s: float) -> None:
+        self.transitions.append({"t": round(float(t), 6), "from": self.state.name.lower(), "to": new.name.lower(),
+                                 "telemetry_age_s": None if not math.isfinite(age_s) else round(float(age_s), 6)})
+        self.counts[f"{self.state.name.lower()}->{new.name.lower()}"] += 1
+        self.state = new
+
+
+def percentile_ms(values: list[float], q: float) -> float | None:
+    """The ``q``-th percentile of ``values`` (s) in ms, rounded to 0.01 ms (None: no values)."""
+    return round(float(np.percentile(np.asarray(values) * 1e3, q)), 2) if values else None
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    """A finished flight.
+
+    Attributes
+    ----------
+    log : RunLog
+        One row per controlled tick.
+    summary : dict
+        ``log.summary()`` plus ``bridge`` (setpoint rate, latency, failsafe transitions, rejections).
+    reason : str or None
+        Why the flight ended early (None: it ran its duration).
+    """
+
+    log: RunLog
+    summary: dict[str, Any]
+    reason: str | None
+
+
+class FlightSession:
+    """One flight of a scenario's controller on a MAVLink autopilot.
+
+    Parameters
+    ----------
+    link : MavlinkLink
+    scenario : Scenario
+        Its controller (rate, MPC, estimator) and field of view; its world is the real one.
+    config : FlyConfig, optional
+    clock : callable, optional
+        Monotonic seconds (the link's clock by default).
+    """
+
+    def __init__(self, link: MavlinkLink, scenario: Scenario, config: FlyConfig | None = None,
+                 clock: Callable[[], float] | None = None) -> None:
+        if not isinstance(scenario, Scenario):
+            raise ValueError(f"FlightSession.scenario must be a Scenario, got {scenario!r}")
+        self.link = link
+        self.scenario = scenario
+        self.config = config if config is not None else FlyConfig()
+        self.clock = clock if clock is not None else link.clock
+        self.g = scenario.controller.limits.g
+        self.ladder = Ladder(self.config.timeout_s, self.config.land_after_s)
+        self.hover = HoverThrustEstimator(self.config.hover_thrust, self.config.hover, self.g)
+        # built and run once before the link is touched: the first call compiles the solver's kernels, which
+        # must not happen while telemetry ages
+        self.controller = Controller(scenario.controller)
+        ref = scenario.mpc.reference
+        self.controller.reset(ref, time=0.0)
+        self.controller.step(0.0, PositionFix(0.0, np.array(ref, dtype=float)), None)
+
+    # ------------------------------------------------------------------ phases
+    def _wait(self, what: str, done: Callable[[], bool], timeout_s: float, stop: Callable[[], bool]) -> None:
+        end = self.clock() + timeout_s
+        next_hb = 0.0
+        while not done():
+            now = self.clock()
+            if stop():
+                raise FlyError(f"stopped while waiting for {what}")
+            if now >= end:
+                raise FlyError(f"no {what} from system {self.link.config.target_system} on {self.link.url} "
+                               f"within {timeout_s:g} s")
+            if now >= next_hb:
+                self.link.send_heartbeat()
+                next_hb = now + 1.0
+            self.link.poll()
+            time.sleep(0.01)
+
+    def connect(self, stop: Callable[[], bool] = lambda: False) -> None:
+        """Heartbeats until the autopilot answers, then streams requested and awaited (raises :class:`FlyError`)."""
+        c = self.config
+        tm = self.link.telemetry
+        self._wait("heartbeat", lambda: tm.heartbeat_time is not None, c.connect_timeout_s, stop)
+        rate = c.stream_hz if c.stream_hz is not None else self.scenario.controller.rate_hz
+        self.link.request_streams(rate)
+        t_req = self.clock()
+
+        def ready() -> bool:
+            if self.clock() - t_req > 1.0 and tm.position_time is None:  # a lost request: ask again
+                self.link.request_streams(rate)
+            return tm.position_time is not None and tm.attitude_time is not None and tm.imu is not None
+
+        self._wait("telemetry (LOCAL_POSITION_NED, ATTITUDE_QUATERNION, HIGHRES_IMU)", ready,
+                   c.telemetry_timeout_s, stop)
+
+    def fly(self, duration_s: float, stop: Callable[[], bool] = lambda: False) -> FlightResult:
+        """Connect (if not yet), pre-stream, take the mode and fly for ``duration_s`` s of control."""
+        duration_s = positive("duration", duration_s)
+        if self.link.telemetry.position_time is None:
+            self.connect(stop)
+        return self._loop(duration_s, stop)
+
+    # ------------------------------------------------------------------ the loop
+    def _sensors(self, now: float, t0: float, last_seq: int, last_imu: float | None) -> tuple[Any, Any, float]:
+        tm, frame = self.link.telemetry, self.config.frame
+        fix = None
+        if tm.position_seq != last_seq and tm.position_ned is not None and tm.position_time is not None:
+            fix = PositionFix(time=tm.position_time - t0, position=frame.position_from_ned(tm.position_ned))
+        imu = None
+        assert tm.quaternion is not None  # connect() waited for it
+        attitude = np.array(frame.euler_from_ned(tm.quaternion))
+        if tm.imu is not None and tm.imu.time != last_imu:
+            imu = ImuReading(time=tm.imu.time - t0, specific_force=flu_frd(tm.imu.specific_force_frd),
+                             angular_rate=flu_frd(tm.imu.angular_rate_frd), attitude=attitude)
+        return fix, imu, float(attitude[2])
+
+    def _loop(self, duration_s: float, stop: Callable[[], bool]) -> FlightResult:
+        sc, c, link, frame = self.scenario, self.config, self.link, self.config.frame
+        tm = link.telemetry
+        ctrl = self.controller
+        period = sc.controller.period_s
+        fov = sc.mpc.fov
+        n_max = int(math.ceil((duration_s + c.pre_stream_s + c.mode_timeout_s + 1.0) / period)) + 1
+        rows: dict[str, list[Any]] = {k: [] for k in ("t", "tp", "tv", "meas", "ep", "ev", "state", "u", "cmd",
+                                                      "dist", "status", "iters", "tsolve", "fallback", "safe",
+                                                      "regime")}
+        yaw_sp = YawSetpoint()
+        t0 = self.clock()
+        _, _, yaw0 = self._sensors(t0, t0, -1, None)
+        yaw_sp.reset(yaw0)
+        need_reset = True
+        last_seq, last_imu_t = -1, None
+        last_thrust: float | None = None
+        latencies: list[float] = []
+        sent_controlled = 0
+        reason: str | None = None
+        entered_at: float | None = None
+        mode_requested_at: float | None = None
+        next_mode_req = c.pre_stream_s
+        armed_sent = False
+        next_hb = 0.0
+        next_land = 0.0
+        last_t = 0.0
+        rejected_modes: Counter[int] = Counter()
+        k = 0
+        while k < n_max and not stop():
+            release = t0 + k * period
+            now = self.clock()
+            if now < release:
+                time.sleep(release - now)
+            now = self.clock()
+            if now - release > period:  # late: skip the releases already past
+                k = int((now - t0) / period)
+            k += 1
+            t = now - t0
+            link.poll()
+            if now >= t0 + next_hb:
+                link.send_heartbeat()
+                next_hb = t + 1.0
+            pos_t = tm.position_time if tm.position_time is not None else -math.inf
+            att_t = tm.attitude_time if tm.attitude_time is not None else -math.inf
+            age = now - min(pos_t, att_t)
+            state = self.ladder.update(t, age)
+            # ---- mode and arming
+            in_mode = link.in_control_mode()
+            if entered_at is None:
+                if in_mode:
+                    entered_at = t
+                elif t >= next_mode_req:
+                    if mode_requested_at is None:
+                        mode_requested_at = t
+                    result = link.ack(MAV_CMD_DO_SET_MODE, t0 + next_mode_req - 0.5)
+                    if result is not None and result != 0:
+                        rejected_modes[result] += 1
+                    if t - mode_requested_at > c.mode_timeout_s:
+                        what = "OFFBOARD" if link.config.autopilot == "px4" else "GUIDED_NOGPS"
+                        got = f"; MAV_RESULT {', '.join(map(str, sorted(rejected_modes)))}" if rejected_modes else ""
+                        reason = f"the vehicle refused {what} for {c.mode_timeout_s:g} s{got}"
+                        break
+                    link.request_control_mode()
+                    next_mode_req = t + 0.5
+            elif not in_mode and state == LadderState.FRESH:
+                reason = f"the vehicle left the control mode by itself (custom_mode={tm.custom_mode})"
+                break
+            if entered_at is not None and c.arm and not armed_sent and not tm.armed:
+                link.arm()
+                armed_sent = True
+            if entered_at is not None and armed_sent and not tm.armed:
+                res = link.ack(MAV_CMD_COMPONENT_ARM_DISARM, t0)
+                if res is not None and res != 0:
+                    reason = f"the vehicle refused to arm (MAV_RESULT {res})"
+                    break
+            if entered_at is not None and t - entered_at >= duration_s:
+                break
+            # ---- the ladder
+            dt = t - last_t
+            last_t = t
+            if state == LadderState.LAND:
+                if t >= next_land and (in_mode or next_land == 0.0):
+                    link.land()
+                    next_land = t + 1.0
+                if reason is None:
+                    reason = (f"telemetry lost for more than {c.land_after_s:g} s: MAV_CMD_NAV_LAND sent; "
+                              f"control resumes only on an explicit re-entry")
+                need_reset = True
+                continue
+            fix, imu, yaw_meas = self._sensors(now, t0, last_seq, last_imu_t)
+            if imu is not None:
+                if last_thrust is not None and last_imu_t is not None:
+                    self.hover.update(last_thrust, imu.specific_force[2], (tm.imu.time - last_imu_t))  # type: ignore[union-attr]
+                last_imu_t = tm.imu.time  # type: ignore[union-attr]
+            if state == LadderState.BRAKE:
+                q = frame.command_quaternion(AttitudeCommand(0.0, 0.0, 0.0, self.g), yaw_sp.advance(0.0, dt))
+                thrust = self.hover.hover_thrust
+                need_reset = True
+                out = None
+            else:
+                if fix is not None:
+                    last_seq = tm.position_seq
+                if need_reset:  # start (or restart after a brake) from the telemetry itself
+                    assert tm.position_ned is not None and tm.velocity_ned is not None
+                    ctrl.reset(frame.position_from_ned(tm.position_ned), frame.vector_from_ned(tm.velocity_ned),
+                               time=t, yaw=yaw_meas)
+                    yaw_sp.reset(yaw_meas)
+                    need_reset = False
+                out = ctrl.step(t, fix, imu)
+                cmd = out.command
+                q = frame.command_quaternion(cmd, yaw_sp.advance(cmd.yaw_rate, dt, yaw_meas))
+                thrust = self.hover.thrust_map().to_normalised(cmd.thrust_acc)
+            if link.send_attitude(q, thrust):
+                last_thrust = min(max(thrust, 0.0), 1.0)
+                if entered_at is not None:
+                    sent_controlled += 1
+                    if tm.position_time is not None and state == LadderState.FRESH:
+                        latencies.append(self.clock() - tm.position_time)  # age of the fix it was computed from
+            if entered_at is None:
+                continue
+            # ---- the log row
+            assert tm.position_ned is not None and tm.velocity_ned is not None
+            rows["t"].append(t - entered_at)
+            rows["tp"].append(frame.position_from_ned(tm.position_ned))
+            rows["tv"].append(frame.vector_from_ned(tm.velocity_ned))
+            rows["meas"].append(fix.position if fix is not None else np.full(3, np.nan))
+            if out is None:
+                nan3 = np.full(3, np.nan)
+                rows["ep"].append(nan3)
+                rows["ev"].append(nan3)
+                rows["state"].append(np.full(NX, np.nan))
+                rows["u"].append(np.zeros(3))
+                rows["cmd"].append(np.array([0.0, 0.0, 0.0, self.g * thrust / self.hover.hover_thrust]))
+                rows["dist"].append(nan3)
+                rows["status"].append(STATUS_SAFE_MODE)
+                rows["iters"].append(0)
+                rows["tsolve"].append(0.0)
+                rows["fallback"].append(False)
+                rows["safe"].append(True)
+                rows["regime"].append(2)
+            else:
+                cm = out.command
+                rows["ep"].append(out.position_estimate)
+                rows["ev"].append(out.velocity_estimate)
+                rows["state"].append(out.state)
+                rows["u"].append(out.u)
+                rows["cmd"].append(np.array([cm.roll, cm.pitch, cm.yaw_rate, cm.thrust_acc]))
+                rows["dist"].append(out.disturbance[VEL] / sc.mpc.dt)
+                if out.control is None:
+                    rows["status"].append(STATUS_SAFE_MODE)
+                    rows["iters"].append(0)
+                    rows["tsolve"].append(0.0)
+                    rows["fallback"].append(False)
+                else:
+                    rows["status"].append(int(out.control.solve.status))
+                    rows["iters"].append(int(out.control.solve.iterations))
+                    rows["tsolve"].append(float(out.control.solve.solve_time_s))
+                    rows["fallback"].append(bool(out.control.fallback))
+                rows["safe"].append(bool(out.safe_mode))
+                rows["regime"].append(int(out.regime))
+        if reason is None and entered_at is None:
+            reason = "stopped before the vehicle entered the control mode"
+        log = self._runlog(rows, ctrl, fov)
+        controlled_s = (last_t - entered_at) if entered_at is not None else 0.0
+        rate = sent_controlled / controlled_s if controlled_s > 0 else 0.0
+        bridge = {
+            "autopilot": link.config.autopilot,
+            "control_rate_hz": sc.controller.rate_hz,
+            "setpoint_rate_hz": round(rate, 2),
+            "setpoint_rate_fraction": round(rate / sc.controller.rate_hz, 4),
+            "setpoints_sent": int(link.sent["setpoint"]),
+            "setpoints_refused": int(link.refused_setpoints),
+            "thrust_clamped": int(link.clamped_thrust),
+            "command_latency_p50_ms": percentile_ms(latencies, 50),
+            "command_latency_p99_ms": percentile_ms(latencies, 99),
+            "controlled_s": round(controlled_s, 3),
+            "entered_control_mode_s": None if entered_at is None else round(entered_at, 3),
+            "hover_thrust_configured": c.hover_thrust,
+            "hover_thrust_estimate": round(self.hover.hover_thrust, 4),
+            "hover_samples_rejected": int(self.hover.rejected),
+            "failsafe": {"transitions": self.ladder.transitions, "counts": dict(self.ladder.counts),
+                         "brake_ticks": int(sum(1 for s in rows["regime"] if s == 2))},
+            "rejected_input": dict(link.rejected),
+            "mode_refusals": {str(k_): v for k_, v in rejected_modes.items()},
+            "reason": reason,
+        }
+        return FlightResult(log=log, summary={**log.summary(), "bridge": bridge}, reason=reason)
+
+    def _runlog(self, rows: dict[str, list[Any]], ctrl: Controller, fov: Any) -> RunLog:
+        sc = self.scenario
+        n = len(rows["t"])
+
+        def arr(key: str, shape: tuple[int, ...], dtype: Any = float) -> Any:
+            return np.array(rows[key], dtype=dtype).reshape((n, *shape)) if n else np.zeros((0, *shape), dtype)
+
+        tp = arr("tp", (3,))
+        u = arr("u", (3,))
+        x = np.zeros((n, NX))
+        x[:, POS] = tp - sc.mpc.reference
+        info = RunInfo(fov=fov, control_dt=sc.controller.period_s, model_dt=sc.mpc.dt,
+                       estimator=sc.controller.use_estimator, plant=self.link.config.autopilot, scenario=sc.name,
+                       seed=sc.seed)
+        return RunLog(
+            time=arr("t", ()), true_position=tp, true_velocity=arr("tv", (3,)), measured=arr("meas", (3,)),
+            estimate_position=arr("ep", (3,)), estimate_velocity=arr("ev", (3,)), mpc_state=arr("state", (NX,)),
+            input=u, command=arr("cmd", (4,)), disturbance_estimate=arr("dist", (3,)),
+            status=arr("status", (), np.int64), iterations=arr("iters", (), np.int64), solve_time_s=arr("tsolve", ()),
+            barrier=np.asarray(ctrl.mpc.barrier(x, u), dtype=float).reshape(n),
+            fallback=arr("fallback", (), bool), safe_mode=arr("safe", (), bool),
+            margin_m=np.asarray(fov.margin(tp), dtype=float).reshape(n), info=info, regime=arr("regime", (), np.int64),
+        )

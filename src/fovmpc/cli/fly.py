@@ -1,0 +1,113 @@
+"""``fovmpc fly``: fly a scenario's controller on a PX4 or ArduPilot vehicle over MAVLink (``docs/autopilots.md``).
+
+``fovmpc fly --autopilot px4|ardupilot --link URL --scenario FILE [--duration S] [--arm] [--out DIR]``: the link
+URL as pymavlink takes it (default ``udpout:127.0.0.1:14540``, loopback); the scenario's controller flies, the
+vehicle's own telemetry is the world. Writes ``DIR/run.npz`` (the :class:`~fovmpc.runs.log.RunLog` of
+``fovmpc run``) and ``DIR/summary.json`` (the same keys, plus ``bridge``: setpoint rate, command latency p50/p99,
+failsafe transitions). Exit status 0 when the flight ran its duration, 1 with a one-line reason when it ended
+early (the vehicle refused the mode, left it, or the telemetry was lost and a land was sent), 2 when it never
+started (no heartbeat, no telemetry, bad arguments). ``--autopilot crazyflie`` is not flown by this command yet:
+the Crazyflie bridge (:mod:`fovmpc.bridges.crazyflie`) has no position telemetry source of its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+from . import CliError
+
+__all__ = ["add_arguments", "run"]
+
+DEFAULT_LINK = "udpout:127.0.0.1:14540"
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    try:
+        a, b, c = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N,E,D in m, got {text!r}") from None
+    return a, b, c
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--autopilot", required=True, choices=("px4", "ardupilot", "crazyflie"))
+    p.add_argument("--link", default=DEFAULT_LINK, metavar="URL",
+                   help=f"pymavlink URL (udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, serial); default {DEFAULT_LINK}")
+    p.add_argument("--scenario", required=True, type=Path, metavar="FILE", help="scenario file: its controller flies")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="s of control in the control mode (default: the scenario's duration)")
+    p.add_argument("--arm", action="store_true", help="arm the vehicle once in the control mode (never without it)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default out/fly-<scenario>)")
+    p.add_argument("--hover-thrust", type=float, default=0.5, metavar="N",
+                   help="configured normalised hover thrust (the online estimate starts here); default 0.5")
+    p.add_argument("--timeout", type=float, default=0.1, metavar="S",
+                   help="telemetry age before braking (level, estimated hover thrust); default 0.1 s")
+    p.add_argument("--land-after", type=float, default=2.0, metavar="S",
+                   help="telemetry age before MAV_CMD_NAV_LAND; default 2 s")
+    p.add_argument("--origin-ned", type=_triple, default=(0.0, 0.0, 0.0), metavar="N,E,D",
+                   help="the camera's position in the autopilot's local NED frame, m; default 0,0,0")
+    p.add_argument("--heading", type=float, default=0.0, metavar="RAD",
+                   help="fovmpc's x axis from east, counter-clockwise, rad; default 0 (ENU)")
+    p.add_argument("--target-system", type=int, default=1, metavar="ID", help="the autopilot's system id; default 1")
+    p.add_argument("--key-file", metavar="FILE", help="MAVLink 2 signing key (32 bytes, hex or raw)")
+    p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S", help="s to wait for a heartbeat")
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..bridges.fly import FlightSession, FlyConfig, FlyError
+    from ..bridges.frames import LocalFrame
+    from ..bridges.mavlink import MavlinkConfig, MavlinkLink
+    from ..io import atomic_write_json, check_output_dir, mark_incomplete
+    from ..runs.scenario import load_scenario
+
+    if args.autopilot == "crazyflie":
+        raise CliError("--autopilot crazyflie: not flown by fovmpc fly yet (no position telemetry source); "
+                       "see fovmpc.bridges.crazyflie for the command bridge")
+    sc = load_scenario(args.scenario)
+    duration = sc.duration if args.duration is None else args.duration
+    if not duration > 0:
+        raise ValueError(f"--duration must be positive, got {args.duration!r}")
+    key = None
+    if args.key_file:
+        from ..realtime.signing import load_key
+
+        key = load_key(args.key_file)
+    cfg = FlyConfig(hover_thrust=args.hover_thrust, timeout_s=args.timeout, land_after_s=args.land_after,
+                    arm=args.arm, frame=LocalFrame(args.origin_ned, args.heading),
+                    connect_timeout_s=args.connect_timeout)
+    out: Path = args.out if args.out is not None else Path("out") / f"fly-{sc.name}"
+    out = check_output_dir(out)
+    link = MavlinkLink(args.link, MavlinkConfig(autopilot=args.autopilot, target_system=args.target_system, key=key))
+    stopped = {"flag": False}
+
+    def handler(signum: int, frame: object) -> None:
+        stopped["flag"] = True
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    try:
+        session = FlightSession(link, sc, cfg)
+        try:
+            result = session.fly(duration, stop=lambda: stopped["flag"])
+        except FlyError as exc:
+            raise CliError(str(exc)) from None
+    finally:
+        link.close()
+    mark_incomplete(out / "summary.json")
+    result.log.save(out / "run.npz")
+    atomic_write_json(out / "summary.json", result.summary, sort_keys=True)
+    s, b = result.summary, result.summary["bridge"]
+    print(f"fovmpc fly: {sc.name} on {args.autopilot} ({args.link}), {s['steps']} controlled steps")
+    print(f"  steps outside the field of view: {s['violation_steps']}    setpoints: {b['setpoint_rate_hz']} Hz "
+          f"({100 * b['setpoint_rate_fraction']:.1f} % of {b['control_rate_hz']:g} Hz)")
+    print(f"  command latency p50 {b['command_latency_p50_ms']} ms, p99 {b['command_latency_p99_ms']} ms; hover thrust "
+          f"{b['hover_thrust_estimate']} (configured {b['hover_thrust_configured']})")
+    print(f"  failsafe transitions: {len(b['failsafe']['transitions'])}; rejected input: {b['rejected_input']}")
+    print(f"  wrote {out}/")
+    if result.reason is not None:
+        print(f"fovmpc fly: {result.reason}", file=sys.stderr)
+        return 1
+    return 0
