@@ -1,0 +1,127 @@
+"""``fovmpc fly`` end to end against the MAVLink test vehicle (a subprocess) over 127.0.0.1 UDP: both autopilot
+flavours, the telemetry-cut failsafe (brake and resume; land), and the one-line failures. Timing bounds are
+generous: the machine may be loaded; the exact ladder timing is pinned by the unit tests below."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pymavlink")
+
+from fovmpc.bridges.fly import FlyConfig, Ladder, LadderState  # noqa: E402
+from fovmpc.bridges.frames import LocalFrame, matrix_from_quaternion  # noqa: E402
+from fovmpc.cli import main  # noqa: E402
+
+TIMEOUT_S = 0.1
+SLACK_S = 0.25  # scheduling on a loaded machine; the target (timeout + 20 ms) is what the ladder test pins
+ORIGIN = "3.0,-2.0,0.5"  # the camera is not at the vehicle's NED origin: the frames are exercised
+
+
+def _fly(autopilot: str, link: str, scenario: Path, out: Path, *extra: str) -> int:
+    return main(["fly", "--autopilot", autopilot, "--link", link, "--scenario", str(scenario), "--out", str(out),
+                 "--hover-thrust", "0.6", "--timeout", str(TIMEOUT_S), "--origin-ned", ORIGIN, *extra])
+
+
+def _tilt(q: list[float]) -> float:
+    """Angle between the setpoint's thrust axis and the vertical, rad."""
+    R = matrix_from_quaternion(q)
+    return float(math.acos(min(1.0, max(-1.0, R[2, 2]))))
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_fly_holds_the_stream_brakes_on_a_cut_and_resumes(autopilot: str, vehicle, scenario_file: Path,
+                                                          tmp_path: Path) -> None:
+    v = vehicle(autopilot, "--hover-thrust", "0.5", "--cut", "1.5:0.5", "--origin-ned", ORIGIN)
+    out = tmp_path / "out"
+    rc = _fly(autopilot, v.link, scenario_file, out, "--duration", "4")
+    stats = v.stop()
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    b = s["bridge"]
+    assert s["steps"] > 0 and s["violation_steps"] == 0
+    assert stats["time_outside_s"] == 0.0 and stats["entered_s"] is not None
+    assert b["setpoint_rate_fraction"] >= 0.95
+    assert b["setpoints_refused"] == 0 and stats["refused_setpoints"] == 0
+    want_mode = 6 << 16 if autopilot == "px4" else 20
+    assert [m[1] for m in stats["modes"]][-1] == want_mode  # still in the control mode at the end
+    # the ladder: one brake, then back to fresh by itself
+    tr = b["failsafe"]["transitions"]
+    assert [(x["from"], x["to"]) for x in tr] == [("fresh", "brake"), ("brake", "fresh")]
+    assert tr[0]["telemetry_age_s"] <= TIMEOUT_S + 0.02 + SLACK_S
+    # on the wire: within timeout + 20 ms (+ slack) of the cut, the setpoints are level with the estimated hover
+    # thrust (near the vehicle's true 0.5, not the configured 0.6)
+    (c0, c1), = stats["cuts"]
+    trace = np.array(stats["trace"])
+    during = trace[(trace[:, 0] > c0 + TIMEOUT_S + 0.02 + SLACK_S) & (trace[:, 0] < c1)]
+    assert len(during) > 0
+    for row in during:
+        assert _tilt(row[1:5]) < 1e-6
+    # the estimate is frozen without IMU samples: one thrust, already nearer the true 0.5 than the configured 0.6
+    assert np.ptp(during[:, 5]) < 1e-6 and abs(during[0, 5] - 0.5) < 0.04
+    assert abs(b["hover_thrust_estimate"] - 0.5) < 0.02
+    first_level = trace[(trace[:, 0] > c0) & np.array([_tilt(r[1:5]) < 1e-6 for r in trace])][0, 0]
+    assert first_level - c0 <= TIMEOUT_S + 0.02 + SLACK_S
+    after = trace[trace[:, 0] > c1 + 0.5]
+    assert len(after) > 0 and max(_tilt(r[1:5]) for r in after) > 1e-6  # the controller flies again
+    assert b["command_latency_p99_ms"] is not None
+
+
+def test_fly_lands_after_a_long_cut_and_does_not_resume(vehicle, scenario_file: Path, tmp_path: Path,
+                                                        capsys) -> None:
+    v = vehicle("px4", "--hover-thrust", "0.5", "--cut", "1.0:2.5", "--origin-ned", ORIGIN)
+    out = tmp_path / "out"
+    rc = _fly("px4", v.link, scenario_file, out, "--duration", "5", "--land-after", "1.0")
+    stats = v.stop()
+    assert rc == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "MAV_CMD_NAV_LAND" in err[0]
+    b = json.loads((out / "summary.json").read_text())["bridge"]
+    assert [(x["from"], x["to"]) for x in b["failsafe"]["transitions"]] == [("fresh", "brake"), ("brake", "land")]
+    land = [e for e in stats["events"] if e[1] == "land commanded"]
+    assert land, stats["events"]
+    assert stats["modes"][-1][1] == (4 << 16) | (6 << 24)  # AUTO.LAND
+    (c0, c1), = stats["cuts"]
+    trace = np.array(stats["trace"])
+    assert not np.any(trace[:, 0] > c1 + 0.05)  # telemetry came back: still no setpoint (no re-entry)
+
+
+def test_fly_without_a_vehicle_says_so_in_one_line(scenario_file: Path, tmp_path: Path, capsys) -> None:
+    from .conftest import free_port
+
+    rc = _fly("px4", f"udpout:127.0.0.1:{free_port()}", scenario_file, tmp_path / "out", "--duration", "1",
+              "--connect-timeout", "0.5")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "no heartbeat" in err[0]
+
+
+def test_ladder_times_and_stickiness() -> None:
+    """Deterministic: brake on the first update past timeout_s, fresh again on fresh telemetry, land past
+    land_after_s, and after a land only reenter() leaves it."""
+    lad = Ladder(0.1, 2.0)
+    assert lad.update(0.0, 0.05) == LadderState.FRESH
+    assert lad.update(0.01, 0.1) == LadderState.FRESH
+    assert lad.update(0.02, 0.1000001) == LadderState.BRAKE
+    assert lad.update(0.5, 0.0) == LadderState.FRESH
+    assert lad.update(1.0, 2.01) == LadderState.LAND
+    assert lad.update(1.1, 0.0) == LadderState.LAND  # fresh telemetry does not resume after a land
+    lad.reenter(1.2)
+    assert lad.update(1.3, 0.0) == LadderState.FRESH
+    assert lad.update(1.4, math.nan) == LadderState.LAND
+    assert [t["to"] for t in lad.transitions] == ["brake", "fresh", "land", "fresh", "land"]
+    assert lad.counts["fresh->brake"] == 1 and lad.counts["brake->fresh"] == 1
+
+
+def test_fly_config_checks() -> None:
+    with pytest.raises(ValueError, match="land_after_s"):
+        FlyConfig(timeout_s=1.0, land_after_s=0.5)
+    with pytest.raises(ValueError, match="pre_stream_s"):
+        FlyConfig(pre_stream_s=0.5)
+    with pytest.raises(ValueError, match="hover_thrust"):
+        FlyConfig(hover_thrust=1.5)
+    with pytest.raises(ValueError, match="origin_ned"):
+        LocalFrame((0.0, math.nan, 0.0))
