@@ -168,6 +168,13 @@ class Ladder:
         self.state = new
 
 
+def _got(value: Any) -> Any:
+    """``value``, which the connection phase guarantees (raises :class:`FlyError` if it is missing)."""
+    if value is None:
+        raise FlyError("telemetry missing after the connection phase")
+    return value
+
+
 def percentile_ms(values: list[float], q: float) -> float | None:
     """The ``q``-th percentile of ``values`` (s) in ms, rounded to 0.01 ms (None: no values)."""
     return round(float(np.percentile(np.asarray(values) * 1e3, q)), 2) if values else None
@@ -271,7 +278,8 @@ class FlightSession:
         if tm.position_seq != last_seq and tm.position_ned is not None and tm.position_time is not None:
             fix = PositionFix(time=tm.position_time - t0, position=frame.position_from_ned(tm.position_ned))
         imu = None
-        assert tm.quaternion is not None  # connect() waited for it
+        if tm.quaternion is None:
+            raise FlyError("no ATTITUDE_QUATERNION received yet (call connect() first)")
         attitude = np.array(frame.euler_from_ned(tm.quaternion))
         if tm.imu is not None and tm.imu.time != last_imu:
             imu = ImuReading(time=tm.imu.time - t0, specific_force=flu_frd(tm.imu.specific_force_frd),
@@ -382,8 +390,7 @@ class FlightSession:
                 if fix is not None:
                     last_seq = tm.position_seq
                 if need_reset:  # start (or restart after a brake) from the telemetry itself
-                    assert tm.position_ned is not None and tm.velocity_ned is not None
-                    ctrl.reset(frame.position_from_ned(tm.position_ned), frame.vector_from_ned(tm.velocity_ned),
+                    ctrl.reset(frame.position_from_ned(_got(tm.position_ned)), frame.vector_from_ned(_got(tm.velocity_ned)),
                                time=t, yaw=yaw_meas)
                     yaw_sp.reset(yaw_meas)
                     need_reset = False
@@ -400,10 +407,9 @@ class FlightSession:
             if entered_at is None:
                 continue
             # ---- the log row
-            assert tm.position_ned is not None and tm.velocity_ned is not None
             rows["t"].append(t - entered_at)
-            rows["tp"].append(frame.position_from_ned(tm.position_ned))
-            rows["tv"].append(frame.vector_from_ned(tm.velocity_ned))
+            rows["tp"].append(frame.position_from_ned(_got(tm.position_ned)))
+            rows["tv"].append(frame.vector_from_ned(_got(tm.velocity_ned)))
             rows["meas"].append(fix.position if fix is not None else np.full(3, np.nan))
             if out is None:
                 nan3 = np.full(3, np.nan)
