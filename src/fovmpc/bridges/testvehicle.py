@@ -164,7 +164,8 @@ class VehicleStats:
     bad_packets : int
         Undecodable input (CRC, length, signature).
     time_outside_s : float
-        s of scenario time the true position was not strictly inside the field of view (in the control mode).
+        s the true position was not strictly inside the field of view while in the control mode (a land or a
+        hold after a failsafe is not scored).
     outside_ticks : int
     modes : list
         ``[t, custom_mode]`` at each change (t: s since the vehicle started).
@@ -437,7 +438,7 @@ class MavlinkVehicle:
                 plant.step(cmd, dt)
                 if ts is not None and ts >= 0.0:
                     world.end_step(dt)
-                if entered is not None:
+                if entered is not None and mode == self._control_mode():
                     after = plant.state()
                     seen = after.position if robot is None else robot.camera_frame(after.position)
                     if not fov.contains(seen):
