@@ -125,3 +125,35 @@ def test_fly_config_checks() -> None:
         FlyConfig(hover_thrust=1.5)
     with pytest.raises(ValueError, match="origin_ned"):
         LocalFrame((0.0, math.nan, 0.0))
+
+
+def test_ardupilot_without_guid_options_bit_3_is_refused(vehicle, scenario_file: Path, tmp_path: Path,
+                                                        capsys) -> None:
+    """Without GUID_OPTIONS bit 3 ArduPilot would fly our thrust as a climb rate: fly reads the parameter and
+    refuses, in one line, before sending any setpoint."""
+    v = vehicle("ardupilot", "--guid-options", "0")
+    rc = _fly("ardupilot", v.link, scenario_file, tmp_path / "out", "--duration", "2")
+    stats = v.stop()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "GUID_OPTIONS=0" in err[0]
+    assert stats["setpoints"] == 0 and stats["entered_s"] is None
+
+
+def test_signed_flight_and_a_wrong_key(vehicle, scenario_file: Path, tmp_path: Path, capsys) -> None:
+    """MAVLink 2 signing both ways: with the vehicle's key the flight runs and nothing is refused; with another key
+    the vehicle's (signed) heartbeats are refused as mis-signed and fly says so in one line."""
+    key = tmp_path / "key.hex"
+    key.write_text(bytes(range(32)).hex())
+    wrong = tmp_path / "wrong.hex"
+    wrong.write_text(bytes(range(1, 33)).hex())
+    v = vehicle("px4", "--key-file", str(key))
+    rc = _fly("px4", v.link, scenario_file, tmp_path / "out", "--duration", "1.5", "--key-file", str(key))
+    assert rc == 0
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["bridge"]["rejected_input"] == {} and s["bridge"]["setpoint_rate_fraction"] >= 0.95
+    rc = _fly("px4", v.link, scenario_file, tmp_path / "out2", "--duration", "1", "--key-file", str(wrong),
+              "--connect-timeout", "2")
+    stats = v.stop()
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "no heartbeat" in err[-1]
+    assert stats["bad_packets"] > 0  # the wrong key's heartbeats, refused by the vehicle

@@ -4,6 +4,7 @@ One :class:`FlightSession` per flight, over a :class:`~fovmpc.bridges.mavlink.Ma
 
 1. **Connect**: heartbeats at 1 Hz until the autopilot's heartbeat arrives (``connect_timeout_s``), then the
    telemetry streams are requested (``MAV_CMD_SET_MESSAGE_INTERVAL``) and awaited.
+   On ArduPilot ``GUID_OPTIONS`` is read (``PARAM_REQUEST_READ``) and the flight refused without bit 3.
 2. **Pre-stream**: setpoints at the control rate for ``pre_stream_s`` (≥ 1 s: PX4 enables offboard control
    only after receiving the setpoint signal for more than a second) before the mode is requested.
 3. **Mode**: OFFBOARD / GUIDED_NOGPS requested every 0.5 s until the heartbeat shows it (``mode_timeout_s``,
@@ -263,6 +264,26 @@ class FlightSession:
 
         self._wait("telemetry (LOCAL_POSITION_NED, ATTITUDE_QUATERNION, HIGHRES_IMU)", ready,
                    c.telemetry_timeout_s, stop)
+        if self.link.config.autopilot == "ardupilot":
+            self._check_guid_options(stop)
+
+    def _check_guid_options(self, stop: Callable[[], bool]) -> None:
+        """ArduPilot reads ``SET_ATTITUDE_TARGET.thrust`` as a climb rate unless ``GUID_OPTIONS`` bit 3 is set:
+        read it and refuse to fly without it (ArduPilot sends integer parameters as their float value)."""
+        params = self.link.telemetry.params
+        asked = [0.0]
+
+        def got() -> bool:
+            if self.clock() - asked[0] > 0.5:
+                self.link.request_param("GUID_OPTIONS")
+                asked[0] = self.clock()
+            return "GUID_OPTIONS" in params
+
+        self._wait("GUID_OPTIONS parameter", got, self.config.telemetry_timeout_s, stop)
+        value = int(params["GUID_OPTIONS"])
+        if not value & 8:
+            raise FlyError(f"GUID_OPTIONS={value} on the vehicle: set bit 3 (add 8) so that SET_ATTITUDE_TARGET's "
+                           f"thrust is read as thrust, not as a climb rate")
 
     def fly(self, duration_s: float, stop: Callable[[], bool] = lambda: False) -> FlightResult:
         """Connect (if not yet), pre-stream, take the mode and fly for ``duration_s`` s of control."""

@@ -170,6 +170,7 @@ class Telemetry:
     base_mode: int = 0
     acks: dict[int, tuple[int, float]] = field(default_factory=dict)
     position_seq: int = 0
+    params: dict[str, float] = field(default_factory=dict)
 
     @property
     def armed(self) -> bool:
@@ -264,6 +265,13 @@ class MavlinkLink:
     def arm(self) -> None:
         """``MAV_CMD_COMPONENT_ARM_DISARM`` param1 = 1 (call it only on the user's explicit request)."""
         self.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+
+    def request_param(self, name: str) -> None:
+        """``PARAM_REQUEST_READ`` of one parameter by name (the answer lands in ``telemetry.params``)."""
+        if not isinstance(name, str) or not 0 < len(name) <= 16:
+            raise ValueError(f"parameter name must be 1-16 characters, got {name!r}")
+        self.mav.param_request_read_send(self.config.target_system, self.config.target_component, name.encode(), -1)
+        self.sent["command"] += 1
 
     def land(self) -> None:
         """``MAV_CMD_NAV_LAND`` (land where the vehicle is)."""
@@ -368,6 +376,13 @@ class MavlinkLink:
                 self.rejected["implausible"] += 1
                 return 0
             tm.imu = ImuSample(now, a, w)
+        elif kind == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            value = float(msg.param_value)
+            if not math.isfinite(value):
+                self.rejected["nonfinite"] += 1
+                return 0
+            tm.params[name.rstrip("\x00")] = value
         elif kind == "COMMAND_ACK":
             tm.acks[int(msg.command)] = (int(msg.result), now)
         else:

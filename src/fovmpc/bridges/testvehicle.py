@@ -27,7 +27,8 @@ ArduPilot Copter (ArduPilot "Copter Commands in Guided Mode"; parameters ``GUID_
   bit 3 (value 8), otherwise a climb-rate demand (0.5: hold altitude, 0/1: full descent/climb rate);
 - no attitude target for ``GUID_TIMEOUT`` (default 3 s): level attitude and zero climb rate (a level hover).
 
-Both: arming is refused while the vehicle is landed in a mode that needs a setpoint stream and none arrives;
+Both answer ``PARAM_REQUEST_READ`` for their parameters (PX4: ``COM_OF_LOSS_T``, ``MPC_THR_HOVER``; ArduPilot:
+``GUID_OPTIONS``, ``GUID_TIMEOUT``, ``MOT_THST_HOVER``). Both: arming is refused while the vehicle is landed in a mode that needs a setpoint stream and none arrives;
 ``MAV_CMD_COMPONENT_ARM_DISARM`` on an armed vehicle is accepted. The vehicle starts armed and hovering at the
 scenario's initial state in its hold mode (POSCTL / LOITER): the usual hand-over, a pilot took off and a
 companion takes over. Scenario time (pushes, ``cuts``) starts when the vehicle first enters the control mode.
@@ -256,6 +257,13 @@ class MavlinkVehicle:
             return px4_custom_mode(int(param2), int(param3))
         return int(param2)
 
+    def _params(self) -> dict[str, float]:
+        """The parameters it answers ``PARAM_REQUEST_READ`` for (integers as their float value, as ArduPilot)."""
+        p = self.params
+        if p.autopilot == "px4":
+            return {"COM_OF_LOSS_T": p.com_of_loss_t, "MPC_THR_HOVER": p.hover_thrust}
+        return {"GUID_OPTIONS": float(p.guid_options), "GUID_TIMEOUT": p.guid_timeout, "MOT_THST_HOVER": p.hover_thrust}
+
     # ------------------------------------------------------------------ the loop
     def run(self, stop: Callable[[], bool], duration_s: float | None = None) -> VehicleStats:
         """Fly until ``stop()`` or for ``duration_s`` s of wall time; returns the statistics."""
@@ -334,6 +342,13 @@ class MavlinkVehicle:
                     sp_q, sp_thrust = q / np.linalg.norm(q), th
                     if len(trace) < _TRACE_MAX:
                         trace.append([round(t, 6), *[float(x) for x in sp_q], th])
+                elif kind == "PARAM_REQUEST_READ":
+                    name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+                    name = name.rstrip("\x00")
+                    table = self._params()
+                    if name in table and not in_cut and msg.target_system in (0, p.system_id):
+                        self.mav.param_value_send(name.encode(), table[name], 9, len(table),
+                                                  sorted(table).index(name))  # MAV_PARAM_TYPE_REAL32
                 elif kind == "COMMAND_LONG":
                     if msg.target_system not in (0, p.system_id):
                         continue
