@@ -165,3 +165,23 @@ def test_config_refuses_bad_values() -> None:
         MavlinkConfig(key=b"short")
     with pytest.raises(ValueError, match="target_system"):
         MavlinkConfig(target_system=300)
+
+
+def test_boot_clock_removes_the_links_jitter() -> None:
+    """Messages stamped every 10 ms on the vehicle, received with 0-30 ms of random delay: the mapped times are
+    10 ms apart once a least-delayed message was seen, never later than their receipt; a reboot starts over."""
+    from fovmpc.bridges.mavlink import BootClock
+
+    rng = np.random.default_rng(1)
+    clock = BootClock()
+    true_offset = 100.0
+    mapped = []
+    for k in range(200):
+        boot = 5.0 + 0.01 * k
+        received = boot + true_offset + 0.001 + (0.0 if k == 3 else rng.uniform(0.002, 0.03))
+        t = clock.local(boot, received)
+        assert t <= received
+        mapped.append(t)
+    np.testing.assert_allclose(np.diff(mapped[4:]), 0.01, atol=1e-9)
+    assert clock.offset == pytest.approx(true_offset + 0.001)
+    assert clock.local(0.5, 300.0) == pytest.approx(300.0)  # rebooted: the offset is measured again

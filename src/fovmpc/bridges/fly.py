@@ -297,7 +297,8 @@ class FlightSession:
         tm, frame = self.link.telemetry, self.config.frame
         fix = None
         if tm.position_seq != last_seq and tm.position_ned is not None and tm.position_time is not None:
-            fix = PositionFix(time=tm.position_time - t0, position=frame.position_from_ned(tm.position_ned))
+            stamp = tm.position_stamp if tm.position_stamp is not None else tm.position_time
+            fix = PositionFix(time=stamp - t0, position=frame.position_from_ned(tm.position_ned))
         imu = None
         if tm.quaternion is None:
             raise FlyError("no ATTITUDE_QUATERNION received yet (call connect() first)")

@@ -43,6 +43,7 @@ __all__ = [
     "ARDUPILOT_GUIDED_NOGPS",
     "ARDUPILOT_LAND",
     "AUTOPILOTS",
+    "BootClock",
     "ImuSample",
     "MavlinkConfig",
     "MavlinkLink",
@@ -157,11 +158,17 @@ class ImuSample:
 
 @dataclass
 class Telemetry:
-    """The newest accepted telemetry; times are the local monotonic receive times in s (None: never)."""
+    """The newest accepted telemetry; times are the local monotonic receive times in s (None: never).
+
+    ``position_stamp`` is the position's measurement time: the vehicle's ``time_boot_ms`` mapped onto the local
+    clock through the smallest receive delay seen so far (:class:`BootClock`), so that a velocity differenced
+    from fixes does not see the link's jitter; it is never later than the receive time.
+    """
 
     position_ned: F | None = None
     velocity_ned: F | None = None
     position_time: float | None = None
+    position_stamp: float | None = None
     quaternion: F | None = None
     attitude_time: float | None = None
     imu: ImuSample | None = None
@@ -176,6 +183,32 @@ class Telemetry:
     def armed(self) -> bool:
         """The vehicle's last heartbeat said armed."""
         return bool(self.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+class BootClock:
+    """The vehicle's boot time (s) → the local monotonic clock: ``local = boot + offset`` with ``offset`` the
+    smallest ``receive − boot`` seen (the least-delayed message bounds the true offset from above). A boot time
+    that goes back (the vehicle rebooted) starts over.
+
+    Attributes
+    ----------
+    offset : float or None
+        s.
+    """
+
+    def __init__(self) -> None:
+        self.offset: float | None = None
+        self._last_boot = -math.inf
+
+    def local(self, boot_s: float, received: float) -> float:
+        """The local time of a message stamped ``boot_s`` (vehicle s) and received at ``received`` (local s)."""
+        if boot_s < self._last_boot - 1.0:
+            self.offset = None
+        self._last_boot = boot_s
+        d = received - boot_s
+        if self.offset is None or d < self.offset:
+            self.offset = d
+        return boot_s + self.offset
 
 
 _IMU_MAX_ACCEL = 160.0  # m/s², ±16 g: beyond it a sample is not believed
@@ -231,6 +264,7 @@ class MavlinkLink:
         self.sent: Counter[str] = Counter()
         self.refused_setpoints = 0
         self.clamped_thrust = 0
+        self.boot_clock = BootClock()
         self._t0 = self.clock()
 
     # ------------------------------------------------------------------ sending
@@ -365,6 +399,7 @@ class MavlinkLink:
                 return 0
             tm.position_ned, tm.velocity_ned = v[:3], v[3:]
             tm.position_time = now
+            tm.position_stamp = self.boot_clock.local(int(msg.time_boot_ms) * 1e-3, now)
             tm.position_seq += 1
         elif kind == "HIGHRES_IMU":
             a = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)
