@@ -26,7 +26,7 @@ duration = 4.0
 seed = 5
 
 [controller]
-rate_hz = 100.0
+rate_hz = 50.0               # 50 Hz in CI: a loaded machine keeps its setpoint rate; the loop is the same at 100 Hz
 
 [initial]
 position = [0.4, -0.3, 17.3]

@@ -47,8 +47,9 @@ def test_fly_holds_the_stream_brakes_on_a_cut_and_resumes(autopilot: str, vehicl
     assert stats["time_outside_s"] == 0.0 and stats["entered_s"] is not None
     assert b["setpoint_rate_fraction"] >= 0.95
     assert b["setpoints_refused"] == 0 and stats["refused_setpoints"] == 0
-    want_mode = 6 << 16 if autopilot == "px4" else 20
-    assert [m[1] for m in stats["modes"]][-1] == want_mode  # still in the control mode at the end
+    # hold → control mode (no fallback in between) → handed back to Hold / LOITER at the end
+    want = [3 << 16, 6 << 16, (4 << 16) | (3 << 24)] if autopilot == "px4" else [5, 20, 5]
+    assert [m[1] for m in stats["modes"]] == want
     # the ladder: one brake, then back to fresh by itself
     tr = b["failsafe"]["transitions"]
     assert [(x["from"], x["to"]) for x in tr] == [("fresh", "brake"), ("brake", "fresh")]

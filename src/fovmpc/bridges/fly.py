@@ -24,6 +24,10 @@ The failsafe ladder on our side (:class:`Ladder`), on the age of the newest posi
   shows a mode other than the control mode), no setpoints any more; only an explicit :meth:`Ladder.reenter`
   resumes (``fovmpc fly`` never does it by itself: the flight ends with a reason).
 
+At the end of a flight in the control mode the vehicle is handed back with a mode request: PX4 Hold
+(AUTO.LOITER), ArduPilot LOITER (if it is refused, the vehicle's own stream-loss failsafe acts:
+``COM_OF_LOSS_T`` / ``GUID_TIMEOUT``).
+
 Every transition is logged (``summary["bridge"]["transitions"]``) and counted. The vehicle leaving the control
 mode on its own (its offboard-loss failsafe, a pilot's switch) ends the flight with a reason.
 
@@ -399,10 +403,10 @@ class FlightSession:
                 need_reset = True
                 continue
             fix, imu, yaw_meas = self._sensors(now, t0, last_seq, last_imu_t)
-            if imu is not None:
+            if imu is not None and tm.imu is not None:
                 if last_thrust is not None and last_imu_t is not None:
-                    self.hover.update(last_thrust, imu.specific_force[2], (tm.imu.time - last_imu_t))  # type: ignore[union-attr]
-                last_imu_t = tm.imu.time  # type: ignore[union-attr]
+                    self.hover.update(last_thrust, imu.specific_force[2], tm.imu.time - last_imu_t)
+                last_imu_t = tm.imu.time
             if state == LadderState.BRAKE:
                 q = frame.command_quaternion(AttitudeCommand(0.0, 0.0, 0.0, self.g), yaw_sp.advance(0.0, dt))
                 thrust = self.hover.hover_thrust
@@ -412,8 +416,8 @@ class FlightSession:
                 if fix is not None:
                     last_seq = tm.position_seq
                 if need_reset:  # start (or restart after a brake) from the telemetry itself
-                    ctrl.reset(frame.position_from_ned(_got(tm.position_ned)), frame.vector_from_ned(_got(tm.velocity_ned)),
-                               time=t, yaw=yaw_meas)
+                    ctrl.reset(frame.position_from_ned(_got(tm.position_ned)),
+                               frame.vector_from_ned(_got(tm.velocity_ned)), time=t, yaw=yaw_meas)
                     yaw_sp.reset(yaw_meas)
                     need_reset = False
                 out = ctrl.step(t, fix, imu)
@@ -469,6 +473,8 @@ class FlightSession:
                 rows["regime"].append(int(out.regime))
         if reason is None and entered_at is None:
             reason = "stopped before the vehicle entered the control mode"
+        if entered_at is not None and self.ladder.state != LadderState.LAND:
+            link.request_hold_mode()  # hand back: Hold / LOITER (else the vehicle's own stream-loss failsafe acts)
         log = self._runlog(rows, ctrl, fov)
         controlled_s = (last_t - entered_at) if entered_at is not None else 0.0
         rate = sent_controlled / controlled_s if controlled_s > 0 else 0.0

@@ -296,6 +296,13 @@ class MavlinkLink:
         else:
             self.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_GUIDED_NOGPS)
 
+    def request_hold_mode(self) -> None:
+        """Hand the vehicle back at the end of a flight: PX4 Hold (AUTO.LOITER), ArduPilot LOITER."""
+        if self.config.autopilot == "px4":
+            self.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER)
+        else:
+            self.command(MAV_CMD_DO_SET_MODE, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ARDUPILOT_LOITER)
+
     def arm(self) -> None:
         """``MAV_CMD_COMPONENT_ARM_DISARM`` param1 = 1 (call it only on the user's explicit request)."""
         self.command(MAV_CMD_COMPONENT_ARM_DISARM, 1.0)

@@ -8,7 +8,7 @@ run end to end over real MAVLink bytes. The rules it implements, each from the d
 PX4 (PX4 User Guide, "Offboard Mode"; PX4-Autopilot ``px4_custom_mode.h``):
 
 - ``HEARTBEAT`` at 1 Hz, ``MAV_AUTOPILOT_PX4``, ``custom_mode`` = main mode in bits 16–23, sub mode in 24–31
-  (POSCTL 3; OFFBOARD 6; AUTO 4 with LAND 6);
+  (POSCTL 3; OFFBOARD 6; AUTO 4 with LOITER 3 (Hold) or LAND 6);
 - streams only what was asked with ``MAV_CMD_SET_MESSAGE_INTERVAL``, at the interval asked;
 - OFFBOARD is accepted only when valid setpoints have streamed at > 2 Hz (no gap over 0.5 s) for at least 1 s
   ("PX4 enables offboard control only after receiving the signal for more than a second"); otherwise the
@@ -28,7 +28,8 @@ ArduPilot Copter (ArduPilot "Copter Commands in Guided Mode"; parameters ``GUID_
 - no attitude target for ``GUID_TIMEOUT`` (default 3 s): level attitude and zero climb rate (a level hover).
 
 Both answer ``PARAM_REQUEST_READ`` for their parameters (PX4: ``COM_OF_LOSS_T``, ``MPC_THR_HOVER``; ArduPilot:
-``GUID_OPTIONS``, ``GUID_TIMEOUT``, ``MOT_THST_HOVER``). Both: arming is refused while the vehicle is landed in a mode that needs a setpoint stream and none arrives;
+``GUID_OPTIONS``, ``GUID_TIMEOUT``, ``MOT_THST_HOVER``). Both: arming is refused while the vehicle is landed in a
+mode that needs a setpoint stream and none arrives;
 ``MAV_CMD_COMPONENT_ARM_DISARM`` on an armed vehicle is accepted. The vehicle starts armed and hovering at the
 scenario's initial state in its hold mode (POSCTL / LOITER): the usual hand-over, a pilot took off and a
 companion takes over. Scenario time (pushes, ``cuts``) starts when the vehicle first enters the control mode.
@@ -75,6 +76,7 @@ from .mavlink import (
     PX4_MAIN_OFFBOARD,
     PX4_MAIN_POSCTL,
     PX4_SUB_AUTO_LAND,
+    PX4_SUB_AUTO_LOITER,
     mavutil,
     px4_custom_mode,
 )
@@ -384,7 +386,8 @@ class MavlinkVehicle:
                                 if entered is None:
                                     entered = t
                                 _, _, yaw_sp = euler_zyx(plant.state().rotation)
-                        elif want in (self._hold_mode(), self._land_mode()):
+                        elif want in (self._hold_mode(), self._land_mode()) or (
+                                p.autopilot == "px4" and want == px4_custom_mode(PX4_MAIN_AUTO, PX4_SUB_AUTO_LOITER)):
                             ack(cmd, _RESULT_ACCEPTED, src, comp)
                             hold_p = np.array(plant.state().position, dtype=float)
                             set_mode(t, want, f"mode {want} on request")

@@ -35,7 +35,8 @@ def _triple(text: str) -> tuple[float, float, float]:
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--autopilot", required=True, choices=("px4", "ardupilot", "crazyflie"))
     p.add_argument("--link", default=DEFAULT_LINK, metavar="URL",
-                   help=f"pymavlink URL (udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, serial); default {DEFAULT_LINK}")
+                   help=f"pymavlink URL (udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, serial); "
+                        f"default {DEFAULT_LINK}")
     p.add_argument("--scenario", required=True, type=Path, metavar="FILE", help="scenario file: its controller flies")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="s of control in the control mode (default: the scenario's duration)")
