@@ -135,3 +135,27 @@ def test_parse_cuts() -> None:
         parse_cuts("1:0")
     with pytest.raises(ValueError, match="hover_thrust"):
         VehicleParams(hover_thrust=math.inf)
+
+
+@pytest.mark.parametrize("options", [0, 8])
+def test_ardupilot_thrust_is_a_climb_rate_without_guid_options_bit_3(client, options: int) -> None:
+    """thrust 0.8 from a hover: without bit 3 a steady 1.5 m/s climb ((0.8 − 0.5)·2·2.5); with it a thrust of
+    1.6 g on a 0.5-hover vehicle, an acceleration of 0.6 g."""
+    c = client("ardupilot", guid_options=options, hover_thrust=0.5)
+    c.heartbeat()
+    assert c.command(511, 32, 20_000) == 0
+    assert c.command(176, 1, 20) == 0
+    c.stream(1.0, q=(1.0, 0.0, 0.0, 0.0), thrust=0.8, hz=50.0)
+    vz = None
+    end = time.monotonic() + 3.0
+    while time.monotonic() < end:
+        m = c.conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.2)
+        c.conn.mav.set_attitude_target_send(0, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.8)
+        if m is not None:
+            vz = m.vz
+    c.close()
+    assert vz is not None
+    if options & 8:
+        assert vz < -10.0  # NED: accelerating upwards for ~2 s at 0.6 g
+    else:
+        assert -2.0 < vz < -1.0  # NED: the climb-rate demand, 1.5 m/s up
