@@ -70,6 +70,10 @@ def test_fly_holds_the_stream_brakes_on_a_cut_and_resumes(autopilot: str, vehicl
     after = trace[trace[:, 0] > c1 + 0.5]
     assert len(after) > 0 and max(_tilt(r[1:5]) for r in after) > 1e-6  # the controller flies again
     assert b["command_latency_p99_ms"] is not None
+    rt = s["realtime"]  # fovmpc hil's names
+    assert 0 < rt["commands"] < b["setpoints_sent"]  # the controlled ones: the pre-stream is not counted
+    assert rt["latency_ms_p50"] is not None and rt["latency_ms_p50"] >= 0.0
+    assert rt["step_time_ms_p99"] is not None and rt["ticks"] >= rt["commands"]
 
 
 def test_fly_lands_after_a_long_cut_and_does_not_resume(vehicle, scenario_file: Path, tmp_path: Path,

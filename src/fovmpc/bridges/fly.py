@@ -194,7 +194,11 @@ class FlightResult:
     log : RunLog
         One row per controlled tick.
     summary : dict
-        ``log.summary()`` plus ``bridge`` (setpoint rate, latency, failsafe transitions, rejections).
+        ``log.summary()`` plus ``bridge`` (setpoint rate, latency, failsafe transitions, rejections) and
+        ``realtime`` with ``fovmpc hil``'s key names (:mod:`fovmpc.realtime.logs`): ``commands``, ``ticks``,
+        ``deadline_misses`` (releases skipped), ``deadline_miss_fraction``, ``period_jitter_ms_p99``/``max``
+        (between setpoints sent), ``latency_ms_p50``/``p99``/``max`` (the fix's measurement time → setpoint sent,
+        through :class:`~fovmpc.bridges.mavlink.BootClock`), ``step_time_ms_p99``.
     reason : str or None
         Why the flight ended early (None: it ran its duration).
     """
@@ -330,6 +334,10 @@ class FlightSession:
         last_seq, last_imu_t = -1, None
         last_thrust: float | None = None
         latencies: list[float] = []
+        stamp_latencies: list[float] = []
+        step_times: list[float] = []
+        send_times: list[float] = []
+        skipped = ticks = 0
         sent_controlled = 0
         reason: str | None = None
         entered_at: float | None = None
@@ -348,8 +356,11 @@ class FlightSession:
                 time.sleep(release - now)
             now = self.clock()
             if now - release > period:  # late: skip the releases already past
-                k = int((now - t0) / period)
+                k_now = int((now - t0) / period)
+                skipped += k_now - k
+                k = k_now
             k += 1
+            ticks += 1
             t = now - t0
             link.poll()
             if now >= t0 + next_hb:
@@ -420,7 +431,10 @@ class FlightSession:
                                frame.vector_from_ned(_got(tm.velocity_ned)), time=t, yaw=yaw_meas)
                     yaw_sp.reset(yaw_meas)
                     need_reset = False
+                t_step = self.clock()
                 out = ctrl.step(t, fix, imu)
+                if entered_at is not None:
+                    step_times.append(self.clock() - t_step)
                 cmd = out.command
                 q = frame.command_quaternion(cmd, yaw_sp.advance(cmd.yaw_rate, dt, yaw_meas))
                 thrust = self.hover.thrust_map().to_normalised(cmd.thrust_acc)
@@ -428,8 +442,12 @@ class FlightSession:
                 last_thrust = min(max(thrust, 0.0), 1.0)
                 if entered_at is not None:
                     sent_controlled += 1
+                    t_sent = self.clock()
+                    send_times.append(t_sent)
                     if tm.position_time is not None and state == LadderState.FRESH:
-                        latencies.append(self.clock() - tm.position_time)  # age of the fix it was computed from
+                        latencies.append(t_sent - tm.position_time)  # age of the fix it was computed from, at send
+                        if tm.position_stamp is not None:
+                            stamp_latencies.append(t_sent - tm.position_stamp)
             if entered_at is None:
                 continue
             # ---- the log row
@@ -499,7 +517,20 @@ class FlightSession:
             "mode_refusals": {str(k_): v for k_, v in rejected_modes.items()},
             "reason": reason,
         }
-        return FlightResult(log=log, summary={**log.summary(), "bridge": bridge}, reason=reason)
+        jitter = list(np.abs(np.diff(send_times) - period)) if len(send_times) > 1 else []
+        realtime = {  # the names of fovmpc hil's summary (fovmpc.realtime.logs)
+            "commands": sent_controlled,
+            "ticks": ticks,
+            "deadline_misses": skipped,
+            "deadline_miss_fraction": round(skipped / (ticks + skipped), 4) if ticks + skipped else 0.0,
+            "period_jitter_ms_p99": percentile_ms(jitter, 99),
+            "period_jitter_ms_max": round(max(jitter) * 1e3, 2) if jitter else None,
+            "latency_ms_p50": percentile_ms(stamp_latencies, 50),
+            "latency_ms_p99": percentile_ms(stamp_latencies, 99),
+            "latency_ms_max": round(max(stamp_latencies) * 1e3, 2) if stamp_latencies else None,
+            "step_time_ms_p99": percentile_ms(step_times, 99),
+        }
+        return FlightResult(log=log, summary={**log.summary(), "bridge": bridge, "realtime": realtime}, reason=reason)
 
     def _runlog(self, rows: dict[str, list[Any]], ctrl: Controller, fov: Any) -> RunLog:
         sc = self.scenario
