@@ -162,3 +162,18 @@ def test_signed_flight_and_a_wrong_key(vehicle, scenario_file: Path, tmp_path: P
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and "no heartbeat" in err[-1]
     assert stats["bad_packets"] > 0  # the wrong key's heartbeats, refused by the vehicle
+
+
+def test_a_disarmed_vehicle_is_flown_only_with_arm(vehicle, scenario_file: Path, tmp_path: Path, capsys) -> None:
+    """fly never arms on its own: a disarmed vehicle without --arm is refused in one line, before any setpoint;
+    with --arm it streams, enters OFFBOARD (PX4 allows it disarmed once the stream runs) and arms."""
+    v = vehicle("px4", "--disarmed")
+    rc = _fly("px4", v.link, scenario_file, tmp_path / "out", "--duration", "1")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "disarmed" in err[0]
+    rc = _fly("px4", v.link, scenario_file, tmp_path / "out2", "--duration", "1.5", "--arm")
+    stats = v.stop()
+    assert rc == 0
+    texts = [e[1] for e in stats["events"]]
+    assert texts.index("control mode accepted") < texts.index("armed")
+    assert stats["trace"][0][0] < stats["entered_s"] - 1.0  # the stream ran for more than a second before

@@ -274,6 +274,8 @@ class FlightSession:
                    c.telemetry_timeout_s, stop)
         if self.link.config.autopilot == "ardupilot":
             self._check_guid_options(stop)
+        if not tm.armed and not c.arm:
+            raise FlyError("the vehicle is disarmed: arm it yourself, or pass --arm (fovmpc fly never arms on its own)")
 
     def _check_guid_options(self, stop: Callable[[], bool]) -> None:
         """ArduPilot reads ``SET_ATTITUDE_TARGET.thrust`` as a climb rate unless ``GUID_OPTIONS`` bit 3 is set:

@@ -126,6 +126,9 @@ class VehicleParams:
     frame : LocalFrame
         Where the camera (fovmpc's origin) sits in the vehicle's local NED frame.
     system_id, component_id : int
+    start_armed : bool
+        Start armed and hovering (default); ``False``: disarmed, the plant held at its initial state until armed
+        (a simulation convenience: a vehicle "on a stand").
     """
 
     autopilot: Literal["px4", "ardupilot"] = "px4"
@@ -138,6 +141,7 @@ class VehicleParams:
     frame: LocalFrame = field(default_factory=LocalFrame)
     system_id: int = 1
     component_id: int = 1
+    start_armed: bool = True
 
     def __post_init__(self) -> None:
         if self.autopilot not in AUTOPILOTS:
@@ -274,7 +278,7 @@ class MavlinkVehicle:
         plant, frame, fov = world.plant, p.frame, sc.mpc.fov
         robot = world.robot
         t0 = self.clock()
-        armed = True
+        armed = bool(p.start_armed)
         mode = self._hold_mode()
         hold_p = np.array(world.initial_position, dtype=float)
         intervals: dict[int, float] = {}
@@ -377,10 +381,7 @@ class MavlinkVehicle:
                             if p.autopilot == "px4" and not proven:
                                 ack(cmd, _RESULT_TEMPORARILY_REJECTED, src, comp)
                                 event(t, "offboard refused: no setpoint stream > 2 Hz for 1 s")
-                            elif not armed:
-                                ack(cmd, _RESULT_DENIED, src, comp)
-                                event(t, "control mode refused: disarmed")
-                            else:
+                            else:  # disarmed too: PX4 arms in offboard once the stream runs
                                 ack(cmd, _RESULT_ACCEPTED, src, comp)
                                 set_mode(t, want, "control mode accepted")
                                 if entered is None:

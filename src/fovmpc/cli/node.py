@@ -55,6 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="with --mavlink: the camera's position in the vehicle's local NED frame, m")
     s.add_argument("--heading", type=float, default=0.0, metavar="RAD",
                    help="with --mavlink: fovmpc's x axis from east, counter-clockwise, rad")
+    s.add_argument("--disarmed", action="store_true",
+                   help="with --mavlink: start disarmed, held at the initial state until armed")
     s.add_argument("--com-of-loss-t", type=float, default=1.0, metavar="S", help="with --autopilot px4: COM_OF_LOSS_T")
     s.add_argument("--guid-options", type=int, default=8, metavar="BITS",
                    help="with --autopilot ardupilot: GUID_OPTIONS (bit 3, 8: thrust is thrust)")
@@ -133,7 +135,8 @@ def _run_mavlink_vehicle(args: argparse.Namespace, duration: float | None, stop:
         raise ValueError(f"--origin-ned: expected N,E,D in m, got {args.origin_ned!r}") from None
     params = VehicleParams(autopilot=args.autopilot, hover_thrust=args.hover_thrust, com_of_loss_t=args.com_of_loss_t,
                            guid_options=args.guid_options, guid_timeout=args.guid_timeout, cuts=parse_cuts(args.cut),
-                           frame=LocalFrame(origin, args.heading))  # type: ignore[arg-type]
+                           frame=LocalFrame(origin, args.heading),  # type: ignore[arg-type]
+                           start_armed=not args.disarmed)
     stats = MavlinkVehicle(args.mavlink, sc, params, key=_key(args)).run(stop, duration_s=duration)
     if args.stats:
         stats.write(args.stats)
