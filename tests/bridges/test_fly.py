@@ -74,6 +74,14 @@ def test_fly_holds_the_stream_brakes_on_a_cut_and_resumes(autopilot: str, vehicl
     assert 0 < rt["commands"] < b["setpoints_sent"]  # the controlled ones: the pre-stream is not counted
     assert rt["latency_ms_p50"] is not None and rt["latency_ms_p50"] >= 0.0
     assert rt["step_time_ms_p99"] is not None and rt["ticks"] >= rt["commands"]
+    # the flight's log is a run log: it loads, and exports to MCAP like any fovmpc run
+    from fovmpc.runs.log import RunLog
+
+    log = RunLog.load(out / "run.npz")
+    assert log.steps == s["steps"] and log.info.plant == autopilot
+    if autopilot == "px4":
+        pytest.importorskip("mcap")
+        assert main(["export", str(out / "run.npz"), "--mcap", str(tmp_path / "run.mcap")]) == 0
 
 
 def test_fly_lands_after_a_long_cut_and_does_not_resume(vehicle, scenario_file: Path, tmp_path: Path,
