@@ -185,3 +185,15 @@ def test_a_disarmed_vehicle_is_flown_only_with_arm(vehicle, scenario_file: Path,
     texts = [e[1] for e in stats["events"]]
     assert texts.index("control mode accepted") < texts.index("armed")
     assert stats["trace"][0][0] < stats["entered_s"] - 1.0  # the stream ran for more than a second before
+
+
+def test_fly_on_odometry(vehicle, scenario_file: Path, tmp_path: Path) -> None:
+    """ODOMETRY (pose and body-FRD velocity in one message) instead of LOCAL_POSITION_NED + ATTITUDE_QUATERNION."""
+    v = vehicle("px4", "--origin-ned", ORIGIN)
+    rc = _fly("px4", v.link, scenario_file, tmp_path / "out", "--duration", "2", "--telemetry", "odometry")
+    stats = v.stop()
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert rc == 0 and s["violation_steps"] == 0 and stats["time_outside_s"] == 0.0
+    assert s["bridge"]["setpoint_rate_fraction"] >= 0.95 and s["bridge"]["failsafe"]["transitions"] == []
+    assert s["position_rms_error_m"] < 0.05  # the filter agrees with the pose it is fed (the rotation of the
+    # body-frame velocity is pinned by tests/bridges/test_mavlink.py)

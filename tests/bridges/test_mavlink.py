@@ -185,3 +185,31 @@ def test_boot_clock_removes_the_links_jitter() -> None:
     np.testing.assert_allclose(np.diff(mapped[4:]), 0.01, atol=1e-9)
     assert clock.offset == pytest.approx(true_offset + 0.001)
     assert clock.local(0.5, 300.0) == pytest.approx(300.0)  # rebooted: the offset is measured again
+
+
+def test_odometry_body_velocity_is_rotated_into_ned_and_bad_frames_refused() -> None:
+    from fovmpc.bridges.frames import matrix_from_quaternion
+
+    port = _free_port()
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}", MavlinkConfig(position_source="odometry"))
+    veh = mavutil().mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1,
+                                       dialect="common")
+    q = np.array([0.9, 0.1, -0.2, 0.3])
+    q /= np.linalg.norm(q)
+    v_body = np.array([1.0, -2.0, 0.5])
+    nan21 = [math.nan] * 21
+    try:
+        veh.mav.odometry_send(1000, 8, 12, 0.0, 0.0, 0.0, list(q), 0.0, 0.0, 0.0, 0, 0, 0, nan21, nan21)  # frame 8
+        end = time.monotonic() + 10.0
+        while link.telemetry.position_ned is None and time.monotonic() < end:
+            veh.mav.odometry_send(2000, 1, 12, 1.0, 2.0, -17.0, list(q), *v_body, 0, 0, 0, nan21, nan21)
+            time.sleep(0.02)
+            link.poll()
+        tm = link.telemetry
+        np.testing.assert_allclose(tm.position_ned, [1.0, 2.0, -17.0], atol=1e-6)
+        np.testing.assert_allclose(tm.quaternion, q, atol=1e-6)
+        np.testing.assert_allclose(tm.velocity_ned, matrix_from_quaternion(q) @ v_body, atol=1e-5)
+        assert tm.attitude_time == tm.position_time and link.rejected["frame"] == 1
+    finally:
+        veh.close()
+        link.close()

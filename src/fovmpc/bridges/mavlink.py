@@ -4,8 +4,8 @@ What it sends, following the documents it cites (``docs/autopilots.md`` has the 
 
 - ``HEARTBEAT`` at 1 Hz as an onboard controller (``MAV_TYPE_ONBOARD_CONTROLLER``, ``MAV_AUTOPILOT_INVALID``;
   PX4 User Guide, "Offboard Mode": offboard needs an active MAVLink connection to a companion or GCS);
-- ``COMMAND_LONG`` ``MAV_CMD_SET_MESSAGE_INTERVAL`` for ``ATTITUDE_QUATERNION``, ``LOCAL_POSITION_NED`` and
-  ``HIGHRES_IMU`` (MAVLink Microservices, "Message Interval Protocol");
+- ``COMMAND_LONG`` ``MAV_CMD_SET_MESSAGE_INTERVAL`` for ``ATTITUDE_QUATERNION``, ``LOCAL_POSITION_NED`` (or
+  ``ODOMETRY`` instead of both) and ``HIGHRES_IMU`` (MAVLink Microservices, "Message Interval Protocol");
 - ``SET_ATTITUDE_TARGET`` with ``type_mask = 7`` (``ATTITUDE_TARGET_TYPEMASK_BODY_{ROLL,PITCH,YAW}_RATE_IGNORE``:
   the quaternion and the thrust are used, the body rates ignored; MAVLink common message set,
   ``SET_ATTITUDE_TARGET``, ``ATTITUDE_TARGET_TYPEMASK``): ``q`` rotates local NED into body FRD, ``thrust`` is
@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..checks import finite_scalar, positive
+from .frames import matrix_from_quaternion
 
 __all__ = [
     "ARDUPILOT_GUIDED_NOGPS",
@@ -81,6 +82,10 @@ MAV_MODE_FLAG_SAFETY_ARMED = 128
 MSG_ATTITUDE_QUATERNION = 31
 MSG_LOCAL_POSITION_NED = 32
 MSG_HIGHRES_IMU = 105
+MSG_ODOMETRY = 331
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_BODY_FRD = 12
+POSITION_SOURCES = ("local_position_ned", "odometry")
 
 
 def mavutil() -> Any:
@@ -116,6 +121,10 @@ class MavlinkConfig:
         Ours (default 255/191: a ground station system id, ``MAV_COMP_ID_ONBOARD_COMPUTER``).
     stream_hz : float
         Rate asked for each telemetry stream, Hz.
+    position_source : {"local_position_ned", "odometry"}
+        ``LOCAL_POSITION_NED`` + ``ATTITUDE_QUATERNION``, or ``ODOMETRY`` (pose and velocity in one message;
+        ``frame_id`` must be ``MAV_FRAME_LOCAL_NED``, velocities in ``MAV_FRAME_LOCAL_NED`` or
+        ``MAV_FRAME_BODY_FRD`` as ``child_frame_id`` says).
     key : bytes, optional
         32-byte MAVLink 2 signing key.
     max_messages_per_poll : int
@@ -128,6 +137,7 @@ class MavlinkConfig:
     source_system: int = 255
     source_component: int = 191
     stream_hz: float = 100.0
+    position_source: Literal["local_position_ned", "odometry"] = "local_position_ned"
     key: bytes | None = None
     max_messages_per_poll: int = 500
 
@@ -139,6 +149,9 @@ class MavlinkConfig:
             if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v <= 255:
                 raise ValueError(f"MavlinkConfig.{name} must be an integer in [0, 255], got {v!r}")
         object.__setattr__(self, "stream_hz", positive("MavlinkConfig.stream_hz", self.stream_hz))
+        if self.position_source not in POSITION_SOURCES:
+            raise ValueError(f"MavlinkConfig.position_source must be one of {', '.join(POSITION_SOURCES)}, got "
+                             f"{self.position_source!r}")
         if self.key is not None and (not isinstance(self.key, bytes) or len(self.key) != 32):
             raise ValueError(f"MavlinkConfig.key must be 32 bytes, got {type(self.key).__name__} of length "
                              f"{len(self.key) if isinstance(self.key, (bytes, str)) else '?'}")
@@ -283,10 +296,13 @@ class MavlinkLink:
         self.sent["command"] += 1
 
     def request_streams(self, hz: float | None = None) -> None:
-        """Ask for ATTITUDE_QUATERNION, LOCAL_POSITION_NED and HIGHRES_IMU at ``hz`` (default ``stream_hz``)."""
+        """Ask for ATTITUDE_QUATERNION, LOCAL_POSITION_NED (or ODOMETRY) and HIGHRES_IMU at ``hz`` (default
+        ``stream_hz``)."""
         rate = positive("stream rate", self.config.stream_hz if hz is None else hz)
         interval_us = 1e6 / rate
-        for msg_id in (MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED, MSG_HIGHRES_IMU):
+        ids = (MSG_ODOMETRY, MSG_HIGHRES_IMU) if self.config.position_source == "odometry" else (
+            MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED, MSG_HIGHRES_IMU)
+        for msg_id in ids:
             self.command(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
 
     def request_control_mode(self) -> None:
@@ -407,6 +423,31 @@ class MavlinkLink:
             tm.position_ned, tm.velocity_ned = v[:3], v[3:]
             tm.position_time = now
             tm.position_stamp = self.boot_clock.local(int(msg.time_boot_ms) * 1e-3, now)
+            tm.position_seq += 1
+        elif kind == "ODOMETRY":
+            if int(msg.frame_id) != MAV_FRAME_LOCAL_NED or int(msg.child_frame_id) not in (MAV_FRAME_LOCAL_NED,
+                                                                                         MAV_FRAME_BODY_FRD):
+                self.rejected["frame"] += 1
+                return 0
+            v = np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz], dtype=float)
+            q = np.array(msg.q, dtype=float)
+            if not (np.all(np.isfinite(v)) and np.all(np.isfinite(q))):
+                self.rejected["nonfinite"] += 1
+                return 0
+            n = float(np.linalg.norm(q))
+            if not 0.5 < n < 1.5:
+                self.rejected["zero_quaternion"] += 1
+                return 0
+            if np.any(np.abs(v) > _MAX_POSITION):
+                self.rejected["implausible"] += 1
+                return 0
+            q = q / n
+            vel = v[3:]
+            if int(msg.child_frame_id) == MAV_FRAME_BODY_FRD:  # body FRD velocity → NED with the pose's attitude
+                vel = matrix_from_quaternion(q) @ vel
+            tm.position_ned, tm.velocity_ned, tm.quaternion = v[:3], vel, q
+            tm.position_time = tm.attitude_time = now
+            tm.position_stamp = self.boot_clock.local(int(msg.time_usec) * 1e-6, now)
             tm.position_seq += 1
         elif kind == "HIGHRES_IMU":
             a = np.array([msg.xacc, msg.yacc, msg.zacc], dtype=float)

@@ -9,7 +9,8 @@ PX4 (PX4 User Guide, "Offboard Mode"; PX4-Autopilot ``px4_custom_mode.h``):
 
 - ``HEARTBEAT`` at 1 Hz, ``MAV_AUTOPILOT_PX4``, ``custom_mode`` = main mode in bits 16–23, sub mode in 24–31
   (POSCTL 3; OFFBOARD 6; AUTO 4 with LOITER 3 (Hold) or LAND 6);
-- streams only what was asked with ``MAV_CMD_SET_MESSAGE_INTERVAL``, at the interval asked;
+- streams only what was asked with ``MAV_CMD_SET_MESSAGE_INTERVAL``, at the interval asked (``ATTITUDE_QUATERNION``,
+  ``LOCAL_POSITION_NED``, ``HIGHRES_IMU``, ``ODOMETRY`` with a LOCAL_NED pose and a BODY_FRD velocity);
 - OFFBOARD is accepted only when valid setpoints have streamed at > 2 Hz (no gap over 0.5 s) for at least 1 s
   ("PX4 enables offboard control only after receiving the signal for more than a second"); otherwise the
   ``MAV_CMD_DO_SET_MODE`` is answered ``MAV_RESULT_TEMPORARILY_REJECTED`` and the mode stays;
@@ -72,6 +73,7 @@ from .mavlink import (
     MSG_ATTITUDE_QUATERNION,
     MSG_HIGHRES_IMU,
     MSG_LOCAL_POSITION_NED,
+    MSG_ODOMETRY,
     PX4_MAIN_AUTO,
     PX4_MAIN_OFFBOARD,
     PX4_MAIN_POSCTL,
@@ -361,7 +363,7 @@ class MavlinkVehicle:
                     cmd, src, comp = int(msg.command), msg.get_srcSystem(), msg.get_srcComponent()
                     if cmd == MAV_CMD_SET_MESSAGE_INTERVAL:
                         mid, iv = int(msg.param1), float(msg.param2)
-                        if mid in (MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED, MSG_HIGHRES_IMU) \
+                        if mid in (MSG_ATTITUDE_QUATERNION, MSG_LOCAL_POSITION_NED, MSG_HIGHRES_IMU, MSG_ODOMETRY) \
                                 and math.isfinite(iv):
                             if iv < 0:
                                 intervals.pop(mid, None)
@@ -495,6 +497,14 @@ class MavlinkVehicle:
                         pn = frame.position_to_ned(fix_pos)
                         vn = frame.vector_to_ned(st.velocity)
                         self.mav.local_position_ned_send(boot_ms, *[float(x) for x in pn], *[float(x) for x in vn])
+                    elif mid == MSG_ODOMETRY and fix_pos is not None:  # LOCAL_NED pose, BODY_FRD velocity
+                        q = frame.quaternion_to_ned(st.rotation)
+                        pn = frame.position_to_ned(fix_pos)
+                        vb = frame.rotation_to_ned(st.rotation).T @ frame.vector_to_ned(st.velocity)
+                        w = flu_frd(st.angular_rate)
+                        self.mav.odometry_send(int(t * 1e6), 1, 12, *[float(x) for x in pn], [float(x) for x in q],
+                                               *[float(x) for x in vb], *[float(x) for x in w], [math.nan] * 21,
+                                               [math.nan] * 21)
                     elif mid == MSG_HIGHRES_IMU and imu is not None:
                         f = flu_frd(imu.specific_force)
                         w = flu_frd(imu.angular_rate)

@@ -54,6 +54,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fovmpc's x axis from east, counter-clockwise, rad; default 0 (ENU)")
     p.add_argument("--target-system", type=int, default=1, metavar="ID", help="the autopilot's system id; default 1")
     p.add_argument("--key-file", metavar="FILE", help="MAVLink 2 signing key (32 bytes, hex or raw)")
+    p.add_argument("--telemetry", choices=("local_position_ned", "odometry"), default="local_position_ned",
+                   help="pose source: LOCAL_POSITION_NED + ATTITUDE_QUATERNION (default) or ODOMETRY")
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S", help="s to wait for a heartbeat")
 
 
@@ -81,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
                     connect_timeout_s=args.connect_timeout)
     out: Path = args.out if args.out is not None else Path("out") / f"fly-{sc.name}"
     out = check_output_dir(out)
-    link = MavlinkLink(args.link, MavlinkConfig(autopilot=args.autopilot, target_system=args.target_system, key=key))
+    link = MavlinkLink(args.link, MavlinkConfig(autopilot=args.autopilot, target_system=args.target_system, key=key,
+                                              position_source=args.telemetry))
     stopped = {"flag": False}
 
     def handler(signum: int, frame: object) -> None:
