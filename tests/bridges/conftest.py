@@ -17,6 +17,9 @@ from typing import Any
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+#: The camera's position in the vehicle's local NED frame, the same for the vehicle and for fly in every test
+#: (not the NED origin: the frame conversions are exercised).
+ORIGIN = "3.0,-2.0,0.5"
 
 SCENARIO = """
 name = "bridge_hover"
@@ -65,7 +68,8 @@ class Vehicle:
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT / "src"), env.get("PYTHONPATH")]))
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "fovmpc", "node", "sim", "--mavlink", self.url, "--scenario", str(scenario),
-             "--autopilot", autopilot, "--stats", str(self.stats_path), "--duration", "300", *extra],
+             "--autopilot", autopilot, "--stats", str(self.stats_path), "--duration", "300", "--origin-ned", ORIGIN,
+             *extra],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
     @property

@@ -19,7 +19,7 @@ from fovmpc.cli import main  # noqa: E402
 
 TIMEOUT_S = 0.1
 SLACK_S = 0.25  # scheduling on a loaded machine; the target (timeout + 20 ms) is what the ladder test pins
-ORIGIN = "3.0,-2.0,0.5"  # the camera is not at the vehicle's NED origin: the frames are exercised
+from .conftest import ORIGIN  # noqa: E402  (the vehicle fixture uses the same)
 
 
 def _fly(autopilot: str, link: str, scenario: Path, out: Path, *extra: str) -> int:
@@ -36,7 +36,7 @@ def _tilt(q: list[float]) -> float:
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_fly_holds_the_stream_brakes_on_a_cut_and_resumes(autopilot: str, vehicle, scenario_file: Path,
                                                           tmp_path: Path) -> None:
-    v = vehicle(autopilot, "--hover-thrust", "0.5", "--cut", "1.5:0.5", "--origin-ned", ORIGIN)
+    v = vehicle(autopilot, "--hover-thrust", "0.5", "--cut", "1.5:0.5")
     out = tmp_path / "out"
     rc = _fly(autopilot, v.link, scenario_file, out, "--duration", "4")
     stats = v.stop()
@@ -86,7 +86,7 @@ def test_fly_holds_the_stream_brakes_on_a_cut_and_resumes(autopilot: str, vehicl
 
 def test_fly_lands_after_a_long_cut_and_does_not_resume(vehicle, scenario_file: Path, tmp_path: Path,
                                                         capsys) -> None:
-    v = vehicle("px4", "--hover-thrust", "0.5", "--cut", "1.0:2.5", "--origin-ned", ORIGIN)
+    v = vehicle("px4", "--hover-thrust", "0.5", "--cut", "1.0:2.5")
     out = tmp_path / "out"
     rc = _fly("px4", v.link, scenario_file, out, "--duration", "5", "--land-after", "1.0")
     stats = v.stop()
@@ -189,7 +189,7 @@ def test_a_disarmed_vehicle_is_flown_only_with_arm(vehicle, scenario_file: Path,
 
 def test_fly_on_odometry(vehicle, scenario_file: Path, tmp_path: Path) -> None:
     """ODOMETRY (pose and body-FRD velocity in one message) instead of LOCAL_POSITION_NED + ATTITUDE_QUATERNION."""
-    v = vehicle("px4", "--origin-ned", ORIGIN)
+    v = vehicle("px4")
     rc = _fly("px4", v.link, scenario_file, tmp_path / "out", "--duration", "2", "--telemetry", "odometry")
     stats = v.stop()
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
@@ -197,3 +197,21 @@ def test_fly_on_odometry(vehicle, scenario_file: Path, tmp_path: Path) -> None:
     assert s["bridge"]["setpoint_rate_fraction"] >= 0.95 and s["bridge"]["failsafe"]["transitions"] == []
     assert s["position_rms_error_m"] < 0.05  # the filter agrees with the pose it is fed (the rotation of the
     # body-frame velocity is pinned by tests/bridges/test_mavlink.py)
+
+
+def test_garbage_telemetry_is_refused_counted_and_flown_through(vehicle, scenario_file: Path, tmp_path: Path) -> None:
+    """0.5 s of NaN positions, zero quaternions, absurd IMU samples and noise bytes: all refused and counted, none
+    reaches the controller or the vehicle (no NaN setpoint), the ladder brakes (nothing *accepted* arrives) and
+    control resumes."""
+    v = vehicle("px4", "--corrupt", "1.0:0.5")
+    rc = _fly("px4", v.link, scenario_file, tmp_path / "out", "--duration", "3")
+    stats = v.stop()
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    b = s["bridge"]
+    assert rc == 0 and s["violation_steps"] == 0 and stats["time_outside_s"] == 0.0
+    rej = b["rejected_input"]
+    assert rej.get("nonfinite", 0) > 0 and rej.get("zero_quaternion", 0) > 0 and rej.get("implausible", 0) > 0
+    assert rej.get("bad_data", 0) > 0
+    assert [(x["from"], x["to"]) for x in b["failsafe"]["transitions"]] == [("fresh", "brake"), ("brake", "fresh")]
+    trace = np.array(stats["trace"])
+    assert np.all(np.isfinite(trace)) and stats["refused_setpoints"] == 0 and b["setpoints_refused"] == 0

@@ -125,6 +125,9 @@ class VehicleParams:
         s, the loop's period (streams are sent on this grid).
     cuts : tuple of (start, duration)
         s of scenario time: windows in which the vehicle sends nothing (a downlink cut; it keeps receiving).
+    corrupt : tuple of (start, duration)
+        s of scenario time: windows in which its telemetry is garbage instead (NaN positions, zero quaternions,
+        absurd IMU samples, and raw noise bytes), heartbeats unchanged.
     frame : LocalFrame
         Where the camera (fovmpc's origin) sits in the vehicle's local NED frame.
     system_id, component_id : int
@@ -140,6 +143,7 @@ class VehicleParams:
     guid_timeout: float = 3.0
     physics_dt: float = 0.005
     cuts: tuple[tuple[float, float], ...] = ()
+    corrupt: tuple[tuple[float, float], ...] = ()
     frame: LocalFrame = field(default_factory=LocalFrame)
     system_id: int = 1
     component_id: int = 1
@@ -303,6 +307,7 @@ class MavlinkVehicle:
         fix_pos: np.ndarray | None = None
         imu: Any = None
         in_cut = False
+        rng = np.random.default_rng(sc.seed)
 
         def event(t: float, text: str) -> None:
             events.append([round(t, 6), text])
@@ -475,6 +480,10 @@ class MavlinkVehicle:
             if in_cut and not cut_now:
                 cut_log[-1][1] = round(t, 6)
             in_cut = cut_now
+            bad = ts_now is not None and any(a <= ts_now < a + d for a, d in p.corrupt)
+            if bad and not in_cut:
+                counts["corrupted"] += 1
+                self.conn.write(bytes(rng.integers(0, 256, 40, dtype=np.uint8)))
             if not in_cut:
                 st = plant.state()
                 fix, imu = world.sense(st)
@@ -489,6 +498,15 @@ class MavlinkVehicle:
                     if t < next_due[mid]:
                         continue
                     next_due[mid] = max(next_due[mid] + iv, t)
+                    if bad:  # well-framed messages with bad values
+                        if mid == MSG_ATTITUDE_QUATERNION:
+                            self.mav.attitude_quaternion_send(boot_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                        elif mid == MSG_LOCAL_POSITION_NED:
+                            self.mav.local_position_ned_send(boot_ms, math.nan, 0.0, math.inf, 0.0, 0.0, 0.0)
+                        elif mid == MSG_HIGHRES_IMU:
+                            self.mav.highres_imu_send(int(t * 1e6), 0.0, 0.0, 1e9, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                                      0.0, 0.0, 0.0, 0.0, 0b111111)
+                        continue
                     if mid == MSG_ATTITUDE_QUATERNION:
                         q = frame.quaternion_to_ned(st.rotation)
                         w = flu_frd(st.angular_rate)

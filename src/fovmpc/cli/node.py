@@ -50,6 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="with --mavlink: the vehicle's true normalised hover thrust (default 0.5)")
     s.add_argument("--cut", default="", metavar="START:DURATION,...",
                    help="with --mavlink: telemetry cuts, s after the vehicle first enters the control mode")
+    s.add_argument("--corrupt", default="", metavar="START:DURATION,...",
+                   help="with --mavlink: windows of garbage telemetry (NaN, zero quaternions, noise bytes)")
     s.add_argument("--stats", metavar="FILE", help="with --mavlink: write the vehicle's statistics as JSON")
     s.add_argument("--origin-ned", default="0,0,0", metavar="N,E,D",
                    help="with --mavlink: the camera's position in the vehicle's local NED frame, m")
@@ -135,6 +137,7 @@ def _run_mavlink_vehicle(args: argparse.Namespace, duration: float | None, stop:
         raise ValueError(f"--origin-ned: expected N,E,D in m, got {args.origin_ned!r}") from None
     params = VehicleParams(autopilot=args.autopilot, hover_thrust=args.hover_thrust, com_of_loss_t=args.com_of_loss_t,
                            guid_options=args.guid_options, guid_timeout=args.guid_timeout, cuts=parse_cuts(args.cut),
+                           corrupt=parse_cuts(args.corrupt),
                            frame=LocalFrame(origin, args.heading),  # type: ignore[arg-type]
                            start_armed=not args.disarmed)
     stats = MavlinkVehicle(args.mavlink, sc, params, key=_key(args)).run(stop, duration_s=duration)
