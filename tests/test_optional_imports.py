@@ -187,6 +187,7 @@ def library():
     from fovmpc.vision.tag import TagSpec
     ros = tmp / "camera_info.yaml"
     ros.write_text("image_width: 640\n")
+    from fovmpc.bridges.mavlink import MavlinkLink
     return {
         "RotorPyPlant()": lambda: RotorPyPlant(),
         "ClippedSE3(...)": lambda: ClippedSE3([0.0, 0.0, 17.0], [-5.0] * 3, [5.0] * 3),
@@ -205,6 +206,7 @@ def library():
         "TagDetector(...)": lambda: TagDetector(Camera.lab(), TagSpec()),
         "read_camera (ROS)": lambda: read_camera(ros),
         "pupil_detector": lambda: pupil_detector("tag36h11"),
+        "MavlinkLink": lambda: MavlinkLink("udpout:127.0.0.1:9"),
     }
 
 
@@ -217,6 +219,7 @@ CLI = {
     "fovmpc detect": ["detect", str(tmp), "--camera", str(tmp / "camera_info.yaml"), "--tag-size", "0.1",
                       "--out", str(tmp / "detect")],
     "fovmpc vision-map": ["vision-map", "lab", "--tag-size", "0.1", "--out", str(tmp / "map")],
+    "fovmpc fly": ["fly", "--autopilot", "px4", "--scenario", "hil.toml", "--duration", "1", "--out", str(tmp / "fly")],
 }
 
 cases = {}
@@ -237,6 +240,7 @@ cases["export_mcap"]["wrote"] = (tmp / "out.mcap").exists()
 from fovmpc.cli import main
 from fovmpc.runs.scenario import SCENARIO_DIR
 CLI["fovmpc run rotorpy"][1] = str(SCENARIO_DIR / "rotorpy_push.toml")
+CLI["fovmpc fly"][4] = str(SCENARIO_DIR / "hil.toml")
 cli = {}
 for key, argv in CLI.items():
     err, out = io.StringIO(), io.StringIO()
@@ -283,6 +287,7 @@ LIBRARY = {
     "TagDetector(...)": "vision",
     "read_camera (ROS)": "vision",
     "pupil_detector": "apriltags",
+    "MavlinkLink": "mavlink",
 }
 #: Command case → the extra its one line must name.
 COMMANDS = {
@@ -293,6 +298,7 @@ COMMANDS = {
     "fovmpc run rotorpy": "rotorpy",
     "fovmpc detect": "vision",
     "fovmpc vision-map": "vision",
+    "fovmpc fly": "mavlink",
 }
 
 

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..checks import finite_scalar, positive
+from ..lazy import optional_import
 from .frames import matrix_from_quaternion
 
 __all__ = [
@@ -90,12 +91,8 @@ POSITION_SOURCES = ("local_position_ned", "odometry")
 
 def mavutil() -> Any:
     """pymavlink's ``mavutil`` with the MAVLink 2 common dialect (imported on first use: an optional extra)."""
-    os.environ.setdefault("MAVLINK20", "1")
-    try:
-        from pymavlink import mavutil as mu
-    except ImportError as exc:  # pragma: no cover - the extra is in the test environment
-        raise ValueError("the MAVLink bridge needs pymavlink: pip install 'fovmpc[mavlink]'") from exc
-    return mu
+    os.environ.setdefault("MAVLINK20", "1")  # pymavlink reads it on import: MAVLink 2 framing (signing needs it)
+    return optional_import("pymavlink.mavutil", "mavlink", "the MAVLink bridge")
 
 
 def px4_custom_mode(main: int, sub: int = 0) -> int:

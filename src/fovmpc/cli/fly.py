@@ -81,10 +81,14 @@ def run(args: argparse.Namespace) -> int:
     cfg = FlyConfig(hover_thrust=args.hover_thrust, timeout_s=args.timeout, land_after_s=args.land_after,
                     arm=args.arm, frame=LocalFrame(args.origin_ned, args.heading),
                     connect_timeout_s=args.connect_timeout)
-    out: Path = args.out if args.out is not None else Path("out") / f"fly-{sc.name}"
-    out = check_output_dir(out)
     link = MavlinkLink(args.link, MavlinkConfig(autopilot=args.autopilot, target_system=args.target_system, key=key,
                                               position_source=args.telemetry))
+    out: Path = args.out if args.out is not None else Path("out") / f"fly-{sc.name}"
+    try:
+        out = check_output_dir(out)
+    except BaseException:
+        link.close()
+        raise
     stopped = {"flag": False}
 
     def handler(signum: int, frame: object) -> None:
