@@ -10,7 +10,6 @@ import numpy as np
 from fovmpc.controller import Controller
 from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
 from fovmpc.sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults
-from fovmpc.world.build import build_world
 
 
 def fig5(duration: float = 40.0, **controller: Any) -> Any:
@@ -26,7 +25,7 @@ def run(sc: Any, faults: tuple[SensorFault, ...] = (), seed: int | None = None, 
     """Steps outside the field of view, the smallest margin and the controller's gate counts; with ``probe``
     (s), also the regime, margin, true speed and estimated speed of the last step before that time."""
     seed = sc.seed if seed is None else seed
-    world = build_world(sc.world, sc.controller, seed)
+    world = sc.build_world(seed)
     plant, pos, imu = world.plant, world.position_sensor, world.imu_sensor
     ctrl = Controller(sc.controller)
     ctrl.reset(world.initial_position, world.initial_velocity, time=0.0)

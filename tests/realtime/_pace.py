@@ -18,10 +18,9 @@ def plant_step_ms() -> tuple[float, float]:
     """Median wall time of one 10 ms RotorPy step of the hil world (ms), and the period (ms)."""
     from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
     from fovmpc.vehicle.base import GRAVITY, AttitudeCommand
-    from fovmpc.world.build import build_world
 
     sc = load_scenario(SCENARIO_DIR / "hil.toml")
-    world = build_world(sc.world, sc.controller, sc.seed, realtime=True)
+    world = sc.build_world(realtime=True)
     period = 1.0 / sc.world.realtime.rate_hz
     hover = AttitudeCommand(0.0, 0.0, 0.0, GRAVITY)
     for _ in range(5):

@@ -10,7 +10,6 @@ pytest.importorskip("rotorpy")
 from fovmpc.realtime.sim_node import SimNode, build_sim_world  # noqa: E402
 from fovmpc.runs.scenario import SCENARIO_DIR, ScenarioError, load_scenario  # noqa: E402
 from fovmpc.vehicle.base import GRAVITY, AttitudeCommand  # noqa: E402
-from fovmpc.world.build import build_world  # noqa: E402
 
 HOVER = AttitudeCommand(0.0, 0.0, 0.0, GRAVITY)
 
@@ -25,7 +24,7 @@ def test_realtime_world_steps_exactly_like_the_offline_one(name: str, pushes: li
     sc = load_scenario(SCENARIO_DIR / name, {"duration": 1.0, "pushes": pushes,
                                              "noise": {"position_std": 0.01},
                                              "realtime": {"physics_dt": 0.005, "rate_hz": 100.0}})
-    offline = build_world(sc.world, sc.controller, sc.seed)
+    offline = sc.build_world()
     online = build_sim_world(sc)
     dt = 0.01
     moved = False
@@ -66,7 +65,7 @@ def test_realtime_world_drives_the_robot_exactly_like_the_offline_one() -> None:
     camera-frame fixes as offline."""
     sc = load_scenario(SCENARIO_DIR / "robot_figure8_camera.toml", {"duration": 1.0,
                                                                     "realtime": {"physics_dt": 0.005}})
-    offline = build_world(sc.world, sc.controller, sc.seed)
+    offline = sc.build_world()
     online = build_sim_world(sc)
     assert offline.robot is not None and online.robot is not None
     dt, fixes = 0.01, 0

@@ -109,3 +109,20 @@ def test_a_fifo_is_refused_not_read(tmp_path) -> None:
     os.mkfifo(fifo)
     with pytest.raises(ValueError, match="not a regular file"):
         load_scenario(fifo)
+
+
+
+def test_build_world_passes_what_the_world_uses_of_the_controller() -> None:
+    """Scenario.build_world hands the world the MPC config, the controller's g and the plan predictor."""
+    from fovmpc.vehicle.base import AttitudeCommand
+
+    sc = load_scenario(SCENARIO_DIR / "robot_turn.toml").with_world(plant="linear")
+    for predictor, plan in (("plan", True), ("odometry", False)):
+        w = sc.with_predictor(predictor).build_world()
+        assert w.fov is sc.mpc.fov
+        assert (w.robot_reading().plan_headings is not None) is plan
+    lin = load_scenario(SCENARIO_DIR / "fig5_noisy.toml", {"controller": {"attitude": {"g": 9.5}}})
+    plant = lin.build_world(seed=1).plant
+    v0 = plant.state().velocity
+    plant.step(AttitudeCommand(roll=0.0, pitch=0.0, yaw_rate=0.0, thrust_acc=9.5), 0.1)  # hover at this g
+    assert abs(plant.state().velocity[2] - v0[2]) < 1e-12  # (x carries the scenario's disturbance)

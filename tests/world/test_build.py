@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fovmpc.controller import ControllerConfig
+from fovmpc.config import MPCConfig
 from fovmpc.vehicle.base import GRAVITY, AttitudeCommand
 from fovmpc.world.build import WorldSeeds, build_world, seeds_for
 from fovmpc.world.spec import InitialSpec, NoiseSpec, RobotSpec, WorldSpec
@@ -24,7 +24,7 @@ def test_robot_seeds_extend_the_old_ones() -> None:
 
 def test_no_robot_world_is_unchanged() -> None:
     spec = WorldSpec(plant="linear", noise=NoiseSpec(position_std=0.1))
-    w = build_world(spec, ControllerConfig(), 3)
+    w = build_world(spec, MPCConfig(), 3)
     assert w.robot is None and w.robot_reading() is None
     st = w.plant.state()
     fix, _ = w.sense(st)
@@ -37,7 +37,7 @@ def test_no_robot_world_is_unchanged() -> None:
 def test_initial_state_is_in_the_camera_frame() -> None:
     spec = WorldSpec(plant="linear", initial=InitialSpec(position=(1.0, 0.5, 17.5), velocity=(0.2, 0.0, 0.0)),
                      robot=RobotSpec(start=(3.0, -1.0, np.pi / 2), camera_offset=(0.0, 0.0, 0.3)))
-    w = build_world(spec, ControllerConfig(), 0)
+    w = build_world(spec, MPCConfig(), 0)
     assert w.robot is not None
     np.testing.assert_allclose(w.initial_position, [3.0 - 0.5, -1.0 + 1.0, 17.8], atol=1e-12)
     np.testing.assert_allclose(w.initial_velocity, [0.0, 0.2, 0.0], atol=1e-12)
@@ -46,17 +46,16 @@ def test_initial_state_is_in_the_camera_frame() -> None:
 
 def test_plan_only_for_the_plan_predictor_offline_and_in_real_time() -> None:
     spec = WorldSpec(plant="linear", robot=RobotSpec())
-    plan = ControllerConfig(prediction={"predictor": "plan"})
-    assert build_world(spec, plan, 0).robot_reading().plan_headings is not None
-    assert build_world(spec, ControllerConfig(), 0).robot_reading().plan_headings is None
-    rt = build_world(spec, plan, 0, realtime=True)  # the simulator node's world drives the robot too
+    assert build_world(spec, MPCConfig(), 0, publish_plan=True).robot_reading().plan_headings is not None
+    assert build_world(spec, MPCConfig(), 0).robot_reading().plan_headings is None
+    rt = build_world(spec, MPCConfig(), 0, publish_plan=True, realtime=True)  # the simulator node's drives it too
     assert rt.robot is not None and rt.robot_reading().plan_headings is not None
 
 
 def test_camera_fixes_respect_dropout_windows() -> None:
     spec = WorldSpec(plant="linear", noise=NoiseSpec(dropouts=[[0.0, 0.5]]),
                      robot=RobotSpec(fixes="camera", camera={"latency": 0.0}))
-    w = build_world(spec, ControllerConfig(), 0)
+    w = build_world(spec, MPCConfig(), 0)
     got = []
     for k in range(100):
         st = w.begin_step(k * 0.01, 0.01)
@@ -74,11 +73,34 @@ def test_rotorpy_table_reaches_the_plant_offline_and_the_realtime_step_in_real_t
 
     spec = WorldSpec(plant="rotorpy", rotorpy=RotorPySpec(physics_dt=0.002, method="RK45", initial_step="auto"),
                      realtime=RealtimeSpec(physics_dt=0.0025))
-    offline = build_world(spec, ControllerConfig(), 0).plant
+    offline = build_world(spec, MPCConfig(), 0).plant
     assert offline.physics_dt == 0.002 and not offline._whole_step  # noqa: SLF001
     assert offline._vehicle.integrator_kwargs["method"] == "RK45"  # noqa: SLF001
-    node = build_world(spec, ControllerConfig(), 0, realtime=True).plant
+    node = build_world(spec, MPCConfig(), 0, realtime=True).plant
     assert node.physics_dt == 0.0025 and not node._whole_step  # noqa: SLF001
-    default = build_world(WorldSpec(plant="rotorpy"), ControllerConfig(), 0).plant
+    default = build_world(WorldSpec(plant="rotorpy"), MPCConfig(), 0).plant
     assert default.physics_dt == 0.005 and default._whole_step  # noqa: SLF001
     assert default._vehicle.integrator_kwargs["method"] == "RK23"  # noqa: SLF001
+
+
+def test_linear_plant_gets_g() -> None:
+    w = build_world(WorldSpec(plant="linear"), MPCConfig(), 0, g=9.0)
+    st0 = w.plant.state()
+    w.plant.step(AttitudeCommand(roll=0.0, pitch=0.0, yaw_rate=0.0, thrust_acc=9.0), 0.1)
+    np.testing.assert_allclose(w.plant.state().velocity, st0.velocity, atol=1e-12)  # thrust = g: hover
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"mpc": "mpc"}, "mpc must be an MPCConfig"),
+        ({"g": 0.0}, "g must be positive"),
+        ({"g": float("nan")}, "g must be finite"),
+        ({"publish_plan": 1}, "publish_plan must be true or false"),
+    ],
+)
+def test_bad_arguments_name_the_field(kwargs: dict, match: str) -> None:
+    args = {"mpc": MPCConfig(), **kwargs}
+    mpc = args.pop("mpc")
+    with pytest.raises((TypeError, ValueError), match=match):
+        build_world(WorldSpec(plant="linear"), mpc, 0, **args)

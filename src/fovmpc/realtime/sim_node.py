@@ -46,7 +46,7 @@ from ..sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults, ap
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
 from ..vehicle.failsafe import Failsafe, FailsafeConfig, FailsafeState
-from ..world.build import World, build_world
+from ..world.build import World
 from . import messages as msgs
 from .clock import Ticker
 from .fovmpc_lcm import attitude_command_t, sim_truth_t
@@ -91,7 +91,7 @@ class SimNodeStats:
 
 def build_sim_world(scenario: Scenario) -> World:
     """The world the node flies: ``scenario``'s, built for real time (RotorPy, ``[realtime]`` settings)."""
-    return build_world(scenario.world, scenario.controller, scenario.seed, realtime=True)
+    return scenario.build_world(realtime=True)
 
 
 class SimNode:

@@ -28,7 +28,7 @@ from ..controller import Controller, ControllerOutput
 from ..model import NX, POS, VEL
 from ..sensors.camera import camera_frame
 from ..solver import BarrierMPC
-from ..world.build import World, build_world
+from ..world.build import World
 from .log import STATUS_SAFE_MODE, RunInfo, RunLog
 from .model_plant import run_model_plant
 from .scenario import Scenario
@@ -56,7 +56,7 @@ def run_scenario(
 ) -> RunLog:
     """Run ``scenario`` once (``seed`` overrides ``scenario.seed``); ``progress(k)`` after each step."""
     seed = scenario.seed if seed is None else seed
-    world = build_world(scenario.world, scenario.controller, seed)
+    world = scenario.build_world(seed)
     info = run_info(scenario, seed)
     if scenario.plant == "model":
         mpc = BarrierMPC(scenario.mpc)

@@ -191,7 +191,7 @@ def batched_logs(scenario: Scenario, seeds: Sequence[int]) -> list[RunLog]:
     cfg = scenario.mpc
     x0 = np.zeros((len(seeds), NX))
     for k, s in enumerate(seeds):
-        p0, v0 = initial_state(scenario.world, scenario.controller, s)
+        p0, v0 = initial_state(scenario.world, scenario.mpc, s)
         x0[k, POS] = p0 - cfg.reference
         x0[k, VEL] = v0
     return run_model_batch(

@@ -60,6 +60,8 @@ import numpy as np
 from ..checks import boolean, from_mapping, known_keys, positive, positive_int, seed
 from ..config import FieldOfView
 from ..controller import ControllerConfig
+from ..world.build import World
+from ..world.build import build_world as _build_world
 from ..world.spec import (
     DisturbanceSpec,
     InitialSpec,
@@ -237,6 +239,14 @@ class Scenario:
     def initial_position(self) -> np.ndarray:
         """The initial position in m (the reference when not given)."""
         return np.array(self.mpc.reference if self.initial.position is None else self.initial.position, dtype=float)
+
+    def build_world(self, seed: int | None = None, *, realtime: bool = False) -> World:
+        """This scenario's world (:func:`fovmpc.world.build.build_world`) for ``seed`` (default: the
+        scenario's), given the controller's settings the world uses: the MPC config, ``limits.g``, and
+        whether the robot publishes its plan (the ``plan`` predictor). ``realtime``: the simulator node's."""
+        c = self.controller
+        return _build_world(self.world, c.mpc, self.seed if seed is None else seed, g=c.limits.g,
+                            publish_plan=c.prediction.predictor == "plan", realtime=realtime)
 
     def with_predictor(self, predictor: str) -> Scenario:
         """This scenario with the ground robot predicted by ``predictor`` (``[controller.prediction]``); the

@@ -22,11 +22,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..checks import boolean, positive
 from ..checks import seed as check_seed
-from ..config import FieldOfView
-from ..controller import ControllerConfig
+from ..config import FieldOfView, MPCConfig
 from ..model import POS, VEL
 from ..sensors.models import ImuSensor, PositionSensor
+from ..vehicle.base import GRAVITY
 from ..vehicle.ground_robot import rotation_z
 from .model_plant import ModelPlant, random_initial_state
 from .pushes import PushSchedule
@@ -62,10 +63,10 @@ class WorldSeeds:
         return cls(*seeds_for(seed, 7))
 
 
-def initial_state(spec: WorldSpec, controller: ControllerConfig, seed: int) -> tuple[F, F]:
-    """The initial position (m) and velocity (m/s) of a run with ``seed``: as given (the reference when no
+def initial_state(spec: WorldSpec, mpc: MPCConfig, seed: int) -> tuple[F, F]:
+    """The initial position (m) and velocity (m/s) of a run with ``seed``: as given (``mpc.reference`` when no
     position is given), or drawn (docs/design.md §1) from the run's first child seed when ``initial.random``."""
-    cfg = controller.mpc
+    cfg = mpc
     if spec.initial.random:
         x0 = random_initial_state(cfg, np.random.default_rng(WorldSeeds.of(seed).initial))
         return x0[POS] + cfg.reference, x0[VEL]
@@ -177,34 +178,57 @@ class World:
             self.robot.step(dt)
 
 
-def build_world(spec: WorldSpec, controller: ControllerConfig, seed: int, realtime: bool = False) -> World:
+def build_world(
+    spec: WorldSpec,
+    mpc: MPCConfig,
+    seed: int,
+    *,
+    g: float = GRAVITY,
+    publish_plan: bool = False,
+    realtime: bool = False,
+) -> World:
     """Build the world of a run.
+
+    The world takes what it uses of the controller's settings as plain values, so that it does not depend
+    on the controller (:meth:`fovmpc.runs.scenario.Scenario.build_world` passes a scenario's).
 
     Parameters
     ----------
     spec : WorldSpec
-    controller : ControllerConfig
-        Its field of view, reference, model step and gravity.
+    mpc : MPCConfig
+        The MPC the run flies: its field of view (pushes aim at it, camera fixes need it), reference
+        (the initial position's default), model step (the model plant's step, the uniform draws' hold
+        time), horizon (the robot's published plan).
     seed : int
         The run's seed (split by :func:`seeds_for`).
+    g : float
+        m/s², gravity of the linear plant (the controller's ``limits.g``).
+    publish_plan : bool
+        A driving robot sends its plan with each reading (the controller predicts with ``plan``).
     realtime : bool
         Build for the real-time simulator node: RotorPy whatever ``spec.plant`` says (the node flies
         RotorPy), with ``[realtime]``'s physics step, aerodynamics, initial yaw and camera-FOV fixes.
 
     Raises
     ------
+    TypeError
+        ``mpc`` is not an :class:`~fovmpc.config.MPCConfig`.
     ValueError
-        A bad seed, or ``realtime`` with the model plant's state noise (``noise.state_uniform``).
+        A bad seed, ``g`` or ``publish_plan``, or ``realtime`` with the model plant's state noise
+        (``noise.state_uniform``).
     """
+    if not isinstance(mpc, MPCConfig):
+        raise TypeError(f"build_world: mpc must be an MPCConfig, got {type(mpc).__name__}")
     seed = check_seed("seed", seed)
+    g = positive("g", g)
+    publish_plan = boolean("publish_plan", publish_plan)
     seeds = WorldSeeds.of(seed)
-    cfg = controller.mpc
-    p0, v0 = initial_state(spec, controller, seed)
+    cfg = mpc
+    p0, v0 = initial_state(spec, mpc, seed)
     robot = None
     if spec.robot is not None:
-        robot = RobotWorld(spec.robot, cfg.fov, cfg.reference, cfg.horizon, cfg.dt,
-                           controller.prediction.predictor == "plan", seeds.robot_path, seeds.robot_odometry,
-                           seeds.robot_camera)
+        robot = RobotWorld(spec.robot, cfg.fov, cfg.reference, cfg.horizon, cfg.dt, publish_plan,
+                           seeds.robot_path, seeds.robot_odometry, seeds.robot_camera)
         R0 = rotation_z(robot.state().heading)
         p0, v0 = robot.to_world(p0), R0 @ v0  # [initial] is in the camera frame at t = 0; the robot is at rest
     pushes = PushSchedule(spec.pushes, cfg.fov)
@@ -223,7 +247,7 @@ def build_world(spec: WorldSpec, controller: ControllerConfig, seed: int, realti
     if spec.plant == "linear" and not realtime:
         from ..vehicle.linear_plant import LinearPlant
 
-        plant = LinearPlant(disturbance=accel, g=controller.limits.g)
+        plant = LinearPlant(disturbance=accel, g=g)
         plant.reset(p0, v0, 0.0)
     else:
         from ..vehicle.rotorpy_plant import RotorPyPlant
