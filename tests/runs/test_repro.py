@@ -22,7 +22,8 @@ import pytest
 from fovmpc.runs.engine import Engine, EngineConfig
 from fovmpc.runs.loop import run_scenario
 from fovmpc.runs.montecarlo import run_montecarlo
-from fovmpc.runs.repro import SINGLE_RUNS, _arm_table, _push_metrics
+from fovmpc.runs.compare import push_metrics
+from fovmpc.runs.repro import SINGLE_RUNS, _arm_table
 from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
 
 BASELINE: dict[str, Any] = json.loads((Path(__file__).parent / "fixtures" / "repro30_summary.json").read_text())
@@ -35,7 +36,7 @@ def test_single_runs_match_the_baseline(key: str, name: str) -> None:
     log = run_scenario(sc)
     row = log.summary()
     row.pop("solver")
-    row.update(_push_metrics(log, sc))
+    row.update(push_metrics(log, sc))
     assert row == BASELINE[key]
 
 

@@ -12,7 +12,8 @@ from PIL import Image
 
 from fovmpc.viz import animate as anim_mod
 from fovmpc.viz.animate import AnimationConfig, Animator, frame_count, render
-from fovmpc.viz.view import load_view, pyramid_edges
+from fovmpc.viz.logfile import load_view
+from fovmpc.viz.view import pyramid_edges
 
 
 def _gif_frames(path: Path) -> int:

@@ -28,7 +28,7 @@ from fovmpc.viz.export import (  # noqa: E402
     export_mcap,
     foxglove_layout,
 )
-from fovmpc.viz.view import load_view  # noqa: E402
+from fovmpc.viz.logfile import load_view  # noqa: E402
 
 from .conftest import HIL_STEPS  # noqa: E402
 

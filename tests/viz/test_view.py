@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from fovmpc.config import FieldOfView
 from fovmpc.runs.log import RunLog
-from fovmpc.viz.view import RunView, load_view, pyramid_edges, rotation_z, view_from_runlog
+from fovmpc.viz.logfile import load_view
+from fovmpc.viz.view import RunView, pyramid_edges, rotation_z, view_from_runlog
 
 FOV = FieldOfView(tan_half_x=0.2, tan_half_y=0.3, z_min=16.0, z_max=19.0)
 
@@ -86,17 +87,6 @@ def test_the_pyramid_moves_and_turns_with_the_camera(yaw: float, pos: list[float
 def test_pyramid_rejects_a_floor_above_z_min() -> None:
     with pytest.raises(ValueError, match="z_low"):
         pyramid_edges(FOV, 16.5)
-
-
-def test_load_view_errors(tmp_path: Path, run_log: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="no such log"):
-        load_view(tmp_path / "none.npz")
-    (tmp_path / "x.txt").write_text("hello")
-    with pytest.raises(ValueError, match="neither a run log"):
-        load_view(tmp_path / "x.txt")
-    np.savez(tmp_path / "other.npz", a=np.zeros(3))
-    with pytest.raises(ValueError, match="run log"):
-        load_view(tmp_path / "other.npz")
 
 
 def test_a_run_log_carrying_a_camera_pose_moves_the_view(run_log: Path) -> None:

@@ -28,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def animate_log(log: Path, out: Path, cfg: AnimationConfig, progress: bool) -> str:
     """Render ``log`` to ``out`` with ``cfg``; returns the one-line report."""
     from ..viz.animate import render
-    from ..viz.view import load_view
+    from ..viz.logfile import load_view
 
     view = load_view(log)
     res = render(view, out, cfg, progress=progress)

@@ -25,7 +25,9 @@ from numpy.typing import NDArray
 from .loop import RunLog, run_scenario
 from .scenario import Scenario
 
-__all__ = ["BARRIERS", "away_from_pushes", "compare_barriers", "compare_laws", "run_metrics", "with_barrier"]
+__all__ = [
+    "BARRIERS", "away_from_pushes", "compare_barriers", "compare_laws", "push_metrics", "run_metrics", "with_barrier",
+]
 
 #: s after a push's release (or an impulse) left out of the tracking numbers.
 SETTLE_S = 3.0
@@ -40,10 +42,27 @@ def away_from_pushes(log: RunLog, sc: Scenario, settle_s: float = SETTLE_S) -> N
     return keep
 
 
+def push_metrics(log: RunLog, sc: Scenario) -> dict[str, float]:
+    """For a scenario with a hand push (Fig. 4): the first hand push's release (s), how much the vehicle
+    climbed in the 5 s after it (m), and when the barrier peaked (s); empty without a hand push."""
+    hand = [p for p in sc.pushes if p.face is not None]
+    if not hand:
+        return {}
+    p = hand[0]
+    release = p.time + p.duration
+    k0 = int(np.searchsorted(log.time, release))
+    k1 = int(np.searchsorted(log.time, release + 5.0))
+    z = log.true_position[:, 2]
+    finite = np.where(np.isfinite(log.barrier), log.barrier, -np.inf)
+    return {
+        "release_s": round(release, 6),
+        "z_rise_m": round(float(z[k0:k1].max() - z[k0]), 6) if k1 > k0 else 0.0,
+        "max_barrier_time_s": round(float(log.time[int(np.argmax(finite))]), 6),
+    }
+
+
 def run_metrics(log: RunLog, sc: Scenario, settle_s: float = SETTLE_S) -> dict[str, Any]:
     """The numbers of the module docstring for one run of ``sc``."""
-    from .repro import _push_metrics
-
     ref = sc.mpc.reference
     keep = away_from_pushes(log, sc, settle_s)
     err = log.true_position[keep] - ref
@@ -57,7 +76,7 @@ def run_metrics(log: RunLog, sc: Scenario, settle_s: float = SETTLE_S) -> dict[s
         "violation_steps": int((log.margin_m <= 0).sum()),
         "braking_steps": int(log.safe_mode.sum()),
     }
-    rise = _push_metrics(log, sc).get("z_rise_m")
+    rise = push_metrics(log, sc).get("z_rise_m")
     if rise is not None:
         out["z_rise_m"] = round(float(rise), 4)
     return out

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..io import atomic_write_json
 from ..lazy import MissingExtra, optional_import
+from .compare import BARRIERS, compare_barriers, push_metrics, with_barrier
 from .engine import Engine, EngineConfig, PhaseClock
 from .log import RunLog
 from .loop import run_scenario, timed_run
@@ -219,8 +220,6 @@ def _reproduce(
                 if (folder / name).exists():
                     singles.append((key, _load(folder, name, seed)))
     scen = dict(singles)
-    from .compare import BARRIERS, compare_barriers, with_barrier
-
     other = {k: next(b for b in BARRIERS if b != scen[k].mpc.barrier) for k in BARRIER_RUNS if k in scen}
     jobs = list(singles) + [(f"barrier:{k}", with_barrier(scen[k], b)) for k, b in other.items()]
     robot_jobs: list[tuple[str, Scenario]] = []
@@ -240,7 +239,7 @@ def _reproduce(
         log.save(out / "logs" / f"{key}.npz")
         row = log.summary()
         timing[key] = row.pop("solver")  # wall clock: kept out of summary.json's per-run rows
-        summary[key] = {**row, **_push_metrics(log, sc)}
+        summary[key] = {**row, **push_metrics(log, sc)}
     with phase("figures"):
         _figures(plots, out, scen, logs)
     with phase("barriers"):
@@ -276,25 +275,6 @@ def _reproduce(
 
     write_report(out / "report.md", summary, scen)
     return summary
-
-
-def _push_metrics(log: RunLog, sc: Scenario) -> dict[str, float]:
-    """For a scenario with a hand push (Fig. 4): when the barrier peaked, and how much the vehicle
-    climbed in the 5 s after the release."""
-    hand = [p for p in sc.pushes if p.face is not None]
-    if not hand:
-        return {}
-    p = hand[0]
-    release = p.time + p.duration
-    k0 = int(np.searchsorted(log.time, release))
-    k1 = int(np.searchsorted(log.time, release + 5.0))
-    z = log.true_position[:, 2]
-    finite = np.where(np.isfinite(log.barrier), log.barrier, -np.inf)
-    return {
-        "release_s": round(release, 6),
-        "z_rise_m": round(float(z[k0:k1].max() - z[k0]), 6) if k1 > k0 else 0.0,
-        "max_barrier_time_s": round(float(log.time[int(np.argmax(finite))]), 6),
-    }
 
 
 def _figures(plots: Any, out: Path, scen: dict[str, Scenario], logs: dict[str, RunLog]) -> None:

@@ -42,7 +42,8 @@ from numpy.typing import NDArray
 from ..lazy import optional_import
 from ..runs.log import RunLog
 from .lcmlog import LcmEvents, in_time_order, read_events, view_from_events
-from .view import RunView, log_kind, pyramid_edges, view_from_runlog
+from .logfile import log_kind
+from .view import RunView, pyramid_edges, view_from_runlog
 
 __all__ = [
     "ExportReport",

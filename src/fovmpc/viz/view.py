@@ -32,7 +32,6 @@ and ``camera_heading`` (a moving robot) fills them, and the pyramid moves and tu
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,10 +41,7 @@ from ..runs.log import RunLog
 
 F = NDArray[np.float64]
 
-__all__ = ["RunView", "load_view", "log_kind", "pyramid_edges", "rotation_z", "view_from_runlog"]
-
-_LCM_SYNC = b"\xed\xa1\xda\x01"  # first word of every event of an LCM log
-_NPZ_MAGIC = b"PK\x03\x04"
+__all__ = ["RunView", "pyramid_edges", "rotation_z", "view_from_runlog"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,45 +188,3 @@ def view_from_runlog(log: RunLog, source: str | None = None) -> RunView:
         source=f"{info.scenario} ({info.plant})" if source is None else source,
         origin_ns=int(round(float(t[0]) * 1e9)),
     )
-
-
-def log_kind(path: str | Path) -> str:
-    """``"hil"`` for an LCM event log, ``"run"`` for a run log (NPZ), from the file's first bytes.
-
-    Raises
-    ------
-    FileNotFoundError
-        No such file.
-    ValueError
-        Neither kind.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"no such log: {p}")
-    with open(p, "rb") as fh:
-        head = fh.read(4)
-    if head == _LCM_SYNC:
-        return "hil"
-    if head == _NPZ_MAGIC:
-        return "run"
-    raise ValueError(f"{p} is neither a run log (NPZ) nor an LCM log")
-
-
-def load_view(path: str | Path) -> RunView:
-    """The view of a log file: a run log (``run.npz``, ``repro``'s ``logs/*.npz``) or a hil LCM log.
-
-    Raises
-    ------
-    FileNotFoundError
-        No such file.
-    ValueError
-        Neither a run log nor an LCM log, or one that cannot be shown (see :meth:`RunLog.load
-        <fovmpc.runs.log.RunLog.load>` and :func:`~fovmpc.viz.lcmlog.view_from_events`).
-    """
-    p = Path(path)
-    if log_kind(p) == "hil":
-        from .lcmlog import read_events, view_from_events
-
-        return view_from_events(read_events(p), source=p.name)
-    log = RunLog.load(p)
-    return view_from_runlog(log, source=f"{log.info.scenario} ({log.info.plant}): {p.name}")
