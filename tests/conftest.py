@@ -18,3 +18,13 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261212)
+
+
+@pytest.fixture(scope="session")
+def engine2():
+    """A real Dask LocalCluster of two worker processes, shared by the tests of one pytest process that
+    ask for it (tests/runs, tests/paper)."""
+    from fovmpc.runs.engine import Engine, EngineConfig
+
+    with Engine(EngineConfig(workers=2, dashboard=False)) as eng:
+        yield eng

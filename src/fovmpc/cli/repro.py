@@ -1,4 +1,4 @@
-"""``fovmpc repro``: reproduce the paper (:func:`fovmpc.runs.repro.reproduce`) and print the headline numbers."""
+"""``fovmpc repro``: reproduce the paper (:func:`fovmpc.paper.repro.reproduce`) and print the headline numbers."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from ..runs.engine import ENV_SCHEDULER
-from ..runs.repro import ROTORPY_RUNS, SINGLE_RUNS, reproduce
+from ..paper.repro import ROTORPY_RUNS, SINGLE_RUNS, reproduce
 from ..runs.scenario import SCENARIO_DIR
 
 __all__ = ["add_arguments", "run"]

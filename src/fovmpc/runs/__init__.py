@@ -1,1 +1,2 @@
-"""Runs: scenario files, the closed loop, the run record, Monte Carlo studies, the paper's reproduction."""
+"""Runs: scenario files, the closed loop, the run record, Monte Carlo studies and sweeps (the paper's
+reproduction built on them is :mod:`fovmpc.paper`)."""

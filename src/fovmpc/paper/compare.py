@@ -22,8 +22,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .loop import RunLog, run_scenario
-from .scenario import Scenario
+from ..runs.log import RunLog
+from ..runs.loop import run_scenario
+from ..runs.scenario import Scenario
 
 __all__ = [
     "BARRIERS", "away_from_pushes", "compare_barriers", "compare_laws", "push_metrics", "run_metrics", "with_barrier",

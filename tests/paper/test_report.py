@@ -3,7 +3,7 @@ be told apart (and the report says how many runs would)."""
 
 import re
 
-from fovmpc.runs.report import write_report
+from fovmpc.paper.report import write_report
 
 
 def _summary(runs: int, chains0: int, chains1: int, per0: tuple, per1: tuple) -> dict:

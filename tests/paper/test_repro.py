@@ -22,8 +22,8 @@ import pytest
 from fovmpc.runs.engine import Engine, EngineConfig
 from fovmpc.runs.loop import run_scenario
 from fovmpc.runs.montecarlo import run_montecarlo
-from fovmpc.runs.compare import push_metrics
-from fovmpc.runs.repro import SINGLE_RUNS, _arm_table
+from fovmpc.paper.compare import push_metrics
+from fovmpc.paper.repro import SINGLE_RUNS, _arm_table
 from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
 
 BASELINE: dict[str, Any] = json.loads((Path(__file__).parent / "fixtures" / "repro30_summary.json").read_text())

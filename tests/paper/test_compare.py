@@ -1,4 +1,4 @@
-"""fovmpc.runs.compare on short runs: the recentred barrier removes the hover offset the paper's barrier
+"""fovmpc.paper.compare on short runs: the recentred barrier removes the hover offset the paper's barrier
 leaves, and the SE3 baseline flies the same scenario through the same pipeline."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fovmpc.runs.compare import away_from_pushes, compare_barriers, compare_laws
+from fovmpc.paper.compare import away_from_pushes, compare_barriers, compare_laws
 from fovmpc.runs.loop import run_scenario
 from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
 

@@ -20,11 +20,11 @@ from pathlib import Path
 from typing import Any
 
 from ..estimation.robot_prediction import PREDICTORS
-from .engine import Engine, PhaseClock
-from .log import RunLog
-from .loop import timed_run
-from .scenario import Scenario, load_scenario
-from .sweep import run_sweep, sweep_from_mapping
+from ..runs.engine import Engine, PhaseClock
+from ..runs.log import RunLog
+from ..runs.loop import timed_run
+from ..runs.scenario import Scenario, load_scenario
+from ..runs.sweep import run_sweep, sweep_from_mapping
 
 __all__ = ["ENVELOPE_GRID", "ENVELOPE_RUNS", "ENVELOPE_SET", "FIG6_SCENARIO", "ROBOT_DURATION_S", "ROBOT_SCENARIOS",
            "moving_robot_section", "report_lines", "robot_jobs", "run_count"]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fovmpc import plots
-from fovmpc.runs import moving_robot as mr
+from fovmpc.paper import moving_robot as mr
 from fovmpc.runs.log import RunLog
 from fovmpc.runs.scenario import SCENARIO_DIR
 from fovmpc.runs.sweep import read_rows

@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .scenario import Scenario
-from .stats import Comparison, Interval, compare_means, compare_rates, wilson
+from ..runs.scenario import Scenario
+from ..runs.stats import Comparison, Interval, compare_means, compare_rates, wilson
 
 __all__ = ["ARM_LABEL", "write_report"]
 

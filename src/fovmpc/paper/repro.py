@@ -12,13 +12,13 @@ import numpy as np
 
 from ..io import atomic_write_json
 from ..lazy import MissingExtra, optional_import
+from ..runs.engine import Engine, EngineConfig, PhaseClock
+from ..runs.log import RunLog
+from ..runs.loop import run_scenario, timed_run
+from ..runs.montecarlo import RunStats, chunks_for, run_cells, run_montecarlo, run_seed
+from ..runs.scenario import SCENARIO_DIR, Scenario, load_scenario
+from ..runs.stats import bootstrap_mean
 from .compare import BARRIERS, compare_barriers, push_metrics, with_barrier
-from .engine import Engine, EngineConfig, PhaseClock
-from .log import RunLog
-from .loop import run_scenario, timed_run
-from .montecarlo import RunStats, chunks_for, run_cells, run_montecarlo, run_seed
-from .scenario import SCENARIO_DIR, Scenario, load_scenario
-from .stats import bootstrap_mean
 
 #: The runs of the reproduction: (key in summary.json, scenario file, figure builder name).
 SINGLE_RUNS: tuple[tuple[str, str], ...] = (
@@ -127,7 +127,7 @@ def reproduce(
     rotorpy, sweep : bool
         Include the RotorPy runs / the disturbance-strength sweep.
     robot : bool
-        Include the moving ground robot (its runs, Fig. 6, the envelope of Fig. 7; :mod:`fovmpc.runs.moving_robot`).
+        Include the moving ground robot (its runs, Fig. 6, the envelope of Fig. 7; :mod:`fovmpc.paper.moving_robot`).
     """
     if runs is not None and runs <= 0:
         raise ValueError(f"--runs must be positive, got {runs!r}")
