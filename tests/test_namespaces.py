@@ -30,7 +30,37 @@ REQUIRED = {
         "MPCConfig",
         "FieldOfView",
         "SolveStatus",
+        "Scenario",
+        "scenario_from_mapping",
+        "build_world",
+        "RobotReading",
+        "KalmanConfig",
     ],
+    "fovmpc.runs": [
+        "Scenario",
+        "load_scenario",
+        "run_scenario",
+        "RunLog",
+        "run_montecarlo",
+        "RunStats",
+        "load_sweep",
+        "run_sweep",
+        "Engine",
+        "EngineConfig",
+    ],
+    "fovmpc.realtime": [
+        "run_hil",
+        "ControllerNode",
+        "SimNode",
+        "replay",
+        "CommandInfo",
+        "position_fix_t",
+        "imu_t",
+        "robot_state_t",
+        "attitude_command_t",
+        "controller_telemetry_t",
+    ],
+    "fovmpc.paper": ["reproduce", "write_report", "compare_barriers", "compare_laws"],
     "fovmpc.vehicle": [
         "acceleration_to_attitude",
         "attitude_to_acceleration",
@@ -79,6 +109,23 @@ def test_exports_are_the_defining_objects() -> None:
     assert vehicle.attitude_to_acceleration is attitude_to_acceleration
     assert fovmpc.AttitudeCommand is vehicle.AttitudeCommand
 
+    import fovmpc.realtime as realtime
+    import fovmpc.runs as runs
+    from fovmpc.estimation.kalman import KalmanConfig
+    from fovmpc.realtime.hil import run_hil
+    from fovmpc.realtime.messages import CommandInfo
+    from fovmpc.runs.montecarlo import run_montecarlo
+    from fovmpc.runs.scenario import Scenario, scenario_from_mapping
+    from fovmpc.runs.sweep import run_sweep
+    from fovmpc.sensors.base import RobotReading
+    from fovmpc.world.build import build_world
+
+    assert fovmpc.Scenario is Scenario is runs.Scenario and fovmpc.scenario_from_mapping is scenario_from_mapping
+    assert fovmpc.build_world is build_world and fovmpc.RobotReading is RobotReading
+    assert fovmpc.KalmanConfig is KalmanConfig
+    assert runs.run_montecarlo is run_montecarlo and runs.run_sweep is run_sweep
+    assert realtime.run_hil is run_hil and realtime.CommandInfo is CommandInfo
+
 
 def test_unknown_names_raise_attribute_error() -> None:
     import fovmpc.vehicle as vehicle
@@ -93,6 +140,18 @@ def test_import_fovmpc_stays_light() -> None:
     code = (
         "import json, sys, fovmpc, fovmpc.vehicle, fovmpc.sensors, fovmpc.estimation; "
         f"print(json.dumps([m for m in {list(HEAVY)!r} if m in sys.modules]))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert json.loads(out.stdout) == []
+
+
+def test_one_module_of_a_package_does_not_load_its_public_face() -> None:
+    """``fovmpc.runs`` and ``fovmpc.realtime`` export their main names lazily: a scenario file or the
+    messages alone do not load the Monte Carlo (numba kernels, Dask), the sweeps or the hil session."""
+    code = (
+        "import json, sys, fovmpc.runs.scenario, fovmpc.realtime.messages; "
+        "print(json.dumps([m for m in ('fovmpc.runs.montecarlo', 'fovmpc.runs.sweep', 'fovmpc.runs.batched', "
+        "'distributed', 'fovmpc.realtime.hil', 'fovmpc.realtime.controller_node') if m in sys.modules]))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
     assert json.loads(out.stdout) == []

@@ -8,13 +8,13 @@ arguments and calls the library; this file only declares the table. A module lis
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
 from ..lazy import MissingExtra
 
-__all__ = ["COMMANDS", "CliError", "build_parser", "main"]
+__all__ = ["COMMANDS", "CliError", "build_parser", "command_module", "main"]
 
 #: sub-command → (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -33,6 +33,51 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def command_module(name: str) -> ModuleType:
+    """The module of the sub-command ``name`` (a key of :data:`COMMANDS`), imported now.
+
+    Each import is written out instead of ``importlib.import_module(COMMANDS[name][0])``: import-linter
+    (grimp) reads import statements, including those inside functions, but not module names in strings, so
+    this way it sees every command's imports and checks them against the layers. Being inside a function,
+    an import runs only for the command that is selected, so ``import fovmpc.cli`` and ``fovmpc --help``
+    stay as light as with ``importlib`` (a static import at module level would load every command's
+    dependencies at start-up; one under ``if TYPE_CHECKING:`` or in a module nobody imports would show the
+    linter imports the program does not make). ``tests/cli/test_commands.py`` checks that this function
+    and :data:`COMMANDS` agree.
+
+    Raises
+    ------
+    KeyError
+        ``name`` is not a command.
+    ImportError
+        The command needs an optional part that is not installed.
+    """
+    match name:
+        case "simulate":
+            from . import simulate as mod
+        case "run":
+            from . import run as mod
+        case "repro":
+            from . import repro as mod
+        case "sweep":
+            from . import sweep as mod
+        case "bench":
+            from . import bench as mod
+        case "node":
+            from . import node as mod
+        case "hil":
+            from . import hil as mod
+        case "replay":
+            from . import replay as mod
+        case "animate":
+            from . import animate as mod
+        case "export":
+            from . import export as mod
+        case _:
+            raise KeyError(f"no such command: {name!r}")
+    return mod
+
+
 class CliError(Exception):
     """A user error: printed as one line, exit status 2."""
 
@@ -48,13 +93,12 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"fovmpc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, (module, help_text) in COMMANDS.items():
+    for name, (_module, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text, description=help_text)
-        p.set_defaults(_module=module)
         if name != selected:
             continue
         try:
-            mod = importlib.import_module(module)
+            mod = command_module(name)
             add = mod.add_arguments
         except MissingExtra as exc:
             p.set_defaults(_missing=str(exc))
@@ -78,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if missing is not None:
         print(f"fovmpc {args.command}: {missing}", file=sys.stderr)
         return 2
-    mod = importlib.import_module(args._module)
+    mod = command_module(args.command)
     try:
         return int(mod.run(args) or 0)
     except MissingExtra as exc:  # an optional dependency: one line naming the extra to install
