@@ -15,7 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
-from fovmpc.runs.compare import compare_barriers, compare_laws
+from fovmpc.paper.compare import compare_barriers, compare_laws
 from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
 
 
