@@ -34,7 +34,7 @@ SUMMARY_KEYS = (
     "montecarlo", "sweep", "simulation", "push", "noisy", "rotorpy_push", "rotorpy_noisy", "rotorpy_gusts",
     "barriers", "moving_robot", "solver", "timings_s",
 )
-#: A verdict cell of ``report.md``'s claims table (``fovmpc.runs.report``): a bare "n/a" is no verdict.
+#: A verdict cell of ``report.md``'s claims table (``fovmpc.paper.report``): a bare "n/a" is no verdict.
 VERDICT = re.compile(r"^(\*\*reproduces\*\*|\*\*does not reproduce\*\*|\*\*cannot tell .+\*\*.*|n/a \(.+\))$")
 #: Claims 1–7 (the paper) and 8–10 (RotorPy).
 MIN_CLAIMS = 10
