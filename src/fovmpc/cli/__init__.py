@@ -73,6 +73,10 @@ def command_module(name: str) -> ModuleType:
             from . import animate as mod
         case "export":
             from . import export as mod
+        case "detect":
+            from . import detect as mod
+        case "vision-map":
+            from . import vision_map as mod
         case _:
             raise KeyError(f"no such command: {name!r}")
     return mod
