@@ -57,7 +57,7 @@ from ..checks import nonneg, positive
 from ..runs.scenario import Scenario
 from ..vehicle.attitude import AttitudeLimits, acceleration_to_attitude, euler_zyx, wrap_angle
 from ..vehicle.base import GRAVITY, AttitudeCommand
-from ..world.build import World, build_world
+from ..world.build import World
 from .frames import LocalFrame, flu_frd
 from .mavlink import (
     ARDUPILOT_GUIDED_NOGPS,
@@ -280,7 +280,7 @@ class MavlinkVehicle:
     def run(self, stop: Callable[[], bool], duration_s: float | None = None) -> VehicleStats:
         """Fly until ``stop()`` or for ``duration_s`` s of wall time; returns the statistics."""
         p, sc = self.params, self.scenario
-        world: World = build_world(sc.world, sc.controller, sc.seed, realtime=sc.plant == "rotorpy")
+        world: World = sc.build_world(realtime=sc.plant == "rotorpy")
         plant, frame, fov = world.plant, p.frame, sc.mpc.fov
         robot = world.robot
         t0 = self.clock()
