@@ -398,8 +398,9 @@ def detection_map(data: Mapping[str, Any], out: Path, title: str = "Detection ma
     n = hs.size
     cols = min(n, 5)
     rows = int(np.ceil(n / cols))
-    fig = plt.figure(figsize=(2.2 * cols + 4.2, 2.3 * rows + 0.6))
-    gs = fig.add_gridspec(rows, cols + 2)
+    fig = plt.figure(figsize=(2.2 * cols + 5.0, 2.3 * rows + 0.6))
+    # tiles, the tiles' colour bar, a spacer for the bar's and the curve's labels, the curves against height
+    gs = fig.add_gridspec(rows, cols + 3, width_ratios=[1.0] * cols + [0.07, 0.5, 2.2], wspace=0.3)
     tx, ty = float(data["fov"]["tan_half_x"]), float(data["fov"]["tan_half_y"])
     im = None
     for k in range(n):
@@ -413,8 +414,8 @@ def detection_map(data: Mapping[str, Any], out: Path, title: str = "Detection ma
         if k // cols == rows - 1:
             ax.set_xlabel("x (m)", fontsize=7)
     if im is not None:
-        fig.colorbar(im, ax=fig.axes, shrink=0.8, label="detection rate", location="left", pad=0.08)
-    ax = fig.add_subplot(gs[:, cols:])
+        fig.colorbar(im, cax=fig.add_subplot(gs[:, cols]), label="detection rate")
+    ax = fig.add_subplot(gs[:, cols + 2])
     ax.plot(hs, np.asarray(data["height_rate"], dtype=float), "o-", label="detection rate")
     err = np.array([np.nan if v is None else v for v in data["height_error_over_range"]], dtype=float)
     ax2 = ax.twinx()
