@@ -377,6 +377,11 @@ class Controller:
             self._baseline = ClippedSE3(cfg.mpc.reference, cfg.mpc.u_min, cfg.mpc.u_max, cfg.yaw_des)
         self.reset(cfg.mpc.reference)
 
+    def barrier(self, x: ArrayLike, u: ArrayLike) -> float | NDArray[np.float64]:
+        """``φ_x(x) + φ_u(u)`` of Eq. (7) with this controller's MPC (``x`` (9,) or (K, 9), ``u`` (3,) or (K, 3)
+        m/s²; NaN outside the barrier's domain): how a run record scores its steps."""
+        return self.mpc.barrier(x, u)
+
     # ------------------------------------------------------------------ lifecycle
     def reset(
         self,

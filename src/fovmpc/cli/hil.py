@@ -4,13 +4,15 @@
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
 from ..realtime.faults import parse_faults
-from ..realtime.hil import MAX_DURATION_S, SUMMARY_NAME, HilError, run_hil
+from ..realtime.hil import MAX_DURATION_S, RECORD_NAME, SUMMARY_NAME, HilError, run_hil
+from ..realtime.lockstep import CLOCKS
 from ..realtime.signing import load_key
 from ..realtime.transport import LOOPBACK, JavaMissing, LcmError, TcpServiceError, find_java
 from . import CliError
@@ -35,6 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--key-file", metavar="FILE", help="bus key (hex or raw, 16-64 bytes; default: a fresh one)")
     parser.add_argument("--broker", choices=("python", "java"), default="python",
                         help="the loopback broker (default) or LCM's Java TCP service (listens on every interface)")
+    parser.add_argument("--clock", choices=CLOCKS, default="realtime",
+                        help="realtime: both nodes on the monotonic clock (default); lockstep: the simulator waits for "
+                             "the controller's answer to every tick (fovmpc run's record bit for bit, at any speed)")
+    parser.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    parser.add_argument("--lockstep-timeout", type=float, default=10.0, metavar="S",
+                        help="lockstep: s to wait for the controller's answer to a tick before ending the run (10)")
     parser.add_argument("--listen", metavar="HOST", default=LOOPBACK,
                         help=f"address the broker listens on (default {LOOPBACK}; anything else exposes the bus)")
 
@@ -51,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {args.duration!r}")
     if args.broker == "java" and find_java() is None:
         raise CliError("java not found: LCM's TCP service needs a Java runtime (install a JRE, e.g. .ci/java.sh)")
+    if not (math.isfinite(args.lockstep_timeout) and 0.0 < args.lockstep_timeout <= 3600.0):
+        raise ValueError(f"--lockstep-timeout must be in (0, 3600] s, got {args.lockstep_timeout!r}")
     plan = parse_faults(args.fault, max_time_s=MAX_DURATION_S)
     key = load_key(args.key_file) if args.key_file else None
     if args.no_signing and key is not None:
@@ -58,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM unwinds through the finally blocks
     try:
         summary = run_hil(args.duration, args.out, port=args.port, scenario=args.scenario, config=args.config,
-                          signing=not args.no_signing, key=key, faults=plan, broker=args.broker, listen=args.listen)
+                          signing=not args.no_signing, key=key, faults=plan, broker=args.broker, listen=args.listen,
+                          clock=args.clock, seed=args.seed, lockstep_timeout_s=args.lockstep_timeout)
     except (HilError, JavaMissing, LcmError, TcpServiceError) as exc:
         raise CliError(str(exc)) from None
     finally:
@@ -68,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
         return "n/a" if v is None else format(v, fmt)
 
     rt = summary["realtime"]
-    print(f"fovmpc hil: {summary['scenario']}, {summary['steps']} ticks")
+    print(f"fovmpc hil: {summary['scenario']}, {summary['steps']} ticks, clock {rt['clock']}, real-time factor "
+          f"{f(rt['real_time_factor'])}")
     print(
         f"  commands {rt['commands']}, deadline misses {rt['deadline_misses']}, "
         f"period jitter p99 {f(rt['period_jitter_ms_p99'])} ms, "
@@ -93,5 +105,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"  fault {w['fault']}: refused {w['refused']}, min margin {f(w['min_fov_margin_m'], '.3f')} m, "
               f"steps outside {w['violation_steps']}")
     print(f"  log: {rt['log']}")
+    print(f"  record: {Path(args.out) / RECORD_NAME}")
     print(f"  summary: {Path(args.out) / SUMMARY_NAME}")
     return 0

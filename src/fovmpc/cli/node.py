@@ -12,11 +12,14 @@ node sim --fault SPEC`` injects sensor faults (:mod:`fovmpc.realtime.faults`).
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from ..realtime.lockstep import CLOCKS, LockstepTimeout
 from ..realtime.transport import LcmError, check_url
 from . import CliError
 
@@ -36,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="ms between a fix's time stamp and the tick that consumes it (default 5)")
     c.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of ticks")
     c.add_argument("--key-file", metavar="FILE", help="bus key (hex or raw bytes); default $FOVMPC_BUS_KEY; none: unsigned")
+    c.add_argument("--clock", choices=CLOCKS, default="realtime",
+                   help="realtime: tick at the rate on the monotonic clock (default); lockstep: one tick per "
+                        "simulator tick message, in simulated time")
     s = sub.add_parser("sim", help="the RotorPy simulator, paced in real time (over LCM, or behind MAVLink)",
                        description="the RotorPy simulator, paced in real time (over LCM, or behind MAVLink)")
     bus = s.add_mutually_exclusive_group(required=True)
@@ -70,6 +76,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("--key-file", metavar="FILE", help="bus key (hex or raw bytes); default $FOVMPC_BUS_KEY; none: unsigned")
     s.add_argument("--fault", metavar="SPEC", default="",
                    help="sensor faults KIND@START[:DURATION][=VALUE],... (s of simulated time; fovmpc.realtime.faults)")
+    s.add_argument("--clock", choices=CLOCKS, default="realtime",
+                   help="realtime: paced by the monotonic clock (default); lockstep: fovmpc run's loop, each step "
+                        "waiting for the controller's command (then --duration is s of simulated time)")
+    s.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    s.add_argument("--record", metavar="FILE",
+                   help="lockstep: write the run's record (fovmpc run's run.npz) to FILE")
+    s.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                   help="lockstep: s to wait for the controller's answer to a tick before giving up (default 10)")
 
 
 class _StopFlag:
@@ -114,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     stats: Any
     try:
         stats = _run_node(args, url, duration, stop)
-    except LcmError as exc:  # no service, or a lost connection: one line, not a traceback
+    except (LcmError, LockstepTimeout) as exc:  # no service, a lost connection, a silent controller: one line
         raise CliError(str(exc)) from None
     fields = ", ".join(f"{k}={v}" for k, v in vars(stats).items())
     print(f"fovmpc node {args.node}: stopped ({fields})", file=sys.stderr)
@@ -160,11 +174,12 @@ def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: 
 
         text = read_text(args.config) if args.config else ""
         config = controller_config_from_text(text, args.config or "config")
-        node = ControllerNode(url, config, text, phase_s=args.phase_ms * 1e-3, key=key)
+        node = ControllerNode(url, config, text, phase_s=args.phase_ms * 1e-3, key=key, clock=args.clock)
         return node.run(stop, duration_s=duration)
     else:
+        from ..realtime.lockstep import LockstepStopped
         from ..realtime.settings import read_text
-        from ..realtime.sim_node import SimNode
+        from ..realtime.sim_node import SimNode, SimNodeStats
         from ..runs.scenario import load_scenario
 
         from ..realtime.faults import parse_faults
@@ -173,4 +188,20 @@ def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: 
         if plan.bus:
             raise ValueError(f"--fault: the simulator injects sensor faults only, got {plan.bus[0].kind!r}")
         read_text(args.scenario)  # a missing file: one line naming it
-        return SimNode(url, load_scenario(args.scenario), key=key, faults=plan.sensor).run(stop, duration_s=duration)
+        if args.record and args.clock != "lockstep":
+            raise ValueError("--record needs --clock lockstep (fovmpc hil records a real-time run from its log)")
+        if not (math.isfinite(args.timeout) and 0.0 < args.timeout <= 3600.0):
+            raise ValueError(f"--timeout must be in (0, 3600] s, got {args.timeout!r}")
+        sc = load_scenario(args.scenario, None if args.seed is None else {"seed": args.seed})
+        node = SimNode(url, sc, key=key, faults=plan.sensor, clock=args.clock, timeout_s=args.timeout)
+        try:
+            stats = node.run(stop, duration_s=duration)
+        except LockstepStopped:
+            return SimNodeStats(steps=0, deadline_misses=0, commands=0, rejected_commands=0, violation_steps=0)
+        if args.record and node.record is not None:
+            from ..io import check_output_dir
+
+            record = Path(args.record)
+            check_output_dir(record.parent, "--record")
+            node.record.save(record)
+        return stats

@@ -28,6 +28,7 @@ length).
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import os
@@ -46,7 +47,9 @@ from ..sensors.base import ImuReading, PositionFix, RobotReading
 from ..vehicle.ground_robot import rotation_z
 from . import messages as msgs
 from .clock import Ticker
-from .fovmpc_lcm import controller_config_t, controller_telemetry_t, imu_t, position_fix_t, robot_state_t
+from .lockstep import CLOCKS, UtimeBuckets
+from .fovmpc_lcm import (attitude_command_t, controller_config_t, controller_telemetry_t, imu_t, position_fix_t,
+                         robot_state_t)
 from .signing import Signer, Verifier
 from .transport import Bus
 
@@ -201,6 +204,7 @@ def telemetry_message(
     d = np.zeros(9)
     d[: np.size(out.disturbance)] = np.ravel(out.disturbance)[:9]
     m.disturbance = [float(v) for v in d]
+    m.mpc_state = [float(v) for v in np.ravel(out.state)[:9]]
     m.deadline_misses = int(deadline_misses)
     (m.rejected_fix, m.rejected_imu, m.gated_fix, m.gated_imu, m.reacquisitions, m.coalesced) = (int(c) for c in counts)
     m.robot_utime = int(robot_utime)
@@ -249,6 +253,10 @@ class ControllerNode:
     key : bytes, optional
         The bus key (:mod:`fovmpc.realtime.signing`): fixes and IMU samples must be signed with it and
         commands are signed. None: signing off.
+    clock : {"realtime", "lockstep"}
+        ``"realtime"``: ticks on the monotonic clock (above). ``"lockstep"``: one tick per
+        :class:`~fovmpc.realtime.fovmpc_lcm.lockstep_tick_t` from the simulator, at its simulated time, with
+        exactly the readings it names (:mod:`fovmpc.realtime.lockstep`); no wall clock decides anything.
 
     Notes
     -----
@@ -261,7 +269,10 @@ class ControllerNode:
     _KEEP = 4  # raw messages kept per channel between ticks
 
     def __init__(self, url: str, config: ControllerConfig, config_text: str = "", phase_s: float = 0.005,
-                 key: bytes | None = None) -> None:
+                 key: bytes | None = None, clock: str = "realtime") -> None:
+        if clock not in CLOCKS:
+            raise ValueError(f"ControllerNode.clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
+        self.clock = clock
         self.url = url
         self.config = config
         self.config_text = config_text
@@ -341,6 +352,8 @@ class ControllerNode:
             feeds the node.
         """
         lc = Bus(self.url) if bus is None else bus
+        if self.clock == "lockstep":
+            return self._run_lockstep(stop, lc, on_ready)
         session = msgs.monotonic_utime()
         lc.subscribe(msgs.CHANNEL_POSITION, self._on_fix)
         lc.subscribe(msgs.CHANNEL_IMU, self._on_imu)
@@ -461,6 +474,120 @@ class ControllerNode:
                 lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
                 next_config_ns += 1_000_000_000
         return self._stats(ticker, ticks, safe_ticks, controller, stale_ticks)
+
+    # ------------------------------------------------------------------ lockstep
+    def _run_lockstep(self, stop: Callable[[], bool], lc: Bus,
+                      on_ready: Callable[[], None] | None) -> ControllerNodeStats:
+        """One tick per tick message of the simulator (:mod:`fovmpc.realtime.lockstep`), until ``stop()``."""
+        session = msgs.monotonic_utime()  # an id: a restarted node is a new session
+        buckets = {ch: UtimeBuckets() for ch in (msgs.CHANNEL_POSITION, msgs.CHANNEL_IMU, msgs.CHANNEL_ROBOT)}
+        ticks_raw: deque[bytes] = deque(maxlen=self._KEEP)
+
+        def keep(channel: str, data: bytes) -> None:
+            if channel == msgs.CHANNEL_POSITION:
+                self._fixes += 1
+            elif channel == msgs.CHANNEL_ROBOT:
+                self._robots += 1
+            if self.inbox.plausible(channel, data):
+                buckets[channel].add(data)
+
+        def keep_tick(channel: str, data: bytes) -> None:
+            if self.inbox.plausible(channel, data):
+                ticks_raw.append(data)
+
+        for ch in buckets:
+            lc.subscribe(ch, keep)
+        lc.subscribe(msgs.CHANNEL_TICK, keep_tick)
+        warm_up(self.config)
+        controller = Controller(self.config)
+        barrier = _Barrier(self.config)
+        lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
+        next_config_ns = time.monotonic_ns() + 1_000_000_000
+        if on_ready is not None:
+            on_ready()
+        mref = controller.robot
+        last_tick = -1
+        last_answer: tuple[attitude_command_t, bytes] | None = None
+        ticks = safe_ticks = stale_ticks = 0
+        last_fix_utime = 0
+        while not stop():
+            lc.pump(0.05)
+            if time.monotonic_ns() >= next_config_ns:  # for a recorder that joins late (not for the loop)
+                lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
+                next_config_ns += 1_000_000_000
+            while ticks_raw:
+                tk = self.inbox.receive(msgs.CHANNEL_TICK, ticks_raw.popleft())
+                if tk is None:
+                    continue
+                if tk.tick == last_tick and last_answer is not None:  # the simulator asks again: same answer
+                    self._publish_command(lc, last_answer[0])
+                    lc.publish(msgs.CHANNEL_TELEMETRY, last_answer[1])
+                    continue
+                if tk.tick <= last_tick and not tk.reset:
+                    continue  # an old tick (a replay that passed without signing): never stepped twice
+                fix_msg = self._named(buckets[msgs.CHANNEL_POSITION], msgs.CHANNEL_POSITION, tk.fix_utime)
+                imu_msg = self._named(buckets[msgs.CHANNEL_IMU], msgs.CHANNEL_IMU, tk.imu_utime)
+                robot_msg = self._named(buckets[msgs.CHANNEL_ROBOT], msgs.CHANNEL_ROBOT, tk.robot_utime)
+                fix = imu = robot = None
+                if fix_msg is not None:
+                    fix = dataclasses.replace(msgs.fix_from_lcm(fix_msg), time=float(tk.fix_time))
+                    last_fix_utime = fix_msg.utime
+                if imu_msg is not None:
+                    imu = dataclasses.replace(msgs.imu_from_lcm(imu_msg), time=float(tk.imu_time))
+                if robot_msg is not None:
+                    robot = dataclasses.replace(msgs.robot_from_lcm(robot_msg), time=float(tk.robot_time))
+                reset = None
+                if tk.reset:
+                    reset = (np.array(tk.reset_position, dtype=float), np.array(tk.reset_velocity, dtype=float))
+                    controller.reset(reset[0], reset[1], time=float(tk.reset_time))
+                now_s = float(tk.time)
+                t_step = time.perf_counter_ns()
+                out = controller.step(now_s, fix, imu, robot)
+                step_us = (time.perf_counter_ns() - t_step) // 1000
+                regime = mref.regime(now_s)
+                stale_ticks += int(regime is RobotRegime.STALE)
+                status = msgs.NO_SOLVE if out.control is None else int(out.control.solve.status)
+                info = msgs.CommandInfo(utime=tk.utime, fix_utime=last_fix_utime, tick=tk.tick, session=session,
+                                        status=status, safe_mode=out.safe_mode)
+                cmd_msg = msgs.command_to_lcm(out.command, info)
+                self._publish_command(lc, cmd_msg)
+                tele = telemetry_message(
+                    out, utime=tk.utime, session=session, tick=tk.tick, tick_utime=tk.utime,
+                    fix_utime=0 if fix_msg is None else fix_msg.utime,
+                    imu_utime=0 if imu_msg is None else imu_msg.utime,
+                    fix_receive_utime=0 if fix_msg is None else tk.utime,
+                    reset=reset, step_time_us=step_us, release_delay_us=0, barrier=barrier(out),
+                    deadline_misses=0, counts=self._counts(controller),
+                    robot_utime=0 if robot_msg is None else robot_msg.utime, robot_regime=regime,
+                    robot_age=mref.age(now_s), robot_counts=self._robot_counts(controller),
+                ).encode()
+                lc.publish(msgs.CHANNEL_TELEMETRY, tele)
+                last_tick, last_answer = tk.tick, (cmd_msg, tele)
+                ticks += 1
+                safe_ticks += int(out.safe_mode)
+        self._superseded = sum(b.dropped for b in buckets.values())
+        return ControllerNodeStats(
+            ticks=ticks, deadline_misses=0, skipped=0, fixes=self._fixes, fixes_superseded=self._superseded,
+            safe_mode_ticks=safe_ticks, rejected=self.inbox.rejections.total(),
+            gated=sum(self._counts(controller)[2:4]), robot_received=self._robots,
+            robot_refused=self.inbox.rejections.total(msgs.CHANNEL_ROBOT) + controller.robot.rejected,
+            robot_stale_ticks=stale_ticks,
+        )
+
+    def _named(self, bucket: UtimeBuckets, channel: str, utime: int) -> Any:
+        """The first acceptable message stamped ``utime`` (newest first), or None (``utime`` 0: none)."""
+        if utime == 0:
+            return None
+        for data in bucket.take(utime):
+            got = self.inbox.receive(channel, data)
+            if got is not None:
+                return got
+        return None
+
+    def _publish_command(self, lc: Bus, cmd_msg: attitude_command_t) -> None:
+        signer = self._signer
+        lc.publish(msgs.CHANNEL_COMMAND,
+                   cmd_msg.encode() if signer is None else signer.sign(msgs.CHANNEL_COMMAND, cmd_msg))
 
     def _robot_counts(self, controller: Controller) -> tuple[int, ...]:
         """The robot counters in the order of :data:`ROBOT_COUNTS`."""

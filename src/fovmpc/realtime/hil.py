@@ -27,6 +27,7 @@ stopped in ``finally`` blocks, on errors and on SIGINT/SIGTERM too.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import random
 import sys
@@ -36,14 +37,17 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from ..checks import seed as check_seed
+from ..runs.log import RunLog
 from ..runs.scenario import SCENARIO_DIR, load_scenario
 from ..io import atomic_write_json, atomic_write_text, check_output_dir, mark_incomplete
 from ..threads import single_thread_env
 from . import messages as msgs
 from .broker import BrokerService
 from .faults import BusFault, FaultPlan, fault_label, parse_faults
+from .lockstep import CLOCKS, sim_utime
 from .fovmpc_lcm import attitude_command_t, controller_telemetry_t, position_fix_t
-from .logs import LogRecorder, fault_windows, read_log, summarize
+from .logs import LogRecorder, fault_windows, read_log, run_log, summarize
 from .procs import Child, spawn
 from .settings import controller_config_from_text, read_text
 from .signing import KEY_ENV, Verifier, new_key
@@ -53,6 +57,8 @@ __all__ = ["DEFAULT_SCENARIO", "HilError", "HilSession", "run_hil"]
 
 LOG_NAME = "hil.lcmlog"
 SUMMARY_NAME = "summary.json"
+RECORD_NAME = "run.npz"
+"""The run's record (:class:`~fovmpc.runs.log.RunLog`), as ``fovmpc run`` writes it."""
 #: The simulator's scenario when none is given.
 DEFAULT_SCENARIO = SCENARIO_DIR / "hil.toml"
 MAX_DURATION_S = 86400.0
@@ -111,14 +117,24 @@ class HilSession:
         ``"python"`` (the loopback broker) or ``"java"`` (LCM's service; listens on every interface).
     listen : str
         Address the Python broker binds (default 127.0.0.1).
+    clock : {"realtime", "lockstep"}
+        How the nodes keep time (:mod:`fovmpc.realtime.lockstep`); the bus faults follow the simulated time
+        of the truth messages in lockstep.
     """
 
     def __init__(self, out_dir: str | os.PathLike[str], port: int | None = None,
                  scenario: str | os.PathLike[str] | None = None, config: str | os.PathLike[str] | None = None,
                  python: str = sys.executable, signing: bool = True, key: bytes | None = None,
-                 faults: FaultPlan | None = None, broker: str = "python", listen: str = LOOPBACK) -> None:
+                 faults: FaultPlan | None = None, broker: str = "python", listen: str = LOOPBACK,
+                 clock: str = "realtime") -> None:
         if broker not in ("python", "java"):
             raise ValueError(f"broker must be 'python' or 'java', got {broker!r}")
+        if clock not in CLOCKS:
+            raise ValueError(f"clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
+        self.clock = clock
+        self.sim_now: float | None = None  # s, simulated time of the newest truth message
+        self.sim_done: tuple[float, float] | None = None  # lockstep: (first, last) truth arrival, monotonic s
+        self.on_message: Callable[[str, bytes], None] | None = None  # e.g. a live view (fovmpc hil --foxglove)
         self.out = Path(out_dir)
         self.port = port
         self.python = python
@@ -179,6 +195,8 @@ class HilSession:
         if self.recorder is None:
             return
         self.recorder(channel, data)  # everything that arrived, decodable or not
+        if self.on_message is not None:
+            self.on_message(channel, data)
         msg = self.inbox.receive(channel, data)
         if msg is None:
             return
@@ -195,8 +213,12 @@ class HilSession:
         elif channel == msgs.CHANNEL_POSITION:
             self.fixes_seen += 1
             self._captured_fix = data
-        elif channel == msgs.CHANNEL_TRUTH and self.sim_epoch is None:
-            self.sim_epoch = time.monotonic() - float(msg.sim_time)
+        elif channel == msgs.CHANNEL_TRUTH:
+            self.sim_now = float(msg.sim_time)
+            now = time.monotonic()
+            self.sim_done = (now if self.sim_done is None else self.sim_done[0], now)
+            if self.sim_epoch is None:
+                self.sim_epoch = now - float(msg.sim_time)
 
     def close(self) -> None:
         """Stop everything (controller, simulator, service), drain and close the log. Idempotent."""
@@ -251,14 +273,15 @@ class HilSession:
     def start_controller(self, extra: list[str] | None = None) -> Child:
         """Start the controller node (its output appends to ``DIR/controller.log``)."""
         argv = [self.python, "-m", "fovmpc", "node", "controller", "--lcm", self.url,
-                "--config", str(self.config_path)]
+                "--config", str(self.config_path), "--clock", self.clock]
         self.controller = spawn(argv + (extra or []), log_path=self.out / "controller.log", env=self._node_env(),
                                 name="controller")
         return self.controller
 
     def start_sim(self, extra: list[str] | None = None) -> Child:
         """Start the simulator node (its output appends to ``DIR/sim.log``), with the plan's sensor faults."""
-        argv = [self.python, "-m", "fovmpc", "node", "sim", "--lcm", self.url, "--scenario", str(self.scenario_path)]
+        argv = [self.python, "-m", "fovmpc", "node", "sim", "--lcm", self.url, "--scenario", str(self.scenario_path),
+                "--clock", self.clock]
         if self.faults.sensor:
             argv += ["--fault", self.faults.sensor_spec]
         self.sim = spawn(argv + (extra or []), log_path=self.out / "sim.log", env=self._node_env(), name="sim")
@@ -283,6 +306,8 @@ class HilSession:
     # ------------------------------------------------------------------ waiting
     def _check_children(self) -> None:
         for child, log in ((self.controller, "controller.log"), (self.sim, "sim.log")):
+            if child is self.sim and self.clock == "lockstep" and child is not None and child.poll() == 0:
+                continue  # a lockstep simulator ends by itself after the scenario's steps
             if child is not None and child.poll() is not None:
                 raise HilError(f"the {child.name} node exited with status {child.poll()}: {_last_line(self.out / log)}")
         if self.service is not None and self.service.child is not None and self.service.child.poll() is not None:
@@ -315,17 +340,22 @@ class HilSession:
                 self._check_children()
                 next_check = now + 0.1
             wait = 0.02
-            if self.faults.bus and self.sim_epoch is not None:
-                wait = self._inject(now - self.sim_epoch)
+            sim_now = self.sim_time()
+            if self.faults.bus and sim_now is not None:
+                wait = self._inject(sim_now)
             self.bus.pump(min(wait, end - now))
 
     # ------------------------------------------------------------------ fault injection
     def sim_time(self) -> float | None:
-        """s of simulated time now (None before the first truth message)."""
+        """s of simulated time now (None before the first truth message; lockstep: the newest truth's)."""
+        if self.clock == "lockstep":
+            return self.sim_now
         return None if self.sim_epoch is None else time.monotonic() - self.sim_epoch
 
     def _utime_at(self, sim_s: float) -> int:
-        """µs of the host's monotonic clock at simulated time ``sim_s``."""
+        """µs of the host's monotonic clock at simulated time ``sim_s`` (lockstep: the lockstep stamp)."""
+        if self.clock == "lockstep":
+            return sim_utime(sim_s)
         if self.sim_epoch is None:
             raise HilError("the simulator's clock is not known yet (no truth message received)")
         now_sim = time.monotonic() - self.sim_epoch
@@ -447,13 +477,17 @@ def _label(f: Any) -> str:
 def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int | None = None,
             scenario: str | os.PathLike[str] | None = None, config: str | os.PathLike[str] | None = None,
             ready_timeout_s: float = 180.0, signing: bool = True, key: bytes | None = None,
-            faults: FaultPlan | None = None, broker: str = "python", listen: str = LOOPBACK) -> dict[str, Any]:
-    """One HIL run (see the module docstring); returns the summary (also written to ``DIR/summary.json``).
+            faults: FaultPlan | None = None, broker: str = "python", listen: str = LOOPBACK,
+            clock: str = "realtime", seed: int | None = None, lockstep_timeout_s: float = 10.0,
+            on_message: Callable[[str, bytes], None] | None = None) -> dict[str, Any]:
+    """One HIL run (see the module docstring); returns the summary (also written to ``DIR/summary.json``, with
+    the run's record in ``DIR/run.npz``, as ``fovmpc run`` writes them).
 
     Parameters
     ----------
     duration_s : float, optional
-        s of control, counted from the first command; default: the scenario's ``duration``.
+        s of control, counted from the first command (lockstep: s of simulated time); default: the scenario's
+        ``duration``.
     out_dir : path
     port : int, optional
     scenario, config : path, optional
@@ -461,40 +495,85 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
         s to wait for the controller to announce itself (a cold numba cache compiles first).
     signing, key, faults, broker, listen
         See :class:`HilSession`.
+    clock : {"realtime", "lockstep"}
+        Lockstep (:mod:`fovmpc.realtime.lockstep`): the simulator runs ``fovmpc run``'s loop with the controller
+        over the bus; ``run.npz`` is its record (bit for bit ``fovmpc run``'s but for the solve times), and the
+        summary's ``realtime.real_time_factor`` says how much faster than real time it went.
+    seed : int, optional
+        Overrides the scenario's seed.
+    lockstep_timeout_s : float
+        s a lockstep tick waits for the controller's answer before the run ends (the controller died).
+    on_message : callable, optional
+        ``on_message(channel, data)`` for every message on the bus (e.g. a live view).
+
+    Raises
+    ------
+    HilError
+        A node died, did not come up, or (lockstep) the controller stopped answering: one line with the reason.
     """
     if duration_s is not None and not duration_s > 0:
         raise ValueError(f"--duration must be positive, got {duration_s!r}")
+    if faults is not None and clock == "lockstep" and any(f.kind == "kill-sim" for f in faults.bus):
+        raise ValueError("--fault kill-sim needs --clock realtime: a lockstep simulator's run dies with it")
     out = Path(out_dir)
     started = time.monotonic()
     session = HilSession(out, port=port, scenario=scenario, config=config, signing=signing, key=key,
-                         faults=faults, broker=broker, listen=listen)
-    duration = session.scenario.duration if duration_s is None else float(duration_s)
+                         faults=faults, broker=broker, listen=listen, clock=clock)
+    session.on_message = on_message
+    sc = session.scenario
+    if seed is not None:
+        sc = dataclasses.replace(sc, seed=check_seed("--seed", seed))
+    if duration_s is not None:
+        sc = dataclasses.replace(sc, duration=float(duration_s))
+    duration = sc.duration
+    if clock == "lockstep" and sc.steps < 1:
+        raise ValueError(f"--duration: {duration:g} s is shorter than one control period ({sc.control_period:g} s)")
+    record = out / RECORD_NAME
     with session as s:
         mark_incomplete(out / SUMMARY_NAME)
         s.start_controller()
         s.wait_for(lambda: s.config_seen > 0, ready_timeout_s, "the controller node")
-        s.start_sim()
-        s.wait_for(lambda: s.first_command_at is not None, 60.0, "the first command")
-        first = s.first_command_at if s.first_command_at is not None else time.monotonic()
-        s.pump_for(duration - (time.monotonic() - first))
+        if clock == "lockstep":
+            extra = ["--record", str(record), "--timeout", f"{lockstep_timeout_s:g}", "--duration", f"{duration!r}"]
+            if seed is not None:
+                extra += ["--seed", str(sc.seed)]
+            sim = s.start_sim(extra)
+            s.wait_for(lambda: sim.poll() is not None, 60.0 + 10.0 * duration + lockstep_timeout_s,
+                       "the lockstep simulator to finish")
+        else:
+            s.start_sim()
+            s.wait_for(lambda: s.first_command_at is not None, 60.0, "the first command")
+            first = s.first_command_at if s.first_command_at is not None else time.monotonic()
+            s.pump_for(duration - (time.monotonic() - first))
         s.log_sensor_faults()
         ctl_status = s.stop_controller()
         sim_status = s.stop_sim()
         port_used = s.service.port if s.service is not None else None
     rec = read_log(s.log_path)
-    summary = summarize(rec, s.scenario)
-    summary["realtime"]["rejected"]["hil"] = s.inbox.rejections.as_dict()
-    summary["realtime"]["signing"] = s.key is not None
-    summary["realtime"]["broker"] = {"kind": broker, "listen": listen if broker == "python" else "0.0.0.0"}
+    if clock == "lockstep":
+        log = RunLog.load(record)
+    else:
+        log = run_log(rec, sc)
+        log.save(record)
+    summary = summarize(rec, sc, log)
+    rt = summary["realtime"]
+    rt["clock"] = clock
+    rt["rejected"]["hil"] = s.inbox.rejections.as_dict()
+    rt["signing"] = s.key is not None
+    rt["broker"] = {"kind": broker, "listen": listen if broker == "python" else "0.0.0.0"}
     if s.faults.sensor or s.faults.bus:
         summary["faults"] = {"spec": s.faults.text, "injected": s.injected(),
-                             "windows": fault_windows(rec, s.fault_log, fov=s.scenario.mpc.fov)}
-    summary["realtime"].update(
+                             "windows": fault_windows(rec, s.fault_log, fov=sc.mpc.fov)}
+    wall = s.sim_done[1] - s.sim_done[0] if s.sim_done is not None else 0.0
+    sim_s = max(len(rec.truth) - 1, 0) * sc.control_period
+    rt.update(
         {
             "log": str(s.log_path.resolve()),
+            "record": str(record.resolve()),
             "scenario_file": str(s.scenario_source),
             "duration_s": duration,
             "wall_time_s": time.monotonic() - started,
+            "real_time_factor": sim_s / wall if wall > 0 else None,
             "port": port_used,
             "controller_exit_status": ctl_status,
             "sim_exit_status": sim_status,

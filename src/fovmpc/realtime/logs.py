@@ -268,7 +268,8 @@ def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
     x_after = np.zeros((n, NX))
     x_after[:, POS] = seen[after] - m.reference
     info = RunInfo(fov=m.fov, control_dt=cfg.period_s, model_dt=m.dt, estimator=cfg.use_estimator,
-                   plant="rotorpy", scenario="hil" if scenario is None else scenario.name,
+                   plant="linear" if scenario is not None and scenario.plant == "linear" else "rotorpy",
+                   scenario="hil" if scenario is None else scenario.name,
                    seed=0 if scenario is None else scenario.seed)
     return RunLog(
         time=(ticks - ticks[0]) * 1e-6,
@@ -305,16 +306,19 @@ def _seen(truth: list[lcmt.sim_truth_t], positions: np.ndarray) -> np.ndarray:
     return out
 
 
-def summarize(rec: Recording, scenario: Scenario | None = None) -> dict[str, Any]:
-    """``run_log(rec, scenario).summary()`` plus the real-time numbers under ``realtime`` (module docstring).
+def summarize(rec: Recording, scenario: Scenario | None = None, log: RunLog | None = None) -> dict[str, Any]:
+    """``log.summary()`` (default ``run_log(rec, scenario)``) plus the real-time numbers under ``realtime``
+    (module docstring).
 
     Parameters
     ----------
     rec : Recording
     scenario : Scenario, optional
         The simulator's scenario (for the run's metadata).
+    log : RunLog, optional
+        The run's record when the simulator made it (a lockstep run: ``fovmpc run``'s record).
     """
-    log = run_log(rec, scenario)
+    log = run_log(rec, scenario) if log is None else log
     fov = log.info.fov
     rate = rec.configs[-1].rate_hz if rec.configs else 100.0
     period_us = 1e6 / rate

@@ -30,6 +30,7 @@ from .fovmpc_lcm import (
     controller_config_t,
     controller_telemetry_t,
     imu_t,
+    lockstep_tick_t,
     position_fix_t,
     robot_state_t,
     sim_truth_t,
@@ -42,6 +43,7 @@ __all__ = [
     "CHANNEL_POSITION",
     "CHANNEL_ROBOT",
     "CHANNEL_TELEMETRY",
+    "CHANNEL_TICK",
     "CHANNEL_TRUTH",
     "CHANNEL_TYPES",
     "FUTURE_TOLERANCE_US",
@@ -84,6 +86,9 @@ CHANNEL_CONFIG = "FOVMPC_CONFIG"
 CHANNEL_ROBOT = "FOVMPC_ROBOT"
 """The driving ground robot's readings (odometry, optional plan), :class:`robot_state_t`."""
 
+CHANNEL_TICK = "FOVMPC_TICK"
+"""Lockstep ticks (``--clock lockstep``: the simulator → the controller), :class:`lockstep_tick_t`."""
+
 CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_POSITION: position_fix_t,
     CHANNEL_IMU: imu_t,
@@ -92,6 +97,7 @@ CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_TRUTH: sim_truth_t,
     CHANNEL_CONFIG: controller_config_t,
     CHANNEL_ROBOT: robot_state_t,
+    CHANNEL_TICK: lockstep_tick_t,
 }
 """The message type of each channel."""
 

@@ -1,6 +1,7 @@
 """Message signing on the bus, in the manner of MAVLink 2 message signing.
 
-A signed message (``position_fix_t``, ``imu_t``, ``attitude_command_t``, ``robot_state_t``) carries
+A signed message (``position_fix_t``, ``imu_t``, ``attitude_command_t``, ``robot_state_t``,
+``lockstep_tick_t``) carries
 
 - ``sender``: the id of the process that sent it (non-zero; 0 means unsigned),
 - ``sequence``: strictly increasing per sender (it starts at the sender's start time in µs, so a restarted
@@ -44,7 +45,7 @@ KEY_ENV = "FOVMPC_BUS_KEY"
 MAX_SKEW_US = 60_000_000
 """µs: a signed message whose time stamp differs from the receiver's clock by more is rejected (MAVLink 2
 accepts one minute)."""
-SIGNED_CHANNELS = ("FOVMPC_POSITION", "FOVMPC_IMU", "FOVMPC_COMMAND", "FOVMPC_ROBOT")
+SIGNED_CHANNELS = ("FOVMPC_POSITION", "FOVMPC_IMU", "FOVMPC_COMMAND", "FOVMPC_ROBOT", "FOVMPC_TICK")
 """Channels whose messages carry a signature."""
 _MASK48 = (1 << 48) - 1
 _ZERO6 = bytes(6)

@@ -33,15 +33,20 @@ simulated time stays equal to wall time since ``t0``.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import os
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 
+from ..runs.log import RunLog
+from ..runs.loop import run_info, run_vehicle
 from ..runs.scenario import Scenario
+from ..sensors.camera import camera_frame
 from ..sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults, apply_robot_faults
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
@@ -49,6 +54,7 @@ from ..vehicle.failsafe import Failsafe, FailsafeConfig, FailsafeState
 from ..world.build import World, build_world
 from . import messages as msgs
 from .clock import Ticker
+from .lockstep import CLOCKS, RemoteController, sim_utime
 from .fovmpc_lcm import attitude_command_t, sim_truth_t
 from .signing import Signer, Verifier
 from .transport import Bus
@@ -89,9 +95,17 @@ class SimNodeStats:
                 raise ValueError(f"SimNodeStats.{name} must be ≥ 0, got {getattr(self, name)!r}")
 
 
-def build_sim_world(scenario: Scenario) -> World:
-    """The world the node flies: ``scenario``'s, built for real time (RotorPy, ``[realtime]`` settings)."""
-    return build_world(scenario.world, scenario.controller, scenario.seed, realtime=True)
+def build_sim_world(scenario: Scenario, clock: str = "realtime") -> World:
+    """The world the node flies.
+
+    ``clock="lockstep"``: exactly ``fovmpc run``'s (the scenario's plant and ``[rotorpy]`` settings; the
+    ``[realtime]`` table is not used). ``"realtime"``: a RotorPy scenario is built for real time (its
+    ``[realtime]`` physics step, aerodynamics, initial yaw and camera-FOV fixes); a linear-plant one flies its
+    linear plant as offline (cheap enough to keep pace on a loaded machine)."""
+    if clock not in CLOCKS:
+        raise ValueError(f"clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
+    realtime = clock == "realtime" and scenario.plant != "linear"
+    return build_world(scenario.world, scenario.controller, scenario.seed, realtime=realtime)
 
 
 class SimNode:
@@ -109,13 +123,27 @@ class SimNode:
     faults : tuple of SensorFault
         Sensor faults to inject (times in s of simulated time).
     failsafe : FailsafeConfig, optional
-        The simulated bridge's command timeout.
+        The simulated bridge's command timeout (real time only).
+    clock : {"realtime", "lockstep"}
+        ``"lockstep"``: :meth:`run` is the offline loop with the controller over the bus
+        (:mod:`fovmpc.realtime.lockstep`).
+    timeout_s : float
+        s of wall time a lockstep tick waits for the controller's answer before the run ends.
     """
 
     def __init__(self, url: str, scenario: Scenario, key: bytes | None = None,
-                 faults: tuple[SensorFault, ...] = (), failsafe: FailsafeConfig | None = None) -> None:
+                 faults: tuple[SensorFault, ...] = (), failsafe: FailsafeConfig | None = None,
+                 clock: str = "realtime", timeout_s: float = 10.0) -> None:
         if not isinstance(scenario, Scenario):
             raise ValueError(f"SimNode.scenario must be a Scenario, got {scenario!r}")
+        if clock not in CLOCKS:
+            raise ValueError(f"SimNode.clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
+        if clock == "lockstep" and scenario.plant == "model":
+            raise ValueError("SimNode: the model plant has no sensors to publish; use plant = 'linear' or 'rotorpy'")
+        self.clock = clock
+        self.timeout_s = timeout_s
+        self.record: RunLog | None = None
+        """The lockstep run's record (``fovmpc run``'s :class:`~fovmpc.runs.log.RunLog`), after :meth:`run`."""
         self.url = url
         self.scenario = scenario
         self.fov = scenario.mpc.fov
@@ -145,9 +173,18 @@ class SimNode:
 
     def run(self, stop: Callable[[], bool], duration_s: float | None = None, bus: Bus | None = None) -> SimNodeStats:
         """Run until ``stop()`` is true (checked at least once a period) or for ``duration_s`` s (on ``bus``,
-        default a new one on ``url``)."""
+        default a new one on ``url``). In lockstep: the scenario's steps (``duration_s``: s of simulated time
+        instead of the scenario's duration), then :attr:`record` holds the run's record.
+
+        Raises
+        ------
+        LockstepTimeout
+            Lockstep: the controller did not answer a tick within ``timeout_s``.
+        """
         sc = self.scenario
         lc = Bus(self.url) if bus is None else bus
+        if self.clock == "lockstep":
+            return self._run_lockstep(stop, duration_s, lc)
         lc.subscribe(msgs.CHANNEL_COMMAND, self._on_command)
         pump = lc.pump
 
@@ -261,3 +298,46 @@ class SimNode:
             violation_steps=violations,
             failsafe_steps=failsafe_steps,
         )
+
+    # ------------------------------------------------------------------ lockstep
+    def _run_lockstep(self, stop: Callable[[], bool], duration_s: float | None, lc: Bus) -> SimNodeStats:
+        """``fovmpc run``'s loop (:func:`~fovmpc.runs.loop.run_vehicle`) with the controller over the bus."""
+        sc = self.scenario
+        if duration_s is not None:
+            sc = dataclasses.replace(sc, duration=float(duration_s))
+        world = build_sim_world(sc, "lockstep")
+        robot = world.robot
+        remote = RemoteController(lc, sc.controller, self.inbox, self._encode, self.timeout_s, stop)
+        counts = {"violations": 0, "steps": 0}
+        dt = sc.control_period
+        pose = [robot.poses() if robot is not None else None]  # the robot's at the step being observed
+
+        def observe(k: int, state: Any, fix: Any, out: Any, after: Any) -> None:
+            now = pose[0]
+            seen = state.position if now is None else camera_frame(state.position, now[1], now[0].heading)
+            inside = bool(self.fov.contains(seen))
+            counts["violations"] += int(not inside)
+            counts["steps"] += 1
+            tr = sim_truth_t()
+            tr.utime = sim_utime(k * dt)
+            tr.sim_time = float(k * dt)
+            tr.step = k
+            tr.position = [float(v) for v in state.position]
+            tr.velocity = [float(v) for v in state.velocity]
+            tr.attitude = [float(v) for v in euler_zyx(state.rotation)]
+            tr.command_utime = sim_utime(k * dt)
+            tr.inside_fov = inside
+            tr.commands_rejected = self.inbox.rejections.total()
+            if now is not None:
+                rs, cam_p, ref_p = now
+                tr.has_robot = True
+                tr.camera_position = [float(v) for v in cam_p]
+                tr.camera_heading = float(rs.heading)
+                tr.robot_position = [float(v) for v in rs.position]
+                tr.reference_position = [float(v) for v in ref_p]
+                pose[0] = robot.poses()  # it has driven the step: the next step's poses
+            lc.publish(msgs.CHANNEL_TRUTH, tr.encode())
+
+        self.record = run_vehicle(sc, world, run_info(sc, sc.seed), remote, faults=self.faults, observer=observe)
+        return SimNodeStats(steps=counts["steps"], deadline_misses=0, commands=remote.commands,
+                            rejected_commands=self.inbox.rejections.total(), violation_steps=counts["violations"])

@@ -8,6 +8,10 @@ summary keys there). Two steps exist, one per kind of plant:
   the MPC;
 - a vehicle (linear, RotorPy): :func:`vehicle_step` — pushes, sensing, ``Controller.step``, the plant's
   step — the same world objects the real-time simulator node steps (:mod:`fovmpc.realtime.sim_node`).
+  :func:`run_vehicle` is the loop over it that records the :class:`~fovmpc.runs.log.RunLog`; the lockstep
+  simulator node runs this very function with a controller on the other side of the bus
+  (:class:`~fovmpc.realtime.sim_node.RemoteController`), which is why ``fovmpc hil --clock lockstep`` gives
+  ``fovmpc run``'s record bit for bit.
 
 With a driving ground robot (``[robot]``) the same step also hands the controller the robot's reading and
 drives the robot beside the plant; the log's margin, barrier and the summary's ``violation_steps`` are then in
@@ -20,20 +24,41 @@ from __future__ import annotations
 
 import time as _time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from ..controller import Controller, ControllerOutput
 from ..model import NX, POS, VEL
 from ..sensors.camera import camera_frame
+from ..sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults, apply_robot_faults
 from ..solver import BarrierMPC
 from ..world.build import World, build_world
 from .log import STATUS_SAFE_MODE, RunInfo, RunLog
 from .model_plant import run_model_plant
 from .scenario import Scenario
 
-__all__ = ["RunLog", "run_info", "run_robot", "run_scenario", "timed_run", "vehicle_step"]
+__all__ = ["ControllerLike", "RunLog", "StepObserver", "run_info", "run_robot", "run_scenario", "run_vehicle",
+           "timed_run", "vehicle_step"]
+
+
+class ControllerLike(Protocol):
+    """What :func:`vehicle_step` and :func:`run_vehicle` need of a controller: :class:`Controller` itself, or
+    a stand-in that asks one over the bus (:class:`fovmpc.realtime.sim_node.RemoteController`)."""
+
+    def reset(self, position: Any, velocity: Any = None, time: float | None = None) -> None:
+        """Start from ``position`` (3,) m and ``velocity`` (3,) m/s at ``time`` s."""
+
+    def step(self, t: float, fix: Any, imu: Any, robot: Any = None) -> ControllerOutput:
+        """One control step at ``t`` s."""
+
+    def barrier(self, x: Any, u: Any) -> Any:
+        """``φ_x(x) + φ_u(u)`` of Eq. (7), rows of ``x`` (K, 9) and ``u`` (K, 3)."""
+
+
+StepObserver = Callable[[int, Any, Any, ControllerOutput, Any], None]
+"""``observer(k, state, fix, out, after)`` after step ``k``: the state the sensors saw, the fix handed over (or
+None), the controller's output and the plant's state after the step."""
 
 
 def run_info(scenario: Scenario, seed: int) -> RunInfo:
@@ -53,16 +78,21 @@ def run_scenario(
     scenario: Scenario,
     seed: int | None = None,
     progress: Callable[[int], None] | None = None,
+    faults: tuple[SensorFault, ...] = (),
 ) -> RunLog:
-    """Run ``scenario`` once (``seed`` overrides ``scenario.seed``); ``progress(k)`` after each step."""
+    """Run ``scenario`` once (``seed`` overrides ``scenario.seed``); ``progress(k)`` after each step; ``faults``:
+    sensor faults applied to the readings (:mod:`fovmpc.sensors.faults`; vehicle plants), as the simulator
+    node applies them."""
     seed = scenario.seed if seed is None else seed
     world = build_world(scenario.world, scenario.controller, seed)
     info = run_info(scenario, seed)
     if scenario.plant == "model":
+        if faults:
+            raise ValueError("run_scenario: sensor faults need a vehicle plant (linear or rotorpy), got 'model'")
         mpc = BarrierMPC(scenario.mpc)
         return run_model_plant(world.plant, mpc, scenario.steps, info, world.pushes if scenario.pushes else None,
                                scenario.disturbance.feedback)  # type: ignore[arg-type]
-    return _run_vehicle(scenario, world, info, progress)
+    return run_vehicle(scenario, world, info, Controller(scenario.controller), progress, faults)
 
 
 def timed_run(job: tuple[str, Scenario]) -> tuple[str, RunLog, float]:
@@ -73,11 +103,11 @@ def timed_run(job: tuple[str, Scenario]) -> tuple[str, RunLog, float]:
     return key, log, _time.process_time() - c0
 
 
-def vehicle_step(world: World, ctrl: Controller, t: float, dt: float,
-                 state: Any = None) -> tuple[Any, Any, ControllerOutput, float]:
-    """One control step on a vehicle plant: the step's pushes, the sensors, ``Controller.step`` and the
-    plant's step of ``dt`` s with the command (``state``: the plant's state now if the caller has it, see
-    :meth:`~fovmpc.world.build.World.begin_step`).
+def vehicle_step(world: World, ctrl: ControllerLike, t: float, dt: float,
+                 state: Any = None, faults: tuple[SensorFault, ...] = ()) -> tuple[Any, Any, ControllerOutput, float]:
+    """One control step on a vehicle plant: the step's pushes, the sensors (with ``faults`` applied: what a
+    faulty sensor delivers at ``t``), ``Controller.step`` and the plant's step of ``dt`` s with the command
+    (``state``: the plant's state now if the caller has it, see :meth:`~fovmpc.world.build.World.begin_step`).
 
     Returns
     -------
@@ -91,6 +121,10 @@ def vehicle_step(world: World, ctrl: Controller, t: float, dt: float,
     st = world.begin_step(t, dt, state)
     fix, imu = world.sense(st)
     reading = world.robot_reading()
+    if faults:
+        fix = apply_fix_faults(fix, t, dt, faults)
+        imu = apply_imu_faults(imu, t, dt, faults)
+        reading = apply_robot_faults(reading, t, dt, faults)
     t0 = _time.perf_counter()
     out = ctrl.step(t, fix, imu, reading)
     elapsed = _time.perf_counter() - t0
@@ -99,10 +133,30 @@ def vehicle_step(world: World, ctrl: Controller, t: float, dt: float,
     return st, fix, out, elapsed
 
 
-def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[int], None] | None) -> RunLog:
+def run_vehicle(sc: Scenario, world: World, info: RunInfo, ctrl: ControllerLike,
+                progress: Callable[[int], None] | None = None, faults: tuple[SensorFault, ...] = (),
+                observer: StepObserver | None = None) -> RunLog:
+    """The loop of a vehicle run: ``sc.steps`` calls of :func:`vehicle_step` from ``world``'s initial state
+    (``ctrl`` is reset to it at time 0), recorded as a :class:`RunLog`.
+
+    Parameters
+    ----------
+    sc : Scenario
+        Its MPC configuration, control period and number of steps.
+    world : World
+        Built for ``sc`` (:func:`~fovmpc.world.build.build_world`), not stepped yet.
+    info : RunInfo
+    ctrl : ControllerLike
+        A fresh :class:`Controller` of ``sc.controller``, or a stand-in for one.
+    progress : callable, optional
+        ``progress(k)`` after each step.
+    faults : tuple of SensorFault
+        Applied to the readings (:func:`vehicle_step`).
+    observer : StepObserver, optional
+        Called after each step (the lockstep simulator publishes its truth from it).
+    """
     cfg = sc.mpc
     fov = cfg.fov
-    ctrl = Controller(sc.controller)
     ctrl.reset(world.initial_position, world.initial_velocity, time=0.0)
     dt = sc.control_period
     n = sc.steps
@@ -131,8 +185,10 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
             rs, cam_p[k], ref_p[k] = poses
             cam_h[k] = rs.heading
             rob_p[k] = rs.position
-        st, fix, out, elapsed = vehicle_step(world, ctrl, t, dt, after)
+        st, fix, out, elapsed = vehicle_step(world, ctrl, t, dt, after, faults)
         after = world.plant.state()
+        if observer is not None:
+            observer(k, st, fix, out, after)
         if robot is not None:
             # the robot has driven the same step: its poses now are the next step's, and its camera sees the
             # position after the step (RobotWorld.camera_frame with the camera's origin of the poses)
@@ -165,7 +221,7 @@ def _run_vehicle(sc: Scenario, world: World, info: RunInfo, progress: Callable[[
     x_after = np.zeros((n, NX))
     seen = p_after if robot is None else c_after  # the position after the step in the camera frame
     x_after[:, POS] = seen - cfg.reference
-    barrier = ctrl.mpc.barrier(x_after, log["u"])
+    barrier = ctrl.barrier(x_after, log["u"])
     extra: dict[str, Any] = {}
     if robot is not None:
         extra = {"camera_position": cam_p, "camera_heading": cam_h, "robot_position": rob_p,

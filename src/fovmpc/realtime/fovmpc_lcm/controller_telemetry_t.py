@@ -18,11 +18,11 @@ class controller_telemetry_t(object):
     if reset is true, Controller.reset(reset_position, reset_velocity) came first.
     """
 
-    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "robot_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "regime", "tightening", "clipped", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses", "rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced", "robot_regime", "robot_age", "robot_received", "robot_rejected_decode", "robot_rejected_nonfinite", "robot_rejected_range", "robot_rejected_future", "robot_rejected_signature", "robot_refused_nonfinite", "robot_refused_time", "robot_refused_jump", "robot_refused_plan"]
+    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "robot_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "regime", "tightening", "clipped", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses", "rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced", "robot_regime", "robot_age", "robot_received", "robot_rejected_decode", "robot_rejected_nonfinite", "robot_rejected_range", "robot_rejected_future", "robot_rejected_signature", "robot_refused_nonfinite", "robot_refused_time", "robot_refused_jump", "robot_refused_plan", "mpc_state"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "int8_t", "double", "boolean", "double", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int8_t", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "int8_t", "double", "boolean", "double", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int8_t", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "double"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, [9]]
 
     def __init__(self):
         self.utime = 0
@@ -275,6 +275,12 @@ class controller_telemetry_t(object):
         """ LCM Type: int64_t """
         self.robot_refused_plan = 0
         """ LCM Type: int64_t """
+        self.mpc_state = [ 0.0 for dim0 in range(9) ]
+        """
+        the error state given to the MPC this tick (ControllerOutput.state; for fovmpc hil's run record)
+        LCM Type: double[9]
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -292,6 +298,7 @@ class controller_telemetry_t(object):
         buf.write(struct.pack('>3d', *self.velocity_estimate[:3]))
         buf.write(struct.pack('>9d', *self.disturbance[:9]))
         buf.write(struct.pack(">qqqqqqqbdqqqqqqqqqq", self.deadline_misses, self.rejected_fix, self.rejected_imu, self.gated_fix, self.gated_imu, self.reacquisitions, self.coalesced, self.robot_regime, self.robot_age, self.robot_received, self.robot_rejected_decode, self.robot_rejected_nonfinite, self.robot_rejected_range, self.robot_rejected_future, self.robot_rejected_signature, self.robot_refused_nonfinite, self.robot_refused_time, self.robot_refused_jump, self.robot_refused_plan))
+        buf.write(struct.pack('>9d', *self.mpc_state[:9]))
 
     @staticmethod
     def decode(data: bytes):
@@ -321,12 +328,13 @@ class controller_telemetry_t(object):
         self.velocity_estimate = struct.unpack('>3d', buf.read(24))
         self.disturbance = struct.unpack('>9d', buf.read(72))
         self.deadline_misses, self.rejected_fix, self.rejected_imu, self.gated_fix, self.gated_imu, self.reacquisitions, self.coalesced, self.robot_regime, self.robot_age, self.robot_received, self.robot_rejected_decode, self.robot_rejected_nonfinite, self.robot_rejected_range, self.robot_rejected_future, self.robot_rejected_signature, self.robot_refused_nonfinite, self.robot_refused_time, self.robot_refused_jump, self.robot_refused_plan = struct.unpack(">qqqqqqqbdqqqqqqqqqq", buf.read(145))
+        self.mpc_state = struct.unpack('>9d', buf.read(72))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_telemetry_t in parents: return 0
-        tmphash = (0x87ae56f17675ecbf) & 0xffffffffffffffff
+        tmphash = (0xcfc5cfe80a05dd4b) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
