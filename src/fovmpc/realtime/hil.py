@@ -540,6 +540,8 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
             sim = s.start_sim(extra)
             s.wait_for(lambda: sim.poll() is not None, 60.0 + 10.0 * duration + lockstep_timeout_s,
                        "the lockstep simulator to finish")
+            if sim.poll() != 0:  # its one-line reason (the controller stopped answering, a bad scenario)
+                raise HilError(f"the sim node exited with status {sim.poll()}: {_last_line(s.out / 'sim.log')}")
         else:
             s.start_sim()
             s.wait_for(lambda: s.first_command_at is not None, 60.0, "the first command")

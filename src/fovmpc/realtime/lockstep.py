@@ -93,6 +93,9 @@ class UtimeBuckets:
         if q is None:
             if len(self._by) >= self.stamps:
                 oldest = min(self._by)
+                if u < oldest:  # older than everything kept: never the one a tick will name
+                    self.dropped += 1
+                    return
                 self.dropped += len(self._by.pop(oldest))
             q = self._by[u] = deque(maxlen=self.per_stamp)
         elif len(q) == q.maxlen:
