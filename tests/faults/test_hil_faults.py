@@ -25,7 +25,7 @@ pytest.importorskip("rotorpy")
 from fovmpc.realtime import messages as msgs  # noqa: E402
 from fovmpc.realtime.logs import read_log  # noqa: E402
 from fovmpc.realtime.replay import replay  # noqa: E402
-from tests.realtime._pace import require_real_time  # noqa: E402
+from tests.realtime._pace import linear_scenario  # noqa: E402
 
 SPEC = "garbage@2:1,spoof-cmd@3:1,nan-fix@4:0.5,flood-fix@5:0.5,drop-fix@6:1,kill-sim@9"
 DURATION = 10.0
@@ -62,8 +62,10 @@ def _listeners_of(pids: set[int]) -> set[str]:
 @pytest.fixture(scope="module")
 def faulted(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("hil_faults")
-    proc = subprocess.Popen([sys.executable, "-m", "fovmpc", "hil", "--duration", str(DURATION), "--out", str(out),
-                             "--fault", SPEC], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the linear plant keeps pace on a loaded machine: the simulator steps, so every check below runs everywhere
+    scenario = linear_scenario(out, pushes=False)
+    proc = subprocess.Popen([sys.executable, "-m", "fovmpc", "hil", "--duration", str(DURATION), "--out", str(out / "o"),
+                             "--scenario", str(scenario), "--fault", SPEC], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     listeners: set[str] = set()
     try:
         while proc.poll() is None:
@@ -75,6 +77,7 @@ def faulted(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, stderr + stdout
+    out = out / "o"
     return {"out": out, "summary": json.loads((out / "summary.json").read_text()), "listeners": listeners,
             "stdout": stdout}
 
@@ -87,7 +90,6 @@ def test_nothing_listens_outside_loopback(faulted: dict[str, Any]) -> None:
 
 @pytest.mark.slow
 def test_every_node_survives_and_every_refusal_is_counted(faulted: dict[str, Any]) -> None:
-    require_real_time()  # the simulator must step for its refusals and truth to exist
     s = faulted["summary"]["realtime"]  # the real-time numbers of a hil summary
     faults = faulted["summary"]["faults"]
     assert s["signing"] is True and s["controller_exit_status"] == 0
@@ -105,7 +107,6 @@ def test_every_node_survives_and_every_refusal_is_counted(faulted: dict[str, Any
 
 @pytest.mark.slow
 def test_no_spoofed_command_was_ever_applied(faulted: dict[str, Any]) -> None:
-    require_real_time()  # the simulator must step for its refusals and truth to exist
     rec = read_log(faulted["out"] / "hil.lcmlog")
     (session,) = rec.sessions()
     genuine = {c.utime for c in rec.commands if c.session == session and c.sender != 0}

@@ -4,6 +4,7 @@ need the simulator to keep pace, like Java is one of every hil test)."""
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 import statistics
 import time
 
@@ -46,3 +47,16 @@ def require_real_time(share: float = SHARE) -> None:
     if step > share * period:
         pytest.skip(f"one RotorPy step of the simulator node takes {step:.1f} ms of its {period:.0f} ms period on "
                     f"this machine: it cannot run in real time here")
+
+
+def linear_scenario(directory: Path, pushes: bool = True) -> Path:
+    """``scenarios/hil_linear.toml`` (the linear plant: it keeps pace on a loaded machine), written to
+    ``directory`` without its hand push when ``pushes`` is False."""
+    from fovmpc.runs.scenario import SCENARIO_DIR
+
+    text = (SCENARIO_DIR / "hil_linear.toml").read_text()
+    if not pushes:
+        text = text.split("\n[[pushes]]", 1)[0] + "\n"
+    path = directory / ("hil_linear.toml" if pushes else "hil_linear_still.toml")
+    path.write_text(text)
+    return path

@@ -24,7 +24,7 @@ from fovmpc.realtime import messages as msgs  # noqa: E402
 from fovmpc.realtime.hil import HilSession  # noqa: E402
 from fovmpc.realtime.logs import read_log  # noqa: E402
 from fovmpc.realtime.procs import pid_alive  # noqa: E402
-from tests.realtime._pace import ROBOT_SHARE, require_real_time  # noqa: E402
+from tests.realtime._pace import ROBOT_SHARE, linear_scenario, require_real_time  # noqa: E402
 
 DURATION = 20.0
 
@@ -137,10 +137,40 @@ def test_hil_performs_the_scenarios_hand_pushes(tmp_path: Path) -> None:
     assert set(s) - {"realtime"} == offline
 
 
+def test_hil_in_real_time_on_the_linear_plant(tmp_path: Path) -> None:
+    """``fovmpc hil --scenario scenarios/hil_linear.toml`` in real time, with no pace precondition: one linear
+    plant step costs microseconds, so the deadline and latency bounds (generous for a loaded 2-core machine, but
+    real) hold everywhere; the hand push at 2 s happens, and ``run.npz``/``summary.json`` are ``fovmpc run``'s."""
+    from fovmpc.runs.log import RunLog
+
+    duration = 6.0
+    proc = _fovmpc("hil", "--scenario", str(linear_scenario(tmp_path)), "--duration", str(duration),
+                   "--out", str(tmp_path / "out"), timeout=300)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    rt = s["realtime"]
+    report = json.dumps({k: v for k, v in rt.items() if k != "messages"}, indent=1)
+    assert s["plant"] == "linear" and rt["clock"] == "realtime"
+    assert 0.9 * duration * 100 <= rt["commands"] <= 1.1 * duration * 100, report
+    assert rt["deadline_misses"] <= 0.05 * rt["commands"], report
+    assert rt["latency_ms_p99"] < 50.0 and rt["period_jitter_ms_p99"] < 20.0, report
+    assert rt["sim_deadline_misses"] <= 0.05 * rt["sim_steps"], report
+    assert 0.5 < rt["real_time_factor"] < 1.5, report
+    assert s["violation_steps"] == 0 and rt["sim_violation_steps"] == 0, report
+    rec = read_log(tmp_path / "out" / "hil.lcmlog")
+    carried = [t for t in rec.truth if 2.0 <= t.sim_time <= 3.0]
+    x = np.array([t.position[0] for t in carried])
+    assert x[-1] - x[0] > 2.0  # the hand carried it toward the +x face
+    assert s["min_margin_m"] < 0.15
+    log = RunLog.load(tmp_path / "out" / "run.npz")
+    assert log.time.size == rt["ticks"] and log.info.plant == "linear"
+    assert set(s) - {"realtime"} == set(json.loads(json.dumps(log.summary())))
+
+
 @pytest.mark.slow
 def test_sim_crash_gives_safe_mode_and_restart_resumes_control(tmp_path: Path) -> None:
-    require_real_time()
-    with HilSession(tmp_path) as s:
+    """On the linear plant (it keeps pace on a loaded machine, so this runs everywhere)."""
+    with HilSession(tmp_path / "out", scenario=linear_scenario(tmp_path, pushes=False)) as s:
         s.start_controller()
         s.wait_for(lambda: s.config_seen > 0, 180.0, "the controller")
         timeout = 1.5  # ControllerConfig().dropout_limit_s: the controller predicts through the gap, then brakes
@@ -174,7 +204,7 @@ def test_sim_crash_gives_safe_mode_and_restart_resumes_control(tmp_path: Path) -
         ctl_pid = s.controller.pid  # type: ignore[union-attr]
         new_sim_pid = s.sim.pid  # type: ignore[union-attr]
     assert not pid_alive(ctl_pid) and not pid_alive(new_sim_pid)
-    rec = read_log(tmp_path / "hil.lcmlog")
+    rec = read_log(tmp_path / "out" / "hil.lcmlog")
     (session,) = rec.sessions()
     safe = [t for t in rec.telemetry if t.safe_mode]
     assert safe, "no safe-mode ticks recorded"

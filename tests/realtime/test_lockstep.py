@@ -192,3 +192,19 @@ def test_utime_buckets_keep_bounded_work_and_the_named_message() -> None:
     for _ in range(10):  # a flood of old stamps does not push the current ones out
         b.add(old.encode())
     assert b.take(sim_utime(0.09)) == [fixes[9], fixes[9]]
+
+
+def test_lockstep_robot_messages_stop_then_come_back(tmp_path: Path) -> None:
+    """``--fault drop-robot@2:1,nan-robot@4,jump-robot@5`` on the driving robot, in lockstep (so on any machine):
+    while the robot's messages stop the controller predicts with odometry from the last one, then brakes; when
+    they return it tracks again; the bad readings are counted, never a NaN command."""
+    summary = _hil(tmp_path, "robot_envelope.toml", 6.0, "--fault", "drop-robot@2:1,nan-robot@4,jump-robot@5")
+    robot = summary["realtime"]["robot"]
+    assert robot["rejected_on_arrival"]["nonfinite"] == 1 and robot["refused_by_controller"]["jump"] == 1, robot
+    # simulated time: live_s = 0.1 s, then odometry until timeout_s = 0.5 s, then stale until the readings return (1 s after the last)
+    assert robot["odometry_s"] == pytest.approx(0.4, abs=0.011) and robot["stale_s"] == pytest.approx(0.5, abs=0.011)
+    rec = read_log(tmp_path / "hil.lcmlog")
+    regimes = [t.robot_regime for t in rec.telemetry]
+    changes = [r for i, r in enumerate(regimes) if i == 0 or r != regimes[i - 1]]
+    assert changes[-4:] == [1, 2, 3, 1], changes  # live, odometry, stale, live again
+    assert all(np.isfinite([c.roll, c.pitch, c.yaw_rate, c.thrust]).all() for c in rec.commands)
