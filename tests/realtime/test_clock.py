@@ -64,3 +64,15 @@ def test_validation() -> None:
         Ticker(0)
     with pytest.raises(ValueError, match="tick"):
         Release(-1, 0, 0)
+
+
+def test_reanchor_keeps_the_release_instant_and_renumbers_it() -> None:
+    from fovmpc.realtime.clock import Ticker
+
+    t = Ticker(10, start_ns=1000, clock=lambda: 0)
+    t.tick = 57
+    before = t.release_ns
+    t.reanchor(50)
+    assert t.tick == 7 and t.release_ns == before and t.t0_ns == 1500
+    with pytest.raises(ValueError, match="ticks"):
+        t.reanchor(8)

@@ -129,3 +129,60 @@ def test_robot_rate_divides_the_step_rate() -> None:
     for bad in (30.0, 200.0, 0.0, float("nan")):
         with pytest.raises(ValueError, match="realtime.robot_rate_hz"):
             RealtimeSpec(robot_rate_hz=bad)
+
+
+class _LateClock:
+    """The monotonic clock plus an offset the test raises: the node finds itself late at chosen steps."""
+
+    def __init__(self) -> None:
+        import time
+
+        self._now = time.monotonic_ns
+        self.offset_ns = 0
+
+    def __call__(self) -> int:
+        return self._now() + self.offset_ns
+
+
+def test_a_late_simulator_catches_up_step_by_step_and_declares_an_overrun_beyond_its_limit() -> None:
+    """Made late on purpose (its clock jumps 45 ms at step 20, then 0.5 s at step 40): the plant integrates
+    every missed release at the 10 ms step (so each truth is bit for bit the plant stepped ``tick`` times at
+    10 ms with the held hover command, never one long step), and beyond ``max_catchup`` it counts an overrun
+    and re-anchors its clock instead of integrating half a second at once."""
+    from fovmpc.realtime import messages as msgs
+    from fovmpc.realtime.transport import Bus
+
+    sc = load_scenario(SCENARIO_DIR / "hil.toml", {"duration": 2.0})
+    bus = Bus("memq://")
+    clock = _LateClock()
+    truth: list = []
+
+    def on_truth(channel: str, data: bytes) -> None:
+        m = msgs.decode(channel, data)
+        truth.append(m)
+        if m.step == 20 and clock.offset_ns == 0:
+            clock.offset_ns = 45_000_000  # 4.5 periods (at least three releases, counted from the next one)
+        elif len(truth) == 40:
+            clock.offset_ns += 500_000_000  # 50 periods late: beyond the limit
+
+    bus.subscribe(msgs.CHANNEL_TRUTH, on_truth)
+    node = SimNode("memq://", sc, max_catchup=10, monotonic_ns=clock)
+    stats = node.run(lambda: len(truth) >= 70, bus=bus)
+    assert stats.catchup_steps >= 3 and stats.overruns >= 1, stats
+    steps = [t.step for t in truth]
+    gaps = np.diff(steps)
+    assert gaps.min() >= 1 and gaps.max() <= 11, steps  # never more than the limit integrated at once
+    i = steps.index(20)
+    assert max(gaps[i:i + 3]) >= 4, steps  # three or more releases skipped right after the jump, caught up
+    assert steps[-1] < 120  # the half second was not simulated (re-anchored), the run went on from there
+    reference = build_sim_world(sc)
+    done = 0
+    for t in truth:
+        while done < t.step:
+            reference.begin_step(done * 0.01, 0.01)
+            reference.plant.step(HOVER, 0.01)
+            done += 1
+        st = reference.plant.state()
+        np.testing.assert_array_equal(np.array(t.position), st.position)
+        np.testing.assert_array_equal(np.array(t.velocity), st.velocity)
+    bus.close()

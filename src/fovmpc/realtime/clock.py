@@ -97,6 +97,15 @@ class Ticker:
             self.misses += skip
         return missed
 
+    def reanchor(self, ticks: int) -> None:
+        """Move ``t0`` ``ticks`` periods later and the current tick index back by as many: the current release
+        keeps its instant but gets the index it would have had without the lost time (an overrun of a
+        simulator that gives up catching up)."""
+        if isinstance(ticks, bool) or int(ticks) != ticks or not 0 <= ticks <= self.tick:
+            raise ValueError(f"ticks must be an integer in [0, {self.tick}], got {ticks!r}")
+        self.t0_ns += int(ticks) * self.period_ns
+        self.tick -= int(ticks)
+
 
 def wait_until(deadline_ns: int, pump: Callable[[float], object],
                clock: Callable[[], int] = time.monotonic_ns) -> None:

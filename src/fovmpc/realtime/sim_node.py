@@ -27,8 +27,10 @@ the next one a full robot period after it);
 camera-frame fixes go out with ``camera_frame`` set; the truth carries the robot's pose and ``inside_fov`` is
 judged in the moving camera frame.
 
-After an overrun the releases already past are skipped and the plant catches up with the held command, so
-simulated time stays equal to wall time since ``t0``.
+When the node is late, the releases already past are skipped and the plant catches up with the held command,
+one step of ``T`` per missed release (never one long step: RotorPy's integration diverges on those), so
+simulated time stays equal to wall time since ``t0``; beyond ``max_catchup`` missed releases (0.1 s) the node
+declares an overrun, counts it and re-anchors its clock instead (the missed time is not simulated).
 """
 
 from __future__ import annotations
@@ -53,13 +55,16 @@ from ..vehicle.base import GRAVITY, AttitudeCommand
 from ..vehicle.failsafe import Failsafe, FailsafeConfig, FailsafeState
 from ..world.build import World, build_world
 from . import messages as msgs
-from .clock import Ticker
+from .clock import Release, Ticker
 from .lockstep import CLOCKS, RemoteController, sim_utime
 from .fovmpc_lcm import attitude_command_t, sim_truth_t
 from .signing import Signer, Verifier
 from .transport import Bus
 
-__all__ = ["SimNode", "SimNodeStats", "build_sim_world"]
+__all__ = ["MAX_CATCHUP", "SimNode", "SimNodeStats", "build_sim_world"]
+
+MAX_CATCHUP = 10
+"""Skipped releases a late real-time simulator integrates (0.1 s at 100 Hz); later is an overrun."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +85,11 @@ class SimNodeStats:
         Steps whose true position was not strictly inside the field of view.
     failsafe_steps : int
         Steps flown on the bridge's own failsafe command (braking or descending).
+    catchup_steps : int
+        Steps of ``dt`` integrated for skipped releases (late, within ``max_catchup`` steps).
+    overruns : int
+        Times the node was more than ``max_catchup`` steps late: the missed time was not simulated, the clock
+        was re-anchored (simulated time then lags wall time since the start by what was lost).
     """
 
     steps: int
@@ -88,6 +98,8 @@ class SimNodeStats:
     rejected_commands: int
     violation_steps: int
     failsafe_steps: int = 0
+    catchup_steps: int = 0
+    overruns: int = 0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -129,11 +141,17 @@ class SimNode:
         (:mod:`fovmpc.realtime.lockstep`).
     timeout_s : float
         s of wall time a lockstep tick waits for the controller's answer before the run ends.
+    max_catchup : int
+        Real time: the most skipped releases a late node integrates (each at ``dt``, with the held command);
+        later than that is an overrun (:class:`SimNodeStats`).
+    clock : callable
+        ns of the monotonic clock (:func:`time.monotonic_ns`; a test makes the node late with another).
     """
 
     def __init__(self, url: str, scenario: Scenario, key: bytes | None = None,
                  faults: tuple[SensorFault, ...] = (), failsafe: FailsafeConfig | None = None,
-                 clock: str = "realtime", timeout_s: float = 10.0) -> None:
+                 clock: str = "realtime", timeout_s: float = 10.0, max_catchup: int = MAX_CATCHUP,
+                 monotonic_ns: Callable[[], int] = time.monotonic_ns) -> None:
         if not isinstance(scenario, Scenario):
             raise ValueError(f"SimNode.scenario must be a Scenario, got {scenario!r}")
         if clock not in CLOCKS:
@@ -142,6 +160,10 @@ class SimNode:
             raise ValueError("SimNode: the model plant has no sensors to publish; use plant = 'linear' or 'rotorpy'")
         self.clock = clock
         self.timeout_s = timeout_s
+        if isinstance(max_catchup, bool) or not isinstance(max_catchup, int) or max_catchup < 0:
+            raise ValueError(f"SimNode.max_catchup must be an integer ≥ 0, got {max_catchup!r}")
+        self.max_catchup = max_catchup
+        self._clock = monotonic_ns
         self.record: RunLog | None = None
         """The lockstep run's record (``fovmpc run``'s :class:`~fovmpc.runs.log.RunLog`), after :meth:`run`."""
         self.url = url
@@ -207,20 +229,30 @@ class SimNode:
         last_ok_ns: int | None = None  # when the last command was accepted
         failsafe_steps = violations = steps = plant_us = 0
         fs_state = FailsafeState.FRESH
-        ticker = Ticker(period, start_ns=(msgs.monotonic_utime() + 1000) * 1000)
+        ticker = Ticker(period, start_ns=(self._clock() // 1000 + 1000) * 1000, clock=self._clock)
         t0_us = ticker.t0_ns // 1000
         end_ns = None if duration_s is None else ticker.t0_ns + int(duration_s * 1e9)
+        k_plant = 0  # steps of dt integrated: the plant is at k_plant·dt
+        catchup_steps = overruns = 0
 
         while not stop():
             rel = ticker.wait(pump)
             if stop() or (end_ns is not None and rel.release_ns >= end_ns):
                 break
+            missed = rel.tick - k_plant
+            if missed > self.max_catchup:  # too far behind to catch up: an overrun, the clock is re-anchored
+                overruns += 1
+                ticker.reanchor(missed)
+                t0_us = ticker.t0_ns // 1000
+                rel = Release(ticker.tick, ticker.release_ns, rel.start_ns)
+            elif missed > 0:  # releases were skipped: every missed step at dt with the held command
+                for j in range(k_plant, rel.tick):
+                    world.begin_step(j * dt, dt)
+                    plant.step(held, dt)
+                    world.end_step(dt)
+                catchup_steps += missed
+            k_plant = rel.tick + 1  # after this release's step
             t_sim = rel.tick * dt
-            lag = t_sim - plant.state().time
-            if lag > 1e-9:  # releases were skipped: catch up with the held command
-                world.begin_step(t_sim - lag, lag)
-                plant.step(held, lag)
-                world.end_step(lag)
             # 1. the step's pushes, then the measurements, at once
             state = world.begin_step(t_sim, dt)
             utime = t0_us + rel.tick * (period // 1000)
@@ -293,6 +325,8 @@ class SimNode:
         return SimNodeStats(
             steps=steps,
             deadline_misses=ticker.misses,
+            catchup_steps=catchup_steps,
+            overruns=overruns,
             commands=self._commands,
             rejected_commands=self.inbox.rejections.total(),
             violation_steps=violations,
