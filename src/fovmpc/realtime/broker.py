@@ -14,9 +14,11 @@ Wire format (big-endian 32-bit words; ``lcm/lcm_tcpq.c`` and ``TCPService.java``
   fully matches one of the client's regular expressions (the publisher included, as the Java service does).
 
 Bounds: a channel name is at most :data:`MAX_CHANNEL` bytes, a payload at most :data:`MAX_PAYLOAD`; a client
-that breaks the protocol is disconnected; a subscriber that does not read is sent at most
-:data:`MAX_BACKLOG` bytes of backlog (further messages to it are dropped and counted), so a flood or a slow
-client cannot stall the others. Each frame goes out in one ``send`` with ``TCP_NODELAY``, so Nagle's
+that breaks the protocol is disconnected; a subscriber that does not keep up gets, per channel, only the
+newest :data:`MAX_PER_CHANNEL` messages waiting (older ones are dropped and counted) and at most
+:data:`MAX_BACKLOG` bytes in all, and the kernel's send buffer of each connection is kept small
+(:data:`SEND_BUFFER`), so a flood on one channel neither stalls the other clients nor queues up in front of
+another channel's newest message. Each frame goes out in one ``send`` with ``TCP_NODELAY``, so Nagle's
 algorithm never holds back its tail.
 
 Run it as ``python -m fovmpc.realtime.broker --port P`` (it prints ``listening HOST:PORT`` once ready), or
@@ -35,6 +37,7 @@ import socket
 import struct
 import sys
 import time
+from collections import deque
 from types import FrameType
 
 from .procs import Child, spawn
@@ -52,6 +55,14 @@ MAX_PAYLOAD = 1 << 20
 """bytes, largest message."""
 MAX_BACKLOG = 4 << 20
 """bytes queued for one subscriber before messages to it are dropped."""
+MAX_PER_CHANNEL = 16
+"""frames of one channel queued for one subscriber: beyond it the oldest are dropped (and counted)."""
+SEND_BUFFER = 16 << 10
+"""bytes, the kernel's send buffer of each connection (asked for): the queue that matters stays in the broker,
+where it is bounded per channel, not in a FIFO the kernel keeps. (Small receive buffers are not used: with a
+small window, delayed ACKs cut a loopback connection to a few thousand messages a second.)"""
+SEND_CHUNK = 64 << 10
+"""bytes of queued frames sent per ``send``."""
 MAX_CLIENTS = 64
 
 _U32 = struct.Struct(">I")
@@ -59,16 +70,58 @@ _HDR = struct.Struct(">II")
 
 
 class _Client:
-    __slots__ = ("sock", "inbuf", "outbuf", "subs", "handshake", "dropped", "peer")
+    __slots__ = ("sock", "inbuf", "outbuf", "subs", "handshake", "dropped", "peer", "order", "frames", "by_channel",
+                 "queued", "seq")
 
     def __init__(self, sock: socket.socket, peer: str) -> None:
         self.sock = sock
         self.inbuf = bytearray()
-        self.outbuf = bytearray()
+        self.outbuf = bytearray()  # the frame being sent (and the handshake)
         self.subs: list[tuple[str, re.Pattern[str]]] = []
         self.handshake = False
         self.dropped = 0
         self.peer = peer
+        self.order: deque[int] = deque()  # frames waiting, in arrival order (ids; dropped ones are skipped)
+        self.frames: dict[int, bytes] = {}
+        self.by_channel: dict[bytes, deque[int]] = {}  # the waiting ids of each channel, oldest first
+        self.queued = 0  # bytes waiting
+        self.seq = 0
+
+    def pending(self) -> bool:
+        """Whether anything waits to be sent."""
+        return bool(self.outbuf) or bool(self.frames)
+
+    def enqueue(self, channel: bytes, frame: bytes) -> int:
+        """Queue ``frame`` of ``channel``; the oldest waiting frames of that channel beyond
+        :data:`MAX_PER_CHANNEL` are dropped (a flood on one channel cannot delay another's newest message by
+        more than that many frames). Returns the number of frames dropped."""
+        self.seq += 1
+        self.order.append(self.seq)
+        self.frames[self.seq] = frame
+        self.queued += len(frame)
+        q = self.by_channel.setdefault(channel, deque())
+        q.append(self.seq)
+        dropped = 0
+        while len(q) > MAX_PER_CHANNEL:
+            old = self.frames.pop(q.popleft())
+            self.queued -= len(old)
+            dropped += 1
+        return dropped
+
+    def next_frame(self) -> bytes | None:
+        """The oldest waiting frame (removed from the queue), or None."""
+        while self.order:
+            i = self.order.popleft()
+            frame = self.frames.pop(i, None)
+            if frame is None:
+                continue  # dropped
+            for q in self.by_channel.values():
+                if q and q[0] == i:
+                    q.popleft()
+                    break
+            self.queued -= len(frame)
+            return frame
+        return None
 
 
 class Broker:
@@ -83,8 +136,9 @@ class Broker:
 
     Attributes
     ----------
-    relayed, dropped, protocol_errors : int
-        Messages relayed (per subscriber), dropped for a full backlog, connections closed for a protocol error.
+    relayed, dropped, protocol_errors, coalesced : int
+        Messages relayed (per subscriber), dropped for a full backlog or queue, connections closed for a
+        protocol error, and messages never relayed because the same read brought newer ones of their channel.
     """
 
     def __init__(self, port: int = 0, host: str = LOOPBACK) -> None:
@@ -103,7 +157,9 @@ class Broker:
         self.sel = selectors.DefaultSelector()
         self.sel.register(self.server, selectors.EVENT_READ, None)
         self.clients: dict[int, _Client] = {}
-        self.relayed = self.dropped = self.protocol_errors = 0
+        self._match: dict[bytes, list[_Client]] = {}
+        self._dirty: set[_Client] = set()
+        self.relayed = self.dropped = self.protocol_errors = self.coalesced = 0
 
     # ------------------------------------------------------------------ connections
     def _accept(self) -> None:
@@ -116,9 +172,11 @@ class Broker:
             return
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER)
         c = _Client(sock, f"{addr[0]}:{addr[1]}")
         c.outbuf += _HDR.pack(MAGIC_SERVER, VERSION)
         self.clients[sock.fileno()] = c
+        self._match.clear()
         self.sel.register(sock, selectors.EVENT_READ | selectors.EVENT_WRITE, c)
 
     def _drop(self, c: _Client) -> None:
@@ -127,6 +185,8 @@ class Broker:
         except (KeyError, ValueError):
             pass
         self.clients.pop(c.sock.fileno(), None)
+        self._match.clear()
+        self._dirty.discard(c)
         c.sock.close()
 
     # ------------------------------------------------------------------ input
@@ -152,6 +212,7 @@ class Broker:
         pos = 0
         n = len(buf)
         ok = True
+        published: list[tuple[bytes, bytes]] = []
         while True:
             if not c.handshake:
                 if n - pos < 8:
@@ -182,12 +243,13 @@ class Broker:
                 end = pos + 12 + clen + dlen
                 if n < end:
                     break
-                self._relay(channel, bytes(buf[pos:end]))
+                published.append((channel, bytes(buf[pos:end])))
                 pos = end
                 continue
             pos += 8 + clen
             try:
                 regex = channel.decode()
+                self._match.clear()
                 if kind == SUBSCRIBE:
                     c.subs.append((regex, re.compile(regex)))
                 else:  # the first subscription with this expression, as the Java service does
@@ -198,46 +260,86 @@ class Broker:
                 ok = False
                 break
         del buf[:pos]
+        self._relay_newest(published)
         return ok
 
-    def _relay(self, channel: bytes, frame: bytes) -> None:
-        try:
-            name = channel.decode()
-        except UnicodeDecodeError:
+    def _relay_newest(self, published: list[tuple[bytes, bytes]]) -> None:
+        """Relay what one read brought, but of each channel only the newest :data:`MAX_PER_CHANNEL` messages
+        (the older ones would be dropped from every subscriber's queue anyway): a flooding publisher costs the
+        broker the parsing of its messages, not the relaying of each."""
+        if len(published) <= MAX_PER_CHANNEL:
+            for channel, frame in published:
+                self._relay(channel, frame)
             return
-        for c in list(self.clients.values()):
-            if not any(p.fullmatch(name) for _, p in c.subs):
-                continue
-            if len(c.outbuf) + len(frame) > MAX_BACKLOG:
+        left: dict[bytes, int] = {}
+        keep = [False] * len(published)
+        for i in range(len(published) - 1, -1, -1):
+            ch = published[i][0]
+            k = left.get(ch, 0)
+            if k < MAX_PER_CHANNEL:
+                keep[i] = True
+                left[ch] = k + 1
+            else:
+                self.coalesced += 1
+        for i, (channel, frame) in enumerate(published):
+            if keep[i]:
+                self._relay(channel, frame)
+
+    def _subscribers(self, channel: bytes) -> list[_Client]:
+        """The clients subscribed to ``channel`` (cached until a subscription or a connection changes)."""
+        got = self._match.get(channel)
+        if got is None:
+            try:
+                name = channel.decode()
+            except UnicodeDecodeError:
+                name = None
+            got = [] if name is None else [c for c in self.clients.values()
+                                           if any(p.fullmatch(name) for _, p in c.subs)]
+            if len(self._match) > 4096:
+                self._match.clear()
+            self._match[channel] = got
+        return got
+
+    def _relay(self, channel: bytes, frame: bytes) -> None:
+        for c in self._subscribers(channel):
+            if c.queued + len(frame) > MAX_BACKLOG:
                 c.dropped += 1
                 self.dropped += 1
                 continue
             self.relayed += 1
-            if not c.outbuf:
-                try:
-                    sent = c.sock.send(frame)
-                except (BlockingIOError, InterruptedError):
-                    sent = 0
-                except OSError:
-                    self._drop(c)
-                    continue
-                if sent < len(frame):
-                    c.outbuf += frame[sent:]
-            else:
-                c.outbuf += frame
+            n = c.enqueue(channel, frame)
+            c.dropped += n
+            self.dropped += n
+            self._dirty.add(c)
+
+    def _flush(self) -> None:
+        """Send what the last reads queued (one ``send`` per client and batch, not per message)."""
+        dirty, self._dirty = self._dirty, set()
+        for c in dirty:
+            if c.sock.fileno() in self.clients:
+                self._write(c)
 
     # ------------------------------------------------------------------ output
     def _write(self, c: _Client) -> None:
-        if not c.outbuf:
-            return
-        try:
-            sent = c.sock.send(c.outbuf)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:
-            self._drop(c)
-            return
-        del c.outbuf[:sent]
+        while True:
+            if len(c.outbuf) < SEND_CHUNK:
+                while len(c.outbuf) < SEND_CHUNK:
+                    frame = c.next_frame()
+                    if frame is None:
+                        break
+                    c.outbuf += frame
+            if not c.outbuf:
+                return
+            try:
+                sent = c.sock.send(c.outbuf)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self._drop(c)
+                return
+            del c.outbuf[:sent]
+            if c.outbuf:
+                return
 
     # ------------------------------------------------------------------ loop
     def serve(self, stop: "_Stop | None" = None, timeout_s: float = 0.2) -> None:
@@ -252,9 +354,10 @@ class Broker:
                     self._read(c)
                 if events & selectors.EVENT_WRITE and c.sock.fileno() in self.clients:
                     self._write(c)
+            self._flush()
             # only ask to be woken for writing when something is queued
             for c in list(self.clients.values()):
-                want = selectors.EVENT_READ | (selectors.EVENT_WRITE if c.outbuf else 0)
+                want = selectors.EVENT_READ | (selectors.EVENT_WRITE if c.pending() else 0)
                 try:
                     if self.sel.get_key(c.sock).events != want:
                         self.sel.modify(c.sock, want, c)
@@ -304,8 +407,8 @@ def main(argv: list[str] | None = None) -> int:
         broker.serve(stop)
     finally:
         broker.close()
-    print(f"stopped: relayed={broker.relayed} dropped={broker.dropped} protocol_errors={broker.protocol_errors}",
-          flush=True)
+    print(f"stopped: relayed={broker.relayed} dropped={broker.dropped} coalesced={broker.coalesced} "
+          f"protocol_errors={broker.protocol_errors}", flush=True)
     return 0
 
 

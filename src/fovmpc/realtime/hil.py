@@ -263,6 +263,10 @@ class HilSession:
             raise HilError("the session is not started (use it as a context manager or call start())")
         return self.service.url
 
+    def node_env(self) -> dict[str, str]:
+        """The environment of a process on this session's bus (the key included, when signed)."""
+        return self._node_env()
+
     def _node_env(self) -> dict[str, str]:
         env = _child_env()
         env.pop(KEY_ENV, None)

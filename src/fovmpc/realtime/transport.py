@@ -188,13 +188,15 @@ class Bus:
         self.lc.publish(channel, data)
         self._quickack()
 
-    def pump(self, timeout_s: float) -> int:
-        """Wait up to ``timeout_s`` s (float, not rounded to ms) for a message and dispatch it.
+    def pump(self, timeout_s: float, max_batch: int = 64) -> int:
+        """Wait up to ``timeout_s`` s (float, not rounded to ms) for a message and dispatch it, and then the
+        ones already waiting, up to ``max_batch`` (one wake-up and one quick-ACK per batch, not per message:
+        a flood costs the node the callbacks, not the system calls around each).
 
         Returns
         -------
         int
-            Messages dispatched (0 or 1).
+            Messages dispatched (0 … ``max_batch``).
         """
         fd = self.fileno()
         if fd < 0:
@@ -203,21 +205,29 @@ class Bus:
         if not ready:
             return 0
         self._quickack()
-        try:
-            n = self.lc.handle_timeout(0)
-        except OSError as exc:
-            raise LcmError(f"LCM connection lost ({self.url}): {exc}") from None
-        if n < 0:
-            raise LcmError(f"LCM connection lost ({self.url})")
+        done = 0
+        while done < max_batch:
+            try:
+                n = self.lc.handle_timeout(0)
+            except OSError as exc:
+                raise LcmError(f"LCM connection lost ({self.url}): {exc}") from None
+            if n < 0:
+                raise LcmError(f"LCM connection lost ({self.url})")
+            if n == 0:
+                break
+            done += 1
         self._tune()
         self._quickack()
-        return int(n > 0)
+        return done
 
     def drain(self, max_messages: int = 1000) -> int:
         """Dispatch the messages that are ready now (at most ``max_messages``)."""
         n = 0
-        while n < max_messages and self.pump(0.0):
-            n += 1
+        while n < max_messages:
+            got = self.pump(0.0, min(64, max_messages - n))
+            if not got:
+                break
+            n += got
         return n
 
     def close(self) -> None:
