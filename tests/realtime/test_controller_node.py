@@ -228,3 +228,37 @@ def test_a_first_camera_frame_fix_is_placed_with_the_robot_pose() -> None:
     np.testing.assert_array_equal(first_position(PositionFix(1.0, c), None), c)  # world frame: as it is
     with pytest.raises(ValueError, match="camera-frame fix needs a robot reading"):
         first_position(PositionFix(1.0, c, frame="camera"), None)
+
+
+def test_a_flood_of_valid_fixes_costs_bounded_work_per_tick() -> None:
+    """200 valid fixes between every two loop turns (one turn per tick): each tick decodes one (the newest is
+    acceptable), the rest are dropped unread and counted — whatever the machine's speed."""
+    from fovmpc.controller import ControllerConfig
+    from fovmpc.realtime import messages as msgs
+    from fovmpc.realtime.controller_node import ControllerNode
+    from fovmpc.realtime.transport import Bus
+    from fovmpc.sensors.base import PositionFix
+
+    bus = Bus("memq://")
+    node = ControllerNode("memq://", ControllerConfig())
+    examined: list[int] = []
+    sent = [0]
+
+    def stop() -> bool:  # called once per turn of the node's loop
+        examined.append(node.inbox.examined)
+        m = msgs.fix_to_lcm(PositionFix(0.0, np.array([0.0, 0.0, 17.0])))
+        m.utime = msgs.monotonic_utime()
+        data = m.encode()
+        for _ in range(200):
+            bus.publish(msgs.CHANNEL_POSITION, data)
+        sent[0] += 200
+        return len(examined) >= 80
+
+    stats = node.run(stop, bus=bus)
+    per_turn = np.diff(examined[-30:])  # in the tick loop (the first turns wait for the first fix)
+    assert stats.ticks >= 20 and stats.fixes >= 0.5 * sent[0], (stats, sent)
+    assert per_turn.max() <= 3 * ControllerNode._KEEP, per_turn  # fix, IMU, robot: at most _KEEP checks each
+    assert per_turn.max() <= 2, per_turn  # in fact: the newest fix is acceptable, so about one decode per tick
+    assert stats.fixes_superseded > 0.9 * (stats.fixes - stats.ticks)  # the rest dropped unread
+    assert node.inbox.examined < 0.02 * stats.fixes
+    bus.close()

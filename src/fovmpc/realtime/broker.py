@@ -14,8 +14,8 @@ Wire format (big-endian 32-bit words; ``lcm/lcm_tcpq.c`` and ``TCPService.java``
   fully matches one of the client's regular expressions (the publisher included, as the Java service does).
 
 Bounds: a channel name is at most :data:`MAX_CHANNEL` bytes, a payload at most :data:`MAX_PAYLOAD`; a client
-that breaks the protocol is disconnected; a subscriber that does not keep up gets, per channel, only the
-newest :data:`MAX_PER_CHANNEL` messages waiting (older ones are dropped and counted) and at most
+that breaks the protocol is disconnected; a subscriber that does not keep up gets, per sensor channel
+(:data:`LATEST_WINS`), only the newest :data:`MAX_PER_CHANNEL` messages waiting (older ones are dropped and counted) and at most
 :data:`MAX_BACKLOG` bytes in all, and the kernel's send buffer of each connection is kept small
 (:data:`SEND_BUFFER`), so a flood on one channel neither stalls the other clients nor queues up in front of
 another channel's newest message. Each frame goes out in one ``send`` with ``TCP_NODELAY``, so Nagle's
@@ -56,7 +56,11 @@ MAX_PAYLOAD = 1 << 20
 MAX_BACKLOG = 4 << 20
 """bytes queued for one subscriber before messages to it are dropped."""
 MAX_PER_CHANNEL = 16
-"""frames of one channel queued for one subscriber: beyond it the oldest are dropped (and counted)."""
+"""frames of a latest-wins channel (:data:`LATEST_WINS`) relayed per read and queued per subscriber: beyond it
+the oldest are dropped (and counted)."""
+LATEST_WINS = r"FOVMPC_(POSITION|IMU|ROBOT)"
+"""Channels whose newest message is the one that matters (sensor readings: every node takes the newest per
+tick); every other channel is relayed whole, bounded only by :data:`MAX_BACKLOG`."""
 SEND_BUFFER = 16 << 10
 """bytes, the kernel's send buffer of each connection (asked for): the queue that matters stays in the broker,
 where it is bounded per channel, not in a FIFO the kernel keeps. (Small receive buffers are not used: with a
@@ -91,9 +95,9 @@ class _Client:
         """Whether anything waits to be sent."""
         return bool(self.outbuf) or bool(self.frames)
 
-    def enqueue(self, channel: bytes, frame: bytes) -> int:
+    def enqueue(self, channel: bytes, frame: bytes, limit: int | None) -> int:
         """Queue ``frame`` of ``channel``; the oldest waiting frames of that channel beyond
-        :data:`MAX_PER_CHANNEL` are dropped (a flood on one channel cannot delay another's newest message by
+        ``limit`` (None: no limit) are dropped (a flood on one channel cannot delay another's newest message by
         more than that many frames). Returns the number of frames dropped."""
         self.seq += 1
         self.order.append(self.seq)
@@ -102,7 +106,7 @@ class _Client:
         q = self.by_channel.setdefault(channel, deque())
         q.append(self.seq)
         dropped = 0
-        while len(q) > MAX_PER_CHANNEL:
+        while limit is not None and len(q) > limit:
             old = self.frames.pop(q.popleft())
             self.queued -= len(old)
             dropped += 1
@@ -133,6 +137,8 @@ class Broker:
         TCP port (0: the kernel picks one; see :attr:`port`).
     host : str
         Address to bind; default the loopback address.
+    latest_wins : str
+        Regular expression of the channels relayed latest-wins (:data:`LATEST_WINS`).
 
     Attributes
     ----------
@@ -141,7 +147,7 @@ class Broker:
         protocol error, and messages never relayed because the same read brought newer ones of their channel.
     """
 
-    def __init__(self, port: int = 0, host: str = LOOPBACK) -> None:
+    def __init__(self, port: int = 0, host: str = LOOPBACK, latest_wins: str = LATEST_WINS) -> None:
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port < 65536:
             raise ValueError(f"port must be in 0..65535, got {port!r}")
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -158,6 +164,8 @@ class Broker:
         self.sel.register(self.server, selectors.EVENT_READ, None)
         self.clients: dict[int, _Client] = {}
         self._match: dict[bytes, list[_Client]] = {}
+        self._latest: dict[bytes, bool] = {}
+        self.latest_wins = re.compile(latest_wins)
         self._dirty: set[_Client] = set()
         self.relayed = self.dropped = self.protocol_errors = self.coalesced = 0
 
@@ -264,9 +272,9 @@ class Broker:
         return ok
 
     def _relay_newest(self, published: list[tuple[bytes, bytes]]) -> None:
-        """Relay what one read brought, but of each channel only the newest :data:`MAX_PER_CHANNEL` messages
-        (the older ones would be dropped from every subscriber's queue anyway): a flooding publisher costs the
-        broker the parsing of its messages, not the relaying of each."""
+        """Relay what one read brought, but of each latest-wins channel only the newest :data:`MAX_PER_CHANNEL`
+        messages (the older ones would be dropped from every subscriber's queue anyway): a flooding sensor
+        costs the broker the parsing of its messages, not the relaying of each."""
         if len(published) <= MAX_PER_CHANNEL:
             for channel, frame in published:
                 self._relay(channel, frame)
@@ -276,7 +284,7 @@ class Broker:
         for i in range(len(published) - 1, -1, -1):
             ch = published[i][0]
             k = left.get(ch, 0)
-            if k < MAX_PER_CHANNEL:
+            if k < MAX_PER_CHANNEL or not self._latest_wins(ch):
                 keep[i] = True
                 left[ch] = k + 1
             else:
@@ -300,14 +308,21 @@ class Broker:
             self._match[channel] = got
         return got
 
+    def _latest_wins(self, channel: bytes) -> bool:
+        got = self._latest.get(channel)
+        if got is None:
+            got = self._latest[channel] = bool(self.latest_wins.fullmatch(channel.decode(errors="replace")))
+        return got
+
     def _relay(self, channel: bytes, frame: bytes) -> None:
+        limit = MAX_PER_CHANNEL if self._latest_wins(channel) else None
         for c in self._subscribers(channel):
             if c.queued + len(frame) > MAX_BACKLOG:
                 c.dropped += 1
                 self.dropped += 1
                 continue
             self.relayed += 1
-            n = c.enqueue(channel, frame)
+            n = c.enqueue(channel, frame, limit)
             c.dropped += n
             self.dropped += n
             self._dirty.add(c)

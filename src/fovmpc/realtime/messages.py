@@ -485,6 +485,8 @@ class Inbox:
         self.verifier = verifier
         self.future_tolerance_us = int(future_tolerance_us)
         self.rejections = Rejections()
+        self.examined = 0
+        """Messages taken through :meth:`receive` (decoded and checked): what a flood costs a node."""
 
     def plausible(self, channel: str, data: bytes) -> bool:
         """A cheap first look (fingerprint and size, no decoding) for a node's LCM callback; a message
@@ -501,6 +503,7 @@ class Inbox:
 
     def receive(self, channel: str, data: bytes) -> Any | None:
         """The decoded message, or None (and counted) if it is refused. Never raises on bad input."""
+        self.examined += 1
         cls = CHANNEL_TYPES.get(channel)
         if cls is None:
             self.rejections.add(channel, "unknown-channel")
