@@ -43,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     parser.add_argument("--lockstep-timeout", type=float, default=10.0, metavar="S",
                         help="lockstep: s to wait for the controller's answer to a tick before ending the run (10)")
+    parser.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", default=None, metavar="HOST:PORT",
+                        help="stream the bus live to Foxglove over its WebSocket protocol (default 127.0.0.1:8765): "
+                             "the channels of fovmpc export --mcap")
     parser.add_argument("--listen", metavar="HOST", default=LOOPBACK,
                         help=f"address the broker listens on (default {LOOPBACK}; anything else exposes the bus)")
 
@@ -65,15 +68,28 @@ def run(args: argparse.Namespace) -> int:
     key = load_key(args.key_file) if args.key_file else None
     if args.no_signing and key is not None:
         raise ValueError("--key-file and --no-signing contradict each other")
+    view = None
+    if args.foxglove is not None:
+        from ..viz.live import LiveView, parse_address
+
+        host, port = parse_address(args.foxglove)
+        try:
+            view = LiveView(host, port)
+        except Exception as exc:  # foxglove-sdk's bind error (its own exception type): one line
+            raise CliError(f"--foxglove {args.foxglove}: cannot start the WebSocket server: {exc}") from None
+        print(f"fovmpc hil: live view on {view.url} (Foxglove: open a connection to it)", flush=True)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM unwinds through the finally blocks
     try:
         summary = run_hil(args.duration, args.out, port=args.port, scenario=args.scenario, config=args.config,
                           signing=not args.no_signing, key=key, faults=plan, broker=args.broker, listen=args.listen,
-                          clock=args.clock, seed=args.seed, lockstep_timeout_s=args.lockstep_timeout)
+                          clock=args.clock, seed=args.seed, lockstep_timeout_s=args.lockstep_timeout,
+                          on_message=view)
     except (HilError, JavaMissing, LcmError, TcpServiceError) as exc:
         raise CliError(str(exc)) from None
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if view is not None:
+            view.close()
 
     def f(v: Any, fmt: str = ".2f") -> str:
         return "n/a" if v is None else format(v, fmt)

@@ -53,6 +53,7 @@ __all__ = [
     "export_mcap",
     "foxglove_layout",
     "json_schema_of_lcm",
+    "lcm_json",
 ]
 
 TOPIC_RUN = "/fovmpc/run"
@@ -182,8 +183,11 @@ def _lcm_value(v: Any) -> Any:
     return v
 
 
-def _lcm_json(msg: Any) -> dict[str, Any]:
+def lcm_json(msg: Any) -> dict[str, Any]:
+    """The fields of a decoded LCM message as JSON values (the export's ``FOVMPC_*`` messages: a non-finite
+    float is ``None``, bytes are lists of integers)."""
     return {name: _lcm_value(getattr(msg, name)) for name in msg.__slots__}
+
 
 
 # ----------------------------------------------------------------------------------------- the scene
@@ -410,7 +414,7 @@ def _export_lcm(src: Path, out: _Out) -> tuple[int, LcmEvents]:
             if cls not in schemas:
                 schemas[cls] = json_schema_of_lcm(cls)
             ch = out.channel(ev.channel, f"fovmpc_lcm.{cls.__name__}", "json", schemas[cls])
-            yield ev.timestamp * 1000, ch, ev.channel, _encode(_lcm_json(ev.message)), ev.eventnum
+            yield ev.timestamp * 1000, ch, ev.channel, _encode(lcm_json(ev.message)), ev.eventnum
 
     streams: list[Iterator[_Record]] = [source()]
     try:

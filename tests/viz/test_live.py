@@ -1,0 +1,116 @@
+"""``fovmpc hil --foxglove``: the bus streamed live over the Foxglove WebSocket protocol (foxglove-sdk's
+server), read back by a minimal WebSocket client on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("foxglove")
+pytest.importorskip("lcm")
+
+from fovmpc.realtime import messages as msgs  # noqa: E402
+from fovmpc.realtime.fovmpc_lcm import sim_truth_t  # noqa: E402
+from fovmpc.realtime.transport import free_port  # noqa: E402
+from fovmpc.viz.export import json_schema_of_lcm  # noqa: E402
+from fovmpc.viz.live import LiveView, parse_address  # noqa: E402
+from tests.viz._ws import SUBPROTOCOL, FoxgloveClient  # noqa: E402
+
+
+def _truth(k: int) -> bytes:
+    m = sim_truth_t()
+    m.utime = 1_000_000 + 10_000 * k
+    m.sim_time = 0.01 * k
+    m.step = k
+    m.position = [0.1 * k, -0.5, 17.0]
+    m.velocity = [float("nan"), 0.0, 0.0]  # NaN goes out as null
+    return m.encode()
+
+
+def test_a_websocket_client_receives_and_decodes_the_channels() -> None:
+    view = LiveView("127.0.0.1", 0, max_rate_hz=1e6)
+    try:
+        client = FoxgloveClient("127.0.0.1", view.port)
+        assert b" 101 " in client.response.split(b"\r\n")[0]
+        assert f"sec-websocket-protocol: {SUBPROTOCOL}".encode() in client.response.lower()
+        client.pump_text(lambda: msgs.CHANNEL_TRUTH in client.channels and client.server_info is not None)
+        assert set(msgs.CHANNEL_TYPES) <= set(client.channels)
+        ch = client.channels[msgs.CHANNEL_TRUTH]
+        assert ch["encoding"] == "json" and ch["schemaName"] == "fovmpc_lcm.sim_truth_t"
+        assert json.loads(ch["schema"]) == json.loads(json_schema_of_lcm(sim_truth_t))
+        client.subscribe(msgs.CHANNEL_TRUTH, 7)
+        time.sleep(0.3)  # the subscription reaches the server
+        view(msgs.CHANNEL_TRUTH, b"not a message")  # skipped and counted, never raised
+        for k in range(5):
+            view(msgs.CHANNEL_TRUTH, _truth(k))
+        got = client.messages(7, 5)
+        assert [m["step"] for _, m in got] == [0, 1, 2, 3, 4]
+        assert got[4][1]["position"] == [0.4, -0.5, 17.0] and got[4][1]["velocity"][0] is None
+        assert all(a <= b for (a, _), (b, _) in zip(got, got[1:]))
+        assert view.skipped == 1 and view.sent == 5
+        client.close()
+    finally:
+        view.close()
+
+
+def test_the_view_forwards_at_most_its_rate_per_channel() -> None:
+    view = LiveView("127.0.0.1", 0, max_rate_hz=10.0)
+    try:
+        for k in range(100):  # a burst: within 0.1 s of the first, all but one are dropped
+            view(msgs.CHANNEL_TRUTH, _truth(k))
+        assert view.sent <= 2 and view.skipped >= 98
+    finally:
+        view.close()
+
+
+@pytest.mark.parametrize("text, expect", [("127.0.0.1:9", ("127.0.0.1", 9)), ("8766", ("127.0.0.1", 8766)),
+                                          ("localhost:0", ("localhost", 0))])
+def test_parse_address(text: str, expect: tuple[str, int]) -> None:
+    assert parse_address(text) == expect
+
+
+@pytest.mark.parametrize("text", ["", "host:", "host:http", "127.0.0.1:70000", ":80"])
+def test_parse_address_refuses_with_one_line(text: str) -> None:
+    with pytest.raises(ValueError, match="--foxglove"):
+        parse_address(text)
+
+
+def test_hil_streams_the_run_live(tmp_path: Path) -> None:
+    """``fovmpc hil --clock lockstep --foxglove 127.0.0.1:PORT``: while it runs, a client gets the truth of the
+    flight, decoded, on ``FOVMPC_TRUTH``."""
+    from fovmpc.runs.scenario import SCENARIO_DIR
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "fovmpc", "hil", "--clock", "lockstep", "--scenario",
+                             str(SCENARIO_DIR / "hil_linear.toml"), "--duration", "3", "--out", str(tmp_path / "o"),
+                             "--foxglove", f"127.0.0.1:{port}"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        client = None
+        end = time.monotonic() + 120
+        while client is None and time.monotonic() < end and proc.poll() is None:
+            try:
+                client = FoxgloveClient("127.0.0.1", port)
+            except OSError:
+                time.sleep(0.1)
+        assert client is not None, "the live view never listened"
+        client.pump_text(lambda: msgs.CHANNEL_TRUTH in client.channels, timeout_s=60)
+        client.subscribe(msgs.CHANNEL_TRUTH, 1)
+        got = client.messages(1, 20, timeout_s=120)
+        client.close()
+        assert len(got) == 20
+        steps = [m["step"] for _, m in got]
+        assert steps == sorted(steps) and all(np.isfinite(m["position"]).all() for _, m in got)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, stderr
+    assert f"live view on ws://127.0.0.1:{port}" in stdout
