@@ -166,3 +166,19 @@ def test_per_axis_broadcasts_a_scalar_and_checks_the_bound() -> None:
         checks.per_axis("s", -1.0, 3, zero=True)
     with pytest.raises(ValueError, match=r"^s must have shape \(3,\)"):
         checks.per_axis("s", [1.0, 2.0], 3, zero=True)
+
+
+def test_seed_and_std_dev_bounds() -> None:
+    import pytest
+
+    from fovmpc.checks import MAX_SEED, MAX_STD, seed, std_dev
+
+    assert seed("s", MAX_SEED) == 2**63 - 1
+    with pytest.raises(ValueError, match=r"^s must be at most 2\^63"):
+        seed("s", MAX_SEED + 1)
+    assert std_dev("sd", MAX_STD) == MAX_STD and math.isfinite(std_dev("sd", MAX_STD) ** 2)
+    for bad in (1e300, float("inf"), -1.0, float("nan")):
+        with pytest.raises(ValueError, match="^sd must"):
+            std_dev("sd", bad)
+    with pytest.raises(ValueError, match="^sd must"):
+        std_dev("sd", 0.0, positive_only=True)

@@ -117,15 +117,42 @@ def positive_int(name: str, value: Any) -> int:
     return _integer(name, value, 1, "a positive integer", integral_float=True)
 
 
+MAX_SEED = 2**63 - 1
+"""The largest seed: a run record stores its seed as a 64-bit integer."""
+
+
 def seed(name: str, value: Any) -> int:
-    """A random seed: an ``int ≥ 0`` (``bool`` and floats are refused).
+    """A random seed: an ``int`` in ``[0, 2⁶³ − 1]`` (``bool`` and floats are refused).
 
     Raises
     ------
     ValueError
-        Anything else.
+        Anything else (one line naming ``name`` and the value).
     """
-    return _integer(name, value, 0, "a non-negative integer", integral_float=False)
+    out = _integer(name, value, 0, "a non-negative integer", integral_float=False)
+    if out > MAX_SEED:
+        raise ValueError(f"{name} must be at most 2^63 - 1 = {MAX_SEED}, got {value!r}")
+    return out
+
+
+MAX_STD = 1.0e100
+"""The largest standard deviation accepted: its square (a variance, a covariance entry) and sums of a few
+squares stay finite."""
+
+
+def std_dev(name: str, value: Any, positive_only: bool = False) -> float:
+    """A standard deviation: a finite ``float ≥ 0`` (``> 0`` with ``positive_only``) of at most :data:`MAX_STD`,
+    so that the variance made of it is finite, not ``inf``.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``name`` and the value.
+    """
+    out = positive(name, value) if positive_only else nonneg(name, value)
+    if out > MAX_STD:
+        raise ValueError(f"{name} must be at most {MAX_STD:g} (its square is a variance), got {value!r}")
+    return out
 
 
 def vector(name: str, value: Any, length: int, *, finite: bool = True) -> NDArray[np.float64]:

@@ -109,3 +109,49 @@ def test_a_fifo_is_refused_not_read(tmp_path) -> None:
     os.mkfifo(fifo)
     with pytest.raises(ValueError, match="not a regular file"):
         load_scenario(fifo)
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("seed = 99999999999999999999999999\n", "seed"),  # too large for the run record's 64-bit seed
+        ("seed = 9223372036854775808\n", "seed"),  # 2^63
+        ("duration = 0.004\n", "duration"),  # rounds to zero control steps of 10 ms
+        ("[noise]\nposition_std = 1e300\n", "noise.position_std"),  # its square overflows the covariance
+        ("[noise]\naccel_std = 1e200\n", "noise.accel_std"),
+        ("[controller.kalman]\nposition_std = 1e300\n", "KalmanConfig.position_std"),
+        ("[robot]\npath = \"line\"\n[robot.odometry]\nspeed_std = 1e250\n", "robot.odometry.speed_std"),
+    ],
+)
+def test_values_out_of_range_are_one_line_errors_naming_the_field(tmp_path, text: str, field: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "bad"\nplant = "linear"\n' + ("duration = 1.0\n" if "duration" not in text else "")
+                    + text)
+    with pytest.raises(ValueError) as info:
+        load_scenario(path)
+    msg = str(info.value)
+    assert field in msg and "\n" not in msg, msg
+
+
+def test_the_largest_seed_is_accepted_and_recorded(tmp_path) -> None:
+    from fovmpc.runs.loop import run_scenario
+
+    path = tmp_path / "big.toml"
+    path.write_text('name = "big"\nplant = "linear"\nduration = 0.05\nseed = 9223372036854775807\n')
+    log = run_scenario(load_scenario(path))
+    saved = log.save(tmp_path / "run.npz")
+    from fovmpc.runs.log import RunLog
+
+    assert RunLog.load(saved).info.seed == 2**63 - 1
+
+
+@pytest.mark.parametrize("args", [["--seed", "99999999999999999999999999"], ["--duration", "0.001"]])
+def test_fovmpc_run_says_it_in_one_line(tmp_path, args: list[str]) -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "fovmpc", "run", str(SCENARIO_DIR / "rotorpy_gusts.toml"), *args,
+                           "--out", str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and ("seed" in lines[0] or "duration" in lines[0]), proc.stderr

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.linalg import _umath_linalg
 from numpy.typing import ArrayLike, NDArray
 
-from ..checks import boolean, matrix, positive, vector
+from ..checks import boolean, matrix, positive, std_dev, vector
 
 __all__ = ["KalmanConfig", "KalmanFilter"]
 
@@ -64,10 +64,10 @@ class KalmanConfig:
 
     def __post_init__(self) -> None:
         s = object.__setattr__
-        s(self, "position_std", positive("KalmanConfig.position_std", self.position_std))
-        s(self, "accel_std", positive("KalmanConfig.accel_std", self.accel_std))
-        s(self, "initial_position_std", positive("KalmanConfig.initial_position_std", self.initial_position_std))
-        s(self, "initial_velocity_std", positive("KalmanConfig.initial_velocity_std", self.initial_velocity_std))
+        s(self, "position_std", std_dev("KalmanConfig.position_std", self.position_std, positive_only=True))
+        s(self, "accel_std", std_dev("KalmanConfig.accel_std", self.accel_std, positive_only=True))
+        s(self, "initial_position_std", std_dev("KalmanConfig.initial_position_std", self.initial_position_std, positive_only=True))
+        s(self, "initial_velocity_std", std_dev("KalmanConfig.initial_velocity_std", self.initial_velocity_std, positive_only=True))
         s(self, "skip_invalid", boolean("KalmanConfig.skip_invalid", self.skip_invalid))
 
 

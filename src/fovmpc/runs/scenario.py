@@ -164,6 +164,9 @@ class Scenario:
         d = positive("duration", self.duration)
         object.__setattr__(self, "duration", d)
         object.__setattr__(self, "seed", seed("seed", self.seed))
+        if self.steps < 1:
+            raise ValueError(f"duration must be at least one control period ({self.control_period:g} s), "
+                             f"got {self.duration!r}")
         if self.steps > MAX_STEPS:
             raise ValueError(
                 f"duration must be at most {MAX_STEPS * self.control_period:g} s ({MAX_STEPS} control steps of "

@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..checks import boolean, finite_scalar, from_mapping, nonneg, positive, vector
+from ..checks import boolean, finite_scalar, from_mapping, nonneg, positive, std_dev, vector
 from ..vehicle import ground_robot as gr
 from ..vehicle.rotorpy_plant import INITIAL_STEPS, METHODS
 
@@ -94,12 +94,12 @@ class NoiseSpec:
     def __post_init__(self) -> None:
         s = object.__setattr__
         s(self, "state_uniform", nonneg("noise.state_uniform", self.state_uniform))
-        s(self, "position_std", nonneg("noise.position_std", self.position_std))
+        s(self, "position_std", std_dev("noise.position_std", self.position_std))
         s(self, "position_rate_hz", positive("noise.position_rate_hz", self.position_rate_hz))
-        s(self, "accel_std", nonneg("noise.accel_std", self.accel_std))
-        s(self, "gyro_std", nonneg("noise.gyro_std", self.gyro_std))
+        s(self, "accel_std", std_dev("noise.accel_std", self.accel_std))
+        s(self, "gyro_std", std_dev("noise.gyro_std", self.gyro_std))
         s(self, "accel_bias", _three("noise.accel_bias", self.accel_bias))
-        s(self, "attitude_std", nonneg("noise.attitude_std", self.attitude_std))
+        s(self, "attitude_std", std_dev("noise.attitude_std", self.attitude_std))
         drops = []
         for k, d in enumerate(self.dropouts):
             t0, t1 = (finite_scalar(f"noise.dropouts[{k}]", v) for v in d) if len(d) == 2 else (None, None)
@@ -319,7 +319,7 @@ class RobotOdometrySpec:
 
     def __post_init__(self) -> None:
         for name in ("position_std", "heading_std", "speed_std", "turn_rate_std", "accel_std"):
-            object.__setattr__(self, name, nonneg(f"robot.odometry.{name}", getattr(self, name)))
+            object.__setattr__(self, name, std_dev(f"robot.odometry.{name}", getattr(self, name)))
 
 
 @dataclass(frozen=True)
