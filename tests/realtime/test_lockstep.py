@@ -45,9 +45,9 @@ def _hil(out: Path, scenario: str, duration: float, *extra: str) -> dict[str, An
     return json.loads((out / "summary.json").read_text())
 
 
-def _offline(scenario: str, duration: float, faults: tuple[Any, ...] = ()) -> RunLog:
+def _offline(scenario: str, duration: float, faults: tuple[Any, ...] = (), seed: int | None = None) -> RunLog:
     sc = dataclasses.replace(load_scenario(SCENARIO_DIR / scenario), duration=duration)
-    return run_scenario(sc, faults=faults)
+    return run_scenario(sc, seed, faults=faults)
 
 
 def assert_same_record(got: RunLog, want: RunLog) -> None:
@@ -93,6 +93,13 @@ def test_lockstep_hil_equals_fovmpc_run(tmp_path: Path, scenario: str, duration:
     assert rt["controller_exit_status"] == 0 and rt["sim_exit_status"] == 0
     if "robot" in scenario:
         assert rt["robot"]["used"] == got.time.size
+
+
+def test_lockstep_seed_override_equals_fovmpc_run_with_that_seed(tmp_path: Path) -> None:
+    _hil(tmp_path, "hil_linear.toml", 1.0, "--seed", "12345")
+    got = RunLog.load(tmp_path / "run.npz")
+    assert got.info.seed == 12345
+    assert_same_record(got, _offline("hil_linear.toml", 1.0, seed=12345))
 
 
 def test_lockstep_faults_are_deterministic(tmp_path: Path) -> None:

@@ -132,6 +132,7 @@ class HilSession:
         if clock not in CLOCKS:
             raise ValueError(f"clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
         self.clock = clock
+        self.sim_extra: list[str] = []  # arguments of every start of the simulator node (e.g. a seed)
         self.sim_now: float | None = None  # s, simulated time of the newest truth message
         self.sim_done: tuple[float, float] | None = None  # lockstep: (first, last) truth arrival, monotonic s
         self.on_message: Callable[[str, bytes], None] | None = None  # e.g. a live view (fovmpc hil --foxglove)
@@ -288,7 +289,8 @@ class HilSession:
                 "--clock", self.clock]
         if self.faults.sensor:
             argv += ["--fault", self.faults.sensor_spec]
-        self.sim = spawn(argv + (extra or []), log_path=self.out / "sim.log", env=self._node_env(), name="sim")
+        self.sim = spawn(argv + self.sim_extra + (extra or []), log_path=self.out / "sim.log", env=self._node_env(),
+                         name="sim")
         return self.sim
 
     def stop_controller(self) -> int | None:
@@ -533,14 +535,14 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
     if clock == "lockstep" and sc.steps < 1:
         raise ValueError(f"--duration: {duration:g} s is shorter than one control period ({sc.control_period:g} s)")
     record = out / RECORD_NAME
+    if seed is not None:
+        session.sim_extra = ["--seed", str(sc.seed)]  # every start of the simulator, restarts included
     with session as s:
         mark_incomplete(out / SUMMARY_NAME)
         s.start_controller()
         s.wait_for(lambda: s.config_seen > 0, ready_timeout_s, "the controller node")
         if clock == "lockstep":
             extra = ["--record", str(record), "--timeout", f"{lockstep_timeout_s:g}", "--duration", f"{duration!r}"]
-            if seed is not None:
-                extra += ["--seed", str(sc.seed)]
             sim = s.start_sim(extra)
             s.wait_for(lambda: sim.poll() is not None, 60.0 + 10.0 * duration + lockstep_timeout_s,
                        "the lockstep simulator to finish")
