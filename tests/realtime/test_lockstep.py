@@ -96,10 +96,10 @@ def test_lockstep_hil_equals_fovmpc_run(tmp_path: Path, scenario: str, duration:
 
 
 def test_lockstep_seed_override_equals_fovmpc_run_with_that_seed(tmp_path: Path) -> None:
-    _hil(tmp_path, "hil_linear.toml", 1.0, "--seed", "12345")
+    _hil(tmp_path, "hil_linear.toml", 3.0, "--seed", "12345")
     got = RunLog.load(tmp_path / "run.npz")
     assert got.info.seed == 12345
-    assert_same_record(got, _offline("hil_linear.toml", 1.0, seed=12345))
+    assert_same_record(got, _offline("hil_linear.toml", 3.0, seed=12345))
 
 
 def test_lockstep_faults_are_deterministic(tmp_path: Path) -> None:
