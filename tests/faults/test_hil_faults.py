@@ -64,8 +64,9 @@ def faulted(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("hil_faults")
     # the linear plant keeps pace on a loaded machine: the simulator steps, so every check below runs everywhere
     scenario = linear_scenario(out, pushes=False)
-    proc = subprocess.Popen([sys.executable, "-m", "fovmpc", "hil", "--duration", str(DURATION), "--out", str(out / "o"),
-                             "--scenario", str(scenario), "--fault", SPEC], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "fovmpc", "hil", "--duration", str(DURATION), "--out",
+                             str(out / "o"), "--scenario", str(scenario), "--fault", SPEC],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     listeners: set[str] = set()
     try:
         while proc.poll() is None:

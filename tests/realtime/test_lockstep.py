@@ -208,7 +208,8 @@ def test_lockstep_robot_messages_stop_then_come_back(tmp_path: Path) -> None:
     summary = _hil(tmp_path, "robot_envelope.toml", 6.0, "--fault", "drop-robot@2:1,nan-robot@4,jump-robot@5")
     robot = summary["realtime"]["robot"]
     assert robot["rejected_on_arrival"]["nonfinite"] == 1 and robot["refused_by_controller"]["jump"] == 1, robot
-    # simulated time: live_s = 0.1 s, then odometry until timeout_s = 0.5 s, then stale until the readings return (1 s after the last)
+    # simulated time: live_s = 0.1 s, then odometry until timeout_s = 0.5 s, then stale until the readings return
+    # (1 s after the last)
     assert robot["odometry_s"] == pytest.approx(0.4, abs=0.011) and robot["stale_s"] == pytest.approx(0.5, abs=0.011)
     rec = read_log(tmp_path / "hil.lcmlog")
     regimes = [t.robot_regime for t in rec.telemetry]

@@ -15,11 +15,11 @@ Wire format (big-endian 32-bit words; ``lcm/lcm_tcpq.c`` and ``TCPService.java``
 
 Bounds: a channel name is at most :data:`MAX_CHANNEL` bytes, a payload at most :data:`MAX_PAYLOAD`; a client
 that breaks the protocol is disconnected; a subscriber that does not keep up gets, per sensor channel
-(:data:`LATEST_WINS`), only the newest :data:`MAX_PER_CHANNEL` messages waiting (older ones are dropped and counted) and at most
-:data:`MAX_BACKLOG` bytes in all, and the kernel's send buffer of each connection is kept small
+(:data:`LATEST_WINS`), only the newest :data:`MAX_PER_CHANNEL` messages waiting (older ones are dropped and
+counted) and at most :data:`MAX_BACKLOG` bytes in all, and the kernel's send buffer of each connection is kept small
 (:data:`SEND_BUFFER`), so a flood on one channel neither stalls the other clients nor queues up in front of
-another channel's newest message. Each frame goes out in one ``send`` with ``TCP_NODELAY``, so Nagle's
-algorithm never holds back its tail.
+another channel's newest message. What waits for a client goes out in batches (up to :data:`SEND_CHUNK` bytes
+per ``send``) with ``TCP_NODELAY``, so Nagle's algorithm never holds back a tail.
 
 Run it as ``python -m fovmpc.realtime.broker --port P`` (it prints ``listening HOST:PORT`` once ready), or
 supervised with :class:`BrokerService`.
