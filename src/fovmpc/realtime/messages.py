@@ -30,6 +30,7 @@ from .fovmpc_lcm import (
     controller_config_t,
     controller_telemetry_t,
     imu_t,
+    lockstep_tick_t,
     position_fix_t,
     robot_state_t,
     sim_truth_t,
@@ -42,6 +43,7 @@ __all__ = [
     "CHANNEL_POSITION",
     "CHANNEL_ROBOT",
     "CHANNEL_TELEMETRY",
+    "CHANNEL_TICK",
     "CHANNEL_TRUTH",
     "CHANNEL_TYPES",
     "FUTURE_TOLERANCE_US",
@@ -84,6 +86,9 @@ CHANNEL_CONFIG = "FOVMPC_CONFIG"
 CHANNEL_ROBOT = "FOVMPC_ROBOT"
 """The driving ground robot's readings (odometry, optional plan), :class:`robot_state_t`."""
 
+CHANNEL_TICK = "FOVMPC_TICK"
+"""Lockstep ticks (``--clock lockstep``: the simulator → the controller), :class:`lockstep_tick_t`."""
+
 CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_POSITION: position_fix_t,
     CHANNEL_IMU: imu_t,
@@ -92,6 +97,7 @@ CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_TRUTH: sim_truth_t,
     CHANNEL_CONFIG: controller_config_t,
     CHANNEL_ROBOT: robot_state_t,
+    CHANNEL_TICK: lockstep_tick_t,
 }
 """The message type of each channel."""
 
@@ -479,6 +485,8 @@ class Inbox:
         self.verifier = verifier
         self.future_tolerance_us = int(future_tolerance_us)
         self.rejections = Rejections()
+        self.examined = 0
+        """Messages taken through :meth:`receive` (decoded and checked): what a flood costs a node."""
 
     def plausible(self, channel: str, data: bytes) -> bool:
         """A cheap first look (fingerprint and size, no decoding) for a node's LCM callback; a message
@@ -495,6 +503,7 @@ class Inbox:
 
     def receive(self, channel: str, data: bytes) -> Any | None:
         """The decoded message, or None (and counted) if it is refused. Never raises on bad input."""
+        self.examined += 1
         cls = CHANNEL_TYPES.get(channel)
         if cls is None:
             self.rejections.add(channel, "unknown-channel")

@@ -27,33 +27,44 @@ the next one a full robot period after it);
 camera-frame fixes go out with ``camera_frame`` set; the truth carries the robot's pose and ``inside_fov`` is
 judged in the moving camera frame.
 
-After an overrun the releases already past are skipped and the plant catches up with the held command, so
-simulated time stays equal to wall time since ``t0``.
+When the node is late, the releases already past are skipped and the plant catches up with the held command,
+one step of ``T`` per missed release (never one long step: RotorPy's integration diverges on those), so
+simulated time stays equal to wall time since ``t0``; beyond ``max_catchup`` missed releases (0.1 s) the node
+declares an overrun, counts it and re-anchors its clock instead (the missed time is not simulated).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import os
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 
+from ..runs.log import RunLog
+from ..runs.loop import run_info, run_vehicle
 from ..runs.scenario import Scenario
+from ..sensors.camera import camera_frame
 from ..sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults, apply_robot_faults
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
 from ..vehicle.failsafe import Failsafe, FailsafeConfig, FailsafeState
 from ..world.build import World
 from . import messages as msgs
-from .clock import Ticker
+from .clock import Release, Ticker
+from .lockstep import CLOCKS, RemoteController, sim_utime
 from .fovmpc_lcm import attitude_command_t, sim_truth_t
 from .signing import Signer, Verifier
 from .transport import Bus
 
-__all__ = ["SimNode", "SimNodeStats", "build_sim_world"]
+__all__ = ["MAX_CATCHUP", "SimNode", "SimNodeStats", "build_sim_world"]
+
+MAX_CATCHUP = 10
+"""Skipped releases a late real-time simulator integrates (0.1 s at 100 Hz); later is an overrun."""
 
 
 @dataclass(frozen=True)
@@ -74,6 +85,11 @@ class SimNodeStats:
         Steps whose true position was not strictly inside the field of view.
     failsafe_steps : int
         Steps flown on the bridge's own failsafe command (braking or descending).
+    catchup_steps : int
+        Steps of ``dt`` integrated for skipped releases (late, within ``max_catchup`` steps).
+    overruns : int
+        Times the node was more than ``max_catchup`` steps late: the missed time was not simulated, the clock
+        was re-anchored (simulated time then lags wall time since the start by what was lost).
     """
 
     steps: int
@@ -82,6 +98,8 @@ class SimNodeStats:
     rejected_commands: int
     violation_steps: int
     failsafe_steps: int = 0
+    catchup_steps: int = 0
+    overruns: int = 0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -89,9 +107,17 @@ class SimNodeStats:
                 raise ValueError(f"SimNodeStats.{name} must be ≥ 0, got {getattr(self, name)!r}")
 
 
-def build_sim_world(scenario: Scenario) -> World:
-    """The world the node flies: ``scenario``'s, built for real time (RotorPy, ``[realtime]`` settings)."""
-    return scenario.build_world(realtime=True)
+def build_sim_world(scenario: Scenario, clock: str = "realtime") -> World:
+    """The world the node flies.
+
+    ``clock="lockstep"``: exactly ``fovmpc run``'s (the scenario's plant and ``[rotorpy]`` settings; the
+    ``[realtime]`` table is not used). ``"realtime"``: a RotorPy scenario is built for real time (its
+    ``[realtime]`` physics step, aerodynamics, initial yaw and camera-FOV fixes); a linear-plant one flies its
+    linear plant as offline (cheap enough to keep pace on a loaded machine)."""
+    if clock not in CLOCKS:
+        raise ValueError(f"clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
+    realtime = clock == "realtime" and scenario.plant != "linear"
+    return scenario.build_world(realtime=realtime)
 
 
 class SimNode:
@@ -109,13 +135,37 @@ class SimNode:
     faults : tuple of SensorFault
         Sensor faults to inject (times in s of simulated time).
     failsafe : FailsafeConfig, optional
-        The simulated bridge's command timeout.
+        The simulated bridge's command timeout (real time only).
+    clock : {"realtime", "lockstep"}
+        ``"lockstep"``: :meth:`run` is the offline loop with the controller over the bus
+        (:mod:`fovmpc.realtime.lockstep`).
+    timeout_s : float
+        s of wall time a lockstep tick waits for the controller's answer before the run ends.
+    max_catchup : int
+        Real time: the most skipped releases a late node integrates (each at ``dt``, with the held command);
+        later than that is an overrun (:class:`SimNodeStats`).
+    clock : callable
+        ns of the monotonic clock (:func:`time.monotonic_ns`; a test makes the node late with another).
     """
 
     def __init__(self, url: str, scenario: Scenario, key: bytes | None = None,
-                 faults: tuple[SensorFault, ...] = (), failsafe: FailsafeConfig | None = None) -> None:
+                 faults: tuple[SensorFault, ...] = (), failsafe: FailsafeConfig | None = None,
+                 clock: str = "realtime", timeout_s: float = 10.0, max_catchup: int = MAX_CATCHUP,
+                 monotonic_ns: Callable[[], int] = time.monotonic_ns) -> None:
         if not isinstance(scenario, Scenario):
             raise ValueError(f"SimNode.scenario must be a Scenario, got {scenario!r}")
+        if clock not in CLOCKS:
+            raise ValueError(f"SimNode.clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
+        if clock == "lockstep" and scenario.plant == "model":
+            raise ValueError("SimNode: the model plant has no sensors to publish; use plant = 'linear' or 'rotorpy'")
+        self.clock = clock
+        self.timeout_s = timeout_s
+        if isinstance(max_catchup, bool) or not isinstance(max_catchup, int) or max_catchup < 0:
+            raise ValueError(f"SimNode.max_catchup must be an integer ≥ 0, got {max_catchup!r}")
+        self.max_catchup = max_catchup
+        self._clock = monotonic_ns
+        self.record: RunLog | None = None
+        """The lockstep run's record (``fovmpc run``'s :class:`~fovmpc.runs.log.RunLog`), after :meth:`run`."""
         self.url = url
         self.scenario = scenario
         self.fov = scenario.mpc.fov
@@ -145,9 +195,18 @@ class SimNode:
 
     def run(self, stop: Callable[[], bool], duration_s: float | None = None, bus: Bus | None = None) -> SimNodeStats:
         """Run until ``stop()`` is true (checked at least once a period) or for ``duration_s`` s (on ``bus``,
-        default a new one on ``url``)."""
+        default a new one on ``url``). In lockstep: the scenario's steps (``duration_s``: s of simulated time
+        instead of the scenario's duration), then :attr:`record` holds the run's record.
+
+        Raises
+        ------
+        LockstepTimeout
+            Lockstep: the controller did not answer a tick within ``timeout_s``.
+        """
         sc = self.scenario
         lc = Bus(self.url) if bus is None else bus
+        if self.clock == "lockstep":
+            return self._run_lockstep(stop, duration_s, lc)
         lc.subscribe(msgs.CHANNEL_COMMAND, self._on_command)
         pump = lc.pump
 
@@ -170,20 +229,30 @@ class SimNode:
         last_ok_ns: int | None = None  # when the last command was accepted
         failsafe_steps = violations = steps = plant_us = 0
         fs_state = FailsafeState.FRESH
-        ticker = Ticker(period, start_ns=(msgs.monotonic_utime() + 1000) * 1000)
+        ticker = Ticker(period, start_ns=(self._clock() // 1000 + 1000) * 1000, clock=self._clock)
         t0_us = ticker.t0_ns // 1000
         end_ns = None if duration_s is None else ticker.t0_ns + int(duration_s * 1e9)
+        k_plant = 0  # steps of dt integrated: the plant is at k_plant·dt
+        catchup_steps = overruns = 0
 
         while not stop():
             rel = ticker.wait(pump)
             if stop() or (end_ns is not None and rel.release_ns >= end_ns):
                 break
+            missed = rel.tick - k_plant
+            if missed > self.max_catchup:  # too far behind to catch up: an overrun, the clock is re-anchored
+                overruns += 1
+                ticker.reanchor(missed)
+                t0_us = ticker.t0_ns // 1000
+                rel = Release(ticker.tick, ticker.release_ns, rel.start_ns)
+            elif missed > 0:  # releases were skipped: every missed step at dt with the held command
+                for j in range(k_plant, rel.tick):
+                    world.begin_step(j * dt, dt)
+                    plant.step(held, dt)
+                    world.end_step(dt)
+                catchup_steps += missed
+            k_plant = rel.tick + 1  # after this release's step
             t_sim = rel.tick * dt
-            lag = t_sim - plant.state().time
-            if lag > 1e-9:  # releases were skipped: catch up with the held command
-                world.begin_step(t_sim - lag, lag)
-                plant.step(held, lag)
-                world.end_step(lag)
             # 1. the step's pushes, then the measurements, at once
             state = world.begin_step(t_sim, dt)
             utime = t0_us + rel.tick * (period // 1000)
@@ -256,8 +325,53 @@ class SimNode:
         return SimNodeStats(
             steps=steps,
             deadline_misses=ticker.misses,
+            catchup_steps=catchup_steps,
+            overruns=overruns,
             commands=self._commands,
             rejected_commands=self.inbox.rejections.total(),
             violation_steps=violations,
             failsafe_steps=failsafe_steps,
         )
+
+    # ------------------------------------------------------------------ lockstep
+    def _run_lockstep(self, stop: Callable[[], bool], duration_s: float | None, lc: Bus) -> SimNodeStats:
+        """``fovmpc run``'s loop (:func:`~fovmpc.runs.loop.run_vehicle`) with the controller over the bus."""
+        sc = self.scenario
+        if duration_s is not None:
+            sc = dataclasses.replace(sc, duration=float(duration_s))
+        world = build_sim_world(sc, "lockstep")
+        robot = world.robot
+        remote = RemoteController(lc, sc.controller, self.inbox, self._encode, self.timeout_s, stop)
+        counts = {"violations": 0, "steps": 0}
+        dt = sc.control_period
+        pose = [robot.poses() if robot is not None else None]  # the robot's at the step being observed
+
+        def observe(k: int, state: Any, fix: Any, out: Any, after: Any) -> None:
+            now = pose[0]
+            seen = state.position if now is None else camera_frame(state.position, now[1], now[0].heading)
+            inside = bool(self.fov.contains(seen))
+            counts["violations"] += int(not inside)
+            counts["steps"] += 1
+            tr = sim_truth_t()
+            tr.utime = sim_utime(k * dt)
+            tr.sim_time = float(k * dt)
+            tr.step = k
+            tr.position = [float(v) for v in state.position]
+            tr.velocity = [float(v) for v in state.velocity]
+            tr.attitude = [float(v) for v in euler_zyx(state.rotation)]
+            tr.command_utime = sim_utime(k * dt)
+            tr.inside_fov = inside
+            tr.commands_rejected = self.inbox.rejections.total()
+            if now is not None:
+                rs, cam_p, ref_p = now
+                tr.has_robot = True
+                tr.camera_position = [float(v) for v in cam_p]
+                tr.camera_heading = float(rs.heading)
+                tr.robot_position = [float(v) for v in rs.position]
+                tr.reference_position = [float(v) for v in ref_p]
+                pose[0] = robot.poses()  # it has driven the step: the next step's poses
+            lc.publish(msgs.CHANNEL_TRUTH, tr.encode())
+
+        self.record = run_vehicle(sc, world, run_info(sc, sc.seed), remote, faults=self.faults, observer=observe)
+        return SimNodeStats(steps=counts["steps"], deadline_misses=0, commands=remote.commands,
+                            rejected_commands=self.inbox.rejections.total(), violation_steps=counts["violations"])
