@@ -54,6 +54,7 @@ from .checks import boolean, finite_scalar, known_keys, positive, vector
 from .config import MPCConfig
 from .estimation.disturbance import DisturbanceEstimator
 from .estimation.gates import FixGate, GateConfig, ImuGate
+from .estimation.delayed import DelayedFusion
 from .estimation.kalman import KalmanConfig, KalmanFilter
 from .estimation.moving_reference import MovingReference, PredictionConfig
 from .estimation.state import MPCStateBuilder
@@ -140,6 +141,10 @@ class ControllerConfig:
         The ground robot's motion over the horizon (``[controller.prediction]``: predictor ``static``,
         ``odometry`` or ``plan``, the reading timeout and the jump checks); used only when robot readings
         arrive.
+    delayed_fixes : bool
+        Fuse a fix at its capture time (``fix.time``): the filter keeps a short history and re-runs from
+        there (:class:`~fovmpc.estimation.delayed.DelayedFusion`, as far back as ``gates.max_fix_age_s``).
+        ``False``: fuse every fix as if it measured the position now (the latency ignored, as before).
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -159,6 +164,7 @@ class ControllerConfig:
     tighten_k: float = 2.0
     brake_time_constant_s: float = 0.3
     prediction: PredictionConfig = field(default_factory=PredictionConfig)
+    delayed_fixes: bool = True
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -167,6 +173,7 @@ class ControllerConfig:
         if not isinstance(self.mpc, MPCConfig):
             raise ValueError(f"ControllerConfig.mpc must be an MPCConfig, got {self.mpc!r}")
         s(self, "rate_hz", positive("ControllerConfig.rate_hz", self.rate_hz))
+        s(self, "delayed_fixes", checks.boolean("ControllerConfig.delayed_fixes", self.delayed_fixes))
         if not 0.1 <= self.rate_hz <= 10_000.0:
             raise ValueError(f"ControllerConfig.rate_hz must be in [0.1, 10000] Hz, got {self.rate_hz!r}")
         s(self, "use_estimator", boolean("ControllerConfig.use_estimator", self.use_estimator))
@@ -361,6 +368,9 @@ class Controller:
         self._g = cfg.limits.g
         self.mpc = BarrierMPC(cfg.mpc)
         self.kf = KalmanFilter(cfg.kalman)
+        # fixes fused at their capture time, as far back as the time gate lets them in (+ a step)
+        self.delayed = DelayedFusion(self.kf, cfg.gates.max_fix_age_s + 1.0 / cfg.rate_hz,
+                                     max(2, int(math.ceil(2.0 * cfg.gates.max_fix_age_s * cfg.rate_hz)) + 2))
         self.builder = MPCStateBuilder(cfg.mpc.reference, cfg.integral_limit)
         self.disturbance = DisturbanceEstimator(cfg.mpc.dt, self._g, cfg.disturbance_time_constant)
         self.fix_gate = FixGate(cfg.gates)
@@ -403,6 +413,7 @@ class Controller:
         p = vector("position", position, 3)
         v = np.zeros(3) if velocity is None else vector("velocity", velocity, 3)
         self.kf.reset(p, v)
+        self.delayed.reset()
         self.builder.reset()
         self.disturbance.reset()
         self.mpc.reset()
@@ -483,7 +494,11 @@ class Controller:
         # --- estimation
         if cfg.use_estimator:
             if dt > 0.0:
-                self.kf.predict_unchecked(a_world, dt)  # a finite (3,) array, dt > 0: checked above
+                # a finite (3,) array, dt > 0: checked above; recorded for fixes that arrive late
+                if cfg.delayed_fixes:
+                    self.delayed.predict(a_world, dt, now)
+                else:
+                    self.kf.predict_unchecked(a_world, dt)
             fused = False
             if fix is not None:
                 fused = self._fuse(fix, now)
@@ -601,7 +616,10 @@ class Controller:
             return False
         kf = self.kf
         before, gated_before = kf.rejected, kf.gated
-        fused = kf.update(fix.position, fix.covariance, gate.threshold)
+        if self.config.delayed_fixes:  # at its capture time (docs/vision.md, "Delayed fixes")
+            fused = self.delayed.update(fix.position, fix.covariance, gate.threshold, stamp)
+        else:
+            fused = kf.update(fix.position, fix.covariance, gate.threshold)
         self.fix_rejected += kf.rejected - before
         if fused:
             gate.passed(stamp)
@@ -616,6 +634,7 @@ class Controller:
         R0 = kf.config.position_std**2 * np.eye(3)
         R = R0 if fix.covariance is None else np.asarray(fix.covariance, dtype=float)
         kf.reacquire(fix.position, R + R0, gate.config.reacquire_velocity_std)  # inflated: R + σ² I
+        self.delayed.mark(now)
         gate.passed(stamp)
         self._gated = False
         return True

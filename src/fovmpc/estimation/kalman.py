@@ -279,6 +279,14 @@ class KalmanFilter:
         self._P[3:, 3:] = positive("velocity_std", velocity_std) ** 2 * np.eye(3)
         self.reacquisitions += 1
 
+    def restore(self, state: ArrayLike, covariance: ArrayLike) -> None:
+        """Set ``[p, v]`` (6,) and its covariance (6, 6) without touching the diagnostics: a saved state put
+        back (:mod:`fovmpc.estimation.delayed` re-runs the filter from a fix's capture time)."""
+        x = vector("state", state, 6)
+        P = matrix("covariance", covariance, (6, 6))
+        self._x = x.copy()
+        self._P = 0.5 * (P + P.T)
+
     # ------------------------------------------------------------------ read-out
     @property
     def position(self) -> F64:
