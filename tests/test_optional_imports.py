@@ -219,6 +219,7 @@ CLI = {
     "fovmpc detect": ["detect", str(tmp), "--camera", str(tmp / "camera_info.yaml"), "--tag-size", "0.1",
                       "--out", str(tmp / "detect")],
     "fovmpc vision-map": ["vision-map", "lab", "--tag-size", "0.1", "--out", str(tmp / "map")],
+    "fovmpc run (camera in the loop)": ["run", "lab_vision.toml", "--plant", "linear", "--out", str(tmp / "vis")],
     "fovmpc fly": ["fly", "--autopilot", "px4", "--scenario", "hil.toml", "--duration", "1", "--out", str(tmp / "fly")],
 }
 
@@ -241,6 +242,7 @@ from fovmpc.cli import main
 from fovmpc.runs.scenario import SCENARIO_DIR
 CLI["fovmpc run rotorpy"][1] = str(SCENARIO_DIR / "rotorpy_push.toml")
 CLI["fovmpc fly"][4] = str(SCENARIO_DIR / "hil.toml")
+CLI["fovmpc run (camera in the loop)"][1] = str(SCENARIO_DIR / "lab_vision.toml")
 cli = {}
 for key, argv in CLI.items():
     err, out = io.StringIO(), io.StringIO()
@@ -298,6 +300,7 @@ COMMANDS = {
     "fovmpc run rotorpy": "rotorpy",
     "fovmpc detect": "vision",
     "fovmpc vision-map": "vision",
+    "fovmpc run (camera in the loop)": "vision",
     "fovmpc fly": "mavlink",
 }
 

@@ -157,6 +157,28 @@ def test_camera_fix_to_world() -> None:
     assert m.to_world(PositionFix(time=t0 - 5.0, position=c, frame="camera")) is None  # older than the history
 
 
+def test_camera_fix_to_world_adds_the_pose_noise() -> None:
+    """With the odometry's noise configured, the mapped covariance is R Σ Rᵀ + σ_p² (x, y) + σ_θ² w wᵀ, and
+    Monte Carlo over noisy poses agrees with it."""
+    robot = circling()
+    cfg = PredictionConfig(pose_position_std=0.01, pose_heading_std=0.002)
+    m = MovingReference(cfg, np.array([0.0, 0.0, 17.0]), 10, 0.1)
+    t0 = robot.state().time
+    m.update(reading_of(robot), t0)
+    th0 = robot.state().heading
+    c = np.array([0.5, -1.0, 17.2])
+    cov = np.diag([1e-6, 4e-6, 9e-4])
+    w = m.to_world(PositionFix(time=t0, position=c, covariance=cov, frame="camera"))
+    assert w is not None
+    rng = np.random.default_rng(0)
+    n = 20000
+    th = th0 + 0.002 * rng.standard_normal(n)
+    pts = np.stack([rotation_z(a) @ c for a in th]) + np.column_stack([0.01 * rng.standard_normal((n, 2)), np.zeros(n)])
+    emp = np.cov(pts.T) + rotation_z(th0) @ cov @ rotation_z(th0).T
+    np.testing.assert_allclose(w.covariance, emp, atol=3e-6)
+    assert w.covariance[0, 0] > 1e-4  # the heading's 2 mrad at 1.1 m off-axis and the 1 cm ground noise
+
+
 def test_no_reading_no_reference() -> None:
     m = mref()
     assert not m.active and m.age(0.0) == math.inf

@@ -61,3 +61,78 @@ def test_scenario_robot_table() -> None:
         scenario_from_mapping({"robot": {"wheels": 4}})
     with pytest.raises(ValueError, match="prediction.*unknown key.*'horizon'"):
         scenario_from_mapping({"controller": {"prediction": {"horizon": 4}}})
+
+
+# ---------------------------------------------------------------------- [camera]: the camera in the loop
+def _camera_file(tmp_path, body: str):  # noqa: ANN001, ANN202
+    from fovmpc.runs.scenario import load_scenario
+
+    f = tmp_path / "s.toml"
+    f.write_text('plant = "linear"\nduration = 1.0\n[camera]\n' + body)
+    return lambda: load_scenario(f)
+
+
+def test_camera_table_builds_the_camera_and_tag(tmp_path) -> None:  # noqa: ANN001
+    from fovmpc.world.spec import VisionSpec
+
+    sc = _camera_file(tmp_path, 'calibration = "lab"\nlatency = 0.05\ntag_size = 0.15\ntag_id = 4\n'
+                                '[camera.render]\ngain = 1.2\n')()
+    v = sc.world.camera
+    assert isinstance(v, VisionSpec)
+    cam = v.camera((0.0, 0.0, 0.3))
+    assert (cam.width, cam.height, cam.fx, cam.latency, cam.fps) == (640, 480, 700.0, 0.05, 60.0)
+    assert cam.mount_offset == (0.0, 0.0, 0.3)
+    assert v.tag.size == 0.15 and v.tag.tag_id == 4 and v.render_options.gain == 1.2
+    inline = _camera_file(tmp_path, "fps = 20.0\n[camera.intrinsics]\nfx = 800.0\nfy = 810.0\ncx = 319.5\n"
+                                    "cy = 239.5\nwidth = 640\nheight = 480\ndistortion = [-0.1, 0.01, 0, 0, 0]\n")()
+    cam = inline.world.camera.camera()
+    assert (cam.fx, cam.fy, cam.fps, cam.distortion[0]) == (800.0, 810.0, 20.0, -0.1)
+
+
+def test_camera_calibration_file_relative_to_the_scenario(tmp_path) -> None:  # noqa: ANN001
+    pytest.importorskip("yaml")
+    (tmp_path / "cam.yaml").write_text(
+        "image_width: 640\nimage_height: 480\ncamera_name: lab\n"
+        "camera_matrix: {rows: 3, cols: 3, data: [650.0, 0, 320.0, 0, 651.0, 240.0, 0, 0, 1]}\n"
+        "distortion_model: plumb_bob\n"
+        "distortion_coefficients: {rows: 1, cols: 5, data: [-0.2, 0.05, 0, 0, 0]}\n")
+    sc = _camera_file(tmp_path, 'calibration = "cam.yaml"\ntag_size = 0.15\n')()
+    cam = sc.world.camera.camera()
+    assert (cam.fx, cam.fy, cam.cx, cam.distortion[0]) == (650.0, 651.0, 320.0, -0.2)
+
+
+@pytest.mark.parametrize(
+    ("body", "match"),
+    [
+        ('calibration = "paper"\ntag_sise = 0.4\n', r"camera: unknown key.*'tag_sise'"),
+        ('calibration = "paper"\ntag_size = -0.4\n', r"camera.tag_size must be positive, got -0.4"),
+        ('calibration = "paper"\ntag_id = -1\n', r"camera.tag_id must be a non-negative integer, got -1"),
+        ('calibration = "paper"\ntag_family = "qr"\n', r"camera.tag_family must be one of .*'qr'"),
+        ('calibration = "paper"\nlatency = -0.01\n', r"camera.latency"),
+        ('calibration = "paper"\nfps = 0\n', r"camera.fps must be positive"),
+        ('calibration = "paper"\nrefine = "magic"\n', r"camera.refine must be one of .*'magic'"),
+        ('calibration = "paper"\n[camera.render]\nglow = 1.0\n', r"camera.render: unknown key.*'glow'"),
+        ('calibration = "paper"\n[camera.render]\ngain = -1.0\n', r"camera.render: gain"),
+        ('tag_size = 0.4\n', r"camera: give exactly one of calibration .* and intrinsics"),
+        ('calibration = "missing.yaml"\n', r"missing.yaml"),
+        ('[camera.intrinsics]\nfx = 1.0\n', r"camera.intrinsics.fy is required"),
+        ('[camera.intrinsics]\nfx = 1.0\nfy = 1\ncx = 1\ncy = 1\nwidth = 640\nheight = 480\nk9 = 2\n',
+         r"camera.intrinsics: unknown key.*'k9'"),
+        ('[camera.intrinsics]\nfx = -1.0\nfy = 1\ncx = 1\ncy = 1\nwidth = 640\nheight = 480\n',
+         r"camera.intrinsics: fx must be positive"),
+    ],
+)
+def test_bad_camera_tables_are_one_line_errors_naming_the_key(tmp_path, body: str, match: str) -> None:  # noqa: ANN001
+    from fovmpc.runs.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=match) as info:
+        _camera_file(tmp_path, body)()
+    assert "\n" not in str(info.value)
+    assert str(info.value).startswith(str(tmp_path / "s.toml"))
+
+
+def test_camera_needs_a_vehicle_plant_and_camera_frame_fixes() -> None:
+    with pytest.raises(ValueError, match="camera: the model plant"):
+        scenario_from_mapping({"plant": "model", "camera": {"calibration": "paper"}})
+    with pytest.raises(ValueError, match="robot.fixes = \"camera\", got robot.fixes='world'"):
+        scenario_from_mapping({"plant": "linear", "camera": {"calibration": "paper"}, "robot": {"fixes": "world"}})

@@ -45,7 +45,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..checks import positive, vector
+from ..checks import nonneg, positive, vector
 from ..sensors.base import PositionFix, RobotReading
 from ..vehicle.ground_robot import arc_displacement, rotation_z
 from .robot_prediction import PREDICTORS, RobotOdometry, RobotPrediction, predict_odometry, predict_plan, predict_static
@@ -95,6 +95,12 @@ class PredictionConfig:
         m, the same for the ground position.
     history_s : float
         s of poses kept to map camera-frame fixes (stamped with their capture time) into the world.
+    pose_position_std, pose_heading_std : float
+        m per ground axis and rad: the noise of a reading's position and heading. A camera-frame fix mapped
+        into the world with that pose gets it added to its covariance (``σ_p²`` on x, y and ``σ_θ² w wᵀ`` with
+        ``w = e_z × R_z(θ) c``, which grows with the fix's distance from the camera's axis): a 1 cm odometry
+        error is thirty times a tag detector's lateral error at 17 m (0.3 mm). Default 0: the pose taken as
+        exact.
     """
 
     predictor: Literal["static", "odometry", "plan"] = "static"
@@ -103,9 +109,13 @@ class PredictionConfig:
     max_heading_jump: float = 0.5
     max_position_jump: float = 1.0
     history_s: float = 1.0
+    pose_position_std: float = 0.0
+    pose_heading_std: float = 0.0
 
     def __post_init__(self) -> None:
         s = object.__setattr__
+        s(self, "pose_position_std", nonneg("prediction.pose_position_std", self.pose_position_std))
+        s(self, "pose_heading_std", nonneg("prediction.pose_heading_std", self.pose_heading_std))
         if self.predictor not in PREDICTORS:
             raise ValueError(f"prediction.predictor must be one of {', '.join(PREDICTORS)}, got {self.predictor!r}")
         s(self, "timeout_s", positive("prediction.timeout_s", self.timeout_s))
@@ -354,5 +364,15 @@ class MovingReference:
         p_c, th = pose
         R = rotation_z(th)
         c = np.asarray(fix.position, dtype=float)
-        cov = None if fix.covariance is None else R @ np.asarray(fix.covariance, dtype=float) @ R.T
-        return PositionFix(time=fix.time, position=p_c + R @ c, covariance=cov, frame="world")
+        rc = R @ c
+        cov = None
+        if fix.covariance is not None:
+            cov = R @ np.asarray(fix.covariance, dtype=float) @ R.T
+            cfg = self.config
+            if cfg.pose_position_std > 0.0 or cfg.pose_heading_std > 0.0:
+                # the pose's own noise: a ground offset, and a heading error turning R c about z
+                w = np.array([-rc[1], rc[0], 0.0])
+                cov = cov + cfg.pose_heading_std**2 * np.outer(w, w)
+                cov[0, 0] += cfg.pose_position_std**2
+                cov[1, 1] += cfg.pose_position_std**2
+        return PositionFix(time=fix.time, position=p_c + rc, covariance=cov, frame="world")

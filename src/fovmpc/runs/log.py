@@ -43,6 +43,11 @@ ground point; ``reference_position`` (K, 3) m, the true moving reference ``p_ref
 a log ``margin_m`` and ``barrier`` are in the moving camera frame (the position after the step seen from the
 robot after the step), and ``measured`` is in the frame of the fixes (camera-frame fixes: ``c``).
 
+A run with the camera in the loop (``[camera]``) also records per step: ``vision_frames`` (K,) int, frames
+taken; ``vision_fixes`` (K,) int, of those the ones that gave a fix; ``fix_latency_s`` (K,) s, delivery minus
+capture time of the fix delivered this step (NaN: none); ``fix_error_m`` (K,) m, that fix's distance to the
+true centre at its capture time; ``vision_time_s`` (K,) s, wall time of rendering and detection.
+
 The metadata (:class:`RunInfo`: field of view, control and model steps, estimator on/off, plant, scenario
 name, seed) travels with the log, so :meth:`RunLog.summary` takes no arguments. :meth:`RunLog.save` writes
 one compressed NPZ (the keys above, ``info_*`` for the metadata); :meth:`RunLog.load` reads it back. Files
@@ -76,6 +81,13 @@ key                        meaning
                            robot's motion pushes against (``min_margin_m`` is often the ``z_min`` face's)
 ``solver``                 ``median_us``, ``p99_us`` of ``solve_time_s`` over solved steps (wall clock: the
                            only numbers that vary between runs of the same seed)
+``vision_frames``          camera-in-the-loop runs only (``[camera]``): frames rendered and searched
+``detection_rate``         of those, the fraction that gave a fix
+``vision_latency_s``       median of delivery time − capture time of the delivered fixes, s (the camera's
+                           latency rounded up to the control step)
+``fix_error_median_m``,    median and 95th percentile of the delivered fixes' distance to the true centre at
+``fix_error_p95_m``        their capture time, m
+``vision``                 ``frame_ms_median``, ``frame_ms_p99``: wall time to render and detect a frame
 ========================== ================================================================================
 """
 
@@ -100,7 +112,8 @@ __all__ = ["RunInfo", "RunLog", "STATUS_SAFE_MODE"]
 STATUS_SAFE_MODE = -1
 
 _OPTIONAL = ("planned", "backtracks", "phase1", "disturbance", "true_state", "regime", "camera_position",
-             "camera_heading", "robot_position", "reference_position")
+             "camera_heading", "robot_position", "reference_position", "vision_frames", "vision_fixes",
+             "fix_latency_s", "fix_error_m", "vision_time_s")
 
 
 @dataclass(frozen=True)
@@ -205,6 +218,11 @@ class RunLog:
     camera_heading: F | None = None
     robot_position: F | None = None
     reference_position: F | None = None
+    vision_frames: NDArray[np.int64] | None = None
+    vision_fixes: NDArray[np.int64] | None = None
+    fix_latency_s: F | None = None
+    fix_error_m: F | None = None
+    vision_time_s: F | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.info, RunInfo):
@@ -305,6 +323,19 @@ class RunLog:
             "median_us": round(float(np.median(t_us)), 1) if t_us.size else None,
             "p99_us": round(float(np.percentile(t_us, 99)), 1) if t_us.size else None,
         }
+        if self.vision_frames is not None and self.vision_fixes is not None:
+            frames = int(self.vision_frames.sum())
+            out["vision_frames"] = frames
+            out["detection_rate"] = _round(float(self.vision_fixes.sum()) / frames) if frames else None
+            lat = self.fix_latency_s[np.isfinite(self.fix_latency_s)] if self.fix_latency_s is not None else np.zeros(0)
+            out["vision_latency_s"] = _round(float(np.median(lat))) if lat.size else None
+            err = self.fix_error_m[np.isfinite(self.fix_error_m)] if self.fix_error_m is not None else np.zeros(0)
+            out["fix_error_median_m"] = _round(float(np.median(err))) if err.size else None
+            out["fix_error_p95_m"] = _round(float(np.percentile(err, 95))) if err.size else None
+            if self.vision_time_s is not None:
+                ms = self.vision_time_s[self.vision_frames > 0] * 1e3
+                out["vision"] = {"frame_ms_median": round(float(np.median(ms)), 2) if ms.size else None,
+                                 "frame_ms_p99": round(float(np.percentile(ms, 99)), 2) if ms.size else None}
         return out
 
     def in_camera_frame(self, position: F | None = None) -> F:

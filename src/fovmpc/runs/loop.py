@@ -177,6 +177,13 @@ def run_vehicle(sc: Scenario, world: World, info: RunInfo, ctrl: ControllerLike,
         rob_p = np.zeros((n, 3))
         ref_p = np.zeros((n, 3))
         c_after = np.zeros((n, 3))
+    vision = world.vision
+    if vision is not None:
+        v_frames = np.zeros(n, dtype=np.int64)
+        v_fixes = np.zeros(n, dtype=np.int64)
+        v_lat = np.full(n, np.nan)
+        v_err = np.full(n, np.nan)
+        v_sec = np.zeros(n)
     after = None  # the plant's state after the last step: the next step's state unless a push acts
     poses = robot.poses() if robot is not None else None
     for k in range(n):
@@ -194,6 +201,9 @@ def run_vehicle(sc: Scenario, world: World, info: RunInfo, ctrl: ControllerLike,
             # position after the step (RobotWorld.camera_frame with the camera's origin of the poses)
             poses = robot.poses()
             c_after[k] = camera_frame(after.position, poses[1], poses[0].heading)
+        if vision is not None:
+            vs = vision.step
+            v_frames[k], v_fixes[k], v_lat[k], v_err[k], v_sec[k] = vs.frames, vs.fixes, vs.latency_s, vs.error_m, vs.seconds
         log["tp"][k] = st.position
         log["tv"][k] = st.velocity
         if fix is not None:
@@ -226,6 +236,9 @@ def run_vehicle(sc: Scenario, world: World, info: RunInfo, ctrl: ControllerLike,
     if robot is not None:
         extra = {"camera_position": cam_p, "camera_heading": cam_h, "robot_position": rob_p,
                  "reference_position": ref_p}
+    if vision is not None:
+        extra.update(vision_frames=v_frames, vision_fixes=v_fixes, fix_latency_s=v_lat, fix_error_m=v_err,
+                     vision_time_s=v_sec)
     return RunLog(
         time=np.arange(n) * dt,
         true_position=log["tp"],

@@ -38,8 +38,14 @@ A scenario file looks like this (every table and key optional; see ``scenarios/*
     [robot.camera]              # the camera as position sensor (fixes = "camera")
     [controller.prediction]     # predictor = "static" | "odometry" | "plan", timeout_s, jump checks
 
-``plant`` and the ``[initial]``, ``[noise]``, ``[disturbance]``, ``[[pushes]]``, ``[realtime]``, ``[rotorpy]`` and ``[robot]``
-tables are the run's world (:class:`fovmpc.world.spec.WorldSpec`); the builder (:func:`fovmpc.world.build.build_world`) turns
+    [camera]                    # the camera in the loop (docs/vision.md; fovmpc.world.spec.VisionSpec):
+    calibration = "paper"       # "paper", "lab", a ROS/OpenCV calibration file (relative: to this file),
+                                # or [camera.intrinsics] fx, fy, cx, cy, width, height, distortion
+    tag_size = 0.4              # m; tag_id, tag_family, fps, exposure, read_noise, latency, refine
+    [camera.render]             # renderer options: gain, glare, occlusion, motion_blur, ...
+
+``plant`` and the ``[initial]``, ``[noise]``, ``[disturbance]``, ``[[pushes]]``, ``[realtime]``, ``[rotorpy]``, ``[robot]``
+and ``[camera]`` tables are the run's world (:class:`fovmpc.world.spec.WorldSpec`); the builder (:func:`fovmpc.world.build.build_world`) turns
 it into plant, sensors and pushes for ``fovmpc run`` and ``fovmpc hil`` alike.
 
 Unknown keys are errors that name the file, the line and the key.
@@ -70,6 +76,7 @@ from ..world.spec import (
     RealtimeSpec,
     RotorPySpec,
     RobotSpec,
+    VisionSpec,
     WorldSpec,
 )
 
@@ -273,9 +280,10 @@ _TABLES: dict[str, type] = {
     "rotorpy": RotorPySpec,
     "montecarlo": MonteCarloSpec,
     "robot": RobotSpec,
+    "camera": VisionSpec,
 }
 #: Keys of a scenario file that describe the world (the rest are the scenario's own).
-_WORLD = ("plant", "initial", "noise", "disturbance", "pushes", "realtime", "rotorpy", "robot")
+_WORLD = ("plant", "initial", "noise", "disturbance", "pushes", "realtime", "rotorpy", "robot", "camera")
 _TOP = ({f.name for f in dataclasses.fields(Scenario)} - {"world"}) | set(_WORLD)
 
 
@@ -338,6 +346,14 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
     if overrides:
         data = _merge(data, overrides)
+    cam = data.get("camera")
+    if isinstance(cam, Mapping) and isinstance(cam.get("calibration"), str):
+        from ..world.spec import CAMERA_PRESETS
+
+        cal = cam["calibration"]
+        if cal not in CAMERA_PRESETS and cal and not Path(cal).is_absolute():
+            # a calibration file next to the scenario file
+            data = {**data, "camera": {**cam, "calibration": str(p.parent / cal)}}
     try:
         return scenario_from_mapping(data)
     except (TypeError, ValueError) as exc:

@@ -33,6 +33,7 @@ from .model_plant import ModelPlant, random_initial_state
 from .pushes import PushSchedule
 from .robot import RobotWorld
 from .spec import DisturbanceSpec, WorldSpec
+from .vision_sensor import VisionSensor
 
 F = NDArray[np.float64]
 
@@ -46,8 +47,8 @@ def seeds_for(seed: int, n: int = 4) -> list[int]:
 
 @dataclass(frozen=True)
 class WorldSeeds:
-    """The child seeds of one run (:func:`seeds_for`): initial-state draw, plant, position fixes, IMU, and the
-    ground robot's path, odometry noise and camera."""
+    """The child seeds of one run (:func:`seeds_for`): initial-state draw, plant, position fixes, IMU, the
+    ground robot's path, odometry noise and camera, and the rendered camera's (``[camera]``)."""
 
     initial: int
     plant: int
@@ -56,11 +57,12 @@ class WorldSeeds:
     robot_path: int = 0
     robot_odometry: int = 0
     robot_camera: int = 0
+    vision: int = 0
 
     @classmethod
     def of(cls, seed: int) -> WorldSeeds:
         """The children of the run seed ``seed``."""
-        return cls(*seeds_for(seed, 7))
+        return cls(*seeds_for(seed, 8))
 
 
 def initial_state(spec: WorldSpec, mpc: MPCConfig, seed: int) -> tuple[F, F]:
@@ -131,6 +133,8 @@ class World:
     seeds : WorldSeeds
     robot : RobotWorld or None
         The driving ground robot (None: the camera stands at the origin).
+    vision : VisionSensor or None
+        The camera in the loop (``[camera]``): its fixes replace the position sensor's.
     """
 
     spec: WorldSpec
@@ -143,6 +147,7 @@ class World:
     initial_velocity: F
     seeds: WorldSeeds
     robot: RobotWorld | None = None
+    vision: VisionSensor | None = None
 
     def begin_step(self, t: float, dt: float, state: Any = None) -> Any:
         """Apply the pushes of the step ``[t, t + dt)`` and return the plant's state after them.
@@ -160,6 +165,12 @@ class World:
         still remove fixes in their windows)."""
         if self.position_sensor is None or self.imu_sensor is None:
             raise ValueError("World.sense: the model plant has no sensors (use plant.sense())")
+        if self.vision is not None:
+            fix = self.vision.measure(state, None if self.robot is None else self.robot.state())
+            t = float(state.time)
+            if fix is not None and any(t0 <= t < t1 for t0, t1 in self.spec.noise.dropouts):
+                fix = None
+            return fix, self.imu_sensor.measure(state)
         if self.robot is not None and self.robot.camera is not None:
             fix = self.robot.camera_fix(state)
             t = float(state.time)
@@ -266,4 +277,8 @@ def build_world(
                          fov=fov)
     imu = ImuSensor(accel_std=n.accel_std, gyro_std=n.gyro_std, accel_bias=n.accel_bias,
                     attitude_std=n.attitude_std, seed=seeds.imu)
-    return World(spec, cfg.fov, plant, pos, imu, pushes, p0, v0, seeds, robot)
+    vision = None
+    if spec.camera is not None:
+        offset = spec.robot.camera_offset if spec.robot is not None else (0.0, 0.0, 0.0)
+        vision = VisionSensor(spec.camera, offset, moving=spec.robot is not None, seed=seeds.vision)
+    return World(spec, cfg.fov, plant, pos, imu, pushes, p0, v0, seeds, robot, vision)

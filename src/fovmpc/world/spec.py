@@ -9,12 +9,17 @@ dataclass validated on construction (``ValueError`` naming the field and the val
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from ..checks import boolean, finite_scalar, from_mapping, nonneg, positive, std_dev, vector
+from ..vision.camera import Camera, read_camera
+from ..vision.detect import REFINEMENTS
+from ..vision.render import RenderOptions
+from ..vision.tag import TagSpec
 from ..vehicle import ground_robot as gr
 from ..vehicle.rotorpy_plant import INITIAL_STEPS, METHODS
 
@@ -31,6 +36,7 @@ __all__ = [
     "RobotOdometrySpec",
     "RobotSpec",
     "RotorPySpec",
+    "VisionSpec",
     "WorldSpec",
 ]
 
@@ -414,6 +420,123 @@ class RobotSpec:
         return fn(**self.path_params)
 
 
+#: ``[camera] calibration`` values that name a built-in camera instead of a file (docs/vision.md).
+CAMERA_PRESETS: dict[str, Callable[[], Camera]] = {"paper": Camera.paper, "lab": Camera.lab}
+_INTRINSICS = ("fx", "fy", "cx", "cy", "width", "height", "distortion")
+
+
+@dataclass(frozen=True, eq=False)
+class VisionSpec:
+    """The robot's camera in the loop (the ``[camera]`` table; docs/vision.md, "Closed loop"): every frame is
+    rendered from the truth at its capture time, the tag detected, and the fix delivered ``latency`` s later
+    with its own covariance. It replaces the synthetic fix sensor (``[noise] position_*`` or
+    ``[robot.camera]``).
+
+    Parameters
+    ----------
+    calibration : str, optional
+        ``"paper"`` or ``"lab"`` (:meth:`Camera.paper`, :meth:`Camera.lab`), or a calibration file (ROS
+        ``camera_info`` or OpenCV YAML; a relative path is relative to the scenario file). Exactly one of
+        ``calibration`` and ``intrinsics``.
+    intrinsics : mapping, optional
+        Inline ``fx, fy, cx, cy`` (px), ``width, height`` (px), ``distortion`` (0, 4, 5 or 8 coefficients).
+    fps, exposure, read_noise, latency : float, optional
+        Hz, s, DN, s: override the calibration's (a file carries none of them: the Camera defaults, 30 Hz,
+        4 ms, 2 DN, 30 ms).
+    tag_size : float
+        m, the tag's black square.
+    tag_id : int
+    tag_family : str
+    refine : str
+        The detector's corner refinement (:data:`fovmpc.vision.detect.REFINEMENTS`).
+    render : mapping
+        :class:`fovmpc.vision.render.RenderOptions` fields (``[camera.render]``: gain, glare, occlusion,
+        motion_blur, supersample, …).
+    """
+
+    calibration: str | None = None
+    intrinsics: Any = None
+    fps: float | None = None
+    exposure: float | None = None
+    read_noise: float | None = None
+    latency: float | None = None
+    tag_size: float = 0.4
+    tag_id: int = 0
+    tag_family: str = "tag36h11"
+    refine: str = "edges"
+    render: Any = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        if (self.calibration is None) == (self.intrinsics is None):
+            raise ValueError("camera: give exactly one of calibration (\"paper\", \"lab\" or a file) and intrinsics, "
+                             f"got calibration={self.calibration!r}, intrinsics={self.intrinsics!r}")
+        if self.calibration is not None:
+            if not isinstance(self.calibration, str) or not self.calibration:
+                raise ValueError(f"camera.calibration must be \"paper\", \"lab\" or a file name, got {self.calibration!r}")
+            if self.calibration in CAMERA_PRESETS:
+                base = CAMERA_PRESETS[self.calibration]()
+            else:
+                base = read_camera(self.calibration)  # one line naming the file and the key when bad
+        else:
+            if not isinstance(self.intrinsics, Mapping):
+                raise ValueError(f"camera.intrinsics must be a table, got {self.intrinsics!r}")
+            unknown = sorted(set(self.intrinsics) - set(_INTRINSICS))
+            if unknown:
+                raise ValueError(f"camera.intrinsics: unknown key(s) {', '.join(map(repr, unknown))}; "
+                                 f"known: {', '.join(_INTRINSICS)}")
+            missing = [k for k in _INTRINSICS[:6] if k not in self.intrinsics]
+            if missing:
+                raise ValueError(f"camera.intrinsics.{missing[0]} is required (fx, fy, cx, cy, width, height)")
+            try:
+                base = Camera(**dict(self.intrinsics))
+            except ValueError as exc:
+                raise ValueError(f"camera.intrinsics: {str(exc).replace('Camera.', '')}") from None
+        over = {}
+        for k in ("fps", "exposure", "read_noise", "latency"):
+            v = getattr(self, k)
+            if v is not None:
+                over[k] = nonneg(f"camera.{k}", v) if k != "fps" else positive("camera.fps", v)
+                s(self, k, over[k])
+        try:
+            cam = Camera(**{**base.to_dict(), "distortion": tuple(base.distortion), **over})
+        except ValueError as exc:
+            raise ValueError(f"camera: {str(exc).replace('Camera.', 'camera.')}") from None
+        s(self, "_camera", cam)
+        try:
+            tag = TagSpec(size=self.tag_size, tag_id=self.tag_id, family=self.tag_family)
+        except ValueError as exc:
+            msg = str(exc).replace("TagSpec.size", "camera.tag_size").replace("TagSpec.tag_id", "camera.tag_id")
+            raise ValueError(msg.replace("TagSpec.family", "camera.tag_family")) from None
+        s(self, "_tag", tag)
+        if self.refine not in REFINEMENTS:
+            raise ValueError(f"camera.refine must be one of {', '.join(REFINEMENTS)}, got {self.refine!r}")
+        if isinstance(self.render, RenderOptions):
+            opts = self.render
+        else:
+            if not isinstance(self.render, Mapping):
+                raise ValueError(f"camera.render must be a table, got {self.render!r}")
+            try:
+                opts = from_mapping(RenderOptions, self.render, "camera.render")
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"camera.render: {str(exc).replace('RenderOptions.', '')}") from None
+        s(self, "_options", opts)
+
+    def camera(self, mount_offset: Any = (0.0, 0.0, 0.0)) -> Camera:
+        """The camera, mounted at ``mount_offset`` (3,) m in the robot's frame (the ``[robot] camera_offset``)."""
+        return dataclasses.replace(self._camera, mount_offset=tuple(mount_offset))  # type: ignore[attr-defined]
+
+    @property
+    def tag(self) -> TagSpec:
+        """The tag (size, id, family)."""
+        return self._tag  # type: ignore[attr-defined]
+
+    @property
+    def render_options(self) -> RenderOptions:
+        """The renderer's options."""
+        return self._options  # type: ignore[attr-defined]
+
+
 @dataclass(frozen=True, eq=False)
 class WorldSpec:
     """The world of one run: which plant, where it starts, what the sensors add, what pushes it.
@@ -431,6 +554,9 @@ class WorldSpec:
         RotorPy's physics step and first trial step (RotorPy plant only).
     robot : RobotSpec or None
         A ground robot that drives (None: the paper's robot, standing at the origin).
+    camera : VisionSpec or None
+        The camera in the loop (``[camera]``): rendered frames and detected fixes replace the synthetic
+        fixes (None: ``[noise]``'s or ``[robot.camera]``'s).
     """
 
     plant: str = "linear"
@@ -441,6 +567,7 @@ class WorldSpec:
     realtime: RealtimeSpec = field(default_factory=RealtimeSpec)
     rotorpy: RotorPySpec = field(default_factory=RotorPySpec)
     robot: RobotSpec | None = None
+    camera: VisionSpec | None = None
 
     def __post_init__(self) -> None:
         if self.plant not in PLANTS:
@@ -464,3 +591,12 @@ class WorldSpec:
                 if p.face is not None:
                     raise ValueError(f"pushes[{k}].face: a hand push aims at a field of view that stands still; "
                                      f"with a [robot] use delta_v, got face={p.face!r}")
+        if self.camera is not None:
+            if not isinstance(self.camera, VisionSpec):
+                raise ValueError(f"camera must be a VisionSpec, got {self.camera!r}")
+            if self.plant == "model":
+                raise ValueError("camera: the model plant (Sec. IV) feeds back its noisy state, it has no vehicle to "
+                                 "film; use plant = 'linear' or 'rotorpy', got plant='model'")
+            if self.robot is not None and self.robot.fixes != "camera":
+                raise ValueError("camera: with a [robot] the camera's fixes are camera-frame; set robot.fixes = "
+                                 f"\"camera\", got robot.fixes={self.robot.fixes!r}")
