@@ -28,16 +28,17 @@ JOBS = (("main job", "fovmpc repro"), ("test command", "python -m pytest"))
 FIGURES = (
     "fig2_restart.png", "fig3_path.png", "fig3_barrier.png", "fig4_push.png", "fig5_noisy.png",
     "rotorpy_push.png", "rotorpy_noisy.png", "rotorpy_gusts.png", "fig6_moving_robot.png", "fig7_envelope.png",
+    "fig5_vision.png", "fig8_detection_map.png",
 )
 #: ``summary.json`` blocks of the defaults.
 SUMMARY_KEYS = (
     "montecarlo", "sweep", "simulation", "push", "noisy", "rotorpy_push", "rotorpy_noisy", "rotorpy_gusts",
-    "barriers", "moving_robot", "solver", "timings_s",
+    "barriers", "moving_robot", "vision", "solver", "timings_s",
 )
 #: A verdict cell of ``report.md``'s claims table (``fovmpc.paper.report``): a bare "n/a" is no verdict.
 VERDICT = re.compile(r"^(\*\*reproduces\*\*|\*\*does not reproduce\*\*|\*\*cannot tell .+\*\*.*|n/a \(.+\))$")
-#: Claims 1–7 (the paper) and 8–10 (RotorPy).
-MIN_CLAIMS = 10
+#: Claims 1–7 (the paper), 8–10 (RotorPy) and 11–12 (the camera in the loop).
+MIN_CLAIMS = 12
 PNG = b"\x89PNG\r\n\x1a\n"
 
 

@@ -137,6 +137,12 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
                 f"{_verdict(r['violation_steps'] == 0)} |"
             )
             k += 1
+    if "vision" in s:
+        from .vision import claim_rows
+
+        rows = claim_rows(s["vision"], k, _verdict)
+        L.extend(rows)
+        k += len(rows)
     L.append("")
     L.append("## Fig. 2 arms\n")
     L.append(f"{runs} runs per arm, the same seeds in every arm, {mc['disturbance_uniform_accel']} m/s² uniform "
@@ -207,6 +213,10 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
         from .moving_robot import report_lines
 
         L.extend(report_lines(s["moving_robot"]))
+    if "vision" in s:
+        from .vision import report_lines as vision_lines
+
+        L.extend(vision_lines(s["vision"]))
     if "timings_s" in s:
         L.extend(_timing_lines(s["timings_s"]))
     L.append("## Runs\n")

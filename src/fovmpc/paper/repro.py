@@ -107,6 +107,7 @@ def reproduce(
     rotorpy: bool = True,
     sweep: bool = True,
     robot: bool = True,
+    vision: bool = True,
 ) -> dict[str, Any]:
     """Every run of the reproduction into ``out`` (figures, ``summary.json``, ``timing.json``,
     ``report.md``, ``logs/``); returns the summary.
@@ -128,6 +129,9 @@ def reproduce(
         Include the RotorPy runs / the disturbance-strength sweep.
     robot : bool
         Include the moving ground robot (its runs, Fig. 6, the envelope of Fig. 7; :mod:`fovmpc.paper.moving_robot`).
+    vision : bool
+        Include the camera in the loop (Fig. 5 with the camera, the detection map of Fig. 8;
+        :mod:`fovmpc.paper.vision`), when OpenCV is installed.
     """
     if runs is not None and runs <= 0:
         raise ValueError(f"--runs must be positive, got {runs!r}")
@@ -138,12 +142,12 @@ def reproduce(
     with clock.phase("engine_start"):
         eng.start()
     with eng:
-        return _reproduce(eng, out, runs, seed, folder, rotorpy, sweep, robot, clock)
+        return _reproduce(eng, out, runs, seed, folder, rotorpy, sweep, robot, clock, vision)
 
 
 def _reproduce(
     eng: Engine, out: Path, runs: int | None, seed: int | None, folder: Path, rotorpy: bool, sweep: bool,
-    robot: bool = True, clock: PhaseClock | None = None,
+    robot: bool = True, clock: PhaseClock | None = None, vision: bool = True,
 ) -> dict[str, Any]:
     from .. import plots
 
@@ -228,6 +232,18 @@ def _reproduce(
 
         robot_jobs = mr.robot_jobs(folder, seed, rotorpy and rotorpy_note is None)
         jobs += [(f"robot:{key}", sc) for key, sc in robot_jobs]
+    vision_note = None
+    vision_job = None
+    if vision:
+        try:
+            optional_import("cv2", "repro", "fovmpc repro")
+        except MissingExtra as exc:
+            vision_note = f"{exc}; the camera in the loop skipped"
+        else:
+            from . import vision as pv
+
+            vision_job = pv.vision_job(folder, seed)
+            jobs.append(vision_job)
     with progress.bar(len(jobs), "Scenario runs") as bar, phase("single_runs"):
         done = eng.map(timed_run, sorted(jobs, key=lambda j: _cost(j[1]), reverse=True), bar.update)
     flown = {key: (log, cpu) for key, log, cpu in done}
@@ -242,6 +258,13 @@ def _reproduce(
         summary[key] = {**row, **push_metrics(log, sc)}
     with phase("figures"):
         _figures(plots, out, scen, logs)
+    if vision_job is not None:
+        with phase("vision"):
+            key, vsc = vision_job
+            flown[key][0].save(out / "logs" / "fig5_vision.npz")
+            summary["vision"] = pv.vision_section(out, plots, flown["noisy"], flown[key], vsc,
+                                                  0 if seed is None else seed)
+        scen["fig5_vision"] = vsc
     with phase("barriers"):
         summary["barriers"] = {
             k: compare_barriers(scen[k], logs={scen[k].mpc.barrier: logs[k], b: flown[f"barrier:{k}"][0]})
@@ -265,8 +288,9 @@ def _reproduce(
         "p99_us": round(float(np.percentile(t_us, 99)), 1),
         "source": "BarrierMPC.control over the Fig. 3 simulation, run alone (wall clock; varies between runs)",
     }
-    if rotorpy_note:
-        summary["notes"] = [rotorpy_note]
+    notes = [n for n in (rotorpy_note, vision_note) if n]
+    if notes:
+        summary["notes"] = notes
     summary["timings_s"] = clock.block()
     # Everything in summary.json depends on the seed only, except the wall-clock "solver" and "timings_s" blocks.
     atomic_write_json(out / "summary.json", summary, sort_keys=True)
