@@ -74,10 +74,10 @@ def run(args: argparse.Namespace) -> int:
               f"(predictor: {sc.controller.prediction.predictor}; margins in the robot's camera frame)")
     if "vision_frames" in summary:
         rate = summary["detection_rate"]
-        err = summary["fix_error_median_m"]
+        err, p95 = summary["fix_error_median_m"], summary["fix_error_p95_m"]
         print(f"  camera in the loop: {summary['vision_frames']} frames, detection rate "
               f"{'-' if rate is None else f'{rate:.3f}'}, fix latency {summary['vision_latency_s']} s, fix error "
-              f"median {'-' if err is None else f'{err:.4f}'} m (p95 {summary['fix_error_p95_m']}), "
+              f"median {'-' if err is None else f'{err:.4f}'} m (p95 {'-' if p95 is None else f'{p95:.4f}'} m), "
               f"{summary['vision']['frame_ms_median']} ms a frame (render + detect)")
     print(f"  solve time: median {summary['solver']['median_us']} µs, p99 {summary['solver']['p99_us']} µs")
     if args.animate:
