@@ -19,7 +19,7 @@ def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
     for jobs in ("1", "2"):
         out = tmp_path / f"j{jobs}"
         proc = _fovmpc("repro", "--out", str(out), "--runs", "6", "--jobs", jobs, "--no-rotorpy", "--no-sweep",
-                       "--no-robot")
+                       "--no-robot", "--no-vision")
         assert proc.returncode == 0, proc.stderr
         outs.append(out)
     for out in outs:
