@@ -103,9 +103,9 @@ def _report(verdicts: list[str]) -> str:
 
 def test_every_claim_needs_a_verdict() -> None:
     ok = ["**reproduces**", "**does not reproduce**", "n/a (no chain without restart)",
-          "**cannot tell the arms apart at 4 runs** (95 % intervals overlap)"] + ["**reproduces**"] * 6
+          "**cannot tell the arms apart at 4 runs** (95 % intervals overlap)"] + ["**reproduces**"] * 8
     assert qs.check_claims(_report(ok)) == []
     bare = ok[:2] + ["n/a"] + ok[3:]
     assert qs.check_claims(_report(bare)) == ["report.md: claim 3 has no verdict: 'n/a'"]
-    assert qs.check_claims(_report(ok[:9])) == ["report.md: 9 claims, expected at least 10"]
+    assert qs.check_claims(_report(ok[:11])) == ["report.md: 11 claims, expected at least 12"]
     assert qs.check_claims("# r\n") == ["report.md: no '## Claims' section"]
