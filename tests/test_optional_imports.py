@@ -188,6 +188,7 @@ def library():
     ros = tmp / "camera_info.yaml"
     ros.write_text("image_width: 640\n")
     from fovmpc.bridges.mavlink import MavlinkLink
+    from fovmpc.viz.live import LiveView
     return {
         "RotorPyPlant()": lambda: RotorPyPlant(),
         "ClippedSE3(...)": lambda: ClippedSE3([0.0, 0.0, 17.0], [-5.0] * 3, [5.0] * 3),
@@ -207,6 +208,7 @@ def library():
         "read_camera (ROS)": lambda: read_camera(ros),
         "pupil_detector": lambda: pupil_detector("tag36h11"),
         "MavlinkLink": lambda: MavlinkLink("udpout:127.0.0.1:9"),
+        "LiveView(...)": lambda: LiveView(port=0),
     }
 
 
@@ -290,6 +292,7 @@ LIBRARY = {
     "read_camera (ROS)": "vision",
     "pupil_detector": "apriltags",
     "MavlinkLink": "mavlink",
+    "LiveView(...)": "viz",
 }
 #: Command case → the extra its one line must name.
 COMMANDS = {

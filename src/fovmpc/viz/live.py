@@ -18,6 +18,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from ..lazy import optional_import
 from ..realtime import messages as msgs
 from .export import json_schema_of_lcm, lcm_json
 
@@ -65,7 +66,7 @@ class LiveView:
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, max_rate_hz: float = 100.0) -> None:
-        import foxglove
+        foxglove = optional_import("foxglove", "viz", "fovmpc hil --foxglove")
 
         if not max_rate_hz > 0:
             raise ValueError(f"LiveView.max_rate_hz must be positive, got {max_rate_hz!r}")
