@@ -39,6 +39,7 @@ The :class:`~fovmpc.runs.log.RunLog` has one row per controlled tick, as ``fovmp
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -48,15 +49,18 @@ from typing import Any
 
 import numpy as np
 
-from ..checks import boolean, positive
+from ..checks import boolean, finite_scalar, positive
 from ..controller import Controller
 from ..model import NX, POS, VEL
 from ..runs.log import STATUS_SAFE_MODE, RunInfo, RunLog
 from ..runs.scenario import Scenario
 from ..sensors.base import ImuReading, PositionFix
 from ..vehicle.base import AttitudeCommand
+from ..realtime import messages as msgs
 from .frames import HoverEstimatorConfig, HoverThrustEstimator, LocalFrame, YawSetpoint, flu_frd
+from .lcmlog import FlightRecorder
 from .mavlink import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, MavlinkLink
+from .robot import RobotFrame
 
 __all__ = ["FlightResult", "FlightSession", "FlyConfig", "FlyError", "Ladder", "LadderState", "percentile_ms"]
 
@@ -96,6 +100,13 @@ class FlyConfig:
     stream_hz : float, optional
         Telemetry rate requested (default: the control rate).
     hover : HoverEstimatorConfig
+    start_margin_m : float
+        m, the first position fixes must lie this far inside the field of view (``FieldOfView.margin``), else
+        the flight is refused before any setpoint (a wrong camera origin or heading).
+    start_fixes : int
+        How many first fixes the start-up check judges.
+    robot_timeout_s : float
+        s of robot-state age (``--robot-lcm``) before the brake stage.
     """
 
     hover_thrust: float = 0.5
@@ -109,6 +120,9 @@ class FlyConfig:
     frame: LocalFrame = field(default_factory=LocalFrame)
     stream_hz: float | None = None
     hover: HoverEstimatorConfig = field(default_factory=HoverEstimatorConfig)
+    start_margin_m: float = 0.1
+    start_fixes: int = 3
+    robot_timeout_s: float = 0.25
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -127,6 +141,10 @@ class FlyConfig:
         s(self, "arm", boolean("FlyConfig.arm", self.arm))
         if self.stream_hz is not None:
             s(self, "stream_hz", positive("FlyConfig.stream_hz", self.stream_hz))
+        s(self, "start_margin_m", finite_scalar("FlyConfig.start_margin_m", self.start_margin_m))
+        if not isinstance(self.start_fixes, int) or isinstance(self.start_fixes, bool) or self.start_fixes < 1:
+            raise ValueError(f"FlyConfig.start_fixes must be a positive integer, got {self.start_fixes!r}")
+        s(self, "robot_timeout_s", positive("FlyConfig.robot_timeout_s", self.robot_timeout_s))
         if not isinstance(self.frame, LocalFrame):
             raise ValueError(f"FlyConfig.frame must be a LocalFrame, got {self.frame!r}")
 
@@ -147,28 +165,30 @@ class Ladder:
         self.transitions: list[dict[str, Any]] = []
         self.counts: Counter[str] = Counter()
 
-    def update(self, t: float, age_s: float) -> LadderState:
-        """The state at time ``t`` (s) with telemetry ``age_s`` s old (NaN/inf: none)."""
+    def update(self, t: float, age_s: float, robot_stale: bool = False) -> LadderState:
+        """The state at time ``t`` (s) with telemetry ``age_s`` s old (NaN/inf: none); ``robot_stale``: the
+        camera's pose (the robot's state) is too old, which brakes but never lands by itself."""
         if self.state == LadderState.LAND:
             return self.state
         if not age_s <= self.land_after_s:  # NaN, inf or too old
             new = LadderState.LAND
-        elif age_s > self.timeout_s:
+        elif age_s > self.timeout_s or robot_stale:
             new = LadderState.BRAKE
         else:
             new = LadderState.FRESH
         if new != self.state:
-            self._move(t, new, age_s)
+            self._move(t, new, age_s, "robot" if robot_stale and age_s <= self.timeout_s else "telemetry")
         return self.state
 
     def reenter(self, t: float) -> None:
         """The explicit re-entry after a land: back to ``FRESH`` (the next update judges the age again)."""
         if self.state == LadderState.LAND:
-            self._move(t, LadderState.FRESH, math.nan)
+            self._move(t, LadderState.FRESH, math.nan, "reenter")
 
-    def _move(self, t: float, new: LadderState, age_s: float) -> None:
+    def _move(self, t: float, new: LadderState, age_s: float, cause: str) -> None:
         self.transitions.append({"t": round(float(t), 6), "from": self.state.name.lower(), "to": new.name.lower(),
-                                 "telemetry_age_s": None if not math.isfinite(age_s) else round(float(age_s), 6)})
+                                 "telemetry_age_s": None if not math.isfinite(age_s) else round(float(age_s), 6),
+                                 "cause": cause})
         self.counts[f"{self.state.name.lower()}->{new.name.lower()}"] += 1
         self.state = new
 
@@ -218,11 +238,19 @@ class FlightSession:
         Its controller (rate, MPC, estimator) and field of view; its world is the real one.
     config : FlyConfig, optional
     clock : callable, optional
-        Monotonic seconds (the link's clock by default).
+        Monotonic seconds (the link's clock by default; the log's ``utime`` are this clock in µs, the hil's time
+        base when it is ``time.monotonic``).
+    log_path : path, optional
+        Write the flight's LCM log there (:mod:`fovmpc.bridges.lcmlog`; needs the ``lcm`` extra).
+    config_text : str
+        The controller settings as TOML (the scenario file's text) for the log's ``FOVMPC_CONFIG``.
+    robot : RobotFrame, optional
+        The camera's pose from the robot's ``robot_state_t`` (moving robot); default: ``config.frame``.
     """
 
     def __init__(self, link: MavlinkLink, scenario: Scenario, config: FlyConfig | None = None,
-                 clock: Callable[[], float] | None = None) -> None:
+                 clock: Callable[[], float] | None = None, log_path: str | os.PathLike[str] | None = None,
+                 config_text: str = "", robot: RobotFrame | None = None) -> None:
         if not isinstance(scenario, Scenario):
             raise ValueError(f"FlightSession.scenario must be a Scenario, got {scenario!r}")
         self.link = link
@@ -230,6 +258,10 @@ class FlightSession:
         self.config = config if config is not None else FlyConfig()
         self.clock = clock if clock is not None else link.clock
         self.g = scenario.controller.limits.g
+        self.log_path = log_path
+        self.config_text = str(config_text)
+        self.robot = robot
+        self.recorder: FlightRecorder | None = None
         self.ladder = Ladder(self.config.timeout_s, self.config.land_after_s)
         self.hover = HoverThrustEstimator(self.config.hover_thrust, self.config.hover, self.g)
         # built and run once before the link is touched: the first call compiles the solver's kernels, which
@@ -238,6 +270,20 @@ class FlightSession:
         ref = scenario.mpc.reference
         self.controller.reset(ref, time=0.0)
         self.controller.step(0.0, PositionFix(0.0, np.array(ref, dtype=float)), None)
+
+    @property
+    def frame(self) -> LocalFrame:
+        """The camera's pose in the autopilot's local frame now: the robot's newest state, else the static one."""
+        if self.robot is not None and self.robot.latest is not None:
+            got = self.robot.frame
+            if got is not None:
+                return got
+        return self.config.frame
+
+    def _poll(self) -> None:
+        self.link.poll()
+        if self.robot is not None:
+            self.robot.poll()
 
     # ------------------------------------------------------------------ phases
     def _wait(self, what: str, done: Callable[[], bool], timeout_s: float, stop: Callable[[], bool]) -> None:
@@ -253,7 +299,7 @@ class FlightSession:
             if now >= next_hb:
                 self.link.send_heartbeat()
                 next_hb = now + 1.0
-            self.link.poll()
+            self._poll()
             time.sleep(0.01)
 
     def connect(self, stop: Callable[[], bool] = lambda: False) -> None:
@@ -272,10 +318,38 @@ class FlightSession:
 
         self._wait("telemetry (LOCAL_POSITION_NED, ATTITUDE_QUATERNION, HIGHRES_IMU)", ready,
                    c.telemetry_timeout_s, stop)
+        if self.robot is not None:
+            self._wait(f"robot state (robot_state_t on {self.robot.channel}, {self.robot.url})",
+                       lambda: self.robot is not None and self.robot.latest is not None, c.telemetry_timeout_s, stop)
+        self._check_start_position(stop)
         if self.link.config.autopilot == "ardupilot":
             self._check_guid_options(stop)
         if not tm.armed and not c.arm:
             raise FlyError("the vehicle is disarmed: arm it yourself, or pass --arm (fovmpc fly never arms on its own)")
+
+    def _check_start_position(self, stop: Callable[[], bool]) -> None:
+        """The first ``start_fixes`` position fixes must lie ``start_margin_m`` inside the field of view (in
+        fovmpc's frame, through the camera's pose): else a wrong ``--origin-ned``/``--heading`` (or robot pose)
+        would have the controller fly the vehicle out of view. Raises :class:`FlyError` before any setpoint."""
+        c, tm = self.config, self.link.telemetry
+        fov = self.scenario.mpc.fov
+        seen: list[Any] = []
+        last = [-1]
+
+        def enough() -> bool:
+            if tm.position_seq != last[0] and tm.position_ned is not None:
+                last[0] = tm.position_seq
+                seen.append(self.frame.position_from_ned(tm.position_ned))
+            return len(seen) >= c.start_fixes
+
+        self._wait(f"{c.start_fixes} position fixes", enough, c.telemetry_timeout_s, stop)
+        for p in seen:
+            m = float(fov.margin(p))
+            if not m >= c.start_margin_m:
+                where = ", ".join(f"{v:.2f}" for v in p)
+                raise FlyError(f"the vehicle is not inside the field of view at the start: position ({where}) m "
+                               f"in fovmpc's frame, margin {m:.2f} m < {c.start_margin_m:g} m; check the camera's "
+                               f"pose (--origin-ned, --heading, --robot-lcm)")
 
     def _check_guid_options(self, stop: Callable[[], bool]) -> None:
         """ArduPilot reads ``SET_ATTITUDE_TARGET.thrust`` as a climb rate unless ``GUID_OPTIONS`` bit 3 is set:
@@ -303,23 +377,28 @@ class FlightSession:
         return self._loop(duration_s, stop)
 
     # ------------------------------------------------------------------ the loop
-    def _sensors(self, now: float, t0: float, last_seq: int, last_imu: float | None) -> tuple[Any, Any, float]:
-        tm, frame = self.link.telemetry, self.config.frame
+    def _sensors(self, last_seq: int, last_imu: float | None, any_imu: bool = False) -> tuple[Any, Any, float]:
+        """The new fix and IMU sample in fovmpc's frame (None: nothing new; ``any_imu``: the newest sample even
+        if it was handed over before, for a controller just reset), and the measured yaw (rad, W). Times are on
+        the link's clock, rounded to µs as the log's ``utime`` (the log hands a replay the same floats)."""
+        tm, frame = self.link.telemetry, self.frame
         fix = None
         if tm.position_seq != last_seq and tm.position_ned is not None and tm.position_time is not None:
             stamp = tm.position_stamp if tm.position_stamp is not None else tm.position_time
-            fix = PositionFix(time=stamp - t0, position=frame.position_from_ned(tm.position_ned))
+            fix = msgs.fix_from_lcm(msgs.fix_to_lcm(PositionFix(time=stamp,
+                                                                position=frame.position_from_ned(tm.position_ned))))
         imu = None
         if tm.quaternion is None:
             raise FlyError("no ATTITUDE_QUATERNION received yet (call connect() first)")
         attitude = np.array(frame.euler_from_ned(tm.quaternion))
-        if tm.imu is not None and tm.imu.time != last_imu:
-            imu = ImuReading(time=tm.imu.time - t0, specific_force=flu_frd(tm.imu.specific_force_frd),
-                             angular_rate=flu_frd(tm.imu.angular_rate_frd), attitude=attitude)
+        if tm.imu is not None and (any_imu or tm.imu.time != last_imu):
+            imu = msgs.imu_from_lcm(msgs.imu_to_lcm(ImuReading(
+                time=tm.imu.time, specific_force=flu_frd(tm.imu.specific_force_frd),
+                angular_rate=flu_frd(tm.imu.angular_rate_frd), attitude=attitude)))
         return fix, imu, float(attitude[2])
 
     def _loop(self, duration_s: float, stop: Callable[[], bool]) -> FlightResult:
-        sc, c, link, frame = self.scenario, self.config, self.link, self.config.frame
+        sc, c, link = self.scenario, self.config, self.link
         tm = link.telemetry
         ctrl = self.controller
         period = sc.controller.period_s
@@ -330,8 +409,13 @@ class FlightSession:
                                                       "regime")}
         yaw_sp = YawSetpoint()
         t0 = self.clock()
-        _, _, yaw0 = self._sensors(t0, t0, -1, None)
+        _, _, yaw0 = self._sensors(-1, None)
         yaw_sp.reset(yaw0)
+        rec = None
+        if self.log_path is not None:
+            rec = self.recorder = FlightRecorder(self.log_path, self.config_text, sc.controller.rate_hz,
+                                                 msgs.s_to_utime(t0))
+        last_fix_utime = 0
         need_reset = True
         last_seq, last_imu_t = -1, None
         last_thrust: float | None = None
@@ -364,14 +448,28 @@ class FlightSession:
             k += 1
             ticks += 1
             t = now - t0
-            link.poll()
+            tick_utime = msgs.s_to_utime(now)
+            t_ctrl = msgs.utime_to_s(tick_utime)  # the controller's time: the log's, to the µs
+            self._poll()
             if now >= t0 + next_hb:
                 link.send_heartbeat()
                 next_hb = t + 1.0
             pos_t = tm.position_time if tm.position_time is not None else -math.inf
             att_t = tm.attitude_time if tm.attitude_time is not None else -math.inf
             age = now - min(pos_t, att_t)
-            state = self.ladder.update(t, age)
+            robot_stale = self.robot is not None and not self.robot.age(now) <= c.robot_timeout_s
+            state = self.ladder.update(t, age, robot_stale)
+            frame = self.frame
+            if rec is not None:
+                rec.config(tick_utime)
+                if self.robot is not None:
+                    for m in self.robot.take():
+                        rec.robot(m)
+                if tm.position_ned is not None and tm.velocity_ned is not None and tm.quaternion is not None:
+                    p_w = frame.position_from_ned(tm.position_ned)
+                    rec.truth(utime=tick_utime, tick=k - 1, position=p_w, velocity=frame.vector_from_ned(tm.velocity_ned),
+                              attitude=frame.euler_from_ned(tm.quaternion), inside=bool(fov.contains(p_w)),
+                              command_utime=0, failsafe=int(state), deadline_misses=skipped)
             # ---- mode and arming
             in_mode = link.in_control_mode()
             if entered_at is None:
@@ -415,8 +513,10 @@ class FlightSession:
                               f"control resumes only on an explicit re-entry")
                 need_reset = True
                 continue
-            fix, imu, yaw_meas = self._sensors(now, t0, last_seq, last_imu_t)
-            if imu is not None and tm.imu is not None:
+            fresh_imu = tm.imu is not None and tm.imu.time != last_imu_t
+            fix, imu, yaw_meas = self._sensors(last_seq, last_imu_t,
+                                               any_imu=need_reset and state != LadderState.BRAKE)
+            if fresh_imu and imu is not None and tm.imu is not None:
                 if last_thrust is not None and last_imu_t is not None:
                     self.hover.update(last_thrust, imu.specific_force[2], tm.imu.time - last_imu_t)
                 last_imu_t = tm.imu.time
@@ -428,15 +528,39 @@ class FlightSession:
             else:
                 if fix is not None:
                     last_seq = tm.position_seq
+                reset = None
                 if need_reset:  # start (or restart after a brake) from the telemetry itself
-                    ctrl.reset(frame.position_from_ned(_got(tm.position_ned)),
-                               frame.vector_from_ned(_got(tm.velocity_ned)), time=t, yaw=yaw_meas)
+                    reset = (frame.position_from_ned(_got(tm.position_ned)),
+                             frame.vector_from_ned(_got(tm.velocity_ned)))
+                    # as the hil's controller node and the replay reset (the first step's time; the yaw is the
+                    # IMU sample's, which this tick hands over)
+                    ctrl.reset(reset[0], reset[1], yaw=yaw_meas)
                     yaw_sp.reset(yaw_meas)
                     need_reset = False
+                fix_utime = imu_utime = 0
+                if rec is not None:
+                    if fix is not None:
+                        fix_utime, fix = rec.fix(fix)
+                    if imu is not None:
+                        imu_utime, imu = rec.imu(imu)
+                elif fix is not None:
+                    fix_utime = msgs.s_to_utime(fix.time)
+                if fix_utime:
+                    last_fix_utime = fix_utime
                 t_step = self.clock()
-                out = ctrl.step(t, fix, imu)
+                out = ctrl.step(t_ctrl, fix, imu)
+                step_s = self.clock() - t_step
                 if entered_at is not None:
-                    step_times.append(self.clock() - t_step)
+                    step_times.append(step_s)
+                if rec is not None:
+                    rec.step(out, tick=k - 1, tick_utime=tick_utime, fix_utime=fix_utime, imu_utime=imu_utime,
+                             fix_receive_utime=msgs.s_to_utime(tm.position_time) if fix_utime and tm.position_time
+                             else 0, reset=reset, step_time_us=int(step_s * 1e6),
+                             release_delay_us=int(max(now - release, 0.0) * 1e6),
+                             barrier=float(ctrl.barrier(out.state, out.u)), deadline_misses=skipped,
+                             counts=(0, 0, ctrl.fix_gate.total_refused + ctrl.fix_rejected,
+                                     ctrl.imu_gate.total_refused + ctrl.imu_rejected, ctrl.fix_gate.reacquisitions, 0),
+                             last_fix_utime=last_fix_utime)
                 cmd = out.command
                 q = frame.command_quaternion(cmd, yaw_sp.advance(cmd.yaw_rate, dt, yaw_meas))
                 thrust = self.hover.thrust_map().to_normalised(cmd.thrust_acc)
@@ -491,6 +615,8 @@ class FlightSession:
                     rows["fallback"].append(bool(out.control.fallback))
                 rows["safe"].append(bool(out.safe_mode))
                 rows["regime"].append(int(out.regime))
+        if rec is not None:
+            rec.close()
         if reason is None and entered_at is None:
             reason = "stopped before the vehicle entered the control mode"
         if entered_at is not None and self.ladder.state != LadderState.LAND:
@@ -518,6 +644,9 @@ class FlightSession:
             "rejected_input": dict(link.rejected),
             "mode_refusals": {str(k_): v for k_, v in rejected_modes.items()},
             "reason": reason,
+            "lcm_log": None if rec is None else {"path": str(rec.path), "events": rec.counts},
+            "robot": None if self.robot is None else {"url": self.robot.url, "accepted": self.robot.accepted,
+                                                       "rejected": self.robot.rejected},
         }
         jitter = list(np.abs(np.diff(send_times) - period)) if len(send_times) > 1 else []
         realtime = {  # the names of fovmpc hil's summary (fovmpc.realtime.logs)

@@ -13,6 +13,7 @@ the Crazyflie bridge (:mod:`fovmpc.bridges.crazyflie`) has no position telemetry
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import signal
 import sys
 from pathlib import Path
@@ -57,11 +58,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--telemetry", choices=("local_position_ned", "odometry"), default="local_position_ned",
                    help="pose source: LOCAL_POSITION_NED + ATTITUDE_QUATERNION (default) or ODOMETRY")
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S", help="s to wait for a heartbeat")
+    p.add_argument("--robot-lcm", metavar="URL", default=None,
+                   help="take the camera's pose from the robot's robot_state_t (FOVMPC_ROBOT) on this LCM bus "
+                        "(an explicit tcpq://127.0.0.1:PORT or memq:// URL) instead of --origin-ned/--heading")
+    p.add_argument("--robot-timeout", type=float, default=0.25, metavar="S",
+                   help="robot-state age before braking (with --robot-lcm); default 0.25 s")
+    p.add_argument("--start-margin", type=float, default=0.1, metavar="M",
+                   help="the first position fixes must lie this far inside the field of view, else fly refuses "
+                        "before any setpoint; default 0.1 m")
+    p.add_argument("--no-lcm-log", action="store_true",
+                   help="do not write DIR/fly.lcmlog (the flight's LCM log, for replay, animate and export --mcap; "
+                        "written by default when the lcm extra is installed)")
 
 
 def run(args: argparse.Namespace) -> int:
     from ..bridges.fly import FlightSession, FlyConfig, FlyError
     from ..bridges.frames import LocalFrame
+    from ..bridges.lcmlog import LOG_NAME
     from ..bridges.mavlink import MavlinkConfig, MavlinkLink
     from ..io import atomic_write_json, check_output_dir, mark_incomplete
     from ..runs.scenario import load_scenario
@@ -80,7 +93,13 @@ def run(args: argparse.Namespace) -> int:
         key = load_key(args.key_file)
     cfg = FlyConfig(hover_thrust=args.hover_thrust, timeout_s=args.timeout, land_after_s=args.land_after,
                     arm=args.arm, frame=LocalFrame(args.origin_ned, args.heading),
-                    connect_timeout_s=args.connect_timeout)
+                    connect_timeout_s=args.connect_timeout, start_margin_m=args.start_margin,
+                    robot_timeout_s=args.robot_timeout)
+    robot_url = None
+    if args.robot_lcm is not None:
+        from ..realtime.transport import check_url
+
+        robot_url = check_url(args.robot_lcm)
     link = MavlinkLink(args.link, MavlinkConfig(autopilot=args.autopilot, target_system=args.target_system, key=key,
                                               position_source=args.telemetry))
     out: Path = args.out if args.out is not None else Path("out") / f"fly-{sc.name}"
@@ -96,14 +115,32 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    robot = None
     try:
-        session = FlightSession(link, sc, cfg)
+        if robot_url is not None:
+            from ..bridges.robot import RobotFrame
+            from ..realtime.transport import LcmError
+
+            try:
+                robot = RobotFrame(robot_url)
+            except LcmError as exc:
+                raise CliError(f"--robot-lcm: {exc}") from None
+        log_path = None
+        if not args.no_lcm_log:
+            if importlib.util.find_spec("lcm") is None:
+                print("fovmpc fly: no LCM log (pip install 'fovmpc[lcm]' to write one)", file=sys.stderr)
+            else:
+                log_path = out / LOG_NAME
+        session = FlightSession(link, sc, cfg, log_path=log_path, config_text=args.scenario.read_text(),
+                                robot=robot)
         try:
             result = session.fly(duration, stop=lambda: stopped["flag"])
         except FlyError as exc:
             raise CliError(str(exc)) from None
     finally:
         link.close()
+        if robot is not None:
+            robot.close()
     mark_incomplete(out / "summary.json")
     result.log.save(out / "run.npz")
     atomic_write_json(out / "summary.json", result.summary, sort_keys=True)
