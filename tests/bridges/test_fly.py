@@ -215,3 +215,30 @@ def test_garbage_telemetry_is_refused_counted_and_flown_through(vehicle, scenari
     assert [(x["from"], x["to"]) for x in b["failsafe"]["transitions"]] == [("fresh", "brake"), ("brake", "fresh")]
     trace = np.array(stats["trace"])
     assert np.all(np.isfinite(trace)) and stats["refused_setpoints"] == 0 and b["setpoints_refused"] == 0
+
+
+def test_a_wrong_camera_origin_is_refused_before_any_setpoint(vehicle, scenario_file: Path, tmp_path: Path,
+                                                             capsys) -> None:
+    """The camera placed 10 m off: the vehicle's first fixes are outside the field of view in fovmpc's frame, so fly
+    refuses in one line (status 2) before streaming, arming or asking for the mode; the right origin flies."""
+    v = vehicle("px4")
+    rc = main(["fly", "--autopilot", "px4", "--link", v.link, "--scenario", str(scenario_file), "--out",
+               str(tmp_path / "out"), "--origin-ned", "13.0,-2.0,0.5", "--duration", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "field of view at the start" in err[0] and "--origin-ned" in err[0]
+    # a margin larger than the vehicle's (it starts 1.3 m inside the nearest face) is refused too
+    rc = _fly("px4", v.link, scenario_file, tmp_path / "out2", "--duration", "1", "--start-margin", "2")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and "margin" in err[0]
+    stats = v.stop()
+    assert stats["setpoints"] == 0 and stats["entered_s"] is None
+
+
+def test_ladder_brakes_on_a_stale_robot_but_never_lands_on_it() -> None:
+    lad = Ladder(0.1, 2.0)
+    assert lad.update(0.0, 0.01, robot_stale=True) == LadderState.BRAKE
+    assert lad.update(5.0, 0.01, robot_stale=True) == LadderState.BRAKE  # however long: brake, not land
+    assert lad.update(5.1, 0.01) == LadderState.FRESH
+    assert lad.update(5.2, 3.0, robot_stale=True) == LadderState.LAND  # the telemetry's age lands
+    assert [(x["to"], x["cause"]) for x in lad.transitions] == [("brake", "robot"), ("fresh", "fresh"),
+                                                               ("land", "telemetry")]

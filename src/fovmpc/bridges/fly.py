@@ -177,7 +177,9 @@ class Ladder:
         else:
             new = LadderState.FRESH
         if new != self.state:
-            self._move(t, new, age_s, "robot" if robot_stale and age_s <= self.timeout_s else "telemetry")
+            cause = "fresh" if new == LadderState.FRESH else (
+                "robot" if new == LadderState.BRAKE and robot_stale and age_s <= self.timeout_s else "telemetry")
+            self._move(t, new, age_s, cause)
         return self.state
 
     def reenter(self, t: float) -> None:
