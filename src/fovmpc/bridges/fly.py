@@ -523,7 +523,8 @@ class FlightSession:
                     self.hover.update(last_thrust, imu.specific_force[2], tm.imu.time - last_imu_t)
                 last_imu_t = tm.imu.time
             if state == LadderState.BRAKE:
-                q = frame.command_quaternion(AttitudeCommand(0.0, 0.0, 0.0, self.g), yaw_sp.advance(0.0, dt))
+                sent_cmd = AttitudeCommand(0.0, 0.0, 0.0, self.g)
+                q = frame.command_quaternion(sent_cmd, yaw_sp.advance(0.0, dt))
                 thrust = self.hover.hover_thrust
                 need_reset = True
                 out = None
@@ -563,10 +564,10 @@ class FlightSession:
                              counts=(0, 0, ctrl.fix_gate.total_refused + ctrl.fix_rejected,
                                      ctrl.imu_gate.total_refused + ctrl.imu_rejected, ctrl.fix_gate.reacquisitions, 0),
                              last_fix_utime=last_fix_utime)
-                cmd = out.command
+                cmd = sent_cmd = out.command
                 q = frame.command_quaternion(cmd, yaw_sp.advance(cmd.yaw_rate, dt, yaw_meas))
                 thrust = self.hover.thrust_map().to_normalised(cmd.thrust_acc)
-            if link.send_attitude(q, thrust):
+            if link.send_attitude(q, thrust, sent_cmd):
                 last_thrust = min(max(thrust, 0.0), 1.0)
                 if entered_at is not None:
                     sent_controlled += 1

@@ -331,8 +331,9 @@ class MavlinkLink:
         """``MAV_CMD_NAV_LAND`` (land where the vehicle is)."""
         self.command(MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan)
 
-    def send_attitude(self, q: Any, thrust: float) -> bool:
-        """One ``SET_ATTITUDE_TARGET`` (quaternion NED → FRD ``(w, x, y, z)``, normalised thrust).
+    def send_attitude(self, q: Any, thrust: float, command: Any = None) -> bool:
+        """One ``SET_ATTITUDE_TARGET`` (quaternion NED → FRD ``(w, x, y, z)``, normalised thrust; ``command``, the
+        Eq. (1) command it came from, is for links that take angles and is not used here).
 
         Returns ``False`` and sends nothing for a non-finite or zero quaternion or a non-finite thrust
         (counted in ``refused_setpoints``); a thrust outside [0, 1] is clamped (counted in ``clamped_thrust``).
