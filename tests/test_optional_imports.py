@@ -188,7 +188,9 @@ def library():
     ros = tmp / "camera_info.yaml"
     ros.write_text("image_width: 640\n")
     from fovmpc.bridges.mavlink import MavlinkLink
+    from fovmpc.bridges.crazyflie import cflib_modules
     return {
+        "cflib_modules": lambda: cflib_modules(),
         "RotorPyPlant()": lambda: RotorPyPlant(),
         "ClippedSE3(...)": lambda: ClippedSE3([0.0, 0.0, 17.0], [-5.0] * 3, [5.0] * 3),
         "solve_barrier_cvxpy": lambda: solve_barrier_cvxpy(cfg, x0),
@@ -220,6 +222,8 @@ CLI = {
                       "--out", str(tmp / "detect")],
     "fovmpc vision-map": ["vision-map", "lab", "--tag-size", "0.1", "--out", str(tmp / "map")],
     "fovmpc fly": ["fly", "--autopilot", "px4", "--scenario", "hil.toml", "--duration", "1", "--out", str(tmp / "fly")],
+    "fovmpc fly crazyflie": ["fly", "--autopilot", "crazyflie", "--scenario", "hil.toml", "--duration", "1",
+                             "--link", "radio://0/80/2M", "--position-lcm", "memq://", "--out", str(tmp / "flycf")],
 }
 
 cases = {}
@@ -241,6 +245,7 @@ from fovmpc.cli import main
 from fovmpc.runs.scenario import SCENARIO_DIR
 CLI["fovmpc run rotorpy"][1] = str(SCENARIO_DIR / "rotorpy_push.toml")
 CLI["fovmpc fly"][4] = str(SCENARIO_DIR / "hil.toml")
+CLI["fovmpc fly crazyflie"][4] = str(SCENARIO_DIR / "hil.toml")
 cli = {}
 for key, argv in CLI.items():
     err, out = io.StringIO(), io.StringIO()
@@ -288,6 +293,7 @@ LIBRARY = {
     "read_camera (ROS)": "vision",
     "pupil_detector": "apriltags",
     "MavlinkLink": "mavlink",
+    "cflib_modules": "crazyflie",
 }
 #: Command case → the extra its one line must name.
 COMMANDS = {
@@ -299,6 +305,7 @@ COMMANDS = {
     "fovmpc detect": "vision",
     "fovmpc vision-map": "vision",
     "fovmpc fly": "mavlink",
+    "fovmpc fly crazyflie": "crazyflie",
 }
 
 

@@ -197,3 +197,17 @@ def test_fly_a_crazyflie_on_cflibs_packets(bus_url: str, scenario_file, tmp_path
     commander = [(p, ch) for p, ch, _ in link.packets if p in (3, 7)]
     assert commander[-1] == (7, 1)
     assert [d[0] for p, ch, d in link.packets if (p, ch) == (5, 1)][-2:] == [4, 4]  # STOP_LOGGING × 2
+
+
+def test_fly_crazyflie_cli_refuses_in_one_line(scenario_file, tmp_path, capsys) -> None:
+    """Without --position-lcm, with a MAVLink URL, and (this machine has no Crazyradio) without a radio: one line,
+    status 2, before anything is sent."""
+    from fovmpc.cli import main
+
+    base = ["fly", "--autopilot", "crazyflie", "--scenario", str(scenario_file), "--out", str(tmp_path / "o")]
+    assert main([*base, "--link", "radio://0/80/2M/E7E7E7E7E7"]) == 2
+    assert main([*base, "--link", "udpout:127.0.0.1:14540", "--position-lcm", "memq://"]) == 2
+    assert main([*base, "--link", "radio://0/80/2M/E7E7E7E7E7", "--position-lcm", "memq://"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3, err
+    assert "--position-lcm" in err[0] and "cflib URI" in err[1] and "cannot connect to the Crazyflie" in err[2]

@@ -44,13 +44,14 @@ from typing import Any
 import numpy as np
 
 from ..checks import finite_scalar, positive
+from ..lazy import optional_import
 from ..vehicle.attitude import rotation_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
 from .frames import ENU_NED, FLU_FRD, HoverThrustEstimator, quaternion_from_matrix
 from .mavlink import ImuSample, Telemetry
 
 __all__ = ["CRAZYFLIE_2_0_CURVE", "CrazyflieBridge", "CrazyflieLink", "CrazyflieThrust", "LOG_ATTITUDE_ACC", "LOG_GYRO",
-           "THRUST_COMMAND_MAX"]
+           "THRUST_COMMAND_MAX", "cflib_modules"]
 
 #: The largest thrust command cflib accepts.
 THRUST_COMMAND_MAX = 65535
@@ -231,6 +232,15 @@ class CrazyflieBridge:
         self.last_command = 0
 
 
+def cflib_modules() -> tuple[Any, Any, Any]:
+    """cflib's ``Crazyflie``, ``SyncCrazyflie`` and ``LogConfig`` classes (imported on first use: an optional
+    extra)."""
+    cf = optional_import("cflib.crazyflie", "crazyflie", "the Crazyflie bridge")
+    sync = optional_import("cflib.crazyflie.syncCrazyflie", "crazyflie", "the Crazyflie bridge")
+    log = optional_import("cflib.crazyflie.log", "crazyflie", "the Crazyflie bridge")
+    return cf.Crazyflie, sync.SyncCrazyflie, log.LogConfig
+
+
 #: cflib log blocks of :class:`CrazyflieLink`: attitude and accelerometer in one (6 floats, 24 of the 26 bytes
 #: a log packet carries), the gyro in another.
 LOG_ATTITUDE_ACC = ("stabilizer.roll", "stabilizer.pitch", "stabilizer.yaw", "acc.x", "acc.y", "acc.z")
@@ -310,8 +320,7 @@ class CrazyflieLink:
         """Start the two log blocks at ``hz`` (default 100 Hz; the period rounded to cflib's 10 ms steps)."""
         if self._blocks:
             return
-        from cflib.crazyflie.log import LogConfig
-
+        LogConfig = cflib_modules()[2]
         period_ms = max(10, int(round(1000.0 / positive("stream rate", 100.0 if hz is None else hz) / 10.0)) * 10)
         for name, names in (("fovmpc_att_acc", LOG_ATTITUDE_ACC), ("fovmpc_gyro", LOG_GYRO)):
             lc = LogConfig(name=name, period_in_ms=period_ms)

@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import logging
 import signal
 import sys
 from pathlib import Path
+from typing import Any
 
 from . import CliError
 
@@ -43,8 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="s of control in the control mode (default: the scenario's duration)")
     p.add_argument("--arm", action="store_true", help="arm the vehicle once in the control mode (never without it)")
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default out/fly-<scenario>)")
-    p.add_argument("--hover-thrust", type=float, default=0.5, metavar="N",
-                   help="configured normalised hover thrust (the online estimate starts here); default 0.5")
+    p.add_argument("--hover-thrust", type=float, default=None, metavar="N",
+                   help="configured normalised hover thrust (the online estimate starts here); default 0.5, on a "
+                        "Crazyflie the calibrated force fraction of --cf-mass")
     p.add_argument("--timeout", type=float, default=0.1, metavar="S",
                    help="telemetry age before braking (level, estimated hover thrust); default 0.1 s")
     p.add_argument("--land-after", type=float, default=2.0, metavar="S",
@@ -66,9 +69,52 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start-margin", type=float, default=0.1, metavar="M",
                    help="the first position fixes must lie this far inside the field of view, else fly refuses "
                         "before any setpoint; default 0.1 m")
+    p.add_argument("--position-lcm", metavar="URL", default=None,
+                   help="--autopilot crazyflie: the position fixes (FOVMPC_POSITION, position_fix_t) on this LCM bus "
+                        "(an explicit tcpq://127.0.0.1:PORT or memq:// URL): the robot's camera node or motion capture")
+    p.add_argument("--cf-mass", type=float, default=0.027, metavar="KG",
+                   help="--autopilot crazyflie: take-off mass for the thrust map's start; default 0.027 kg")
     p.add_argument("--no-lcm-log", action="store_true",
                    help="do not write DIR/fly.lcmlog (the flight's LCM log, for replay, animate and export --mcap; "
                         "written by default when the lcm extra is installed)")
+
+
+def _crazyflie_link(args: argparse.Namespace, position_url: str | None, frame: Any) -> Any:
+    """Connect to the Crazyflie (cflib's ``SyncCrazyflie``: the radio link and the TOC download) and build the
+    :class:`~fovmpc.bridges.crazyflie.CrazyflieLink` (raises :class:`CliError` in one line when it cannot)."""
+    from ..bridges.crazyflie import CrazyflieLink, CrazyflieThrust, cflib_modules
+    from ..bridges.robot import PositionSource
+    from ..lazy import optional_import
+    from ..realtime.transport import LcmError
+
+    crtp = optional_import("cflib.crtp", "crazyflie", "the Crazyflie bridge")
+    Crazyflie, SyncCrazyflie, _ = cflib_modules()
+    try:
+        positions = PositionSource(str(position_url))
+    except LcmError as exc:
+        raise CliError(f"--position-lcm: {exc}") from None
+    crtp.init_drivers()
+    scf = SyncCrazyflie(args.link, cf=Crazyflie(rw_cache=None))
+    quiet = logging.NullHandler()  # cflib logs a failed connection with its traceback: the one line below says it
+    logging.getLogger("cflib").addHandler(quiet)
+    try:
+        scf.open_link()
+    except Exception as exc:  # no radio, no answer: one line
+        positions.close()
+        said = (str(exc).strip().splitlines() or [type(exc).__name__])[0]  # cflib appends its traceback
+        raise CliError(f"cannot connect to the Crazyflie at {args.link}: {said}") from None
+    finally:
+        logging.getLogger("cflib").removeHandler(quiet)
+    link = CrazyflieLink(scf.cf, positions, frame, url=args.link, thrust=CrazyflieThrust(mass_kg=args.cf_mass))
+    inner_close = link.close
+
+    def close() -> None:
+        inner_close()
+        positions.close()
+        scf.close_link()
+
+    link.close = close  # type: ignore[method-assign]
+    return link
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,9 +125,20 @@ def run(args: argparse.Namespace) -> int:
     from ..io import atomic_write_json, check_output_dir, mark_incomplete
     from ..runs.scenario import load_scenario
 
-    if args.autopilot == "crazyflie":
-        raise CliError("--autopilot crazyflie: not flown by fovmpc fly yet (no position telemetry source); "
-                       "see fovmpc.bridges.crazyflie for the command bridge")
+    from ..realtime.transport import check_url
+
+    crazyflie = args.autopilot == "crazyflie"
+    position_url = None
+    if crazyflie:
+        if not str(args.link).startswith(("radio://", "usb://")):
+            raise CliError(f"--autopilot crazyflie needs a cflib URI as --link (radio://0/80/2M/E7E7E7E7E7, "
+                           f"usb://0), got {args.link!r}")
+        if args.position_lcm is None:
+            raise CliError("--autopilot crazyflie needs --position-lcm URL: the Crazyflie reports no position over "
+                           "the radio (fixes come from FOVMPC_POSITION on that LCM bus)")
+        position_url = check_url(args.position_lcm)
+    elif args.position_lcm is not None:
+        raise CliError(f"--position-lcm is for --autopilot crazyflie (the {args.autopilot} reports its position)")
     sc = load_scenario(args.scenario)
     duration = sc.duration if args.duration is None else args.duration
     if not duration > 0:
@@ -91,23 +148,27 @@ def run(args: argparse.Namespace) -> int:
         from ..realtime.signing import load_key
 
         key = load_key(args.key_file)
-    cfg = FlyConfig(hover_thrust=args.hover_thrust, timeout_s=args.timeout, land_after_s=args.land_after,
+    hover = args.hover_thrust
+    if hover is None:
+        if crazyflie:
+            from ..bridges.crazyflie import CrazyflieThrust
+
+            hover = round(CrazyflieThrust(mass_kg=args.cf_mass).hover_fraction, 4)
+        else:
+            hover = 0.5
+    cfg = FlyConfig(hover_thrust=hover, timeout_s=args.timeout, land_after_s=args.land_after,
                     arm=args.arm, frame=LocalFrame(args.origin_ned, args.heading),
                     connect_timeout_s=args.connect_timeout, start_margin_m=args.start_margin,
                     robot_timeout_s=args.robot_timeout)
-    robot_url = None
-    if args.robot_lcm is not None:
-        from ..realtime.transport import check_url
-
-        robot_url = check_url(args.robot_lcm)
-    link = MavlinkLink(args.link, MavlinkConfig(autopilot=args.autopilot, target_system=args.target_system, key=key,
-                                              position_source=args.telemetry))
+    robot_url = None if args.robot_lcm is None else check_url(args.robot_lcm)
     out: Path = args.out if args.out is not None else Path("out") / f"fly-{sc.name}"
-    try:
-        out = check_output_dir(out)
-    except BaseException:
-        link.close()
-        raise
+    out = check_output_dir(out)
+    holder: dict[str, Any] = {}
+    if crazyflie:
+        link = _crazyflie_link(args, position_url, lambda: holder["session"].frame)
+    else:
+        link = MavlinkLink(args.link, MavlinkConfig(autopilot=args.autopilot, target_system=args.target_system,
+                                                  key=key, position_source=args.telemetry))
     stopped = {"flag": False}
 
     def handler(signum: int, frame: object) -> None:
@@ -131,8 +192,8 @@ def run(args: argparse.Namespace) -> int:
                 print("fovmpc fly: no LCM log (pip install 'fovmpc[lcm]' to write one)", file=sys.stderr)
             else:
                 log_path = out / LOG_NAME
-        session = FlightSession(link, sc, cfg, log_path=log_path, config_text=args.scenario.read_text(),
-                                robot=robot)
+        session = holder["session"] = FlightSession(link, sc, cfg, log_path=log_path,
+                                                    config_text=args.scenario.read_text(), robot=robot)
         try:
             result = session.fly(duration, stop=lambda: stopped["flag"])
         except FlyError as exc:
