@@ -97,7 +97,7 @@ class Vehicle(threading.Thread):
     reporting attitude and specific force through the firmware link and its position on LCM. It hovers at the
     start (taken off by other means) until the first setpoint with thrust."""
 
-    def __init__(self, link: FirmwareLink, bus_url: str, names: dict[int, str]) -> None:
+    def __init__(self, link: FirmwareLink, bus_url: str, names: dict[int, str], fixes_for_s: float = math.inf) -> None:
         super().__init__(daemon=True)
         self.link, self.pub, self.names = link, lcm.LCM(bus_url), names
         self.true = CrazyflieThrust(mass_kg=0.027 * 1.1)
@@ -107,7 +107,8 @@ class Vehicle(threading.Thread):
         self.stop_flag = threading.Event()
         self.seen = 0
         self.outside = 0
-        self.max_rate_gap = 0.0
+        self.fixes_for_s = fixes_for_s  # the fixes stop this long after the hand-over (the mocap lost)
+        self.taken_at: float | None = None
 
     def run(self) -> None:
         t_prev = time.monotonic()
@@ -123,6 +124,8 @@ class Vehicle(threading.Thread):
                 self.last = struct.unpack("<fffH", sp[-1][2])
             roll, packed_pitch, yawrate, c = getattr(self, "last", (0.0, 0.0, 0.0, 0))
             self.taken = getattr(self, "taken", False) or c > 0
+            if self.taken and self.taken_at is None:
+                self.taken_at = now
             phi, theta = math.radians(roll), -math.radians(packed_pitch)
             self.yaw += -math.radians(yawrate) * dt
             R = rotation_zyx(phi, theta, self.yaw)
@@ -141,7 +144,7 @@ class Vehicle(threading.Thread):
                             "acc.z": a_b / GRAVITY, "gyro.x": 0.0, "gyro.y": 0.0, "gyro.z": -yawrate}
                     self.link.log_data(block, int((now - t0) * 1000), [vals[self.names[i]] for i in ids])
                 next_log += 0.01
-            if now >= next_fix:
+            if now >= next_fix and (self.taken_at is None or now - self.taken_at < self.fixes_for_s):
                 fix = msgs.fix_to_lcm(PositionFix(time=now, position=self.p.copy()))
                 self.pub.publish(msgs.CHANNEL_POSITION, fix.encode())
                 next_fix += 0.01
@@ -211,3 +214,38 @@ def test_fly_crazyflie_cli_refuses_in_one_line(scenario_file, tmp_path, capsys) 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3, err
     assert "--position-lcm" in err[0] and "cflib URI" in err[1] and "cannot connect to the Crazyflie" in err[2]
+
+
+def test_lost_fixes_land_the_crazyflie_with_a_descent_then_stop(bus_url: str, scenario_file, tmp_path) -> None:
+    """The fixes stop 1.5 s after the hand-over: brake (level, hover thrust), then past --land-after the link's
+    level descent below hover thrust, then zero thrust and the notify-stop; no controller setpoint after it."""
+    link = FirmwareLink()
+    cf = Crazyflie(link=link)
+    cf.log.toc = _toc()
+    veh = Vehicle(link, bus_url, {i: n for i, n in enumerate((*LOG_ATTITUDE_ACC, *LOG_GYRO))}, fixes_for_s=1.5)
+    veh.start()
+    sc = load_scenario(scenario_file)
+    frame = LocalFrame((CAMERA_ENU[1], CAMERA_ENU[0], -CAMERA_ENU[2]), 0.0)
+    positions = PositionSource(bus_url)
+    cfl = CrazyflieLink(cf, positions, lambda: frame, url="capture://", land_time_s=1.0)
+    session = FlightSession(cfl, sc, FlyConfig(hover_thrust=CrazyflieThrust().hover_fraction, arm=True, frame=frame,
+                                               timeout_s=0.1, land_after_s=0.6))
+    try:
+        result = session.fly(4.0)
+    finally:
+        veh.stop_flag.set()
+        veh.join()
+        cfl.close()
+        positions.close()
+        cf.incoming.stop()
+    assert result.reason is not None and "the descent started" in result.reason
+    tr_ = result.summary["bridge"]["failsafe"]["transitions"]
+    assert [(x["from"], x["to"]) for x in tr_] == [("fresh", "brake"), ("brake", "land")]
+    assert cfl.landed
+    cmds = [(p, ch, d) for p, ch, d in link.packets if p in (3, 7)]
+    stop_at = max(i for i, (p, ch, _) in enumerate(cmds) if (p, ch) == (7, 1))
+    assert stop_at == len(cmds) - 1  # nothing after the notify-stop
+    assert struct.unpack("<fffH", cmds[stop_at - 1][2])[3] == 0  # zero thrust just before it
+    hover_cmd = cfl.bridge.thrust.command_of_fraction(cfl.bridge.hover.hover_thrust)
+    descent = [struct.unpack("<fffH", d) for p, ch, d in cmds[:stop_at - 1] if (p, ch) == (3, 0)][-20:]
+    assert all(r == 0.0 and pp == 0.0 and 0 < c < hover_cmd for r, pp, _, c in descent)  # level, below hover

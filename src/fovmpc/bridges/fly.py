@@ -58,6 +58,7 @@ from ..sensors.base import ImuReading, PositionFix
 from ..vehicle.base import AttitudeCommand
 from ..realtime import messages as msgs
 from .frames import HoverEstimatorConfig, HoverThrustEstimator, LocalFrame, YawSetpoint, flu_frd
+from .crazyflie import CrazyflieLink
 from .lcmlog import FlightRecorder
 from .mavlink import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_SET_MODE, MavlinkLink
 from .robot import RobotFrame
@@ -250,7 +251,7 @@ class FlightSession:
         The camera's pose from the robot's ``robot_state_t`` (moving robot); default: ``config.frame``.
     """
 
-    def __init__(self, link: MavlinkLink, scenario: Scenario, config: FlyConfig | None = None,
+    def __init__(self, link: MavlinkLink | CrazyflieLink, scenario: Scenario, config: FlyConfig | None = None,
                  clock: Callable[[], float] | None = None, log_path: str | os.PathLike[str] | None = None,
                  config_text: str = "", robot: RobotFrame | None = None) -> None:
         if not isinstance(scenario, Scenario):
@@ -511,7 +512,8 @@ class FlightSession:
                     link.land()
                     next_land = t + 1.0
                 if reason is None:
-                    reason = (f"telemetry lost for more than {c.land_after_s:g} s: MAV_CMD_NAV_LAND sent; "
+                    what = "the descent started" if link.config.autopilot == "crazyflie" else "MAV_CMD_NAV_LAND sent"
+                    reason = (f"telemetry lost for more than {c.land_after_s:g} s: {what}; "
                               f"control resumes only on an explicit re-entry")
                 need_reset = True
                 continue
