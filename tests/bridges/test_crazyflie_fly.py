@@ -72,7 +72,8 @@ class FirmwareLink(CaptureLink):
 
     def log_data(self, block: int, timestamp_ms: int, values: list[float]) -> None:
         ts = timestamp_ms & 0xFFFFFF
-        self._reply(5, 2, bytes([block, ts & 0xFF, (ts >> 8) & 0xFF, ts >> 16]) + struct.pack(f"<{len(values)}f", *values))
+        head = bytes([block, ts & 0xFF, (ts >> 8) & 0xFF, ts >> 16])  # block id, 24-bit ms time stamp
+        self._reply(5, 2, head + struct.pack(f"<{len(values)}f", *values))
 
     def receive_packet(self, wait=0):  # noqa: ANN001, ANN201
         try:

@@ -31,6 +31,12 @@ At the end of a flight in the control mode the vehicle is handed back with a mod
 Every transition is logged (``summary["bridge"]["transitions"]``) and counted. The vehicle leaving the control
 mode on its own (its offboard-loss failsafe, a pilot's switch) ends the flight with a reason.
 
+Before any setpoint the first position fixes must lie ``start_margin_m`` inside the field of view (a wrong
+camera pose is refused). The camera's pose is ``config.frame`` or, with a :class:`~fovmpc.bridges.robot.RobotFrame`,
+the robot's newest ``robot_state_t`` at every tick (older than ``robot_timeout_s``: brake). With ``log_path`` the
+flight's LCM log is written (:mod:`fovmpc.bridges.lcmlog`). The link is a :class:`~fovmpc.bridges.mavlink.MavlinkLink`
+or a :class:`~fovmpc.bridges.crazyflie.CrazyflieLink` (the same methods).
+
 The :class:`~fovmpc.runs.log.RunLog` has one row per controlled tick, as ``fovmpc run`` writes: its
 ``true_position``/``true_velocity`` are the autopilot's own estimate (a flight has no other truth), so
 ``violation_steps`` and the margins are judged on that estimate.
@@ -470,8 +476,8 @@ class FlightSession:
                         rec.robot(m)
                 if tm.position_ned is not None and tm.velocity_ned is not None and tm.quaternion is not None:
                     p_w = frame.position_from_ned(tm.position_ned)
-                    rec.truth(utime=tick_utime, tick=k - 1, position=p_w, velocity=frame.vector_from_ned(tm.velocity_ned),
-                              attitude=frame.euler_from_ned(tm.quaternion), inside=bool(fov.contains(p_w)),
+                    rec.truth(utime=tick_utime, tick=k - 1, position=p_w,
+                              velocity=frame.vector_from_ned(tm.velocity_ned), attitude=frame.euler_from_ned(tm.quaternion), inside=bool(fov.contains(p_w)),
                               command_utime=0, failsafe=int(state), deadline_misses=skipped)
             # ---- mode and arming
             in_mode = link.in_control_mode()

@@ -1,4 +1,5 @@
-"""``fovmpc fly``: fly a scenario's controller on a PX4 or ArduPilot vehicle over MAVLink (``docs/autopilots.md``).
+"""``fovmpc fly``: fly a scenario's controller on a PX4 or ArduPilot vehicle over MAVLink, or a Crazyflie over
+cflib (``docs/autopilots.md``).
 
 ``fovmpc fly --autopilot px4|ardupilot --link URL --scenario FILE [--duration S] [--arm] [--out DIR]``: the link
 URL as pymavlink takes it (default ``udpout:127.0.0.1:14540``, loopback); the scenario's controller flies, the
@@ -6,8 +7,11 @@ vehicle's own telemetry is the world. Writes ``DIR/run.npz`` (the :class:`~fovmp
 ``fovmpc run``) and ``DIR/summary.json`` (the same keys, plus ``bridge``: setpoint rate, command latency p50/p99,
 failsafe transitions). Exit status 0 when the flight ran its duration, 1 with a one-line reason when it ended
 early (the vehicle refused the mode, left it, or the telemetry was lost and a land was sent), 2 when it never
-started (no heartbeat, no telemetry, bad arguments). ``--autopilot crazyflie`` is not flown by this command yet:
-the Crazyflie bridge (:mod:`fovmpc.bridges.crazyflie`) has no position telemetry source of its own.
+started (no heartbeat, no telemetry, bad arguments, or the first fixes outside the field of view). With the
+``lcm`` extra it also writes ``DIR/fly.lcmlog`` (the hil's channels: :mod:`fovmpc.bridges.lcmlog`) for
+``fovmpc replay``, ``animate`` and ``export --mcap``. ``--robot-lcm URL`` takes the camera's pose from the robot's
+``robot_state_t`` (:mod:`fovmpc.bridges.robot`). ``--autopilot crazyflie --link radio://…`` flies a Crazyflie
+through cflib with its fixes from ``--position-lcm URL`` (:class:`fovmpc.bridges.crazyflie.CrazyflieLink`).
 """
 
 from __future__ import annotations
