@@ -223,7 +223,8 @@ def test_a_wrong_camera_origin_is_refused_before_any_setpoint(vehicle, scenario_
     refuses in one line (status 2) before streaming, arming or asking for the mode; the right origin flies."""
     v = vehicle("px4")
     rc = main(["fly", "--autopilot", "px4", "--link", v.link, "--scenario", str(scenario_file), "--out",
-               str(tmp_path / "out"), "--origin-ned", "13.0,-2.0,0.5", "--duration", "1"])
+               str(tmp_path / "out"), "--origin-ned", "13.0,-2.0,0.5", "--duration", "1",
+               "--connect-timeout", "30"])  # the vehicle's start on a loaded machine
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "field of view at the start" in err[0] and "--origin-ned" in err[0]
     # a margin larger than the vehicle's (it starts 1.3 m inside the nearest face) is refused too
