@@ -189,7 +189,9 @@ def library():
     ros.write_text("image_width: 640\n")
     from fovmpc.bridges.mavlink import MavlinkLink
     from fovmpc.viz.live import LiveView
+    from fovmpc.bridges.crazyflie import cflib_modules
     return {
+        "cflib_modules": lambda: cflib_modules(),
         "RotorPyPlant()": lambda: RotorPyPlant(),
         "ClippedSE3(...)": lambda: ClippedSE3([0.0, 0.0, 17.0], [-5.0] * 3, [5.0] * 3),
         "solve_barrier_cvxpy": lambda: solve_barrier_cvxpy(cfg, x0),
@@ -223,6 +225,8 @@ CLI = {
     "fovmpc vision-map": ["vision-map", "lab", "--tag-size", "0.1", "--out", str(tmp / "map")],
     "fovmpc run (camera in the loop)": ["run", "lab_vision.toml", "--plant", "linear", "--out", str(tmp / "vis")],
     "fovmpc fly": ["fly", "--autopilot", "px4", "--scenario", "hil.toml", "--duration", "1", "--out", str(tmp / "fly")],
+    "fovmpc fly crazyflie": ["fly", "--autopilot", "crazyflie", "--scenario", "hil.toml", "--duration", "1",
+                             "--link", "radio://0/80/2M", "--position-lcm", "memq://", "--out", str(tmp / "flycf")],
 }
 
 cases = {}
@@ -245,6 +249,7 @@ from fovmpc.runs.scenario import SCENARIO_DIR
 CLI["fovmpc run rotorpy"][1] = str(SCENARIO_DIR / "rotorpy_push.toml")
 CLI["fovmpc fly"][4] = str(SCENARIO_DIR / "hil.toml")
 CLI["fovmpc run (camera in the loop)"][1] = str(SCENARIO_DIR / "lab_vision.toml")
+CLI["fovmpc fly crazyflie"][4] = str(SCENARIO_DIR / "hil.toml")
 cli = {}
 for key, argv in CLI.items():
     err, out = io.StringIO(), io.StringIO()
@@ -293,6 +298,7 @@ LIBRARY = {
     "pupil_detector": "apriltags",
     "MavlinkLink": "mavlink",
     "LiveView(...)": "viz",
+    "cflib_modules": "crazyflie",
 }
 #: Command case → the extra its one line must name.
 COMMANDS = {
@@ -305,6 +311,7 @@ COMMANDS = {
     "fovmpc vision-map": "vision",
     "fovmpc run (camera in the loop)": "vision",
     "fovmpc fly": "mavlink",
+    "fovmpc fly crazyflie": "crazyflie",
 }
 
 
