@@ -31,8 +31,9 @@ A driving ground robot (docs/design.md §6): :meth:`Controller.step` also takes 
 (:class:`~fovmpc.sensors.base.RobotReading`: odometry, and its plan for the ``plan`` predictor). Once one is
 accepted, the error state is relative to the moving reference ``p_ref = p_c + R_z(θ) c_ref`` (position and
 velocity, :class:`~fovmpc.estimation.moving_reference.MovingReference`), and the MPC gets the per-stage
-disturbance ``ω_i = −B_d a_ref,i`` (plus the Eq. (8) estimate with ``disturbance_compensation``) and the
-per-stage heading ``θ_i`` of ``[controller.prediction]``'s predictor. Camera-frame fixes are mapped into the
+disturbance ``ω_i = −B_d a_ref,i`` (plus the Eq. (8) estimate with ``disturbance_compensation``), the
+per-stage heading ``θ_i`` of ``[controller.prediction]``'s predictor and, with ``prediction.input_target``, the
+per-stage input target ``u_ref,i = a_ref,i`` (minus the estimate ``d̂`` with offset-free compensation). Camera-frame fixes are mapped into the
 world with the robot's pose at their capture time. Without an accepted reading for ``prediction.timeout_s`` the
 controller brakes (``BRAKING``) until readings come back.
 """
@@ -380,6 +381,7 @@ class Controller:
         self.robot = MovingReference(cfg.prediction, cfg.mpc.reference, cfg.mpc.horizon, cfg.mpc.dt)
         self._Bd_T = np.ascontiguousarray(self.mpc.model.B.T)  # (3, 9): ω_i = −a_ref,i B_dᵀ
         self._w_stages = np.zeros((cfg.mpc.horizon, self.mpc.model.B.shape[0]))
+        self._u_stages = np.zeros((cfg.mpc.horizon, 3))  # u_ref,i = a_ref,i (− d̂): the input targets
         self._baseline: Any = None
         if cfg.law == "se3":
             from .baselines.se3 import ClippedSE3
@@ -564,6 +566,11 @@ class Controller:
                     np.negative(self._w_stages, out=self._w_stages)
                     if w is not None:
                         self._w_stages += w
+                    if cfg.prediction.input_target:  # following the robot costs no input
+                        np.copyto(self._u_stages, pred.accelerations)
+                        if u_ref is not None:
+                            self._u_stages += u_ref
+                        u_ref = self._u_stages
                     control = self.mpc.control(x, self._w_stages, dt, tighten, heading=pred.headings,
                                                 u_ref=u_ref)
                 u = control.u

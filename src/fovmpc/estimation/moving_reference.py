@@ -48,7 +48,8 @@ from numpy.typing import ArrayLike, NDArray
 from ..checks import nonneg, positive, vector
 from ..sensors.base import PositionFix, RobotReading
 from ..vehicle.ground_robot import arc_displacement, rotation_z
-from .robot_prediction import PREDICTORS, RobotOdometry, RobotPrediction, predict_odometry, predict_plan, predict_static
+from .robot_prediction import (PREDICTORS, RobotOdometry, RobotPrediction, plan_with_lever, predict_odometry,
+                               predict_plan, predict_static)
 
 __all__ = ["MovingReference", "PredictionConfig", "REJECTIONS", "RobotRegime"]
 
@@ -101,6 +102,11 @@ class PredictionConfig:
         ``w = e_z × R_z(θ) c``, which grows with the fix's distance from the camera's axis): a 1 cm odometry
         error is thirty times a tag detector's lateral error at 17 m (0.3 mm). Default 0: the pose taken as
         exact.
+    input_target : bool
+        Centre the MPC's input cost (and its recentred input barrier) per stage on the predicted reference
+        acceleration, ``u_ref,i = a_ref,i`` (minus the disturbance estimate when that is compensated), so that
+        following the robot costs no input (``BarrierMPC.control(…, u_ref=(N, 3))``, docs/design.md §6).
+        ``False``: the input cost penalises ``u`` itself and the MPC trails an accelerating robot.
     """
 
     predictor: Literal["static", "odometry", "plan"] = "static"
@@ -111,11 +117,15 @@ class PredictionConfig:
     history_s: float = 1.0
     pose_position_std: float = 0.0
     pose_heading_std: float = 0.0
+    input_target: bool = True
 
     def __post_init__(self) -> None:
         s = object.__setattr__
         s(self, "pose_position_std", nonneg("prediction.pose_position_std", self.pose_position_std))
         s(self, "pose_heading_std", nonneg("prediction.pose_heading_std", self.pose_heading_std))
+        if not isinstance(self.input_target, (bool, np.bool_)):
+            raise ValueError(f"prediction.input_target must be true or false, got {self.input_target!r}")
+        s(self, "input_target", bool(self.input_target))
         if self.predictor not in PREDICTORS:
             raise ValueError(f"prediction.predictor must be one of {', '.join(PREDICTORS)}, got {self.predictor!r}")
         s(self, "timeout_s", positive("prediction.timeout_s", self.timeout_s))
@@ -328,9 +338,9 @@ class MovingReference:
         if kind == "plan" and (pose.plan is None or self.age(now) > self.config.live_s):
             kind = "odometry"
         self.predictor_used = kind
-        if kind == "plan" and pose.plan is not None:
-            return pose.plan
         o = self._odometry_at(now)
+        if kind == "plan" and pose.plan is not None:
+            return plan_with_lever(pose.plan, o, self.dt, pose.lever - pose.offset)
         if kind == "static":
             return predict_static(o, self.horizon)
         return predict_odometry(o, self.horizon, self.dt, pose.lever)

@@ -27,7 +27,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["PREDICTORS", "RobotOdometry", "RobotPrediction", "predict_odometry", "predict_plan", "predict_static"]
+__all__ = ["PREDICTORS", "RobotOdometry", "RobotPrediction", "plan_with_lever", "predict_odometry", "predict_plan",
+           "predict_static"]
 
 F = NDArray[np.float64]
 
@@ -181,3 +182,45 @@ def predict_plan(headings: ArrayLike, accelerations: ArrayLike, horizon: int) ->
     if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] < horizon:
         raise ValueError(f"robot plan: accelerations must have shape (N ≥ {horizon}, 3), got {a.shape}")
     return RobotPrediction(h[:horizon].copy(), a[:horizon].copy())
+
+
+def plan_with_lever(plan: RobotPrediction, odometry: RobotOdometry, dt: float, lever: ArrayLike) -> RobotPrediction:
+    """A robot's plan (camera accelerations) turned into the reference's: ``p_ref = p_c + R_z(θ) c_ref``, so
+    ``p̈_ref = p̈_c + θ̈ ẑ × R_z(θ) c_ref − θ̇² R_z(θ) c_ref_xy`` (tangential and centripetal, docs/design.md §6).
+
+    The planned headings ``θ_i`` fix the turn rate over each stage, ``ω_{i+1} = (θ_i − θ_{i−1}) / dt``
+    (``θ_{−1}``, ``ω_0``: the odometry's now), the lever's velocity at stage end ``i`` is
+    ``ω_{i+1} ẑ × R_z(θ_i) c_ref``, and its mean acceleration over stage ``i`` the difference of the
+    stage-end velocities over ``dt``: the convention of the camera's own (exact for a constant turn rate).
+
+    Parameters
+    ----------
+    plan : RobotPrediction
+        Headings (N,) rad and camera accelerations (N, 3) m/s² at ``dt`` spacing.
+    odometry : RobotOdometry
+        The robot now (heading, rad; turn rate, rad/s).
+    dt : float
+        s.
+    lever : array_like, shape (3,)
+        m, the reference in the camera frame (its vertical part does not turn).
+
+    Returns
+    -------
+    RobotPrediction
+        ``plan`` itself when the lever is on the camera axis.
+    """
+    c = np.asarray(lever, dtype=float)
+    if c[0] == 0.0 and c[1] == 0.0:
+        return plan
+    th = np.concatenate(([odometry.heading], plan.headings))
+    w = np.empty_like(th)
+    w[0] = odometry.turn_rate
+    w[1:] = np.diff(np.unwrap(th)) / dt
+    cs, sn = np.cos(th), np.sin(th)
+    qx = cs * c[0] - sn * c[1]  # R_z(θ) c_ref, ground components
+    qy = sn * c[0] + cs * c[1]
+    vx, vy = -w * qy, w * qx
+    acc = plan.accelerations.copy()
+    acc[:, 0] += (vx[1:] - vx[:-1]) / dt
+    acc[:, 1] += (vy[1:] - vy[:-1]) / dt
+    return RobotPrediction._trusted(plan.headings, acc)

@@ -42,7 +42,7 @@ from . import lp
 __all__ = [
     "JIT", "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "advance_stage",
     "axis_dynamics", "control_packed", "control_step", "packed_shapes", "direction", "evaluate", "gain_offset",
-    "newton", "phase_one", "prepare", "restart_update", "rows_of", "set_heading", "shift_gains", "simulate",
+    "newton", "phase_one", "prepare", "restart_update", "rows_of", "set_heading", "set_input_target", "shift_gains", "simulate",
     "step_arrays", "step_outputs", "strictly_inside", "track", "view2", "view3", "workspace_size",
 ]
 
@@ -707,6 +707,34 @@ def set_heading(a, g0, th, G, lin):
         lin[i, 3] = -(g0[0] * c - g0[1] * s)
         lin[i, 4] = -(g0[0] * s + g0[1] * c)
         lin[i, 5] = -g0[2]
+    return True
+
+
+@njit(**_JIT)
+def set_input_target(uref, R2, ubox, mu_u, recentred, lin):
+    """The input part of the linear term for per-stage input targets, in place (docs/design.md §6).
+
+    The input cost ``Σ (u_i − r_i)ᵀR(u_i − r_i)`` and, with ``recentred``, the input barrier recentred at
+    ``r_i`` (its value and gradient there subtracted, Wills & Heath 2004) differ from ``Σ u_iᵀRu_i + φ_u(u_i)``
+    by a linear term and a constant: ``lin[i, 0:3] = −(2R r_i + ∇φ_u(r_i))`` with
+    ``∇φ_u(r) = μ_u (1/(u_hi − r) − 1/(r − u_lo))`` per component (the Hessian is unchanged). At ``r_i = 0``
+    this is the recentred barrier's term at the reference, bit for bit (``μ_u F_uᵀ(1/b_u)``).
+
+    Shapes: uref (N, 3) m/s², strictly inside the box; R2 (3, 3) = 2R; ubox (2, 3) rows u_lo, u_hi;
+    lin (N, 6) (columns 3–5 untouched). Returns False (and writes nothing) unless every target is finite.
+    """
+    for i in range(uref.shape[0]):
+        for k in range(3):
+            if not math.isfinite(uref[i, k]):
+                return False
+    for i in range(uref.shape[0]):
+        for k in range(3):
+            g = 0.0
+            for l in range(3):
+                g += R2[k, l] * uref[i, l]
+            if recentred:
+                g += mu_u * (1.0 / (ubox[1, k] - uref[i, k]) - 1.0 / (uref[i, k] - ubox[0, k]))
+            lin[i, k] = -g
     return True
 
 

@@ -15,7 +15,7 @@ group      dtype    contents
                     stored and shifted Riccati gains, the plan's age
 ``istate`` int64    integer memory (``kernels.M_*``: has a guess, has a plan, failed calls, …)
 ``data``   float64  problem data: hover input, tracking box, dynamics, LQR gain, weights, field-of-view
-                    rows and right-hand sides, input box, linear term, phase I's model
+                    rows and right-hand sides, input box, linear term, phase I's model, input target
 ``par``    float64  float scalars (``kernels.P_*``)
 ``ipar``   int64    integer scalars (``kernels.I_*``)
 =========  =======  ======================================================================================
@@ -105,10 +105,13 @@ IS_MEM = 0
 #: Problem data: the hover input, the tracking law's shrunk input box ``uin`` (rows lo, hi), the axis
 #: dynamics ``dyn`` (``a`` in rows 0–2, ``b`` in row 3), the LQR gain ``Kfb``, ``Q2 = 2Q``, ``R2 = 2R``, the
 #: field-of-view rows ``G`` and right-hand sides ``bx`` per stage, the input box ``ubox`` (rows u_lo, u_hi),
-#: the linear term ``lin``, and phase I's ``A_d`` (``lpA``) and lag response (``lpsl``).
+#: the linear term ``lin``, phase I's ``A_d`` (``lpA``) and lag response (``lpsl``), and the per-stage input
+#: target ``uref`` (the centre of the input cost and of the recentred input barrier, already clipped; its
+#: part of ``lin`` is written by :func:`kernels.set_input_target`).
 DATA = (("hover", (3,)), ("uin", (2, 3)), ("dyn", (4, 3)), ("Kfb", (3, 9)), ("Q2", (9, 9)), ("R2", (3, 3)),
-        ("G", (N, M, 3)), ("bx", (N, M)), ("ubox", (2, 3)), ("lin", (N, 6)), ("lpA", (9, 9)), ("lpsl", (N,)))
-D_HOVER, D_UIN, D_DYN, D_KFB, D_Q2, D_R2, D_G, D_BX, D_UBOX, D_LIN, D_LPA, D_LPSL = range(len(DATA))
+        ("G", (N, M, 3)), ("bx", (N, M)), ("ubox", (2, 3)), ("lin", (N, 6)), ("lpA", (9, 9)), ("lpsl", (N,)),
+        ("uref", (N, 3)))
+D_HOVER, D_UIN, D_DYN, D_KFB, D_Q2, D_R2, D_G, D_BX, D_UBOX, D_LIN, D_LPA, D_LPSL, D_UREF = range(len(DATA))
 
 PAR = (("par", (N_PAR,)),)  #: float scalars (kernels.P_*)
 IPAR = (("ipar", (N_IPAR,)),)  #: integer scalars (kernels.I_*)

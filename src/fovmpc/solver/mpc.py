@@ -122,10 +122,9 @@ class BarrierMPC:
         self._zero_W = np.zeros((n, NX))
         self._w1 = self._zero_w = np.zeros(NX)  # phase I's view of w: (9,) when held, else the rows
         self._w9 = np.zeros(NX)  # a held (9,) w, copied
-        self._lin_u0 = self._lin[:, :3].copy()  # the input part for u_ref = 0 (see _set_input_target)
-        self._ur = np.zeros(NU)
-        self._gu = np.zeros(NU)
-        self._su = np.zeros(self.f_u.shape[0])
+        self._lin_u0 = self._lin[:, :3].copy()  # the input part without a target (see _set_input_target)
+        self._uref = np.zeros((n, NU))  # the per-stage input target, clipped (layout.DATA's "uref")
+        self._recentred = cfg.barrier == "recentred"
         width = cfg.u_max - cfg.u_min
         self._ur_box = np.vstack([cfg.u_min + UREF_MARGIN * width, cfg.u_max - UREF_MARGIN * width])
         self._targeted = False
@@ -174,7 +173,7 @@ class BarrierMPC:
 
     #: The problem data of the kernels: segment of layout.DATA → attribute (moved into the packed buffer)
     _PROBLEM = {"hover": "u_hover", "uin": "_uin", "dyn": "_dyn", "Kfb": "_Kfb", "Q2": "_Q2", "R2": "_R2", "G": "_G",
-                "bx": "_bx", "ubox": "_ubox", "lin": "_lin", "lpA": "_lpA", "lpsl": "_lpsl"}
+                "bx": "_bx", "ubox": "_ubox", "lin": "_lin", "lpA": "_lpA", "lpsl": "_lpsl", "uref": "_uref"}
 
     def _pack(self) -> None:
         """Allocate this controller's groups (:mod:`fovmpc.solver.layout`) as views of one float64 and one
@@ -358,12 +357,15 @@ class BarrierMPC:
         heading : array_like, shape (N,), optional
             Camera heading ``θ_i`` in rad at stage ``i`` (the time of ``x_{i+1}``): the field-of-view
             rows become ``F_c R_z(θ_i)ᵀ`` (docs/design.md §6). ``None``: the fixed field of view.
-        u_ref : array_like, shape (3,), optional
-            Steady-state input in m/s² the input cost is centred on, ``(u − u_ref)ᵀR(u − u_ref)``, and, with
-            the recentred barrier, the input barrier's recentring point (zero gradient at ``u_ref``); held
-            until given again, ``None`` restores ``u_ref = 0``. With ``w = B_d d`` for a constant
-            disturbance acceleration ``d``, ``u_ref = −d`` makes the reference (error 0, input ``−d``) the
-            unconstrained optimum: offset-free tracking (Muske & Badgwell 2002). Clipped into the input box
+        u_ref : array_like, shape (3,) or (N, 3), optional
+            Input target in m/s², held over the horizon (3,) or per stage (N, 3): the input cost becomes
+            ``Σ (u_i − u_ref,i)ᵀR(u_i − u_ref,i)`` and, with the recentred barrier, stage ``i``'s input
+            barrier is recentred at ``u_ref,i`` (zero gradient there); held until given again, ``None``
+            restores ``uᵀRu`` and the barrier's own centre (the reference, ``u = 0``). With ``w = B_d d`` for
+            a constant disturbance acceleration ``d``, ``u_ref = −d`` makes the reference (error 0, input
+            ``−d``) the unconstrained optimum: offset-free tracking (Muske & Badgwell 2002); with a moving
+            reference whose acceleration is ``a_ref,i`` (``ω_i = −B_d a_ref,i``), ``u_ref,i = a_ref,i`` lets the
+            plan follow it without paying for the input (docs/design.md §6). Clipped into the input box
             shrunk by :data:`UREF_MARGIN` of its width on each side.
         """
         t0 = _clock()
@@ -482,8 +484,7 @@ class BarrierMPC:
         if u_ref is not None:
             self._set_input_target(u_ref)
         elif self._targeted:
-            self._lin[:, :3] = self._lin_u0
-            self._targeted = False
+            self._clear_input_target()
 
     def finish_step(self, x0a: F, wa: F, code: int, w1: F | None = None) -> None:
         """The end of a closed-loop step that the kernel handed back (``code < 0`` in its status): reject a
@@ -548,7 +549,7 @@ class BarrierMPC:
     # ------------------------------------------------------------------ one solve
     def solve(
         self, x0: ArrayLike, w: ArrayLike | None = None, guess: Guess | None = None, *,
-        heading: ArrayLike | None = None,
+        heading: ArrayLike | None = None, u_ref: ArrayLike | None = None,
     ) -> SolveResult:
         """One call of Algorithm 1 from ``guess`` (default: the cold guess).
 
@@ -568,11 +569,17 @@ class BarrierMPC:
         guess : Guess, optional
         heading : array_like, shape (N,), optional
             Camera heading ``θ_i`` in rad per stage (see :meth:`control`); ``None``: the fixed field of view.
+        u_ref : array_like, shape (3,) or (N, 3), optional
+            Input target in m/s² (see :meth:`control`); ``None``: the input cost ``uᵀRu``.
         """
         t0 = _clock()
         x0a, wa = self.normalise_inputs(x0, w)
         if heading is not None or self._rotated:
             self._set_heading(heading)
+        if u_ref is not None:
+            self._set_input_target(u_ref)
+        elif self._targeted:
+            self._clear_input_target()
         U, X, V = self._U, self._X, self._V
         if guess is not None and not isinstance(guess, (Guess, SolveResult)):
             raise ArgumentTypeError(f"guess must be a Guess (inputs (N, 3), states (N, 9)), got {type(guess).__name__}")
@@ -609,24 +616,24 @@ class BarrierMPC:
         self._tightened = True
 
     def _set_input_target(self, u_ref: ArrayLike) -> None:
-        """The input part of the linear term for ``(u − u_r)ᵀR(u − u_r)`` and a barrier recentred at u_r:
-        ``−R2 u_r − μ_u F_uᵀ(1/(b_u − F_u u_r))`` (the last term only for ``barrier="recentred"``)."""
-        u = u_ref if type(u_ref) is np.ndarray and u_ref.dtype == np.float64 else _as_array("u_ref", u_ref, "3 numbers")
-        if u.shape != (NU,) or not np.all(np.isfinite(u)):
-            raise ValueError(f"u_ref must be 3 finite numbers (m/s²), got {np.asarray(u).tolist()!r}")
-        ur, su = self._ur, self._su
-        np.clip(u, self._ur_box[0], self._ur_box[1], out=ur)
-        lin = self._lin[0, :3]
-        np.dot(self._R2, ur, out=lin)
-        np.negative(lin, out=lin)
-        if self.config.barrier == "recentred":
-            np.dot(self.f_u, ur, out=su)
-            np.subtract(self.b_u, su, out=su)
-            np.divide(self.config.mu_u, su, out=su)
-            np.dot(self.f_u.T, su, out=self._gu)
-            lin -= self._gu
-        self._lin[1:, :3] = lin
+        """Centre the input cost (and the recentred input barrier) on ``u_ref`` (3,) or (N, 3), clipped into
+        the shrunk box: the target goes into the data group's ``uref`` and its linear term into ``lin``
+        (:func:`kernels.set_input_target`; no allocation for a float64 array)."""
+        u = u_ref if type(u_ref) is np.ndarray and u_ref.dtype is _F64 else _as_array("u_ref", u_ref, "numbers")
+        if u.shape != (NU,) and u.shape != self._uref.shape:
+            raise ValueError(f"u_ref must have shape (3,) or ({self.N}, 3) (m/s²), got shape {u.shape}")
+        np.clip(u, self._ur_box[0], self._ur_box[1], out=self._uref)  # a (3,) target is held over the horizon
+        if not self._k.set_input_target(self._uref, self._R2, self._ubox, self.config.mu_u, self._recentred,
+                                        self._lin):
+            self._clear_input_target()
+            raise ValueError(f"u_ref must be finite (m/s²), got {np.asarray(u).tolist()!r}")
         self._targeted = True
+
+    def _clear_input_target(self) -> None:
+        """Back to the input cost ``uᵀRu`` and the barrier's own centre (the data of construction)."""
+        self._lin[:, :3] = self._lin_u0
+        self._uref[:] = 0.0
+        self._targeted = False
 
     def normalise_inputs(self, x0: ArrayLike, w: ArrayLike | None) -> tuple[F, F]:
         """``x0`` and ``w`` as :meth:`control` passes them to the kernel: ``x0`` (9,) float64 C-contiguous

@@ -61,10 +61,10 @@ def solve_barrier_cvxpy(
     heading : array_like, shape (N,), optional
         Camera heading per stage in rad: stage ``i``'s field-of-view rows are
         :func:`fovmpc.constraints.moving_fov_rows` (docs/design.md §6); default the fixed rows.
-    u_ref : array_like, shape (3,), optional
-        Steady-state input in m/s² (as :meth:`fovmpc.BarrierMPC.control`, used as given: not clipped):
-        the input cost is ``(u − u_ref)ᵀR(u − u_ref)`` and the recentred input barrier has zero gradient
-        at ``u_ref``.
+    u_ref : array_like, shape (3,) or (N, 3), optional
+        Input target in m/s², held or per stage (as :meth:`fovmpc.BarrierMPC.control`, used as given: not
+        clipped): stage ``i``'s input cost is ``(u_i − u_ref,i)ᵀR(u_i − u_ref,i)`` and its recentred input
+        barrier has zero gradient at ``u_ref,i``.
     **clarabel
         Overrides of :data:`CLARABEL_TIGHT`.
 
@@ -90,11 +90,12 @@ def solve_barrier_cvxpy(
         G, _ = moving_fov_rows(config.fov, config.reference, heading)
         fs = np.zeros((n, f_x.shape[0], 9))
         fs[:, :, [0, 3, 6]] = G
-    ur = np.zeros(3) if u_ref is None else np.asarray(u_ref, dtype=float)
-    g_u = np.zeros(3)
+    urs = np.array(np.broadcast_to(np.zeros(3) if u_ref is None else np.asarray(u_ref, dtype=float), (n, 3)))
+    g_us = np.zeros((n, 3))
     g_xs = np.zeros((n, 9))
     if config.barrier == "recentred":
-        _, g_u = recentring_gradient(f_x, b_x, f_u, b_u - f_u @ ur, config.mu_x, config.mu_u)
+        for i in range(n):  # the input barrier's gradient at stage i's target
+            _, g_us[i] = recentring_gradient(f_x, b_x, f_u, b_u - f_u @ urs[i], config.mu_x, config.mu_u)
         g_xs = config.mu_x * np.einsum("ijk,j->ik", fs, 1.0 / b_x)
     if tighten is not None:
         b_x = b_x - np.asarray(tighten, dtype=float)
@@ -106,7 +107,7 @@ def solve_barrier_cvxpy(
         xp = x0a if i == 0 else X[i - 1]
         cons.append(X[i] == model.A @ xp + model.B @ U[i] + wa[i])
         obj += cp.quad_form(X[i], config.Q) + cp.quad_form(U[i], config.R) - g_xs[i] @ X[i]
-        obj += -(g_u + 2.0 * config.R @ ur) @ U[i]  # recentring at u_ref, and (u − u_ref)ᵀR(u − u_ref)
+        obj += -(g_us[i] + 2.0 * config.R @ urs[i]) @ U[i]  # recentring at u_ref,i; (u − u_ref,i)ᵀR(u − u_ref,i)
         obj += -config.mu_x * cp.sum(cp.log(b_x - fs[i] @ X[i]))
         obj += -config.mu_u * cp.sum(cp.log(b_u - f_u @ U[i]))
     prob = cp.Problem(cp.Minimize(obj), cons)

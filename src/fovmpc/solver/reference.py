@@ -18,7 +18,7 @@ from . import lp
 
 __all__ = [
     "control_packed", "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
-    "set_heading", "shift_gains", "simulate", "step_arrays", "control_batch", "strictly_inside", "track",
+    "set_heading", "set_input_target", "shift_gains", "simulate", "step_arrays", "control_batch", "strictly_inside", "track",
 ]
 
 F = NDArray[np.float64]
@@ -105,6 +105,17 @@ def set_heading(a: F, g0: F, th: F, G: F, lin: F) -> bool:
         return False
     rotate_rows(a, th, out=G)
     lin[:, 3:] = -rotate_rows(g0[None, :], th)[:, 0, :]
+    return True
+
+
+def set_input_target(uref: F, R2: F, ubox: F, mu_u: float, recentred: bool, lin: F) -> bool:
+    """Twin of :func:`fovmpc.solver.kernels.set_input_target`."""
+    if not np.isfinite(uref).all():
+        return False
+    g = uref @ R2.T
+    if recentred:
+        g = g + mu_u * (1.0 / (ubox[1] - uref) - 1.0 / (uref - ubox[0]))
+    lin[:, :3] = -g
     return True
 
 
