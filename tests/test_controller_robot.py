@@ -177,3 +177,25 @@ def test_camera_frame_fixes() -> None:
     np.testing.assert_allclose(out.position_estimate, p, atol=0.05)  # fused in the world frame
     with pytest.raises(ValueError, match="fix.frame must be one of"):
         ctrl.step(t + 2 * DT, PositionFix(t, c, frame="body"), imu(t + 2 * DT))
+
+
+@pytest.mark.parametrize("name", ["robot_turn", "robot_stop_go"])
+def test_input_targets_remove_the_lag_behind_a_driving_robot(name: str) -> None:
+    """``prediction.input_target``: the input cost centred per stage on the robot's predicted acceleration
+    (``u_ref,i = a_ref,i``) against the same run with the cost on ``u`` (linear plant, the plan predictor,
+    8 s): the tracking error at most half (measured 20 s: 0.048 / 0.330 m and 0.038 / 0.469 m)."""
+    import dataclasses
+
+    from fovmpc.runs.loop import run_robot
+    from fovmpc.runs.scenario import SCENARIO_DIR, load_scenario
+
+    base = load_scenario(SCENARIO_DIR / f"{name}.toml").with_predictor("plan")
+    rms = {}
+    for target in (False, True):
+        c = base.controller
+        pred = dataclasses.replace(c.prediction, input_target=target)
+        sc = dataclasses.replace(base, controller=dataclasses.replace(c, prediction=pred))
+        s = run_robot(sc, duration=8.0, plant="linear").summary()
+        assert s["violation_steps"] == 0 and s["failed_solves"] == 0
+        rms[target] = s["tracking_rms_m"]
+    assert rms[True] < 0.5 * rms[False], rms
