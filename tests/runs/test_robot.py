@@ -67,11 +67,15 @@ def test_a_push_out_of_the_camera_view_blinds_then_the_view_comes_back() -> None
     the driving robot's view covers the quadrotor again the fixes return and it tracks again.
 
     The push is an instantaneous velocity step, which the IMU does not see: the innovation gate would refuse
-    the fixes that show it, so the gates are off here (the gate's behaviour has its own tests)."""
+    the fixes that show it, so the gates are off here (the gate's behaviour has its own tests). For the same
+    reason the outcome hangs on how far the filter's velocity caught up before the quadrotor went blind: with
+    the input target on (the default since issue 29) this seed goes blind with 1.56 m/s the estimate does not
+    know, the braking law stops the estimate and the vehicle drifts off (docs/moving_robot.md, *Sensing*), so
+    the blind regimes are checked here with the cost on ``u`` (``input_target = false``), as measured before."""
     sc = scenario_from_mapping({
         "name": "blind", "plant": "linear", "duration": 4.0, "seed": 3,
         "initial": {"position": [3.0, 0.0, 17.0]},
-        "controller": {"prediction": {"predictor": "plan"}, "kalman": {"position_std": 0.05},
+        "controller": {"prediction": {"predictor": "plan", "input_target": False}, "kalman": {"position_std": 0.05},
                        "gates": {"enabled": False}},
         "noise": {"accel_std": 0.05},
         "robot": {"path": "figure_eight", "path_params": {"speed": 1.0, "radius": 3.0}, "fixes": "camera",
