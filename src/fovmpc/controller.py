@@ -33,8 +33,8 @@ accepted, the error state is relative to the moving reference ``p_ref = p_c + R_
 velocity, :class:`~fovmpc.estimation.moving_reference.MovingReference`), and the MPC gets the per-stage
 disturbance ``ω_i = −B_d a_ref,i`` (plus the Eq. (8) estimate with ``disturbance_compensation``), the
 per-stage heading ``θ_i`` of ``[controller.prediction]``'s predictor and, with ``prediction.input_target``, the
-per-stage input target ``u_ref,i = a_ref,i`` (minus the estimate ``d̂`` with offset-free compensation). Camera-frame fixes are mapped into the
-world with the robot's pose at their capture time. Without an accepted reading for ``prediction.timeout_s`` the
+per-stage input target ``u_ref,i = a_ref,i`` (minus the estimate ``d̂`` with offset-free compensation).
+Camera-frame fixes are mapped into the world with the robot's pose at their capture time. Without an accepted reading for ``prediction.timeout_s`` the
 controller brakes (``BRAKING``) until readings come back.
 """
 

@@ -186,7 +186,8 @@ def predict_plan(headings: ArrayLike, accelerations: ArrayLike, horizon: int) ->
 
 def plan_with_lever(plan: RobotPrediction, odometry: RobotOdometry, dt: float, lever: ArrayLike) -> RobotPrediction:
     """A robot's plan (camera accelerations) turned into the reference's: ``p_ref = p_c + R_z(θ) c_ref``, so
-    ``p̈_ref = p̈_c + θ̈ ẑ × R_z(θ) c_ref − θ̇² R_z(θ) c_ref_xy`` (tangential and centripetal, docs/design.md §6).
+    ``p̈_ref = p̈_c + θ̈ ẑ × R_z(θ) c_ref − θ̇² R_z(θ) c_ref_xy`` (tangential and centripetal terms,
+    docs/design.md §6).
 
     The planned headings ``θ_i`` fix the turn rate over each stage, ``ω_{i+1} = (θ_i − θ_{i−1}) / dt``
     (``θ_{−1}``, ``ω_0``: the odometry's now), the lever's velocity at stage end ``i`` is

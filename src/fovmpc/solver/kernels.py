@@ -14,7 +14,8 @@ state ``x_{i+1}`` (row ``i`` of ``X``) and the multiplier ``ν_i`` of the dynami
 
 ``c = lin`` (N, 6) is a constant linear term of the objective per stage, ``c_u`` in columns 0–2 and
 ``c_p`` (on the position errors) in 3–5: zero for the paper's barrier, ``−∇B(reference)`` for the
-recentred barrier of Wills & Heath (2004). It changes the gradient only, never the Hessian.
+recentred barrier of Wills & Heath (2004), plus the per-stage input target's ``−2R u_ref,i`` and its
+recentring (:func:`set_input_target`). It changes the gradient only, never the Hessian.
 
 The barrier is undefined outside its domain: wherever a slack is ≤ 0, the gradient evaluates to NaN,
 so the residual norm is NaN (never the silent extension 1/s for s ≤ 0).

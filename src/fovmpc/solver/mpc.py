@@ -125,6 +125,7 @@ class BarrierMPC:
         self._lin_u0 = self._lin[:, :3].copy()  # the input part without a target (see _set_input_target)
         self._uref = np.zeros((n, NU))  # the per-stage input target, clipped (layout.DATA's "uref")
         self._recentred = cfg.barrier == "recentred"
+        self._mu_u = float(cfg.mu_u)  # a float64 argument, whatever the config holds: one compiled signature
         width = cfg.u_max - cfg.u_min
         self._ur_box = np.vstack([cfg.u_min + UREF_MARGIN * width, cfg.u_max - UREF_MARGIN * width])
         self._targeted = False
@@ -623,8 +624,7 @@ class BarrierMPC:
         if u.shape != (NU,) and u.shape != self._uref.shape:
             raise ValueError(f"u_ref must have shape (3,) or ({self.N}, 3) (m/s²), got shape {u.shape}")
         np.clip(u, self._ur_box[0], self._ur_box[1], out=self._uref)  # a (3,) target is held over the horizon
-        if not self._k.set_input_target(self._uref, self._R2, self._ubox, self.config.mu_u, self._recentred,
-                                        self._lin):
+        if not self._k.set_input_target(self._uref, self._R2, self._ubox, self._mu_u, self._recentred, self._lin):
             self._clear_input_target()
             raise ValueError(f"u_ref must be finite (m/s²), got {np.asarray(u).tolist()!r}")
         self._targeted = True

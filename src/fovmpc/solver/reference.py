@@ -18,7 +18,8 @@ from . import lp
 
 __all__ = [
     "control_packed", "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
-    "set_heading", "set_input_target", "shift_gains", "simulate", "step_arrays", "control_batch", "strictly_inside", "track",
+    "set_heading", "set_input_target", "shift_gains", "simulate", "step_arrays", "control_batch", "strictly_inside",
+    "track",
 ]
 
 F = NDArray[np.float64]
