@@ -117,6 +117,26 @@ def test_lockstep_faults_are_deterministic(tmp_path: Path) -> None:
     assert windows["tight-fix@0.8:0.1=0.5"]["refused"]["gated_fix"] > 0  # the controller's gate refused the lie
 
 
+def test_lockstep_spoofed_telemetry_is_refused_and_changes_nothing(tmp_path: Path) -> None:
+    """A third party publishes telemetry for every tick the moment the tick is announced (ahead of the
+    controller's answer), claiming the controller's session and the tick, unsigned, forged or replayed: the
+    simulator refuses and counts each, and the record is still ``fovmpc run``'s bit for bit."""
+    spec = "spoof-tele@0.2:1.5"
+    summary = _hil(tmp_path, "hil_linear.toml", 3.0, "--fault", spec)
+    assert_same_record(RunLog.load(tmp_path / "run.npz"), _offline("hil_linear.toml", 3.0))
+    injected = summary["faults"]["injected"][spec]
+    assert injected >= 100, injected  # one per tick of the window
+    rejected = summary["realtime"]["rejected"]
+    assert rejected["sim_telemetry"] >= injected // 2, (rejected, injected)
+    assert rejected["log_refused"].get(msgs.CHANNEL_TELEMETRY, 0) >= injected // 2
+    # the spoofs were real contenders: telemetry for the very (session, tick) the controller answered
+    everything = read_log(tmp_path / "hil.lcmlog")
+    genuine = {(t.session, t.tick) for t in read_log(tmp_path / "hil.lcmlog", key=None).telemetry
+               if list(t.position_estimate) != [5.0, 5.0, 5.0]}
+    spoofs = [t for t in everything.telemetry if list(t.position_estimate) == [5.0, 5.0, 5.0]]
+    assert sum((t.session, t.tick) in genuine for t in spoofs) >= injected // 3
+
+
 def test_lockstep_kill_sim_is_refused(tmp_path: Path) -> None:
     proc = _fovmpc("hil", "--clock", "lockstep", "--fault", "kill-sim@1", "--out", str(tmp_path), timeout=60)
     assert proc.returncode != 0

@@ -197,3 +197,49 @@ def test_spoofed_commands_on_the_bus_are_not_the_controllers(tmp_path: Path) -> 
     rt = summarize(read_log(path))["realtime"]
     assert rt["commands"] == rt["ticks"] == 100
     assert rt["commands_on_wire"] == 102
+
+
+def test_read_log_with_the_key_leaves_a_third_partys_telemetry_out(tmp_path: Path) -> None:
+    """Signed telemetry and commands enter the record; unsigned, forged and replayed ones (a third party on the
+    bus, claiming the controller's session and ticks) are left out and counted, whatever their age."""
+    from fovmpc.realtime.signing import Signer
+
+    key = bytes(range(32))
+    signer = Signer(key, 1234, start_sequence=10)
+    path = tmp_path / "signed.lcmlog"
+    rec = LogRecorder(path)
+    genuine: list[bytes] = []
+    for k in range(10):
+        tr = sim_truth_t()
+        tr.utime = 1_000_000 + 10_000 * k
+        tr.position = [0.0, 0.0, 17.0]
+        rec(m.CHANNEL_TRUTH, tr.encode())
+        cmd = attitude_command_t()
+        cmd.session, cmd.tick, cmd.utime, cmd.thrust = 7, k, tr.utime + 3000, 9.81
+        rec(m.CHANNEL_COMMAND, signer.sign(m.CHANNEL_COMMAND, cmd))
+        tel = controller_telemetry_t()
+        tel.session, tel.tick, tel.tick_utime, tel.utime = 7, k, tr.utime, tr.utime + 3000
+        tel.position_estimate = [0.0, 0.0, 17.0]
+        data = signer.sign(m.CHANNEL_TELEMETRY, tel)
+        genuine.append(data)
+        rec(m.CHANNEL_TELEMETRY, data)
+        spoof = controller_telemetry_t()
+        spoof.session, spoof.tick, spoof.tick_utime, spoof.utime = 7, k, tr.utime, tr.utime + 1000
+        spoof.position_estimate = [5.0, 5.0, 5.0]
+        spoof.signature = bytes(6)
+        if k % 3 == 1:  # forged
+            spoof.sender, spoof.sequence, spoof.signature = 4243, 10**15 + k, bytes([k]) * 6
+        rec(m.CHANNEL_TELEMETRY, genuine[k - 1] if k % 3 == 2 else spoof.encode())  # or replayed
+    rec.close()
+    everything = read_log(path)
+    assert len(everything.telemetry) == 20 and everything.refused == {}
+    checked = read_log(path, key=key)
+    assert len(checked.telemetry) == 10 and len(checked.commands) == 10
+    assert checked.refused == {m.CHANNEL_TELEMETRY: 10}
+    assert all(t.position_estimate == (0.0, 0.0, 17.0) or list(t.position_estimate) == [0.0, 0.0, 17.0]
+               for t in checked.telemetry)
+    est = run_log(checked).estimate_position
+    assert np.array_equal(est, np.tile([0.0, 0.0, 17.0], (10, 1)))
+    assert summarize(checked)["realtime"]["rejected"]["log_refused"] == {m.CHANNEL_TELEMETRY: 10}
+    with pytest.raises(AssertionError):  # the check is needed: without the key the record takes the spoofs
+        assert np.array_equal(run_log(everything).estimate_position[:, 0], np.zeros(20))

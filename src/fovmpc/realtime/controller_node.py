@@ -214,6 +214,7 @@ def telemetry_message(
         raise ValueError(f"robot_counts must have {len(ROBOT_COUNTS)} entries, got {len(robot_counts)}")
     for name, c in zip(ROBOT_COUNTS, robot_counts):
         setattr(m, name, int(c))
+    m.signature = bytes(6)  # unsigned until a Signer fills it
     return m
 
 
@@ -251,8 +252,8 @@ class ControllerNode:
         Default half a period at 100 Hz: a fix may take up to 5 ms from the sensor to this node and still
         be used by the next tick.
     key : bytes, optional
-        The bus key (:mod:`fovmpc.realtime.signing`): fixes and IMU samples must be signed with it and
-        commands are signed. None: signing off.
+        The bus key (:mod:`fovmpc.realtime.signing`): fixes, IMU samples, robot readings and lockstep ticks
+        must be signed with it; commands and telemetry are signed. None: signing off.
     clock : {"realtime", "lockstep"}
         ``"realtime"``: ticks on the monotonic clock (above). ``"lockstep"``: one tick per
         :class:`~fovmpc.realtime.fovmpc_lcm.lockstep_tick_t` from the simulator, at its simulated time, with
@@ -469,7 +470,7 @@ class ControllerNode:
                 robot_age=mref.age(now_s),
                 robot_counts=self._robot_counts(controller),
             )
-            lc.publish(msgs.CHANNEL_TELEMETRY, tele.encode())
+            self._publish_telemetry(lc, tele)
             if time.monotonic_ns() >= next_config_ns:
                 lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
                 next_config_ns += 1_000_000_000
@@ -507,7 +508,7 @@ class ControllerNode:
             on_ready()
         mref = controller.robot
         last_tick = -1
-        last_answer: tuple[attitude_command_t, bytes] | None = None
+        last_answer: tuple[attitude_command_t, controller_telemetry_t] | None = None
         ticks = safe_ticks = stale_ticks = 0
         last_fix_utime = 0
         while not stop():
@@ -520,8 +521,8 @@ class ControllerNode:
                 if tk is None:
                     continue
                 if tk.tick == last_tick and last_answer is not None:  # the simulator asks again: same answer
-                    self._publish_command(lc, last_answer[0])
-                    lc.publish(msgs.CHANNEL_TELEMETRY, last_answer[1])
+                    self._publish_command(lc, last_answer[0])  # signed again: a new sequence number
+                    self._publish_telemetry(lc, last_answer[1])
                     continue
                 if tk.tick <= last_tick and not tk.reset:
                     continue  # an old tick (a replay that passed without signing): never stepped twice
@@ -560,8 +561,8 @@ class ControllerNode:
                     deadline_misses=0, counts=self._counts(controller),
                     robot_utime=0 if robot_msg is None else robot_msg.utime, robot_regime=regime,
                     robot_age=mref.age(now_s), robot_counts=self._robot_counts(controller),
-                ).encode()
-                lc.publish(msgs.CHANNEL_TELEMETRY, tele)
+                )
+                self._publish_telemetry(lc, tele)
                 last_tick, last_answer = tk.tick, (cmd_msg, tele)
                 ticks += 1
                 safe_ticks += int(out.safe_mode)
@@ -588,6 +589,11 @@ class ControllerNode:
         signer = self._signer
         lc.publish(msgs.CHANNEL_COMMAND,
                    cmd_msg.encode() if signer is None else signer.sign(msgs.CHANNEL_COMMAND, cmd_msg))
+
+    def _publish_telemetry(self, lc: Bus, tele: controller_telemetry_t) -> None:
+        signer = self._signer
+        lc.publish(msgs.CHANNEL_TELEMETRY,
+                   tele.encode() if signer is None else signer.sign(msgs.CHANNEL_TELEMETRY, tele))
 
     def _robot_counts(self, controller: Controller) -> tuple[int, ...]:
         """The robot counters in the order of :data:`ROBOT_COUNTS`."""

@@ -11,6 +11,11 @@ bus, without the key, run by ``fovmpc hil``:
 - ``kill-sim``: SIGKILL the simulator (a crashed vehicle bridge); with a duration it is restarted after it;
 - ``spoof-cmd``: commands at 100 Hz for the duration (a roll of ``VALUE`` rad, default 0.5): unsigned ones,
   ones with a forged signature, and replays of genuine commands captured earlier, in turn;
+- ``spoof-tele``: controller telemetry for the duration, claiming the controller's current session and tick
+  with a wrong estimate and input: unsigned, forged and replayed (a genuine one captured earlier), in turn; in
+  lockstep one for every tick message, published the moment the tick is seen (ahead of the controller's
+  answer), in real time at 100 Hz. A run's record never takes one (the lockstep simulator refuses them and
+  counts them, ``rejected.sim_telemetry``);
 - ``flood-fix``: fixes as fast as this process can publish for the duration (replays of the newest genuine
   fix and garbage bytes);
 - ``garbage``: random, empty and truncated payloads and other message types on every channel.
@@ -25,7 +30,7 @@ from ..sensors.faults import DEFAULT_VALUES, FIX_FAULTS, IMU_FAULTS, ROBOT_FAULT
 
 __all__ = ["BUS_FAULTS", "BusFault", "FaultPlan", "fault_label", "parse_faults"]
 
-BUS_FAULTS = ("kill-sim", "spoof-cmd", "flood-fix", "garbage")
+BUS_FAULTS = ("kill-sim", "spoof-cmd", "spoof-tele", "flood-fix", "garbage")
 MAX_FAULTS = 32
 
 

@@ -148,6 +148,7 @@ class HilSession:
         self.fault_log: list[tuple[str, int, int]] = []  # (label, start utime, end utime) as injected
         self._injected: dict[str, int] = {}
         self._captured_cmds: list[bytes] = []
+        self._captured_tele: bytes | None = None
         self._captured_fix: bytes | None = None
         self._rng = random.Random(0x5EED)
         source = Path(scenario) if scenario is not None else DEFAULT_SCENARIO
@@ -209,6 +210,9 @@ class HilSession:
                 self._captured_cmds.append(data)
         elif channel == msgs.CHANNEL_TELEMETRY:
             self.last_telemetry = msg
+            self._captured_tele = data
+        elif channel == msgs.CHANNEL_TICK:
+            self._spoof_on_tick(int(msg.tick))
         elif channel == msgs.CHANNEL_CONFIG:
             self.config_seen += 1
         elif channel == msgs.CHANNEL_POSITION:
@@ -407,6 +411,11 @@ class HilSession:
                 self._spoof_command(f, self._injected[key])
                 self._injected[key] += 1
                 wait = min(wait, 0.01)
+            elif f.kind == "spoof-tele":
+                if self.clock != "lockstep" and self.last_telemetry is not None:  # lockstep: on each tick seen
+                    self._spoof_telemetry(f, self._injected[key], int(self.last_telemetry.tick) + 1)
+                    self._injected[key] += 1
+                    wait = min(wait, 0.01)
             elif f.kind == "flood-fix":
                 self._injected[key] += self._flood_fixes(0.005)
                 wait = 0.0
@@ -434,6 +443,39 @@ class HilSession:
             self.bus.publish(msgs.CHANNEL_COMMAND, self._captured_cmds[n % len(self._captured_cmds)])
             return
         self.bus.publish(msgs.CHANNEL_COMMAND, m.encode())
+
+    def _spoof_on_tick(self, tick: int) -> None:
+        """Lockstep: a spoofed telemetry for ``tick`` the moment its tick message is seen (``spoof-tele``)."""
+        if self.clock != "lockstep" or self.sim_now is None:
+            return
+        for i, f in enumerate(self.faults.bus):
+            key = f"{i}"
+            if f.kind == "spoof-tele" and key in self._injected and self.sim_now < f.end:
+                self._spoof_telemetry(f, self._injected[key], tick)
+                self._injected[key] += 1
+
+    def _spoof_telemetry(self, f: BusFault, n: int, tick: int) -> None:
+        """An unsigned, a forged or a replayed telemetry (in turn) for ``tick`` of the controller's session, with
+        an estimate 5 m off and a full input: what a record that took it would show."""
+        if self.bus is None:
+            raise HilError("session not started")
+        kind = n % 3
+        if kind == 2 and self._captured_tele is not None:  # replayed: a genuine one captured earlier
+            self.bus.publish(msgs.CHANNEL_TELEMETRY, self._captured_tele)
+            return
+        m = controller_telemetry_t()
+        genuine = self.last_telemetry
+        m.utime = msgs.monotonic_utime() if genuine is None else int(genuine.utime) + 10_000
+        m.session = 0 if self.last_command is None else int(self.last_command.session)
+        m.tick = int(tick)
+        m.tick_utime = m.utime
+        m.position_estimate = [5.0, 5.0, 5.0]
+        m.u = [9.0, 9.0, 9.0]
+        m.signature = bytes(6)
+        if kind == 1:  # forged: a sender, a sequence and a random signature
+            m.sender, m.sequence, m.sign_time = 4243, 10**15 + n, msgs.monotonic_utime() & ((1 << 48) - 1)
+            m.signature = bytes(self._rng.getrandbits(8) for _ in range(6))
+        self.bus.publish(msgs.CHANNEL_TELEMETRY, m.encode())
 
     def _flood_fixes(self, seconds: float) -> int:
         """Publish fixes (replays of the newest genuine one, and garbage) for ``seconds`` s; how many."""
@@ -557,7 +599,7 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
         ctl_status = s.stop_controller()
         sim_status = s.stop_sim()
         port_used = s.service.port if s.service is not None else None
-    rec = read_log(s.log_path)
+    rec = read_log(s.log_path, key=s.key)  # a third party's messages never enter the record
     if clock == "lockstep":
         log = RunLog.load(record)
     else:

@@ -11,8 +11,9 @@ bit for bit. Per tick ``k`` (simulated time ``t = k·T``):
    exact times in s, and at tick 0 the state to reset to);
 2. the controller node (:meth:`~fovmpc.realtime.controller_node.ControllerNode.run`, ``clock="lockstep"``)
    takes exactly the messages the tick names, runs ``Controller.step`` at the tick's time and publishes the
-   command and the telemetry of tick ``k``;
-3. the simulator waits for both (no wall clock decides anything: only a watchdog, ``timeout_s``, ends the run
+   command and the telemetry of tick ``k``, both signed (the telemetry carries what the run's record holds:
+   a third party's would corrupt it);
+3. the simulator waits for both, each verified (refusals counted per channel; no wall clock decides anything: only a watchdog, ``timeout_s``, ends the run
    when no answer comes — the controller died), and steps the plant with the command.
 
 Time stamps: every ``utime`` of a lockstep run is simulated time, ``LOCKSTEP_EPOCH_US + round(t·10⁶)`` µs (the
@@ -151,7 +152,7 @@ class RemoteController:
     config : ControllerConfig
         The controller's settings (its MPC scores the record's barrier, as offline).
     inbox : Inbox
-        Checks the commands (signature, range) and counts refusals.
+        Checks the commands (signature, range) and the telemetry (signature) and counts refusals per channel.
     encode : callable
         ``encode(channel, msg) -> bytes`` (signs when the bus is signed).
     timeout_s : float
@@ -189,7 +190,8 @@ class RemoteController:
             self._cmd_raw.append(data)
 
     def _on_telemetry(self, channel: str, data: bytes) -> None:
-        self._tele_raw.append(data)
+        if self.inbox.plausible(channel, data):
+            self._tele_raw.append(data)
 
     # ------------------------------------------------------------------ ControllerLike
     def reset(self, position: Any, velocity: Any = None, time: float | None = None) -> None:
@@ -229,11 +231,10 @@ class RemoteController:
                     cmd = got
             if cmd is not None:
                 while self._tele_raw and tele is None:
-                    try:
-                        m = msgs.decode(msgs.CHANNEL_TELEMETRY, self._tele_raw.popleft())
-                    except msgs.DECODE_ERRORS:
-                        continue
-                    if m.tick == k and m.session == cmd.session:
+                    # checked as the commands are: a third party's telemetry (unsigned, forged, replayed) is
+                    # refused and counted, never written into the run's record
+                    m = self.inbox.receive(msgs.CHANNEL_TELEMETRY, self._tele_raw.popleft())
+                    if m is not None and m.tick == k and m.session == cmd.session:
                         tele = m
             if cmd is not None and tele is not None:
                 break

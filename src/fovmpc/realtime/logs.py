@@ -24,6 +24,10 @@ truth, fix, command and telemetry channels); :func:`summarize` is ``RunLog.summa
 ``sim_steps``                    simulator steps (truth messages)
 ``sim_violation_steps``          simulator steps whose true position is not strictly inside
 ``sim_deadline_misses``          the simulator's own count
+``rejected``                     what each node refused: ``controller`` (its counters), ``sim_commands``,
+                                 ``sim_telemetry`` (lockstep: controller telemetry refused by the
+                                 simulator), ``log_undecodable``, ``log_refused`` (signed channels'
+                                 messages that did not verify with the run's key, left out of the record)
 ``fixes``, ``fixes_used``        fixes recorded, and those the controller consumed
 ``imu_samples``, ``messages``    IMU samples; events per channel
 ``robot``                        with a driving ground robot: ``messages`` (readings recorded), ``received``
@@ -47,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from ..config import FieldOfView, MPCConfig
 from ..constraints import barrier_of
 from ..lazy import optional_import
 from ..controller import Regime
@@ -56,6 +61,7 @@ from ..runs.scenario import Scenario
 from ..sensors.camera import camera_frame
 from . import fovmpc_lcm as lcmt
 from . import messages as msgs
+from .signing import SIGNED_CHANNELS, Verifier
 
 __all__ = ["LogRecorder", "Recording", "fault_windows", "read_log", "run_log", "summarize"]
 
@@ -110,6 +116,9 @@ class Recording:
     undecodable : dict
         Events of this package's channels that did not decode as their channel's type (skipped), per
         channel.
+    refused : dict
+        Events of the signed channels left out because their signature did not verify with the run's key
+        (unsigned, forged, replayed: a third party's), per channel (:func:`read_log` with ``key``).
     """
 
     fixes: dict[int, lcmt.position_fix_t] = field(default_factory=dict)
@@ -122,6 +131,7 @@ class Recording:
     counts: dict[str, int] = field(default_factory=dict)
     duplicate_stamps: int = 0
     undecodable: dict[str, int] = field(default_factory=dict)
+    refused: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.duplicate_stamps < 0:
@@ -156,12 +166,15 @@ class Recording:
         return out
 
 
-def read_log(path: str | os.PathLike[str]) -> Recording:
+def read_log(path: str | os.PathLike[str], key: bytes | None = None) -> Recording:
     """Decode an LCM log of this package's channels (other channels are only counted).
 
     A message that does not decode as its channel's type (random bytes, a truncated payload, another
     type) is skipped and counted in :attr:`Recording.undecodable`; a log cut off mid-event (a killed
-    recorder) ends at its last complete event.
+    recorder) ends at its last complete event. With the run's bus ``key``, a message of a signed channel
+    whose signature does not verify (unsigned, forged, or a replay: its sequence not above its sender's last,
+    in log order; time stamps are not checked) is left out and counted in :attr:`Recording.refused`, so a third
+    party's telemetry or commands on the bus never enter the run's record.
 
     Raises
     ------
@@ -184,6 +197,8 @@ def read_log(path: str | os.PathLike[str]) -> Recording:
     except (OSError, ValueError) as exc:
         raise ValueError(f"{p}: not an LCM log ({exc})") from None
     bad = msgs.Rejections()
+    refused: dict[str, int] = {}
+    verifier = None if key is None else Verifier(key, max_skew_us=None)
     try:
         for ev in log:
             ch = ev.channel
@@ -191,12 +206,18 @@ def read_log(path: str | os.PathLike[str]) -> Recording:
             if ch not in msgs.CHANNEL_TYPES:
                 continue
             try:
-                decoded.append(msgs.decode(ch, ev.data))
+                m = msgs.decode(ch, ev.data)
             except msgs.DECODE_ERRORS:
                 bad.add(ch, "decode")
+                continue
+            if verifier is not None and ch in SIGNED_CHANNELS and verifier.check(ch, m) is not None:
+                refused[ch] = refused.get(ch, 0) + 1
+                continue
+            decoded.append(m)
     finally:
         log.close()
-    return Recording.of_messages(decoded, counts, {ch: bad.total(ch) for ch in bad.by_channel})
+    rec = Recording.of_messages(decoded, counts, {ch: bad.total(ch) for ch in bad.by_channel})
+    return dataclasses.replace(rec, refused=dict(sorted(refused.items())))
 
 
 def _pct(values: list[float] | np.ndarray, q: float) -> float | None:
@@ -429,15 +450,18 @@ def _rejected(rec: Recording) -> dict[str, Any]:
         last = max((t for t in rec.telemetry if t.session == s), key=lambda t: t.tick)
         for name in _TELEMETRY_COUNTS:
             ctl[name] += int(getattr(last, name))
-    sim = 0
+    sim = tele = 0
     prev = None
     for tr in rec.truth:  # a restarted simulator counts from 0 again
         if prev is not None and tr.step < prev.step:
             sim += int(prev.commands_rejected)
+            tele += int(prev.telemetry_rejected)
         prev = tr
     if prev is not None:
         sim += int(prev.commands_rejected)
-    return {"controller": ctl, "sim_commands": sim, "log_undecodable": dict(sorted(rec.undecodable.items()))}
+        tele += int(prev.telemetry_rejected)
+    return {"controller": ctl, "sim_commands": sim, "sim_telemetry": tele,
+            "log_undecodable": dict(sorted(rec.undecodable.items())), "log_refused": dict(rec.refused)}
 
 
 def fault_windows(rec: Recording, faults: list[tuple[str, int, int]], settle_s: float = 1.0,

@@ -1,7 +1,7 @@
 """Message signing on the bus, in the manner of MAVLink 2 message signing.
 
 A signed message (``position_fix_t``, ``imu_t``, ``attitude_command_t``, ``robot_state_t``,
-``lockstep_tick_t``) carries
+``lockstep_tick_t``, ``controller_telemetry_t``) carries
 
 - ``sender``: the id of the process that sent it (non-zero; 0 means unsigned),
 - ``sequence``: strictly increasing per sender (it starts at the sender's start time in µs, so a restarted
@@ -45,7 +45,7 @@ KEY_ENV = "FOVMPC_BUS_KEY"
 MAX_SKEW_US = 60_000_000
 """µs: a signed message whose time stamp differs from the receiver's clock by more is rejected (MAVLink 2
 accepts one minute)."""
-SIGNED_CHANNELS = ("FOVMPC_POSITION", "FOVMPC_IMU", "FOVMPC_COMMAND", "FOVMPC_ROBOT", "FOVMPC_TICK")
+SIGNED_CHANNELS = ("FOVMPC_POSITION", "FOVMPC_IMU", "FOVMPC_COMMAND", "FOVMPC_ROBOT", "FOVMPC_TICK", "FOVMPC_TELEMETRY")
 """Channels whose messages carry a signature."""
 _MASK48 = (1 << 48) - 1
 _ZERO6 = bytes(6)
@@ -152,10 +152,17 @@ class Verifier:
     ----------
     key : bytes or None
         The shared key; None: signing off (every message is accepted, signed or not).
+    max_skew_us : int or None
+        µs, the largest accepted distance between a time stamp and this clock; None: no time check (reading a
+        log after the run, where every time stamp is old).
     """
 
-    def __init__(self, key: bytes | None) -> None:
+    def __init__(self, key: bytes | None, max_skew_us: int | None = MAX_SKEW_US) -> None:
         self._key = None if key is None else _check_key(key, "Verifier.key")
+        if max_skew_us is not None and (isinstance(max_skew_us, bool) or not isinstance(max_skew_us, int)
+                                        or max_skew_us <= 0):
+            raise ValueError(f"Verifier.max_skew_us must be a positive integer or None, got {max_skew_us!r}")
+        self.max_skew_us = max_skew_us
         self._last: dict[tuple[str, int], int] = {}
         from .messages import monotonic_utime
 
@@ -182,10 +189,11 @@ class Verifier:
             msg.signature = got
         if not hmac.compare_digest(expect, got):
             return "bad-signature"
-        now = self._clock() & _MASK48
-        skew = (now - int(msg.sign_time)) & _MASK48
-        if min(skew, _MASK48 + 1 - skew) > MAX_SKEW_US:
-            return "stale-signature"
+        if self.max_skew_us is not None:
+            now = self._clock() & _MASK48
+            skew = (now - int(msg.sign_time)) & _MASK48
+            if min(skew, _MASK48 + 1 - skew) > self.max_skew_us:
+                return "stale-signature"
         stream = (channel, int(msg.sender))
         last = self._last.get(stream)
         if last is not None and msg.sequence <= last:

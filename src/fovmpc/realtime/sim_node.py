@@ -90,6 +90,8 @@ class SimNodeStats:
     overruns : int
         Times the node was more than ``max_catchup`` steps late: the missed time was not simulated, the clock
         was re-anchored (simulated time then lags wall time since the start by what was lost).
+    rejected_telemetry : int
+        Lockstep: controller telemetry refused on arrival (undecodable, unsigned, mis-signed, replayed).
     """
 
     steps: int
@@ -100,6 +102,7 @@ class SimNodeStats:
     failsafe_steps: int = 0
     catchup_steps: int = 0
     overruns: int = 0
+    rejected_telemetry: int = 0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -305,7 +308,7 @@ class SimNode:
             tr.deadline_misses = ticker.misses
             tr.release_delay_us = rel.delay_ns // 1000
             tr.plant_step_us = plant_us
-            tr.commands_rejected = self.inbox.rejections.total()
+            tr.commands_rejected = self.inbox.rejections.total(msgs.CHANNEL_COMMAND)
             tr.failsafe = int(fs_state)
             if robot is not None:
                 rs = robot.state()
@@ -328,7 +331,7 @@ class SimNode:
             catchup_steps=catchup_steps,
             overruns=overruns,
             commands=self._commands,
-            rejected_commands=self.inbox.rejections.total(),
+            rejected_commands=self.inbox.rejections.total(msgs.CHANNEL_COMMAND),
             violation_steps=violations,
             failsafe_steps=failsafe_steps,
         )
@@ -361,7 +364,8 @@ class SimNode:
             tr.attitude = [float(v) for v in euler_zyx(state.rotation)]
             tr.command_utime = sim_utime(k * dt)
             tr.inside_fov = inside
-            tr.commands_rejected = self.inbox.rejections.total()
+            tr.commands_rejected = self.inbox.rejections.total(msgs.CHANNEL_COMMAND)
+            tr.telemetry_rejected = self.inbox.rejections.total(msgs.CHANNEL_TELEMETRY)
             if now is not None:
                 rs, cam_p, ref_p = now
                 tr.has_robot = True
@@ -374,4 +378,6 @@ class SimNode:
 
         self.record = run_vehicle(sc, world, run_info(sc, sc.seed), remote, faults=self.faults, observer=observe)
         return SimNodeStats(steps=counts["steps"], deadline_misses=0, commands=remote.commands,
-                            rejected_commands=self.inbox.rejections.total(), violation_steps=counts["violations"])
+                            rejected_commands=self.inbox.rejections.total(msgs.CHANNEL_COMMAND),
+                            violation_steps=counts["violations"],
+                            rejected_telemetry=self.inbox.rejections.total(msgs.CHANNEL_TELEMETRY))

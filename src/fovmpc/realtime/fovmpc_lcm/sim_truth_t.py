@@ -13,11 +13,11 @@ class sim_truth_t(object):
     channel FOVMPC_TRUTH, one per simulator step.
     """
 
-    __slots__ = ["utime", "sim_time", "step", "position", "velocity", "attitude", "command_utime", "inside_fov", "has_robot", "camera_position", "camera_heading", "robot_position", "reference_position", "deadline_misses", "release_delay_us", "plant_step_us", "commands_rejected", "failsafe"]
+    __slots__ = ["utime", "sim_time", "step", "position", "velocity", "attitude", "command_utime", "inside_fov", "has_robot", "camera_position", "camera_heading", "robot_position", "reference_position", "deadline_misses", "release_delay_us", "plant_step_us", "commands_rejected", "telemetry_rejected", "failsafe"]
 
-    __typenames__ = ["int64_t", "double", "int64_t", "double", "double", "double", "int64_t", "boolean", "boolean", "double", "double", "double", "double", "int64_t", "int32_t", "int32_t", "int64_t", "int8_t"]
+    __typenames__ = ["int64_t", "double", "int64_t", "double", "double", "double", "int64_t", "boolean", "boolean", "double", "double", "double", "double", "int64_t", "int32_t", "int32_t", "int64_t", "int64_t", "int8_t"]
 
-    __dimensions__ = [None, None, None, [3], [3], [3], None, None, None, [3], None, [3], [3], None, None, None, None, None]
+    __dimensions__ = [None, None, None, [3], [3], [3], None, None, None, [3], None, [3], [3], None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -122,6 +122,12 @@ class sim_truth_t(object):
         LCM Type: int64_t
         """
 
+        self.telemetry_rejected = 0
+        """
+        lockstep: controller telemetry refused (undecodable, unsigned, mis-signed or replayed), since start
+        LCM Type: int64_t
+        """
+
         self.failsafe = 0
         """
         failsafe of the simulated vehicle bridge: 0 commands fresh, 1 braking hover (command timeout),
@@ -146,7 +152,7 @@ class sim_truth_t(object):
         buf.write(struct.pack(">d", self.camera_heading))
         buf.write(struct.pack('>3d', *self.robot_position[:3]))
         buf.write(struct.pack('>3d', *self.reference_position[:3]))
-        buf.write(struct.pack(">qiiqb", self.deadline_misses, self.release_delay_us, self.plant_step_us, self.commands_rejected, self.failsafe))
+        buf.write(struct.pack(">qiiqqb", self.deadline_misses, self.release_delay_us, self.plant_step_us, self.commands_rejected, self.telemetry_rejected, self.failsafe))
 
     @staticmethod
     def decode(data: bytes):
@@ -172,13 +178,13 @@ class sim_truth_t(object):
         self.camera_heading = struct.unpack(">d", buf.read(8))[0]
         self.robot_position = struct.unpack('>3d', buf.read(24))
         self.reference_position = struct.unpack('>3d', buf.read(24))
-        self.deadline_misses, self.release_delay_us, self.plant_step_us, self.commands_rejected, self.failsafe = struct.unpack(">qiiqb", buf.read(25))
+        self.deadline_misses, self.release_delay_us, self.plant_step_us, self.commands_rejected, self.telemetry_rejected, self.failsafe = struct.unpack(">qiiqqb", buf.read(33))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if sim_truth_t in parents: return 0
-        tmphash = (0xc4d3b1972add3440) & 0xffffffffffffffff
+        tmphash = (0x57f587a9dfeb3d77) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
