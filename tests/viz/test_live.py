@@ -19,7 +19,7 @@ from fovmpc.realtime import messages as msgs  # noqa: E402
 from fovmpc.realtime.fovmpc_lcm import sim_truth_t  # noqa: E402
 from fovmpc.realtime.transport import free_port  # noqa: E402
 from fovmpc.viz.export import json_schema_of_lcm  # noqa: E402
-from fovmpc.viz.live import LiveView, parse_address  # noqa: E402
+from fovmpc.viz.live import LiveView, is_loopback, parse_address  # noqa: E402
 from tests.viz._ws import SUBPROTOCOL, FoxgloveClient  # noqa: E402
 
 
@@ -75,7 +75,14 @@ def test_parse_address(text: str, expect: tuple[str, int]) -> None:
     assert parse_address(text) == expect
 
 
-@pytest.mark.parametrize("text", ["", "host:", "host:http", "127.0.0.1:70000", ":80"])
+@pytest.mark.parametrize("host, loopback", [("127.0.0.1", True), ("127.8.0.1", True), ("localhost", True),
+                                            ("[::1]", True), ("0.0.0.0", False), ("192.0.2.1", False),
+                                            ("example.invalid", False)])
+def test_is_loopback(host: str, loopback: bool) -> None:
+    assert is_loopback(host) is loopback
+
+
+@pytest.mark.parametrize("text", ["", "host:", "host:http", "127.0.0.1:70000", ":80", "::1", "::1:80"])
 def test_parse_address_refuses_with_one_line(text: str) -> None:
     with pytest.raises(ValueError, match="--foxglove"):
         parse_address(text)

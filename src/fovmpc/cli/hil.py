@@ -6,16 +6,19 @@ from __future__ import annotations
 import argparse
 import math
 import signal
+import sys
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from ..checks import seed as check_seed
 from ..realtime.faults import parse_faults
 from ..realtime.hil import MAX_DURATION_S, RECORD_NAME, SUMMARY_NAME, HilError, run_hil
 from ..realtime.lockstep import CLOCKS
 from ..realtime.signing import load_key
 from ..realtime.transport import LOOPBACK, JavaMissing, LcmError, TcpServiceError, find_java
 from . import CliError
+from .node import existing_file
 
 __all__ = ["add_arguments", "run"]
 
@@ -50,6 +53,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"address the broker listens on (default {LOOPBACK}; anything else exposes the bus)")
 
 
+def check_listen(host: str) -> None:
+    """Refuse a ``--listen`` address the broker could not bind (one line naming it); binding port 0 sends
+    nothing."""
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        raise ValueError(f"--listen {host!r}: not an address of this host ({exc})") from None
+    family, kind, proto, _, addr = infos[0]
+    try:
+        with socket.socket(family, kind, proto) as s:
+            s.bind(addr)
+    except OSError as exc:
+        raise ValueError(f"--listen {host!r}: cannot listen there ({exc.strerror})") from None
+
+
 def _raise_interrupt(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
@@ -64,13 +84,18 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("java not found: LCM's TCP service needs a Java runtime (install a JRE, e.g. .ci/java.sh)")
     if not (math.isfinite(args.lockstep_timeout) and 0.0 < args.lockstep_timeout <= 3600.0):
         raise ValueError(f"--lockstep-timeout must be in (0, 3600] s, got {args.lockstep_timeout!r}")
+    existing_file(args.scenario, "--scenario")
+    existing_file(args.config, "--config")
+    if args.seed is not None:
+        check_seed("--seed", args.seed)
+    check_listen(args.listen)
     plan = parse_faults(args.fault, max_time_s=MAX_DURATION_S)
     key = load_key(args.key_file) if args.key_file else None
     if args.no_signing and key is not None:
         raise ValueError("--key-file and --no-signing contradict each other")
     view = None
     if args.foxglove is not None:
-        from ..viz.live import LiveView, parse_address
+        from ..viz.live import LiveView, is_loopback, parse_address
 
         host, port = parse_address(args.foxglove)
         try:
@@ -78,6 +103,9 @@ def run(args: argparse.Namespace) -> int:
         except Exception as exc:  # foxglove-sdk's bind error (its own exception type): one line
             raise CliError(f"--foxglove {args.foxglove}: cannot start the WebSocket server: {exc}") from None
         print(f"fovmpc hil: live view on {view.url} (Foxglove: open a connection to it)", flush=True)
+        if not is_loopback(host):
+            print(f"fovmpc hil: warning: --foxglove {args.foxglove} is not a loopback address: the live view (no "
+                  "authentication) is open to the network", file=sys.stderr, flush=True)
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM unwinds through the finally blocks
     try:
         summary = run_hil(args.duration, args.out, port=args.port, scenario=args.scenario, config=args.config,

@@ -105,15 +105,57 @@ class _StopFlag:
         signal.signal(signal.SIGTERM, self.handler)
 
 
+MAX_DURATION_S = 86400.0
+"""s, the longest ``--duration`` (as ``fovmpc hil``'s): a longer one is a mistake, not a flight."""
+
+
 def _duration(value: float | None) -> float | None:
-    if value is not None and not value > 0:
-        raise ValueError(f"--duration must be positive, got {value!r}")
+    if value is not None and not (math.isfinite(value) and 0.0 < value <= MAX_DURATION_S):
+        raise ValueError(f"--duration must be in (0, {MAX_DURATION_S:g}] s, got {value!r}")
     return value
+
+
+def existing_file(path: str | None, option: str) -> None:
+    """Refuse a file option naming no regular file: one line naming ``option`` and the path."""
+    if path is None:
+        return
+    p = Path(path)
+    if not p.exists():
+        raise ValueError(f"{option}: no such file: {str(p)!r}")
+    if not p.is_file():
+        raise ValueError(f"{option}: {str(p)!r} is not a regular file")
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """The values of the options that the node would otherwise only refuse deep inside (or not at all)."""
+    from ..checks import seed as check_seed
+    from ..io import check_output_dir
+
+    existing_file(getattr(args, "scenario", None), "--scenario")
+    existing_file(getattr(args, "config", None), "--config")
+    if getattr(args, "seed", None) is not None:
+        check_seed("--seed", args.seed)
+    if getattr(args, "record", None):
+        check_output_dir(Path(args.record).parent, "--record")
+    if getattr(args, "stats", None):
+        check_output_dir(Path(args.stats).parent, "--stats")
+    if args.node == "controller" and not (math.isfinite(args.phase_ms) and args.phase_ms >= 0.0):
+        raise ValueError(f"--phase-ms must be a finite number of ms ≥ 0, got {args.phase_ms!r}")
+    if getattr(args, "mavlink", None):
+        if not (math.isfinite(args.heading) and abs(args.heading) <= 4 * math.pi):
+            raise ValueError(f"--heading must be in [-4π, 4π] rad, got {args.heading!r}")
+        for name in ("com_of_loss_t", "guid_timeout"):
+            v = getattr(args, name)
+            if math.isfinite(v) and v > 3600.0:
+                raise ValueError(f"--{name.replace('_', '-')} must be at most 3600 s, got {v!r}")
+        if not 0 <= args.guid_options < 2**31:  # an int32 parameter
+            raise ValueError(f"--guid-options must be in 0..2^31-1, got {args.guid_options!r}")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the chosen node until SIGINT/SIGTERM (or ``--duration``); 0 on a clean stop."""
     duration = _duration(args.duration)
+    _check_options(args)
     if getattr(args, "mavlink", None):
         stop = _StopFlag()
         stop.install()
@@ -149,15 +191,26 @@ def _run_mavlink_vehicle(args: argparse.Namespace, duration: float | None, stop:
         origin = tuple(float(x) for x in args.origin_ned.split(","))
     except ValueError:
         raise ValueError(f"--origin-ned: expected N,E,D in m, got {args.origin_ned!r}") from None
+    if any(math.isfinite(v) and abs(v) > 1.0e4 for v in origin):
+        raise ValueError(f"--origin-ned: each of N,E,D must be within 10 km, got {args.origin_ned!r}")
     params = VehicleParams(autopilot=args.autopilot, hover_thrust=args.hover_thrust, com_of_loss_t=args.com_of_loss_t,
-                           guid_options=args.guid_options, guid_timeout=args.guid_timeout, cuts=parse_cuts(args.cut),
-                           corrupt=parse_cuts(args.corrupt),
+                           guid_options=args.guid_options, guid_timeout=args.guid_timeout,
+                           cuts=_cuts(parse_cuts(args.cut), "--cut"),
+                           corrupt=_cuts(parse_cuts(args.corrupt), "--corrupt"),
                            frame=LocalFrame(origin, args.heading),  # type: ignore[arg-type]
                            start_armed=not args.disarmed)
     stats = MavlinkVehicle(args.mavlink, sc, params, key=_key(args)).run(stop, duration_s=duration)
     if args.stats:
         stats.write(args.stats)
     return stats
+
+
+def _cuts(cuts: tuple[tuple[float, float], ...], option: str) -> tuple[tuple[float, float], ...]:
+    """``cuts`` whose starts and durations are finite and within :data:`MAX_DURATION_S`."""
+    for start, dur in cuts:
+        if not (math.isfinite(start) and math.isfinite(dur) and start <= MAX_DURATION_S and dur <= MAX_DURATION_S):
+            raise ValueError(f"{option}: START and DURATION must be at most {MAX_DURATION_S:g} s, got {start!r}:{dur!r}")
+    return cuts
 
 
 def _key(args: argparse.Namespace) -> bytes | None:
@@ -174,6 +227,9 @@ def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: 
 
         text = read_text(args.config) if args.config else ""
         config = controller_config_from_text(text, args.config or "config")
+        period_ms = 1e3 / config.rate_hz
+        if not args.phase_ms < period_ms:
+            raise ValueError(f"--phase-ms must be less than one control period ({period_ms:g} ms), got {args.phase_ms!r}")
         node = ControllerNode(url, config, text, phase_s=args.phase_ms * 1e-3, key=key, clock=args.clock)
         return node.run(stop, duration_s=duration)
     else:

@@ -572,7 +572,10 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
     if seed is not None:
         sc = dataclasses.replace(sc, seed=check_seed("--seed", seed))
     if duration_s is not None:
-        sc = dataclasses.replace(sc, duration=float(duration_s))
+        try:
+            sc = dataclasses.replace(sc, duration=float(duration_s))
+        except ValueError as exc:  # shorter than one control period, longer than the step limit: name the option
+            raise ValueError(f"--duration: {exc}") from None
     duration = sc.duration
     if clock == "lockstep" and sc.steps < 1:
         raise ValueError(f"--duration: {duration:g} s is shorter than one control period ({sc.control_period:g} s)")

@@ -58,6 +58,7 @@ __all__ = [
     "command_to_lcm",
     "decode",
     "decoder",
+    "encoded_size",
     "fix_from_lcm",
     "fix_to_lcm",
     "imu_from_lcm",
@@ -547,3 +548,10 @@ def _shape(cls: Any) -> tuple[bytes, int | None]:
 
 
 _SHAPES: dict[str, tuple[bytes, int | None]] = {ch: _shape(cls) for ch, cls in CHANNEL_TYPES.items()}
+
+
+def encoded_size(cls: Any) -> int | None:
+    """Bytes of every encoding of the LCM type ``cls``, or None for a variable-size one (a string or a
+    variable-length array). LCM's decoder takes a short fixed-size byte array (a cut signature) silently, so a
+    reader of raw bytes compares their length with this first."""
+    return _shape(cls)[1]

@@ -341,7 +341,10 @@ class SimNode:
         """``fovmpc run``'s loop (:func:`~fovmpc.runs.loop.run_vehicle`) with the controller over the bus."""
         sc = self.scenario
         if duration_s is not None:
-            sc = dataclasses.replace(sc, duration=float(duration_s))
+            try:
+                sc = dataclasses.replace(sc, duration=float(duration_s))
+            except ValueError as exc:  # shorter than one control period, longer than the step limit: name the option
+                raise ValueError(f"--duration: {exc}") from None
         world = build_sim_world(sc, "lockstep")
         robot = world.robot
         remote = RemoteController(lc, sc.controller, self.inbox, self._encode, self.timeout_s, stop)

@@ -21,6 +21,7 @@ from typing import Any
 from ..lazy import optional_import
 from ..realtime import fovmpc_lcm
 from ..realtime.logs import Recording
+from ..realtime.messages import encoded_size
 from .view import RunView, view_from_runlog
 
 __all__ = ["LcmEvent", "LcmEvents", "in_time_order", "lcm_types", "read_events", "recording_of", "view_from_events"]
@@ -89,10 +90,19 @@ def in_time_order(events: list[LcmEvent] | tuple[LcmEvent, ...]) -> list[LcmEven
     return sorted(events, key=lambda e: e.timestamp)
 
 
+_SIZES: dict[type, int | None] = {}
+"""Encoded size per type (:func:`~fovmpc.realtime.messages.encoded_size`), filled on first use."""
+
+
 def decode_event(data: bytes, types: dict[bytes, type]) -> Any | None:
     """``data`` decoded by its fingerprint, or ``None`` when it is not a valid message of a known type."""
     cls = types.get(bytes(data[:8]))
     if cls is None:
+        return None
+    size = _SIZES.get(cls, -1)
+    if size == -1:
+        size = _SIZES[cls] = encoded_size(cls)
+    if size is not None and len(data) != size:  # cut or padded (LCM would take a cut signature silently)
         return None
     try:
         msg = cls.decode(data)  # type: ignore[attr-defined]

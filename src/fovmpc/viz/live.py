@@ -22,7 +22,7 @@ from ..lazy import optional_import
 from ..realtime import messages as msgs
 from .export import json_schema_of_lcm, lcm_json
 
-__all__ = ["DEFAULT_ADDRESS", "LiveView", "parse_address"]
+__all__ = ["DEFAULT_ADDRESS", "LiveView", "is_loopback", "parse_address"]
 
 DEFAULT_ADDRESS = "127.0.0.1:8765"
 """Where ``--foxglove`` listens when given no address."""
@@ -49,7 +49,22 @@ def parse_address(text: str) -> tuple[str, int]:
         raise ValueError(f"--foxglove: the port of {text!r} must be in 0..65535, got {port}")
     if not host:
         raise ValueError(f"--foxglove: {text!r} has no host")
+    if ":" in host and not (host.startswith("[") and host.endswith("]")):
+        raise ValueError(f"--foxglove: an IPv6 host goes in brackets, [HOST]:PORT, got {text!r}")
     return host, port
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (as :func:`parse_address` returns it) names this machine's loopback interface only."""
+    import ipaddress
+
+    name = host.strip("[]")
+    if name == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:
+        return False
 
 
 class LiveView:
