@@ -95,5 +95,20 @@ class FoxgloveClient:
                     out.append((log_ns, json.loads(data[13:])))
         return out
 
+    def messages_of(self, wanted: dict[int, int], timeout_s: float = 10.0) -> dict[int, list[tuple[int, bytes]]]:
+        """``wanted[sub_id]`` raw payloads of each subscription (log time ns, bytes: JSON or protobuf), read
+        until all have come or ``timeout_s`` passed."""
+        out: dict[int, list[tuple[int, bytes]]] = {sid: [] for sid in wanted}
+        end = time.monotonic() + timeout_s
+        while any(len(out[s]) < n for s, n in wanted.items()) and time.monotonic() < end:
+            op, data = self.frame()
+            if op == 1:
+                self._on_text(json.loads(data))
+            elif op == 2 and data[0] == 1:
+                sid, log_ns = struct.unpack_from("<IQ", data, 1)
+                if sid in out:
+                    out[sid].append((log_ns, data[13:]))
+        return out
+
     def close(self) -> None:
         self.sock.close()

@@ -3,11 +3,13 @@ server), read back by a minimal WebSocket client on 127.0.0.1."""
 
 from __future__ import annotations
 
+import base64
 import json
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -90,8 +92,11 @@ def test_parse_address_refuses_with_one_line(text: str) -> None:
 
 def test_hil_streams_the_run_live(tmp_path: Path) -> None:
     """``fovmpc hil --clock lockstep --foxglove 127.0.0.1:PORT``: while it runs, a client gets the truth of the
-    flight, decoded, on ``FOVMPC_TRUTH``."""
+    flight, decoded, on ``FOVMPC_TRUTH``, and the export's scene on ``/fovmpc/scene`` (``foxglove.SceneUpdate``)
+    and ``/fovmpc/view``, decoded: the quadrotor where the truth says, inside the pyramid."""
+    pytest.importorskip("google.protobuf")
     from fovmpc.runs.scenario import SCENARIO_DIR
+    from fovmpc.viz.export import TOPIC_SCENE, TOPIC_VIEW
 
     port = free_port()
     proc = subprocess.Popen([sys.executable, "-m", "fovmpc", "hil", "--clock", "lockstep", "--scenario",
@@ -103,17 +108,31 @@ def test_hil_streams_the_run_live(tmp_path: Path) -> None:
         end = time.monotonic() + 120
         while client is None and time.monotonic() < end and proc.poll() is None:
             try:
-                client = FoxgloveClient("127.0.0.1", port)
+                # nothing may flow for a while (the controller warms up): a long read timeout on a loaded machine
+                client = FoxgloveClient("127.0.0.1", port, timeout_s=120)
             except OSError:
                 time.sleep(0.1)
         assert client is not None, "the live view never listened"
         client.pump_text(lambda: msgs.CHANNEL_TRUTH in client.channels, timeout_s=60)
         client.subscribe(msgs.CHANNEL_TRUTH, 1)
         got = client.messages(1, 20, timeout_s=120)
+        client.pump_text(lambda: TOPIC_SCENE in client.channels and TOPIC_VIEW in client.channels, timeout_s=120)
+        client.subscribe(TOPIC_SCENE, 2)
+        client.subscribe(TOPIC_VIEW, 3)
+        scene = client.messages_of({2: 5, 3: 5}, timeout_s=120)
         client.close()
         assert len(got) == 20
         steps = [m["step"] for _, m in got]
         assert steps == sorted(steps) and all(np.isfinite(m["position"]).all() for _, m in got)
+        cls = _protobuf_class("foxglove.SceneUpdate", base64.b64decode(client.channels[TOPIC_SCENE]["schema"]))
+        assert len(scene[2]) == 5 and len(scene[3]) == 5
+        for (_, s), (_, v) in zip(scene[2], scene[3]):
+            ents = {e.id: e for e in cls.FromString(s).entities}
+            assert {"fov", "quadrotor", "robot"} <= set(ents)
+            p = ents["quadrotor"].spheres[0].pose.position
+            assert np.isfinite([p.x, p.y, p.z]).all() and 15.5 < p.z < 19.0  # hil_linear's pyramid
+            view = json.loads(v)
+            assert np.isfinite(view["true_position"]).all() and view["margin_m"] > 0
         stdout, stderr = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -121,3 +140,68 @@ def test_hil_streams_the_run_live(tmp_path: Path) -> None:
             proc.communicate()
     assert proc.returncode == 0, stderr
     assert f"live view on ws://127.0.0.1:{port}" in stdout
+
+
+def _protobuf_class(name: str, data: bytes) -> Any:
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool = descriptor_pool.DescriptorPool()
+    for f in descriptor_pb2.FileDescriptorSet.FromString(data).file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+def test_the_live_view_streams_the_exports_scene(hil_log: Path) -> None:
+    """Fed a hil log's messages as the bus delivers them, the view sends ``/fovmpc/view`` and ``/fovmpc/scene``
+    (``foxglove.SceneUpdate``, protobuf); a WebSocket client decodes both, and each sample is the export's of
+    the same tick (``fovmpc export --mcap`` of that log): the same JSON, the same scene but for its stamps."""
+    pytest.importorskip("google.protobuf")
+    import lcm
+
+    from fovmpc.viz.export import TOPIC_SCENE, TOPIC_VIEW, scene_update, timestamp, view_columns
+    from fovmpc.viz.lcmlog import read_events, view_from_events
+
+    view = LiveView("127.0.0.1", 0, max_rate_hz=1e6, scene_rate_hz=1e6, input_rate_hz=1e9)
+    try:
+        client = FoxgloveClient("127.0.0.1", view.port)
+        client.pump_text(lambda: client.server_info is not None)
+        log = lcm.EventLog(str(hil_log), "r")
+        events = [(ev.channel, bytes(ev.data)) for ev in log]
+        log.close()
+        for channel, data in events[:40]:  # the scene's channels are advertised with the first scene
+            view(channel, data)
+        client.pump_text(lambda: TOPIC_SCENE in client.channels and TOPIC_VIEW in client.channels)
+        ch_scene, ch_view = client.channels[TOPIC_SCENE], client.channels[TOPIC_VIEW]
+        assert ch_scene["encoding"] == "protobuf" and ch_scene["schemaName"] == "foxglove.SceneUpdate"
+        assert ch_view["encoding"] == "json" and ch_view["schemaName"] == "fovmpc.View"
+        client.subscribe(TOPIC_VIEW, 21)
+        client.subscribe(TOPIC_SCENE, 22)
+        time.sleep(0.3)  # the subscriptions reach the server
+        sent_before = view.scenes
+        for channel, data in events[40:]:
+            view(channel, data)
+        n = view.scenes - sent_before
+        assert n >= 50, n  # a scene per tick here (no rate limit), but for the tick that has no next truth yet
+        got = client.messages_of({21: n, 22: n}, timeout_s=30)
+        client.close()
+    finally:
+        view.close()
+    scene_cls = _protobuf_class("foxglove.SceneUpdate", base64.b64decode(ch_scene["schema"]))
+    whole = view_from_events(read_events(hil_log))
+    cols, _ = view_columns(whole)
+    by_time = {round(t, 9): k for k, t in enumerate(whole.time)}
+    views = [json.loads(d) for _, d in got[21]]
+    scenes = [scene_cls.FromString(d) for _, d in got[22]]
+    assert len(views) == len(scenes) == n
+    for v, s in zip(views, scenes):
+        k = by_time[round(v["time"], 9)]
+        assert v == {name: c[k] for name, c in cols.items()}, k  # JSON: NaN is null on both sides
+        want = scene_cls.FromString(scene_update(whole, k, timestamp(0)))
+        for msg in (s, want):
+            for e in msg.entities:
+                e.ClearField("timestamp")
+            for d in msg.deletions:
+                d.ClearField("timestamp")
+        assert s == want, k
+        assert {e.id for e in s.entities} >= {"fov", "quadrotor", "robot"}
+    assert [v["time"] for v in views] == sorted(v["time"] for v in views)

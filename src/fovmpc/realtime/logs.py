@@ -54,7 +54,7 @@ import numpy as np
 from ..config import FieldOfView, MPCConfig
 from ..constraints import barrier_of
 from ..lazy import optional_import
-from ..controller import Regime
+from ..controller import ControllerConfig, Regime
 from ..model import NX, POS, VEL
 from ..runs.log import RunInfo, RunLog
 from ..runs.scenario import Scenario
@@ -232,7 +232,7 @@ def _controller_config(rec: Recording) -> Any:
     return controller_config_from_text(rec.configs[-1].toml if rec.configs else "", "logged config")
 
 
-def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
+def run_log(rec: Recording, scenario: Scenario | None = None, config: ControllerConfig | None = None) -> RunLog:
     """The recording as a :class:`~fovmpc.runs.log.RunLog`: one row per controller tick (all sessions, in
     log order).
 
@@ -248,6 +248,9 @@ def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
     robot columns of an offline robot run (``camera_position``, ``camera_heading``, ``robot_position``,
     ``reference_position`` at each tick), so its summary has ``tracking_rms_m``.
 
+    ``config`` is the logged controller configuration already parsed (default: parsed from the recording's last
+    ``FOVMPC_CONFIG``), for a caller that makes many run logs of one run (the live view).
+
     Raises
     ------
     ValueError
@@ -255,7 +258,7 @@ def run_log(rec: Recording, scenario: Scenario | None = None) -> RunLog:
     """
     if not rec.telemetry or not rec.truth:
         raise ValueError("the recording needs controller telemetry and simulator truth to make a run log")
-    cfg = _controller_config(rec)
+    cfg = _controller_config(rec) if config is None else config
     m = cfg.mpc
     tele = list(rec.telemetry)
     n = len(tele)

@@ -55,6 +55,10 @@ __all__ = [
     "foxglove_layout",
     "json_schema_of_lcm",
     "lcm_json",
+    "scene_schema",
+    "scene_update",
+    "timestamp",
+    "view_columns",
 ]
 
 TOPIC_RUN = "/fovmpc/run"
@@ -194,8 +198,11 @@ def lcm_json(msg: Any) -> dict[str, Any]:
 # ----------------------------------------------------------------------------------------- the scene
 
 
-def _scene_update(view: RunView, k: int, ts: Any) -> bytes:
-    """The ``foxglove.SceneUpdate`` of sample ``k`` (protobuf bytes)."""
+def scene_update(view: RunView, k: int, ts: Any) -> bytes:
+    """The ``foxglove.SceneUpdate`` of sample ``k`` of ``view`` (protobuf bytes; the ``/fovmpc/scene`` message of
+    the export and of the live view): entities ``fov`` (the pyramid at the camera's pose), ``quadrotor``,
+    ``trail`` (the last 2 s), ``robot`` and ``estimate`` (deleted when there is none), stamped ``ts``
+    (a ``foxglove.messages.Timestamp``)."""
     fm = optional_import("foxglove.messages", "viz", "fovmpc export")
     fov = view.fov
     frustum, below = pyramid_edges(fov, 0.0, view.camera_position[k], float(view.camera_heading[k]))
@@ -245,7 +252,9 @@ def _scene_update(view: RunView, k: int, ts: Any) -> bytes:
     return fm.SceneUpdate(deletions=deletions, entities=ents).encode()  # type: ignore[no-any-return]
 
 
-def _view_columns(view: RunView) -> tuple[dict[str, list[Any]], bytes]:
+def view_columns(view: RunView) -> tuple[dict[str, list[Any]], bytes]:
+    """The ``/fovmpc/view`` messages of ``view`` as JSON-ready columns (``{field: [value of sample k]}``; the
+    message of sample ``k`` is ``{field: column[k]}``) and their JSON schema ``fovmpc.View``."""
     cols = {
         "time": view.time,
         "true_position": view.true_position,
@@ -306,20 +315,30 @@ class _Out:
         self._fh.close()
 
 
+def scene_schema() -> tuple[str, str, bytes]:
+    """``(name, encoding, data)`` of the ``/fovmpc/scene`` schema (``foxglove.SceneUpdate``, protobuf)."""
+    fm = optional_import("foxglove.messages", "viz", "fovmpc export")
+    sc = fm.SceneUpdate.get_schema()
+    return str(sc.name), str(sc.encoding), bytes(sc.data)
+
+
+def timestamp(ns: int) -> Any:
+    """``foxglove.messages.Timestamp`` of ``ns`` ns."""
+    fm = optional_import("foxglove.messages", "viz", "fovmpc export")
+    return fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
+
+
 def _derived(view: RunView, out: _Out) -> Iterator[_Record]:
     """The ``/fovmpc/view`` and ``/fovmpc/scene`` messages of ``view`` (sample ``k`` at ``origin_ns + time[k]``)."""
-    fm = optional_import("foxglove.messages", "viz", "fovmpc export")
     log_ns = view.origin_ns + _seconds_to_ns(view.time)
-    cols, schema = _view_columns(view)
+    cols, schema = view_columns(view)
     ch_view = out.channel(TOPIC_VIEW, "fovmpc.View", "json", schema)
-    sc = fm.SceneUpdate.get_schema()
-    ch_scene = out.channel(TOPIC_SCENE, sc.name, sc.encoding, bytes(sc.data))
+    ch_scene = out.channel(TOPIC_SCENE, *scene_schema())
     names = list(cols)
     for k in range(view.samples):
         ns = int(log_ns[k])
         yield ns, ch_view, TOPIC_VIEW, _encode({n: cols[n][k] for n in names}), k
-        ts = fm.Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
-        yield ns, ch_scene, TOPIC_SCENE, _scene_update(view, k, ts), k
+        yield ns, ch_scene, TOPIC_SCENE, scene_update(view, k, timestamp(ns)), k
 
 
 def _seconds_to_ns(t: NDArray[np.float64]) -> NDArray[np.int64]:

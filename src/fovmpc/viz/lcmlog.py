@@ -18,13 +18,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..controller import ControllerConfig
 from ..lazy import optional_import
 from ..realtime import fovmpc_lcm
 from ..realtime.logs import Recording
 from ..realtime.messages import encoded_size
 from .view import RunView, view_from_runlog
 
-__all__ = ["LcmEvent", "LcmEvents", "in_time_order", "lcm_types", "read_events", "recording_of", "view_from_events"]
+__all__ = ["LcmEvent", "LcmEvents", "in_time_order", "lcm_types", "read_events", "recording_of", "view_from_events",
+           "view_from_recording"]
 
 
 def lcm_types() -> dict[bytes, type]:
@@ -154,6 +156,31 @@ def recording_of(events: LcmEvents) -> Recording:
     return Recording.of_messages((e.message for e in events.events), counts)
 
 
+def view_from_recording(rec: Recording, source: str = "hil log", skipped_events: int = 0,
+                        config: ControllerConfig | None = None) -> RunView:
+    """The view of a hil recording: the :class:`~fovmpc.runs.log.RunLog` that :func:`fovmpc.realtime.logs.run_log`
+    makes of it (one sample per controller tick; field of view and step from the logged controller
+    configuration), the first tick's release as time 0. The live view (:mod:`fovmpc.viz.live`) makes it of the
+    last seconds of the bus, the export of a whole log.
+
+    ``config``: the controller configuration already parsed (:func:`~fovmpc.realtime.logs.run_log`).
+
+    Raises
+    ------
+    ValueError
+        The recording lacks controller telemetry or simulator truth.
+    """
+    from ..realtime.logs import run_log
+
+    try:
+        log = run_log(rec, config=config)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from None
+    view = view_from_runlog(log, source=source)
+    # RunLog.time of a recording counts from the first tick's release (its tick_utime)
+    return dataclasses.replace(view, skipped_events=skipped_events, origin_ns=rec.telemetry[0].tick_utime * 1000)
+
+
 def view_from_events(events: LcmEvents, source: str = "hil log") -> RunView:
     """The view of a hil log: the :class:`~fovmpc.runs.log.RunLog` that :func:`fovmpc.realtime.logs.run_log`
     makes of its decodable events (one sample per controller tick; field of view and step from the logged
@@ -164,13 +191,4 @@ def view_from_events(events: LcmEvents, source: str = "hil log") -> RunView:
     ValueError
         The log lacks controller telemetry or simulator truth.
     """
-    from ..realtime.logs import run_log
-
-    rec = recording_of(events)
-    try:
-        log = run_log(rec)
-    except ValueError as exc:
-        raise ValueError(f"{source}: {exc}") from None
-    view = view_from_runlog(log, source=source)
-    # RunLog.time of a recording counts from the first tick's release (its tick_utime)
-    return dataclasses.replace(view, skipped_events=events.skipped_total, origin_ns=rec.telemetry[0].tick_utime * 1000)
+    return view_from_recording(recording_of(events), source, events.skipped_total)
