@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -88,10 +89,10 @@ class _FeedingBus(Bus):
         super().__init__("memq://")
         self.feed = feed
 
-    def pump(self, timeout_s: float) -> int:
+    def pump(self, timeout_s: float, max_batch: int = 64, until_ns: int | None = None) -> int:
         for channel, data in self.feed():
             self.publish(channel, data)
-        return super().pump(min(timeout_s, 0.002))
+        return super().pump(min(timeout_s, 0.002), max_batch, until_ns)
 
 
 class _RobotFeed:
@@ -243,6 +244,15 @@ def test_a_flood_of_valid_fixes_costs_bounded_work_per_tick() -> None:
     node = ControllerNode("memq://", ControllerConfig())
     examined: list[int] = []
     sent = [0]
+    dispatched: list[int] = []  # ns, when each fix was dispatched (the node's callback runs in the same handle)
+    ticks: list[tuple[int, int]] = []  # (release, start) of each tick, ns
+    bus.subscribe(msgs.CHANNEL_POSITION, lambda channel, data: dispatched.append(time.monotonic_ns()))
+
+    def on_telemetry(channel: str, data: bytes) -> None:
+        tele = msgs.decode(channel, data)
+        ticks.append((tele.tick_utime * 1000, tele.tick_utime * 1000 + tele.release_delay_us * 1000 + 999))
+
+    bus.subscribe(msgs.CHANNEL_TELEMETRY, on_telemetry)
 
     def stop() -> bool:  # called once per turn of the node's loop
         examined.append(node.inbox.examined)
@@ -261,4 +271,9 @@ def test_a_flood_of_valid_fixes_costs_bounded_work_per_tick() -> None:
     assert per_turn.max() <= 2, per_turn  # in fact: the newest fix is acceptable, so about one decode per tick
     assert stats.fixes_superseded > 0.9 * (stats.fixes - stats.ticks)  # the rest dropped unread
     assert node.inbox.examined < 0.02 * stats.fixes
+    # the callbacks never run into a tick: between a release and the tick's start at most one fix is dispatched
+    # (Bus.pump's deadline), whatever the machine's speed
+    d = np.array(dispatched)
+    late = [int(((d >= r) & (d <= s)).sum()) for r, s in ticks]
+    assert max(late) <= 1, late
     bus.close()

@@ -107,3 +107,20 @@ def test_tcp_service_without_java_says_so(monkeypatch: pytest.MonkeyPatch) -> No
     monkeypatch.setattr(tr, "find_java", lambda: None)
     with pytest.raises(tr.JavaMissing, match="java"):
         tr.TcpService().start()
+
+
+def test_pump_dispatches_nothing_past_its_deadline() -> None:
+    """A flood waiting when a tick is due: ``pump(..., until_ns)`` stops after one callback once ``until_ns``
+    has passed (whatever the machine's speed: the deadline is already past), where an unbounded batch would run
+    ``max_batch`` callbacks into the tick; without a deadline it dispatches the batch."""
+    pytest.importorskip("lcm")
+    bus = tr.Bus("memq://")
+    seen: list[int] = []
+    bus.subscribe("FLOOD", lambda channel, data: seen.append(len(data)))
+    for _ in range(200):
+        bus.publish("FLOOD", b"x" * 8)
+    assert bus.pump(1.0, 64, until_ns=time.monotonic_ns()) == 1 and len(seen) == 1
+    assert bus.pump(1.0, 64, until_ns=time.monotonic_ns() - 1_000_000) == 1 and len(seen) == 2
+    assert bus.pump(1.0, 64) == 64 and len(seen) == 66
+    assert bus.pump(1.0, 64, until_ns=time.monotonic_ns() + 60_000_000_000) == 64  # far ahead: the whole batch
+    bus.close()

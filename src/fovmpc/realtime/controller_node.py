@@ -408,7 +408,8 @@ class ControllerNode:
         first = True
 
         while not stop():
-            rel = ticker.wait(pump)
+            release = ticker.release_ns  # a flood never runs the callbacks past the release (Bus.pump)
+            rel = ticker.wait(lambda timeout_s: pump(timeout_s, 64, release))
             if stop() or (end_ns is not None and rel.release_ns >= end_ns):
                 break
             fix_msg, fix_rx = self._take(self._fix_raw, msgs.CHANNEL_POSITION)

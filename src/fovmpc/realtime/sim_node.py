@@ -239,7 +239,8 @@ class SimNode:
         catchup_steps = overruns = 0
 
         while not stop():
-            rel = ticker.wait(pump)
+            release = ticker.release_ns  # a flood of commands never runs the callbacks past the release
+            rel = ticker.wait(lambda timeout_s: pump(timeout_s, 64, release))
             if stop() or (end_ns is not None and rel.release_ns >= end_ns):
                 break
             missed = rel.tick - k_plant

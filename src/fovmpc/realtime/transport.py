@@ -188,10 +188,14 @@ class Bus:
         self.lc.publish(channel, data)
         self._quickack()
 
-    def pump(self, timeout_s: float, max_batch: int = 64) -> int:
+    def pump(self, timeout_s: float, max_batch: int = 64, until_ns: int | None = None) -> int:
         """Wait up to ``timeout_s`` s (float, not rounded to ms) for a message and dispatch it, and then the
         ones already waiting, up to ``max_batch`` (one wake-up and one quick-ACK per batch, not per message:
         a flood costs the node the callbacks, not the system calls around each).
+
+        ``until_ns`` (ns of :func:`time.monotonic_ns`, e.g. a tick's release): no further message is dispatched
+        once it has passed, so a flood delays the tick by one callback at most, not by ``max_batch``
+        (the first ready message is always dispatched).
 
         Returns
         -------
@@ -216,6 +220,8 @@ class Bus:
             if n == 0:
                 break
             done += 1
+            if until_ns is not None and time.monotonic_ns() >= until_ns:
+                break
         self._tune()
         self._quickack()
         return done
