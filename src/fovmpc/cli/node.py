@@ -209,7 +209,8 @@ def _cuts(cuts: tuple[tuple[float, float], ...], option: str) -> tuple[tuple[flo
     """``cuts`` whose starts and durations are finite and within :data:`MAX_DURATION_S`."""
     for start, dur in cuts:
         if not (math.isfinite(start) and math.isfinite(dur) and start <= MAX_DURATION_S and dur <= MAX_DURATION_S):
-            raise ValueError(f"{option}: START and DURATION must be at most {MAX_DURATION_S:g} s, got {start!r}:{dur!r}")
+            raise ValueError(f"{option}: START and DURATION must be at most {MAX_DURATION_S:g} s, "
+                             f"got {start!r}:{dur!r}")
     return cuts
 
 
@@ -229,7 +230,8 @@ def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: 
         config = controller_config_from_text(text, args.config or "config")
         period_ms = 1e3 / config.rate_hz
         if not args.phase_ms < period_ms:
-            raise ValueError(f"--phase-ms must be less than one control period ({period_ms:g} ms), got {args.phase_ms!r}")
+            raise ValueError(f"--phase-ms must be less than one control period ({period_ms:g} ms), "
+                             f"got {args.phase_ms!r}")
         node = ControllerNode(url, config, text, phase_s=args.phase_ms * 1e-3, key=key, clock=args.clock)
         return node.run(stop, duration_s=duration)
     else:

@@ -13,8 +13,9 @@ bit for bit. Per tick ``k`` (simulated time ``t = k·T``):
    takes exactly the messages the tick names, runs ``Controller.step`` at the tick's time and publishes the
    command and the telemetry of tick ``k``, both signed (the telemetry carries what the run's record holds:
    a third party's would corrupt it);
-3. the simulator waits for both, each verified (refusals counted per channel; no wall clock decides anything: only a watchdog, ``timeout_s``, ends the run
-   when no answer comes — the controller died), and steps the plant with the command.
+3. the simulator waits for both, each verified (refusals counted per channel; no wall clock decides anything:
+   only a watchdog, ``timeout_s``, ends the run when no answer comes — the controller died), and steps the
+   plant with the command.
 
 Time stamps: every ``utime`` of a lockstep run is simulated time, ``LOCKSTEP_EPOCH_US + round(t·10⁶)`` µs (the
 epoch keeps ``0`` meaning "none"); modelled latencies are in simulated time (a command acts on the step it

@@ -13,10 +13,10 @@ It also streams the scene of ``fovmpc export --mcap``, built by the export's own
 (``foxglove.SceneUpdate``, protobuf: the field-of-view pyramid at the camera's pose, the quadrotor, its trail,
 the robot, the estimate), at most ``scene_rate_hz`` times a second, each the newest controller tick whose next
 truth has arrived (its margin is that of the state the command flew to, as in the export: the tick before the
-newest), of a :class:`~fovmpc.viz.view.RunView` made of the last :data:`WINDOW_S` s of the bus (the truth, fixes, telemetry
-and controller configuration kept, :func:`~fovmpc.viz.lcmlog.view_from_recording` — the hil log → run log
-conversion of the export), its ``time`` counted from the first tick the view saw (the export counts from the
-log's first). So each sample equals the export's of the same tick. Both are stamped with the receive time, as
+newest), of a :class:`~fovmpc.viz.view.RunView` made of the last :data:`WINDOW_S` s of the bus (the truth, fixes,
+telemetry and controller configuration kept; :func:`~fovmpc.viz.lcmlog.view_from_recording`, the hil log → run
+log conversion of the export), its ``time`` counted from the first tick the view saw (the export counts from
+the log's first). So each sample equals the export's of the same tick. Both are stamped with the receive time, as
 the bus channels are; docs/foxglove_layout.json shows them.
 
 A view never slows the run down by much: each channel is forwarded at most ``max_rate_hz`` times a second (a
