@@ -36,7 +36,7 @@ HIL = ["hil", "--clock", "lockstep", "--scenario", str(SCENARIO_DIR / "hil_linea
         (["--listen", "192.0.2.1"], "--listen"),
         (["--listen", "no-such-host.invalid"], "--listen"),
         (["--fault", "bogus@1"], "--fault"),
-        (["--key-file", "no-such.key"], "key file"),
+        (["--key-file", "no-such.key"], "--key-file"),
     ],
 )
 def test_hil_option_out_of_range_is_one_line(tmp_path: Path, args: list[str], needle: str) -> None:

@@ -41,6 +41,7 @@ def assert_one_line(proc: subprocess.CompletedProcess[str], needle: str) -> None
         ([*CTL, "--phase-ms", "20"], "--phase-ms"),
         ([*CTL, "--phase-ms", "nan"], "--phase-ms"),
         ([*CTL, "--config", "no-such.toml"], "--config"),
+        ([*CTL, "--key-file", "no-such.key"], "--key-file"),
         ([*CTL, "--lcm", "tcpq://127.0.0.1:99999"], "port"),
         ([*SIM, "--duration", "1e300"], "--duration"),
         ([*SIM, "--duration", "0"], "--duration"),

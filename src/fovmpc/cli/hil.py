@@ -90,7 +90,10 @@ def run(args: argparse.Namespace) -> int:
         check_seed("--seed", args.seed)
     check_listen(args.listen)
     plan = parse_faults(args.fault, max_time_s=MAX_DURATION_S)
-    key = load_key(args.key_file) if args.key_file else None
+    try:
+        key = load_key(args.key_file) if args.key_file else None
+    except ValueError as exc:
+        raise ValueError(f"--key-file: {exc}") from None
     if args.no_signing and key is not None:
         raise ValueError("--key-file and --no-signing contradict each other")
     view = None

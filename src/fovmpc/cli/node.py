@@ -217,7 +217,12 @@ def _cuts(cuts: tuple[tuple[float, float], ...], option: str) -> tuple[tuple[flo
 def _key(args: argparse.Namespace) -> bytes | None:
     from ..realtime.signing import key_from_env, load_key
 
-    return load_key(args.key_file) if args.key_file else key_from_env()
+    if args.key_file:
+        try:
+            return load_key(args.key_file)
+        except ValueError as exc:
+            raise ValueError(f"--key-file: {exc}") from None
+    return key_from_env()
 
 
 def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: _StopFlag) -> Any:
