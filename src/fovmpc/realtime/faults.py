@@ -14,7 +14,7 @@ bus, without the key, run by ``fovmpc hil``:
 - ``spoof-tele``: controller telemetry for the duration, claiming the controller's current session and tick
   with a wrong estimate and input: unsigned, forged and replayed (a genuine one captured earlier), in turn; in
   lockstep one for every tick message, published the moment the tick is seen (ahead of the controller's
-  answer), in real time at 100 Hz. A run's record never takes one (the lockstep simulator refuses them and
+  answer), in real time at every turn of ``fovmpc hil``'s loop (100 Hz or more). A run's record never takes one (the lockstep simulator refuses them and
   counts them, ``rejected.sim_telemetry``);
 - ``flood-fix``: fixes as fast as this process can publish for the duration (replays of the newest genuine
   fix and garbage bytes);
