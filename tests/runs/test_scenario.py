@@ -172,3 +172,16 @@ def test_fovmpc_run_says_it_in_one_line(tmp_path, args: list[str]) -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and ("seed" in lines[0] or "duration" in lines[0]), proc.stderr
+
+
+def test_with_duration_keeps_the_pushes_that_happen_in_the_shorter_run() -> None:
+    """``fovmpc hil --duration 10`` of a 40 s scenario with pushes at 5, 17 and 29 s flies the first push only
+    (the others would end after the run); a duration below one control period is still an error."""
+    sc = load_scenario(SCENARIO_DIR / "rotorpy_push.toml")
+    assert [p.time for p in sc.pushes] == [5.0, 17.0, 29.0]
+    short = sc.with_duration(10.0)
+    assert short.duration == 10.0 and [p.time for p in short.pushes] == [5.0]
+    assert short.world.plant == sc.world.plant and short.controller == sc.controller
+    assert sc.with_duration(sc.duration).pushes == sc.pushes
+    with pytest.raises(ValueError, match="duration"):
+        sc.with_duration(1e-4)

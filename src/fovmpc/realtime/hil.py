@@ -573,7 +573,7 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
         sc = dataclasses.replace(sc, seed=check_seed("--seed", seed))
     if duration_s is not None:
         try:
-            sc = dataclasses.replace(sc, duration=float(duration_s))
+            sc = sc.with_duration(float(duration_s))
         except ValueError as exc:  # shorter than one control period, longer than the step limit: name the option
             raise ValueError(f"--duration: {exc}") from None
     duration = sc.duration

@@ -185,8 +185,7 @@ class Scenario:
         if self.initial.position is not None and not fov.contains(self.initial.position):
             raise ValueError(f"initial.position must be inside the field of view, got {list(self.initial.position)!r}")
         for k, p in enumerate(self.pushes):
-            end = p.time + (p.duration if p.face is not None else 0.0)
-            if end > d:
+            if _push_end(p) > d:
                 raise ValueError(f"pushes[{k}].time must end within the duration ({d} s), got {p.time!r}")
         if self.montecarlo is not None and self.montecarlo.batched and (self.plant != "model" or self.pushes):
             what = f"plant = {self.plant!r}" if self.plant != "model" else f"{len(self.pushes)} pushes"
@@ -258,6 +257,18 @@ class Scenario:
         return _build_world(self.world, c.mpc, self.seed if seed is None else seed, g=c.limits.g,
                             publish_plan=c.prediction.predictor == "plan", realtime=realtime)
 
+    def with_duration(self, duration: float) -> Scenario:
+        """The first ``duration`` s of this scenario (``--duration`` of ``fovmpc hil``): the pushes that would end
+        after it are left out, as they never happen in the shorter run.
+
+        Raises
+        ------
+        ValueError
+            ``duration`` shorter than one control period or beyond the step limit.
+        """
+        keep = tuple(p for p in self.pushes if _push_end(p) <= duration)
+        return dataclasses.replace(self, duration=duration, world=dataclasses.replace(self.world, pushes=keep))
+
     def with_predictor(self, predictor: str) -> Scenario:
         """This scenario with the ground robot predicted by ``predictor`` (``[controller.prediction]``); the
         name gets ``":<predictor>"``."""
@@ -270,6 +281,11 @@ class Scenario:
         ls, restart, recovery = ARMS[arm]
         mpc = dataclasses.replace(self.mpc, line_search=ls, restart=restart, recovery=recovery)
         return dataclasses.replace(self, name=f"{self.name}:{arm}", controller=dataclasses.replace(self.controller, mpc=mpc))
+
+
+def _push_end(p: PushSpec) -> float:
+    """s, when a push is over: its time, plus the carry of a hand push."""
+    return p.time + (p.duration if p.face is not None else 0.0)
 
 
 _TABLES: dict[str, type] = {
