@@ -276,7 +276,7 @@ def face_pushes(config: MPCConfig, steps: int, period: int = 20, margin: float =
     """Hand pushes toward the faces of the field of view for :func:`closed_loop`: every ``period`` steps
     (from step ``period`` on, while inside ``steps``) the vehicle is carried over ``duration`` s to
     ``margin`` m from the +x, +y, −x, −y face in turn and released moving outward at ``speed`` m/s (the
-    paper's hand push, :class:`~fovmpc.world.spec.PushSpec`). It makes the field-of-view and input
+    paper's hand push, :class:`~fovmpc.world.spec.PushSpec`, kinematic: the vehicle lands exactly there). It makes the field-of-view and input
     constraints active, so the QP peers iterate.
 
     Parameters
@@ -301,6 +301,7 @@ def face_pushes(config: MPCConfig, steps: int, period: int = 20, margin: float =
     """
     period = positive_int("face_pushes.period", period)
     faces = ("+x", "+y", "-x", "-y")
-    specs = [PushSpec(time=k * config.dt, face=faces[j % 4], margin=margin, speed=speed, duration=duration)
+    specs = [PushSpec(time=k * config.dt, face=faces[j % 4], margin=margin, speed=speed, duration=duration,
+                      model="kinematic")
              for j, k in enumerate(range(period, int(steps), period))]
     return PushSchedule(specs, config.fov)

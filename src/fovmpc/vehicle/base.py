@@ -99,5 +99,9 @@ class Plant(Protocol):
         """A hand push that moves the vehicle: set position (3,) m and velocity (3,) m/s now, keeping
         time, attitude and everything else."""
 
+    def set_external(self, acceleration: F) -> None:
+        """An external force per unit mass (3,) m/s² (a hand, an impact) acting through the dynamics from now
+        until changed: it enters ``state().acceleration``, so an accelerometer measures it."""
+
     def state(self) -> VehicleState:
         """The true state now."""

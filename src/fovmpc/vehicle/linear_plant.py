@@ -9,7 +9,8 @@ the step's midpoint, and integrates ::
 
 Unsaturated commands from :func:`~fovmpc.vehicle.attitude.acceleration_to_attitude` therefore give back the
 MPC's ``u`` to round-off, and with ``w`` held per control step the plant is the model of Sec. II,
-``x_{k+1} = A_d x_k + B_d (u_k + w_k)``.
+``x_{k+1} = A_d x_k + B_d (u_k + w_k)``. An external force (a push, :meth:`LinearPlant.set_external`) is added
+to ``a + w`` in the same way.
 """
 
 from __future__ import annotations
@@ -60,7 +61,8 @@ class LinearPlant:
     The attitude follows the command instantly: after a step, roll and pitch are the commanded ones and the
     yaw has advanced by ``yaw_rate·dt``. The reported body rate is that of a pure yaw rotation at the held
     roll and pitch, ``ψ̇ [−sin θ, sin φ cos θ, cos φ cos θ]`` (rad/s). ``state().acceleration`` is the net
-    acceleration applied over the last step (commanded + disturbance; zero after :meth:`reset`).
+    acceleration applied over the last step (commanded + disturbance + external force per unit mass, see
+    :meth:`set_external`; zero after :meth:`reset`).
     """
 
     def __init__(self, disturbance: AccelerationModel | None = None, g: float = GRAVITY) -> None:
@@ -100,6 +102,7 @@ class LinearPlant:
         self._yaw_rate = 0.0
         self._a = np.zeros(3)
         self._w = np.zeros(3)
+        self._ext = np.zeros(3)
         self._t = 0.0
 
     def step(self, command: AttitudeCommand, dt: float) -> None:
@@ -120,7 +123,7 @@ class LinearPlant:
             w = returned("LinearPlant.disturbance.acceleration", w_raw, 3)
         else:
             w = np.zeros(3)
-        acc = a + w
+        acc = a + w + self._ext
         self._p = self._p + self._v * dt + 0.5 * dt * dt * acc
         self._v = self._v + dt * acc
         self._roll, self._pitch, self._yaw_rate = roll, pitch, yaw_rate
@@ -137,6 +140,11 @@ class LinearPlant:
         """Set position (3,) m and velocity (3,) m/s now (a hand push); time and attitude are kept."""
         self._p = np.array(vector("LinearPlant.place: position", position, 3))
         self._v = np.array(vector("LinearPlant.place: velocity", velocity, 3))
+
+    def set_external(self, acceleration: F) -> None:
+        """An external force per unit mass (3,) m/s², added to the realised acceleration of every step until
+        changed (so ``state().acceleration`` and an accelerometer include it; :meth:`reset` clears it)."""
+        self._ext = np.array(vector("LinearPlant.set_external: acceleration", acceleration, 3))
 
     def state(self) -> VehicleState:
         """The true state now (copies)."""

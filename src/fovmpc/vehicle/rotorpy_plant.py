@@ -22,8 +22,8 @@ Per physics step ``h`` the command is turned into ``cmd_thrust = m · thrust_acc
 command (``ψ_cmd ← ψ_cmd + ψ̇_des h``), as the Hummingbird's own inner loop turns a yaw-rate set-point into
 a heading. The wind of the wind model and the acceleration disturbance are sampled at each physics step's
 midpoint; the wind enters RotorPy's state (``state['wind']``, used for the airspeed ``v − wind``), the
-acceleration disturbance is added to the velocity after each physics step (operator splitting, first order
-in ``h``).
+acceleration disturbance and an external force per unit mass (a push, :meth:`RotorPyPlant.set_external`) are
+added to the velocity after each physics step (operator splitting, first order in ``h``).
 
 Nothing here depends on the field of view: the vehicle may fly anywhere (no termination, no world bounds).
 """
@@ -107,7 +107,8 @@ class RotorPyPlant:
     Notes
     -----
     ``state().acceleration`` is the mean net inertial acceleration over the last :meth:`step`,
-    ``(v(t + dt) − v(t)) / dt`` (pushes are applied between steps and do not enter it), so an IMU model reads
+    ``(v(t + dt) − v(t)) / dt`` (an external force of :meth:`set_external` enters it; a kinematic push, applied
+    between steps, does not), so an IMU model reads
     the specific force the vehicle really felt, drag and motor lag included.
     """
 
@@ -215,6 +216,8 @@ class RotorPyPlant:
             "rotor_speeds": np.full(int(self._params["num_rotors"]), self._hover_speed),
         }
         self._a = np.zeros(3)
+        self._ext = np.zeros(3)
+        self._ext_on = False
 
     def step(self, command: AttitudeCommand, dt: float) -> None:
         """Hold ``command`` for ``dt`` s (as :meth:`LinearPlant.step`) in ``round(dt / physics_dt)`` RotorPy steps."""
@@ -234,9 +237,11 @@ class RotorPyPlant:
             q_des = Rotation.from_matrix(rotation_zyx(roll, pitch, self._yaw_cmd)).as_quat()
             s["wind"] = self._wind(t_mid)
             s = self._vehicle.step(s, {"cmd_thrust": cmd_thrust, "cmd_q": q_des}, h)
-            if self._disturbance is not None:
-                w_raw = self._disturbance.acceleration(t_mid)
-                w = returned("RotorPyPlant.disturbance.acceleration", w_raw, 3)
+            if self._disturbance is not None or self._ext_on:
+                w = self._ext
+                if self._disturbance is not None:
+                    w_raw = self._disturbance.acceleration(t_mid)
+                    w = w + returned("RotorPyPlant.disturbance.acceleration", w_raw, 3)
                 s["x"] = s["x"] + 0.5 * h * h * w
                 s["v"] = s["v"] + h * w
         self._s = {k: np.array(val, dtype=float) for k, val in s.items()}
@@ -252,6 +257,13 @@ class RotorPyPlant:
         rotor speeds are kept."""
         self._s["x"] = np.array(vector("RotorPyPlant.place: position", position, 3))
         self._s["v"] = np.array(vector("RotorPyPlant.place: velocity", velocity, 3))
+
+    def set_external(self, acceleration: F) -> None:
+        """An external force per unit mass (3,) m/s² (a hand, an impact) acting from now until changed, added
+        like the acceleration disturbance after each physics step (RotorPy 3.0.0 has no external-force input),
+        so ``state().acceleration`` and an accelerometer include it; :meth:`reset` clears it."""
+        self._ext = np.array(vector("RotorPyPlant.set_external: acceleration", acceleration, 3))
+        self._ext_on = bool(np.any(self._ext != 0.0))
 
     def state(self) -> VehicleState:
         """The true state now (copies); ``rotation`` from RotorPy's quaternion, ``angular_rate`` its body rates."""

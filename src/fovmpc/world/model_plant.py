@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..checks import nonneg
+from ..checks import nonneg, vector
 from ..config import MPCConfig
 from ..model import NX, POS, VEL, discrete_model
 
@@ -80,6 +80,7 @@ class ModelPlant:
             raise ValueError(f"ModelPlant.x0 must be 9 finite numbers, got {x0!r}")
         self.x = x
         self.last_disturbance = np.zeros(3)
+        self._ext = np.zeros(3)
 
     def state(self) -> ModelState:
         """Position (m) and velocity (m/s) now."""
@@ -94,12 +95,20 @@ class ModelPlant:
         self.x[POS] = position - self.reference
         self.x[VEL] = velocity
 
+    def set_external(self, acceleration: F) -> None:
+        """An external force per unit mass (3,) m/s² (a push), added to the disturbance of every step until
+        changed: ``x_{k+1} = A_d x_k + B_d (u_k + w_k + a_ext)``."""
+        self._ext = np.array(vector("ModelPlant.set_external: acceleration", acceleration, 3))
+
     def sense(self) -> F:
         """The fed-back state ``x + n`` (9,)."""
         return self.x + self._rng.uniform(-self.noise, self.noise, NX)
 
     def step(self, u: F) -> None:
-        """Apply ``u`` (3,) m/s² for one model step with a fresh disturbance draw (kept in ``last_disturbance``)."""
+        """Apply ``u`` (3,) m/s² for one model step with a fresh disturbance draw; ``last_disturbance`` keeps the
+        whole unmodelled acceleration of the step (the draw plus any external force: what Eq. (8) measures)."""
         w = self._rng.uniform(-self.disturbance, self.disturbance, 3)
+        if self._ext.any():
+            w = w + self._ext
         self.x = self.A @ self.x + self.B @ u + self.B @ w
         self.last_disturbance = w

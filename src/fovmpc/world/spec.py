@@ -29,6 +29,7 @@ __all__ = [
     "InitialSpec",
     "NoiseSpec",
     "PLANTS",
+    "PUSH_MODELS",
     "PushSpec",
     "ROBOT_PATHS",
     "RealtimeSpec",
@@ -43,6 +44,8 @@ __all__ = [
 #: Plant kinds: the augmented model (2) itself (Sec. IV), the ideal attitude loop + double integrator,
 #: RotorPy's Hummingbird.
 PLANTS = ("model", "linear", "rotorpy")
+#: How a push acts: an external force through the plant's dynamics, or set on the state (the paper's files).
+PUSH_MODELS = ("force", "kinematic")
 #: Faces of the field of view a hand push can aim at (rows of ``FieldOfView.halfspaces()`` in this order).
 FACES = ("+x", "-x", "+y", "-y", "+z", "-z")
 
@@ -169,7 +172,15 @@ class DisturbanceSpec:
 class PushSpec:
     """A push at ``time`` s: a velocity impulse ``delta_v`` (m/s), or the paper's hand push of Fig. 4:
     the vehicle is carried over ``duration`` s (a smooth cubic path) to ``margin`` m from ``face`` and
-    released there moving outward at ``speed`` m/s."""
+    released there moving outward at ``speed`` m/s.
+
+    ``model`` says how the push acts (:mod:`fovmpc.world.pushes`). ``"force"`` (default): through the plant's
+    dynamics as an external force, so the accelerometer measures it as it would on a real vehicle — an
+    impulse is the constant force ``m·delta_v / contact`` over ``contact`` s (``delta_v`` stays the total
+    impulse per unit mass), a hand push a stiff spring-damper pulling the vehicle along the hand's path.
+    ``"kinematic"``: the idealisation the paper's reproduction was written with — the impulse is added to the
+    velocity between two steps and the hand sets position and velocity, neither felt by the IMU.
+    """
 
     time: float
     delta_v: Any = None
@@ -177,12 +188,17 @@ class PushSpec:
     margin: float | None = None
     speed: float = 0.0
     duration: float = 1.0
+    model: str = "force"
+    contact: float = 0.05
 
     def __post_init__(self) -> None:
         s = object.__setattr__
         s(self, "time", nonneg("time", self.time))
         if (self.delta_v is None) == (self.face is None):
             raise ValueError(f"a push needs either delta_v or face (with margin and speed), got delta_v={self.delta_v!r}, face={self.face!r}")
+        if self.model not in PUSH_MODELS:
+            raise ValueError(f"push model must be one of {', '.join(map(repr, PUSH_MODELS))}, got {self.model!r}")
+        s(self, "contact", positive("contact", self.contact))
         if self.delta_v is not None:
             s(self, "delta_v", _three("delta_v", self.delta_v))
         else:
