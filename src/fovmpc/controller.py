@@ -628,12 +628,14 @@ class Controller:
         if kf.gated == gated_before:  # non-finite, skipped (kalman.skip_invalid)
             return False
         self._gated = True
-        if not gate.innovation_refused(stamp, now):
-            return False
-        # persistent refusals: the fixes, not the prediction, are right (EKF2's reset to GNSS)
         R0 = kf.config.position_std**2 * np.eye(3)
         R = R0 if fix.covariance is None else np.asarray(fix.covariance, dtype=float)
-        kf.reacquire(fix.position, R + R0, gate.config.reacquire_velocity_std)  # inflated: R + σ² I
+        found = gate.innovation_refused(stamp, now, np.asarray(fix.position, dtype=float), float(np.trace(R)) / 3.0)
+        if found is None:
+            return False
+        # persistent refusals that agree with each other: the fixes, not the prediction, are right (EKF2's
+        # reset to GNSS); position and velocity from the fit of the refused fixes, inflated: R + σ² I
+        kf.reacquire(found.position, R + R0, gate.config.reacquire_velocity_std, found.velocity)
         self.delayed.mark(now)
         gate.passed(stamp)
         self._gated = False

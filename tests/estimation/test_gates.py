@@ -134,3 +134,82 @@ def test_a_spoofed_single_fix_changes_nothing() -> None:
         ob = _hover(b, t, p + (np.array([5.0, 0, 0]) if k == 50 else 0.0), 1e-6 * np.eye(3) if k == 50 else None)
     assert b.fix_gate.refused == {"innovation": 1}
     np.testing.assert_allclose(ob.position_estimate, oa.position_estimate, atol=0.02)
+
+
+def _settled(seed: int = 0) -> tuple[Controller, np.ndarray]:
+    ctl = Controller(ControllerConfig(rate_hz=100.0))
+    ref = np.array([0.0, 0.0, 17.0])
+    ctl.reset(ref)
+    for k in range(200):
+        _hover(ctl, 0.01 * k, ref)
+    return ctl, ref
+
+
+def test_a_2m_step_in_the_fixes_is_followed_within_reacquire_s() -> None:
+    """The fixes jump by 2 m and stay (a relocalisation): refused at first, the estimate is on them within
+    ``reacquire_s`` (plus a fix), counted once."""
+    ctl, ref = _settled()
+    cfg = ctl.fix_gate.config
+    jumped = ref + np.array([0.0, 2.0, 0.0])
+    outs = [_hover(ctl, 2.0 + 0.01 * k, jumped) for k in range(int(cfg.reacquire_s / 0.01) + 2)]
+    assert outs[0].fix_gated and outs[0].position_estimate[1] < 0.1
+    np.testing.assert_allclose(outs[-1].position_estimate, jumped, atol=1e-6)
+    assert ctl.fix_gate.reacquisitions == 1 and ctl.kf.reacquisitions == 1
+
+
+def test_a_single_1e6_m_outlier_is_refused_and_not_followed() -> None:
+    ctl, ref = _settled()
+    before = ctl.kf.position
+    out = _hover(ctl, 2.0, ref + np.array([1e6, -1e6, 1e6]))
+    assert out.fix_gated
+    outs = [_hover(ctl, 2.01 + 0.01 * k, ref) for k in range(200)]  # longer than reacquire_s
+    assert ctl.fix_gate.refused == {"innovation": 1}
+    assert ctl.fix_gate.reacquisitions == 0
+    assert max(np.abs(o.position_estimate - ref).max() for o in outs) < 1e-3
+    np.testing.assert_allclose(out.position_estimate, before, atol=1e-3)
+
+
+def test_a_burst_of_scattered_outliers_is_not_a_jump() -> None:
+    """1.5 s of fixes scattered over ±100 m never agree with each other: nothing is re-acquired."""
+    ctl, ref = _settled()
+    rng = np.random.default_rng(3)
+    outs = [_hover(ctl, 2.0 + 0.01 * k, ref + rng.uniform(-100, 100, 3)) for k in range(150)]
+    assert all(o.fix_gated for o in outs)
+    assert ctl.fix_gate.reacquisitions == 0
+    assert np.abs(outs[-1].position_estimate - ref).max() < 0.5
+
+
+def test_reacquisition_follows_a_moving_vehicle_and_leaves_out_an_outlier() -> None:
+    """After a jump the vehicle moves at 0.5 m/s (the prediction, flying a hover IMU, does not know): the
+    re-acquired position and velocity are those of the fixes, and the 1e6 m outlier among them (the newest
+    fix at the moment of the reset) is left out of the fit."""
+    ctl, ref = _settled()
+    cfg = ctl.fix_gate.config
+    v = np.array([0.5, 0.0, -0.2])
+    n = int(cfg.reacquire_s / 0.01) + 1
+    outs = []
+    for k in range(n + 1):
+        t = 2.0 + 0.01 * k
+        p = ref + np.array([3.0, 0.0, 0.0]) + v * (t - 2.0)
+        if k == n - 1:
+            p = p + 1e6
+        outs.append(_hover(ctl, t, p))
+    assert ctl.fix_gate.reacquisitions == 1
+    t_end = 2.0 + 0.01 * n
+    np.testing.assert_allclose(outs[-1].position_estimate, ref + [3.0, 0.0, 0.0] + v * (t_end - 2.0), atol=0.01)
+    np.testing.assert_allclose(outs[-1].velocity_estimate, v, atol=0.05)
+
+
+def test_fit_fixes_needs_most_fixes_to_agree() -> None:
+    from fovmpc.estimation.gates import fit_fixes
+
+    t = np.linspace(-1.0, 0.0, 11)
+    p = np.outer(t, [1.0, 0.0, 0.0]) + [0.0, 0.0, 17.0]
+    var = np.full(11, 1e-4)
+    found = fit_fixes(t, p, var, 0.0, 30.7, 5)
+    assert found is not None and found.fixes == 11
+    np.testing.assert_allclose(found.position, [0.0, 0.0, 17.0], atol=1e-12)
+    np.testing.assert_allclose(found.velocity, [1.0, 0.0, 0.0], atol=1e-9)
+    scattered = p.copy()
+    scattered[::2] += 50.0 * (1 + np.arange(6))[:, None]  # 6 of 11 apart: no majority agrees
+    assert fit_fixes(t, scattered, var, 0.0, 30.7, 5) is None

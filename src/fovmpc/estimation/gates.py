@@ -9,10 +9,16 @@ Position fixes (:class:`FixGate`), in order:
    (``y = z − H x⁻``, ``S = H P⁻ Hᵀ + R``) is χ² with 3 degrees of freedom for a consistent filter; a fix
    with ``NIS > χ²₃⁻¹(1 − nis_probability)`` is refused (``innovation``). With the default probability of
    10⁻⁶ the threshold is 30.7 (5.5 σ on one axis; PX4's EKF2 uses 5 σ per axis).
-3. **re-acquisition**: a real jump (a relocalisation, a mocap re-calibration) must not be ignored forever.
-   When every fix for ``reacquire_s`` s (and at least ``reacquire_fixes`` of them) failed the innovation
-   test, the filter is reset to the newest fix with an inflated covariance (:meth:`KalmanFilter.reacquire`)
-   — as EKF2 resets its position to GNSS after its innovation checks failed for a time-out.
+3. **re-acquisition**: a real jump (a relocalisation, a mocap re-calibration, a push the prediction missed)
+   must not be ignored forever. When every fix for ``reacquire_s`` s (and at least ``reacquire_fixes`` of
+   them) failed the innovation test, the filter is reset to the measurements with an inflated covariance
+   (:meth:`KalmanFilter.reacquire`) — as EKF2 resets its position to GNSS after its innovation checks failed
+   for a time-out. "The measurements" are the refused fixes of the last ``reacquire_s`` s, fitted by a
+   polynomial in time (quadratic from 6 fixes on, so a vehicle that accelerates is followed): its value and
+   slope now are the new position and velocity. Fixes that do not fit (χ² test of their residual against
+   their own variance) are left out and the fit repeated; unless most fixes, and at least
+   ``reacquire_fixes``, agree, nothing is reset yet — a burst of outliers is not a jump. A single outlier
+   ends no streak and is never fitted alone, so it is simply refused.
 
 IMU samples (:class:`ImuGate`): a sample not newer than the previous one (``out-of-order``); a specific force
 or rate beyond the sensor's range (``range``: 16 g, 2000 °/s by default); a jump from the last accepted
@@ -28,6 +34,7 @@ The gates only refuse; what the controller does without a fix (the safe mode) or
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,7 +43,7 @@ from numpy.typing import NDArray
 
 from ..checks import positive as _positive
 
-__all__ = ["GateConfig", "FixGate", "ImuGate", "chi2_3_threshold"]
+__all__ = ["GateConfig", "FixGate", "ImuGate", "Reacquisition", "chi2_3_threshold", "fit_fixes"]
 
 F64 = NDArray[np.float64]
 
@@ -166,6 +173,68 @@ class _Refusals:
         return reason
 
 
+@dataclass(frozen=True)
+class Reacquisition:
+    """Where the refused fixes say the vehicle is (:meth:`FixGate.innovation_refused`).
+
+    Attributes
+    ----------
+    position : ndarray, shape (3,)
+        m, the fit's value at the controller's time.
+    velocity : ndarray, shape (3,)
+        m/s, its slope there.
+    fixes : int
+        Fixes the fit agreed with (of ``refused`` in the window).
+    refused : int
+        Fixes in the window.
+    """
+
+    position: F64
+    velocity: F64
+    fixes: int
+    refused: int
+
+
+def fit_fixes(times: F64, positions: F64, variances: F64, now: float, threshold: float,
+              min_fixes: int) -> Reacquisition | None:
+    """The position and velocity at ``now`` that the fixes ``(times (n,) s, positions (n, 3) m)`` agree on.
+
+    A least-squares polynomial in ``t − now`` per axis (degree 2 from 6 fixes spanning ≥ 0.1 s, else 1 from 3,
+    else 0); fixes whose squared residual exceeds ``threshold · variance`` (``variances`` (n,) m² per axis)
+    are dropped and the fit repeated, up to 3 times, from a start without the fixes far from the median.
+
+    Returns
+    -------
+    Reacquisition or None
+        None unless at least ``min_fixes`` and more than half of the fixes agree with the final fit.
+    """
+    n = int(times.shape[0])
+    if n == 0:
+        return None
+    # a robust start: fixes far from the median (beyond 3 median distances, plus their noise) cannot move
+    # the first fit (one 1e6 m outlier would otherwise spoil every residual)
+    d = np.linalg.norm(positions - np.median(positions, axis=0), axis=1)
+    keep = d <= 3.0 * float(np.median(d)) + np.sqrt(threshold * np.maximum(variances, 1e-12))
+    tau = times - now
+    for _ in range(4):
+        m = int(keep.sum())
+        if m < min_fixes or 2 * m <= n:
+            return None
+        span = float(tau[keep].max() - tau[keep].min())
+        degree = 2 if (m >= 6 and span >= 0.1) else (1 if m >= 3 and span > 0.0 else 0)
+        V = np.vander(tau, degree + 1, increasing=True)  # columns 1, τ, τ²
+        coef = np.linalg.lstsq(V[keep], positions[keep], rcond=None)[0]
+        resid = positions - V @ coef
+        ok = np.einsum("ij,ij->i", resid, resid) <= threshold * np.maximum(variances, 1e-12)
+        if np.array_equal(ok, keep):
+            break
+        keep = ok
+    if int(keep.sum()) < min_fixes or 2 * int(keep.sum()) <= n:
+        return None
+    velocity = coef[1].copy() if degree >= 1 else np.zeros(3)
+    return Reacquisition(position=coef[0].copy(), velocity=velocity, fixes=int(keep.sum()), refused=n)
+
+
 class FixGate(_Refusals):
     """Time checks and the re-acquisition rule for position fixes (the innovation test itself runs in
     :meth:`KalmanFilter.update` with :attr:`threshold`).
@@ -178,7 +247,11 @@ class FixGate(_Refusals):
         Fixes refused since :meth:`reset`, per reason (``future``, ``stale``, ``out-of-order``,
         ``innovation``).
     reacquisitions : int
+        Re-acquisitions since :meth:`reset` (the realtime telemetry's ``reacquisitions``).
     """
+
+    #: At most this many refused fixes are kept for the re-acquisition fit (10 s at 100 Hz).
+    WINDOW = 1000
 
     def __init__(self, config: GateConfig | None = None) -> None:
         self.config = cfg = config if config is not None else GateConfig()
@@ -190,6 +263,7 @@ class FixGate(_Refusals):
         self._last_time = -math.inf
         self._reject_since: float | None = None
         self._reject_count = 0
+        self._window: deque[tuple[float, F64, float]] = deque(maxlen=self.WINDOW)
         self.refused: dict[str, int] = {}
         self.reacquisitions = 0
 
@@ -212,21 +286,49 @@ class FixGate(_Refusals):
         self._last_time = fix_time
         self._reject_since = None
         self._reject_count = 0
+        self._window.clear()
 
-    def innovation_refused(self, fix_time: float, now: float) -> bool:
-        """Count a fix refused by the innovation test; True when the filter should re-acquire now."""
+    def innovation_refused(self, fix_time: float, now: float, position: F64, variance: float) -> Reacquisition | None:
+        """Count a fix refused by the innovation test; where to re-acquire when the filter should now.
+
+        Parameters
+        ----------
+        fix_time, now : float
+            s, the fix's stamp and the controller's clock.
+        position : ndarray, shape (3,)
+            m, the refused fix (finite).
+        variance : float
+            m², its variance per axis (the mean of its covariance's diagonal).
+
+        Returns
+        -------
+        Reacquisition or None
+            After ``reacquire_s`` s of consecutive refusals (and ``reacquire_fixes`` of them), the fit of
+            the window's fixes (:func:`fit_fixes`) when they agree; else None (keep refusing).
+        """
         self._refuse("innovation")
         self._last_time = fix_time  # it was on time: a later fix must still be newer
         if self._reject_since is None:
             self._reject_since = now
         self._reject_count += 1
         cfg = self.config
-        if now - self._reject_since >= cfg.reacquire_s and self._reject_count >= cfg.reacquire_fixes:
-            self.reacquisitions += 1
-            self._reject_since = None
-            self._reject_count = 0
-            return True
-        return False
+        window = self._window
+        window.append((float(fix_time), np.array(position, dtype=float), float(variance)))
+        while window and window[0][0] < fix_time - cfg.reacquire_s:
+            window.popleft()
+        if now - self._reject_since < cfg.reacquire_s or self._reject_count < cfg.reacquire_fixes:
+            return None
+        times = np.fromiter((w[0] for w in window), dtype=float, count=len(window))
+        positions = np.array([w[1] for w in window])
+        variances = np.fromiter((w[2] for w in window), dtype=float, count=len(window))
+        found = fit_fixes(times, positions, variances, now, self.threshold, cfg.reacquire_fixes)
+        if found is None:
+            return None
+        self.reacquisitions += 1
+        self._reject_since = None
+        self._reject_count = 0
+        window.clear()
+        return found
 
 
 class ImuGate(_Refusals):

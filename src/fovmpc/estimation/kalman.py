@@ -267,12 +267,16 @@ class KalmanFilter:
         self.updates += 1
         return True
 
-    def reacquire(self, position: ArrayLike, position_cov: ArrayLike, velocity_std: float) -> None:
-        """Reset the position to ``position`` (3,) m with covariance ``position_cov`` (3, 3) m², keep the
-        velocity with standard deviation ``velocity_std`` m/s per axis, no cross-covariance (after the
-        innovation gate refused every fix for a while: the fixes, not the prediction, are right)."""
+    def reacquire(self, position: ArrayLike, position_cov: ArrayLike, velocity_std: float,
+                  velocity: ArrayLike | None = None) -> None:
+        """Reset the position to ``position`` (3,) m with covariance ``position_cov`` (3, 3) m², the velocity
+        to ``velocity`` (3,) m/s (None: keep it) with standard deviation ``velocity_std`` m/s per axis, no
+        cross-covariance (after the innovation gate refused every fix for a while: the fixes, not the
+        prediction, are right)."""
         p = vector("position", position, 3)
         C = matrix("position_cov", position_cov, (3, 3))
+        if velocity is not None:
+            self._x[3:] = vector("velocity", velocity, 3)
         self._x[:3] = p
         self._P[:] = 0.0
         self._P[:3, :3] = 0.5 * (C + C.T)
