@@ -18,6 +18,51 @@ def test_defaults_are_table_one():
     assert cfg.line_search == "feasible" and cfg.restart
 
 
+def test_paper_is_table_one_and_eq5_exactly() -> None:
+    """``MPCConfig.paper()``: Table I, the paper's barrier (not the recentred one), Q = diag(1, 1, 0.1) per
+    axis and R = I (docs/design.md §1), and its objective is Eq. (5) written out term by term."""
+    from fovmpc.solver import BarrierMPC
+    from fovmpc.solver.results import Guess
+
+    cfg = MPCConfig.paper()
+    assert cfg.barrier == "paper"
+    np.testing.assert_array_equal(cfg.Q, np.diag(np.tile([1.0, 1.0, 0.1], 3)))
+    np.testing.assert_array_equal(cfg.R, np.eye(3))
+    rng = np.random.default_rng(5)
+    x0 = np.zeros(9)
+    U = rng.uniform(-1.0, 1.0, (cfg.horizon, 3))
+    X = np.zeros((cfg.horizon, 9))
+    X[:, [0, 3, 6]] = rng.uniform(-0.5, 0.5, (cfg.horizon, 3))
+    X[:, [1, 4, 7, 2, 5, 8]] = rng.uniform(-0.3, 0.3, (cfg.horizon, 6))
+    a, c = cfg.fov.halfspaces()
+    p = X[:, [0, 3, 6]] + cfg.reference
+    eq5 = (np.einsum("ij,jk,ik->", X, cfg.Q, X) + np.einsum("ij,jk,ik->", U, cfg.R, U)
+           - cfg.mu_x * np.log(c - p @ a.T).sum()
+           - cfg.mu_u * (np.log(cfg.u_max - U).sum() + np.log(U - cfg.u_min).sum()))
+    guess = Guess(inputs=U, states=X)
+    assert BarrierMPC(cfg, backend="numpy").objective(x0, guess) == pytest.approx(eq5, rel=1e-12)
+    flight = MPCConfig(Q=cfg.Q)  # the default barrier is recentred: another cost at the same weights
+    assert BarrierMPC(flight, backend="numpy").objective(x0, guess) != pytest.approx(eq5, rel=1e-6)
+
+
+def test_default_flies_the_flight_settings() -> None:
+    cfg = MPCConfig()
+    assert cfg.barrier == "recentred"
+    np.testing.assert_array_equal(cfg.Q, np.diag(np.tile([20.0, 4.0, 0.01], 3)))
+    np.testing.assert_array_equal(cfg.R, np.eye(3))
+    table_one = MPCConfig.paper()
+    for name in ("dt", "horizon", "mu_x", "mu_u", "fov"):
+        assert getattr(cfg, name) == getattr(table_one, name)
+
+
+def test_paper_preset_in_a_table() -> None:
+    cfg = config_from_mapping(MPCConfig, {"preset": "paper", "shift": "stage"}, "controller.mpc")
+    assert cfg.barrier == "paper" and cfg.shift == "stage"
+    np.testing.assert_array_equal(cfg.Q, MPCConfig.paper().Q)
+    with pytest.raises(ValueError, match=r"controller.mpc.preset must be one of 'paper', got 'table1'"):
+        config_from_mapping(MPCConfig, {"preset": "table1"}, "controller.mpc")
+
+
 @pytest.mark.parametrize(
     "kwargs, field, shown",
     [

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from fovmpc.config import MPCConfig, config_from_mapping
+from fovmpc.config import PAPER_Q_DIAG, MPCConfig, config_from_mapping
 from fovmpc.controller import Controller, ControllerConfig, ControllerOutput, Regime
 from fovmpc.model import INT
 from fovmpc.solver import SolveStatus
@@ -78,7 +78,9 @@ def start(cfg: ControllerConfig, rng: np.random.Generator, p0=(1.2, -0.8, 17.6),
 def test_config_defaults_and_derived_attitude_limits() -> None:
     cfg = ControllerConfig()
     assert cfg.rate_hz == 100.0 and cfg.period_s == pytest.approx(0.01)
-    assert cfg.use_estimator and not cfg.disturbance_compensation and cfg.fix_timeout_s == 0.2
+    assert cfg.use_estimator and cfg.disturbance == "offset_free" and cfg.fix_timeout_s == 0.2
+    np.testing.assert_array_equal(np.diag(cfg.mpc.Q), np.tile([20.0, 4.0, 0.01], 3))  # the flight weights
+    assert cfg.mpc.barrier == "recentred"
     lim = AttitudeLimits.from_input_bounds(cfg.mpc.u_min, cfg.mpc.u_max)
     assert cfg.limits.max_tilt == lim.max_tilt and cfg.limits.thrust_max == lim.thrust_max
     narrow = ControllerConfig(mpc=MPCConfig(u_min=(-2, -2, -2), u_max=(2, 2, 2)))
@@ -91,7 +93,7 @@ def test_config_from_mapping_nested_and_round_trip() -> None:
         "mpc": {"horizon": 8, "fov": {"z_min": 15.0}},
         "kalman": {"position_std": 0.1},
         "attitude": {"yaw_gain": 2.0},
-        "disturbance_compensation": True,
+        "disturbance": "feedforward",
     }
     cfg = ControllerConfig.from_mapping(data)
     assert cfg.mpc.horizon == 8 and cfg.mpc.fov.z_min == 15.0
@@ -112,7 +114,9 @@ def test_config_from_mapping_nested_and_round_trip() -> None:
         ({"rate_hz": -1.0}, "ControllerConfig.rate_hz"),
         ({"fix_timeout_s": 0.0}, "ControllerConfig.fix_timeout_s"),
         ({"use_estimator": "yes"}, "ControllerConfig.use_estimator"),
-        ({"offset_free": 1}, "ControllerConfig.offset_free"),
+        ({"offset_free": True}, r"^controller.offset_free is gone: use disturbance = "),
+        ({"disturbance_compensation": False}, r"^controller.disturbance_compensation is gone: use disturbance = "),
+        ({"disturbance": "on"}, "ControllerConfig.disturbance must be one of"),
         ({"disturbance_time_constant": -0.1}, "ControllerConfig.disturbance_time_constant"),
         ({"yaw_des": float("nan")}, "ControllerConfig.yaw_des"),
         ({"mpc": 3}, "controller.mpc must be a table"),
@@ -121,6 +125,12 @@ def test_config_from_mapping_nested_and_round_trip() -> None:
 def test_config_errors_name_the_field(data: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         ControllerConfig.from_mapping(data)
+
+
+@pytest.mark.parametrize("old", ["disturbance_compensation", "offset_free"])
+def test_the_old_disturbance_booleans_name_the_new_key_in_the_constructor(old: str) -> None:
+    with pytest.raises(ValueError, match=rf"^ControllerConfig.{old} is gone: use disturbance = "):
+        ControllerConfig(**{old: True})
 
 
 def test_config_from_mapping_via_the_generic_helper() -> None:
@@ -183,7 +193,7 @@ def test_dropout_regimes_predict_then_brake_then_recover() -> None:
     """No fix from 3 s to 5 s: TRACKING until the fix is 0.2 s old, PREDICTING (MPC on the prediction,
     faces shrunk by a growing margin) until it is 1.5 s old, then BRAKING until the next fix."""
     rng = np.random.default_rng(23)
-    cfg = ControllerConfig()
+    cfg = ControllerConfig(disturbance="none")  # the braking law without the disturbance term (checked below)
     ctrl, truth = start(cfg, rng, v0=(0.1, 0.0, 0.0))
     gap = (3.0, 5.0)
     outs = run(ctrl, truth, 7.0, rng, fix_ok=lambda t: not (gap[0] <= t < gap[1]))
@@ -306,7 +316,7 @@ def test_no_fix_ever_after_reset_goes_safe() -> None:
 
 def test_disturbance_compensation_recovers_a_constant_push() -> None:
     rng = np.random.default_rng(26)
-    cfg = ControllerConfig(disturbance_compensation=True, disturbance_time_constant=0.5)
+    cfg = ControllerConfig(disturbance="feedforward", disturbance_time_constant=0.5)
     ctrl, truth = start(cfg, rng)
     truth.push = np.array([0.6, -0.4, 0.3])
     outs = run(ctrl, truth, 8.0, rng)
@@ -321,7 +331,9 @@ def test_disturbance_compensation_recovers_a_constant_push() -> None:
 def test_offset_free_holds_the_reference_against_a_steady_push(offset_free: bool) -> None:
     """The input cost centred on ``−d̂`` leaves no offset from a steady push; centred on 0 it does."""
     rng = np.random.default_rng(29)
-    cfg = ControllerConfig(disturbance_compensation=True, offset_free=offset_free)
+    # the paper's weights (Q_e = 1): with the input cost on u itself the offset is large enough to see
+    cfg = ControllerConfig(mpc=MPCConfig(Q=np.tile(PAPER_Q_DIAG, 3)),
+                           disturbance="offset_free" if offset_free else "feedforward")
     ctrl, truth = start(cfg, rng, p0=cfg.mpc.reference, v0=(0.0, 0.0, 0.0))
     truth.push = np.array([0.8, -0.4, 0.0])
     run(ctrl, truth, 4.0, rng, fix_std=0.01)

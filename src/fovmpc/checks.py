@@ -323,11 +323,18 @@ def known_keys(cls: type, data: Mapping[str, Any], where: str) -> None:
     ------
     ValueError
         ``data`` is not a mapping (``"<where> must be a table"``), or it has unknown keys (the message
-        names them and lists the known ones).
+        names them and lists the known ones), or a key the class lists in its ``RENAMED`` class attribute
+        (old key → what replaces it; the message says so in one line).
     """
     if not isinstance(data, Mapping):
         raise ValueError(f"{where} must be a table, got {data!r}")
+    renamed: Mapping[str, str] = getattr(cls, "RENAMED", {})
+    for old in data:
+        if old in renamed:
+            raise ValueError(f"{where}.{old} is gone: {renamed[old]}")
     names = {f.name for f in dataclasses.fields(cls)}
+    if getattr(cls, "PRESETS", None):
+        names.add("preset")
     unknown = sorted(set(data) - names)
     if unknown:
         raise ValueError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; known: {', '.join(sorted(names))}")
@@ -337,7 +344,9 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str) -> T:
     """Build the dataclass ``cls`` from the table ``data`` (e.g. parsed TOML).
 
     A field whose default is itself a dataclass and whose value in ``data`` is a mapping is built the same
-    way (so ``[controller.mpc.fov]`` tables nest), with ``where`` extended by the field name.
+    way (so ``[controller.mpc.fov]`` tables nest), with ``where`` extended by the field name. A class with a
+    ``PRESETS`` class attribute (preset name → classmethod) also takes ``preset = NAME``: the other keys
+    then override that classmethod's configuration (``[controller.mpc] preset = "paper"``).
 
     Parameters
     ----------
@@ -357,9 +366,16 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], where: str) -> T:
     known_keys(cls, data, where)
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     kwargs = dict(data)
+    build: Any = cls
+    presets: Mapping[str, str] = getattr(cls, "PRESETS", {})
+    if "preset" in kwargs:
+        name = kwargs.pop("preset")
+        if not isinstance(name, str) or name not in presets:
+            raise ValueError(f"{where}.preset must be one of {', '.join(map(repr, presets))}, got {name!r}")
+        build = getattr(cls, presets[name])
     for key, value in kwargs.items():
         if isinstance(value, Mapping):
             sub = _nested_type(fields[key])
             if sub is not None:
                 kwargs[key] = from_mapping(sub, value, f"{where}.{key}")
-    return cls(**kwargs)
+    return build(**kwargs)  # type: ignore[no-any-return]

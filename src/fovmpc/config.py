@@ -9,7 +9,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, ClassVar, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,6 +19,7 @@ from .checks import boolean, finite_scalar, from_mapping, nonneg, positive, posi
 __all__ = [
     "DEFAULT_Q_DIAG",
     "DEFAULT_R_DIAG",
+    "PAPER_Q_DIAG",
     "CameraIntrinsics",
     "FieldOfView",
     "MPCConfig",
@@ -27,9 +28,13 @@ __all__ = [
     "undistort_normalized",
 ]
 
-#: Default state weight per axis ``[e, v, I]`` (paper: "small compared to μ"; docs/design.md §1).
-DEFAULT_Q_DIAG: tuple[float, float, float] = (1.0, 1.0, 0.1)
-#: Default input weight per axis.
+#: Default state weight per axis ``[e, v, I]``: the flight weights, chosen from a sweep on RotorPy
+#: (docs/flying.md §5: a stiff position weight returns sooner after a push, a small integral weight stops
+#: the integral wound up during it from overshooting).
+DEFAULT_Q_DIAG: tuple[float, float, float] = (20.0, 4.0, 0.01)
+#: The paper's state weight per axis, "small compared to μ" (:meth:`MPCConfig.paper`; docs/design.md §1).
+PAPER_Q_DIAG: tuple[float, float, float] = (1.0, 1.0, 0.1)
+#: Default input weight per axis (the paper's and the flight default).
 DEFAULT_R_DIAG: float = 1.0
 
 
@@ -300,7 +305,10 @@ MIN_INPUT_WIDTH = 1e-3
 
 @dataclass(frozen=True, eq=False)
 class MPCConfig:
-    """Settings of the barrier MPC (defaults: Table I of the paper, plus the conventions of docs/design.md §1).
+    """Settings of the barrier MPC. The defaults fly: Table I's horizon, step, barrier weights, field of view
+    and input box, with the recentred barrier and the flight weights ``Q`` the project measured best
+    (docs/flying.md). :meth:`paper` is the paper's problem exactly (Table I and Eq. (5): its barrier and the
+    documented ``Q``, ``R``).
 
     Parameters
     ----------
@@ -310,7 +318,8 @@ class MPCConfig:
         Prediction horizon ``N`` (steps).
     Q : array_like, shape (9, 9) or (9,)
         State weight, symmetric positive definite (a vector means a diagonal). Default
-        ``diag(1, 1, 0.1)`` per axis ``[e, v, I]``.
+        ``diag(20, 4, 0.01)`` per axis ``[e, v, I]`` (:data:`DEFAULT_Q_DIAG`; :meth:`paper`:
+        ``diag(1, 1, 0.1)``).
     R : array_like, shape (3, 3) or (3,)
         Input weight, symmetric positive definite. Default ``I``.
     mu_x, mu_u : float
@@ -367,6 +376,9 @@ class MPCConfig:
         it is not unique the plans differ (HiGHS returns a vertex, the interior point method a point in
         the middle of the optimal face). Measured in docs/performance.md.
     """
+
+    #: ``preset = NAME`` in a table (:func:`fovmpc.checks.from_mapping`): the classmethod that builds it.
+    PRESETS: ClassVar[dict[str, str]] = {"paper": "paper"}
 
     dt: float = 0.1
     horizon: int = 10
@@ -450,16 +462,28 @@ class MPCConfig:
 
     @classmethod
     def paper(cls, **overrides: Any) -> MPCConfig:
-        """Table I of the paper (with this project's Q, R, z-band and solver defaults)."""
+        """The paper's problem: Table I and the objective of Eq. (5) exactly.
+
+        Table I (``dt = 0.1`` s, ``N = 10``, ``μ_x = 10``, ``μ_u = 0.6``, ``tan(φ/2) = tan(ψ/2) = 0.2``,
+        ``u_x, u_y ∈ [−5, 5]``, ``u_z ∈ [−5, 7]`` m/s²), the log barriers of Eq. (7) as they are
+        (``barrier = "paper"``, not the recentred one), and what the paper leaves open as docs/design.md §1
+        fixes it: the height band ``z ∈ [16, 19]`` m, the hover reference ``(0, 0, 17)`` m, ``Q = diag(1, 1,
+        0.1)`` per axis (:data:`PAPER_Q_DIAG`) and ``R = I``. The solver's own settings (line search, warm
+        start, phase I) keep their defaults; ``overrides`` replace any field (``MPCConfig.paper(shift="stage")``).
+        In a scenario file: ``[controller.mpc] preset = "paper"``.
+        """
         base: dict[str, Any] = dict(
             dt=0.1,
             horizon=10,
+            Q=np.diag(np.tile(PAPER_Q_DIAG, 3)),
+            R=DEFAULT_R_DIAG * np.eye(3),
             mu_x=10.0,
             mu_u=0.6,
             fov=FieldOfView(tan_half_x=0.2, tan_half_y=0.2, z_min=16.0, z_max=19.0),
             reference=(0.0, 0.0, 17.0),
             u_min=(-5.0, -5.0, -5.0),
             u_max=(5.0, 5.0, 7.0),
+            barrier="paper",
         )
         base.update(overrides)
         return cls(**base)

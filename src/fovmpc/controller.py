@@ -23,7 +23,7 @@ Dropouts of the position fixes, three regimes (:class:`Regime`, reported in ever
 - ``BRAKING`` (the safe behaviour): once the shrunken field of view can no longer hold the vehicle (the
   MPC finds no strictly feasible trajectory in it) or after ``dropout_limit_s`` without a fix: the MPC is
   not called, the command drives the estimated velocity to zero within the input box
-  (``u = clip(−v̂/τ, u_min, u_max)``, τ = ``brake_time_constant_s``; with ``disturbance_compensation``
+  (``u = clip(−v̂/τ, u_min, u_max)``, τ = ``brake_time_constant_s``; unless ``disturbance = "none"``
   ``clip(−v̂/τ − d̂, …)``, so that a steady disturbance does not leave ``v̂ = τ·d``) and then holds a
   level hover; the error integral is frozen. Kept until the next fused fix, after which the MPC starts from a cold guess.
 
@@ -31,7 +31,7 @@ A driving ground robot (docs/design.md §6): :meth:`Controller.step` also takes 
 (:class:`~fovmpc.sensors.base.RobotReading`: odometry, and its plan for the ``plan`` predictor). Once one is
 accepted, the error state is relative to the moving reference ``p_ref = p_c + R_z(θ) c_ref`` (position and
 velocity, :class:`~fovmpc.estimation.moving_reference.MovingReference`), and the MPC gets the per-stage
-disturbance ``ω_i = −B_d a_ref,i`` (plus the Eq. (8) estimate with ``disturbance_compensation``) and the
+disturbance ``ω_i = −B_d a_ref,i`` (plus the Eq. (8) estimate unless ``disturbance = "none"``) and the
 per-stage heading ``θ_i`` of ``[controller.prediction]``'s predictor. Camera-frame fixes are mapped into the
 world with the robot's pose at their capture time. Without an accepted reading for ``prediction.timeout_s`` the
 controller brakes (``BRAKING``) until readings come back.
@@ -42,9 +42,9 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 from enum import IntEnum
-from typing import Any, Literal, cast
+from typing import Any, ClassVar, Literal, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -65,7 +65,10 @@ from .vehicle.attitude import AttitudeLimits, _attitude_to_acceleration, _rotati
 from .vehicle.base import AttitudeCommand
 from .vehicle.ground_robot import rotation_z
 
-__all__ = ["Controller", "ControllerConfig", "ControllerOutput", "Regime"]
+__all__ = ["DISTURBANCE_MODES", "Controller", "ControllerConfig", "ControllerOutput", "Regime"]
+
+#: What the controller does with the Eq. (8) estimate (:attr:`ControllerConfig.disturbance`).
+DISTURBANCE_MODES = ("offset_free", "feedforward", "none")
 
 F = NDArray[np.float64]
 
@@ -97,15 +100,17 @@ class ControllerConfig:
         their time stamps); between fixes the position is extrapolated with that velocity. Only sensible
         with precise fixes: with 0.25 m noise at 100 Hz the difference quotient is useless.
     kalman : KalmanConfig
-    disturbance_compensation : bool
-        Pass the Eq. (8) estimate ω to the MPC (it is computed and reported either way).
-    offset_free : bool
-        With ``disturbance_compensation``: centre the MPC's input cost (and the recentred input barrier) on
-        the steady-state input that holds the reference against the estimate, ``u_ref = −d̂``
-        (``BarrierMPC.control(…, u_ref=…)``), so that a steady disturbance leaves no offset (offset-free
-        MPC, Muske & Badgwell 2002). ``False``: the cost penalises ``u`` itself, and a steady disturbance
-        ``d`` leaves the offset where that penalty balances the state weight (0.6 m in a 2 m/s wind on
-        RotorPy, ``docs/flying.md``) until the slow integral removes it; the paper's Fig. 5 pins this.
+    disturbance : {"offset_free", "feedforward", "none"}
+        What the controller does with the Eq. (8) estimate ω (computed and reported either way).
+        ``"offset_free"`` (default): pass it to the MPC's model and centre the MPC's input cost (and the
+        recentred input barrier) on the steady-state input that holds the reference against it,
+        ``u_ref = −d̂`` (``BarrierMPC.control(…, u_ref=…)``), so that a steady disturbance leaves no offset
+        (offset-free MPC, Muske & Badgwell 2002). ``"feedforward"``: pass it to the model only; the cost
+        penalises ``u`` itself, and a steady disturbance ``d`` leaves the offset where that penalty balances
+        the state weight (0.6 m in a 2 m/s wind on RotorPy, ``docs/flying.md``) until the slow integral
+        removes it — the paper's Sec. III, which Fig. 5 pins. ``"none"``: the MPC is not told (Fig. 4).
+        (Replaces the booleans ``disturbance_compensation`` and ``offset_free``: those give an error naming
+        this key.)
     disturbance_time_constant : float or None
         Low-pass time constant of the disturbance estimate in s (``None``: raw Eq. (8)). Default 0.2 s:
         two model steps, enough to average the IMU noise of 100 Hz samples by ~6×.
@@ -135,8 +140,8 @@ class ControllerConfig:
         ``k`` of the face shrink ``k·√(fᵀPf)`` while ``PREDICTING`` (≥ 0; 0: no shrink). Only with the
         estimator (the direct mode has no covariance).
     brake_time_constant_s : float
-        τ of the braking law ``u = clip(−v̂/τ, u_min, u_max)`` (``−v̂/τ − d̂`` with
-        ``disturbance_compensation``), s.
+        τ of the braking law ``u = clip(−v̂/τ, u_min, u_max)`` (``−v̂/τ − d̂`` unless ``disturbance =
+        "none"``), s.
     prediction : PredictionConfig
         The ground robot's motion over the horizon (``[controller.prediction]``: predictor ``static``,
         ``odometry`` or ``plan``, the reading timeout and the jump checks); used only when robot readings
@@ -151,8 +156,7 @@ class ControllerConfig:
     rate_hz: float = 100.0
     use_estimator: bool = True
     kalman: KalmanConfig = field(default_factory=KalmanConfig)
-    disturbance_compensation: bool = False
-    offset_free: bool = True
+    disturbance: Literal["offset_free", "feedforward", "none"] = "offset_free"
     disturbance_time_constant: float | None = 0.2
     attitude: AttitudeLimits | None = None
     yaw_des: float = 0.0
@@ -165,8 +169,20 @@ class ControllerConfig:
     brake_time_constant_s: float = 0.3
     prediction: PredictionConfig = field(default_factory=PredictionConfig)
     delayed_fixes: bool = True
+    disturbance_compensation: InitVar[Any] = None
+    offset_free: InitVar[Any] = None
 
-    def __post_init__(self) -> None:
+    #: Keys that are gone (old key → what replaces it): a table naming one fails in one line.
+    RENAMED: ClassVar[dict[str, str]] = {
+        "disturbance_compensation": 'use disturbance = "offset_free" | "feedforward" | "none" (false: "none")',
+        "offset_free": 'use disturbance = "offset_free" | "feedforward" | "none" (with compensation, '
+                       'offset_free = false: "feedforward")',
+    }
+
+    def __post_init__(self, disturbance_compensation: Any = None, offset_free: Any = None) -> None:
+        for old, value in (("disturbance_compensation", disturbance_compensation), ("offset_free", offset_free)):
+            if value is not None:
+                raise ValueError(f"ControllerConfig.{old} is gone: {self.RENAMED[old]}")
         s = object.__setattr__
         if isinstance(self.mpc, Mapping):
             s(self, "mpc", checks.from_mapping(MPCConfig, self.mpc, "ControllerConfig.mpc"))
@@ -181,12 +197,9 @@ class ControllerConfig:
             s(self, "kalman", checks.from_mapping(KalmanConfig, self.kalman, "ControllerConfig.kalman"))
         if not isinstance(self.kalman, KalmanConfig):
             raise ValueError(f"ControllerConfig.kalman must be a KalmanConfig, got {self.kalman!r}")
-        s(
-            self,
-            "disturbance_compensation",
-            boolean("ControllerConfig.disturbance_compensation", self.disturbance_compensation),
-        )
-        s(self, "offset_free", boolean("ControllerConfig.offset_free", self.offset_free))
+        if self.disturbance not in DISTURBANCE_MODES:
+            raise ValueError(f"ControllerConfig.disturbance must be one of {', '.join(map(repr, DISTURBANCE_MODES))}, "
+                             f"got {self.disturbance!r}")
         if self.disturbance_time_constant is not None:
             s(
                 self,
@@ -292,7 +305,7 @@ class ControllerOutput:
         The error state given to the MPC (in safe mode: built, with the integral frozen, but not used).
     disturbance : ndarray, shape (9,)
         The Eq. (8) estimate ω for the model step; given to the MPC only with
-        ``disturbance_compensation``.
+        ``disturbance`` other than ``"none"``.
     fix_age_s : float
         Time since the last fused fix on the controller's clock (``t`` of the step that fused it), s.
     safe_mode : bool
@@ -551,9 +564,9 @@ class Controller:
                     normals = self._normals if heading is None else self._normals @ rotation_z(heading).T
                     tighten = cfg.tighten_k * self.kf.position_std_along(normals)
                     shrink = float(np.max(tighten / self._normal_len))
-                w: Any = omega if cfg.disturbance_compensation else None
+                w: Any = omega if cfg.disturbance != "none" else None
                 # offset-free: the input cost and input barrier centred on the steady-state input −d̂
-                u_ref = -self.disturbance.acceleration if cfg.disturbance_compensation and cfg.offset_free else None
+                u_ref = -self.disturbance.acceleration if cfg.disturbance == "offset_free" else None
                 if heading is None:
                     control = self.mpc.control(x, w, dt, tighten, u_ref=u_ref)
                 else:
@@ -577,7 +590,7 @@ class Controller:
             self._braking = True
             self._was_safe = True
             u = -v / cfg.brake_time_constant_s
-            if cfg.disturbance_compensation:  # a steady disturbance would leave v = τ·d
+            if cfg.disturbance != "none":  # a steady disturbance would leave v = τ·d
                 u -= self.disturbance.acceleration
             u = np.clip(u, cfg.mpc.u_min, cfg.mpc.u_max)
         command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)

@@ -23,7 +23,7 @@ def test_realtime_world_steps_exactly_like_the_offline_one(name: str, pushes: li
     pushes, impulses and gusts included."""
     sc = load_scenario(SCENARIO_DIR / name, {"duration": 1.0, "pushes": pushes,
                                              "noise": {"position_std": 0.01},
-                                             "realtime": {"physics_dt": 0.005, "rate_hz": 100.0}})
+                                             "rotorpy": {"physics_dt": 0.005}, "realtime": {"rate_hz": 100.0}})
     offline = sc.build_world()
     online = build_sim_world(sc)
     dt = 0.01
@@ -52,8 +52,11 @@ def test_node_takes_the_scenario_rate_and_fov() -> None:
 
 def test_realtime_table_is_validated(tmp_path) -> None:  # type: ignore[no-untyped-def]
     p = tmp_path / "s.toml"
-    p.write_text('plant = "rotorpy"\n[realtime]\nphysics_dt = 0.02\n')
-    with pytest.raises(ScenarioError, match=r"s.toml:3: realtime.physics_dt must be ≤"):
+    p.write_text('plant = "rotorpy"\n[realtime]\nphysics_dt = 0.005\n')
+    with pytest.raises(ScenarioError, match=r"s.toml:3: realtime.physics_dt is gone: .*\[rotorpy\] physics_dt"):
+        load_scenario(p)
+    p.write_text('plant = "rotorpy"\n[rotorpy]\nphysics_dt = 0.02\n')
+    with pytest.raises(ScenarioError, match=r"rotorpy.physics_dt must be ≤ 1/realtime.rate_hz"):
         load_scenario(p)
     p.write_text('[realtime]\nrate = 3\n')
     with pytest.raises(ScenarioError, match="realtime: unknown key"):
@@ -64,7 +67,7 @@ def test_realtime_world_drives_the_robot_exactly_like_the_offline_one() -> None:
     """A ``[robot]`` scenario: the node's world gives the same robot readings (plan included) and the same
     camera-frame fixes as offline."""
     sc = load_scenario(SCENARIO_DIR / "robot_figure8_camera.toml", {"duration": 1.0,
-                                                                    "realtime": {"physics_dt": 0.005}})
+                                                                    "rotorpy": {"physics_dt": 0.005}})
     offline = sc.build_world()
     online = build_sim_world(sc)
     assert offline.robot is not None and online.robot is not None

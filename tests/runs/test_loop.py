@@ -53,7 +53,7 @@ def test_a_push_out_of_the_field_of_view_is_reported_and_survived(recovery):
     (stale plan) it does not come back at all."""
     sc = load_scenario(SCENARIO_DIR / "fig4_push.toml", {
         "duration": 10.0, "initial": {"position": [3.0, 0.0, 17.0]},
-        "pushes": [{"time": 0.5, "delta_v": [4.0, 0.0, 0.0]}], "controller": {"mpc": {"recovery": recovery}}})
+        "pushes": [{"time": 0.5, "delta_v": [4.0, 0.0, 0.0], "model": "kinematic"}], "controller": {"mpc": {"recovery": recovery}}})
     log = run_scenario(sc)
     s = log.summary()
     assert s["violation_steps"] > 0 and s["excursions"]

@@ -66,17 +66,20 @@ def test_a_push_out_of_the_camera_view_blinds_then_the_view_comes_back() -> None
     the controller flies the filter's prediction (PREDICTING), brakes at the dropout limit (BRAKING), and when
     the driving robot's view covers the quadrotor again the fixes return and it tracks again.
 
-    The push is an instantaneous velocity step, which the IMU does not see: the innovation gate would refuse
-    the fixes that show it, so the gates are off here (the gate's behaviour has its own tests)."""
+    The push is a kinematic velocity step (``model = "kinematic"``), which the IMU does not see: the innovation
+    gate would refuse the fixes that show it, so the gates are off here (the gate's behaviour has its own
+    tests; a force push the IMU feels: ``scenarios/robot_blind_push.toml``, test below)."""
     sc = scenario_from_mapping({
         "name": "blind", "plant": "linear", "duration": 4.0, "seed": 3,
         "initial": {"position": [3.0, 0.0, 17.0]},
+        # the controller this test was written with: the paper's weights, the MPC not told the disturbance
+        # (the flight defaults bring it back within 0.4 s: too short to see every regime)
         "controller": {"prediction": {"predictor": "plan"}, "kalman": {"position_std": 0.05},
-                       "gates": {"enabled": False}},
+                       "gates": {"enabled": False}, "disturbance": "none", "mpc": {"Q": [1.0, 1.0, 0.1] * 3}},
         "noise": {"accel_std": 0.05},
         "robot": {"path": "figure_eight", "path_params": {"speed": 1.0, "radius": 3.0}, "fixes": "camera",
                   "camera": {"latency": 0.0, "rate_hz": 50.0}},
-        "pushes": [{"time": 0.1, "delta_v": [3.5, 0.0, 0.0]}],
+        "pushes": [{"time": 0.1, "delta_v": [3.5, 0.0, 0.0], "model": "kinematic"}],
     })
     log = run_scenario(sc)
     fixed = np.all(np.isfinite(log.measured), axis=1)
@@ -98,6 +101,16 @@ def test_a_push_out_of_the_camera_view_blinds_then_the_view_comes_back() -> None
     assert fixed[k1 + 5:].mean() > 0.45  # a 50 Hz camera: a fix every other 10 ms step
     assert log.regime[-1] == Regime.TRACKING and log.margin_m[-1] > 0.0
     assert np.all(np.isfinite(log.input))
+
+
+def test_a_force_push_out_of_the_view_while_blind_comes_back() -> None:
+    """``robot_blind_push.toml`` (issue 29): a 4.5 m/s push out of the camera's view with the gates on. The
+    push is a force the IMU feels, so the prediction flown while blind knows the velocity: the vehicle is
+    back inside and never more than 2 m out (an invisible push of the same size ended 23 m out)."""
+    log = run_scenario(load_scenario(SCENARIO_DIR / "robot_blind_push.toml"))
+    (exc,) = log.summary()["excursions"]
+    assert exc["returned"] and exc["max_depth_m"] < 2.0
+    assert log.margin_m[-1] > 0.0 and log.regime[-1] == Regime.TRACKING
 
 
 def test_run_robot_names_and_errors() -> None:

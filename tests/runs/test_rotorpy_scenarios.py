@@ -83,10 +83,10 @@ def test_scenario_files_state_what_the_issue_asks() -> None:
         for p in sc.pushes:
             assert p.time + (p.duration if p.face is not None else 0.0) <= sc.duration - SETTLE
     push, noisy, gusts = scs["push"], scs["noisy"], scs["gusts"]
-    assert not push.controller.use_estimator and not push.controller.disturbance_compensation
+    assert not push.controller.use_estimator and push.controller.disturbance == "none"
     assert push.noise.position_std == 0.0
     assert push.pushes and all(p.face is not None for p in push.pushes)  # hand pushes to the boundary
-    assert noisy.controller.use_estimator and noisy.controller.disturbance_compensation
+    assert noisy.controller.use_estimator and noisy.controller.disturbance == "offset_free"
     assert noisy.noise.position_std == 0.25
     assert noisy.pushes
     assert gusts.duration == 60.0
@@ -157,10 +157,10 @@ def test_gusts_first_second_matches_the_baseline() -> None:
     recentred barrier, the time-based shift, the stiffer Q and the offset-free input target the defaults; issue
     14 the 5 ms physics step, RK23, the whole step as the first trial)."""
     ref = json.loads((Path(__file__).parent / "fixtures" / "rotorpy_gusts_first_1s.json").read_text())
-    paper_q = [1.0, 1.0, 0.1] * 3  # MPCConfig's default (the file sets the flight weights)
+    paper_q = [1.0, 1.0, 0.1] * 3  # MPCConfig.paper()'s (the file sets the flight weights, the default now)
     mpc = {"barrier": "paper", "shift": "stage", "Q": paper_q}
     # ... and that code's RotorPy integration: a 2 ms physics step, RK45, solve_ivp choosing its first step
-    old = {"duration": 1.0, "controller": {"offset_free": False, "mpc": mpc},
+    old = {"duration": 1.0, "controller": {"disturbance": "feedforward", "mpc": mpc},
            "rotorpy": {"physics_dt": 0.002, "method": "RK45", "initial_step": "auto"}}
     log = run_scenario(load_scenario(SCENARIO_DIR / "rotorpy_gusts.toml", old))
     np.testing.assert_allclose(log.margin_m, ref["margin_m"], rtol=0, atol=1e-9)

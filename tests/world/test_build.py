@@ -8,7 +8,7 @@ import pytest
 from fovmpc.config import MPCConfig
 from fovmpc.vehicle.base import GRAVITY, AttitudeCommand
 from fovmpc.world.build import WorldSeeds, build_world, seeds_for
-from fovmpc.world.spec import InitialSpec, NoiseSpec, RobotSpec, WorldSpec
+from fovmpc.world.spec import InitialSpec, NoiseSpec, RobotSpec, RotorPySpec, WorldSpec
 
 
 HOVER = AttitudeCommand(roll=0.0, pitch=0.0, yaw_rate=0.0, thrust_acc=GRAVITY)
@@ -67,20 +67,30 @@ def test_camera_fixes_respect_dropout_windows() -> None:
     assert not any(got[:50]) and any(got[50:])
 
 
-def test_rotorpy_table_reaches_the_plant_offline_and_the_realtime_step_in_real_time() -> None:
+def test_rotorpy_table_reaches_the_plant_offline_and_in_real_time() -> None:
+    """One key for RotorPy's physics step: ``[rotorpy] physics_dt`` offline and in the simulator node."""
     pytest.importorskip("rotorpy")
     from fovmpc.world.spec import RealtimeSpec, RotorPySpec
 
     spec = WorldSpec(plant="rotorpy", rotorpy=RotorPySpec(physics_dt=0.002, method="RK45", initial_step="auto"),
-                     realtime=RealtimeSpec(physics_dt=0.0025))
+                     realtime=RealtimeSpec(aero=False))
     offline = build_world(spec, MPCConfig(), 0).plant
     assert offline.physics_dt == 0.002 and not offline._whole_step  # noqa: SLF001
     assert offline._vehicle.integrator_kwargs["method"] == "RK45"  # noqa: SLF001
     node = build_world(spec, MPCConfig(), 0, realtime=True).plant
-    assert node.physics_dt == 0.0025 and not node._whole_step  # noqa: SLF001
+    assert node.physics_dt == 0.002 and not node._whole_step  # noqa: SLF001
     default = build_world(WorldSpec(plant="rotorpy"), MPCConfig(), 0).plant
     assert default.physics_dt == 0.005 and default._whole_step  # noqa: SLF001
     assert default._vehicle.integrator_kwargs["method"] == "RK23"  # noqa: SLF001
+
+
+def test_the_old_realtime_physics_step_names_the_new_key() -> None:
+    from fovmpc.world.spec import RealtimeSpec
+
+    with pytest.raises(ValueError, match=r"^realtime.physics_dt is gone: .*\[rotorpy\] physics_dt"):
+        RealtimeSpec(physics_dt=0.005)  # type: ignore[call-arg]
+    with pytest.raises(ValueError, match=r"rotorpy.physics_dt must be ≤ 1/realtime.rate_hz"):
+        WorldSpec(plant="rotorpy", rotorpy=RotorPySpec(physics_dt=0.02))
 
 
 def test_linear_plant_gets_g() -> None:

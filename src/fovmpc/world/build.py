@@ -218,7 +218,7 @@ def build_world(
         A driving robot sends its plan with each reading (the controller predicts with ``plan``).
     realtime : bool
         Build for the real-time simulator node: RotorPy whatever ``spec.plant`` says (the node flies
-        RotorPy), with ``[realtime]``'s physics step, aerodynamics, initial yaw and camera-FOV fixes.
+        RotorPy), with ``[rotorpy]``'s physics step, ``[realtime]``'s aerodynamics, initial yaw and camera-FOV fixes.
 
     Raises
     ------
@@ -265,7 +265,10 @@ def build_world(
 
         rp = spec.rotorpy
         if realtime:
-            plant = RotorPyPlant(wind=wind, disturbance=accel, physics_dt=rt.physics_dt, aero=rt.aero,
+            if rp.physics_dt > 1.0 / rt.rate_hz:
+                raise ValueError(f"rotorpy.physics_dt must be ≤ 1/realtime.rate_hz = {1.0 / rt.rate_hz:g} s (the "
+                                 f"simulator node's step), got {rp.physics_dt!r}")
+            plant = RotorPyPlant(wind=wind, disturbance=accel, physics_dt=rp.physics_dt, aero=rt.aero,
                                  initial_step=rp.initial_step, method=rp.method)
             plant.reset(p0, v0, rt.initial_yaw)
         else:

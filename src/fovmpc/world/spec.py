@@ -12,8 +12,8 @@ from __future__ import annotations
 import dataclasses
 import inspect
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import InitVar, dataclass, field
+from typing import Any, ClassVar
 
 from ..checks import boolean, finite_scalar, from_mapping, nonneg, positive, std_dev, vector
 from ..vision.camera import Camera, read_camera
@@ -177,7 +177,8 @@ class PushSpec:
     ``model`` says how the push acts (:mod:`fovmpc.world.pushes`). ``"force"`` (default): through the plant's
     dynamics as an external force, so the accelerometer measures it as it would on a real vehicle — an
     impulse is the constant force ``m·delta_v / contact`` over ``contact`` s (``delta_v`` stays the total
-    impulse per unit mass), a hand push a stiff spring-damper pulling the vehicle along the hand's path.
+    impulse per unit mass; the default 0.1 s is a hand's shove, and keeps a 4.5 m/s push at 45 m/s², inside
+    the IMU gate's plausible step, ``GateConfig.imu_accel_step``), a hand push a stiff spring-damper pulling the vehicle along the hand's path.
     ``"kinematic"``: the idealisation the paper's reproduction was written with — the impulse is added to the
     velocity between two steps and the hand sets position and velocity, neither felt by the IMU.
     """
@@ -189,7 +190,7 @@ class PushSpec:
     speed: float = 0.0
     duration: float = 1.0
     model: str = "force"
-    contact: float = 0.05
+    contact: float = 0.1
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -221,11 +222,11 @@ class RotorPySpec:
     Parameters
     ----------
     physics_dt : float
-        s, RotorPy's internal (inner-loop) step offline: each 10 ms control step is ``round(0.01 /
-        physics_dt)`` physics steps with the command held. 5 ms (a 200 Hz attitude loop), as the real-time
-        node's default; why this step: docs/rotorpy.md ("Physics
-        step"). The real-time node takes its step
-        from ``[realtime]`` and its method and first step from here.
+        s, RotorPy's internal (inner-loop) step, offline and in the real-time simulator node (the one key:
+        ``[realtime] physics_dt`` is gone): each 10 ms control step is ``round(0.01 / physics_dt)`` physics
+        steps with the command held. 5 ms (a 200 Hz attitude loop; well inside the node's 10 ms period on a
+        small machine); why this step: docs/rotorpy.md ("Physics step"). In real time it must be at most
+        ``1 / realtime.rate_hz``.
     method : {"RK23", "RK45", "DOP853"}
         ``solve_ivp``'s method for each physics step (RotorPy's own default: ``"RK45"``). ``"RK23"``: 4
         evaluations of the dynamics per physics step instead of 7, the same error control; its flights
@@ -258,10 +259,8 @@ class RealtimeSpec:
     Parameters
     ----------
     rate_hz : float
-        Hz: the node's step, its IMU rate and the pace of its loop (the paper's IMU: 100 Hz).
-    physics_dt : float
-        s, RotorPy's internal step in real time; 5 ms keeps a step well inside the 10 ms period on a small
-        machine (offline runs use ``[rotorpy] physics_dt``, also 5 ms by default).
+        Hz: the node's step, its IMU rate and the pace of its loop (the paper's IMU: 100 Hz). RotorPy's
+        physics step is ``[rotorpy] physics_dt``, as offline.
     aero : bool
         RotorPy's aerodynamic wrenches.
     initial_yaw : float
@@ -278,19 +277,23 @@ class RealtimeSpec:
     """
 
     rate_hz: float = 100.0
-    physics_dt: float = 0.005
     aero: bool = True
     initial_yaw: float = 0.0
     fix_covariance: bool = True
     camera_fov: bool = False
     robot_rate_hz: float | None = None
+    physics_dt: InitVar[Any] = None
 
-    def __post_init__(self) -> None:
+    #: Keys that are gone (old key → what replaces it): a table naming one fails in one line.
+    RENAMED: ClassVar[dict[str, str]] = {
+        "physics_dt": "RotorPy's physics step is [rotorpy] physics_dt, offline and in fovmpc hil alike",
+    }
+
+    def __post_init__(self, physics_dt: Any = None) -> None:
+        if physics_dt is not None:
+            raise ValueError(f"realtime.physics_dt is gone: {self.RENAMED['physics_dt']}")
         s = object.__setattr__
         s(self, "rate_hz", positive("realtime.rate_hz", self.rate_hz))
-        s(self, "physics_dt", positive("realtime.physics_dt", self.physics_dt))
-        if self.physics_dt > 1.0 / self.rate_hz:
-            raise ValueError(f"realtime.physics_dt must be ≤ 1/rate_hz = {1.0 / self.rate_hz:g} s, got {self.physics_dt!r}")
         s(self, "aero", boolean("realtime.aero", self.aero))
         s(self, "initial_yaw", finite_scalar("realtime.initial_yaw", self.initial_yaw))
         s(self, "fix_covariance", boolean("realtime.fix_covariance", self.fix_covariance))
@@ -597,6 +600,9 @@ class WorldSpec:
             if not isinstance(p, PushSpec):
                 raise ValueError(f"pushes[{k}] must be a PushSpec, got {p!r}")
         object.__setattr__(self, "pushes", tuple(sorted(pushes, key=lambda q: q.time)))
+        if self.plant == "rotorpy" and self.rotorpy.physics_dt > 1.0 / self.realtime.rate_hz:
+            raise ValueError(f"rotorpy.physics_dt must be ≤ 1/realtime.rate_hz = {1.0 / self.realtime.rate_hz:g} s "
+                             f"(the simulator node's step), got {self.rotorpy.physics_dt!r}")
         if self.robot is not None:
             if not isinstance(self.robot, RobotSpec):
                 raise ValueError(f"robot must be a RobotSpec, got {self.robot!r}")
