@@ -134,7 +134,7 @@ def compare_barriers(
         s after each push left out of the tracking numbers.
     logs : mapping, optional
         Runs already flown, by barrier (``{"paper": log}``, e.g. the reproduction's own run of a scenario
-        that pins ``barrier = "paper"``): used instead of flying that arm again.
+        that uses ``MPCConfig.paper()``): used instead of flying that arm again.
 
     Returns
     -------

@@ -12,7 +12,7 @@ A scenario file looks like this (every table and key optional; see ``scenarios/*
 
     [controller]                # fovmpc.controller.ControllerConfig: use_estimator, rate_hz, ...
     use_estimator = false
-    [controller.mpc]            # fovmpc.MPCConfig: Table I by default
+    [controller.mpc]            # fovmpc.MPCConfig: the flight defaults; preset = "paper": MPCConfig.paper()
     line_search = "feasible"
 
     [noise]                     # sensor noise (or, on the model plant, uniform state noise)
@@ -23,9 +23,9 @@ A scenario file looks like this (every table and key optional; see ``scenarios/*
     margin = 0.07
     speed = 0.09
 
-    [realtime]                  # only for the real-time simulator node (fovmpc hil): rate_hz, physics_dt,
-                                # aero, initial_yaw, fix_covariance, camera_fov
-    [rotorpy]                   # RotorPy's integration offline: physics_dt (5 ms), initial_step
+    [realtime]                  # only for the real-time simulator node (fovmpc hil): rate_hz, aero,
+                                # initial_yaw, fix_covariance, camera_fov, robot_rate_hz
+    [rotorpy]                   # RotorPy's integration, offline and in hil: physics_dt (5 ms), method, initial_step
 
     [robot]                     # a ground robot that drives (docs/design.md §6; fovmpc.world.spec.RobotSpec)
     path = "figure_eight"       # figure_eight, rectangle_with_stops, straight_with_braking, sharp_turns,
