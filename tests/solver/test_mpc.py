@@ -5,7 +5,12 @@ import pytest
 
 from fovmpc import BarrierMPC, FallbackReason, Guess, MPCConfig, SolveStatus
 from fovmpc.solver import kernels as kn
+from fovmpc.config import PAPER_Q_DIAG
 from tests.solver._problems import random_state
+
+#: The paper's weights, which the Fig. 2 and warm-start tests below were calibrated on (MPCConfig's default is
+#: the flight weights since issue 29).
+PAPER_Q = np.diag(np.tile(PAPER_Q_DIAG, 3))
 
 
 @pytest.mark.parametrize(
@@ -122,7 +127,7 @@ def _push_loop(cfg: MPCConfig, steps: int = 30, push_at: int = 5, x_start: float
 
 
 def test_fig2_chain_of_failures_without_restart():
-    statuses, _, results = _push_loop(MPCConfig(line_search="paper", restart=False))
+    statuses, _, results = _push_loop(MPCConfig(Q=PAPER_Q, line_search="paper", restart=False))
     failed = np.nonzero(statuses != SolveStatus.SOLVED)[0]
     assert failed.size and failed[0] == 5
     assert np.all(statuses[5:] != SolveStatus.SOLVED), "every call after the first failure fails"
@@ -131,7 +136,7 @@ def test_fig2_chain_of_failures_without_restart():
 
 
 def test_fig2_restart_does_not_inherit_the_failed_guess():
-    statuses, kept, results = _push_loop(MPCConfig(line_search="paper", restart=True))
+    statuses, kept, results = _push_loop(MPCConfig(Q=PAPER_Q, line_search="paper", restart=True))
     failed = statuses != SolveStatus.SOLVED
     assert failed[5]
     # on every failure the stored guess is the one from the last success, not the failed iterate
@@ -174,7 +179,7 @@ def test_no_plan_yet_applies_hover():
 
 
 def test_warm_start_is_the_shift():
-    mpc = BarrierMPC()
+    mpc = BarrierMPC(MPCConfig(Q=PAPER_Q))
     x0 = np.r_[1.0, 0.3, 0, 0.5, -0.2, 0, 0.2, 0, 0]
     res = mpc.control(x0)
     g = mpc.warm_guess
@@ -184,7 +189,7 @@ def test_warm_start_is_the_shift():
     # warm start pays: fewer iterations than the cold solve at the next state
     x1 = mpc.model.step(x0, res.u)
     warm = mpc.control(x1).solve.iterations
-    cold = BarrierMPC().solve(x1).iterations
+    cold = BarrierMPC(MPCConfig(Q=PAPER_Q)).solve(x1).iterations
     assert warm < cold
     mpc.reset()
     assert mpc.warm_guess is None
@@ -192,14 +197,14 @@ def test_warm_start_is_the_shift():
 
 def test_fixed_iteration_mode():
     x0 = np.r_[2.0, 0.5, 0, 1.0, 0, 0, 0.5, 0, 0]
-    res = BarrierMPC(MPCConfig(tol=0.0, max_iter=2)).solve(x0)
+    res = BarrierMPC(MPCConfig(Q=PAPER_Q, tol=0.0, max_iter=2)).solve(x0)
     assert res.status is SolveStatus.MAX_ITER and res.iterations == 2 and res.residual > 1e-12
     # past convergence it stops at the floating-point floor instead of backtracking for nothing
-    mpc = BarrierMPC(MPCConfig(tol=0.0, max_iter=12))
+    mpc = BarrierMPC(MPCConfig(Q=PAPER_Q, tol=0.0, max_iter=12))
     res = mpc.solve(x0)
     assert res.status is SolveStatus.SOLVED and res.residual <= kn.RESIDUAL_FLOOR
     assert res.iterations < 12 and res.backtracks <= 2
-    two = BarrierMPC(MPCConfig(tol=0.0, max_iter=2))
+    two = BarrierMPC(MPCConfig(Q=PAPER_Q, tol=0.0, max_iter=2))
     two.control(np.zeros(9))
     ctl = two.control(x0)
     assert ctl.solve.status is SolveStatus.MAX_ITER

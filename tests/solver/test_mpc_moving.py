@@ -194,8 +194,8 @@ def test_bad_w_and_heading_are_one_line_errors() -> None:
 def test_phase_one_on_turning_rows_and_per_stage_w() -> None:
     """Starts 1 % from a face, moving out fast, with the camera turning: the tracked guesses leave the
     view, so phase I (its LP built on the per-stage rows and ω_i) supplies the start or proves that none
-    exists; both outcomes agree with Clarabel."""
-    cfg = MPCConfig()
+    exists; both outcomes agree with Clarabel (the paper's weights, on which the start was calibrated)."""
+    cfg = MPCConfig(Q=np.tile([1.0, 1.0, 0.1], 3))
     mpc = BarrierMPC(cfg)
     rng = np.random.default_rng(5)
     seen = {SolveStatus.SOLVED: 0, SolveStatus.INFEASIBLE: 0}

@@ -11,12 +11,14 @@ from tests.solver._problems import random_state
 
 pytest.importorskip("cvxpy")
 
+_PQ = np.tile([1.0, 1.0, 0.1], 3)  # the paper's weights (MPCConfig's default is the flight weights since issue 29)
 CASES = {
-    "table1": MPCConfig(),
-    "wide_fov_N5": MPCConfig(horizon=5, fov=FieldOfView(0.35, 0.3, 10.0, 20.0)),
-    "narrow_fov_N15": MPCConfig(horizon=15, fov=FieldOfView(0.15, 0.25, 16.5, 18.5)),
-    "small_mu": MPCConfig(mu_x=1.0, mu_u=0.05),
-    "large_mu_N25": MPCConfig(horizon=25, mu_x=40.0, mu_u=3.0, dt=0.05),
+    "table1": MPCConfig(Q=_PQ),
+    "flight": MPCConfig(),
+    "wide_fov_N5": MPCConfig(Q=_PQ, horizon=5, fov=FieldOfView(0.35, 0.3, 10.0, 20.0)),
+    "narrow_fov_N15": MPCConfig(Q=_PQ, horizon=15, fov=FieldOfView(0.15, 0.25, 16.5, 18.5)),
+    "small_mu": MPCConfig(Q=_PQ, mu_x=1.0, mu_u=0.05),
+    "large_mu_N25": MPCConfig(Q=_PQ, horizon=25, mu_x=40.0, mu_u=3.0, dt=0.05),
     "dense_QR": MPCConfig(Q=np.eye(9) + 0.2 * np.ones((9, 9)), R=[[2, 0.3, 0], [0.3, 1, 0.1], [0, 0.1, 1.5]]),
 }
 

@@ -65,7 +65,8 @@ def run_bench(
     sizes : BenchSizes, optional
         Default: the full run (2 000 steps).
     config : MPCConfig, optional
-        Default: :meth:`MPCConfig.paper` (Table I, N = 10) with ``warm_start="sensitivity"`` (the measured
+        Default: :meth:`MPCConfig.paper` (Table I, N = 10, ``Q = (1, 1, 0.1)``) with the recentred barrier the
+        benchmarks were measured with (docs/performance.md) and ``warm_start="sensitivity"`` (the measured
         opt-in start; the library default ``"lqr"`` keeps the shipped runs' exact numbers).
     seed : int
         Seed of the closed loop's noise and disturbance.
@@ -83,7 +84,7 @@ def run_bench(
     unknown = sorted(set(sections) - set(SECTIONS))
     if unknown:
         raise ValueError(f"sections must be among {list(SECTIONS)}, got {unknown}")
-    config = config if config is not None else MPCConfig.paper(warm_start="sensitivity")
+    config = config if config is not None else MPCConfig.paper(barrier="recentred", warm_start="sensitivity")
     log = log if log is not None else (lambda msg: None)
     t_start = time.perf_counter()
     cpu0 = cpu_times()
