@@ -131,9 +131,12 @@ def test_noisy_short_stays_inside_with_kalman_rms_below_bound() -> None:
     assert s["position_rms_error_m"] < RMS_BOUND  # per axis, as summary() defines it
     err = log.estimate_position - log.true_position
     assert float(np.sqrt(np.mean(np.sum(err**2, axis=1)))) < RMS_BOUND  # and as a 3-D distance
-    # the push (0.8 m/s along +x at 6 s) moved the vehicle, and the fixes really were noisy
+    # the push (0.8 m/s along +x at 6 s, a force over 0.1 s the IMU feels, so the controller counters it at
+    # once: 0.16 m of travel, not the 0.3 m of the invisible kinematic push) moved the vehicle, and the fixes
+    # really were noisy
     k = int(round(sc.pushes[0].time / sc.control_period))
-    assert log.true_position[k:, 0].max() - log.true_position[k, 0] > 0.3
+    assert log.true_velocity[k:k + 30, 0].max() - log.true_velocity[k, 0] > 0.6  # most of the 0.8 m/s impulse
+    assert log.true_position[k:, 0].max() - log.true_position[k, 0] > 0.1
     raw = log.measured - log.true_position
     assert 0.2 < float(np.sqrt(np.nanmean(raw**2))) < 0.3
 
