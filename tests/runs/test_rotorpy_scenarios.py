@@ -83,10 +83,10 @@ def test_scenario_files_state_what_the_issue_asks() -> None:
         for p in sc.pushes:
             assert p.time + (p.duration if p.face is not None else 0.0) <= sc.duration - SETTLE
     push, noisy, gusts = scs["push"], scs["noisy"], scs["gusts"]
-    assert not push.controller.use_estimator and not push.controller.disturbance_compensation
+    assert not push.controller.use_estimator and push.controller.disturbance == "none"
     assert push.noise.position_std == 0.0
     assert push.pushes and all(p.face is not None for p in push.pushes)  # hand pushes to the boundary
-    assert noisy.controller.use_estimator and noisy.controller.disturbance_compensation
+    assert noisy.controller.use_estimator and noisy.controller.disturbance == "offset_free"
     assert noisy.noise.position_std == 0.25
     assert noisy.pushes
     assert gusts.duration == 60.0
@@ -131,9 +131,12 @@ def test_noisy_short_stays_inside_with_kalman_rms_below_bound() -> None:
     assert s["position_rms_error_m"] < RMS_BOUND  # per axis, as summary() defines it
     err = log.estimate_position - log.true_position
     assert float(np.sqrt(np.mean(np.sum(err**2, axis=1)))) < RMS_BOUND  # and as a 3-D distance
-    # the push (0.8 m/s along +x at 6 s) moved the vehicle, and the fixes really were noisy
+    # the push (0.8 m/s along +x at 6 s, a force over 0.1 s the IMU feels, so the controller counters it at
+    # once: 0.16 m of travel, not the 0.3 m of the invisible kinematic push) moved the vehicle, and the fixes
+    # really were noisy
     k = int(round(sc.pushes[0].time / sc.control_period))
-    assert log.true_position[k:, 0].max() - log.true_position[k, 0] > 0.3
+    assert log.true_velocity[k:k + 30, 0].max() - log.true_velocity[k, 0] > 0.6  # most of the 0.8 m/s impulse
+    assert log.true_position[k:, 0].max() - log.true_position[k, 0] > 0.1
     raw = log.measured - log.true_position
     assert 0.2 < float(np.sqrt(np.nanmean(raw**2))) < 0.3
 
@@ -157,10 +160,10 @@ def test_gusts_first_second_matches_the_baseline() -> None:
     recentred barrier, the time-based shift, the stiffer Q and the offset-free input target the defaults; issue
     14 the 5 ms physics step, RK23, the whole step as the first trial)."""
     ref = json.loads((Path(__file__).parent / "fixtures" / "rotorpy_gusts_first_1s.json").read_text())
-    paper_q = [1.0, 1.0, 0.1] * 3  # MPCConfig's default (the file sets the flight weights)
+    paper_q = [1.0, 1.0, 0.1] * 3  # MPCConfig.paper()'s (the file sets the flight weights, the default now)
     mpc = {"barrier": "paper", "shift": "stage", "Q": paper_q}
     # ... and that code's RotorPy integration: a 2 ms physics step, RK45, solve_ivp choosing its first step
-    old = {"duration": 1.0, "controller": {"offset_free": False, "mpc": mpc},
+    old = {"duration": 1.0, "controller": {"disturbance": "feedforward", "mpc": mpc},
            "rotorpy": {"physics_dt": 0.002, "method": "RK45", "initial_step": "auto"}}
     log = run_scenario(load_scenario(SCENARIO_DIR / "rotorpy_gusts.toml", old))
     np.testing.assert_allclose(log.margin_m, ref["margin_m"], rtol=0, atol=1e-9)
