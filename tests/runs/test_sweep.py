@@ -232,7 +232,8 @@ def test_external_cluster_survives_a_lost_worker_and_a_killed_client(tmp_path):
         for k in range(2):
             procs.append(_start(["-m", "distributed.cli.dask_worker", addr, "--host", "127.0.0.1", "--nthreads", "1",
                                  "--no-nanny", "--no-dashboard", "--name", f"w{k}"], tmp_path / f"worker{k}.log"))
-        spec_path = _spec(tmp_path, runs=8, chunk=1, duration=8.0)
+        # runs long enough (600 model steps each) that the sweep is still going when 3 of its 32 files exist
+        spec_path = _spec(tmp_path, runs=8, chunk=1, duration=60.0)
         spec = load_sweep(spec_path)
         tasks = len(spec.chunks())
 
