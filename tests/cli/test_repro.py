@@ -44,15 +44,17 @@ def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
             assert all(v >= 0 for v in tm[kind].values()), tm[kind]  # engine_start is 0 with --jobs 1 (no cluster)
             assert all(tm[kind][k] > 0 for k in ("montecarlo", "fig2", "single_runs", "barriers", "total")), tm[kind]
             assert sum(phases.values()) <= tm[kind]["total"] + 1e-3, kind
-        # every single run, the other barrier's arms (flown in the same submission) included
-        assert set(tm["run_cpu"]) == {"simulation", "push", "noisy", "barrier:simulation", "barrier:push"}
+        # every single run, the other arms of the barriers table (flown in the same submission) included
+        assert set(tm["run_cpu"]) == {"simulation", "push", "noisy", "recentred:simulation", "recentred:push",
+                                      "defaults:simulation", "defaults:push"}
         assert all(v > 0 for v in tm["run_cpu"].values())
     # the default solver keeps the simulation and the push run inside
     assert s1["simulation"]["violation_steps"] == 0 and s1["push"]["violation_steps"] == 0
     # same seed, any job count: identical numbers (only the wall-clock solver block may differ)
     t1, t2 = ((o / "summary.json").read_text() for o in outs)
     assert json.dumps(_drop_timing(s1), sort_keys=True) == json.dumps(_drop_timing(s2), sort_keys=True)
-    # both barriers side by side: the paper arm is the reproduction's own run, the recentred one flown again
+    # both barriers and the defaults side by side: the paper arm is the reproduction's own run, the others
+    # flown again
     b = s1["barriers"]
     assert set(b) == {"simulation", "push"}
     assert b["push"]["paper"]["z_rise_m"] == round(s1["push"]["z_rise_m"], 4)
@@ -62,8 +64,12 @@ def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
         assert abs(rec["mean_offset_m"][2]) < 0.5 * abs(paper["mean_offset_m"][2])  # the hover offset goes
         assert rec["integral_max_abs"][2] < paper["integral_max_abs"][2]
         assert paper["violation_steps"] == rec["violation_steps"] == 0
+        # the defaults (flight weights, offset-free) track closer than the paper's controller and stay inside
+        dflt = b[key]["defaults"]
+        assert dflt["position_rms_m"] < paper["position_rms_m"] and dflt["violation_steps"] == 0
     report = (outs[0] / "report.md").read_text()
-    assert "## Both barriers" in report and report.count("| recentred |") == 2
+    assert "## The paper's controller and the defaults" in report and report.count("| recentred |") == 2
+    assert report.count("| defaults |") == 2
     # every claim has a verdict: reproduces, does not reproduce, or the runs cannot tell the arms apart
     assert report.count("reproduce") + report.count("cannot tell the arms apart") >= 7
 

@@ -1,5 +1,5 @@
 """Side-by-side runs of one scenario: the barrier MPC against RotorPy's clipped SE3 controller, and the
-paper's barrier against the recentred one.
+paper's barrier against the recentred one and against the library's defaults.
 
 Every arm flies the same scenario with the same seed (same plant, sensors, disturbances and pushes); only
 the controller setting differs. The numbers are the ones docs/flying.md reports:
@@ -22,12 +22,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..config import MPCConfig
+from ..controller import ControllerConfig
 from ..runs.log import RunLog
 from ..runs.loop import run_scenario
 from ..runs.scenario import Scenario
 
 __all__ = [
-    "BARRIERS", "away_from_pushes", "compare_barriers", "compare_laws", "push_metrics", "run_metrics", "with_barrier",
+    "ARMS", "BARRIERS", "away_from_pushes", "compare_barriers", "compare_laws", "push_metrics", "run_metrics", "with_arm",
+    "with_barrier", "with_defaults",
 ]
 
 #: s after a push's release (or an impulse) left out of the tracking numbers.
@@ -84,7 +87,7 @@ def run_metrics(log: RunLog, sc: Scenario, settle_s: float = SETTLE_S) -> dict[s
 
 
 def _with_controller(sc: Scenario, **changes: Any) -> Scenario:
-    mpc_changes = {k: changes.pop(k) for k in ("barrier",) if k in changes}
+    mpc_changes = {k: changes.pop(k) for k in ("barrier", "Q") if k in changes}
     ctrl = sc.controller
     if mpc_changes:
         ctrl = dataclasses.replace(ctrl, mpc=dataclasses.replace(ctrl.mpc, **mpc_changes))
@@ -117,13 +120,37 @@ def with_barrier(sc: Scenario, barrier: str) -> Scenario:
     return _with_controller(sc, barrier=barrier)
 
 
+#: The arms of :func:`compare_barriers`: the two barriers (nothing else changed), then the library's defaults.
+ARMS: tuple[str, str, str] = ("paper", "recentred", "defaults")
+
+
+def with_defaults(sc: Scenario) -> Scenario:
+    """``sc`` flown by the library's default controller: ``MPCConfig()``'s weights and barrier and
+    ``ControllerConfig()``'s disturbance handling, in place of the scenario's (its field of view, reference,
+    horizon, limits, estimator and sensors as they are; docs/design.md §1 and docs/flying.md §7 say what the
+    defaults are and which measurements chose them)."""
+    mpc, ctrl = MPCConfig(), ControllerConfig()
+    return _with_controller(sc, barrier=mpc.barrier, Q=mpc.Q, disturbance=ctrl.disturbance)
+
+
+def with_arm(sc: Scenario, arm: str) -> Scenario:
+    """``sc`` as the arm ``arm`` of :data:`ARMS` flies it (:func:`with_barrier` or :func:`with_defaults`)."""
+    if arm == "defaults":
+        return with_defaults(sc)
+    if arm in BARRIERS:
+        return with_barrier(sc, arm)
+    raise ValueError(f"arm: {arm!r} is not one of {', '.join(ARMS)}")
+
+
 def compare_barriers(
     sc: Scenario,
     seed: int | None = None,
     settle_s: float = SETTLE_S,
     logs: Mapping[str, RunLog] | None = None,
+    arms: tuple[str, ...] = ARMS,
 ) -> dict[str, Any]:
-    """``sc`` flown with ``barrier="paper"`` and with ``barrier="recentred"``, same seed.
+    """``sc`` flown as each arm of ``arms`` (by default ``barrier="paper"``, ``barrier="recentred"`` and the
+    library's defaults, :func:`with_defaults`), same seed.
 
     Parameters
     ----------
@@ -133,19 +160,21 @@ def compare_barriers(
     settle_s : float
         s after each push left out of the tracking numbers.
     logs : mapping, optional
-        Runs already flown, by barrier (``{"paper": log}``, e.g. the reproduction's own run of a scenario
+        Runs already flown, by arm (``{"paper": log}``, e.g. the reproduction's own run of a scenario
         that uses ``MPCConfig.paper()``): used instead of flying that arm again.
+    arms : tuple of str
+        Arms of :data:`ARMS`, in the order they are reported.
 
     Returns
     -------
     dict
-        ``{"scenario": name, "paper": metrics, "recentred": metrics}`` (see :func:`run_metrics`), what
-        ``fovmpc repro`` reports side by side (Fig. 4's climb ``z_rise_m``, ``position_rms_m``,
-        ``integral_max_abs``).
+        ``{"scenario": name, "paper": metrics, "recentred": metrics, "defaults": metrics}`` (see
+        :func:`run_metrics`), what ``fovmpc repro`` reports side by side (Fig. 4's climb ``z_rise_m``,
+        ``position_rms_m``, ``integral_max_abs``).
     """
     out: dict[str, Any] = {"scenario": sc.name}
-    for barrier in BARRIERS:
-        run = with_barrier(sc, barrier)
+    for barrier in arms:
+        run = with_arm(sc, barrier)
         log = logs.get(barrier) if logs is not None else None
         if log is None:
             log = run_scenario(run, seed=seed)

@@ -246,18 +246,20 @@ def _timing_lines(tm: dict[str, Any]) -> list[str]:
 
 
 def _barrier_table(barriers: dict[str, Any]) -> list[str]:
-    """Markdown lines: the paper's barrier and the recentred one side by side, per run."""
+    """Markdown lines: the arms of :data:`fovmpc.paper.compare.ARMS` side by side, per run."""
     L = [
-        "## Both barriers\n",
-        "The same runs (same seed) with the paper's barrier (Eq. (7), what the claims above use) and the "
-        "recentred one (Wills & Heath 2004; the library's default). RMS and offset away from the pushes; "
+        "## The paper's controller and the defaults\n",
+        "The same runs (same seed) with the paper's barrier (Eq. (7), what the claims above use), the "
+        "recentred one (Wills & Heath 2004) with nothing else changed, and the library's defaults "
+        "(`MPCConfig()`: the recentred barrier and the flight weights Q = (20, 4, 0.01) per axis; "
+        "`disturbance = \"offset_free\"`). RMS and offset away from the pushes; "
         "the climb is the rise in the 5 s after the hand push's release (Fig. 4).\n",
-        "| run | barrier | position RMS (m) | mean offset z (m) | largest \\|I\\| x, y, z (m·s) | climb (m) "
+        "| run | arm | position RMS (m) | mean offset z (m) | largest \\|I\\| x, y, z (m·s) | climb (m) "
         "| smallest margin (m) | steps outside |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for key, row in barriers.items():
-        for barrier in ("paper", "recentred"):
+        for barrier in (a for a in ("paper", "recentred", "defaults") if a in row):
             m = row[barrier]
             integral = ", ".join(f"{v:.2f}" for v in m["integral_max_abs"])
             L.append(

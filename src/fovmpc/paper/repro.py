@@ -18,7 +18,7 @@ from ..runs.loop import run_scenario, timed_run
 from ..runs.montecarlo import RunStats, chunks_for, run_cells, run_montecarlo, run_seed
 from ..runs.scenario import SCENARIO_DIR, Scenario, load_scenario
 from ..runs.stats import bootstrap_mean
-from .compare import BARRIERS, compare_barriers, push_metrics, with_barrier
+from .compare import ARMS, compare_barriers, push_metrics, with_arm
 
 #: The runs of the reproduction: (key in summary.json, scenario file, figure builder name).
 SINGLE_RUNS: tuple[tuple[str, str], ...] = (
@@ -33,9 +33,10 @@ ROTORPY_RUNS: tuple[tuple[str, str], ...] = (
     ("rotorpy_gusts", "rotorpy_gusts.toml"),
 )
 SWEEP_STRENGTHS = (1.0, 2.0, 3.0, 4.0, 5.0)
-#: The single runs reported with both barriers side by side (summary.json's ``barriers``): the Sec. IV
-#: simulation (hover offset, tracking RMS, integral growth) and Fig. 4 (the climb after the release). Each
-#: scenario's own run is one arm; only the other barrier is flown again.
+#: The single runs reported with both barriers and the library's defaults side by side (summary.json's
+#: ``barriers``; :data:`fovmpc.paper.compare.ARMS`): the Sec. IV simulation (hover offset, tracking RMS, integral
+#: growth) and Fig. 4 (the climb after the release). Each scenario's own run (the paper's barrier) is one arm;
+#: only the other arms are flown again.
 BARRIER_RUNS: tuple[str, ...] = ("simulation", "push")
 
 __all__ = ["BARRIER_RUNS", "ROTORPY_RUNS", "SINGLE_RUNS", "SWEEP_STRENGTHS", "reproduce"]
@@ -209,7 +210,7 @@ def _reproduce(
             )
         summary["sweep"] = swept
 
-    # ---- every single run in one submission (Figs. 3–5, RotorPy, the other barrier's arms, the moving
+    # ---- every single run in one submission (Figs. 3–5, RotorPy, the other arms of the barriers table, the moving
     # robot's runs), most expensive first: the workers finish together instead of one of them flying the
     # last long run alone while the other waits at a phase boundary
     singles = [(key, _load(folder, name, seed)) for key, name in SINGLE_RUNS]
@@ -224,8 +225,8 @@ def _reproduce(
                 if (folder / name).exists():
                     singles.append((key, _load(folder, name, seed)))
     scen = dict(singles)
-    other = {k: next(b for b in BARRIERS if b != scen[k].mpc.barrier) for k in BARRIER_RUNS if k in scen}
-    jobs = list(singles) + [(f"barrier:{k}", with_barrier(scen[k], b)) for k, b in other.items()]
+    other = {k: [a for a in ARMS if a != scen[k].mpc.barrier] for k in BARRIER_RUNS if k in scen}
+    jobs = list(singles) + [(f"{a}:{k}", with_arm(scen[k], a)) for k, arms in other.items() for a in arms]
     robot_jobs: list[tuple[str, Scenario]] = []
     if robot:
         from . import moving_robot as mr
@@ -267,8 +268,9 @@ def _reproduce(
         scen["fig5_vision"] = vsc
     with phase("barriers"):
         summary["barriers"] = {
-            k: compare_barriers(scen[k], logs={scen[k].mpc.barrier: logs[k], b: flown[f"barrier:{k}"][0]})
-            for k, b in other.items()
+            k: compare_barriers(scen[k], logs={scen[k].mpc.barrier: logs[k]}
+                                | {a: flown[f"{a}:{k}"][0] for a in arms})
+            for k, arms in other.items()
         }
 
     # ---- the moving ground robot (beyond the paper): its runs (flown above), Fig. 6, the envelope of Fig. 7
