@@ -62,7 +62,7 @@ from .estimation.state import MPCStateBuilder
 from .sensors.base import FRAMES, ImuReading, PositionFix, RobotReading
 from .model import POS
 from .solver import BarrierMPC, ControlResult, SolveStatus
-from .vehicle.attitude import AttitudeLimits, _attitude_to_acceleration, _rotation_zyx, acceleration_to_attitude
+from .vehicle.attitude import AttitudeLimits, attitude_to_acceleration_unchecked, rotation_zyx_unchecked, acceleration_to_attitude
 from .vehicle.base import AttitudeCommand
 from .vehicle.ground_robot import rotation_z
 
@@ -603,7 +603,7 @@ class Controller:
         command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)
         # the net acceleration the command realises (= u unless saturated): u_{k−1} of the next Eq. (8)
         # (the command is finite: acceleration_to_attitude checked u)
-        self._u_applied = _attitude_to_acceleration(command.roll, command.pitch, self._yaw, command.thrust_acc, self._g)
+        self._u_applied = attitude_to_acceleration_unchecked(command.roll, command.pitch, self._yaw, command.thrust_acc, self._g)
         return ControllerOutput(
             time=now,
             command=command,
@@ -680,7 +680,7 @@ class Controller:
         if self.imu_gate.check(float(imu.time), f, w, att) is not None:
             return None
         roll, pitch, yaw = att.tolist()
-        return f, _rotation_zyx(roll, pitch, yaw), yaw
+        return f, rotation_zyx_unchecked(roll, pitch, yaw), yaw
 
     def _direct(self, fix: PositionFix | None, now: float) -> tuple[bool, F, F]:
         """``use_estimator=False``: position = fix, velocity = difference quotient of the fixes."""

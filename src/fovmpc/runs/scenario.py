@@ -85,6 +85,7 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "load_scenario",
+    "merge_tables",
     "scenario_from_mapping",
     "SCENARIO_DIR",
 ]
@@ -361,7 +362,7 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
     if overrides:
-        data = _merge(data, overrides)
+        data = merge_tables(data, overrides)
     cam = data.get("camera")
     if isinstance(cam, Mapping) and isinstance(cam.get("calibration"), str):
         from ..world.spec import CAMERA_PRESETS
@@ -383,11 +384,14 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
         raise ScenarioError(f"{where}: {msg}") from None
 
 
-def _merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+def merge_tables(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``over`` merged in, table by table (a nested mapping in both is merged, anything else in
+    ``over`` replaces): how a scenario file's overrides (``load_scenario(path, overrides)``) and a sweep's
+    ``set`` and grid keys apply. Neither argument is modified."""
     out = dict(base)
     for k, v in over.items():
         if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
-            out[k] = _merge(out[k], v)
+            out[k] = merge_tables(out[k], v)
         else:
             out[k] = v
     return out

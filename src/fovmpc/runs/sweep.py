@@ -56,7 +56,7 @@ from ..lazy import optional_import
 from .engine import Engine
 from .montecarlo import CHUNK_RUNS, Chunk, RunStats, chunks_for, run_cells, stats_row
 from .scenario import ARMS, SCENARIO_DIR, Scenario, ScenarioError, load_scenario
-from .scenario import _merge  # the scenario files' own deep merge of override tables
+from .scenario import merge_tables  # the scenario files' own deep merge of override tables
 from .stats import bootstrap_mean, wilson
 
 __all__ = [
@@ -221,7 +221,7 @@ def _overrides(base: Scenario, assignment: Mapping[str, Any]) -> tuple[dict[str,
                     current[i, i] = value
             value = current.tolist()
             key = path
-        nested = _merge(nested, _nest(key, value))
+        nested = merge_tables(nested, _nest(key, value))
     return nested, arm
 
 
@@ -326,7 +326,7 @@ def sweep_from_mapping(data: Mapping[str, Any], source: str | Path, runs: int | 
             label = ", ".join(f"{k} = {v!r}" for k, v in assign.items())
             try:
                 nested, arm = _overrides(base, assign)
-                sc = load_scenario(scen_file, _merge(fixed_nested, nested) or None)
+                sc = load_scenario(scen_file, merge_tables(fixed_nested, nested) or None)
                 if (arm or fixed_arm) is not None:
                     sc = sc.with_arm(arm or fixed_arm)
             except (ScenarioError, ValueError, TypeError) as exc:

@@ -31,8 +31,10 @@ __all__ = [
     "AttitudeLimits",
     "acceleration_to_attitude",
     "attitude_to_acceleration",
+    "attitude_to_acceleration_unchecked",
     "euler_zyx",
     "rotation_zyx",
+    "rotation_zyx_unchecked",
     "wrap_angle",
 ]
 
@@ -162,10 +164,10 @@ def rotation_zyx(roll: float, pitch: float, yaw: float) -> F:
     -------
     ndarray, shape (3, 3)
     """
-    return _rotation_zyx(finite_scalar("roll", roll), finite_scalar("pitch", pitch), finite_scalar("yaw", yaw))
+    return rotation_zyx_unchecked(finite_scalar("roll", roll), finite_scalar("pitch", pitch), finite_scalar("yaw", yaw))
 
 
-def _rotation_zyx(phi: float, theta: float, psi: float) -> F:
+def rotation_zyx_unchecked(phi: float, theta: float, psi: float) -> F:
     """:func:`rotation_zyx` of angles already known to be finite floats (the loop's own, unchecked)."""
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
@@ -308,12 +310,12 @@ def attitude_to_acceleration(
     ndarray, shape (3,)
         m/s².
     """
-    return _attitude_to_acceleration(finite_scalar("roll", roll), finite_scalar("pitch", pitch),
+    return attitude_to_acceleration_unchecked(finite_scalar("roll", roll), finite_scalar("pitch", pitch),
                                      finite_scalar("yaw", yaw), finite_scalar("thrust_acc", thrust_acc),
                                      finite_scalar("g", g))
 
 
-def _attitude_to_acceleration(phi: float, theta: float, psi: float, a_b: float, g: float) -> F:
+def attitude_to_acceleration_unchecked(phi: float, theta: float, psi: float, a_b: float, g: float) -> F:
     """:func:`attitude_to_acceleration` of finite floats (unchecked): the third column of
     :func:`rotation_zyx`, entry by entry with the same operations, times ``a_b``, minus ``g e_z``."""
     cf, sf = math.cos(phi), math.sin(phi)

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..checks import finite_scalar, positive, returned, vector
-from .attitude import _attitude_to_acceleration, _rotation_zyx, wrap_angle
+from .attitude import attitude_to_acceleration_unchecked, rotation_zyx_unchecked, wrap_angle
 from .base import GRAVITY, AttitudeCommand, F, VehicleState
 
 if TYPE_CHECKING:
@@ -117,7 +117,7 @@ class LinearPlant:
         """
         roll, pitch, yaw_rate, thrust = command_array(command)
         dt = positive("LinearPlant.step: dt", dt)
-        a = _attitude_to_acceleration(roll, pitch, self._yaw, thrust, self._g)  # all checked finite
+        a = attitude_to_acceleration_unchecked(roll, pitch, self._yaw, thrust, self._g)  # all checked finite
         if self._disturbance is not None:
             w_raw = self._disturbance.acceleration(self._t + 0.5 * dt)
             w = returned("LinearPlant.disturbance.acceleration", w_raw, 3)
@@ -156,6 +156,6 @@ class LinearPlant:
             position=self._p.copy(),
             velocity=self._v.copy(),
             acceleration=self._a.copy(),
-            rotation=_rotation_zyx(self._roll, self._pitch, self._yaw),
+            rotation=rotation_zyx_unchecked(self._roll, self._pitch, self._yaw),
             angular_rate=rate,
         )
