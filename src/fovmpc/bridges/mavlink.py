@@ -384,6 +384,19 @@ class MavlinkLink:
                 self.rejected["error"] += 1
         return accepted
 
+    def _unit_quaternion(self, q: Any) -> F | None:
+        """``q`` (4,) normalised, or None (counted in ``rejected``) when non-finite or of a norm outside
+        (0.5, 1.5): an attitude no autopilot sends."""
+        q = np.asarray(q, dtype=float)
+        if not np.all(np.isfinite(q)):
+            self.rejected["nonfinite"] += 1
+            return None
+        n = float(np.linalg.norm(q))
+        if not 0.5 < n < 1.5:
+            self.rejected["zero_quaternion"] += 1
+            return None
+        return q / n
+
     def _accept(self, msg: Any, now: float) -> int:
         kind = msg.get_type()
         if kind == "BAD_DATA":
@@ -400,15 +413,10 @@ class MavlinkLink:
             tm.custom_mode = int(msg.custom_mode)
             tm.base_mode = int(msg.base_mode)
         elif kind == "ATTITUDE_QUATERNION":
-            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
-            if not np.all(np.isfinite(q)):
-                self.rejected["nonfinite"] += 1
+            q = self._unit_quaternion([msg.q1, msg.q2, msg.q3, msg.q4])
+            if q is None:
                 return 0
-            n = float(np.linalg.norm(q))
-            if not 0.5 < n < 1.5:
-                self.rejected["zero_quaternion"] += 1
-                return 0
-            tm.quaternion = q / n
+            tm.quaternion = q
             tm.attitude_time = now
         elif kind == "LOCAL_POSITION_NED":
             v = np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz], dtype=float)
@@ -428,18 +436,15 @@ class MavlinkLink:
                 self.rejected["frame"] += 1
                 return 0
             v = np.array([msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz], dtype=float)
-            q = np.array(msg.q, dtype=float)
-            if not (np.all(np.isfinite(v)) and np.all(np.isfinite(q))):
+            if not np.all(np.isfinite(v)):
                 self.rejected["nonfinite"] += 1
                 return 0
-            n = float(np.linalg.norm(q))
-            if not 0.5 < n < 1.5:
-                self.rejected["zero_quaternion"] += 1
+            q = self._unit_quaternion(msg.q)
+            if q is None:
                 return 0
             if np.any(np.abs(v) > _MAX_POSITION):
                 self.rejected["implausible"] += 1
                 return 0
-            q = q / n
             vel = v[3:]
             if int(msg.child_frame_id) == MAV_FRAME_BODY_FRD:  # body FRD velocity → NED with the pose's attitude
                 vel = matrix_from_quaternion(q) @ vel
