@@ -43,18 +43,19 @@ from . import lp
 __all__ = [
     "JIT", "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "advance_stage",
     "axis_dynamics", "control_packed", "control_step", "packed_shapes", "direction", "evaluate", "gain_offset",
-    "newton", "phase_one", "prepare", "restart_update", "rows_of", "set_heading", "set_input_target", "shift_gains", "simulate",
+    "newton", "phase_one", "prepare", "restart_update", "rows_of", "set_extra_rows", "set_heading", "set_input_target", "shift_gains", "simulate",
     "step_arrays", "step_outputs", "strictly_inside", "track", "view2", "view3", "workspace_size",
 ]
 
 # Layout of the integer and float parameter vectors.
 P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA, P_SHIFT, P_TMAX = 0, 1, 2, 3, 4, 5, 6
 N_PAR = L.N_PAR  # length of ``par``; ``par[P_SHIFT]`` is set per call: model steps elapsed since the previous call
-I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM, I_DIAG, I_PHASE1, I_RECOVERY, I_LP_ITER = range(9)
+I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM, I_DIAG, I_PHASE1, I_RECOVERY, I_LP_ITER, I_XMAX, I_XROWS = range(11)
 # ``ipar[I_DIAG]`` = 1: Q and R are diagonal (set once, at construction); ``ipar[I_PHASE1]`` = 1: control_step
 # runs phase I itself (lp.ipm; else it hands the step back, S_NEED_PHASE1); ``ipar[I_RECOVERY]`` = 1: it then
 # flies the recovery plan (``MPCConfig.recovery = "phase1"``); ``ipar[I_LP_ITER]``: phase I's iteration cap
-# (lp.MAX_ITER); ``par[P_TMAX]``: phase I's cap on t, m
+# (lp.MAX_ITER); ``par[P_TMAX]``: phase I's cap on t, m; ``ipar[I_XMAX]``: the room for extra rows per stage
+# (m_max, set at construction), ``ipar[I_XROWS]``: the extra rows k ≤ m_max of this call (layout.DATA's ``G``)
 N_IPAR = L.N_IPAR  # length of ``ipar``
 MODE_FEASIBLE, MODE_PAPER = 0, 1
 WARM_LQR, WARM_SENSITIVITY = 0, 1  # ipar[I_WARM]: how the shifted plan is tracked from the new state
@@ -688,7 +689,8 @@ def _finite_inputs(x0, w):
 def set_heading(a, g0, th, G, lin):
     """Field-of-view rows and recentring term of a camera that turns (docs/design.md §6), in place.
 
-    ``G[i] = a R_z(θ_i)ᵀ`` (N, m, 3) from the camera-frame rows ``a`` (m, 3) and the headings ``th`` (N,)
+    ``G[i, :m] = a R_z(θ_i)ᵀ`` (the first m rows of ``G`` (N, m + k, 3); the k extra rows after them are
+    untouched) from the camera-frame rows ``a`` (m, 3) and the headings ``th`` (N,)
     in rad, the rows of :func:`fovmpc.constraints.moving_fov_rows`; and the linear term's position part
     ``lin[i, 3:6] = −R_z(θ_i) g0`` with ``g0`` (3,) the barrier's position gradient at the reference in
     the camera frame (``μ_x aᵀ(1/b)``; zeros for the paper's barrier): ``∇φ_x`` at stage ``i``'s
@@ -709,6 +711,38 @@ def set_heading(a, g0, th, G, lin):
         lin[i, 4] = -(g0[0] * s + g0[1] * c)
         lin[i, 5] = -g0[2]
     return True
+
+
+@njit(**_JIT)
+def set_extra_rows(rows, b, m, G, bx):
+    """Extra rows on the position error after the ``m`` field-of-view rows of every stage, in place.
+
+    ``G[i, m + j] = rows[i, j]`` and ``bx[i, m + j] = b[i, j]``: the constraint ``rows_ij · e_{i+1} < b_ij``
+    enters the barrier as ``−μ_x ln(b_ij − rows_ij · e_{i+1})``, never recentred (docs/solver.md). Shapes:
+    rows (N, k, 3), b (N, k) m; G (N, m + k, 3), bx (N, m + k) the active rows. Returns 0 and writes, or
+    writes nothing and returns 1 when a row is not finite, 2 when a right-hand side is not finite, 3 when
+    a row is zero.
+    """
+    n = rows.shape[0]
+    k = rows.shape[1]
+    for i in range(n):
+        for j in range(k):
+            r0 = rows[i, j, 0]
+            r1 = rows[i, j, 1]
+            r2 = rows[i, j, 2]
+            if not (math.isfinite(r0) and math.isfinite(r1) and math.isfinite(r2)):
+                return 1
+            if not math.isfinite(b[i, j]):
+                return 2
+            if r0 == 0.0 and r1 == 0.0 and r2 == 0.0:
+                return 3
+    for i in range(n):
+        for j in range(k):
+            G[i, m + j, 0] = rows[i, j, 0]
+            G[i, m + j, 1] = rows[i, j, 1]
+            G[i, m + j, 2] = rows[i, j, 2]
+            bx[i, m + j] = b[i, j]
+    return 0
 
 
 @njit(**_JIT)
@@ -921,10 +955,12 @@ def control_step(x0, w, work, iwork, state, istate, data, par, ipar):
     ``iwork`` (this call's results and scratch), ``state``, ``istate`` (the memory between calls),
     ``data``, ``par``, ``ipar`` (the problem). All are flat and C-contiguous; their segments are carved
     here from the layout tables (N = ``w.shape[0]``, m from the length of ``data``), where views cost
-    nothing. ``x0`` (9,), ``w`` (N, 9). What the step does: :func:`step_arrays`.
+    nothing. ``x0`` (9,), ``w`` (N, 9). What the step does: :func:`step_arrays`. The rows ``G``, ``bx`` it
+    passes on are the active ones, the first ``m + k`` per stage (``k = ipar[I_XROWS]`` extra rows).
     """
     n = w.shape[0]
     m = rows_of(data, n)
+    ma = m - ipar[I_XMAX] + ipar[I_XROWS]  # the active rows: the field of view and this call's extra rows
     snap = _seg1(work, L.WORK_OFF, L.W_SNAP, n, m)
     st, sd = L.STATE_OFF, L.STATE_DIMS
     dt, dd = L.DATA_OFF, L.DATA_DIMS
@@ -939,7 +975,8 @@ def control_step(x0, w, work, iwork, state, istate, data, par, ipar):
         _seg1(state, st, L.ST_FMEM, n, m),
         _seg1(data, dt, L.D_HOVER, n, m), _seg2(data, dt, dd, L.D_UIN, n, m), _seg2(data, dt, dd, L.D_DYN, n, m),
         _seg2(data, dt, dd, L.D_KFB, n, m), _seg2(data, dt, dd, L.D_Q2, n, m), _seg2(data, dt, dd, L.D_R2, n, m),
-        _seg3(data, dt, dd, L.D_G, n, m), _seg2(data, dt, dd, L.D_BX, n, m), _seg2(data, dt, dd, L.D_UBOX, n, m),
+        view3(data, _at(dt, L.D_G, n, m), n, ma, 3), view2(data, _at(dt, L.D_BX, n, m), n, ma),
+        _seg2(data, dt, dd, L.D_UBOX, n, m),
         _seg2(data, dt, dd, L.D_LIN, n, m), par, ipar, _seg1(work, L.WORK_OFF, L.W_FW, n, m),
         _seg1(iwork, L.IWORK_OFF, L.IW_IW, n, m), _seg1(iwork, L.IWORK_OFF, L.IW_OUT, n, m),
         _seg1(snap, L.SNAPSHOT_OFF, L.S_RES, n, m), _seg1(snap, L.SNAPSHOT_OFF, L.S_U, n, m),
@@ -952,7 +989,8 @@ def control_step(x0, w, work, iwork, state, istate, data, par, ipar):
 
 @njit(inline="always", **_JIT)
 def rows_of(data, n):
-    """The field-of-view rows m of a ``data`` group of horizon ``n`` (its length is ``a·N + b·N·m + c``)."""
+    """The row capacity M per stage (the field-of-view rows and the room for extra rows) of a ``data`` group
+    of horizon ``n`` (its length is ``a·N + b·N·M + c``)."""
     c = L.DATA_OFF[len(L.DATA_OFF) - 1]
     return (data.shape[0] - c[0] * n - c[2]) // (c[1] * n)
 
@@ -1064,10 +1102,10 @@ _PI_IPAR = _PI_ISTATE + len(L.ISTATE)
 _PI_END = _PI_IPAR + len(L.IPAR)
 
 
-def packed_shapes(horizon: int, n_fov_rows: int) -> dict[str, tuple[int, ...]]:
-    """Shape of each segment of :data:`PACKED_FLOAT` and :data:`PACKED_INT` for a horizon N and m
-    field-of-view rows (:class:`fovmpc.solver.layout.WorkspaceLayout`)."""
-    lay = L.WorkspaceLayout(horizon, n_fov_rows)
+def packed_shapes(horizon: int, n_fov_rows: int, extra_rows: int = 0) -> dict[str, tuple[int, ...]]:
+    """Shape of each segment of :data:`PACKED_FLOAT` and :data:`PACKED_INT` for a horizon N, m
+    field-of-view rows and room for ``extra_rows`` more (:class:`fovmpc.solver.layout.WorkspaceLayout`)."""
+    lay = L.WorkspaceLayout(horizon, n_fov_rows, extra_rows)
     return {s.name: s.shape for g in (*L.FLOAT_GROUPS, *L.INT_GROUPS) for s in lay.group(g).segments}
 
 

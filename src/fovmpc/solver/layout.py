@@ -28,8 +28,8 @@ closed-loop step is one compiled entry on one packed workspace. A batch of K con
 ``state``, ``istate``) with a leading K axis and shares the others.
 
 Every segment's shape is written once, in the tables below, with the symbolic dimensions :data:`N`
-(the horizon) and :data:`M` (field-of-view rows). :class:`WorkspaceLayout` turns them into offsets and
-shapes for one ``(N, m)``; the kernels read the same tables (:data:`OFFSETS`, :data:`DIMS`: a segment's
+(the horizon) and :data:`M` (rows per stage: the field of view and room for extra rows).
+:class:`WorkspaceLayout` turns them into offsets and shapes for one ``(N, m)``; the kernels read the same tables (:data:`OFFSETS`, :data:`DIMS`: a segment's
 offset is ``a·N + b·N·m + c``), so the carve inside the kernels, :func:`kernels.workspace_size` and
 :func:`kernels.gain_offset` cannot disagree. Phase I's workspace (``lpfw``, :func:`fovmpc.solver.lp.workspace_size`)
 has no such closed form; it is the last segment of ``work``.
@@ -58,11 +58,11 @@ __all__ = [
 ]
 
 N = -1  #: symbolic dimension: the horizon N
-M = -2  #: symbolic dimension: the number m of field-of-view rows
+M = -2  #: symbolic dimension: the row capacity per stage, m field-of-view rows + m_max extra rows
 LP = -3  #: symbolic size of phase I's workspace, lp.workspace_size(N, m) (only as the last segment of a group)
 
 # Sizes of the scalar vectors (their entries: kernels.P_*, kernels.I_*) and memories (kernels.M_*, F_*).
-N_PAR, N_IPAR, N_MEM, N_FMEM = 7, 9, 5, 1
+N_PAR, N_IPAR, N_MEM, N_FMEM = 7, 11, 5, 1
 
 #: ``[u (3) | ‖ρ‖ (1) | U (N, 3) | X (N, 9) | V (N, 9)]``: the step's result, copied once per result object.
 SNAPSHOT = (("u", (3,)), ("res", (1,)), ("U", (N, 3)), ("X", (N, 9)), ("V", (N, 9)))
@@ -108,6 +108,11 @@ IS_MEM = 0
 #: the linear term ``lin``, phase I's ``A_d`` (``lpA``) and lag response (``lpsl``), and the per-stage input
 #: target ``uref`` (the centre of the input cost and of the recentred input barrier, already clipped; its
 #: part of ``lin`` is written by :func:`kernels.set_input_target`).
+#: ``G`` (N, M, 3) and ``bx`` (N, M) have room for ``M = m + m_max`` rows per stage; the kernels use their first
+#: ``N·(m + k)·3`` and ``N·(m + k)`` entries as the active rows (N, m + k, 3) and (N, m + k): stage ``i``'s m
+#: field-of-view rows, then its k extra rows (``k = ipar[kernels.I_XROWS] ≤ m_max = ipar[kernels.I_XMAX]``;
+#: :meth:`fovmpc.BarrierMPC.control`'s ``extra_rows``). With k = 0 the active rows are the field of view
+#: alone, laid out as without room for extra rows, so the arithmetic is the same.
 DATA = (("hover", (3,)), ("uin", (2, 3)), ("dyn", (4, 3)), ("Kfb", (3, 9)), ("Q2", (9, 9)), ("R2", (3, 3)),
         ("G", (N, M, 3)), ("bx", (N, M)), ("ubox", (2, 3)), ("lin", (N, 6)), ("lpA", (9, 9)), ("lpsl", (N,)),
         ("uref", (N, 3)))
@@ -294,7 +299,8 @@ def _shape(spec: tuple, n: int, m: int, lp_size: int) -> tuple[int, ...]:
 
 @dataclass(frozen=True)
 class WorkspaceLayout:
-    """Offsets and shapes of every group and segment for a horizon N and m field-of-view rows.
+    """Offsets and shapes of every group and segment for a horizon N, m field-of-view rows and room for
+    m_max extra rows per stage.
 
     Parameters
     ----------
@@ -302,6 +308,11 @@ class WorkspaceLayout:
         N ≥ 1.
     rows : int
         m ≥ 1, the field-of-view rows per stage.
+    extra_rows : int, optional
+        m_max ≥ 0, the most extra rows per stage (:meth:`fovmpc.BarrierMPC.control`'s ``extra_rows``), fixed
+        at construction: the segments of shape ``M`` have ``m + m_max`` (:attr:`capacity`) per stage. The
+        tables depend on the sum only (a layout read back from a ``data`` group's length has
+        ``rows = m + m_max`` and no extra rows, and the same offsets).
 
     Attributes
     ----------
@@ -315,6 +326,7 @@ class WorkspaceLayout:
 
     horizon: int
     rows: int
+    extra_rows: int = 0
     work: GroupLayout = field(init=False)
     iwork: GroupLayout = field(init=False)
     state: GroupLayout = field(init=False)
@@ -328,13 +340,15 @@ class WorkspaceLayout:
     int_size: int = field(init=False)
 
     def __post_init__(self) -> None:
-        for name in ("horizon", "rows"):
+        for name, low in (("horizon", 1), ("rows", 1), ("extra_rows", 0)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"WorkspaceLayout: {name} must be an integer ≥ 1, got {v!r}")
-        n, m = int(self.horizon), int(self.rows)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise ValueError(f"WorkspaceLayout: {name} must be an integer ≥ {low}, got {v!r}")
+        n, m0, mx = int(self.horizon), int(self.rows), int(self.extra_rows)
         object.__setattr__(self, "horizon", n)
-        object.__setattr__(self, "rows", m)
+        object.__setattr__(self, "rows", m0)
+        object.__setattr__(self, "extra_rows", mx)
+        m = m0 + mx  # the row capacity M
         lp_size = lp.workspace_size(n, m)
         tables = [(name, g, dt) for name, g, dt in GROUPS] + [("snapshot", SNAPSHOT, np.float64),
                                                               ("newton", NEWTON, np.float64)]
@@ -348,6 +362,11 @@ class WorkspaceLayout:
             object.__setattr__(self, name, GroupLayout(name, np.dtype(dt), tuple(segs), off, by))
         object.__setattr__(self, "float_size", sum(getattr(self, g).size for g in FLOAT_GROUPS))
         object.__setattr__(self, "int_size", sum(getattr(self, g).size for g in INT_GROUPS))
+
+    @property
+    def capacity(self) -> int:
+        """M = m + m_max: the rows per stage the ``G`` and ``bx`` segments (and the slacks) have room for."""
+        return self.rows + self.extra_rows
 
     def group(self, name: str) -> GroupLayout:
         """The group ``name`` (one of :data:`GROUPS`, or ``"snapshot"`` / ``"newton"``)."""

@@ -78,12 +78,22 @@ class BarrierMPC:
     config : MPCConfig
     backend : {"numba", "numpy"}
         ``"numba"``: the compiled kernels; ``"numpy"``: their plain NumPy twins (the reference solver).
+    max_extra_rows : int, optional
+        m_max ≥ 0: room for this many extra rows per stage on the position error (:meth:`control`'s
+        ``extra_rows``, e.g. one half-space per neighbouring vehicle), fixed here so that the workspace is
+        allocated once (:attr:`layout`). Default 0: none; without extra rows in a call the solver's
+        arithmetic is the same for any m_max.
     """
 
-    def __init__(self, config: MPCConfig | None = None, backend: Literal["numba", "numpy"] = "numba") -> None:
+    def __init__(self, config: MPCConfig | None = None, backend: Literal["numba", "numpy"] = "numba", *,
+                 max_extra_rows: int = 0) -> None:
         self.config = cfg = config if config is not None else MPCConfig()
         if backend not in ("numba", "numpy"):
             raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
+        if isinstance(max_extra_rows, bool) or not isinstance(max_extra_rows, (int, np.integer)) or max_extra_rows < 0:
+            raise ValueError(f"max_extra_rows must be an integer ≥ 0, got {max_extra_rows!r}")
+        #: m_max: the most extra rows per stage a call may pass (``extra_rows`` of :meth:`control`).
+        self.max_extra_rows: int = int(max_extra_rows)
         self.backend = backend
         self._k = kn if backend == "numba" else ref
         self.model: DiscreteModel = discrete_model(cfg.dt)
@@ -148,15 +158,21 @@ class BarrierMPC:
         # diagonal weights (the default): the kernels skip the products with their zeros (same bits)
         diag = not (np.any(self._Q2 - np.diag(np.diag(self._Q2))) or np.any(self._R2 - np.diag(np.diag(self._R2))))
         self._ipar[kn.I_DIAG] = int(diag)
+        self._ipar[kn.I_XMAX] = self.max_extra_rows
+        self._ipar[kn.I_XROWS] = 0
+        self._k_rows = 0  # the extra rows of the current call (layout.DATA's G: the active rows)
+        self._Gf = np.zeros((n, m, 3))  # scratch: the field-of-view rows while the active rows are re-laid
+        self._bf = np.zeros((n, m))
         self._paper = cfg.line_search == "paper"
         self._fixed_iter = cfg.tol == 0.0
         self._m = m
         #: Offsets and shapes of this controller's arrays (:class:`fovmpc.solver.layout.WorkspaceLayout`).
-        self.layout: WorkspaceLayout = WorkspaceLayout(n, m)
+        self.layout: WorkspaceLayout = WorkspaceLayout(n, m, self.max_extra_rows)
         # The hover input: zero if strictly inside the box, else the box's middle.
         mid = 0.5 * (cfg.u_min + cfg.u_max)
         self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
-        self._phase1 = PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max, cfg.phase1, backend)
+        self._phase1 = PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max, cfg.phase1, backend,
+                                extra_rows=self.max_extra_rows)
         self._uin = np.vstack([self._phase1.u_lo_inner, self._phase1.u_hi_inner])
         # phase I inside the closed-loop step (kernels.control_step; "highs" hands the step back to Python)
         self._lpA, self._lpsl = self._phase1.A, self._phase1.lag
@@ -186,8 +202,19 @@ class BarrierMPC:
         fb, ib, bufs, data = lay.allocate()
         views = lay.data.views(data.data)
         for key, attr in self._PROBLEM.items():
+            if key in ("G", "bx"):
+                continue
             views[key][...] = getattr(self, attr)
             setattr(self, attr, views[key])
+        # the rows: the active ones are the segments' first N·(m + k)·3 and N·(m + k) entries (k extra rows;
+        # layout.DATA), one view per k, made here once
+        n, m = self.N, self._m
+        g_flat, b_flat = views["G"].reshape(-1), views["bx"].reshape(-1)
+        self._G_active = tuple(g_flat[: n * (m + k) * 3].reshape(n, m + k, 3) for k in range(self.max_extra_rows + 1))
+        self._bx_active = tuple(b_flat[: n * (m + k)].reshape(n, m + k) for k in range(self.max_extra_rows + 1))
+        self._G_active[0][...] = self._G
+        self._bx_active[0][...] = self._bx
+        self._G, self._bx = self._G_active[0], self._bx_active[0]
         data.par[:] = self._par
         data.ipar[:] = self._ipar
         self._par, self._ipar = data.par, data.ipar
@@ -227,12 +254,16 @@ class BarrierMPC:
         # The kernels' argument lists after (x0, w): the buffers are allocated once, so the tuples hold
         # for the object's life (the per-step call does no attribute look-ups; benchmarks reuse them).
         self._step_args = (*b, *self._data)
+        self._set_newton_args()
+        # the closed-loop step's kernel and arguments after (x0, w); _pack replaces it by the packed call
+        self._step = (self._k.control_step, self._step_args)
+
+    def _set_newton_args(self) -> None:
+        """:func:`kernels.newton`'s arguments after ``(x0, w)``, on the bound buffers and the active rows."""
         self._newton_args = (
             self._U, self._X, self._V, self._dyn, self._Q2, self._R2, self._G, self._bx, self._ubox, self._lin,
             self._par, self._ipar, self._fw, self._iw, self._out_i, self._out_f,
         )
-        # the closed-loop step's kernel and arguments after (x0, w); _pack replaces it by the packed call
-        self._step = (self._k.control_step, self._step_args)
 
     # ------------------------------------------------------------------ public view of the data
     @property
@@ -307,7 +338,7 @@ class BarrierMPC:
     def tightening(self) -> F:
         """What is subtracted from ``b_x`` now, per stage and row (N, m); zeros unless :meth:`control`
         was given ``tighten``."""
-        return (self.b_x[None, :] - self._bx).copy()
+        return self.b_x[None, :] - self._bx[:, : self._m]
 
     def control(
         self,
@@ -318,6 +349,8 @@ class BarrierMPC:
         *,
         heading: ArrayLike | None = None,
         u_ref: ArrayLike | None = None,
+        extra_rows: ArrayLike | None = None,
+        extra_b: ArrayLike | None = None,
     ) -> ControlResult:
         """One closed-loop step: warm-started solve, restart mechanism, input to apply now.
 
@@ -368,10 +401,18 @@ class BarrierMPC:
             reference whose acceleration is ``a_ref,i`` (``ω_i = −B_d a_ref,i``), ``u_ref,i = a_ref,i`` lets the
             plan follow it without paying for the input (docs/design.md §6). Clipped into the input box
             shrunk by :data:`UREF_MARGIN` of its width on each side.
+        extra_rows : array_like, shape (N, k, 3), optional
+            Extra constraint rows on the position error, k ≤ :attr:`max_extra_rows` per stage: stage ``i``'s
+            rows ``G_ij`` act on ``e_{i+1}`` (the state after stage ``i``, as the field-of-view rows do),
+            ``G_ij e_{i+1} < b_ij``, and enter the barrier as ``−μ_x Σ ln(b_ij − G_ij e_{i+1})``, never
+            recentred (a neighbour's plane does not pull the vehicle; docs/solver.md). For this call only:
+            ``None`` (and ``extra_b=None``) is none. Rows finite and nonzero.
+        extra_b : array_like, shape (N, k), optional
+            Their right-hand sides, m (finite); given with ``extra_rows``.
         """
         t0 = _clock()
         x0a, wa = self.normalise_inputs(x0, w)
-        self.set_call_options(elapsed, tighten, heading, u_ref)
+        self.set_call_options(elapsed, tighten, heading, u_ref, extra_rows, extra_b)
         step, args = self._step
         step(x0a, wa, *args)
         status, it, bt, rc = self._out_i.tolist()
@@ -402,6 +443,8 @@ class BarrierMPC:
         *,
         heading: ArrayLike | None = None,
         u_ref: ArrayLike | None = None,
+        extra_rows: ArrayLike | None = None,
+        extra_b: ArrayLike | None = None,
     ) -> FallbackReason:
         """:meth:`control` without a result object: the input to apply is written into ``u_out``.
 
@@ -413,7 +456,7 @@ class BarrierMPC:
         u_out : ndarray, shape (3,), float64
             Receives the input to apply now, m/s² (always finite, clipped into the input box as by
             :meth:`control`; :attr:`last_clipped` says whether it was).
-        x0, w, elapsed, tighten, heading, u_ref
+        x0, w, elapsed, tighten, heading, u_ref, extra_rows, extra_b
             As for :meth:`control`.
 
         Returns
@@ -425,7 +468,7 @@ class BarrierMPC:
         if u_out.shape != (NU,):
             raise ValueError(f"u_out must have shape (3,), got shape {u_out.shape}")
         x0a, wa = self.normalise_inputs(x0, w)
-        self.set_call_options(elapsed, tighten, heading, u_ref)
+        self.set_call_options(elapsed, tighten, heading, u_ref, extra_rows, extra_b)
         step, args = self._step
         step(x0a, wa, *args)
         oi = self._out_i
@@ -455,11 +498,15 @@ class BarrierMPC:
         return int(self._out_i[kn.O_ITER])
 
     def set_call_options(self, elapsed: float | None = None, tighten: ArrayLike | None = None,
-                         heading: ArrayLike | None = None, u_ref: ArrayLike | None = None) -> None:
+                         heading: ArrayLike | None = None, u_ref: ArrayLike | None = None,
+                         extra_rows: ArrayLike | None = None, extra_b: ArrayLike | None = None) -> None:
         """Write a call's options into the problem data (:attr:`problem`), as :meth:`control` does before
-        its kernel call: the camera heading, the warm start's shift (``elapsed / dT`` stages), the face
-        tightening and the input target. For callers that run the kernel themselves on these data (a
-        batch: :class:`fovmpc.solver.batch.BatchedMPC`); the arguments are those of :meth:`control`."""
+        its kernel call: the extra rows, the camera heading, the warm start's shift (``elapsed / dT``
+        stages), the face tightening and the input target. For callers that run the kernel themselves on
+        these data (a batch: :class:`fovmpc.solver.batch.BatchedMPC`); the arguments are those of
+        :meth:`control`."""
+        if extra_rows is not None or extra_b is not None or self._k_rows:
+            self._set_extra_rows(extra_rows, extra_b)
         if heading is not None or self._rotated:
             self._set_heading(heading)
         if elapsed is None or self._per_stage:
@@ -480,7 +527,7 @@ class BarrierMPC:
         if tighten is not None:
             self._set_tightening(tighten)
         elif self._tightened:
-            self._bx[:] = self.b_x
+            self._bx[:, : self._m] = self.b_x
             self._tightened = False
         if u_ref is not None:
             self._set_input_target(u_ref)
@@ -550,7 +597,8 @@ class BarrierMPC:
     # ------------------------------------------------------------------ one solve
     def solve(
         self, x0: ArrayLike, w: ArrayLike | None = None, guess: Guess | None = None, *,
-        heading: ArrayLike | None = None, u_ref: ArrayLike | None = None,
+        heading: ArrayLike | None = None, u_ref: ArrayLike | None = None, extra_rows: ArrayLike | None = None,
+        extra_b: ArrayLike | None = None,
     ) -> SolveResult:
         """One call of Algorithm 1 from ``guess`` (default: the cold guess).
 
@@ -572,9 +620,15 @@ class BarrierMPC:
             Camera heading ``θ_i`` in rad per stage (see :meth:`control`); ``None``: the fixed field of view.
         u_ref : array_like, shape (3,) or (N, 3), optional
             Input target in m/s² (see :meth:`control`); ``None``: the input cost ``uᵀRu``.
+        extra_rows : array_like, shape (N, k, 3), optional
+            Extra rows on the position error, k ≤ :attr:`max_extra_rows` (see :meth:`control`).
+        extra_b : array_like, shape (N, k), optional
+            Their right-hand sides, m.
         """
         t0 = _clock()
         x0a, wa = self.normalise_inputs(x0, w)
+        if extra_rows is not None or extra_b is not None or self._k_rows:
+            self._set_extra_rows(extra_rows, extra_b)
         if heading is not None or self._rotated:
             self._set_heading(heading)
         if u_ref is not None:
@@ -608,13 +662,56 @@ class BarrierMPC:
     # ------------------------------------------------------------------ internals
     def _set_tightening(self, tighten: ArrayLike) -> None:
         t = tighten if type(tighten) is np.ndarray and tighten.dtype is _F64 else _as_array("tighten", tighten, "numbers")
-        n, m = self._bx.shape
+        n, m = self.N, self._m
         if t.shape not in ((m,), (n, m)):
             raise ValueError(f"tighten must have shape ({m},) or ({n}, {m}), got shape {t.shape}")
         if not (np.all(np.isfinite(t)) and np.all(t >= 0.0)):
             raise ValueError(f"tighten must be finite and ≥ 0, got {t.tolist()!r}")
-        np.subtract(self.b_x, t, out=self._bx)
+        np.subtract(self.b_x, t, out=self._bx[:, :m])  # the field-of-view rows only
         self._tightened = True
+
+    def _set_extra_rows(self, rows: ArrayLike | None, b: ArrayLike | None) -> None:
+        """The extra rows of a call (docs/solver.md): ``rows`` (N, k, 3) and ``b`` (N, k), k ≤ m_max, after the
+        field-of-view rows of every stage (:func:`kernels.set_extra_rows`; no allocation for float64 arrays);
+        both ``None``: none (the field-of-view rows alone, laid out as without extra rows). A bad value is a
+        one-line ``ValueError`` and leaves the problem without extra rows."""
+        if rows is None or b is None:
+            if rows is not None or b is not None:
+                given, missing = ("extra_rows", "extra_b") if b is None else ("extra_b", "extra_rows")
+                raise ValueError(f"{given} needs {missing} too (rows (N, k, 3) and right-hand sides (N, k)), "
+                                 f"got {missing}=None")
+            if self._k_rows:
+                self._use_rows(0)
+            return
+        g = rows if _is_kernel_ready(rows) else _as_array("extra_rows", rows, "numbers")
+        c = b if _is_kernel_ready(b) else _as_array("extra_b", b, "numbers")
+        n, mx = self.N, self.max_extra_rows
+        if g.ndim != 3 or g.shape[0] != n or g.shape[2] != 3 or g.shape[1] > mx:
+            raise ValueError(f"extra_rows must have shape ({n}, k, 3) with k ≤ max_extra_rows = {mx}, "
+                             f"got shape {g.shape}")
+        k = g.shape[1]
+        if c.shape != (n, k):
+            raise ValueError(f"extra_b must have shape ({n}, {k}) (as extra_rows' first two), got shape {c.shape}")
+        if k != self._k_rows:
+            self._use_rows(k)
+        code = self._k.set_extra_rows(g, c, self._m, self._G, self._bx)
+        if code:
+            self._use_rows(0)
+            name, v, what = ("extra_b", c, "finite (m)") if code == 2 else ("extra_rows", g, "finite and nonzero")
+            raise ValueError(f"{name} must be {what}, got {v.tolist()!r}")
+
+    def _use_rows(self, k: int) -> None:
+        """Make the first ``m + k`` rows per stage the active ones (the field-of-view rows kept, the extra ones
+        to be written): re-lay the rows in the ``G``, ``bx`` segments and tell the kernels (``ipar``)."""
+        m = self._m
+        self._Gf[...] = self._G[:, :m]
+        self._bf[...] = self._bx[:, :m]
+        self._G, self._bx = self._G_active[k], self._bx_active[k]
+        self._G[:, :m] = self._Gf
+        self._bx[:, :m] = self._bf
+        self._k_rows = k
+        self._ipar[kn.I_XROWS] = k
+        self._set_newton_args()
 
     def _set_input_target(self, u_ref: ArrayLike) -> None:
         """Centre the input cost (and the recentred input barrier) on ``u_ref`` (3,) or (N, 3), clipped into
@@ -672,7 +769,7 @@ class BarrierMPC:
         restores the fixed rows (a copy only if a heading was set before)."""
         if heading is None:
             if self._rotated:
-                self._G[:] = self._G0
+                self._G[:, : self._m] = self._G0
                 self._lin[:] = self._lin0
                 self._rotated = False
             return
@@ -698,7 +795,8 @@ class BarrierMPC:
         and ``U, X`` hold the least violating trajectory (the recovery plan) if the LP was solved,
         else the tracked guess; ``self._recovery_ok`` says which.
         """
-        feasible, solved = self._phase1.solve(x0, self._w1, self._U, self._bx, self._G if self._rotated else None)
+        per_stage = self._rotated or self._k_rows > 0  # rows other than the fixed ones: the LP is built on them
+        feasible, solved = self._phase1.solve(x0, self._w1, self._U, self._bx, self._G if per_stage else None)
         self._recovery_ok = solved and not feasible
         if solved:
             self._k.simulate(x0, w, self._U, self._dyn, self._X)
@@ -735,11 +833,16 @@ class BarrierMPC:
 
     def objective(self, x0: ArrayLike, res: SolveResult | Guess) -> float:
         """Barrier objective of Eq. (5) at a plan, with the recentring term for ``barrier="recentred"``
-        (up to its constant; NaN outside the domain). The nominal field of view, not a tightened one."""
+        (up to its constant; NaN outside the domain). The nominal field of view, not a tightened one; the
+        extra rows of the last call (``extra_rows``), if any, with their plain log barrier."""
         U, X = res.inputs, res.states
         cfg = self.config
         sx = self.b_x - X @ self.f_x.T
         su = self.b_u - U @ self.f_u.T
+        if self._k_rows:
+            m = self._m
+            se = self._bx[:, m:] - np.einsum("ijk,ik->ij", self._G[:, m:], X[:, POS])
+            sx = np.concatenate([sx, se], axis=1)
         if np.any(sx <= 0) or np.any(su <= 0):
             return float("nan")
         quad = np.einsum("ij,jk,ik->", X, cfg.Q, X) + np.einsum("ij,jk,ik->", U, cfg.R, U)

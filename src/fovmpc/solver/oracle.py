@@ -41,6 +41,8 @@ def solve_barrier_cvxpy(
     tighten: ArrayLike | None = None,
     heading: ArrayLike | None = None,
     u_ref: ArrayLike | None = None,
+    extra_rows: ArrayLike | None = None,
+    extra_b: ArrayLike | None = None,
     **clarabel: float,
 ) -> tuple[F, F, str]:
     """Minimise the barrier objective of Eq. (5) with cvxpy + Clarabel.
@@ -65,6 +67,11 @@ def solve_barrier_cvxpy(
         Input target in m/s², held or per stage (as :meth:`fovmpc.BarrierMPC.control`, used as given: not
         clipped): stage ``i``'s input cost is ``(u_i − u_ref,i)ᵀR(u_i − u_ref,i)`` and its recentred input
         barrier has zero gradient at ``u_ref,i``.
+    extra_rows : array_like, shape (N, k, 3), optional
+        Extra rows on the position error (as :meth:`fovmpc.BarrierMPC.control`): stage ``i`` adds
+        ``−μ_x Σ_j ln(b_ij − G_ij e_{i+1})`` to the objective, never recentred.
+    extra_b : array_like, shape (N, k), optional
+        Their right-hand sides, m; given with ``extra_rows``.
     **clarabel
         Overrides of :data:`CLARABEL_TIGHT`.
 
@@ -99,6 +106,10 @@ def solve_barrier_cvxpy(
         g_xs = config.mu_x * np.einsum("ijk,j->ik", fs, 1.0 / b_x)
     if tighten is not None:
         b_x = b_x - np.asarray(tighten, dtype=float)
+    if (extra_rows is None) != (extra_b is None):
+        raise ValueError("extra_rows and extra_b go together, got only one of them")
+    xr = None if extra_rows is None else np.asarray(extra_rows, dtype=float).reshape(n, -1, 3)
+    xb = None if extra_b is None else np.asarray(extra_b, dtype=float).reshape(n, -1)
     U = cp.Variable((n, 3))
     X = cp.Variable((n, 9))
     cons = []
@@ -110,6 +121,8 @@ def solve_barrier_cvxpy(
         obj += -(g_us[i] + 2.0 * config.R @ urs[i]) @ U[i]  # recentring at u_ref,i; (u − u_ref,i)ᵀR(u − u_ref,i)
         obj += -config.mu_x * cp.sum(cp.log(b_x - fs[i] @ X[i]))
         obj += -config.mu_u * cp.sum(cp.log(b_u - f_u @ U[i]))
+        if xr is not None and xr.shape[1]:
+            obj += -config.mu_x * cp.sum(cp.log(xb[i] - xr[i] @ X[i][[0, 3, 6]]))  # plain, not recentred
     prob = cp.Problem(cp.Minimize(obj), cons)
     status = "not_solved"
     # Clarabel may stop "inaccurate" at the tightest gap; relax the gap step by step, keeping the

@@ -68,6 +68,9 @@ class PhaseOne:
         ``MPCConfig.phase1``.
     backend : {"numba", "numpy"}
         For ``"ipm"``: the compiled kernel :func:`fovmpc.solver.lp.ipm` or its NumPy twin.
+    extra_rows : int, optional
+        Room for this many more rows per stage (``G`` given to :meth:`solve` with up to ``m + extra_rows``
+        rows: :meth:`fovmpc.BarrierMPC.control`'s ``extra_rows``); the workspace is sized for them once.
 
     Attributes
     ----------
@@ -83,7 +86,7 @@ class PhaseOne:
     """
 
     def __init__(self, model: DiscreteModel, n: int, g: F, b: F, u_lo: F, u_hi: F, method: str = "ipm",
-                 backend: str = "numba") -> None:
+                 backend: str = "numba", *, extra_rows: int = 0) -> None:
         if method not in ("ipm", "highs"):
             raise ValueError(f"MPCConfig.phase1 must be 'ipm' or 'highs', got {method!r}")
         if backend not in ("numba", "numpy"):
@@ -99,6 +102,7 @@ class PhaseOne:
         self.u_lo, self.u_hi = u_lo, u_hi
         m = g.shape[0]
         self._g, self._b, self._m = g, b, m
+        self._extra = int(extra_rows)
         self.t_max = 0.25 * float(width.min())
         # the LP kernel's model data (also the closed-loop step's phase I: BarrierMPC packs them)
         self.A = np.ascontiguousarray(A)
@@ -118,7 +122,7 @@ class PhaseOne:
         self._bx = np.ascontiguousarray(np.repeat(b[None, :], n, axis=0))
         self._ubox = np.ascontiguousarray(np.vstack([u_lo, u_hi]))
         self._wn = np.zeros((n, NX))
-        self._fw = np.zeros(lp.workspace_size(n, m))
+        self._fw = np.zeros(lp.workspace_size(n, m + self._extra))
         self._Ub = np.zeros((n, NU))
         self._oi = np.zeros(2, dtype=np.int64)
         self._of = np.zeros(2)
@@ -167,8 +171,10 @@ class PhaseOne:
         """The most interior inputs, or, when there are none, the least violating.
 
         ``w``: the disturbance held over the horizon (9,) or per stage (N, 9). ``bx`` (N, m): the
-        right-hand sides per stage (default: the nominal ``b``). ``G`` (N, m, 3): the field-of-view rows
-        per stage (a turning camera; default: the fixed rows, whose constraint matrix is built once).
+        right-hand sides per stage (default: the nominal ``b``). ``G`` (N, m', 3): the rows per stage (a
+        turning camera, extra rows after the field of view's, ``m' ≤ m + extra_rows``; then ``bx`` is
+        (N, m') too; default: the fixed rows, whose constraint matrix is built once). Every row counts
+        alike: the margin ``t`` is a distance to each row's plane (``‖g‖ t``).
 
         Writes the LP's inputs into ``U`` (N, 3) whenever the LP is solved, and returns
         ``(strictly_feasible, solved)``. The inputs always respect their bounds; when no strictly
@@ -180,7 +186,7 @@ class PhaseOne:
             return self._solve_ipm(x0, w, U, bx, G)
         from scipy.optimize import linprog
 
-        n, m = self.n, self._m
+        n, m = self.n, self._m if G is None else G.shape[1]
         p_free = self.Sx @ x0 + (self.Sw @ w if w.ndim == 1 else self.Swk @ w.reshape(-1))  # (n, 3)
         b = self._b[None, :] if bx is None else bx
         if G is None:

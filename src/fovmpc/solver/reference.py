@@ -8,6 +8,8 @@ solver of the benchmark.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -18,7 +20,7 @@ from . import lp
 
 __all__ = [
     "control_packed", "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
-    "set_heading", "set_input_target", "shift_gains", "simulate", "step_arrays", "control_batch", "strictly_inside",
+    "set_extra_rows", "set_heading", "set_input_target", "shift_gains", "simulate", "step_arrays", "control_batch", "strictly_inside",
     "track",
 ]
 
@@ -104,9 +106,23 @@ def set_heading(a: F, g0: F, th: F, G: F, lin: F) -> bool:
     :func:`fovmpc.constraints.rotate_rows`, and ``lin[:, 3:] = −R_z(θ_i) g0``."""
     if not np.isfinite(th).all():
         return False
-    rotate_rows(a, th, out=G)
+    rotate_rows(a, th, out=G[:, : a.shape[0]])  # the field-of-view rows; extra rows after them untouched
     lin[:, 3:] = -rotate_rows(g0[None, :], th)[:, 0, :]
     return True
+
+
+def set_extra_rows(rows: F, b: F, m: int, G: F, bx: F) -> int:
+    """Twin of :func:`fovmpc.solver.kernels.set_extra_rows`."""
+    if not np.isfinite(rows).all():
+        return 1
+    if not np.isfinite(b).all():
+        return 2
+    if np.any(np.all(rows == 0.0, axis=2)):
+        return 3
+    k = rows.shape[1]
+    G[:, m : m + k] = rows
+    bx[:, m : m + k] = b
+    return 0
 
 
 def set_input_target(uref: F, R2: F, ubox: F, mu_u: float, recentred: bool, lin: F) -> bool:
@@ -316,6 +332,10 @@ def control_step(x0: F, w: F, work: F, iwork: NDArray[np.int64], state: F, istat
     lay = L.WorkspaceLayout(n, (data.shape[0] - c[0] * n - c[2]) // (c[1] * n))
     v = lay.work.views(work) | lay.iwork.views(iwork) | lay.state.views(state) | lay.istate.views(istate)
     v |= lay.data.views(data)
+    ma = lay.rows - int(ipar[kn.I_XMAX]) + int(ipar[kn.I_XROWS])  # the active rows (kernels.control_step)
+    for key, shape in (("G", (n, ma, 3)), ("bx", (n, ma))):
+        seg = lay.data[key]
+        v[key] = data[seg.offset : seg.offset + math.prod(shape)].reshape(shape)
     snap = lay.snapshot.views(v["snap"])
     names = ("GU", "GX", "GX0", "SU", "SX", "SX0", "PLAN", "SK", "GK", "mem", "fmem", "hover", "uin", "dyn", "Kfb", "Q2",
              "R2", "G", "bx", "ubox", "lin")  # step_arrays' argument order
