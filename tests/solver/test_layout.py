@@ -93,3 +93,26 @@ def test_bind_checks_the_buffers_and_a_batch_row_is_a_controller():
     np.testing.assert_array_equal(lay.work.view(solo.buffers.work, "snap"), lay.work.view(bm.buffers.work, "snap")[1])
     solo.bind(own)
     assert solo._step[0] is kn.control_packed  # its own again: the packed call
+
+
+@settings(max_examples=20, deadline=None)
+@given(n=st.integers(1, 60), m=st.integers(1, 8), mx=st.integers(0, 5))
+def test_room_for_extra_rows_is_capacity_m_plus_m_max(n, m, mx):
+    """Room for m_max extra rows: every table of m + m_max rows (the kernels read the capacity from the data
+    group's length), the rows' segments (N, m + m_max, ·)."""
+    lay, flat = WorkspaceLayout(n, m, mx), WorkspaceLayout(n, m + mx)
+    assert lay.capacity == m + mx and lay.extra_rows == mx and lay.rows == m
+    for name in L.DIMS:
+        assert lay.group(name).segments == flat.group(name).segments
+    assert lay.data["G"].shape == (n, m + mx, 3) and lay.data["bx"].shape == (n, m + mx)
+    assert kn.packed_shapes(n, m, mx)["G"] == (n, m + mx, 3)
+
+
+def test_barrier_mpc_allocates_the_room_once():
+    cfg = MPCConfig()
+    mpc = BarrierMPC(cfg, max_extra_rows=3)
+    assert mpc.layout == WorkspaceLayout(cfg.horizon, 6, 3) and mpc.max_extra_rows == 3
+    assert mpc.problem.ipar[kn.I_XMAX] == 3 and mpc.problem.ipar[kn.I_XROWS] == 0
+    assert mpc.problem.data.shape == (mpc.layout.data.size,)
+    with pytest.raises(ValueError, match="extra_rows must be an integer ≥ 0, got -1"):
+        WorkspaceLayout(10, 6, -1)

@@ -98,7 +98,7 @@ def _both(mpc: BarrierMPC, x0, w, G, bx, max_iter):
     out = []
     for f in (lp.ipm, lp.ipm_numpy):
         U, oi, of = np.zeros((n, 3)), np.zeros(2, np.int64), np.zeros(2)
-        f(x0, w, U, mpc.model.A, sl, G, bx, ubox, t_max, max_iter, np.zeros(lp.workspace_size(n, mpc._m)), oi, of)
+        f(x0, w, U, mpc.model.A, sl, G, bx, ubox, t_max, max_iter, np.zeros(lp.workspace_size(n, G.shape[1])), oi, of)
         out.append((U, oi, of))
     return out
 
@@ -196,3 +196,28 @@ def test_an_lp_failure_is_a_status_not_a_recovery(backend):
     mpc._ipar[kn.I_LP_ITER] = lp.MAX_ITER
     res = mpc.control(x)
     assert res.reason is FallbackReason.RECOVERY and res.u[0] < -0.9 * 5.0  # the LP solved: steer back
+
+
+def test_a_stalled_dual_residual_still_gives_the_strictly_feasible_plan():
+    """Three extra rows near a plan (tests/solver/test_mpc_extra_rows.py, a case hypothesis found): the
+    optimum is a degenerate vertex, the dual residual stalls near 1e-9 while the gap and the primal
+    residual converge; the cap then returns the plan (strictly feasible, t* as HiGHS's) instead of a
+    failure, in the kernel and in its twin."""
+    from tests.solver._problems import random_state
+    from tests.solver.test_mpc_extra_rows import _near_plan_rows
+
+    cfg = MPCConfig(horizon=6)
+    rng = np.random.default_rng(1229)
+    x0 = random_state(cfg, rng)
+    free = BarrierMPC(cfg).solve(x0)
+    rows, b = _near_plan_rows(free.states[:, [0, 3, 6]], 3, rng, gap=(0.0625, 0.125))
+    mpc = BarrierMPC(cfg, max_extra_rows=3)
+    mpc.solve(x0, extra_rows=rows, extra_b=b)  # sets the active rows (N, 6 + 3, 3)
+    G, bx = mpc._G.copy(), mpc._bx.copy()
+    highs = PhaseOne(mpc.model, mpc.N, mpc._G0[0], mpc.b_x, cfg.u_min, cfg.u_max, method="highs")
+    assert highs.solve(x0, np.zeros(9), np.zeros((mpc.N, 3)), bx, G) == (True, True)
+    (Ua, ia, fa), (Ub, ib, fb) = _both(mpc, x0, np.zeros(9), G, bx, lp.MAX_ITER)
+    for oi, of in ((ia, fa), (ib, fb)):
+        assert oi[0] == lp.MAX_ITER  # the cap ended it, and it counts
+        assert of[1] > lp.FEASIBLE_MARGIN
+        assert of[0] == pytest.approx(highs.last_t, abs=1e-5)

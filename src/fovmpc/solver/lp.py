@@ -44,7 +44,10 @@ TOL = 1e-11
 MAX_ITER = 60
 #: m: the plan's worst margin above which phase I's plan counts as strictly feasible.
 FEASIBLE_MARGIN = 1e-9
-#: Returned in ``out_i[0]`` when the iteration did not converge (never seen on the LP's data; a status).
+#: Returned in ``out_i[0]`` when the iteration did not converge (a status). One exception: the cap ends an
+#: iteration whose gap and primal residual have converged, and whose plan is strictly feasible; with extra
+#: rows (a neighbour's plane) a degenerate optimum can stall the dual residual near 1e-9 after t* is found,
+#: and the plan is what phase I needs (tests/solver/test_lp.py).
 LP_FAILED = -1
 _STEP = 0.995  # fraction of the step to the boundary (Mehrotra)
 
@@ -306,7 +309,8 @@ def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
     stage. max_iter : int, iteration cap (:data:`MAX_ITER`; smaller only to compare iterates in tests).
     bx : (N, m) right-hand sides. ubox : (2, 3) rows ``u_lo, u_hi``. t_max : float, m.
     fw : float work array (:func:`workspace_size`). out_i : (2,) int64 receives ``[iterations or
-    LP_FAILED, 0]``. out_f : (2,) receives ``[t*, margin]``: the LP's optimum and the plan's own worst
+    LP_FAILED, 0]`` (the iterations also when the cap stopped a stalled dual residual with the gap and
+    primal residual converged and a strictly feasible plan: :data:`LP_FAILED`). out_f : (2,) receives ``[t*, margin]``: the LP's optimum and the plan's own worst
     margin ``min(min_ij (b_ij − g_ijᵀp_{i+1})/‖g_ij‖, min_k (box margins), t_max)`` (m; > 0 iff the
     plan is strictly feasible).
     """
@@ -425,6 +429,15 @@ def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
             s[k] += ap * ds[k]
             z[k] += ad * dz[k]
         it += 1
+    stalled = False  # the cap ended it with the gap and the primal residual converged, the dual one not
+    if not converged:
+        _ay(n, m, sl, G, gn, y, rp, P)
+        gap = 0.0
+        rpn = 0.0
+        for k in range(nc):
+            rpn = max(rpn, abs(rp[k] + s[k] - b[k]))
+            gap += s[k] * z[k]
+        stalled = gap <= TOL * (1.0 + abs(y[nv - 1])) and rpn <= TOL * scale
     for i in range(n):
         for k in range(3):
             U[i, k] = y[3 * i + k]
@@ -437,7 +450,9 @@ def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
             marg = min(marg, (b[k] - (G[i, j, 0] * P[i, 0] + G[i, j, 1] * P[i, 1] + G[i, j, 2] * P[i, 2])) / gn[k])
     for v in range(nb):
         marg = min(marg, b[nf + v] - y[v], y[v] + b[nf + nb + v])
-    out_i[0] = it if converged else LP_FAILED
+    # stalled (a degenerate vertex can keep the dual residual near 1e-9 after t* is found) with a strictly
+    # feasible plan: it is what phase I needs (its margin is the plan's own, rounding-proof)
+    out_i[0] = it if converged or (stalled and marg > FEASIBLE_MARGIN) else LP_FAILED
     out_i[1] = 0
     out_f[0] = y[nv - 1]
     out_f[1] = marg
@@ -528,9 +543,12 @@ def ipm_numpy(x0: F, w: F, U: F, A: F, sl: F, G: F, bx: F, ubox: F, t_max: float
         s = s + ap * ds
         z = z + ad * dz
         it += 1
+    rp = Am @ y + s - b
+    stalled = not converged and float(s @ z) <= TOL * (1.0 + abs(y[-1])) and np.abs(rp).max() <= TOL * scale
     U[:] = y[:nb].reshape(n, 3)
     marg = (b[: n * m] - Fu @ y[:nb]) / gn.ravel()
-    out_i[0] = it if converged else LP_FAILED
+    margin = min(t_max, float(marg.min()), float(np.minimum(hi - y[:nb], y[:nb] - lo).min()))
+    out_i[0] = it if converged or (stalled and margin > FEASIBLE_MARGIN) else LP_FAILED
     out_i[1] = 0
     out_f[0] = y[-1]
-    out_f[1] = min(t_max, float(marg.min()), float(np.minimum(hi - y[:nb], y[:nb] - lo).min()))
+    out_f[1] = margin

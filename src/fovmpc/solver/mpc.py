@@ -673,8 +673,17 @@ class BarrierMPC:
     def _set_extra_rows(self, rows: ArrayLike | None, b: ArrayLike | None) -> None:
         """The extra rows of a call (docs/solver.md): ``rows`` (N, k, 3) and ``b`` (N, k), k ≤ m_max, after the
         field-of-view rows of every stage (:func:`kernels.set_extra_rows`; no allocation for float64 arrays);
-        both ``None``: none (the field-of-view rows alone, laid out as without extra rows). A bad value is a
-        one-line ``ValueError`` and leaves the problem without extra rows."""
+        both ``None``: none (the field-of-view rows alone, laid out as without extra rows). A bad argument is
+        a one-line ``ValueError`` and leaves the problem without extra rows."""
+        try:
+            self._write_extra_rows(rows, b)
+        except ValueError:  # ArgumentTypeError too
+            if self._k_rows:
+                self._use_rows(0)
+            raise
+
+    def _write_extra_rows(self, rows: ArrayLike | None, b: ArrayLike | None) -> None:
+        """:meth:`_set_extra_rows` without the clean-up after an error."""
         if rows is None or b is None:
             if rows is not None or b is not None:
                 given, missing = ("extra_rows", "extra_b") if b is None else ("extra_b", "extra_rows")
@@ -696,7 +705,6 @@ class BarrierMPC:
             self._use_rows(k)
         code = self._k.set_extra_rows(g, c, self._m, self._G, self._bx)
         if code:
-            self._use_rows(0)
             name, v, what = ("extra_b", c, "finite (m)") if code == 2 else ("extra_rows", g, "finite and nonzero")
             raise ValueError(f"{name} must be {what}, got {v.tolist()!r}")
 

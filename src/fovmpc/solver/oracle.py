@@ -34,6 +34,15 @@ CLARABEL_TIGHT = dict(
 )
 
 
+#: The oracle's attempts, in order, as changes of :data:`CLARABEL_TIGHT` (see :func:`solve_barrier_cvxpy`).
+_RETRIES = (
+    {},
+    {"static_regularization_constant": 1e-8},
+    {"max_step_fraction": 0.9},
+    *({"tol_gap_abs": gap, "tol_gap_rel": gap, "tol_feas": gap} for gap in (1e-11, 1e-10, 1e-9)),
+)
+
+
 def solve_barrier_cvxpy(
     config: MPCConfig,
     x0: ArrayLike,
@@ -125,15 +134,18 @@ def solve_barrier_cvxpy(
             obj += -config.mu_x * cp.sum(cp.log(xb[i] - xr[i] @ X[i][[0, 3, 6]]))  # plain, not recentred
     prob = cp.Problem(cp.Minimize(obj), cons)
     status = "not_solved"
-    # Clarabel may stop "inaccurate" at the tightest gap; relax the gap step by step, keeping the
-    # iterative refinement that makes the answer accurate, and return the first "optimal".
-    for gap in (1e-12, 1e-11, 1e-10, 1e-9):
-        opts = dict(CLARABEL_TIGHT, tol_gap_abs=gap, tol_gap_rel=gap, tol_feas=gap)
+    # Clarabel may stop "inaccurate" at the tightest gap. Retry at that gap with Clarabel's own
+    # regularisation, then with shorter steps (both recover such cases to ~1e-11), then relax the gap step
+    # by step, keeping the iterative refinement that makes the answer accurate; return the first "optimal".
+    # Each retry starts cold: warm-started from an inaccurate answer, Clarabel could end "optimal" at a
+    # relaxed gap yet 1e-6 from the optimum (seen with extra rows, tests/solver/test_mpc_extra_rows.py).
+    for retry in _RETRIES:
+        opts = dict(CLARABEL_TIGHT, **retry)
         opts.update(clarabel)
         try:
-            with warnings.catch_warnings():  # "inaccurate" is handled here: the gap is relaxed and retried
+            with warnings.catch_warnings():  # "inaccurate" is handled here: the settings change and it retries
                 warnings.simplefilter("ignore", UserWarning)
-                prob.solve(solver="CLARABEL", **opts)
+                prob.solve(solver="CLARABEL", warm_start=False, **opts)
         except cp.error.SolverError:
             status = "solver_error"
             continue
