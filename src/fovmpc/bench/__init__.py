@@ -142,6 +142,12 @@ def format_table(result: dict[str, Any]) -> str:
                      f"{tv['static_rows']['median_us']:.1f} µs, turning {tv['rate_rad_s']:g} rad/s + "
                      f"{tv['accel_m_s2']:g} m/s² {tv['moving']['median_us']:.1f} µs (median; "
                      f"×{tv['median_moving_over_static']:.2f} of static)")
+    xr = result.get("extra_rows")
+    if xr:
+        lines.append(f"extra rows: single vehicle {xr['single']['median_us']:.1f} µs, with room for "
+                     f"{xr['rows_per_stage']} rows {xr['room']['median_us']:.1f} µs, with {xr['rows_per_stage']} "
+                     f"neighbours' rows {xr['rows']['median_us']:.1f} µs (median; ×{xr['median_rows_over_single']:.2f} "
+                     f"of single; phase I in {xr['rows_phase1_steps']} steps)")
     acc = result.get("accuracy")
     if acc:
         lines.append(f"max |u_ours − u_reference(numpy)| = {acc['max_abs_u_ours_minus_reference']:.2e} "

@@ -63,6 +63,8 @@ class BenchSizes:
         Steps of the profile and overhead sections.
     time_varying_steps : int
         Steps of the time-varying section (each of its three controllers).
+    extra_rows_steps : int
+        Steps of the extra-rows section (each of its three controllers).
     warmup : int
         Untimed calls before each timed section.
     active_steps : int
@@ -88,6 +90,7 @@ class BenchSizes:
     mc_episode: int = 500
     profile_steps: int = 1000
     time_varying_steps: int = 1000
+    extra_rows_steps: int = 1000
     warmup: int = 30
     active_steps: int = 1000
     batch_sizes: tuple[int, ...] = (1, 16, 256)
@@ -109,8 +112,8 @@ class BenchSizes:
         """A fast run (a few seconds of measurement) for smoke tests and CI."""
         return cls(
             steps=steps, scaling_steps=100, fixed_iterations=(1, 2, 4), fixed_steps=200, clarabel_calls=5,
-            mc_steps=1000, mc_episode=250, profile_steps=200, time_varying_steps=200, warmup=10, active_steps=200,
-            batch_steps=100, overhead_repeats=5, batch_repeats=1,
+            mc_steps=1000, mc_episode=250, profile_steps=200, time_varying_steps=200, extra_rows_steps=200, warmup=10,
+            active_steps=200, batch_steps=100, overhead_repeats=5, batch_repeats=1,
         )
 
 

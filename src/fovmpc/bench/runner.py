@@ -16,6 +16,8 @@ Sections (all times per call, from ``perf_counter_ns`` around the call):
 - ``batched``: closed-loop steps per second per core of the batched model-plant loop, K = 1, 16, 256.
 - ``time_varying``: a turning camera and an accelerating reference (per-stage ``w`` and ``heading``)
   against the static call, interleaved.
+- ``extra_rows``: one vehicle's step with three neighbours' half-spaces per stage (``extra_rows``)
+  against the single-vehicle step, interleaved.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from .accuracy import accuracy_section
 from .active import active_section
 from .batched import batched_section
 from .closed_loop import closed_loop_section
+from .extra_rows import extra_rows_section
 from .common import (CLARABEL_DEFAULTS, SCHEMA, BenchSizes, cpu_times, machine_busy, machine_info, own_cpu_s,
                      to_json)
 from .env import blas_state
@@ -48,7 +51,7 @@ __all__ = ["BenchSizes", "SECTIONS", "run_bench", "to_json"]
 
 #: Every section, in the order they run (``closed_loop`` always runs: the others replay its states).
 SECTIONS: tuple[str, ...] = ("closed_loop", "overhead", "accuracy", "active", "scaling", "fixed_iteration",
-                             "batched", "monte_carlo", "profile", "time_varying")
+                             "batched", "monte_carlo", "profile", "time_varying", "extra_rows")
 
 
 def run_bench(
@@ -157,6 +160,8 @@ def run_bench(
                 result["profile"] = {"error": f"{type(exc).__name__}: {exc}"}
         if "time_varying" in sections:
             result["time_varying"] = time_varying_section(config, sizes, rec, log)
+        if "extra_rows" in sections:
+            result["extra_rows"] = extra_rows_section(config, sizes, rec, log)
         result["targets"] = _targets(result)
         result["machine"]["loadavg_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
         result["machine"]["during_run"] = machine_busy(cpu0, cpu_times(), own_cpu_s() - own0)
@@ -175,6 +180,7 @@ def _targets(result: dict[str, Any]) -> dict[str, bool | None]:
     sc = result.get("scaling", {})
     act = result.get("active", {}).get("ratios", {})
     bt = result.get("batched", {})
+    xr = result.get("extra_rows", {})
     t_ratio = sc.get("ours_t100_over_t10")
     a_daqp = act.get("active_median_ours_over_daqp", act.get("median_ours_over_daqp"))
     a_osqp = act.get("active_median_ours_over_osqp", act.get("median_ours_over_osqp"))
@@ -191,4 +197,5 @@ def _targets(result: dict[str, Any]) -> dict[str, bool | None]:
         "batched_ge_200k_steps_per_s_per_core": None if not bt else bool(bt["best_steps_per_s_per_core"] >= 2e5),
         "t100_over_t10_le_8": le(t_ratio, 8.0),
         "reference_agreement_le_1e-8": result.get("accuracy", {}).get("ok"),
+        "extra_rows_step_le_1.5_single": le(xr.get("median_rows_over_single"), 1.5),
     }
