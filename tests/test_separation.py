@@ -115,6 +115,8 @@ def test_a_pair_too_close_ramps_its_buffer_and_keeps_the_plan_inside_its_first_r
     (dict(deadlock_angle=1.0), "deadlock_angle must be in"),
     (dict(neighbour_ids=[0]), "neighbour_ids must be"),
     (dict(own_plan="here"), "own_plan must be an array"),
+    (dict(reference={"z": 17}), "reference must be"),
+    (dict(own_id=1.5), "own_id must be an integer"),
 ])
 def test_bad_arguments_are_one_line_errors(kw, match) -> None:
     args = dict(own_plan=np.zeros((N, 3)), neighbour_plans=np.ones((1, N, 3)), d_min=0.5, reach=3.0)

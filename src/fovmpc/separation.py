@@ -23,9 +23,9 @@ horizontal part (one vehicle above the other) is left as it is. ``deadlock_angle
 (``n_0 · (q_0 − p_0)/2 < β``, e.g. a pair that starts closer than ``d_min``), asking for the full buffer at
 once would leave no strictly feasible plan. The buffer then grows linearly over the horizon, from
 ``(1 − RECOVERY_SLACK)`` of the half-gap there is at the first stage to ``β`` at the last (a one-stage
-horizon keeps the first), so the current plan is strictly inside its first row and the pair separates as fast as the horizon allows; both vehicles
-compute the same ramp. What remains infeasible (the plan cannot move far enough) is the solver's phase I
-case: it flies the least violating plan.
+horizon keeps the first), so the current plan is strictly inside its first row and the pair separates as
+fast as the horizon allows; both vehicles compute the same ramp. What remains infeasible (the plan cannot
+move far enough) is the solver's phase I case: it flies the least violating plan.
 
 The rows come out in the MPC's coordinates, on the position error ``e = p − p_ref,i``:
 ``n_i · e ≤ n_i · m_i − β_i − n_i · p_ref,i``.
@@ -156,14 +156,20 @@ def separating_rows(
     d = positive("d_min", d_min)
     r = positive("reach", reach)
     sig = np.broadcast_to(_sigma(sigma, k_all), (k_all,))
-    ref = np.array(reference, dtype=np.float64) if not isinstance(reference, str) else None
+    try:
+        ref = None if isinstance(reference, (str, bytes)) else np.array(reference, dtype=np.float64)
+    except (TypeError, ValueError):
+        ref = None
     if ref is None or ref.shape not in ((3,), (n, 3)) or not np.isfinite(ref).all():
         raise ValueError(f"reference must be finite positions of shape (3,) or ({n}, 3) in m, got {reference!r}")
     if mode not in ("plan", "voronoi"):
         raise ValueError(f"mode must be 'plan' or 'voronoi', got {mode!r}")
+    if isinstance(own_id, bool) or not isinstance(own_id, (int, np.integer)):
+        raise ValueError(f"own_id must be an integer, got {own_id!r}")
     ids = np.arange(1, k_all + 1) if neighbour_ids is None else np.asarray(neighbour_ids)
     if ids.shape != (k_all,) or not np.issubdtype(ids.dtype, np.integer) or (ids == own_id).any():
-        raise ValueError(f"neighbour_ids must be {k_all} integers other than own_id = {own_id!r}, got {neighbour_ids!r}")
+        raise ValueError(f"neighbour_ids must be {k_all} integers other than own_id = {own_id!r}, "
+                         f"got {neighbour_ids!r}")
     ang = finite_scalar("deadlock_angle", deadlock_angle)
     if not 0.0 <= ang <= math.pi / 4:
         raise ValueError(f"deadlock_angle must be in [0, π/4] rad, got {deadlock_angle!r}")

@@ -50,7 +50,8 @@ __all__ = [
 # Layout of the integer and float parameter vectors.
 P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA, P_SHIFT, P_TMAX = 0, 1, 2, 3, 4, 5, 6
 N_PAR = L.N_PAR  # length of ``par``; ``par[P_SHIFT]`` is set per call: model steps elapsed since the previous call
-I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM, I_DIAG, I_PHASE1, I_RECOVERY, I_LP_ITER, I_XMAX, I_XROWS = range(11)
+(I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM, I_DIAG, I_PHASE1, I_RECOVERY, I_LP_ITER, I_XMAX,
+ I_XROWS) = range(11)
 # ``ipar[I_DIAG]`` = 1: Q and R are diagonal (set once, at construction); ``ipar[I_PHASE1]`` = 1: control_step
 # runs phase I itself (lp.ipm; else it hands the step back, S_NEED_PHASE1); ``ipar[I_RECOVERY]`` = 1: it then
 # flies the recovery plan (``MPCConfig.recovery = "phase1"``); ``ipar[I_LP_ITER]``: phase I's iteration cap
