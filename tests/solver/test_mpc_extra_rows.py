@@ -317,3 +317,17 @@ def test_bad_rows_are_one_line_errors_and_leave_no_rows(backend: str, rng) -> No
     for bad in (-1, 1.5, True, "2"):
         with pytest.raises(ValueError, match="max_extra_rows must be an integer"):
             BarrierMPC(cfg, max_extra_rows=bad)
+
+
+def test_control_into_takes_the_rows_too(rng) -> None:
+    cfg = MPCConfig()
+    a, c = BarrierMPC(cfg, max_extra_rows=2), BarrierMPC(cfg, max_extra_rows=2)
+    x = random_state(cfg, rng)
+    rows, b = _near_plan_rows(BarrierMPC(cfg).solve(x).states[:, POS], 2, rng)
+    u = np.zeros(3)
+    for _ in range(5):
+        reason = a.control_into(u, x, extra_rows=rows, extra_b=b)
+        res = c.control(x, extra_rows=rows, extra_b=b)
+        assert reason is res.reason
+        np.testing.assert_array_equal(u, res.u)
+        x = a.advance(x, u)
