@@ -49,6 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--foxglove", nargs="?", const="127.0.0.1:8765", default=None, metavar="HOST:PORT",
                         help="stream the bus live to Foxglove over its WebSocket protocol (default 127.0.0.1:8765): "
                              "the channels of fovmpc export --mcap")
+    parser.add_argument("--camera-node", action=argparse.BooleanOptionalAction, default=None,
+                        help="run the camera node (fovmpc node camera) for the scenario's [camera] table (default: "
+                             "when it has one; --no-camera-node: the simulator renders the frames itself)")
+    parser.add_argument("--camera-jpeg", action="store_true",
+                        help="the camera node sends its frames as JPEG (fovmpc export --mcap shows them)")
     parser.add_argument("--listen", metavar="HOST", default=LOOPBACK,
                         help=f"address the broker listens on (default {LOOPBACK}; anything else exposes the bus)")
 
@@ -114,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         summary = run_hil(args.duration, args.out, port=args.port, scenario=args.scenario, config=args.config,
                           signing=not args.no_signing, key=key, faults=plan, broker=args.broker, listen=args.listen,
                           clock=args.clock, seed=args.seed, lockstep_timeout_s=args.lockstep_timeout,
-                          on_message=view)
+                          on_message=view, camera_node=args.camera_node, camera_jpeg=args.camera_jpeg)
     except (HilError, JavaMissing, LcmError, TcpServiceError) as exc:
         raise CliError(str(exc)) from None
     finally:

@@ -1,8 +1,11 @@
-"""``fovmpc node controller|sim``: one LCM node per process.
+"""``fovmpc node controller|sim|camera``: one LCM node per process.
 
 ``fovmpc node controller --lcm URL [--config FILE]`` runs :class:`~fovmpc.realtime.controller_node.ControllerNode`;
 ``fovmpc node sim --lcm URL --scenario FILE`` runs :class:`~fovmpc.realtime.sim_node.SimNode` on the scenario
-file's world. Both stop cleanly on SIGINT or SIGTERM (within one period) and print one line of statistics to
+file's world; ``fovmpc node camera --lcm URL --scenario FILE [--source render|INDEX|VIDEO] [--jpeg]`` runs
+:class:`~fovmpc.realtime.camera_node.CameraNode` (the scenario's ``[camera]``: frames rendered from the
+simulator's triggers — start the simulator with ``--camera-node`` — or read from a device or a video file).
+All stop cleanly on SIGINT or SIGTERM (within one period) and print one line of statistics to
 stderr.
 With a bus key (``--key-file FILE``, else the environment variable ``FOVMPC_BUS_KEY``, hex) both sign what
 they publish and refuse unsigned, mis-signed and replayed input (:mod:`fovmpc.realtime.signing`); ``fovmpc
@@ -84,6 +87,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="lockstep: write the run's record (fovmpc run's run.npz) to FILE")
     s.add_argument("--timeout", type=float, default=10.0, metavar="S",
                    help="lockstep: s to wait for the controller's answer to a tick before giving up (default 10)")
+    s.add_argument("--camera-node", action="store_true",
+                   help="the camera node (fovmpc node camera) renders the [camera]'s frames: publish no fixes, "
+                        "trigger it at the camera's rate (lockstep: take its fixes)")
+    k = sub.add_parser("camera", help="the camera: frames (rendered or from a video source) -> tag fixes",
+                       description="the camera: frames rendered from the simulator's triggers, or read from a "
+                                   "cv2.VideoCapture source, searched for the tag; fixes published signed")
+    k.add_argument("--lcm", required=True, metavar="URL",
+                   help="LCM URL: tcpq://127.0.0.1:PORT (between processes), memq:// or file://")
+    k.add_argument("--scenario", required=True, metavar="FILE",
+                   help="scenario file with a [camera] table (calibration, tag, rate, latency, render options)")
+    k.add_argument("--source", default="render", metavar="SRC",
+                   help="render (the simulator's triggers; default), a device index, or a video file")
+    k.add_argument("--clock", choices=CLOCKS, default="realtime",
+                   help="realtime: publish fixes as frames come (default); lockstep: answer each trigger")
+    k.add_argument("--jpeg", action="store_true", help="send every frame as JPEG on FOVMPC_CAMERA")
+    k.add_argument("--jpeg-quality", type=int, default=80, metavar="Q", help="JPEG quality 0..100 (default 80)")
+    k.add_argument("--fps", type=float, default=None, metavar="HZ",
+                   help="a video file's pace (default: the file's rate, else the camera's)")
+    k.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    k.add_argument("--seed", type=int, default=None, help="override the scenario's seed (the frames' noise)")
+    k.add_argument("--key-file", metavar="FILE", help="bus key (hex or raw bytes); default $FOVMPC_BUS_KEY; none: unsigned")
 
 
 class _StopFlag:
@@ -227,6 +251,17 @@ def _key(args: argparse.Namespace) -> bytes | None:
 
 def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: _StopFlag) -> Any:
     key = _key(args)
+    if args.node == "camera":
+        from ..realtime.camera_node import CameraNode, parse_source
+        from ..realtime.settings import read_text
+        from ..runs.scenario import load_scenario
+
+        read_text(args.scenario)  # a missing file: one line naming it
+        source = parse_source(args.source)
+        sc = load_scenario(args.scenario, None if args.seed is None else {"seed": args.seed})
+        cam = CameraNode(url, sc, source, key=key, clock=args.clock, jpeg=args.jpeg, jpeg_quality=args.jpeg_quality,
+                         fps=args.fps)
+        return cam.run(stop, duration_s=duration)
     if args.node == "controller":
         from ..realtime.controller_node import ControllerNode
         from ..realtime.settings import controller_config_from_text, read_text
@@ -256,7 +291,8 @@ def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: 
         if not (math.isfinite(args.timeout) and 0.0 < args.timeout <= 3600.0):
             raise ValueError(f"--timeout must be in (0, 3600] s, got {args.timeout!r}")
         sc = load_scenario(args.scenario, None if args.seed is None else {"seed": args.seed})
-        node = SimNode(url, sc, key=key, faults=plan.sensor, clock=args.clock, timeout_s=args.timeout)
+        node = SimNode(url, sc, key=key, faults=plan.sensor, clock=args.clock, timeout_s=args.timeout,
+                       camera_node=args.camera_node)
         try:
             stats = node.run(stop, duration_s=duration)
         except LockstepStopped:

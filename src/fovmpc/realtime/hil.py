@@ -10,8 +10,11 @@ One run:
    replayed fixes, IMU samples and commands (:mod:`fovmpc.realtime.signing`).
 2. This process records every channel to ``DIR/hil.lcmlog`` (:class:`~fovmpc.realtime.logs.LogRecorder`).
 3. The controller node starts (``python -m fovmpc node controller``) and announces itself on
-   ``FOVMPC_CONFIG`` once warmed up; then the simulator node starts (``python -m fovmpc node sim``).
-4. ``--duration`` seconds after the first command, the controller and then the simulator are stopped
+   ``FOVMPC_CONFIG`` once warmed up; with a ``[camera]`` table the camera node starts next (``python -m
+   fovmpc node camera``, :mod:`fovmpc.realtime.camera_node`: it renders the frames, detects the tag and
+   publishes the fixes) and announces itself on ``FOVMPC_CAMERA``; then the simulator node starts (``python
+   -m fovmpc node sim``, with ``--camera-node`` when the camera node runs).
+4. ``--duration`` seconds after the first command, the controller, the simulator and the camera are stopped
    (SIGINT, escalating to SIGTERM and SIGKILL of their process groups), then the TCP service.
 5. ``DIR/summary.json`` is written from the log (:func:`~fovmpc.realtime.logs.summarize`): the keys of
    ``fovmpc run``'s summary for the same scenario, plus the real-time numbers under ``realtime`` (with what every node refused per channel) and, for
@@ -165,6 +168,8 @@ class HilSession:
         self.recorder: LogRecorder | None = None
         self.controller: Child | None = None
         self.sim: Child | None = None
+        self.camera: Child | None = None
+        self.camera_seen = 0
         self.config_seen = 0
         self.last_command: attitude_command_t | None = None
         self.last_telemetry: controller_telemetry_t | None = None
@@ -215,6 +220,8 @@ class HilSession:
             self._spoof_on_tick(int(msg.tick))
         elif channel == msgs.CHANNEL_CONFIG:
             self.config_seen += 1
+        elif channel == msgs.CHANNEL_CAMERA:
+            self.camera_seen += 1
         elif channel == msgs.CHANNEL_POSITION:
             self.fixes_seen += 1
             self._captured_fix = data
@@ -226,12 +233,15 @@ class HilSession:
                 self.sim_epoch = now - float(msg.sim_time)
 
     def close(self) -> None:
-        """Stop everything (controller, simulator, service), drain and close the log. Idempotent."""
+        """Stop everything (controller, simulator, camera, service), drain and close the log. Idempotent."""
         try:
             self.stop_controller()
         finally:
             try:
-                self.stop_sim()
+                try:
+                    self.stop_sim()
+                finally:
+                    self.stop_camera()
             finally:
                 try:
                     if self.bus is not None:
@@ -297,6 +307,19 @@ class HilSession:
                          name="sim")
         return self.sim
 
+    def start_camera(self, extra: list[str] | None = None) -> Child:
+        """Start the camera node (its output appends to ``DIR/camera.log``) on the scenario's ``[camera]``."""
+        argv = [self.python, "-m", "fovmpc", "node", "camera", "--lcm", self.url, "--scenario", str(self.scenario_path),
+                "--clock", self.clock]
+        self.camera = spawn(argv + self.sim_extra + (extra or []), log_path=self.out / "camera.log",
+                            env=self._node_env(), name="camera")
+        return self.camera
+
+    def stop_camera(self) -> int | None:
+        """Stop the camera node (SIGINT first); its exit status."""
+        child, self.camera = self.camera, None
+        return None if child is None else child.stop()
+
     def stop_controller(self) -> int | None:
         """Stop the controller node (SIGINT first); its exit status."""
         child, self.controller = self.controller, None
@@ -315,7 +338,7 @@ class HilSession:
 
     # ------------------------------------------------------------------ waiting
     def _check_children(self) -> None:
-        for child, log in ((self.controller, "controller.log"), (self.sim, "sim.log")):
+        for child, log in ((self.controller, "controller.log"), (self.sim, "sim.log"), (self.camera, "camera.log")):
             if child is self.sim and self.clock == "lockstep" and child is not None and child.poll() == 0:
                 continue  # a lockstep simulator ends by itself after the scenario's steps
             if child is not None and child.poll() is not None:
@@ -518,6 +541,48 @@ class HilSession:
             raise HilError(f"timed out after {timeout_s:g} s waiting for {what}")
 
 
+def camera_summary(log: Path, key: bytes | None, exit_status: int | None) -> dict[str, Any]:
+    """The camera node's part of the summary, from its last frame message in the log (verified with ``key``):
+    ``frames``, ``fixes``, ``bad_frames``, ``bad_inputs``, ``process_ms_p50``/``p99`` (render or read plus
+    detection, per frame), ``jpeg_frames``, ``exit_status``."""
+    lcm = _lcm()
+    inbox = msgs.Inbox(Verifier(key, max_skew_us=None), future_tolerance_us=1 << 62)
+    last = None
+    proc: list[float] = []
+    jpeg = 0
+    ev_log = lcm.EventLog(str(log), "r")
+    try:
+        for ev in ev_log:
+            if ev.channel != msgs.CHANNEL_CAMERA:
+                continue
+            m = inbox.receive(msgs.CHANNEL_CAMERA, ev.data)
+            if m is None or m.frame < 0:
+                continue
+            last = m
+            proc.append(m.process_us * 1e-3)
+            jpeg += int(m.jpeg_size > 0)
+    finally:
+        ev_log.close()
+    out: dict[str, Any] = {"frames": 0, "fixes": 0, "bad_frames": 0, "bad_inputs": 0}
+    if last is not None:
+        out = {"frames": int(last.frames), "fixes": int(last.fixes), "bad_frames": int(last.bad_frames),
+               "bad_inputs": int(last.bad_inputs)}
+    import numpy as np
+
+    out["process_ms_p50"] = round(float(np.percentile(proc, 50)), 2) if proc else None
+    out["process_ms_p99"] = round(float(np.percentile(proc, 99)), 2) if proc else None
+    out["jpeg_frames"] = jpeg
+    out["refused"] = inbox.rejections.as_dict()
+    out["exit_status"] = exit_status
+    return out
+
+
+def _lcm() -> Any:
+    from ..lazy import optional_import
+
+    return optional_import("lcm", "lcm", "LCM logs")
+
+
 def _label(f: Any) -> str:
     return fault_label(f)
 
@@ -527,7 +592,8 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
             ready_timeout_s: float = 180.0, signing: bool = True, key: bytes | None = None,
             faults: FaultPlan | None = None, broker: str = "python", listen: str = LOOPBACK,
             clock: str = "realtime", seed: int | None = None, lockstep_timeout_s: float = 10.0,
-            on_message: Callable[[str, bytes], None] | None = None) -> dict[str, Any]:
+            on_message: Callable[[str, bytes], None] | None = None, camera_node: bool | None = None,
+            camera_jpeg: bool = False) -> dict[str, Any]:
     """One HIL run (see the module docstring); returns the summary (also written to ``DIR/summary.json``, with
     the run's record in ``DIR/run.npz``, as ``fovmpc run`` writes them).
 
@@ -553,6 +619,11 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
         s a lockstep tick waits for the controller's answer before the run ends (the controller died).
     on_message : callable, optional
         ``on_message(channel, data)`` for every message on the bus (e.g. a live view).
+    camera_node : bool, optional
+        Run the camera node (:mod:`fovmpc.realtime.camera_node`) for the scenario's ``[camera]``; default: when
+        the scenario has one (False: the simulator renders the frames itself, as ``fovmpc run``).
+    camera_jpeg : bool
+        The camera node sends its frames as JPEG (``fovmpc export --mcap`` shows them).
 
     Raises
     ------
@@ -582,10 +653,20 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
     record = out / RECORD_NAME
     if seed is not None:
         session.sim_extra = ["--seed", str(sc.seed)]  # every start of the simulator, restarts included
+    has_camera = sc.world.camera is not None
+    if camera_node and not has_camera:
+        raise ValueError(f"--camera-node: scenario {sc.name!r} has no [camera] table")
+    camera_node = has_camera if camera_node is None else bool(camera_node)
+    if camera_jpeg and not camera_node:
+        raise ValueError("--camera-jpeg needs the camera node (a scenario with a [camera] table)")
     with session as s:
         mark_incomplete(out / SUMMARY_NAME)
         s.start_controller()
         s.wait_for(lambda: s.config_seen > 0, ready_timeout_s, "the controller node")
+        if camera_node:
+            s.start_camera(["--jpeg"] if camera_jpeg else [])
+            s.wait_for(lambda: s.camera_seen > 0, ready_timeout_s, "the camera node")
+            s.sim_extra = [*s.sim_extra, "--camera-node"]
         if clock == "lockstep":
             extra = ["--record", str(record), "--timeout", f"{lockstep_timeout_s:g}", "--duration", f"{duration!r}"]
             sim = s.start_sim(extra)
@@ -601,6 +682,7 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
         s.log_sensor_faults()
         ctl_status = s.stop_controller()
         sim_status = s.stop_sim()
+        cam_status = s.stop_camera()
         port_used = s.service.port if s.service is not None else None
     rec = read_log(s.log_path, key=s.key)  # a third party's messages never enter the record
     if clock == "lockstep":
@@ -632,5 +714,7 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
             "sim_exit_status": sim_status,
         }
     )
+    if camera_node:
+        rt["camera"] = camera_summary(s.log_path, s.key, cam_status)
     atomic_write_json(out / SUMMARY_NAME, summary)  # also clears the incomplete-run marker
     return summary

@@ -27,6 +27,8 @@ from ..sensors.base import FRAMES, ImuReading, PositionFix, RobotReading
 from ..vehicle.base import AttitudeCommand
 from .fovmpc_lcm import (
     attitude_command_t,
+    camera_frame_t,
+    camera_trigger_t,
     controller_config_t,
     controller_telemetry_t,
     imu_t,
@@ -37,6 +39,8 @@ from .fovmpc_lcm import (
 )
 
 __all__ = [
+    "CHANNEL_CAMERA",
+    "CHANNEL_CAMERA_TRIGGER",
     "CHANNEL_COMMAND",
     "CHANNEL_CONFIG",
     "CHANNEL_IMU",
@@ -59,6 +63,7 @@ __all__ = [
     "decode",
     "decoder",
     "encoded_size",
+    "fix_from_frame",
     "fix_from_lcm",
     "fix_to_lcm",
     "imu_from_lcm",
@@ -90,6 +95,11 @@ CHANNEL_ROBOT = "FOVMPC_ROBOT"
 CHANNEL_TICK = "FOVMPC_TICK"
 """Lockstep ticks (``--clock lockstep``: the simulator → the controller), :class:`lockstep_tick_t`."""
 
+CHANNEL_CAMERA = "FOVMPC_CAMERA"
+"""The camera node's frames (detection, fix, optional JPEG), :class:`camera_frame_t`."""
+CHANNEL_CAMERA_TRIGGER = "FOVMPC_CAMERA_TRIGGER"
+"""The simulator's trigger of the camera node (the truth at a frame's capture), :class:`camera_trigger_t`."""
+
 CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_POSITION: position_fix_t,
     CHANNEL_IMU: imu_t,
@@ -99,6 +109,8 @@ CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_CONFIG: controller_config_t,
     CHANNEL_ROBOT: robot_state_t,
     CHANNEL_TICK: lockstep_tick_t,
+    CHANNEL_CAMERA: camera_frame_t,
+    CHANNEL_CAMERA_TRIGGER: camera_trigger_t,
 }
 """The message type of each channel."""
 
@@ -160,6 +172,16 @@ def fix_from_lcm(msg: position_fix_t) -> PositionFix:
     """:class:`position_fix_t` → :class:`PositionFix` (``time = utime * 1e-6`` s)."""
     cov = np.array(msg.covariance, dtype=float).reshape(3, 3) if msg.has_covariance else None
     return PositionFix(time=utime_to_s(msg.utime), position=np.array(msg.position, dtype=float), covariance=cov,
+                       frame="camera" if msg.camera_frame else "world")
+
+
+def fix_from_frame(msg: camera_frame_t, time: float | None = None) -> PositionFix | None:
+    """The fix of a camera frame (None when nothing was detected); ``time`` s (default ``utime * 1e-6``)."""
+    if not msg.detected:
+        return None
+    return PositionFix(time=utime_to_s(msg.utime) if time is None else float(time),
+                       position=np.array(msg.position, dtype=float),
+                       covariance=np.array(msg.covariance, dtype=float).reshape(3, 3),
                        frame="camera" if msg.camera_frame else "world")
 
 
@@ -387,6 +409,9 @@ MAX_PLAN = 1000
 """Stages: a robot plan longer than this is refused (``range``); one shorter than the controller's horizon is
 the controller's to refuse (:class:`~fovmpc.estimation.moving_reference.MovingReference`, ``plan``)."""
 
+MAX_IMAGE_PX = 16384
+"""px: a camera frame wider or taller than this is refused (``range``)."""
+
 DECODE_ERRORS = (ValueError, struct.error, UnicodeDecodeError, IndexError, TypeError, OverflowError, EOFError)
 
 
@@ -404,19 +429,25 @@ def check_message(channel: str, msg: Any) -> str | None:
     than the horizon: :class:`~fovmpc.estimation.moving_reference.MovingReference`).
     """
     if channel == CHANNEL_POSITION:
-        if not (_finite(msg.position) and (not msg.has_covariance or _finite(msg.covariance))):
+        return _check_fix(msg.utime, msg.position, msg.covariance if msg.has_covariance else None)
+    if channel == CHANNEL_CAMERA:
+        if not (_finite(msg.corners) and _finite((msg.reprojection_px,))):
             return "non-finite"
-        if msg.utime <= 0 or max(abs(v) for v in msg.position) > POSITION_LIMIT_M:
+        if (not 0 < msg.width <= MAX_IMAGE_PX or not 0 < msg.height <= MAX_IMAGE_PX or msg.jpeg_size != len(msg.jpeg)
+                or min(msg.frames, msg.fixes, msg.bad_frames, msg.bad_inputs) < 0):
             return "range"
-        if msg.has_covariance:
-            c = msg.covariance
-            if max(abs(v) for v in c) > COVARIANCE_LIMIT_M2:
-                return "range"
-            r = np.array(c, dtype=float).reshape(3, 3)
-            if not np.allclose(r, r.T, rtol=1e-9, atol=1e-12):
-                return "range"
-            if np.linalg.eigvalsh(0.5 * (r + r.T)).min() < -1e-12 * max(1.0, float(np.abs(r).max())):
-                return "range"
+        if not msg.detected:
+            return None if msg.utime > 0 else "range"
+        return _check_fix(msg.utime, msg.position, msg.covariance)
+    if channel == CHANNEL_CAMERA_TRIGGER:
+        values = (*msg.position, *msg.velocity, *msg.rotation, *msg.robot_position, msg.robot_heading, msg.robot_speed,
+                  msg.robot_turn_rate, msg.time)
+        if not _finite(values):
+            return "non-finite"
+        if (msg.utime <= 0 or max(abs(v) for v in (*msg.position, *msg.robot_position)) > POSITION_LIMIT_M
+                or max(abs(v) for v in msg.rotation) > 1.0 + 1e-6 or abs(msg.robot_heading) > ANGLE_LIMIT_RAD
+                or abs(msg.robot_speed) > ROBOT_SPEED_LIMIT or abs(msg.robot_turn_rate) > ROBOT_TURN_RATE_LIMIT):
+            return "range"
         return None
     if channel == CHANNEL_IMU:
         if not (_finite(msg.specific_force) and _finite(msg.angular_rate) and _finite(msg.attitude)):
@@ -445,6 +476,23 @@ def check_message(channel: str, msg: Any) -> str | None:
                 or abs(msg.yaw_rate) > YAW_RATE_LIMIT or not 0.0 <= msg.thrust <= THRUST_LIMIT):
             return "range"
         return None
+    return None
+
+
+def _check_fix(utime: int, position: Any, covariance: Any | None) -> str | None:
+    """Why a fix (its stamp, position and covariance or None) must be refused, or None."""
+    if not (_finite(position) and (covariance is None or _finite(covariance))):
+        return "non-finite"
+    if utime <= 0 or max(abs(v) for v in position) > POSITION_LIMIT_M:
+        return "range"
+    if covariance is not None:
+        if max(abs(v) for v in covariance) > COVARIANCE_LIMIT_M2:
+            return "range"
+        r = np.array(covariance, dtype=float).reshape(3, 3)
+        if not np.allclose(r, r.T, rtol=1e-9, atol=1e-12):
+            return "range"
+        if np.linalg.eigvalsh(0.5 * (r + r.T)).min() < -1e-12 * max(1.0, float(np.abs(r).max())):
+            return "range"
     return None
 
 
@@ -519,7 +567,7 @@ class Inbox:
             self.rejections.add(channel, "decode")
             return None
         reason = check_message(channel, msg)
-        if reason is None and channel in (CHANNEL_POSITION, CHANNEL_IMU, CHANNEL_ROBOT):
+        if reason is None and channel in (CHANNEL_POSITION, CHANNEL_IMU, CHANNEL_ROBOT, CHANNEL_CAMERA):
             if msg.utime > monotonic_utime() + self.future_tolerance_us:
                 reason = "future"
         if reason is None and self.verifier is not None and hasattr(msg, "signature"):

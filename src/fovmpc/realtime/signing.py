@@ -45,7 +45,8 @@ KEY_ENV = "FOVMPC_BUS_KEY"
 MAX_SKEW_US = 60_000_000
 """µs: a signed message whose time stamp differs from the receiver's clock by more is rejected (MAVLink 2
 accepts one minute)."""
-SIGNED_CHANNELS = ("FOVMPC_POSITION", "FOVMPC_IMU", "FOVMPC_COMMAND", "FOVMPC_ROBOT", "FOVMPC_TICK", "FOVMPC_TELEMETRY")
+SIGNED_CHANNELS = ("FOVMPC_POSITION", "FOVMPC_IMU", "FOVMPC_COMMAND", "FOVMPC_ROBOT", "FOVMPC_TICK", "FOVMPC_TELEMETRY",
+                   "FOVMPC_CAMERA", "FOVMPC_CAMERA_TRIGGER")
 """Channels whose messages carry a signature."""
 _MASK48 = (1 << 48) - 1
 _ZERO6 = bytes(6)

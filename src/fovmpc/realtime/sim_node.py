@@ -54,7 +54,9 @@ from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
 from ..vehicle.failsafe import Failsafe, FailsafeConfig, FailsafeState
 from ..world.build import World
+from ..world.vision_sensor import FrameClock
 from . import messages as msgs
+from .camera_node import RemoteVision, trigger_message
 from .clock import Release, Ticker
 from .lockstep import CLOCKS, RemoteController, sim_utime
 from .fovmpc_lcm import attitude_command_t, sim_truth_t
@@ -147,20 +149,28 @@ class SimNode:
     max_catchup : int
         Real time: the most skipped releases a late node integrates (each at ``dt``, with the held command);
         later than that is an overrun (:class:`SimNodeStats`).
-    clock : callable
+    camera_node : bool
+        The camera node (:mod:`fovmpc.realtime.camera_node`) renders the ``[camera]``'s frames: this node
+        publishes no fixes of its own; it triggers the camera at its rate with the true state
+        (``FOVMPC_CAMERA_TRIGGER``), and in lockstep takes each frame's fix from the node's answer
+        (:class:`~fovmpc.realtime.camera_node.RemoteVision`).
+    monotonic_ns : callable
         ns of the monotonic clock (:func:`time.monotonic_ns`; a test makes the node late with another).
     """
 
     def __init__(self, url: str, scenario: Scenario, key: bytes | None = None,
                  faults: tuple[SensorFault, ...] = (), failsafe: FailsafeConfig | None = None,
                  clock: str = "realtime", timeout_s: float = 10.0, max_catchup: int = MAX_CATCHUP,
-                 monotonic_ns: Callable[[], int] = time.monotonic_ns) -> None:
+                 monotonic_ns: Callable[[], int] = time.monotonic_ns, camera_node: bool = False) -> None:
         if not isinstance(scenario, Scenario):
             raise ValueError(f"SimNode.scenario must be a Scenario, got {scenario!r}")
         if clock not in CLOCKS:
             raise ValueError(f"SimNode.clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
         if clock == "lockstep" and scenario.plant == "model":
             raise ValueError("SimNode: the model plant has no sensors to publish; use plant = 'linear' or 'rotorpy'")
+        if camera_node and scenario.world.camera is None:
+            raise ValueError(f"--camera-node: scenario {scenario.name!r} has no [camera] table")
+        self.camera_node = bool(camera_node)
         self.clock = clock
         self.timeout_s = timeout_s
         if isinstance(max_catchup, bool) or not isinstance(max_catchup, int) or max_catchup < 0:
@@ -216,6 +226,11 @@ class SimNode:
         warm = build_sim_world(sc)
         warm.plant.step(AttitudeCommand(0.0, 0.0, 0.0, GRAVITY), self.period_ns * 1e-9)  # imports, caches
         world = build_sim_world(sc)
+        clock = None
+        if self.camera_node:  # the camera node renders: no frames here, a trigger per frame instead
+            clock = FrameClock(world.vision.camera.fps if world.vision is not None else 30.0)
+            world = dataclasses.replace(world, vision=None)
+            frames = 0
         plant = world.plant
         robot = world.robot
         robot_every = sc.realtime.robot_every
@@ -264,6 +279,12 @@ class SimNode:
             if self.faults:
                 fix = apply_fix_faults(fix, t_sim, dt, self.faults)
                 reading = apply_imu_faults(reading, t_sim, dt, self.faults)
+            if clock is not None:
+                fix = None  # the camera node's fixes only
+                if clock.due(t_sim):
+                    tm = trigger_message(frames, utime, state, None if robot is None else robot.state())
+                    lc.publish(msgs.CHANNEL_CAMERA_TRIGGER, self._encode(msgs.CHANNEL_CAMERA_TRIGGER, tm))
+                    frames += 1
             if fix is not None:
                 m = msgs.fix_to_lcm(fix)
                 m.utime = t0_us + msgs.s_to_utime(fix.time)
@@ -347,6 +368,8 @@ class SimNode:
             except ValueError as exc:  # shorter than one control period, longer than the step limit: name the option
                 raise ValueError(f"--duration: {exc}") from None
         world = build_sim_world(sc, "lockstep")
+        if self.camera_node:
+            world = dataclasses.replace(world, vision=RemoteVision(sc, lc, self.inbox, self._encode, self.timeout_s, stop))
         robot = world.robot
         remote = RemoteController(lc, sc.controller, self.inbox, self._encode, self.timeout_s, stop)
         counts = {"violations": 0, "steps": 0}

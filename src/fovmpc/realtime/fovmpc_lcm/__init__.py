@@ -5,6 +5,8 @@ lcm-gen 1.5.3
 """
 
 from .attitude_command_t import attitude_command_t as attitude_command_t
+from .camera_frame_t import camera_frame_t as camera_frame_t
+from .camera_trigger_t import camera_trigger_t as camera_trigger_t
 from .controller_config_t import controller_config_t as controller_config_t
 from .controller_telemetry_t import controller_telemetry_t as controller_telemetry_t
 from .imu_t import imu_t as imu_t
