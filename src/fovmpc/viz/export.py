@@ -18,7 +18,15 @@ topic                   schema (encoding)            one message per
                                                      margin, barrier, status, flags, positions
 ``/fovmpc/scene``       ``foxglove.SceneUpdate``      sample shown: entities ``fov`` (pyramid),
                         (protobuf, foxglove-sdk)     ``quadrotor``, ``estimate``, ``trail``, ``robot``
+``/fovmpc/camera/image`` ``foxglove.CompressedImage`` frame of the camera node sent as JPEG (``fovmpc node
+                        (protobuf)                   camera --jpeg``, :mod:`fovmpc.realtime.camera_node`)
+``/fovmpc/camera/       ``foxglove.ImageAnnotations`` frame of the camera node: the detected tag's outline
+annotations``           (protobuf)                   and a label with its range (empty: nothing detected)
 ======================= ============================ ===================================================
+
+The camera's image and annotations carry the frame's capture time as their ``timestamp`` (what Foxglove's
+image panel matches them by); its ``FOVMPC_CAMERA`` JSON message leaves the JPEG bytes out (``jpeg`` is
+``[]``; the image is on ``/fovmpc/camera/image``).
 
 JSON has no NaN: a non-finite number is written as ``null`` (the schemas say ``["number", "null"]``). A
 hil event that does not decode (unknown type or corrupted payload, :mod:`fovmpc.viz.lcmlog`) is skipped
@@ -41,16 +49,22 @@ from numpy.typing import NDArray
 
 from ..lazy import optional_import
 from ..runs.log import RunLog
+from ..realtime.fovmpc_lcm import camera_frame_t
 from .lcmlog import LcmEvents, in_time_order, read_events, view_from_events
 from .logfile import log_kind
 from .view import RunView, pyramid_edges, view_from_runlog
 
 __all__ = [
+    "CAMERA_FRAME_ID",
     "ExportReport",
+    "TOPIC_CAMERA_ANNOTATIONS",
+    "TOPIC_CAMERA_IMAGE",
     "TOPIC_EVENTS",
     "TOPIC_RUN",
     "TOPIC_SCENE",
     "TOPIC_VIEW",
+    "camera_annotations",
+    "camera_image",
     "export_mcap",
     "foxglove_layout",
     "json_schema_of_lcm",
@@ -65,6 +79,10 @@ TOPIC_RUN = "/fovmpc/run"
 TOPIC_EVENTS = "/fovmpc/events"
 TOPIC_VIEW = "/fovmpc/view"
 TOPIC_SCENE = "/fovmpc/scene"
+TOPIC_CAMERA_IMAGE = "/fovmpc/camera/image"
+TOPIC_CAMERA_ANNOTATIONS = "/fovmpc/camera/annotations"
+CAMERA_FRAME_ID = "camera"
+"""``frame_id`` of the camera's images (the camera's optical frame)."""
 FRAME = "world"
 """Frame of every scene entity (the world frame; the camera frame when the robot stands still)."""
 
@@ -193,6 +211,46 @@ def lcm_json(msg: Any) -> dict[str, Any]:
     float is ``None``, bytes are lists of integers)."""
     return {name: _lcm_value(getattr(msg, name)) for name in msg.__slots__}
 
+
+
+# ---------------------------------------------------------------------------------------- the camera
+
+
+def camera_image(frame: Any) -> bytes:
+    """The ``foxglove.CompressedImage`` (protobuf bytes) of a ``camera_frame_t`` with a JPEG, stamped with its
+    capture time."""
+    fm = optional_import("foxglove.messages", "viz", "fovmpc export")
+    return fm.CompressedImage(timestamp=timestamp(int(frame.utime) * 1000), frame_id=CAMERA_FRAME_ID,  # type: ignore[no-any-return]
+                              data=bytes(frame.jpeg), format="jpeg").encode()
+
+
+def camera_annotations(frame: Any) -> bytes:
+    """The ``foxglove.ImageAnnotations`` (protobuf bytes) of a ``camera_frame_t``: the detected tag's corners as
+    a closed outline and a label (tag id, range in m), none when nothing was detected; stamped with the capture
+    time. Corners are shifted by half a pixel (the detector's pixel centres are integers, Foxglove's image
+    origin is the top-left corner of the top-left pixel)."""
+    fm = optional_import("foxglove.messages", "viz", "fovmpc export")
+    ts = timestamp(int(frame.utime) * 1000)
+    if not frame.detected:
+        return fm.ImageAnnotations(timestamp=ts).encode()  # type: ignore[no-any-return]
+    c = np.asarray(frame.corners, dtype=float).reshape(4, 2) + 0.5
+    green = fm.Color(r=0.1, g=0.9, b=0.2, a=1.0)
+    outline = fm.PointsAnnotation(timestamp=ts, type=fm.PointsAnnotationType.LineLoop,
+                                  points=[fm.Point2(x=float(x), y=float(y)) for x, y in c],
+                                  outline_color=green, thickness=2.0)
+    corner0 = fm.CircleAnnotation(timestamp=ts, position=fm.Point2(x=float(c[0, 0]), y=float(c[0, 1])),
+                                  diameter=6.0, thickness=2.0, outline_color=fm.Color(r=1.0, g=0.2, b=0.2, a=1.0))
+    rng = float(np.linalg.norm(frame.position))
+    label = fm.TextAnnotation(timestamp=ts, position=fm.Point2(x=float(c[:, 0].max()) + 6.0, y=float(c[:, 1].min())),
+                              text=f"tag {frame.tag_id}  {rng:.2f} m", font_size=14.0, text_color=green,
+                              background_color=fm.Color(r=0.0, g=0.0, b=0.0, a=0.6))
+    return fm.ImageAnnotations(timestamp=ts, points=[outline], circles=[corner0], texts=[label]).encode()  # type: ignore[no-any-return]
+
+
+def _foxglove_schema(name: str) -> tuple[str, str, bytes]:
+    fm = optional_import("foxglove.messages", "viz", "fovmpc export")
+    sc = getattr(fm, name).get_schema()
+    return str(sc.name), str(sc.encoding), bytes(sc.data)
 
 
 # ----------------------------------------------------------------------------------------- the scene
@@ -428,13 +486,32 @@ def _export_lcm(src: Path, out: _Out) -> tuple[int, LcmEvents]:
     events = read_events(src)
     schemas: dict[type, bytes] = {}
 
+    frame_cls = camera_frame_t
+
     def source() -> Iterator[tuple[int, int, str, bytes, int]]:
+        n_img = n_ann = 0
         for ev in in_time_order(events.events):
             cls = type(ev.message)
             if cls not in schemas:
                 schemas[cls] = json_schema_of_lcm(cls)
             ch = out.channel(ev.channel, f"fovmpc_lcm.{cls.__name__}", "json", schemas[cls])
-            yield ev.timestamp * 1000, ch, ev.channel, _encode(lcm_json(ev.message)), ev.eventnum
+            ns = ev.timestamp * 1000
+            if cls is not frame_cls:
+                yield ns, ch, ev.channel, _encode(lcm_json(ev.message)), ev.eventnum
+                continue
+            m = ev.message
+            fields = lcm_json(m)
+            fields["jpeg"] = []  # the image is on TOPIC_CAMERA_IMAGE
+            yield ns, ch, ev.channel, _encode(fields), ev.eventnum
+            if m.frame < 0:  # the node's announcement
+                continue
+            if m.jpeg_size > 0:
+                ch_img = out.channel(TOPIC_CAMERA_IMAGE, *_foxglove_schema("CompressedImage"))
+                yield ns, ch_img, TOPIC_CAMERA_IMAGE, camera_image(m), n_img
+                n_img += 1
+            ch_ann = out.channel(TOPIC_CAMERA_ANNOTATIONS, *_foxglove_schema("ImageAnnotations"))
+            yield ns, ch_ann, TOPIC_CAMERA_ANNOTATIONS, camera_annotations(m), n_ann
+            n_ann += 1
 
     streams: list[Iterator[_Record]] = [source()]
     try:
