@@ -24,7 +24,7 @@ controller's delayed-fix fusion places it where it was measured. A rendered fram
 capture time plus the camera's ``latency`` (the offline model's delivery; a slower frame goes out when done).
 
 In lockstep (``--clock lockstep``) the simulator waits for the camera's answer to each trigger
-(:class:`RemoteVision`, its :class:`~fovmpc.world.vision_sensor.VisionSensor` over the bus) and hands the fix
+(:class:`fovmpc.realtime.sim_node.RemoteVision`, its :class:`~fovmpc.world.vision_sensor.VisionSensor` over the bus) and hands the fix
 to the controller in the tick, ``latency`` later in simulated time, exactly as ``fovmpc run`` does; the node
 publishes no fixes of its own then, and its frames are the offline run's, bit for bit.
 
@@ -50,21 +50,18 @@ from numpy.typing import NDArray
 from ..runs.scenario import Scenario
 from ..sensors.base import PositionFix
 from ..vehicle.attitude import rotation_zyx
-from ..vehicle.base import VehicleState
-from ..vehicle.ground_robot import RobotState
 from ..vision import opencv
 from ..vision.detect import TagFix
 from ..vision.render import camera_frame_state
-from ..world.build import WorldSeeds
-from ..world.vision_sensor import VisionSensor, robot_pose
+from ..world.build import vision_sensor
+from ..world.vision_sensor import VisionSensor
 from . import messages as msgs
 from .fovmpc_lcm import camera_frame_t, camera_trigger_t, position_fix_t
-from .lockstep import CLOCKS, RESEND_S, LockstepStopped, LockstepTimeout, sim_utime
+from .lockstep import CLOCKS
 from .signing import Signer, Verifier
 from .transport import Bus
 
-__all__ = ["JPEG_MAX_BYTES", "CameraNode", "CameraNodeStats", "RemoteVision", "camera_sensor", "frame_message",
-           "parse_source", "trigger_message"]
+__all__ = ["JPEG_MAX_BYTES", "CameraNode", "CameraNodeStats", "camera_sensor", "frame_message", "parse_source"]
 
 JPEG_MAX_BYTES = 900_000
 """Bytes: a JPEG larger than this is not sent (the frame message stays under the bus's 1 MiB payload)."""
@@ -145,30 +142,10 @@ def camera_sensor(scenario: Scenario) -> VisionSensor:
     ValueError
         The scenario has no ``[camera]`` table.
     """
-    spec = scenario.world
-    if spec.camera is None:
-        raise ValueError(f"scenario {scenario.name!r} has no [camera] table: nothing for a camera node to be")
-    offset = spec.robot.camera_offset if spec.robot is not None else (0.0, 0.0, 0.0)
-    return VisionSensor(spec.camera, offset, moving=spec.robot is not None, seed=WorldSeeds.of(scenario.seed).vision)
-
-
-def trigger_message(k: int, utime: int, vehicle: VehicleState, robot: RobotState | None) -> camera_trigger_t:
-    """The trigger of frame ``k`` captured at ``vehicle.time`` s (``utime`` µs), with the true state."""
-    m = camera_trigger_t()
-    m.utime = int(utime)
-    m.time = float(vehicle.time)
-    m.frame = int(k)
-    m.position = [float(v) for v in vehicle.position]
-    m.velocity = [float(v) for v in vehicle.velocity]
-    m.rotation = [float(v) for v in np.asarray(vehicle.rotation, dtype=float).reshape(9)]
-    if robot is not None:
-        m.has_robot = True
-        m.robot_position = [float(v) for v in robot.position]
-        m.robot_heading = float(robot.heading)
-        m.robot_speed = float(robot.speed)
-        m.robot_turn_rate = float(robot.turn_rate)
-    m.signature = bytes(6)
-    return m
+    sensor = vision_sensor(scenario.world, scenario.seed)
+    if sensor is None:
+        raise ValueError(f"scenario {scenario.name!r} has no [camera] table: nothing for a camera node to see")
+    return sensor  # type: ignore[no-any-return]
 
 
 def frame_message(utime: int, frame: int, size: tuple[int, int], fix: PositionFix | None, det: TagFix | None,
@@ -486,92 +463,4 @@ class CameraNode:
         finally:
             if cap is not None:
                 cap.release()
-
-
-class RemoteVision(VisionSensor):
-    """The scenario's camera for the lockstep simulator, its frames taken by the camera node over the bus.
-
-    :meth:`measure` (the frame clock and the delivery ``latency`` later, in simulated time) is the offline
-    sensor's; :meth:`take` publishes the frame's trigger and waits for the node's ``camera_frame_t`` of the same
-    stamp (verified; refusals counted in ``inbox``), resending the trigger every second without an answer.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    bus : Bus
-    inbox : Inbox
-    encode : callable
-        ``encode(channel, msg) -> bytes`` (signs when the bus is signed).
-    timeout_s : float
-        s of wall time to wait for an answer before :class:`~fovmpc.realtime.lockstep.LockstepTimeout`.
-    stop : callable, optional
-        Returns True to give up waiting (:class:`~fovmpc.realtime.lockstep.LockstepStopped`).
-    """
-
-    def __init__(self, scenario: Scenario, bus: Bus, inbox: msgs.Inbox, encode: Callable[[str, Any], bytes],
-                 timeout_s: float = 10.0, stop: Callable[[], bool] | None = None) -> None:
-        spec = scenario.world
-        if spec.camera is None:
-            raise ValueError(f"--camera-node: scenario {scenario.name!r} has no [camera] table")
-        offset = spec.robot.camera_offset if spec.robot is not None else (0.0, 0.0, 0.0)
-        super().__init__(spec.camera, offset, moving=spec.robot is not None, seed=WorldSeeds.of(scenario.seed).vision)
-        self.bus = bus
-        self.inbox = inbox
-        self.encode = encode
-        self.timeout_s = float(timeout_s)
-        self.stop = stop if stop is not None else (lambda: False)
-        self.frames = 0
-        self.answers = 0
-        self.resends = 0
-        self._raw: deque[bytes] = deque(maxlen=16)
-        bus.subscribe(msgs.CHANNEL_CAMERA, self._on_frame)
-
-    def _on_frame(self, channel: str, data: bytes) -> None:
-        if self.inbox.plausible(channel, data):
-            self._raw.append(data)
-
-    def take(self, vehicle: VehicleState, robot: RobotState | None = None) -> tuple[PositionFix | None, float]:
-        """Trigger the camera node at ``vehicle.time`` and wait for its frame.
-
-        Raises
-        ------
-        LockstepTimeout
-            No answer within ``timeout_s`` s.
-        LockstepStopped
-            ``stop()`` became true while waiting.
-        """
-        t = float(vehicle.time)
-        utime = sim_utime(t)
-        trig = trigger_message(self.frames, utime, vehicle, robot)
-        data = self.encode(msgs.CHANNEL_CAMERA_TRIGGER, trig)
-        self.bus.publish(msgs.CHANNEL_CAMERA_TRIGGER, data)
-        self.frames += 1
-        start = time.monotonic()
-        deadline, resend = start + self.timeout_s, start + RESEND_S
-        while True:
-            while self._raw:
-                m = self.inbox.receive(msgs.CHANNEL_CAMERA, self._raw.popleft())
-                if m is not None and m.utime == utime and m.frame >= 0:
-                    self.answers += 1
-                    fix = msgs.fix_from_frame(m, t)
-                    if fix is None:
-                        return None, math.nan
-                    if fix.frame != self.frame:  # the node's camera is not this scenario's
-                        self.inbox.rejections.add(msgs.CHANNEL_CAMERA, "range")
-                        return None, math.nan
-                    pose, motion = robot_pose(robot)
-                    c = camera_frame_state(self.camera, vehicle.position, vehicle.velocity, vehicle.rotation, pose,
-                                           **motion)[0]
-                    return fix, float(np.linalg.norm(fix.position - c))
-            now = time.monotonic()
-            if self.stop():
-                raise LockstepStopped(f"stopped while waiting for the camera's frame at t = {t:.3f} s")
-            if now >= deadline:
-                raise LockstepTimeout(f"lockstep: no frame from the camera node for t = {t:.3f} s within "
-                                      f"{self.timeout_s:g} s; is the camera node running (fovmpc node camera)?")
-            if now >= resend:
-                self.bus.publish(msgs.CHANNEL_CAMERA_TRIGGER, data)
-                self.resends += 1
-                resend = now + RESEND_S
-            self.bus.pump(min(0.05, deadline - now))
 

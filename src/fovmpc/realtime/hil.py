@@ -311,7 +311,8 @@ class HilSession:
         """Start the camera node (its output appends to ``DIR/camera.log``) on the scenario's ``[camera]``."""
         argv = [self.python, "-m", "fovmpc", "node", "camera", "--lcm", self.url, "--scenario", str(self.scenario_path),
                 "--clock", self.clock]
-        self.camera = spawn(argv + self.sim_extra + (extra or []), log_path=self.out / "camera.log",
+        seed = self.sim_extra[self.sim_extra.index("--seed"):][:2] if "--seed" in self.sim_extra else []
+        self.camera = spawn(argv + seed + (extra or []), log_path=self.out / "camera.log",
                             env=self._node_env(), name="camera")
         return self.camera
 

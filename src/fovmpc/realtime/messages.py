@@ -24,7 +24,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..sensors.base import FRAMES, ImuReading, PositionFix, RobotReading
-from ..vehicle.base import AttitudeCommand
+from ..vehicle.base import AttitudeCommand, VehicleState
+from ..vehicle.ground_robot import RobotState
 from .fovmpc_lcm import (
     attitude_command_t,
     camera_frame_t,
@@ -70,6 +71,7 @@ __all__ = [
     "imu_to_lcm",
     "robot_from_lcm",
     "robot_to_lcm",
+    "trigger_to_lcm",
     "monotonic_utime",
     "s_to_utime",
     "utime_to_s",
@@ -183,6 +185,26 @@ def fix_from_frame(msg: camera_frame_t, time: float | None = None) -> PositionFi
                        position=np.array(msg.position, dtype=float),
                        covariance=np.array(msg.covariance, dtype=float).reshape(3, 3),
                        frame="camera" if msg.camera_frame else "world")
+
+
+def trigger_to_lcm(k: int, utime: int, vehicle: VehicleState, robot: RobotState | None) -> camera_trigger_t:
+    """The camera node's trigger of frame ``k`` captured at ``vehicle.time`` s (``utime`` µs), with the true state
+    of the vehicle and of the robot carrying the camera (None: the camera at the origin)."""
+    m = camera_trigger_t()
+    m.utime = int(utime)
+    m.time = float(vehicle.time)
+    m.frame = int(k)
+    m.position = [float(v) for v in vehicle.position]
+    m.velocity = [float(v) for v in vehicle.velocity]
+    m.rotation = [float(v) for v in np.asarray(vehicle.rotation, dtype=float).reshape(9)]
+    if robot is not None:
+        m.has_robot = True
+        m.robot_position = [float(v) for v in robot.position]
+        m.robot_heading = float(robot.heading)
+        m.robot_speed = float(robot.speed)
+        m.robot_turn_rate = float(robot.turn_rate)
+    m.signature = _UNSIGNED
+    return m
 
 
 def imu_to_lcm(imu: ImuReading) -> imu_t:

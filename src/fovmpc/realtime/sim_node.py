@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import gc
+import math
 import os
 import time
 from collections import deque
@@ -44,6 +45,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 
 from ..runs.log import RunLog
 from ..runs.loop import run_info, run_vehicle
@@ -53,17 +55,18 @@ from ..sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults, ap
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
 from ..vehicle.failsafe import Failsafe, FailsafeConfig, FailsafeState
-from ..world.build import World
-from ..world.vision_sensor import FrameClock
+from ..vision.render import camera_frame_state
+from ..world.build import World, vision_sensor
+from ..world.spec import VisionSpec
+from ..world.vision_sensor import FrameClock, VisionSensor, robot_pose
 from . import messages as msgs
-from .camera_node import RemoteVision, trigger_message
 from .clock import Release, Ticker
-from .lockstep import CLOCKS, RemoteController, sim_utime
+from .lockstep import CLOCKS, RESEND_S, LockstepStopped, LockstepTimeout, RemoteController, sim_utime
 from .fovmpc_lcm import attitude_command_t, sim_truth_t
 from .signing import Signer, Verifier
 from .transport import Bus
 
-__all__ = ["MAX_CATCHUP", "SimNode", "SimNodeStats", "build_sim_world"]
+__all__ = ["MAX_CATCHUP", "RemoteVision", "SimNode", "SimNodeStats", "build_sim_world"]
 
 MAX_CATCHUP = 10
 """Skipped releases a late real-time simulator integrates (0.1 s at 100 Hz); later is an overrun."""
@@ -282,7 +285,7 @@ class SimNode:
             if clock is not None:
                 fix = None  # the camera node's fixes only
                 if clock.due(t_sim):
-                    tm = trigger_message(frames, utime, state, None if robot is None else robot.state())
+                    tm = msgs.trigger_to_lcm(frames, utime, state, None if robot is None else robot.state())
                     lc.publish(msgs.CHANNEL_CAMERA_TRIGGER, self._encode(msgs.CHANNEL_CAMERA_TRIGGER, tm))
                     frames += 1
             if fix is not None:
@@ -369,7 +372,9 @@ class SimNode:
                 raise ValueError(f"--duration: {exc}") from None
         world = build_sim_world(sc, "lockstep")
         if self.camera_node:
-            world = dataclasses.replace(world, vision=RemoteVision(sc, lc, self.inbox, self._encode, self.timeout_s, stop))
+            camera = vision_sensor(sc.world, sc.seed, RemoteVision, bus=lc, inbox=self.inbox, encode=self._encode,
+                                   timeout_s=self.timeout_s, stop=stop)
+            world = dataclasses.replace(world, vision=camera)
         robot = world.robot
         remote = RemoteController(lc, sc.controller, self.inbox, self._encode, self.timeout_s, stop)
         counts = {"violations": 0, "steps": 0}
@@ -408,3 +413,95 @@ class SimNode:
                             rejected_commands=self.inbox.rejections.total(msgs.CHANNEL_COMMAND),
                             violation_steps=counts["violations"],
                             rejected_telemetry=self.inbox.rejections.total(msgs.CHANNEL_TELEMETRY))
+
+
+class RemoteVision(VisionSensor):
+    """The scenario's camera for the lockstep simulator, its frames taken by the camera node over the bus.
+
+    :meth:`measure` (the frame clock and the delivery ``latency`` later, in simulated time) is the offline
+    sensor's; :meth:`take` publishes the frame's trigger and waits for the node's ``camera_frame_t`` of the same
+    stamp (verified; refusals counted in ``inbox``), resending the trigger every second without an answer.
+
+    Build it with :func:`fovmpc.world.build.vision_sensor` (``cls=RemoteVision``), as ``fovmpc run``'s camera.
+
+    Parameters
+    ----------
+    spec : VisionSpec
+    mount_offset : array_like, shape (3,)
+    moving : bool
+    seed : int
+        As :class:`~fovmpc.world.vision_sensor.VisionSensor`'s.
+    bus : Bus
+    inbox : Inbox
+    encode : callable
+        ``encode(channel, msg) -> bytes`` (signs when the bus is signed).
+    timeout_s : float
+        s of wall time to wait for an answer before :class:`~fovmpc.realtime.lockstep.LockstepTimeout`.
+    stop : callable, optional
+        Returns True to give up waiting (:class:`~fovmpc.realtime.lockstep.LockstepStopped`).
+    """
+
+    def __init__(self, spec: VisionSpec, mount_offset: Any = (0.0, 0.0, 0.0), moving: bool = False, seed: int = 0, *,
+                 bus: Bus, inbox: msgs.Inbox, encode: Callable[[str, Any], bytes], timeout_s: float = 10.0,
+                 stop: Callable[[], bool] | None = None) -> None:
+        super().__init__(spec, mount_offset, moving=moving, seed=seed)
+        self.bus = bus
+        self.inbox = inbox
+        self.encode = encode
+        self.timeout_s = float(timeout_s)
+        self.stop = stop if stop is not None else (lambda: False)
+        self.frames = 0
+        self.answers = 0
+        self.resends = 0
+        self._raw: deque[bytes] = deque(maxlen=16)
+        bus.subscribe(msgs.CHANNEL_CAMERA, self._on_frame)
+
+    def _on_frame(self, channel: str, data: bytes) -> None:
+        if self.inbox.plausible(channel, data):
+            self._raw.append(data)
+
+    def take(self, vehicle: VehicleState, robot: RobotState | None = None) -> tuple[PositionFix | None, float]:
+        """Trigger the camera node at ``vehicle.time`` and wait for its frame.
+
+        Raises
+        ------
+        LockstepTimeout
+            No answer within ``timeout_s`` s.
+        LockstepStopped
+            ``stop()`` became true while waiting.
+        """
+        t = float(vehicle.time)
+        utime = sim_utime(t)
+        trig = msgs.trigger_to_lcm(self.frames, utime, vehicle, robot)
+        data = self.encode(msgs.CHANNEL_CAMERA_TRIGGER, trig)
+        self.bus.publish(msgs.CHANNEL_CAMERA_TRIGGER, data)
+        self.frames += 1
+        start = time.monotonic()
+        deadline, resend = start + self.timeout_s, start + RESEND_S
+        while True:
+            while self._raw:
+                m = self.inbox.receive(msgs.CHANNEL_CAMERA, self._raw.popleft())
+                if m is not None and m.utime == utime and m.frame >= 0:
+                    self.answers += 1
+                    fix = msgs.fix_from_frame(m, t)
+                    if fix is None:
+                        return None, math.nan
+                    if fix.frame != self.frame:  # the node's camera is not this scenario's
+                        self.inbox.rejections.add(msgs.CHANNEL_CAMERA, "range")
+                        return None, math.nan
+                    pose, motion = robot_pose(robot)
+                    c = camera_frame_state(self.camera, vehicle.position, vehicle.velocity, vehicle.rotation, pose,
+                                           **motion)[0]
+                    return fix, float(np.linalg.norm(fix.position - c))
+            now = time.monotonic()
+            if self.stop():
+                raise LockstepStopped(f"stopped while waiting for the camera's frame at t = {t:.3f} s")
+            if now >= deadline:
+                raise LockstepTimeout(f"lockstep: no frame from the camera node for t = {t:.3f} s within "
+                                      f"{self.timeout_s:g} s; is the camera node running (fovmpc node camera)?")
+            if now >= resend:
+                self.bus.publish(msgs.CHANNEL_CAMERA_TRIGGER, data)
+                self.resends += 1
+                resend = now + RESEND_S
+            self.bus.pump(min(0.05, deadline - now))
+

@@ -37,7 +37,7 @@ from .vision_sensor import VisionSensor
 
 F = NDArray[np.float64]
 
-__all__ = ["World", "WorldSeeds", "build_world", "disturbance_models", "initial_state", "seeds_for"]
+__all__ = ["World", "WorldSeeds", "build_world", "disturbance_models", "initial_state", "seeds_for", "vision_sensor"]
 
 
 def seeds_for(seed: int, n: int = 4) -> list[int]:
@@ -189,6 +189,19 @@ class World:
             self.robot.step(dt)
 
 
+def vision_sensor(spec: WorldSpec, seed: int, cls: type[VisionSensor] = VisionSensor, **kwargs: Any) -> Any:
+    """The camera in the loop of ``spec``'s ``[camera]`` table for the run seed ``seed``, as :func:`build_world`
+    makes it (the robot's camera offset, the seed's vision stream), or None without one.
+
+    ``cls`` and ``kwargs``: a subclass of :class:`VisionSensor` and its further arguments (the camera node's
+    frames taken over the bus, :class:`fovmpc.realtime.sim_node.RemoteVision`).
+    """
+    if spec.camera is None:
+        return None
+    offset = spec.robot.camera_offset if spec.robot is not None else (0.0, 0.0, 0.0)
+    return cls(spec.camera, offset, moving=spec.robot is not None, seed=WorldSeeds.of(seed).vision, **kwargs)
+
+
 def build_world(
     spec: WorldSpec,
     mpc: MPCConfig,
@@ -280,8 +293,5 @@ def build_world(
                          fov=fov)
     imu = ImuSensor(accel_std=n.accel_std, gyro_std=n.gyro_std, accel_bias=n.accel_bias,
                     attitude_std=n.attitude_std, seed=seeds.imu)
-    vision = None
-    if spec.camera is not None:
-        offset = spec.robot.camera_offset if spec.robot is not None else (0.0, 0.0, 0.0)
-        vision = VisionSensor(spec.camera, offset, moving=spec.robot is not None, seed=seeds.vision)
+    vision = vision_sensor(spec, seed)
     return World(spec, cfg.fov, plant, pos, imu, pushes, p0, v0, seeds, robot, vision)
