@@ -41,6 +41,9 @@ def _filled(cls: Any, rng: np.random.Generator) -> Any:
         if dims is not None and isinstance(dims[0], str):  # a variable array: [n][3] or [n]
             n_var = getattr(msg, dims[0])
             inner = dims[1:]
+            if typ == "byte":  # a variable byte array (a JPEG) is a bytes object too
+                setattr(msg, name, bytes(int(b) for b in rng.integers(0, 256, n_var)))
+                continue
             setattr(msg, name, [[float(rng.normal()) for _ in range(inner[0])] if inner else float(rng.normal())
                                 for _ in range(n_var)])
             continue

@@ -473,8 +473,7 @@ class RemoteVision(VisionSensor):
         t = float(vehicle.time)
         utime = sim_utime(t)
         trig = msgs.trigger_to_lcm(self.frames, utime, vehicle, robot)
-        data = self.encode(msgs.CHANNEL_CAMERA_TRIGGER, trig)
-        self.bus.publish(msgs.CHANNEL_CAMERA_TRIGGER, data)
+        self.bus.publish(msgs.CHANNEL_CAMERA_TRIGGER, self.encode(msgs.CHANNEL_CAMERA_TRIGGER, trig))
         self.frames += 1
         start = time.monotonic()
         deadline, resend = start + self.timeout_s, start + RESEND_S
@@ -499,8 +498,8 @@ class RemoteVision(VisionSensor):
             if now >= deadline:
                 raise LockstepTimeout(f"lockstep: no frame from the camera node for t = {t:.3f} s within "
                                       f"{self.timeout_s:g} s; is the camera node running (fovmpc node camera)?")
-            if now >= resend:
-                self.bus.publish(msgs.CHANNEL_CAMERA_TRIGGER, data)
+            if now >= resend:  # signed anew: the same bytes again would be refused as a replay
+                self.bus.publish(msgs.CHANNEL_CAMERA_TRIGGER, self.encode(msgs.CHANNEL_CAMERA_TRIGGER, trig))
                 self.resends += 1
                 resend = now + RESEND_S
             self.bus.pump(min(0.05, deadline - now))
