@@ -37,6 +37,8 @@ HIL = ["hil", "--clock", "lockstep", "--scenario", str(SCENARIO_DIR / "hil_linea
         (["--listen", "no-such-host.invalid"], "--listen"),
         (["--fault", "bogus@1"], "--fault"),
         (["--key-file", "no-such.key"], "--key-file"),
+        (["--camera-node"], "--camera-node"),  # the scenario has no [camera] table
+        (["--camera-jpeg"], "--camera-jpeg"),
     ],
 )
 def test_hil_option_out_of_range_is_one_line(tmp_path: Path, args: list[str], needle: str) -> None:

@@ -14,6 +14,8 @@ from fovmpc.runs.scenario import SCENARIO_DIR
 SCENARIO = str(SCENARIO_DIR / "hil_linear.toml")
 CTL = ["node", "controller", "--lcm", "memq://"]
 SIM = ["node", "sim", "--lcm", "memq://", "--scenario", SCENARIO]
+VISION = str(SCENARIO_DIR / "lab_vision.toml")
+CAM = ["node", "camera", "--lcm", "memq://", "--scenario", VISION]
 MAV = ["node", "sim", "--mavlink", "udpin:127.0.0.1:0", "--scenario", SCENARIO, "--duration", "0.2"]
 
 
@@ -62,6 +64,16 @@ def assert_one_line(proc: subprocess.CompletedProcess[str], needle: str) -> None
         ([*MAV, "--cut", "1:1e300"], "--cut"),
         ([*MAV, "--stats", "{tmp}/file/stats.json"], "--stats"),
         ([*MAV, "--duration", "1e300"], "--duration"),
+        ([*SIM, "--camera-node"], "--camera-node"),  # hil_linear has no [camera]
+        ([*CAM, "--source", "{tmp}/no-such.avi"], "--source"),
+        ([*CAM, "--source", "-3"], "--source"),
+        ([*CAM, "--source", "0", "--clock", "lockstep"], "--source"),
+        ([*CAM, "--jpeg-quality", "101"], "--jpeg-quality"),
+        ([*CAM, "--fps", "nan"], "--fps"),
+        ([*CAM, "--duration", "inf"], "--duration"),
+        ([*CAM, "--seed", "-1"], "--seed"),
+        (["node", "camera", "--lcm", "memq://", "--scenario", SCENARIO], "[camera]"),
+        (["node", "camera", "--lcm", "memq://", "--scenario", "no-such.toml"], "--scenario"),
     ],
 )
 def test_node_option_out_of_range_is_one_line(tmp_path: Path, args: list[str], needle: str) -> None:

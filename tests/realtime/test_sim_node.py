@@ -188,3 +188,43 @@ def test_a_late_simulator_catches_up_step_by_step_and_declares_an_overrun_beyond
         np.testing.assert_array_equal(np.array(t.position), st.position)
         np.testing.assert_array_equal(np.array(t.velocity), st.velocity)
     bus.close()
+
+
+def test_with_a_camera_node_the_simulator_triggers_it_and_publishes_no_fix(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """``--camera-node``: no fix of its own, a signed trigger per frame on the camera's grid (60 Hz here,
+    every 5 ms-aligned step at or after k / 60 s) carrying the truth of its step."""
+    from fovmpc.realtime import messages as m
+    from fovmpc.realtime.signing import Verifier, new_key
+    from fovmpc.realtime.transport import Bus
+    from fovmpc.vehicle.attitude import rotation_zyx
+
+    from .test_camera_node import lab_linear
+
+    sc = load_scenario(lab_linear(tmp_path))
+    key = new_key()
+    bus = Bus("memq://")
+    got: dict[str, list] = {m.CHANNEL_CAMERA_TRIGGER: [], m.CHANNEL_TRUTH: [], m.CHANNEL_POSITION: []}
+    for ch in got:
+        bus.subscribe(ch, lambda channel, data: got[channel].append(data))
+    stats = SimNode("memq://", sc, key=key, camera_node=True).run(lambda: False, duration_s=0.5, bus=bus)
+    while bus.pump(0.0):
+        pass
+    assert got[m.CHANNEL_POSITION] == []
+    inbox = m.Inbox(Verifier(key))
+    triggers = [inbox.receive(m.CHANNEL_CAMERA_TRIGGER, d) for d in got[m.CHANNEL_CAMERA_TRIGGER]]
+    assert all(t is not None for t in triggers) and inbox.rejections.as_dict() == {}
+    truth = {tr.utime: tr for tr in (m.decode(m.CHANNEL_TRUTH, d) for d in got[m.CHANNEL_TRUTH])}
+    assert stats.steps == len(truth) and len(triggers) >= 0.5 * 0.6 * len(truth)  # 60 of every 100 steps
+    assert [t.frame for t in triggers] == list(range(len(triggers)))
+    times = [t.time for t in triggers]
+    assert len(set(int(x * 60 + 1e-9) for x in times)) == len(times)  # one frame per 1/60 s slot
+    for t in triggers:
+        tr = truth[t.utime]  # taken at a step: the step's truth
+        assert abs(t.time - tr.sim_time) < 1e-9 and list(t.position) == list(tr.position)
+        np.testing.assert_allclose(np.array(t.rotation).reshape(3, 3), rotation_zyx(*tr.attitude), atol=1e-12)
+        assert not t.has_robot
+
+
+def test_camera_node_needs_a_camera_table() -> None:
+    with pytest.raises(ValueError, match=r"--camera-node: .* has no \[camera\] table"):
+        SimNode("memq://", load_scenario(SCENARIO_DIR / "hil_linear.toml"), camera_node=True)

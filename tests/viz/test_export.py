@@ -271,3 +271,64 @@ def test_hil_log_with_robot_messages_exports_them_with_their_plans(hil_log: Path
         jsonschema.validate(d, schema)
         assert d["n_plan"] == msg.n_plan and d["plan_headings"] == list(msg.plan_headings)
         assert d["plan_accelerations"] == [list(r) for r in msg.plan_accelerations]
+
+
+def test_hil_log_camera_frames_export_as_compressed_images_with_annotations(hil_log: Path, tmp_path: Path) -> None:
+    """The camera node's ``camera_frame_t`` (``fovmpc node camera --jpeg``): each frame with a JPEG becomes a
+    ``foxglove.CompressedImage`` and every frame a ``foxglove.ImageAnnotations`` (the tag's outline where one was
+    detected, nothing otherwise), both stamped with the capture time; the node's announcement gives neither and
+    the ``FOVMPC_CAMERA`` JSON leaves the JPEG bytes out."""
+    import cv2
+    import lcm
+
+    from fovmpc.realtime import messages as m
+    from fovmpc.realtime.fovmpc_lcm import camera_frame_t
+
+    ok, jpeg = cv2.imencode(".jpg", np.full((48, 64), 90, np.uint8))
+    assert ok
+    src = tmp_path / "camera.lcmlog"
+    out = lcm.EventLog(str(src), "w", overwrite=True)
+    sent = []
+    for k, ev in enumerate(lcm.EventLog(str(hil_log), "r")):
+        out.write_event(ev.timestamp, ev.channel, ev.data)
+        if ev.channel == m.CHANNEL_TRUTH:
+            f = camera_frame_t()
+            f.utime, f.frame, f.width, f.height = ev.timestamp - 500, len(sent) - 1, 64, 48  # the first: frame -1
+            f.detected = len(sent) % 2 == 1
+            if f.detected:
+                f.corners = [10.0, 10.0, 30.0, 10.0, 30.0, 30.0, 10.0, 30.0]
+                f.position, f.covariance = [0.1, 0.0, 3.0], [1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 1e-3]
+            jp = bytes(jpeg.tobytes()) if len(sent) % 3 != 2 else b""
+            f.jpeg_size, f.jpeg, f.signature = len(jp), jp, bytes(6)
+            out.write_event(ev.timestamp + 1, m.CHANNEL_CAMERA, f.encode())
+            sent.append(f)
+    out.close()
+    rep = export_mcap(src, tmp_path / "camera.mcap")
+    frames = sent[1:]
+    assert len(frames) >= 5 and rep.skipped == {}
+    assert rep.messages[m.CHANNEL_CAMERA] == len(sent)
+    assert rep.messages["/fovmpc/camera/image"] == sum(f.jpeg_size > 0 for f in frames)
+    assert rep.messages["/fovmpc/camera/annotations"] == len(frames)
+    msgs, _ = _read(rep.path)
+    _check_common(msgs)
+    images = [(s, mm) for s, c, mm in msgs if c.topic == "/fovmpc/camera/image"]
+    anns = [(s, mm) for s, c, mm in msgs if c.topic == "/fovmpc/camera/annotations"]
+    assert images[0][0].name == "foxglove.CompressedImage" and anns[0][0].name == "foxglove.ImageAnnotations"
+    image_cls, ann_cls = _protobuf_class(images[0][0]), _protobuf_class(anns[0][0])
+    with_jpeg = [f for f in frames if f.jpeg_size > 0]
+    for (_, mm), f in zip(images, with_jpeg):
+        img = image_cls.FromString(mm.data)
+        assert img.format == "jpeg" and bytes(img.data) == f.jpeg
+        assert img.timestamp.seconds * 10**9 + img.timestamp.nanos == f.utime * 1000
+    for (_, mm), f in zip(anns, frames):
+        a = ann_cls.FromString(mm.data)
+        assert a.timestamp.seconds * 10**9 + a.timestamp.nanos == f.utime * 1000
+        if f.detected:
+            assert len(a.points) == 1 and len(a.points[0].points) == 4
+            assert [(p.x, p.y) for p in a.points[0].points] == [(10.5, 10.5), (30.5, 10.5), (30.5, 30.5), (10.5, 30.5)]
+            assert "3.00 m" in a.texts[0].text
+        else:
+            assert len(a.points) == 0 and len(a.texts) == 0
+    camera_json = [json.loads(mm.data) for _, c, mm in msgs if c.topic == m.CHANNEL_CAMERA]
+    assert all(d["jpeg"] == [] for d in camera_json)
+    assert [d["jpeg_size"] for d in camera_json] == [f.jpeg_size for f in sent]

@@ -284,7 +284,7 @@ class SimNode:
                 reading = apply_imu_faults(reading, t_sim, dt, self.faults)
             if clock is not None:
                 fix = None  # the camera node's fixes only
-                if clock.due(t_sim):
+                if clock.due(float(state.time)):  # the frame grid of fovmpc run (VisionSensor.measure)
                     tm = msgs.trigger_to_lcm(frames, utime, state, None if robot is None else robot.state())
                     lc.publish(msgs.CHANNEL_CAMERA_TRIGGER, self._encode(msgs.CHANNEL_CAMERA_TRIGGER, tm))
                     frames += 1
