@@ -205,3 +205,48 @@ def test_the_live_view_streams_the_exports_scene(hil_log: Path) -> None:
         assert s == want, k
         assert {e.id for e in s.entities} >= {"fov", "quadrotor", "robot"}
     assert [v["time"] for v in views] == sorted(v["time"] for v in views)
+
+
+def test_the_live_view_streams_camera_frames_as_the_export_writes_them() -> None:
+    """A camera node's frame (``fovmpc hil --camera-jpeg``): ``/fovmpc/camera/image`` (``foxglove.CompressedImage``,
+    the JPEG's bytes) and ``/fovmpc/camera/annotations`` (``foxglove.ImageAnnotations``), both the export's
+    messages; ``FOVMPC_CAMERA`` without the JPEG; the node's announcement gives no image."""
+    pytest.importorskip("google.protobuf")
+    from fovmpc.realtime.fovmpc_lcm import camera_frame_t
+    from fovmpc.viz.export import TOPIC_CAMERA_ANNOTATIONS, TOPIC_CAMERA_IMAGE, camera_annotations, camera_image
+
+    def frame(k: int) -> camera_frame_t:
+        f = camera_frame_t()
+        f.utime, f.frame, f.width, f.height = 2_000_000 + 16_667 * k, k, 64, 48
+        f.detected = k >= 0
+        f.corners = [10.0, 10.0, 30.0, 10.0, 30.0, 30.0, 10.0, 30.0]
+        f.position = [0.1, 0.0, 3.0]
+        jp = b"\xff\xd8\xff fake jpeg %d" % k if k >= 0 else b""
+        f.jpeg_size, f.jpeg, f.signature = len(jp), jp, bytes(6)
+        return f
+
+    view = LiveView("127.0.0.1", 0, max_rate_hz=1e6)
+    try:
+        client = FoxgloveClient("127.0.0.1", view.port)
+        client.pump_text(lambda: client.server_info is not None and msgs.CHANNEL_CAMERA in client.channels)
+        view(msgs.CHANNEL_CAMERA, frame(-1).encode())  # the announcement: no image channel yet
+        view(msgs.CHANNEL_CAMERA, frame(0).encode())  # the first frame advertises the image channels
+        client.pump_text(lambda: TOPIC_CAMERA_IMAGE in client.channels and TOPIC_CAMERA_ANNOTATIONS in client.channels)
+        ch_img = client.channels[TOPIC_CAMERA_IMAGE]
+        assert ch_img["schemaName"] == "foxglove.CompressedImage" and ch_img["encoding"] == "protobuf"
+        assert client.channels[TOPIC_CAMERA_ANNOTATIONS]["schemaName"] == "foxglove.ImageAnnotations"
+        client.subscribe(TOPIC_CAMERA_IMAGE, 31)
+        client.subscribe(TOPIC_CAMERA_ANNOTATIONS, 32)
+        client.subscribe(msgs.CHANNEL_CAMERA, 33)
+        time.sleep(0.3)
+        frames = [frame(k) for k in range(1, 4)]
+        for f in frames:
+            view(msgs.CHANNEL_CAMERA, f.encode())
+        got = client.messages_of({31: 3, 32: 3, 33: 3})
+        client.close()
+    finally:
+        view.close()
+    assert [d for _, d in got[31]] == [camera_image(f) for f in frames]
+    assert [d for _, d in got[32]] == [camera_annotations(f) for f in frames]
+    js = [json.loads(d) for _, d in got[33]]
+    assert [j["frame"] for j in js] == [1, 2, 3] and all(j["jpeg"] == [] for j in js)

@@ -67,6 +67,7 @@ __all__ = [
     "camera_image",
     "export_mcap",
     "foxglove_layout",
+    "foxglove_schema",
     "json_schema_of_lcm",
     "lcm_json",
     "scene_schema",
@@ -247,7 +248,8 @@ def camera_annotations(frame: Any) -> bytes:
     return fm.ImageAnnotations(timestamp=ts, points=[outline], circles=[corner0], texts=[label]).encode()  # type: ignore[no-any-return]
 
 
-def _foxglove_schema(name: str) -> tuple[str, str, bytes]:
+def foxglove_schema(name: str) -> tuple[str, str, bytes]:
+    """``(name, encoding, data)`` of the foxglove-sdk schema ``foxglove.<name>`` (protobuf)."""
     fm = optional_import("foxglove.messages", "viz", "fovmpc export")
     sc = getattr(fm, name).get_schema()
     return str(sc.name), str(sc.encoding), bytes(sc.data)
@@ -506,10 +508,10 @@ def _export_lcm(src: Path, out: _Out) -> tuple[int, LcmEvents]:
             if m.frame < 0:  # the node's announcement
                 continue
             if m.jpeg_size > 0:
-                ch_img = out.channel(TOPIC_CAMERA_IMAGE, *_foxglove_schema("CompressedImage"))
+                ch_img = out.channel(TOPIC_CAMERA_IMAGE, *foxglove_schema("CompressedImage"))
                 yield ns, ch_img, TOPIC_CAMERA_IMAGE, camera_image(m), n_img
                 n_img += 1
-            ch_ann = out.channel(TOPIC_CAMERA_ANNOTATIONS, *_foxglove_schema("ImageAnnotations"))
+            ch_ann = out.channel(TOPIC_CAMERA_ANNOTATIONS, *foxglove_schema("ImageAnnotations"))
             yield ns, ch_ann, TOPIC_CAMERA_ANNOTATIONS, camera_annotations(m), n_ann
             n_ann += 1
 

@@ -17,7 +17,10 @@ newest), of a :class:`~fovmpc.viz.view.RunView` made of the last :data:`WINDOW_S
 telemetry and controller configuration kept; :func:`~fovmpc.viz.lcmlog.view_from_recording`, the hil log → run
 log conversion of the export), its ``time`` counted from the first tick the view saw (the export counts from
 the log's first). So each sample equals the export's of the same tick. Both are stamped with the receive time, as
-the bus channels are; docs/foxglove_layout.json shows them.
+the bus channels are; docs/foxglove_layout.json shows them. The camera node's frames (``FOVMPC_CAMERA``, with
+``fovmpc hil --camera-jpeg``) go out as the export writes them: ``/fovmpc/camera/image``
+(``foxglove.CompressedImage``) and ``/fovmpc/camera/annotations`` (``foxglove.ImageAnnotations``), the JSON
+message without its JPEG bytes.
 
 A view never slows the run down by much: each channel is forwarded at most ``max_rate_hz`` times a second (a
 flood of fixes is not re-published), the scene's inputs are decoded at most :data:`SCENE_INPUT_HZ` times a second
@@ -40,7 +43,8 @@ from ..lazy import optional_import
 from ..realtime import messages as msgs
 from ..realtime.logs import Recording
 from ..realtime.settings import controller_config_from_text
-from .export import (TOPIC_SCENE, TOPIC_VIEW, json_schema_of_lcm, lcm_json, scene_schema, scene_update, timestamp,
+from .export import (TOPIC_CAMERA_ANNOTATIONS, TOPIC_CAMERA_IMAGE, TOPIC_SCENE, TOPIC_VIEW, camera_annotations,
+                     camera_image, foxglove_schema, json_schema_of_lcm, lcm_json, scene_schema, scene_update, timestamp,
                      view_columns)
 from .lcmlog import view_from_recording
 
@@ -147,6 +151,7 @@ class LiveView:
         self._config_cache: tuple[str, ControllerConfig] | None = None
         self._t0_utime: int | None = None  # the first tick's release seen: time 0 of /fovmpc/view
         self._scene_channels: tuple[Any, Any] | None = None
+        self._camera_channels: tuple[Any, Any] | None = None
         self.scenes = 0
         """``/fovmpc/scene`` (and as many ``/fovmpc/view``) messages sent."""
         self.scene_errors = 0
@@ -174,8 +179,33 @@ class LiveView:
                 self.skipped += 1
                 return
         self._last[channel] = now
+        if channel == msgs.CHANNEL_CAMERA:
+            self._send_camera(msg, now)
+            return
         ch.log(lcm_json(msg), log_time=now)
         self.sent += 1
+
+    def _send_camera(self, frame: Any, now: int) -> None:
+        """A camera frame as ``fovmpc export --mcap`` writes it: its JSON without the JPEG bytes, the image
+        (when sent) and the detection's annotations."""
+        fields = lcm_json(frame)
+        fields["jpeg"] = []
+        self.channels[msgs.CHANNEL_CAMERA].log(fields, log_time=now)
+        self.sent += 1
+        if frame.frame < 0:  # the node's announcement
+            return
+        if self._camera_channels is None:
+            foxglove = optional_import("foxglove", "viz", "fovmpc hil --foxglove")
+            pair = []
+            for topic, (name, encoding, data) in ((TOPIC_CAMERA_IMAGE, foxglove_schema("CompressedImage")),
+                                                  (TOPIC_CAMERA_ANNOTATIONS, foxglove_schema("ImageAnnotations"))):
+                pair.append(foxglove.Channel(topic, schema=foxglove.Schema(name=name, encoding=encoding, data=data),
+                                             message_encoding=encoding, context=self.context))
+            self._camera_channels = (pair[0], pair[1])
+        ch_image, ch_ann = self._camera_channels
+        if frame.jpeg_size > 0:
+            ch_image.log(camera_image(frame), log_time=now)
+        ch_ann.log(camera_annotations(frame), log_time=now)
 
     # ------------------------------------------------------------------ the scene
     def _scene_input(self, channel: str, data: bytes, now: int) -> Any:
