@@ -42,13 +42,14 @@ from fovmpc.vehicle.base import VehicleState  # noqa: E402
 TIMING = {"solve_time_s", "vision_time_s"}  # wall times: the fields two runs cannot share
 
 
-def lab_linear(tmp_path: Path, duration: float = 1.0) -> Path:
-    """``lab_vision.toml`` (640x480 camera, 0.15 m tag, 60 Hz) on the linear plant, without its pushes."""
-    text = (SCENARIO_DIR / "lab_vision.toml").read_text()
+def lab_linear(tmp_path: Path, duration: float = 1.0, name: str = "lab_vision.toml") -> Path:
+    """``lab_vision.toml`` (640x480 camera, 0.15 m tag, 60 Hz; or ``name``) on the linear plant, without its
+    pushes, ``duration`` s."""
+    text = (SCENARIO_DIR / name).read_text()
     text = text.split("[[pushes]]")[0]
     text = re.sub(r'^plant = "rotorpy".*$', 'plant = "linear"', text, flags=re.M)
     text = re.sub(r"^duration = .*$", f"duration = {duration!r}", text, flags=re.M)
-    path = tmp_path / "lab_linear.toml"
+    path = tmp_path / f"linear_{name}"
     path.write_text(text)
     return path
 
@@ -125,6 +126,20 @@ def test_realtime_hil_with_the_camera_node_feeds_the_controller(tmp_path: Path) 
     log = RunLog.load(out / "run.npz")
     assert np.isfinite(log.estimate_position).all() and np.isfinite(log.command).all()
     assert summary["violation_steps"] == 0 and summary["safe_mode_steps"] == 0
+
+
+def test_lockstep_with_the_camera_on_a_driving_robot_is_fovmpc_runs_record(tmp_path: Path) -> None:
+    """``robot_figure8_vision.toml`` (the paper camera on the robot driving a figure eight): camera-frame fixes,
+    the robot's pose and motion in the trigger; the record is still ``fovmpc run``'s to the bit."""
+    sc_path = lab_linear(tmp_path, 1.0, "robot_figure8_vision.toml")
+    out = tmp_path / "hil"
+    proc = _fovmpc("hil", "--clock", "lockstep", "--scenario", str(sc_path), "--out", str(out))
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    cam = json.loads((out / "summary.json").read_text())["realtime"]["camera"]
+    assert cam["frames"] == 30 and cam["fixes"] == 30 and cam["bad_inputs"] == 0
+    want = run_scenario(load_scenario(sc_path), None)
+    assert want.robot_position is not None and int(want.vision_fixes.sum()) == 30
+    assert_same_record(RunLog.load(out / "run.npz"), want)
 
 
 # ------------------------------------------------------------------------------------ a video source

@@ -19,7 +19,8 @@ One run:
 5. ``DIR/summary.json`` is written from the log (:func:`~fovmpc.realtime.logs.summarize`): the keys of
    ``fovmpc run``'s summary for the same scenario, plus the real-time numbers under ``realtime`` (with what every node refused per channel) and, for
    each injected fault (``--fault SPEC``, :mod:`fovmpc.realtime.faults`), what was refused and the
-   field-of-view margin while it lasted; written atomically.
+   field-of-view margin while it lasted; with the camera node, its counts and frame times under
+   ``realtime.camera`` (:func:`camera_summary`); written atomically.
 
 The simulator flies the scenario file's world (``--scenario``, default ``scenarios/hil.toml``; its hand
 pushes, impulses, wind, gusts and sensor models as in ``fovmpc run``), copied to ``DIR/scenario.toml``.
