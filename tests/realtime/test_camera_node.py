@@ -307,17 +307,23 @@ def test_lockstep_answers_each_trigger_once_and_refuses_bad_ones(tmp_path: Path)
     nan = msgs.trigger_to_lcm(1, sim_utime(1 / 60), _state(1 / 60, (0.1, -0.05, 3.0)), None)
     nan.position = [math.nan, 0.0, 3.0]
     unsigned = msgs.trigger_to_lcm(2, sim_utime(2 / 60), _state(2 / 60, (0.1, -0.05, 3.0)), None)
+    odd = msgs.trigger_to_lcm(3, sim_utime(3 / 60), _state(3 / 60, (0.0, 0.0, 0.0)), None)
+    odd.rotation = [0.0] * 9  # the vehicle in the lens, no attitude: rendered, nothing found, answered
     queue = [(msgs.CHANNEL_CAMERA_TRIGGER, good), (msgs.CHANNEL_CAMERA_TRIGGER, resent),
              (msgs.CHANNEL_CAMERA_TRIGGER, good),  # a replay
              (msgs.CHANNEL_CAMERA_TRIGGER, sim.sign(msgs.CHANNEL_CAMERA_TRIGGER, nan)),
-             (msgs.CHANNEL_CAMERA_TRIGGER, unsigned.encode()), (msgs.CHANNEL_CAMERA_TRIGGER, b"junk")]
+             (msgs.CHANNEL_CAMERA_TRIGGER, unsigned.encode()), (msgs.CHANNEL_CAMERA_TRIGGER, b"junk"),
+             (msgs.CHANNEL_CAMERA_TRIGGER, sim.sign(msgs.CHANNEL_CAMERA_TRIGGER, odd))]
     bus = _TriggerBus(queue)
     node = CameraNode("memq://", sc, key=key, clock="lockstep")
     stats = node.run(lambda: not bus.queue, duration_s=30.0, bus=bus)
+    while bus.pump(0.0):  # the answers published after the node's last pump
+        pass
     answers = [msgs.decode(msgs.CHANNEL_CAMERA, a) for a in bus.answers]
     frames = [a for a in answers if a.frame >= 0]
-    assert stats.frames == 1 and stats.fixes == 1  # rendered once
-    assert len(frames) == 2 and bus.answers[-1] == bus.answers[-2]  # the resend got the same answer, unrendered
+    assert stats.frames == 2 and stats.fixes == 1  # the good trigger rendered once, and the odd one
+    assert len(frames) == 3 and bus.answers[-2] == bus.answers[-3]  # the resend got the same answer, unrendered
+    assert frames[2].utime == sim_utime(3 / 60) and not frames[2].detected and msgs.fix_from_frame(frames[2]) is None
     assert frames[0].utime == sim_utime(0.0) and frames[0].detected
     want = camera_sensor(sc).shoot(0.0, np.array([0.1, -0.05, 3.0]), np.zeros(3), np.eye(3)).fix
     assert want is not None and list(frames[0].position) == [float(v) for v in want.position]  # the offline frame

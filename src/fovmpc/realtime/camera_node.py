@@ -264,20 +264,15 @@ class CameraNode:
         self._counts["jpeg_frames"] += 1
         return bytes(buf.tobytes())
 
-    def _frame(self, utime: int, t: float, image: Any, r_cb: NDArray[np.float64] | None,
-               shot: Any = None, c0: int = 0) -> tuple[camera_frame_t, position_fix_t | None]:
-        """Detect in ``image`` (or take ``shot``'s detection), count, and build the frame and fix messages."""
-        cv2 = opencv()
+    def _frame(self, utime: int, image: Any, found: tuple[PositionFix | None, TagFix | None] | None,
+               c0: int) -> tuple[camera_frame_t, position_fix_t | None]:
+        """Count one frame and build its frame message and its fix (None: no fix, or one that fails the
+        controller's checks). ``found`` is the detection (None: the frame could not be taken); ``c0`` the
+        :func:`time.perf_counter_ns` at its start."""
         counts = self._counts
         counts["frames"] += 1
-        fix = det = None
-        try:
-            if shot is not None:
-                fix, det = shot.fix, shot.detection
-            else:
-                fix, det = self.sensor.locate(image, t, r_cb)
-        except (ValueError, cv2.error):  # a frame of the wrong size or type, or one OpenCV cannot take
-            counts["bad_frames"] += 1
+        fix, det = (None, None) if found is None else found
+        counts["bad_frames"] += int(found is None)
         fix_msg = None
         if fix is not None:
             fix_msg = msgs.fix_to_lcm(fix)
@@ -288,14 +283,14 @@ class CameraNode:
             else:
                 counts["fixes"] += 1
         cam = self.sensor.camera
-        jpeg = b""
-        if isinstance(image, np.ndarray) and image.dtype == np.uint8:
-            jpeg = self._jpeg(image)
-        process_us = (time.perf_counter_ns() - c0) // 1000 if c0 else 0
+        jpeg = self._jpeg(image) if isinstance(image, np.ndarray) and image.dtype == np.uint8 else b""
+        process_us = (time.perf_counter_ns() - c0) // 1000
         m = frame_message(utime, counts["frames"] - 1, (cam.width, cam.height), fix, det, process_us, self.stats, jpeg)
         return m, fix_msg
 
     def _render_trigger(self, trig: camera_trigger_t) -> tuple[camera_frame_t, position_fix_t | None]:
+        """Render and search the frame of a (checked) trigger; a frame that cannot be rendered is counted and
+        answered without a fix (a lockstep simulator is waiting for it)."""
         c0 = time.perf_counter_ns()
         rot = np.array(trig.rotation, dtype=float).reshape(3, 3)
         pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -306,9 +301,14 @@ class CameraNode:
             s = float(trig.robot_speed)  # as fovmpc.world.vision_sensor.robot_pose computes it, to the bit
             motion = {"robot_velocity": (s * math.cos(h), s * math.sin(h), 0.0),
                       "robot_yaw_rate": float(trig.robot_turn_rate)}
-        shot = self.sensor.shoot(float(trig.time), np.array(trig.position, dtype=float),
-                                 np.array(trig.velocity, dtype=float), rot, pose, **motion)
-        return self._frame(int(trig.utime), float(trig.time), shot.image, None, shot, c0)
+        image, found = None, None
+        try:
+            shot = self.sensor.shoot(float(trig.time), np.array(trig.position, dtype=float),
+                                     np.array(trig.velocity, dtype=float), rot, pose, **motion)
+            image, found = shot.image, (shot.fix, shot.detection)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError, opencv().error):
+            pass
+        return self._frame(int(trig.utime), image, found, c0)
 
     # ------------------------------------------------------------------ main loop
     def run(self, stop: Callable[[], bool], duration_s: float | None = None, bus: Bus | None = None) -> CameraNodeStats:
@@ -455,7 +455,12 @@ class CameraNode:
                     retry_ns = time.monotonic_ns() + int(REOPEN_S * 1e9)
                     continue
                 read_any = True
-                m, fix_msg = self._frame(utime, utime * 1e-6, image, self._attitude(), None, c0)
+                found = None
+                try:
+                    found = self.sensor.locate(image, utime * 1e-6, self._attitude())
+                except (ValueError, opencv().error):  # a frame of the wrong size or type, or one OpenCV refuses
+                    pass
+                m, fix_msg = self._frame(utime, image, found, c0)
                 lc.publish(msgs.CHANNEL_CAMERA, self._encode(msgs.CHANNEL_CAMERA, m))
                 if fix_msg is not None:
                     lc.publish(msgs.CHANNEL_POSITION, self._encode(msgs.CHANNEL_POSITION, fix_msg))
