@@ -156,7 +156,9 @@ class SimNode:
         The camera node (:mod:`fovmpc.realtime.camera_node`) renders the ``[camera]``'s frames: this node
         publishes no fixes of its own; it triggers the camera at its rate with the true state
         (``FOVMPC_CAMERA_TRIGGER``), and in lockstep takes each frame's fix from the node's answer
-        (:class:`~fovmpc.realtime.camera_node.RemoteVision`).
+        (:class:`RemoteVision`). In real time no frame is triggered in a ``[noise] dropouts`` window (offline
+        the frame is taken and its fix dropped); the sensor faults on fixes (``--fault``) do not reach the
+        camera's fixes there (in lockstep they do, as offline).
     monotonic_ns : callable
         ns of the monotonic clock (:func:`time.monotonic_ns`; a test makes the node late with another).
     """
@@ -230,10 +232,11 @@ class SimNode:
         warm.plant.step(AttitudeCommand(0.0, 0.0, 0.0, GRAVITY), self.period_ns * 1e-9)  # imports, caches
         world = build_sim_world(sc)
         clock = None
+        frames = 0
+        dropouts = sc.noise.dropouts
         if self.camera_node:  # the camera node renders: no frames here, a trigger per frame instead
             clock = FrameClock(world.vision.camera.fps if world.vision is not None else 30.0)
             world = dataclasses.replace(world, vision=None)
-            frames = 0
         plant = world.plant
         robot = world.robot
         robot_every = sc.realtime.robot_every
@@ -284,7 +287,8 @@ class SimNode:
                 reading = apply_imu_faults(reading, t_sim, dt, self.faults)
             if clock is not None:
                 fix = None  # the camera node's fixes only
-                if clock.due(float(state.time)):  # the frame grid of fovmpc run (VisionSensor.measure)
+                t_frame = float(state.time)
+                if clock.due(t_frame) and not any(a <= t_frame < b for a, b in dropouts):  # fovmpc run's frame grid
                     tm = msgs.trigger_to_lcm(frames, utime, state, None if robot is None else robot.state())
                     lc.publish(msgs.CHANNEL_CAMERA_TRIGGER, self._encode(msgs.CHANNEL_CAMERA_TRIGGER, tm))
                     frames += 1
