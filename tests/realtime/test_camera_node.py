@@ -179,7 +179,7 @@ def _camera(url: str, sc_path: Path, source: Path, log: Path, *extra: str) -> su
                             stdout=subprocess.DEVNULL, stderr=open(log, "wb"), env=_child_env())
 
 
-def _pump_until(bus: Bus, proc: subprocess.Popen[bytes], done: Any, timeout_s: float) -> None:
+def _pump_until(bus: Bus, done: Any, timeout_s: float) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end and not done():
         bus.pump(0.05)
@@ -218,7 +218,7 @@ def test_a_video_file_gives_fixes_garbage_frames_none(tmp_path: Path, bus: Bus) 
     listener = _Listener(bus)
     proc = _camera(bus.url, sc_path, video, tmp_path / "camera.log", "--jpeg", "--fps", "30")
     try:
-        _pump_until(bus, proc, lambda: proc.poll() is not None, 60.0)  # a file ends at its last frame
+        _pump_until(bus, lambda: proc.poll() is not None, 60.0)  # a file ends at its last frame
         bus.pump(0.2)
     finally:
         status = _stop(proc)
@@ -244,7 +244,7 @@ def test_frames_of_the_wrong_size_are_counted_not_fatal(tmp_path: Path, bus: Bus
     listener = _Listener(bus)
     proc = _camera(bus.url, sc_path, video, tmp_path / "camera.log", "--fps", "50")
     try:
-        _pump_until(bus, proc, lambda: proc.poll() is not None, 60.0)
+        _pump_until(bus, lambda: proc.poll() is not None, 60.0)
         bus.pump(0.2)
     finally:
         status = _stop(proc)
@@ -261,7 +261,7 @@ def test_an_unreadable_source_is_counted_and_the_node_stops_by_its_pid(tmp_path:
     listener = _Listener(bus)
     proc = _camera(bus.url, sc_path, video, tmp_path / "camera.log")
     try:
-        _pump_until(bus, proc, lambda: bool(listener.frames), 60.0)  # its announcement: it is up
+        _pump_until(bus, lambda: bool(listener.frames), 60.0)  # its announcement: it is up
         assert listener.frames and listener.frames[0].frame == -1
         time.sleep(1.5)  # it tries the source again after 1 s
         assert proc.poll() is None  # still running

@@ -225,6 +225,27 @@ def test_with_a_camera_node_the_simulator_triggers_it_and_publishes_no_fix(tmp_p
         assert not t.has_robot
 
 
+def test_with_a_camera_node_no_frame_is_triggered_in_a_dropout(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from fovmpc.realtime import messages as m
+    from fovmpc.realtime.transport import Bus
+
+    from .test_camera_node import lab_linear
+
+    path = lab_linear(tmp_path)
+    path.write_text(path.read_text().replace("[noise]\n", "[noise]\ndropouts = [[0.1, 0.3]]\n"))
+    sc = load_scenario(path)
+    assert sc.noise.dropouts == ((0.1, 0.3),)
+    bus = Bus("memq://")
+    got: list = []
+    bus.subscribe(m.CHANNEL_CAMERA_TRIGGER, lambda channel, data: got.append(m.decode(channel, data)))
+    SimNode("memq://", sc, camera_node=True).run(lambda: False, duration_s=0.5, bus=bus)
+    while bus.pump(0.0):
+        pass
+    times = [t.time for t in got]
+    assert times and not any(0.1 <= x < 0.3 for x in times)
+    assert any(x < 0.1 for x in times) and any(x >= 0.3 for x in times)
+
+
 def test_camera_node_needs_a_camera_table() -> None:
     with pytest.raises(ValueError, match=r"--camera-node: .* has no \[camera\] table"):
         SimNode("memq://", load_scenario(SCENARIO_DIR / "hil_linear.toml"), camera_node=True)
