@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import gc
+import math
 import os
 import time
 from collections import deque
@@ -44,6 +45,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 
 from ..runs.log import RunLog
 from ..runs.loop import run_info, run_vehicle
@@ -53,15 +55,18 @@ from ..sensors.faults import SensorFault, apply_fix_faults, apply_imu_faults, ap
 from ..vehicle.attitude import euler_zyx
 from ..vehicle.base import GRAVITY, AttitudeCommand
 from ..vehicle.failsafe import Failsafe, FailsafeConfig, FailsafeState
-from ..world.build import World
+from ..vision.render import camera_frame_state
+from ..world.build import World, vision_sensor
+from ..world.spec import VisionSpec
+from ..world.vision_sensor import FrameClock, VisionSensor, robot_pose
 from . import messages as msgs
 from .clock import Release, Ticker
-from .lockstep import CLOCKS, RemoteController, sim_utime
+from .lockstep import CLOCKS, RESEND_S, LockstepStopped, LockstepTimeout, RemoteController, sim_utime
 from .fovmpc_lcm import attitude_command_t, sim_truth_t
 from .signing import Signer, Verifier
 from .transport import Bus
 
-__all__ = ["MAX_CATCHUP", "SimNode", "SimNodeStats", "build_sim_world"]
+__all__ = ["MAX_CATCHUP", "RemoteVision", "SimNode", "SimNodeStats", "build_sim_world"]
 
 MAX_CATCHUP = 10
 """Skipped releases a late real-time simulator integrates (0.1 s at 100 Hz); later is an overrun."""
@@ -147,20 +152,30 @@ class SimNode:
     max_catchup : int
         Real time: the most skipped releases a late node integrates (each at ``dt``, with the held command);
         later than that is an overrun (:class:`SimNodeStats`).
-    clock : callable
+    camera_node : bool
+        The camera node (:mod:`fovmpc.realtime.camera_node`) renders the ``[camera]``'s frames: this node
+        publishes no fixes of its own; it triggers the camera at its rate with the true state
+        (``FOVMPC_CAMERA_TRIGGER``), and in lockstep takes each frame's fix from the node's answer
+        (:class:`RemoteVision`). In real time no frame is triggered in a ``[noise] dropouts`` window (offline
+        the frame is taken and its fix dropped); the sensor faults on fixes (``--fault``) do not reach the
+        camera's fixes there (in lockstep they do, as offline).
+    monotonic_ns : callable
         ns of the monotonic clock (:func:`time.monotonic_ns`; a test makes the node late with another).
     """
 
     def __init__(self, url: str, scenario: Scenario, key: bytes | None = None,
                  faults: tuple[SensorFault, ...] = (), failsafe: FailsafeConfig | None = None,
                  clock: str = "realtime", timeout_s: float = 10.0, max_catchup: int = MAX_CATCHUP,
-                 monotonic_ns: Callable[[], int] = time.monotonic_ns) -> None:
+                 monotonic_ns: Callable[[], int] = time.monotonic_ns, camera_node: bool = False) -> None:
         if not isinstance(scenario, Scenario):
             raise ValueError(f"SimNode.scenario must be a Scenario, got {scenario!r}")
         if clock not in CLOCKS:
             raise ValueError(f"SimNode.clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
         if clock == "lockstep" and scenario.plant == "model":
             raise ValueError("SimNode: the model plant has no sensors to publish; use plant = 'linear' or 'rotorpy'")
+        if camera_node and scenario.world.camera is None:
+            raise ValueError(f"--camera-node: scenario {scenario.name!r} has no [camera] table")
+        self.camera_node = bool(camera_node)
         self.clock = clock
         self.timeout_s = timeout_s
         if isinstance(max_catchup, bool) or not isinstance(max_catchup, int) or max_catchup < 0:
@@ -216,6 +231,12 @@ class SimNode:
         warm = build_sim_world(sc)
         warm.plant.step(AttitudeCommand(0.0, 0.0, 0.0, GRAVITY), self.period_ns * 1e-9)  # imports, caches
         world = build_sim_world(sc)
+        clock = None
+        frames = 0
+        dropouts = sc.noise.dropouts
+        if self.camera_node:  # the camera node renders: no frames here, a trigger per frame instead
+            clock = FrameClock(world.vision.camera.fps if world.vision is not None else 30.0)
+            world = dataclasses.replace(world, vision=None)
         plant = world.plant
         robot = world.robot
         robot_every = sc.realtime.robot_every
@@ -264,6 +285,13 @@ class SimNode:
             if self.faults:
                 fix = apply_fix_faults(fix, t_sim, dt, self.faults)
                 reading = apply_imu_faults(reading, t_sim, dt, self.faults)
+            if clock is not None:
+                fix = None  # the camera node's fixes only
+                t_frame = float(state.time)
+                if clock.due(t_frame) and not any(a <= t_frame < b for a, b in dropouts):  # fovmpc run's frame grid
+                    tm = msgs.trigger_to_lcm(frames, utime, state, None if robot is None else robot.state())
+                    lc.publish(msgs.CHANNEL_CAMERA_TRIGGER, self._encode(msgs.CHANNEL_CAMERA_TRIGGER, tm))
+                    frames += 1
             if fix is not None:
                 m = msgs.fix_to_lcm(fix)
                 m.utime = t0_us + msgs.s_to_utime(fix.time)
@@ -347,6 +375,10 @@ class SimNode:
             except ValueError as exc:  # shorter than one control period, longer than the step limit: name the option
                 raise ValueError(f"--duration: {exc}") from None
         world = build_sim_world(sc, "lockstep")
+        if self.camera_node:
+            camera = vision_sensor(sc.world, sc.seed, RemoteVision, bus=lc, inbox=self.inbox, encode=self._encode,
+                                   timeout_s=self.timeout_s, stop=stop)
+            world = dataclasses.replace(world, vision=camera)
         robot = world.robot
         remote = RemoteController(lc, sc.controller, self.inbox, self._encode, self.timeout_s, stop)
         counts = {"violations": 0, "steps": 0}
@@ -385,3 +417,94 @@ class SimNode:
                             rejected_commands=self.inbox.rejections.total(msgs.CHANNEL_COMMAND),
                             violation_steps=counts["violations"],
                             rejected_telemetry=self.inbox.rejections.total(msgs.CHANNEL_TELEMETRY))
+
+
+class RemoteVision(VisionSensor):
+    """The scenario's camera for the lockstep simulator, its frames taken by the camera node over the bus.
+
+    :meth:`measure` (the frame clock and the delivery ``latency`` later, in simulated time) is the offline
+    sensor's; :meth:`take` publishes the frame's trigger and waits for the node's ``camera_frame_t`` of the same
+    stamp (verified; refusals counted in ``inbox``), resending the trigger every second without an answer.
+
+    Build it with :func:`fovmpc.world.build.vision_sensor` (``cls=RemoteVision``), as ``fovmpc run``'s camera.
+
+    Parameters
+    ----------
+    spec : VisionSpec
+    mount_offset : array_like, shape (3,)
+    moving : bool
+    seed : int
+        As :class:`~fovmpc.world.vision_sensor.VisionSensor`'s.
+    bus : Bus
+    inbox : Inbox
+    encode : callable
+        ``encode(channel, msg) -> bytes`` (signs when the bus is signed).
+    timeout_s : float
+        s of wall time to wait for an answer before :class:`~fovmpc.realtime.lockstep.LockstepTimeout`.
+    stop : callable, optional
+        Returns True to give up waiting (:class:`~fovmpc.realtime.lockstep.LockstepStopped`).
+    """
+
+    def __init__(self, spec: VisionSpec, mount_offset: Any = (0.0, 0.0, 0.0), moving: bool = False, seed: int = 0, *,
+                 bus: Bus, inbox: msgs.Inbox, encode: Callable[[str, Any], bytes], timeout_s: float = 10.0,
+                 stop: Callable[[], bool] | None = None) -> None:
+        super().__init__(spec, mount_offset, moving=moving, seed=seed)
+        self.bus = bus
+        self.inbox = inbox
+        self.encode = encode
+        self.timeout_s = float(timeout_s)
+        self.stop = stop if stop is not None else (lambda: False)
+        self.frames = 0
+        self.answers = 0
+        self.resends = 0
+        self._raw: deque[bytes] = deque(maxlen=16)
+        bus.subscribe(msgs.CHANNEL_CAMERA, self._on_frame)
+
+    def _on_frame(self, channel: str, data: bytes) -> None:
+        if self.inbox.plausible(channel, data):
+            self._raw.append(data)
+
+    def take(self, vehicle: VehicleState, robot: RobotState | None = None) -> tuple[PositionFix | None, float]:
+        """Trigger the camera node at ``vehicle.time`` and wait for its frame.
+
+        Raises
+        ------
+        LockstepTimeout
+            No answer within ``timeout_s`` s.
+        LockstepStopped
+            ``stop()`` became true while waiting.
+        """
+        t = float(vehicle.time)
+        utime = sim_utime(t)
+        trig = msgs.trigger_to_lcm(self.frames, utime, vehicle, robot)
+        self.bus.publish(msgs.CHANNEL_CAMERA_TRIGGER, self.encode(msgs.CHANNEL_CAMERA_TRIGGER, trig))
+        self.frames += 1
+        start = time.monotonic()
+        deadline, resend = start + self.timeout_s, start + RESEND_S
+        while True:
+            while self._raw:
+                m = self.inbox.receive(msgs.CHANNEL_CAMERA, self._raw.popleft())
+                if m is not None and m.utime == utime and m.frame >= 0:
+                    self.answers += 1
+                    fix = msgs.fix_from_frame(m, t)
+                    if fix is None:
+                        return None, math.nan
+                    if fix.frame != self.frame:  # the node's camera is not this scenario's
+                        self.inbox.rejections.add(msgs.CHANNEL_CAMERA, "range")
+                        return None, math.nan
+                    pose, motion = robot_pose(robot)
+                    c = camera_frame_state(self.camera, vehicle.position, vehicle.velocity, vehicle.rotation, pose,
+                                           **motion)[0]
+                    return fix, float(np.linalg.norm(fix.position - c))
+            now = time.monotonic()
+            if self.stop():
+                raise LockstepStopped(f"stopped while waiting for the camera's frame at t = {t:.3f} s")
+            if now >= deadline:
+                raise LockstepTimeout(f"lockstep: no frame from the camera node for t = {t:.3f} s within "
+                                      f"{self.timeout_s:g} s; is the camera node running (fovmpc node camera)?")
+            if now >= resend:  # signed anew: the same bytes again would be refused as a replay
+                self.bus.publish(msgs.CHANNEL_CAMERA_TRIGGER, self.encode(msgs.CHANNEL_CAMERA_TRIGGER, trig))
+                self.resends += 1
+                resend = now + RESEND_S
+            self.bus.pump(min(0.05, deadline - now))
+
