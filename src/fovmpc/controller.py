@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import InitVar, dataclass, field
 from enum import IntEnum
 from typing import Any, ClassVar, Literal, cast
@@ -61,6 +61,7 @@ from .estimation.moving_reference import MovingReference, PredictionConfig
 from .estimation.state import MPCStateBuilder
 from .sensors.base import FRAMES, ImuReading, PositionFix, RobotReading
 from .model import POS
+from .separation import SeparationConfig, SharedPlan, plan_at, separating_rows
 from .solver import BarrierMPC, ControlResult, SolveStatus
 from .vehicle.attitude import AttitudeLimits, attitude_to_acceleration_unchecked, rotation_zyx_unchecked, acceleration_to_attitude
 from .vehicle.base import AttitudeCommand
@@ -151,6 +152,10 @@ class ControllerConfig:
         Fuse a fix at its capture time (``fix.time``): the filter keeps a short history and re-runs from
         there (:class:`~fovmpc.estimation.delayed.DelayedFusion`, as far back as ``gates.max_fix_age_s``).
         ``False``: fuse every fix as if it measured the position now (the latency ignored, as before).
+    separation : SeparationConfig or None
+        Several vehicles in one view (docs/design.md §7, docs/teams.md): the MPC gets room for
+        ``max_neighbours`` extra rows and :meth:`Controller.step` builds them from the neighbours' shared
+        plans (its ``neighbours``). None (default): a vehicle alone, the MPC without room for rows.
     """
 
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -170,6 +175,7 @@ class ControllerConfig:
     brake_time_constant_s: float = 0.3
     prediction: PredictionConfig = field(default_factory=PredictionConfig)
     delayed_fixes: bool = True
+    separation: SeparationConfig | None = None
     disturbance_compensation: InitVar[Any] = None
     offset_free: InitVar[Any] = None
 
@@ -242,6 +248,10 @@ class ControllerConfig:
             s(self, "prediction", checks.from_mapping(PredictionConfig, self.prediction, "ControllerConfig.prediction"))
         if not isinstance(self.prediction, PredictionConfig):
             raise ValueError(f"ControllerConfig.prediction must be a PredictionConfig, got {self.prediction!r}")
+        if isinstance(self.separation, Mapping):
+            s(self, "separation", checks.from_mapping(SeparationConfig, self.separation, "ControllerConfig.separation"))
+        if self.separation is not None and not isinstance(self.separation, SeparationConfig):
+            raise ValueError(f"ControllerConfig.separation must be a SeparationConfig or None, got {self.separation!r}")
 
     @property
     def period_s(self) -> float:
@@ -277,7 +287,7 @@ class ControllerConfig:
             v = getattr(self, f.name)
             if isinstance(v, MPCConfig):
                 v = v.to_dict()
-            elif isinstance(v, (KalmanConfig, AttitudeLimits, GateConfig, PredictionConfig)):
+            elif isinstance(v, (KalmanConfig, AttitudeLimits, GateConfig, PredictionConfig, SeparationConfig)):
                 v = dataclasses.asdict(v)
             out[f.name] = v
         return out
@@ -330,6 +340,10 @@ class ControllerOutput:
         plan); None without robot readings or when the MPC was not called.
     robot_stale : bool
         No robot reading was accepted for longer than ``prediction.timeout_s`` (the controller brakes).
+    separation_rows : int
+        Neighbours that got separating rows this step (``ControllerConfig.separation``; 0 without).
+    separation_recovering : int
+        Of those, the pairs closer than the buffers allow (their buffer ramps over the horizon).
     """
 
     time: float
@@ -351,6 +365,8 @@ class ControllerOutput:
     camera_heading: float | None = None
     predictor: str | None = None
     robot_stale: bool = False
+    separation_rows: int = 0
+    separation_recovering: int = 0
 
 
 class Controller:
@@ -359,6 +375,9 @@ class Controller:
     Parameters
     ----------
     config : ControllerConfig, optional
+    vehicle_id : int
+        This vehicle's id in a team (``config.separation``): its shared plans carry it, and it breaks the
+        tie between two coinciding plans (:func:`fovmpc.separation.separating_rows`).
 
     Attributes
     ----------
@@ -377,10 +396,14 @@ class Controller:
         readings since :meth:`reset`.
     """
 
-    def __init__(self, config: ControllerConfig | None = None) -> None:
+    def __init__(self, config: ControllerConfig | None = None, *, vehicle_id: int = 0) -> None:
         self.config = cfg = config if config is not None else ControllerConfig()
+        if isinstance(vehicle_id, bool) or not isinstance(vehicle_id, (int, np.integer)) or vehicle_id < 0:
+            raise ValueError(f"vehicle_id must be an integer ≥ 0, got {vehicle_id!r}")
+        self.vehicle_id = int(vehicle_id)
         self._g = cfg.limits.g
-        self.mpc = BarrierMPC(cfg.mpc)
+        sep = cfg.separation
+        self.mpc = BarrierMPC(cfg.mpc) if sep is None else BarrierMPC(cfg.mpc, max_extra_rows=sep.max_neighbours)
         self.kf = KalmanFilter(cfg.kalman)
         # fixes fused at their capture time, as far back as the time gate lets them in (+ a step)
         self.delayed = DelayedFusion(self.kf, cfg.gates.max_fix_age_s + 1.0 / cfg.rate_hz,
@@ -449,10 +472,62 @@ class Controller:
         self._gated = False
         self._t_imu: float | None = None
         self.robot.reset()
+        # the own plan (world positions, N + 1 points from the time it was made): the estimate held until
+        # the first good solve
+        n = self.config.mpc.horizon
+        self._plan_time = self._t_fix if self._t_fix is not None else 0.0
+        self._plan = np.tile(p, (n + 1, 1))
+
+    @property
+    def shared_plan(self) -> SharedPlan:
+        """This vehicle's plan as it publishes it to its neighbours (docs/teams.md): the last good solve's
+        planned positions in the world frame (before the first, the estimate held at every stage), the time
+        it was made and ``sigma = separation.sigma_m + separation.sigma_k·σ_p`` (σ_p the largest axis's
+        standard deviation of the position estimate; 0 in the direct mode). After a failed solve or while
+        braking the plan is the last good one, ageing: neighbours treat it as stale after ``stale_s``."""
+        sep = self.config.separation
+        sigma = 0.0
+        if sep is not None:
+            sigma = sep.sigma_m
+            if self.config.use_estimator:
+                sigma += sep.sigma_k * float(self.kf.position_std_along(np.eye(3)).max())
+        return SharedPlan(self.vehicle_id, self._plan_time, self.config.mpc.dt, self._plan.copy(), sigma)
+
+    def _separating_rows(self, now: float, p: F, neighbours: Sequence[SharedPlan]) -> tuple[Any, Any, int, int]:
+        """The extra rows (N, k, 3), their right-hand sides (N, k) (None, None: no neighbour in reach), the
+        number of neighbours with rows and of recovering pairs, from the neighbours' shared plans."""
+        sep = self.config.separation
+        if sep is None or not neighbours:
+            return None, None, 0, 0
+        cfg = self.config.mpc
+        n, dt = cfg.horizon, cfg.dt
+        own = plan_at(SharedPlan(self.vehicle_id, self._plan_time, dt, self._plan, 0.0), now, n, dt)
+        q = np.zeros((len(neighbours), n, 3))
+        sig = np.zeros(len(neighbours))
+        ids = np.zeros(len(neighbours), dtype=np.int64)
+        for j, nb in enumerate(neighbours):
+            age = now - nb.time
+            ids[j] = nb.vehicle
+            if age > sep.stale_s:  # its plan's point for now (the last once it has run out), held; sigma grown
+                q[j] = plan_at(nb, now - dt, 1, dt)[0]
+                sig[j] = min(nb.sigma + sep.stale_growth_m_s * (age - sep.stale_s), max(sep.stale_sigma_max, nb.sigma))
+            else:
+                q[j] = plan_at(nb, now, n, dt)
+                sig[j] = nb.sigma
+        if len(neighbours) > sep.max_neighbours:  # the nearest plans first
+            keep = np.argsort(np.linalg.norm(q - own[None], axis=2).min(axis=1), kind="stable")[: sep.max_neighbours]
+            q, sig, ids = q[keep], sig[keep], ids[keep]
+        out = separating_rows(own, q, sep.d_min, sig, reach=sep.reach, reference=cfg.reference,
+                              mode=cast(Any, sep.mode), deadlock_angle=sep.deadlock_angle, own_id=self.vehicle_id,
+                              neighbour_ids=ids)
+        k = int(out.neighbours.size)
+        if k == 0:
+            return None, None, 0, 0
+        return out.rows, out.b, k, int(out.recovering.sum())
 
     # ------------------------------------------------------------------ one step
     def step(self, t: float, fix: PositionFix | None, imu: ImuReading | None,
-             robot: RobotReading | None = None) -> ControllerOutput:
+             robot: RobotReading | None = None, *, neighbours: Sequence[SharedPlan] | None = None) -> ControllerOutput:
         """Run the pipeline once.
 
         Parameters
@@ -468,6 +543,10 @@ class Controller:
             The ground robot's latest reading (None: none this step; a robot that never reports is a robot
             that stands at the origin, the paper's setting). Refused readings are counted in
             ``self.robot.rejected_by``.
+        neighbours : sequence of SharedPlan, optional
+            The other vehicles' latest shared plans as they reached this one (``config.separation``; its
+            own are skipped): the MPC keeps ``d_min`` from them through extra rows (docs/teams.md). Not with
+            a driving robot (its reference moves; not implemented).
 
         Returns
         -------
@@ -550,6 +629,11 @@ class Controller:
         control: ControlResult | None = None
         shrink = 0.0
         predictor = None
+        n_rows = n_rec = 0
+        if neighbours is not None:
+            if cfg.separation is None:
+                raise ValueError("neighbours need ControllerConfig.separation (the MPC's room for rows)")
+            neighbours = [nb for nb in neighbours if nb.vehicle != self.vehicle_id]
         if regime is not Regime.BRAKING:
             if self._was_safe:  # the stored plan and warm start are stale
                 self.mpc.reset()
@@ -570,8 +654,11 @@ class Controller:
                 # offset-free: the input cost and input barrier centred on the steady-state input −d̂
                 u_ref = -self.disturbance.acceleration if cfg.disturbance == "offset_free" else None
                 if heading is None:
-                    control = self.mpc.control(x, w, dt, tighten, u_ref=u_ref)
+                    rows, rb, n_rows, n_rec = self._separating_rows(now, p, neighbours or ())
+                    control = self.mpc.control(x, w, dt, tighten, u_ref=u_ref, extra_rows=rows, extra_b=rb)
                 else:
+                    if neighbours:
+                        raise ValueError("neighbours: separation with a driving robot is not implemented")
                     pred = mref.prediction(now)
                     predictor = mref.predictor_used
                     # ω_i = −B_d a_ref,i (+ the Eq. (8) estimate, held over the horizon)
@@ -600,6 +687,11 @@ class Controller:
             if cfg.disturbance != "none":  # a steady disturbance would leave v = τ·d
                 u -= self.disturbance.acceleration
             u = np.clip(u, cfg.mpc.u_min, cfg.mpc.u_max)
+        if control is not None and not control.fallback and p_ref is None:
+            # the plan to share: the estimate now, then the stages (a fixed reference)
+            self._plan_time = now
+            self._plan[0] = p
+            np.add(control.solve.states[:, POS], cfg.mpc.reference, out=self._plan[1:])
         command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)
         # the net acceleration the command realises (= u unless saturated): u_{k−1} of the next Eq. (8)
         # (the command is finite: acceleration_to_attitude checked u)
@@ -624,6 +716,8 @@ class Controller:
             camera_heading=heading,
             predictor=predictor,
             robot_stale=stale,
+            separation_rows=n_rows,
+            separation_recovering=n_rec,
         )
 
     # ------------------------------------------------------------------ helpers

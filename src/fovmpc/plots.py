@@ -21,6 +21,7 @@ __all__ = [
     "save_figure",
     "sweep_intervals",
     "sweep_tradeoff",
+    "team_paths",
 ]
 
 F = NDArray[np.float64]
@@ -431,5 +432,75 @@ def detection_map(data: Mapping[str, Any], out: Path, title: str = "Detection ma
     ax2.set_ylabel("median |error| / range (%)", color="tab:red")
     fig.suptitle(title, fontsize=10)
     save_figure(fig, out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def team_paths(time: F, positions: F, references: F, names: Sequence[str], d_min: float, fov: FieldOfView,
+               out: Path, title: str = "Team in one view", closest: F | None = None,
+               events: Sequence[float] = ()) -> Path:
+    """A team run (docs/teams.md): left, every vehicle's path seen from above inside the field of view (its
+    smallest horizontal section, at ``z_min``, and the largest, at ``z_max``), a circle of radius
+    ``d_min/2`` around each vehicle at the closest approach of the run (two circles touch at exactly
+    ``d_min``); right, the smallest pairwise distance over time against ``d_min``.
+
+    Parameters
+    ----------
+    time : ndarray, shape (K,)
+        s.
+    positions : ndarray, shape (K, V, 3)
+        m, every vehicle's true position.
+    references : ndarray, shape (V, 3)
+        m.
+    names : sequence of str, length V
+    d_min : float
+        m.
+    fov : FieldOfView
+    out : Path
+    title : str
+    closest : ndarray, shape (K,), optional
+        m, the smallest pairwise distance per step (default: computed from ``positions``).
+    events : sequence of float
+        s, push times (dotted lines on the right).
+    """
+    plt = _plt()
+    from matplotlib.patches import Circle
+
+    k, v = positions.shape[0], positions.shape[1]
+    if closest is None:
+        pairs = [(i, j) for i in range(v) for j in range(i + 1, v)]
+        closest = (np.min(np.stack([np.linalg.norm(positions[:, i] - positions[:, j], axis=1) for i, j in pairs]),
+                          axis=0) if pairs else np.full(k, np.inf))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 5), gridspec_kw={"width_ratios": [1.0, 1.2]})
+    for z, ls in ((fov.z_min, "--"), (fov.z_max, ":")):
+        hx, hy = z * fov.tan_half_x, z * fov.tan_half_y
+        ax.plot([hx, -hx, -hx, hx, hx], [hy, hy, -hy, -hy, hy], color="tab:red", lw=0.8, ls=ls,
+                label=f"view at z = {z:g} m")
+    at = int(np.argmin(closest)) if np.isfinite(closest).any() else 0
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i in range(v):
+        c = colours[i % len(colours)]
+        ax.plot(positions[:, i, 0], positions[:, i, 1], color=c, lw=0.9, label=str(names[i]))
+        ax.plot(*positions[0, i, :2], "o", color=c, ms=4, mfc="none")
+        ax.plot(*references[i, :2], "x", color=c, ms=7)
+        ax.add_patch(Circle(tuple(positions[at, i, :2]), 0.5 * d_min, fill=False, color=c, lw=1.2))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"paths (o start, x reference; circles d_min/2 at t = {time[at]:.2f} s)", fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
+    ax.grid(alpha=0.3)
+    bx.plot(time, closest, lw=0.9, label="smallest pairwise distance")
+    bx.axhline(d_min, color="tab:red", ls="--", lw=0.9, label=f"d_min = {d_min:g} m")
+    for e in events:
+        bx.axvline(e, color="0.5", ls=":", lw=0.8)
+    bx.set_xlabel("t [s]")
+    bx.set_ylabel("distance [m]")
+    bx.set_ylim(0.0, max(float(np.nanmax(np.where(np.isfinite(closest), closest, 0.0))) * 1.1, 2.0 * d_min))
+    bx.legend(fontsize=8)
+    bx.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    save_figure(fig, out, 120)
     plt.close(fig)
     return out

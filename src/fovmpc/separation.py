@@ -34,14 +34,16 @@ The rows come out in the MPC's coordinates, on the position error ``e = p − p_
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .checks import finite_scalar, nonneg, positive
+from .checks import finite_scalar, nonneg, positive, positive_int
 
-__all__ = ["DEADLOCK_ANGLE", "RECOVERY_SLACK", "SeparatingRows", "separating_rows"]
+__all__ = ["DEADLOCK_ANGLE", "RECOVERY_SLACK", "SeparatingRows", "SeparationConfig", "SharedPlan", "plan_at",
+           "separating_rows"]
 
 F = NDArray[np.float64]
 
@@ -234,3 +236,135 @@ def _normals(p: F, q: F, c: float, s: float, tie: float) -> F:
     out[:, 0] = c * x - s * y  # R_z(angle): counter-clockwise seen from above
     out[:, 1] = s * x + c * y
     return out
+
+
+@dataclass(frozen=True)
+class SeparationConfig:
+    """How vehicles that share a view keep apart (the ``[separation]`` table of a team scenario;
+    docs/design.md §7, docs/teams.md).
+
+    Parameters
+    ----------
+    d_min : float
+        Separation to keep between any two vehicles' positions, m (> 0).
+    reach : float
+        Horizon-reach radius, m (≥ ``d_min``): a neighbour whose plan comes within it gets rows
+        (:func:`separating_rows`). The plain barrier pushes while it acts (docs/design.md §7: two vehicles
+        settle beyond their references), so a reach shorter than the distance between the references leaves
+        a team at rest unpushed; the rows appear when plans close within it, with a slack of
+        ``(reach − d_min)/2`` each. Default 2.5 m.
+    max_neighbours : int
+        The MPC's room for extra rows (``BarrierMPC(max_extra_rows=…)``): at most this many neighbours in
+        reach get rows, the nearest first (by the smallest distance between the plans).
+    share_rate_hz : float
+        How often each vehicle publishes its plan, Hz (> 0; at most the control rate: the plan of every
+        step).
+    latency_s : float
+        s (≥ 0): a plan published at ``t`` reaches the others at ``t + latency_s``; they time-shift it to
+        their own stage times (:func:`plan_at`).
+    stale_s : float
+        s (> 0): a neighbour whose newest plan is older than this is *stale*: taken to stay where its plan
+        put it when the plan went stale (its position at ``time + stale_s``, held at every stage), its ``sigma``
+        grown by ``stale_growth_m_s`` per second beyond ``stale_s``, at most ``stale_sigma_max``.
+    stale_growth_m_s : float
+        m/s (≥ 0), the growth of a stale neighbour's buffer.
+    stale_sigma_max : float
+        m (≥ 0), the largest buffer a stale neighbour gets (a bound: an ever-growing buffer would push the
+        vehicle out of the view).
+    sigma_m : float
+        m (≥ 0), added by each publisher to its shared ``sigma``: what its own plan may move between two
+        publications and during the latency (the planes of two vehicles coincide only when both use the same
+        pair of plans; docs/teams.md).
+    sigma_k : float
+        ≥ 0: the publisher adds ``sigma_k`` standard deviations of its position estimate (the Kalman filter's
+        largest axis) to ``sigma``.
+    mode : {"plan", "voronoi"}
+        :func:`separating_rows`'s ``mode``.
+    deadlock_angle : float
+        rad, :func:`separating_rows`'s ``deadlock_angle``.
+    """
+
+    d_min: float = 0.6
+    reach: float = 2.5
+    max_neighbours: int = 3
+    share_rate_hz: float = 100.0
+    latency_s: float = 0.0
+    stale_s: float = 0.5
+    stale_growth_m_s: float = 1.0
+    stale_sigma_max: float = 0.5
+    sigma_m: float = 0.05
+    sigma_k: float = 2.0
+    mode: str = "plan"
+    deadlock_angle: float = DEADLOCK_ANGLE
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "d_min", positive("separation.d_min", self.d_min))
+        s(self, "reach", positive("separation.reach", self.reach))
+        if self.reach < self.d_min:
+            raise ValueError(f"separation.reach must be ≥ d_min ({self.d_min!r} m), got {self.reach!r}")
+        s(self, "max_neighbours", positive_int("separation.max_neighbours", self.max_neighbours))
+        s(self, "share_rate_hz", positive("separation.share_rate_hz", self.share_rate_hz))
+        s(self, "latency_s", nonneg("separation.latency_s", self.latency_s, "s"))
+        s(self, "stale_s", positive("separation.stale_s", self.stale_s))
+        s(self, "stale_growth_m_s", nonneg("separation.stale_growth_m_s", self.stale_growth_m_s, "m/s"))
+        s(self, "stale_sigma_max", nonneg("separation.stale_sigma_max", self.stale_sigma_max, "m"))
+        s(self, "sigma_m", nonneg("separation.sigma_m", self.sigma_m, "m"))
+        s(self, "sigma_k", nonneg("separation.sigma_k", self.sigma_k))
+        if self.mode not in ("plan", "voronoi"):
+            raise ValueError(f"separation.mode must be 'plan' or 'voronoi', got {self.mode!r}")
+        ang = finite_scalar("separation.deadlock_angle", self.deadlock_angle)
+        if not 0.0 <= ang <= math.pi / 4:
+            raise ValueError(f"separation.deadlock_angle must be in [0, π/4] rad, got {self.deadlock_angle!r}")
+        s(self, "deadlock_angle", ang)
+
+
+@dataclass(frozen=True, eq=False)
+class SharedPlan:
+    """A vehicle's plan as it publishes it to the others.
+
+    Attributes
+    ----------
+    vehicle : int
+        The publisher's id (:func:`separating_rows`'s ``own_id``/``neighbour_ids``).
+    time : float
+        s, when the plan was made (its first point is the position then).
+    dt : float
+        s, the plan's stage step (the MPC's ``dT``).
+    positions : ndarray, shape (N + 1, 3)
+        m, world frame: the position at ``time`` and the planned positions at ``time + (i + 1)·dt``.
+    sigma : float
+        m, the publisher's uncertainty (estimate plus ``sigma_m``; see :class:`SeparationConfig`).
+    """
+
+    vehicle: int
+    time: float
+    dt: float
+    positions: F
+    sigma: float
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        if isinstance(self.vehicle, bool) or not isinstance(self.vehicle, (int, np.integer)):
+            raise ValueError(f"SharedPlan.vehicle must be an integer, got {self.vehicle!r}")
+        s(self, "time", finite_scalar("SharedPlan.time", self.time))
+        s(self, "dt", positive("SharedPlan.dt", self.dt))
+        p = _points("SharedPlan.positions", self.positions, (None, 3))
+        if p.shape[0] < 1:
+            raise ValueError(f"SharedPlan.positions must have at least one point, got shape {p.shape}")
+        p.setflags(write=False)
+        s(self, "positions", p)
+        s(self, "sigma", nonneg("SharedPlan.sigma", self.sigma, "m"))
+
+
+def plan_at(plan: SharedPlan, t: float, n: int, dt: float) -> F:
+    """The positions of ``plan`` at ``t + (i + 1)·dt``, i = 0 … n − 1 (m, shape (n, 3)): linear between its
+    points, its last point held beyond its end (the restart mechanism's convention: the plan at its own
+    pace, holding the last stage), its first before its start."""
+    p = plan.positions
+    s = (t - plan.time + dt * np.arange(1, n + 1)) / plan.dt  # fractional index into the plan's points
+    s = np.clip(s, 0.0, p.shape[0] - 1)
+    lo = np.minimum(np.floor(s).astype(np.int64), p.shape[0] - 1)
+    hi = np.minimum(lo + 1, p.shape[0] - 1)
+    f = (s - lo)[:, None]
+    return (1.0 - f) * p[lo] + f * p[hi]

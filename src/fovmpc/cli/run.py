@@ -10,7 +10,7 @@ import numpy as np
 from ..estimation.robot_prediction import PREDICTORS
 from ..io import atomic_write_json, check_output_dir, mark_incomplete
 from ..runs.loop import run_scenario
-from ..runs.scenario import load_scenario
+from ..runs.scenario import TeamScenario, load_scenario
 
 __all__ = ["add_arguments", "run"]
 
@@ -39,6 +39,10 @@ def run(args: argparse.Namespace) -> int:
     if args.predictor is not None:
         over["controller"] = {"prediction": {"predictor": args.predictor}}
     sc = load_scenario(args.file, over or None)
+    if isinstance(sc, TeamScenario):
+        if args.animate:
+            raise ValueError("--animate: a team run is not animated yet; run without it")
+        return _run_team(sc, args)
     if sc.montecarlo is not None:
         raise ValueError(f"{args.file} is a Monte Carlo study; run it with `fovmpc repro`")
     out: Path = args.out if args.out is not None else Path("out") / sc.name
@@ -85,5 +89,34 @@ def run(args: argparse.Namespace) -> int:
         from .animate import animate_log
 
         print(f"  {animate_log(out / 'run.npz', out / 'run.gif', AnimationConfig(), progress=True)}")
+    print(f"  wrote {out}/")
+    return 0
+
+
+def _run_team(team: TeamScenario, args: argparse.Namespace) -> int:
+    """``fovmpc run`` of a team file: each vehicle's log ``DIR/<name>.npz``, ``summary.json`` with the team's
+    keys and ``vehicles``, the figure ``team.png`` (docs/teams.md)."""
+    from .. import plots
+    from ..runs.team import run_team
+
+    out: Path = args.out if args.out is not None else Path("out") / team.name
+    out = check_output_dir(out)
+    mark_incomplete(out / "summary.json")
+    log = run_team(team)
+    log.save(out)
+    summary = log.summary()
+    atomic_write_json(out / "summary.json", summary, sort_keys=True)
+    events = sorted({t for lg in log.logs for t in lg.events})
+    plots.team_paths(log.time, log.positions(), log.references, log.names, log.d_min, team.base.mpc.fov,
+                     out / "team.png", f"{team.name}: {len(log.names)} vehicles in one view",
+                     closest=log.min_distance(), events=events)
+    print(f"fovmpc run: {team.name} ({team.plant} plant), {len(log.names)} vehicles, {summary['steps']} steps")
+    print(f"  smallest separation: {summary['min_separation_m']} m (d_min {summary['d_min_m']} m), steps closer: "
+          f"{summary['separation_violation_steps']}, deadlocks: {summary['deadlocks']}")
+    print(f"  steps outside the field of view: {summary['violation_steps']}    failed solves: "
+          f"{summary['failed_solves']}    fallbacks: {summary['fallbacks']}")
+    for v in summary["vehicles"]:
+        print(f"  {v['name']}: outside {v['violation_steps']}, smallest margin {v['min_margin_m']:.3f} m, largest "
+              f"error from {summary['settle_from_s']:g} s: {v['settle_error_m']} m")
     print(f"  wrote {out}/")
     return 0

@@ -38,8 +38,8 @@ from .log import STATUS_SAFE_MODE, RunInfo, RunLog
 from .model_plant import run_model_plant
 from .scenario import Scenario
 
-__all__ = ["ControllerLike", "RunLog", "StepObserver", "run_info", "run_robot", "run_scenario", "run_vehicle",
-           "timed_run", "vehicle_step"]
+__all__ = ["ControllerLike", "RunLog", "StepObserver", "VehicleRecorder", "run_info", "run_robot", "run_scenario",
+           "run_vehicle", "timed_run", "vehicle_step"]
 
 
 class ControllerLike(Protocol):
@@ -104,10 +104,13 @@ def timed_run(job: tuple[str, Scenario]) -> tuple[str, RunLog, float]:
 
 
 def vehicle_step(world: World, ctrl: ControllerLike, t: float, dt: float,
-                 state: Any = None, faults: tuple[SensorFault, ...] = ()) -> tuple[Any, Any, ControllerOutput, float]:
+                 state: Any = None, faults: tuple[SensorFault, ...] = (), *,
+                 neighbours: Any = None) -> tuple[Any, Any, ControllerOutput, float]:
     """One control step on a vehicle plant: the step's pushes, the sensors (with ``faults`` applied: what a
     faulty sensor delivers at ``t``), ``Controller.step`` and the plant's step of ``dt`` s with the command
     (``state``: the plant's state now if the caller has it, see :meth:`~fovmpc.world.build.World.begin_step`).
+    ``neighbours``: the other vehicles' shared plans for ``Controller.step`` (a team run,
+    :mod:`fovmpc.runs.team`; None: a vehicle alone).
 
     Returns
     -------
@@ -126,7 +129,10 @@ def vehicle_step(world: World, ctrl: ControllerLike, t: float, dt: float,
         imu = apply_imu_faults(imu, t, dt, faults)
         reading = apply_robot_faults(reading, t, dt, faults)
     t0 = _time.perf_counter()
-    out = ctrl.step(t, fix, imu, reading)
+    if neighbours is None:
+        out = ctrl.step(t, fix, imu, reading)
+    else:
+        out = ctrl.step(t, fix, imu, reading, neighbours=neighbours)  # type: ignore[call-arg]
     elapsed = _time.perf_counter() - t0
     world.plant.step(out.command, dt)
     world.end_step(dt)
@@ -155,55 +161,87 @@ def run_vehicle(sc: Scenario, world: World, info: RunInfo, ctrl: ControllerLike,
     observer : StepObserver, optional
         Called after each step (the lockstep simulator publishes its truth from it).
     """
-    cfg = sc.mpc
-    fov = cfg.fov
     ctrl.reset(world.initial_position, world.initial_velocity, time=0.0)
     dt = sc.control_period
-    n = sc.steps
-    log = {k: np.full((n, 3), np.nan) for k in ("tp", "tv", "meas", "ep", "ev", "u", "dist")}
-    mpc_state = np.full((n, NX), np.nan)
-    command = np.full((n, 4), np.nan)
-    status = np.zeros(n, dtype=np.int64)
-    iters = np.zeros(n, dtype=np.int64)
-    tsolve = np.zeros(n)
-    fallback = np.zeros(n, dtype=bool)
-    safe = np.zeros(n, dtype=bool)
-    regime = np.zeros(n, dtype=np.int64)
-    p_after = np.zeros((n, 3))
-    robot = world.robot
-    if robot is not None:
-        cam_p = np.zeros((n, 3))
-        cam_h = np.zeros(n)
-        rob_p = np.zeros((n, 3))
-        ref_p = np.zeros((n, 3))
-        c_after = np.zeros((n, 3))
-    vision = world.vision
-    if vision is not None:
-        v_frames = np.zeros(n, dtype=np.int64)
-        v_fixes = np.zeros(n, dtype=np.int64)
-        v_lat = np.full(n, np.nan)
-        v_err = np.full(n, np.nan)
-        v_sec = np.zeros(n)
+    rec = VehicleRecorder(sc, world)
     after = None  # the plant's state after the last step: the next step's state unless a push acts
-    poses = robot.poses() if robot is not None else None
-    for k in range(n):
-        t = k * dt
-        if poses is not None:
-            rs, cam_p[k], ref_p[k] = poses
-            cam_h[k] = rs.heading
-            rob_p[k] = rs.position
-        st, fix, out, elapsed = vehicle_step(world, ctrl, t, dt, after, faults)
+    for k in range(rec.steps):
+        rec.before_step(k)
+        st, fix, out, elapsed = vehicle_step(world, ctrl, k * dt, dt, after, faults)
         after = world.plant.state()
         if observer is not None:
             observer(k, st, fix, out, after)
+        rec.record(k, st, fix, out, after, elapsed)
+        if progress is not None:
+            progress(k)
+    return rec.finish(ctrl, info)
+
+
+class VehicleRecorder:
+    """The record of one vehicle's run, filled step by step (:func:`run_vehicle`, and every vehicle of a
+    team run, :func:`fovmpc.runs.team.run_team`): arrays allocated once for ``sc.steps`` steps.
+
+    Parameters
+    ----------
+    sc : Scenario
+        Its MPC configuration and number of steps.
+    world : World
+        The vehicle's world (its robot and camera, when it has them, are recorded too).
+    """
+
+    def __init__(self, sc: Scenario, world: World) -> None:
+        self.cfg = sc.mpc
+        self.world = world
+        self.dt = sc.control_period
+        self.steps = n = sc.steps
+        self.log = {k: np.full((n, 3), np.nan) for k in ("tp", "tv", "meas", "ep", "ev", "u", "dist")}
+        self.mpc_state = np.full((n, NX), np.nan)
+        self.command = np.full((n, 4), np.nan)
+        self.status = np.zeros(n, dtype=np.int64)
+        self.iters = np.zeros(n, dtype=np.int64)
+        self.tsolve = np.zeros(n)
+        self.fallback = np.zeros(n, dtype=bool)
+        self.safe = np.zeros(n, dtype=bool)
+        self.regime = np.zeros(n, dtype=np.int64)
+        self.p_after = np.zeros((n, 3))
+        self.sep_rows = np.zeros(n, dtype=np.int64)
+        self.robot = robot = world.robot
+        if robot is not None:
+            self.cam_p = np.zeros((n, 3))
+            self.cam_h = np.zeros(n)
+            self.rob_p = np.zeros((n, 3))
+            self.ref_p = np.zeros((n, 3))
+            self.c_after = np.zeros((n, 3))
+        self.vision = vision = world.vision
+        if vision is not None:
+            self.v_frames = np.zeros(n, dtype=np.int64)
+            self.v_fixes = np.zeros(n, dtype=np.int64)
+            self.v_lat = np.full(n, np.nan)
+            self.v_err = np.full(n, np.nan)
+            self.v_sec = np.zeros(n)
+        self._poses = robot.poses() if robot is not None else None
+
+    def before_step(self, k: int) -> None:
+        """Before step ``k``: the robot's poses now."""
+        if self._poses is not None:
+            rs, self.cam_p[k], self.ref_p[k] = self._poses
+            self.cam_h[k] = rs.heading
+            self.rob_p[k] = rs.position
+
+    def record(self, k: int, st: Any, fix: Any, out: ControllerOutput, after: Any, elapsed: float) -> None:
+        """Step ``k``: the state the sensors saw, the fix, the controller's output, the plant's state after the
+        step and the controller's wall time (s)."""
+        log = self.log
+        robot, vision = self.robot, self.vision
         if robot is not None:
             # the robot has driven the same step: its poses now are the next step's, and its camera sees the
             # position after the step (RobotWorld.camera_frame with the camera's origin of the poses)
-            poses = robot.poses()
-            c_after[k] = camera_frame(after.position, poses[1], poses[0].heading)
+            self._poses = poses = robot.poses()
+            self.c_after[k] = camera_frame(after.position, poses[1], poses[0].heading)
         if vision is not None:
             vs = vision.step
-            v_frames[k], v_fixes[k], v_lat[k], v_err[k], v_sec[k] = vs.frames, vs.fixes, vs.latency_s, vs.error_m, vs.seconds
+            self.v_frames[k], self.v_fixes[k], self.v_lat[k], self.v_err[k], self.v_sec[k] = (
+                vs.frames, vs.fixes, vs.latency_s, vs.error_m, vs.seconds)
         log["tp"][k] = st.position
         log["tv"][k] = st.velocity
         if fix is not None:
@@ -211,57 +249,61 @@ def run_vehicle(sc: Scenario, world: World, info: RunInfo, ctrl: ControllerLike,
         log["ep"][k] = out.position_estimate
         log["ev"][k] = out.velocity_estimate
         log["u"][k] = out.u
-        log["dist"][k] = out.disturbance[VEL] / cfg.dt
-        mpc_state[k] = out.state
+        log["dist"][k] = out.disturbance[VEL] / self.cfg.dt
+        self.mpc_state[k] = out.state
         c = out.command
-        command[k] = (c.roll, c.pitch, c.yaw_rate, c.thrust_acc)
+        self.command[k] = (c.roll, c.pitch, c.yaw_rate, c.thrust_acc)
         if out.control is None:
-            status[k] = STATUS_SAFE_MODE
-            tsolve[k] = elapsed
+            self.status[k] = STATUS_SAFE_MODE
+            self.tsolve[k] = elapsed
         else:
-            status[k] = int(out.control.solve.status)
-            iters[k] = out.control.solve.iterations
-            tsolve[k] = out.control.solve.solve_time_s
-            fallback[k] = out.control.fallback
-        safe[k] = out.safe_mode
-        regime[k] = int(out.regime)
-        p_after[k] = after.position
-        if progress is not None:
-            progress(k)
-    x_after = np.zeros((n, NX))
-    seen = p_after if robot is None else c_after  # the position after the step in the camera frame
-    x_after[:, POS] = seen - cfg.reference
-    barrier = ctrl.barrier(x_after, log["u"])
-    extra: dict[str, Any] = {}
-    if robot is not None:
-        extra = {"camera_position": cam_p, "camera_heading": cam_h, "robot_position": rob_p,
-                 "reference_position": ref_p}
-    if vision is not None:
-        extra.update(vision_frames=v_frames, vision_fixes=v_fixes, fix_latency_s=v_lat, fix_error_m=v_err,
-                     vision_time_s=v_sec)
-    return RunLog(
-        time=np.arange(n) * dt,
-        true_position=log["tp"],
-        true_velocity=log["tv"],
-        measured=log["meas"],
-        estimate_position=log["ep"],
-        estimate_velocity=log["ev"],
-        mpc_state=mpc_state,
-        input=log["u"],
-        command=command,
-        disturbance_estimate=log["dist"],
-        status=status,
-        iterations=iters,
-        solve_time_s=tsolve,
-        barrier=np.asarray(barrier, dtype=float),
-        fallback=fallback,
-        safe_mode=safe,
-        margin_m=np.asarray(fov.margin(seen), dtype=float),
-        info=info,
-        events=world.pushes.times,
-        regime=regime,
-        **extra,
-    )
+            self.status[k] = int(out.control.solve.status)
+            self.iters[k] = out.control.solve.iterations
+            self.tsolve[k] = out.control.solve.solve_time_s
+            self.fallback[k] = out.control.fallback
+        self.safe[k] = out.safe_mode
+        self.regime[k] = int(out.regime)
+        self.p_after[k] = after.position
+        self.sep_rows[k] = getattr(out, "separation_rows", 0)
+
+    def finish(self, ctrl: ControllerLike, info: RunInfo) -> RunLog:
+        """The :class:`RunLog` of the recorded steps (``ctrl`` scores the barrier)."""
+        cfg, n, log = self.cfg, self.steps, self.log
+        robot, vision = self.robot, self.vision
+        x_after = np.zeros((n, NX))
+        seen = self.p_after if robot is None else self.c_after  # the position after the step in the camera frame
+        x_after[:, POS] = seen - cfg.reference
+        barrier = ctrl.barrier(x_after, log["u"])
+        extra: dict[str, Any] = {}
+        if robot is not None:
+            extra = {"camera_position": self.cam_p, "camera_heading": self.cam_h, "robot_position": self.rob_p,
+                     "reference_position": self.ref_p}
+        if vision is not None:
+            extra.update(vision_frames=self.v_frames, vision_fixes=self.v_fixes, fix_latency_s=self.v_lat,
+                         fix_error_m=self.v_err, vision_time_s=self.v_sec)
+        return RunLog(
+            time=np.arange(n) * self.dt,
+            true_position=log["tp"],
+            true_velocity=log["tv"],
+            measured=log["meas"],
+            estimate_position=log["ep"],
+            estimate_velocity=log["ev"],
+            mpc_state=self.mpc_state,
+            input=log["u"],
+            command=self.command,
+            disturbance_estimate=log["dist"],
+            status=self.status,
+            iterations=self.iters,
+            solve_time_s=self.tsolve,
+            barrier=np.asarray(barrier, dtype=float),
+            fallback=self.fallback,
+            safe_mode=self.safe,
+            margin_m=np.asarray(cfg.fov.margin(seen), dtype=float),
+            info=info,
+            events=self.world.pushes.times,
+            regime=self.regime,
+            **extra,
+        )
 
 
 def run_robot(scenario: Scenario | str, predictor: str | None = None, seed: int | None = None,

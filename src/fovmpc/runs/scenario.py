@@ -48,6 +48,25 @@ A scenario file looks like this (every table and key optional; see ``scenarios/*
 and ``[camera]`` tables are the run's world (:class:`fovmpc.world.spec.WorldSpec`); the builder (:func:`fovmpc.world.build.build_world`) turns
 it into plant, sensors and pushes for ``fovmpc run`` and ``fovmpc hil`` alike.
 
+A file with ``[[vehicles]]`` is a team (several quadrotors in one view; docs/teams.md): it loads as a
+:class:`TeamScenario`, each vehicle with its own reference, initial state, pushes and noise, all under the one
+field of view and the ``[separation]`` settings::
+
+    name = "swarm_three"
+    plant = "rotorpy"
+    duration = 20.0
+    seed = 30                   # vehicle i runs with seed + i (its own sensor and disturbance streams)
+
+    [separation]                # fovmpc.separation.SeparationConfig: d_min, reach, max_neighbours,
+    d_min = 0.6                 # share_rate_hz, latency_s, stale_s, ...
+
+    [[vehicles]]
+    name = "a"
+    reference = [1.2, 0.0, 17.0]
+    [vehicles.initial]          # as [initial] (default: at the reference)
+    [[vehicles.pushes]]         # as [[pushes]]
+    [vehicles.noise]            # over the scenario's [noise]
+
 Unknown keys are errors that name the file, the line and the key.
 """
 
@@ -63,9 +82,10 @@ from typing import Any
 
 import numpy as np
 
-from ..checks import boolean, from_mapping, known_keys, positive, positive_int, seed
+from ..checks import boolean, from_mapping, known_keys, positive, positive_int, seed, vector
 from ..config import FieldOfView
 from ..controller import ControllerConfig
+from ..separation import SeparationConfig
 from ..world.build import World
 from ..world.build import build_world as _build_world
 from ..world.spec import (
@@ -84,6 +104,8 @@ __all__ = [
     "MonteCarloSpec",
     "Scenario",
     "ScenarioError",
+    "TeamScenario",
+    "VehicleSpec",
     "load_scenario",
     "merge_tables",
     "scenario_from_mapping",
@@ -284,6 +306,189 @@ class Scenario:
         return dataclasses.replace(self, name=f"{self.name}:{arm}", controller=dataclasses.replace(self.controller, mpc=mpc))
 
 
+@dataclass(frozen=True, eq=False)
+class VehicleSpec:
+    """One vehicle of a team (a ``[[vehicles]]`` entry).
+
+    Parameters
+    ----------
+    name : str
+        A plain name, unique in the team.
+    reference : array_like, shape (3,)
+        Its hover reference, m (the MPC's ``reference``; strictly inside the field of view).
+    initial : InitialSpec
+        Its initial state (default: at rest at its reference).
+    pushes : tuple of PushSpec
+        Its pushes.
+    noise : NoiseSpec or None
+        Its sensor noise (None: the scenario's ``[noise]``; a ``[vehicles.noise]`` table is read over it).
+    """
+
+    name: str
+    reference: Any
+    initial: InitialSpec = field(default_factory=InitialSpec)
+    pushes: tuple[PushSpec, ...] = ()
+    noise: NoiseSpec | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not _PLAIN_NAME.fullmatch(self.name):
+            raise ValueError(f"name must be a plain name (letters, digits, _ . : + -), got {self.name!r}")
+        object.__setattr__(self, "reference", vector("reference", self.reference, 3))
+        if not isinstance(self.initial, InitialSpec):
+            raise ValueError(f"initial must be an InitialSpec, got {self.initial!r}")
+        if self.noise is not None and not isinstance(self.noise, NoiseSpec):
+            raise ValueError(f"noise must be a NoiseSpec, got {self.noise!r}")
+        object.__setattr__(self, "pushes", tuple(sorted(self.pushes, key=lambda q: q.time)))
+
+
+@dataclass(frozen=True, eq=False)
+class TeamScenario:
+    """Several vehicles in one view (a scenario file with ``[[vehicles]]``; docs/teams.md).
+
+    Parameters
+    ----------
+    base : Scenario
+        What the vehicles share: name, duration, seed, controller, plant, noise, disturbance, ``[rotorpy]``
+        (its initial state and pushes are unused: each vehicle has its own).
+    vehicles : tuple of VehicleSpec
+        At least one; references at least ``separation.d_min`` apart.
+    separation : SeparationConfig
+    """
+
+    base: Scenario
+    vehicles: tuple[VehicleSpec, ...]
+    separation: SeparationConfig = field(default_factory=SeparationConfig)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.base, Scenario):
+            raise ValueError(f"base must be a Scenario, got {self.base!r}")
+        if not isinstance(self.separation, SeparationConfig):
+            raise ValueError(f"separation must be a SeparationConfig, got {self.separation!r}")
+        vs = tuple(self.vehicles)
+        if not vs or not all(isinstance(v, VehicleSpec) for v in vs):
+            raise ValueError(f"vehicles must be one or more [[vehicles]] tables, got {self.vehicles!r}")
+        object.__setattr__(self, "vehicles", vs)
+        names = [v.name for v in vs]
+        for k, nm in enumerate(names):
+            if nm in names[:k]:
+                raise ValueError(f"vehicles[{k}].name must be unique in the team, got {nm!r}")
+        b = self.base
+        if b.plant == "model":
+            raise ValueError("plant must be 'linear' or 'rotorpy' for a team (the model plant has no sensors), "
+                             "got 'model'")
+        for what, bad in (("robot", b.robot is not None), ("camera", b.world.camera is not None),
+                          ("montecarlo", b.montecarlo is not None), ("controller.separation",
+                                                                    b.controller.separation is not None)):
+            if bad:
+                raise ValueError(f"{what}: not supported in a team scenario ([[vehicles]]); remove it")
+        d = self.separation.d_min
+        for i, vi in enumerate(vs):
+            for j in range(i):
+                gap = float(np.linalg.norm(vi.reference - vs[j].reference))
+                if gap < d:
+                    raise ValueError(f"vehicles[{i}].reference must be at least separation.d_min = {d:g} m from "
+                                     f"vehicles[{j}]'s, got {vi.reference.tolist()!r} ({gap:.3g} m)")
+        for i in range(len(vs)):
+            try:
+                self.vehicle_scenario(i)
+            except ValueError as exc:
+                raise ValueError(f"vehicles[{i}].{exc}") from None
+
+    @property
+    def name(self) -> str:
+        """The team's name."""
+        return self.base.name
+
+    @property
+    def plant(self) -> str:
+        """``base.plant``."""
+        return self.base.plant
+
+    @property
+    def steps(self) -> int:
+        """Control steps of the run (every vehicle steps in lock)."""
+        return self.base.steps
+
+    @property
+    def control_period(self) -> float:
+        """s, the common control step."""
+        return self.base.control_period
+
+    def vehicle_scenario(self, i: int, seed: int | None = None) -> Scenario:
+        """Vehicle ``i``'s own scenario: the shared settings with its reference (``controller.mpc.reference``),
+        ``[separation]`` (``controller.separation``), initial state, pushes and noise, named
+        ``<team>:<vehicle>`` and seeded ``seed + i`` (``seed``: default the team's)."""
+        v = self.vehicles[i]
+        b = self.base
+        mpc = dataclasses.replace(b.mpc, reference=tuple(v.reference))
+        ctrl = dataclasses.replace(b.controller, mpc=mpc, separation=self.separation)
+        world = dataclasses.replace(b.world, initial=v.initial, pushes=v.pushes,
+                                    noise=b.noise if v.noise is None else v.noise)
+        return dataclasses.replace(b, name=f"{b.name}:{v.name}", seed=(b.seed if seed is None else seed) + i,
+                                   controller=ctrl, world=world)
+
+    def with_duration(self, duration: float) -> TeamScenario:
+        """The first ``duration`` s (pushes ending later are left out)."""
+        keep = tuple(dataclasses.replace(v, pushes=tuple(p for p in v.pushes if _push_end(p) <= duration))
+                     for v in self.vehicles)
+        return dataclasses.replace(self, base=dataclasses.replace(self.base, duration=duration), vehicles=keep)
+
+
+#: Keys of a ``[[vehicles]]`` entry.
+_VEHICLE_KEYS = {f.name for f in dataclasses.fields(VehicleSpec)}
+
+
+def team_from_mapping(data: Mapping[str, Any]) -> TeamScenario:
+    """Build a :class:`TeamScenario` from a parsed TOML table with ``[[vehicles]]`` (errors name the field)."""
+    for key in ("initial", "pushes"):
+        if key in data:
+            raise ValueError(f"{key}: give it per vehicle in a team ([[vehicles]] {key}), got a top-level {key}")
+    vehicles = data["vehicles"]
+    if not isinstance(vehicles, list) or not vehicles or not all(isinstance(v, Mapping) for v in vehicles):
+        raise ValueError(f"vehicles must be an array of tables ([[vehicles]]), got {vehicles!r}")
+    sep_data = data.get("separation", {})
+    sep = from_mapping(SeparationConfig, sep_data, "separation")
+    rest = {k: v for k, v in data.items() if k not in ("vehicles", "separation")}
+    base = scenario_from_mapping(rest)
+    base_noise = data.get("noise", {})
+    specs = []
+    for k, v in enumerate(vehicles):
+        unknown = sorted(set(v) - _VEHICLE_KEYS)
+        if unknown:
+            raise ValueError(f"vehicles[{k}]: unknown key(s) {', '.join(map(repr, unknown))}; known: "
+                             f"{', '.join(sorted(_VEHICLE_KEYS))}")
+        if "name" not in v or "reference" not in v:
+            raise ValueError(f"vehicles[{k}] needs a name and a reference, got keys {sorted(v)!r}")
+        kw: dict[str, Any] = {"name": v["name"], "reference": v["reference"]}
+        try:
+            if "initial" in v:
+                kw["initial"] = from_mapping(InitialSpec, v["initial"], "initial")
+            if "noise" in v:
+                if not isinstance(v["noise"], Mapping):
+                    raise ValueError(f"noise must be a table, got {v['noise']!r}")
+                kw["noise"] = from_mapping(NoiseSpec, merge_tables(base_noise, v["noise"]), "noise")
+            if "pushes" in v:
+                kw["pushes"] = _pushes(v["pushes"])
+            specs.append(VehicleSpec(**kw))
+        except ValueError as exc:
+            raise ValueError(f"vehicles[{k}].{exc}") from None
+    return TeamScenario(base, tuple(specs), sep)
+
+
+def _pushes(value: Any) -> tuple[PushSpec, ...]:
+    """``[[pushes]]`` tables as PushSpecs in time order."""
+    pushes = []
+    if not isinstance(value, list) or not all(isinstance(p, Mapping) for p in value):
+        raise ValueError(f"pushes must be an array of tables ([[pushes]]), got {value!r}")
+    for k, p in enumerate(value):
+        known_keys(PushSpec, p, f"pushes[{k}]")
+        try:
+            pushes.append(PushSpec(**p))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"pushes[{k}].{exc}") from None
+    return tuple(sorted(pushes, key=lambda q: q.time))
+
+
 def _push_end(p: PushSpec) -> float:
     """s, when a push is over: its time, plus the carry of a hand push."""
     return p.time + (p.duration if p.face is not None else 0.0)
@@ -325,24 +530,16 @@ def scenario_from_mapping(data: Mapping[str, Any]) -> Scenario:
         elif key in _TABLES:
             kwargs[key] = from_mapping(_TABLES[key], value, key)
         elif key == "pushes":
-            pushes = []
-            if not isinstance(value, list) or not all(isinstance(p, Mapping) for p in value):
-                raise ValueError(f"pushes must be an array of tables ([[pushes]]), got {value!r}")
-            for k, p in enumerate(value):
-                known_keys(PushSpec, p, f"pushes[{k}]")
-                try:
-                    pushes.append(PushSpec(**p))
-                except (TypeError, ValueError) as exc:
-                    raise ValueError(f"pushes[{k}].{exc}") from None
-            kwargs[key] = tuple(sorted(pushes, key=lambda q: q.time))
+            kwargs[key] = _pushes(value)
         else:
             kwargs[key] = value
     world = WorldSpec(**{k: kwargs.pop(k) for k in _WORLD if k in kwargs})
     return Scenario(world=world, **kwargs)
 
 
-def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario:
-    """Read a scenario file; ``overrides`` (a nested mapping) replace fields after reading.
+def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Scenario | TeamScenario:
+    """Read a scenario file; ``overrides`` (a nested mapping) replace fields after reading. A file with
+    ``[[vehicles]]`` gives a :class:`TeamScenario`.
 
     Raises
     ------
@@ -372,6 +569,8 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | None = None) 
             # a calibration file next to the scenario file
             data = {**data, "camera": {**cam, "calibration": str(p.parent / cal)}}
     try:
+        if "vehicles" in data:
+            return team_from_mapping(data)
         return scenario_from_mapping(data)
     except (TypeError, ValueError) as exc:
         msg = str(exc).splitlines()[0]
