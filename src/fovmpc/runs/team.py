@@ -10,7 +10,7 @@ view, steps them together with the same control step, and exchanges their plans:
   controller time-shifts the newest plan it has of every neighbour to its own stage times
   (:func:`fovmpc.separation.plan_at`) and treats one older than ``stale_s`` as stale (held, buffer grown);
 - before any plan arrives, each vehicle knows where the others start (the mission's initial positions,
-  delivered at ``t = 0`` without latency): their initial position held, with their shared ``sigma``.
+  delivered at ``t = 0`` without latency): their initial position held, with ``sigma = sigma_m``.
 
 The record is a :class:`TeamLog`: a :class:`~fovmpc.runs.log.RunLog` per vehicle (its ``reference_position``
 the vehicle's fixed reference, so its summary has ``tracking_rms_m``) and the team's summary keys
@@ -22,6 +22,7 @@ model plant only; the team's vehicles (linear or RotorPy) step one controller ea
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -199,7 +200,8 @@ def run_team(team: TeamScenario, seed: int | None = None, progress: Callable[[in
     every = max(1, int(round(1.0 / (sep.share_rate_hz * dt))))
     for c, w in zip(ctrls, worlds):
         c.reset(w.initial_position, w.initial_velocity, time=0.0)
-    latest: list[SharedPlan] = [c.shared_plan for c in ctrls]  # the mission's start positions, known at t = 0
+    # the mission's start positions, known at t = 0 (exactly: sigma_m, not the filter's initial uncertainty)
+    latest: list[SharedPlan] = [dataclasses.replace(c.shared_plan, sigma=sep.sigma_m) for c in ctrls]
     pending: list[tuple[float, SharedPlan]] = []
     after: list[Any] = [None] * v
     rows = np.zeros((n, v), dtype=np.int64)
@@ -237,6 +239,4 @@ def run_team(team: TeamScenario, seed: int | None = None, progress: Callable[[in
 
 def _with_reference(log: RunLog, ref: F) -> RunLog:
     """``log`` with its ``reference_position`` (K, 3) set (the vehicle's fixed reference)."""
-    import dataclasses
-
     return dataclasses.replace(log, reference_position=ref)
