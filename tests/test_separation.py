@@ -170,3 +170,45 @@ def test_the_deadlock_rule_lets_a_head_on_pair_pass() -> None:
     assert closest0 >= D_MIN - 1e-6
     assert np.ptp(stuck[15:35, 0, 0]) < 0.02 and np.abs(stuck[15:35, :, 1]).max() < 0.01  # face to face, still
     assert stuck[34, 0, 0] < -0.4  # short of the other's side
+
+
+def test_plan_at_shifts_a_shared_plan_to_the_readers_stages() -> None:
+    from fovmpc.separation import SharedPlan, plan_at
+
+    pts = np.zeros((N + 1, 3))
+    pts[:, 0] = np.arange(N + 1) * 0.1  # 1 m/s along x, points 0.1 s apart from t = 2 s
+    plan = SharedPlan(4, 2.0, 0.1, pts, 0.1)
+    got = plan_at(plan, 2.05, N, 0.1)  # half a stage later: the reader's stages at 2.15, 2.25, ...
+    np.testing.assert_allclose(got[:-1, 0], 0.15 + 0.1 * np.arange(N - 1), atol=1e-12)
+    assert got[-1, 0] == pytest.approx(1.0)  # beyond the plan's end: its last point held
+    np.testing.assert_allclose(plan_at(plan, 1.0, 3, 0.1)[:, 0], 0.0)  # before its start: its first point
+    assert not plan.positions.flags.writeable
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(d_min=0.0), "separation.d_min must be positive"),
+    (dict(reach=0.3), "separation.reach must be ≥ d_min"),
+    (dict(max_neighbours=0), "separation.max_neighbours"),
+    (dict(latency_s=-0.1), "separation.latency_s"),
+    (dict(stale_s=0.0), "separation.stale_s must be positive"),
+    (dict(mode="grid"), "separation.mode must be"),
+    (dict(deadlock_angle=2.0), "separation.deadlock_angle must be in"),
+    (dict(sigma_m=float("nan")), "separation.sigma_m"),
+])
+def test_separation_config_errors_are_one_line(kw, match) -> None:
+    from fovmpc.separation import SeparationConfig
+
+    with pytest.raises(ValueError, match=match) as e:
+        SeparationConfig(**kw)
+    assert "\n" not in str(e.value)
+
+
+def test_shared_plan_checks_its_fields() -> None:
+    from fovmpc.separation import SharedPlan
+
+    with pytest.raises(ValueError, match="SharedPlan.positions must be finite"):
+        SharedPlan(0, 0.0, 0.1, np.full((3, 3), np.nan), 0.0)
+    with pytest.raises(ValueError, match="SharedPlan.sigma"):
+        SharedPlan(0, 0.0, 0.1, np.zeros((3, 3)), -1.0)
+    with pytest.raises(ValueError, match="SharedPlan.vehicle must be an integer"):
+        SharedPlan(True, 0.0, 0.1, np.zeros((3, 3)), 0.0)

@@ -159,3 +159,39 @@ def test_a_short_rotorpy_team() -> None:
     assert s["separation_violation_steps"] == 0 and s["violation_steps"] == 0
     moved = [v["final_error_m"] for v in s["vehicles"]]
     assert max(moved) < 3.0  # all on their way from 3.6 m out
+
+
+def _log(pos: np.ndarray, vel: np.ndarray, dt: float = 0.01) -> "RunLog":
+    from fovmpc.config import FieldOfView
+    from fovmpc.runs.log import RunInfo, RunLog
+
+    k = pos.shape[0]
+    z3, z9 = np.zeros((k, 3)), np.zeros((k, 9))
+    return RunLog(time=np.arange(k) * dt, true_position=pos, true_velocity=vel, measured=z3, estimate_position=pos,
+                  estimate_velocity=vel, mpc_state=z9, input=z3, command=np.zeros((k, 4)), disturbance_estimate=z3,
+                  status=np.zeros(k, dtype=np.int64), iterations=np.ones(k, dtype=np.int64), solve_time_s=np.zeros(k),
+                  barrier=np.zeros(k), fallback=np.zeros(k, dtype=bool), safe_mode=np.zeros(k, dtype=bool),
+                  margin_m=np.ones(k), info=RunInfo(fov=FieldOfView(), control_dt=dt, model_dt=0.1, estimator=False,
+                                                     plant="linear", scenario="t", seed=0))
+
+
+def test_deadlocks_are_stuck_episodes_of_a_second_or_more() -> None:
+    """A pair 0.8 m apart (within 2·d_min), both still and 1 m from their references: stuck. 1.5 s of it is
+    one deadlock; a 0.5 s stop is not; moving or at the reference is not stuck."""
+    from fovmpc.runs.team import TeamLog
+
+    k = 600
+    refs = np.array([[1.0, 0.0, 17.0], [-1.0, 0.0, 17.0]])
+    pa = np.tile([0.4, 0.0, 17.0], (k, 1))
+    pb = np.tile([-0.4, 0.0, 17.0], (k, 1))
+    va, vb = np.zeros((k, 3)), np.zeros((k, 3))
+    va[150:200, 0] = 0.5  # moving between two stops: 0–1.5 s stuck, 2–2.5 s stuck (too short), then ...
+    va[250:, 0] = 0.5  # moving again
+    log = TeamLog("t", ("a", "b"), (_log(pa, va), _log(pb, vb)), refs, 0.6, 0.0, np.zeros((k, 2), dtype=np.int64))
+    s = log.summary()
+    assert s["deadlock_steps"] == 200 and s["deadlocks"] == 1
+    assert s["min_separation_m"] == pytest.approx(0.8) and s["separation_violation_steps"] == 0
+    assert s["vehicles"][0]["settle_error_m"] == pytest.approx(0.6) and s["max_settle_error_m"] == pytest.approx(0.6)
+    close = TeamLog("t", ("a", "b"), (_log(pa * [0.5, 1, 1], va), _log(pb * [0.5, 1, 1], vb)), refs, 0.6, 0.0,
+                    np.zeros((k, 2), dtype=np.int64))
+    assert close.summary()["separation_violation_steps"] == k  # 0.4 m apart throughout
