@@ -477,6 +477,7 @@ class Controller:
         n = self.config.mpc.horizon
         self._plan_time = self._t_fix if self._t_fix is not None else 0.0
         self._plan = np.tile(p, (n + 1, 1))
+        self._r_stages = np.zeros((n, 3))  # a moving reference's stage positions (separation only)
 
     @property
     def shared_plan(self) -> SharedPlan:
@@ -493,9 +494,24 @@ class Controller:
                 sigma += sep.sigma_k * float(self.kf.position_std_along(np.eye(3)).max())
         return SharedPlan(self.vehicle_id, self._plan_time, self.config.mpc.dt, self._plan.copy(), sigma)
 
-    def _separating_rows(self, now: float, p: F, neighbours: Sequence[SharedPlan]) -> tuple[Any, Any, int, int]:
+    def _stage_references(self, p_ref: F, v_ref: F, a_ref: F) -> F:
+        """The model's reference positions ``r_{i+1}`` (N, 3) m at the stage times of a moving reference: the
+        double integral of ``a_ref,i`` (N, 3) from ``p_ref``, ``v_ref`` (the true position is ``e + r``;
+        docs/design.md §6)."""
+        dt = self.config.mpc.dt
+        out = self._r_stages
+        r, v = p_ref.copy(), v_ref.copy()
+        for i in range(out.shape[0]):
+            r += dt * v + 0.5 * dt * dt * a_ref[i]
+            v += dt * a_ref[i]
+            out[i] = r
+        return out
+
+    def _separating_rows(self, now: float, neighbours: Sequence[SharedPlan],
+                         reference: F) -> tuple[Any, Any, int, int]:
         """The extra rows (N, k, 3), their right-hand sides (N, k) (None, None: no neighbour in reach), the
-        number of neighbours with rows and of recovering pairs, from the neighbours' shared plans."""
+        number of neighbours with rows and of recovering pairs, from the neighbours' shared plans
+        (``reference``: the MPC's reference positions, (3,) or (N, 3) m)."""
         sep = self.config.separation
         if sep is None or not neighbours:
             return None, None, 0, 0
@@ -517,7 +533,7 @@ class Controller:
         if len(neighbours) > sep.max_neighbours:  # the nearest plans first
             keep = np.argsort(np.linalg.norm(q - own[None], axis=2).min(axis=1), kind="stable")[: sep.max_neighbours]
             q, sig, ids = q[keep], sig[keep], ids[keep]
-        out = separating_rows(own, q, sep.d_min, sig, reach=sep.reach, reference=cfg.reference,
+        out = separating_rows(own, q, sep.d_min, sig, reach=sep.reach, reference=reference,
                               mode=cast(Any, sep.mode), deadlock_angle=sep.deadlock_angle, own_id=self.vehicle_id,
                               neighbour_ids=ids)
         k = int(out.neighbours.size)
@@ -545,8 +561,8 @@ class Controller:
             ``self.robot.rejected_by``.
         neighbours : sequence of SharedPlan, optional
             The other vehicles' latest shared plans as they reached this one (``config.separation``; its
-            own are skipped): the MPC keeps ``d_min`` from them through extra rows (docs/teams.md). Not with
-            a driving robot (its reference moves; not implemented).
+            own are skipped): the MPC keeps ``d_min`` from them through extra rows (docs/teams.md). With a
+            driving robot the rows act on the error against the moving reference's predicted stage positions.
 
         Returns
         -------
@@ -654,11 +670,9 @@ class Controller:
                 # offset-free: the input cost and input barrier centred on the steady-state input −d̂
                 u_ref = -self.disturbance.acceleration if cfg.disturbance == "offset_free" else None
                 if heading is None:
-                    rows, rb, n_rows, n_rec = self._separating_rows(now, p, neighbours or ())
+                    rows, rb, n_rows, n_rec = self._separating_rows(now, neighbours or (), cfg.mpc.reference)
                     control = self.mpc.control(x, w, dt, tighten, u_ref=u_ref, extra_rows=rows, extra_b=rb)
                 else:
-                    if neighbours:
-                        raise ValueError("neighbours: separation with a driving robot is not implemented")
                     pred = mref.prediction(now)
                     predictor = mref.predictor_used
                     # ω_i = −B_d a_ref,i (+ the Eq. (8) estimate, held over the horizon)
@@ -671,8 +685,12 @@ class Controller:
                         if u_ref is not None:
                             self._u_stages += u_ref
                         u_ref = self._u_stages
+                    rows = rb = None
+                    if cfg.separation is not None:  # the rows against the moving reference's stage positions
+                        r_stages = self._stage_references(p_ref, v_ref, pred.accelerations)
+                        rows, rb, n_rows, n_rec = self._separating_rows(now, neighbours or (), r_stages)
                     control = self.mpc.control(x, self._w_stages, dt, tighten, heading=pred.headings,
-                                                u_ref=u_ref)
+                                                u_ref=u_ref, extra_rows=rows, extra_b=rb)
                 u = control.u
                 if regime is Regime.PREDICTING and control.solve.status is SolveStatus.INFEASIBLE:
                     regime = Regime.BRAKING  # the shrunken field of view can no longer hold the vehicle
@@ -687,11 +705,13 @@ class Controller:
             if cfg.disturbance != "none":  # a steady disturbance would leave v = τ·d
                 u -= self.disturbance.acceleration
             u = np.clip(u, cfg.mpc.u_min, cfg.mpc.u_max)
-        if control is not None and not control.fallback and p_ref is None:
-            # the plan to share: the estimate now, then the stages (a fixed reference)
+        if control is not None and not control.fallback and (p_ref is None or cfg.separation is not None):
+            # the plan to share: the estimate now, then the stages (world positions: e + the reference, fixed
+            # or the moving reference's stage positions)
             self._plan_time = now
             self._plan[0] = p
-            np.add(control.solve.states[:, POS], cfg.mpc.reference, out=self._plan[1:])
+            np.add(control.solve.states[:, POS], cfg.mpc.reference if p_ref is None else self._r_stages,
+                   out=self._plan[1:])
         command = acceleration_to_attitude(u, cfg.yaw_des, self._yaw, cfg.limits)
         # the net acceleration the command realises (= u unless saturated): u_{k−1} of the next Eq. (8)
         # (the command is finite: acceleration_to_attitude checked u)

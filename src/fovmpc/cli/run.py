@@ -107,7 +107,7 @@ def _run_team(team: TeamScenario, args: argparse.Namespace) -> int:
     summary = log.summary()
     atomic_write_json(out / "summary.json", summary, sort_keys=True)
     events = sorted({t for lg in log.logs for t in lg.events})
-    plots.team_paths(log.time, log.positions(), log.references, log.names, log.d_min, team.base.mpc.fov,
+    plots.team_paths(log.time, log.camera_positions(), log.references, log.names, log.d_min, team.base.mpc.fov,
                      out / "team.png", f"{team.name}: {len(log.names)} vehicles in one view",
                      closest=log.min_distance(), events=events)
     print(f"fovmpc run: {team.name} ({team.plant} plant), {len(log.names)} vehicles, {summary['steps']} steps")

@@ -376,7 +376,11 @@ class TeamScenario:
         if b.plant == "model":
             raise ValueError("plant must be 'linear' or 'rotorpy' for a team (the model plant has no sensors), "
                              "got 'model'")
-        for what, bad in (("robot", b.robot is not None), ("camera", b.world.camera is not None),
+        if b.robot is not None and b.robot.path == "random_drive":
+            raise ValueError("robot.path: a team shares one robot, and each vehicle's world drives its own copy; "
+                             "'random_drive' would differ between them (its path seed is the vehicle's), got "
+                             "'random_drive'")
+        for what, bad in (("camera", b.world.camera is not None),
                           ("montecarlo", b.montecarlo is not None), ("controller.separation",
                                                                     b.controller.separation is not None)):
             if bad:

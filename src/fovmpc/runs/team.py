@@ -65,7 +65,8 @@ class TeamLog:
     logs : tuple of RunLog
         One per vehicle, the same steps.
     references : ndarray, shape (V, 3)
-        m, each vehicle's reference.
+        m, each vehicle's reference (in the camera frame: with a driving robot it moves with the camera;
+        each log's ``reference_position`` has it per step in the world).
     d_min : float
         m, the separation asked for.
     last_event_s : float
@@ -97,6 +98,17 @@ class TeamLog:
         return np.stack([np.linalg.norm(p[:, i] - p[:, j], axis=1) for i, j in self.pairs()], axis=1) \
             if self.pairs() else np.zeros((p.shape[0], 0))
 
+    def _reference(self, i: int) -> F:
+        """m, (K, 3): vehicle ``i``'s reference per step (its log's ``reference_position``: moving with a
+        driving robot), or its fixed reference."""
+        r = self.logs[i].reference_position
+        return np.broadcast_to(self.references[i], self.logs[i].true_position.shape) if r is None else r
+
+    def camera_positions(self) -> F:
+        """m, (K, V, 3): every vehicle's true position seen from the camera (:meth:`RunLog.in_camera_frame`;
+        the world frame when the camera stands at the origin)."""
+        return np.stack([lg.in_camera_frame() for lg in self.logs], axis=1)
+
     def pairs(self) -> list[tuple[int, int]]:
         """The vehicle pairs ``(i, j)``, ``i < j``."""
         v = len(self.logs)
@@ -112,8 +124,8 @@ class TeamLog:
         while both are more than :data:`AWAY_M` from their references."""
         d = self.pair_distances()
         speed = np.stack([np.linalg.norm(lg.true_velocity, axis=1) for lg in self.logs], axis=1)
-        away = np.stack([np.linalg.norm(lg.true_position - r, axis=1) for lg, r in zip(self.logs, self.references)],
-                        axis=1) > AWAY_M
+        away = np.stack([np.linalg.norm(lg.true_position - self._reference(i), axis=1)
+                         for i, lg in enumerate(self.logs)], axis=1) > AWAY_M
         slow = speed < DEADLOCK_SPEED
         out = np.zeros(d.shape[0], dtype=bool)
         for c, (i, j) in enumerate(self.pairs()):
@@ -139,13 +151,13 @@ class TeamLog:
         settle_t = self.last_event_s + SETTLE_AFTER_S
         late = t >= settle_t - 1e-9
         vehicles = []
-        for name, lg, r in zip(self.names, self.logs, self.references):
+        for i, (name, lg, r) in enumerate(zip(self.names, self.logs, self.references)):
             s = lg.summary()
             s["name"] = name
             s["reference"] = [float(v) for v in r]
-            err = np.linalg.norm(lg.true_position[late] - r, axis=1)
-            s["settle_error_m"] = round(float(err.max()), 4) if err.size else None
-            s["final_error_m"] = round(float(np.linalg.norm(lg.true_position[-1] - r)), 4) if n else None
+            dist = np.linalg.norm(lg.true_position - self._reference(i), axis=1)
+            s["settle_error_m"] = round(float(dist[late].max()), 4) if late.any() else None
+            s["final_error_m"] = round(float(dist[-1]), 4) if n else None
             vehicles.append(s)
         finite = np.isfinite(dmin)
         errs = [v["settle_error_m"] for v in vehicles]
@@ -225,10 +237,11 @@ def run_team(team: TeamScenario, seed: int | None = None, progress: Callable[[in
         if progress is not None:
             progress(k)
     logs = []
-    for i, (sc, rec, c) in enumerate(zip(scs, recs, ctrls)):
+    for sc, rec, c in zip(scs, recs, ctrls):
         lg = rec.finish(c, run_info(sc, sc.seed))
-        ref = np.tile(np.asarray(sc.mpc.reference, dtype=float), (n, 1))
-        logs.append(_with_reference(lg, ref))
+        if lg.reference_position is None:  # a standing camera: the fixed reference (a robot's log has its own)
+            lg = _with_reference(lg, np.tile(np.asarray(sc.mpc.reference, dtype=float), (n, 1)))
+        logs.append(lg)
     last = 0.0
     for veh in team.vehicles:
         for p in veh.pushes:
