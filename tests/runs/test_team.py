@@ -143,6 +143,12 @@ def test_fovmpc_run_on_a_team_file(tmp_path: Path, capsys: pytest.CaptureFixture
     assert {v["name"] for v in summary["vehicles"]} == {"a", "b"}
     assert (out / "a.npz").exists() and (out / "b.npz").exists() and (out / "team.png").stat().st_size > 1000
     assert "smallest separation" in capsys.readouterr().out
+    gif = tmp_path / "team.gif"  # fovmpc animate of the team folder draws every vehicle
+    assert main(["animate", str(out), "--out", str(gif), "--end", "0.5", "--no-progress"]) == 0
+    assert gif.stat().st_size > 1000 and "5 frames" in capsys.readouterr().out
+    (out / "b.npz").unlink()
+    assert main(["animate", str(out), "--out", str(gif), "--no-progress"]) == 2
+    assert "lacks the vehicle logs ['b.npz']" in capsys.readouterr().err
     bad = _write(tmp_path, SWAP.format(duration=3.0, extra="d_min = -1.0").replace("d_min = 0.6\n", ""), "bad.toml")
     assert main(["run", str(bad), "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip()

@@ -40,8 +40,6 @@ def run(args: argparse.Namespace) -> int:
         over["controller"] = {"prediction": {"predictor": args.predictor}}
     sc = load_scenario(args.file, over or None)
     if isinstance(sc, TeamScenario):
-        if args.animate:
-            raise ValueError("--animate: a team run is not animated yet; run without it")
         return _run_team(sc, args)
     if sc.montecarlo is not None:
         raise ValueError(f"{args.file} is a Monte Carlo study; run it with `fovmpc repro`")
@@ -118,5 +116,10 @@ def _run_team(team: TeamScenario, args: argparse.Namespace) -> int:
     for v in summary["vehicles"]:
         print(f"  {v['name']}: outside {v['violation_steps']}, smallest margin {v['min_margin_m']:.3f} m, largest "
               f"error from {summary['settle_from_s']:g} s: {v['settle_error_m']} m")
+    if args.animate:
+        from ..viz.animate import AnimationConfig
+        from .animate import animate_log
+
+        print(f"  {animate_log(out, out / 'team.gif', AnimationConfig(), progress=True)}")
     print(f"  wrote {out}/")
     return 0

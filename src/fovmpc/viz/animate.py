@@ -12,6 +12,9 @@ box; the robot (the camera, at ``z = 0`` in the camera frame) is drawn on that f
 the quadrotor's shadow. A robot that moves or turns (a view with camera pose arrays) moves and turns the
 pyramid frame by frame.
 
+A team (``others``: the other vehicles' views of a team run, docs/teams.md) adds every other vehicle's marker,
+trail and shadow in its own colour; the margin and barrier plots stay the first vehicle's.
+
 GIF is written with matplotlib's animation module through Pillow (frames reduced to one shared 256-colour
 palette as they are grabbed, so that a long run fits in memory); MP4 through ffmpeg when it is on ``PATH``.
 """
@@ -22,6 +25,7 @@ import math
 import shutil
 import time as _time
 from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +49,7 @@ _C_PUSH = "#2ca02c"
 _C_FALLBACK = "#d62728"
 _C_SAFE = "#ff7f0e"
 _C_DROPOUT = "#9e9e9e"
+_C_OTHERS = ("#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22")  # a team's other vehicles
 
 
 @dataclass(frozen=True)
@@ -119,6 +124,8 @@ class Animator:
     ----------
     view : RunView
     cfg : AnimationConfig
+    others : sequence of RunView
+        The other vehicles of a team run (their markers, trails and shadows; same time base).
 
     Attributes
     ----------
@@ -134,7 +141,7 @@ class Animator:
         drawn (the drawn pyramid starts there, below the lowest camera pose).
     """
 
-    def __init__(self, view: RunView, cfg: AnimationConfig | None = None) -> None:
+    def __init__(self, view: RunView, cfg: AnimationConfig | None = None, others: Sequence[RunView] = ()) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
         from mpl_toolkits.mplot3d.art3d import Line3DCollection
@@ -159,7 +166,8 @@ class Animator:
         # camera-frame height where the drawn pyramid starts; the floor is there, below the lowest camera pose
         self._z_low = max(0.0, fov.z_min - 0.25 * (fov.z_max - fov.z_min) - 0.5)
         self.z_floor = float(view.camera_position[:, 2].min()) + self._z_low
-        pts = [view.true_position]
+        self.others = tuple(others)
+        pts = [view.true_position, *(o.true_position for o in self.others)]
         for k in self._pose_samples():
             fr, _ = pyramid_edges(fov, self._z_low, view.camera_position[k], float(view.camera_heading[k]))
             pts.append(fr.reshape(-1, 3))
@@ -193,6 +201,13 @@ class Animator:
         (self.robot,) = ax.plot([], [], [], "s", color=_C_ROBOT, ms=5, label="robot (camera at z = 0, on the floor)")
         (self.estimate,) = ax.plot([], [], [], "x", color=_C_EST, ms=6, mew=1.5, label="estimate")
         (self.vehicle,) = ax.plot([], [], [], "o", color=_C_TRUE, ms=5, label="quadrotor")
+        self._other_artists: list[tuple[Any, Any, Any]] = []
+        for j, o in enumerate(self.others):
+            c = _C_OTHERS[j % len(_C_OTHERS)]
+            (tr,) = ax.plot([], [], [], "-", color=c, lw=1.0, alpha=0.8)
+            (sh,) = ax.plot([], [], [], "o", color="0.6", ms=3)
+            (mk,) = ax.plot([], [], [], "o", color=c, ms=5, label=o.source if len(o.source) < 40 else None)
+            self._other_artists.append((tr, sh, mk))
         ax.legend(loc="upper left", fontsize=6, frameon=False, bbox_to_anchor=(0.0, 1.02))
         fig.suptitle(view.source, fontsize=9)
         self._clock = fig.text(0.01, 0.96, "", fontsize=8, family="monospace", va="top")
@@ -226,7 +241,8 @@ class Animator:
         self._dec = max(1, min(3, math.ceil(-math.log10(self.cfg.speed / self.cfg.fps) + 1e-9)))
         # everything that changes from frame to frame; the rest is drawn once (the background)
         self._moving_camera = view.moving_camera
-        self._moving: list[Any] = [self.shadow, self.trail, self.estimate, self.vehicle, *self._cursors, self._clock]
+        self._moving: list[Any] = [self.shadow, self.trail, self.estimate, self.vehicle, *self._cursors, self._clock,
+                                   *(a for arts in self._other_artists for a in arts)]
         if self._moving_camera:
             self._moving[:0] = [self._frustum, self._below, self.robot_path, self.robot]
         else:
@@ -285,6 +301,14 @@ class Animator:
             self.estimate.set_data_3d([e[0]], [e[1]], [e[2]])
         else:
             self.estimate.set_data_3d([], [], [])
+        for o, (tr_o, sh_o, mk_o) in zip(self.others, self._other_artists):
+            ko = int(o.index_at(t))
+            q = o.true_position[ko]
+            mk_o.set_data_3d([q[0]], [q[1]], [q[2]])
+            sh_o.set_data_3d([q[0]], [q[1]], [self.z_floor])
+            k0o = int(o.index_at(max(0.0, t - self.cfg.trail_s))) if self.cfg.trail_s > 0 else ko
+            tro = o.true_position[k0o : ko + 1]
+            tr_o.set_data_3d(tro[:, 0], tro[:, 1], tro[:, 2])
         if self._moving_camera:
             self._set_robot(k)
             self._set_pyramid(k)
@@ -380,7 +404,8 @@ def _writer(path: Path, fps: float) -> Any:
     raise ValueError(f"{path}: the animation must be a {' or an '.join(FORMATS)} file, got {suffix or 'no suffix'!r}")
 
 
-def render(view: RunView, out: str | Path, cfg: AnimationConfig | None = None, progress: bool = True) -> RenderResult:
+def render(view: RunView, out: str | Path, cfg: AnimationConfig | None = None, progress: bool = True,
+           others: Sequence[RunView] = ()) -> RenderResult:
     """Write the animation of ``view`` to ``out`` (``.gif`` or ``.mp4``).
 
     Parameters
@@ -391,6 +416,8 @@ def render(view: RunView, out: str | Path, cfg: AnimationConfig | None = None, p
     cfg : AnimationConfig, optional
     progress : bool
         Show a progress bar (on stderr).
+    others : sequence of RunView
+        A team run's other vehicles (:class:`Animator`).
 
     Raises
     ------
@@ -402,7 +429,7 @@ def render(view: RunView, out: str | Path, cfg: AnimationConfig | None = None, p
     cfg = cfg if cfg is not None else AnimationConfig()
     path = Path(out)
     writer = _writer(path, cfg.fps)
-    anim = Animator(view, cfg)
+    anim = Animator(view, cfg, others)
     path.parent.mkdir(parents=True, exist_ok=True)
     t0 = _time.perf_counter()
     with writer.saving(anim.fig, str(path), cfg.dpi):
