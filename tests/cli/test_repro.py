@@ -33,6 +33,8 @@ def test_repro_writes_everything_and_is_deterministic_across_jobs(tmp_path):
     for k in ("steps", "violation_steps", "max_barrier"):
         assert k in s1["simulation"]
     assert "min_margin_m" in s1["push"] and "position_rms_error_m" in s1["noisy"]
+    assert s1["team"]["runs"]["swarm_swap"]["separation_violation_steps"] == 0  # the team section (linear plant)
+    assert (outs[0] / "team_swarm_swap.png").stat().st_size > 0
     assert s1["solver"]["median_us"] > 0 and s1["solver"]["p99_us"] >= s1["solver"]["median_us"]
     # what each phase cost: wall and CPU seconds, positive, the phases summing to at most the total
     for s in (s1, s2):

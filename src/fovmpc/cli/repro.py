@@ -29,6 +29,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="skip the camera in the loop (Fig. 5 with the camera, the detection map of Fig. 8)")
     p.add_argument("--no-robot", action="store_true",
                    help="skip the moving ground robot (its runs, Fig. 6 and the envelope of Fig. 7)")
+    p.add_argument("--no-team", action="store_true",
+                   help="skip the team runs (several quadrotors in one view: swarm_three, swarm_swap)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     summary = reproduce(out, runs=args.runs, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                         folder=args.scenarios, rotorpy=not args.no_rotorpy, sweep=not args.no_sweep,
-                        robot=not args.no_robot, vision=not args.no_vision)
+                        robot=not args.no_robot, vision=not args.no_vision, team=not args.no_team)
     elapsed = time.perf_counter() - t_start
     mc = summary["montecarlo"]
     print(f"fovmpc repro: wrote {out}/ (summary.json, report.md, figures, logs) in {elapsed:.0f} s")

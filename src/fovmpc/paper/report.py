@@ -217,6 +217,10 @@ def write_report(path: Path, s: dict[str, Any], scenarios: dict[str, Scenario]) 
         from .vision import report_lines as vision_lines
 
         L.extend(vision_lines(s["vision"]))
+    if "team" in s:
+        from .team import report_lines as team_lines
+
+        L.extend(team_lines(s["team"]))
     if "timings_s" in s:
         L.extend(_timing_lines(s["timings_s"]))
     L.append("## Runs\n")

@@ -109,6 +109,7 @@ def reproduce(
     sweep: bool = True,
     robot: bool = True,
     vision: bool = True,
+    team: bool = True,
 ) -> dict[str, Any]:
     """Every run of the reproduction into ``out`` (figures, ``summary.json``, ``timing.json``,
     ``report.md``, ``logs/``); returns the summary.
@@ -133,6 +134,8 @@ def reproduce(
     vision : bool
         Include the camera in the loop (Fig. 5 with the camera, the detection map of Fig. 8;
         :mod:`fovmpc.paper.vision`), when OpenCV is installed.
+    team : bool
+        Include the team runs (several quadrotors in one view, on the linear plant; :mod:`fovmpc.paper.team`).
     """
     if runs is not None and runs <= 0:
         raise ValueError(f"--runs must be positive, got {runs!r}")
@@ -143,12 +146,12 @@ def reproduce(
     with clock.phase("engine_start"):
         eng.start()
     with eng:
-        return _reproduce(eng, out, runs, seed, folder, rotorpy, sweep, robot, clock, vision)
+        return _reproduce(eng, out, runs, seed, folder, rotorpy, sweep, robot, clock, vision, team)
 
 
 def _reproduce(
     eng: Engine, out: Path, runs: int | None, seed: int | None, folder: Path, rotorpy: bool, sweep: bool,
-    robot: bool = True, clock: PhaseClock | None = None, vision: bool = True,
+    robot: bool = True, clock: PhaseClock | None = None, vision: bool = True, team: bool = True,
 ) -> dict[str, Any]:
     from .. import plots
 
@@ -280,6 +283,14 @@ def _reproduce(
                 eng, out, folder, seed, rotorpy and rotorpy_note is None, plots, tick=bar.update, clock=clock,
                 flown={key: flown[f"robot:{key}"] for key, _ in robot_jobs})
         scen.update(robot_scen)
+
+    # ---- several quadrotors in one view (beyond the paper): linear plant, in this process
+    if team:
+        from .team import team_section
+
+        with phase("team"):
+            summary["team"], team_scen = team_section(out, folder, seed, plots)
+        scen.update(team_scen)
 
     # Solver timing: the Fig. 3 run again, alone in this process (the parallel runs share the cores).
     with phase("solver_timing"):
