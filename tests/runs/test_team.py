@@ -55,6 +55,10 @@ def test_a_team_file_loads_with_its_vehicles_seeds_and_separation(tmp_path: Path
     assert sc.controller.separation is team.separation
     assert sc.initial_position().tolist() == [1.5, 0.0, 17.0]
     assert team.steps == 800
+    # a command that flies one vehicle, given a team: one line, not a traceback; hasattr reads it as absent
+    with pytest.raises(ValueError, match=r"swap2 is a team scenario \(\[\[vehicles\]\]\): `fovmpc run` runs it"):
+        team.duration  # noqa: B018
+    assert not hasattr(team, "world")
 
 
 @pytest.mark.parametrize("text, match", [

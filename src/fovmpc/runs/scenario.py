@@ -105,6 +105,7 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "TeamScenario",
+    "TeamScenarioError",
     "VehicleSpec",
     "load_scenario",
     "merge_tables",
@@ -128,6 +129,11 @@ ARMS = {
 
 class ScenarioError(ValueError):
     """A bad scenario file: the message names the file, the line (when known), the field and the value."""
+
+
+class TeamScenarioError(ValueError, AttributeError):
+    """A team scenario where one vehicle's is needed (:meth:`TeamScenario.__getattr__`): a ``ValueError`` for the
+    CLI's one-line report, an ``AttributeError`` for ``hasattr``."""
 
 
 @dataclass(frozen=True)
@@ -402,6 +408,14 @@ class TeamScenario:
     def name(self) -> str:
         """The team's name."""
         return self.base.name
+
+    def __getattr__(self, attr: str) -> Any:
+        """A single-vehicle attribute asked of a team (a command that flies one vehicle given a team file):
+        a one-line :class:`TeamScenarioError`, which the CLI reports (exit 2) and ``hasattr`` reads as absent."""
+        if attr.startswith("__") or attr in ("base", "vehicles", "separation"):
+            raise AttributeError(attr)
+        raise TeamScenarioError(f"{self.base.name} is a team scenario ([[vehicles]]): `fovmpc run` runs it; this "
+                                f"takes a single-vehicle scenario (it asked for {attr!r})")
 
     @property
     def plant(self) -> str:
