@@ -28,12 +28,12 @@ JOBS = (("main job", "fovmpc repro"), ("test command", "python -m pytest"))
 FIGURES = (
     "fig2_restart.png", "fig3_path.png", "fig3_barrier.png", "fig4_push.png", "fig5_noisy.png",
     "rotorpy_push.png", "rotorpy_noisy.png", "rotorpy_gusts.png", "fig6_moving_robot.png", "fig7_envelope.png",
-    "fig5_vision.png", "fig8_detection_map.png",
+    "fig5_vision.png", "fig8_detection_map.png", "team_swarm_three.png", "team_swarm_swap.png",
 )
 #: ``summary.json`` blocks of the defaults.
 SUMMARY_KEYS = (
     "montecarlo", "sweep", "simulation", "push", "noisy", "rotorpy_push", "rotorpy_noisy", "rotorpy_gusts",
-    "barriers", "moving_robot", "vision", "solver", "timings_s",
+    "barriers", "moving_robot", "vision", "team", "solver", "timings_s",
 )
 #: A verdict cell of ``report.md``'s claims table (``fovmpc.paper.report``): a bare "n/a" is no verdict.
 VERDICT = re.compile(r"^(\*\*reproduces\*\*|\*\*does not reproduce\*\*|\*\*cannot tell .+\*\*.*|n/a \(.+\))$")

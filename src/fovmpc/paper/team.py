@@ -1,7 +1,7 @@
 """The team section of the reproduction (issue 30; beyond the paper): several quadrotors in one view.
 
 ``swarm_three`` and ``swarm_swap`` flown on the linear plant (a few seconds of CPU each; their RotorPy numbers
-come from ``fovmpc run``, docs/teams.md), each vehicle's log in ``logs/``, the figure ``team_swarm.png``
+come from ``fovmpc run``, docs/teams.md), each vehicle's log in ``logs/``, the figures ``team_<key>.png``
 (:func:`fovmpc.plots.team_paths` for each) and the ``team`` block of ``summary.json``.
 """
 
