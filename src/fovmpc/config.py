@@ -375,6 +375,12 @@ class MPCConfig:
         ``"highs"`` by SciPy's HiGHS (milliseconds, mostly wrapper). The LP's optimum is the same; where
         it is not unique the plans differ (HiGHS returns a vertex, the interior point method a point in
         the middle of the optimal face). Measured in docs/performance.md.
+    phase1_warm : bool
+        With ``phase1 = "ipm"``: start each phase-I LP from the last one's stored iterate (shifted by one
+        stage like the plan, pushed into the interior), falling back to the cold start when it does not
+        converge; fewer interior point iterations on consecutive recoveries (docs/performance.md). The
+        same t* to the LP's tolerance, but where the optimum is not unique the recovery plan may be
+        another point of the optimal face, so it is opt-in (the shipped runs keep their numbers).
     """
 
     #: ``preset = NAME`` in a table (:func:`fovmpc.checks.from_mapping`): the classmethod that builds it.
@@ -402,6 +408,7 @@ class MPCConfig:
     shift: Literal["time", "stage"] = "time"
     warm_start: Literal["lqr", "sensitivity"] = "lqr"
     phase1: Literal["ipm", "highs"] = "ipm"
+    phase1_warm: bool = False
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -440,6 +447,7 @@ class MPCConfig:
         if self.line_search not in ("feasible", "paper"):
             raise ValueError(f"MPCConfig.line_search must be 'feasible' or 'paper', got {self.line_search!r}")
         s(self, "restart", boolean("MPCConfig.restart", self.restart))
+        s(self, "phase1_warm", boolean("MPCConfig.phase1_warm", self.phase1_warm))
         alpha = finite_scalar("MPCConfig.alpha", self.alpha)
         if not 0.0 < alpha < 0.5:
             raise ValueError(f"MPCConfig.alpha must be in (0, 0.5), got {self.alpha!r}")

@@ -98,7 +98,7 @@ def _both(mpc: BarrierMPC, x0, w, G, bx, max_iter):
     out = []
     for f in (lp.ipm, lp.ipm_numpy):
         U, oi, of = np.zeros((n, 3)), np.zeros(2, np.int64), np.zeros(2)
-        f(x0, w, U, mpc.model.A, sl, G, bx, ubox, t_max, max_iter, np.zeros(lp.workspace_size(n, G.shape[1])), oi, of)
+        f(x0, w, U, mpc.model.A, sl, G, bx, ubox, t_max, max_iter, 0, np.zeros(lp.workspace_size(n, G.shape[1])), oi, of)
         out.append((U, oi, of))
     return out
 

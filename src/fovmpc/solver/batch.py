@@ -144,6 +144,7 @@ class BatchedMPC:
         self._mem[sel] = 0
         lay.state.view(self.buffers.state, "fmem")[sel] = 0.0
         lay.work.view(self.buffers.work, "fw")[sel] = 0.0
+        lay.work.view(self.buffers.work, "lpfw")[sel, -1] = 0.0  # phase I's stored iterate (lp.clear_warm)
 
     def _index(self, k: int) -> int:
         if not 0 <= int(k) < self.K:

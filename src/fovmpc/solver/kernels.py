@@ -51,12 +51,14 @@ __all__ = [
 P_MU_X, P_MU_U, P_TOL, P_ALPHA, P_BETA, P_SHIFT, P_TMAX = 0, 1, 2, 3, 4, 5, 6
 N_PAR = L.N_PAR  # length of ``par``; ``par[P_SHIFT]`` is set per call: model steps elapsed since the previous call
 (I_MAX_ITER, I_MAX_BACKTRACK, I_MODE, I_RESTART, I_WARM, I_DIAG, I_PHASE1, I_RECOVERY, I_LP_ITER, I_XMAX,
- I_XROWS) = range(11)
+ I_XROWS, I_LP_WARM) = range(12)
 # ``ipar[I_DIAG]`` = 1: Q and R are diagonal (set once, at construction); ``ipar[I_PHASE1]`` = 1: control_step
 # runs phase I itself (lp.ipm; else it hands the step back, S_NEED_PHASE1); ``ipar[I_RECOVERY]`` = 1: it then
 # flies the recovery plan (``MPCConfig.recovery = "phase1"``); ``ipar[I_LP_ITER]``: phase I's iteration cap
 # (lp.MAX_ITER); ``par[P_TMAX]``: phase I's cap on t, m; ``ipar[I_XMAX]``: the room for extra rows per stage
-# (m_max, set at construction), ``ipar[I_XROWS]``: the extra rows k ≤ m_max of this call (layout.DATA's ``G``)
+# (m_max, set at construction), ``ipar[I_XROWS]``: the extra rows k ≤ m_max of this call (layout.DATA's ``G``);
+# ``ipar[I_LP_WARM]`` = 1: phase I's LP starts from the last one's stored iterate (lp.ipm's ``warm``;
+# ``MPCConfig.phase1_warm``)
 N_IPAR = L.N_IPAR  # length of ``ipar``
 MODE_FEASIBLE, MODE_PAPER = 0, 1
 WARM_LQR, WARM_SENSITIVITY = 0, 1  # ipar[I_WARM]: how the shifted plan is tracked from the new state
@@ -1043,8 +1045,8 @@ def step_arrays(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fme
                    paper, Usim, Xsim)
     if code == S_NEED_PHASE1 and ipar[I_PHASE1] == 1:
         iw[0] = 1
-        feasible, solved = phase_one(x0, w, U, X, dyn, G, bx, ubox, par[P_TMAX], ipar[I_LP_ITER], lpA, lpsl, lpfw, lpU,
-                                     lpoi, lpof)
+        feasible, solved = phase_one(x0, w, U, X, dyn, G, bx, ubox, par[P_TMAX], ipar[I_LP_ITER], ipar[I_LP_WARM], lpA,
+                                     lpsl, lpfw, lpU, lpoi, lpof)
         if feasible:
             newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
         else:
@@ -1070,13 +1072,14 @@ def step_arrays(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fme
 
 
 @njit(**_JIT)
-def phase_one(x0, w, U, X, dyn, G, bx, ubox, t_max, max_iter, lpA, lpsl, lpfw, lpU, lpoi, lpof):
+def phase_one(x0, w, U, X, dyn, G, bx, ubox, t_max, max_iter, warm, lpA, lpsl, lpfw, lpU, lpoi, lpof):
     """Phase I (:class:`fovmpc.solver.phase1.PhaseOne` with ``method="ipm"``, in the kernel): the LP's most
     interior inputs, or the least violating, by :func:`fovmpc.solver.lp.ipm`. When the LP is solved its
     inputs go to ``U`` and their states to ``X``; returns ``(strictly_feasible, solved)``, strictly feasible
     iff the plan's own worst margin exceeds :data:`fovmpc.solver.lp.FEASIBLE_MARGIN` (the rows ``G`` (N, m, 3),
-    right-hand sides ``bx`` (N, m) and ``w`` (N, 9) per stage; ``lpof[0]`` holds t*)."""
-    lp.ipm(x0, w, lpU, lpA, lpsl, G, bx, ubox, t_max, max_iter, lpfw, lpoi, lpof)
+    right-hand sides ``bx`` (N, m) and ``w`` (N, 9) per stage; ``lpof[0]`` holds t*; ``warm``: lp.ipm's, the
+    store being ``lpfw``'s tail)."""
+    lp.ipm(x0, w, lpU, lpA, lpsl, G, bx, ubox, t_max, max_iter, warm, lpfw, lpoi, lpof)
     if lpoi[0] == lp.LP_FAILED:
         return False, False
     _copy2(lpU, U)

@@ -62,7 +62,7 @@ M = -2  #: symbolic dimension: the row capacity per stage, m field-of-view rows 
 LP = -3  #: symbolic size of phase I's workspace, lp.workspace_size(N, m) (only as the last segment of a group)
 
 # Sizes of the scalar vectors (their entries: kernels.P_*, kernels.I_*) and memories (kernels.M_*, F_*).
-N_PAR, N_IPAR, N_MEM, N_FMEM = 7, 11, 5, 1
+N_PAR, N_IPAR, N_MEM, N_FMEM = 7, 12, 5, 1
 
 #: ``[u (3) | ‖ρ‖ (1) | U (N, 3) | X (N, 9) | V (N, 9)]``: the step's result, copied once per result object.
 SNAPSHOT = (("u", (3,)), ("res", (1,)), ("U", (N, 3)), ("X", (N, 9)), ("V", (N, 9)))

@@ -32,7 +32,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["FEASIBLE_MARGIN", "LP_FAILED", "MAX_ITER", "TOL", "ipm", "ipm_numpy", "lag_response", "workspace_size"]
+__all__ = [
+    "FEASIBLE_MARGIN", "LP_FAILED", "MAX_ITER", "START_COLD", "START_WARM", "START_WARM_FAILED", "TOL", "WARM_MAX_ITER",
+    "WARM_STORE_MU", "clear_warm", "ipm", "ipm_numpy", "lag_response", "workspace_size",
+]
 
 F = NDArray[np.float64]
 
@@ -50,6 +53,17 @@ FEASIBLE_MARGIN = 1e-9
 #: and the plan is what phase I needs (tests/solver/test_lp.py).
 LP_FAILED = -1
 _STEP = 0.995  # fraction of the step to the boundary (Mehrotra)
+#: The warm start (``warm = 1``): the stored iterate is the first one of the last solve whose mean
+#: complementarity ``sᵀz / nc`` was at most this (a well-centred point, not the optimum on the boundary).
+WARM_STORE_MU = 0.1
+#: Iteration cap of a warm start; past it the LP is solved again from the cold start.
+WARM_MAX_ITER = 30
+_WARM_DU = 1e-2  # the shifted inputs are kept this fraction of the box's width inside it
+_WARM_DT = 1e-2  # t starts this much (times 1 + |t|) below the shifted plan's worst margin
+_WARM_MU = 1e-2  # and the duals at least _WARM_MU / s (centring) and at least _WARM_ZMIN
+_WARM_ZMIN = 1e-3
+#: ``out_i[1]`` of :func:`ipm`: how the answer was started.
+START_COLD, START_WARM, START_WARM_FAILED = 0, 1, 2
 
 
 def lag_response(A: F, B: F, n: int) -> F:
@@ -77,10 +91,19 @@ def lag_response(A: F, B: F, n: int) -> F:
 
 
 def workspace_size(n: int, m: int) -> int:
-    """Length of the float work array of :func:`ipm` for horizon ``n`` and ``m`` field-of-view rows."""
+    """Length of the float work array of :func:`ipm` for horizon ``n`` and ``m`` rows per stage (the field
+    of view's and any extra rows), including the warm-start store at its tail (:func:`clear_warm`)."""
     nv = 3 * n + 1
     nc = n * m + 12 * n + 1
-    return 8 * nc + 3 * nv + nv * nv + n * m + 22 * n + 18
+    return 8 * nc + 3 * nv + nv * nv + n * m + 22 * n + 18 + 2 + nv + nc
+
+
+def clear_warm(fw: F) -> None:
+    """Forget the warm start stored in the work array ``fw`` of :func:`ipm` (the next ``warm = 1`` call
+    starts cold). The store is the array's tail, ``[z (rows) | y (3N + 1) | rows per stage | stored]``
+    (the last two entries: the stored LP's row count per stage and 1.0 when a point is stored), so its
+    place does not depend on how many rows a call uses; nothing else writes it."""
+    fw[fw.shape[0] - 1] = 0.0
 
 
 @njit(**_JIT)
@@ -298,75 +321,11 @@ def _direction(n, m, sl, G, gn, s, z, rd, rp, rc, M, dy, ds, dz, tmp, P, nc, nv)
 
 
 @njit(**_JIT)
-def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
-    """Phase I's LP by Mehrotra's predictor-corrector interior point method (see the module docstring).
-
-    Parameters
-    ----------
-    x0 : (9,) error state. w : (N, 9) disturbance ``ω_i`` per stage. U : (N, 3) receives the plan, m/s².
-    A : (9, 9) ``A_d``. sl : (N,) the input-to-position response ``s_d`` per lag ``d`` (m per m/s²):
-    ``p_{i+1} ∋ s_{i−k} u_k`` on every axis (:func:`lag_response`). G : (N, m, 3) field-of-view rows per
-    stage. max_iter : int, iteration cap (:data:`MAX_ITER`; smaller only to compare iterates in tests).
-    bx : (N, m) right-hand sides. ubox : (2, 3) rows ``u_lo, u_hi``. t_max : float, m.
-    fw : float work array (:func:`workspace_size`). out_i : (2,) int64 receives ``[iterations or
-    LP_FAILED, 0]`` (the iterations also when the cap stopped a stalled dual residual with the gap and
-    primal residual converged and a strictly feasible plan: :data:`LP_FAILED`). out_f : (2,) receives ``[t*, margin]``: the LP's optimum and the plan's own worst
-    margin ``min(min_ij (b_ij − g_ijᵀp_{i+1})/‖g_ij‖, min_k (box margins), t_max)`` (m; > 0 iff the
-    plan is strictly feasible).
-    """
-    n = U.shape[0]
-    m = G.shape[1]
-    nv = 3 * n + 1
-    nf = n * m
-    nb = 3 * n
-    nc = nf + 4 * nb + 1
-    o = 0
-    s = fw[o:o + nc]; o += nc
-    z = fw[o:o + nc]; o += nc
-    ds = fw[o:o + nc]; o += nc
-    dz = fw[o:o + nc]; o += nc
-    rp = fw[o:o + nc]; o += nc
-    rc = fw[o:o + nc]; o += nc
-    b = fw[o:o + nc]; o += nc
-    tmp = fw[o:o + nc]; o += nc
-    y = fw[o:o + nv]; o += nv
-    dy = fw[o:o + nv]; o += nv
-    rd = fw[o:o + nv]; o += nv
-    M = fw[o:o + nv * nv].reshape(nv, nv); o += nv * nv
-    gn = fw[o:o + nf]; o += nf
-    pf = fw[o:o + 3 * n].reshape(n, 3); o += 3 * n
-    xs = fw[o:o + 18]; o += 18
-    P = fw[o:o + 3 * n].reshape(n, 3); o += 3 * n
-    H = fw[o:o + 16 * n].reshape(n, 4, 4); o += 16 * n
-    # the free response p_free,i = positions of x_{i+1} with U = 0
-    for k in range(9):
-        xs[k] = x0[k]
-    for i in range(n):
-        for r in range(9):
-            acc = w[i, r]
-            for k in range(9):
-                acc += A[r, k] * xs[k]
-            xs[9 + r] = acc
-        for r in range(9):
-            xs[r] = xs[9 + r]
-        pf[i, 0], pf[i, 1], pf[i, 2] = xs[0], xs[3], xs[6]
-    bmax = 0.0
-    for i in range(n):
-        for j in range(m):
-            g0, g1, g2 = G[i, j, 0], G[i, j, 1], G[i, j, 2]
-            gn[i * m + j] = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-            b[i * m + j] = bx[i, j] - (g0 * pf[i, 0] + g1 * pf[i, 1] + g2 * pf[i, 2])
-            bmax = max(bmax, abs(b[i * m + j]))
+def _cold_start(n, m, sl, G, gn, b, ubox, t_max, y, s, z, P, nf, nb, nc, nv):
+    """The cold start: ``U`` the box's middle, ``t`` one unit (and 10 % of ``|t|``) below every margin,
+    ``z = 1``; strictly feasible (``s = b − A y > 0``)."""
     for v in range(nb):
-        lo, hi = ubox[0, v % 3], ubox[1, v % 3]
-        b[nf + v] = hi
-        b[nf + nb + v] = -lo
-        b[nf + 2 * nb + v] = hi
-        b[nf + 3 * nb + v] = -lo
-        bmax = max(bmax, abs(hi), abs(lo))
-        y[v] = 0.5 * (lo + hi)
-    b[nf + 4 * nb] = t_max
-    # a strictly feasible start: U the box's middle, t one unit (and 10 % of |t|) below every margin
+        y[v] = 0.5 * (ubox[0, v % 3] + ubox[1, v % 3])
     y[nv - 1] = 0.0
     _ay(n, m, sl, G, gn, y, s, P)
     t0 = t_max
@@ -379,9 +338,53 @@ def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
     for k in range(nc):
         s[k] = b[k] - s[k]
         z[k] = 1.0
-    scale = 1.0 + bmax
+
+
+@njit(**_JIT)
+def _warm_start(n, m, sl, G, gn, b, ubox, t_max, y, s, z, ys, zs, P, nf, nb, nc, nv):
+    """The warm start from the stored iterate ``ys`` (3N + 1), ``zs`` (rows) of the last solve, shifted by
+    one stage like the plan (the last stage repeated): the inputs pushed :data:`_WARM_DU` of the box's
+    width inside it, ``t`` :data:`_WARM_DT` ``(1 + |t|)`` below the shifted plan's worst margin (so
+    ``s = b − A y > 0``: strictly feasible, as the cold start), the duals ``max(z_shifted, _WARM_MU / s,
+    _WARM_ZMIN)`` (pushed into the interior and roughly centred)."""
+    for i in range(n):
+        src = min(i + 1, n - 1)
+        for k in range(3):
+            lo, hi = ubox[0, k], ubox[1, k]
+            d = _WARM_DU * (hi - lo)
+            y[3 * i + k] = min(max(ys[3 * src + k], lo + d), hi - d)
+    y[nv - 1] = 0.0
+    _ay(n, m, sl, G, gn, y, s, P)
+    t0 = t_max
+    for k in range(nf):
+        t0 = min(t0, (b[k] - s[k]) / gn[k])
+    for v in range(nb):
+        t0 = min(t0, b[nf + v] - y[v], y[v] + b[nf + nb + v])
+    y[nv - 1] = t0 - _WARM_DT * (1.0 + abs(t0))
+    _ay(n, m, sl, G, gn, y, s, P)
+    for k in range(nc):
+        s[k] = b[k] - s[k]
+    for i in range(n):
+        src = min(i + 1, n - 1)
+        for j in range(m):
+            z[i * m + j] = zs[src * m + j]
+        for q in range(4):
+            for k in range(3):
+                z[nf + q * nb + 3 * i + k] = zs[nf + q * nb + 3 * src + k]
+    z[nc - 1] = zs[nc - 1]
+    for k in range(nc):
+        z[k] = max(z[k], _WARM_MU / s[k], _WARM_ZMIN)
+
+
+@njit(**_JIT)
+def _iterate(n, m, sl, G, gn, b, scale, max_iter, store, s, z, ds, dz, rp, rc, tmp, y, dy, rd, M, P, H, ys, zs,
+             nc, nv):
+    """Mehrotra's predictor-corrector iteration from ``(y, s, z)``; returns ``(iterations, converged,
+    stored)``. With ``store`` the first iterate whose ``sᵀz / nc ≤`` :data:`WARM_STORE_MU` is copied to
+    ``ys``, ``zs`` (``stored`` says whether one was)."""
     it = 0
     converged = False
+    stored = False
     while it < max_iter:
         # residuals: r_d = Aᵀz + c (c = −e_t), r_p = A y + s − b
         _atz(n, m, sl, G, gn, z, rd, P)
@@ -402,6 +405,12 @@ def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
         if not (gap == gap and rpn == rpn and rdn == rdn):
             break
         mu = gap / nc
+        if store and not stored and mu <= WARM_STORE_MU:
+            for a in range(nv):
+                ys[a] = y[a]
+            for k in range(nc):
+                zs[k] = z[k]
+            stored = True
         for k in range(nc):
             rc[k] = z[k] / s[k]  # D, for the normal matrix
         _normal(n, m, sl, G, gn, rc, M, H)
@@ -429,6 +438,14 @@ def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
             s[k] += ap * ds[k]
             z[k] += ad * dz[k]
         it += 1
+    return it, converged, stored
+
+
+@njit(**_JIT)
+def _finish(n, m, sl, G, gn, b, scale, t_max, converged, y, s, z, rp, P, nf, nb, nc, nv):
+    """After :func:`_iterate`: whether the answer is usable (converged, or stopped by the cap with the gap
+    and the primal residual converged and a strictly feasible plan) and the plan's own worst margin
+    ``min(min_ij (b_ij − g_ijᵀp_{i+1})/‖g_ij‖, min_k (box margins), t_max)`` (rounding-proof: from U, not t)."""
     stalled = False  # the cap ended it with the gap and the primal residual converged, the dual one not
     if not converged:
         _ay(n, m, sl, G, gn, y, rp, P)
@@ -438,10 +455,6 @@ def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
             rpn = max(rpn, abs(rp[k] + s[k] - b[k]))
             gap += s[k] * z[k]
         stalled = gap <= TOL * (1.0 + abs(y[nv - 1])) and rpn <= TOL * scale
-    for i in range(n):
-        for k in range(3):
-            U[i, k] = y[3 * i + k]
-    # the plan's own worst margin (rounding-proof: from U, not from t)
     marg = t_max
     _positions(n, sl, y, P)
     for i in range(n):
@@ -452,8 +465,120 @@ def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, fw, out_i, out_f):
         marg = min(marg, b[nf + v] - y[v], y[v] + b[nf + nb + v])
     # stalled (a degenerate vertex can keep the dual residual near 1e-9 after t* is found) with a strictly
     # feasible plan: it is what phase I needs (its margin is the plan's own, rounding-proof)
-    out_i[0] = it if converged or (stalled and marg > FEASIBLE_MARGIN) else LP_FAILED
-    out_i[1] = 0
+    return converged or (stalled and marg > FEASIBLE_MARGIN), marg
+
+
+@njit(**_JIT)
+def ipm(x0, w, U, A, sl, G, bx, ubox, t_max, max_iter, warm, fw, out_i, out_f):
+    """Phase I's LP by Mehrotra's predictor-corrector interior point method (see the module docstring).
+
+    Parameters
+    ----------
+    x0 : (9,) error state. w : (N, 9) disturbance ``ω_i`` per stage. U : (N, 3) receives the plan, m/s².
+    A : (9, 9) ``A_d``. sl : (N,) the input-to-position response ``s_d`` per lag ``d`` (m per m/s²):
+    ``p_{i+1} ∋ s_{i−k} u_k`` on every axis (:func:`lag_response`). G : (N, m, 3) field-of-view rows per
+    stage. max_iter : int, iteration cap (:data:`MAX_ITER`; smaller only to compare iterates in tests).
+    bx : (N, m) right-hand sides. ubox : (2, 3) rows ``u_lo, u_hi``. t_max : float, m.
+    warm : int, 0: the cold start, the store untouched (the answer is independent of earlier calls);
+    1: start from the iterate stored by the last ``warm = 1`` call (:func:`_warm_start`: shifted by one
+    stage, pushed into the interior) when there is one for the same rows per stage, else cold; store this
+    solve's point for the next call; a warm start that does not converge in :data:`WARM_MAX_ITER` is
+    followed by the cold one.
+    fw : float work array (:func:`workspace_size`; its tail holds the store, :func:`clear_warm`).
+    out_i : (2,) int64 receives ``[iterations or LP_FAILED, start]``: the iterations of both starts when
+    the warm one fell back (the iterations also when the cap stopped a stalled dual residual with the gap
+    and primal residual converged and a strictly feasible plan: :data:`LP_FAILED`), and
+    :data:`START_COLD`, :data:`START_WARM` or :data:`START_WARM_FAILED`. out_f : (2,) receives ``[t*,
+    margin]``: the LP's optimum and the plan's own worst margin ``min(min_ij (b_ij − g_ijᵀp_{i+1})/‖g_ij‖,
+    min_k (box margins), t_max)`` (m; > 0 iff the plan is strictly feasible).
+    """
+    n = U.shape[0]
+    m = G.shape[1]
+    nv = 3 * n + 1
+    nf = n * m
+    nb = 3 * n
+    nc = nf + 4 * nb + 1
+    o = 0
+    s = fw[o:o + nc]; o += nc
+    z = fw[o:o + nc]; o += nc
+    ds = fw[o:o + nc]; o += nc
+    dz = fw[o:o + nc]; o += nc
+    rp = fw[o:o + nc]; o += nc
+    rc = fw[o:o + nc]; o += nc
+    b = fw[o:o + nc]; o += nc
+    tmp = fw[o:o + nc]; o += nc
+    y = fw[o:o + nv]; o += nv
+    dy = fw[o:o + nv]; o += nv
+    rd = fw[o:o + nv]; o += nv
+    M = fw[o:o + nv * nv].reshape(nv, nv); o += nv * nv
+    gn = fw[o:o + nf]; o += nf
+    pf = fw[o:o + 3 * n].reshape(n, 3); o += 3 * n
+    xs = fw[o:o + 18]; o += 18
+    P = fw[o:o + 3 * n].reshape(n, 3); o += 3 * n
+    H = fw[o:o + 16 * n].reshape(n, 4, 4); o += 16 * n
+    # the warm-start store, at the tail (its place independent of m)
+    e = fw.shape[0]
+    ys = fw[e - 2 - nv:e - 2]
+    zs = fw[e - 2 - nv - nc:e - 2 - nv]
+    # the free response p_free,i = positions of x_{i+1} with U = 0
+    for k in range(9):
+        xs[k] = x0[k]
+    for i in range(n):
+        for r in range(9):
+            acc = w[i, r]
+            for k in range(9):
+                acc += A[r, k] * xs[k]
+            xs[9 + r] = acc
+        for r in range(9):
+            xs[r] = xs[9 + r]
+        pf[i, 0], pf[i, 1], pf[i, 2] = xs[0], xs[3], xs[6]
+    bmax = 0.0
+    for i in range(n):
+        for j in range(m):
+            g0, g1, g2 = G[i, j, 0], G[i, j, 1], G[i, j, 2]
+            gn[i * m + j] = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+            b[i * m + j] = bx[i, j] - (g0 * pf[i, 0] + g1 * pf[i, 1] + g2 * pf[i, 2])
+            bmax = max(bmax, abs(b[i * m + j]))
+    for v in range(nb):
+        lo, hi = ubox[0, v % 3], ubox[1, v % 3]
+        b[nf + v] = hi
+        b[nf + nb + v] = -lo
+        b[nf + 2 * nb + v] = hi
+        b[nf + 3 * nb + v] = -lo
+        bmax = max(bmax, abs(hi), abs(lo))
+    b[nf + 4 * nb] = t_max
+    scale = 1.0 + bmax
+    store = warm != 0
+    start = START_COLD
+    total = 0
+    ok = False
+    marg = 0.0
+    if store and fw[e - 1] == 1.0 and fw[e - 2] == m:
+        _warm_start(n, m, sl, G, gn, b, ubox, t_max, y, s, z, ys, zs, P, nf, nb, nc, nv)
+        it, converged, stored = _iterate(n, m, sl, G, gn, b, scale, min(max_iter, WARM_MAX_ITER), True, s, z, ds,
+                                         dz, rp, rc, tmp, y, dy, rd, M, P, H, ys, zs, nc, nv)
+        total += it
+        ok, marg = _finish(n, m, sl, G, gn, b, scale, t_max, converged, y, s, z, rp, P, nf, nb, nc, nv)
+        start = START_WARM if ok else START_WARM_FAILED
+    if start != START_WARM:
+        _cold_start(n, m, sl, G, gn, b, ubox, t_max, y, s, z, P, nf, nb, nc, nv)
+        it, converged, stored = _iterate(n, m, sl, G, gn, b, scale, max_iter, store, s, z, ds, dz, rp, rc, tmp, y,
+                                         dy, rd, M, P, H, ys, zs, nc, nv)
+        total += it
+        ok, marg = _finish(n, m, sl, G, gn, b, scale, t_max, converged, y, s, z, rp, P, nf, nb, nc, nv)
+    if store:
+        if ok and not stored:  # converged before the complementarity fell to the threshold: its last point
+            for a in range(nv):
+                ys[a] = y[a]
+            for k in range(nc):
+                zs[k] = z[k]
+        fw[e - 2] = m
+        fw[e - 1] = 1.0 if ok else 0.0
+    for i in range(n):
+        for k in range(3):
+            U[i, k] = y[3 * i + k]
+    out_i[0] = total if ok else LP_FAILED
+    out_i[1] = start
     out_f[0] = y[nv - 1]
     out_f[1] = marg
 
@@ -472,13 +597,14 @@ def _cholesky_numpy(M: F) -> F:
     return L
 
 
-def ipm_numpy(x0: F, w: F, U: F, A: F, sl: F, G: F, bx: F, ubox: F, t_max: float, max_iter: int, fw: F,
+def ipm_numpy(x0: F, w: F, U: F, A: F, sl: F, G: F, bx: F, ubox: F, t_max: float, max_iter: int, warm: int, fw: F,
               out_i: NDArray[np.int64], out_f: F) -> None:
-    """Plain NumPy twin of :func:`ipm` (same iteration, written with the dense constraint matrix and
-    ``np.linalg``; allocates freely). ``fw`` is accepted for the same signature and not used."""
+    """Plain NumPy twin of :func:`ipm` (same iteration and starts, written with the dense constraint matrix
+    and ``np.linalg``; allocates freely). Of ``fw`` only the warm-start store at its tail is used (the
+    same place and contents as :func:`ipm`'s)."""
     n = U.shape[0]
     m = G.shape[1]
-    nv, nb = 3 * n + 1, 3 * n
+    nv, nb, nf = 3 * n + 1, 3 * n, n * m
     xs = np.array(x0, dtype=np.float64)
     pf = np.empty((n, 3))
     for i in range(n):
@@ -504,51 +630,96 @@ def ipm_numpy(x0: F, w: F, U: F, A: F, sl: F, G: F, bx: F, ubox: F, t_max: float
     c = np.zeros(nv)
     c[-1] = -1.0
     scale = 1.0 + float(np.abs(b).max())
-    y = np.concatenate([0.5 * (lo + hi), [0.0]])
-    marg = (b[: n * m] - Fu @ y[:nb]) / gn.ravel()
-    t0 = min(t_max, float(marg.min()), float(np.minimum(hi - y[:nb], y[:nb] - lo).min()))
-    y[-1] = t0 - 1.0 - 0.1 * abs(t0)
-    s = b - Am @ y
-    z = np.ones(nc)
-    it, converged = 0, False
-    while it < max_iter:
-        rd = Am.T @ z + c
+    e = fw.shape[0]
+    ys, zs = fw[e - 2 - nv:e - 2], fw[e - 2 - nv - nc:e - 2 - nv]
+
+    def worst(y: F) -> float:
+        marg = (b[:nf] - Fu @ y[:nb]) / gn.ravel()
+        return min(t_max, float(marg.min()), float(np.minimum(hi - y[:nb], y[:nb] - lo).min()))
+
+    def shifted(v: F) -> F:  # one stage on, the last stage repeated
+        return np.concatenate([v[1:], v[-1:]])
+
+    def cold() -> tuple[F, F, F]:
+        y = np.concatenate([0.5 * (lo + hi), [0.0]])
+        t0 = worst(y)
+        y[-1] = t0 - 1.0 - 0.1 * abs(t0)
+        return y, b - Am @ y, np.ones(nc)
+
+    def warm_start() -> tuple[F, F, F]:
+        d = _WARM_DU * (hi - lo)
+        y = np.concatenate([np.clip(shifted(ys[:nb].reshape(n, 3)).ravel(), lo + d, hi - d), [0.0]])
+        t0 = worst(y)
+        y[-1] = t0 - _WARM_DT * (1.0 + abs(t0))
+        s = b - Am @ y
+        z = np.concatenate([shifted(zs[:nf].reshape(n, m)).ravel(),
+                            *(shifted(zs[nf + q * nb:nf + (q + 1) * nb].reshape(n, 3)).ravel() for q in range(4)),
+                            zs[nc - 1:]])
+        return y, s, np.maximum(np.maximum(z, _WARM_MU / s), _WARM_ZMIN)
+
+    def iterate(y: F, s: F, z: F, cap: int, store: bool) -> tuple[F, F, F, int, bool, bool]:
+        it, converged, stored = 0, False, False
+        while it < cap:
+            rd = Am.T @ z + c
+            rp = Am @ y + s - b
+            gap = float(s @ z)
+            if (gap <= TOL * (1.0 + abs(y[-1])) and np.abs(rp).max() <= TOL * scale and np.abs(rd).max() <= TOL):
+                converged = True
+                break
+            if not np.isfinite(gap + np.abs(rp).max() + np.abs(rd).max()):
+                break
+            mu = gap / nc
+            if store and not stored and mu <= WARM_STORE_MU:
+                ys[:], zs[:] = y, z
+                stored = True
+            d = z / s
+            L = _cholesky_numpy(Am.T @ (d[:, None] * Am))
+
+            def direction(rc: F) -> tuple[F, F, F]:
+                rhs = -rd - Am.T @ ((z * rp - rc) / s)
+                dy = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
+                ady = Am @ dy
+                return dy, -rp - ady, (z * (ady + rp) - rc) / s
+
+            def step(v: F, dv: F) -> float:
+                neg = dv < 0.0
+                return float((-v[neg] / dv[neg]).min()) if neg.any() else 1e300
+
+            dy, ds, dz = direction(s * z)
+            ap, ad = min(1.0, step(s, ds)), min(1.0, step(z, dz))
+            sigma = (float((s + ap * ds) @ (z + ad * dz)) / nc / mu) ** 3
+            dy, ds, dz = direction(s * z + ds * dz - sigma * mu)
+            ap, ad = min(1.0, _STEP * step(s, ds)), min(1.0, _STEP * step(z, dz))
+            y = y + ap * dy
+            s = s + ap * ds
+            z = z + ad * dz
+            it += 1
+        return y, s, z, it, converged, stored
+
+    def finish(y: F, s: F, z: F, converged: bool) -> tuple[bool, float]:
         rp = Am @ y + s - b
-        gap = float(s @ z)
-        if (gap <= TOL * (1.0 + abs(y[-1])) and np.abs(rp).max() <= TOL * scale and np.abs(rd).max() <= TOL):
-            converged = True
-            break
-        if not np.isfinite(gap + np.abs(rp).max() + np.abs(rd).max()):
-            break
-        mu = gap / nc
-        d = z / s
-        L = _cholesky_numpy(Am.T @ (d[:, None] * Am))
+        stalled = not converged and float(s @ z) <= TOL * (1.0 + abs(y[-1])) and np.abs(rp).max() <= TOL * scale
+        margin = worst(y)
+        return converged or (stalled and margin > FEASIBLE_MARGIN), margin
 
-        def direction(rc: F) -> tuple[F, F, F]:
-            rhs = -rd - Am.T @ ((z * rp - rc) / s)
-            dy = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
-            ady = Am @ dy
-            return dy, -rp - ady, (z * (ady + rp) - rc) / s
-
-        def step(v: F, dv: F) -> float:
-            neg = dv < 0.0
-            return float((-v[neg] / dv[neg]).min()) if neg.any() else 1e300
-
-        dy, ds, dz = direction(s * z)
-        ap, ad = min(1.0, step(s, ds)), min(1.0, step(z, dz))
-        sigma = (float((s + ap * ds) @ (z + ad * dz)) / nc / mu) ** 3
-        dy, ds, dz = direction(s * z + ds * dz - sigma * mu)
-        ap, ad = min(1.0, _STEP * step(s, ds)), min(1.0, _STEP * step(z, dz))
-        y = y + ap * dy
-        s = s + ap * ds
-        z = z + ad * dz
-        it += 1
-    rp = Am @ y + s - b
-    stalled = not converged and float(s @ z) <= TOL * (1.0 + abs(y[-1])) and np.abs(rp).max() <= TOL * scale
+    store = warm != 0
+    start, total, ok, stored = START_COLD, 0, False, False
+    if store and fw[e - 1] == 1.0 and fw[e - 2] == m:
+        y, s, z, it, converged, stored = iterate(*warm_start(), min(max_iter, WARM_MAX_ITER), True)
+        total += it
+        ok, margin = finish(y, s, z, converged)
+        start = START_WARM if ok else START_WARM_FAILED
+    if start != START_WARM:
+        y, s, z, it, converged, stored = iterate(*cold(), max_iter, store)
+        total += it
+        ok, margin = finish(y, s, z, converged)
+    if store:
+        if ok and not stored:
+            ys[:], zs[:] = y, z
+        fw[e - 2] = m
+        fw[e - 1] = 1.0 if ok else 0.0
     U[:] = y[:nb].reshape(n, 3)
-    marg = (b[: n * m] - Fu @ y[:nb]) / gn.ravel()
-    margin = min(t_max, float(marg.min()), float(np.minimum(hi - y[:nb], y[:nb] - lo).min()))
-    out_i[0] = it if converged or (stalled and margin > FEASIBLE_MARGIN) else LP_FAILED
-    out_i[1] = 0
+    out_i[0] = total if ok else LP_FAILED
+    out_i[1] = start
     out_f[0] = y[-1]
     out_f[1] = margin

@@ -172,7 +172,7 @@ class BarrierMPC:
         mid = 0.5 * (cfg.u_min + cfg.u_max)
         self.u_hover: F = np.where((cfg.u_min < 0.0) & (cfg.u_max > 0.0), 0.0, mid)
         self._phase1 = PhaseOne(self.model, n, self._G[0], self.b_x, cfg.u_min, cfg.u_max, cfg.phase1, backend,
-                                extra_rows=self.max_extra_rows)
+                                extra_rows=self.max_extra_rows, warm=cfg.phase1_warm)
         self._uin = np.vstack([self._phase1.u_lo_inner, self._phase1.u_hi_inner])
         # phase I inside the closed-loop step (kernels.control_step; "highs" hands the step back to Python)
         self._lpA, self._lpsl = self._phase1.A, self._phase1.lag
@@ -180,6 +180,7 @@ class BarrierMPC:
         self._ipar[kn.I_PHASE1] = int(cfg.phase1 == "ipm")
         self._ipar[kn.I_RECOVERY] = int(cfg.recovery == "phase1")
         self._ipar[kn.I_LP_ITER] = lp.MAX_ITER
+        self._ipar[kn.I_LP_WARM] = int(cfg.phase1_warm)
         self._Kfb = _lqr_gain(self.model, self._Q2, self._R2)
         self._recovery_ok = False
         self._last_clipped = False
@@ -315,6 +316,8 @@ class BarrierMPC:
         self._mem[:] = 0
         self._fmem[:] = 0.0
         self._fw[:] = 0.0  # the workspace holds the last gains: a reset controller equals a new one
+        lp.clear_warm(self._lpfw)  # and phase I's stored iterate
+        self._phase1.reset()
 
     def cold_guess(self) -> Guess:
         """The zero guess: hover inputs and the reference state (strictly inside by construction)."""

@@ -71,13 +71,19 @@ class PhaseOne:
     extra_rows : int, optional
         Room for this many more rows per stage (``G`` given to :meth:`solve` with up to ``m + extra_rows``
         rows: :meth:`fovmpc.BarrierMPC.control`'s ``extra_rows``); the workspace is sized for them once.
+    warm : bool, optional
+        For ``"ipm"``: start each LP from the last one's stored iterate (``MPCConfig.phase1_warm``;
+        :func:`fovmpc.solver.lp.ipm`'s ``warm``); :meth:`reset` forgets it.
 
     Attributes
     ----------
     last_t : float
         The last LP's optimal ``t*`` in m (NaN before the first solve or when it failed).
     last_iterations : int
-        Interior point iterations of the last solve (0 for HiGHS).
+        Interior point iterations of the last solve (0 for HiGHS; both starts' when a warm one fell back).
+    last_start : int
+        How the last ``"ipm"`` solve started: :data:`fovmpc.solver.lp.START_COLD`, ``START_WARM`` or
+        ``START_WARM_FAILED`` (the warm start did not converge and the cold one followed).
     A : ndarray, shape (9, 9)
         The model's ``A_d``; with ``lag`` (N,), the input-to-position response per lag
         (:func:`fovmpc.solver.lp.lag_response`), the interior point method's model data.
@@ -86,7 +92,7 @@ class PhaseOne:
     """
 
     def __init__(self, model: DiscreteModel, n: int, g: F, b: F, u_lo: F, u_hi: F, method: str = "ipm",
-                 backend: str = "numba", *, extra_rows: int = 0) -> None:
+                 backend: str = "numba", *, extra_rows: int = 0, warm: bool = False) -> None:
         if method not in ("ipm", "highs"):
             raise ValueError(f"MPCConfig.phase1 must be 'ipm' or 'highs', got {method!r}")
         if backend not in ("numba", "numpy"):
@@ -96,6 +102,8 @@ class PhaseOne:
         self.method = method
         self.last_t = float("nan")
         self.last_iterations = 0
+        self.last_start = lp.START_COLD
+        self.warm = bool(warm)
         width = u_hi - u_lo
         self.u_lo_inner = u_lo + 1e-6 * width
         self.u_hi_inner = u_hi - 1e-6 * width
@@ -167,6 +175,11 @@ class PhaseOne:
         self._c = np.zeros(n * NU + 1)
         self._c[-1] = -1.0
 
+    def reset(self) -> None:
+        """Forget the stored warm start (the next solve starts cold)."""
+        if self.method == "ipm":
+            lp.clear_warm(self._fw)
+
     def solve(self, x0: F, w: F, U: F, bx: F | None = None, G: F | None = None) -> tuple[bool, bool]:
         """The most interior inputs, or, when there are none, the least violating.
 
@@ -216,8 +229,9 @@ class PhaseOne:
         oi, of = self._oi, self._of
         Ub = self._Ub  # the kernel's plan, copied to U only on success
         self._ipm(x0, w, Ub, self.A, self.lag, self._G if G is None else G, self._bx if bx is None else bx,
-                  self._ubox, self.t_max, lp.MAX_ITER, self._fw, oi, of)
+                  self._ubox, self.t_max, lp.MAX_ITER, int(self.warm), self._fw, oi, of)
         self.last_iterations = int(oi[0])
+        self.last_start = int(oi[1])
         if oi[0] == lp.LP_FAILED:
             self.last_t = float("nan")
             return False, False

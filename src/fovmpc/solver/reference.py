@@ -365,7 +365,7 @@ def step_arrays(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fme
     if code == kn.S_NEED_PHASE1 and int(ipar[kn.I_PHASE1]) == 1:
         iw[0] = 1
         feasible, solved = phase_one(x0, w, U, X, dyn, G, bx, ubox, float(par[kn.P_TMAX]), int(ipar[kn.I_LP_ITER]),
-                                     lpA, lpsl, lpfw, lpU, lpoi, lpof)
+                                     int(ipar[kn.I_LP_WARM]), lpA, lpsl, lpfw, lpU, lpoi, lpof)
         if feasible:
             newton(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, fw, iw, out_i, out_f)
         else:
@@ -389,9 +389,10 @@ def step_arrays(x0, w, U, X, V, GU, GX, GX0, SU, SX, SX0, PLAN, SK, GK, mem, fme
         out_i[3] = kn.R_RECOVERY
 
 
-def phase_one(x0, w, U, X, dyn, G, bx, ubox, t_max, max_iter, lpA, lpsl, lpfw, lpU, lpoi, lpof) -> tuple[bool, bool]:
+def phase_one(x0, w, U, X, dyn, G, bx, ubox, t_max, max_iter, warm, lpA, lpsl, lpfw, lpU, lpoi,
+              lpof) -> tuple[bool, bool]:
     """Twin of :func:`fovmpc.solver.kernels.phase_one`."""
-    lp.ipm_numpy(x0, w, lpU, lpA, lpsl, G, bx, ubox, t_max, max_iter, lpfw, lpoi, lpof)
+    lp.ipm_numpy(x0, w, lpU, lpA, lpsl, G, bx, ubox, t_max, max_iter, warm, lpfw, lpoi, lpof)
     if lpoi[0] == lp.LP_FAILED:
         return False, False
     U[:] = lpU
