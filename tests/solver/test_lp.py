@@ -221,3 +221,134 @@ def test_a_stalled_dual_residual_still_gives_the_strictly_feasible_plan():
         assert oi[0] == lp.MAX_ITER  # the cap ended it, and it counts
         assert of[1] > lp.FEASIBLE_MARGIN
         assert of[0] == pytest.approx(highs.last_t, abs=1e-5)
+
+
+# --- the warm start (MPCConfig.phase1_warm) -------------------------------------------------------------
+
+
+def _drift(mpc: BarrierMPC, rng: np.random.Generator, steps: int):
+    """A seeded sequence of related phase-I problems: a state outside (or near) the field of view that
+    drifts by a step of the model each call, as consecutive recoveries see it."""
+    x = np.zeros(9)
+    x[[0, 3, 6]] = rng.normal(0.0, 3.0, 3)
+    x[[1, 4, 7]] = rng.normal(0.0, 2.0, 3)
+    out = []
+    for _ in range(steps):
+        out.append(x.copy())
+        x = mpc.model.A @ x + mpc.model.B @ rng.uniform(-1.0, 1.0, 3)
+    return out
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_warm_start_gives_the_cold_answer(backend):
+    """On random sequences (infeasible and feasible starts), the warm-started LP has the cold one's t*, the
+    same verdict, inputs in the box and the properties the recovery relies on (margin = t* when
+    strictly feasible; the worst violation = −t* when not)."""
+    rng = np.random.default_rng(11)
+    mpc = BarrierMPC(MPCConfig())
+    cfg, n = mpc.config, mpc.N
+    args = (mpc.model, n, mpc._G0[0], mpc.b_x, cfg.u_min, cfg.u_max)
+    cold, warm = PhaseOne(*args, backend=backend), PhaseOne(*args, backend=backend, warm=True)
+    w = np.zeros(9)
+    starts, verdicts = [], set()
+    for seq in range(4):
+        for x0 in _drift(mpc, rng, 6):
+            Uc, Uw = np.zeros((n, 3)), np.zeros((n, 3))
+            fc, sc = cold.solve(x0, w, Uc)
+            fw_, sw = warm.solve(x0, w, Uw)
+            assert sc and sw and fc == fw_
+            assert warm.last_t == pytest.approx(cold.last_t, abs=1e-9)
+            assert np.all(Uw >= cfg.u_min) and np.all(Uw <= cfg.u_max)
+            worst = _margins(mpc, x0, w, Uw, mpc._G, np.ascontiguousarray(np.broadcast_to(mpc.b_x, (n, mpc._m))))
+            box = np.minimum(Uw - cfg.u_min, cfg.u_max - Uw).min()
+            if cold.last_t > 1e-6:
+                assert min(worst.min(), box) == pytest.approx(cold.last_t, abs=1e-7)
+            elif cold.last_t < -1e-6:
+                assert -worst.min() == pytest.approx(-cold.last_t, abs=1e-7)
+            starts.append(warm.last_start)
+            verdicts.add(fc)
+        warm.reset()
+    assert verdicts == {True, False}
+    assert starts.count(lp.START_WARM) >= 12  # the warm start was used, not only the fallback
+
+
+def test_warm_start_twin_iterates():
+    """From the same stored iterate, the kernel's warm start and its NumPy twin agree: the same iterations and
+    start, t* to 1e-12, the plan's margin to 1e-9, and the iterate each stores for the next call (an early,
+    well-centred one: the warm start's first iterates) to 1e-12."""
+    rng = np.random.default_rng(12)
+    mpc = BarrierMPC(MPCConfig())
+    cfg, n = mpc.config, mpc.N
+    sl = lp.lag_response(mpc.model.A, mpc.model.B, n)
+    ubox = np.vstack([cfg.u_min, cfg.u_max])
+    t_max = 0.25 * float((cfg.u_max - cfg.u_min).min())
+    w = np.zeros((n, 9))
+    G = np.ascontiguousarray(mpc._G)
+    bx = np.ascontiguousarray(np.broadcast_to(mpc.b_x, (n, mpc._m)))
+    xs = _drift(mpc, rng, 6)
+    fw0 = np.zeros(lp.workspace_size(n, G.shape[1]))
+    U, oi, of = np.zeros((n, 3)), np.zeros(2, np.int64), np.zeros(2)
+    lp.ipm(xs[0], w, U, mpc.model.A, sl, G, bx, ubox, t_max, lp.MAX_ITER, 1, fw0, oi, of)
+    assert fw0[-1] == 1.0 and oi[1] == lp.START_COLD
+    nstore = 2 + (3 * n + 1) + G.shape[0] * G.shape[1] + 12 * n + 1
+    for x0 in xs[1:]:
+        out = []
+        for f in (lp.ipm, lp.ipm_numpy):
+            fw = fw0.copy()
+            U, oi, of = np.zeros((n, 3)), np.zeros(2, np.int64), np.zeros(2)
+            f(x0, w, U, mpc.model.A, sl, G, bx, ubox, t_max, lp.MAX_ITER, 1, fw, oi, of)
+            out.append((oi, of, fw[-nstore:]))
+        (ia, fa, sa), (ib, fb, sb) = out
+        np.testing.assert_array_equal(ia, ib)
+        assert ia[1] == lp.START_WARM
+        assert fa[0] == pytest.approx(fb[0], abs=1e-12)
+        assert fa[1] == pytest.approx(fb[1], abs=1e-9)
+        np.testing.assert_allclose(sa, sb, rtol=1e-12, atol=1e-12)
+        fw0 = fw  # the twin's store, for the next state
+
+
+def test_warm_start_takes_fewer_iterations_on_a_sequence_of_recoveries():
+    """Deterministic (seeded, iteration counts): over sequences of consecutive recoveries the warm start takes
+    fewer interior point iterations on average than the cold one, and never fails."""
+    rng = np.random.default_rng(13)
+    mpc = BarrierMPC(MPCConfig())
+    cfg, n = mpc.config, mpc.N
+    args = (mpc.model, n, mpc._G0[0], mpc.b_x, cfg.u_min, cfg.u_max)
+    cold, warm = PhaseOne(*args), PhaseOne(*args, warm=True)
+    ic, iw = [], []
+    for seq in range(6):
+        warm.reset()
+        for x0 in _drift(mpc, rng, 8):
+            assert cold.solve(x0, np.zeros(9), np.zeros((n, 3)))[1]
+            assert warm.solve(x0, np.zeros(9), np.zeros((n, 3)))[1]
+            ic.append(cold.last_iterations)
+            iw.append(warm.last_iterations)
+    assert np.mean(iw) <= np.mean(ic) - 1.0, (np.mean(iw), np.mean(ic))
+
+
+def test_warm_phase_one_in_the_controller_resets():
+    """BarrierMPC with phase1_warm: the closed-loop kernel warm-starts consecutive phase-I LPs, and a reset
+    controller repeats a new one's calls bit for bit (the store is forgotten). (Across backends the
+    recovery plans may differ on a non-unique optimal face, as with the cold start: the twins are compared
+    on the LP above.)"""
+    cfg = MPCConfig(phase1_warm=True)
+    rng = np.random.default_rng(14)
+    a = BarrierMPC(cfg)
+    states = _drift(a, rng, 6)
+    ua, lps = [], []
+    for x in states:
+        ra = a.control(x, np.zeros(9))
+        ua.append(ra.u.copy())
+        lps.append(a.last_lp if ra.solve.phase1 else None)
+    assert any(p is not None and p[1] == lp.START_WARM for p in lps)
+    a.reset()
+    for x, u, p in zip(states, ua, lps):
+        r = a.control(x, np.zeros(9))
+        np.testing.assert_array_equal(r.u, u)
+        if p is not None:
+            assert a.last_lp == p
+
+
+def test_phase1_warm_is_validated():
+    with pytest.raises(ValueError, match="phase1_warm"):
+        MPCConfig(phase1_warm="yes")

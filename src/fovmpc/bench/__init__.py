@@ -115,6 +115,17 @@ def format_table(result: dict[str, Any]) -> str:
                          f"{a['ours'] / a['daqp']:.2f}, ours/OSQP {a['ours'] / a['osqp']:.3f})")
         lines.append(f"  all steps of that loop: ours {ac['ours']['median_us']:.1f}, DAQP {ac['daqp']['median_us']:.1f}, "
                      f"OSQP {ac['osqp']['median_us']:.1f}; our phase-I calls {ac['ours']['phase1_calls']}")
+        inf = ac["ours"].get("active_infeasible_steps")
+        if inf and "osqp_soft" in ac:
+            sm = ac["osqp_soft"]["active_infeasible_steps"]["median_us"]
+            lines.append(f"  QP infeasible ({inf['n']} steps), median µs: ours {inf['median_us']:.1f}, OSQP on the soft "
+                         f"QP {sm:.1f} (ours/OSQP-soft {inf['median_us'] / sm:.3f})")
+        pl = ac.get("phase1_lp")
+        if pl:
+            lines.append(f"  phase-I LP iterations per call ({pl['cold']['calls']} calls): cold median "
+                         f"{pl['cold']['median']:.1f}, mean {pl['cold']['mean']:.2f}; warm median {pl['warm']['median']:.1f}, "
+                         f"mean {pl['warm']['mean']:.2f} ({pl['warm_started']} warm-started, {pl['warm_fell_back']} "
+                         f"fell back to cold)")
         for method, b in ac.get("by_phase1", {}).items():
             o, r = b["ours"], b["ratios"]
             lines.append(f"  phase I by {method}: ours over active steps {o.get('active_steps', float('nan')):.1f} µs "

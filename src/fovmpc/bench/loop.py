@@ -23,7 +23,7 @@ from ..runs.model_plant import run_model
 from ..solver import BarrierMPC, ControlResult
 from ..world.pushes import PushSchedule
 from ..world.spec import PushSpec
-from .qp import DaqpMPC, OsqpMPC, QPSolution
+from .qp import DaqpMPC, OsqpMPC, OsqpSoftMPC, QPSolution
 
 __all__ = ["INTERLEAVE_BLOCK", "LoopRecord", "Peer", "ReplayRecord", "closed_loop", "face_pushes", "interleaved_replays",
            "ours_as_peer", "percentile_over_turns", "replay", "turns_with_peers"]
@@ -253,21 +253,23 @@ def ours_as_peer(mpc: BarrierMPC) -> Peer:
     return _Ours(mpc.control)
 
 
-def turns_with_peers(config: MPCConfig, rec: LoopRecord) -> tuple[dict[str, ReplayRecord], bool]:
+def turns_with_peers(config: MPCConfig, rec: LoopRecord, soft: bool = False) -> tuple[dict[str, ReplayRecord], bool]:
     """Ours, DAQP and OSQP taking turns (:func:`interleaved_replays`) on the states of a loop ``rec`` of
     :func:`closed_loop` with ``config``: ours from a fresh controller, which makes the loop's calls again.
+    With ``soft``, also OSQP on the soft-constrained QP (:class:`~fovmpc.bench.qp.OsqpSoftMPC`).
 
     Returns
     -------
     records : dict
-        ``"ours"``, ``"daqp"``, ``"osqp"`` → :class:`ReplayRecord`.
+        ``"ours"``, ``"daqp"``, ``"osqp"`` (and ``"osqp_soft"``) → :class:`ReplayRecord`.
     same_inputs : bool
         Whether ours applied the loop's inputs exactly (the replay made the same calls).
     """
-    turns = interleaved_replays(
-        {"ours": ours_as_peer(BarrierMPC(config)), "daqp": DaqpMPC(config), "osqp": OsqpMPC(config)},
-        rec.measured, rec.w_model,
-    )
+    peers: dict[str, Peer] = {"ours": ours_as_peer(BarrierMPC(config)), "daqp": DaqpMPC(config),
+                              "osqp": OsqpMPC(config)}
+    if soft:
+        peers["osqp_soft"] = OsqpSoftMPC(config)
+    turns = interleaved_replays(peers, rec.measured, rec.w_model)
     return turns, bool(np.array_equal(turns["ours"].u0, rec.applied))
 
 

@@ -9,6 +9,12 @@ Same horizon, weights (paper convention, no ½), dynamics, input box and field o
 Sparse form (OSQP, ``½ zᵀ P z``): ``z = [u_0, x_1, u_1, x_2, …, u_{N-1}, x_N]`` and
 ``P = 2·blkdiag(R, Q, …, R, Q)``; only ``l`` and ``u`` depend on ``(x_0, ω)``.
 
+Soft form (OSQP, :class:`OsqpSoftMPC`): the same sparse QP with the field-of-view rows softened by one
+slack per row, ``F_x x_{i+1} − σ_i ≤ b_x``, ``σ ≥ 0``, and the penalty ``ρ₁ Σσ + ρ₂ Σσ²`` added to the cost
+(an exact L1 penalty, with a small quadratic term that keeps the slacks' Hessian positive): it has a
+solution on every step, also where the hard QP is infeasible, and where the hard QP is feasible and
+``ρ₁`` exceeds its multipliers it has the hard QP's solution with ``σ = 0``.
+
 Condensed form (DAQP): the states are eliminated, ``X = Φ x_0 + Γ U + Ψ ω``, giving
 ``H = 2(Γᵀ Q̄ Γ + R̄)``, ``f = 2 Γᵀ Q̄ (Φ x_0 + Ψ ω)``, the input box as simple bounds and
 ``F̄ Γ U ≤ b̄ − F̄ (Φ x_0 + Ψ ω)``.
@@ -29,9 +35,12 @@ from ..model import NU, NX, discrete_model
 
 __all__ = [
     "OSQP_SETTINGS",
+    "SOFT_L1",
+    "SOFT_L2",
     "CondensedQP",
     "DaqpMPC",
     "OsqpMPC",
+    "OsqpSoftMPC",
     "QPSolution",
     "SparseQP",
     "condensed_qp",
@@ -48,6 +57,15 @@ F = NDArray[np.float64]
 OSQP_SETTINGS: dict[str, float | bool | int] = dict(
     eps_abs=1e-4, eps_rel=1e-4, polishing=False, warm_starting=True, verbose=False
 )
+
+
+#: :class:`OsqpSoftMPC`'s slack penalty ``ρ₁ Σσ + ρ₂ Σσ²`` (σ in m): ``ρ₁`` (per m) above the hard QP's
+#: field-of-view multipliers on the benchmark's active steps, so that a feasible QP keeps ``σ = 0`` (with
+#: ``ρ₁ = 1e3`` some feasible steps took slack and their input moved by metres per s²; measured in
+#: docs/performance.md), and no larger (OSQP's iterations grow with it); ``ρ₂`` (per m²) only makes the
+#: slacks' block of ``P`` positive.
+SOFT_L1 = 1e4
+SOFT_L2 = 1.0
 
 
 @dataclass(frozen=True)
@@ -312,6 +330,92 @@ class OsqpMPC:
 
     def solve(self, x0: F, w: F) -> QPSolution:
         """:meth:`call`, then :meth:`report`: the first input and the status for ``(x_0, ω)``.
+
+        Parameters
+        ----------
+        x0, w : ndarray, shape (9,)
+        """
+        return self.report(self.call(x0, w))
+
+
+class OsqpSoftMPC:
+    """The soft-constrained sparse QP (see the module docstring) through OSQP, warm-started like
+    :class:`OsqpMPC`: a peer that returns an input on every step, also where the hard QP is infeasible
+    (there our solver flies phase I's least violating plan and DAQP and OSQP report infeasibility).
+
+    Variables ``[z, σ]``: the sparse QP's ``z`` (12N,) and one slack per field-of-view row (N·m,).
+
+    Parameters
+    ----------
+    config : MPCConfig
+    l1, l2 : float
+        The penalty ``l1 Σσ + l2 Σσ²`` (per m, per m²; :data:`SOFT_L1`, :data:`SOFT_L2`).
+    **settings
+        Overrides of :data:`OSQP_SETTINGS`.
+    """
+
+    def __init__(self, config: MPCConfig, l1: float = SOFT_L1, l2: float = SOFT_L2,
+                 **settings: float | bool | int) -> None:
+        osqp = optional_import("osqp", "bench", "the OSQP peer of fovmpc bench")
+        if not (np.isfinite(l1) and l1 > 0.0):
+            raise ValueError(f"OsqpSoftMPC.l1 must be finite and > 0, got {l1!r}")
+        if not (np.isfinite(l2) and l2 > 0.0):
+            raise ValueError(f"OsqpSoftMPC.l2 must be finite and > 0, got {l2!r}")
+        self.qp = qp = sparse_qp(config)
+        nz, ns = qp.P.shape[0], qp.n_fov
+        self.n_slack = ns
+        self.settings = dict(OSQP_SETTINGS)
+        self.settings.update(settings)
+        P = sp.block_diag([qp.P, 2.0 * l2 * sp.identity(ns)], format="csc")
+        q = np.concatenate([np.zeros(nz), np.full(ns, float(l1))])
+        nh = qp.n_dyn + qp.n_box
+        A = qp.A
+        soft = sp.vstack([
+            sp.hstack([A[:nh], sp.csc_matrix((nh, ns))]),
+            sp.hstack([A[nh:], -sp.identity(ns)]),
+            sp.hstack([sp.csc_matrix((ns, nz)), sp.identity(ns)]),
+        ], format="csc")
+        self._l = np.concatenate([qp.l, np.zeros(ns)])
+        self._u = np.concatenate([qp.u, np.full(ns, np.inf)])
+        self._solver = osqp.OSQP()
+        self._solver.setup(sp.triu(P, format="csc"), q, soft, self._l.copy(), self._u.copy(), **self.settings)
+        self._nan = np.full(NU, np.nan)
+        self.last_x: F | None = None
+        #: Largest slack of the last :meth:`report` (m): how far its plan leaves the field of view.
+        self.last_max_slack = float("nan")
+
+    def call(self, x0: F, w: F) -> object:
+        """The solver call a user makes each step (what the benchmark times): update the dynamics rows'
+        bounds for ``(x_0, ω)`` and solve; returns OSQP's result, for :meth:`report`.
+
+        Parameters
+        ----------
+        x0, w : ndarray, shape (9,)
+        """
+        self.qp.bounds(x0, w, self._l, self._u)
+        s = self._solver
+        s.update(l=self._l, u=self._u)
+        return s.solve(raise_error=False)
+
+    def report(self, r: object) -> QPSolution:
+        """The first input and the status of :meth:`call`'s result (bookkeeping, not timed); ``ok`` when
+        OSQP solved it (also to its "inaccurate" tolerance), the input clipped to the box (OSQP's
+        constraints hold to ``eps``)."""
+        info = r.info  # type: ignore[attr-defined]
+        ok = info.status_val in (1, 2)  # OSQP_SOLVED, OSQP_SOLVED_INACCURATE
+        x = r.x  # type: ignore[attr-defined]
+        self.last_x = x
+        fine = x is not None and bool(np.all(np.isfinite(x)))
+        if fine:
+            u0 = np.clip(x[:NU], self.qp.l[self.qp.n_dyn:self.qp.n_dyn + NU], self.qp.u[self.qp.n_dyn:self.qp.n_dyn + NU])
+            self.last_max_slack = float(np.max(x[x.shape[0] - self.n_slack:]))
+        else:
+            u0 = self._nan.copy()
+            self.last_max_slack = float("nan")
+        return QPSolution(u0, bool(ok and fine), str(info.status), int(info.iter), float(info.solve_time))
+
+    def solve(self, x0: F, w: F) -> QPSolution:
+        """:meth:`call`, then :meth:`report`.
 
         Parameters
         ----------

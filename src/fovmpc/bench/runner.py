@@ -87,7 +87,8 @@ def run_bench(
     unknown = sorted(set(sections) - set(SECTIONS))
     if unknown:
         raise ValueError(f"sections must be among {list(SECTIONS)}, got {unknown}")
-    config = config if config is not None else MPCConfig.paper(barrier="recentred", warm_start="sensitivity")
+    config = config if config is not None else MPCConfig.paper(barrier="recentred", warm_start="sensitivity",
+                                                                  phase1_warm=True)
     log = log if log is not None else (lambda msg: None)
     t_start = time.perf_counter()
     cpu0 = cpu_times()
@@ -194,6 +195,8 @@ def _targets(result: dict[str, Any]) -> dict[str, bool | None]:
         "p99_ours_le_0.2_osqp": le(r["interleaved_p99_ours_over_osqp"], 0.2),
         "active_ours_le_0.5_daqp": le(a_daqp, 0.5),
         "active_ours_le_0.1_osqp": le(a_osqp, 0.1),
+        "active_feasible_ours_le_2_daqp": le(act.get("active_feasible_median_ours_over_daqp"), 2.0),
+        "active_infeasible_ours_le_0.5_osqp_soft": le(act.get("active_infeasible_median_ours_over_osqp_soft"), 0.5),
         "batched_ge_200k_steps_per_s_per_core": None if not bt else bool(bt["best_steps_per_s_per_core"] >= 2e5),
         "t100_over_t10_le_8": le(t_ratio, 8.0),
         "reference_agreement_le_1e-8": result.get("accuracy", {}).get("ok"),

@@ -500,6 +500,16 @@ class BarrierMPC:
         """Newton iterations of the last call's solve."""
         return int(self._out_i[kn.O_ITER])
 
+    @property
+    def last_lp(self) -> tuple[int, int]:
+        """``(iterations, start)`` of the last phase-I LP this controller solved, whichever call ran it
+        (read it after a call whose result says ``phase1``): the interior point iterations, both starts'
+        when a warm one fell back (:data:`fovmpc.solver.lp.LP_FAILED` if it failed; 0 with HiGHS or before
+        any), and :data:`fovmpc.solver.lp.START_COLD`, ``START_WARM`` or ``START_WARM_FAILED``."""
+        if self._ipar[kn.I_PHASE1] == 1:
+            return int(self._lpoi[0]), int(self._lpoi[1])
+        return self._phase1.last_iterations, self._phase1.last_start
+
     def set_call_options(self, elapsed: float | None = None, tighten: ArrayLike | None = None,
                          heading: ArrayLike | None = None, u_ref: ArrayLike | None = None,
                          extra_rows: ArrayLike | None = None, extra_b: ArrayLike | None = None) -> None:
