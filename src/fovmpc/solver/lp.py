@@ -14,10 +14,18 @@ rows, the Newton systems are the normal equations ``Aᵀ D A Δy = r`` (``D = Z 
 Cholesky. The start (inputs at the box's middle, ``t`` below every margin) is strictly feasible and
 the steps keep ``A y + s = b``, so every iterate's inputs are inside their box.
 
+The warm start (``warm = 1``; ``MPCConfig.phase1_warm``): each solve stores its first iterate whose mean
+complementarity is at most :data:`WARM_STORE_MU` (well centred, away from the boundary: a converged
+optimum is a poor interior point start), and the next solve starts from it shifted by one stage like the
+plan, its inputs pushed inside the box, ``t`` just below the shifted plan's worst margin (so again
+strictly feasible) and its duals raised to at least ``μ/s``. A warm start that does not converge in
+:data:`WARM_MAX_ITER` iterations is followed by the cold one, so the answer is always the cold one's kind
+(the same t* to the tolerance; on a non-unique optimal face possibly another of its points).
+
 Why this method (measured in docs/performance.md): the LP has few variables (31 at N = 10) and rows of
 which most are simple bounds, so one iteration is a 31×31 Cholesky; Mehrotra's iteration converges in
-9–14 of them on the benchmark's data, with no combinatorial worst case, no branches on an active set
-and no warm start. The cost grows as O(N³): about 1/50 of HiGHS's time at N = 10, the same at N ≈ 60,
+9–14 of them on the benchmark's data (7–8 with the warm start), with no combinatorial worst case and
+no branches on an active set. The cost grows as O(N³): about 1/50 of HiGHS's time at N = 10, the same at N ≈ 60,
 1.5× HiGHS's at N = 100. A stage-wise Riccati barrier method would scale as O(N) but costs more at
 N = 10; it is what long horizons would need.
 
