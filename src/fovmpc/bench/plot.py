@@ -121,7 +121,8 @@ def plot_bench(result: dict[str, Any], path: str | Path) -> Path:
         ax.set_axis_off()
 
     ax = axes[0, 2]
-    names = {"active_ours": "ours (warm)", "active_osqp": "OSQP (warm)", "active_daqp": "DAQP (warm)"}
+    names = {"active_ours": "ours (warm)", "active_osqp": "OSQP (warm)", "active_osqp_soft": "OSQP, soft QP (warm)",
+             "active_daqp": "DAQP (warm)"}
     got = [np.asarray(samples[k], dtype=float) for k in names if len(samples.get(k, [])) > 0]
     if got:
         allv = np.concatenate(got)
