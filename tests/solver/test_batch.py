@@ -21,6 +21,7 @@ def _states(cfg, rng, K):
         ("numba", MPCConfig.paper(horizon=8)),
         ("numpy", MPCConfig.paper(horizon=8)),
         ("numba", MPCConfig(horizon=8, warm_start="sensitivity")),  # recentred barrier, time shift, gains
+        ("numba", MPCConfig(horizon=8, phase1_warm=True)),  # each problem's own stored phase-I iterate
     ],
 )
 def test_batch_equals_separate_controllers(backend, cfg, rng):
@@ -120,3 +121,26 @@ def test_batch_result_does_not_depend_on_threads(rng):
         out.append(np.stack([np.concatenate([bm.control(x).copy(), bm.iterations[:, None].copy()], axis=1) for x in X]))
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     assert all(np.array_equal(o, out[0]) for o in out)
+
+
+def test_batch_reset_forgets_the_stored_phase_one_iterate():
+    """With phase1_warm each problem warm-starts its own phase-I LPs; a reset problem repeats a new
+    controller's calls bit for bit (with the stale store kept, the first calls differ: checked)."""
+    from tests.solver.test_lp import _drift
+
+    cfg = MPCConfig(horizon=8, phase1_warm=True)
+    rng = np.random.default_rng(21)
+    bm = BatchedMPC(cfg, 2)
+    template = BarrierMPC(cfg)
+    a, b = _drift(template, rng, 5), _drift(template, rng, 5)
+    seq = [np.stack([x, y]) for x, y in zip(a, b)]
+    first = [bm.control(X0).copy() for X0 in seq]
+    assert 3 in list(bm.status)  # INFEASIBLE: phase I's recovery
+    store = bm.layout.work.view(bm.buffers.work, "lpfw").copy()
+    bm.reset()
+    again = [bm.control(X0).copy() for X0 in seq]
+    assert all(np.array_equal(p, q) for p, q in zip(first, again))
+    bm.reset()
+    bm.layout.work.view(bm.buffers.work, "lpfw")[...] = store  # a stale store: the warm start differs
+    stale = [bm.control(X0).copy() for X0 in seq]
+    assert not all(np.array_equal(p, q) for p, q in zip(first, stale))
