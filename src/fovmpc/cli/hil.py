@@ -54,6 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "when it has one; --no-camera-node: the simulator renders the frames itself)")
     parser.add_argument("--camera-jpeg", action="store_true",
                         help="the camera node sends its frames as JPEG (fovmpc export --mcap shows them)")
+    parser.add_argument("--kill-controller", action="append", default=[], metavar="NAME@S",
+                        help="a team scenario: kill vehicle NAME's controller node at S s of simulated time (the "
+                             "others hold it with the conservative buffer); repeatable")
     parser.add_argument("--listen", metavar="HOST", default=LOOPBACK,
                         help=f"address the broker listens on (default {LOOPBACK}; anything else exposes the bus)")
 
@@ -114,6 +117,10 @@ def run(args: argparse.Namespace) -> int:
         if not is_loopback(host):
             print(f"fovmpc hil: warning: --foxglove {args.foxglove} is not a loopback address: the live view (no "
                   "authentication) is open to the network", file=sys.stderr, flush=True)
+    if args.scenario is not None and _is_team(args.scenario):
+        return _run_team(args, key)
+    if args.kill_controller:
+        raise ValueError("--kill-controller needs a team scenario ([[vehicles]])")
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)  # SIGTERM unwinds through the finally blocks
     try:
         summary = run_hil(args.duration, args.out, port=args.port, scenario=args.scenario, config=args.config,
@@ -158,5 +165,64 @@ def run(args: argparse.Namespace) -> int:
               f"steps outside {w['violation_steps']}")
     print(f"  log: {rt['log']}")
     print(f"  record: {Path(args.out) / RECORD_NAME}")
+    print(f"  summary: {Path(args.out) / SUMMARY_NAME}")
+    return 0
+
+
+def _is_team(path: str) -> bool:
+    """Whether the scenario file is a team's (``[[vehicles]]``; a bad file is reported by the loader)."""
+    from ..runs.scenario import TeamScenario, load_scenario
+
+    return isinstance(load_scenario(path), TeamScenario)
+
+
+def _kills(specs: list[str]) -> dict[str, float]:
+    """``--kill-controller NAME@S`` → ``{NAME: S}``."""
+    out: dict[str, float] = {}
+    for spec in specs:
+        name, sep, at = spec.partition("@")
+        try:
+            t = float(at) if sep else math.nan
+        except ValueError:
+            t = math.nan
+        if not name or not math.isfinite(t) or t < 0:
+            raise ValueError(f"--kill-controller must be NAME@S (S ≥ 0 s of simulated time), got {spec!r}")
+        out[name] = t
+    return out
+
+
+def _run_team(args: argparse.Namespace, key: bytes | None) -> int:
+    """``fovmpc hil`` of a team file: lockstep, one controller node per vehicle (docs/teams.md)."""
+    from ..realtime.team_hil import run_team_hil
+
+    if args.clock != "lockstep":
+        raise ValueError("--clock: a team scenario ([[vehicles]]) runs with --clock lockstep (the real-time team "
+                         "is not built yet)")
+    for opt, bad in (("--fault", bool(args.fault)), ("--foxglove", args.foxglove is not None),
+                     ("--config", args.config is not None), ("--camera-node", bool(args.camera_node)),
+                     ("--camera-jpeg", args.camera_jpeg)):
+        if bad:
+            raise ValueError(f"{opt} is not supported with a team scenario ([[vehicles]])")
+    kills = _kills(args.kill_controller)
+    previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        s = run_team_hil(args.scenario, args.out, duration_s=args.duration, seed=args.seed,
+                         signing=not args.no_signing, key=key, broker=args.broker, listen=args.listen,
+                         lockstep_timeout_s=args.lockstep_timeout, kill=kills)
+    except (HilError, JavaMissing, LcmError, TcpServiceError) as exc:
+        raise CliError(str(exc)) from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    rt = s["realtime"]
+    rtf = rt["real_time_factor"]
+    print(f"fovmpc hil: {s['scenario']}, {s['vehicles_count']} vehicles, {s['steps']} ticks, clock lockstep, "
+          f"real-time factor {'n/a' if rtf is None else format(rtf, '.2f')}")
+    print(f"  smallest separation {s['min_separation_m']} m (d_min {s['d_min_m']} m), separation violations "
+          f"{s['separation_violation_steps']} steps, outside the view {s['violation_steps']} steps, failed solves "
+          f"{s['failed_solves']}, deadlocks {s['deadlocks']}")
+    if rt["killed"] or rt["lost"]:
+        print(f"  killed {rt['killed']}, lost {rt['lost']}")
+    print(f"  log: {rt['log']}")
+    print(f"  records: {Path(args.out)}/<vehicle>.npz")
     print(f"  summary: {Path(args.out) / SUMMARY_NAME}")
     return 0

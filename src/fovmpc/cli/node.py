@@ -45,6 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--clock", choices=CLOCKS, default="realtime",
                    help="realtime: tick at the rate on the monotonic clock (default); lockstep: one tick per "
                         "simulator tick message, in simulated time")
+    c.add_argument("--vehicle", type=int, default=None, metavar="I",
+                   help="a team's vehicle I (0-based; --config is the team scenario file, --clock lockstep): its "
+                        "channels, its controller, plans shared on FOVMPC_PLAN")
     s = sub.add_parser("sim", help="the RotorPy simulator, paced in real time (over LCM, or behind MAVLink)",
                        description="the RotorPy simulator, paced in real time (over LCM, or behind MAVLink)")
     bus = s.add_mutually_exclusive_group(required=True)
@@ -238,6 +241,51 @@ def _cuts(cuts: tuple[tuple[float, float], ...], option: str) -> tuple[tuple[flo
     return cuts
 
 
+def _team_controller(args: argparse.Namespace) -> tuple[Any, int]:
+    """``--vehicle I`` of a team file (``--config``): vehicle I's controller settings and the team's size."""
+    from ..runs.scenario import TeamScenario, load_scenario
+
+    if args.clock != "lockstep":
+        raise ValueError("--vehicle needs --clock lockstep (a team's controller nodes run in lockstep)")
+    if not args.config:
+        raise ValueError("--vehicle needs --config, the team scenario file")
+    team = load_scenario(args.config)
+    if not isinstance(team, TeamScenario):
+        raise ValueError(f"--vehicle: {args.config} is not a team scenario (no [[vehicles]])")
+    if not 0 <= args.vehicle < len(team.vehicles):
+        raise ValueError(f"--vehicle must be in 0..{len(team.vehicles) - 1} for {team.name!r}, got {args.vehicle!r}")
+    return team.vehicle_scenario(args.vehicle).controller, len(team.vehicles)
+
+
+def _run_team_sim(args: argparse.Namespace, url: str, team: Any, key: bytes | None, duration: float | None,
+                  stop: Any) -> Any:
+    """``fovmpc node sim`` of a team file (lockstep): the team's record into ``--record DIR`` (each vehicle's
+    ``<name>.npz`` and the team's summary ``sim_summary.json``)."""
+    from ..io import check_output_dir
+    from ..realtime.lockstep import LockstepStopped
+    from ..realtime.team_sim import TeamSimNode, TeamSimStats
+
+    if args.clock != "lockstep":
+        raise ValueError("--scenario: a team scenario ([[vehicles]]) flies with --clock lockstep")
+    if args.fault or args.camera_node:
+        raise ValueError("--fault and --camera-node are not supported with a team scenario")
+    node = TeamSimNode(url, team, key=key, timeout_s=args.timeout)
+    try:
+        stats = node.run(stop, duration_s=duration)
+    except LockstepStopped:
+        return TeamSimStats(steps=0, commands=(), rejected_commands=0, rejected_telemetry=0)
+    if args.record and node.record is not None:
+        out = Path(args.record)
+        check_output_dir(out, "--record")
+        node.record.save(out)
+        from ..io import atomic_write_json
+
+        summary = node.record.summary()
+        summary["lost"] = stats.lost
+        atomic_write_json(out / "sim_summary.json", summary, sort_keys=True)
+    return stats
+
+
 def _key(args: argparse.Namespace) -> bytes | None:
     from ..realtime.signing import key_from_env, load_key
 
@@ -267,18 +315,23 @@ def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: 
         from ..realtime.settings import controller_config_from_text, read_text
 
         text = read_text(args.config) if args.config else ""
-        config = controller_config_from_text(text, args.config or "config")
+        team_size = 1
+        if args.vehicle is not None:
+            config, team_size = _team_controller(args)
+        else:
+            config = controller_config_from_text(text, args.config or "config")
         period_ms = 1e3 / config.rate_hz
         if not args.phase_ms < period_ms:
             raise ValueError(f"--phase-ms must be less than one control period ({period_ms:g} ms), "
                              f"got {args.phase_ms!r}")
-        node = ControllerNode(url, config, text, phase_s=args.phase_ms * 1e-3, key=key, clock=args.clock)
+        node = ControllerNode(url, config, text, phase_s=args.phase_ms * 1e-3, key=key, clock=args.clock,
+                              vehicle=args.vehicle, team_size=team_size)
         return node.run(stop, duration_s=duration)
     else:
         from ..realtime.lockstep import LockstepStopped
         from ..realtime.settings import read_text
         from ..realtime.sim_node import SimNode, SimNodeStats
-        from ..runs.scenario import load_scenario
+        from ..runs.scenario import TeamScenario, load_scenario
 
         from ..realtime.faults import parse_faults
 
@@ -291,6 +344,8 @@ def _run_node(args: argparse.Namespace, url: str, duration: float | None, stop: 
         if not (math.isfinite(args.timeout) and 0.0 < args.timeout <= 3600.0):
             raise ValueError(f"--timeout must be in (0, 3600] s, got {args.timeout!r}")
         sc = load_scenario(args.scenario, None if args.seed is None else {"seed": args.seed})
+        if isinstance(sc, TeamScenario):
+            return _run_team_sim(args, url, sc, key, duration, stop)
         node = SimNode(url, sc, key=key, faults=plan.sensor, clock=args.clock, timeout_s=args.timeout,
                        camera_node=args.camera_node)
         try:

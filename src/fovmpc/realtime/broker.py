@@ -58,7 +58,7 @@ MAX_BACKLOG = 4 << 20
 MAX_PER_CHANNEL = 16
 """frames of a latest-wins channel (:data:`LATEST_WINS`) relayed per read and queued per subscriber: beyond it
 the oldest are dropped (and counted)."""
-LATEST_WINS = r"FOVMPC_(POSITION|IMU|ROBOT)"
+LATEST_WINS = r"FOVMPC_(POSITION|IMU|ROBOT)(\.[0-9]+)?"
 """Channels whose newest message is the one that matters (sensor readings: every node takes the newest per
 tick); every other channel is relayed whole, bounded only by :data:`MAX_BACKLOG`."""
 SEND_BUFFER = 16 << 10

@@ -48,6 +48,7 @@ from ..vehicle.ground_robot import rotation_z
 from . import messages as msgs
 from .clock import Ticker
 from .lockstep import CLOCKS, UtimeBuckets
+from .plans import PLAN_WAIT_S, PlanBook
 from .fovmpc_lcm import (attitude_command_t, controller_config_t, controller_telemetry_t, imu_t, position_fix_t,
                          robot_state_t)
 from .signing import Signer, Verifier
@@ -84,6 +85,10 @@ class ControllerNodeStats:
         Robot messages refused on arrival plus readings and plans the controller refused.
     robot_stale_ticks : int
         Ticks with the robot's readings stale (the controller braking for want of them).
+    plans_accepted, plans_refused : int
+        A team's vehicle: neighbours' plans taken, and refused (:mod:`fovmpc.realtime.plans`).
+    neighbours_silent : int
+        A team's vehicle: times a neighbour's due plan did not come.
     """
 
     ticks: int
@@ -97,6 +102,9 @@ class ControllerNodeStats:
     robot_received: int = 0
     robot_refused: int = 0
     robot_stale_ticks: int = 0
+    plans_accepted: int = 0
+    plans_refused: int = 0
+    neighbours_silent: int = 0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -205,6 +213,8 @@ def telemetry_message(
     d[: np.size(out.disturbance)] = np.ravel(out.disturbance)[:9]
     m.disturbance = [float(v) for v in d]
     m.mpc_state = [float(v) for v in np.ravel(out.state)[:9]]
+    m.separation_rows = int(out.separation_rows)
+    m.separation_recovering = int(out.separation_recovering)
     m.deadline_misses = int(deadline_misses)
     (m.rejected_fix, m.rejected_imu, m.gated_fix, m.gated_imu, m.reacquisitions, m.coalesced) = (int(c) for c in counts)
     m.robot_utime = int(robot_utime)
@@ -258,6 +268,13 @@ class ControllerNode:
         ``"realtime"``: ticks on the monotonic clock (above). ``"lockstep"``: one tick per
         :class:`~fovmpc.realtime.fovmpc_lcm.lockstep_tick_t` from the simulator, at its simulated time, with
         exactly the readings it names (:mod:`fovmpc.realtime.lockstep`); no wall clock decides anything.
+    vehicle : int, optional
+        A team's vehicle (docs/teams.md "Over the bus"; lockstep only): this node's channels are vehicle
+        ``vehicle``'s (:class:`~fovmpc.realtime.messages.Channels`), its controller has that id, it publishes its
+        plan on ``FOVMPC_PLAN`` and steps with its neighbours' (:mod:`fovmpc.realtime.plans`). ``config`` must
+        have ``separation``.
+    team_size : int
+        Vehicles in the team (with ``vehicle``).
 
     Notes
     -----
@@ -270,9 +287,17 @@ class ControllerNode:
     _KEEP = 4  # raw messages kept per channel between ticks
 
     def __init__(self, url: str, config: ControllerConfig, config_text: str = "", phase_s: float = 0.005,
-                 key: bytes | None = None, clock: str = "realtime") -> None:
+                 key: bytes | None = None, clock: str = "realtime", vehicle: int | None = None,
+                 team_size: int = 1) -> None:
         if clock not in CLOCKS:
             raise ValueError(f"ControllerNode.clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
+        if vehicle is not None and clock != "lockstep":
+            raise ValueError("ControllerNode.vehicle: a team's controller node runs with clock 'lockstep' (the "
+                             "real-time team is not built)")
+        if vehicle is not None and config.separation is None:
+            raise ValueError("ControllerNode.vehicle needs ControllerConfig.separation (a team scenario's)")
+        self.ch = msgs.Channels(vehicle)
+        self.vehicle = vehicle
         self.clock = clock
         self.url = url
         self.config = config
@@ -289,6 +314,9 @@ class ControllerNode:
         self._robots = 0
         self._fixes = 0
         self._superseded = 0
+        self.plans: PlanBook | None = None
+        if vehicle is not None and config.separation is not None:
+            self.plans = PlanBook(vehicle, team_size, config.separation, config.period_s, self.inbox)
 
     # ------------------------------------------------------------------ LCM callbacks (raw bytes only)
     def _on_fix(self, channel: str, data: bytes) -> None:
@@ -356,9 +384,9 @@ class ControllerNode:
         if self.clock == "lockstep":
             return self._run_lockstep(stop, lc, on_ready)
         session = msgs.monotonic_utime()
-        lc.subscribe(msgs.CHANNEL_POSITION, self._on_fix)
-        lc.subscribe(msgs.CHANNEL_IMU, self._on_imu)
-        lc.subscribe(msgs.CHANNEL_ROBOT, self._on_robot)
+        lc.subscribe(self.ch.position, self._on_fix)
+        lc.subscribe(self.ch.imu, self._on_imu)
+        lc.subscribe(self.ch.robot, self._on_robot)
         pump = lc.pump
 
         warm_up(self.config)
@@ -368,7 +396,7 @@ class ControllerNode:
         gc.freeze()  # what exists now is never scanned again: shorter collections in the loop
 
         config_bytes = self._config_message(session)
-        lc.publish(msgs.CHANNEL_CONFIG, config_bytes)
+        lc.publish(self.ch.config, config_bytes)
         next_config_ns = time.monotonic_ns() + 1_000_000_000
         if on_ready is not None:
             on_ready()
@@ -382,15 +410,15 @@ class ControllerNode:
                 return self._stats(None, 0, 0, controller)
             pump(0.05)
             if self._fix_raw:
-                got, rx = self._take(self._fix_raw, msgs.CHANNEL_POSITION)
+                got, rx = self._take(self._fix_raw, self.ch.position)
                 if got is not None:
                     first_fix, first_rx = got, rx
             if self._robot_raw:
-                got_robot = self._take(self._robot_raw, msgs.CHANNEL_ROBOT)[0]
+                got_robot = self._take(self._robot_raw, self.ch.robot)[0]
                 if got_robot is not None:
                     first_robot = got_robot
             if time.monotonic_ns() >= next_config_ns:
-                lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
+                lc.publish(self.ch.config, self._config_message(session))
                 next_config_ns += 1_000_000_000
         period = self.period_ns
         t0 = first_fix.utime * 1000 + self.phase_ns
@@ -412,9 +440,9 @@ class ControllerNode:
             rel = ticker.wait(lambda timeout_s: pump(timeout_s, 64, release))
             if stop() or (end_ns is not None and rel.release_ns >= end_ns):
                 break
-            fix_msg, fix_rx = self._take(self._fix_raw, msgs.CHANNEL_POSITION)
-            imu_msg, _ = self._take(self._imu_raw, msgs.CHANNEL_IMU)
-            robot_msg, _ = self._take(self._robot_raw, msgs.CHANNEL_ROBOT)
+            fix_msg, fix_rx = self._take(self._fix_raw, self.ch.position)
+            imu_msg, _ = self._take(self._imu_raw, self.ch.imu)
+            robot_msg, _ = self._take(self._robot_raw, self.ch.robot)
             if first and fix_msg is None:  # the first tick starts from the first acceptable fix
                 fix_msg, fix_rx = first_fix, first_rx
             if first and robot_msg is None:
@@ -446,8 +474,8 @@ class ControllerNode:
             )
             cmd_msg = msgs.command_to_lcm(out.command, info)
             signer = self._signer
-            lc.publish(msgs.CHANNEL_COMMAND,
-                       cmd_msg.encode() if signer is None else signer.sign(msgs.CHANNEL_COMMAND, cmd_msg))
+            lc.publish(self.ch.command,
+                       cmd_msg.encode() if signer is None else signer.sign(self.ch.command, cmd_msg))
             ticker.complete(cmd_utime * 1000)
             ticks += 1
             safe_ticks += int(out.safe_mode)
@@ -473,7 +501,7 @@ class ControllerNode:
             )
             self._publish_telemetry(lc, tele)
             if time.monotonic_ns() >= next_config_ns:
-                lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
+                lc.publish(self.ch.config, self._config_message(session))
                 next_config_ns += 1_000_000_000
         return self._stats(ticker, ticks, safe_ticks, controller, stale_ticks)
 
@@ -482,13 +510,13 @@ class ControllerNode:
                       on_ready: Callable[[], None] | None) -> ControllerNodeStats:
         """One tick per tick message of the simulator (:mod:`fovmpc.realtime.lockstep`), until ``stop()``."""
         session = msgs.monotonic_utime()  # an id: a restarted node is a new session
-        buckets = {ch: UtimeBuckets() for ch in (msgs.CHANNEL_POSITION, msgs.CHANNEL_IMU, msgs.CHANNEL_ROBOT)}
+        buckets = {ch: UtimeBuckets() for ch in (self.ch.position, self.ch.imu, self.ch.robot)}
         ticks_raw: deque[bytes] = deque(maxlen=self._KEEP)
 
         def keep(channel: str, data: bytes) -> None:
-            if channel == msgs.CHANNEL_POSITION:
+            if channel == self.ch.position:
                 self._fixes += 1
-            elif channel == msgs.CHANNEL_ROBOT:
+            elif channel == self.ch.robot:
                 self._robots += 1
             if self.inbox.plausible(channel, data):
                 buckets[channel].add(data)
@@ -499,11 +527,14 @@ class ControllerNode:
 
         for ch in buckets:
             lc.subscribe(ch, keep)
-        lc.subscribe(msgs.CHANNEL_TICK, keep_tick)
+        lc.subscribe(self.ch.tick, keep_tick)
+        book = self.plans
+        if book is not None:
+            lc.subscribe(msgs.CHANNEL_PLAN, book.on_plan)
         warm_up(self.config)
-        controller = Controller(self.config)
+        controller = Controller(self.config, vehicle_id=0 if self.vehicle is None else self.vehicle)
         barrier = _Barrier(self.config)
-        lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
+        lc.publish(self.ch.config, self._config_message(session))
         next_config_ns = time.monotonic_ns() + 1_000_000_000
         if on_ready is not None:
             on_ready()
@@ -515,10 +546,10 @@ class ControllerNode:
         while not stop():
             lc.pump(0.05)
             if time.monotonic_ns() >= next_config_ns:  # for a recorder that joins late (not for the loop)
-                lc.publish(msgs.CHANNEL_CONFIG, self._config_message(session))
+                lc.publish(self.ch.config, self._config_message(session))
                 next_config_ns += 1_000_000_000
             while ticks_raw:
-                tk = self.inbox.receive(msgs.CHANNEL_TICK, ticks_raw.popleft())
+                tk = self.inbox.receive(self.ch.tick, ticks_raw.popleft())
                 if tk is None:
                     continue
                 if tk.tick == last_tick and last_answer is not None:  # the simulator asks again: same answer
@@ -527,9 +558,9 @@ class ControllerNode:
                     continue
                 if tk.tick <= last_tick and not tk.reset:
                     continue  # an old tick (a replay that passed without signing): never stepped twice
-                fix_msg = self._named(buckets[msgs.CHANNEL_POSITION], msgs.CHANNEL_POSITION, tk.fix_utime)
-                imu_msg = self._named(buckets[msgs.CHANNEL_IMU], msgs.CHANNEL_IMU, tk.imu_utime)
-                robot_msg = self._named(buckets[msgs.CHANNEL_ROBOT], msgs.CHANNEL_ROBOT, tk.robot_utime)
+                fix_msg = self._named(buckets[self.ch.position], self.ch.position, tk.fix_utime)
+                imu_msg = self._named(buckets[self.ch.imu], self.ch.imu, tk.imu_utime)
+                robot_msg = self._named(buckets[self.ch.robot], self.ch.robot, tk.robot_utime)
                 fix = imu = robot = None
                 if fix_msg is not None:
                     fix = dataclasses.replace(msgs.fix_from_lcm(fix_msg), time=float(tk.fix_time))
@@ -543,9 +574,17 @@ class ControllerNode:
                     reset = (np.array(tk.reset_position, dtype=float), np.array(tk.reset_velocity, dtype=float))
                     controller.reset(reset[0], reset[1], time=float(tk.reset_time))
                 now_s = float(tk.time)
-                t_step = time.perf_counter_ns()
-                out = controller.step(now_s, fix, imu, robot)
-                step_us = (time.perf_counter_ns() - t_step) // 1000
+                if book is None:
+                    t_step = time.perf_counter_ns()
+                    out = controller.step(now_s, fix, imu, robot)
+                    step_us = (time.perf_counter_ns() - t_step) // 1000
+                else:
+                    nbs = self._await_plans(lc, book, int(tk.tick), now_s, stop)
+                    t_step = time.perf_counter_ns()
+                    out = controller.step(now_s, fix, imu, robot, neighbours=nbs)
+                    step_us = (time.perf_counter_ns() - t_step) // 1000
+                    if book.shares(int(tk.tick)):  # before the command: the bus delivers it before the next tick
+                        self._publish_plan(lc, controller, tk)
                 regime = mref.regime(now_s)
                 stale_ticks += int(regime is RobotRegime.STALE)
                 status = msgs.NO_SOLVE if out.control is None else int(out.control.solve.status)
@@ -572,9 +611,31 @@ class ControllerNode:
             ticks=ticks, deadline_misses=0, skipped=0, fixes=self._fixes, fixes_superseded=self._superseded,
             safe_mode_ticks=safe_ticks, rejected=self.inbox.rejections.total(),
             gated=sum(self._counts(controller)[2:4]), robot_received=self._robots,
-            robot_refused=self.inbox.rejections.total(msgs.CHANNEL_ROBOT) + controller.robot.rejected,
+            robot_refused=self.inbox.rejections.total(self.ch.robot) + controller.robot.rejected,
             robot_stale_ticks=stale_ticks,
+            plans_accepted=0 if book is None else book.accepted,
+            plans_refused=self.inbox.rejections.total(msgs.CHANNEL_PLAN),
+            neighbours_silent=0 if book is None else book.silent_events,
         )
+
+    def _await_plans(self, lc: Bus, book: PlanBook, k: int, t: float, stop: Callable[[], bool]) -> list[Any]:
+        """The neighbours' plans for tick ``k`` (time ``t`` s): the due ones waited for up to
+        :data:`~fovmpc.realtime.plans.PLAN_WAIT_S` s, the neighbours whose plan does not come marked silent."""
+        book.drain()
+        missing = book.missing(k, t)
+        if missing:
+            end = time.monotonic() + PLAN_WAIT_S
+            while missing and time.monotonic() < end and not stop():
+                lc.pump(0.01)
+                book.drain()
+                missing = book.missing(k, t)
+            book.mark_silent(missing)
+        return book.neighbours(k, t)
+
+    def _publish_plan(self, lc: Bus, controller: Controller, tk: Any) -> None:
+        m = msgs.plan_to_lcm(controller.shared_plan, int(tk.utime), int(tk.tick), float(tk.time))
+        signer = self._signer
+        lc.publish(msgs.CHANNEL_PLAN, m.encode() if signer is None else signer.sign(msgs.CHANNEL_PLAN, m))
 
     def _named(self, bucket: UtimeBuckets, channel: str, utime: int) -> Any:
         """The first acceptable message stamped ``utime`` (newest first), or None (``utime`` 0: none)."""
@@ -588,24 +649,24 @@ class ControllerNode:
 
     def _publish_command(self, lc: Bus, cmd_msg: attitude_command_t) -> None:
         signer = self._signer
-        lc.publish(msgs.CHANNEL_COMMAND,
-                   cmd_msg.encode() if signer is None else signer.sign(msgs.CHANNEL_COMMAND, cmd_msg))
+        lc.publish(self.ch.command,
+                   cmd_msg.encode() if signer is None else signer.sign(self.ch.command, cmd_msg))
 
     def _publish_telemetry(self, lc: Bus, tele: controller_telemetry_t) -> None:
         signer = self._signer
-        lc.publish(msgs.CHANNEL_TELEMETRY,
-                   tele.encode() if signer is None else signer.sign(msgs.CHANNEL_TELEMETRY, tele))
+        lc.publish(self.ch.telemetry,
+                   tele.encode() if signer is None else signer.sign(self.ch.telemetry, tele))
 
     def _robot_counts(self, controller: Controller) -> tuple[int, ...]:
         """The robot counters in the order of :data:`ROBOT_COUNTS`."""
         arrival = dict.fromkeys(("decode", "nonfinite", "range", "future", "signature"), 0)
-        for reason, n in self.inbox.rejections.by_channel.get(msgs.CHANNEL_ROBOT, {}).items():
+        for reason, n in self.inbox.rejections.by_channel.get(self.ch.robot, {}).items():
             arrival[_ARRIVAL_REASONS.get(reason, "decode")] += n
         return (self._robots, *arrival.values(), *(controller.robot.rejected_by[r] for r in REJECTIONS))
 
     def _counts(self, controller: Controller) -> tuple[int, int, int, int, int, int]:
         rej = self.inbox.rejections
-        return (rej.total(msgs.CHANNEL_POSITION), rej.total(msgs.CHANNEL_IMU),
+        return (rej.total(self.ch.position), rej.total(self.ch.imu),
                 controller.fix_gate.total_refused + controller.fix_rejected,
                 controller.imu_gate.total_refused + controller.imu_rejected,
                 controller.fix_gate.reacquisitions, self._superseded)
@@ -622,6 +683,6 @@ class ControllerNode:
             rejected=self.inbox.rejections.total(),
             gated=sum(self._counts(controller)[2:4]),
             robot_received=self._robots,
-            robot_refused=self.inbox.rejections.total(msgs.CHANNEL_ROBOT) + controller.robot.rejected,
+            robot_refused=self.inbox.rejections.total(self.ch.robot) + controller.robot.rejected,
             robot_stale_ticks=robot_stale_ticks,
         )

@@ -85,7 +85,7 @@ def _child_env() -> dict[str, str]:
     return env
 
 
-def _last_line(path: Path) -> str:
+def last_line(path: Path) -> str:
     """The last non-empty line of a node's output (its one-line error, or a traceback's last line)."""
     try:
         lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
@@ -344,7 +344,7 @@ class HilSession:
             if child is self.sim and self.clock == "lockstep" and child is not None and child.poll() == 0:
                 continue  # a lockstep simulator ends by itself after the scenario's steps
             if child is not None and child.poll() is not None:
-                raise HilError(f"the {child.name} node exited with status {child.poll()}: {_last_line(self.out / log)}")
+                raise HilError(f"the {child.name} node exited with status {child.poll()}: {last_line(self.out / log)}")
         if self.service is not None and self.service.child is not None and self.service.child.poll() is not None:
             raise HilError(f"the TCP service exited with status {self.service.child.poll()}")
 
@@ -675,7 +675,7 @@ def run_hil(duration_s: float | None, out_dir: str | os.PathLike[str], port: int
             s.wait_for(lambda: sim.poll() is not None, 60.0 + 10.0 * duration + lockstep_timeout_s,
                        "the lockstep simulator to finish")
             if sim.poll() != 0:  # its one-line reason (the controller stopped answering, a bad scenario)
-                raise HilError(f"the sim node exited with status {sim.poll()}: {_last_line(s.out / 'sim.log')}")
+                raise HilError(f"the sim node exited with status {sim.poll()}: {last_line(s.out / 'sim.log')}")
         else:
             s.start_sim()
             s.wait_for(lambda: s.first_command_at is not None, 60.0, "the first command")

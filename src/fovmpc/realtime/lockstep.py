@@ -140,6 +140,8 @@ def output_from_messages(t: float, cmd: attitude_command_t, tele: controller_tel
         safe_mode=bool(tele.safe_mode),
         regime=Regime(int(tele.regime)),
         tightening_m=float(tele.tightening),
+        separation_rows=int(tele.separation_rows),
+        separation_recovering=int(tele.separation_recovering),
     )
 
 
@@ -160,12 +162,16 @@ class RemoteController:
         s of wall time to wait for an answer before :class:`LockstepTimeout`.
     stop : callable, optional
         Returns True to give up waiting (:class:`LockstepStopped`).
+    channels : Channels, optional
+        The vehicle's channels (a team's vehicle, :class:`~fovmpc.realtime.messages.Channels`; default the single
+        vehicle's).
     """
 
     _KEEP = 16  # raw messages kept per channel while waiting (others are dropped unread)
 
     def __init__(self, bus: Bus, config: ControllerConfig, inbox: msgs.Inbox, encode: Callable[[str, Any], bytes],
-                 timeout_s: float = 10.0, stop: Callable[[], bool] | None = None) -> None:
+                 timeout_s: float = 10.0, stop: Callable[[], bool] | None = None,
+                 channels: msgs.Channels | None = None) -> None:
         if not (isinstance(timeout_s, (int, float)) and math.isfinite(timeout_s) and timeout_s > 0):
             raise ValueError(f"RemoteController.timeout_s must be a positive number of s, got {timeout_s!r}")
         self.bus = bus
@@ -174,6 +180,7 @@ class RemoteController:
         self.encode = encode
         self.timeout_s = float(timeout_s)
         self.stop = stop if stop is not None else (lambda: False)
+        self.ch = channels if channels is not None else msgs.Channels()
         self._cmd_raw: deque[bytes] = deque(maxlen=self._KEEP)
         self._tele_raw: deque[bytes] = deque(maxlen=self._KEEP)
         self._reset: tuple[np.ndarray, np.ndarray, float] | None = None
@@ -182,8 +189,8 @@ class RemoteController:
         self.resends = 0
         self.wait_s = 0.0
         """s of wall time spent waiting for the controller's answers."""
-        bus.subscribe(msgs.CHANNEL_COMMAND, self._on_command)
-        bus.subscribe(msgs.CHANNEL_TELEMETRY, self._on_telemetry)
+        bus.subscribe(self.ch.command, self._on_command)
+        bus.subscribe(self.ch.telemetry, self._on_telemetry)
 
     def _on_command(self, channel: str, data: bytes) -> None:
         self.commands += 1
@@ -227,14 +234,14 @@ class RemoteController:
         tele: controller_telemetry_t | None = None
         while True:
             while self._cmd_raw and cmd is None:
-                got = self.inbox.receive(msgs.CHANNEL_COMMAND, self._cmd_raw.popleft())
+                got = self.inbox.receive(self.ch.command, self._cmd_raw.popleft())
                 if got is not None and got.tick == k:
                     cmd = got
             if cmd is not None:
                 while self._tele_raw and tele is None:
                     # checked as the commands are: a third party's telemetry (unsigned, forged, replayed) is
                     # refused and counted, never written into the run's record
-                    m = self.inbox.receive(msgs.CHANNEL_TELEMETRY, self._tele_raw.popleft())
+                    m = self.inbox.receive(self.ch.telemetry, self._tele_raw.popleft())
                     if m is not None and m.tick == k and m.session == cmd.session:
                         tele = m
             if cmd is not None and tele is not None:
@@ -275,17 +282,17 @@ class RemoteController:
 
     def _publish(self, tick: lockstep_tick_t, fix: PositionFix | None, imu: ImuReading | None,
                  robot: RobotReading | None) -> None:
-        bus, enc = self.bus, self.encode
+        bus, enc, ch = self.bus, self.encode, self.ch
         if fix is not None:
             fm = msgs.fix_to_lcm(fix)
             fm.utime = tick.fix_utime
-            bus.publish(msgs.CHANNEL_POSITION, enc(msgs.CHANNEL_POSITION, fm))
+            bus.publish(ch.position, enc(ch.position, fm))
         if imu is not None:
             im = msgs.imu_to_lcm(imu)
             im.utime = tick.imu_utime
-            bus.publish(msgs.CHANNEL_IMU, enc(msgs.CHANNEL_IMU, im))
+            bus.publish(ch.imu, enc(ch.imu, im))
         if robot is not None:
             rm = msgs.robot_to_lcm(robot)
             rm.utime = tick.robot_utime
-            bus.publish(msgs.CHANNEL_ROBOT, enc(msgs.CHANNEL_ROBOT, rm))
-        bus.publish(msgs.CHANNEL_TICK, enc(msgs.CHANNEL_TICK, tick))
+            bus.publish(ch.robot, enc(ch.robot, rm))
+        bus.publish(ch.tick, enc(ch.tick, tick))

@@ -210,7 +210,7 @@ def read_log(path: str | os.PathLike[str], key: bytes | None = None) -> Recordin
             except msgs.DECODE_ERRORS:
                 bad.add(ch, "decode")
                 continue
-            if verifier is not None and ch in SIGNED_CHANNELS and verifier.check(ch, m) is not None:
+            if verifier is not None and msgs.base_channel(ch) in SIGNED_CHANNELS and verifier.check(ch, m) is not None:
                 refused[ch] = refused.get(ch, 0) + 1
                 continue
             decoded.append(m)

@@ -23,6 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..separation import SharedPlan
 from ..sensors.base import FRAMES, ImuReading, PositionFix, RobotReading
 from ..vehicle.base import AttitudeCommand, VehicleState
 from ..vehicle.ground_robot import RobotState
@@ -34,6 +35,7 @@ from .fovmpc_lcm import (
     controller_telemetry_t,
     imu_t,
     lockstep_tick_t,
+    plan_t,
     position_fix_t,
     robot_state_t,
     sim_truth_t,
@@ -45,18 +47,21 @@ __all__ = [
     "CHANNEL_COMMAND",
     "CHANNEL_CONFIG",
     "CHANNEL_IMU",
+    "CHANNEL_PLAN",
     "CHANNEL_POSITION",
     "CHANNEL_ROBOT",
     "CHANNEL_TELEMETRY",
     "CHANNEL_TICK",
     "CHANNEL_TRUTH",
     "CHANNEL_TYPES",
+    "Channels",
     "FUTURE_TOLERANCE_US",
     "NO_SOLVE",
     "CommandInfo",
     "DECODE_ERRORS",
     "Inbox",
     "Rejections",
+    "base_channel",
     "check_message",
     "command_from_lcm",
     "command_info",
@@ -69,12 +74,15 @@ __all__ = [
     "fix_to_lcm",
     "imu_from_lcm",
     "imu_to_lcm",
+    "plan_from_lcm",
+    "plan_to_lcm",
     "robot_from_lcm",
     "robot_to_lcm",
     "trigger_to_lcm",
     "monotonic_utime",
     "s_to_utime",
     "utime_to_s",
+    "vehicle_channel",
 ]
 
 F = NDArray[np.float64]
@@ -102,6 +110,10 @@ CHANNEL_CAMERA = "FOVMPC_CAMERA"
 CHANNEL_CAMERA_TRIGGER = "FOVMPC_CAMERA_TRIGGER"
 """The simulator's trigger of the camera node (the truth at a frame's capture), :class:`camera_trigger_t`."""
 
+CHANNEL_PLAN = "FOVMPC_PLAN"
+"""A team's shared plans (every controller node publishes, every one takes its neighbours'), :class:`plan_t`; one
+channel for the team, the publisher in the message's ``vehicle``."""
+
 CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_POSITION: position_fix_t,
     CHANNEL_IMU: imu_t,
@@ -113,8 +125,55 @@ CHANNEL_TYPES: dict[str, Any] = {
     CHANNEL_TICK: lockstep_tick_t,
     CHANNEL_CAMERA: camera_frame_t,
     CHANNEL_CAMERA_TRIGGER: camera_trigger_t,
+    CHANNEL_PLAN: plan_t,
 }
 """The message type of each channel."""
+
+VEHICLE_SEP = "."
+"""A team vehicle's channels are the single vehicle's with ``.<vehicle id>`` appended (``FOVMPC_COMMAND.1``):
+:func:`vehicle_channel`, :func:`base_channel`."""
+MAX_VEHICLES = 1024
+"""Vehicle ids are ``0 … MAX_VEHICLES − 1`` (a plan or a channel naming another is refused)."""
+
+
+def vehicle_channel(channel: str, vehicle: int | None) -> str:
+    """Vehicle ``vehicle``'s copy of ``channel`` (``FOVMPC_COMMAND`` → ``FOVMPC_COMMAND.1``); ``channel`` itself
+    for None (a vehicle alone)."""
+    if vehicle is None:
+        return channel
+    if isinstance(vehicle, bool) or not isinstance(vehicle, (int, np.integer)) or not 0 <= vehicle < MAX_VEHICLES:
+        raise ValueError(f"vehicle must be an integer in 0..{MAX_VEHICLES - 1}, got {vehicle!r}")
+    return f"{channel}{VEHICLE_SEP}{int(vehicle)}"
+
+
+def base_channel(channel: str) -> str:
+    """The channel a vehicle's channel copies (``FOVMPC_COMMAND.1`` → ``FOVMPC_COMMAND``); any other name as it
+    is. What decides a message's type and checks; the signature covers the whole name, so a message signed for
+    one vehicle is refused on another's channel."""
+    base, sep, tail = channel.rpartition(VEHICLE_SEP)
+    if sep and tail.isdigit() and tail.isascii() and len(tail) <= 4 and base in CHANNEL_TYPES:
+        return base
+    return channel
+
+
+class Channels:
+    """The channel names of one vehicle, computed once (``vehicle`` None: the single vehicle's own names;
+    :func:`vehicle_channel`). Attributes ``position``, ``imu``, ``command``, ``telemetry``, ``truth``, ``config``,
+    ``robot``, ``tick``; the team's plans share one channel, :data:`CHANNEL_PLAN`."""
+
+    __slots__ = ("vehicle", "position", "imu", "command", "telemetry", "truth", "config", "robot", "tick")
+
+    def __init__(self, vehicle: int | None = None) -> None:
+        self.vehicle = vehicle
+        self.position = vehicle_channel(CHANNEL_POSITION, vehicle)
+        self.imu = vehicle_channel(CHANNEL_IMU, vehicle)
+        self.command = vehicle_channel(CHANNEL_COMMAND, vehicle)
+        self.telemetry = vehicle_channel(CHANNEL_TELEMETRY, vehicle)
+        self.truth = vehicle_channel(CHANNEL_TRUTH, vehicle)
+        self.config = vehicle_channel(CHANNEL_CONFIG, vehicle)
+        self.robot = vehicle_channel(CHANNEL_ROBOT, vehicle)
+        self.tick = vehicle_channel(CHANNEL_TICK, vehicle)
+
 
 _UNSIGNED = bytes(6)  # the generated classes default to b"", which would encode a short message
 
@@ -377,6 +436,29 @@ def command_info(msg: attitude_command_t) -> CommandInfo:
     )
 
 
+def plan_to_lcm(plan: SharedPlan, utime: int, tick: int, publish_time: float) -> plan_t:
+    """:class:`~fovmpc.separation.SharedPlan` → :class:`plan_t`, published at ``utime`` µs (``publish_time`` s,
+    exact) after tick ``tick`` (-1: the mission's start position)."""
+    m = plan_t()
+    m.utime = int(utime)
+    m.vehicle = int(plan.vehicle)
+    m.tick = int(tick)
+    m.publish_time = float(publish_time)
+    m.time = float(plan.time)
+    m.dt = float(plan.dt)
+    m.sigma = float(plan.sigma)
+    m.n = int(plan.positions.shape[0])
+    m.positions = [[float(v) for v in row] for row in plan.positions]
+    m.signature = _UNSIGNED
+    return m
+
+
+def plan_from_lcm(msg: plan_t) -> SharedPlan:
+    """:class:`plan_t` → :class:`~fovmpc.separation.SharedPlan` (a message :func:`check_message` passed)."""
+    return SharedPlan(int(msg.vehicle), float(msg.time), float(msg.dt),
+                      np.array(msg.positions, dtype=float).reshape(-1, 3), float(msg.sigma))
+
+
 def decode(channel: str, data: bytes) -> Any:
     """Decode ``data`` received on one of this package's channels.
 
@@ -388,6 +470,7 @@ def decode(channel: str, data: bytes) -> Any:
         The payload is not of the channel's type (fingerprint mismatch, or the wrong size for a
         fixed-size type: LCM's decoder would take a short byte array silently).
     """
+    channel = base_channel(channel)
     cls: _Decodable = CHANNEL_TYPES[channel]
     size = _SHAPES[channel][1]
     if size is not None and len(data) != size:
@@ -400,7 +483,7 @@ def decode(channel: str, data: bytes) -> Any:
 
 def decoder(channel: str) -> Callable[[bytes], Any]:
     """The ``decode`` function of ``channel``'s message type."""
-    return CHANNEL_TYPES[channel].decode  # type: ignore[no-any-return]
+    return CHANNEL_TYPES[base_channel(channel)].decode  # type: ignore[no-any-return]
 
 
 # ---------------------------------------------------------------------------------------------- input checks
@@ -431,6 +514,15 @@ MAX_PLAN = 1000
 """Stages: a robot plan longer than this is refused (``range``); one shorter than the controller's horizon is
 the controller's to refuse (:class:`~fovmpc.estimation.moving_reference.MovingReference`, ``plan``)."""
 
+MAX_PLAN_POINTS = 1001
+"""Points: a shared plan longer than this is refused (``range``; a plan has the horizon + 1)."""
+PLAN_DT_LIMIT_S = 10.0
+"""s: a shared plan's stage step outside ``(0, PLAN_DT_LIMIT_S]`` is refused (``range``)."""
+PLAN_SIGMA_LIMIT_M = 100.0
+"""m: a shared plan's ``sigma`` outside ``[0, PLAN_SIGMA_LIMIT_M]`` is refused (``range``)."""
+PLAN_TIME_LIMIT_S = 1.0e7
+"""s: a shared plan's times beyond this (about four months) are refused (``range``)."""
+
 MAX_IMAGE_PX = 16384
 """px: a camera frame wider or taller than this is refused (``range``)."""
 
@@ -450,6 +542,9 @@ def check_message(channel: str, msg: Any) -> str | None:
     (:mod:`fovmpc.estimation.gates`; a robot reading's heading jumps, time stamps going back and plans shorter
     than the horizon: :class:`~fovmpc.estimation.moving_reference.MovingReference`).
     """
+    channel = base_channel(channel)
+    if channel == CHANNEL_PLAN:
+        return _check_plan(msg)
     if channel == CHANNEL_POSITION:
         return _check_fix(msg.utime, msg.position, msg.covariance if msg.has_covariance else None)
     if channel == CHANNEL_CAMERA:
@@ -498,6 +593,22 @@ def check_message(channel: str, msg: Any) -> str | None:
                 or abs(msg.yaw_rate) > YAW_RATE_LIMIT or not 0.0 <= msg.thrust <= THRUST_LIMIT):
             return "range"
         return None
+    return None
+
+
+def _check_plan(msg: plan_t) -> str | None:
+    """Why a shared plan must be refused (``non-finite``, ``range``: a shape, a vehicle id, a step, a sigma or a
+    position no controller sends), or None."""
+    rows = msg.positions
+    if len(rows) != msg.n or any(len(r) != 3 for r in rows):
+        return "range"
+    if not (_finite((msg.time, msg.publish_time, msg.dt, msg.sigma)) and all(_finite(r) for r in rows)):
+        return "non-finite"
+    if (msg.utime <= 0 or not 0 <= msg.vehicle < MAX_VEHICLES or not 1 <= msg.n <= MAX_PLAN_POINTS or msg.tick < -1
+            or not 0.0 < msg.dt <= PLAN_DT_LIMIT_S or not 0.0 <= msg.sigma <= PLAN_SIGMA_LIMIT_M
+            or max(abs(msg.time), abs(msg.publish_time)) > PLAN_TIME_LIMIT_S
+            or max(abs(v) for r in rows for v in r) > POSITION_LIMIT_M):
+        return "range"
     return None
 
 
@@ -562,7 +673,7 @@ class Inbox:
     def plausible(self, channel: str, data: bytes) -> bool:
         """A cheap first look (fingerprint and size, no decoding) for a node's LCM callback; a message
         that fails it is counted as ``decode`` (or ``unknown-channel``) and need not be kept."""
-        shape = _SHAPES.get(channel)
+        shape = _SHAPES.get(base_channel(channel))
         if shape is None:
             self.rejections.add(channel, "unknown-channel")
             return False
@@ -575,11 +686,12 @@ class Inbox:
     def receive(self, channel: str, data: bytes) -> Any | None:
         """The decoded message, or None (and counted) if it is refused. Never raises on bad input."""
         self.examined += 1
-        cls = CHANNEL_TYPES.get(channel)
+        base = base_channel(channel)
+        cls = CHANNEL_TYPES.get(base)
         if cls is None:
             self.rejections.add(channel, "unknown-channel")
             return None
-        size = _SHAPES[channel][1]
+        size = _SHAPES[base][1]
         if size is not None and len(data) != size:  # LCM's decoder takes a short byte array silently
             self.rejections.add(channel, "decode")
             return None
@@ -588,8 +700,8 @@ class Inbox:
         except DECODE_ERRORS:
             self.rejections.add(channel, "decode")
             return None
-        reason = check_message(channel, msg)
-        if reason is None and channel in (CHANNEL_POSITION, CHANNEL_IMU, CHANNEL_ROBOT, CHANNEL_CAMERA):
+        reason = check_message(base, msg)
+        if reason is None and base in (CHANNEL_POSITION, CHANNEL_IMU, CHANNEL_ROBOT, CHANNEL_CAMERA, CHANNEL_PLAN):
             if msg.utime > monotonic_utime() + self.future_tolerance_us:
                 reason = "future"
         if reason is None and self.verifier is not None and hasattr(msg, "signature"):

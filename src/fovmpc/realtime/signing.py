@@ -46,8 +46,9 @@ MAX_SKEW_US = 60_000_000
 """µs: a signed message whose time stamp differs from the receiver's clock by more is rejected (MAVLink 2
 accepts one minute)."""
 SIGNED_CHANNELS = ("FOVMPC_POSITION", "FOVMPC_IMU", "FOVMPC_COMMAND", "FOVMPC_ROBOT", "FOVMPC_TICK", "FOVMPC_TELEMETRY",
-                   "FOVMPC_CAMERA", "FOVMPC_CAMERA_TRIGGER")
-"""Channels whose messages carry a signature."""
+                   "FOVMPC_CAMERA", "FOVMPC_CAMERA_TRIGGER", "FOVMPC_PLAN")
+"""Channels whose messages carry a signature (and a team vehicle's copies of them,
+:func:`fovmpc.realtime.messages.vehicle_channel`)."""
 _MASK48 = (1 << 48) - 1
 _ZERO6 = bytes(6)
 _KEY_MIN, _KEY_MAX = 16, 64

@@ -38,7 +38,7 @@ from .log import RunLog
 from .loop import VehicleRecorder, run_info, vehicle_step
 from .scenario import TeamScenario
 
-__all__ = ["DEADLOCK_MIN_S", "DEADLOCK_SPEED", "SETTLE_AFTER_S", "TeamLog", "run_team"]
+__all__ = ["DEADLOCK_MIN_S", "DEADLOCK_SPEED", "SETTLE_AFTER_S", "TeamLog", "run_team", "team_log"]
 
 F = NDArray[np.float64]
 
@@ -236,6 +236,16 @@ def run_team(team: TeamScenario, seed: int | None = None, progress: Callable[[in
                 pending.append((t + sep.latency_s, c.shared_plan))
         if progress is not None:
             progress(k)
+    return team_log(team, scs, recs, ctrls, rows)
+
+
+def team_log(team: TeamScenario, scs: list[Any], recs: list[VehicleRecorder], ctrls: list[Any],
+             rows: NDArray[np.int64]) -> TeamLog:
+    """The :class:`TeamLog` of a team's recorded steps (:func:`run_team`, and the lockstep team over the bus,
+    :mod:`fovmpc.realtime.team_sim`): each vehicle's :meth:`VehicleRecorder.finish` with its controller
+    (``ctrls``, which score the barrier), its fixed reference, the team's ``rows`` (K, V)."""
+    n = rows.shape[0]
+    sep = team.separation
     logs = []
     for sc, rec, c in zip(scs, recs, ctrls):
         lg = rec.finish(c, run_info(sc, sc.seed))

@@ -11,6 +11,7 @@ from .controller_config_t import controller_config_t as controller_config_t
 from .controller_telemetry_t import controller_telemetry_t as controller_telemetry_t
 from .imu_t import imu_t as imu_t
 from .lockstep_tick_t import lockstep_tick_t as lockstep_tick_t
+from .plan_t import plan_t as plan_t
 from .position_fix_t import position_fix_t as position_fix_t
 from .robot_state_t import robot_state_t as robot_state_t
 from .sim_truth_t import sim_truth_t as sim_truth_t

@@ -18,11 +18,11 @@ class controller_telemetry_t(object):
     if reset is true, Controller.reset(reset_position, reset_velocity) came first.
     """
 
-    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "robot_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "regime", "tightening", "clipped", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses", "rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced", "robot_regime", "robot_age", "robot_received", "robot_rejected_decode", "robot_rejected_nonfinite", "robot_rejected_range", "robot_rejected_future", "robot_rejected_signature", "robot_refused_nonfinite", "robot_refused_time", "robot_refused_jump", "robot_refused_plan", "mpc_state", "sender", "sequence", "sign_time", "signature"]
+    __slots__ = ["utime", "session", "tick", "tick_utime", "fix_utime", "imu_utime", "robot_utime", "fix_receive_utime", "reset", "reset_position", "reset_velocity", "solver_status", "iterations", "solve_time_us", "step_time_us", "release_delay_us", "barrier", "fallback", "safe_mode", "regime", "tightening", "clipped", "fix_age", "u", "position_estimate", "velocity_estimate", "disturbance", "deadline_misses", "rejected_fix", "rejected_imu", "gated_fix", "gated_imu", "reacquisitions", "coalesced", "robot_regime", "robot_age", "robot_received", "robot_rejected_decode", "robot_rejected_nonfinite", "robot_rejected_range", "robot_rejected_future", "robot_rejected_signature", "robot_refused_nonfinite", "robot_refused_time", "robot_refused_jump", "robot_refused_plan", "mpc_state", "separation_rows", "separation_recovering", "sender", "sequence", "sign_time", "signature"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "int8_t", "double", "boolean", "double", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int8_t", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "double", "int32_t", "int64_t", "int64_t", "byte"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "boolean", "double", "double", "int8_t", "int32_t", "int32_t", "int32_t", "int32_t", "double", "boolean", "boolean", "int8_t", "double", "boolean", "double", "double", "double", "double", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int8_t", "double", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "int64_t", "double", "int32_t", "int32_t", "int32_t", "int64_t", "int64_t", "byte"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, [9], None, None, None, [6]]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, [3], [3], None, None, None, None, None, None, None, None, None, None, None, None, [3], [3], [3], [9], None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, None, [9], None, None, None, None, None, [6]]
 
     def __init__(self):
         self.utime = 0
@@ -281,6 +281,14 @@ class controller_telemetry_t(object):
         LCM Type: double[9]
         """
 
+        self.separation_rows = 0
+        """
+        a team (docs/teams.md): neighbours with separating rows this tick, and how many of them recovering
+        LCM Type: int32_t
+        """
+
+        self.separation_recovering = 0
+        """ LCM Type: int32_t """
         self.sender = 0
         """
         --- authentication (fovmpc.realtime.signing), as position_fix_t: the lockstep simulator builds the run's
@@ -312,7 +320,7 @@ class controller_telemetry_t(object):
         buf.write(struct.pack('>9d', *self.disturbance[:9]))
         buf.write(struct.pack(">qqqqqqqbdqqqqqqqqqq", self.deadline_misses, self.rejected_fix, self.rejected_imu, self.gated_fix, self.gated_imu, self.reacquisitions, self.coalesced, self.robot_regime, self.robot_age, self.robot_received, self.robot_rejected_decode, self.robot_rejected_nonfinite, self.robot_rejected_range, self.robot_rejected_future, self.robot_rejected_signature, self.robot_refused_nonfinite, self.robot_refused_time, self.robot_refused_jump, self.robot_refused_plan))
         buf.write(struct.pack('>9d', *self.mpc_state[:9]))
-        buf.write(struct.pack(">iqq", self.sender, self.sequence, self.sign_time))
+        buf.write(struct.pack(">iiiqq", self.separation_rows, self.separation_recovering, self.sender, self.sequence, self.sign_time))
         buf.write(bytearray(self.signature[:6]))
 
     @staticmethod
@@ -344,14 +352,14 @@ class controller_telemetry_t(object):
         self.disturbance = struct.unpack('>9d', buf.read(72))
         self.deadline_misses, self.rejected_fix, self.rejected_imu, self.gated_fix, self.gated_imu, self.reacquisitions, self.coalesced, self.robot_regime, self.robot_age, self.robot_received, self.robot_rejected_decode, self.robot_rejected_nonfinite, self.robot_rejected_range, self.robot_rejected_future, self.robot_rejected_signature, self.robot_refused_nonfinite, self.robot_refused_time, self.robot_refused_jump, self.robot_refused_plan = struct.unpack(">qqqqqqqbdqqqqqqqqqq", buf.read(145))
         self.mpc_state = struct.unpack('>9d', buf.read(72))
-        self.sender, self.sequence, self.sign_time = struct.unpack(">iqq", buf.read(20))
+        self.separation_rows, self.separation_recovering, self.sender, self.sequence, self.sign_time = struct.unpack(">iiiqq", buf.read(28))
         self.signature = buf.read(6)
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_telemetry_t in parents: return 0
-        tmphash = (0x87fd1e4056d35ec8) & 0xffffffffffffffff
+        tmphash = (0x4b808a18c8854383) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
