@@ -35,7 +35,7 @@ from . import messages as msgs
 
 __all__ = ["PLAN_WAIT_S", "PlanBook", "share_every"]
 
-PLAN_WAIT_S = 1.0
+PLAN_WAIT_S = 0.5
 """s of wall time a lockstep tick waits for a neighbour's due plan before counting the neighbour silent."""
 _KEEP = 256  # raw plans kept between two ticks (a flood beyond it is dropped unread and counted)
 
