@@ -28,6 +28,7 @@ from fovmpc.runs.log import RunLog  # noqa: E402
 from fovmpc.runs.scenario import load_scenario  # noqa: E402
 from fovmpc.runs.team import run_team  # noqa: E402
 from fovmpc.separation import SeparationConfig, SharedPlan  # noqa: E402
+from fovmpc.vehicle.base import AttitudeCommand  # noqa: E402
 
 TIMING = {"solve_time_s"}  # wall time of each solve: the one field two runs cannot share
 
@@ -144,6 +145,23 @@ def test_unsigned_forged_replayed_and_garbled_plans_never_reach_the_controller()
     nbs = book.neighbours(0, 0.0)
     assert [p.vehicle for p in nbs] == [1]  # only the genuine plan; vehicle 2 never heard of
     assert np.array_equal(nbs[0].positions, _plan(1).positions)
+
+
+def test_vehicle_channels_share_the_base_types_but_not_the_signatures() -> None:
+    ch1, ch2 = msgs.Channels(1), msgs.Channels(2)
+    assert (ch1.command, ch2.tick, msgs.Channels().command) == ("FOVMPC_COMMAND.1", "FOVMPC_TICK.2", "FOVMPC_COMMAND")
+    assert msgs.base_channel("FOVMPC_IMU.12") == "FOVMPC_IMU"
+    for other in ("FOVMPC_IMU.x", "FOVMPC_IMU.", "OTHER.1", "FOVMPC_IMU.1.2", "FOVMPC_IMU.٣"):
+        assert msgs.base_channel(other) == other
+    with pytest.raises(ValueError, match="vehicle"):
+        msgs.Channels(-1)
+    key = new_key()
+    cmd = msgs.command_to_lcm(AttitudeCommand(0.1, 0.0, 0.0, 9.81), msgs.CommandInfo(utime=5, fix_utime=0, tick=0))
+    data = Signer(key, 9).sign(ch1.command, cmd)
+    inbox = msgs.Inbox(Verifier(key))
+    assert inbox.receive(ch1.command, data) is not None  # the base channel's type and checks
+    assert inbox.receive(ch2.command, data) is None  # signed for vehicle 1: refused on vehicle 2's channel
+    assert inbox.rejections.as_dict() == {ch2.command: {"bad-signature": 1}}
 
 
 def test_plan_delivery_follows_run_team() -> None:
