@@ -272,3 +272,24 @@ def test_fovmpc_hil_refuses_a_realtime_team_in_one_line(tmp_path: Path) -> None:
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "lockstep" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+def test_fovmpc_hil_runs_swarm_three_as_fovmpc_run_does(tmp_path: Path) -> None:
+    """The command on a shipped RotorPy team file (0.4 s of it): one line per figure, the records equal."""
+    pytest.importorskip("rotorpy")
+    from fovmpc.runs.scenario import SCENARIO_DIR
+
+    src = SCENARIO_DIR / "swarm_three.toml"
+    out = tmp_path / "hil"
+    proc = subprocess.run([sys.executable, "-m", "fovmpc", "hil", "--clock", "lockstep", "--scenario", str(src),
+                           "--duration", "0.4", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    assert "3 vehicles, 40 ticks, clock lockstep" in proc.stdout
+    want = run_team(load_scenario(src).with_duration(0.4))
+    for name, lg in zip(want.names, want.logs):
+        got = RunLog.load(out / f"{name}.npz")
+        assert np.array_equal(got.command, lg.command) and np.array_equal(got.true_position, lg.true_position)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["vehicles_count"] == 3 and summary["min_separation_m"] == want.summary()["min_separation_m"]
+    assert {"controller_exit_status", "killed", "lost", "real_time_factor"} <= set(summary["realtime"])
+    assert all(s == 0 for s in summary["realtime"]["controller_exit_status"].values())
