@@ -9,6 +9,8 @@ import json
 import math
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -209,9 +211,60 @@ def _telemetry(log: Path, vehicle: int) -> list[Any]:
     return [by_tick[k] for k in sorted(by_tick)]
 
 
+class _Attacker(threading.Thread):
+    """Publishes unsigned, forged and garbled plans (claiming both vehicles) on the run's bus until stopped."""
+
+    def __init__(self, port: int) -> None:
+        super().__init__(daemon=True)
+        self.url = f"tcpq://127.0.0.1:{port}"
+        self.done = threading.Event()
+        self.sent = 0
+
+    def run(self) -> None:
+        from fovmpc.realtime.transport import Bus, LcmError
+
+        bus = None
+        while bus is None and not self.done.is_set():
+            try:
+                bus = Bus(self.url)
+            except LcmError:
+                time.sleep(0.05)
+        if bus is None:
+            return
+        rng = np.random.default_rng(7)
+        forger = Signer(new_key(), 4242)
+        try:
+            while not self.done.wait(0.01):
+                j = self.sent % 2
+                far = SharedPlan(j, 0.0, 0.1, np.tile([0.0, 0.0, 17.0], (21, 1)), 0.0)  # "I am in the middle"
+                m = msgs.plan_to_lcm(far, 1_000_000 + 10_000 * self.sent, 0, 0.0)
+                kind = self.sent % 3
+                data = (m.encode() if kind == 0 else _signed(forger, m) if kind == 1
+                        else bytes(rng.integers(0, 256, 200, dtype=np.uint8)))
+                try:
+                    bus.publish(msgs.CHANNEL_PLAN, data)
+                except (OSError, LcmError):  # the run is over and its broker gone
+                    break
+                self.sent += 1
+        finally:
+            bus.close()
+
+
 def test_lockstep_team_over_the_bus_equals_fovmpc_run(tmp_path: Path) -> None:
+    """With a third party flooding FOVMPC_PLAN with unsigned, forged and garbled plans, the run is still
+    ``run_team``'s to the last bit (but the solve times): every such plan is refused and counted."""
+    from fovmpc.realtime.transport import free_port
+
     src = _team_file(tmp_path, 3.0)
-    summary = run_team_hil(src, tmp_path / "hil")
+    port = free_port()
+    attacker = _Attacker(port)
+    attacker.start()
+    try:
+        summary = run_team_hil(src, tmp_path / "hil", port=port)
+    finally:
+        attacker.done.set()
+        attacker.join(5.0)
+    assert attacker.sent > 100
     want = run_team(load_scenario(src))
     for name, lg in zip(want.names, want.logs):
         got = RunLog.load(tmp_path / "hil" / f"{name}.npz")
@@ -234,7 +287,12 @@ def test_lockstep_team_over_the_bus_equals_fovmpc_run(tmp_path: Path) -> None:
     assert np.array_equal(rows.T, want.rows)  # the rows each vehicle had, tick by tick
     rt = summary["realtime"]
     assert rt["killed"] == {} and rt["lost"] == {} and rt["sim_exit_status"] == 0
-    assert rt["rejected"]["hil"] == {}
+    assert set(rt["rejected"]["hil"]) == {msgs.CHANNEL_PLAN}
+    assert set(rt["rejected"]["hil"][msgs.CHANNEL_PLAN]) == {"unsigned", "bad-signature", "decode"}
+    for name in ("a", "b"):
+        line = (tmp_path / "hil" / f"controller_{name}.log").read_text().strip().splitlines()[-1]
+        refused = int(line.split("plans_refused=")[1].split(",")[0])
+        assert refused >= 50 and "neighbours_silent=0" in line, line
     assert json.loads((tmp_path / "hil" / "summary.json").read_text()) == summary
     assert not (tmp_path / "hil" / "summary.json.incomplete").exists()
 

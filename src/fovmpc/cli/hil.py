@@ -208,7 +208,7 @@ def _run_team(args: argparse.Namespace, key: bytes | None) -> int:
     try:
         s = run_team_hil(args.scenario, args.out, duration_s=args.duration, seed=args.seed,
                          signing=not args.no_signing, key=key, broker=args.broker, listen=args.listen,
-                         lockstep_timeout_s=args.lockstep_timeout, kill=kills)
+                         lockstep_timeout_s=args.lockstep_timeout, kill=kills, port=args.port)
     except (HilError, JavaMissing, LcmError, TcpServiceError) as exc:
         raise CliError(str(exc)) from None
     finally:

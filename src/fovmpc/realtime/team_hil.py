@@ -46,7 +46,8 @@ SIM_SUMMARY = "sim_summary.json"
 def run_team_hil(scenario: str | os.PathLike[str], out_dir: str | os.PathLike[str], duration_s: float | None = None,
                  seed: int | None = None, signing: bool = True, key: bytes | None = None, broker: str = "python",
                  listen: str = LOOPBACK, lockstep_timeout_s: float = 10.0, ready_timeout_s: float = 180.0,
-                 kill: dict[str, float] | None = None, python: str = sys.executable) -> dict[str, Any]:
+                 kill: dict[str, float] | None = None, python: str = sys.executable,
+                 port: int | None = None) -> dict[str, Any]:
     """One team HIL run in lockstep (module docstring); returns the summary (also ``DIR/summary.json``).
 
     Parameters
@@ -68,6 +69,8 @@ def run_team_hil(scenario: str | os.PathLike[str], out_dir: str | os.PathLike[st
         ``{vehicle name: simulated s}``: kill that vehicle's controller node then.
     python : str
         Interpreter of the nodes.
+    port : int, optional
+        The broker's port (default: a free one).
 
     Raises
     ------
@@ -97,7 +100,7 @@ def run_team_hil(scenario: str | os.PathLike[str], out_dir: str | os.PathLike[st
             raise ValueError(f"--kill-controller {name}@{at!r}: the time must be in [0, {team.base.duration:g}) s")
     out = Path(out_dir)
     started = time.monotonic()
-    session = HilSession(out, scenario=source, signing=signing, key=key, broker=broker, listen=listen,
+    session = HilSession(out, port=port, scenario=source, signing=signing, key=key, broker=broker, listen=listen,
                          clock="lockstep", python=python)
     configs = {msgs.Channels(i).config: i for i in range(len(names))}
     seen: set[int] = set()
