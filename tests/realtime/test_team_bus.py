@@ -343,6 +343,7 @@ def test_fovmpc_hil_runs_swarm_three_as_fovmpc_run_does(tmp_path: Path) -> None:
                            "--duration", "0.4", "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     assert "3 vehicles, 40 ticks, clock lockstep" in proc.stdout
+    assert (out / "team.png").stat().st_size > 10_000
     want = run_team(load_scenario(src).with_duration(0.4))
     for name, lg in zip(want.names, want.logs):
         got = RunLog.load(out / f"{name}.npz")

@@ -213,6 +213,7 @@ def _run_team(args: argparse.Namespace, key: bytes | None) -> int:
         raise CliError(str(exc)) from None
     finally:
         signal.signal(signal.SIGTERM, previous)
+    figure = _team_figure(args.scenario, args.duration, Path(args.out))
     rt = s["realtime"]
     rtf = rt["real_time_factor"]
     print(f"fovmpc hil: {s['scenario']}, {s['vehicles_count']} vehicles, {s['steps']} ticks, clock lockstep, "
@@ -223,6 +224,27 @@ def _run_team(args: argparse.Namespace, key: bytes | None) -> int:
     if rt["killed"] or rt["lost"]:
         print(f"  killed {rt['killed']}, lost {rt['lost']}")
     print(f"  log: {rt['log']}")
-    print(f"  records: {Path(args.out)}/<vehicle>.npz")
+    print(f"  records: {Path(args.out)}/<vehicle>.npz    figure: {figure}")
     print(f"  summary: {Path(args.out) / SUMMARY_NAME}")
     return 0
+
+
+def _team_figure(scenario: str, duration: float | None, out: Path) -> Path:
+    """``DIR/team.png`` from the vehicles' records, as ``fovmpc run`` draws it."""
+    import numpy as np
+
+    from ..runs.log import RunLog
+    from ..runs.scenario import TeamScenario, load_scenario
+    from ..runs.team import TeamLog
+    from .run import team_figure
+
+    team = load_scenario(scenario)
+    if not isinstance(team, TeamScenario):  # checked before the run
+        raise ValueError(f"--scenario: {scenario} is not a team scenario")
+    if duration is not None:
+        team = team.with_duration(float(duration))
+    names = tuple(v.name for v in team.vehicles)
+    logs = tuple(RunLog.load(out / f"{n}.npz") for n in names)
+    log = TeamLog(team.name, names, logs, np.array([v.reference for v in team.vehicles], dtype=float),
+                  team.separation.d_min, 0.0, np.zeros((logs[0].time.shape[0], len(names)), dtype=np.int64))
+    return team_figure(team, log, out / "team.png")

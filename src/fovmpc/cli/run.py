@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -91,10 +92,21 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def team_figure(team: TeamScenario, log: Any, path: Path) -> Path:
+    """``team.png`` of a team run (``log``: its :class:`~fovmpc.runs.team.TeamLog`): every path seen from above
+    inside the view and the smallest pairwise distance against ``d_min`` (``plots.team_paths``)."""
+    from .. import plots
+
+    events = sorted({t for lg in log.logs for t in lg.events})
+    plots.team_paths(log.time, log.camera_positions(), log.references, log.names, log.d_min, team.base.mpc.fov,
+                     path, f"{team.name}: {len(log.names)} vehicles in one view",
+                     closest=log.min_distance(), events=events)
+    return path
+
+
 def _run_team(team: TeamScenario, args: argparse.Namespace) -> int:
     """``fovmpc run`` of a team file: each vehicle's log ``DIR/<name>.npz``, ``summary.json`` with the team's
     keys and ``vehicles``, the figure ``team.png`` (docs/teams.md)."""
-    from .. import plots
     from ..runs.team import run_team
 
     out: Path = args.out if args.out is not None else Path("out") / team.name
@@ -104,10 +116,7 @@ def _run_team(team: TeamScenario, args: argparse.Namespace) -> int:
     log.save(out)
     summary = log.summary()
     atomic_write_json(out / "summary.json", summary, sort_keys=True)
-    events = sorted({t for lg in log.logs for t in lg.events})
-    plots.team_paths(log.time, log.camera_positions(), log.references, log.names, log.d_min, team.base.mpc.fov,
-                     out / "team.png", f"{team.name}: {len(log.names)} vehicles in one view",
-                     closest=log.min_distance(), events=events)
+    team_figure(team, log, out / "team.png")
     print(f"fovmpc run: {team.name} ({team.plant} plant), {len(log.names)} vehicles, {summary['steps']} steps")
     print(f"  smallest separation: {summary['min_separation_m']} m (d_min {summary['d_min_m']} m), steps closer: "
           f"{summary['separation_violation_steps']}, deadlocks: {summary['deadlocks']}")
