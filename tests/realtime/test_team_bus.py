@@ -352,3 +352,17 @@ def test_fovmpc_hil_runs_swarm_three_as_fovmpc_run_does(tmp_path: Path) -> None:
     assert summary["vehicles_count"] == 3 and summary["min_separation_m"] == want.summary()["min_separation_m"]
     assert {"controller_exit_status", "killed", "lost", "real_time_factor"} <= set(summary["realtime"])
     assert all(s == 0 for s in summary["realtime"]["controller_exit_status"].values())
+
+
+@pytest.mark.parametrize(("extra", "match"), [
+    (["--kill-controller", "zz@1"], "no vehicle 'zz'"),
+    (["--kill-controller", "a@-1"], "NAME@S"),
+    (["--kill-controller", "a@9"], "must be in"),
+    (["--fault", "garbage@1"], "--fault is not supported with a team"),
+])
+def test_fovmpc_hil_team_options_are_one_line_errors(tmp_path: Path, extra: list[str], match: str) -> None:
+    src = _team_file(tmp_path, 1.0)
+    proc = subprocess.run([sys.executable, "-m", "fovmpc", "hil", "--clock", "lockstep", "--scenario", str(src),
+                           "--out", str(tmp_path / "o"), *extra], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and match in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert not (tmp_path / "o" / "hil.lcmlog").exists()  # refused before anything started
