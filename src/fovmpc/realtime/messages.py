@@ -437,8 +437,18 @@ def command_info(msg: attitude_command_t) -> CommandInfo:
 
 
 def plan_to_lcm(plan: SharedPlan, utime: int, tick: int, publish_time: float) -> plan_t:
-    """:class:`~fovmpc.separation.SharedPlan` → :class:`plan_t`, published at ``utime`` µs (``publish_time`` s,
-    exact) after tick ``tick`` (-1: the mission's start position)."""
+    """:class:`~fovmpc.separation.SharedPlan` → :class:`plan_t` (``plan.positions`` (N + 1, 3) m → ``n`` rows).
+
+    Parameters
+    ----------
+    plan : SharedPlan
+    utime : int
+        µs, the publication stamp (lockstep: :func:`~fovmpc.realtime.lockstep.sim_utime` of the tick).
+    tick : int
+        The tick after which it is published (-1: the mission's start position, before tick 0).
+    publish_time : float
+        s, the publication time exactly (lockstep: the tick's simulated time; the delivery rule compares it).
+    """
     m = plan_t()
     m.utime = int(utime)
     m.vehicle = int(plan.vehicle)
