@@ -48,6 +48,21 @@ def require_real_time(share: float = SHARE) -> None:
                     f"this machine: it cannot run in real time here")
 
 
+#: The largest fraction of its releases the simulator node may miss in a run whose latency a test judges.
+MISSED_RELEASES = 0.05
+
+
+def require_kept_pace(realtime: dict, limit: float = MISSED_RELEASES) -> None:
+    """Skip (with the run's numbers) when the simulator node of a finished hil run missed more than ``limit``
+    of its releases: the machine did not run the simulator in real time during that run (another load came
+    after :func:`require_real_time`'s measurement), so its fixes were late and the run cannot judge the
+    controller's latency. ``realtime`` is the ``realtime`` block of the run's summary."""
+    steps, missed = int(realtime["sim_steps"]), int(realtime["sim_deadline_misses"])
+    if steps and missed > limit * steps:
+        pytest.skip(f"the simulator node missed {missed} of its {steps} releases in this run (more than "
+                    f"{limit:.0%}): the machine did not keep it in real time")
+
+
 def linear_scenario(directory: Path, pushes: bool = True) -> Path:
     """``scenarios/hil_linear.toml`` (the linear plant: it keeps pace on a loaded machine), written to
     ``directory`` without its hand push when ``pushes`` is False."""

@@ -24,7 +24,7 @@ from fovmpc.realtime import messages as msgs  # noqa: E402
 from fovmpc.realtime.hil import HilSession  # noqa: E402
 from fovmpc.realtime.logs import read_log  # noqa: E402
 from fovmpc.realtime.procs import pid_alive  # noqa: E402
-from tests.realtime._pace import ROBOT_SHARE, linear_scenario, require_real_time  # noqa: E402
+from tests.realtime._pace import ROBOT_SHARE, linear_scenario, require_kept_pace, require_real_time  # noqa: E402
 
 DURATION = 20.0
 
@@ -63,6 +63,7 @@ def test_hil_meets_the_acceptance_criteria(hil_run: dict[str, Any]) -> None:
     s = hil_run["summary"]
     rt = s["realtime"]
     report = json.dumps({k: v for k, v in rt.items() if k != "messages"}, indent=1)
+    require_kept_pace(rt)
     assert 0.95 * DURATION * 100 <= rt["commands"] <= 1.05 * DURATION * 100, report  # ≈ 2000 at 100 Hz
     assert rt["deadline_misses"] < 0.01 * rt["commands"], report
     assert rt["latency_ms_p99"] < 20.0, report
@@ -296,6 +297,7 @@ def test_hil_flies_the_moving_robot(tmp_path: Path) -> None:
     s = json.loads((tmp_path / "summary.json").read_text())
     rt = s["realtime"]
     report = json.dumps({k: v for k, v in rt.items() if k != "messages"}, indent=1)
+    require_kept_pace(rt)
     assert s["scenario"] == "robot_figure8" and "robot:" in proc.stdout
     assert 0.95 * duration * 100 <= rt["commands"] <= 1.05 * duration * 100, report
     assert rt["deadline_misses"] < 0.01 * rt["commands"], report
