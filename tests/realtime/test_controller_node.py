@@ -114,6 +114,7 @@ class _RobotFeed:
         self.t0: int | None = None
         self.robot_sent = 0
         self.last_good_utime = 0
+        self.stamps: set[int] = set()  # µs stamps of the robot readings sent
         self.signer = Signer(key, 21)
 
     def _reading(self, utime: int, heading: float = 0.0, n_plan: int | None = None) -> bytes:
@@ -150,10 +151,15 @@ class _RobotFeed:
         elif bad == "short-plan":
             data = self._reading(now, n_plan=self.horizon // 2)
         elif bad == "time-back":
-            data = self._reading(self.last_good_utime - 200_000)
+            back = self.last_good_utime - 200_000
+            while back in self.stamps:  # an earlier reading's stamp exactly: the log keys readings by stamp
+                back -= 1
+            data = self._reading(back)
+            now = back
         else:
             data = self._reading(now)
             self.last_good_utime = now
+        self.stamps.add(now)
         self.robot_sent += 1
         return [*out, (m.CHANNEL_ROBOT, data)]
 
