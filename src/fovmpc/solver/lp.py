@@ -329,6 +329,18 @@ def _direction(n, m, sl, G, gn, s, z, rd, rp, rc, M, dy, ds, dz, tmp, P, nc, nv)
 
 
 @njit(**_JIT)
+def _worst_margin(b, y, s, gn, t_max, nf, nb):
+    """The smallest margin of ``y`` (``t`` excluded, ``s = A y`` already formed): over the rows ``(b − s)/‖g‖``
+    and the box's faces, capped at ``t_max``; both starts put ``t`` below it."""
+    t0 = t_max
+    for k in range(nf):
+        t0 = min(t0, (b[k] - s[k]) / gn[k])
+    for v in range(nb):
+        t0 = min(t0, b[nf + v] - y[v], y[v] + b[nf + nb + v])
+    return t0
+
+
+@njit(**_JIT)
 def _cold_start(n, m, sl, G, gn, b, ubox, t_max, y, s, z, P, nf, nb, nc, nv):
     """The cold start: ``U`` the box's middle, ``t`` one unit (and 10 % of ``|t|``) below every margin,
     ``z = 1``; strictly feasible (``s = b − A y > 0``)."""
@@ -336,11 +348,7 @@ def _cold_start(n, m, sl, G, gn, b, ubox, t_max, y, s, z, P, nf, nb, nc, nv):
         y[v] = 0.5 * (ubox[0, v % 3] + ubox[1, v % 3])
     y[nv - 1] = 0.0
     _ay(n, m, sl, G, gn, y, s, P)
-    t0 = t_max
-    for k in range(nf):
-        t0 = min(t0, (b[k] - s[k]) / gn[k])
-    for v in range(nb):
-        t0 = min(t0, b[nf + v] - y[v], y[v] + b[nf + nb + v])
+    t0 = _worst_margin(b, y, s, gn, t_max, nf, nb)
     y[nv - 1] = t0 - 1.0 - 0.1 * abs(t0)
     _ay(n, m, sl, G, gn, y, s, P)
     for k in range(nc):
@@ -363,11 +371,7 @@ def _warm_start(n, m, sl, G, gn, b, ubox, t_max, y, s, z, ys, zs, P, nf, nb, nc,
             y[3 * i + k] = min(max(ys[3 * src + k], lo + d), hi - d)
     y[nv - 1] = 0.0
     _ay(n, m, sl, G, gn, y, s, P)
-    t0 = t_max
-    for k in range(nf):
-        t0 = min(t0, (b[k] - s[k]) / gn[k])
-    for v in range(nb):
-        t0 = min(t0, b[nf + v] - y[v], y[v] + b[nf + nb + v])
+    t0 = _worst_margin(b, y, s, gn, t_max, nf, nb)
     y[nv - 1] = t0 - _WARM_DT * (1.0 + abs(t0))
     _ay(n, m, sl, G, gn, y, s, P)
     for k in range(nc):
