@@ -30,12 +30,13 @@ from ..config import MPCConfig
 from ..model import NU, NX
 from ..solver import kernels as kn
 from ..solver import reference as ref
+from ..solver import lanes as ln
 from ..solver.batch import BatchedMPC, parallel_over
 from ..solver.layout import DATA_OFF, WorkspaceLayout
 from .log import RunInfo, RunLog
 from .model_plant import model_log
 
-__all__ = ["run_model_batch", "model_plant_batch", "record_step"]
+__all__ = ["run_model_batch", "model_plant_batch", "model_plant_lanes", "record_step"]
 
 F = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -112,6 +113,65 @@ def model_plant_batch(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, pl
                         iters[k], backtracks[k], reason[k], omega[k], xs[k, t + 1])
 
 
+@njit(**kn.JIT)
+def model_plant_lanes(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, planned, status, iters, backtracks,
+                      reason, pause, uwork, omega, phase1, work, iwork, state, istate, data, par, ipar, offs, fb, lo, ib,
+                      queue, flags, tk):
+    """:func:`model_plant_batch` with the Newton solves on lanes (:mod:`fovmpc.solver.lanes`): every step of
+    the loop senses each running run, runs its step up to the solve (:func:`~fovmpc.solver.lanes.lane_pre`),
+    solves all of them on lanes (:func:`~fovmpc.solver.lanes.newton_lanes`), finishes each step
+    (:func:`~fovmpc.solver.lanes.lane_post`) and moves each plant. Each run's operations are those of
+    :func:`model_plant_batch` in the same order (its neighbours only share the lanes). Arguments as
+    :func:`model_plant_batch`'s, then the lanes' offsets and block workspace (``offs``, ``fb``, ``lo``, ``ib``,
+    :class:`~fovmpc.solver.lanes.LaneWorkspace`), ``queue`` (K,), ``flags`` (2, K) and ``tk`` (K,) int work.
+    One thread (the lanes are the parallelism).
+    """
+    K = xs.shape[0]
+    T = noise.shape[1]
+    n = WM.shape[1]
+    m = kn.rows_of(data, n)
+    dyn = kn.axis_dynamics(data, n)
+    hover, uin, dyn_, Kfb, Q2, R2, G, bx, ubox, lin, lpA, lpsl = ln.data_views(data, ipar, offs, n)
+    running = 0
+    for k in range(K):
+        pause[k] = T
+        tk[k] = start[k]
+        if tk[k] < T:
+            running += 1
+    while running > 0:
+        nq = 0
+        for k in range(K):
+            flags[0, k] = ln.PRE_HAND_BACK
+            t = tk[k]
+            if t >= T or pause[k] < T:
+                continue
+            _sense(t, feedback, xs[k], noise[k], dist[k], dyn, Y[k], WM1[k], WM[k], told[k])
+            code, rec = ln.lane_pre(Y[k], WM[k], work[k], iwork[k], state[k], istate[k], data, par, ipar, offs)
+            snap, iw, out_i = kn.step_outputs(work[k], iwork[k], n, m)
+            phase1[k, t] = iw[0] == 1
+            if code == ln.PRE_HAND_BACK:
+                pause[k] = t
+                running -= 1
+                continue
+            flags[0, k] = code
+            flags[1, k] = 1 if rec else 0
+            if code == ln.PRE_NEWTON:
+                queue[nq] = k
+                nq += 1
+        ln.newton_lanes(queue, nq, Y, WM, work, iwork, dyn_, Q2, R2, G, bx, ubox, lin, par, ipar, offs, fb, lo, ib)
+        for k in range(K):
+            if flags[0, k] == ln.PRE_HAND_BACK:
+                continue
+            t = tk[k]
+            ln.lane_post(Y[k], work[k], iwork[k], state[k], istate[k], data, par, ipar, offs, n, flags[1, k] == 1)
+            snap, iw, out_i = kn.step_outputs(work[k], iwork[k], n, m)
+            record_step(t, xs[k, t], uwork[k], dist[k, t], dyn, snap, out_i, us[k], planned[k], status[k],
+                        iters[k], backtracks[k], reason[k], omega[k], xs[k, t + 1])
+            tk[k] = t + 1
+            if tk[k] >= T:
+                running -= 1
+
+
 def _model_plant_numpy(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, planned, status, iters, backtracks, reason,
                        pause, uwork, omega, phase1, work, iwork, state, istate, data, par, ipar) -> None:
     """Twin of :func:`model_plant_batch` on the NumPy kernels (the runs one after the other)."""
@@ -163,6 +223,7 @@ def run_model_batch(
     backend: Literal["numba", "numpy"] = "numba",
     threads: int | None = None,
     infos: Sequence[RunInfo] | None = None,
+    lanes: int | None = None,
 ) -> list[RunLog]:
     """K = ``len(seeds)`` runs of the Sec. IV closed loop, advanced together.
 
@@ -186,6 +247,12 @@ def run_model_batch(
         more than K; numba's setting is restored afterwards).
     infos : sequence of RunInfo, optional
         The logs' metadata, one per run (default: :func:`run_model`'s, with ``seeds[k]``).
+    lanes : int, optional
+        Solve on lanes of this width (:mod:`fovmpc.solver.lanes`, :func:`model_plant_lanes`: one thread,
+        the K Newton solves vectorised across the runs; ``threads`` is then not used). The results equal
+        the default path's to 1e-12 (the same iterations, statuses and fallbacks). Default None: the
+        problems in parallel over numba's threads (:func:`model_plant_batch`). A configuration the lanes do
+        not implement (:func:`fovmpc.solver.lanes.lanes_supported`) and ``backend="numpy"`` take that path.
 
     Returns
     -------
@@ -206,6 +273,8 @@ def run_model_batch(
         raise ValueError(f"disturbance_feedback must be 'none' or 'previous', got {disturbance_feedback!r}")
     if threads is not None and not 1 <= int(threads) <= numba.config.NUMBA_NUM_THREADS:
         raise ValueError(f"threads must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {threads!r}")
+    if lanes is not None:
+        lanes = positive_int("lanes", lanes)
     bm = BatchedMPC(config, K, backend=backend)
     T = int(steps)
     xs = np.zeros((K, T + 1, NX))
@@ -232,12 +301,20 @@ def run_model_batch(
     logs = (told, us, planned, status, iters, backtracks, reason, pause, uwork, omega, phase1)
     t0 = time.perf_counter()
     bm.prepare_step()  # one stage per step, the nominal faces
+    on_lanes = lanes is not None and backend == "numba" and ln.lanes_supported(bm.problem.ipar) is None
+    if on_lanes:
+        lws = ln.LaneWorkspace(bm.N, bm.layout.rows, lanes)
+        extra = (ln.offsets_of(bm.layout), lws.fbuf, lws.offsets, lws.ibuf, lws.ensure_queue(K),
+                 np.zeros((2, K), dtype=np.int64), np.zeros(K, dtype=np.int64))
     lay = bm.layout
     snap, out_i = lay.work.view(bm.buffers.work, "snap"), lay.iwork.view(bm.buffers.iwork, "out_i")
     dyn = lay.data.view(bm.problem.data, "dyn")
     while True:
-        with parallel_over(K, threads):
-            kern(start, feedback, xs, nz, dist, Y, WM1, WM, *logs, *bm.buffers, *bm.problem)
+        if on_lanes:
+            model_plant_lanes(start, feedback, xs, nz, dist, Y, WM1, WM, *logs, *bm.buffers, *bm.problem, *extra)
+        else:
+            with parallel_over(K, threads):
+                kern(start, feedback, xs, nz, dist, Y, WM1, WM, *logs, *bm.buffers, *bm.problem)
         back = np.flatnonzero(pause < T)
         if back.size == 0:
             break

@@ -36,6 +36,7 @@ from typing import Literal
 
 import numpy as np
 from numba import njit
+from numba.core.compiler import CompilerBase, DefaultPassBuilder
 from numpy.typing import NDArray
 
 from ..checks import positive_int
@@ -47,7 +48,7 @@ from .batch import BatchedMPC
 from .layout import WorkspaceLayout
 
 __all__ = [
-    "LaneWorkspace", "LanesMPC", "control_lanes", "control_lanes_numpy", "direction_lanes", "evaluate_lanes", "inside_lanes",
+    "LaneWorkspace", "LanesMPC", "control_lanes", "control_lanes_numpy", "data_views", "direction_lanes", "evaluate_lanes", "inside_lanes",
     "lane_post", "lane_pre", "lanes_supported", "newton_lanes", "newton_lanes_numpy", "offsets_of", "trial_lanes",
 ]
 
@@ -56,6 +57,23 @@ I64 = NDArray[np.int64]
 
 _JIT = kn.JIT
 _NAN = np.nan
+
+
+class _NoAliasCompiler(CompilerBase):
+    """numba's nopython pipeline with its ``noalias`` flag set: the array arguments of a block kernel
+    (:func:`evaluate_lanes`, :func:`direction_lanes`, :func:`trial_lanes`, :func:`inside_lanes`) are marked
+    as not overlapping, so LLVM vectorises their lane loops without run-time overlap checks (a check per
+    loop costs about as much as the loop on L = 8 lanes). Their callers pass disjoint segments."""
+
+    def define_pipelines(self):  # noqa: D102 (numba's hook)
+        self.state.flags.noalias = True
+        pm = DefaultPassBuilder.define_nopython_pipeline(self.state)
+        pm.finalize()
+        return [pm]
+
+
+#: The block kernels' compile options: the kernels' own, with the arguments marked as not overlapping.
+_BJIT = dict(_JIT, pipeline_class=_NoAliasCompiler)
 
 # the line-search phase of a lane (newton_lanes)
 _IDLE, _CUT, _EVAL, _BACK, _ACCEPT, _STALL_CUT, _STALL_BACK = 0, 1, 2, 3, 4, 5, 6
@@ -200,7 +218,7 @@ def _b3(fb, offs, j, n, L):
 # ---------------------------------------------------------------------------------------------
 # Block kernels: every array has a trailing lane axis; the lanes' arithmetic is the scalar kernels'.
 
-@njit(**_JIT)
+@njit(**_BJIT)
 def evaluate_lanes(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx, rp, slo, shi, sx, res, acc):
     """:func:`fovmpc.solver.kernels.evaluate` (diagonal ``Q2``, ``R2``) on every lane: ``res[l] = ‖ρ‖₂`` of lane
     ``l`` (NaN outside the barrier's domain).
@@ -306,7 +324,7 @@ def evaluate_lanes(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru
         res[0, l] = math.sqrt((acc[0, l] + acc[1, l]) + acc[2, l])
 
 
-@njit(**_JIT)
+@njit(**_BJIT)
 def inside_lanes(U, X, G, bx, ubox, ok):
     """:func:`fovmpc.solver.kernels.strictly_inside` on every lane: ``ok[0, l]`` = 1.0 when lane ``l``'s inputs
     are strictly inside their box and its positions strictly inside the rows, else 0.0."""
@@ -334,7 +352,7 @@ def inside_lanes(U, X, G, bx, ubox, ok):
                     ok[0, l] = 0.0
 
 
-@njit(**_JIT)
+@njit(**_BJIT)
 def trial_lanes(U, X, V, dU, dX, dV, d, tU, tX, tV):
     """The trial point ``z + d Δz`` of every lane, ``d[0, l]`` lane ``l``'s step size (kernels' ``_trial``)."""
     n = U.shape[0]
@@ -350,7 +368,7 @@ def trial_lanes(U, X, V, dU, dX, dV, d, tU, tX, tV):
                 tV[i, r, l] = V[i, r, l] + d[0, l] * dV[i, r, l]
 
 
-@njit(**_JIT)
+@njit(**_BJIT)
 def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, K, kk, Hp, P, Pn, pc, bp, hux,
                     p, huu, hu, ch):
     """:func:`fovmpc.solver.kernels.direction` (diagonal ``Q2``) on every lane.
@@ -824,7 +842,7 @@ def _finite(x0, w):
 
 
 @njit(**_JIT)
-def _data_views(data, ipar, offs, n):
+def data_views(data, ipar, offs, n):
     """The shared problem's segments: hover, uin, dyn, Kfb, Q2, R2, the active rows G (N, m, 3), bx (N, m),
     ubox, lin, lpA, lpsl."""
     mr = kn.rows_of(data, n)
@@ -846,7 +864,7 @@ def lane_pre(x0, w, wk, iwk, st, ist, data, par, ipar, offs):
     is set) or :data:`PRE_HAND_BACK` (``out_i``'s status < 0: the caller finishes the step), and whether the
     step flies the recovery plan (phase I solved, not strictly feasible)."""
     n = w.shape[0]
-    hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, lpA, lpsl = _data_views(data, ipar, offs, n)
+    hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, lpA, lpsl = data_views(data, ipar, offs, n)
     U = kn.view2(wk, offs[_O_UU], n, 3)
     X = kn.view2(wk, offs[_O_XX], n, 9)
     V = kn.view2(wk, offs[_O_VV], n, 9)
@@ -903,7 +921,7 @@ def lane_post(x0, wk, iwk, st, ist, data, par, ipar, offs, n, recovery):
     """The closed-loop step of one problem after its solve: the restart mechanism
     (:func:`fovmpc.solver.kernels.restart_update`, with the gains the solve left in the workspace) and the
     recovery plan, as :func:`fovmpc.solver.kernels.step_arrays` ends."""
-    hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, lpA, lpsl = _data_views(data, ipar, offs, n)
+    hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, lpA, lpsl = data_views(data, ipar, offs, n)
     U = kn.view2(wk, offs[_O_UU], n, 3)
     X = kn.view2(wk, offs[_O_XX], n, 9)
     SU = kn.view2(st, offs[_O_SU], n, 3)
@@ -944,7 +962,7 @@ def control_lanes(X0, W, active, work, iwork, state, istate, data, par, ipar, of
             if code == PRE_NEWTON:
                 queue[nq] = k
                 nq += 1
-    hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, lpA, lpsl = _data_views(data, ipar, offs, n)
+    hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, lpA, lpsl = data_views(data, ipar, offs, n)
     newton_lanes(queue, nq, X0, W, work, iwork, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, offs, fb, lo, ib)
     for k in range(K):
         if flags[0, k] != PRE_HAND_BACK:
