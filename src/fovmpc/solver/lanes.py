@@ -298,9 +298,18 @@ def evaluate_lanes(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru
                 rx[i, 0, l] += g0 * inv
                 rx[i, 3, l] += g1 * inv
                 rx[i, 6, l] += g2 * inv
-        for r in range(9):
-            for l in range(nl):
-                acc[1, l] += rx[i, r, l] * rx[i, r, l]
+        for l in range(nl):
+            ax = acc[1, l]
+            ax += rx[i, 0, l] * rx[i, 0, l]
+            ax += rx[i, 1, l] * rx[i, 1, l]
+            ax += rx[i, 2, l] * rx[i, 2, l]
+            ax += rx[i, 3, l] * rx[i, 3, l]
+            ax += rx[i, 4, l] * rx[i, 4, l]
+            ax += rx[i, 5, l] * rx[i, 5, l]
+            ax += rx[i, 6, l] * rx[i, 6, l]
+            ax += rx[i, 7, l] * rx[i, 7, l]
+            ax += rx[i, 8, l] * rx[i, 8, l]
+            acc[1, l] = ax
         for blk in range(0, 9, 3):
             for rr in range(3):
                 a0 = dyn[rr, 0]
@@ -381,18 +390,34 @@ def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX
     m = G.shape[1]
     nl = dU.shape[2]
     for i in range(n):
-        for ab in range(9):
-            for l in range(nl):
-                Hp[i, ab, l] = 0.0
+        for l in range(nl):
+            Hp[i, 0, l] = 0.0
+            Hp[i, 1, l] = 0.0
+            Hp[i, 2, l] = 0.0
+            Hp[i, 3, l] = 0.0
+            Hp[i, 4, l] = 0.0
+            Hp[i, 5, l] = 0.0
+            Hp[i, 6, l] = 0.0
+            Hp[i, 7, l] = 0.0
+            Hp[i, 8, l] = 0.0
         for j in range(m):
+            g0 = G[i, j, 0]
+            g1 = G[i, j, 1]
+            g2 = G[i, j, 2]
             for l in range(nl):
-                ch[0, l] = mu_x / (sx[i, j, l] * sx[i, j, l])  # q
-            for a in range(3):
-                gja = G[i, j, a]
-                for b in range(3):
-                    gjb = G[i, j, b]
-                    for l in range(nl):
-                        Hp[i, 3 * a + b, l] += (ch[0, l] * gja) * gjb
+                q = mu_x / (sx[i, j, l] * sx[i, j, l])
+                ga = q * g0
+                Hp[i, 0, l] += ga * g0
+                Hp[i, 1, l] += ga * g1
+                Hp[i, 2, l] += ga * g2
+                ga = q * g1
+                Hp[i, 3, l] += ga * g0
+                Hp[i, 4, l] += ga * g1
+                Hp[i, 5, l] += ga * g2
+                ga = q * g2
+                Hp[i, 6, l] += ga * g0
+                Hp[i, 7, l] += ga * g1
+                Hp[i, 8, l] += ga * g2
     for r in range(9):
         for c in range(9):
             qv = Q2[r, c]
@@ -412,34 +437,61 @@ def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX
     a20 = dyn[2, 0]
     a21 = dyn[2, 1]
     for i in range(n - 1, -1, -1):
-        for r in range(9):
+        for r in range(9):  # pc = P c + p with c = −r_p[i] (one term at a time, as the scalar kernel)
+            o = 9 * r
             for l in range(nl):
-                pc[r, l] = p[r, l]
-            for c in range(9):
-                for l in range(nl):
-                    pc[r, l] -= P[9 * r + c, l] * rp[i, c, l]
+                pc[r, l] = (p[r, l] - P[o, l] * rp[i, 0, l] - P[o + 1, l] * rp[i, 1, l] - P[o + 2, l] * rp[i, 2, l]
+                            - P[o + 3, l] * rp[i, 3, l] - P[o + 4, l] * rp[i, 4, l] - P[o + 5, l] * rp[i, 5, l]
+                            - P[o + 6, l] * rp[i, 6, l] - P[o + 7, l] * rp[i, 7, l] - P[o + 8, l] * rp[i, 8, l])
         for k in range(3):
-            for c in range(9):
-                for l in range(nl):
-                    bp[9 * k + c, l] = b0 * P[9 * (3 * k) + c, l] + b1 * P[9 * (3 * k + 1) + c, l] + b2 * P[
-                        9 * (3 * k + 2) + c, l]
+            o0 = 27 * k
+            o1 = o0 + 9
+            o2 = o0 + 18
+            ob = 9 * k
+            for l in range(nl):
+                bp[ob, l] = b0 * P[o0, l] + b1 * P[o1, l] + b2 * P[o2, l]
+                bp[ob + 1, l] = b0 * P[o0 + 1, l] + b1 * P[o1 + 1, l] + b2 * P[o2 + 1, l]
+                bp[ob + 2, l] = b0 * P[o0 + 2, l] + b1 * P[o1 + 2, l] + b2 * P[o2 + 2, l]
+                bp[ob + 3, l] = b0 * P[o0 + 3, l] + b1 * P[o1 + 3, l] + b2 * P[o2 + 3, l]
+                bp[ob + 4, l] = b0 * P[o0 + 4, l] + b1 * P[o1 + 4, l] + b2 * P[o2 + 4, l]
+                bp[ob + 5, l] = b0 * P[o0 + 5, l] + b1 * P[o1 + 5, l] + b2 * P[o2 + 5, l]
+                bp[ob + 6, l] = b0 * P[o0 + 6, l] + b1 * P[o1 + 6, l] + b2 * P[o2 + 6, l]
+                bp[ob + 7, l] = b0 * P[o0 + 7, l] + b1 * P[o1 + 7, l] + b2 * P[o2 + 7, l]
+                bp[ob + 8, l] = b0 * P[o0 + 8, l] + b1 * P[o1 + 8, l] + b2 * P[o2 + 8, l]
         for k in range(3):
-            for ll in range(k + 1):
-                r2 = R2[k, ll]
+            ob = 9 * k
+            ra = R2[k, 0]
+            rb_ = R2[k, 1]
+            rc = R2[k, 2]
+            for l in range(nl):
+                huu[3 * k, l] = ra + bp[ob, l] * b0 + bp[ob + 1, l] * b1 + bp[ob + 2, l] * b2
+            if k >= 1:
                 for l in range(nl):
-                    huu[3 * k + ll, l] = r2 + bp[9 * k + 3 * ll, l] * b0 + bp[9 * k + 3 * ll + 1, l] * b1 + bp[
-                        9 * k + 3 * ll + 2, l] * b2
+                    huu[3 * k + 1, l] = rb_ + bp[ob + 3, l] * b0 + bp[ob + 4, l] * b1 + bp[ob + 5, l] * b2
+            if k >= 2:
+                for l in range(nl):
+                    huu[3 * k + 2, l] = rc + bp[ob + 6, l] * b0 + bp[ob + 7, l] * b1 + bp[ob + 8, l] * b2
             for l in range(nl):
                 huu[4 * k, l] += mu_u * (1.0 / (slo[i, k, l] * slo[i, k, l]) + 1.0 / (shi[i, k, l] * shi[i, k, l]))
                 hu[k, l] = ru[i, k, l] + b0 * pc[3 * k, l] + b1 * pc[3 * k + 1, l] + b2 * pc[3 * k + 2, l]
-            for blk in range(0, 9, 3):
-                for l in range(nl):
-                    q0 = bp[9 * k + blk, l]
-                    q1 = bp[9 * k + blk + 1, l]
-                    q2 = bp[9 * k + blk + 2, l]
-                    hux[9 * k + blk, l] = q0 + q2 * a20
-                    hux[9 * k + blk + 1, l] = q0 * a01 + q1 + q2 * a21
-                    hux[9 * k + blk + 2, l] = q2
+                q0 = bp[ob, l]
+                q1 = bp[ob + 1, l]
+                q2 = bp[ob + 2, l]
+                hux[ob, l] = q0 + q2 * a20
+                hux[ob + 1, l] = q0 * a01 + q1 + q2 * a21
+                hux[ob + 2, l] = q2
+                q0 = bp[ob + 3, l]
+                q1 = bp[ob + 4, l]
+                q2 = bp[ob + 5, l]
+                hux[ob + 3, l] = q0 + q2 * a20
+                hux[ob + 4, l] = q0 * a01 + q1 + q2 * a21
+                hux[ob + 5, l] = q2
+                q0 = bp[ob + 6, l]
+                q1 = bp[ob + 7, l]
+                q2 = bp[ob + 8, l]
+                hux[ob + 6, l] = q0 + q2 * a20
+                hux[ob + 7, l] = q0 * a01 + q1 + q2 * a21
+                hux[ob + 8, l] = q2
         # Cholesky of H_uu: ch = (l10, l20, l21, i00, i11, i22)
         for l in range(nl):
             l00 = math.sqrt(huu[0, l])
@@ -489,47 +541,64 @@ def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX
             kk[i, 2, l] = -z2
         if i == 0:
             break
-        for rb in range(0, 9, 3):
-            for r in range(rb, rb + 3):
-                for cb in range(rb, 9, 3):
-                    for l in range(nl):
-                        p0 = P[9 * r + cb, l]
-                        p1 = P[9 * r + cb + 1, l]
-                        p2 = P[9 * r + cb + 2, l]
-                        Pn[9 * r + cb, l] = p0 + a20 * p2
-                        Pn[9 * r + cb + 1, l] = a01 * p0 + p1 + a21 * p2
-                        Pn[9 * r + cb + 2, l] = p2
+        for r in range(9):  # Pn ← P A, every entry (the scalar kernel: the columns the upper triangle reads)
+            o = 9 * r
+            for l in range(nl):
+                p0 = P[o, l]
+                p1 = P[o + 1, l]
+                p2 = P[o + 2, l]
+                Pn[o, l] = p0 + a20 * p2
+                Pn[o + 1, l] = a01 * p0 + p1 + a21 * p2
+                Pn[o + 2, l] = p2
+                p0 = P[o + 3, l]
+                p1 = P[o + 4, l]
+                p2 = P[o + 5, l]
+                Pn[o + 3, l] = p0 + a20 * p2
+                Pn[o + 4, l] = a01 * p0 + p1 + a21 * p2
+                Pn[o + 5, l] = p2
+                p0 = P[o + 6, l]
+                p1 = P[o + 7, l]
+                p2 = P[o + 8, l]
+                Pn[o + 6, l] = p0 + a20 * p2
+                Pn[o + 7, l] = a01 * p0 + p1 + a21 * p2
+                Pn[o + 8, l] = p2
+        # P ← Aᵀ Pn + 2Q + H_uxᵀ K (+ Hp[i−1] on the position entries), upper triangle, each entry by the scalar
+        # kernel's operations in its order, and mirrored in the same loop
         for blk in range(0, 9, 3):
             for rr in range(3):
                 r = blk + rr
-                if rr == 0:
-                    for c in range(r, 9):
-                        for l in range(nl):
-                            P[9 * r + c, l] = Pn[9 * blk + c, l] + a20 * Pn[9 * (blk + 2) + c, l]
-                elif rr == 1:
-                    for c in range(r, 9):
-                        for l in range(nl):
-                            P[9 * r + c, l] = a01 * Pn[9 * blk + c, l] + Pn[9 * (blk + 1) + c, l] + a21 * Pn[
-                                9 * (blk + 2) + c, l]
-                else:
-                    for c in range(r, 9):
-                        for l in range(nl):
-                            P[9 * r + c, l] = Pn[9 * (blk + 2) + c, l]
                 qd = Q2[r, r]
-                for l in range(nl):
-                    P[10 * r, l] += qd
                 for c in range(r, 9):
-                    for l in range(nl):
-                        P[9 * r + c, l] += hux[r, l] * K[i, c, l] + hux[9 + r, l] * K[i, 9 + c, l] + hux[
-                            18 + r, l] * K[i, 18 + c, l]
-        for a in range(3):
-            for b in range(a, 3):
-                for l in range(nl):
-                    P[27 * a + 3 * b, l] += Hp[i - 1, 3 * a + b, l]
-        for r in range(9):
-            for c in range(r + 1, 9):
-                for l in range(nl):
-                    P[9 * c + r, l] = P[9 * r + c, l]
+                    hp_on = rr == 0 and c % 3 == 0
+                    hpi = 3 * (r // 3) + c // 3
+                    o = 9 * r + c
+                    om = 9 * c + r
+                    if rr == 0:
+                        for l in range(nl):
+                            v = Pn[9 * blk + c, l] + a20 * Pn[9 * blk + 18 + c, l]
+                            if c == r:
+                                v += qd
+                            v += hux[r, l] * K[i, c, l] + hux[9 + r, l] * K[i, 9 + c, l] + hux[18 + r, l] * K[i, 18 + c, l]
+                            if hp_on:
+                                v += Hp[i - 1, hpi, l]
+                            P[o, l] = v
+                            P[om, l] = v
+                    elif rr == 1:
+                        for l in range(nl):
+                            v = a01 * Pn[9 * blk + c, l] + Pn[9 * blk + 9 + c, l] + a21 * Pn[9 * blk + 18 + c, l]
+                            if c == r:
+                                v += qd
+                            v += hux[r, l] * K[i, c, l] + hux[9 + r, l] * K[i, 9 + c, l] + hux[18 + r, l] * K[i, 18 + c, l]
+                            P[o, l] = v
+                            P[om, l] = v
+                    else:
+                        for l in range(nl):
+                            v = Pn[9 * blk + 18 + c, l]
+                            if c == r:
+                                v += qd
+                            v += hux[r, l] * K[i, c, l] + hux[9 + r, l] * K[i, 9 + c, l] + hux[18 + r, l] * K[i, 18 + c, l]
+                            P[o, l] = v
+                            P[om, l] = v
         for blk in range(0, 9, 3):
             for rr in range(3):
                 r = blk + rr
@@ -540,33 +609,52 @@ def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX
                     acc = rx[i - 1, r, l] + d0 * pc[blk, l] + d1 * pc[blk + 1, l] + d2 * pc[blk + 2, l]
                     acc += hux[r, l] * kk[i, 0, l] + hux[9 + r, l] * kk[i, 1, l] + hux[18 + r, l] * kk[i, 2, l]
                     p[r, l] = acc
-    # forward pass
-    for k in range(3):
-        for l in range(nl):
-            dU[0, k, l] = kk[0, k, l]
+    # forward pass: δu_i = K_i δx_i + k_i, δx_{i+1} = A δx_i + B δu_i − r_p[i]
+    for l in range(nl):
+        dU[0, 0, l] = kk[0, 0, l]
+        dU[0, 1, l] = kk[0, 1, l]
+        dU[0, 2, l] = kk[0, 2, l]
+    d30 = dyn[3, 0]
+    d31 = dyn[3, 1]
+    d32 = dyn[3, 2]
     for blk in range(0, 9, 3):
-        for rr in range(3):
-            bb = dyn[3, rr]
-            for l in range(nl):
-                dX[0, blk + rr, l] = bb * dU[0, blk // 3, l] - rp[0, blk + rr, l]
+        ku = blk // 3
+        for l in range(nl):
+            u = dU[0, ku, l]
+            dX[0, blk, l] = d30 * u - rp[0, blk, l]
+            dX[0, blk + 1, l] = d31 * u - rp[0, blk + 1, l]
+            dX[0, blk + 2, l] = d32 * u - rp[0, blk + 2, l]
+    a00 = dyn[0, 0]
+    a02 = dyn[0, 2]
+    a10 = dyn[1, 0]
+    a11 = dyn[1, 1]
+    a12 = dyn[1, 2]
+    a22 = dyn[2, 2]
     for i in range(1, n):
         for k in range(3):
+            o = 9 * k
             for l in range(nl):
-                dU[i, k, l] = (kk[i, k, l] + K[i, 9 * k, l] * dX[i - 1, 0, l] + K[i, 9 * k + 1, l] * dX[i - 1, 1, l]
-                               + K[i, 9 * k + 2, l] * dX[i - 1, 2, l] + K[i, 9 * k + 3, l] * dX[i - 1, 3, l]
-                               + K[i, 9 * k + 4, l] * dX[i - 1, 4, l] + K[i, 9 * k + 5, l] * dX[i - 1, 5, l]
-                               + K[i, 9 * k + 6, l] * dX[i - 1, 6, l] + K[i, 9 * k + 7, l] * dX[i - 1, 7, l]
-                               + K[i, 9 * k + 8, l] * dX[i - 1, 8, l])
+                dU[i, k, l] = (kk[i, k, l] + K[i, o, l] * dX[i - 1, 0, l] + K[i, o + 1, l] * dX[i - 1, 1, l]
+                               + K[i, o + 2, l] * dX[i - 1, 2, l] + K[i, o + 3, l] * dX[i - 1, 3, l]
+                               + K[i, o + 4, l] * dX[i - 1, 4, l] + K[i, o + 5, l] * dX[i - 1, 5, l]
+                               + K[i, o + 6, l] * dX[i - 1, 6, l] + K[i, o + 7, l] * dX[i - 1, 7, l]
+                               + K[i, o + 8, l] * dX[i - 1, 8, l])
         for blk in range(0, 9, 3):
-            for rr in range(3):
-                bb = dyn[3, rr]
-                a0 = dyn[rr, 0]
-                a1 = dyn[rr, 1]
-                a2 = dyn[rr, 2]
-                for l in range(nl):
-                    acc = bb * dU[i, blk // 3, l] - rp[i, blk + rr, l]
-                    acc += a0 * dX[i - 1, blk, l] + a1 * dX[i - 1, blk + 1, l] + a2 * dX[i - 1, blk + 2, l]
-                    dX[i, blk + rr, l] = acc
+            ku = blk // 3
+            for l in range(nl):
+                u = dU[i, ku, l]
+                y0 = dX[i - 1, blk, l]
+                y1 = dX[i - 1, blk + 1, l]
+                y2 = dX[i - 1, blk + 2, l]
+                acc = d30 * u - rp[i, blk, l]
+                acc += a00 * y0 + a01 * y1 + a02 * y2
+                dX[i, blk, l] = acc
+                acc = d31 * u - rp[i, blk + 1, l]
+                acc += a10 * y0 + a11 * y1 + a12 * y2
+                dX[i, blk + 1, l] = acc
+                acc = d32 * u - rp[i, blk + 2, l]
+                acc += a20 * y0 + a21 * y1 + a22 * y2
+                dX[i, blk + 2, l] = acc
     # multipliers
     for i in range(n - 1, -1, -1):
         for r in range(9):
@@ -595,6 +683,13 @@ def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX
 
 # ---------------------------------------------------------------------------------------------
 # Algorithm 1 on a stream of problems.
+
+@njit(**_BJIT)
+def _copy_flat(src, dst):
+    """``dst[:] = src`` (1-D, not overlapping)."""
+    for j in range(src.shape[0]):
+        dst[j] = src[j]
+
 
 @njit(**_JIT)
 def _gather(k, l, X0, W, work, offs, x0b, wb, U, X, V):
@@ -704,9 +799,8 @@ def newton_lanes(queue, nq, X0, W, work, iwork, dyn, Q2, R2, G, bx, ubox, lin, p
     tres = _b2(fb, lo, _TRES, nl)
     d = _b2(fb, lo, _D, nl)
     ok = _b2(fb, lo, _OK, nl)
-    nrow = (lo[_TU] - lo[_U]) // nl
-    cur = kn.view2(fb, lo[_U], nrow, nl)  # the iterate's segments U … sx, flat
-    trl = kn.view2(fb, lo[_TU], nrow, nl)  # the trial's tU … tsx, the same shapes
+    cur = fb[lo[_U] : lo[_TU]]  # the iterate's segments U … sx, flat
+    trl = fb[lo[_TU] : lo[_TU] + (lo[_TU] - lo[_U])]  # the trial's tU … tsx, the same shapes
     lane = ib[0:nl]
     it = ib[nl : 2 * nl]
     bt = ib[2 * nl : 3 * nl]
@@ -808,22 +902,20 @@ def newton_lanes(queue, nq, X0, W, work, iwork, dyn, Q2, R2, G, bx, ubox, lin, p
             if not searching:
                 break
             trial_lanes(U, X, V, dU, dX, dV, d, tU, tX, tV)
-        # accept the trials (copy the trial's segments over the iterate's), finish the stalled lanes
-        for l in range(nl):
-            ok[0, l] = 1.0 if phase[l] == _ACCEPT else 0.0
-            if phase[l] == _ACCEPT:
-                res[0, l] = tres[0, l]
-                it[l] += 1
-                bt[l] += nb[l]
-        for r in range(nrow):
-            for l in range(nl):
-                cur[r, l] = trl[r, l] if ok[0, l] != 0.0 else cur[r, l]
+        # finish the stalled lanes (from their iterate), then accept the others' trials: every lane still
+        # running accepted, so the trial's segments are copied over the iterate's whole (the free lanes'
+        # contents do not matter)
         for l in range(nl):
             if phase[l] == _STALL_CUT or phase[l] == _STALL_BACK:
                 if phase[l] == _STALL_BACK:
                     bt[l] += nb[l]
                 status[l] = kn.S_STALLED
                 _finish(l, tol, lane, it, bt, status, ndir, work, iwork, offs, U, X, V, K, res)
+            elif phase[l] == _ACCEPT:
+                res[0, l] = tres[0, l]
+                it[l] += 1
+                bt[l] += nb[l]
+        _copy_flat(trl, cur)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1024,5 +1116,226 @@ class LanesMPC(BatchedMPC):
         self.finish(X0, W, active, W1)
 
 
-def control_lanes_numpy(*args) -> None:  # placeholder, replaced below
-    raise NotImplementedError
+# ---------------------------------------------------------------------------------------------
+# The NumPy twins.
+
+def _np_data(data: F, ipar: I64, offs: I64, n: int) -> tuple[F, ...]:
+    """Twin of :func:`data_views`."""
+    c = L.DATA_OFF[-1]
+    mr = (data.shape[0] - c[0] * n - c[2]) // (c[1] * n)
+    ma = mr - int(ipar[kn.I_XMAX]) + int(ipar[kn.I_XROWS])
+
+    def v(j: int, *shape: int) -> F:
+        o = int(offs[j])
+        return data[o : o + math.prod(shape)].reshape(shape)
+
+    return (v(_O_HOVER, 3), v(_O_UIN, 2, 3), v(_O_DYN, 4, 3), v(_O_KFB, 3, 9), v(_O_Q2, 9, 9), v(_O_R2, 3, 3),
+            v(_O_G, n, ma, 3), v(_O_BX, n, ma), v(_O_UBOX, 2, 3), v(_O_LIN, n, 6), v(_O_LPA, 9, 9), v(_O_LPSL, n))
+
+
+def _seg(buf: NDArray, offs: I64, j: int, *shape: int) -> NDArray:
+    o = int(offs[j])
+    return buf[o : o + math.prod(shape)].reshape(shape)
+
+
+def newton_lanes_numpy(queue: I64, nq: int, X0: F, W: F, work: F, iwork: I64, dyn: F, Q2: F, R2: F, G: F, bx: F,
+                       ubox: F, lin: F, par: F, ipar: I64, offs: I64, lanes: int) -> None:
+    """Twin of :func:`newton_lanes` on ``lanes`` lanes: the same per-lane state machine (refill, direction,
+    strictly-inside cut, residual backtracking, acceptance) with NumPy operations over the lane axis (the
+    lanes' arrays lane-first here) and the reference twins' per-lane residual and Riccati step
+    (:func:`fovmpc.solver.reference.evaluate`, :func:`~fovmpc.solver.reference.direction`)."""
+    n, m, nl = W.shape[1], G.shape[1], int(lanes)
+    mu_x, mu_u, tol, alpha, beta = (float(par[j]) for j in (kn.P_MU_X, kn.P_MU_U, kn.P_TOL, kn.P_ALPHA, kn.P_BETA))
+    max_iter, max_bt = int(ipar[kn.I_MAX_ITER]), int(ipar[kn.I_MAX_BACKTRACK])
+    if tol <= 0.0:
+        tol = kn.RESIDUAL_FLOOR
+    x0b, wb = np.zeros((nl, 9)), np.zeros((nl, n, 9))
+    U, X, V = np.zeros((nl, n, 3)), np.zeros((nl, n, 9)), np.zeros((nl, n, 9))
+    dU, dX, dV, K = np.zeros((nl, n, 3)), np.zeros((nl, n, 9)), np.zeros((nl, n, 9)), np.zeros((nl, n, 3, 9))
+    shapes = ((n, 3), (n, 9), (n, 9), (n, 3), (n, 3), (n, m))
+    cur = [np.zeros((nl, *sh)) for sh in shapes]  # ru, rx, rp, slo, shi, sx
+    res = np.zeros(nl)
+    lane = np.full(nl, -1)
+    it, bt, status, ndir = (np.zeros(nl, dtype=np.int64) for _ in range(4))
+
+    def evaluate(u: F, x: F, v: F, lanes_on: NDArray[np.bool_], out: list[F], r: F) -> None:
+        for l in np.flatnonzero(lanes_on):
+            r[l] = ref.evaluate(x0b[l], wb[l], u[l], x[l], v[l], dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u,
+                                *(b[l] for b in out))
+
+    def inside(u: F, x: F) -> NDArray[np.bool_]:
+        ok_u = ((u - ubox[0] > 0.0) & (ubox[1] - u > 0.0)).all(axis=(1, 2))
+        s = bx[None] - np.einsum("ijk,lik->lij", G, x[:, :, [0, 3, 6]])
+        return ok_u & (s > 0.0).all(axis=(1, 2))
+
+    def finish(l: int) -> None:
+        k = int(lane[l])
+        r = res[l]
+        st = kn.S_SOLVED if r <= tol else kn.S_NON_FINITE if not math.isfinite(r) else int(status[l])
+        out = _seg(iwork[k], offs, _O_OUT, 4)
+        out[kn.O_STATUS], out[kn.O_ITER], out[kn.O_BACKTRACK] = st, it[l], bt[l]
+        work[k, int(offs[_O_RES])] = r
+        _seg(work[k], offs, _O_UU, n, 3)[:] = U[l]
+        _seg(work[k], offs, _O_XX, n, 9)[:] = X[l]
+        _seg(work[k], offs, _O_VV, n, 9)[:] = V[l]
+        if ndir[l] > 0:
+            _seg(work[k], offs, _O_K, n, 3, 9)[:] = K[l]
+        lane[l] = -1
+
+    head = 0
+    while True:
+        fresh = np.zeros(nl, dtype=bool)
+        for l in range(nl):
+            if lane[l] < 0 and head < nq:
+                k = int(queue[head])
+                head += 1
+                x0b[l], wb[l] = X0[k], W[k]
+                U[l] = _seg(work[k], offs, _O_UU, n, 3)
+                X[l] = _seg(work[k], offs, _O_XX, n, 9)
+                V[l] = _seg(work[k], offs, _O_VV, n, 9)
+                lane[l], it[l], bt[l], status[l], ndir[l] = k, 0, 0, kn.S_MAX_ITER, 0
+                fresh[l] = True
+        evaluate(U, X, V, fresh, cur, res)
+        freed = False
+        for l in np.flatnonzero(lane >= 0):
+            if not (res[l] > tol) or it[l] >= max_iter:
+                finish(l)
+                freed = True
+        if freed and head < nq:
+            continue
+        act = lane >= 0
+        if not act.any():
+            if head >= nq:
+                break
+            continue
+        for l in np.flatnonzero(act):
+            ref.direction(dyn, Q2, R2, G, mu_x, mu_u, cur[3][l], cur[4][l], cur[5][l], cur[0][l], cur[1][l],
+                          cur[2][l], dU[l], dX[l], dV[l], K[l])
+        ndir[act] += 1
+        d = np.ones(nl)
+        nb = np.zeros(nl, dtype=np.int64)
+        phase = np.where(act, _CUT, _IDLE)
+        trial = [np.zeros((nl, *sh)) for sh in shapes]
+        tres = np.zeros(nl)
+
+        def point() -> tuple[F, F, F]:
+            return U + d[:, None, None] * dU, X + d[:, None, None] * dX, V + d[:, None, None] * dV
+
+        tU, tX, tV = point()
+        while True:
+            cut = phase == _CUT
+            if cut.any():
+                ok = inside(tU, tX)
+                phase[cut & ok] = _EVAL
+                bad = cut & ~ok
+                d[bad] *= beta
+                nb[bad] += 1
+                phase[bad & (nb > max_bt)] = _STALL_CUT
+            ev = (phase == _EVAL) | (phase == _BACK)
+            if ev.any():
+                evaluate(tU, tX, tV, ev, trial, tres)
+                with np.errstate(invalid="ignore"):
+                    worse = ev & (tres > (1.0 - alpha * d) * res)
+                d[worse] *= beta
+                nb[worse] += 1
+                phase[worse] = np.where(nb[worse] > max_bt, _STALL_BACK, _BACK)
+                phase[ev & ~worse] = _ACCEPT
+            if not ((phase == _CUT) | (phase == _BACK)).any():
+                break
+            tU, tX, tV = point()
+        for l in range(nl):
+            if phase[l] in (_STALL_CUT, _STALL_BACK):
+                if phase[l] == _STALL_BACK:
+                    bt[l] += nb[l]
+                status[l] = kn.S_STALLED
+                finish(l)
+        acc = phase == _ACCEPT
+        res[acc] = tres[acc]
+        it[acc] += 1
+        bt[acc] += nb[acc]
+        U[acc], X[acc], V[acc] = tU[acc], tX[acc], tV[acc]
+        for c, t in zip(cur, trial):
+            c[acc] = t[acc]
+
+
+def _np_pre(x0: F, w: F, wk: F, iwk: I64, st: F, ist: I64, data: F, par: F, ipar: I64,
+            offs: I64) -> tuple[int, bool]:
+    """Twin of :func:`lane_pre`."""
+    n = w.shape[0]
+    hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, lpA, lpsl = _np_data(data, ipar, offs, n)
+    U, X, V = _seg(wk, offs, _O_UU, n, 3), _seg(wk, offs, _O_XX, n, 9), _seg(wk, offs, _O_VV, n, 9)
+    GU, GX, GX0 = _seg(st, offs, _O_GU, n, 3), _seg(st, offs, _O_GX, n, 9), _seg(st, offs, _O_GX0, 9)
+    SU, SX, SX0 = _seg(st, offs, _O_SU, n, 3), _seg(st, offs, _O_SX, n, 9), _seg(st, offs, _O_SX0, 9)
+    SK, GK = _seg(st, offs, _O_SK, n, 3, 9), _seg(st, offs, _O_GK, n, 3, 9)
+    mem = _seg(ist, offs, _O_MEM, L.N_MEM)
+    iw, out_i = _seg(iwk, offs, _O_IW, 1), _seg(iwk, offs, _O_OUT, 4)
+    paper = int(ipar[kn.I_MODE]) == kn.MODE_PAPER
+    iw[0] = 0
+    if mem[kn.M_PENDING] == 1:
+        if not (np.isfinite(x0).all() and np.isfinite(w).all()):
+            out_i[kn.O_STATUS] = kn.S_INVALID_INPUT
+            return PRE_HAND_BACK, False
+        ref.shift_guess(float(par[kn.P_SHIFT]), SU, SX, SX0, GU, GX, GX0)
+        if int(ipar[kn.I_WARM]) == kn.WARM_SENSITIVITY and mem[kn.M_HAS_GAIN] == 1:
+            ref.shift_gains(float(par[kn.P_SHIFT]), SK, GK)
+        mem[kn.M_PENDING] = 0
+    use_gk = int(ipar[kn.I_WARM]) == kn.WARM_SENSITIVITY and mem[kn.M_HAS_GAIN] == 1
+    code = ref.prepare(x0, w, U, X, V, GU, GX, GX0, mem[kn.M_HAS_GUESS] == 1, hover, uin, dyn, Kfb, GK, use_gk, G,
+                       bx, ubox, paper, _seg(wk, offs, _O_USIM, n, 3), _seg(wk, offs, _O_XSIM, n, 9))
+    if code == kn.S_NEED_PHASE1 and int(ipar[kn.I_PHASE1]) == 1:
+        iw[0] = 1
+        lpfw = wk[int(offs[_O_LPFW]) :]
+        feasible, solved = ref.phase_one(x0, w, U, X, dyn, G, bx, ubox, float(par[kn.P_TMAX]),
+                                         int(ipar[kn.I_LP_ITER]), int(ipar[kn.I_LP_WARM]), lpA, lpsl, lpfw,
+                                         _seg(wk, offs, _O_LPU, n, 3), _seg(iwk, offs, _O_LPOI, 2),
+                                         _seg(wk, offs, _O_LPOF, 2))
+        recovery = bool(solved and not feasible)
+        if feasible:
+            return PRE_NEWTON, recovery
+        out_i[kn.O_STATUS], out_i[kn.O_ITER], out_i[kn.O_BACKTRACK] = kn.S_INFEASIBLE, 0, 0
+        wk[int(offs[_O_RES])] = np.nan
+        return PRE_NO_NEWTON, recovery
+    if code != 0:
+        out_i[kn.O_STATUS] = code
+        return PRE_HAND_BACK, False
+    return PRE_NEWTON, False
+
+
+def _np_post(x0: F, wk: F, iwk: I64, st: F, ist: I64, data: F, par: F, ipar: I64, offs: I64, n: int,
+             recovery: bool) -> None:
+    """Twin of :func:`lane_post`."""
+    hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, lpA, lpsl = _np_data(data, ipar, offs, n)
+    U, X = _seg(wk, offs, _O_UU, n, 3), _seg(wk, offs, _O_XX, n, 9)
+    out_i, u_out = _seg(iwk, offs, _O_OUT, 4), _seg(wk, offs, _O_U, 3)
+    out_i[3] = ref.restart_update(int(out_i[kn.O_STATUS]), x0, U, X, par[kn.P_TOL] == 0.0,
+                                  ipar[kn.I_RESTART] == 1, float(par[kn.P_SHIFT]), G, bx, ubox, hover,
+                                  _seg(st, offs, _O_SU, n, 3), _seg(st, offs, _O_SX, n, 9), _seg(st, offs, _O_SX0, 9),
+                                  _seg(st, offs, _O_PLAN, n, 3), _seg(ist, offs, _O_MEM, L.N_MEM),
+                                  _seg(st, offs, _O_FMEM, L.N_FMEM), u_out, _seg(wk, offs, _O_K, n, 3, 9),
+                                  _seg(st, offs, _O_SK, n, 3, 9))
+    if recovery and int(ipar[kn.I_RECOVERY]) == 1:
+        u_out[:] = U[0]
+        out_i[3] = kn.R_RECOVERY
+
+
+def control_lanes_numpy(X0: F, W: F, active: NDArray[np.bool_], work: F, iwork: I64, state: F, istate: I64,
+                        data: F, par: F, ipar: I64, offs: I64, fb: F, lo: I64, ib: I64, queue: I64,
+                        flags: I64) -> None:
+    """Twin of :func:`control_lanes` (the same arguments; the block workspace ``fb``, ``lo`` is not used, its
+    lane count is ``len(ib) / 7``)."""
+    K, n = X0.shape[0], W.shape[1]
+    nq = 0
+    for k in range(K):
+        flags[0, k] = PRE_HAND_BACK
+        if active[k]:
+            code, rec = _np_pre(X0[k], W[k], work[k], iwork[k], state[k], istate[k], data, par, ipar, offs)
+            flags[0, k], flags[1, k] = code, int(rec)
+            if code == PRE_NEWTON:
+                queue[nq] = k
+                nq += 1
+    hover, uin, dyn, Kfb, Q2, R2, G, bx, ubox, lin, lpA, lpsl = _np_data(data, ipar, offs, n)
+    newton_lanes_numpy(queue, nq, X0, W, work, iwork, dyn, Q2, R2, G, bx, ubox, lin, par, ipar, offs,
+                       ib.shape[0] // len(_LI))
+    for k in range(K):
+        if flags[0, k] != PRE_HAND_BACK:
+            _np_post(X0[k], work[k], iwork[k], state[k], istate[k], data, par, ipar, offs, n, flags[1, k] == 1)
