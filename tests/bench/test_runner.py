@@ -95,6 +95,12 @@ def test_json_structure(bench_result: dict, tmp_path) -> None:
     assert data["targets"]["median_ours_le_daqp"] == (data["ratios"]["interleaved_median_ours_over_daqp"] <= 1.0)
     assert "taking turns" in format_table(bench_result)
     every = bt["rows"] + bt["rows_1_thread"]  # the best is over both thread counts: each row is per core
+    lanes = bt["rows_lanes"]  # the same runs on lanes, one thread; their best apart
+    assert [r["K"] for r in lanes] == list(TINY.batch_sizes)
+    assert all(r["lanes"] == bt["lanes"] and r["threads"] == 1 for r in lanes)
+    assert bt["best_lanes_over_run_model"] == max(r["over_run_model"] for r in lanes)
+    assert bt["lanes_scaled_target_met"] == (bt["best_lanes_over_run_model"] >= bt["scaled_target"])
+    assert "lanes" in format_table(bench_result)
     assert bt["best_over_run_model"] == max(r["over_run_model"] for r in every)
     assert any((r["K"], r["threads"]) == (bt["best_row"]["K"], bt["best_row"]["threads"])
                and r["steps_per_s_per_core"] == bt["best_steps_per_s_per_core"] for r in every)

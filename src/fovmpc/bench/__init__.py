@@ -135,7 +135,10 @@ def format_table(result: dict[str, Any]) -> str:
                          f"{r.get('active_median_ours_over_osqp', float('nan')):.3f}")
     bt = result.get("batched")
     if bt:
-        for key, what in (("rows_1_thread", "1 thread"), ("rows", f"{bt['threads']} threads")):
+        for key, what in (("rows_1_thread", "1 thread"), ("rows", f"{bt['threads']} threads"),
+                          ("rows_lanes", f"1 thread, {bt.get('lanes')} lanes")):
+            if key not in bt:
+                continue
             rows = ", ".join(f"K={r['K']}: {r['steps_per_s_per_core']:.0f} ({r['over_run_model']:.2f}×, "
                              f"{r['cpu_us_per_step']:.1f} CPU µs)" for r in bt.get(key, ()))
             lines.append(f"batched model-plant loop, steps/s per core ({what}): {rows}")
@@ -143,6 +146,9 @@ def format_table(result: dict[str, Any]) -> str:
                      f"µs a step); best / run_model {bt['best_over_run_model']:.2f}× (K={bt['best_row']['K']}, "
                      f"{bt['best_row']['threads']} thread(s); goal "
                      f"{bt['scaled_target']:.1f}×: {'met' if bt['scaled_target_met'] else 'not met'})")
+        if "rows_lanes" in bt:
+            lines.append(f"  on lanes: best / run_model {bt['best_lanes_over_run_model']:.2f}× (K="
+                         f"{bt['best_lanes_row']['K']}; goal {'met' if bt['lanes_scaled_target_met'] else 'not met'})")
     pr = result.get("profile")
     if pr and "error" not in pr:
         lines.append(f"profile: control {pr['control_median_us']:.1f} µs = newton kernel "

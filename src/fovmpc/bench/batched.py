@@ -25,30 +25,35 @@ from ..runs.batched import run_model_batch
 from ..runs.model_plant import random_initial_state, run_model
 from .common import BenchSizes, CpuWall, timed_gc
 
-__all__ = ["batched_section", "SCALED_TARGET"]
+__all__ = ["batched_section", "LANES", "SCALED_TARGET"]
 
 #: The project's goal, 200 k batched steps/s per core where ``run_model`` made 27 k: as a ratio to
 #: ``run_model`` in the same run (absolute rates differ by machine).
 SCALED_TARGET = 200e3 / 27e3
 
+#: The lane width of the section's lanes rows (:func:`run_model_batch` with ``lanes=``, one thread; the
+#: fastest width measured for K = 256, docs/performance.md "Batched across lanes").
+LANES = 32
+
 
 def _row(config: MPCConfig, K: int, steps: int, threads: int, rng: np.random.Generator, single: Any,
-         repeats: int, log: Any) -> dict[str, Any]:
+         repeats: int, log: Any, lanes: int | None = None) -> dict[str, Any]:
     x0 = np.stack([random_initial_state(config, rng) for _ in range(K)])
     seeds = [int(s) for s in rng.integers(0, 2**31, K)]
-    cores = min(K, threads)
-    log(f"batched: K={K}, {steps} steps each, {cores} numba thread(s), {repeats} repeat(s) after run_model")
+    cores = 1 if lanes is not None else min(K, threads)
+    how = f"on {lanes} lanes" if lanes is not None else f"{cores} numba thread(s)"
+    log(f"batched: K={K}, {steps} steps each, {how}, {repeats} repeat(s) after run_model")
     total = K * steps
     reps = []
     for _ in range(repeats):
         ref_rate, ref_cpu_us = single()
         timed_gc()
         with CpuWall() as cw:
-            runs = run_model_batch(config, steps, seeds, x0=x0, threads=threads)
+            runs = run_model_batch(config, steps, seeds, x0=x0, threads=threads, lanes=lanes)
         reps.append((cw.wall_s, cw.cpu_s, ref_rate, ref_cpu_us))
     best = min(reps, key=lambda r: r[0])
     return {
-        "K": int(K), "threads": cores, "steps": total, "repeats": repeats, "wall_s": best[0], "cpu_s": best[1],
+        "K": int(K), "threads": cores, "lanes": lanes, "steps": total, "repeats": repeats, "wall_s": best[0], "cpu_s": best[1],
         "steps_per_s": total / best[0], "steps_per_s_per_core": total / best[0] / cores,
         "cpu_us_per_step": best[1] / total * 1e6,
         # each repeat against the run_model run just before it; the median of those ratios
@@ -90,7 +95,10 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
         ``best_row`` (K and threads of the row with the highest ratio, over both thread counts: each row is
         per core), its ``best_steps_per_s_per_core`` and ``best_over_run_model``; ``scaled_target_steps_per_s``
         (the goal on this machine, :data:`SCALED_TARGET` × ``run_model``; the plot draws it) and
-        ``scaled_target_met`` (the best ratio ≥ :data:`SCALED_TARGET`).
+        ``scaled_target_met`` (the best ratio ≥ :data:`SCALED_TARGET`); ``rows_lanes``, the same runs on
+        :data:`LANES` lanes (one thread, :mod:`fovmpc.solver.lanes`), with ``lanes``, ``best_lanes_row``,
+        ``best_lanes_steps_per_s_per_core``, ``best_lanes_over_run_model`` and ``lanes_scaled_target_met``
+        (the ``best_*`` keys above stay over the thread rows).
     """
     threads = numba.get_num_threads()
     steps = sizes.batch_steps
@@ -109,8 +117,13 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
         rng = np.random.default_rng(seed + 55)  # the same runs for every thread count
         tables[th] = [_row(config, int(K), steps, th, rng, single, sizes.batch_repeats, log)
                       for K in sizes.batch_sizes]
+    rng = np.random.default_rng(seed + 55)  # the same runs again, their solves on lanes
+    run_model_batch(config, 5, [seed, seed + 1], lanes=LANES)  # JIT cache load
+    lanes_rows = [_row(config, int(K), steps, 1, rng, single, sizes.batch_repeats, log, lanes=LANES)
+                  for K in sizes.batch_sizes]
     rows = tables[threads]
     every = [r for t in tables.values() for r in t]
+    best_lanes = max(lanes_rows, key=lambda r: r["over_run_model"])
     paired = [v for r in every for v in r["run_model_steps_per_s_paired"]]
     rate = float(np.median(paired))
     cpu_us = float(np.median([v for r in every for v in r["run_model_cpu_us_paired"]]))
@@ -130,6 +143,12 @@ def batched_section(config: MPCConfig, sizes: BenchSizes, seed: int, log: Any) -
         "scaled_target": SCALED_TARGET,
         "scaled_target_steps_per_s": SCALED_TARGET * rate,
         "scaled_target_met": bool(best_row["over_run_model"] >= SCALED_TARGET),
+        "lanes": LANES,
+        "rows_lanes": lanes_rows,
+        "best_lanes_row": {"K": best_lanes["K"], "lanes": LANES},
+        "best_lanes_steps_per_s_per_core": best_lanes["steps_per_s_per_core"],
+        "best_lanes_over_run_model": best_lanes["over_run_model"],
+        "lanes_scaled_target_met": bool(best_lanes["over_run_model"] >= SCALED_TARGET),
         "note": "wall time of run_model_batch (draws, kernel, phase-I steps in Python, RunLogs); per core = "
         "divided by min(K, numba threads); cpu = process CPU time (all threads) per step",
     }
