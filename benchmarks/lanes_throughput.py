@@ -43,23 +43,31 @@ def main() -> None:
     print("load before:", os.getloadavg())
     total = a.K * a.steps
     ratios: dict[int, list[float]] = {L: [] for L in widths}
+    cpu_ratios: dict[int, list[float]] = {L: [] for L in widths}
+    rates: dict[object, list[float]] = {None: [], **{L: [] for L in widths}}
     for rep in range(a.repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         base = run_model_batch(cfg, a.steps, seeds, x0=x0, threads=1)
-        wb = time.perf_counter() - t0
+        wb, cb = time.perf_counter() - t0, time.process_time() - c0
+        rates[None].append(total / wb)
         line = [f"batched {total / wb / 1e3:.1f} k/s"]
         for L in widths:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             runs = run_model_batch(cfg, a.steps, seeds, x0=x0, lanes=L)
-            wl = time.perf_counter() - t0
+            wl, cl = time.perf_counter() - t0, time.process_time() - c0
             du = max(float(np.abs(p.input - q.input).max()) for p, q in zip(base, runs))
             same = all(np.array_equal(p.iterations, q.iterations) for p, q in zip(base, runs))
             ratios[L].append(wb / wl)
-            line.append(f"L={L} {total / wl / 1e3:.1f} k/s ({wb / wl:.2f}x; max |du| {du:.1e}, same iterations {same})")
+            cpu_ratios[L].append(cb / cl)
+            rates[L].append(total / wl)
+            line.append(f"L={L} {total / wl / 1e3:.1f} k/s ({wb / wl:.2f}x wall, {cb / cl:.2f}x CPU; max |du| "
+                        f"{du:.1e}, same iterations {same})")
         print(f"turn {rep}: " + " | ".join(line), flush=True)
     print("load after:", os.getloadavg())
+    print(f"batched: best {max(rates[None]) / 1e3:.1f} k steps/s")
     for L in widths:
-        print(f"L={L}: median lanes / batched {float(np.median(ratios[L])):.2f}x over {a.repeats} turns")
+        print(f"L={L}: best {max(rates[L]) / 1e3:.1f} k steps/s; median lanes / batched over {a.repeats} turns "
+              f"{float(np.median(ratios[L])):.2f}x wall, {float(np.median(cpu_ratios[L])):.2f}x CPU")
 
 
 if __name__ == "__main__":

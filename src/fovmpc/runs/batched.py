@@ -115,8 +115,8 @@ def model_plant_batch(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, pl
 
 @njit(**kn.JIT)
 def model_plant_lanes(start, feedback, xs, noise, dist, Y, WM1, WM, told, us, planned, status, iters, backtracks,
-                      reason, pause, uwork, omega, phase1, work, iwork, state, istate, data, par, ipar, offs, fb, lo, ib,
-                      queue, flags, tk):
+                      reason, pause, uwork, omega, phase1, work, iwork, state, istate, data, par, ipar, offs, fb, lo,
+                      ib, queue, flags, tk):
     """:func:`model_plant_batch` with the Newton solves on lanes (:mod:`fovmpc.solver.lanes`): every step of
     the loop senses each running run, runs its step up to the solve (:func:`~fovmpc.solver.lanes.lane_pre`),
     solves all of them on lanes (:func:`~fovmpc.solver.lanes.newton_lanes`), finishes each step

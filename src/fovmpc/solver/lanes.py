@@ -48,8 +48,9 @@ from .batch import BatchedMPC
 from .layout import WorkspaceLayout
 
 __all__ = [
-    "LaneWorkspace", "LanesMPC", "control_lanes", "control_lanes_numpy", "data_views", "direction_lanes", "evaluate_lanes", "inside_lanes",
-    "lane_post", "lane_pre", "lanes_supported", "newton_lanes", "newton_lanes_numpy", "offsets_of", "trial_lanes",
+    "LaneWorkspace", "LanesMPC", "control_lanes", "control_lanes_numpy", "data_views", "direction_lanes",
+    "evaluate_lanes", "inside_lanes", "lane_post", "lane_pre", "lanes_supported", "newton_lanes", "newton_lanes_numpy",
+    "offsets_of", "trial_lanes",
 ]
 
 F = NDArray[np.float64]
@@ -578,7 +579,8 @@ def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX
                             v = Pn[9 * blk + c, l] + a20 * Pn[9 * blk + 18 + c, l]
                             if c == r:
                                 v += qd
-                            v += hux[r, l] * K[i, c, l] + hux[9 + r, l] * K[i, 9 + c, l] + hux[18 + r, l] * K[i, 18 + c, l]
+                            v += (hux[r, l] * K[i, c, l] + hux[9 + r, l] * K[i, 9 + c, l]
+                                  + hux[18 + r, l] * K[i, 18 + c, l])
                             if hp_on:
                                 v += Hp[i - 1, hpi, l]
                             P[o, l] = v
@@ -588,7 +590,8 @@ def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX
                             v = a01 * Pn[9 * blk + c, l] + Pn[9 * blk + 9 + c, l] + a21 * Pn[9 * blk + 18 + c, l]
                             if c == r:
                                 v += qd
-                            v += hux[r, l] * K[i, c, l] + hux[9 + r, l] * K[i, 9 + c, l] + hux[18 + r, l] * K[i, 18 + c, l]
+                            v += (hux[r, l] * K[i, c, l] + hux[9 + r, l] * K[i, 9 + c, l]
+                                  + hux[18 + r, l] * K[i, 18 + c, l])
                             P[o, l] = v
                             P[om, l] = v
                     else:
@@ -596,7 +599,8 @@ def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX
                             v = Pn[9 * blk + 18 + c, l]
                             if c == r:
                                 v += qd
-                            v += hux[r, l] * K[i, c, l] + hux[9 + r, l] * K[i, 9 + c, l] + hux[18 + r, l] * K[i, 18 + c, l]
+                            v += (hux[r, l] * K[i, c, l] + hux[9 + r, l] * K[i, 9 + c, l]
+                                  + hux[18 + r, l] * K[i, 18 + c, l])
                             P[o, l] = v
                             P[om, l] = v
         for blk in range(0, 9, 3):
