@@ -1084,12 +1084,13 @@ class LanesMPC(BatchedMPC):
     backend : {"numba", "numpy"}
         ``"numpy"``: the NumPy twin (:func:`control_lanes_numpy`).
     lanes : int
-        Lanes per block (≥ 1; the default 8 is two AVX2 vectors and fastest on the machine measured,
-        docs/performance.md).
+        Lanes per block (≥ 1). The default 32 was the fastest at K = 256 on the machine measured (16–64 are
+        within ~10 %; below 16 LLVM's vector loops are too long for the lane loops, which then run scalar:
+        docs/performance.md, "Batched across lanes").
     """
 
     def __init__(self, config: MPCConfig | None, K: int, backend: Literal["numba", "numpy"] = "numba",
-                 lanes: int = 8) -> None:
+                 lanes: int = 32) -> None:
         super().__init__(config, K, backend=backend)
         self.lanes = positive_int("lanes", lanes)
         self.offsets = offsets_of(self.layout)
