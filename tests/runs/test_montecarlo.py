@@ -94,3 +94,23 @@ def test_batched_montecarlo_refuses_what_it_does_not_implement(short):
         dataclasses.replace(short.with_world(plant="linear"), montecarlo=mc)
     with pytest.raises(ValueError, match="montecarlo.batched must be true or false"):
         dataclasses.replace(short.montecarlo, batched=1)
+
+
+@pytest.mark.parametrize("arm", ["paper_restart", "feasible_restart_recovery"])
+def test_batched_chunk_on_lanes_equals_the_threaded_batch(short, arm):
+    """``[montecarlo] lanes = 2``: the batched chunk's solves on lanes (the paper line search's arm keeps the
+    threaded batch, which the lanes do not implement): the same logs to 1e-12."""
+    sc = short.with_arm(arm)
+    sc_b = dataclasses.replace(sc, montecarlo=dataclasses.replace(sc.montecarlo, batched=True))
+    sc_l = dataclasses.replace(sc, montecarlo=dataclasses.replace(sc.montecarlo, batched=True, lanes=2))
+    from fovmpc.runs.montecarlo import batched_logs
+
+    seeds = [run_seed(7, i) for i in range(3)]
+    for a, b in zip(batched_logs(sc_b, seeds), batched_logs(sc_l, seeds)):
+        np.testing.assert_allclose(b.input, a.input, rtol=0, atol=1e-12)
+        assert np.array_equal(a.status, b.status) and np.array_equal(a.iterations, b.iterations)
+        assert a.info == b.info
+    with pytest.raises(ValueError, match="montecarlo.lanes needs montecarlo.batched = true"):
+        dataclasses.replace(short.montecarlo, lanes=4)
+    with pytest.raises(ValueError, match="montecarlo.lanes"):
+        dataclasses.replace(short.montecarlo, batched=True, lanes=0)

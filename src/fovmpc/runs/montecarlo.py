@@ -198,6 +198,7 @@ def batched_logs(scenario: Scenario, seeds: Sequence[int]) -> list[RunLog]:
         cfg, scenario.steps, [WorldSeeds.of(s).plant for s in seeds], x0=x0, noise=scenario.noise.state_uniform,
         disturbance=scenario.disturbance.uniform_accel, disturbance_feedback=scenario.disturbance.feedback,
         infos=[run_info(scenario, s) for s in seeds],
+        lanes=scenario.montecarlo.lanes if scenario.montecarlo is not None else None,
     )
 
 

@@ -144,12 +144,17 @@ class MonteCarloSpec:
     (:func:`fovmpc.runs.batched.run_model_batch`): the model plant without pushes only (else a ValueError).
     Its plant moves with the solver's own stage update, so the runs agree with the separate runs to
     round-off, not bit for bit; off by default (the shipped reproduction keeps its exact numbers).
+
+    ``lanes``: with ``batched``, the task's Newton solves run on lanes of this width, on one thread
+    (``run_model_batch(..., lanes=...)``, :mod:`fovmpc.solver.lanes`: the same results to 1e-12, about 1.2–1.4×
+    the steps per core; docs/performance.md, "Batched across lanes"). Default: not set (the threaded batch).
     """
 
     runs: int = 30
     arms: Any = ("paper_no_restart", "paper_restart", "feasible_restart")
     chain_steps: int = 10
     batched: bool = False
+    lanes: int | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "runs", positive_int("montecarlo.runs", self.runs))
@@ -160,6 +165,10 @@ class MonteCarloSpec:
         object.__setattr__(self, "arms", arms)
         object.__setattr__(self, "chain_steps", positive_int("montecarlo.chain_steps", self.chain_steps))
         object.__setattr__(self, "batched", boolean("montecarlo.batched", self.batched))
+        if self.lanes is not None:
+            object.__setattr__(self, "lanes", positive_int("montecarlo.lanes", self.lanes))
+            if not self.batched:
+                raise ValueError(f"montecarlo.lanes needs montecarlo.batched = true, got lanes = {self.lanes}")
 
 
 _PLAIN_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.:+-]{0,127}")
