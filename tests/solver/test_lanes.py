@@ -71,7 +71,8 @@ def test_closed_loop_equals_separate_controllers(cfg, rng):
 def test_phase1_and_fallbacks_equal_separate_controllers(rng):
     """States leaving the field of view (phase I in the kernel, the recovery plan, the restart mechanism)
     next to easy ones, a problem sitting a step out now and then (test_batch's pattern), both warm starts."""
-    for cfg in (BENCH, MPCConfig(horizon=8, warm_start="lqr", phase1_warm=True)):
+    for cfg in (BENCH, MPCConfig(horizon=8, warm_start="lqr", phase1_warm=True),
+                MPCConfig(horizon=8, phase1="highs")):  # phase I handed back to Python (BatchedMPC.finish)
         K = 5
         lm = LanesMPC(cfg, K, lanes=2)
         singles = [BarrierMPC(cfg) for _ in range(K)]
@@ -168,3 +169,12 @@ def test_bad_lane_counts():
         run_model_batch(BENCH, 3, [1], lanes=0)
     with pytest.raises(ValueError, match="lanes"):
         LaneWorkspace(10, 4, -1)
+
+
+def test_bad_input_names_the_problem():
+    lm = LanesMPC(BENCH, 3, lanes=2)
+    X0 = np.zeros((3, 9))
+    lm.control(X0)
+    X0[1, 4] = np.nan
+    with pytest.raises(ValueError, match=r"problem 1: x0 must be finite"):
+        lm.control(X0)
