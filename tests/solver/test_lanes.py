@@ -11,6 +11,7 @@ from fovmpc.solver import kernels as kn
 from fovmpc.solver import reference as ref
 from fovmpc.solver.batch import BatchedMPC
 from fovmpc.solver.lanes import LanesMPC, LaneWorkspace, lanes_supported
+from fovmpc.solver.lanes_riccati import LANES
 from tests.solver._problems import random_state
 
 BENCH = MPCConfig.paper(barrier="recentred", warm_start="sensitivity", phase1_warm=True)  # fovmpc bench's
@@ -32,17 +33,19 @@ def _assert_same(lm, r, k):
         lm.status[k], lm.iterations[k], lm.backtracks[k], lm.reason[k], lm.plan_age[k])
 
 
+@pytest.mark.parametrize("lanes", [3, LANES])  # LANES: the generated Riccati stage (lanes_riccati)
 @pytest.mark.parametrize("cfg", [
     BENCH,
     MPCConfig(horizon=8, warm_start="sensitivity"),
     MPCConfig(horizon=8),  # the library default's weights, the LQR warm start
 ])
-def test_closed_loop_equals_separate_controllers(cfg, rng):
+def test_closed_loop_equals_separate_controllers(cfg, lanes, rng):
     """A closed loop of 150 steps with pushes toward the faces: inputs, plans, statuses, iterations,
     backtracks, fallback reasons and plan ages of every problem as K separate controllers'; K = 7 on 3 lanes
-    (the last block half full), so lanes finish at different iterations and are refilled."""
+    (the last block half full), so lanes finish at different iterations and are refilled; and on LANES lanes
+    (one block, most lanes idle)."""
     K = 7
-    lm = LanesMPC(cfg, K, lanes=3)
+    lm = LanesMPC(cfg, K, lanes=lanes)
     assert lm.unsupported is None
     singles = [BarrierMPC(cfg) for _ in range(K)]
     dyn = lm.layout.data.view(lm.problem.data, "dyn")
@@ -74,7 +77,7 @@ def test_phase1_and_fallbacks_equal_separate_controllers(rng):
     for cfg in (BENCH, MPCConfig(horizon=8, warm_start="lqr", phase1_warm=True),
                 MPCConfig(horizon=8, phase1="highs")):  # phase I handed back to Python (BatchedMPC.finish)
         K = 5
-        lm = LanesMPC(cfg, K, lanes=2)
+        lm = LanesMPC(cfg, K, lanes=2 if cfg.phase1 == "highs" else LANES)
         singles = [BarrierMPC(cfg) for _ in range(K)]
         reasons = set()
         for t in range(14):
@@ -96,7 +99,7 @@ def test_phase1_and_fallbacks_equal_separate_controllers(rng):
 
 def test_numpy_twin_matches_numba(rng):
     cfg = BENCH
-    a, b = LanesMPC(cfg, 5, lanes=2), LanesMPC(cfg, 5, backend="numpy", lanes=2)
+    a, b = LanesMPC(cfg, 5, lanes=LANES), LanesMPC(cfg, 5, backend="numpy", lanes=2)
     for t in range(8):
         X0 = np.stack([random_state(cfg, rng) for _ in range(5)])
         if t % 3 == 0:
@@ -108,11 +111,11 @@ def test_numpy_twin_matches_numba(rng):
 
 
 def test_lanes_match_batched_on_the_same_problems_whatever_the_lane_count(rng):
-    """1, 4 and 16 lanes (more lanes than problems) give the batch's results."""
+    """1, 4, 16 and LANES lanes (more lanes than problems) give the batch's results."""
     cfg = BENCH
     K = 6
     ref_b = BatchedMPC(cfg, K)
-    lms = [LanesMPC(cfg, K, lanes=L) for L in (1, 4, 16)]
+    lms = [LanesMPC(cfg, K, lanes=L) for L in (1, 4, 16, LANES)]
     for _ in range(10):
         X0 = np.stack([random_state(cfg, rng, near_edge=0.01 if k % 2 else None) for k in range(K)])
         u = ref_b.control(X0).copy()
@@ -131,7 +134,7 @@ def test_hypothesis_one_step_equals_batched(seed, edge, wscale):
     X0 = np.stack([random_state(cfg, rng, near_edge=edge if k % 2 else None) for k in range(K)])
     W = np.zeros((K, 9))
     W[:, [1, 4, 7]] = rng.uniform(-wscale, wscale, (K, 3))
-    a, b = BatchedMPC(cfg, K), LanesMPC(cfg, K, lanes=3)
+    a, b = BatchedMPC(cfg, K), LanesMPC(cfg, K, lanes=LANES)
     for _ in range(3):  # the warm start of the second and third steps too
         np.testing.assert_allclose(b.control(X0, W), a.control(X0, W), rtol=0, atol=1e-12)
         assert np.array_equal(a.iterations, b.iterations) and np.array_equal(a.status, b.status)
@@ -154,7 +157,11 @@ def test_run_model_batch_on_lanes_equals_the_batch_path():
     x0 = np.zeros((5, 9))
     x0[:, 1] = [0.0, 1.5, -1.5, 0.5, 2.5]  # some runs start pushed
     a = run_model_batch(BENCH, 120, seeds, x0=x0, disturbance_feedback="previous")
-    b = run_model_batch(BENCH, 120, seeds, x0=x0, disturbance_feedback="previous", lanes=2)
+    for lanes in (2, LANES):
+        _same_runs(a, run_model_batch(BENCH, 120, seeds, x0=x0, disturbance_feedback="previous", lanes=lanes))
+
+
+def _same_runs(a, b):
     for ra, rb in zip(a, b):
         np.testing.assert_allclose(rb.input, ra.input, rtol=0, atol=1e-12)
         np.testing.assert_allclose(rb.planned, ra.planned, rtol=0, atol=1e-12)

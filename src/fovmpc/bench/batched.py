@@ -23,6 +23,7 @@ import numpy as np
 from ..config import MPCConfig
 from ..runs.batched import run_model_batch
 from ..runs.model_plant import random_initial_state, run_model
+from ..solver.lanes_riccati import LANES as GEN_LANES
 from .common import BenchSizes, CpuWall, timed_gc
 
 __all__ = ["batched_section", "LANES", "SCALED_TARGET"]
@@ -31,9 +32,9 @@ __all__ = ["batched_section", "LANES", "SCALED_TARGET"]
 #: ``run_model`` in the same run (absolute rates differ by machine).
 SCALED_TARGET = 200e3 / 27e3
 
-#: The lane width of the section's lanes rows (:func:`run_model_batch` with ``lanes=``, one thread; the
-#: fastest width measured for K = 256, docs/performance.md "Batched across lanes").
-LANES = 32
+#: The lane width of the section's lanes rows (:func:`run_model_batch` with ``lanes=``, one thread): the
+#: width of the generated Riccati stage, the fastest (docs/performance.md "Batched across lanes").
+LANES = GEN_LANES
 
 
 def _row(config: MPCConfig, K: int, steps: int, threads: int, rng: np.random.Generator, single: Any,

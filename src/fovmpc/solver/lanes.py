@@ -36,7 +36,6 @@ from typing import Literal
 
 import numpy as np
 from numba import njit
-from numba.core.compiler import CompilerBase, DefaultPassBuilder
 from numpy.typing import NDArray
 
 from ..checks import positive_int
@@ -45,6 +44,9 @@ from . import kernels as kn
 from . import layout as L
 from . import reference as ref
 from .batch import BatchedMPC
+from .lanes_jit import BJIT
+from .lanes_riccati import LANES as _GEN_LANES
+from .lanes_riccati import riccati_stage, riccati_stage_first
 from .layout import WorkspaceLayout
 
 __all__ = [
@@ -60,21 +62,7 @@ _JIT = kn.JIT
 _NAN = np.nan
 
 
-class _NoAliasCompiler(CompilerBase):
-    """numba's nopython pipeline with its ``noalias`` flag set: the array arguments of a block kernel
-    (:func:`evaluate_lanes`, :func:`direction_lanes`, :func:`trial_lanes`, :func:`inside_lanes`) are marked
-    as not overlapping, so LLVM vectorises their lane loops without run-time overlap checks (a check per
-    loop costs about as much as the loop on L = 8 lanes). Their callers pass disjoint segments."""
-
-    def define_pipelines(self):  # noqa: D102 (numba's hook)
-        self.state.flags.noalias = True
-        pm = DefaultPassBuilder.define_nopython_pipeline(self.state)
-        pm.finalize()
-        return [pm]
-
-
-#: The block kernels' compile options: the kernels' own, with the arguments marked as not overlapping.
-_BJIT = dict(_JIT, pipeline_class=_NoAliasCompiler)
+_BJIT = BJIT  # lanes_jit: the block kernels' arguments marked as not overlapping
 
 # the line-search phase of a lane (newton_lanes)
 _IDLE, _CUT, _EVAL, _BACK, _ACCEPT, _STALL_CUT, _STALL_BACK = 0, 1, 2, 3, 4, 5, 6
@@ -379,58 +367,10 @@ def trial_lanes(U, X, V, dU, dX, dV, d, tU, tX, tV):
 
 
 @njit(**_BJIT)
-def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, K, kk, Hp, P, Pn, pc, bp, hux,
-                    p, huu, hu, ch):
-    """:func:`fovmpc.solver.kernels.direction` (diagonal ``Q2``) on every lane.
-
-    Shapes as :func:`evaluate_lanes`; outputs dU (N, 3, L), dX, dV (N, 9, L), the gains K (N, 27, L)
-    (``K[i, 9k + c]`` is the scalar kernel's ``K[i, k, c]``), kk (N, 3, L); work Hp (N, 9, L), P, Pn (81, L),
-    pc (9, L), bp, hux (27, L), p (9, L), huu (9, L), hu (3, L), ch (9, L) (the Cholesky factors).
-    """
-    n = dU.shape[0]
-    m = G.shape[1]
-    nl = dU.shape[2]
-    for i in range(n):
-        for l in range(nl):
-            Hp[i, 0, l] = 0.0
-            Hp[i, 1, l] = 0.0
-            Hp[i, 2, l] = 0.0
-            Hp[i, 3, l] = 0.0
-            Hp[i, 4, l] = 0.0
-            Hp[i, 5, l] = 0.0
-            Hp[i, 6, l] = 0.0
-            Hp[i, 7, l] = 0.0
-            Hp[i, 8, l] = 0.0
-        for j in range(m):
-            g0 = G[i, j, 0]
-            g1 = G[i, j, 1]
-            g2 = G[i, j, 2]
-            for l in range(nl):
-                q = mu_x / (sx[i, j, l] * sx[i, j, l])
-                ga = q * g0
-                Hp[i, 0, l] += ga * g0
-                Hp[i, 1, l] += ga * g1
-                Hp[i, 2, l] += ga * g2
-                ga = q * g1
-                Hp[i, 3, l] += ga * g0
-                Hp[i, 4, l] += ga * g1
-                Hp[i, 5, l] += ga * g2
-                ga = q * g2
-                Hp[i, 6, l] += ga * g0
-                Hp[i, 7, l] += ga * g1
-                Hp[i, 8, l] += ga * g2
-    for r in range(9):
-        for c in range(9):
-            qv = Q2[r, c]
-            for l in range(nl):
-                P[9 * r + c, l] = qv
-    for a in range(3):
-        for b in range(3):
-            for l in range(nl):
-                P[27 * a + 3 * b, l] += Hp[n - 1, 3 * a + b, l]
-    for r in range(9):
-        for l in range(nl):
-            p[r, l] = rx[n - 1, r, l]
+def _backward(dyn, Q2, R2, mu_u, slo, shi, ru, rx, rp, K, kk, Hp, P, Pn, pc, bp, hux, p, huu, hu, ch):
+    """The backward recursion of :func:`direction_lanes` on any number of lanes (loops over the lanes per formula)."""
+    n = K.shape[0]
+    nl = K.shape[2]
     b0 = dyn[3, 0]
     b1 = dyn[3, 1]
     b2 = dyn[3, 2]
@@ -613,6 +553,80 @@ def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX
                     acc = rx[i - 1, r, l] + d0 * pc[blk, l] + d1 * pc[blk + 1, l] + d2 * pc[blk + 2, l]
                     acc += hux[r, l] * kk[i, 0, l] + hux[9 + r, l] * kk[i, 1, l] + hux[18 + r, l] * kk[i, 2, l]
                     p[r, l] = acc
+
+
+@njit(**_BJIT)
+def direction_lanes(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, K, kk, Hp, P, Pn, pc, bp, hux,
+                    p, huu, hu, ch):
+    """:func:`fovmpc.solver.kernels.direction` (diagonal ``Q2``) on every lane.
+
+    Shapes as :func:`evaluate_lanes`; outputs dU (N, 3, L), dX, dV (N, 9, L), the gains K (N, 27, L)
+    (``K[i, 9k + c]`` is the scalar kernel's ``K[i, k, c]``), kk (N, 3, L); work Hp (N, 9, L), P, Pn (81, L),
+    pc (9, L), bp, hux (27, L), p (9, L), huu (9, L), hu (3, L), ch (9, L) (the Cholesky factors).
+    """
+    n = dU.shape[0]
+    m = G.shape[1]
+    nl = dU.shape[2]
+    for i in range(n):
+        for l in range(nl):
+            Hp[i, 0, l] = 0.0
+            Hp[i, 1, l] = 0.0
+            Hp[i, 2, l] = 0.0
+            Hp[i, 3, l] = 0.0
+            Hp[i, 4, l] = 0.0
+            Hp[i, 5, l] = 0.0
+            Hp[i, 6, l] = 0.0
+            Hp[i, 7, l] = 0.0
+            Hp[i, 8, l] = 0.0
+        for j in range(m):
+            g0 = G[i, j, 0]
+            g1 = G[i, j, 1]
+            g2 = G[i, j, 2]
+            for l in range(nl):
+                q = mu_x / (sx[i, j, l] * sx[i, j, l])
+                ga = q * g0
+                Hp[i, 0, l] += ga * g0
+                Hp[i, 1, l] += ga * g1
+                Hp[i, 2, l] += ga * g2
+                ga = q * g1
+                Hp[i, 3, l] += ga * g0
+                Hp[i, 4, l] += ga * g1
+                Hp[i, 5, l] += ga * g2
+                ga = q * g2
+                Hp[i, 6, l] += ga * g0
+                Hp[i, 7, l] += ga * g1
+                Hp[i, 8, l] += ga * g2
+    for r in range(9):
+        for c in range(9):
+            qv = Q2[r, c]
+            for l in range(nl):
+                P[9 * r + c, l] = qv
+    for a in range(3):
+        for b in range(3):
+            for l in range(nl):
+                P[27 * a + 3 * b, l] += Hp[n - 1, 3 * a + b, l]
+    for r in range(9):
+        for l in range(nl):
+            p[r, l] = rx[n - 1, r, l]
+    if nl == _GEN_LANES:  # the generated stages (lanes_riccati): the same operations, in registers
+        Pf = P.reshape(P.size)
+        pf = p.reshape(p.size)
+        rpf = rp.reshape(rp.size)
+        ruf = ru.reshape(ru.size)
+        slof = slo.reshape(slo.size)
+        shif = shi.reshape(shi.size)
+        Hpf = Hp.reshape(Hp.size)
+        rxf = rx.reshape(rx.size)
+        Kf = K.reshape(K.size)
+        kkf = kk.reshape(kk.size)
+        for i in range(n - 1, 0, -1):
+            riccati_stage(i, Pf, pf, rpf, ruf, slof, shif, Hpf, rxf, Kf, kkf, dyn, Q2, R2, mu_u)
+        riccati_stage_first(0, Pf, pf, rpf, ruf, slof, shif, Hpf, rxf, Kf, kkf, dyn, Q2, R2, mu_u)
+    else:
+        _backward(dyn, Q2, R2, mu_u, slo, shi, ru, rx, rp, K, kk, Hp, P, Pn, pc, bp, hux, p, huu, hu, ch)
+    a01 = dyn[0, 1]
+    a20 = dyn[2, 0]
+    a21 = dyn[2, 1]
     # forward pass: δu_i = K_i δx_i + k_i, δx_{i+1} = A δx_i + B δu_i − r_p[i]
     for l in range(nl):
         dU[0, 0, l] = kk[0, 0, l]
@@ -1084,13 +1098,14 @@ class LanesMPC(BatchedMPC):
     backend : {"numba", "numpy"}
         ``"numpy"``: the NumPy twin (:func:`control_lanes_numpy`).
     lanes : int
-        Lanes per block (≥ 1). The default 32 was the fastest at K = 256 on the machine measured (16–64 are
-        within ~10 %; below 16 LLVM's vector loops are too long for the lane loops, which then run scalar:
+        Lanes per block (≥ 1). The default, :data:`fovmpc.solver.lanes_riccati.LANES` (32), is the width whose
+        Riccati stage is generated straight-line code (the fastest; other widths run the loop-per-formula
+        stage, and below 16 LLVM's vector loops are too long for the lane loops, which then run scalar:
         docs/performance.md, "Batched across lanes").
     """
 
     def __init__(self, config: MPCConfig | None, K: int, backend: Literal["numba", "numpy"] = "numba",
-                 lanes: int = 32) -> None:
+                 lanes: int = _GEN_LANES) -> None:
         super().__init__(config, K, backend=backend)
         self.lanes = positive_int("lanes", lanes)
         self.offsets = offsets_of(self.layout)
