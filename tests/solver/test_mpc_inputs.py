@@ -23,7 +23,7 @@ def _layouts(x: np.ndarray) -> dict[str, object]:
 
 
 def _signatures() -> int:
-    return sum(len(f.signatures) for f in (kn.control_packed, kn.control_step, kn.prepare, kn.newton, kn.set_heading,
+    return sum(len(f.signatures) for f in (kn.fast_entry(), kn.control_packed, kn.control_step, kn.prepare, kn.newton, kn.set_heading,
                                            kn.simulate, control_batch))
 
 

@@ -93,8 +93,8 @@ def format_table(result: dict[str, Any]) -> str:
             lines.append(f"t(100)/t(10): ours {sc['ours_t100_over_t10']:.2f}{extra_s}, OSQP {sc['osqp_t100_over_t10']:.2f}")
     fx = result.get("fixed_iteration")
     if fx and "per_iteration_us" in fx:
-        lines.append(f"fixed iterations: {fx['per_iteration_us']:.2f} µs per Newton iteration + "
-                     f"{fx['overhead_us']:.2f} µs per call")
+        lines.append(f"fixed iterations (control_into): {fx['per_iteration_us']:.2f} µs per Newton iteration + "
+                     f"{fx['overhead_us']:.2f} µs per call (the fixed work; target ≤ 4 µs)")
     mc = result.get("monte_carlo")
     if mc:
         lines.append(f"Monte Carlo: {mc['steps_per_s']:.0f} steps/s on {mc['all_cores']['workers']} processes "
@@ -102,8 +102,10 @@ def format_table(result: dict[str, Any]) -> str:
     ov = result.get("overhead")
     if ov:
         lines.append(f"Python path per call: control {ov['python_path_control_us']:.2f} µs, control_into "
-                     f"{ov['python_path_control_into_us']:.2f} µs over the kernel's {ov['kernel_us']:.2f} µs "
-                     f"(validation {ov['validation_us']:.2f} µs, result {ov['result_build_us']:.2f} µs)")
+                     f"{ov['python_path_control_into_us']:.2f} µs over the packed kernel's {ov['kernel_us']:.2f} µs; "
+                     f"control_into {ov['control_into_over_entry_us']:.2f} µs over its compiled entry's "
+                     f"{ov['entry_us']:.2f} µs (validation {ov['validation_us']:.2f} µs, result "
+                     f"{ov['result_build_us']:.2f} µs)")
     ac = result.get("active")
     if ac:
         for key, what in (("active_steps", "active"), ("active_feasible_steps", "active, QP feasible")):

@@ -1,6 +1,7 @@
 """Section ``fixed_iteration``: ``tol = 0, max_iter = k``; the cost of one Newton iteration.
 
-One controller per k replays the closed-loop section's states; the controllers take turns
+One controller per k replays the closed-loop section's states through :meth:`BarrierMPC.control_into` (the hot
+path, as the closed-loop section's turns), so the fit's per-call part is the fixed work of that call; the controllers take turns
 (:func:`~fovmpc.bench.loop.interleaved_replays`, in order of k), so the fit of time against
 iterations compares calls made over the same stretch of time (timed one k after another, a drift of the
 machine's speed once gave the fit a negative slope).
@@ -14,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..config import MPCConfig
-from ..solver import BarrierMPC, ControlResult
+from ..solver import BarrierMPC, FallbackReason
 from . import loop as lp
 from .common import BenchSizes, latency_stats, status_counts, timed_gc
 from .qp import QPSolution
@@ -27,14 +28,15 @@ class _Counted:
     which the benchmark's record does not hold (``report`` runs outside the clock)."""
 
     def __init__(self, mpc: BarrierMPC) -> None:
+        self._mpc = mpc
         self._ours = lp.ours_as_peer(mpc)
         self.call = self._ours.call
         self.backtracks: list[int] = []
         self.status: list[int] = []
 
-    def report(self, r: ControlResult) -> QPSolution:
-        self.backtracks.append(r.solve.backtracks)
-        self.status.append(int(r.solve.status))
+    def report(self, r: FallbackReason) -> QPSolution:
+        self.backtracks.append(self._mpc.last_backtracks)
+        self.status.append(int(self._mpc.last_status))
         return self._ours.report(r)
 
 

@@ -8,8 +8,8 @@ The controller does not know the disturbance (no estimator in Sec. IV): it is ca
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -20,7 +20,7 @@ from ..checks import positive_int
 from ..config import MPCConfig
 from ..model import NU, NX
 from ..runs.model_plant import run_model
-from ..solver import BarrierMPC, ControlResult
+from ..solver import BarrierMPC, FallbackReason
 from ..world.pushes import PushSchedule
 from ..world.spec import PushSpec
 from .qp import DaqpMPC, OsqpMPC, OsqpSoftMPC, QPSolution
@@ -218,13 +218,19 @@ def interleaved_replays(
     return out
 
 
-@dataclass(frozen=True)
 class _Ours:
-    call: Callable[..., ControlResult]
+    """Ours for :func:`replay`: ``call`` is :meth:`BarrierMPC.control_into` (the hot path: the compiled entry
+    of a call without options, no result object), ``report`` reads the call's status and iterations from
+    the controller, outside the clock."""
 
-    @staticmethod
-    def report(r: ControlResult) -> QPSolution:
-        return QPSolution(r.u, not r.fallback, r.solve.status.name, r.solve.iterations)
+    def __init__(self, mpc: BarrierMPC) -> None:
+        self.mpc = mpc
+        self._u = np.empty(NU)
+        self.call = functools.partial(mpc.control_into, self._u)
+
+    def report(self, reason: FallbackReason) -> QPSolution:
+        m = self.mpc
+        return QPSolution(self._u.copy(), reason is FallbackReason.NONE, m.last_status.name, m.last_iterations)
 
 
 def percentile_over_turns(latency_ns: NDArray[np.int64], q: float, block: int | None = None) -> float:
@@ -247,10 +253,11 @@ def percentile_over_turns(latency_ns: NDArray[np.int64], q: float, block: int | 
 
 
 def ours_as_peer(mpc: BarrierMPC) -> Peer:
-    """Ours for :func:`replay`: ``call`` is one warm closed-loop step, :meth:`BarrierMPC.control`, the call
-    :func:`closed_loop` times (replayed from a fresh controller on a loop's recorded states it makes the
-    same calls, so the same inputs)."""
-    return _Ours(mpc.control)
+    """Ours for :func:`replay`: ``call`` is one warm closed-loop step through :meth:`BarrierMPC.control_into`,
+    the documented hot path (the same step as the :meth:`BarrierMPC.control` that :func:`closed_loop` times,
+    bit for bit, without building its result; the ``overhead`` section measures that difference); replayed
+    from a fresh controller on a loop's recorded states it makes the same calls, so the same inputs."""
+    return _Ours(mpc)
 
 
 def turns_with_peers(config: MPCConfig, rec: LoopRecord, soft: bool = False) -> tuple[dict[str, ReplayRecord], bool]:

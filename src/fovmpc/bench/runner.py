@@ -201,4 +201,5 @@ def _targets(result: dict[str, Any]) -> dict[str, bool | None]:
         "t100_over_t10_le_8": le(t_ratio, 8.0),
         "reference_agreement_le_1e-8": result.get("accuracy", {}).get("ok"),
         "extra_rows_step_le_1.5_single": le(xr.get("median_rows_over_single"), 1.5),
+        "fixed_work_le_4us": le(result.get("fixed_iteration", {}).get("overhead_us"), 4.0),
     }

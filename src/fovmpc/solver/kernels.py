@@ -42,7 +42,8 @@ from . import lp
 
 __all__ = [
     "JIT", "PACKED_FLOAT", "PACKED_INT", "RESIDUAL_FLOOR", "S_INVALID_INPUT", "S_NEED_PHASE1", "advance_stage",
-    "axis_dynamics", "control_packed", "control_step", "packed_shapes", "direction", "evaluate", "gain_offset",
+    "FAST_SIGNATURE", "N_FAST_OFF", "S_BAD_ARGUMENT", "axis_dynamics", "control_packed", "control_step", "fast_entry",
+    "fast_offsets", "packed_shapes", "direction", "evaluate", "gain_offset",
     "newton", "phase_one", "prepare", "restart_update", "rows_of", "set_extra_rows", "set_heading", "set_input_target", "shift_gains", "simulate",
     "step_arrays", "step_outputs", "strictly_inside", "track", "view2", "view3", "workspace_size",
 ]
@@ -73,7 +74,12 @@ _PAPER_BACKTRACK_CAP = 4000  # β^k underflows to 0 long before this; the paper'
 
 #: The compile options of every kernel (other packages' kernels that call these use the same).
 JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-_JIT = JIT
+#: This module's kernels: JIT without numba's reference counting (``_nrt=False``). They allocate nothing and
+#: return no arrays, so the counts would only guard views of buffers the caller owns; dropping the atomic
+#: increments and decrements around every view and every call between kernels takes about a microsecond
+#: off a closed-loop step, and the arithmetic is the same (docs/performance.md, "The fixed cost").
+#: Kernels that hand views back to a caller (:func:`step_outputs`, :func:`axis_dynamics`) keep JIT.
+_JIT = dict(JIT, _nrt=False)
 
 
 def _view_codegen(ndim):
@@ -653,25 +659,38 @@ def track(x0, w, Ug, Xg, xg0, cold, hover, uin, dyn, Kfb, GK, use_gk, Uo, Xo):
     """
     n = Uo.shape[0]
     for i in range(n):
-        for k in range(3):
-            u = hover[k] if cold else Ug[i, k]
-            if not math.isfinite(u):
-                u = hover[k]
-            for r in range(9):
-                xr = x0[r] if i == 0 else Xo[i - 1, r]
-                if cold:
-                    ref = 0.0
-                elif i == 0:
-                    ref = xg0[r]
+        # the three inputs' sums side by side (each over r in order, as one input at a time would add them:
+        # the same bits; three independent chains, and each deviation d computed once)
+        u0 = hover[0] if cold else Ug[i, 0]
+        u1 = hover[1] if cold else Ug[i, 1]
+        u2 = hover[2] if cold else Ug[i, 2]
+        if not math.isfinite(u0):
+            u0 = hover[0]
+        if not math.isfinite(u1):
+            u1 = hover[1]
+        if not math.isfinite(u2):
+            u2 = hover[2]
+        for r in range(9):
+            xr = x0[r] if i == 0 else Xo[i - 1, r]
+            if cold:
+                ref = 0.0
+            elif i == 0:
+                ref = xg0[r]
+            else:
+                ref = Xg[i - 1, r]
+            d = xr - ref
+            if math.isfinite(d):
+                if use_gk:
+                    u0 += GK[i, 0, r] * d
+                    u1 += GK[i, 1, r] * d
+                    u2 += GK[i, 2, r] * d
                 else:
-                    ref = Xg[i - 1, r]
-                d = xr - ref
-                if math.isfinite(d):
-                    if use_gk:
-                        u += GK[i, k, r] * d
-                    else:
-                        u -= Kfb[k, r] * d
-            Uo[i, k] = min(max(u, uin[0, k]), uin[1, k])
+                    u0 -= Kfb[0, r] * d
+                    u1 -= Kfb[1, r] * d
+                    u2 -= Kfb[2, r] * d
+        Uo[i, 0] = min(max(u0, uin[0, 0]), uin[1, 0])
+        Uo[i, 1] = min(max(u1, uin[0, 1]), uin[1, 1])
+        Uo[i, 2] = min(max(u2, uin[0, 2]), uin[1, 2])
         advance_stage(x0, w, Uo, dyn, Xo, i)
 
 
@@ -810,8 +829,8 @@ def prepare(x0, w, U, X, V, src_U, src_X, src_x0, use_src, hover, uin, dyn, Kfb,
     if not ok and use_src:
         track(x0, w, src_U, src_X, src_x0, True, hover, uin, dyn, Kfb, GK, False, Usim, Xsim)
         ok = strictly_inside(Usim, Xsim, G, bx, ubox)
-    U[:, :] = Usim
-    X[:, :] = Xsim
+    _copy2(Usim, U)
+    _copy2(Xsim, X)
     return 0 if ok else S_NEED_PHASE1
 
 
@@ -846,6 +865,18 @@ def shift_guess(s, SU, SX, SX0, GU, GX, GX0):
     horizon. With ``s = 1`` this is the paper's shift by one stage, exactly (copies, no arithmetic).
     """
     n = SU.shape[0]
+    if s == 1.0:  # one stage (every call dT apart): the copies _split's stages give, without the search
+        for i in range(n):
+            j = min(i + 1, n - 1)
+            for k in range(3):
+                GU[i, k] = SU[j, k]
+        for r in range(9):
+            GX0[r] = SX[0, r]
+        for i in range(n):
+            j = min(i + 1, n - 1)
+            for r in range(9):
+                GX[i, r] = SX[j, r]
+        return
     for i in range(n):
         j, f = _split(s + i, n - 1)
         for k in range(3):
@@ -872,6 +903,13 @@ def shift_gains(s, SK, GK):
     ``GK[i] = K(s + i)``, interpolated between stages like the inputs in :func:`shift_guess` and holding
     the last stage (``s = 1``: ``GK[i] = SK[min(i + 1, N − 1)]``, copies)."""
     n = SK.shape[0]
+    if s == 1.0:  # one stage: copies (as in shift_guess)
+        for i in range(n):
+            j = min(i + 1, n - 1)
+            for k in range(3):
+                for r in range(9):
+                    GK[i, k, r] = SK[j, k, r]
+        return
     for i in range(n):
         j, f = _split(s + i, n - 1)
         for k in range(3):
@@ -941,7 +979,7 @@ def restart_update(status, x0, U, X, fixed_iter, restart, shift, G, bx, ubox, ho
                 for r in range(9):
                     SK[i, k, r] = K[i, k, r]
     if restart:
-        PLAN[:, :] = U
+        _copy2(U, PLAN)
         mem[M_HAS_PLAN] = 1
     finite = True
     for k in range(3):
@@ -998,7 +1036,7 @@ def rows_of(data, n):
     return (data.shape[0] - c[0] * n - c[2]) // (c[1] * n)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def step_outputs(work, iwork, n, m):
     """The step's outputs in a controller's groups: ``(snap, iw, out_i)``, the snapshot ``[u (3) | ‖ρ‖ |
     U | X | V]`` (4 + 21N,), the phase-I flag (1,) and (status, iterations, backtracks, reason) (4,)."""
@@ -1006,7 +1044,7 @@ def step_outputs(work, iwork, n, m):
             _seg1(iwork, L.IWORK_OFF, L.IW_OUT, n, m))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def axis_dynamics(data, n):
     """The axis dynamics ``dyn`` (4, 3) of a ``data`` group of horizon ``n``: ``a`` in rows 0–2, ``b`` in row 3."""
     m = rows_of(data, n)
@@ -1123,3 +1161,84 @@ def control_packed(x0, w, fb, ib, fo, io):
     control_step(x0, w, fb[fo[0] : fo[_PF_STATE]], ib[io[0] : io[_PI_ISTATE]], fb[fo[_PF_STATE] : fo[_PF_DATA]],
                  ib[io[_PI_ISTATE] : io[_PI_IPAR]], fb[fo[_PF_DATA] : fo[_PF_PAR]], fb[fo[_PF_PAR] : fo[_PF_END]],
                  ib[io[_PI_IPAR] : io[_PI_END]])
+
+
+# ---------------------------------------------------------------------------------------------
+# The call's one compiled entry: BarrierMPC.control_into / control without options (docs/performance.md,
+# "The fixed cost"). The disturbance is broadcast, the step run and the input clipped here, so that the
+# Python side is an argument test and one dispatch.
+
+S_BAD_ARGUMENT = -3  # control_fast: x0, w or u_out of the wrong length (the caller's checking path names it)
+
+#: Entries of the ``off`` vector of :func:`control_fast`: the packed float buffer's group bounds (work,
+#: state, data, par, end), the integer buffer's (iwork, istate, ipar, end), and the horizon N.
+N_FAST_OFF = 10
+
+
+def fast_offsets(fo: np.ndarray, io: np.ndarray, horizon: int) -> np.ndarray:
+    """The ``off`` vector of :func:`control_fast` (int64, :data:`N_FAST_OFF`) from the segment offsets ``fo``,
+    ``io`` of :meth:`fovmpc.solver.layout.WorkspaceLayout.segment_offsets` and the horizon."""
+    return np.array([fo[0], fo[_PF_STATE], fo[_PF_DATA], fo[_PF_PAR], fo[_PF_END], io[0], io[_PI_ISTATE],
+                     io[_PI_IPAR], io[_PI_END], horizon], dtype=np.int64)
+
+
+def _control_fast(x0, w, u_out, fb, ib, off):
+    """One closed-loop step on a controller's packed buffers (``fb``, ``ib``, bounds ``off``: see
+    :func:`fast_offsets`), the disturbance ``w`` (9,) held over the horizon: broadcast into the work
+    group's ``W`` segment, :func:`control_step`, then the input to apply clipped into the input box and
+    written to ``u_out`` (3,), with ``iw[1]`` = 1 if it had to be clipped.
+
+    Returns the fallback reason (≥ 0); ``S_NEED_PHASE1`` or ``S_INVALID_INPUT`` when control_step handed
+    the step back (``u_out`` untouched); ``S_BAD_ARGUMENT`` (nothing done) if ``x0`` or ``w`` does not
+    hold 9 numbers or ``u_out`` 3. The same arithmetic as :func:`control_packed` on the same state.
+    """
+    if x0.shape[0] != 9 or w.shape[0] != 9 or u_out.shape[0] != 3:
+        return S_BAD_ARGUMENT
+    n = off[9]
+    work = fb[off[0] : off[1]]
+    state = fb[off[1] : off[2]]
+    data = fb[off[2] : off[3]]
+    par = fb[off[3] : off[4]]
+    iwork = ib[off[5] : off[6]]
+    istate = ib[off[6] : off[7]]
+    ipar = ib[off[7] : off[8]]
+    m = rows_of(data, n)
+    W = view2(work, _at(L.WORK_OFF, L.W_W, n, m), n, 9)
+    for i in range(n):
+        for r in range(9):
+            W[i, r] = w[r]
+    control_step(x0, W, work, iwork, state, istate, data, par, ipar)
+    out_i = _seg1(iwork, L.IWORK_OFF, L.IW_OUT, n, m)
+    status = out_i[O_STATUS]
+    if status < 0:
+        return status
+    iw = _seg1(iwork, L.IWORK_OFF, L.IW_IW, n, m)
+    u = _seg1(work, L.WORK_OFF, L.W_SNAP, n, m)  # the snapshot starts with the input to apply
+    box = _seg2(data, L.DATA_OFF, L.DATA_DIMS, L.D_UBOX, n, m)
+    clipped = 0
+    for k in range(3):
+        a = u[k]
+        if not (box[0, k] <= a <= box[1, k]):
+            clipped = 1
+    for k in range(3):
+        u_out[k] = min(max(u[k], box[0, k]), box[1, k]) if clipped else u[k]
+    iw[1] = clipped
+    return out_i[3]
+
+
+#: The argument types :func:`fast_entry` is compiled for: x0, w, u_out, fb float64 and ib, off int64, each
+#: 1-D, C-contiguous, writeable.
+FAST_SIGNATURE = types.int64(types.float64[::1], types.float64[::1], types.float64[::1], types.float64[::1],
+                             types.int64[::1], types.int64[::1])
+_fast = []  # the compiled entry, made on first use
+
+
+def fast_entry():
+    """:func:`_control_fast` compiled for exactly :data:`FAST_SIGNATURE` (made, or loaded from numba's cache,
+    on the first call; later calls return the same dispatcher). Arguments of any other type — a list, a
+    strided, read-only, 2-D or float32 array — raise ``TypeError`` at the dispatch instead of compiling a
+    new specialisation, so :class:`fovmpc.BarrierMPC` can try this entry first and fall back to its
+    checking path."""
+    if not _fast:
+        _fast.append(njit([FAST_SIGNATURE], **_JIT)(_control_fast))
+    return _fast[0]

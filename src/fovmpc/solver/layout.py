@@ -81,14 +81,16 @@ NEWTON = (
  NW_DU, NW_DX, NW_DV, NW_K, NW_KK, NW_HP, NW_P, NW_PN, NW_TMP) = range(len(NEWTON))
 
 #: Per-call float results and scratch. ``Usim, Xsim``: the tracked start (kernels.prepare); ``lpU``,
-#: ``lpof``, ``lpfw``: phase I's inputs, float outputs (t*, margin) and workspace (kernels.phase_one).
+#: ``lpof``, ``lpfw``: phase I's inputs, float outputs (t*, margin) and workspace (kernels.phase_one);
+#: ``W``: the call's per-stage disturbance ω_i (the held ``w`` in every row; kernels.control_fast).
 WORK = (("snap", SNAPSHOT), ("fw", NEWTON), ("Usim", (N, 3)), ("Xsim", (N, 9)), ("lpU", (N, 3)), ("lpof", (2,)),
-        ("lpfw", (LP,)))
-W_SNAP, W_FW, W_USIM, W_XSIM, W_LPU, W_LPOF, W_LPFW = range(len(WORK))
+        ("W", (N, 9)), ("lpfw", (LP,)))
+W_SNAP, W_FW, W_USIM, W_XSIM, W_LPU, W_LPOF, W_W, W_LPFW = range(len(WORK))
 
-#: Per-call integer outputs: ``iw[0]`` = 1 when the step ran phase I; ``out_i`` = (status, iterations,
-#: backtracks, fallback reason) (kernels.O_*); ``lpoi`` phase I's status and iterations.
-IWORK = (("iw", (1,)), ("out_i", (4,)), ("lpoi", (2,)))
+#: Per-call integer outputs: ``iw[0]`` = 1 when the step ran phase I, ``iw[1]`` = 1 when the input to apply
+#: was clipped into the input box; ``out_i`` = (status, iterations, backtracks, fallback reason)
+#: (kernels.O_*); ``lpoi`` phase I's status and iterations.
+IWORK = (("iw", (2,)), ("out_i", (4,)), ("lpoi", (2,)))
 IW_IW, IW_OUT, IW_LPOI = range(len(IWORK))
 
 #: Float memory between calls: the guess ``GU, GX, GX0`` the next start is tracked from, the stored

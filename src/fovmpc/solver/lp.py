@@ -47,7 +47,7 @@ __all__ = [
 
 F = NDArray[np.float64]
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+_JIT = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"}, _nrt=False)  # as kernels._JIT
 
 #: Convergence: relative duality gap, primal and dual residuals (∞-norms) below this.
 TOL = 1e-11

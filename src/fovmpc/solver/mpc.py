@@ -128,7 +128,6 @@ class BarrierMPC:
         self._th = np.zeros(n)
         self._rotated = False
         # per-stage disturbance ω_i (N, 9): the kernels' w, filled per call; zeros for w=None
-        self._W = np.zeros((n, NX))
         self._zero_W = np.zeros((n, NX))
         self._w1 = self._zero_w = np.zeros(NX)  # phase I's view of w: (9,) when held, else the rows
         self._w9 = np.zeros(NX)  # a held (9,) w, copied
@@ -183,7 +182,6 @@ class BarrierMPC:
         self._ipar[kn.I_LP_WARM] = int(cfg.phase1_warm)
         self._Kfb = _lqr_gain(self.model, self._Q2, self._R2)
         self._recovery_ok = False
-        self._last_clipped = False
         self._statuses = tuple(SolveStatus)
         self._reasons = tuple(FallbackReason)
         self._pack()
@@ -222,9 +220,14 @@ class BarrierMPC:
         self._data = data
         self._own = bufs
         self._bind(bufs)
+        fo, io = lay.segment_offsets(np.float64), lay.segment_offsets(np.int64)
+        self._fast_own = None
         if self.backend == "numba":
-            self._step = (kn.control_packed, (fb, ib, lay.segment_offsets(np.float64), lay.segment_offsets(np.int64)))
+            self._step = (kn.control_packed, (fb, ib, fo, io))
+            self._fast_own = kn.fast_entry()
+        self._fast_args = (fb, ib, kn.fast_offsets(fo, io, self.N))
         self._own_step = self._step
+        self._fast = self._fast_own
 
     def _state_layout(self) -> dict[str, tuple[tuple[int, ...], type]]:
         """Shapes and dtypes of the per-controller segments (``work``, ``iwork``, ``state``, ``istate`` of
@@ -251,6 +254,7 @@ class BarrierMPC:
         self._SK, self._GK = st["SK"], st["GK"]
         self._K = lay.newton.view(self._fw, "K")  # newton's last gains
         self._Usim, self._Xsim = w["Usim"], w["Xsim"]
+        self._W = w["W"]  # the kernels' per-stage disturbance ω_i (N, 9), filled per call
         self._lpfw, self._lpU, self._lpoi, self._lpof = w["lpfw"], w["lpU"], iw["lpoi"], w["lpof"]
         # The kernels' argument lists after (x0, w): the buffers are allocated once, so the tuples hold
         # for the object's life (the per-step call does no attribute look-ups; benchmarks reuse them).
@@ -273,6 +277,16 @@ class BarrierMPC:
         from :meth:`normalise_inputs` (``kernels.control_packed`` on the packed buffers; the NumPy twin of
         ``control_step`` on the groups for ``backend="numpy"``). For benchmarks of the bare kernel."""
         return self._step
+
+    @property
+    def fast_call(self) -> tuple[object | None, tuple[NDArray, ...]]:
+        """``(entry, args)``: the compiled entry that :meth:`control` and :meth:`control_into` take for a call
+        without options, ``entry(x0, w, u_out, *args)`` with ``w`` (9,) (zeros for none), returning the
+        fallback reason code (:func:`kernels.fast_entry`; ``args`` = the packed buffers and their bounds,
+        :func:`kernels.fast_offsets`). ``entry`` is None while such a call would take the checking path: the
+        NumPy backend, buffers bound to a batch's (:meth:`bind`), or options of an earlier call to undo
+        first (its NumPy twin, :func:`fovmpc.solver.reference.control_fast`, takes the same ``args``)."""
+        return self._fast, self._fast_args
 
     @property
     def buffers(self) -> ProblemBuffers:
@@ -309,6 +323,7 @@ class BarrierMPC:
         self._bind(ProblemBuffers(*buffers))
         if all(a is b for a, b in zip(buffers, self._own)):
             self._step = self._own_step  # the own buffers again: the packed call
+        self._update_fast()
 
     # ------------------------------------------------------------------ closed loop
     def reset(self) -> None:
@@ -414,6 +429,22 @@ class BarrierMPC:
             Their right-hand sides, m (finite); given with ``extra_rows``.
         """
         t0 = _clock()
+        fast = self._fast
+        if (fast is not None and elapsed is None and tighten is None and heading is None and u_ref is None
+                and extra_rows is None and extra_b is None):
+            try:  # the compiled entry (clips the input to apply in place); TypeError: not its argument types
+                code = fast(x0, self._zero_w if w is None else w, self._u_out, *self._fast_args)
+            except TypeError:
+                code = kn.S_BAD_ARGUMENT
+            if code >= 0:
+                status, it, bt, rc = self._out_i.tolist()
+                phase1, clipped = self._iw.tolist()
+                solve = solve_result(self._snap.copy(), self.N, self._statuses[status], it, bt, _clock() - t0,
+                                     phase1 != 0)
+                return control_result(self._reasons[rc], int(self._mem[kn.M_PLAN_AGE]) if rc == _R_FAILED or
+                                      rc == _R_RECOVERY else 0, clipped != 0, solve)
+            if code != kn.S_BAD_ARGUMENT:
+                return self._finish_fast_result(t0, code, x0, w)
         x0a, wa = self.normalise_inputs(x0, w)
         self.set_call_options(elapsed, tighten, heading, u_ref, extra_rows, extra_b)
         step, args = self._step
@@ -424,12 +455,17 @@ class BarrierMPC:
             status, it, bt, rc = self._out_i.tolist()
             phase1 = True
         else:
-            phase1 = self._iw.item() != 0  # the kernel ran phase I
+            phase1 = self._iw[0] != 0  # the kernel ran phase I
+        return self._result_of_step(t0, status, it, bt, rc, phase1)
+
+    def _result_of_step(self, t0: float, status: int, it: int, bt: int, rc: int, phase1: bool) -> ControlResult:
+        """:meth:`control`'s result after a step of the checking path (the input clipped into the box)."""
         snap = self._snap.copy()
         # a vehicle never gets an out-of-bounds command: test on Python floats, clip (rare) with NumPy
         a, b, c = self._u_out.tolist()
         l0, h0, l1, h1, l2, h2 = self._box
         clipped = not (l0 <= a <= h0 and l1 <= b <= h1 and l2 <= c <= h2)
+        self._iw[1] = clipped
         if clipped:
             _clip_into_box(snap[:NU], self._ubox)
         solve = solve_result(snap, self.N, self._statuses[status], it, bt, _clock() - t0, phase1)
@@ -466,6 +502,18 @@ class BarrierMPC:
         -------
         FallbackReason
         """
+        fast = self._fast
+        if (fast is not None and elapsed is None and tighten is None and heading is None and u_ref is None
+                and extra_rows is None and extra_b is None):
+            try:  # the compiled entry; TypeError: not the arrays it is compiled for (the checking path below)
+                code = fast(x0, self._zero_w if w is None else w, u_out, *self._fast_args)
+            except TypeError:
+                code = kn.S_BAD_ARGUMENT
+            if code >= 0:
+                return self._reasons[code]
+            if code != kn.S_BAD_ARGUMENT:
+                self._finish_fast(code, x0, w)
+                return self._input_into(u_out)
         if type(u_out) is not np.ndarray or u_out.dtype is not _F64:
             raise ArgumentTypeError(f"u_out must be a float64 ndarray of shape (3,), got {type(u_out).__name__}")
         if u_out.shape != (NU,):
@@ -477,18 +525,40 @@ class BarrierMPC:
         oi = self._out_i
         if oi[kn.O_STATUS] < 0:
             self.finish_step(x0a, wa, int(oi[kn.O_STATUS]))
+        return self._input_into(u_out)
+
+    def _input_into(self, u_out: F) -> FallbackReason:
+        """The end of :meth:`control_into`'s checking path: the input to apply into ``u_out``, clipped."""
         u_out[:] = self._u_out
         a, b, c = self._u_out.tolist()
         l0, h0, l1, h1, l2, h2 = self._box
-        self._last_clipped = not (l0 <= a <= h0 and l1 <= b <= h1 and l2 <= c <= h2)
-        if self._last_clipped:
+        clipped = not (l0 <= a <= h0 and l1 <= b <= h1 and l2 <= c <= h2)
+        self._iw[1] = clipped
+        if clipped:
             _clip_into_box(u_out, self._ubox)
-        return self._reasons[oi[3]]
+        return self._reasons[self._out_i[3]]
+
+    def _finish_fast(self, code: int, x0: F, w: F | None) -> None:
+        """A step the compiled entry handed back (``code`` < 0: phase I by HiGHS, or a non-finite input): as
+        :meth:`finish_step` after :meth:`normalise_inputs` (the entry's ``W`` holds the broadcast ``w``)."""
+        if w is None:
+            self._w1 = self._zero_w
+        else:
+            self._w9[:] = w
+            self._w1 = self._w9
+        self.finish_step(x0, self._W, code)
+
+    def _finish_fast_result(self, t0: float, code: int, x0: F, w: F | None) -> ControlResult:
+        """:meth:`control`'s result after a step the compiled entry handed back."""
+        self._finish_fast(code, x0, w)
+        status, it, bt, rc = self._out_i.tolist()
+        return self._result_of_step(t0, status, it, bt, rc, True)
 
     @property
     def last_clipped(self) -> bool:
-        """Whether the last :meth:`control_into` clipped the solver's input into the input box."""
-        return self._last_clipped
+        """Whether the last :meth:`control_into` (or :meth:`control`) clipped the solver's input into the
+        input box."""
+        return bool(self._iw[1])
 
     @property
     def last_status(self) -> SolveStatus:
@@ -499,6 +569,11 @@ class BarrierMPC:
     def last_iterations(self) -> int:
         """Newton iterations of the last call's solve."""
         return int(self._out_i[kn.O_ITER])
+
+    @property
+    def last_backtracks(self) -> int:
+        """Line-search step cuts of the last call's solve."""
+        return int(self._out_i[kn.O_BACKTRACK])
 
     @property
     def last_lp(self) -> tuple[int, int]:
@@ -518,34 +593,45 @@ class BarrierMPC:
         stages), the face tightening and the input target. For callers that run the kernel themselves on
         these data (a batch: :class:`fovmpc.solver.batch.BatchedMPC`); the arguments are those of
         :meth:`control`."""
-        if extra_rows is not None or extra_b is not None or self._k_rows:
-            self._set_extra_rows(extra_rows, extra_b)
-        if heading is not None or self._rotated:
-            self._set_heading(heading)
-        if elapsed is None or self._per_stage:
-            if not self._shift_one:  # the par write only when the shift changes
-                self._par[kn.P_SHIFT] = 1.0
-                self._shift_one = True
-        else:
-            self._shift_one = False
-            if isinstance(elapsed, (str, bytes)):
-                raise ArgumentTypeError(f"elapsed must be a time in s (a number), got {elapsed!r}")
-            try:
-                e = float(elapsed)
-            except (TypeError, ValueError):
-                raise ArgumentTypeError(f"elapsed must be a time in s (a number), got {elapsed!r}") from None
-            if not (e >= 0.0 and math.isfinite(e)):
-                raise ValueError(f"elapsed must be a finite time ≥ 0 s, got {elapsed!r}")
-            self._par[kn.P_SHIFT] = e / self.config.dt
-        if tighten is not None:
-            self._set_tightening(tighten)
-        elif self._tightened:
-            self._bx[:, : self._m] = self.b_x
-            self._tightened = False
-        if u_ref is not None:
-            self._set_input_target(u_ref)
-        elif self._targeted:
-            self._clear_input_target()
+        try:
+            if extra_rows is not None or extra_b is not None or self._k_rows:
+                self._set_extra_rows(extra_rows, extra_b)
+            if heading is not None or self._rotated:
+                self._set_heading(heading)
+            if elapsed is None or self._per_stage:
+                if not self._shift_one:  # the par write only when the shift changes
+                    self._par[kn.P_SHIFT] = 1.0
+                    self._shift_one = True
+            else:
+                self._shift_one = False
+                if isinstance(elapsed, (str, bytes)):
+                    raise ArgumentTypeError(f"elapsed must be a time in s (a number), got {elapsed!r}")
+                try:
+                    e = float(elapsed)
+                except (TypeError, ValueError):
+                    raise ArgumentTypeError(f"elapsed must be a time in s (a number), got {elapsed!r}") from None
+                if not (e >= 0.0 and math.isfinite(e)):
+                    raise ValueError(f"elapsed must be a finite time ≥ 0 s, got {elapsed!r}")
+                self._par[kn.P_SHIFT] = e / self.config.dt
+            if tighten is not None:
+                self._set_tightening(tighten)
+            elif self._tightened:
+                self._bx[:, : self._m] = self.b_x
+                self._tightened = False
+            if u_ref is not None:
+                self._set_input_target(u_ref)
+            elif self._targeted:
+                self._clear_input_target()
+        finally:
+            self._update_fast()
+
+    def _update_fast(self) -> None:
+        """Let :meth:`control` and :meth:`control_into` take the compiled entry (:func:`kernels.fast_entry`) for calls
+        without options only while the problem data are the nominal ones (no extra rows, heading, tightening or
+        input target left from an earlier call, one stage per call) and the controller runs on its own packed
+        buffers with the numba kernels; otherwise the checking path restores them first."""
+        plain = not (self._k_rows or self._rotated or self._tightened or self._targeted) and self._shift_one
+        self._fast = self._fast_own if plain and self._step is self._own_step else None
 
     def finish_step(self, x0a: F, wa: F, code: int, w1: F | None = None) -> None:
         """The end of a closed-loop step that the kernel handed back (``code < 0`` in its status): reject a
@@ -640,14 +726,17 @@ class BarrierMPC:
         """
         t0 = _clock()
         x0a, wa = self.normalise_inputs(x0, w)
-        if extra_rows is not None or extra_b is not None or self._k_rows:
-            self._set_extra_rows(extra_rows, extra_b)
-        if heading is not None or self._rotated:
-            self._set_heading(heading)
-        if u_ref is not None:
-            self._set_input_target(u_ref)
-        elif self._targeted:
-            self._clear_input_target()
+        try:
+            if extra_rows is not None or extra_b is not None or self._k_rows:
+                self._set_extra_rows(extra_rows, extra_b)
+            if heading is not None or self._rotated:
+                self._set_heading(heading)
+            if u_ref is not None:
+                self._set_input_target(u_ref)
+            elif self._targeted:
+                self._clear_input_target()
+        finally:
+            self._update_fast()
         U, X, V = self._U, self._X, self._V
         if guess is not None and not isinstance(guess, (Guess, SolveResult)):
             raise ArgumentTypeError(f"guess must be a Guess (inputs (N, 3), states (N, 9)), got {type(guess).__name__}")

@@ -19,7 +19,7 @@ from . import layout as L
 from . import lp
 
 __all__ = [
-    "control_packed", "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
+    "control_fast", "control_packed", "control_step", "direction", "evaluate", "hessian_blocks", "newton", "prepare", "restart_update",
     "set_extra_rows", "set_heading", "set_input_target", "shift_gains", "simulate", "step_arrays", "control_batch", "strictly_inside",
     "track",
 ]
@@ -412,3 +412,26 @@ def control_packed(x0: F, w: F, fb: F, ib: NDArray[np.int64], fo: NDArray[np.int
     f0, f1, f2, f3, f4 = (int(fo[j]) for j in (0, kn._PF_STATE, kn._PF_DATA, kn._PF_PAR, kn._PF_END))
     i0, i1, i2, i3 = (int(io[j]) for j in (0, kn._PI_ISTATE, kn._PI_IPAR, kn._PI_END))
     control_step(x0, w, fb[f0:f1], ib[i0:i1], fb[f1:f2], ib[i1:i2], fb[f2:f3], fb[f3:f4], ib[i2:i3])
+
+
+def control_fast(x0: F, w: F, u_out: F, fb: F, ib: NDArray[np.int64], off: NDArray[np.int64]) -> int:
+    """Twin of :func:`fovmpc.solver.kernels.fast_entry`'s kernel (``kernels._control_fast``): ``w`` (9,)
+    broadcast into the work group's ``W`` segment, :func:`control_step`, the input clipped into the box."""
+    if x0.shape != (9,) or w.shape != (9,) or u_out.shape != (3,):
+        return kn.S_BAD_ARGUMENT
+    n = int(off[9])
+    work, state, data, par = (fb[int(off[j]) : int(off[j + 1])] for j in range(4))
+    iwork, istate, ipar = (ib[int(off[j]) : int(off[j + 1])] for j in range(5, 8))
+    c = L.DATA_OFF[-1]
+    lay = L.WorkspaceLayout(n, (data.shape[0] - c[0] * n - c[2]) // (c[1] * n))
+    W = lay.work.view(work, "W")
+    W[:] = w
+    control_step(x0, W, work, iwork, state, istate, data, par, ipar)
+    out_i, iw = lay.iwork.view(iwork, "out_i"), lay.iwork.view(iwork, "iw")
+    if out_i[kn.O_STATUS] < 0:
+        return int(out_i[kn.O_STATUS])
+    u, box = lay.work.view(work, "snap")[:3], lay.data.view(data, "ubox")
+    clipped = not bool(np.all((box[0] <= u) & (u <= box[1])))
+    u_out[:] = np.clip(u, box[0], box[1]) if clipped else u
+    iw[1] = int(clipped)
+    return int(out_i[3])
