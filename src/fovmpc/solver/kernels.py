@@ -220,19 +220,27 @@ def _evaluate(x0, w, U, X, V, dyn, Q2, R2, G, bx, ubox, lin, mu_x, mu_u, ru, rx,
                 rr = r - blk
                 g -= dyn[0, rr] * V[i + 1, blk] + dyn[1, rr] * V[i + 1, blk + 1] + dyn[2, rr] * V[i + 1, blk + 2]
             rx[i, r] = g
-        rx[i, 0] += lin[i, 3]
-        rx[i, 3] += lin[i, 4]
-        rx[i, 6] += lin[i, 5]
+        # the position rows' sums and the positions in registers: the compiler cannot tell that the stores
+        # into rx and sx leave X and G alone, and reloaded them after every store (the same sums, in order)
+        r0 = rx[i, 0] + lin[i, 3]
+        r3 = rx[i, 3] + lin[i, 4]
+        r6 = rx[i, 6] + lin[i, 5]
+        p0 = X[i, 0]
+        p1 = X[i, 3]
+        p2 = X[i, 6]
         for j in range(m):
-            s = bx[i, j] - (G[i, j, 0] * X[i, 0] + G[i, j, 1] * X[i, 3] + G[i, j, 2] * X[i, 6])
+            s = bx[i, j] - (G[i, j, 0] * p0 + G[i, j, 1] * p1 + G[i, j, 2] * p2)
             sx[i, j] = s
             if s > 0.0:
                 inv = mu_x / s
             else:
                 inv = _NAN
-            rx[i, 0] += G[i, j, 0] * inv
-            rx[i, 3] += G[i, j, 1] * inv
-            rx[i, 6] += G[i, j, 2] * inv
+            r0 += G[i, j, 0] * inv
+            r3 += G[i, j, 1] * inv
+            r6 += G[i, j, 2] * inv
+        rx[i, 0] = r0
+        rx[i, 3] = r3
+        rx[i, 6] = r6
         for r in range(9):
             acc_x += rx[i, r] * rx[i, r]
         # --- dynamics: x_{i+1} − A x_i − B u_i − ω
