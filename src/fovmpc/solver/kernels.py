@@ -306,10 +306,26 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
     a21 = dyn[2, 1]
     for i in range(n - 1, -1, -1):
         # pc = P c + p with c = −r_p[i]
+        c0 = rp[i, 0]  # in registers: the stores into pc would make the compiler reload them
+        c1 = rp[i, 1]
+        c2 = rp[i, 2]
+        c3 = rp[i, 3]
+        c4 = rp[i, 4]
+        c5 = rp[i, 5]
+        c6 = rp[i, 6]
+        c7 = rp[i, 7]
+        c8 = rp[i, 8]
         for r in range(9):
             acc = p[r]
-            for c in range(9):
-                acc -= P[r, c] * rp[i, c]
+            acc -= P[r, 0] * c0
+            acc -= P[r, 1] * c1
+            acc -= P[r, 2] * c2
+            acc -= P[r, 3] * c3
+            acc -= P[r, 4] * c4
+            acc -= P[r, 5] * c5
+            acc -= P[r, 6] * c6
+            acc -= P[r, 7] * c7
+            acc -= P[r, 8] * c8
             pc[r] = acc
         # Bᵀ P (3×9): row k = bᵀ P[3k:3k+3, :]
         for k in range(3):
@@ -369,30 +385,29 @@ def direction(dyn, Q2, R2, G, mu_x, mu_u, slo, shi, sx, ru, rx, rp, dU, dX, dV, 
                     Pn[r, cb] = p0 + a20 * p2
                     Pn[r, cb + 1] = a01 * p0 + p1 + a21 * p2
                     Pn[r, cb + 2] = p2
-        # P ← Aᵀ Pn + 2Q + H_uxᵀ K, upper triangle (P is symmetric), then mirrored; one term at a time
-        # over a row (acc = AᵀPn; acc += 2Q; acc += H_uxᵀK, as one expression per entry did)
+        # P ← Aᵀ Pn + 2Q + H_uxᵀ K, upper triangle (P is symmetric), then mirrored; per entry the terms in
+        # the order one expression had them (t = AᵀPn; t += 2Q; t += H_uxᵀK), in a register: stored into P
+        # pass by pass, each pass reloaded K and Pn after P's stores (the compiler cannot tell they differ)
         for blk in range(0, 9, 3):
             for rr in range(3):
                 r = blk + rr
-                if rr == 0:
-                    for c in range(r, 9):
-                        P[r, c] = Pn[blk, c] + a20 * Pn[blk + 2, c]
-                elif rr == 1:
-                    for c in range(r, 9):
-                        P[r, c] = a01 * Pn[blk, c] + Pn[blk + 1, c] + a21 * Pn[blk + 2, c]
-                else:
-                    for c in range(r, 9):
-                        P[r, c] = Pn[blk + 2, c]
-                if diag:
-                    P[r, r] += Q2[r, r]
-                else:
-                    for c in range(r, 9):
-                        P[r, c] += Q2[r, c]
                 h0 = hux[0, r]
                 h1 = hux[1, r]
                 h2 = hux[2, r]
                 for c in range(r, 9):
-                    P[r, c] += h0 * K[i, 0, c] + h1 * K[i, 1, c] + h2 * K[i, 2, c]
+                    if rr == 0:
+                        t = Pn[blk, c] + a20 * Pn[blk + 2, c]
+                    elif rr == 1:
+                        t = a01 * Pn[blk, c] + Pn[blk + 1, c] + a21 * Pn[blk + 2, c]
+                    else:
+                        t = Pn[blk + 2, c]
+                    if diag:
+                        if c == r:
+                            t += Q2[r, r]
+                    else:
+                        t += Q2[r, c]
+                    t += h0 * K[i, 0, c] + h1 * K[i, 1, c] + h2 * K[i, 2, c]
+                    P[r, c] = t
         for a in range(3):
             for b in range(a, 3):
                 P[3 * a, 3 * b] += Hp[i - 1, a, b]
