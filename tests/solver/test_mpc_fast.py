@@ -59,6 +59,7 @@ def test_the_entry_gives_the_checking_paths_bits(name):
         assert (c0.reason, c0.plan_age, c0.clipped, c0.solve.status, c0.solve.iterations, c0.solve.phase1) == (
             c1.reason, c1.plan_age, c1.clipped, c1.solve.status, c1.solve.iterations, c1.solve.phase1), k
         assert np.array_equal(c0.u, u0), k
+        assert fast.last_phase1 == slow.last_phase1 == c0.solve.phase1, k
         phase1 += c0.solve.phase1
     assert phase1 > 0  # the loop exercised phase I (handed back to Python with "highs")
 

@@ -33,10 +33,12 @@ class _Counted:
         self.call = self._ours.call
         self.backtracks: list[int] = []
         self.status: list[int] = []
+        self.phase1: list[bool] = []
 
     def report(self, r: FallbackReason) -> QPSolution:
         self.backtracks.append(self._mpc.last_backtracks)
         self.status.append(int(self._mpc.last_status))
+        self.phase1.append(self._mpc.last_phase1)
         return self._ours.report(r)
 
 
@@ -57,11 +59,15 @@ def fixed_iteration_section(
     rows = []
     for k in ks:
         t, bts = turns[k], np.array(peers[k].backtracks)
+        no_p1 = ~np.array(peers[k].phase1, dtype=bool)
         rows.append(
             {
                 "max_iter": k,
                 **latency_stats(t.latency_ns),
                 "iterations_mean": float(t.iterations.mean()),
+                "phase1_calls": int((~no_p1).sum()),
+                "median_us_without_phase1": float(np.median(t.latency_ns[no_p1]) / 1e3) if no_p1.any() else None,
+                "iterations_mean_without_phase1": float(t.iterations[no_p1].mean()) if no_p1.any() else None,
                 "backtracks_mean": float(bts.mean()),
                 "status": status_counts(np.array(peers[k].status)),
                 "median_us_per_iteration_taken": float(np.median(t.latency_ns / np.maximum(t.iterations, 1)) / 1e3),
@@ -69,9 +75,9 @@ def fixed_iteration_section(
             }
         )
     # fit only where the line search does not yet backtrack after convergence (see note)
-    clean = [r for r in rows if r["backtracks_mean"] < 0.5]
-    it = np.array([r["iterations_mean"] for r in clean])
-    med = np.array([r["median_us"] for r in clean])
+    clean = [r for r in rows if r["backtracks_mean"] < 0.5 and r["median_us_without_phase1"] is not None]
+    it = np.array([r["iterations_mean_without_phase1"] for r in clean])
+    med = np.array([r["median_us_without_phase1"] for r in clean])
     out: dict[str, Any] = {"rows": rows, "N": config.horizon,
                            "timing": f"the max_iter values in turns of {lp.INTERLEAVE_BLOCK} calls"}
     if len(clean) >= 2 and np.ptp(it) > 0:
@@ -79,9 +85,16 @@ def fixed_iteration_section(
         out["per_iteration_us"] = float(slope)
         out["overhead_us"] = float(icpt)
         out["fit"] = (
-            "median_us = overhead_us + per_iteration_us * iterations_mean, least squares over the max_iter "
-            f"values {[r['max_iter'] for r in clean]} (those with backtracks_mean < 0.5)"
+            "median_us = overhead_us + per_iteration_us * iterations_mean over the calls that did not run phase I "
+            "(with few iterations the plans are poorer and more starts need the LP, whose cost is not the call's "
+            "fixed work), least squares over the max_iter values "
+            f"{[r['max_iter'] for r in clean]} (those with backtracks_mean < 0.5)"
         )
+        it_all = np.array([r["iterations_mean"] for r in clean])
+        med_all = np.array([r["median_us"] for r in clean])
+        if np.ptp(it_all) > 0:
+            slope_all, icpt_all = np.polyfit(it_all, med_all, 1)
+            out["all_calls"] = {"per_iteration_us": float(slope_all), "overhead_us": float(icpt_all)}
     out["note"] = (
         "tol = 0 never converges by tolerance: once the residual is at rounding level the residual line "
         "search cannot decrease it and backtracks up to max_backtrack times per iteration (backtracks_mean); "

@@ -571,6 +571,11 @@ class BarrierMPC:
         return int(self._out_i[kn.O_ITER])
 
     @property
+    def last_phase1(self) -> bool:
+        """Whether the last :meth:`control` / :meth:`control_into` step ran phase I."""
+        return bool(self._iw[0])
+
+    @property
     def last_backtracks(self) -> int:
         """Line-search step cuts of the last call's solve."""
         return int(self._out_i[kn.O_BACKTRACK])
@@ -655,6 +660,7 @@ class BarrierMPC:
         if code == kn.S_INVALID_INPUT:
             self._raise_invalid(x0a, wa)
         out_i = self._out_i
+        self._iw[0] = 1  # this step runs phase I (last_phase1)
         self._phase_one_and_newton(x0a, wa)
         out_i[3] = self._k.restart_update(
             out_i[kn.O_STATUS], x0a, self._U, self._X, self._fixed_iter, self.config.restart,
