@@ -112,38 +112,38 @@ def test_entry_and_twin_agree_on_random_states(seed, held):
         np.testing.assert_allclose(ua, ub, rtol=0, atol=1e-12)
 
 
-def test_an_earlier_calls_options_are_undone_before_the_entry_is_taken(rng):
-    """After calls with a heading, a tightening, an input target, extra rows or an elapsed time, a plain call goes
-    through the checking path (which restores the nominal data) and equals, bit for bit, a controller that always
-    takes the checking path (read-only states); then the entry is taken again. A call that fails half-way (a valid heading, an invalid tightening) leaves the entry
-    off until the data are nominal again."""
+def test_calls_with_options_and_after_them_equal_the_checking_path(rng):
+    """Calls with a heading, a tightening, an input target, extra rows or an elapsed time write their options and
+    take the entry; the plain calls after them restore the nominal data first; every input equals, bit for bit, a
+    controller's that always takes the checking path (read-only states). A call that fails half-way (a valid
+    heading, an invalid tightening) leaves nothing behind that the next plain call does not undo."""
     cfg = MPCConfig(horizon=8)
     a, b = BarrierMPC(cfg, max_extra_rows=1), BarrierMPC(cfg, max_extra_rows=1)
     ua, ub = np.empty(3), np.empty(3)
     n = cfg.horizon
     options = [dict(heading=np.linspace(0.0, 0.3, n)), dict(tighten=np.full(a.f_x.shape[0], 0.05)),
                dict(u_ref=np.array([0.1, -0.2, 0.3])), dict(elapsed=0.07),
-               dict(extra_rows=np.tile([1.0, 0.0, 0.0], (n, 1, 1)), extra_b=np.full((n, 1), 2.0))]
+               dict(extra_rows=np.tile([1.0, 0.0, 0.0], (n, 1, 1)), extra_b=np.full((n, 1), 2.0)),
+               dict(heading=np.full(n, 0.1), u_ref=np.array([0.0, 0.1, 0.0]), elapsed=0.05)]
     for opt in options:
-        x = random_state(cfg, rng)
-        a.control_into(ua, x, **opt)
-        b.control_into(ub, _read_only(x), **opt)
-        assert a.fast_call[0] is None, opt
-        x = random_state(cfg, rng)
-        assert a.control_into(ua, x) == b.control_into(ub, _read_only(x))
-        assert np.array_equal(ua, ub), opt
-        assert a.fast_call[0] is not None, opt
-        x = random_state(cfg, rng)
-        assert a.control_into(ua, x) == b.control_into(ub, _read_only(x)) and np.array_equal(ua, ub), opt
+        for kw in (opt, {}, {}):
+            x = random_state(cfg, rng)
+            w = np.full(9, 0.01) if rng.random() < 0.5 else None
+            assert a.control_into(ua, x, w, **kw) == b.control_into(ub, _read_only(x), w, **kw), opt
+            assert np.array_equal(ua, ub), opt
+            assert a.fast_call[0] is not None and b.fast_call[0] is None, opt
+            c0, c1 = a.control(x, **kw), b.control(_read_only(x), **kw)
+            assert np.array_equal(c0.solve._snap, c1.solve._snap, equal_nan=True), opt
     with pytest.raises(ValueError, match="tighten must be finite"):
         a.control_into(ua, x, heading=np.full(n, 0.2), tighten=np.full(a.f_x.shape[0], np.nan))
-    assert a.fast_call[0] is None  # the heading went in before the tightening failed
     with pytest.raises(ValueError, match="tighten must be finite"):
         b.control_into(ub, _read_only(x), heading=np.full(n, 0.2), tighten=np.full(a.f_x.shape[0], np.nan))
     x = random_state(cfg, rng)
     assert a.control_into(ua, x) == b.control_into(ub, _read_only(x)) and np.array_equal(ua, ub)
-    r = a.solve(x, heading=np.full(n, 0.1))  # solve's options count too
-    assert a.fast_call[0] is None and np.isfinite(r.inputs).all()
+    ra, rb = a.solve(x, heading=np.full(n, 0.1)), b.solve(x, heading=np.full(n, 0.1))  # solve's options count too
+    assert np.array_equal(ra.inputs, rb.inputs)
+    x = random_state(cfg, rng)
+    assert a.control_into(ua, x) == b.control_into(ub, _read_only(x)) and np.array_equal(ua, ub)
 
 
 @pytest.mark.parametrize("call", ["control", "control_into"])
@@ -179,3 +179,27 @@ def test_a_batch_member_never_takes_the_entry():
     single = [BarrierMPC(cfg) for _ in range(3)]
     for k in range(3):
         assert np.array_equal(single[k].control(X[k]).u, u[k])
+
+
+def test_arrays_the_entry_refuses_switch_the_controller_to_the_checking_path(rng):
+    """A per-stage ``w`` (N, 9) or a list goes to the checking path without trying the entry (the controller keeps
+    the entry); a strided or read-only state makes numba refuse it once, and the controller then stays on the
+    checking path; the inputs equal a controller's that never took the entry, bit for bit."""
+    cfg = MPCConfig(horizon=8)
+    a = BarrierMPC(cfg)
+    ua, ub = np.empty(3), np.empty(3)
+    x = random_state(cfg, rng)
+    a.control_into(ua, x, np.zeros((cfg.horizon, 9)))
+    a.control_into(ua, x.tolist())
+    assert a.fast_call[0] is not None
+    big = np.zeros((9, 2))
+    big[:, 0] = random_state(cfg, rng)
+    a.control_into(ua, big[:, 0])  # strided: refused by the entry's dispatch
+    assert a.fast_call[0] is None
+    ref_mpc = BarrierMPC(cfg)
+    ref_mpc.control_into(ub, x, np.zeros((cfg.horizon, 9)))
+    ref_mpc.control_into(ub, x.tolist())
+    ref_mpc.control_into(ub, np.ascontiguousarray(big[:, 0]))
+    for _ in range(3):
+        x = random_state(cfg, rng)
+        assert a.control_into(ua, x) == ref_mpc.control_into(ub, _read_only(x)) and np.array_equal(ua, ub)

@@ -26,6 +26,7 @@ __all__ = ["ArgumentTypeError", "BarrierMPC", "SolveResult", "ControlResult", "G
 F = NDArray[np.float64]
 _clock = time.perf_counter
 _F64 = np.dtype(np.float64)  # the native float64 descriptor: an identity test on the hot path
+_ND = np.ndarray
 _SHAPE_X = (NX,)
 _R_FAILED, _R_RECOVERY = int(FallbackReason.SOLVER_FAILED), int(FallbackReason.RECOVERY)
 
@@ -228,6 +229,7 @@ class BarrierMPC:
         self._fast_args = (fb, ib, kn.fast_offsets(fo, io, self.N))
         self._own_step = self._step
         self._fast = self._fast_own
+        self._plain = True
 
     def _state_layout(self) -> dict[str, tuple[tuple[int, ...], type]]:
         """Shapes and dtypes of the per-controller segments (``work``, ``iwork``, ``state``, ``istate`` of
@@ -280,12 +282,13 @@ class BarrierMPC:
 
     @property
     def fast_call(self) -> tuple[object | None, tuple[NDArray, ...]]:
-        """``(entry, args)``: the compiled entry that :meth:`control` and :meth:`control_into` take for a call
-        without options, ``entry(x0, w, u_out, *args)`` with ``w`` (9,) (zeros for none), returning the
+        """``(entry, args)``: the compiled entry that :meth:`control` and :meth:`control_into` take (after writing a
+        call's options into the problem data, :meth:`set_call_options`) when the state is a float64 ndarray and
+        ``w`` is None or 1-D: ``entry(x0, w, u_out, *args)`` with ``w`` (9,) (zeros for none), returning the
         fallback reason code (:func:`kernels.fast_entry`; ``args`` = the packed buffers and their bounds,
-        :func:`kernels.fast_offsets`). ``entry`` is None while such a call would take the checking path: the
-        NumPy backend, buffers bound to a batch's (:meth:`bind`), or options of an earlier call to undo
-        first (its NumPy twin, :func:`fovmpc.solver.reference.control_fast`, takes the same ``args``)."""
+        :func:`kernels.fast_offsets`). ``entry`` is None where every call takes the checking path: the NumPy
+        backend, buffers bound to a batch's (:meth:`bind`), or after the entry refused a caller's arrays (its
+        NumPy twin, :func:`fovmpc.solver.reference.control_fast`, takes the same ``args``)."""
         return self._fast, self._fast_args
 
     @property
@@ -430,12 +433,14 @@ class BarrierMPC:
         """
         t0 = _clock()
         fast = self._fast
-        if (fast is not None and elapsed is None and tighten is None and heading is None and u_ref is None
-                and extra_rows is None and extra_b is None):
+        if fast is not None and type(x0) is _ND and (w is None or type(w) is _ND and w.ndim == 1):
+            if not (elapsed is None and tighten is None and heading is None and u_ref is None and extra_rows is None
+                    and extra_b is None and self._plain):
+                self.set_call_options(elapsed, tighten, heading, u_ref, extra_rows, extra_b)
             try:  # the compiled entry (clips the input to apply in place); TypeError: not its argument types
                 code = fast(x0, self._zero_w if w is None else w, self._u_out, *self._fast_args)
             except TypeError:
-                code = kn.S_BAD_ARGUMENT
+                code = self._entry_refused()
             if code >= 0:
                 status, it, bt, rc = self._out_i.tolist()
                 phase1, clipped = self._iw.tolist()
@@ -503,12 +508,14 @@ class BarrierMPC:
         FallbackReason
         """
         fast = self._fast
-        if (fast is not None and elapsed is None and tighten is None and heading is None and u_ref is None
-                and extra_rows is None and extra_b is None):
+        if fast is not None and type(x0) is _ND and (w is None or type(w) is _ND and w.ndim == 1):
+            if not (elapsed is None and tighten is None and heading is None and u_ref is None and extra_rows is None
+                    and extra_b is None and self._plain):
+                self.set_call_options(elapsed, tighten, heading, u_ref, extra_rows, extra_b)
             try:  # the compiled entry; TypeError: not the arrays it is compiled for (the checking path below)
                 code = fast(x0, self._zero_w if w is None else w, u_out, *self._fast_args)
             except TypeError:
-                code = kn.S_BAD_ARGUMENT
+                code = self._entry_refused()
             if code >= 0:
                 return self._reasons[code]
             if code != kn.S_BAD_ARGUMENT:
@@ -526,6 +533,14 @@ class BarrierMPC:
         if oi[kn.O_STATUS] < 0:
             self.finish_step(x0a, wa, int(oi[kn.O_STATUS]))
         return self._input_into(u_out)
+
+    def _entry_refused(self) -> int:
+        """The compiled entry refused a call's arrays (a dtype or memory layout other than float64, 1-D,
+        C-contiguous and writeable: numba's dispatch raised TypeError, which costs about a hundred
+        microseconds). A caller that passes such arrays passes them every time, so this controller takes the
+        checking path from now on (it copies them into the kernels' layout, the same bits)."""
+        self._fast_own = self._fast = None
+        return kn.S_BAD_ARGUMENT
 
     def _input_into(self, u_out: F) -> FallbackReason:
         """The end of :meth:`control_into`'s checking path: the input to apply into ``u_out``, clipped."""
@@ -631,12 +646,12 @@ class BarrierMPC:
             self._update_fast()
 
     def _update_fast(self) -> None:
-        """Let :meth:`control` and :meth:`control_into` take the compiled entry (:func:`kernels.fast_entry`) for calls
-        without options only while the problem data are the nominal ones (no extra rows, heading, tightening or
-        input target left from an earlier call, one stage per call) and the controller runs on its own packed
-        buffers with the numba kernels; otherwise the checking path restores them first."""
-        plain = not (self._k_rows or self._rotated or self._tightened or self._targeted) and self._shift_one
-        self._fast = self._fast_own if plain and self._step is self._own_step else None
+        """Whether :meth:`control` and :meth:`control_into` can take the compiled entry (:func:`kernels.fast_entry`):
+        on the controller's own packed buffers with the numba kernels; and whether the problem data are the
+        nominal ones (``_plain``: no extra rows, heading, tightening or input target left from an earlier call,
+        one stage per call), else a call without options restores them first (:meth:`set_call_options`)."""
+        self._plain = not (self._k_rows or self._rotated or self._tightened or self._targeted) and self._shift_one
+        self._fast = self._fast_own if self._step is self._own_step else None
 
     def finish_step(self, x0a: F, wa: F, code: int, w1: F | None = None) -> None:
         """The end of a closed-loop step that the kernel handed back (``code < 0`` in its status): reject a
