@@ -432,50 +432,14 @@ class BarrierMPC:
             Their right-hand sides, m (finite); given with ``extra_rows``.
         """
         t0 = _clock()
-        fast = self._fast
-        if fast is not None and type(x0) is _ND and (w is None or type(w) is _ND and w.ndim == 1):
-            if not (elapsed is None and tighten is None and heading is None and u_ref is None and extra_rows is None
-                    and extra_b is None and self._plain):
-                self.set_call_options(elapsed, tighten, heading, u_ref, extra_rows, extra_b)
-            try:  # the compiled entry (clips the input to apply in place); TypeError: not its argument types
-                code = fast(x0, self._zero_w if w is None else w, self._u_out, *self._fast_args)
-            except TypeError:
-                code = self._entry_refused()
-            if code >= 0:
-                status, it, bt, rc = self._out_i.tolist()
-                phase1, clipped = self._iw.tolist()
-                solve = solve_result(self._snap.copy(), self.N, self._statuses[status], it, bt, _clock() - t0,
-                                     phase1 != 0)
-                return control_result(self._reasons[rc], int(self._mem[kn.M_PLAN_AGE]) if rc == _R_FAILED or
-                                      rc == _R_RECOVERY else 0, clipped != 0, solve)
-            if code != kn.S_BAD_ARGUMENT:
-                return self._finish_fast_result(t0, code, x0, w)
-        x0a, wa = self.normalise_inputs(x0, w)
-        self.set_call_options(elapsed, tighten, heading, u_ref, extra_rows, extra_b)
-        step, args = self._step
-        step(x0a, wa, *args)
+        # the step of control_into, its input to apply (clipped) written into the snapshot's own
+        reason = self.control_into(self._u_out, x0, w, elapsed, tighten, heading=heading, u_ref=u_ref,
+                                   extra_rows=extra_rows, extra_b=extra_b)
         status, it, bt, rc = self._out_i.tolist()
-        if status < 0:  # handed back: phase I by HiGHS, or a non-finite input
-            self.finish_step(x0a, wa, status)
-            status, it, bt, rc = self._out_i.tolist()
-            phase1 = True
-        else:
-            phase1 = self._iw[0] != 0  # the kernel ran phase I
-        return self._result_of_step(t0, status, it, bt, rc, phase1)
-
-    def _result_of_step(self, t0: float, status: int, it: int, bt: int, rc: int, phase1: bool) -> ControlResult:
-        """:meth:`control`'s result after a step of the checking path (the input clipped into the box)."""
-        snap = self._snap.copy()
-        # a vehicle never gets an out-of-bounds command: test on Python floats, clip (rare) with NumPy
-        a, b, c = self._u_out.tolist()
-        l0, h0, l1, h1, l2, h2 = self._box
-        clipped = not (l0 <= a <= h0 and l1 <= b <= h1 and l2 <= c <= h2)
-        self._iw[1] = clipped
-        if clipped:
-            _clip_into_box(snap[:NU], self._ubox)
-        solve = solve_result(snap, self.N, self._statuses[status], it, bt, _clock() - t0, phase1)
-        return control_result(self._reasons[rc], int(self._mem[kn.M_PLAN_AGE]) if rc == _R_FAILED or rc == _R_RECOVERY
-                              else 0, clipped, solve)
+        phase1, clipped = self._iw.tolist()
+        solve = solve_result(self._snap.copy(), self.N, self._statuses[status], it, bt, _clock() - t0, phase1 != 0)
+        return control_result(reason, int(self._mem[kn.M_PLAN_AGE]) if rc == _R_FAILED or rc == _R_RECOVERY else 0,
+                              clipped != 0, solve)
 
     def control_into(
         self,
@@ -562,12 +526,6 @@ class BarrierMPC:
             self._w9[:] = w
             self._w1 = self._w9
         self.finish_step(x0, self._W, code)
-
-    def _finish_fast_result(self, t0: float, code: int, x0: F, w: F | None) -> ControlResult:
-        """:meth:`control`'s result after a step the compiled entry handed back."""
-        self._finish_fast(code, x0, w)
-        status, it, bt, rc = self._out_i.tolist()
-        return self._result_of_step(t0, status, it, bt, rc, True)
 
     @property
     def last_clipped(self) -> bool:
