@@ -28,6 +28,7 @@ the input barrier is a box (its Hessian is diagonal). The Newton step comes from
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -1253,15 +1254,11 @@ def _control_fast(x0, w, u_out, fb, ib, off):
 #: 1-D, C-contiguous, writeable.
 FAST_SIGNATURE = types.int64(types.float64[::1], types.float64[::1], types.float64[::1], types.float64[::1],
                              types.int64[::1], types.int64[::1])
-_fast = []  # the compiled entry, made on first use
-
-
+@functools.cache
 def fast_entry():
     """:func:`_control_fast` compiled for exactly :data:`FAST_SIGNATURE` (made, or loaded from numba's cache,
     on the first call; later calls return the same dispatcher). Arguments of any other type — a list, a
     strided, read-only, 2-D or float32 array — raise ``TypeError`` at the dispatch instead of compiling a
     new specialisation, so :class:`fovmpc.BarrierMPC` can try this entry first and fall back to its
     checking path."""
-    if not _fast:
-        _fast.append(njit([FAST_SIGNATURE], **_JIT)(_control_fast))
-    return _fast[0]
+    return njit([FAST_SIGNATURE], **_JIT)(_control_fast)
