@@ -242,6 +242,7 @@ class SimNode:
         robot_every = sc.realtime.robot_every
         robot_period_s = robot_every * self.period_ns * 1e-9
         next_robot_tick = 0  # in whole ticks: float times would round the due test either way
+        last_robot_tick: int | None = None  # the tick of the last robot reading (the faults' span, below)
         with_cov = sc.realtime.fix_covariance and sc.noise.position_std > 0.0
         gc.collect()
         gc.freeze()
@@ -276,6 +277,9 @@ class SimNode:
                     plant.step(held, dt)
                     world.end_step(dt)
                 catchup_steps += missed
+            # a fault at a time whose release was skipped hits the first reading after it (SensorFault.active
+            # over the span since the last reading), not none
+            span = dt * (missed + 1) if 0 < missed <= self.max_catchup else dt
             k_plant = rel.tick + 1  # after this release's step
             t_sim = rel.tick * dt
             # 1. the step's pushes, then the measurements, at once
@@ -283,8 +287,8 @@ class SimNode:
             utime = t0_us + rel.tick * (period // 1000)
             fix, reading = world.sense(state)
             if self.faults:
-                fix = apply_fix_faults(fix, t_sim, dt, self.faults)
-                reading = apply_imu_faults(reading, t_sim, dt, self.faults)
+                fix = apply_fix_faults(fix, t_sim, span, self.faults)
+                reading = apply_imu_faults(reading, t_sim, span, self.faults)
             if clock is not None:
                 fix = None  # the camera node's fixes only
                 t_frame = float(state.time)
@@ -306,7 +310,10 @@ class SimNode:
                 next_robot_tick = rel.tick + robot_every  # never closer than the rate, even after a late one
                 rr = robot.reading()
                 if self.faults:
-                    rr = apply_robot_faults(rr, t_sim, robot_period_s, self.faults)
+                    late = last_robot_tick is not None and rel.tick - last_robot_tick > robot_every
+                    rr = apply_robot_faults(rr, t_sim, (rel.tick - last_robot_tick) * dt if late else robot_period_s,
+                                            self.faults)
+                last_robot_tick = rel.tick
                 if rr is not None:
                     rm = msgs.robot_to_lcm(rr)
                     rm.utime = t0_us + rm.utime
